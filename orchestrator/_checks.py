@@ -1,0 +1,196 @@
+"""Cross-field checks of a schema-valid scenario: names, sizes, time grid, theory.
+
+Each check yields ``(field path, message)`` pairs; the loader attaches file and line.
+The theory checks (SNI controller, Assumptions 1-3) run only once the names are
+consistent, because they need the graph built from those names.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+from pathlib import Path
+
+from ._scenario import (
+    CircleFormation,
+    ConstantFormation,
+    PiecewiseFormation,
+    Scenario,
+    StaticThenVelocityTrajectory,
+    WaypointsTrajectory,
+)
+from ._theory_checks import theory_problems
+
+__all__ = ["semantic_problems", "whole_steps"]
+
+Found = Iterator[tuple[str, str]]
+_GRID_TOL = 1e-9
+
+
+def whole_steps(span: float, step: float) -> int | None:
+    """``span / step`` when it is a whole number (within 1e-9 relative), else None."""
+    ratio = span / step
+    count = round(ratio)
+    return count if abs(ratio - count) <= _GRID_TOL * max(1.0, abs(ratio)) else None
+
+
+def _duplicates(kind: str, section: str, names: list[str]) -> Found:
+    first: dict[str, int] = {}
+    for k, name in enumerate(names):
+        if name in first:
+            yield f"{section}[{k}].name", f"duplicate {kind} {name!r} (first at {section}[{first[name]}])"
+        else:
+            first[name] = k
+
+
+def _names(sc: Scenario) -> Found:
+    yield from _duplicates("agent", "agents", [a.name for a in sc.agents])
+    yield from _duplicates("group", "groups", [g.name for g in sc.groups])
+    yield from _duplicates("target", "targets", [t.name for t in sc.targets])
+
+
+def _membership(sc: Scenario) -> Found:
+    agents = {a.name for a in sc.agents}
+    owner: dict[str, str] = {}
+    for gi, group in enumerate(sc.groups):
+        for ai, name in enumerate(group.agents):
+            where = f"groups[{gi}].agents[{ai}]"
+            if name not in agents:
+                yield where, f"unknown agent {name!r}"
+            elif name in owner:
+                yield where, f"agent {name!r} is already in group {owner[name]!r}"
+            else:
+                owner[name] = group.name
+    for k, agent in enumerate(sc.agents):
+        if agent.name not in owner:
+            yield f"agents[{k}]", f"agent {agent.name!r} belongs to no group"
+
+
+def _formation_sizes(sc: Scenario) -> Found:
+    for gi, group in enumerate(sc.groups):
+        size, f, base = len(group.agents), group.formation, f"groups[{gi}].formation"
+        if isinstance(f, CircleFormation) and len(f.phases) != size:
+            yield f"{base}.phases", f"needs one phase per agent of group {group.name!r}: {size} (got {len(f.phases)})"
+        elif isinstance(f, ConstantFormation) and len(f.offsets) != size:
+            yield f"{base}.offsets", f"needs one offset per agent of group {group.name!r}: {size} (got {len(f.offsets)})"
+        elif isinstance(f, PiecewiseFormation):
+            for si, seg in enumerate(f.segments):
+                if len(seg.offsets) != size:
+                    yield (f"{base}.segments[{si}].offsets",
+                           f"needs one offset per agent of group {group.name!r}: {size} (got {len(seg.offsets)})")
+                if si and seg.t_start <= f.segments[si - 1].t_start:
+                    yield f"{base}.segments[{si}].t_start", "segment start times must increase"
+
+
+def _graph_names(sc: Scenario) -> Found:
+    group_of = {name: g.name for g in sc.groups for name in g.agents}
+    targets = {t.name for t in sc.targets}
+    seen: dict[frozenset[str], int] = {}
+    for k, edge in enumerate(sc.graph.edges):
+        a, b = edge.between
+        where = f"graph.edges[{k}]"
+        unknown = [n for n in (a, b) if n not in group_of]
+        for name in unknown:
+            yield f"{where}.between", f"unknown agent {name!r}"
+        if unknown:
+            continue
+        if a == b:
+            yield f"{where}.between", f"self-loop on {a!r}"
+        elif group_of[a] != group_of[b]:
+            yield (f"{where}.between", f"{a!r} (group {group_of[a]!r}) and {b!r} (group {group_of[b]!r}) "
+                   "are in different groups: use graph.links for edges between groups")
+        key = frozenset((a, b))
+        if key in seen:
+            yield f"{where}.between", f"duplicate edge (first at graph.edges[{seen[key]}])"
+        seen.setdefault(key, k)
+    for k, link in enumerate(sc.graph.links):
+        where = f"graph.links[{k}]"
+        bad = False
+        for field, name in (("source", link.source), ("sink", link.sink)):
+            if name not in group_of:
+                bad = True
+                yield f"{where}.{field}", f"unknown agent {name!r}"
+        if not bad and group_of[link.source] == group_of[link.sink]:
+            yield where, (f"{link.source!r} and {link.sink!r} are both in group {group_of[link.sink]!r}: "
+                          "use graph.edges inside a group")
+    for k, pin in enumerate(sc.graph.pins):
+        if pin.target not in targets:
+            yield f"graph.pins[{k}].target", f"unknown target {pin.target!r}"
+        if pin.agent not in group_of:
+            yield f"graph.pins[{k}].agent", f"unknown agent {pin.agent!r}"
+
+
+def _waypoints(sc: Scenario) -> Found:
+    for k, target in enumerate(sc.targets):
+        tr = target.trajectory
+        if isinstance(tr, WaypointsTrajectory):
+            base = f"targets[{k}].trajectory"
+            if len(tr.times) != len(tr.positions):
+                yield f"{base}.positions", f"needs one position per time: {len(tr.times)} (got {len(tr.positions)})"
+            if any(b <= a for a, b in zip(tr.times, tr.times[1:])):
+                yield f"{base}.times", "must be strictly increasing"
+
+
+def _event_times(sc: Scenario) -> Iterator[tuple[str, float]]:
+    for k, target in enumerate(sc.targets):
+        tr = target.trajectory
+        if isinstance(tr, StaticThenVelocityTrajectory):
+            yield f"targets[{k}].trajectory.t_start", tr.t_start
+        elif isinstance(tr, WaypointsTrajectory):
+            yield f"targets[{k}].trajectory.times[0]", tr.times[0]
+            yield f"targets[{k}].trajectory.times[{len(tr.times) - 1}]", tr.times[-1]
+    for gi, group in enumerate(sc.groups):
+        f = group.formation
+        if isinstance(f, PiecewiseFormation):
+            for si, seg in enumerate(f.segments):
+                yield f"groups[{gi}].formation.segments[{si}].t_start", seg.t_start
+
+
+def _time_grid(sc: Scenario) -> Found:
+    sim = sc.simulation
+    h = sim.communication_step
+    if whole_steps(sim.duration, h) is None:
+        yield ("simulation.duration",
+               f"must be a whole number of communication steps of {h} s (got {sim.duration} s = "
+               f"{sim.duration / h:.6g} steps)")
+    if sim.integration_step > h * (1 + _GRID_TOL):
+        yield ("simulation.integration_step",
+               f"must be <= communication_step {h} s (got {sim.integration_step} s)")
+    for path, t in _event_times(sc):
+        inside = sim.start_time < t < sim.start_time + sim.duration
+        if inside and whole_steps(t - sim.start_time, h) is None:
+            yield path, (f"event time {t} s must fall on a communication point "
+                         f"(t0 + k*{h} s) or the tracking error is first order in the step")
+
+
+def _fmu_paths(sc: Scenario, base_dir: Path) -> Found:
+    overrides = [("controller.fmu.path", sc.controller.fmu), ("plant.fmu.path", sc.plant.fmu)]
+    overrides += [(f"agents[{k}].plant.fmu.path", a.plant.fmu if a.plant else None)
+                  for k, a in enumerate(sc.agents)]
+    for path, fmu in overrides:
+        if fmu is not None and not (base_dir / fmu.path).is_file():
+            yield path, f"no FMU file at {fmu.path!r} (relative to the scenario file)"
+
+
+def _controller_form(sc: Scenario) -> Found:
+    c = sc.controller
+    if (c.transfer_function is None) == (c.state_space is None):
+        yield "controller", "give exactly one of 'transfer_function' or 'state_space'"
+
+
+def _finite(sc: Scenario) -> Found:
+    sim = sc.simulation
+    if not math.isfinite(sim.start_time + sim.duration):
+        yield "simulation", "times must be finite"
+
+
+def semantic_problems(sc: Scenario, *, base_dir: Path) -> list[tuple[str, str]]:
+    """Every cross-field problem of ``sc`` as ``(path, message)``, in file order."""
+    problems: list[tuple[str, str]] = []
+    for check in (_names, _membership, _formation_sizes, _graph_names, _waypoints,
+                  _time_grid, _controller_form, _finite):
+        problems.extend(check(sc))
+    problems.extend(_fmu_paths(sc, base_dir))
+    if not problems:
+        problems.extend(theory_problems(sc))
+    return problems

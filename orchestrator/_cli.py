@@ -1,0 +1,114 @@
+"""The ``niswarm`` command line.
+
+Subcommands: ``validate``, ``check``, ``schema`` (here), ``run`` (the master),
+``fmus build|info`` (niswarm.fmus) and ``replay``, ``view``, ``plot`` (niswarm.viz).
+Bad input exits with a message naming what and where, never with a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from ._load import load_scenario, validate_file
+from ._problems import ScenarioError
+
+__all__ = ["main", "build_parser"]
+
+Handler = Callable[[argparse.Namespace], int]
+
+# Other sub-packages add their own subcommands through a ``register(subparsers)`` function.
+_PLUGINS = ("niswarm.fmus._cli", "niswarm.viz._cli", "niswarm.orchestrator._run_cli")
+
+
+def _cmd_validate(args: argparse.Namespace) -> int:
+    problems = validate_file(args.scenario)
+    if args.json:
+        print(json.dumps([p.to_dict() for p in problems], indent=2))
+    else:
+        for problem in problems:
+            print(problem)
+        if not problems:
+            print(f"{args.scenario}: valid")
+        else:
+            print(f"{len(problems)} problem{'s' if len(problems) != 1 else ''}", file=sys.stderr)
+    return min(len(problems), 255)
+
+
+def _cmd_check(args: argparse.Namespace) -> int:
+    from ._certify import certify, format_certificate
+
+    loaded = load_scenario(args.scenario)
+    cert = certify(loaded.scenario)
+    if args.json:
+        print(json.dumps(cert.to_dict(), indent=2))
+    else:
+        print(format_certificate(cert, title=str(args.scenario)))
+    return 0 if cert.ok else 1
+
+
+def _cmd_schema(args: argparse.Namespace) -> int:
+    from ._scenario import Scenario
+
+    text = json.dumps(Scenario.model_json_schema(), indent=2) + "\n"
+    if args.out:
+        from ._atomic import write_text_atomic
+
+        write_text_atomic(Path(args.out), text)
+    else:
+        sys.stdout.write(text)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="niswarm",
+        description="Co-simulate quadcopter swarms under negative-imaginary formation control.")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    p = sub.add_parser("validate", help="report every problem in a scenario file")
+    p.add_argument("scenario", type=Path)
+    p.add_argument("--json", action="store_true", help="print problems as JSON")
+    p.set_defaults(handler=_cmd_validate)
+
+    p = sub.add_parser("check", help="print the stability certificate of a scenario")
+    p.add_argument("scenario", type=Path)
+    p.add_argument("--json", action="store_true", help="print the certificate as JSON")
+    p.set_defaults(handler=_cmd_check)
+
+    p = sub.add_parser("schema", help="print the scenario JSON Schema")
+    p.add_argument("--out", type=Path, help="write the schema to this file")
+    p.set_defaults(handler=_cmd_schema)
+
+    for module_name in _PLUGINS:
+        try:
+            module = importlib.import_module(module_name)
+        except ModuleNotFoundError as exc:
+            if exc.name != module_name:
+                raise
+            continue
+        module.register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    handler: Handler = args.handler
+    try:
+        return handler(args)
+    except ScenarioError as exc:
+        for problem in exc.problems:
+            print(problem, file=sys.stderr)
+        return min(len(exc.problems), 255) or 1
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,163 @@
+"""Reading a scenario file: TOML syntax, schema, then cross-field checks.
+
+Every stage collects all of its problems with their locations; :func:`load_scenario`
+raises one :class:`ScenarioError` listing them, :func:`validate_file` returns them.
+Bad input never produces a traceback.
+"""
+
+from __future__ import annotations
+
+import re
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, get_args
+
+from pydantic import ValidationError
+
+from ._checks import semantic_problems
+from ._problems import Problem, ScenarioError, format_path
+from ._scenario import Formation, Scenario, Trajectory
+from ._toml_lines import TomlLineIndex
+
+__all__ = ["LoadedScenario", "load_scenario", "validate_file", "parse_scenario_text"]
+
+_TOML_LINE = re.compile(r"\(at line (\d+), column (\d+)\)")
+_UNION_PARENTS = {"trajectory", "formation"}
+
+
+@dataclass(frozen=True, slots=True)
+class LoadedScenario:
+    """A validated scenario and where it came from (relative FMU paths resolve there)."""
+
+    scenario: Scenario
+    source: Path
+    text: str
+
+    @property
+    def base_dir(self) -> Path:
+        return self.source.parent
+
+
+def _describe(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _num(value: Any) -> str:
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+def _message(error: dict[str, Any], field: str) -> str:
+    kind = error["type"]
+    ctx = {k: _num(v) for k, v in (error.get("ctx") or {}).items()}
+    got = _describe(error.get("input"))
+    if kind == "missing" and isinstance(error["loc"][-1], int):
+        return f"'{field}' is missing (got {got}; expected more items)"
+    simple = {
+        "greater_than": lambda: f"'{field}' must be > {ctx.get('gt')} (got {got})",
+        "greater_than_equal": lambda: f"'{field}' must be >= {ctx.get('ge')} (got {got})",
+        "less_than": lambda: f"'{field}' must be < {ctx.get('lt')} (got {got})",
+        "missing": lambda: f"required field '{field}' is missing",
+        "extra_forbidden": lambda: f"unknown field '{field}'",
+        "too_short": lambda: f"'{field}' needs at least {ctx.get('min_length')} item(s) (got {got})",
+        "too_long": lambda: f"'{field}' takes at most {ctx.get('max_length')} item(s) (got {got})",
+        "string_pattern_mismatch": lambda: (
+            f"'{field}' must be an identifier of letters, digits, '_' or '-' (got {got})"),
+        "union_tag_invalid": lambda: (
+            f"unknown kind {ctx.get('tag')!r}; expected one of {ctx.get('expected_tags')}"),
+        "union_tag_not_found": lambda: f"'kind' is missing (one of the kinds is required)",
+        "enum": lambda: f"'{field}' must be one of {ctx.get('expected')} (got {got})",
+        "finite_number": lambda: f"'{field}' must be a finite number (got {got})",
+    }
+    if kind in simple:
+        return simple[kind]()
+    if kind in {"float_type", "float_parsing", "int_type", "int_parsing", "int_from_float",
+                "bool_type", "bool_parsing", "string_type", "tuple_type", "list_type",
+                "dict_type", "model_type"}:
+        expected = kind.split("_")[0].replace("model", "table").replace("dict", "table")
+        return f"'{field}' must be of type {expected} (got {got})"
+    if kind == "value_error":
+        return f"'{field}' {error['msg'].removeprefix('Value error, ')} (got {got})"
+    return f"'{field}': {error['msg']} (got {got})"
+
+
+def _kind_tags() -> frozenset[str]:
+    tags: set[str] = set()
+    for union in (Trajectory, Formation):
+        for member in get_args(get_args(union)[0]):
+            tags.update(get_args(member.model_fields["kind"].annotation))
+    return frozenset(tags)
+
+
+_TAGS = _kind_tags()
+
+
+def _clean_loc(loc: tuple[Any, ...]) -> tuple[str | int, ...]:
+    """Drop the discriminator tag pydantic inserts into a union member's location."""
+    return tuple(part for k, part in enumerate(loc)
+                 if not (k > 0 and loc[k - 1] in _UNION_PARENTS and part in _TAGS))
+
+
+def _schema_problems(error: ValidationError, file: str, lines: TomlLineIndex) -> list[Problem]:
+    problems = []
+    for item in error.errors(include_url=False):
+        loc = _clean_loc(tuple(item["loc"]))
+        names = [p for p in loc if isinstance(p, str)]
+        field = names[-1] if names else "value"
+        if loc and isinstance(loc[-1], int):
+            field = f"{field}[{loc[-1]}]"
+        path = format_path(loc)
+        problems.append(Problem(file, path, _message(item, field), lines.line_of(path)))
+    return problems
+
+
+def parse_scenario_text(text: str, *, file: str, base_dir: Path) -> tuple[Scenario | None, list[Problem]]:
+    """Parse TOML text into a Scenario; return it (or None) and every problem found."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        match = _TOML_LINE.search(str(exc))
+        line = int(match.group(1)) if match else None
+        return None, [Problem(file, "<toml>", f"TOML syntax error: {exc}", line)]
+    lines = TomlLineIndex(text)
+    try:
+        scenario = Scenario.model_validate(data)
+    except ValidationError as exc:
+        return None, _schema_problems(exc, file, lines)
+    problems = [
+        Problem(file, path, message, lines.line_of(path))
+        for path, message in semantic_problems(scenario, base_dir=base_dir)
+    ]
+    return (scenario if not problems else None), problems
+
+
+def _read(path: Path) -> tuple[str | None, list[Problem]]:
+    try:
+        return path.read_text(encoding="utf-8"), []
+    except FileNotFoundError:
+        return None, [Problem(str(path), "<file>", "no such file")]
+    except (OSError, UnicodeDecodeError) as exc:
+        return None, [Problem(str(path), "<file>", f"cannot read: {exc}")]
+
+
+def validate_file(path: str | Path) -> list[Problem]:
+    """Every problem in the scenario file at ``path`` (empty when it is valid)."""
+    path = Path(path)
+    text, problems = _read(path)
+    if text is None:
+        return problems
+    _, problems = parse_scenario_text(text, file=str(path), base_dir=path.parent)
+    return problems
+
+
+def load_scenario(path: str | Path) -> LoadedScenario:
+    """Load and validate a scenario file; raise :class:`ScenarioError` listing every problem."""
+    path = Path(path)
+    text, problems = _read(path)
+    if text is None:
+        raise ScenarioError(problems)
+    scenario, problems = parse_scenario_text(text, file=str(path), base_dir=path.parent)
+    if scenario is None:
+        raise ScenarioError(problems)
+    return LoadedScenario(scenario=scenario, source=path, text=text)

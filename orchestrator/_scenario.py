@@ -1,0 +1,308 @@
+"""The scenario: a frozen, validated record of everything one run needs.
+
+A scenario file (TOML) is the single source of truth for a run: agents, groups,
+targets, formations, the communication graph, the controller N(s) and sigma, the
+simulation steps, the seed and the outputs.  Every record here is immutable
+(``frozen=True``) and rejects unknown keys (``extra="forbid"``).  Runtime state
+(FMU instances, buffers) lives elsewhere — see ``niswarm.orchestrator`` execution.
+
+Units are SI throughout (m, s, rad, m/s); positions are ENU world coordinates with
++Z up.  ``docs/scenario.md`` documents every field with an example.
+"""
+
+from __future__ import annotations
+
+import enum
+from typing import Annotated, Literal, Union
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+__all__ = [
+    "Vec3",
+    "Simulation",
+    "TransferFunctionSpec",
+    "StateSpaceSpec",
+    "ControllerStart",
+    "FmuOverride",
+    "Controller",
+    "PlantKind",
+    "Plant",
+    "Agent",
+    "StaticTrajectory",
+    "StaticThenVelocityTrajectory",
+    "WaypointsTrajectory",
+    "CircleTrajectory",
+    "LissajousTrajectory",
+    "Trajectory",
+    "Target",
+    "CircleFormation",
+    "ConstantFormation",
+    "PiecewiseFormation",
+    "PiecewiseSegment",
+    "Formation",
+    "Group",
+    "Edge",
+    "Link",
+    "Pin",
+    "Graph",
+    "ReplayBackend",
+    "Outputs",
+    "Scenario",
+]
+
+_NAME_PATTERN = r"^[A-Za-z_][A-Za-z0-9_\-]*$"
+
+Name = Annotated[str, Field(pattern=_NAME_PATTERN, min_length=1, max_length=64,
+                            description="identifier: letters, digits, '_' or '-'")]
+Vec3 = Annotated[tuple[float, float, float], Field(description="(x, y, z) in the ENU frame")]
+
+
+class _Record(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
+
+
+# --------------------------------------------------------------------------- simulation
+class Simulation(_Record):
+    """Time grid: communication points t_k = start_time + k * communication_step."""
+
+    duration: float = Field(gt=0, description="simulated time [s]; a whole number of communication steps")
+    communication_step: float = Field(0.01, gt=0, description="master's exchange period h [s]")
+    integration_step: float = Field(0.001, gt=0, description="FMU-internal RK4 step [s]")
+    start_time: float = Field(0.0, description="t0 [s]")
+
+
+# --------------------------------------------------------------------------- controller
+class TransferFunctionSpec(_Record):
+    """N(s) = num(s) / den(s), coefficients highest power first."""
+
+    num: tuple[float, ...] = Field(min_length=1)
+    den: tuple[float, ...] = Field(min_length=1)
+
+
+class StateSpaceSpec(_Record):
+    """N(s) = C (sI - A)^-1 B + D for one axis (SISO: B is n x 1, C is 1 x n, D is 1 x 1)."""
+
+    A: tuple[tuple[float, ...], ...]
+    B: tuple[tuple[float, ...], ...]
+    C: tuple[tuple[float, ...], ...]
+    D: tuple[tuple[float, ...], ...]
+
+
+class ControllerStart(enum.StrEnum):
+    """Initial controller state.
+
+    ``zero``: x_c(0) = 0, so u(0+) = sigma * N(inf) * xi(0) (the paper's setting).
+    ``bumpless``: x_c(0) chosen so that u(0+) = 0 (a gentler first command).
+    """
+
+    ZERO = "zero"
+    BUMPLESS = "bumpless"
+
+
+class FmuOverride(_Record):
+    """Use a third-party FMI 2.0 Co-Simulation FMU in place of ours.
+
+    ``ports`` maps niswarm port names (e.g. ``xi.x``, ``u.x``, ``pos.x``, ``a_cmd.x``)
+    to the FMU's variable names; unmapped ports keep their niswarm name.
+    ``path`` is relative to the scenario file.
+    """
+
+    path: str = Field(min_length=1)
+    ports: dict[str, str] = Field(default_factory=dict)
+    parameters: dict[str, float] = Field(default_factory=dict)
+
+
+class Controller(_Record):
+    """The outer loop u_i = sigma * N(s) * xi_i, applied on x, y and z independently."""
+
+    sigma: float = Field(20.0, gt=0, description="gain sigma > 0")
+    transfer_function: TransferFunctionSpec | None = None
+    state_space: StateSpaceSpec | None = None
+    start: ControllerStart = ControllerStart.ZERO
+    fmu: FmuOverride | None = None
+
+
+# --------------------------------------------------------------------------- plants and agents
+class PlantKind(enum.StrEnum):
+    QUADCOPTER = "quadcopter"
+    DOUBLE_INTEGRATOR = "double-integrator"
+
+
+class Plant(_Record):
+    """Plant model and parameter overrides (FMU parameter names, e.g. ``mass``)."""
+
+    model: PlantKind = PlantKind.QUADCOPTER
+    parameters: dict[str, float] = Field(default_factory=dict)
+    fmu: FmuOverride | None = None
+
+
+class Agent(_Record):
+    name: Name
+    position: Vec3 = Field(description="initial position [m]")
+    velocity: Vec3 = Field((0.0, 0.0, 0.0), description="initial velocity [m/s]")
+    yaw: float = Field(0.0, description="initial yaw [rad]")
+    plant: Plant | None = Field(None, description="overrides the scenario-wide [plant]")
+
+
+# --------------------------------------------------------------------------- targets
+class StaticTrajectory(_Record):
+    kind: Literal["static"]
+    position: Vec3
+
+
+class StaticThenVelocityTrajectory(_Record):
+    """Holds ``position`` until ``t_start``, then moves at constant ``velocity``."""
+
+    kind: Literal["static-then-velocity"]
+    position: Vec3
+    t_start: float = Field(ge=0, description="event time [s]")
+    velocity: Vec3 = Field(description="[m/s]")
+
+
+class WaypointsTrajectory(_Record):
+    """C2 cubic spline through waypoints, at rest at both ends; holds outside [t0, tN]."""
+
+    kind: Literal["waypoints"]
+    times: tuple[float, ...] = Field(min_length=2, description="strictly increasing [s]")
+    positions: tuple[Vec3, ...] = Field(min_length=2)
+
+
+class CircleTrajectory(_Record):
+    """centre + radius * (cos(rate t + phase), sin(rate t + phase), 0)."""
+
+    kind: Literal["circle"]
+    centre: Vec3
+    radius: float = Field(gt=0)
+    angular_rate: float = Field(description="[rad/s]")
+    phase: float = 0.0
+
+
+class LissajousTrajectory(_Record):
+    """centre + amplitude * sin(frequency t + phase), per axis."""
+
+    kind: Literal["lissajous"]
+    centre: Vec3
+    amplitude: Vec3
+    frequency: Vec3 = Field(description="[rad/s] per axis")
+    phase: Vec3 = (0.0, 0.0, 0.0)
+
+
+Trajectory = Annotated[
+    Union[StaticTrajectory, StaticThenVelocityTrajectory, WaypointsTrajectory,
+          CircleTrajectory, LissajousTrajectory],
+    Field(discriminator="kind"),
+]
+
+
+class Target(_Record):
+    name: Name
+    trajectory: Trajectory
+
+
+# --------------------------------------------------------------------------- formations
+class CircleFormation(_Record):
+    """The paper's rotating circle h_i(t) = radius (cos(rate t + phase_i), sin(rate t + phase_i), z)."""
+
+    kind: Literal["circle"]
+    radius: float = Field(gt=0, description="[m]")
+    angular_rate: float = Field(description="[rad/s]")
+    phases: tuple[float, ...] = Field(min_length=1, description="one phase per group agent [rad]")
+    z: float = Field(0.0, description="vertical offset [m]")
+
+
+class ConstantFormation(_Record):
+    kind: Literal["constant"]
+    offsets: tuple[Vec3, ...] = Field(min_length=1, description="one offset per group agent [m]")
+
+
+class PiecewiseSegment(_Record):
+    t_start: float = Field(description="segment start [s]")
+    offsets: tuple[Vec3, ...] = Field(min_length=1)
+
+
+class PiecewiseFormation(_Record):
+    """Piecewise-constant offsets; segment k holds from its t_start until the next one."""
+
+    kind: Literal["piecewise"]
+    segments: tuple[PiecewiseSegment, ...] = Field(min_length=1)
+
+
+Formation = Annotated[
+    Union[CircleFormation, ConstantFormation, PiecewiseFormation],
+    Field(discriminator="kind"),
+]
+
+
+class Group(_Record):
+    """One subgroup V_i, in the order given; its formation offsets follow ``agents``."""
+
+    name: Name
+    agents: tuple[Name, ...] = Field(min_length=1)
+    formation: Formation
+
+
+# --------------------------------------------------------------------------- graph
+class Edge(_Record):
+    """Undirected weighted edge between two agents of the same group."""
+
+    between: tuple[Name, Name]
+    weight: float = Field(1.0, gt=0)
+
+
+class Link(_Record):
+    """Directed edge between groups: ``sink`` listens to ``source``; weight may be signed."""
+
+    source: Name
+    sink: Name
+    weight: float = Field(1.0)
+
+    @field_validator("weight")
+    @classmethod
+    def _nonzero(cls, value: float) -> float:
+        if value == 0:
+            raise ValueError("must be non-zero")
+        return value
+
+
+class Pin(_Record):
+    """Pinning edge target -> agent with gain g > 0."""
+
+    target: Name
+    agent: Name
+    gain: float = Field(1.0, gt=0)
+
+
+class Graph(_Record):
+    edges: tuple[Edge, ...] = ()
+    links: tuple[Link, ...] = ()
+    pins: tuple[Pin, ...] = Field(min_length=1)
+
+
+# --------------------------------------------------------------------------- outputs
+class ReplayBackend(enum.StrEnum):
+    VISER = "viser"
+    MESHCAT = "meshcat"
+
+
+class Outputs(_Record):
+    csv: bool = True
+    replay: tuple[ReplayBackend, ...] = ()
+    plots: bool = False
+    record_every: int = Field(1, ge=1, description="record every k-th communication point")
+
+
+# --------------------------------------------------------------------------- scenario
+class Scenario(_Record):
+    """A complete run description (see docs/scenario.md)."""
+
+    name: Name
+    description: str = ""
+    seed: int = Field(0, ge=0, description="seed of the run's numpy.random.Generator")
+    simulation: Simulation
+    controller: Controller
+    plant: Plant = Plant()
+    agents: tuple[Agent, ...] = Field(min_length=1)
+    groups: tuple[Group, ...] = Field(min_length=1)
+    targets: tuple[Target, ...] = Field(min_length=1)
+    graph: Graph
+    outputs: Outputs = Outputs()
