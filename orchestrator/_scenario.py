@@ -22,7 +22,6 @@ __all__ = [
     "Simulation",
     "TransferFunctionSpec",
     "StateSpaceSpec",
-    "ControllerStart",
     "FmuOverride",
     "Controller",
     "PlantKind",
@@ -88,17 +87,6 @@ class StateSpaceSpec(_Record):
     D: tuple[tuple[float, ...], ...]
 
 
-class ControllerStart(enum.StrEnum):
-    """Initial controller state.
-
-    ``zero``: x_c(0) = 0, so u(0+) = sigma * N(inf) * xi(0) (the paper's setting).
-    ``bumpless``: x_c(0) chosen so that u(0+) = 0 (a gentler first command).
-    """
-
-    ZERO = "zero"
-    BUMPLESS = "bumpless"
-
-
 class FmuOverride(_Record):
     """Use a third-party FMI 2.0 Co-Simulation FMU in place of ours.
 
@@ -113,12 +101,15 @@ class FmuOverride(_Record):
 
 
 class Controller(_Record):
-    """The outer loop u_i = sigma * N(s) * xi_i, applied on x, y and z independently."""
+    """The outer loop u_i = sigma * N(s) * xi_i, applied on x, y and z independently.
+
+    The controller state starts at zero (the paper's setting), so the first command is
+    u(0+) = sigma * N(inf) * xi(0).
+    """
 
     sigma: float = Field(20.0, gt=0, description="gain sigma > 0")
     transfer_function: TransferFunctionSpec | None = None
     state_space: StateSpaceSpec | None = None
-    start: ControllerStart = ControllerStart.ZERO
     fmu: FmuOverride | None = None
 
 

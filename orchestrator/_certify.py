@@ -1,0 +1,69 @@
+"""``niswarm check``: the stability certificate of a scenario, as text or JSON."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from niswarm.models import Certificate, certificate
+
+from ._scenario import Scenario
+from ._structure import scenario_controller, scenario_topology
+
+__all__ = ["certify", "format_certificate"]
+
+
+def certify(scenario: Scenario) -> Certificate:
+    """Theorem 2's conditions and closed-loop figures for a validated scenario."""
+    return certificate(controller=scenario_controller(scenario), sigma=scenario.controller.sigma,
+                       topology=scenario_topology(scenario),
+                       step=scenario.simulation.communication_step)
+
+
+def _mark(ok: bool) -> str:
+    return "✓" if ok else "✗"
+
+
+def _c(z: complex) -> str:
+    z = complex(z)
+    if abs(z.imag) < 1e-12:
+        return f"{z.real:.6f}"
+    return f"{z.real:.6f} {'+' if z.imag >= 0 else '-'} {abs(z.imag):.6f}j"
+
+
+def _eta_rows(eta: np.ndarray) -> str:
+    eta = np.round(np.atleast_2d(eta), 6) + 0.0  # no "-0"
+    rows = {tuple(r) for r in eta}
+    if len(rows) == 1:
+        return "(" + ", ".join(f"{v:g}" for v in next(iter(rows))) + ") for every agent"
+    return "; ".join("(" + ", ".join(f"{v:g}" for v in r) + ")" for r in np.atleast_2d(eta))
+
+
+def format_certificate(cert: Certificate, *, title: str) -> str:
+    """Human-readable certificate, one condition per line."""
+    lines = [f"stability certificate: {title}", f"  controller N(s) = {cert.controller}, "
+             f"sigma = {cert.sigma:g}"]
+    lines.append(f"  {_mark(cert.ni.sni)} N(s) strictly negative imaginary")
+    for failure in cert.ni.failures:
+        lines.append(f"      {failure.message}")
+    dc = cert.dc_gain
+    lines.append(f"  {_mark(bool(cert.ni.dc_gain_negative))} N(0) = "
+                 f"{'n/a' if dc is None else f'{dc:.6g}'} < 0")
+    for result in cert.assumptions.results:
+        lines.append(f"  {_mark(result.ok)} Assumption {result.assumption.value}: {result.message}")
+    targets = "targets in scenario order"
+    for f in cert.formation:
+        lines.append(f"    eta[{f.group}] ({targets}): {_eta_rows(f.eta)}")
+    for g in cert.groups:
+        eig = ", ".join(f"{m.eigenvalue.real:.6f}" for m in g.modes)
+        lines.append(f"  {_mark(g.stable)} group {g.group}: eig(L_ii) = {{{eig}}}; slowest "
+                     f"closed-loop pole {_c(g.slowest.slowest)} (lambda = {g.slowest.eigenvalue.real:.6f})")
+    group, mode = cert.slowest
+    lines.append(f"    slowest pole overall: {_c(mode.slowest)} (group {group})")
+    s = cert.sampled
+    bound = "none found up to 10 s" if s.max_stable_step is None else f"{s.max_stable_step:.6g} s"
+    lines.append(f"  {_mark(s.stable)} sampled data at h = {s.step:g} s: spectral radius "
+                 f"{s.spectral_radius:.6f} < 1; largest stable h: {bound}")
+    for note in cert.notes:
+        lines.append(f"  note: {note}")
+    lines.append(f"  => {'all conditions hold' if cert.ok else 'FAILED: ' + '; '.join(cert.problems())}")
+    return "\n".join(lines)

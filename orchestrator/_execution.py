@@ -1,0 +1,219 @@
+"""The execution: FMU instances of a system structure, stepped by an algorithm.
+
+Runtime state lives here (slaves, buffers, the step counter); the configuration lives
+in the frozen :class:`~niswarm.orchestrator.SystemStructure`.  Observers see every
+communication point after the exchange and before the step.
+"""
+
+from __future__ import annotations
+
+import enum
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+
+from ._algorithm import JacobiAlgorithm, SequentialAlgorithm
+from ._slave import FmuError, FmuUnit, PortBlock, Slave
+from ._system import AgentSlaves, SystemStructure
+
+__all__ = ["Execution", "Observer", "RunStatus", "StatusKind", "AgentRuntime",
+           "PLANT_OUTPUTS", "ATTITUDE_OUTPUTS", "THRUST_OUTPUTS"]
+
+PLANT_OUTPUTS = ("pos.x", "pos.y", "pos.z")
+ATTITUDE_OUTPUTS = ("q.w", "q.x", "q.y", "q.z")
+THRUST_OUTPUTS = ("thrust.1", "thrust.2", "thrust.3", "thrust.4")
+PLANT_INPUTS = ("a_cmd.x", "a_cmd.y", "a_cmd.z")
+CONTROLLER_INPUTS = ("xi.x", "xi.y", "xi.z")
+CONTROLLER_OUTPUTS = ("u.x", "u.y", "u.z")
+
+
+class StatusKind(enum.StrEnum):
+    COMPLETED = "completed"
+    INTERRUPTED = "interrupted"
+    FAILED = "failed"
+
+
+@dataclass(frozen=True, slots=True)
+class RunStatus:
+    kind: StatusKind
+    detail: str = ""
+    steps_completed: int = 0
+
+    def __str__(self) -> str:
+        return f"{self.kind.value}: {self.detail}" if self.detail else self.kind.value
+
+
+class Observer(Protocol):
+    def on_start(self, ex: "Execution") -> None: ...
+    def on_step(self, ex: "Execution", k: int) -> None: ...
+    def on_end(self, ex: "Execution", status: RunStatus) -> None: ...
+
+
+class AgentRuntime:
+    """One agent's plant and controller slaves with their port blocks."""
+
+    __slots__ = ("index", "name", "plant", "controller", "_y", "_a", "_xi", "_u", "extras")
+
+    def __init__(self, index: int, spec: AgentSlaves, plant: Slave, controller: Slave,
+                 extras: Sequence[str]) -> None:
+        self.index, self.name = index, spec.name
+        self.plant, self.controller = plant, controller
+        self._y = plant.block([*PLANT_OUTPUTS, *extras])
+        self._a = plant.block(PLANT_INPUTS)
+        self._xi = controller.block(CONTROLLER_INPUTS)
+        self._u = controller.block(CONTROLLER_OUTPUTS)
+        self.extras = tuple(extras)
+
+    def read_y(self) -> np.ndarray:
+        """Position, then the extra outputs (attitude, thrusts) in one FMI call."""
+        self.plant.get_block(self._y)
+        return self._y.values
+
+    def write_xi(self, xi: np.ndarray) -> None:
+        self._xi.values[:] = xi
+        self.controller.set_block(self._xi)
+
+    def read_u(self) -> np.ndarray:
+        self.controller.get_block(self._u)
+        return self._u.values
+
+    def write_u(self, u: np.ndarray) -> None:
+        self._a.values[:] = u
+        self.plant.set_block(self._a)
+
+    def slaves(self) -> tuple[Slave, Slave]:
+        return self.controller, self.plant
+
+
+def _start_slave(unit: FmuUnit, name: str, ports, params, t0: float, t_end: float) -> Slave:
+    slave = Slave(unit, instance_name=name, ports=ports)
+    slave.instantiate()
+    slave.setup(start_time=t0, stop_time=t_end)
+    known = {k: v for k, v in params.items() if slave.variable_name(k) in unit.value_references}
+    missing = sorted(set(params) - set(known) - {"init_yaw"})
+    if missing:
+        raise FmuError(name, "set parameters", t0, f"{unit.path.name} has no parameter(s) {missing}")
+    if "init_yaw" in params and "init_yaw" not in known:
+        raise FmuError(name, "set parameters", t0, f"{unit.path.name} cannot start at a non-zero yaw")
+    slave.set_reals(known)
+    slave.enter_initialization()
+    slave.exit_initialization()
+    return slave
+
+
+class Execution:
+    """Instantiates every slave, then runs ``exchange -> observers -> advance`` per point.
+
+    Arrays of the current communication point (agents group by group):
+    ``Y`` (m, 3) positions, ``XI`` (m, 3), ``U`` (m, 3), ``H`` (m, 3), ``R`` (tau, 3),
+    ``EXTRA`` (m, n_extra) attitude quaternions (wxyz) and thrusts when the plants have them.
+    """
+
+    def __init__(self, structure: SystemStructure, *, workdir: Path,
+                 algorithm: SequentialAlgorithm | JacobiAlgorithm | None = None,
+                 observers: Sequence[Observer] = ()) -> None:
+        self.structure = structure
+        self.algorithm = algorithm or SequentialAlgorithm()
+        self.observers = tuple(observers)
+        self.workdir = workdir
+        m, tau = structure.m, len(structure.topology.targets)
+        self.Y, self.XI, self.U, self.H = (np.zeros((m, 3)) for _ in range(4))
+        self.R = np.zeros((tau, 3))
+        self.units: dict[Path, FmuUnit] = {}
+        self.runtime: list[AgentRuntime] = []
+        self.extras: tuple[str, ...] = ()
+        self.EXTRA = np.zeros((m, 0))
+        self.k = 0
+
+    # ------------------------------------------------------------------ set-up
+    def _unit(self, path: Path) -> FmuUnit:
+        if path not in self.units:
+            self.units[path] = FmuUnit.open(path, workdir=self.workdir)
+        return self.units[path]
+
+    def _plant_extras(self) -> tuple[str, ...]:
+        """Attitude and thrust outputs, recorded when every plant has them."""
+        extras: tuple[str, ...] = ()
+        for group in (ATTITUDE_OUTPUTS, THRUST_OUTPUTS):
+            if all(all(self._unit(a.plant.path).value_references.get(a.plant.ports.get(p, p)) is not None
+                       for p in group) for a in self.structure.agents):
+                extras += group
+        return extras
+
+    def instantiate(self) -> None:
+        s = self.structure
+        t_end = s.time(s.n_steps)
+        self.extras = self._plant_extras()
+        self.EXTRA = np.zeros((s.m, len(self.extras)))
+        for i, spec in enumerate(s.agents):
+            plant = _start_slave(self._unit(spec.plant.path), f"{spec.name}.plant",
+                                 spec.plant.ports, spec.plant.parameters, s.t0, t_end)
+            ctrl = _start_slave(self._unit(spec.controller.path), f"{spec.name}.controller",
+                                spec.controller.ports, spec.controller.parameters, s.t0, t_end)
+            self.runtime.append(AgentRuntime(i, spec, plant, ctrl, self.extras))
+
+    # ------------------------------------------------------------------ phases used by algorithms
+    def read_plants(self) -> None:
+        for agent in self.runtime:
+            values = agent.read_y()
+            self.Y[agent.index] = values[:3]
+            if self.extras:
+                self.EXTRA[agent.index] = values[3:]
+        if not np.isfinite(self.Y).all():
+            bad = int(np.flatnonzero(~np.isfinite(self.Y).all(axis=1))[0])
+            name = self.runtime[bad].name
+            raise FmuError(f"{name}.plant", "fmi2GetReal", self.structure.time(self.k),
+                           "position is not finite (NaN or inf)")
+
+    def compute_xi(self, k: int) -> None:
+        s = self.structure
+        t = np.array([s.time(k)])
+        self.H[:] = s.signals.formation(t)[0]
+        self.R[:] = s.signals.targets(t)[0]
+        self.XI[:] = s.L_f @ (self.Y - self.H) + s.L_tau @ self.R
+
+    def step_all(self, k: int) -> None:
+        t, h = self.structure.time(k), self.structure.step
+        for agent in self.runtime:
+            agent.controller.do_step(t, h)
+            agent.plant.do_step(t, h)
+
+    # ------------------------------------------------------------------ run
+    def run(self) -> RunStatus:
+        """Run to the end; never raises for FMU errors or Ctrl-C (see the status)."""
+        status = RunStatus(StatusKind.COMPLETED, steps_completed=0)
+        n = self.structure.n_steps
+        try:
+            self.instantiate()
+            for obs in self.observers:
+                obs.on_start(self)
+            for k in range(n + 1):
+                self.k = k
+                self.algorithm.exchange(self, k)
+                for obs in self.observers:
+                    obs.on_step(self, k)
+                if k < n:
+                    self.algorithm.advance(self, k)
+            status = RunStatus(StatusKind.COMPLETED, steps_completed=n)
+        except KeyboardInterrupt:
+            status = RunStatus(StatusKind.INTERRUPTED,
+                               f"by the user at t = {self.structure.time(self.k):.6g} s", self.k)
+        except FmuError as exc:
+            status = RunStatus(StatusKind.FAILED, str(exc), self.k)
+        finally:
+            self._free()
+        for obs in self.observers:
+            obs.on_end(self, status)
+        return status
+
+    def _free(self) -> None:
+        for agent in self.runtime:
+            for slave in agent.slaves():
+                try:
+                    slave.terminate()
+                except FmuError:
+                    pass
+                slave.free()
