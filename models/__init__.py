@@ -1,1 +1,64 @@
 """niswarm.models."""
+
+# --- theory core: LTI systems, NI test, graph algebra, certificate, references ---
+from ._certificate import (Certificate, CertificateError, GroupStability, ModeStability,
+                           SampledDataCheck, SigmaSweep, certificate, closed_loop_roots,
+                           largest_stable_step, sampled_spectral_radius, stable_sigma_range)
+from ._graph import (Assumption, AssumptionReport, AssumptionResult, DirectedEdge,
+                     FormationCheck, Laplacians, Pin, SingularLaplacianError, Topology,
+                     TopologyError, UndirectedEdge, check_assumptions, check_formation_weights,
+                     diagonal_blocks, formation_weights, group_indices, laplacians)
+from ._ni import (NICheckMethod, NICondition, NIFailure, NIReport, check_sni,
+                  imaginary_part_margin)
+from ._reference import (ReferenceInputError, ReferenceSolution, continuous_reference,
+                         sampled_reference)
+from ._tf import LTIError, StateSpace, TransferFunction, discretise_zoh, realise
+from ._tracking import peak, settle_time, tracking_error, worst_agent_error
+
+__all__ = [
+    # theory core
+    "Assumption", "AssumptionReport", "AssumptionResult", "Certificate", "CertificateError",
+    "DirectedEdge", "FormationCheck", "GroupStability", "LTIError", "Laplacians",
+    "ModeStability", "NICheckMethod", "NICondition", "NIFailure", "NIReport", "Pin",
+    "ReferenceInputError", "ReferenceSolution", "SampledDataCheck", "SigmaSweep",
+    "SingularLaplacianError", "StateSpace", "Topology", "TopologyError", "TransferFunction",
+    "UndirectedEdge", "certificate", "check_assumptions", "check_formation_weights",
+    "check_sni", "closed_loop_roots", "continuous_reference", "diagonal_blocks",
+    "discretise_zoh", "formation_weights", "group_indices", "imaginary_part_margin",
+    "laplacians", "largest_stable_step", "peak", "realise", "sampled_reference",
+    "sampled_spectral_radius", "settle_time", "stable_sigma_range", "tracking_error",
+    "worst_agent_error",
+]
+
+# --- quadcopter plant + inner loop (issue 3) ---
+from ._inner_loop_design import (
+    AxisFigures,
+    InnerLoopFigures,
+    InnerLoopGains,
+    design_inner_loop_gains,
+    inner_loop_figures,
+)
+from ._quad_params import QuadcopterParams, QuadcopterParamsError
+from ._quadcopter import (
+    BANDWIDTH_XY,
+    BANDWIDTH_Z,
+    RISE_TIME_90,
+    RISE_TIME_90_YAW,
+    RISE_TIME_90_Z,
+    quadcopter_model,
+)
+
+__all__ += [
+    "AxisFigures", "BANDWIDTH_XY", "BANDWIDTH_Z", "InnerLoopFigures", "InnerLoopGains",
+    "QuadcopterParams", "QuadcopterParamsError", "RISE_TIME_90", "RISE_TIME_90_YAW",
+    "RISE_TIME_90_Z", "design_inner_loop_gains", "inner_loop_figures", "quadcopter_model",
+]
+# --- end quadcopter ---
+
+# --- FMU-ready models: linear spec, SNI controller, double integrator (issue 3) ---
+from ._controller import controller_model
+from ._double_integrator import double_integrator_model
+from ._linear import LinearModel
+
+__all__ += ["LinearModel", "controller_model", "double_integrator_model"]
+# --- end FMU-ready models ---
