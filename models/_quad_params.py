@@ -1,0 +1,249 @@
+"""Crazyflie 2.1 parameters of the quadcopter model, with their units and sources.
+
+:class:`QuadcopterParams` holds the physical constants, the inner-loop gains and limits
+and the initial state.  Each scalar becomes one FMU parameter (the model's ``p``
+vector) named as in :data:`PARAMETER_NAMES`, e.g. ``mass``, ``inertia.xx``,
+``init_pos.x``; :meth:`QuadcopterParams.with_overrides` accepts those names as well
+as the field names.
+
+Sources (cited next to each default):
+
+* [BC]  Bitcraze, "Crazyflie 2.1 datasheet/product page": takeoff weight 27 g,
+  92 mm motor-to-motor diagonal (so 46 mm centre to motor).
+* [F15] J. Förster, "System Identification of the Crazyflie 2.0 Nano Quadrocopter",
+  BSc thesis, ETH Zürich, 2015: inertia, thrust curve, torque/thrust ratio.  The
+  Crazyflie firmware carries its numbers in ``physical_constants.c``
+  (``PWM_TO_THRUST_a = 0.091492681``, ``PWM_TO_THRUST_b = 0.067673604`` for PWM in
+  [0, 1]; ``THRUST_TO_TORQUE_m = 0.005964552`` m).
+* [RP]  RotorPy (Folk, Paulos, Kumar, 2023), ``rotorpy/vehicles/crazyflie_params.py``:
+  motor response time ``tau_m = 0.005`` s.  Förster does not identify the motor lag.
+* [FW]  Crazyflie firmware, ``position_controller_pid.c``: roll/pitch limits
+  ``rLimit = pLimit = 20`` deg.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields, replace
+from typing import Any
+
+__all__ = [
+    "PARAMETER_NAMES",
+    "QuadcopterParams",
+    "QuadcopterParamsError",
+    "ParameterInfo",
+    "parameter_table",
+]
+
+STANDARD_GRAVITY = 9.80665  # m/s2, CGPM 1901 standard value
+
+# [F15] thrust of one motor at full PWM: a + b (PWM normalised to [0, 1]) [N].
+_MOTOR_THRUST_MAX = 0.091492681 + 0.067673604
+# [RP] first-order motor response time [s].
+_MOTOR_TAU = 0.005
+# Inner-loop design (docs/quadcopter.md): roll/pitch closed loop
+# tau_m s^3 + s^2 + kd s + kp with a triple pole at p = 1/(3 tau_m), hence
+# kd = p and kp = p^2 / 3; yaw closed loop with poles (a, a, 1/tau_m - 2a), a = 10 rad/s.
+_P_ATT = 1.0 / (3.0 * _MOTOR_TAU)
+_A_YAW = 10.0
+_B_YAW = 1.0 / _MOTOR_TAU - 2.0 * _A_YAW
+
+
+class QuadcopterParamsError(ValueError):
+    """A quadcopter parameter is unknown or has an invalid value."""
+
+
+@dataclass(frozen=True, slots=True)
+class ParameterInfo:
+    """One FMU parameter: its FMI name, the field (and component) it comes from."""
+
+    name: str
+    field: str
+    index: int | None
+    unit: str
+    description: str
+
+
+@dataclass(frozen=True, slots=True)
+class QuadcopterParams:
+    """Quadcopter + inner-loop parameters (SI units), Crazyflie 2.1 defaults.
+
+    Vectors are ``(x, y, z)`` tuples in the world frame (ENU) for the initial state
+    and the body frame (x forward, y left, z up) for the inertia diagonal.
+    Raises :class:`QuadcopterParamsError` when a value is not finite or violates a
+    constraint (e.g. ``'mass' must be > 0 (got -1.0)``).
+    """
+
+    init_pos: tuple[float, float, float] = (0.0, 0.0, 0.0)  # m, world frame
+    init_vel: tuple[float, float, float] = (0.0, 0.0, 0.0)  # m/s, world frame
+    init_yaw: float = 0.0  # rad, heading about world +Z
+    # kg: [BC] takeoff weight 27 g with battery; add ~3-7 g for decks (e.g. Loco deck).
+    mass: float = 0.027
+    gravity: float = STANDARD_GRAVITY  # m/s2
+    # kg.m2: [F15] identified diagonal (Ixx, Iyy, Izz) = (1.395e-5, 1.436e-5, 2.173e-5).
+    inertia: tuple[float, float, float] = (1.395e-5, 1.436e-5, 2.173e-5)
+    # m: [BC] centre of mass to motor axis (92 mm diagonal / 2); X frame, so the
+    # roll/pitch moment arm is arm / sqrt(2) = 32.5 mm.
+    arm: float = 0.046
+    # m: [F15] rotor drag torque per unit thrust, tau_z = torque_coeff * T.  (The
+    # rotor-speed thrust coefficient of [F15], C_T ~ 3.16e-10 N/rpm^2, is not needed:
+    # the motor states are thrusts.)
+    torque_coeff: float = 0.005964552
+    motor_tau: float = _MOTOR_TAU  # s: [RP] first-order motor lag T' = (T_cmd - T)/tau
+    motor_thrust_min: float = 0.0  # N: brushed motors do not reverse
+    motor_thrust_max: float = _MOTOR_THRUST_MAX  # N: [F15] full PWM, ~0.159 N
+    # N: inner-loop collective limits, 10 % / 90 % of 4 * motor_thrust_max (the top
+    # 10 % is kept for attitude torques); max vertical acceleration ~ 11.4 m/s2.
+    collective_thrust_min: float = 0.1 * 4.0 * _MOTOR_THRUST_MAX
+    collective_thrust_max: float = 0.9 * 4.0 * _MOTOR_THRUST_MAX
+    tilt_max: float = math.radians(20.0)  # rad: [FW] 20 deg roll/pitch limit
+    att_kp: float = _P_ATT**2 / 3.0  # 1/s2: roll/pitch attitude gain (angular acc per rad)
+    att_kd: float = _P_ATT  # 1/s: roll/pitch rate gain
+    yaw_kp: float = _MOTOR_TAU * _A_YAW**2 * _B_YAW  # 1/s2: yaw attitude gain
+    yaw_kd: float = _MOTOR_TAU * (_A_YAW**2 + 2.0 * _A_YAW * _B_YAW)  # 1/s: yaw rate gain
+
+    def __post_init__(self) -> None:
+        for name in ("init_pos", "init_vel", "inertia"):
+            object.__setattr__(self, name, _as_vector3(name, getattr(self, name)))
+        for f in fields(self):
+            if f.name not in ("init_pos", "init_vel", "inertia"):
+                object.__setattr__(self, f.name, _as_real(f.name, getattr(self, f.name)))
+        _validate(self)
+
+    @property
+    def hover_thrust(self) -> float:
+        """Thrust per motor in hover, ``mass * gravity / 4`` [N]."""
+        return self.mass * self.gravity / 4.0
+
+    def with_overrides(self, **overrides: Any) -> QuadcopterParams:
+        """A copy with some values replaced, by field name or FMI parameter name.
+
+        ``p.with_overrides(mass=0.03, inertia=(1.4e-5, 1.4e-5, 2.2e-5))`` or
+        ``p.with_overrides(**{"init_pos.x": 1.0, "tilt_max": 0.5})``.  Raises
+        :class:`QuadcopterParamsError` for an unknown name or an invalid value.
+        """
+        changes: dict[str, Any] = {}
+        by_name = {info.name: info for info in parameter_table()}
+        field_names = {f.name for f in fields(self)}
+        for key, value in overrides.items():
+            if key in field_names:
+                changes[key] = value
+                continue
+            info = by_name.get(key)
+            if info is None or info.index is None:
+                known = ", ".join(sorted(field_names | set(by_name)))
+                raise QuadcopterParamsError(
+                    f"unknown quadcopter parameter {key!r} (known: {known})")
+            vec = list(changes.get(info.field, getattr(self, info.field)))
+            vec[info.index] = _as_real(key, value)
+            changes[info.field] = tuple(vec)
+        return replace(self, **changes)
+
+    def values(self) -> tuple[float, ...]:
+        """The parameter vector ``p`` in :data:`PARAMETER_NAMES` order."""
+        out: list[float] = []
+        for info in parameter_table():
+            value = getattr(self, info.field)
+            out.append(float(value if info.index is None else value[info.index]))
+        return tuple(out)
+
+
+_VECTOR_PARAMS: dict[str, tuple[tuple[str, ...], str, str]] = {
+    "init_pos": (("x", "y", "z"), "m", "initial position, world frame"),
+    "init_vel": (("x", "y", "z"), "m/s", "initial velocity, world frame"),
+    "inertia": (("xx", "yy", "zz"), "kg.m2", "principal moment of inertia, body frame"),
+}
+
+_SCALAR_PARAMS: dict[str, tuple[str, str]] = {
+    "init_yaw": ("rad", "initial heading about world +Z"),
+    "mass": ("kg", "total mass"),
+    "gravity": ("m/s2", "gravitational acceleration, along world -Z"),
+    "arm": ("m", "distance centre of mass to motor axis (X configuration)"),
+    "torque_coeff": ("m", "rotor drag torque per unit thrust"),
+    "motor_tau": ("s", "motor time constant (first-order lag)"),
+    "motor_thrust_min": ("N", "minimum thrust of one motor"),
+    "motor_thrust_max": ("N", "maximum thrust of one motor"),
+    "collective_thrust_min": ("N", "inner loop: minimum collective thrust command"),
+    "collective_thrust_max": ("N", "inner loop: maximum collective thrust command"),
+    "tilt_max": ("rad", "inner loop: maximum tilt of the commanded thrust axis"),
+    "att_kp": ("1/s2", "inner loop: roll/pitch attitude gain"),
+    "att_kd": ("1/s", "inner loop: roll/pitch body-rate gain"),
+    "yaw_kp": ("1/s2", "inner loop: yaw attitude gain"),
+    "yaw_kd": ("1/s", "inner loop: yaw body-rate gain"),
+}
+
+
+def parameter_table() -> tuple[ParameterInfo, ...]:
+    """Every FMU parameter in ``p`` order, with unit and description."""
+    rows: list[ParameterInfo] = []
+    for f in fields(QuadcopterParams):
+        if f.name in _VECTOR_PARAMS:
+            comps, unit, desc = _VECTOR_PARAMS[f.name]
+            rows.extend(ParameterInfo(f"{f.name}.{c}", f.name, k, unit, f"{desc} ({c})")
+                        for k, c in enumerate(comps))
+        else:
+            unit, desc = _SCALAR_PARAMS[f.name]
+            rows.append(ParameterInfo(f.name, f.name, None, unit, desc))
+    return tuple(rows)
+
+
+PARAMETER_NAMES: tuple[str, ...] = tuple(info.name for info in parameter_table())
+
+
+def _as_real(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise QuadcopterParamsError(f"{name!r} must be a real number (got {value!r})")
+    x = float(value)
+    if not math.isfinite(x):
+        raise QuadcopterParamsError(f"{name!r} must be finite (got {x!r})")
+    return x
+
+
+def _as_vector3(name: str, value: Any) -> tuple[float, float, float]:
+    try:
+        items = tuple(value)
+    except TypeError:
+        raise QuadcopterParamsError(
+            f"{name!r} must be a sequence of 3 numbers (got {value!r})") from None
+    if len(items) != 3:
+        raise QuadcopterParamsError(f"{name!r} must have 3 components (got {len(items)})")
+    x, y, z = (_as_real(f"{name}[{k}]", v) for k, v in enumerate(items))
+    return (x, y, z)
+
+
+def _require(ok: bool, message: str) -> None:
+    if not ok:
+        raise QuadcopterParamsError(message)
+
+
+def _validate(p: QuadcopterParams) -> None:
+    for name in ("mass", "gravity", "arm", "torque_coeff", "motor_tau",
+                 "att_kp", "att_kd", "yaw_kp", "yaw_kd"):
+        value = getattr(p, name)
+        _require(value > 0.0, f"{name!r} must be > 0 (got {value!r})")
+    for k, value in enumerate(p.inertia):
+        _require(value > 0.0, f"'inertia[{k}]' must be > 0 (got {value!r})")
+    _require(0.0 < p.tilt_max < math.pi / 2,
+             f"'tilt_max' must be in (0, pi/2) rad (got {p.tilt_max!r})")
+    _require(0.0 <= p.motor_thrust_min,
+             f"'motor_thrust_min' must be >= 0 (got {p.motor_thrust_min!r})")
+    _require(p.motor_thrust_min < p.motor_thrust_max,
+             f"'motor_thrust_max' must be > motor_thrust_min = {p.motor_thrust_min!r} "
+             f"(got {p.motor_thrust_max!r})")
+    _require(4.0 * p.motor_thrust_min <= p.collective_thrust_min,
+             f"'collective_thrust_min' must be >= 4 * motor_thrust_min = "
+             f"{4.0 * p.motor_thrust_min!r} (got {p.collective_thrust_min!r})")
+    _require(p.collective_thrust_max <= 4.0 * p.motor_thrust_max,
+             f"'collective_thrust_max' must be <= 4 * motor_thrust_max = "
+             f"{4.0 * p.motor_thrust_max!r} (got {p.collective_thrust_max!r})")
+    weight = p.mass * p.gravity
+    _require(p.collective_thrust_min < weight < p.collective_thrust_max,
+             f"the weight mass * gravity = {weight!r} N must lie strictly between "
+             f"'collective_thrust_min' = {p.collective_thrust_min!r} and "
+             f"'collective_thrust_max' = {p.collective_thrust_max!r} (else no hover)")
+    # Routh-Hurwitz of tau s^3 + s^2 + kd s + kp: stable iff kd > tau * kp.
+    for kp, kd in (("att_kp", "att_kd"), ("yaw_kp", "yaw_kd")):
+        bound = p.motor_tau * getattr(p, kp)
+        _require(getattr(p, kd) > bound,
+                 f"{kd!r} must be > motor_tau * {kp} = {bound!r} for a stable inner loop "
+                 f"(got {getattr(p, kd)!r})")

@@ -1,0 +1,141 @@
+"""The quadcopter plant with its inner loop, as a :class:`ContinuousModel`.
+
+Rigid body (the paper's eq. 8, ENU, +Z up)::
+
+    p' = v
+    m v' = -m g e_z + R(q) (0, 0, sum T_i)
+    q' = ½ q ⊗ (0, ω)                     (unit quaternion (w, x, y, z), body → world)
+    I ω' = -ω × I ω + tau(T)              (X-frame mixer, see allocation_matrix)
+    T_i' = (T_cmd,i - T_i) / motor_tau    (first-order motor lag, T_cmd in range)
+
+with ``T_cmd = inner_loop_thrusts(a_cmd, yaw_cmd, R, ω)`` (see :mod:`._inner_loop`).
+The inner loop runs inside the model, in continuous time, so one FMU is the quadcopter
+plus its inner loop and behaves as ``p'' ≈ a_cmd`` within the inner-loop bandwidth.
+
+State (17): pos (3), vel (3), q (4), omega (3), motor thrusts (4).  Inputs: a_cmd.x/y/z
+[m/s2], yaw_cmd [rad].  Outputs (no direct feedthrough, all are states): pos, vel,
+q (normalised), omega, thrust.1..4.  Parameters: :data:`PARAMETER_NAMES`.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+
+from ._inner_loop import QuadSymbols, allocation_matrix, inner_loop_thrusts
+from ._quad_params import QuadcopterParams, parameter_table
+from ._rotations import quat_derivative, quat_from_yaw, quat_normalise, quat_to_rotmat
+from ._spec import ContinuousModel, Variable
+
+__all__ = [
+    "INPUT_NAMES",
+    "OUTPUT_NAMES",
+    "RISE_TIME_90",
+    "RISE_TIME_90_YAW",
+    "RISE_TIME_90_Z",
+    "BANDWIDTH_XY",
+    "BANDWIDTH_Z",
+    "quadcopter_model",
+]
+
+# Design figures of the default inner loop (docs/quadcopter.md), from its linearisation
+# about hover; ``inner_loop_figures(QuadcopterParams())`` recomputes them (the constants
+# are those values rounded up, so "reaches 90 % within RISE_TIME_90" is a sharp test).
+# Horizontal: a/a_cmd = p^3/(s+p)^3, p = 1/(3 motor_tau) = 66.67 rad/s; an Erlang-3 step
+# reaches 90 % at 5.3223/p = 0.07983 s; the -3 dB bandwidth is p*sqrt(2^(1/3)-1).
+RISE_TIME_90 = 0.080  # s, horizontal acceleration (the slowest translational axis)
+BANDWIDTH_XY = 33.99  # rad/s, horizontal acceleration
+# Vertical: a_z/a_cmd_z = 1/(motor_tau s + 1): 90 % at ln(10) motor_tau = 0.01151 s.
+RISE_TIME_90_Z = 0.0116  # s
+BANDWIDTH_Z = 200.0  # rad/s
+# Yaw angle: poles (10, 10, 180) rad/s, 90 % at 0.3946 s (small steps; the sin-shaped
+# attitude error makes a 0.2 rad step take 0.3958 s, a 0.5 rad step 0.403 s),
+# bandwidth 6.43 rad/s.
+RISE_TIME_90_YAW = 0.398  # s
+
+_VEC = ("x", "y", "z")
+
+INPUT_NAMES = ("a_cmd.x", "a_cmd.y", "a_cmd.z", "yaw_cmd")
+OUTPUT_NAMES = (*(f"pos.{c}" for c in _VEC), *(f"vel.{c}" for c in _VEC),
+                "q.w", "q.x", "q.y", "q.z", *(f"omega.{c}" for c in _VEC),
+                "thrust.1", "thrust.2", "thrust.3", "thrust.4")
+
+
+def _state_variables(x0: list[float]) -> tuple[Variable, ...]:
+    units = ("m",) * 3 + ("m/s",) * 3 + ("1",) * 4 + ("rad/s",) * 3 + ("N",) * 4
+    return tuple(Variable(n, u, float(s), d) for n, u, s, d in
+                 zip(OUTPUT_NAMES, units, x0, _OUTPUT_DESCRIPTIONS))
+
+
+_OUTPUT_DESCRIPTIONS = (
+    *(f"position, world frame ENU ({c})" for c in _VEC),
+    *(f"velocity, world frame ENU ({c})" for c in _VEC),
+    *(f"attitude quaternion body to world ({c})" for c in "wxyz"),
+    *(f"body angular rate ({c})" for c in _VEC),
+    *(f"thrust of motor {k} (1 front-right, 2 rear-right, 3 rear-left, 4 front-left)"
+      for k in range(1, 5)),
+)
+
+
+def _input_variables() -> tuple[Variable, ...]:
+    acc = tuple(Variable(f"a_cmd.{c}", "m/s2", 0.0,
+                         f"commanded acceleration, world frame ENU ({c})") for c in _VEC)
+    return (*acc, Variable("yaw_cmd", "rad", 0.0, "commanded heading about world +Z"))
+
+
+def _parameter_variables(params: QuadcopterParams) -> tuple[Variable, ...]:
+    return tuple(Variable(info.name, info.unit, value, info.description)
+                 for info, value in zip(parameter_table(), params.values()))
+
+
+def _rhs(x: ca.SX, u: ca.SX, s: QuadSymbols) -> ca.SX:
+    vel, q, omega, thrust = x[3:6], x[6:10], x[10:13], x[13:17]
+    rot = quat_to_rotmat(quat_normalise(q))
+    wrench = allocation_matrix(s) @ thrust
+    acc = rot[:, 2] * wrench[0] / s.mass - ca.vertcat(0.0, 0.0, s.gravity)
+    i_omega = s.inertia * omega
+    omega_dot = (wrench[1:4] - ca.cross(omega, i_omega)) / s.inertia
+    thrust_cmd = inner_loop_thrusts(u[0:3], u[3], rot, omega, s)
+    thrust_dot = (thrust_cmd - thrust) / s.motor_tau
+    return ca.vertcat(vel, acc, quat_derivative(q, omega), omega_dot, thrust_dot)
+
+
+def _functions(nx: int, nu: int, np_: int) -> tuple[ca.Function, ...]:
+    x, u, p = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("p", np_)
+    s = QuadSymbols.of(p)
+    ode = ca.Function("quadcopter_ode", [x, u, p], [_rhs(x, u, s)],
+                      ["x", "u", "p"], ["xdot"])
+    y = ca.vertcat(x[0:6], quat_normalise(x[6:10]), x[10:17])
+    output = ca.Function("quadcopter_output", [x, u, p], [y], ["x", "u", "p"], ["y"])
+    hover = s.mass * s.gravity / 4.0
+    x0 = ca.vertcat(s.init_pos, s.init_vel, quat_from_yaw(s.init_yaw), ca.SX.zeros(3),
+                    hover, hover, hover, hover)
+    init = ca.Function("quadcopter_init", [p], [x0], ["p"], ["x0"])
+    xp = ca.vertcat(x[0:6], quat_normalise(x[6:10]), x[10:17])
+    project = ca.Function("quadcopter_project", [x], [xp], ["x"], ["x_projected"])
+    return ode, output, init, project
+
+
+def quadcopter_model(params: QuadcopterParams | None = None) -> ContinuousModel:
+    """Crazyflie-like quadcopter with its inner loop (``p'' ≈ a_cmd``).
+
+    ``params`` gives the start values of the FMU parameters (default: Crazyflie 2.1,
+    :class:`QuadcopterParams`).  The inner loop is a geometric SO(3) attitude
+    controller with a differential-flatness thrust mapping, tilt and thrust limits
+    (``docs/quadcopter.md``); with the defaults its horizontal acceleration response is
+    ``p^3/(s+p)^3``, p = 66.7 rad/s: bandwidth :data:`BANDWIDTH_XY` = 34 rad/s,
+    90 % rise time :data:`RISE_TIME_90` = 0.080 s; vertical :data:`RISE_TIME_90_Z`.
+    """
+    params = QuadcopterParams() if params is None else params
+    inputs = _input_variables()
+    parameters = _parameter_variables(params)
+    ode, output, init, project = _functions(len(OUTPUT_NAMES), len(inputs), len(parameters))
+    states = _state_variables(ca.DM(init(params.values())).full().ravel().tolist())
+    outputs = states  # every output is a state (normalised q equals the unit start q)
+    return ContinuousModel(
+        name="quadcopter",
+        description="Crazyflie 2.1 quadcopter (Newton-Euler, quaternion attitude, motor "
+                    "lag) with a geometric inner loop: p'' ~ a_cmd",
+        states=states, inputs=inputs, outputs=outputs, parameters=parameters,
+        ode=ode, output=output, init=init, project=project,
+        extra={"rise_time_90": f"{RISE_TIME_90}", "bandwidth_xy": f"{BANDWIDTH_XY}"},
+    )

@@ -1,0 +1,344 @@
+"""Quadcopter + inner-loop model (CasADi): physics, inner-loop response, limits.
+
+Every trajectory is integrated here with our own fixed-step RK4 (h = 1 ms, the FMU's
+default sub-step) built from the model's ``ode`` and ``project`` functions.
+"""
+
+from __future__ import annotations
+
+import math
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from niswarm.models import (
+    BANDWIDTH_XY,
+    BANDWIDTH_Z,
+    RISE_TIME_90,
+    RISE_TIME_90_YAW,
+    RISE_TIME_90_Z,
+    QuadcopterParams,
+    QuadcopterParamsError,
+    design_inner_loop_gains,
+    inner_loop_figures,
+    quadcopter_model,
+)
+
+H = 1e-3  # s, RK4 step
+RK4_REAL_AXIS_LIMIT = 2.785  # |λ h| bound of RK4's stability region on the real axis
+
+
+@pytest.fixture(scope="module")
+def params() -> QuadcopterParams:
+    return QuadcopterParams()
+
+
+@pytest.fixture(scope="module")
+def model(params):
+    return quadcopter_model(params)
+
+
+@pytest.fixture(scope="module")
+def rk4_step(model):
+    x = ca.SX.sym("x", len(model.states))
+    u = ca.SX.sym("u", len(model.inputs))
+    p = ca.SX.sym("p", len(model.parameters))
+
+    def f(xx):
+        return model.ode(xx, u, p)
+
+    k1 = f(x)
+    k2 = f(x + H / 2 * k1)
+    k3 = f(x + H / 2 * k2)
+    k4 = f(x + H * k3)
+    return ca.Function("rk4", [x, u, p], [model.project(x + H / 6 * (k1 + 2 * k2 + 2 * k3 + k4))])
+
+
+def simulate(rk4_step, x0, u, p, duration):
+    """States (17, n+1) at t_k = k H for a constant input u (4,)."""
+    n = int(round(duration / H))
+    xs = rk4_step.mapaccum(n)(x0, np.tile(np.asarray(u, float)[:, None], (1, n)),
+                              np.tile(np.asarray(p, float)[:, None], (1, n)))
+    return np.hstack([np.asarray(x0, float)[:, None], np.asarray(xs)])
+
+
+def initial_state(model, p):
+    return np.asarray(model.init(p), float).ravel()
+
+
+def body_z(xs):
+    w, x, y, z = xs[6:10]
+    return np.array([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])
+
+
+def acceleration(xs, params):
+    """p'' from the states: R e_z * sum(T) / m - g e_z (3, n)."""
+    return body_z(xs) * xs[13:17].sum(axis=0) / params.mass - np.array([[0], [0], [params.gravity]])
+
+
+def tilt(xs):
+    return np.arccos(np.clip(body_z(xs)[2], -1.0, 1.0))
+
+
+def yaw(xs):
+    w, x, y, z = xs[6:10]
+    return np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+
+
+def crossing_time(t, y, level):
+    """First time y crosses ``level`` upwards, linearly interpolated."""
+    k = int(np.argmax(y >= level))
+    assert k > 0 and y[k] >= level, "the signal never reaches the level"
+    return t[k - 1] + (level - y[k - 1]) * (t[k] - t[k - 1]) / (y[k] - y[k - 1])
+
+
+# --- contract and ports -------------------------------------------------------------
+
+
+def test_model_matches_the_spec_and_has_no_feedthrough(model):
+    assert model.check() == []
+    assert [v.name for v in model.inputs] == ["a_cmd.x", "a_cmd.y", "a_cmd.z", "yaw_cmd"]
+    assert [v.name for v in model.outputs] == [
+        "pos.x", "pos.y", "pos.z", "vel.x", "vel.y", "vel.z", "q.w", "q.x", "q.y", "q.z",
+        "omega.x", "omega.y", "omega.z", "thrust.1", "thrust.2", "thrust.3", "thrust.4"]
+    names = [v.name for v in model.parameters]
+    for required in ("init_pos.x", "init_vel.z", "init_yaw", "mass", "inertia.xx", "arm",
+                     "torque_coeff", "motor_tau", "motor_thrust_max", "tilt_max", "att_kp"):
+        assert required in names
+    x, u, p = (ca.SX.sym(n, model.output.size1_in(k)) for k, n in enumerate("xup"))
+    jac_u = ca.jacobian(model.output(x, u, p), u)
+    assert jac_u.nnz() == 0  # outputs depend on the state only
+    assert ca.jacobian(model.ode(x, u, p), u).nnz() > 0  # a_cmd enters the ODE
+
+
+# --- physics against independent hand computations ----------------------------------
+
+
+def test_hover_thrust_is_a_quarter_of_the_weight_and_hover_is_an_equilibrium(model, params):
+    p = params.values()
+    x0 = initial_state(model, p)
+    # m g / 4 computed here, not by the model; 1e-12 N is ~1e-11 relative: round-off.
+    assert np.allclose(x0[13:17], params.mass * params.gravity / 4, rtol=0, atol=1e-12)
+    xdot = np.asarray(model.ode(x0, [0, 0, 0, 0], p), float).ravel()
+    assert np.max(np.abs(xdot)) < 1e-12  # exact trim: the inner loop commands m g / 4 too
+
+
+def test_mixer_torques_match_cross_products(model, params):
+    thrusts = np.array([0.05, 0.07, 0.06, 0.08])  # N, motors 1..4
+    x = np.zeros(17)
+    x[6] = 1.0  # level, heading +x
+    x[13:17] = thrusts
+    xdot = np.asarray(model.ode(x, [0, 0, 0, 0], params.values()), float).ravel()
+    d = params.arm / math.sqrt(2)
+    # Crazyflie layout: M1 front-right, M2 rear-right, M3 rear-left, M4 front-left;
+    # M1, M3 spin counter-clockwise (reaction torque -z), M2, M4 clockwise (+z).
+    positions = d * np.array([[1, -1, 0], [-1, -1, 0], [-1, 1, 0], [1, 1, 0]])
+    spin = np.array([-1, 1, -1, 1])
+    torque = sum(np.cross(r, [0, 0, t]) for r, t in zip(positions, thrusts))
+    torque = torque + np.array([0, 0, params.torque_coeff * spin @ thrusts])
+    # omega = 0, so I omega' = tau; 1e-12 relative is round-off.
+    assert np.allclose(xdot[10:13] * np.array(params.inertia), torque, rtol=1e-12, atol=0)
+    assert np.allclose(xdot[3:6], [0, 0, thrusts.sum() / params.mass - params.gravity],
+                       rtol=1e-12, atol=1e-12)
+
+
+def test_quaternion_is_wxyz_body_to_world(model, params):
+    # +90 deg about world x: body z points to world -y, so thrust accelerates along -y.
+    c = math.sqrt(0.5)
+    x = np.zeros(17)
+    x[6:10] = [c, c, 0, 0]
+    x[13:17] = 0.1
+    xdot = np.asarray(model.ode(x, [0, 0, 0, 0], params.values()), float).ravel()
+    f = 0.4 / params.mass
+    assert np.allclose(xdot[3:6], [0, -f, -params.gravity], rtol=0, atol=1e-12)
+    # Output order is (w, x, y, z) and init_yaw gives a rotation about +Z.
+    p = params.with_overrides(init_yaw=0.7).values()
+    y0 = np.asarray(model.output(model.init(p), [0, 0, 0, 0], p), float).ravel()
+    assert np.allclose(y0[6:10], [math.cos(0.35), 0, 0, math.sin(0.35)], rtol=0, atol=1e-15)
+
+
+# --- inner-loop response ------------------------------------------------------------
+
+
+def test_hover_10_s_drifts_less_than_1_mm(model, rk4_step, params):
+    p = params.with_overrides(init_pos=(1.0, -2.0, 0.5), init_yaw=0.3).values()
+    xs = simulate(rk4_step, initial_state(model, p), [0, 0, 0, 0.3], p, 10.0)
+    drift = np.max(np.linalg.norm(xs[0:3] - xs[0:3, :1], axis=0))
+    assert drift < 1e-3  # the acceptance bound; measured: 0 (exact trim)
+
+
+@pytest.mark.parametrize("axis, rise", [(0, RISE_TIME_90), (1, RISE_TIME_90),
+                                        (2, RISE_TIME_90_Z)])
+def test_unit_step_reaches_90_percent_within_the_rise_time(model, rk4_step, params, axis,
+                                                           rise):
+    p = params.values()
+    u = np.zeros(4)
+    u[axis] = 1.0
+    xs = simulate(rk4_step, initial_state(model, p), u, p, 2.0)
+    t = H * np.arange(xs.shape[1])
+    measured = np.gradient(xs[3 + axis], H)  # central differences of the velocity
+    t90 = crossing_time(t, measured, 0.9)
+    # Within the stated rise time, and the constant is sharp (not a loose bound): the
+    # nonlinear 1 m/s2 step is within 2 % of the linear design figure.
+    assert 0.98 * rise <= t90 <= rise
+    final = acceleration(xs[:, -1:], params).ravel()
+    # Exact model inversion, no integrator needed: the steady state is exact (1e-9 is
+    # round-off), far inside the 1 % acceptance.
+    assert np.allclose(final, u[:3], rtol=0, atol=1e-9)
+
+
+def test_yaw_step_reaches_90_percent_within_the_rise_time(model, rk4_step, params):
+    p = params.values()
+    step = 0.2  # rad: small-signal (sin(0.2)/0.2 = 0.993)
+    xs = simulate(rk4_step, initial_state(model, p), [0, 0, 0, step], p, 4.0)
+    t90 = crossing_time(H * np.arange(xs.shape[1]), yaw(xs), 0.9 * step)
+    assert 0.98 * RISE_TIME_90_YAW <= t90 <= RISE_TIME_90_YAW
+    assert abs(yaw(xs[:, -1:])[0] - step) < 1e-9
+    assert np.max(tilt(xs)) < 1e-9  # a heading change never tilts the body
+
+
+def test_design_figures_match_the_stated_constants(params):
+    fig = inner_loop_figures(params)
+    p_att = 1.0 / (3.0 * params.motor_tau)
+    # Independent closed forms: Erlang-3 step (90 % at x = 5.32232 solving
+    # 1 - e^-x (1 + x + x^2/2) = 0.9) and |p^3/(jw+p)^3|^2 = 1/2.
+    x90 = 5.322320
+    assert abs(1 - math.exp(-x90) * (1 + x90 + x90 * x90 / 2) - 0.9) < 1e-6
+    assert fig.horizontal.rise_time_90 == pytest.approx(x90 / p_att, rel=1e-5)
+    assert fig.horizontal.bandwidth == pytest.approx(p_att * math.sqrt(2 ** (1 / 3) - 1),
+                                                     rel=1e-9)
+    assert fig.vertical.rise_time_90 == pytest.approx(math.log(10) * params.motor_tau, rel=1e-5)
+    assert fig.vertical.bandwidth == pytest.approx(1 / params.motor_tau, rel=1e-9)
+    # Constants are the figures rounded up by less than 1 %.
+    for figure, constant in ((fig.horizontal.rise_time_90, RISE_TIME_90),
+                             (fig.vertical.rise_time_90, RISE_TIME_90_Z),
+                             (fig.yaw.rise_time_90, RISE_TIME_90_YAW)):
+        assert figure <= constant <= 1.01 * figure
+    assert BANDWIDTH_XY == pytest.approx(fig.horizontal.bandwidth, rel=1e-3)
+    assert BANDWIDTH_Z == pytest.approx(fig.vertical.bandwidth, rel=1e-3)
+    assert np.allclose(sorted(abs(s) for s in fig.horizontal.poles), p_att, rtol=1e-4)
+
+
+def test_rk4_with_1_ms_is_well_inside_its_stability_region(model, params):
+    p = params.values()
+    x0 = initial_state(model, p)
+    x = ca.SX.sym("x", 17)
+    jac = ca.Function("j", [x], [ca.jacobian(model.ode(x, [0, 0, 0, 0], p), x)])
+    lam = np.linalg.eigvals(np.asarray(jac(x0), float))
+    assert np.max(lam.real) < 1e-9  # hover is stable (zeros: position, heading, |q|)
+    assert np.max(np.abs(lam)) == pytest.approx(1 / params.motor_tau, rel=1e-6)
+    assert np.max(np.abs(lam)) * H < 0.1 * RK4_REAL_AXIS_LIMIT  # 0.2 vs 2.785
+
+
+# --- limits -------------------------------------------------------------------------
+
+
+def test_large_command_respects_tilt_and_thrust_limits(model, rk4_step, params):
+    p = params.values()
+    xs = simulate(rk4_step, initial_state(model, p), [30, 0, 0, 0], p, 3.0)
+    # Linear design: critically damped triple pole, no overshoot; measured 1e-15 rad.
+    assert np.max(tilt(xs)) <= params.tilt_max + 1e-9
+    assert np.min(xs[13:17]) >= params.motor_thrust_min - 1e-12
+    assert np.max(xs[13:17]) <= params.motor_thrust_max + 1e-12
+    # Vertical priority: altitude held, horizontal acceleration g tan(tilt_max).
+    final = acceleration(xs[:, -1:], params).ravel()
+    assert np.allclose(final, [params.gravity * math.tan(params.tilt_max), 0, 0],
+                       rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("a_z, limit", [(30.0, "collective_thrust_max"),
+                                        (-30.0, "collective_thrust_min")])
+def test_vertical_command_saturates_at_the_collective_limit(model, rk4_step, params, a_z,
+                                                            limit):
+    p = params.values()
+    xs = simulate(rk4_step, initial_state(model, p), [0, 0, a_z, 0], p, 1.0)
+    expected = getattr(params, limit) / params.mass - params.gravity
+    assert acceleration(xs[:, -1:], params)[2, 0] == pytest.approx(expected, abs=1e-9)
+
+
+def test_random_large_commands_keep_limits_and_a_unit_quaternion(model, rk4_step, params):
+    rng = np.random.default_rng(12345)
+    p = params.values()
+    x = initial_state(model, p)
+    worst_tilt, worst_norm = 0.0, 0.0
+    for _ in range(40):  # 40 segments of 0.25 s, each a random large command
+        u = np.concatenate([rng.uniform(-40, 40, 3), rng.uniform(-3, 3, 1)])
+        xs = simulate(rk4_step, x, u, p, 0.25)
+        worst_tilt = max(worst_tilt, float(np.max(tilt(xs))))
+        worst_norm = max(worst_norm, float(np.max(np.abs(np.linalg.norm(xs[6:10], axis=0) - 1))))
+        assert np.min(xs[13:17]) >= params.motor_thrust_min - 1e-12
+        assert np.max(xs[13:17]) <= params.motor_thrust_max + 1e-12
+        x = xs[:, -1]
+    # Transient tilt overshoot only when the roll/pitch torque saturates (collective at
+    # its minimum, near-zero motors) while yawing at ~4 rad/s: measured <= 0.23 deg
+    # over such sweeps; 0.5 deg bounds it.
+    assert worst_tilt <= params.tilt_max + math.radians(0.5)
+    assert worst_norm < 1e-9
+
+
+# --- outer loop vs inner-loop bandwidth ---------------------------------------------
+
+
+def test_paper_outer_loop_is_inside_the_inner_loop_bandwidth(params):
+    """σ = 20, N(s) = -(s+1)/(s+10), Exp 1 Laplacian: the modes stay stable with G_xy."""
+    fig = inner_loop_figures(params).horizontal
+    sigma, lam_max = 20.0, 4.561553  # largest eigenvalue of L_f (docs/theory-notes)
+    open_den = np.polymul([1, 0, 0], [1, 10])  # s^2 (s + 10)
+    for lam in (0.438447, 2.0, 3.0, lam_max):
+        k = sigma * lam
+        ideal = np.roots(np.polyadd(open_den, [k, k]))
+        if lam == 0.438447:  # reproduces the theory notes' slowest pair
+            assert np.any(np.abs(ideal - (-0.426969 + 0.881172j)) < 1e-5)
+        with_inner = np.roots(np.polyadd(np.polymul(open_den, fig.den),
+                                         np.polymul([k, k], fig.num)))
+        assert np.max(with_inner.real) < -0.4  # still stable, slowest pair hardly moves
+    # Fastest mode crossover |k (jw+1) / ((jw)^2 (jw+10))| = 1 lies well below the band.
+    w = np.logspace(-1, 2, 200_001)
+    loop = sigma * lam_max * (1j * w + 1) / ((1j * w) ** 2 * (1j * w + 10))
+    crossover = w[np.argmin(np.abs(np.abs(loop) - 1))]
+    assert 7.0 < crossover < 8.0
+    assert crossover < fig.bandwidth / 4
+
+
+# --- parameters ---------------------------------------------------------------------
+
+
+def test_overrides_by_field_and_fmi_name_reach_the_model(params):
+    q = params.with_overrides(mass=0.034, **{"init_pos.z": 1.5, "inertia.zz": 3e-5})
+    assert (q.mass, q.init_pos, q.inertia[2]) == (0.034, (0.0, 0.0, 1.5), 3e-5)
+    model = quadcopter_model(q)
+    starts = {v.name: v.start for v in model.parameters}
+    assert starts["mass"] == 0.034 and starts["init_pos.z"] == 1.5
+    x0 = initial_state(model, q.values())
+    assert x0[2] == 1.5 and np.allclose(x0[13:17], 0.034 * q.gravity / 4, atol=1e-15)
+
+
+@pytest.mark.parametrize("overrides, message", [
+    ({"mas": 0.03}, "unknown quadcopter parameter 'mas'"),
+    ({"mass": -1.0}, "'mass' must be > 0 (got -1.0)"),
+    ({"tilt_max": 2.0}, "'tilt_max' must be in (0, pi/2) rad (got 2.0)"),
+    ({"mass": float("nan")}, "'mass' must be finite"),
+    ({"inertia": (1e-5, 1e-5)}, "'inertia' must have 3 components (got 2)"),
+    ({"att_kd": 1.0}, "'att_kd' must be > motor_tau * att_kp"),
+    ({"mass": 0.1}, "the weight mass * gravity"),
+    ({"motor_thrust_max": "big"}, "'motor_thrust_max' must be a real number"),
+])
+def test_invalid_overrides_name_what_is_wrong(params, overrides, message):
+    with pytest.raises(QuadcopterParamsError) as err:
+        params.with_overrides(**overrides)
+    assert message in str(err.value)
+    assert isinstance(err.value, ValueError)
+
+
+def test_designed_gains_are_the_defaults_and_place_the_poles():
+    gains = design_inner_loop_gains(0.005)
+    defaults = QuadcopterParams()
+    for name, value in gains.as_overrides().items():
+        assert value == pytest.approx(getattr(defaults, name), rel=1e-12)
+    tau = 0.02
+    q = defaults.with_overrides(motor_tau=tau, **design_inner_loop_gains(tau).as_overrides())
+    poles = inner_loop_figures(q).horizontal.poles
+    assert np.allclose([abs(s) for s in poles], 1 / (3 * tau), rtol=1e-4)
+    yaw_poles = sorted(abs(s) for s in inner_loop_figures(q).yaw.poles)
+    assert np.allclose(yaw_poles, [10, 10, 1 / tau - 20], rtol=1e-5)
