@@ -1,0 +1,75 @@
+"""Writing a run's results: results.npz, results.csv, metrics.json, run.json — atomically.
+
+Each file is written to a temporary name in the output folder and renamed into place,
+so a crash or Ctrl-C never leaves a half-written file and never clobbers the previous
+run's complete file with a broken one.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ._atomic import atomic_writer, write_text_atomic
+from ._observers import Recording
+
+__all__ = ["write_npz", "write_csv", "write_json", "RESULT_FILES"]
+
+RESULT_FILES = ("results.npz", "results.csv", "metrics.json", "run.json")
+
+
+def write_npz(path: Path, rec: Recording, *, agents: Sequence[str], groups: Sequence[int],
+              group_names: Sequence[str], targets: Sequence[str]) -> None:
+    """The arrays of issue 4's contract (strings as numpy unicode, no pickles)."""
+    arrays: dict[str, np.ndarray] = {
+        "t": rec.t, "agents": np.array(agents, dtype=str),
+        "groups": np.array(groups, dtype=np.int64), "group_names": np.array(group_names, dtype=str),
+        "targets": np.array(targets, dtype=str),
+        "y": rec.y, "e": rec.e, "xi": rec.xi, "u": rec.u, "r": rec.r, "h": rec.h, "c": rec.c}
+    if rec.q is not None:
+        arrays["q"] = rec.q
+    if rec.thrust is not None:
+        arrays["thrust"] = rec.thrust
+    with atomic_writer(path) as handle:
+        np.savez(handle, **arrays)
+
+
+def _columns(rec: Recording, agents: Sequence[str], targets: Sequence[str]
+             ) -> tuple[list[str], list[np.ndarray]]:
+    names, cols = ["time"], [rec.t]
+    per_agent = {"y": rec.y, "e": rec.e, "xi": rec.xi, "u": rec.u, "h": rec.h}
+    for i, agent in enumerate(agents):
+        for signal, data in per_agent.items():
+            for d, ax in enumerate("xyz"):
+                names.append(f"{agent}.{signal}.{ax}")
+                cols.append(data[:, i, d])
+        if rec.q is not None:
+            for d, comp in enumerate("wxyz"):
+                names.append(f"{agent}.q.{comp}")
+                cols.append(rec.q[:, i, d])
+    for k, target in enumerate(targets):
+        for d, ax in enumerate("xyz"):
+            names.append(f"{target}.r.{ax}")
+            cols.append(rec.r[:, k, d])
+    return names, cols
+
+
+def write_csv(path: Path, rec: Recording, *, agents: Sequence[str], targets: Sequence[str]) -> None:
+    """fmpy-style CSV: a ``time`` column, then one column per scalar signal (``cf1.y.x``)."""
+    names, cols = _columns(rec, agents, targets)
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\n")
+    writer.writerow(names)
+    table = np.column_stack(cols) if cols[0].size else np.zeros((0, len(cols)))
+    writer.writerows([[repr(float(v)) for v in row] for row in table])
+    write_text_atomic(path, buffer.getvalue())
+
+
+def write_json(path: Path, data: Mapping[str, Any]) -> None:
+    write_text_atomic(path, json.dumps(data, indent=2, allow_nan=False, default=str) + "\n")

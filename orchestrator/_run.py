@@ -1,0 +1,101 @@
+"""One run end to end: build FMUs, assemble the system, execute, write the results."""
+
+from __future__ import annotations
+
+import platform
+import tempfile
+import time
+from dataclasses import dataclass
+from importlib import metadata
+from pathlib import Path
+
+from ._algorithm import AlgorithmKind, algorithm_for
+from ._execution import Execution, RunStatus, StatusKind
+from ._load import LoadedScenario
+from ._metrics import compute_metrics
+from ._observers import Progress, Recorder, Recording
+from ._results import write_csv, write_json, write_npz
+from ._scenario import Plant, PlantKind, Scenario
+from ._supply import build_scenario_fmus
+from ._system import SystemStructure
+
+__all__ = ["RunResult", "run_scenario", "with_plant"]
+
+
+@dataclass(frozen=True, slots=True)
+class RunResult:
+    out_dir: Path
+    status: RunStatus
+    recording: Recording | None
+    wall_time_s: float
+    real_time_factor: float
+
+
+def with_plant(scenario: Scenario, kind: PlantKind) -> Scenario:
+    """The scenario with every built-in plant switched to ``kind`` (parameters kept)."""
+    def switch(plant: Plant) -> Plant:
+        return plant if plant.fmu is not None else plant.model_copy(update={"model": kind})
+
+    agents = tuple(a.model_copy(update={"plant": switch(a.plant)}) if a.plant else a
+                   for a in scenario.agents)
+    return scenario.model_copy(update={"plant": switch(scenario.plant), "agents": agents})
+
+
+def _versions() -> dict[str, str]:
+    out = {"python": platform.python_version()}
+    for dist in ("niswarm", "fmpy", "casadi", "numpy", "scipy"):
+        try:
+            out[dist] = metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            out[dist] = "not installed"
+    return out
+
+
+def run_scenario(loaded: LoadedScenario, out_dir: Path, *, plant: PlantKind | None = None,
+                 algorithm: AlgorithmKind = AlgorithmKind.SEQUENTIAL,
+                 progress: bool = True) -> RunResult:
+    """Run ``loaded`` and write results.npz, results.csv, metrics.json and run.json to ``out_dir``.
+
+    Never raises for an FMU failure or Ctrl-C: what was recorded up to the last completed
+    communication point is written and ``run.json["status"]`` says what happened.
+    """
+    scenario = with_plant(loaded.scenario, plant) if plant else loaded.scenario
+    loaded = LoadedScenario(scenario, loaded.source, loaded.text)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    fmus = build_scenario_fmus(scenario, out_dir / "fmus")
+    structure = SystemStructure.build(
+        loaded, plant_fmus={k: b.path for k, b in fmus.plants.items()},
+        controller_fmu=fmus.controller.path)
+    recorder = Recorder(every=scenario.outputs.record_every)
+    observers = [recorder] + ([Progress()] if progress else [])
+    wall0 = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="niswarm-fmus-") as workdir:
+        execution = Execution(structure, workdir=Path(workdir), algorithm=algorithm_for(algorithm),
+                              observers=observers)
+        status = execution.run()
+        hashes = {str(unit.path): unit.sha256 for unit in execution.units.values()}
+    wall = time.perf_counter() - wall0
+    simulated = status.steps_completed * structure.step
+    rtf = simulated / wall if wall > 0 else float("inf")
+    recording = recorder.recording() if hasattr(recorder, "t") else None
+    _write(out_dir, structure, recording, status)
+    write_json(out_dir / "run.json", {
+        "status": str(status), "scenario": scenario.model_dump(mode="json"),
+        "scenario_file": str(loaded.source), "seed": scenario.seed,
+        "algorithm": algorithm.value, "versions": _versions(), "fmus": hashes,
+        "wall_time_s": wall, "simulated_time_s": simulated, "real_time_factor": rtf,
+        "steps_completed": status.steps_completed, "n_steps": structure.n_steps})
+    return RunResult(out_dir, status, recording, wall, rtf)
+
+
+def _write(out_dir: Path, s: SystemStructure, rec: Recording | None, status: RunStatus) -> None:
+    if rec is None or rec.t.size == 0:
+        return
+    names, targets = s.agent_names, s.topology.targets
+    write_npz(out_dir / "results.npz", rec, agents=names, groups=[a.group for a in s.agents],
+              group_names=s.topology.group_names, targets=targets)
+    if s.scenario.outputs.csv:
+        write_csv(out_dir / "results.csv", rec, agents=names, targets=targets)
+    events = [s.time(k) for k in s.event_steps]
+    write_json(out_dir / "metrics.json", compute_metrics(rec, agents=names, events=events)
+               | {"complete": status.kind is StatusKind.COMPLETED})
