@@ -35,7 +35,7 @@ __all__ = [
     "parameter_table",
 ]
 
-STANDARD_GRAVITY = 9.80665  # m/s2, CGPM 1901 standard value
+GRAVITY = 9.81  # m/s2, the project convention (docs/conventions.md)
 
 # [F15] thrust of one motor at full PWM: a + b (PWM normalised to [0, 1]) [N].
 _MOTOR_THRUST_MAX = 0.091492681 + 0.067673604
@@ -79,7 +79,7 @@ class QuadcopterParams:
     init_yaw: float = 0.0  # rad, heading about world +Z
     # kg: [BC] takeoff weight 27 g with battery; add ~3-7 g for decks (e.g. Loco deck).
     mass: float = 0.027
-    gravity: float = STANDARD_GRAVITY  # m/s2
+    gravity: float = GRAVITY  # m/s2
     # kg.m2: [F15] identified diagonal (Ixx, Iyy, Izz) = (1.395e-5, 1.436e-5, 2.173e-5).
     inertia: tuple[float, float, float] = (1.395e-5, 1.436e-5, 2.173e-5)
     # m: [BC] centre of mass to motor axis (92 mm diagonal / 2); X frame, so the
