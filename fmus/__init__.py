@@ -1,1 +1,21 @@
-"""niswarm.fmus."""
+"""niswarm.fmus: every niswarm model as an FMI 2.0 Co-Simulation FMU.
+
+``build_fmu(model, out_dir)`` turns a :class:`~niswarm.models.ContinuousModel` (fixed-step
+RK4 in C) or a :class:`~niswarm.models.LinearModel` (exact discretisation in C) into a
+reproducible ``.fmu``; ``inspect_fmu(path)`` reads one back; ``extract_fmu`` unpacks an
+untrusted FMU safely.
+"""
+
+from ._archive import (ArchiveLimits, UnsafeArchiveError, extract_fmu, read_member,
+                       safe_extract)
+from ._build import CFLAGS, BuiltFmu, FmuBuildError, build_fmu, fmi_header_dir
+from ._catalogue import (DEFAULT_SIGMA, DEFAULT_TRANSFER_FUNCTION, FmuRequest, build_all,
+                         default_requests, scenario_requests)
+from ._inspect import FmuInfo, PortInfo, format_fmu_info, inspect_fmu
+
+__all__ = [
+    "ArchiveLimits", "BuiltFmu", "CFLAGS", "DEFAULT_SIGMA", "DEFAULT_TRANSFER_FUNCTION",
+    "FmuBuildError", "FmuInfo", "FmuRequest", "PortInfo", "UnsafeArchiveError", "build_all",
+    "build_fmu", "default_requests", "extract_fmu", "fmi_header_dir", "format_fmu_info",
+    "inspect_fmu", "read_member", "safe_extract", "scenario_requests",
+]

@@ -1,0 +1,174 @@
+"""FMU archives: reproducible writing and safe reading of untrusted zip files.
+
+Writing: entries sorted by name, fixed timestamp (1980-01-01 00:00:00), fixed
+permissions and compression, so the same contents give a byte-identical archive.
+
+Reading: :func:`safe_extract` refuses absolute paths, ``..`` components, backslashes,
+drive letters, symbolic links and other special files, duplicate names, and zip bombs
+(too many entries, too large in total, or an implausible compression ratio).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import shutil
+import stat
+import tempfile
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path, PurePosixPath
+
+__all__ = ["ArchiveLimits", "UnsafeArchiveError", "write_archive", "safe_extract",
+           "read_member", "extract_fmu"]
+
+_FIXED_TIME = (1980, 1, 1, 0, 0, 0)
+_CHUNK = 1 << 16
+
+
+class UnsafeArchiveError(ValueError):
+    """A zip file that must not be extracted (names the entry and the reason)."""
+
+
+@dataclass(frozen=True, slots=True)
+class ArchiveLimits:
+    """Bounds on what an archive may expand to."""
+
+    max_entries: int = 10_000
+    max_total_bytes: int = 1 << 30      # 1 GiB uncompressed in total
+    max_member_bytes: int = 512 << 20   # 512 MiB per entry
+    max_ratio: float = 200.0            # uncompressed / compressed per entry (> 1 MiB)
+
+
+def write_archive(path: Path, members: dict[str, bytes]) -> None:
+    """Write ``members`` (archive name -> bytes) to ``path`` reproducibly."""
+    tmp = path.with_name(path.name + ".part")
+    with zipfile.ZipFile(tmp, "w") as zf:
+        for name in sorted(members):
+            info = zipfile.ZipInfo(name, date_time=_FIXED_TIME)
+            info.compress_type = zipfile.ZIP_DEFLATED
+            info.create_system = 3  # Unix, so external_attr carries the mode
+            mode = 0o755 if name.endswith(".so") else 0o644
+            info.external_attr = (stat.S_IFREG | mode) << 16
+            zf.writestr(info, members[name], compress_type=zipfile.ZIP_DEFLATED,
+                        compresslevel=9)
+    tmp.replace(path)
+
+
+def _check_name(name: str) -> PurePosixPath:
+    if not name or "\\" in name or "\x00" in name:
+        raise UnsafeArchiveError(f"entry {name!r}: empty name, backslash or NUL")
+    pure = PurePosixPath(name)
+    if pure.is_absolute() or (len(name) > 1 and name[1] == ":"):
+        raise UnsafeArchiveError(f"entry {name!r}: absolute path")
+    if any(part == ".." for part in pure.parts):
+        raise UnsafeArchiveError(f"entry {name!r}: '..' component")
+    return pure
+
+
+def _check_info(info: zipfile.ZipInfo, limits: ArchiveLimits) -> None:
+    mode = info.external_attr >> 16
+    if info.create_system == 3 and mode and not (stat.S_ISREG(mode) or stat.S_ISDIR(mode)):
+        raise UnsafeArchiveError(f"entry {info.filename!r}: symbolic link or special file "
+                                 f"(mode {oct(mode)})")
+    if info.flag_bits & 0x1:
+        raise UnsafeArchiveError(f"entry {info.filename!r}: encrypted")
+    if info.file_size > limits.max_member_bytes:
+        raise UnsafeArchiveError(f"entry {info.filename!r}: {info.file_size} bytes exceeds "
+                                 f"{limits.max_member_bytes}")
+    if info.file_size > (1 << 20) and info.file_size > limits.max_ratio * max(info.compress_size, 1):
+        raise UnsafeArchiveError(f"entry {info.filename!r}: compression ratio "
+                                 f"{info.file_size / max(info.compress_size, 1):.0f} exceeds "
+                                 f"{limits.max_ratio:.0f}")
+
+
+def _checked_infos(zf: zipfile.ZipFile, limits: ArchiveLimits) -> list[zipfile.ZipInfo]:
+    infos = zf.infolist()
+    if len(infos) > limits.max_entries:
+        raise UnsafeArchiveError(f"{len(infos)} entries exceeds {limits.max_entries}")
+    seen: set[str] = set()
+    total = 0
+    for info in infos:
+        key = str(_check_name(info.filename)).rstrip("/")
+        if key in seen:
+            raise UnsafeArchiveError(f"entry {info.filename!r}: duplicate name")
+        seen.add(key)
+        _check_info(info, limits)
+        total += info.file_size
+    if total > limits.max_total_bytes:
+        raise UnsafeArchiveError(f"{total} bytes uncompressed exceeds {limits.max_total_bytes}")
+    return infos
+
+
+def _copy_bounded(zf: zipfile.ZipFile, info: zipfile.ZipInfo, dest: Path) -> None:
+    """Copy one entry, stopping if it inflates beyond its declared size (lying headers)."""
+    written = 0
+    with zf.open(info) as src, open(dest, "wb") as out:
+        while chunk := src.read(_CHUNK):
+            written += len(chunk)
+            if written > info.file_size:
+                raise UnsafeArchiveError(f"entry {info.filename!r}: inflates beyond its "
+                                         f"declared {info.file_size} bytes")
+            out.write(chunk)
+
+
+def safe_extract(archive: Path, dest: Path, *, limits: ArchiveLimits = ArchiveLimits()) -> Path:
+    """Extract ``archive`` into the existing directory ``dest`` after checking every entry.
+
+    Raises UnsafeArchiveError before writing anything if an entry is unsafe.
+    Returns ``dest``.
+    """
+    dest = dest.resolve()
+    with zipfile.ZipFile(archive) as zf:
+        infos = _checked_infos(zf, limits)
+        for info in infos:
+            target = (dest / info.filename).resolve()
+            if dest != target and dest not in target.parents:
+                raise UnsafeArchiveError(f"entry {info.filename!r}: escapes {dest}")
+            if info.is_dir():
+                target.mkdir(parents=True, exist_ok=True)
+                continue
+            target.parent.mkdir(parents=True, exist_ok=True)
+            _copy_bounded(zf, info, target)
+    return dest
+
+
+def read_member(archive: Path, name: str, *, limits: ArchiveLimits = ArchiveLimits()) -> bytes:
+    """The bytes of one entry of ``archive``, after the same checks as :func:`safe_extract`."""
+    with zipfile.ZipFile(archive) as zf:
+        infos = {i.filename: i for i in _checked_infos(zf, limits)}
+        if name not in infos:
+            raise KeyError(f"{archive}: no entry {name!r}")
+        with zf.open(infos[name]) as src:
+            data = src.read(infos[name].file_size + 1)
+        if len(data) > infos[name].file_size:
+            raise UnsafeArchiveError(f"entry {name!r}: inflates beyond its declared size")
+        return data
+
+
+_MARKER = ".niswarm-extracted"
+
+
+def extract_fmu(path: Path, dest: Path, *, limits: ArchiveLimits = ArchiveLimits()) -> Path:
+    """Safely extract the FMU at ``path`` into the directory ``dest`` and return ``dest``.
+
+    Extraction goes to a sibling temporary directory that is renamed into place, so a
+    ``dest`` that exists holds a complete extraction; one made from the same archive
+    (same sha256, recorded in ``dest/.niswarm-extracted``) is reused as is.
+    """
+    path, dest = Path(path), Path(dest)
+    digest = hashlib.sha256(path.read_bytes()).hexdigest()
+    marker = dest / _MARKER
+    if marker.is_file() and marker.read_text().strip() == digest:
+        return dest
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{dest.name}-", dir=dest.parent))
+    try:
+        safe_extract(path, tmp, limits=limits)
+        (tmp / _MARKER).write_text(digest + "\n")
+        if dest.exists():
+            shutil.rmtree(dest)
+        tmp.rename(dest)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return dest

@@ -1,0 +1,105 @@
+"""Build an FMI 2.0 Co-Simulation FMU from a ContinuousModel or a LinearModel.
+
+Pipeline: CasADi C code + model table (``_codegen``) -> modelDescription.xml
+(``_model_description``) -> deterministic GUID (hash of both) -> gcc -> reproducible zip
+(``_archive``).  The same model and options give a byte-identical model description
+and, with the same compiler, a byte-identical .fmu.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import casadi as ca
+import fmpy
+
+from niswarm.models._linear import LinearModel
+from niswarm.models._spec import ContinuousModel
+
+from ._archive import write_archive
+from ._codegen import GUID_PLACEHOLDER, FmuSources, check_model, generate_sources
+from ._model_description import ModelDescriptionInput, model_description_xml
+
+__all__ = ["BuiltFmu", "FmuBuildError", "build_fmu", "fmi_header_dir", "CFLAGS"]
+
+CFLAGS = ("-shared", "-fPIC", "-O2", "-fvisibility=hidden")
+_FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
+_GENERATION_TOOL = f"niswarm 0.1.0 (CasADi {ca.__version__})"
+
+
+class FmuBuildError(RuntimeError):
+    """The C compiler failed (its output is in the message)."""
+
+
+@dataclass(frozen=True, slots=True)
+class BuiltFmu:
+    """An FMU on disk: ``path`` to the .fmu, its ``sha256`` (hex) and ``model_name``."""
+
+    path: Path
+    sha256: str
+    model_name: str
+
+
+def fmi_header_dir() -> Path:
+    """fmpy's ``c-code`` folder, which ships the FMI 2.0 headers."""
+    return Path(fmpy.__file__).parent / "c-code"
+
+
+def _guid(parts: list[bytes]) -> str:
+    digest = hashlib.sha256(b"\x00".join(parts)).hexdigest()
+    return f"{{{digest[0:8]}-{digest[8:12]}-{digest[12:16]}-{digest[16:20]}-{digest[20:32]}}}"
+
+
+def _compile(ident: str, files: dict[str, str], compiled: tuple[str, ...]) -> bytes:
+    cc = os.environ.get("CC", "gcc")
+    if shutil.which(cc) is None:
+        raise FmuBuildError(f"C compiler {cc!r} not found (set CC or install gcc)")
+    with tempfile.TemporaryDirectory(prefix="niswarm_build_") as tmp:
+        for name, text in files.items():
+            Path(tmp, name).write_text(text)
+        cmd = [cc, *CFLAGS, "-I.", f"-I{fmi_header_dir()}", *compiled, "-o", f"{ident}.so", "-lm"]
+        proc = subprocess.run(cmd, cwd=tmp, capture_output=True, text=True, check=False)
+        if proc.returncode != 0:
+            raise FmuBuildError(f"compiling {ident}.so failed ({' '.join(cmd)}):\n{proc.stderr}")
+        return Path(tmp, f"{ident}.so").read_bytes()
+
+
+def _with_guid(sources: FmuSources, guid: str) -> dict[str, str]:
+    return {name: text.replace(GUID_PLACEHOLDER, guid) for name, text in sources.files}
+
+
+def build_fmu(model: ContinuousModel | LinearModel, out_dir: Path, *,
+              integration_step: float = 1e-3) -> BuiltFmu:
+    """Build ``<out_dir>/<model.name>.fmu`` and return its path and sha256.
+
+    ``integration_step`` [s] is the default RK4 sub-step of ODE models (an FMU
+    parameter, settable before initialisation); linear models are discretised exactly.
+    """
+    if not (isinstance(integration_step, int | float) and 0.0 < integration_step < float("inf")):
+        raise ValueError(f"'integration_step' must be > 0 and finite (got {integration_step!r})")
+    check_model(model)
+    ident = model.name
+    sources = generate_sources(model, integration_step=float(integration_step))
+    info = ModelDescriptionInput(guid=GUID_PLACEHOLDER, source_files=sources.compiled,
+                                 integration_step=float(integration_step),
+                                 generation_tool=_GENERATION_TOOL)
+    template = model_description_xml(model, info)
+    guid = _guid([template.encode()] + [f"{n}\n{t}".encode() for n, t in sources.files])
+    md = template.replace(GUID_PLACEHOLDER, guid)
+    files = _with_guid(sources, guid)
+    binary = _compile(ident, files, sources.compiled)
+    members = {"modelDescription.xml": md.encode(), f"binaries/linux64/{ident}.so": binary}
+    members.update({f"sources/{n}": t.encode() for n, t in files.items()})
+    members.update({f"sources/{h}": (fmi_header_dir() / h).read_bytes() for h in _FMI_HEADERS})
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    path = out_dir / f"{ident}.fmu"
+    write_archive(path, members)
+    return BuiltFmu(path=path, sha256=hashlib.sha256(path.read_bytes()).hexdigest(),
+                    model_name=ident)

@@ -1,0 +1,95 @@
+"""Which FMUs a run needs: the defaults, or those of a scenario.
+
+A :class:`FmuRequest` pairs a model with its integration step; :func:`build_all` builds
+a list of them.  The quadcopter comes from ``niswarm.models.quadcopter_model`` when that
+exists (imported lazily: the double integrator and controller do not need it).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from niswarm.models._controller import controller_model
+from niswarm.models._double_integrator import double_integrator_model
+from niswarm.models._linear import LinearModel
+from niswarm.models._spec import ContinuousModel
+
+from ._build import BuiltFmu, build_fmu
+
+__all__ = ["FmuRequest", "DEFAULT_SIGMA", "DEFAULT_TRANSFER_FUNCTION", "default_requests",
+           "scenario_requests", "build_all", "quadcopter_factory"]
+
+DEFAULT_SIGMA = 20.0
+# The paper's N(s) = -(s + 1) / (s + 10), coefficients highest power first.
+DEFAULT_TRANSFER_FUNCTION = ((-1.0, -1.0), (1.0, 10.0))
+
+
+@dataclass(frozen=True, slots=True)
+class FmuRequest:
+    """One FMU to build: ``model`` with RK4 sub-step ``integration_step`` [s]."""
+
+    model: ContinuousModel | LinearModel
+    integration_step: float = 1e-3
+
+
+def quadcopter_factory() -> Callable[[], ContinuousModel] | None:
+    """``niswarm.models.quadcopter_model`` if it exists yet, else None."""
+    try:
+        from niswarm.models import quadcopter_model
+    except ImportError:
+        return None
+    return quadcopter_model
+
+
+def _controller_from_tf(num: Sequence[float], den: Sequence[float], sigma: float) -> LinearModel:
+    from niswarm.models._tf import TransferFunction, realise
+
+    ss = realise(TransferFunction(tuple(num), tuple(den)))
+    return controller_model(ss.A, ss.B, ss.C, ss.D, sigma=sigma)
+
+
+def default_requests(*, integration_step: float = 1e-3) -> list[FmuRequest]:
+    """Paper controller (sigma = 20), double integrator and (if available) quadcopter."""
+    num, den = DEFAULT_TRANSFER_FUNCTION
+    models: list[ContinuousModel | LinearModel] = [
+        _controller_from_tf(num, den, DEFAULT_SIGMA), double_integrator_model()]
+    quad = quadcopter_factory()
+    if quad is not None:
+        models.append(quad())
+    return [FmuRequest(m, integration_step) for m in models]
+
+
+def _plant_kinds(scenario: Any) -> list[str]:
+    plants = [a.plant if a.plant is not None else scenario.plant for a in scenario.agents]
+    return sorted({str(p.model.value) for p in plants if p.fmu is None})
+
+
+def scenario_requests(scenario: Any) -> list[FmuRequest]:
+    """The FMUs a validated ``niswarm.orchestrator`` Scenario needs (not its overrides)."""
+    step = scenario.simulation.integration_step
+    ctrl = scenario.controller
+    models: list[ContinuousModel | LinearModel] = []
+    if ctrl.fmu is None and ctrl.transfer_function is not None:
+        models.append(_controller_from_tf(ctrl.transfer_function.num,
+                                          ctrl.transfer_function.den, ctrl.sigma))
+    elif ctrl.fmu is None and ctrl.state_space is not None:
+        ss = ctrl.state_space
+        models.append(controller_model(ss.A, ss.B, ss.C, ss.D, sigma=ctrl.sigma))
+    for kind in _plant_kinds(scenario):
+        if kind == "double-integrator":
+            models.append(double_integrator_model())
+        elif kind == "quadcopter":
+            quad = quadcopter_factory()
+            if quad is None:
+                raise RuntimeError("the scenario needs the quadcopter, but "
+                                   "niswarm.models.quadcopter_model is not available")
+            models.append(quad())
+    return [FmuRequest(m, step) for m in models]
+
+
+def build_all(requests: Sequence[FmuRequest], out_dir: Path) -> list[BuiltFmu]:
+    """Build every request into ``out_dir``."""
+    return [build_fmu(r.model, out_dir, integration_step=r.integration_step) for r in requests]

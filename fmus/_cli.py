@@ -1,0 +1,52 @@
+"""``niswarm fmus build [SCENARIO] --out DIR`` and ``niswarm fmus info FMU``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from ._catalogue import build_all, default_requests, quadcopter_factory, scenario_requests
+from ._inspect import format_fmu_info, inspect_fmu
+
+__all__ = ["register"]
+
+
+def _cmd_build(args: argparse.Namespace) -> int:
+    if args.scenario is None:
+        requests = default_requests()
+        if quadcopter_factory() is None:
+            print("note: niswarm.models.quadcopter_model is not available; "
+                  "built the controller and the double integrator only", file=sys.stderr)
+    else:
+        from niswarm.orchestrator._load import load_scenario
+
+        requests = scenario_requests(load_scenario(args.scenario).scenario)
+    for built in build_all(requests, args.out):
+        print(f"{built.path}  sha256={built.sha256}")
+    return 0
+
+
+def _cmd_info(args: argparse.Namespace) -> int:
+    try:
+        info = inspect_fmu(args.fmu)
+    except (OSError, ValueError, KeyError) as exc:
+        print(f"{args.fmu}: {exc}", file=sys.stderr)
+        return 1
+    print(format_fmu_info(info))
+    return 0
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``fmus build`` and ``fmus info`` to the ``niswarm`` command line."""
+    fmus = subparsers.add_parser("fmus", help="build or inspect FMI 2.0 Co-Simulation FMUs")
+    sub = fmus.add_subparsers(dest="fmus_command", metavar="ACTION", required=True)
+    p = sub.add_parser("build", help="build the FMUs a scenario needs (default: the paper's)")
+    p.add_argument("scenario", type=Path, nargs="?", default=None,
+                   help="scenario file (TOML); omitted: paper controller, double integrator, "
+                        "quadcopter")
+    p.add_argument("--out", type=Path, required=True, help="output directory")
+    p.set_defaults(handler=_cmd_build)
+    p = sub.add_parser("info", help="print an FMU's ports, parameters and dependencies")
+    p.add_argument("fmu", type=Path)
+    p.set_defaults(handler=_cmd_info)

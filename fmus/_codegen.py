@@ -1,0 +1,176 @@
+"""C sources of one FMU: CasADi-generated model functions plus the table the wrapper reads.
+
+The generic wrapper ``c/niswarm_fmi2.c`` is the same for every model; what differs is
+``<id>_casadi.c`` (CasADi CodeGenerator output, functions named ``<id>_ode`` etc.) and
+``<id>_model.c`` (the constant ``NswModel`` table: sizes, names, start values, GUID).
+Everything here is a pure function of the model, so the sources are reproducible.
+"""
+
+from __future__ import annotations
+
+import enum
+import re
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import casadi as ca
+
+from niswarm.models._linear import LinearModel
+from niswarm.models._spec import ContinuousModel
+
+__all__ = ["ModelKind", "FmuSources", "generate_sources", "normalised_model",
+           "GUID_PLACEHOLDER", "WRAPPER_FILES"]
+
+GUID_PLACEHOLDER = "{00000000-0000-0000-0000-000000000000}"
+_C_DIR = Path(__file__).with_name("c")
+WRAPPER_FILES = ("niswarm_fmi2.c", "niswarm_model.h")
+_IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
+
+
+class ModelKind(enum.Enum):
+    """How fmi2DoStep advances the state (values match ``NswKind`` in niswarm_model.h)."""
+
+    ODE = "NSW_KIND_ODE"        # fixed-step RK4 of ode(x, u, p)
+    LINEAR = "NSW_KIND_LINEAR"  # exact zero-order-hold discretisation of (A, B)
+
+
+@dataclass(frozen=True, slots=True)
+class FmuSources:
+    """The text of every file under ``sources/``; ``compiled`` lists the C files to build."""
+
+    files: tuple[tuple[str, str], ...]  # (file name, text), sorted by name
+    compiled: tuple[str, ...]
+
+
+def normalised_model(model: ContinuousModel | LinearModel) -> ContinuousModel:
+    """The model as a :class:`ContinuousModel` (for ports and dependency analysis)."""
+    return model.as_continuous() if isinstance(model, LinearModel) else model
+
+
+def check_model(model: ContinuousModel | LinearModel) -> None:
+    """Raise ValueError naming the first thing that makes ``model`` unbuildable."""
+    if not isinstance(model, ContinuousModel | LinearModel):
+        raise TypeError(f"'model' must be a ContinuousModel or LinearModel "
+                        f"(got {type(model).__name__})")
+    if not _IDENT.match(model.name):
+        raise ValueError(f"model name must be a C identifier (got {model.name!r})")
+    problems = model.check()
+    if problems:
+        raise ValueError(f"model {model.name!r} is inconsistent: " + "; ".join(problems))
+    names = [v.name for v in (*model.inputs, *model.outputs, *model.parameters)]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise ValueError(f"model {model.name!r}: variable names must be unique (repeated: {dup})")
+    if "integration_step" in names:
+        raise ValueError(f"model {model.name!r}: 'integration_step' is reserved for the FMU")
+    for v in (*model.inputs, *model.parameters):
+        if not _finite(v.start):
+            raise ValueError(f"model {model.name!r}: start of {v.name!r} must be finite "
+                             f"(got {v.start})")
+
+
+def _finite(v: float) -> bool:
+    return v == v and v not in (float("inf"), float("-inf"))
+
+
+def _dense_function(name: str, fun: ca.Function) -> ca.Function:
+    """``fun`` renamed to ``name`` with dense column inputs and dense outputs."""
+    for k in range(fun.n_in()):
+        if not fun.sparsity_in(k).is_dense():
+            raise ValueError(f"function {fun.name()!r}: input {k} must be dense")
+    try:
+        args = [ca.SX.sym(fun.name_in(k), fun.numel_in(k)) for k in range(fun.n_in())]
+        outs = fun.call([ca.reshape(a, fun.size_in(k)) for k, a in enumerate(args)])
+    except RuntimeError:  # not SX-evaluable (e.g. an MX-only operation): keep MX
+        args = [ca.MX.sym(fun.name_in(k), fun.numel_in(k)) for k in range(fun.n_in())]
+        outs = fun.call([ca.reshape(a, fun.size_in(k)) for k, a in enumerate(args)])
+    # Column-major flattening: matrices reach C in the order the wrapper indexes them.
+    flat = [ca.densify(ca.reshape(o, o.numel(), 1)) for o in outs]
+    return ca.Function(name, args, flat, [fun.name_in(k) for k in range(fun.n_in())],
+                       [fun.name_out(k) for k in range(fun.n_out())])
+
+
+def _casadi_functions(model: ContinuousModel | LinearModel) -> dict[str, ca.Function]:
+    ident = model.name
+    if isinstance(model, LinearModel):
+        mats = _dense_function(f"{ident}_matrices", model.matrices)
+        return {"matrices": mats, "init": _dense_function(f"{ident}_init", model.init)}
+    funs = {"ode": _dense_function(f"{ident}_ode", model.ode),
+            "output": _dense_function(f"{ident}_output", model.output),
+            "init": _dense_function(f"{ident}_init", model.init)}
+    if model.project is not None:
+        funs["project"] = _dense_function(f"{ident}_project", model.project)
+    return funs
+
+
+def _casadi_code(ident: str, funs: dict[str, ca.Function]) -> tuple[str, str]:
+    cg = ca.CodeGenerator(f"{ident}_casadi", {"with_header": True, "casadi_real": "double",
+                                              "casadi_int": "long long int"})
+    for key in sorted(funs):
+        cg.add(funs[key])
+    with tempfile.TemporaryDirectory(prefix="niswarm_cg_") as tmp:
+        cg.generate(f"{tmp}/")
+        c_text = Path(tmp, f"{ident}_casadi.c").read_text()
+        h_text = Path(tmp, f"{ident}_casadi.h").read_text()
+    return c_text, h_text
+
+
+def _c_string(s: str) -> str:
+    out = s.replace("\\", "\\\\").replace('"', '\\"')
+    return '"' + "".join(ch if 32 <= ord(ch) < 127 else f"\\x{ord(ch):02x}" for ch in out) + '"'
+
+
+def _c_array(ctype: str, name: str, items: list[str]) -> str:
+    body = ", ".join(items) if items else ("0" if "char" not in ctype else "0")
+    return f"static {ctype} {name}[] = {{{body}}};\n"
+
+
+def _fn_entry(ident: str, key: str, present: bool) -> str:
+    if not present:
+        return "{NULL, NULL}"
+    return f"{{{ident}_{key}, {ident}_{key}_work}}"
+
+
+def _model_table(model: ContinuousModel | LinearModel, funs: dict[str, ca.Function],
+                 integration_step: float, guid: str) -> str:
+    ident = model.name
+    kind = ModelKind.LINEAR if isinstance(model, LinearModel) else ModelKind.ODE
+    nx, nu, ny, np_ = (len(model.states), len(model.inputs), len(model.outputs),
+                       len(model.parameters))
+    lines = [f"/* {ident}_model.c: niswarm model table (generated; do not edit). */\n",
+             "#include <stddef.h>\n", '#include "niswarm_model.h"\n',
+             f'#include "{ident}_casadi.h"\n\n',
+             _c_array("const char *const", "input_names", [_c_string(v.name) for v in model.inputs]),
+             _c_array("const char *const", "output_names",
+                      [_c_string(v.name) for v in model.outputs]),
+             _c_array("const char *const", "parameter_names",
+                      [_c_string(v.name) for v in model.parameters]),
+             _c_array("const double", "input_start", [repr(float(v.start)) for v in model.inputs]),
+             _c_array("const double", "parameter_start",
+                      [repr(float(v.start)) for v in model.parameters]),
+             "\nNSW_HIDDEN const NswModel nsw_model = {\n",
+             f"    {_c_string(ident)},\n    {_c_string(guid)},\n    {kind.value},\n",
+             f"    {nx}, {nu}, {ny}, {np_},\n",
+             f"    {1 if kind is ModelKind.ODE else 0}, {repr(float(integration_step))},\n",
+             "    input_names, output_names, parameter_names,\n",
+             "    input_start, parameter_start,\n"]
+    entries = [_fn_entry(ident, key, key in funs)
+               for key in ("ode", "output", "init", "project", "matrices")]
+    lines.append("    " + ",\n    ".join(entries) + "\n};\n")
+    return "".join(lines)
+
+
+def generate_sources(model: ContinuousModel | LinearModel, *, integration_step: float,
+                     guid: str = GUID_PLACEHOLDER) -> FmuSources:
+    """Every C source of the FMU of ``model`` (wrapper, CasADi code, model table)."""
+    check_model(model)
+    ident = model.name
+    funs = _casadi_functions(model)
+    c_text, h_text = _casadi_code(ident, funs)
+    files = {f"{ident}_casadi.c": c_text, f"{ident}_casadi.h": h_text,
+             f"{ident}_model.c": _model_table(model, funs, integration_step, guid)}
+    for name in WRAPPER_FILES:
+        files[name] = (_C_DIR / name).read_text()
+    compiled = tuple(sorted(n for n in files if n.endswith(".c")))
+    return FmuSources(files=tuple(sorted(files.items())), compiled=compiled)

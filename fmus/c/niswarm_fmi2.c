@@ -1,0 +1,997 @@
+/* niswarm_fmi2.c: generic FMI 2.0 Co-Simulation wrapper of niswarm (hand-written).
+ *
+ * One wrapper for every model: the model itself is the constant table `nsw_model`
+ * (niswarm_model.h) generated next to the CasADi C code.  Two kinds of model:
+ *
+ *  - NSW_KIND_ODE: fmi2DoStep integrates x' = ode(x, u, p) with fixed RK4 sub-steps of
+ *    the parameter `integration_step`; an integer number of sub-steps per communication
+ *    step, the last one shortened so that it lands exactly on the communication point.
+ *  - NSW_KIND_LINEAR: x' = A x + B u is discretised exactly for the communication step
+ *    h that fmi2DoStep receives (matrix exponential of [[A, B], [0, 0]] h by scaling and
+ *    squaring with a Taylor series), cached per instance for the last h.
+ *
+ * Inputs are held constant over a communication step (zero-order hold).  Outputs are
+ * evaluated on demand from the current state and the current inputs, so fmi2SetReal
+ * followed by fmi2GetReal reflects direct feedthrough at once.
+ *
+ * No mutable globals: every piece of runtime state lives in the Instance, so many
+ * instances can share one loaded library.  Every invalid call returns fmi2Error with a
+ * message through the logger callback and never aborts the process.
+ */
+#include <math.h>
+#include <stdarg.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "fmi2Functions.h"
+#include "niswarm_model.h"
+
+#define NSW_SNAPSHOT_MAGIC 0x4e535731u /* "NSW1" */
+#define NSW_SERIAL_VERSION 1
+#define NSW_MAX_SUBSTEPS 100000000LL
+#define NSW_TAYLOR_TERMS 30
+
+typedef enum {
+    ST_INSTANTIATED = 1,
+    ST_INITIALIZATION = 2,
+    ST_STEP_COMPLETE = 3,
+    ST_TERMINATED = 4,
+    ST_ERROR = 5
+} SimState;
+
+/* What may be copied into an FMU state snapshot: the simulation state proper. */
+typedef struct {
+    uint32_t magic;
+    const NswModel *model;
+    SimState state;
+    double time;
+    double *x, *u, *p; /* nx, nu, np + integration step */
+} Snapshot;
+
+typedef struct {
+    const NswModel *m;
+    fmi2CallbackFunctions cb;
+    char *name;
+    fmi2Boolean logging_on;
+    SimState state;
+    double time;
+    double start_time, stop_time;
+    int stop_time_defined;
+    int npar;            /* np plus one for the integration step of ODE models */
+    double *x, *u, *p, *y;
+    /* RK4 scratch */
+    double *k1, *k2, *k3, *k4, *xt;
+    /* CasADi work */
+    const double **arg;
+    double **res;
+    long long int *iw;
+    double *w;
+    /* linear models: A, B, C, D (column major) and the exact discretisation */
+    double *A, *B, *C, *D, *Ad, *Bd;
+    double *M, *E, *T, *S; /* (nx+nu)^2 scratch for the matrix exponential */
+    int matrices_valid;
+    int disc_valid;
+    double disc_h;
+    int outputs_valid;
+} Instance;
+
+/* ------------------------------------------------------------------------- logging */
+
+static void nsw_log(const Instance *c, fmi2Status status, const char *category,
+                    const char *fmt, ...) {
+    char msg[1024], escaped[2048];
+    size_t i, j;
+    va_list ap;
+    if (c == NULL || c->cb.logger == NULL) return;
+    if (status == fmi2OK && !c->logging_on) return;
+    va_start(ap, fmt);
+    vsnprintf(msg, sizeof msg, fmt, ap);
+    va_end(ap);
+    /* The logger's message is a printf format: escape '%' so it prints verbatim. */
+    for (i = 0, j = 0; msg[i] != '\0' && j + 2 < sizeof escaped; i++) {
+        escaped[j++] = msg[i];
+        if (msg[i] == '%') escaped[j++] = '%';
+    }
+    escaped[j] = '\0';
+    c->cb.logger(c->cb.componentEnvironment, c->name ? c->name : "?", status, category,
+                 escaped);
+}
+
+static fmi2Status fail(Instance *c, const char *fmt, ...) {
+    char msg[900];
+    va_list ap;
+    va_start(ap, fmt);
+    vsnprintf(msg, sizeof msg, fmt, ap);
+    va_end(ap);
+    nsw_log(c, fmi2Error, "logStatusError", "%s", msg);
+    c->state = ST_ERROR;
+    return fmi2Error;
+}
+
+/* A refused call that leaves the instance usable (e.g. a query of the wrong kind). */
+static fmi2Status refuse(Instance *c, const char *fmt, ...) {
+    char msg[900];
+    va_list ap;
+    va_start(ap, fmt);
+    vsnprintf(msg, sizeof msg, fmt, ap);
+    va_end(ap);
+    nsw_log(c, fmi2Error, "logStatusError", "%s", msg);
+    return fmi2Error;
+}
+
+static const char *state_name(SimState s) {
+    switch (s) {
+    case ST_INSTANTIATED: return "instantiated";
+    case ST_INITIALIZATION: return "initialization mode";
+    case ST_STEP_COMPLETE: return "step mode";
+    case ST_TERMINATED: return "terminated";
+    case ST_ERROR: return "error";
+    }
+    return "unknown";
+}
+
+/* 1 when the instance may take `fn` in its current state, else logs and returns 0. */
+static int allowed(Instance *c, const char *fn, unsigned mask) {
+    if (c == NULL) return 0;
+    if (mask & (1u << c->state)) return 1;
+    if (c->state == ST_ERROR) {
+        refuse(c, "%s: not allowed after an error; call fmi2Reset or fmi2SetFMUstate", fn);
+    } else {
+        fail(c, "%s: not allowed in state '%s'", fn, state_name(c->state));
+    }
+    return 0;
+}
+
+#define M_INST (1u << ST_INSTANTIATED)
+#define M_INIT (1u << ST_INITIALIZATION)
+#define M_STEP (1u << ST_STEP_COMPLETE)
+#define M_TERM (1u << ST_TERMINATED)
+#define M_ERR (1u << ST_ERROR)
+
+/* ------------------------------------------------------------------------ memory */
+
+static void *nsw_alloc(const Instance *c, size_t n, size_t size) {
+    if (n == 0) n = 1;
+    if (c->cb.allocateMemory) return c->cb.allocateMemory(n, size);
+    return calloc(n, size);
+}
+
+static void nsw_free(const Instance *c, void *ptr) {
+    if (ptr == NULL) return;
+    if (c->cb.freeMemory) c->cb.freeMemory(ptr);
+    else free(ptr);
+}
+
+static void work_size(const NswFunction *f, long long *a, long long *r, long long *i,
+                      long long *w) {
+    long long sa = 0, sr = 0, si = 0, sw = 0;
+    if (f->eval == NULL || f->work == NULL) return;
+    f->work(&sa, &sr, &si, &sw);
+    if (sa > *a) *a = sa;
+    if (sr > *r) *r = sr;
+    if (si > *i) *i = si;
+    if (sw > *w) *w = sw;
+}
+
+static int all_finite(const double *v, int n) {
+    int i;
+    for (i = 0; i < n; i++)
+        if (!isfinite(v[i])) return 0;
+    return 1;
+}
+
+/* ----------------------------------------------------------------- model calls */
+
+static int call1(Instance *c, const NswFunction *f, const double *a0, const double *a1,
+                 const double *a2, double *r0) {
+    c->arg[0] = a0;
+    c->arg[1] = a1;
+    c->arg[2] = a2;
+    c->res[0] = r0;
+    return f->eval(c->arg, c->res, c->iw, c->w, 0);
+}
+
+static int eval_matrices(Instance *c) {
+    const NswModel *m = c->m;
+    if (c->matrices_valid) return 0;
+    c->arg[0] = c->p;
+    c->res[0] = c->A;
+    c->res[1] = c->B;
+    c->res[2] = c->C;
+    c->res[3] = c->D;
+    if (m->matrices.eval(c->arg, c->res, c->iw, c->w, 0) != 0) return -1;
+    if (!all_finite(c->A, m->nx * m->nx) || !all_finite(c->B, m->nx * m->nu) ||
+        !all_finite(c->C, m->ny * m->nx) || !all_finite(c->D, m->ny * m->nu))
+        return -2;
+    c->matrices_valid = 1;
+    c->disc_valid = 0;
+    return 0;
+}
+
+static int apply_projection(Instance *c) {
+    if (c->m->project.eval == NULL) return 0;
+    memcpy(c->xt, c->x, sizeof(double) * (size_t)c->m->nx);
+    c->arg[0] = c->xt;
+    c->res[0] = c->x;
+    return c->m->project.eval(c->arg, c->res, c->iw, c->w, 0);
+}
+
+/* x = init(p) (projected): the state during initialization and after it. */
+static fmi2Status compute_initial_state(Instance *c, const char *fn) {
+    if (call1(c, &c->m->init, c->p, NULL, NULL, c->x) != 0 || apply_projection(c) != 0)
+        return fail(c, "%s: evaluating the initial state failed", fn);
+    if (!all_finite(c->x, c->m->nx))
+        return fail(c, "%s: the initial state computed from the parameters is not finite", fn);
+    return fmi2OK;
+}
+
+static fmi2Status compute_outputs(Instance *c, const char *fn) {
+    const NswModel *m = c->m;
+    int i, j;
+    if (c->outputs_valid) return fmi2OK;
+    if (c->state == ST_INITIALIZATION) {
+        fmi2Status s = compute_initial_state(c, fn);
+        if (s != fmi2OK) return s;
+    }
+    if (m->kind == NSW_KIND_LINEAR) {
+        int rc = eval_matrices(c);
+        if (rc != 0)
+            return fail(c, "%s: the realisation matrices computed from the parameters are %s",
+                        fn, rc == -2 ? "not finite" : "not computable");
+        for (i = 0; i < m->ny; i++) {
+            double acc = 0.0;
+            for (j = 0; j < m->nx; j++) acc += c->C[i + j * m->ny] * c->x[j];
+            for (j = 0; j < m->nu; j++) acc += c->D[i + j * m->ny] * c->u[j];
+            c->y[i] = acc;
+        }
+    } else if (call1(c, &m->output, c->x, c->u, c->p, c->y) != 0) {
+        return fail(c, "%s: evaluating the outputs failed", fn);
+    }
+    if (!all_finite(c->y, m->ny)) return fail(c, "%s: an output is not finite", fn);
+    c->outputs_valid = 1;
+    return fmi2OK;
+}
+
+/* ------------------------------------------------------ exact discretisation (ZOH) */
+
+static double norm1(const double *a, int n) {
+    double best = 0.0;
+    int i, j;
+    for (j = 0; j < n; j++) {
+        double s = 0.0;
+        for (i = 0; i < n; i++) s += fabs(a[i + j * n]);
+        if (s > best) best = s;
+    }
+    return best;
+}
+
+/* out = a * b for n x n column-major matrices (out must not alias a or b). */
+static void matmul(const double *a, const double *b, double *out, int n) {
+    int i, j, k;
+    for (j = 0; j < n; j++) {
+        for (i = 0; i < n; i++) out[i + j * n] = 0.0;
+        for (k = 0; k < n; k++) {
+            double bkj = b[k + j * n];
+            if (bkj == 0.0) continue;
+            for (i = 0; i < n; i++) out[i + j * n] += a[i + k * n] * bkj;
+        }
+    }
+}
+
+/* E = expm(M) by scaling and squaring: ||M / 2^s||_1 <= 1/2, Taylor series to round-off,
+ * then s squarings.  T and S are n x n scratch. */
+static void expm(const double *M, double *E, double *T, double *S, int n) {
+    double nrm = norm1(M, n), scale;
+    int s = 0, k, i, nn = n * n;
+    if (nrm > 0.5) s = (int)ceil(log2(nrm / 0.5));
+    if (s > 1000) s = 1000;
+    scale = ldexp(1.0, -s);
+    for (i = 0; i < nn; i++) {
+        S[i] = M[i] * scale; /* S holds the scaled matrix A */
+        T[i] = S[i];         /* current Taylor term A^k / k! */
+        E[i] = S[i];
+    }
+    for (i = 0; i < n; i++) E[i + i * n] += 1.0;
+    for (k = 2; k <= NSW_TAYLOR_TERMS; k++) {
+        double *U = T + nn; /* T has room for two n x n blocks */
+        matmul(T, S, U, n);
+        for (i = 0; i < nn; i++) T[i] = U[i] / (double)k;
+        for (i = 0; i < nn; i++) E[i] += T[i];
+        if (norm1(T, n) <= 1e-17 * norm1(E, n)) break;
+    }
+    for (k = 0; k < s; k++) {
+        matmul(E, E, T, n);
+        memcpy(E, T, sizeof(double) * (size_t)nn);
+    }
+}
+
+static int discretise(Instance *c, double h) {
+    const NswModel *m = c->m;
+    int nx = m->nx, nu = m->nu, n = nx + nu, i, j;
+    if (c->disc_valid && c->disc_h == h) return 0;
+    memset(c->M, 0, sizeof(double) * (size_t)(n * n));
+    for (j = 0; j < nx; j++)
+        for (i = 0; i < nx; i++) c->M[i + j * n] = c->A[i + j * nx] * h;
+    for (j = 0; j < nu; j++)
+        for (i = 0; i < nx; i++) c->M[i + (nx + j) * n] = c->B[i + j * nx] * h;
+    expm(c->M, c->E, c->T, c->S, n);
+    for (j = 0; j < nx; j++)
+        for (i = 0; i < nx; i++) c->Ad[i + j * nx] = c->E[i + j * n];
+    for (j = 0; j < nu; j++)
+        for (i = 0; i < nx; i++) c->Bd[i + j * nx] = c->E[i + (nx + j) * n];
+    if (!all_finite(c->Ad, nx * nx) || !all_finite(c->Bd, nx * nu)) return -1;
+    c->disc_h = h;
+    c->disc_valid = 1;
+    return 0;
+}
+
+static fmi2Status step_linear(Instance *c, double h) {
+    const NswModel *m = c->m;
+    int i, j;
+    int rc = eval_matrices(c);
+    if (rc != 0) return fail(c, "fmi2DoStep: the realisation matrices are not finite");
+    if (discretise(c, h) != 0)
+        return fail(c, "fmi2DoStep: the exact discretisation for h = %g s is not finite", h);
+    for (i = 0; i < m->nx; i++) {
+        double acc = 0.0;
+        for (j = 0; j < m->nx; j++) acc += c->Ad[i + j * m->nx] * c->x[j];
+        for (j = 0; j < m->nu; j++) acc += c->Bd[i + j * m->nx] * c->u[j];
+        c->xt[i] = acc;
+    }
+    memcpy(c->x, c->xt, sizeof(double) * (size_t)m->nx);
+    return fmi2OK;
+}
+
+/* ------------------------------------------------------------------------- RK4 */
+
+static int rk4_substep(Instance *c, double dt) {
+    const NswModel *m = c->m;
+    int i, nx = m->nx;
+    if (call1(c, &m->ode, c->x, c->u, c->p, c->k1) != 0) return -1;
+    for (i = 0; i < nx; i++) c->xt[i] = c->x[i] + 0.5 * dt * c->k1[i];
+    if (call1(c, &m->ode, c->xt, c->u, c->p, c->k2) != 0) return -1;
+    for (i = 0; i < nx; i++) c->xt[i] = c->x[i] + 0.5 * dt * c->k2[i];
+    if (call1(c, &m->ode, c->xt, c->u, c->p, c->k3) != 0) return -1;
+    for (i = 0; i < nx; i++) c->xt[i] = c->x[i] + dt * c->k3[i];
+    if (call1(c, &m->ode, c->xt, c->u, c->p, c->k4) != 0) return -1;
+    for (i = 0; i < nx; i++)
+        c->x[i] += dt / 6.0 * (c->k1[i] + 2.0 * c->k2[i] + 2.0 * c->k3[i] + c->k4[i]);
+    return apply_projection(c);
+}
+
+static fmi2Status step_ode(Instance *c, double t0, double h) {
+    const NswModel *m = c->m;
+    double h_int = c->p[m->np];
+    double q = h / h_int;
+    long long n, k;
+    if (!(q < (double)NSW_MAX_SUBSTEPS))
+        return fail(c, "fmi2DoStep: h = %g s needs more than %lld sub-steps of %g s", h,
+                    NSW_MAX_SUBSTEPS, h_int);
+    /* n sub-steps: n - 1 of h_int and a last one of h - (n - 1) h_int in (0, h_int]. */
+    n = (long long)ceil(q - 1e-9);
+    if (n < 1) n = 1;
+    for (k = 0; k < n; k++) {
+        double dt = (k + 1 < n) ? h_int : h - (double)(n - 1) * h_int;
+        if (rk4_substep(c, dt) != 0)
+            return fail(c, "fmi2DoStep: evaluating the model failed near t = %.17g s",
+                        t0 + (double)k * h_int);
+        if (!all_finite(c->x, m->nx))
+            return fail(c, "fmi2DoStep: the state became non-finite near t = %.17g s",
+                        t0 + (double)k * h_int);
+    }
+    return fmi2OK;
+}
+
+/* --------------------------------------------------------------- instance set-up */
+
+static void load_defaults(Instance *c) {
+    const NswModel *m = c->m;
+    memcpy(c->u, m->input_start, sizeof(double) * (size_t)m->nu);
+    memcpy(c->p, m->parameter_start, sizeof(double) * (size_t)m->np);
+    if (m->has_integration_step) c->p[m->np] = m->integration_step_start;
+    memset(c->x, 0, sizeof(double) * (size_t)m->nx);
+    c->state = ST_INSTANTIATED;
+    c->time = 0.0;
+    c->start_time = 0.0;
+    c->stop_time = 0.0;
+    c->stop_time_defined = 0;
+    c->matrices_valid = 0;
+    c->disc_valid = 0;
+    c->outputs_valid = 0;
+}
+
+static void free_instance(Instance *c) {
+    void **blocks[] = {(void **)&c->x,  (void **)&c->u,  (void **)&c->p,  (void **)&c->y,
+                       (void **)&c->k1, (void **)&c->k2, (void **)&c->k3, (void **)&c->k4,
+                       (void **)&c->xt, (void **)&c->arg, (void **)&c->res, (void **)&c->iw,
+                       (void **)&c->w,  (void **)&c->A,  (void **)&c->B,  (void **)&c->C,
+                       (void **)&c->D,  (void **)&c->Ad, (void **)&c->Bd, (void **)&c->M,
+                       (void **)&c->E,  (void **)&c->T,  (void **)&c->S,  (void **)&c->name};
+    size_t i;
+    for (i = 0; i < sizeof blocks / sizeof blocks[0]; i++) {
+        nsw_free(c, *blocks[i]);
+        *blocks[i] = NULL;
+    }
+    {
+        fmi2CallbackFreeMemory fr = c->cb.freeMemory;
+        if (fr) fr(c);
+        else free(c);
+    }
+}
+
+static int allocate_arrays(Instance *c) {
+    const NswModel *m = c->m;
+    long long sa = 4, sr = 4, si = 0, sw = 0;
+    int nx = m->nx, nu = m->nu, ny = m->ny, n = nx + nu;
+    size_t d = sizeof(double);
+    work_size(&m->ode, &sa, &sr, &si, &sw);
+    work_size(&m->output, &sa, &sr, &si, &sw);
+    work_size(&m->init, &sa, &sr, &si, &sw);
+    work_size(&m->project, &sa, &sr, &si, &sw);
+    work_size(&m->matrices, &sa, &sr, &si, &sw);
+    c->x = nsw_alloc(c, (size_t)nx, d);
+    c->u = nsw_alloc(c, (size_t)nu, d);
+    c->p = nsw_alloc(c, (size_t)c->npar, d);
+    c->y = nsw_alloc(c, (size_t)ny, d);
+    c->k1 = nsw_alloc(c, (size_t)nx, d);
+    c->k2 = nsw_alloc(c, (size_t)nx, d);
+    c->k3 = nsw_alloc(c, (size_t)nx, d);
+    c->k4 = nsw_alloc(c, (size_t)nx, d);
+    c->xt = nsw_alloc(c, (size_t)nx, d);
+    c->arg = nsw_alloc(c, (size_t)sa, sizeof(const double *));
+    c->res = nsw_alloc(c, (size_t)sr, sizeof(double *));
+    c->iw = nsw_alloc(c, (size_t)si, sizeof(long long int));
+    c->w = nsw_alloc(c, (size_t)sw, d);
+    if (!c->x || !c->u || !c->p || !c->y || !c->k1 || !c->k2 || !c->k3 || !c->k4 || !c->xt ||
+        !c->arg || !c->res || !c->iw || !c->w)
+        return -1;
+    if (m->kind != NSW_KIND_LINEAR) return 0;
+    c->A = nsw_alloc(c, (size_t)(nx * nx), d);
+    c->B = nsw_alloc(c, (size_t)(nx * nu), d);
+    c->C = nsw_alloc(c, (size_t)(ny * nx), d);
+    c->D = nsw_alloc(c, (size_t)(ny * nu), d);
+    c->Ad = nsw_alloc(c, (size_t)(nx * nx), d);
+    c->Bd = nsw_alloc(c, (size_t)(nx * nu), d);
+    c->M = nsw_alloc(c, (size_t)(n * n), d);
+    c->E = nsw_alloc(c, (size_t)(n * n), d);
+    c->T = nsw_alloc(c, (size_t)(2 * n * n), d);
+    c->S = nsw_alloc(c, (size_t)(n * n), d);
+    if (!c->A || !c->B || !c->C || !c->D || !c->Ad || !c->Bd || !c->M || !c->E || !c->T ||
+        !c->S)
+        return -1;
+    return 0;
+}
+
+/* ======================================================================= FMI 2.0 */
+
+const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
+
+const char *fmi2GetVersion(void) { return fmi2Version; }
+
+fmi2Status fmi2SetDebugLogging(fmi2Component comp, fmi2Boolean loggingOn, size_t nCategories,
+                               const fmi2String categories[]) {
+    static const char *const known[] = {"logStatusError", "logStatusWarning", "logAll"};
+    Instance *c = (Instance *)comp;
+    size_t i, j;
+    if (c == NULL) return fmi2Error;
+    if (nCategories > 0 && categories == NULL)
+        return refuse(c, "fmi2SetDebugLogging: categories is NULL but nCategories = %zu",
+                      nCategories);
+    for (i = 0; i < nCategories; i++) {
+        int ok = 0;
+        for (j = 0; j < sizeof known / sizeof known[0]; j++)
+            if (categories[i] && strcmp(categories[i], known[j]) == 0) ok = 1;
+        if (!ok)
+            return refuse(c, "fmi2SetDebugLogging: unknown log category '%s'",
+                          categories[i] ? categories[i] : "(null)");
+    }
+    c->logging_on = loggingOn;
+    return fmi2OK;
+}
+
+fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
+                              fmi2String fmuResourceLocation,
+                              const fmi2CallbackFunctions *functions, fmi2Boolean visible,
+                              fmi2Boolean loggingOn) {
+    const NswModel *m = &nsw_model;
+    Instance tmp, *c;
+    size_t len;
+    (void)fmuResourceLocation;
+    (void)visible;
+    memset(&tmp, 0, sizeof tmp);
+    if (functions) tmp.cb = *functions;
+    tmp.name = (char *)(instanceName ? instanceName : "?");
+    if (instanceName == NULL || instanceName[0] == '\0') {
+        nsw_log(&tmp, fmi2Error, "logStatusError", "fmi2Instantiate: missing instance name");
+        return NULL;
+    }
+    if (fmuType != fmi2CoSimulation) {
+        nsw_log(&tmp, fmi2Error, "logStatusError",
+                "fmi2Instantiate: %s supports Co-Simulation only", m->model_identifier);
+        return NULL;
+    }
+    if (fmuGUID == NULL || strcmp(fmuGUID, m->guid) != 0) {
+        nsw_log(&tmp, fmi2Error, "logStatusError",
+                "fmi2Instantiate: GUID '%s' does not match %s's '%s'",
+                fmuGUID ? fmuGUID : "(null)", m->model_identifier, m->guid);
+        return NULL;
+    }
+    c = tmp.cb.allocateMemory ? tmp.cb.allocateMemory(1, sizeof(Instance))
+                              : calloc(1, sizeof(Instance));
+    if (c == NULL) {
+        nsw_log(&tmp, fmi2Error, "logStatusError", "fmi2Instantiate: out of memory");
+        return NULL;
+    }
+    memset(c, 0, sizeof *c);
+    c->m = m;
+    c->cb = tmp.cb;
+    c->logging_on = loggingOn;
+    c->npar = m->np + (m->has_integration_step ? 1 : 0);
+    len = strlen(instanceName);
+    c->name = nsw_alloc(c, len + 1, 1);
+    if (c->name) memcpy(c->name, instanceName, len + 1);
+    if (c->name == NULL || allocate_arrays(c) != 0) {
+        nsw_log(&tmp, fmi2Error, "logStatusError", "fmi2Instantiate: out of memory");
+        free_instance(c);
+        return NULL;
+    }
+    load_defaults(c);
+    nsw_log(c, fmi2OK, "logAll", "fmi2Instantiate: %s instantiated", m->model_identifier);
+    return c;
+}
+
+void fmi2FreeInstance(fmi2Component comp) {
+    if (comp) free_instance((Instance *)comp);
+}
+
+fmi2Status fmi2SetupExperiment(fmi2Component comp, fmi2Boolean toleranceDefined,
+                               fmi2Real tolerance, fmi2Real startTime,
+                               fmi2Boolean stopTimeDefined, fmi2Real stopTime) {
+    Instance *c = (Instance *)comp;
+    (void)toleranceDefined;
+    (void)tolerance;
+    if (!allowed(c, "fmi2SetupExperiment", M_INST)) return fmi2Error;
+    if (!isfinite(startTime))
+        return fail(c, "fmi2SetupExperiment: startTime must be finite (got %g)", startTime);
+    if (stopTimeDefined && !(stopTime >= startTime))
+        return fail(c, "fmi2SetupExperiment: stopTime must be >= startTime (got %g < %g)",
+                    stopTime, startTime);
+    c->start_time = startTime;
+    c->time = startTime;
+    c->stop_time_defined = stopTimeDefined ? 1 : 0;
+    c->stop_time = stopTime;
+    return fmi2OK;
+}
+
+fmi2Status fmi2EnterInitializationMode(fmi2Component comp) {
+    Instance *c = (Instance *)comp;
+    if (!allowed(c, "fmi2EnterInitializationMode", M_INST)) return fmi2Error;
+    c->state = ST_INITIALIZATION;
+    c->outputs_valid = 0;
+    return fmi2OK;
+}
+
+fmi2Status fmi2ExitInitializationMode(fmi2Component comp) {
+    Instance *c = (Instance *)comp;
+    fmi2Status s;
+    if (!allowed(c, "fmi2ExitInitializationMode", M_INIT)) return fmi2Error;
+    if (c->m->has_integration_step && !(c->p[c->m->np] > 0.0))
+        return fail(c, "fmi2ExitInitializationMode: 'integration_step' must be > 0 (got %g)",
+                    c->p[c->m->np]);
+    if (c->m->kind == NSW_KIND_LINEAR) {
+        int rc = eval_matrices(c);
+        if (rc != 0)
+            return fail(c, "fmi2ExitInitializationMode: the realisation matrices are %s",
+                        rc == -2 ? "not finite" : "not computable");
+    }
+    s = compute_initial_state(c, "fmi2ExitInitializationMode");
+    if (s != fmi2OK) return s;
+    c->state = ST_STEP_COMPLETE;
+    c->outputs_valid = 0;
+    return fmi2OK;
+}
+
+fmi2Status fmi2Terminate(fmi2Component comp) {
+    Instance *c = (Instance *)comp;
+    if (!allowed(c, "fmi2Terminate", M_STEP)) return fmi2Error;
+    c->state = ST_TERMINATED;
+    return fmi2OK;
+}
+
+fmi2Status fmi2Reset(fmi2Component comp) {
+    Instance *c = (Instance *)comp;
+    if (c == NULL) return fmi2Error;
+    load_defaults(c);
+    return fmi2OK;
+}
+
+/* --------------------------------------------------------------- get / set Real */
+
+static const char *vr_name(const NswModel *m, fmi2ValueReference vr) {
+    unsigned nu = (unsigned)m->nu, ny = (unsigned)m->ny, np = (unsigned)m->np;
+    if (vr < nu) return m->input_names[vr];
+    if (vr < nu + ny) return m->output_names[vr - nu];
+    if (vr < nu + ny + np) return m->parameter_names[vr - nu - ny];
+    if (m->has_integration_step && vr == nu + ny + np) return "integration_step";
+    return NULL;
+}
+
+fmi2Status fmi2GetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
+                       fmi2Real value[]) {
+    Instance *c = (Instance *)comp;
+    const NswModel *m;
+    size_t i;
+    if (!allowed(c, "fmi2GetReal", M_INIT | M_STEP | M_TERM | M_ERR)) return fmi2Error;
+    m = c->m;
+    if (nvr > 0 && (vr == NULL || value == NULL))
+        return fail(c, "fmi2GetReal: vr or value is NULL with nvr = %zu", nvr);
+    for (i = 0; i < nvr; i++) {
+        fmi2ValueReference r = vr[i];
+        if (vr_name(m, r) == NULL)
+            return fail(c, "fmi2GetReal: no Real variable has value reference %u", r);
+        if (r < (unsigned)m->nu) {
+            value[i] = c->u[r];
+        } else if (r < (unsigned)(m->nu + m->ny)) {
+            fmi2Status s = compute_outputs(c, "fmi2GetReal");
+            if (s != fmi2OK) return s;
+            value[i] = c->y[r - m->nu];
+        } else {
+            value[i] = c->p[r - m->nu - m->ny];
+        }
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
+                       const fmi2Real value[]) {
+    Instance *c = (Instance *)comp;
+    const NswModel *m;
+    size_t i;
+    if (!allowed(c, "fmi2SetReal", M_INST | M_INIT | M_STEP)) return fmi2Error;
+    m = c->m;
+    if (nvr > 0 && (vr == NULL || value == NULL))
+        return fail(c, "fmi2SetReal: vr or value is NULL with nvr = %zu", nvr);
+    /* Check every value first: a refused call changes nothing. */
+    for (i = 0; i < nvr; i++) {
+        fmi2ValueReference r = vr[i];
+        const char *name = vr_name(m, r);
+        if (name == NULL)
+            return fail(c, "fmi2SetReal: no Real variable has value reference %u", r);
+        if (r >= (unsigned)m->nu && r < (unsigned)(m->nu + m->ny))
+            return fail(c, "fmi2SetReal: '%s' is an output and cannot be set", name);
+        if (r >= (unsigned)(m->nu + m->ny) && c->state == ST_STEP_COMPLETE)
+            return fail(c, "fmi2SetReal: '%s' is a fixed parameter, settable only before "
+                           "fmi2ExitInitializationMode",
+                        name);
+        if (!isfinite(value[i]))
+            return fail(c, "fmi2SetReal: '%s' must be finite (got %g)", name, value[i]);
+        if (m->has_integration_step && r == (unsigned)(m->nu + m->ny + m->np) &&
+            !(value[i] > 0.0))
+            return fail(c, "fmi2SetReal: 'integration_step' must be > 0 (got %g)", value[i]);
+    }
+    for (i = 0; i < nvr; i++) {
+        fmi2ValueReference r = vr[i];
+        if (r < (unsigned)m->nu) {
+            c->u[r] = value[i];
+        } else {
+            c->p[r - m->nu - m->ny] = value[i];
+            c->matrices_valid = 0;
+        }
+    }
+    if (nvr > 0) c->outputs_valid = 0;
+    return fmi2OK;
+}
+
+/* ------------------------------------------------- Integer / Boolean / String */
+
+#define NO_VARIABLES(fn, kind)                                                               \
+    Instance *c = (Instance *)comp;                                                          \
+    (void)value;                                                                             \
+    if (c == NULL) return fmi2Error;                                                         \
+    if (nvr == 0) return fmi2OK;                                                             \
+    return fail(c, fn ": %s has no " kind " variables (value reference %u)",                 \
+                c->m->model_identifier, vr ? vr[0] : 0u)
+
+fmi2Status fmi2GetInteger(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
+                          fmi2Integer value[]) {
+    NO_VARIABLES("fmi2GetInteger", "Integer");
+}
+fmi2Status fmi2SetInteger(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
+                          const fmi2Integer value[]) {
+    NO_VARIABLES("fmi2SetInteger", "Integer");
+}
+fmi2Status fmi2GetBoolean(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
+                          fmi2Boolean value[]) {
+    NO_VARIABLES("fmi2GetBoolean", "Boolean");
+}
+fmi2Status fmi2SetBoolean(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
+                          const fmi2Boolean value[]) {
+    NO_VARIABLES("fmi2SetBoolean", "Boolean");
+}
+fmi2Status fmi2GetString(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
+                         fmi2String value[]) {
+    NO_VARIABLES("fmi2GetString", "String");
+}
+fmi2Status fmi2SetString(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
+                         const fmi2String value[]) {
+    NO_VARIABLES("fmi2SetString", "String");
+}
+
+/* ------------------------------------------------------------------ FMU state */
+
+static Snapshot *new_snapshot(Instance *c) {
+    Snapshot *s = nsw_alloc(c, 1, sizeof(Snapshot));
+    if (s == NULL) return NULL;
+    memset(s, 0, sizeof *s);
+    s->x = nsw_alloc(c, (size_t)c->m->nx, sizeof(double));
+    s->u = nsw_alloc(c, (size_t)c->m->nu, sizeof(double));
+    s->p = nsw_alloc(c, (size_t)c->npar, sizeof(double));
+    if (!s->x || !s->u || !s->p) {
+        nsw_free(c, s->x);
+        nsw_free(c, s->u);
+        nsw_free(c, s->p);
+        nsw_free(c, s);
+        return NULL;
+    }
+    s->magic = NSW_SNAPSHOT_MAGIC;
+    s->model = c->m;
+    return s;
+}
+
+static void delete_snapshot(Instance *c, Snapshot *s) {
+    if (s == NULL) return;
+    s->magic = 0;
+    nsw_free(c, s->x);
+    nsw_free(c, s->u);
+    nsw_free(c, s->p);
+    nsw_free(c, s);
+}
+
+static int valid_snapshot(const Instance *c, const Snapshot *s) {
+    return s != NULL && s->magic == NSW_SNAPSHOT_MAGIC && s->model == c->m;
+}
+
+fmi2Status fmi2GetFMUstate(fmi2Component comp, fmi2FMUstate *FMUstate) {
+    Instance *c = (Instance *)comp;
+    Snapshot *s;
+    if (!allowed(c, "fmi2GetFMUstate", M_INST | M_INIT | M_STEP | M_TERM)) return fmi2Error;
+    if (FMUstate == NULL) return fail(c, "fmi2GetFMUstate: FMUstate is NULL");
+    s = (Snapshot *)*FMUstate;
+    if (s != NULL && !valid_snapshot(c, s))
+        return fail(c, "fmi2GetFMUstate: *FMUstate is not a state of this FMU");
+    if (s == NULL) s = new_snapshot(c);
+    if (s == NULL) return fail(c, "fmi2GetFMUstate: out of memory");
+    s->state = c->state;
+    s->time = c->time;
+    memcpy(s->x, c->x, sizeof(double) * (size_t)c->m->nx);
+    memcpy(s->u, c->u, sizeof(double) * (size_t)c->m->nu);
+    memcpy(s->p, c->p, sizeof(double) * (size_t)c->npar);
+    *FMUstate = s;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetFMUstate(fmi2Component comp, fmi2FMUstate FMUstate) {
+    Instance *c = (Instance *)comp;
+    const Snapshot *s = (const Snapshot *)FMUstate;
+    if (!allowed(c, "fmi2SetFMUstate", M_INST | M_INIT | M_STEP | M_TERM | M_ERR))
+        return fmi2Error;
+    if (!valid_snapshot(c, s)) return fail(c, "fmi2SetFMUstate: not a state of this FMU");
+    c->state = s->state;
+    c->time = s->time;
+    memcpy(c->x, s->x, sizeof(double) * (size_t)c->m->nx);
+    memcpy(c->u, s->u, sizeof(double) * (size_t)c->m->nu);
+    memcpy(c->p, s->p, sizeof(double) * (size_t)c->npar);
+    c->matrices_valid = 0;
+    c->disc_valid = 0;
+    c->outputs_valid = 0;
+    return fmi2OK;
+}
+
+fmi2Status fmi2FreeFMUstate(fmi2Component comp, fmi2FMUstate *FMUstate) {
+    Instance *c = (Instance *)comp;
+    if (c == NULL) return fmi2Error;
+    if (FMUstate == NULL || *FMUstate == NULL) return fmi2OK;
+    if (!valid_snapshot(c, (Snapshot *)*FMUstate))
+        return fail(c, "fmi2FreeFMUstate: not a state of this FMU");
+    delete_snapshot(c, (Snapshot *)*FMUstate);
+    *FMUstate = NULL;
+    return fmi2OK;
+}
+
+/* Serialized layout: int32 magic, version, nx, nu, npar, state; then doubles time, x, u, p. */
+static size_t serial_size(const Instance *c) {
+    return 6 * sizeof(int32_t) +
+           sizeof(double) * (size_t)(1 + c->m->nx + c->m->nu + c->npar);
+}
+
+fmi2Status fmi2SerializedFMUstateSize(fmi2Component comp, fmi2FMUstate FMUstate,
+                                      size_t *size) {
+    Instance *c = (Instance *)comp;
+    if (c == NULL) return fmi2Error;
+    if (size == NULL || !valid_snapshot(c, (Snapshot *)FMUstate))
+        return refuse(c, "fmi2SerializedFMUstateSize: invalid FMU state or size pointer");
+    *size = serial_size(c);
+    return fmi2OK;
+}
+
+fmi2Status fmi2SerializeFMUstate(fmi2Component comp, fmi2FMUstate FMUstate,
+                                 fmi2Byte serializedState[], size_t size) {
+    Instance *c = (Instance *)comp;
+    const Snapshot *s = (const Snapshot *)FMUstate;
+    int32_t head[6];
+    char *out = (char *)serializedState;
+    if (c == NULL) return fmi2Error;
+    if (!valid_snapshot(c, s) || serializedState == NULL)
+        return refuse(c, "fmi2SerializeFMUstate: invalid FMU state or buffer");
+    if (size < serial_size(c))
+        return refuse(c, "fmi2SerializeFMUstate: buffer of %zu bytes, %zu needed", size,
+                      serial_size(c));
+    head[0] = (int32_t)NSW_SNAPSHOT_MAGIC;
+    head[1] = NSW_SERIAL_VERSION;
+    head[2] = c->m->nx;
+    head[3] = c->m->nu;
+    head[4] = c->npar;
+    head[5] = (int32_t)s->state;
+    memcpy(out, head, sizeof head);
+    out += sizeof head;
+    memcpy(out, &s->time, sizeof(double));
+    out += sizeof(double);
+    memcpy(out, s->x, sizeof(double) * (size_t)c->m->nx);
+    out += sizeof(double) * (size_t)c->m->nx;
+    memcpy(out, s->u, sizeof(double) * (size_t)c->m->nu);
+    out += sizeof(double) * (size_t)c->m->nu;
+    memcpy(out, s->p, sizeof(double) * (size_t)c->npar);
+    return fmi2OK;
+}
+
+fmi2Status fmi2DeSerializeFMUstate(fmi2Component comp, const fmi2Byte serializedState[],
+                                   size_t size, fmi2FMUstate *FMUstate) {
+    Instance *c = (Instance *)comp;
+    const char *in = (const char *)serializedState;
+    int32_t head[6];
+    Snapshot *s;
+    if (c == NULL) return fmi2Error;
+    if (serializedState == NULL || FMUstate == NULL)
+        return refuse(c, "fmi2DeSerializeFMUstate: NULL buffer or FMUstate pointer");
+    if (size != serial_size(c))
+        return refuse(c, "fmi2DeSerializeFMUstate: %zu bytes given, %zu expected", size,
+                      serial_size(c));
+    memcpy(head, in, sizeof head);
+    if (head[0] != (int32_t)NSW_SNAPSHOT_MAGIC || head[1] != NSW_SERIAL_VERSION ||
+        head[2] != c->m->nx || head[3] != c->m->nu || head[4] != c->npar ||
+        head[5] < ST_INSTANTIATED || head[5] > ST_TERMINATED)
+        return refuse(c, "fmi2DeSerializeFMUstate: not a serialized state of %s",
+                      c->m->model_identifier);
+    s = new_snapshot(c);
+    if (s == NULL) return refuse(c, "fmi2DeSerializeFMUstate: out of memory");
+    in += sizeof head;
+    s->state = (SimState)head[5];
+    memcpy(&s->time, in, sizeof(double));
+    in += sizeof(double);
+    memcpy(s->x, in, sizeof(double) * (size_t)c->m->nx);
+    in += sizeof(double) * (size_t)c->m->nx;
+    memcpy(s->u, in, sizeof(double) * (size_t)c->m->nu);
+    in += sizeof(double) * (size_t)c->m->nu;
+    memcpy(s->p, in, sizeof(double) * (size_t)c->npar);
+    if (!isfinite(s->time) || !all_finite(s->x, c->m->nx) || !all_finite(s->u, c->m->nu) ||
+        !all_finite(s->p, c->npar)) {
+        delete_snapshot(c, s);
+        return refuse(c, "fmi2DeSerializeFMUstate: the serialized state holds non-finite values");
+    }
+    *FMUstate = s;
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetDirectionalDerivative(fmi2Component comp,
+                                        const fmi2ValueReference vUnknown_ref[],
+                                        size_t nUnknown,
+                                        const fmi2ValueReference vKnown_ref[], size_t nKnown,
+                                        const fmi2Real dvKnown[], fmi2Real dvUnknown[]) {
+    Instance *c = (Instance *)comp;
+    (void)vUnknown_ref; (void)nUnknown; (void)vKnown_ref; (void)nKnown; (void)dvKnown;
+    (void)dvUnknown;
+    if (c == NULL) return fmi2Error;
+    return refuse(c, "fmi2GetDirectionalDerivative: not provided by %s "
+                     "(providesDirectionalDerivative=\"false\")",
+                  c->m->model_identifier);
+}
+
+/* ------------------------------------------------------------- Co-Simulation */
+
+fmi2Status fmi2SetRealInputDerivatives(fmi2Component comp, const fmi2ValueReference vr[],
+                                       size_t nvr, const fmi2Integer order[],
+                                       const fmi2Real value[]) {
+    Instance *c = (Instance *)comp;
+    (void)vr; (void)order; (void)value;
+    if (c == NULL) return fmi2Error;
+    if (nvr == 0) return fmi2OK;
+    return refuse(c, "fmi2SetRealInputDerivatives: %s holds inputs constant over a step "
+                     "(canInterpolateInputs=\"false\")",
+                  c->m->model_identifier);
+}
+
+fmi2Status fmi2GetRealOutputDerivatives(fmi2Component comp, const fmi2ValueReference vr[],
+                                        size_t nvr, const fmi2Integer order[],
+                                        fmi2Real value[]) {
+    Instance *c = (Instance *)comp;
+    (void)vr; (void)order; (void)value;
+    if (c == NULL) return fmi2Error;
+    if (nvr == 0) return fmi2OK;
+    return refuse(c, "fmi2GetRealOutputDerivatives: not provided by %s "
+                     "(maxOutputDerivativeOrder=\"0\")",
+                  c->m->model_identifier);
+}
+
+fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real currentCommunicationPoint,
+                      fmi2Real communicationStepSize,
+                      fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
+    Instance *c = (Instance *)comp;
+    double t0 = currentCommunicationPoint, h = communicationStepSize;
+    fmi2Status s;
+    (void)noSetFMUStatePriorToCurrentPoint;
+    if (!allowed(c, "fmi2DoStep", M_STEP)) return fmi2Error;
+    if (!isfinite(t0)) return fail(c, "fmi2DoStep: currentCommunicationPoint is not finite");
+    if (!(h > 0.0) || !isfinite(h))
+        return fail(c, "fmi2DoStep: communicationStepSize must be > 0 and finite (got %g)", h);
+    if (c->stop_time_defined && t0 + h > c->stop_time * (1.0 + 1e-12) + 1e-12)
+        return fail(c, "fmi2DoStep: t + h = %.17g s is beyond stopTime = %.17g s", t0 + h,
+                    c->stop_time);
+    s = (c->m->kind == NSW_KIND_LINEAR) ? step_linear(c, h) : step_ode(c, t0, h);
+    if (s != fmi2OK) return s;
+    c->time = t0 + h;
+    c->outputs_valid = 0;
+    return fmi2OK;
+}
+
+fmi2Status fmi2CancelStep(fmi2Component comp) {
+    Instance *c = (Instance *)comp;
+    if (c == NULL) return fmi2Error;
+    return refuse(c, "fmi2CancelStep: %s steps synchronously; nothing to cancel",
+                  c->m->model_identifier);
+}
+
+fmi2Status fmi2GetStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Status *value) {
+    Instance *c = (Instance *)comp;
+    (void)s; (void)value;
+    if (c == NULL) return fmi2Error;
+    return refuse(c, "fmi2GetStatus: %s steps synchronously (no pending status)",
+                  c->m->model_identifier);
+}
+
+fmi2Status fmi2GetRealStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Real *value) {
+    Instance *c = (Instance *)comp;
+    if (c == NULL) return fmi2Error;
+    if (s == fmi2LastSuccessfulTime && value != NULL) {
+        *value = c->time;
+        return fmi2OK;
+    }
+    return refuse(c, "fmi2GetRealStatus: only fmi2LastSuccessfulTime is available");
+}
+
+fmi2Status fmi2GetIntegerStatus(fmi2Component comp, const fmi2StatusKind s,
+                                fmi2Integer *value) {
+    Instance *c = (Instance *)comp;
+    (void)s; (void)value;
+    if (c == NULL) return fmi2Error;
+    return refuse(c, "fmi2GetIntegerStatus: no integer status is defined");
+}
+
+fmi2Status fmi2GetBooleanStatus(fmi2Component comp, const fmi2StatusKind s,
+                                fmi2Boolean *value) {
+    Instance *c = (Instance *)comp;
+    if (c == NULL) return fmi2Error;
+    if (s == fmi2Terminated && value != NULL) {
+        *value = fmi2False;
+        return fmi2OK;
+    }
+    return refuse(c, "fmi2GetBooleanStatus: only fmi2Terminated is available");
+}
+
+fmi2Status fmi2GetStringStatus(fmi2Component comp, const fmi2StatusKind s, fmi2String *value) {
+    Instance *c = (Instance *)comp;
+    (void)s; (void)value;
+    if (c == NULL) return fmi2Error;
+    return refuse(c, "fmi2GetStringStatus: no string status is defined");
+}

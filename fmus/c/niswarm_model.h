@@ -1,0 +1,60 @@
+/* niswarm_model.h: the table a generated model file hands to the generic FMI 2.0 CS wrapper.
+ *
+ * The wrapper (niswarm_fmi2.c) is model independent: everything it knows about a model
+ * (sizes, names, start values, CasADi-generated functions) comes from the one constant
+ * `nsw_model` that the generated <model>_model.c defines.  The table is read-only, so
+ * many instances can share one loaded shared library.
+ *
+ * Value references are positions: inputs [0, nu), outputs [nu, nu+ny), parameters
+ * [nu+ny, nu+ny+np) and, for ODE models, the integration step at vr = nu+ny+np.
+ */
+#ifndef NISWARM_MODEL_H
+#define NISWARM_MODEL_H
+
+/* Signatures of CasADi CodeGenerator output (casadi_real = double,
+ * casadi_int = long long int, no memory objects). */
+typedef int (*nsw_eval_fn)(const double **arg, double **res, long long int *iw, double *w,
+                           int mem);
+typedef int (*nsw_work_fn)(long long int *sz_arg, long long int *sz_res, long long int *sz_iw,
+                           long long int *sz_w);
+
+typedef struct {
+    nsw_eval_fn eval; /* NULL when the model has no such function */
+    nsw_work_fn work;
+} NswFunction;
+
+typedef enum {
+    NSW_KIND_ODE = 0,   /* x' = ode(x,u,p), y = output(x,u,p); fixed-step RK4 */
+    NSW_KIND_LINEAR = 1 /* x' = A x + B u, y = C x + D u with (A,B,C,D) = matrices(p); exact ZOH */
+} NswKind;
+
+typedef struct {
+    const char *model_identifier;
+    const char *guid;
+    NswKind kind;
+    int nx, nu, ny, np;               /* np: model parameters, without the integration step */
+    int has_integration_step;         /* 1: parameter vr nu+ny+np is the RK4 sub-step [s] */
+    double integration_step_start;    /* its start value [s] */
+    const char *const *input_names;   /* nu names */
+    const char *const *output_names;  /* ny names */
+    const char *const *parameter_names; /* np names */
+    const double *input_start;        /* nu values */
+    const double *parameter_start;    /* np values */
+    NswFunction ode;      /* (x, u, p) -> xdot        (ODE kind) */
+    NswFunction output;   /* (x, u, p) -> y           (ODE kind) */
+    NswFunction init;     /* (p) -> x0                (both kinds) */
+    NswFunction project;  /* (x) -> x after each RK4 sub-step, optional */
+    NswFunction matrices; /* (p) -> (A, B, C, D) dense, column major (LINEAR kind) */
+} NswModel;
+
+/* Hidden even when built without -fvisibility=hidden (e.g. by `fmpy compile`), so two
+ * FMUs loaded with RTLD_GLOBAL cannot interpose each other's tables. */
+#if defined(__GNUC__) && !defined(_WIN32)
+#define NSW_HIDDEN __attribute__((visibility("hidden")))
+#else
+#define NSW_HIDDEN
+#endif
+
+extern NSW_HIDDEN const NswModel nsw_model;
+
+#endif /* NISWARM_MODEL_H */

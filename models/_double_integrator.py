@@ -1,0 +1,58 @@
+"""The double-integrator agent: the ideal plant of the paper's proof, p'' = a_cmd.
+
+It has the same ports as the quadcopter (inputs ``a_cmd.x/y/z`` and ``yaw_cmd``;
+outputs ``pos.*``, ``vel.*``, ``q.*``, ``omega.*``), so a scenario can swap one for
+the other per run.  The attitude is level and still: ``q = (1, 0, 0, 0)``,
+``omega = 0``; ``yaw_cmd`` is accepted and ignored.  No output depends directly on an
+input (no direct feedthrough).
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+
+from ._spec import ContinuousModel, Variable
+
+__all__ = ["double_integrator_model"]
+
+_AXES = ("x", "y", "z")
+
+
+def _ports() -> tuple[tuple[Variable, ...], tuple[Variable, ...], tuple[Variable, ...],
+                      tuple[Variable, ...]]:
+    states = (tuple(Variable(f"pos.{a}", "m", 0.0, f"position {a} (ENU world)") for a in _AXES)
+              + tuple(Variable(f"vel.{a}", "m/s", 0.0, f"velocity {a} (ENU world)")
+                      for a in _AXES))
+    inputs = (tuple(Variable(f"a_cmd.{a}", "m/s2", 0.0, f"commanded acceleration {a} (ENU world)")
+                    for a in _AXES)
+              + (Variable("yaw_cmd", "rad", 0.0, "commanded yaw (ignored: attitude stays level)"),))
+    outputs = (states
+               + tuple(Variable(f"q.{c}", "1", s, f"attitude quaternion {c} (level)")
+                       for c, s in zip("wxyz", (1.0, 0.0, 0.0, 0.0)))
+               + tuple(Variable(f"omega.{a}", "rad/s", 0.0, f"body rate {a} (zero)") for a in _AXES))
+    parameters = (tuple(Variable(f"init_pos.{a}", "m", 0.0, f"initial position {a}") for a in _AXES)
+                  + tuple(Variable(f"init_vel.{a}", "m/s", 0.0, f"initial velocity {a}")
+                          for a in _AXES))
+    return states, inputs, outputs, parameters
+
+
+def double_integrator_model(*, name: str = "double_integrator") -> ContinuousModel:
+    """Three decoupled double integrators ``p'' = a_cmd`` [m, m/s, m/s2].
+
+    State ``x = (pos (3), vel (3))``; ``x(0) = (init_pos, init_vel)``.
+    """
+    states, inputs, outputs, parameters = _ports()
+    x = ca.SX.sym("x", 6)
+    u = ca.SX.sym("u", 4)
+    p = ca.SX.sym("p", 6)
+    level = ca.DM([1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    return ContinuousModel(
+        name=name,
+        description="Double-integrator agent p'' = a_cmd with the quadcopter's ports",
+        states=states, inputs=inputs, outputs=outputs, parameters=parameters,
+        ode=ca.Function("ode", [x, u, p], [ca.vertcat(x[3:6], u[0:3])],
+                        ["x", "u", "p"], ["xdot"]),
+        output=ca.Function("output", [x, u, p], [ca.vertcat(x, level)],
+                           ["x", "u", "p"], ["y"]),
+        init=ca.Function("init", [p], [p], ["p"], ["x0"]),
+    )
