@@ -1,5 +1,6 @@
 """niswarm.viz: replays (viser, meshcat static HTML), a live viewer and paper-style plots."""
 
+from ._meshcat_replay import write_meshcat_replay
 from ._plots import plot_eigenvalue_loci, plot_run
 from ._recording import Frames, Recording, RecordingError, load_recording, resample
 
@@ -11,4 +12,5 @@ __all__ = [
     "resample",
     "plot_run",
     "plot_eigenvalue_loci",
+    "write_meshcat_replay",
 ]
