@@ -1,0 +1,60 @@
+"""Shared helpers for the co-simulation tests: scenario variants and exact references."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from niswarm.models import ReferenceSolution, continuous_reference, laplacians, sampled_reference
+from niswarm.orchestrator import LoadedScenario, load_scenario
+from niswarm.orchestrator._signals import ScenarioSignals
+from niswarm.orchestrator._structure import ordered_agents, scenario_realisation, scenario_topology
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENARIOS = ROOT / "scenarios"
+
+
+def variant(tmp_path: Path, name: str, *, replace: dict[str, str] | None = None,
+            filename: str | None = None) -> Path:
+    """Write ``scenarios/<name>.toml`` with text replacements into ``tmp_path``."""
+    text = (SCENARIOS / f"{name}.toml").read_text()
+    for old, new in (replace or {}).items():
+        if old not in text:
+            raise AssertionError(f"test setup: {old!r} not in {name}.toml")
+        text = text.replace(old, new)
+    path = tmp_path / (filename or f"{name}.toml")
+    path.write_text(text)
+    return path
+
+
+def with_step(tmp_path: Path, name: str, step: float) -> LoadedScenario:
+    """The shipped scenario with another communication step [s]."""
+    return load_scenario(variant(tmp_path, name, filename=f"{name}-{step:g}.toml", replace={
+        "communication_step = 0.01": f"communication_step = {step!r}"}))
+
+
+def _inputs(loaded: LoadedScenario):  # noqa: ANN202
+    sc = loaded.scenario
+    sig = ScenarioSignals.from_scenario(sc)
+    lap = laplacians(scenario_topology(sc))
+    agents = ordered_agents(sc)
+    return dict(L_f=lap.L_f, L_tau=lap.L_tau, controller=scenario_realisation(sc),
+                sigma=sc.controller.sigma,
+                p0=np.array([a.position for a in agents]), v0=np.array([a.velocity for a in agents]),
+                formation=lambda t: sig.formation(np.array([t]))[0],
+                targets=lambda t: sig.targets(np.array([t]))[0]), sig
+
+
+def sampled(loaded: LoadedScenario) -> ReferenceSolution:
+    """Exact sampled-data reference on the scenario's own communication grid."""
+    kw, _ = _inputs(loaded)
+    sim = loaded.scenario.simulation
+    n = round(sim.duration / sim.communication_step)
+    return sampled_reference(**kw, step=sim.communication_step, n_steps=n, t0=sim.start_time)
+
+
+def continuous(loaded: LoadedScenario, times: np.ndarray) -> ReferenceSolution:
+    """Continuous-time reference sampled at ``times``."""
+    kw, sig = _inputs(loaded)
+    return continuous_reference(**kw, times=times, breakpoints=sig.breakpoints)
