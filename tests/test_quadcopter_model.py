@@ -257,6 +257,18 @@ def test_vertical_command_saturates_at_the_collective_limit(model, rk4_step, par
     assert acceleration(xs[:, -1:], params)[2, 0] == pytest.approx(expected, abs=1e-9)
 
 
+def test_yaw_yields_to_the_collective_thrust_when_motors_saturate(model, rk4_step, params):
+    p = params.values()
+    # Full climb (collective 90 % of max) plus a 1 rad heading step: the motors have
+    # only 10 % headroom, so the yaw torque is cut, not the collective thrust.
+    xs = simulate(rk4_step, initial_state(model, p), [0, 0, 30, 1.0], p, 2.0)
+    settled = xs[13:17, 200:].sum(axis=0)  # after 0.2 s = 40 motor time constants
+    # The commanded sum is exactly collective_thrust_max; the lag has decayed to e^-40.
+    assert np.max(np.abs(settled - params.collective_thrust_max)) < 1e-12
+    assert np.max(xs[13:17]) <= params.motor_thrust_max + 1e-12
+    assert abs(yaw(xs[:, -1:])[0] - 1.0) < 1e-3  # the heading still gets there
+
+
 def test_random_large_commands_keep_limits_and_a_unit_quaternion(model, rk4_step, params):
     rng = np.random.default_rng(12345)
     p = params.values()
