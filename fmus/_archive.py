@@ -67,7 +67,8 @@ def _check_name(name: str) -> PurePosixPath:
 
 def _check_info(info: zipfile.ZipInfo, limits: ArchiveLimits) -> None:
     mode = info.external_attr >> 16
-    if info.create_system == 3 and mode and not (stat.S_ISREG(mode) or stat.S_ISDIR(mode)):
+    kind = stat.S_IFMT(mode)  # 0 when the zip stored permission bits only (pythonfmu does)
+    if info.create_system == 3 and kind and kind not in (stat.S_IFREG, stat.S_IFDIR):
         raise UnsafeArchiveError(f"entry {info.filename!r}: symbolic link or special file "
                                  f"(mode {oct(mode)})")
     if info.flag_bits & 0x1:

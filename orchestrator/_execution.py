@@ -131,7 +131,10 @@ class Execution:
     # ------------------------------------------------------------------ set-up
     def _unit(self, path: Path) -> FmuUnit:
         if path not in self.units:
-            self.units[path] = FmuUnit.open(path, workdir=self.workdir)
+            try:
+                self.units[path] = FmuUnit.open(path, workdir=self.workdir)
+            except (OSError, ValueError) as exc:  # unreadable, unsafe or not FMI 2.0 CS
+                raise FmuError(path.name, "open FMU", None, str(exc)) from exc
         return self.units[path]
 
     def _plant_extras(self) -> tuple[str, ...]:

@@ -5,12 +5,13 @@ from __future__ import annotations
 import platform
 import tempfile
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
 
 from ._algorithm import AlgorithmKind, algorithm_for
-from ._execution import Execution, RunStatus, StatusKind
+from ._execution import Execution, Observer, RunStatus, StatusKind
 from ._load import LoadedScenario
 from ._metrics import compute_metrics
 from ._observers import Progress, Recorder, Recording
@@ -53,9 +54,10 @@ def _versions() -> dict[str, str]:
 
 def run_scenario(loaded: LoadedScenario, out_dir: Path, *, plant: PlantKind | None = None,
                  algorithm: AlgorithmKind = AlgorithmKind.SEQUENTIAL,
-                 progress: bool = True) -> RunResult:
+                 progress: bool = True, observers: Sequence[Observer] = ()) -> RunResult:
     """Run ``loaded`` and write results.npz, results.csv, metrics.json and run.json to ``out_dir``.
 
+    ``observers`` are added after the recorder (e.g. a manipulator or a test probe).
     Never raises for an FMU failure or Ctrl-C: what was recorded up to the last completed
     communication point is written and ``run.json["status"]`` says what happened.
     """
@@ -67,7 +69,7 @@ def run_scenario(loaded: LoadedScenario, out_dir: Path, *, plant: PlantKind | No
         loaded, plant_fmus={k: b.path for k, b in fmus.plants.items()},
         controller_fmu=fmus.controller.path)
     recorder = Recorder(every=scenario.outputs.record_every)
-    observers = [recorder] + ([Progress()] if progress else [])
+    observers = [recorder, *observers] + ([Progress()] if progress else [])
     wall0 = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="niswarm-fmus-") as workdir:
         execution = Execution(structure, workdir=Path(workdir), algorithm=algorithm_for(algorithm),

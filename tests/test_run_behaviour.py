@@ -1,0 +1,102 @@
+"""Run behaviour: reproducibility, interruption, failures, CLI."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from run_helpers import SCENARIOS, variant
+
+from niswarm.orchestrator import load_scenario
+from niswarm.orchestrator._cli import main
+from niswarm.orchestrator._execution import Execution, RunStatus
+from niswarm.orchestrator._run import run_scenario
+from niswarm.orchestrator._scenario import PlantKind
+
+DI = PlantKind.DOUBLE_INTEGRATOR
+
+
+class _InterruptAt:
+    """Raises KeyboardInterrupt at communication point ``k`` (as Ctrl-C would)."""
+
+    def __init__(self, k: int) -> None:
+        self.k = k
+
+    def on_start(self, ex: Execution) -> None: ...
+
+    def on_step(self, ex: Execution, k: int) -> None:
+        if k == self.k:
+            raise KeyboardInterrupt
+
+    def on_end(self, ex: Execution, status: RunStatus) -> None: ...
+
+
+def test_same_seed_gives_bit_identical_results(tmp_path: Path) -> None:
+    loaded = load_scenario(SCENARIOS / "exp2.toml")
+    a = run_scenario(loaded, tmp_path / "a", progress=False)
+    b = run_scenario(loaded, tmp_path / "b", progress=False)
+    da, db = np.load(a.out_dir / "results.npz"), np.load(b.out_dir / "results.npz")
+    assert sorted(da.files) == sorted(db.files)
+    for key in da.files:
+        assert np.array_equal(da[key], db[key]), key  # bitwise (no tolerance)
+    run = json.loads((a.out_dir / "run.json").read_text())
+    assert run["seed"] == 0 and run["status"] == "completed"
+    assert len(run["fmus"]) == 2 and all(len(h) == 64 for h in run["fmus"].values())
+
+
+def test_interrupted_run_keeps_results_up_to_the_last_step(tmp_path: Path) -> None:
+    loaded = load_scenario(SCENARIOS / "exp1.toml")
+    result = run_scenario(loaded, tmp_path / "int", plant=DI, progress=False,
+                          observers=[_InterruptAt(1234)])
+    run = json.loads((tmp_path / "int" / "run.json").read_text())
+    assert run["status"].startswith("interrupted") and "t = 12.34 s" in run["status"]
+    data = np.load(tmp_path / "int" / "results.npz")
+    # points k = 0..1234 were exchanged and recorded before the interrupt
+    assert data["t"].shape == (1235,) and data["t"][-1] == pytest.approx(12.34, abs=1e-12)
+    assert np.isfinite(data["y"]).all()
+    metrics = json.loads((tmp_path / "int" / "metrics.json").read_text())
+    assert metrics["complete"] is False and len(metrics["segments"]) == 1
+    assert str(result.status).startswith("interrupted")
+
+
+def test_an_interrupt_does_not_clobber_a_previous_complete_run(tmp_path: Path) -> None:
+    loaded = load_scenario(SCENARIOS / "exp1.toml")
+    out = tmp_path / "same"
+    run_scenario(loaded, out, plant=DI, progress=False)
+    assert np.load(out / "results.npz")["t"].size == 4001
+    run_scenario(loaded, out, plant=DI, progress=False, observers=[_InterruptAt(10)])
+    # the new (partial) results replace the old ones atomically: readable, and only temp-free files
+    assert np.load(out / "results.npz")["t"].size == 11
+    assert not [p for p in out.iterdir() if p.name.endswith(".tmp")]
+
+
+def test_unknown_port_mapping_fails_with_a_named_status(tmp_path: Path) -> None:
+    text = (SCENARIOS / "exp1.toml").read_text()
+    fmu_dir = tmp_path / "built"
+    # build our controller FMU first, then name it as a "third-party" FMU with a bad mapping
+    run_scenario(load_scenario(SCENARIOS / "exp1.toml"), fmu_dir, plant=DI, progress=False)
+    ctrl = next((fmu_dir / "fmus").glob("sni_controller*.fmu"))
+    text = text.replace("[plant]", f'[controller.fmu]\npath = "{ctrl}"\nports = {{ "xi.x" = "in_x" }}\n\n[plant]')
+    path = tmp_path / "bad-ports.toml"
+    path.write_text(text)
+    result = run_scenario(load_scenario(path), tmp_path / "bad", plant=DI, progress=False)
+    status = json.loads((tmp_path / "bad" / "run.json").read_text())["status"]
+    assert status.startswith("failed") and "cf1.controller" in status and "'in_x'" in status
+    assert result.recording is None
+
+
+def test_cli_run_writes_every_result_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = variant(tmp_path, "exp1", replace={"duration = 40.0": "duration = 2.0",
+                                              "t_start = 25.0": "t_start = 1.0"})
+    assert main(["run", str(path), "--plant", "double-integrator", "--out", str(tmp_path / "o")]) == 0
+    assert "completed" in capsys.readouterr().out
+    for name in ("results.npz", "results.csv", "metrics.json", "run.json"):
+        assert (tmp_path / "o" / name).is_file()
+    header = (tmp_path / "o" / "results.csv").read_text().splitlines()[0].split(",")
+    assert header[:4] == ["time", "cf1.y.x", "cf1.y.y", "cf1.y.z"]
+    rows = np.loadtxt(tmp_path / "o" / "results.csv", delimiter=",", skiprows=1)
+    data = np.load(tmp_path / "o" / "results.npz")
+    np.testing.assert_array_equal(rows[:, 0], data["t"])
+    np.testing.assert_array_equal(rows[:, 1], data["y"][:, 0, 0])
