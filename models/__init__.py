@@ -1,17 +1,19 @@
 """niswarm.models."""
 
 # --- theory core: LTI systems, NI test, graph algebra, certificate, references ---
-from ._certificate import (Certificate, CertificateError, GroupStability, ModeStability,
-                           SampledDataCheck, SigmaSweep, certificate, closed_loop_roots,
-                           largest_stable_step, sampled_spectral_radius, stable_sigma_range)
-from ._graph import (Assumption, AssumptionReport, AssumptionResult, DirectedEdge,
-                     FormationCheck, Laplacians, Pin, SingularLaplacianError, Topology,
-                     TopologyError, UndirectedEdge, check_assumptions, check_formation_weights,
-                     diagonal_blocks, formation_weights, group_indices, laplacians)
+from ._assumptions import Assumption, AssumptionReport, AssumptionResult, check_assumptions
+from ._certificate import (Certificate, GroupStability, ModeStability, SampledDataCheck,
+                           certificate)
+from ._formation import (FormationCheck, SingularLaplacianError, check_formation_weights,
+                         formation_weights)
+from ._graph import (DirectedEdge, Laplacians, Pin, Topology, TopologyError, UndirectedEdge,
+                     diagonal_blocks, group_indices, laplacians)
 from ._ni import (NICheckMethod, NICondition, NIFailure, NIReport, check_sni,
                   imaginary_part_margin)
 from ._reference import (ReferenceInputError, ReferenceSolution, continuous_reference,
                          sampled_reference)
+from ._stability import (CertificateError, SigmaSweep, closed_loop_roots, largest_stable_step,
+                         sampled_spectral_radius, stable_sigma_range)
 from ._tf import LTIError, StateSpace, TransferFunction, discretise_zoh, realise
 from ._tracking import peak, settle_time, tracking_error, worst_agent_error
 
@@ -59,6 +61,8 @@ __all__ += [
 from ._controller import controller_model
 from ._double_integrator import double_integrator_model
 from ._linear import LinearModel
+from ._spec import ContinuousModel, Variable
 
-__all__ += ["LinearModel", "controller_model", "double_integrator_model"]
+__all__ += ["ContinuousModel", "LinearModel", "Variable", "controller_model",
+            "double_integrator_model"]
 # --- end FMU-ready models ---

@@ -1,0 +1,176 @@
+"""Closed-loop stability of one mode of the network, continuous and sampled-data.
+
+Per axis and per eigenvalue ``lam`` of ``L_ii``, a double integrator ``p'' = u`` with
+``u = sigma N(s) lam p`` (positive feedback).  Continuous time: roots of
+``s^2 den(s) - sigma lam num(s)``.  Sampled data with communication step ``h``: ``xi_k``
+from ``p(t_k)``, ``u_k = sigma (C x_c,k + D xi_k)`` held over the step, the double
+integrator and ``N(s)`` (input held) discretised exactly; state ``(p, v, x_c)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ._tf import StateSpace, TransferFunction, discretise_zoh, realise
+
+__all__ = [
+    "CertificateError",
+    "SigmaSweep",
+    "closed_loop_roots",
+    "largest_stable_step",
+    "mode_spectral_radius",
+    "positive",
+    "sampled_spectral_radius",
+    "siso_state_space",
+    "stable_sigma_range",
+]
+
+FloatArray = NDArray[np.float64]
+
+
+class CertificateError(ValueError):
+    """Invalid input to the certificate (sigma, step or a non-SISO controller)."""
+
+
+def siso_state_space(controller: TransferFunction | StateSpace) -> StateSpace:
+    """Minimal realisation of a transfer function, or the SISO state space itself."""
+    ss = realise(controller) if isinstance(controller, TransferFunction) else controller
+    if not ss.is_siso:
+        raise CertificateError(f"'controller' must be SISO (applied per axis); got "
+                               f"{ss.n_outputs} outputs x {ss.n_inputs} inputs")
+    return ss
+
+
+def positive(name: str, value: float) -> None:
+    """Raise :class:`CertificateError` unless ``value`` is finite and > 0."""
+    if not (np.isfinite(value) and value > 0):
+        raise CertificateError(f"'{name}' must be > 0 (got {value})")
+
+
+def closed_loop_roots(controller: TransferFunction | StateSpace, *, sigma: float,
+                      eigenvalue: complex) -> NDArray[np.complex128]:
+    """Closed-loop poles of ``1/s^2`` with ``u = sigma N(s) lam p`` (positive feedback).
+
+    Transfer function: roots of ``s^2 den(s) - sigma lam num(s)`` (after cancelling
+    common roots of ``N``).  State space: eigenvalues of
+    ``[[0, 1, 0], [sigma D lam, 0, sigma C], [B lam, 0, A]]`` (the same polynomial for a
+    minimal realisation; hidden controller modes included otherwise).
+    """
+    if isinstance(controller, TransferFunction):
+        tf = controller.minimal()
+        poly = np.polysub(np.polymul([1.0, 0.0, 0.0], tf.den),
+                          sigma * eigenvalue * np.asarray(tf.num))
+        return np.roots(poly).astype(complex)
+    ss = siso_state_space(controller)
+    return np.linalg.eigvals(_continuous_mode_matrix(ss, sigma, eigenvalue)).astype(complex)
+
+
+def _continuous_mode_matrix(ss: StateSpace, sigma: float, lam: complex) -> NDArray[Any]:
+    n = ss.n_states
+    M = np.zeros((n + 2, n + 2), dtype=_dtype(lam))
+    M[0, 1] = 1.0
+    M[1, 0] = sigma * ss.D[0, 0] * lam
+    M[1, 2:] = sigma * ss.C[0]
+    M[2:, 0] = ss.B[:, 0] * lam
+    M[2:, 2:] = ss.A
+    return M
+
+
+def _dtype(lam: complex) -> type:
+    return complex if np.imag(lam) != 0 else float
+
+
+def _sampled_mode_matrix(ss: StateSpace, sigma: float, lam: complex, step: float,
+                         Ad: FloatArray, Bd: FloatArray) -> NDArray[Any]:
+    n = ss.n_states
+    h = step
+    d, c = sigma * ss.D[0, 0] * lam, sigma * ss.C[0]
+    M = np.zeros((n + 2, n + 2), dtype=_dtype(lam))
+    M[0, 0] = 1.0 + 0.5 * h * h * d
+    M[0, 1] = h
+    M[0, 2:] = 0.5 * h * h * c
+    M[1, 0] = h * d
+    M[1, 1] = 1.0
+    M[1, 2:] = h * c
+    M[2:, 0] = Bd[:, 0] * lam
+    M[2:, 2:] = Ad
+    return M
+
+
+def sampled_spectral_radius(controller: TransferFunction | StateSpace, *, sigma: float,
+                            eigenvalues: NDArray[Any], step: float) -> float:
+    """Largest spectral radius over ``eigenvalues`` of the exact sampled-data loop.
+
+    State ``(p, v, x_c)`` per mode; ``step`` [s] is the communication step.
+    """
+    positive("step", step)
+    ss = siso_state_space(controller)
+    Ad, Bd = discretise_zoh(ss, step)
+    return max(mode_spectral_radius(ss, sigma=sigma, eigenvalue=lam, step=step, Ad=Ad, Bd=Bd)
+               for lam in eigenvalues)
+
+
+def mode_spectral_radius(ss: StateSpace, *, sigma: float, eigenvalue: complex, step: float,
+                         Ad: FloatArray, Bd: FloatArray) -> float:
+    """Spectral radius of one mode's sampled loop, given ``discretise_zoh(ss, step)``."""
+    M = _sampled_mode_matrix(ss, sigma, eigenvalue, step, Ad, Bd)
+    return float(np.max(np.abs(np.linalg.eigvals(M))))
+
+
+def largest_stable_step(controller: TransferFunction | StateSpace, *, sigma: float,
+                        eigenvalues: NDArray[Any], step_min: float = 1e-5,
+                        step_max: float = 10.0, n_scan: int = 400,
+                        rtol: float = 1e-6) -> float | None:
+    """Largest communication step [s] below which the sampled loop is stable.
+
+    Scans ``n_scan`` log-spaced steps in ``[step_min, step_max]`` for the *first* step
+    with spectral radius >= 1, then bisects between it and the previous (stable) scan
+    point to relative tolerance ``rtol``.  Returns ``None`` when every scanned step is
+    stable, ``0.0`` when even ``step_min`` is unstable.  Stability windows beyond the
+    first crossing are ignored on purpose: steps above the returned value are unsafe.
+    """
+    steps = np.logspace(np.log10(step_min), np.log10(step_max), n_scan)
+
+    def radius(h: float) -> float:
+        return sampled_spectral_radius(controller, sigma=sigma, eigenvalues=eigenvalues,
+                                       step=h)
+
+    prev = None
+    for h in steps:
+        if radius(float(h)) >= 1.0:
+            if prev is None:
+                return 0.0
+            lo, hi = prev, float(h)
+            while hi - lo > rtol * hi:
+                mid = 0.5 * (lo + hi)
+                lo, hi = (mid, hi) if radius(mid) < 1.0 else (lo, mid)
+            return lo
+        prev = float(h)
+    return None
+
+
+@dataclass(frozen=True, slots=True)
+class SigmaSweep:
+    """Continuous-time stability over a log grid of ``sigma`` values."""
+
+    sigmas: tuple[float, ...]
+    max_real_part: tuple[float, ...]
+    all_stable: bool
+    unstable_sigmas: tuple[float, ...]
+
+
+def stable_sigma_range(controller: TransferFunction | StateSpace, *,
+                       eigenvalues: NDArray[Any], sigma_min: float = 1e-2,
+                       sigma_max: float = 1e4, n: int = 241) -> SigmaSweep:
+    """Largest closed-loop real part for ``n`` log-spaced ``sigma`` in ``[min, max]``."""
+    positive("sigma_min", sigma_min)
+    sigmas = np.logspace(np.log10(sigma_min), np.log10(sigma_max), n)
+    worst = [max(float(np.max(closed_loop_roots(controller, sigma=float(s),
+                                                 eigenvalue=lam).real))
+                 for lam in eigenvalues) for s in sigmas]
+    unstable = tuple(float(s) for s, w in zip(sigmas, worst) if w >= 0)
+    return SigmaSweep(tuple(float(s) for s in sigmas), tuple(worst), not unstable, unstable)
