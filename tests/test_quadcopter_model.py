@@ -56,10 +56,11 @@ def rk4_step(model):
 
 
 def simulate(rk4_step, x0, u, p, duration):
-    """States (17, n+1) at t_k = k H for a constant input u (4,)."""
+    """States (17, n+1) at t_k = k H; u (4,) constant or (4, n) held over each step."""
     n = int(round(duration / H))
-    xs = rk4_step.mapaccum(n)(x0, np.tile(np.asarray(u, float)[:, None], (1, n)),
-                              np.tile(np.asarray(p, float)[:, None], (1, n)))
+    u = np.asarray(u, float)
+    us = np.tile(u[:, None], (1, n)) if u.ndim == 1 else u
+    xs = rk4_step.mapaccum(n)(x0, us, np.tile(np.asarray(p, float)[:, None], (1, n)))
     return np.hstack([np.asarray(x0, float)[:, None], np.asarray(xs)])
 
 
@@ -218,6 +219,26 @@ def test_design_figures_match_the_stated_constants(params):
     assert BANDWIDTH_XY == pytest.approx(fig.horizontal.bandwidth, rel=1e-3)
     assert BANDWIDTH_Z == pytest.approx(fig.vertical.bandwidth, rel=1e-3)
     assert np.allclose(sorted(abs(s) for s in fig.horizontal.poles), p_att, rtol=1e-4)
+
+
+@pytest.mark.parametrize("axis, bandwidth", [(0, BANDWIDTH_XY), (2, BANDWIDTH_Z)])
+def test_measured_gain_at_the_stated_bandwidth_is_minus_3_db(model, rk4_step, params, axis,
+                                                              bandwidth):
+    """A small sine in a_cmd at the stated bandwidth comes out at 1/sqrt(2) amplitude."""
+    p = params.values()
+    n = int(round(3.0 / H))
+    t = H * np.arange(n)
+    u = np.zeros((4, n))
+    u[axis] = 0.1 * np.sin(bandwidth * (t + H / 2))  # sampled mid-step: no ZOH phase bias
+    xs = simulate(rk4_step, initial_state(model, p), u, p, 3.0)
+    a = acceleration(xs, params)[axis, 1:]  # a at t_k + H, after step k
+    tail = t > 1.0  # transients (slowest pole 66.7 rad/s) decayed by e^-66
+    basis = np.column_stack([np.sin(bandwidth * (t + H)), np.cos(bandwidth * (t + H))])[tail]
+    coeffs, *_ = np.linalg.lstsq(basis, a[tail], rcond=None)
+    gain = np.hypot(*coeffs) / 0.1
+    # 1 % covers the 1 ms input hold (sinc(w h / 2) is 1 - 5e-5 here, 1 - 2e-3 for z)
+    # and the small-amplitude nonlinearity.
+    assert gain == pytest.approx(1 / math.sqrt(2), rel=0.01)
 
 
 def test_rk4_with_1_ms_is_well_inside_its_stability_region(model, params):
