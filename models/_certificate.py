@@ -135,6 +135,7 @@ class Certificate:
                 "poles": [_cjson(p) for p in self.ni.poles]},
             "dc_gain": self.dc_gain,
             "dc_gain_negative": self.ni.dc_gain_negative,
+            "high_frequency_gain": float(np.asarray(self.ni.high_frequency_gain).ravel()[0]),
             "assumptions": {
                 "ok": self.assumptions.ok,
                 "group_order": list(self.assumptions.group_order)
@@ -193,10 +194,12 @@ def certificate(*, controller: TransferFunction | StateSpace, sigma: float,
     all_eigs = np.concatenate([e for _, e in eig_sets])
     radius = max(g.spectral_radius for g in groups)
     max_step = largest_stable_step(ss, sigma=sigma, eigenvalues=all_eigs)
-    return Certificate(str(controller) if isinstance(controller, TransferFunction)
-                       else f"state space ({ss.n_states} states)", float(sigma), check_sni(controller), assumptions,
-                       formation, groups, SampledDataCheck(float(step), radius, max_step),
-                       tuple(notes))
+    label = (str(controller) if isinstance(controller, TransferFunction)
+             else f"state space ({ss.n_states} states)")
+    return Certificate(controller=label, sigma=float(sigma), ni=check_sni(controller),
+                       assumptions=assumptions, formation=formation, groups=groups,
+                       sampled=SampledDataCheck(float(step), radius, max_step),
+                       notes=tuple(notes))
 
 
 def _mode_eigenvalues(topology: Topology,
@@ -210,12 +213,11 @@ def _mode_eigenvalues(topology: Topology,
 
 def _mode(controller: TransferFunction | StateSpace, ss: StateSpace, sigma: float,
           lam: complex, step: float, Ad: FloatArray, Bd: FloatArray) -> ModeStability:
-    roots = closed_loop_roots(controller, sigma=sigma,
-                              eigenvalue=lam if np.imag(lam) != 0 else float(np.real(lam)))
+    value = complex(lam) if np.imag(lam) != 0 else float(np.real(lam))
+    roots = closed_loop_roots(controller, sigma=sigma, eigenvalue=value)
     slowest = _slowest(roots)
-    rho = mode_spectral_radius(ss, sigma=sigma, eigenvalue=lam, step=step, Ad=Ad, Bd=Bd)
-    lam_out = complex(lam) if np.iscomplexobj(lam) and np.imag(lam) != 0 else float(np.real(lam))
-    return ModeStability(lam_out, tuple(complex(r) for r in sorted(roots, key=_root_key)),
+    rho = mode_spectral_radius(ss, sigma=sigma, eigenvalue=value, step=step, Ad=Ad, Bd=Bd)
+    return ModeStability(value, tuple(complex(r) for r in sorted(roots, key=_root_key)),
                          slowest, bool(slowest.real < 0), rho)
 
 

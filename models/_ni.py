@@ -170,9 +170,11 @@ def _imag_numerator_in_w2(tf: TransferFunction) -> NDArray[np.float64]:
     num = np.asarray(tf.num[::-1], dtype=complex) * jpow[np.arange(len(tf.num)) % 4]
     den = np.asarray(tf.den[::-1], dtype=complex) * np.conj(jpow[np.arange(len(tf.den)) % 4])
     prod = np.imag(np.convolve(num, den))
+    # Each coefficient is a sum of products: it is round-off when it is tiny compared
+    # with the sum of the magnitudes of those products.
+    size = np.convolve(np.abs(num), np.abs(den))
     q = prod[1::2].copy()
-    scale = np.max(np.abs(q)) if q.size else 0.0
-    q[np.abs(q) <= 1e-13 * scale] = 0.0
+    q[np.abs(q) <= 1e-13 * size[1::2]] = 0.0
     return q
 
 

@@ -123,7 +123,7 @@ def mode_spectral_radius(ss: StateSpace, *, sigma: float, eigenvalue: complex, s
 
 def largest_stable_step(controller: TransferFunction | StateSpace, *, sigma: float,
                         eigenvalues: NDArray[Any], step_min: float = 1e-5,
-                        step_max: float = 10.0, n_scan: int = 400,
+                        step_max: float = 10.0, n_scan: int = 241,
                         rtol: float = 1e-6) -> float | None:
     """Largest communication step [s] below which the sampled loop is stable.
 
@@ -133,11 +133,15 @@ def largest_stable_step(controller: TransferFunction | StateSpace, *, sigma: flo
     stable, ``0.0`` when even ``step_min`` is unstable.  Stability windows beyond the
     first crossing are ignored on purpose: steps above the returned value are unsafe.
     """
+    positive("step_min", step_min)
+    if not step_max > step_min or n_scan < 2:
+        raise CertificateError(f"need 'step_max' > 'step_min' and 'n_scan' >= 2 (got "
+                               f"{step_max}, {step_min}, {n_scan})")
     steps = np.logspace(np.log10(step_min), np.log10(step_max), n_scan)
+    ss = siso_state_space(controller)
 
     def radius(h: float) -> float:
-        return sampled_spectral_radius(controller, sigma=sigma, eigenvalues=eigenvalues,
-                                       step=h)
+        return sampled_spectral_radius(ss, sigma=sigma, eigenvalues=eigenvalues, step=h)
 
     prev = None
     for h in steps:

@@ -9,8 +9,9 @@ import pytest
 import scipy.signal as ssig
 
 from niswarm.models import (CertificateError, DirectedEdge, TransferFunction, certificate,
-                            closed_loop_roots, diagonal_blocks, largest_stable_step, realise,
-                            sampled_spectral_radius, stable_sigma_range)
+                            closed_loop_roots, diagonal_blocks, laplacians, largest_stable_step,
+                            realise, sampled_reference, sampled_spectral_radius,
+                            stable_sigma_range)
 from theory_cases import N_PAPER, SIGMA, ring_topology, two_group_topology
 
 LAM_MIN = (5 - np.sqrt(17.0)) / 2  # smallest eigenvalue of L_f in Exp 1 (= 0.438447)
@@ -150,3 +151,22 @@ def test_group_cycle_uses_whole_network_eigenvalues() -> None:
 def test_certificate_rejects_bad_numbers(kwargs, fragment) -> None:
     with pytest.raises(CertificateError, match=fragment):
         certificate(controller=N_PAPER, topology=ring_topology(), **kwargs)
+
+
+@pytest.mark.parametrize(("factor", "decays"), [(0.95, True), (1.05, False)])
+def test_network_simulation_agrees_with_largest_stable_step(factor, decays) -> None:
+    # Cross-check of the per-mode radius against the whole-network sampled reference:
+    # constant inputs, 1500 steps; radius ~0.976 (0.95 h*) or ~1.025 (1.05 h*), so the
+    # deviation from the formation shrinks below 1e-6 m or grows beyond 1e6 m.
+    topo = ring_topology()
+    eigs = np.linalg.eigvalsh(diagonal_blocks(topo)[0])
+    h_max = largest_stable_step(N_PAPER, sigma=SIGMA, eigenvalues=eigs)
+    lap = laplacians(topo)
+    h0 = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+    r0 = np.array([[0.0, 0.0, 1.0]])
+    p0 = np.array([(0.6, -0.3, 0.5), (0.4, 0.7, 0.6), (-0.8, 0.3, 0.4), (-0.2, -0.9, 0.5)])
+    sol = sampled_reference(L_f=lap.L_f, L_tau=lap.L_tau, controller=realise(N_PAPER),
+                            sigma=SIGMA, p0=p0, v0=np.zeros((4, 3)), formation=lambda t: h0,
+                            targets=lambda t: r0, step=factor * h_max, n_steps=1500)
+    final = np.max(np.abs(sol.y[-1] - h0 - r0))
+    assert (final < 1e-6) if decays else (final > 1e6)

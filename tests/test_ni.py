@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.optimize import brentq
 
 from niswarm.models import (NICheckMethod, NICondition, StateSpace, TransferFunction,
@@ -164,3 +166,31 @@ def test_mimo_unstable_pole_only() -> None:
 def test_mimo_not_square() -> None:
     report = check_sni(StateSpace([[-1.0]], [[1.0]], [[1.0], [2.0]], [[0.0], [0.0]]))
     assert conditions(report) == {NICondition.NOT_SQUARE}
+
+
+# Property: the exact SISO decision agrees with a dense frequency grid.
+_log_mag = st.floats(-2.0, 2.0).map(lambda x: 10.0**x)
+
+
+@settings(max_examples=60, deadline=None)
+@given(poles=st.lists(_log_mag, min_size=1, max_size=4),
+       zeros=st.lists(st.tuples(_log_mag, st.booleans()), max_size=4),
+       gain=st.floats(0.1, 10.0), negative=st.booleans())
+def test_exact_imaginary_test_agrees_with_dense_grid(poles, zeros, gain, negative) -> None:
+    zeros = zeros[: len(poles)]
+    zero_roots = [z if rhp else -z for z, rhp in zeros]
+    num = (-gain if negative else gain) * np.poly(zero_roots) if zero_roots else \
+        np.array([-gain if negative else gain])
+    tf = TransferFunction(tuple(np.atleast_1d(num)), tuple(np.poly([-p for p in poles])))
+    bands = [f.band for f in check_sni(tf).failed(NICondition.IMAG_PART_POSITIVE)]
+    w = np.logspace(-5, 5, 20001)
+    values = tf(1j * w)
+    im = np.imag(values)
+    clearly_positive = im > 1e-9 * np.abs(values)
+    inside = np.zeros_like(w, dtype=bool)
+    for lo, hi in bands:
+        inside |= (w >= lo * (1 - 1e-6)) & (w <= hi * (1 + 1e-6))
+    # Every grid point with clearly positive Im N lies in a reported band ...
+    assert not np.any(clearly_positive & ~inside)
+    # ... and every reported band holds Im N >= 0 wherever the grid samples it.
+    assert np.all(im[inside] >= -1e-9 * np.abs(values[inside]))

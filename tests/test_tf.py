@@ -7,6 +7,8 @@ import dataclasses
 import numpy as np
 import pytest
 import scipy.signal as ssig
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 
 from niswarm.models import LTIError, StateSpace, TransferFunction, discretise_zoh, realise
 from theory_cases import N_PAPER
@@ -142,3 +144,19 @@ def test_zoh_matches_scipy_cont2discrete() -> None:
 def test_zoh_rejects_non_positive_step() -> None:
     with pytest.raises(LTIError, match="'step' must be > 0"):
         discretise_zoh(realise(N_PAPER), 0.0)
+
+
+@settings(max_examples=50, deadline=None)
+@given(poles=st.lists(st.floats(-2.0, 2.0).map(lambda x: -(10.0**x)), min_size=1, max_size=4),
+       num=st.lists(st.floats(-5.0, 5.0), min_size=1, max_size=5))
+def test_realise_reproduces_any_proper_transfer_function(poles, num) -> None:
+    num = num[: len(poles) + 1]
+    assume(abs(num[0]) > 1e-3)
+    tf = TransferFunction(tuple(num), tuple(np.poly(poles)))
+    ss = realise(tf)
+    assert ss.n_states <= len(poles)
+    w = np.logspace(-2, 2, 7)
+    expected = tf(1j * w)
+    # Cancellation tolerance 1e-7 on roots: responses agree to ~1e-6 of their size.
+    np.testing.assert_allclose(ss(1j * w)[:, 0, 0], expected,
+                               atol=1e-6 * (1 + np.max(np.abs(expected))))
