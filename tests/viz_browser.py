@@ -114,3 +114,23 @@ def region(img: np.ndarray, x: float, y: float, half: int = 22) -> np.ndarray:
     x0, x1 = max(0, int(x) - half), min(w, int(x) + half)
     y0, y1 = max(0, int(y) - half), min(h, int(y) + half)
     return img[y0:y1, x0:x1].astype(np.float64)
+
+
+# Captures three.js scenes, renderers and the last perspective camera rendered, through
+# three.js's devtools hook (viser's client exposes no globals).
+THREE_HOOK = """
+window.__niswarmThree = { scenes: [], renderers: [], camera: null };
+window.__THREE_DEVTOOLS__ = new EventTarget();
+window.__THREE_DEVTOOLS__.addEventListener("observe", (e) => {
+  const o = e.detail;
+  if (o && o.isScene) window.__niswarmThree.scenes.push(o);
+  else if (o && o.isWebGLRenderer) {
+    window.__niswarmThree.renderers.push(o);
+    const render = o.render.bind(o);
+    o.render = (scene, camera) => {
+      if (camera && camera.isPerspectiveCamera) window.__niswarmThree.camera = camera;
+      return render(scene, camera);
+    };
+  }
+});
+"""

@@ -1,0 +1,117 @@
+"""``niswarm replay``, ``niswarm view`` and ``niswarm plot`` (registered into the niswarm CLI)."""
+
+from __future__ import annotations
+
+import argparse
+import enum
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from ._recording import Recording, RecordingError, load_recording
+
+__all__ = ["Backend", "register", "write_replays", "replay_path"]
+
+
+class Backend(enum.Enum):
+    """Static HTML replay backends."""
+
+    VISER = "viser"
+    MESHCAT = "meshcat"
+
+
+def replay_path(directory: Path, backend: Backend) -> Path:
+    """Default replay file: ``DIR/replay-<backend>.html``."""
+    return Path(directory) / f"replay-{backend.value}.html"
+
+
+def _write(recording: Recording, backend: Backend, out: Path, *, fps: float) -> Path:
+    if backend is Backend.VISER:
+        from ._viser_replay import write_viser_replay
+
+        return write_viser_replay(recording, out, fps=fps)
+    from ._meshcat_replay import write_meshcat_replay
+
+    return write_meshcat_replay(recording, out, fps=fps)
+
+
+def write_replays(directory: Path | str, backends: Sequence[Backend], *, fps: float = 30.0) -> list[Path]:
+    """Write ``DIR/replay-<backend>.html`` for each backend from ``DIR/results.npz``; return the files."""
+    directory = Path(directory)
+    unknown = [b for b in backends if not isinstance(b, Backend)]
+    if unknown:
+        raise TypeError(f"'backends' must hold Backend members (got {unknown!r})")
+    recording = load_recording(directory)
+    return [_write(recording, b, replay_path(directory, b), fps=fps) for b in dict.fromkeys(backends)]
+
+
+def _load(directory: Path) -> Recording | None:
+    try:
+        return load_recording(directory)
+    except (FileNotFoundError, RecordingError) as exc:
+        print(f"niswarm: {exc}", file=sys.stderr)
+        return None
+
+
+def _cmd_replay(args: argparse.Namespace) -> int:
+    recording = _load(args.dir)
+    if recording is None:
+        return 2
+    backend = Backend(args.backend)
+    out = args.out if args.out is not None else replay_path(args.dir, backend)
+    path = _write(recording, backend, out, fps=args.fps)
+    print(f"replay: {path} ({path.stat().st_size / 1e6:.2f} MB)")
+    return 0
+
+
+def _cmd_view(args: argparse.Namespace) -> int:
+    recording = _load(args.dir)
+    if recording is None:
+        return 2
+    from ._live import serve_live
+
+    serve_live(recording, host=args.host, port=args.port, fps=args.fps)
+    return 0
+
+
+def _cmd_plot(args: argparse.Namespace) -> int:
+    recording = _load(args.dir)
+    if recording is None:
+        return 2
+    from ._plots import plot_run
+
+    for path in plot_run(recording, args.out if args.out is not None else args.dir / "plots"):
+        print(f"plot: {path}")
+    return 0
+
+
+def _fps(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"'--fps' must be a number (got {text!r})") from None
+    if not 0.0 < value <= 50.0:
+        raise argparse.ArgumentTypeError(f"'--fps' must be in (0, 50] (got {text})")
+    return value
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``replay``, ``view`` and ``plot`` to the ``niswarm`` command line."""
+    p = subparsers.add_parser("replay", help="write a self-contained HTML replay of a run")
+    p.add_argument("dir", type=Path, help="run directory holding results.npz")
+    p.add_argument("--backend", choices=[b.value for b in Backend], default=Backend.VISER.value)
+    p.add_argument("--out", type=Path, default=None, help="output file (default DIR/replay-<backend>.html)")
+    p.add_argument("--fps", type=_fps, default=30.0, help="frames per second sampled (≤ 50, default 30)")
+    p.set_defaults(handler=_cmd_replay)
+
+    p = subparsers.add_parser("view", help="serve a run live in the browser (viser)")
+    p.add_argument("dir", type=Path, help="run directory holding results.npz")
+    p.add_argument("--port", type=int, default=8080)
+    p.add_argument("--host", default="127.0.0.1", help="bind address (default: this machine only)")
+    p.add_argument("--fps", type=_fps, default=30.0, help="frames per second sampled (≤ 50, default 30)")
+    p.set_defaults(handler=_cmd_view)
+
+    p = subparsers.add_parser("plot", help="write the paper-style figures (PNG and SVG)")
+    p.add_argument("dir", type=Path, help="run directory holding results.npz")
+    p.add_argument("--out", type=Path, default=None, help="output directory (default DIR/plots)")
+    p.set_defaults(handler=_cmd_plot)

@@ -1,0 +1,176 @@
+"""Self-contained viser replay: the client build shipped in the viser wheel plus one embedded recording.
+
+A ViserServer bound to 127.0.0.1 on a free port (port 0) exists only while the
+scene is recorded: ``get_scene_serializer()`` captures the static scene, then per
+frame the poses and trails, with ``insert_sleep(1/fps)`` between frames, and one
+``as_html()`` embeds the zstd-compressed recording into viser's single-file client.
+No Draco meshes (the only asset that would reach the network).
+
+Scene (ENU, +Z up, viser's default): quadcopter meshes posed by (w, x, y, z)
+quaternions, group colours, fading trails as line segments (colours blend into the
+background with age), gold stars for targets, diamonds for group formation centres,
+a 1 m ground grid with 5 m sections, a camera framing every agent; viser's playback
+bar gives the time readout, pause/play, scrubbing and looping.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import html
+import io
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ._io import atomic_write_text
+from ._mesh import TriMesh, diamond_mesh, quadcopter_mesh, star_mesh
+from ._recording import Frames, Recording, resample
+from ._scene import CAMERA_FOV, TRAIL_SECONDS, Layout, layout_for, safe_names
+from ._style import BACKGROUND_RGB, TARGET_RGB, group_hex, group_rgb
+
+__all__ = ["write_viser_replay", "viser_html", "populate_scene", "SceneHandles", "trail_segments"]
+
+_TRAIL_THICKNESS = 2.5  # screen pixels
+
+
+@dataclass(frozen=True, slots=True)
+class SceneHandles:
+    """Handles of the animated nodes: agents (m), targets (τ), centres (p), trails (m)."""
+
+    agents: tuple[Any, ...]
+    targets: tuple[Any, ...]
+    centres: tuple[Any, ...]
+    trails: tuple[Any, ...]
+    groups: tuple[Any, ...]
+
+
+def _mesh(scene: Any, name: str, mesh: TriMesh, *, color: tuple[int, int, int], opacity: float | None = None) -> Any:
+    return scene.add_mesh_simple(
+        name, mesh.vertices.astype(np.float32), mesh.faces, color=color, opacity=opacity,
+        flat_shading=True, cast_shadow=False, receive_shadow=False,
+    )
+
+
+def trail_segments(
+    frames: Frames, k: int, i: int, rgb: tuple[int, int, int], *, seconds: float = TRAIL_SECONDS
+) -> tuple[NDArray[np.float32], NDArray[np.uint8]]:
+    """Agent i's trail at frame k: (S, 2, 3) segment endpoints [m] and (S, 2, 3) colours.
+
+    S = trail frames (at least one degenerate segment at the start); colours fade
+    linearly from the group colour (newest) to the background (``seconds`` old).
+    """
+    n_trail = max(1, int(round(seconds * frames.fps)))
+    start = max(0, k - n_trail)
+    pts = frames.y[start : k + 1, i]
+    if pts.shape[0] < 2:
+        pts = np.repeat(frames.y[k : k + 1, i], 2, axis=0)
+    seg = np.stack([pts[:-1], pts[1:]], axis=1).astype(np.float32)
+    age = (k - np.arange(start, start + seg.shape[0] + 1)) / n_trail  # per vertex, 0 = now
+    fade = np.clip(1.0 - age, 0.0, 1.0)[:, None]
+    colour = np.asarray(BACKGROUND_RGB) + (np.asarray(rgb) - np.asarray(BACKGROUND_RGB)) * fade
+    colour = np.round(colour).astype(np.uint8)
+    return seg, np.stack([colour[:-1], colour[1:]], axis=1)
+
+
+def populate_scene(scene: Any, recording: Recording, layout: Layout, frames: Frames) -> SceneHandles:
+    """Add the static scene (grid, meshes, trails at frame 0) to a viser scene API."""
+    scene.set_up_direction("+z")
+    scene.add_grid(
+        "/grid", width=float(layout.grid_size), height=float(layout.grid_size), plane="xy",
+        cell_size=1.0, section_size=5.0, cell_color=(200, 204, 210), section_color=(140, 146, 156),
+        position=(float(layout.grid_centre[0]), float(layout.grid_centre[1]), 0.0),
+    )
+    drone, star, diamond = quadcopter_mesh(), star_mesh(), diamond_mesh()
+    groups = tuple(scene.add_frame(f"/groups/{g}", show_axes=False)
+                   for g in safe_names(recording.group_names, prefix="g"))
+    g_names = safe_names(recording.group_names, prefix="g")
+    agents, trails = [], []
+    for i, name in enumerate(safe_names(recording.agents, prefix="a")):
+        g = int(recording.groups[i])
+        agents.append(_mesh(scene, f"/groups/{g_names[g]}/agents/{name}", drone, color=group_rgb(g)))
+        seg, col = trail_segments(frames, 0, i, group_rgb(g))
+        trails.append(scene.add_line_segments(
+            f"/groups/{g_names[g]}/trails/{name}", seg, col, thickness=_TRAIL_THICKNESS, thickness_units="screen"))
+    targets = tuple(_mesh(scene, f"/targets/{name}", star, color=TARGET_RGB)
+                    for name in safe_names(recording.targets, prefix="t"))
+    centres = tuple(_mesh(scene, f"/groups/{g_names[g]}/centre", diamond, color=group_rgb(g), opacity=0.6)
+                    for g in range(len(recording.group_names)))
+    return SceneHandles(agents=tuple(agents), targets=targets, centres=centres, trails=tuple(trails), groups=groups)
+
+
+def pose_frame(handles: SceneHandles, recording: Recording, frames: Frames, k: int) -> None:
+    """Move every animated node to frame k."""
+    for i, handle in enumerate(handles.agents):
+        handle.position = frames.y[k, i]
+        if recording.q is not None:
+            handle.wxyz = frames.q[k, i]  # viser takes (w, x, y, z) like the results
+        seg, col = trail_segments(frames, k, i, group_rgb(int(recording.groups[i])))
+        handles.trails[i].points = seg
+        handles.trails[i].colors = col
+    for j, handle in enumerate(handles.targets):
+        handle.position = frames.r[k, j]
+    for g, handle in enumerate(handles.centres):
+        handle.position = frames.centres[k, g]
+
+
+def _legend(recording: Recording) -> str:
+    rows = "".join(
+        f'<div><span style="display:inline-block;width:10px;height:10px;border-radius:2px;margin-right:6px;'
+        f'background:{group_hex(g)}"></span>{html.escape(name)}</div>'
+        for g, name in enumerate(recording.group_names)
+    )
+    return (
+        '<div id="niswarm-legend" style="position:fixed;left:12px;top:10px;z-index:3;pointer-events:none;'
+        "font:13px/1.45 system-ui,sans-serif;color:#1d232b;background:rgba(255,255,255,0.82);padding:8px 12px;"
+        'border-radius:6px;box-shadow:0 1px 4px rgba(0,0,0,0.15)">'
+        f'<div style="font-weight:600;font-size:14px">{html.escape(recording.title)}</div>{rows}'
+        '<div style="font-size:11px;color:#555">★ target · ◆ formation centre · grid 1 m · ENU, +z up</div></div>'
+    )
+
+
+def _finish_page(page: str, recording: Recording) -> str:
+    title = html.escape(recording.title)
+    if "<title>" in page:
+        start, end = page.index("<title>"), page.index("</title>")
+        page = page[: start + len("<title>")] + f"{title} · niswarm replay" + page[end:]
+    cut = page.rindex("</body>")
+    return page[:cut] + _legend(recording) + page[cut:]
+
+
+def viser_html(recording: Recording, *, fps: float = 30.0) -> str:
+    """The replay page as a string (see module docstring)."""
+    import viser
+
+    frames = resample(recording, fps=fps)
+    layout = layout_for(recording)
+    with contextlib.redirect_stdout(io.StringIO()):  # viser prints a URL banner: no one will visit it
+        server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        server.initial_camera.position = tuple(layout.camera)
+        server.initial_camera.look_at = tuple(layout.look_at)
+        server.initial_camera.fov = CAMERA_FOV
+        server.initial_camera.far = max(1000.0, 30.0 * layout.radius)
+        serializer = server.get_scene_serializer()
+        handles = populate_scene(server.scene, recording, layout, frames)
+        for k in range(frames.t.shape[0]):
+            pose_frame(handles, recording, frames, k)
+            dt = frames.t[k + 1] - frames.t[k] if k + 1 < frames.t.shape[0] else 1.0 / frames.fps
+            serializer.insert_sleep(float(dt))
+        page = serializer.as_html()
+    finally:
+        with contextlib.redirect_stdout(io.StringIO()):
+            server.stop()
+    return _finish_page(page, recording)
+
+
+def write_viser_replay(recording: Recording, out: Path, *, fps: float = 30.0) -> Path:
+    """Write the self-contained viser replay of ``recording`` to ``out`` (atomically); return ``out``.
+
+    fps: playback frames per second sampled from the results, in (0, 50].
+    """
+    return atomic_write_text(Path(out), viser_html(recording, fps=fps))
+
+
