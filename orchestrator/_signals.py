@@ -9,6 +9,7 @@ on each, and metrics are split there.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import singledispatch
 
@@ -32,28 +33,29 @@ __all__ = ["TargetSignal", "FormationSignal", "ScenarioSignals", "target_signal"
            "formation_signal"]
 
 Array = NDArray[np.float64]
+TimeFunction = Callable[[Array], Array]
 
 
 @dataclass(frozen=True, slots=True)
 class TargetSignal:
     """r(t) for one target; ``fn`` maps times (n,) to positions (n, 3) [m]."""
 
-    fn: object
+    fn: TimeFunction
     breakpoints: tuple[float, ...] = ()
 
     def __call__(self, t: Array) -> Array:
-        return self.fn(np.atleast_1d(np.asarray(t, dtype=float)))  # type: ignore[operator]
+        return self.fn(np.atleast_1d(np.asarray(t, dtype=float)))
 
 
 @dataclass(frozen=True, slots=True)
 class FormationSignal:
     """h(t) for one group; ``fn`` maps times (n,) to offsets (n, m_g, 3) [m]."""
 
-    fn: object
+    fn: TimeFunction
     breakpoints: tuple[float, ...] = ()
 
     def __call__(self, t: Array) -> Array:
-        return self.fn(np.atleast_1d(np.asarray(t, dtype=float)))  # type: ignore[operator]
+        return self.fn(np.atleast_1d(np.asarray(t, dtype=float)))
 
 
 # ------------------------------------------------------------------------------ targets

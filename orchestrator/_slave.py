@@ -124,6 +124,10 @@ class Slave:
                               modelIdentifier=md.coSimulation.modelIdentifier,
                               instanceName=instance_name)
         self._raw = self._fmu._functions  # ctypes functions of the loaded library
+        # the per-step calls, bound once (the co-simulation loop is the hottest path)
+        self._set_real = self._raw["fmi2SetReal"]
+        self._get_real = self._raw["fmi2GetReal"]
+        self._do_step = self._raw["fmi2DoStep"]
         self._component = None
         self._callbacks = self._make_callbacks()
 
@@ -212,13 +216,13 @@ class Slave:
 
     # ------------------------------------------------------------------ per step
     def set_block(self, block: PortBlock) -> None:
-        self._check("fmi2SetReal", self._raw["fmi2SetReal"](
-            self._component, block._vr, block.size, block._buffer))
+        self._check("fmi2SetReal", self._set_real(self._component, block._vr, block.size,
+                                                  block._buffer))
 
     def get_block(self, block: PortBlock) -> None:
-        self._check("fmi2GetReal", self._raw["fmi2GetReal"](
-            self._component, block._vr, block.size, block._buffer))
+        self._check("fmi2GetReal", self._get_real(self._component, block._vr, block.size,
+                                                  block._buffer))
 
     def do_step(self, time: float, step: float) -> None:
         self.time = time
-        self._check("fmi2DoStep", self._raw["fmi2DoStep"](self._component, time, step, 1))
+        self._check("fmi2DoStep", self._do_step(self._component, time, step, 1))

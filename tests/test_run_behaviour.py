@@ -100,3 +100,36 @@ def test_cli_run_writes_every_result_file(tmp_path: Path, capsys: pytest.Capture
     data = np.load(tmp_path / "o" / "results.npz")
     np.testing.assert_array_equal(rows[:, 0], data["t"])
     np.testing.assert_array_equal(rows[:, 1], data["y"][:, 0, 0])
+
+
+class _FakeTerminal:
+    """A text stream that says it is a terminal."""
+
+    def __init__(self) -> None:
+        self.parts: list[str] = []
+
+    def isatty(self) -> bool:
+        return True
+
+    def write(self, text: str) -> None:
+        self.parts.append(text)
+
+    def flush(self) -> None: ...
+
+
+def test_progress_line_on_a_terminal_only(tmp_path: Path) -> None:
+    from niswarm.orchestrator._observers import Progress
+
+    path = variant(tmp_path, "exp1", replace={"duration = 40.0": "duration = 1.0",
+                                              "t_start = 25.0": "t_start = 0.5"})
+    term = _FakeTerminal()
+    run_scenario(load_scenario(path), tmp_path / "p", plant=DI, progress=False,
+                 observers=[Progress(stream=term, interval=0.0)])
+    text = "".join(term.parts)
+    assert "t =     1.00 / 1.00 s" in text and "real-time factor" in text and "completed" in text
+    import io
+
+    quiet = io.StringIO()  # not a TTY: nothing written
+    run_scenario(load_scenario(path), tmp_path / "q", plant=DI, progress=False,
+                 observers=[Progress(stream=quiet, interval=0.0)])
+    assert quiet.getvalue() == ""
