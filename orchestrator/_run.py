@@ -10,6 +10,8 @@ from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
 
+from niswarm.models import diagonal_blocks
+
 from ._algorithm import AlgorithmKind, algorithm_for
 from ._execution import Execution, Observer, RunStatus, StatusKind
 from ._load import LoadedScenario
@@ -86,8 +88,19 @@ def run_scenario(loaded: LoadedScenario, out_dir: Path, *, plant: PlantKind | No
         "scenario_file": str(loaded.source), "seed": scenario.seed,
         "algorithm": algorithm.value, "versions": _versions(), "fmus": hashes,
         "wall_time_s": wall, "simulated_time_s": simulated, "real_time_factor": rtf,
-        "steps_completed": status.steps_completed, "n_steps": structure.n_steps})
+        "steps_completed": status.steps_completed, "n_steps": structure.n_steps,
+        "loop": _loop(structure)})
     return RunResult(out_dir, status, recording, wall, rtf)
+
+
+def _loop(s: SystemStructure) -> dict:
+    """What the eigenvalue-loci plot needs: N(s) (one axis), sigma and every L_ii."""
+    tf = s.realisation.to_transfer_function()
+    blocks = diagonal_blocks(s.topology)
+    return {"sigma": s.scenario.controller.sigma, "num": list(tf.num), "den": list(tf.den),
+            "groups": [{"name": name, "agents": list(agents), "L_ii": block.tolist()}
+                       for name, agents, block in zip(s.topology.group_names, s.topology.groups,
+                                                      blocks)]}
 
 
 def _write(out_dir: Path, s: SystemStructure, rec: Recording | None, status: RunStatus) -> None:

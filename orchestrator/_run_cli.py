@@ -6,6 +6,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from niswarm.fmus import FmuBuildError
+
 from ._algorithm import AlgorithmKind
 from ._execution import StatusKind
 from ._load import load_scenario
@@ -42,8 +44,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     loaded = load_scenario(args.scenario)
     out: Path = args.out or Path("runs") / loaded.scenario.name
-    result = run_scenario(loaded, out, plant=args.plant, algorithm=args.algorithm,
-                          progress=not args.quiet)
+    try:
+        result = run_scenario(loaded, out, plant=args.plant, algorithm=args.algorithm,
+                              progress=not args.quiet)
+    except FmuBuildError as exc:
+        print(f"{args.scenario}: cannot build the FMUs it needs: {exc}", file=sys.stderr)
+        return 1
     s = result.status
     if not args.quiet:
         print(f"{args.scenario}: {s} — {s.steps_completed} steps, wall {result.wall_time_s:.2f} s, "
