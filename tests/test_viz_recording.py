@@ -106,6 +106,14 @@ def test_quaternion_resampling_is_sign_continuous(tmp_path: Path) -> None:
     np.testing.assert_allclose(dots, 1.0, rtol=0, atol=1e-12)  # |<q, q_ref>| = 1 ⇔ same rotation
 
 
+def test_has_attitude(quad_run: Path, di_run: Path, tmp_path: Path) -> None:
+    assert load_recording(quad_run).has_attitude and not load_recording(di_run).has_attitude
+    arrays = synthetic_arrays(quadcopter=False)
+    arrays["q"] = np.broadcast_to([1.0, 0.0, 0.0, 0.0], (4001, 5, 4))  # what a double-integrator FMU reports
+    np.savez(tmp_path / "results.npz", **arrays)
+    assert not load_recording(tmp_path).has_attitude
+
+
 def test_level_attitude_without_q(di_run: Path) -> None:
     frames = resample(load_recording(di_run), fps=10.0)
     np.testing.assert_array_equal(frames.q[..., 0], 1.0)

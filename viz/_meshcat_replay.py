@@ -131,7 +131,7 @@ def _build_scene(vis: meshcat.Visualizer, recording: Recording, frames: Frames, 
         rgb = group_rgb(int(recording.groups[i]))
         node = root["agents"][name]
         node.set_object(_mesh_object(drone, color=rgb))
-        anim.clips[node.path] = _pose_clip(frame_keys, frames.y[:, i], None if recording.q is None else frames.q[:, i], frames.fps)
+        anim.clips[node.path] = _pose_clip(frame_keys, frames.y[:, i], frames.q[:, i] if recording.has_attitude else None, frames.fps)
         trail = frames.y[:, i].astype(np.float32).T
         for band in range(TRAIL_BANDS):
             opacity = 0.85 * (1.0 - band / TRAIL_BANDS)

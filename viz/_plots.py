@@ -65,6 +65,8 @@ def figure_trajectories(recording: Recording) -> Figure:
         rk = recording.r[:, k, :2]
         ax.plot(rk[:, 0], rk[:, 1], color="0.35", linestyle=(0, (2, 2)), linewidth=1.0, gid=f"target:{name}")
         ax.plot(*rk[-1], marker="*", markersize=15, color="gold", markeredgecolor="0.2", linestyle="none")
+        if np.linalg.norm(rk[-1] - rk[0]) > 0.01:  # a moving target: hollow star where it started
+            ax.plot(*rk[0], marker="*", markersize=12, color="0.35", fillstyle="none", linestyle="none")
         ax.annotate(_text(name), rk[-1], textcoords="offset points", xytext=(6, 6), fontsize=9)
     ax.plot([], [], marker="o", color="0.3", fillstyle="none", linestyle="none", label="start")
     ax.plot([], [], marker="^", color="0.3", linestyle="none", label="end")
@@ -106,7 +108,8 @@ def figure_errors(recording: Recording) -> Figure:
     ax.set_yscale("log")
     for level, label in ERROR_LINES:
         ax.axhline(level, color="0.25", linewidth=0.9, linestyle=(0, (5, 3)), gid=f"level:{label}")
-        ax.annotate(label, (recording.t[0], level), textcoords="offset points", xytext=(4, 3), fontsize=8)
+        ax.annotate(label, (recording.t[-1], level), textcoords="offset points", xytext=(-4, 3), fontsize=8,
+                    ha="right")
     return fig
 
 

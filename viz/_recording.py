@@ -71,6 +71,11 @@ class Recording:
         """Number of agents."""
         return len(self.agents)
 
+    @property
+    def has_attitude(self) -> bool:
+        """Whether any attitude differs from level (q given and not all (1, 0, 0, 0))."""
+        return self.q is not None and not bool(np.all(self.q == np.array([1.0, 0.0, 0.0, 0.0])))
+
     def group_members(self, g: int) -> NDArray[np.int64]:
         """Indices of the agents in group ``g``, ascending."""
         return np.flatnonzero(self.groups == g)

@@ -105,11 +105,12 @@ def pose_frame(handles: SceneHandles, recording: Recording, frames: Frames, k: i
     """Move every animated node to frame k."""
     for i, handle in enumerate(handles.agents):
         handle.position = frames.y[k, i]
-        if recording.q is not None:
+        if recording.has_attitude:
             handle.wxyz = frames.q[k, i]  # viser takes (w, x, y, z) like the results
         seg, col = trail_segments(frames, k, i, group_rgb(int(recording.groups[i])))
         handles.trails[i].points = seg
-        handles.trails[i].colors = col
+        if not np.array_equal(handles.trails[i].colors, col):  # constant once the trail is full
+            handles.trails[i].colors = col
     for j, handle in enumerate(handles.targets):
         handle.position = frames.r[k, j]
     for g, handle in enumerate(handles.centres):
@@ -154,9 +155,11 @@ def viser_html(recording: Recording, *, fps: float = 30.0) -> str:
         server.initial_camera.fov = CAMERA_FOV
         server.initial_camera.far = max(1000.0, 30.0 * layout.radius)
         serializer = server.get_scene_serializer()
-        handles = populate_scene(server.scene, recording, layout, frames)
+        with server.atomic():
+            handles = populate_scene(server.scene, recording, layout, frames)
         for k in range(frames.t.shape[0]):
-            pose_frame(handles, recording, frames, k)
+            with server.atomic():  # one event-loop wake-up per frame, not per message
+                pose_frame(handles, recording, frames, k)
             dt = frames.t[k + 1] - frames.t[k] if k + 1 < frames.t.shape[0] else 1.0 / frames.fps
             serializer.insert_sleep(float(dt))
         page = serializer.as_html()
