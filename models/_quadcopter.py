@@ -60,12 +60,6 @@ OUTPUT_NAMES = (*(f"pos.{c}" for c in _VEC), *(f"vel.{c}" for c in _VEC),
                 "thrust.1", "thrust.2", "thrust.3", "thrust.4")
 
 
-def _state_variables(x0: list[float]) -> tuple[Variable, ...]:
-    units = ("m",) * 3 + ("m/s",) * 3 + ("1",) * 4 + ("rad/s",) * 3 + ("N",) * 4
-    return tuple(Variable(n, u, float(s), d) for n, u, s, d in
-                 zip(OUTPUT_NAMES, units, x0, _OUTPUT_DESCRIPTIONS))
-
-
 _OUTPUT_DESCRIPTIONS = (
     *(f"position, world frame ENU ({c})" for c in _VEC),
     *(f"velocity, world frame ENU ({c})" for c in _VEC),
@@ -74,6 +68,12 @@ _OUTPUT_DESCRIPTIONS = (
     *(f"thrust of motor {k} (1 front-right, 2 rear-right, 3 rear-left, 4 front-left)"
       for k in range(1, 5)),
 )
+
+
+def _state_variables(x0: list[float]) -> tuple[Variable, ...]:
+    units = ("m",) * 3 + ("m/s",) * 3 + ("1",) * 4 + ("rad/s",) * 3 + ("N",) * 4
+    return tuple(Variable(n, u, float(s), d) for n, u, s, d in
+                 zip(OUTPUT_NAMES, units, x0, _OUTPUT_DESCRIPTIONS))
 
 
 def _input_variables() -> tuple[Variable, ...]:
@@ -88,6 +88,7 @@ def _parameter_variables(params: QuadcopterParams) -> tuple[Variable, ...]:
 
 
 def _rhs(x: ca.SX, u: ca.SX, s: QuadSymbols) -> ca.SX:
+    """x' (17,) of the rigid body, motors and inner loop (module docstring)."""
     vel, q, omega, thrust = x[3:6], x[6:10], x[10:13], x[13:17]
     rot = quat_to_rotmat(quat_normalise(q))
     wrench = allocation_matrix(s) @ thrust
