@@ -44,7 +44,7 @@ class ReferenceSolution:
 
     ``y`` positions [m], ``v`` velocities [m/s], ``xi`` tracking signals [m],
     ``u`` acceleration commands [m/s^2] (for the sampled solution: the value held on
-    ``[t_k, t_k + h)``).
+    ``[t_k, t_k + h)``); ``xc (n, m, n_c, 3)`` controller states.
     """
 
     t: FloatArray
@@ -52,6 +52,7 @@ class ReferenceSolution:
     v: FloatArray
     xi: FloatArray
     u: FloatArray
+    xc: FloatArray
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -100,12 +101,17 @@ def _network(L_f: Any, L_tau: Any, controller: StateSpace, sigma: float) -> _Net
     return _Network(m, nc, Lf, Lt, M, F, out_u, sigma * D)
 
 
-def _initial_state(net: _Network, p0: ArrayLike, v0: ArrayLike) -> FloatArray:
+def _initial_state(net: _Network, p0: ArrayLike, v0: ArrayLike,
+                   xc0: ArrayLike | None) -> FloatArray:
     p0a, v0a = np.asarray(p0, dtype=float), np.asarray(v0, dtype=float)
     for name, arr in (("p0", p0a), ("v0", v0a)):
         if arr.shape != (net.m, 3):
             raise ReferenceInputError(f"'{name}' must have shape ({net.m}, 3) (got {arr.shape})")
-    return np.vstack([p0a, v0a, np.zeros((net.m * net.nc, 3))])
+    xc = np.zeros((net.m, net.nc, 3)) if xc0 is None else np.asarray(xc0, dtype=float)
+    if xc.shape != (net.m, net.nc, 3):
+        raise ReferenceInputError(f"'xc0' must have shape ({net.m}, {net.nc}, 3) "
+                                  f"(got {xc.shape})")
+    return np.vstack([p0a, v0a, xc.reshape(net.m * net.nc, 3)])
 
 
 def _w(net: _Network, formation: Signal, targets: Signal, t: float) -> FloatArray:
@@ -121,26 +127,29 @@ def _outputs(net: _Network, t: FloatArray, Z: FloatArray, W: FloatArray) -> Refe
     p, v, xc = Z[:, :m], Z[:, m:2 * m], Z[:, 2 * m:]
     xi = np.einsum("ij,njd->nid", net.L_f, p) + W
     u = net.sigma_d * xi + np.einsum("ij,njd->nid", net.out_u, xc)
-    return ReferenceSolution(np.asarray(t, dtype=float), p.copy(), v.copy(), xi, u)
+    xc_out = xc.reshape(len(t), m, net.nc, 3).copy()
+    return ReferenceSolution(np.asarray(t, dtype=float), p.copy(), v.copy(), xi, u, xc_out)
 
 
 def continuous_reference(*, L_f: Any, L_tau: Any, controller: StateSpace, sigma: float,
                          p0: ArrayLike, v0: ArrayLike, formation: Signal, targets: Signal,
                          times: ArrayLike, breakpoints: Sequence[float] = (),
-                         rtol: float = 1e-11, atol: float = 1e-12) -> ReferenceSolution:
+                         xc0: ArrayLike | None = None, rtol: float = 1e-11,
+                         atol: float = 1e-12) -> ReferenceSolution:
     """Continuous-time solution sampled at ``times`` (n,) [s], starting at ``times[0]``.
 
     ``L_f (m, m)``, ``L_tau (m, tau)`` dense or sparse; ``p0``, ``v0`` ``(m, 3)`` at
     ``times[0]``; ``formation(t) -> (m, 3)`` offsets h [m], ``targets(t) -> (tau, 3)``
     positions r [m].  ``breakpoints`` are times where ``h`` or ``r`` is not smooth
     (e.g. a target starting to move): the DOP853 integration (``rtol``, ``atol``) is
-    restarted there so the error stays at the solver tolerance.
+    restarted there so the error stays at the solver tolerance.  ``xc0 (m, n_c, 3)``:
+    initial controller states (default zeros, so ``u(t0) = sigma D xi(t0)``).
     """
     net = _network(L_f, L_tau, controller, sigma)
     t = np.asarray(times, dtype=float)
     if t.ndim != 1 or t.size == 0 or np.any(np.diff(t) <= 0):
         raise ReferenceInputError("'times' must be a non-empty strictly increasing 1-D array")
-    Z = _initial_state(net, p0, v0)
+    Z = _initial_state(net, p0, v0, xc0)
     cuts = [t[0], *sorted(b for b in set(breakpoints) if t[0] < b < t[-1]), t[-1]]
     n_state = Z.shape[0]
 
@@ -171,7 +180,8 @@ def continuous_reference(*, L_f: Any, L_tau: Any, controller: StateSpace, sigma:
 
 def sampled_reference(*, L_f: Any, L_tau: Any, controller: StateSpace, sigma: float,
                       p0: ArrayLike, v0: ArrayLike, formation: Signal, targets: Signal,
-                      step: float, n_steps: int, t0: float = 0.0) -> ReferenceSolution:
+                      step: float, n_steps: int, t0: float = 0.0,
+                      xc0: ArrayLike | None = None) -> ReferenceSolution:
     """Exact sampled-data solution at ``t_k = t0 + k step``, ``k = 0..n_steps``.
 
     At each ``t_k``: ``xi_k = L_f (p(t_k) - h(t_k)) + L_tau r(t_k)``,
@@ -179,7 +189,8 @@ def sampled_reference(*, L_f: Any, L_tau: Any, controller: StateSpace, sigma: fl
     (double integrator advanced exactly) and ``x_c`` is advanced exactly with ``xi_k``
     held (:func:`discretise_zoh`).  This is what a co-simulation master computes when it
     reads ``y``, forms ``xi``, feeds the controller FMU (direct feedthrough), feeds
-    ``u`` to the plant and steps every FMU by ``step``.
+    ``u`` to the plant and steps every FMU by ``step``.  ``xc0`` as in
+    :func:`continuous_reference`.
     """
     net = _network(L_f, L_tau, controller, sigma)
     if not (np.isfinite(step) and step > 0):
@@ -187,7 +198,7 @@ def sampled_reference(*, L_f: Any, L_tau: Any, controller: StateSpace, sigma: fl
     if n_steps < 0:
         raise ReferenceInputError(f"'n_steps' must be >= 0 (got {n_steps})")
     Phi, Gam = _sampled_matrices(net, controller, sigma, step)
-    Z = _initial_state(net, p0, v0)
+    Z = _initial_state(net, p0, v0, xc0)
     t = t0 + step * np.arange(n_steps + 1)
     Zs = np.empty((n_steps + 1, *Z.shape))
     Ws = np.empty((n_steps + 1, net.m, 3))

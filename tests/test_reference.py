@@ -76,9 +76,11 @@ def test_initial_command_is_direct_feedthrough(exp1_continuous) -> None:
     assert np.max(np.linalg.norm(exp1_continuous.u[0], axis=1)) == pytest.approx(34, abs=0.5)
 
 
-def test_continuous_matches_matrix_exponential_for_constant_inputs() -> None:
+@pytest.mark.parametrize("bumpless", [False, True])
+def test_continuous_matches_matrix_exponential_for_constant_inputs(bumpless) -> None:
     # Constant h = h(0) and static target: Z' = M Z + c solved with expm, M built here
     # by hand for the realisation x_c' = -10 x_c + xi, u = sigma (9 x_c - xi).
+    # Bumpless start: x_c(0) = xi(0)/9 makes u(0) = 0.
     exp = exp1()
     lap = laplacians(exp.topology)
     L_f, L_tau = lap.L_f.toarray(), lap.L_tau.toarray()
@@ -87,11 +89,14 @@ def test_continuous_matches_matrix_exponential_for_constant_inputs() -> None:
     M = np.block([[O, I, O], [-SIGMA * L_f, O, 9 * SIGMA * I], [L_f, O, -10 * I]])
     w = -L_f @ h0 + L_tau @ r0
     c = np.vstack([np.zeros((m, 3)), -SIGMA * w, w])
-    Z0 = np.vstack([exp.p0, np.zeros((m, 3)), np.zeros((m, 3))])
+    xc0 = (L_f @ exp.p0 + w) / 9 if bumpless else np.zeros((m, 3))
+    Z0 = np.vstack([exp.p0, np.zeros((m, 3)), xc0])
     times = np.array([0.0, 0.3, 1.0, 2.5, 5.0])
     sol = continuous_reference(L_f=L_f, L_tau=L_tau, controller=CONTROLLER, sigma=SIGMA,
                                p0=exp.p0, v0=np.zeros((m, 3)), formation=lambda t: h0,
-                               targets=lambda t: r0, times=times)
+                               targets=lambda t: r0, times=times, xc0=xc0[:, None, :])
+    if bumpless:
+        np.testing.assert_allclose(sol.u[0], 0.0, atol=1e-12)
     aug = np.zeros((3 * m + 3, 3 * m + 3))
     aug[:3 * m, :3 * m] = M
     aug[:3 * m, 3 * m:] = c
@@ -101,6 +106,7 @@ def test_continuous_matches_matrix_exponential_for_constant_inputs() -> None:
         # DOP853 at rtol 1e-11 over O(1) m states: 1e-9 m is ample.
         np.testing.assert_allclose(sol.y[k], Z[:m], atol=1e-9)
         np.testing.assert_allclose(sol.v[k], Z[m:2 * m], atol=1e-9)
+        np.testing.assert_allclose(sol.xc[k, :, 0], Z[2 * m:], atol=1e-9)
 
 
 def test_sampled_matches_stepwise_integration() -> None:
@@ -114,6 +120,7 @@ def test_sampled_matches_stepwise_integration() -> None:
     for k in range(n + 1):
         t = k * step
         np.testing.assert_allclose(sol.y[k], p, atol=1e-10)  # solver tolerance 1e-12
+        np.testing.assert_allclose(sol.xc[k, :, 0], xc, atol=1e-10)
         xi = L_f @ (p - exp.formation(t)) + L_tau @ exp.targets(t)
         u = SIGMA * (9 * xc - xi)
         np.testing.assert_allclose(sol.u[k], u, atol=1e-8)
@@ -156,6 +163,9 @@ def test_reference_rejects_bad_inputs() -> None:
     with pytest.raises(ReferenceInputError, match="'step' must be > 0"):
         sampled_reference(**common, sigma=SIGMA, p0=exp.p0, v0=np.zeros((4, 3)), step=-0.01,
                           n_steps=3)
+    with pytest.raises(ReferenceInputError, match="'xc0' must have shape"):
+        sampled_reference(**common, sigma=SIGMA, p0=exp.p0, v0=np.zeros((4, 3)), step=0.01,
+                          n_steps=3, xc0=np.zeros((4, 3)))
     with pytest.raises(ReferenceInputError, match="strictly increasing"):
         continuous_reference(**common, sigma=SIGMA, p0=exp.p0, v0=np.zeros((4, 3)),
                              times=np.array([0.0, 1.0, 1.0]))
