@@ -35,7 +35,7 @@ __all__ = [
 ]
 
 _POLE_TOL = 1e-10
-_ROOT_IMAG_TOL = 1e-7
+_ROOT_REL_TOL = 1e-5
 
 
 class NICondition(enum.Enum):
@@ -186,8 +186,7 @@ def _siso_imag_failures(tf: TransferFunction) -> list[NIFailure]:
                           "Im N(jw) = 0 for every w: N(s) is not strictly negative imaginary")]
     q = q[: nz[-1] + 1]
     roots = np.roots(q[::-1]) if q.size > 1 else np.zeros(0)
-    real = np.sort([r.real for r in roots
-                    if abs(r.imag) <= _ROOT_IMAG_TOL * max(1.0, abs(r)) and r.real > 0])
+    real = _merge_clusters(np.sort([r.real for r in roots if _is_positive_real_root(q, r)]))
     probes = _probe_points(real)
     signs = np.sign(np.polyval(q[::-1], probes))
     failures: list[NIFailure] = []
@@ -208,6 +207,32 @@ def _siso_imag_failures(tf: TransferFunction) -> list[NIFailure]:
                 NICondition.IMAG_PART_ZERO, w,
                 f"Im N(jw) touches 0 at w = {w:.6g} rad/s: SNI needs Im N(jw) < 0"))
     return failures
+
+
+def _is_positive_real_root(q: NDArray[np.float64], r: complex) -> bool:
+    """``r`` is (numerically) a positive real root of ``Q`` (ascending coefficients).
+
+    Multiple roots split into nearby or complex pairs at ~sqrt(eps); accept a root whose
+    imaginary part is small and where ``|Q(Re r)|`` is round-off compared with
+    ``sum |q_k| x^k``.
+    """
+    x = r.real
+    if x <= 0 or abs(r.imag) > _ROOT_REL_TOL * abs(r):
+        return False
+    value = np.polyval(q[::-1], x)
+    size = np.polyval(np.abs(q[::-1]), x)
+    return bool(abs(value) <= 1e-7 * size)
+
+
+def _merge_clusters(roots: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Merge roots closer than ``_ROOT_REL_TOL`` (relative): a multiple root splits."""
+    merged: list[list[float]] = []
+    for r in roots:
+        if merged and r - merged[-1][-1] <= _ROOT_REL_TOL * r:
+            merged[-1].append(float(r))
+        else:
+            merged.append([float(r)])
+    return np.array([float(np.exp(np.mean(np.log(c)))) for c in merged])
 
 
 def _probe_points(roots: NDArray[np.float64]) -> NDArray[np.float64]:

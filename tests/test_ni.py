@@ -194,3 +194,18 @@ def test_exact_imaginary_test_agrees_with_dense_grid(poles, zeros, gain, negativ
     assert not np.any(clearly_positive & ~inside)
     # ... and every reported band holds Im N >= 0 wherever the grid samples it.
     assert np.all(im[inside] >= -1e-9 * np.abs(values[inside]))
+
+
+def test_imaginary_part_touching_zero_is_reported_at_its_frequency() -> None:
+    # a/(s+1) + b/(s+3) + c/(s+10) with a, b, c chosen so Im N(jw) = -w (w^2-1)^2 / |d|^2
+    # (coefficient matching in x = w^2); subtract 1 so N(0) < 0.  Im N = 0 only at w = 1.
+    def pair(r1: float, r2: float) -> np.ndarray:
+        return np.polymul([1.0, r1], [1.0, r2])
+
+    a, b, c = np.linalg.solve(np.column_stack([pair(9, 100), pair(1, 100), pair(1, 9)]),
+                              [1.0, -2.0, 1.0])
+    num = a * pair(3, 10) + b * pair(1, 10) + c * pair(1, 3)
+    den = np.polymul(pair(1, 3), [1.0, 10.0])
+    report = check_sni(TransferFunction(tuple(np.polysub(num, den)), tuple(den)))
+    assert conditions(report) == {NICondition.IMAG_PART_ZERO}
+    assert report.failures[0].omega == pytest.approx(1.0, rel=1e-6)  # double-root accuracy
