@@ -9,8 +9,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from viz_browser import THREE_HOOK, chromium_context, open_file  # noqa: F401
-from viz_fixtures import quad_run  # noqa: F401
+from viz_browser import THREE_HOOK, chromium_context  # noqa: F401
+from viz_fixtures import HOSTILE_TITLE, quad_run  # noqa: F401
 
 from niswarm.viz import load_recording, serve_live
 from niswarm.viz._live import LiveViewer
@@ -72,7 +72,7 @@ def test_serve_live_returns_when_stopped(quad_run: Path, capsys) -> None:
     stop = threading.Event()
     stop.set()
     serve_live(load_recording(quad_run), host="127.0.0.1", port=0, fps=5.0, stop=stop)
-    assert "niswarm view: synthetic <two groups> & co at http://127.0.0.1:" in capsys.readouterr().out
+    assert f"niswarm view: {HOSTILE_TITLE} at http://127.0.0.1:" in capsys.readouterr().out
 
 
 _VISIBLE_DRONES = """(nv) => {

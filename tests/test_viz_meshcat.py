@@ -10,9 +10,10 @@ import numpy as np
 import pytest
 import umsgpack
 from viz_browser import chromium_context, open_file, region  # noqa: F401
-from viz_fixtures import di_run, quad_run  # noqa: F401
+from viz_fixtures import HOSTILE_TITLE, di_run, quad_run  # noqa: F401
 
 from niswarm.viz import load_recording, resample, write_meshcat_replay
+from niswarm.viz._scene import trail_band_indices
 
 READY = "window.niswarm !== undefined && viewer.animator.actions.length > 0"
 
@@ -30,7 +31,8 @@ def quad_html(quad_run: Path) -> Path:
 def test_page_is_self_contained_and_escaped(quad_html: Path) -> None:
     page = quad_html.read_text(encoding="utf-8")
     assert "fetch(\"data:" not in page  # commands are decoded in order, synchronously
-    assert "<two groups>" not in page and "synthetic &lt;two groups&gt; &amp; co" in page
+    assert "<two groups>" not in page and "<img" not in page
+    assert "synthetic &lt;two groups&gt; &amp; co &lt;img src=x onerror=&quot;window.__pwned=1&quot;&gt;" in page
     assert not re.search(r"<script[^>]+src=|<link[^>]+href=", page)  # every script/style inline
     assert not list(quad_html.parent.glob("*.tmp"))
 
@@ -78,9 +80,16 @@ _PROBE = """(names) => names.map((n) => {
 })"""
 
 
+_BANDS = """(n) => [0, 1, 2, 3, 4, 5].map((b) => {
+  const g = viewer.scene_tree.find(["meshcat", "niswarm", "trails", n, "b" + b, "<object>"]).object.geometry;
+  return [g.drawRange.start, g.drawRange.count];
+})"""
+
+
 @pytest.mark.browser
 def test_replay_in_chromium(chromium_context, quad_run: Path, quad_html: Path, tmp_path: Path) -> None:  # noqa: F811
     rec = load_recording(quad_run)
+    frames = resample(rec, fps=30.0)
     names = [f"a{i}_{a}" for i, a in enumerate(rec.agents)]
     loaded = open_file(chromium_context, quad_html, ready=READY)
     page = loaded.page
@@ -93,6 +102,10 @@ def test_replay_in_chromium(chromium_context, quad_run: Path, quad_html: Path, t
         shots[t] = loaded.screenshot(tmp_path / f"meshcat_t{t:g}.png")
         probes[t] = page.evaluate(_PROBE, names)
         assert page.inner_text("#niswarm-time").startswith(f"t = {t:.2f} s")
+        # fading trail: band b of agent 0 draws frames [k - (b+1)P, k - bP] (P = 15 at 30 fps)
+        ranges = page.evaluate(_BANDS, names[0])
+        expected = trail_band_indices(frames, int(round(t * 30)))
+        assert ranges == [[a, b - a + 1] for a, b in expected]
         # scene graph vs results.npz: float32 keyframes and float32 clip time (≈1e-6 s at
         # ~1 m/s) bound the error far below 1e-4 m
         y_ref = np.array([[np.interp(t, rec.t, rec.y[:, i, j]) for j in range(3)] for i in range(rec.m)])
@@ -107,7 +120,11 @@ def test_replay_in_chromium(chromium_context, quad_run: Path, quad_html: Path, t
         dots = np.abs(np.sum(quat[:, [3, 0, 1, 2]] * q_ref, axis=-1))
         np.testing.assert_allclose(dots, 1.0, rtol=0, atol=1e-5)
     assert loaded.page_errors == [] and loaded.console_errors == []
-    assert loaded.foreign_requests() == []
+    assert loaded.foreign_requests() == []  # also: the hostile title's <img src=x> stayed text
+    assert page.evaluate("window.__pwned === undefined")
+    assert page.inner_text("#niswarm-hud .title") == HOSTILE_TITLE
+    for t in probes:  # the camera frames every agent
+        assert all(0 < p["screen"][0] < 1280 and 0 < p["screen"][1] < 720 for p in probes[t]), probes[t]
     img = shots[5.0]
     assert img.std() > 5.0 and len(np.unique(img.reshape(-1, 3), axis=0)) > 200  # a rendered 3D scene
     x, y = probes[5.0][0]["screen"]

@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 import pytest
-from viz_fixtures import di_run, quad_run, synthetic_arrays, write_synthetic_run  # noqa: F401
+from viz_fixtures import HOSTILE_TITLE, di_run, quad_run, synthetic_arrays  # noqa: F401
 
 from niswarm.viz import RecordingError, load_recording, resample
 from niswarm.viz._recording import frame_times
@@ -23,7 +22,7 @@ def test_load_round_trips_every_field(quad_run: Path) -> None:
     assert rec.agents == ("cf1", "cf2", "cf3", "cf4", "cf5")
     assert rec.group_names == ("alpha", "beta") and rec.targets == ("T1", "T2")
     assert rec.groups.tolist() == [0, 0, 0, 1, 1]
-    assert rec.title == "synthetic <two groups> & co"
+    assert rec.title == HOSTILE_TITLE
     assert not rec.y.flags.writeable and not rec.groups.flags.writeable
 
 

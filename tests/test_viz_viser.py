@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import zstandard
 from viz_browser import THREE_HOOK, chromium_context, open_file, region  # noqa: F401
-from viz_fixtures import quad_run  # noqa: F401
+from viz_fixtures import HOSTILE_TITLE, quad_run  # noqa: F401
 
 from niswarm.viz import load_recording, write_viser_replay
 from niswarm.viz._mesh import quadcopter_mesh
@@ -37,7 +37,8 @@ def _recording(page: str) -> dict:
 def test_page_embeds_one_recording_and_escapes_names(quad_html: Path) -> None:
     page = quad_html.read_text(encoding="utf-8")
     assert page.count("window.__VISER_EMBED_DATA__=") == 1
-    assert "<two groups>" not in page and "synthetic &lt;two groups&gt; &amp; co" in page
+    assert "<two groups>" not in page and "<img" not in page
+    assert "synthetic &lt;two groups&gt; &amp; co &lt;img src=x onerror=&quot;window.__pwned=1&quot;&gt;" in page
     rec = _recording(page)
     assert rec["viserVersion"] == __import__("viser").__version__
     # 40 s of frames at 30 fps, one sleep per frame (1201 frames) — seconds, summed floats
@@ -105,7 +106,11 @@ def test_replay_in_chromium(chromium_context, quad_run: Path, quad_html: Path, t
         np.testing.assert_allclose([p["up"] for p in probes[t]], [[0.0, 1.0, 0.0]] * rec.m, atol=1e-12)
         assert time_input.input_value() == f"{t:.1f}"  # the playback bar's time readout
     assert loaded.page_errors == [] and loaded.console_errors == []
-    assert loaded.foreign_requests() == []
+    assert loaded.foreign_requests() == []  # also: the hostile title's <img src=x> stayed text
+    assert page.evaluate("window.__pwned === undefined")
+    assert page.inner_text("#niswarm-legend").splitlines()[0] == HOSTILE_TITLE
+    for t in probes:  # the camera frames every agent (canvas ends above the playback bar)
+        assert all(0 < p["screen"][0] < 1280 and 0 < p["screen"][1] < 680 for p in probes[t]), probes[t]
     img = shots[5.0]
     assert img.std() > 5.0 and len(np.unique(img.reshape(-1, 3), axis=0)) > 200  # a rendered 3D scene
     x, y = probes[5.0][0]["screen"]

@@ -14,6 +14,9 @@ import numpy as np
 import pytest
 
 H = 0.01  # sample step [s]
+# A scenario name that would fetch "x" and set window.__pwned if a page failed to escape it.
+HOSTILE_TITLE = 'synthetic <two groups> & co <img src=x onerror="window.__pwned=1">'
+
 
 
 def synthetic_arrays(*, n: int = 4001, quadcopter: bool = True, seed: int = 7) -> dict[str, np.ndarray]:
@@ -64,7 +67,7 @@ def _tilt_quaternions(u: np.ndarray) -> np.ndarray:
 
 
 def write_synthetic_run(
-    directory: Path, *, n: int = 4001, quadcopter: bool = True, name: str | None = "synthetic <two groups> & co"
+    directory: Path, *, n: int = 4001, quadcopter: bool = True, name: str | None = HOSTILE_TITLE
 ) -> Path:
     """Write results.npz (and run.json) into ``directory``; return the directory."""
     directory.mkdir(parents=True, exist_ok=True)

@@ -38,7 +38,7 @@ with warnings.catch_warnings():  # meshcat.visualizer imports zmq.eventloop.iolo
 from ._io import atomic_write_text
 from ._mesh import TriMesh, diamond_mesh, quadcopter_mesh, star_mesh
 from ._recording import Frames, Recording, resample
-from ._scene import CAMERA_FOV, TRAIL_BANDS, TRAIL_SECONDS, Layout, grid_lines, layout_for, safe_names
+from ._scene import CAMERA_FOV, TRAIL_BANDS, Layout, frames_per_band, grid_lines, layout_for, safe_names
 from ._style import TARGET_RGB, group_hex, group_rgb
 
 __all__ = ["write_meshcat_replay", "meshcat_html", "MESHCAT_ROOT"]
@@ -250,7 +250,7 @@ def _finish_page(page: str, recording: Recording, frames: Frames, layout: Layout
         "camera": layout.camera.tolist(), "lookAt": layout.look_at.tolist(),
         "t0": float(recording.t[0]), "t1": float(recording.t[-1]), "root": list(MESHCAT_ROOT),
         "agents": list(safe_names(recording.agents, prefix="a")), "bands": TRAIL_BANDS,
-        "perBand": max(1, int(round(TRAIL_SECONDS * frames.fps / TRAIL_BANDS))),
+        "perBand": frames_per_band(frames.fps),
         "fps": frames.fps, "lastFrame": int(frames.t.shape[0] - 1),
     }
     tail = _HUD_CSS + _hud(recording) + _PAGE_JS % {"cfg": _json_for_script(cfg)}

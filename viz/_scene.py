@@ -11,7 +11,10 @@ from numpy.typing import NDArray
 
 from ._recording import Frames, Recording
 
-__all__ = ["Layout", "layout_for", "safe_names", "TRAIL_SECONDS", "TRAIL_BANDS", "CAMERA_FOV"]
+__all__ = [
+    "Layout", "layout_for", "safe_names", "grid_lines", "trail_band_indices", "frames_per_band",
+    "TRAIL_SECONDS", "TRAIL_BANDS", "CAMERA_FOV",
+]
 
 TRAIL_SECONDS = 3.0  # trail length behind each drone [s]
 TRAIL_BANDS = 6  # opacity steps along a trail (newest band opaque)
@@ -72,9 +75,17 @@ def safe_names(names: tuple[str, ...], *, prefix: str) -> tuple[str, ...]:
     return tuple(out)
 
 
+def frames_per_band(fps: float, *, seconds: float = TRAIL_SECONDS, bands: int = TRAIL_BANDS) -> int:
+    """Frames in one trail band (at least 1)."""
+    return max(1, int(round(seconds * fps / bands)))
+
+
 def trail_band_indices(frames: Frames, k: int, *, seconds: float = TRAIL_SECONDS, bands: int = TRAIL_BANDS) -> list[tuple[int, int]]:
-    """For frame k, the [start, stop] frame-index range of each trail band (newest first)."""
-    per_band = max(1, int(round(seconds * frames.fps / bands)))
+    """For frame k, the [start, stop] frame-index range of each trail band (newest first).
+
+    The meshcat page script applies the same rule to its line strips' draw ranges.
+    """
+    per_band = frames_per_band(frames.fps, seconds=seconds, bands=bands)
     out = []
     for b in range(bands):
         stop = max(0, k - b * per_band)
