@@ -187,13 +187,16 @@ def test_exact_imaginary_test_agrees_with_dense_grid(poles, zeros, gain, negativ
     values = tf(1j * w)
     im = np.imag(values)
     clearly_positive = im > 1e-9 * np.abs(values)
-    inside = np.zeros_like(w, dtype=bool)
+    # Band edges are roots found to ~1e-7 relative: compare away from them.
+    near = np.zeros_like(w, dtype=bool)
+    strictly_inside = np.zeros_like(w, dtype=bool)
     for lo, hi in bands:
-        inside |= (w >= lo * (1 - 1e-6)) & (w <= hi * (1 + 1e-6))
+        near |= (w >= lo * (1 - 1e-6)) & (w <= hi * (1 + 1e-6))
+        strictly_inside |= (w > lo * (1 + 1e-6)) & (w < hi * (1 - 1e-6))
     # Every grid point with clearly positive Im N lies in a reported band ...
-    assert not np.any(clearly_positive & ~inside)
+    assert not np.any(clearly_positive & ~near)
     # ... and every reported band holds Im N >= 0 wherever the grid samples it.
-    assert np.all(im[inside] >= -1e-9 * np.abs(values[inside]))
+    assert np.all(im[strictly_inside] >= -1e-9 * np.abs(values[strictly_inside]))
 
 
 def test_imaginary_part_touching_zero_is_reported_at_its_frequency() -> None:
