@@ -39,7 +39,12 @@ _ROOT_REL_TOL = 1e-5
 
 
 class NICondition(enum.Enum):
-    """Which condition of Theorem 2's controller requirement failed."""
+    """Which condition of Theorem 2's controller requirement failed.
+
+    ``NOT_PROPER`` is for callers validating raw coefficients (a :class:`TransferFunction`
+    is proper by construction, so :func:`check_sni` never reports it); ``IMAG_PART_ZERO``
+    marks ``Im N(jw) = 0`` at some ``w > 0`` (or everywhere), which strict SNI excludes.
+    """
 
     NOT_PROPER = "not_proper"
     NOT_SQUARE = "not_square"
