@@ -15,7 +15,7 @@ from numpy.typing import NDArray
 __all__ = ["TriMesh", "quadcopter_mesh", "star_mesh", "diamond_mesh", "signed_volume"]
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, eq=False)  # holds arrays: compare fields explicitly
 class TriMesh:
     """vertices: (V, 3) float64 [m]; faces: (F, 3) uint32 vertex indices, CCW outward."""
 

@@ -35,7 +35,7 @@ class RecordingError(ValueError):
     """A results directory or ``results.npz`` that breaks the file contract."""
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, eq=False)  # holds arrays: compare fields explicitly
 class Recording:
     """One run's results, validated; every array is read-only.
 
@@ -86,7 +86,7 @@ class Recording:
         return self.c[:, first, :]
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, eq=False)  # holds arrays: compare fields explicitly
 class Frames:
     """A recording resampled on a uniform playback clock.
 

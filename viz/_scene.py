@@ -22,7 +22,7 @@ CAMERA_FOV = math.radians(50.0)  # vertical field of view used for framing [rad]
 _VIEW_DIRECTION = np.array([-0.55, -1.0, 0.75])  # from the look-at point towards the camera (ENU)
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, eq=False)  # holds arrays: compare fields explicitly
 class Layout:
     """look_at, camera: (3,) ENU [m]; grid_centre: (2,) [m]; grid_size: side [m] (whole metres)."""
 

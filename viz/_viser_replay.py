@@ -36,15 +36,19 @@ __all__ = ["write_viser_replay", "viser_html", "populate_scene", "SceneHandles",
 _TRAIL_THICKNESS = 2.5  # screen pixels
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, eq=False)  # holds live scene handles
 class SceneHandles:
-    """Handles of the animated nodes: agents (m), targets (τ), centres (p), trails (m)."""
+    """Handles of the animated nodes: agents (m), targets (τ), centres (p), trails (m), groups (p).
+
+    attitude: whether the drones are posed by the recorded q (False: level).
+    """
 
     agents: tuple[Any, ...]
     targets: tuple[Any, ...]
     centres: tuple[Any, ...]
     trails: tuple[Any, ...]
     groups: tuple[Any, ...]
+    attitude: bool
 
 
 def _mesh(scene: Any, name: str, mesh: TriMesh, *, color: tuple[int, int, int], opacity: float | None = None) -> Any:
@@ -98,14 +102,15 @@ def populate_scene(scene: Any, recording: Recording, layout: Layout, frames: Fra
                     for name in safe_names(recording.targets, prefix="t"))
     centres = tuple(_mesh(scene, f"/groups/{g_names[g]}/centre", diamond, color=group_rgb(g), opacity=0.6)
                     for g in range(len(recording.group_names)))
-    return SceneHandles(agents=tuple(agents), targets=targets, centres=centres, trails=tuple(trails), groups=groups)
+    return SceneHandles(agents=tuple(agents), targets=targets, centres=centres, trails=tuple(trails), groups=groups,
+                        attitude=recording.has_attitude)
 
 
 def pose_frame(handles: SceneHandles, recording: Recording, frames: Frames, k: int) -> None:
     """Move every animated node to frame k."""
     for i, handle in enumerate(handles.agents):
         handle.position = frames.y[k, i]
-        if recording.has_attitude:
+        if handles.attitude:
             handle.wxyz = frames.q[k, i]  # viser takes (w, x, y, z) like the results
         seg, col = trail_segments(frames, k, i, group_rgb(int(recording.groups[i])))
         handles.trails[i].points = seg
