@@ -80,10 +80,8 @@ _PROBE = """(names) => names.map((n) => {
 })"""
 
 
-_BANDS = """(n) => [0, 1, 2, 3, 4, 5].map((b) => {
-  const g = viewer.scene_tree.find(["meshcat", "niswarm", "trails", n, "b" + b, "<object>"]).object.geometry;
-  return [g.drawRange.start, g.drawRange.count];
-})"""
+_BANDS = """(n) => window.niswarm.trails[n].map((o) => [o.geometry.drawRange.start, o.geometry.drawRange.count,
+  o.material.opacity, o.geometry.getAttribute("position") === window.niswarm.trails[n][0].geometry.getAttribute("position")])"""
 
 
 @pytest.mark.browser
@@ -103,9 +101,11 @@ def test_replay_in_chromium(chromium_context, quad_run: Path, quad_html: Path, t
         probes[t] = page.evaluate(_PROBE, names)
         assert page.inner_text("#niswarm-time").startswith(f"t = {t:.2f} s")
         # fading trail: band b of agent 0 draws frames [k - (b+1)P, k - bP] (P = 15 at 30 fps)
-        ranges = page.evaluate(_BANDS, names[0])
+        bands = page.evaluate(_BANDS, names[0])
         expected = trail_band_indices(frames, int(round(t * 30)))
-        assert ranges == [[a, b - a + 1] for a, b in expected]
+        assert [b[:2] for b in bands] == [[a, b - a + 1] for a, b in expected]
+        np.testing.assert_allclose([b[2] for b in bands], 0.85 * (1 - np.arange(6) / 6), rtol=0, atol=1e-7)
+        assert all(b[3] for b in bands)  # one shared position buffer per agent
         # scene graph vs results.npz: float32 keyframes and float32 clip time (≈1e-6 s at
         # ~1 m/s) bound the error far below 1e-4 m
         y_ref = np.array([[np.interp(t, rec.t, rec.y[:, i, j]) for j in range(3)] for i in range(rec.m)])

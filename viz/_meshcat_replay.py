@@ -9,8 +9,8 @@ objects that already exist.
 Scene (ENU, +Z up; meshcat's root frame is Z-up, its camera lives in three.js's
 y-up frame, handled in the page script): quadcopter meshes posed per frame
 (quaternion tracks use three.js's x, y, z, w order), group colours, fading trails
-(line strips in bands of falling opacity whose draw ranges the page script
-follows from the animation clock), gold
+(line strips in bands of falling opacity, sharing one position buffer, whose
+draw ranges the page script follows from the animation clock), gold
 stars for targets, diamonds for group formation centres, a 1 m ground grid, a time
 readout and legend, looping playback, a camera framing every agent.
 """
@@ -132,11 +132,9 @@ def _build_scene(vis: meshcat.Visualizer, recording: Recording, frames: Frames, 
         node = root["agents"][name]
         node.set_object(_mesh_object(drone, color=rgb))
         anim.clips[node.path] = _pose_clip(frame_keys, frames.y[:, i], frames.q[:, i] if recording.has_attitude else None, frames.fps)
-        trail = frames.y[:, i].astype(np.float32).T
-        for band in range(TRAIL_BANDS):
-            opacity = 0.85 * (1.0 - band / TRAIL_BANDS)
-            material = mg.LineBasicMaterial(color=_rgb_int(rgb), opacity=opacity, transparent=True, linewidth=2)
-            root["trails"][name][f"b{band}"].set_object(mg.Line(mg.PointsGeometry(trail), material))
+        trail = frames.y[:, i].astype(np.float32).T  # the page clones bands 1.. sharing this buffer
+        material = mg.LineBasicMaterial(color=_rgb_int(rgb), opacity=_TRAIL_OPACITY, transparent=True, linewidth=2)
+        root["trails"][name]["b0"].set_object(mg.Line(mg.PointsGeometry(trail), material))
     star = star_mesh()
     for k, name in enumerate(safe_names(recording.targets, prefix="t")):
         node = root["targets"][name]
@@ -149,6 +147,8 @@ def _build_scene(vis: meshcat.Visualizer, recording: Recording, frames: Frames, 
         anim.clips[node.path] = _pose_clip(frame_keys, frames.centres[:, g], None, frames.fps)
     return anim
 
+
+_TRAIL_OPACITY = 0.85  # newest band; band b of B has opacity 0.85 (1 - b/B)
 
 _FETCH = re.compile(
     r'fetch\("data:application/octet-binary;base64,([A-Za-z0-9+/=]*)"\)\s*'
@@ -188,10 +188,25 @@ _PAGE_JS = """<script>
   viewer.set_dirty();
   const readout = document.getElementById("niswarm-time");
   // Fading trails: band b shows frames [k - (b+1)P, k - bP] of the agent's path (line strip).
+  // Band 0 came from Python; bands 1.. share its position buffer with fainter materials.
+  const THREE = MeshCat.THREE;
   const bands = [];
+  const trails = {};
   for (const agent of cfg.agents) {
-    for (let b = 0; b < cfg.bands; b++) {
-      bands.push({ b: b, obj: viewer.scene_tree.find(cfg.root.concat(["trails", agent, "b" + b, "<object>"])).object });
+    const base = viewer.scene_tree.find(cfg.root.concat(["trails", agent, "b0", "<object>"])).object;
+    trails[agent] = [base];
+    bands.push({ b: 0, obj: base });
+    for (let b = 1; b < cfg.bands; b++) {
+      const geometry = new THREE.BufferGeometry();
+      geometry.setAttribute("position", base.geometry.getAttribute("position"));
+      const material = base.material.clone();
+      material.opacity = cfg.trailOpacity * (1 - b / cfg.bands);
+      material.transparent = true;
+      const line = new THREE.Line(geometry, material);
+      line.name = "b" + b;
+      base.parent.add(line);
+      trails[agent].push(line);
+      bands.push({ b: b, obj: line });
     }
   }
   let lastFrame = -1;
@@ -212,7 +227,7 @@ _PAGE_JS = """<script>
     requestAnimationFrame(tick);
   };
   tick();
-  window.niswarm = { t0: cfg.t0, root: cfg.root,
+  window.niswarm = { t0: cfg.t0, root: cfg.root, trails: trails,
     seek: (t) => { viewer.animator.pause(); viewer.animator.seek(t - cfg.t0); },
     play: () => viewer.animator.play() };
 })();
@@ -249,7 +264,7 @@ def _finish_page(page: str, recording: Recording, frames: Frames, layout: Layout
         "fov": math.degrees(CAMERA_FOV), "far": max(100.0, 30.0 * layout.radius),
         "camera": layout.camera.tolist(), "lookAt": layout.look_at.tolist(),
         "t0": float(recording.t[0]), "t1": float(recording.t[-1]), "root": list(MESHCAT_ROOT),
-        "agents": list(safe_names(recording.agents, prefix="a")), "bands": TRAIL_BANDS,
+        "agents": list(safe_names(recording.agents, prefix="a")), "bands": TRAIL_BANDS, "trailOpacity": _TRAIL_OPACITY,
         "perBand": frames_per_band(frames.fps),
         "fps": frames.fps, "lastFrame": int(frames.t.shape[0] - 1),
     }
