@@ -5,7 +5,8 @@ three axes, and sigma scales the output: ``x_c' = A x_c + B xi``,
 ``u = sigma (C x_c + D xi)``.  sigma and every entry of the realisation are FMU
 parameters (settable before initialisation).  When ``D == 0`` the feedthrough is a
 structural zero (no parameter), so the FMU declares no direct feedthrough; otherwise
-``u.<axis>`` depends directly on ``xi.<axis>`` only.
+``u.<axis>`` depends directly on ``xi.<axis>`` only.  The initial controller state is
+the parameter block ``init_xc.*`` (zero unless chosen).
 """
 
 from __future__ import annotations
@@ -72,19 +73,36 @@ def _matrices(n: int, with_d: bool, n_par: int) -> ca.Function:
                        ["p"], ["A", "B", "C", "D"])
 
 
+def _initial_state(initial_state: ArrayLike | None, n: int) -> np.ndarray:
+    if initial_state is None:
+        return np.zeros((3, n))
+    x0 = np.asarray(initial_state, dtype=float)
+    if x0.shape != (3, n) or not np.all(np.isfinite(x0)):
+        raise ValueError(f"'initial_state' must be a finite (3, {n}) array (got shape {x0.shape})")
+    return x0
+
+
 def controller_model(a: ArrayLike, b: ArrayLike, c: ArrayLike, d: ArrayLike, *, sigma: float,
-                     name: str = "sni_controller") -> LinearModel:
+                     name: str = "sni_controller",
+                     initial_state: ArrayLike | None = None) -> LinearModel:
     """The SNI controller ``u = sigma N(s) xi`` on three axes, N(s) = C (sI - A)^-1 B + D.
 
     ``a``: (n, n) [1/s]; ``b``: (n,) or (n, 1); ``c``: (n,) or (1, n) [1/s]; ``d``: scalar;
-    ``sigma`` > 0 [dimensionless].  Input ``xi.x/y/z`` [m], output ``u.x/y/z`` [m/s2];
-    the controller state starts at zero.
+    ``sigma`` > 0 [dimensionless].  Input ``xi.x/y/z`` [m], output ``u.x/y/z`` [m/s2].
+    The controller state starts at ``initial_state`` ((3, n), rows x, y, z; the
+    parameters ``init_xc.<axis>[k]``), zero by default as in the paper; a "bumpless"
+    start is an explicit choice of these parameters, never a default.
     """
     if not (np.isfinite(sigma) and sigma > 0.0):
         raise ValueError(f"'sigma' must be > 0 and finite (got {sigma})")
     a_m, b_m, c_m, d_v = _as_realisation(a, b, c, d)
     n = a_m.shape[0]
+    x0 = _initial_state(initial_state, n)
     params = _parameters(a_m, b_m, c_m, d_v, float(sigma))
+    n_mat = len(params)
+    params += tuple(Variable(f"init_xc.{ax}[{k + 1}]", "m", float(x0[i, k]),
+                             f"initial controller state {k + 1}, axis {ax}")
+                    for i, ax in enumerate(_AXES) for k in range(n))
     states = tuple(Variable(f"xc.{ax}[{k + 1}]", "m", 0.0, f"controller state {k + 1}, axis {ax}")
                    for ax in _AXES for k in range(n))
     inputs = tuple(Variable(f"xi.{ax}", "m", 0.0, f"formation error xi on axis {ax}")
@@ -97,5 +115,5 @@ def controller_model(a: ArrayLike, b: ArrayLike, c: ArrayLike, d: ArrayLike, *, 
         description=f"SNI controller u = sigma N(s) xi on x, y, z (order {n} per axis)",
         states=states, inputs=inputs, outputs=outputs, parameters=params,
         matrices=_matrices(n, d_v != 0.0, len(params)),
-        init=ca.Function("init", [p], [ca.DM.zeros(3 * n)], ["p"], ["x0"]),
+        init=ca.Function("init", [p], [p[n_mat:]], ["p"], ["x0"]),
     )

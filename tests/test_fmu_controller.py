@@ -65,6 +65,14 @@ def test_feedthrough_is_immediate(unit: Unit) -> None:
     inst.free()
 
 
+def test_initial_controller_state_is_a_parameter(fmu: Path) -> None:
+    """x_c(0) = 0.5 on axis x, xi = 0: u_x(t) = sigma C 0.5 e^(-10 t) = 4.5 e^(-10 t)."""
+    res = simulate_fmu(str(fmu), stop_time=1.0, step_size=0.01, output=["u.x", "u.y"],
+                       start_values={"init_xc.x[1]": 0.5})
+    assert np.max(np.abs(res["u.x"] - 4.5 * np.exp(-10.0 * res["time"]))) < 1e-12
+    assert np.all(res["u.y"] == 0.0)
+
+
 def _second_order() -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     # N(s) = -(s^2 + 3 s + 1)/(s^2 + 5 s + 6), controllable canonical form.
     a = np.array([[-5.0, -6.0], [1.0, 0.0]])
@@ -180,3 +188,5 @@ def test_invalid_realisation_is_rejected() -> None:
         controller_model([[-10.0]], [[1.0, 2.0]], [9.0], -1.0, sigma=1.0)
     with pytest.raises(ValueError, match="'A' must be finite"):
         controller_model([[float("nan")]], [1.0], [9.0], -1.0, sigma=1.0)
+    with pytest.raises(ValueError, match="'initial_state' must be a finite \\(3, 1\\) array"):
+        controller_model(*PAPER, sigma=1.0, initial_state=[1.0, 2.0])
