@@ -1,0 +1,487 @@
+"""Co-simulation scaling benchmark: niswarm's master for N = 4 ... 1024 quadcopter agents.
+
+Run ``python benchmarks/cosim_scaling.py`` (full sizes, a few minutes on 2 cores),
+``--quick`` (0.1 s simulated, N <= 64) or ``--sizes 4 16 --duration 1.0``.
+
+The system (one per N, generated in memory and validated like a scenario file):
+one group of N agents on an undirected ring (weights 1), one static target pinned to
+agent 1 (gain 1), a circle formation of radius N*0.3/(2*pi) m (0.3 m between
+neighbours), quadcopter plant FMUs and the NI controller FMU (the defaults of
+``scenarios/exp1.toml``: sigma = 20, N(s) = -(s+1)/(s+10)), communication step 0.01 s,
+RK4 integration step 0.001 s inside every FMU (10 sub-steps per communication step).
+Agents start on their formation slots plus seeded N(0, 0.05 m) noise in x and y.
+
+What is measured, in this process unless said otherwise:
+
+* ``setup``: instantiating and initialising the 2N FMU instances (not in the loop time).
+* ``loop``: niswarm's :class:`Execution` stepping loop (n_steps+1 exchanges with the
+  sparse graph sum xi = L_f (y - h) + L_tau r, n_steps advances, the time-series
+  recorder an ordinary run uses), from the first communication point to the last.
+  ``wall/sim`` = loop / simulated time; ``agent-steps/s`` = N * n_steps / loop;
+  ``RTF`` (real-time factor) = simulated time / loop.
+* ``raw``: the baseline: a second set of instances of the same two FMUs (same N, same
+  parameters, inputs set once by one exchange) stepped ``n_steps`` times by a bare
+  Python loop calling only the ctypes ``fmi2DoStep`` function pointer of every
+  controller and plant.  ``master/raw`` = loop / raw is the master's whole cost relative
+  to the FMU calls it cannot avoid (1.0 would be a free master); ``us/doStep`` =
+  raw / (2 N n_steps).
+* libcosim (libcosimpy 0.0.6, in a subprocess because it can segfault): the same two
+  FMUs, N plants and N controllers, 6 N real connections (plant pos -> controller xi,
+  controller u -> plant a_cmd), the same steps.  libcosim connects variables one to one,
+  so the graph sum cannot be expressed without an extra FMU: **each controller's xi is
+  wired from its own plant's pos; the graph sum, formation and target are omitted**
+  (less work than niswarm does, so the comparison favours libcosim).  No libcosim
+  observer is attached (niswarm's loop includes its recorder: again in libcosim's
+  favour).  libcosim steps slaves on worker threads; by default the child is pinned to
+  one CPU (``--libcosim-all-cpus`` lifts that) and both its wall and its CPU time are
+  reported.  ``libcosim/niswarm`` = libcosim simulate_until wall (or CPU) time / niswarm
+  loop time: above 1 means niswarm is faster.
+
+Loop and bare-loop times are taken both as wall time (``perf_counter``) and as process CPU
+time (``process_time``; niswarm's loop is single-threaded, so its CPU time is what one
+undisturbed core would need): the ``(CPU)`` columns.  Every measurement is the minimum
+over ``--repeats`` runs (the machine is shared and noisy; the minimum is the least
+disturbed figure).  All timings are ratios against
+baselines measured in the same invocation, on the same machine, at the same moment.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from niswarm.orchestrator import LoadedScenario, Scenario
+from niswarm.orchestrator._checks import semantic_problems
+from niswarm.orchestrator._execution import Execution, RunStatus, StatusKind
+from niswarm.orchestrator._observers import Recorder
+from niswarm.orchestrator._supply import ScenarioFmus, build_scenario_fmus
+from niswarm.orchestrator._system import SystemStructure
+
+__all__ = ["SizeFigures", "LibcosimFigures", "scaling_scenario", "build_benchmark_fmus",
+           "measure_size", "format_table", "main"]
+
+FULL_SIZES = (4, 16, 64, 256, 1024)
+QUICK_SIZES = (4, 16, 64)
+QUICK_DURATION = 0.1
+COMM_STEP = 0.01
+INTEGRATION_STEP = 0.001
+SPACING = 0.3  # m between neighbours on the formation circle
+NOISE = 0.05  # m, standard deviation of the initial xy offset from the formation slot
+TARGET = (0.0, 0.0, 1.0)
+LIBCOSIM_TIMEOUT_S = 600.0
+
+
+def default_duration(n: int) -> float:
+    """Simulated time [s] for N agents in a full run (keeps the run to a few minutes)."""
+    return 2.0 if n <= 64 else 1.0 if n <= 256 else 0.5
+
+
+# --------------------------------------------------------------------------- the system
+def scaling_scenario(n: int, *, duration: float, rng: np.random.Generator) -> Scenario:
+    """The benchmark scenario for ``n`` agents (validated like a scenario file).
+
+    Raises ValueError listing every problem if the generated scenario is invalid.
+    """
+    if n < 3:
+        raise ValueError(f"'n' must be >= 3 for a ring (got {n})")
+    names = [f"cf{i + 1}" for i in range(n)]
+    phases = [2.0 * math.pi * i / n for i in range(n)]
+    radius = n * SPACING / (2.0 * math.pi)
+    noise = rng.normal(0.0, NOISE, size=(n, 2))
+    agents = [{"name": name, "position": (TARGET[0] + radius * math.cos(p) + dx,
+                                          TARGET[1] + radius * math.sin(p) + dy, TARGET[2])}
+              for name, p, (dx, dy) in zip(names, phases, noise)]
+    data = {
+        "name": f"scaling-{n}",
+        "description": f"cosim_scaling benchmark: {n} quadcopters on a ring",
+        "simulation": {"duration": duration, "communication_step": COMM_STEP,
+                       "integration_step": INTEGRATION_STEP},
+        "controller": {"sigma": 20.0,
+                       "transfer_function": {"num": [-1.0, -1.0], "den": [1.0, 10.0]}},
+        "plant": {"model": "quadcopter"},
+        "agents": agents,
+        "groups": [{"name": "A", "agents": names,
+                    "formation": {"kind": "circle", "radius": radius, "angular_rate": 0.02,
+                                  "phases": phases}}],
+        "targets": [{"name": "T1", "trajectory": {"kind": "static", "position": TARGET}}],
+        "graph": {"edges": [{"between": [names[i], names[(i + 1) % n]], "weight": 1.0}
+                            for i in range(n)],
+                  "pins": [{"target": "T1", "agent": names[0], "gain": 1.0}]},
+        "outputs": {"csv": False},
+    }
+    scenario = Scenario.model_validate(data)
+    problems = semantic_problems(scenario, base_dir=Path.cwd())
+    if problems:
+        raise ValueError("benchmark scenario is invalid: " + "; ".join(f"{p}: {m}" for p, m in problems))
+    return scenario
+
+
+# --------------------------------------------------------------------------- records
+@dataclass(frozen=True, slots=True)
+class LibcosimFigures:
+    """One libcosim run in a child process; ``error`` is set (and times NaN) on failure."""
+
+    setup_s: float
+    wall_s: float
+    cpu_s: float
+    error: str = ""
+    final_positions: tuple[tuple[float, float, float], ...] = ()  # [m], only when probed
+
+
+@dataclass(frozen=True, slots=True)
+class SizeFigures:
+    """The figures of one N. Times [s] are minima over the repeats."""
+
+    n: int
+    simulated_s: float
+    n_steps: int
+    setup_s: float
+    loop_s: float
+    loop_cpu_s: float
+    raw_s: float
+    raw_cpu_s: float
+    libcosim: LibcosimFigures | None
+
+    @property
+    def wall_per_sim(self) -> float:
+        return self.loop_s / self.simulated_s
+
+    @property
+    def agent_steps_per_s(self) -> float:
+        return self.n * self.n_steps / self.loop_s
+
+    @property
+    def real_time_factor(self) -> float:
+        return self.simulated_s / self.loop_s
+
+    @property
+    def real_time_factor_cpu(self) -> float:
+        return self.simulated_s / self.loop_cpu_s
+
+    @property
+    def master_over_raw(self) -> float:
+        return self.loop_s / self.raw_s
+
+    @property
+    def master_over_raw_cpu(self) -> float:
+        return self.loop_cpu_s / self.raw_cpu_s
+
+    @property
+    def us_per_dostep(self) -> float:
+        return 1e6 * self.raw_s / (2 * self.n * self.n_steps)
+
+
+# --------------------------------------------------------------------------- niswarm
+class _LoopClock:
+    """Observer timing the stepping loop (wall and process CPU): first point to the last."""
+
+    def __init__(self) -> None:
+        self.start = self.end = self.cpu_start = self.cpu_end = math.nan
+
+    def on_start(self, ex: Execution) -> None:
+        self.start, self.cpu_start = time.perf_counter(), time.process_time()
+
+    def on_step(self, ex: Execution, k: int) -> None:
+        if k == ex.structure.n_steps:
+            self.end, self.cpu_end = time.perf_counter(), time.process_time()
+
+    def on_end(self, ex: Execution, status: RunStatus) -> None:
+        pass
+
+
+def _time_run(structure: SystemStructure, workdir: Path) -> tuple[float, float, float]:
+    """(setup, loop wall, loop CPU) seconds of one full niswarm execution."""
+    clock = _LoopClock()
+    wall0 = time.perf_counter()
+    ex = Execution(structure, workdir=workdir, observers=[Recorder(every=1), clock])
+    status = ex.run()
+    if status.kind is not StatusKind.COMPLETED:
+        raise RuntimeError(f"niswarm run of {structure.m} agents did not complete: {status}")
+    return clock.start - wall0, clock.end - clock.start, clock.cpu_end - clock.cpu_start
+
+
+def _free(ex: Execution) -> None:
+    for agent in ex.runtime:
+        for slave in agent.slaves():
+            slave.terminate()
+            slave.free()
+
+
+def _time_raw(structure: SystemStructure, workdir: Path) -> tuple[float, float]:
+    """(wall, CPU) seconds of a bare loop of ctypes fmi2DoStep calls over fresh instances."""
+    ex = Execution(structure, workdir=workdir)
+    ex.instantiate()
+    try:
+        ex.algorithm.exchange(ex, 0)  # inputs as in the run's first point, then held
+        calls = [(s._raw["fmi2DoStep"], s._component)  # noqa: SLF001 - the bare FMI call
+                 for agent in ex.runtime for s in (agent.controller, agent.plant)]
+        h, failed = structure.step, 0
+        start, cpu = time.perf_counter(), time.process_time()
+        for k in range(structure.n_steps):
+            t = structure.time(k)
+            for do_step, component in calls:
+                failed |= do_step(component, t, h, 1)
+        raw, cpu = time.perf_counter() - start, time.process_time() - cpu
+    finally:
+        _free(ex)
+    if failed > 1:  # fmi2OK = 0, fmi2Warning = 1
+        raise RuntimeError(f"a bare fmi2DoStep failed for {structure.m} agents (status bits {failed})")
+    return raw, cpu
+
+
+# --------------------------------------------------------------------------- libcosim
+def _libcosim_spec(structure: SystemStructure) -> dict:
+    agent0 = structure.agents[0]
+    return {"plant": str(agent0.plant.path), "controller": str(agent0.controller.path),
+            "plant_parameters": [dict(a.plant.parameters) for a in structure.agents],
+            "controller_parameters": dict(agent0.controller.parameters),
+            "step_ns": round(structure.step * 1e9), "n_steps": structure.n_steps}
+
+
+def _libcosim_child(spec: dict) -> dict:
+    """Build and run the libcosim system of ``spec``; return its timings (child process)."""
+    from fmpy import read_model_description
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    from libcosimpy.CosimObserver import CosimObserver
+    from libcosimpy.CosimSlave import CosimLocalSlave
+
+    log_output_level(CosimLogLevel.ERROR)
+    vr = {role: {v.name: v.valueReference for v in read_model_description(spec[role]).modelVariables}
+          for role in ("plant", "controller")}
+    t0 = time.perf_counter()
+    ex = CosimExecution.from_step_size(spec["step_ns"])
+    keep, plants = [], []
+    for i, params in enumerate(spec["plant_parameters"]):
+        plant_slave = CosimLocalSlave(fmu_path=spec["plant"], instance_name=f"cf{i + 1}.plant")
+        ctrl_slave = CosimLocalSlave(fmu_path=spec["controller"], instance_name=f"cf{i + 1}.controller")
+        keep += [plant_slave, ctrl_slave]
+        p, c = ex.add_local_slave(plant_slave), ex.add_local_slave(ctrl_slave)
+        plants.append(p)
+        if p < 0 or c < 0:
+            raise RuntimeError(f"libcosim could not add the slaves of agent {i + 1}")
+        ok = [ex.real_initial_value(p, vr["plant"][k], v) for k, v in params.items()]
+        ok += [ex.real_initial_value(c, vr["controller"][k], v)
+               for k, v in spec["controller_parameters"].items()]
+        for ax in "xyz":
+            ok.append(ex.connect_real_variables(p, vr["plant"][f"pos.{ax}"], c,
+                                                vr["controller"][f"xi.{ax}"]) == 0)
+            ok.append(ex.connect_real_variables(c, vr["controller"][f"u.{ax}"], p,
+                                                vr["plant"][f"a_cmd.{ax}"]) == 0)
+        if not all(ok):
+            raise RuntimeError(f"libcosim refused an initial value or connection of agent {i + 1}")
+    probe = CosimObserver.create_last_value() if spec.get("probe") else None
+    if probe is not None:  # tests only: reads every variable each step (slower)
+        ex.add_observer(probe)
+    setup = time.perf_counter() - t0
+    end_ns = spec["n_steps"] * spec["step_ns"]
+    wall0, cpu0 = time.perf_counter(), time.process_time()
+    done = ex.simulate_until(end_ns)
+    wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
+    reached = ex.status().current_time
+    if not done or reached != end_ns:
+        raise RuntimeError(f"libcosim simulate_until failed (reached {reached} of {end_ns} ns)")
+    out = {"setup_s": setup, "wall_s": wall, "cpu_s": cpu}
+    if probe is not None:
+        refs = [vr["plant"][f"pos.{ax}"] for ax in "xyz"]
+        out["final_positions"] = [probe.last_real_values(p, refs) for p in plants]
+    return out
+
+
+def _run_libcosim(structure: SystemStructure, *, one_cpu: bool,
+                  probe: bool = False) -> LibcosimFigures:
+    """Run the libcosim comparison in a child process (it can segfault).
+
+    ``probe`` (tests) adds a last-value observer and returns the final plant positions.
+    """
+    nan = math.nan
+    env = dict(os.environ, NISWARM_BENCH_ONE_CPU="1" if one_cpu else "0")
+    spec = _libcosim_spec(structure) | {"probe": probe}
+    try:
+        proc = subprocess.run([sys.executable, __file__, "--libcosim-child"],
+                              input=json.dumps(spec), capture_output=True,
+                              text=True, timeout=LIBCOSIM_TIMEOUT_S, env=env)
+    except subprocess.TimeoutExpired:
+        return LibcosimFigures(nan, nan, nan, f"timed out after {LIBCOSIM_TIMEOUT_S:g} s")
+    if proc.returncode != 0:
+        why = (f"killed by signal {-proc.returncode}" if proc.returncode < 0
+               else f"exit {proc.returncode}")
+        tail = proc.stderr.strip().splitlines()[-1:] or [""]
+        return LibcosimFigures(nan, nan, nan, f"{why} {tail[0]}".strip())
+    data = json.loads(proc.stdout.strip().splitlines()[-1])
+    final = tuple(tuple(p) for p in data.pop("final_positions", ()))
+    return LibcosimFigures(**data, final_positions=final)
+
+
+def _child_main() -> int:
+    if os.environ.get("NISWARM_BENCH_ONE_CPU") == "1" and hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
+    print(json.dumps(_libcosim_child(json.loads(sys.stdin.read()))))
+    return 0
+
+
+def _best(a: LibcosimFigures | None, b: LibcosimFigures) -> LibcosimFigures:
+    if a is None or a.error:
+        return b
+    return a if b.error or a.wall_s <= b.wall_s else b
+
+
+# --------------------------------------------------------------------------- one size
+def build_benchmark_fmus(out_dir: Path) -> ScenarioFmus:
+    """The quadcopter and controller FMUs every size shares (they do not depend on N)."""
+    scenario = scaling_scenario(4, duration=COMM_STEP, rng=np.random.default_rng(0))
+    return build_scenario_fmus(scenario, out_dir)
+
+
+def measure_size(n: int, *, duration: float, fmus: ScenarioFmus, workdir: Path,
+                 repeats: int = 1, libcosim: bool = True, libcosim_one_cpu: bool = True,
+                 seed: int = 0) -> SizeFigures:
+    """All figures for ``n`` agents over ``duration`` simulated seconds.
+
+    ``fmus`` from :func:`build_benchmark_fmus`; temporary files go under ``workdir``.
+    Each time is the minimum over ``repeats`` runs (niswarm, bare loop, libcosim in turn).
+    """
+    scenario = scaling_scenario(n, duration=duration, rng=np.random.default_rng(seed))
+    loaded = LoadedScenario(scenario, workdir / f"scaling-{n}.toml", "")
+    structure = SystemStructure.build(loaded, plant_fmus={k: b.path for k, b in fmus.plants.items()},
+                                      controller_fmu=fmus.controller.path)
+    best = dict.fromkeys(("setup", "loop", "loop_cpu", "raw", "raw_cpu"), math.inf)
+    lc: LibcosimFigures | None = None
+    for _ in range(repeats):
+        with tempfile.TemporaryDirectory(prefix="niswarm-bench-", dir=workdir) as tmp:
+            times = (*_time_run(structure, Path(tmp)), *_time_raw(structure, Path(tmp)))
+        best = {k: min(v, t) for (k, v), t in zip(best.items(), times)}
+        if libcosim:
+            lc = _best(lc, _run_libcosim(structure, one_cpu=libcosim_one_cpu))
+    return SizeFigures(n, structure.n_steps * structure.step, structure.n_steps,
+                       best["setup"], best["loop"], best["loop_cpu"], best["raw"],
+                       best["raw_cpu"], lc)
+
+
+# --------------------------------------------------------------------------- output
+_HEADER = ("N", "sim s", "steps", "setup s", "wall/sim", "agent-steps/s", "RTF", "(CPU)",
+           "master/raw", "(CPU)", "us/doStep", "lc/ns wall", "lc/ns CPU")
+
+
+def _row(f: SizeFigures) -> tuple[str, ...]:
+    lc = f.libcosim
+    if lc is None:
+        ratios = ("-", "-")
+    elif lc.error:
+        ratios = ("failed", "failed")
+    else:
+        ratios = (f"{lc.wall_s / f.loop_s:.2f}", f"{lc.cpu_s / f.loop_cpu_s:.2f}")
+    return (str(f.n), f"{f.simulated_s:g}", str(f.n_steps), f"{f.setup_s:.2f}",
+            f"{f.wall_per_sim:.3f}", f"{f.agent_steps_per_s:,.0f}", f"{f.real_time_factor:.2f}",
+            f"{f.real_time_factor_cpu:.2f}", f"{f.master_over_raw:.2f}", f"{f.master_over_raw_cpu:.2f}", f"{f.us_per_dostep:.2f}",
+            *ratios)
+
+
+def format_table(rows: Sequence[SizeFigures]) -> str:
+    cells = [_HEADER, *(_row(f) for f in rows)]
+    widths = [max(len(c[i]) for c in cells) for i in range(len(_HEADER))]
+    lines = ["  ".join(c.rjust(w) for c, w in zip(line, widths)) for line in cells]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    return "\n".join(lines)
+
+
+def _linearity(rows: Sequence[SizeFigures]) -> str:
+    """Loop cost per agent-step [us] for every N: constant = cost linear in N."""
+    if not rows:
+        return ""
+    wall = ", ".join(f"{1e6 * f.loop_s / (f.n * f.n_steps):.1f}" for f in rows)
+    cpu = ", ".join(f"{1e6 * f.loop_cpu_s / (f.n * f.n_steps):.1f}" for f in rows)
+    sizes = ", ".join(str(f.n) for f in rows)
+    return (f"niswarm loop cost per agent-step [us] for N = {sizes}: wall {wall}; CPU {cpu} "
+            "(constant = cost linear in N)")
+
+
+def _notes(rows: Sequence[SizeFigures], *, one_cpu: bool) -> list[str]:
+    notes = [
+        "wall/sim = niswarm loop wall s per simulated s; RTF = simulated s / loop wall s "
+        "(> 1 is faster than real time), (CPU) = simulated s / loop CPU s (single-threaded: "
+        "what one undisturbed core would reach); setup (2N instantiations) is not in the loop.",
+        "master/raw = niswarm loop time / bare ctypes fmi2DoStep loop over the same FMUs, "
+        "N and steps (1.00 = a master that costs nothing); (CPU) = the same with process "
+        "CPU times, less disturbed by other jobs on a shared machine.",
+        "us/doStep = mean bare fmi2DoStep call [us] (plants and controllers together).",
+        "lc/ns = libcosimpy simulate_until time / niswarm loop time, wall / wall and "
+        "CPU / CPU (> 1: niswarm faster); "
+        "libcosim system: same FMUs, 6N one-to-one connections, each controller's xi wired "
+        "from ITS OWN plant's pos - the graph sum, formation and target are OMITTED "
+        "(libcosim cannot sum signals without an extra FMU), no libcosim observer.",
+        f"libcosim child {'pinned to one CPU' if one_cpu else 'free to use every CPU'}; "
+        "'CPU' = its process CPU time (all threads).",
+    ]
+    failed = [f"N = {f.n}: {f.libcosim.error}" for f in rows if f.libcosim and f.libcosim.error]
+    if failed:
+        notes.append("libcosim failures: " + "; ".join(failed))
+    return notes
+
+
+def _machine() -> str:
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    load = ", ".join(f"{x:.2f}" for x in os.getloadavg()) if hasattr(os, "getloadavg") else "?"
+    return f"python {sys.version.split()[0]}, {cpus} CPU(s) available, load average {load}"
+
+
+# --------------------------------------------------------------------------- CLI
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--sizes", type=int, nargs="+", help=f"agent counts (default {FULL_SIZES})")
+    p.add_argument("--quick", action="store_true",
+                   help=f"{QUICK_DURATION} s simulated, sizes {QUICK_SIZES} unless --sizes")
+    p.add_argument("--duration", type=float, help="simulated seconds for every size "
+                   "(default: 2 s for N <= 64, 1 s for N <= 256, 0.5 s above)")
+    p.add_argument("--repeats", type=int, default=2, help="runs per size; the minimum is kept")
+    p.add_argument("--no-libcosim", action="store_true", help="skip the libcosimpy comparison")
+    p.add_argument("--libcosim-all-cpus", action="store_true",
+                   help="let libcosim's worker threads use every CPU (default: pinned to one)")
+    p.add_argument("--json", type=Path, help="also write the figures to this JSON file")
+    p.add_argument("--libcosim-child", action="store_true", help=argparse.SUPPRESS)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    if args.libcosim_child:
+        return _child_main()
+    if args.repeats < 1:
+        raise SystemExit(f"'--repeats' must be >= 1 (got {args.repeats})")
+    sizes = tuple(args.sizes or (QUICK_SIZES if args.quick else FULL_SIZES))
+    one_cpu = not args.libcosim_all_cpus
+    print(f"cosim_scaling: {_machine()}", flush=True)
+    rows: list[SizeFigures] = []
+    with tempfile.TemporaryDirectory(prefix="niswarm-scaling-") as tmp:
+        fmus = build_benchmark_fmus(Path(tmp) / "fmus")
+        for n in sizes:
+            duration = args.duration or (QUICK_DURATION if args.quick else default_duration(n))
+            t0 = time.perf_counter()
+            rows.append(measure_size(n, duration=duration, fmus=fmus, workdir=Path(tmp),
+                                     repeats=args.repeats, libcosim=not args.no_libcosim,
+                                     libcosim_one_cpu=one_cpu))
+            print(f"  N = {n}: done in {time.perf_counter() - t0:.1f} s", flush=True)
+    print()
+    print(format_table(rows))
+    print()
+    for line in [_linearity(rows), *_notes(rows, one_cpu=one_cpu)]:
+        if line:
+            print(line)
+    if args.json:
+        args.json.write_text(json.dumps([asdict(f) for f in rows], indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,85 @@
+"""benchmarks/cosim_scaling.py runs end to end for N = 4 (figures only; no timed assertion)."""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from niswarm.orchestrator import ScenarioSignals
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _module():  # noqa: ANN202 - the benchmark script as a module
+    spec = importlib.util.spec_from_file_location("cosim_scaling", ROOT / "benchmarks" / "cosim_scaling.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses resolve their module by name
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="module")
+def bench():  # noqa: ANN201
+    return _module()
+
+
+@pytest.fixture(scope="module")
+def fmus(bench, tmp_path_factory: pytest.TempPathFactory):  # noqa: ANN001, ANN201
+    return bench.build_benchmark_fmus(tmp_path_factory.mktemp("bench-fmus"))
+
+
+def test_scenario_is_a_ring_with_slots_apart(bench) -> None:  # noqa: ANN001
+    sc = bench.scaling_scenario(16, duration=0.1, rng=np.random.default_rng(0))
+    assert len(sc.agents) == 16 and len(sc.graph.edges) == 16 and len(sc.graph.pins) == 1
+    # every agent appears in exactly two ring edges
+    degree = {a.name: 0 for a in sc.agents}
+    for edge in sc.graph.edges:
+        for name in edge.between:
+            degree[name] += 1
+    assert set(degree.values()) == {2}
+    # the closest formation slots (evaluated by the scenario's own signals) are
+    # neighbours 0.3 m of arc apart: chord 2 R sin(pi/N) with R = N * 0.3 / (2 pi)
+    # = 0.29808 m for N = 16 (1e-12: floating point only)
+    h = ScenarioSignals.from_scenario(sc).formation(np.array([0.0]))[0]
+    gaps = np.linalg.norm(h[:, None, :] - h[None, :, :], axis=2)[np.triu_indices(16, 1)]
+    radius = 16 * 0.3 / (2 * math.pi)
+    assert gaps.min() == pytest.approx(2 * radius * math.sin(math.pi / 16), rel=1e-12)
+
+
+def test_measure_size_gives_finite_positive_figures(bench, fmus, tmp_path: Path) -> None:  # noqa: ANN001
+    f = bench.measure_size(4, duration=0.1, fmus=fmus, workdir=tmp_path, repeats=1)
+    assert f.n_steps == 10  # 0.1 s / 0.01 s, exact
+    assert f.simulated_s == pytest.approx(0.1, rel=1e-12)
+    figures = [f.setup_s, f.loop_s, f.loop_cpu_s, f.raw_s, f.wall_per_sim, f.agent_steps_per_s,
+               f.real_time_factor, f.master_over_raw, f.us_per_dostep]
+    assert all(math.isfinite(x) and x > 0 for x in figures), figures
+    # the libcosim child must run the same system (6 N connections) without failing
+    assert f.libcosim is not None and f.libcosim.error == ""
+    assert all(math.isfinite(x) and x > 0 for x in (f.libcosim.wall_s, f.libcosim.cpu_s))
+    table = bench.format_table([f])
+    assert table.splitlines()[2].split()[0] == "4"
+
+
+def test_libcosim_system_is_connected(bench, fmus, tmp_path: Path) -> None:  # noqa: ANN001
+    """The comparison system really closes each loop: xi <- own pos, a_cmd <- u.
+
+    Unconnected, a_cmd stays 0 and each quadcopter hovers at z = 1 m.  Connected,
+    xi = pos gives u(0+) = sigma N(inf) pos = -20 * pos, so a_cmd.z = -20 m/s^2 and the
+    plant drops (motors at minimum): after 0.1 s at least 1 cm lower (free fall would
+    give 4.9 cm; 1 cm leaves room for the inner loop's thrust lag).
+    """
+    scenario = bench.scaling_scenario(4, duration=0.1, rng=np.random.default_rng(0))
+    loaded = bench.LoadedScenario(scenario, tmp_path / "s.toml", "")
+    structure = bench.SystemStructure.build(
+        loaded, plant_fmus={k: b.path for k, b in fmus.plants.items()},
+        controller_fmu=fmus.controller.path)
+    lc = bench._run_libcosim(structure, one_cpu=True, probe=True)
+    assert lc.error == ""
+    final = np.array(lc.final_positions)
+    assert final.shape == (4, 3) and np.isfinite(final).all()
+    assert (final[:, 2] < 1.0 - 0.01).all(), final
