@@ -35,7 +35,7 @@ def _post(out: Path, replay: tuple[ReplayBackend, ...], plots: bool) -> None:
         for path in viz.write_replays(out, [viz.Backend(b.value) for b in replay]):
             print(f"replay: {path}")
     if plots:
-        for path in viz.plot_run(viz.load_recording(out), out / "plots"):
+        for path in viz.write_plots(out):
             print(f"plot: {path}")
 
 

@@ -133,3 +133,19 @@ def test_progress_line_on_a_terminal_only(tmp_path: Path) -> None:
     run_scenario(load_scenario(path), tmp_path / "q", plant=DI, progress=False,
                  observers=[Progress(stream=quiet, interval=0.0)])
     assert quiet.getvalue() == ""
+
+
+def test_run_plots_include_eigenvalue_loci_from_run_json(tmp_path: Path) -> None:
+    path = variant(tmp_path, "exp1", replace={"duration = 40.0": "duration = 1.0",
+                                              "t_start = 25.0": "t_start = 0.5"})
+    out = tmp_path / "plots-run"
+    assert main(["run", str(path), "--plant", "double-integrator", "--out", str(out), "--quiet",
+                 "--plots"]) == 0
+    loop = json.loads((out / "run.json").read_text())["loop"]
+    # Exp 1 by hand: ring cf1-cf2-cf3-cf4-cf1 (degree 2) plus pins on cf1 and cf3 (g = 1)
+    expected = [[3, -1, 0, -1], [-1, 2, -1, 0], [0, -1, 3, -1], [-1, 0, -1, 2]]
+    assert loop["groups"][0]["L_ii"] == expected
+    assert (loop["num"], loop["den"], loop["sigma"]) == ([-1.0, -1.0], [1.0, 10.0], 20.0)
+    for name in ("trajectories_xy", "xi_norm", "tracking_error", "eigenvalue_loci"):
+        assert (out / "plots" / f"{name}.png").stat().st_size > 1000, name
+        assert (out / "plots" / f"{name}.svg").is_file(), name

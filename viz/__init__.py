@@ -21,12 +21,14 @@ __all__ = [
     "write_meshcat_replay",
     "write_viser_replay",
     "write_replays",
+    "write_plots",
     "serve_live",
 ]
 
 _WHERE = {
     "Backend": "._cli",
     "write_replays": "._cli",
+    "write_plots": "._cli",
     "serve_live": "._live",
     "write_meshcat_replay": "._meshcat_replay",
     "plot_run": "._plots",

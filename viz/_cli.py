@@ -4,13 +4,16 @@ from __future__ import annotations
 
 import argparse
 import enum
+import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+import numpy as np
+
 from ._recording import Recording, RecordingError, load_recording
 
-__all__ = ["Backend", "register", "write_replays", "replay_path"]
+__all__ = ["Backend", "register", "write_replays", "replay_path", "write_plots"]
 
 
 class Backend(enum.Enum):
@@ -45,6 +48,31 @@ def write_replays(directory: Path | str, backends: Sequence[Backend], *, fps: fl
     return [_write(recording, b, replay_path(directory, b), fps=fps) for b in dict.fromkeys(backends)]
 
 
+def _loop(directory: Path) -> dict | None:
+    """``run.json["loop"]`` (N(s), sigma, every L_ii) written by ``niswarm run``, if any."""
+    try:
+        return json.loads((directory / "run.json").read_text()).get("loop")
+    except (FileNotFoundError, json.JSONDecodeError, AttributeError):
+        return None
+
+
+def write_plots(directory: Path | str, out_dir: Path | None = None) -> list[Path]:
+    """The run's figures into ``out_dir`` (default ``DIR/plots``): trajectories, |xi|, |e|,
+    and the eigenvalue loci when ``DIR/run.json`` records the loop."""
+    from ._plots import plot_eigenvalue_loci, plot_run
+
+    directory = Path(directory)
+    out_dir = Path(out_dir) if out_dir is not None else directory / "plots"
+    paths = plot_run(load_recording(directory), out_dir)
+    loop = _loop(directory)
+    if loop:
+        paths += plot_eigenvalue_loci(
+            blocks=[np.array(g["L_ii"], dtype=float) for g in loop["groups"]],
+            num=loop["num"], den=loop["den"], sigma=float(loop["sigma"]),
+            out=out_dir / "eigenvalue_loci", group_names=[g["name"] for g in loop["groups"]])
+    return paths
+
+
 def _load(directory: Path) -> Recording | None:
     try:
         return load_recording(directory)
@@ -75,12 +103,9 @@ def _cmd_view(args: argparse.Namespace) -> int:
 
 
 def _cmd_plot(args: argparse.Namespace) -> int:
-    recording = _load(args.dir)
-    if recording is None:
+    if _load(args.dir) is None:
         return 2
-    from ._plots import plot_run
-
-    for path in plot_run(recording, args.out if args.out is not None else args.dir / "plots"):
+    for path in write_plots(args.dir, args.out):
         print(f"plot: {path}")
     return 0
 
