@@ -11,6 +11,7 @@ drive letters, symbolic links and other special files, duplicate names, and zip 
 from __future__ import annotations
 
 import hashlib
+import os
 import shutil
 import stat
 import tempfile
@@ -41,7 +42,11 @@ class ArchiveLimits:
 
 def write_archive(path: Path, members: dict[str, bytes]) -> None:
     """Write ``members`` (archive name -> bytes) to ``path`` reproducibly."""
-    tmp = path.with_name(path.name + ".part")
+    # A private temporary name in the same directory, renamed into place: concurrent
+    # builds of the same FMU never see (or produce) a half-written archive.
+    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}-", suffix=".part", dir=path.parent)
+    os.close(fd)
+    tmp = Path(tmp_name)
     with zipfile.ZipFile(tmp, "w") as zf:
         for name in sorted(members):
             info = zipfile.ZipInfo(name, date_time=_FIXED_TIME)
@@ -51,6 +56,7 @@ def write_archive(path: Path, members: dict[str, bytes]) -> None:
             info.external_attr = (stat.S_IFREG | mode) << 16
             zf.writestr(info, members[name], compress_type=zipfile.ZIP_DEFLATED,
                         compresslevel=9)
+    tmp.chmod(0o644)
     tmp.replace(path)
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import shlex
 import shutil
 import subprocess
 import tempfile
@@ -57,13 +58,13 @@ def _guid(parts: list[bytes]) -> str:
 
 
 def _compile(ident: str, files: dict[str, str], compiled: tuple[str, ...]) -> bytes:
-    cc = os.environ.get("CC", "gcc")
-    if shutil.which(cc) is None:
-        raise FmuBuildError(f"C compiler {cc!r} not found (set CC or install gcc)")
+    cc = shlex.split(os.environ.get("CC", "gcc")) or ["gcc"]
+    if shutil.which(cc[0]) is None:
+        raise FmuBuildError(f"C compiler {cc[0]!r} not found (set CC or install gcc)")
     with tempfile.TemporaryDirectory(prefix="niswarm_build_") as tmp:
         for name, text in files.items():
             Path(tmp, name).write_text(text)
-        cmd = [cc, *CFLAGS, "-I.", f"-I{fmi_header_dir()}", *compiled, "-o", f"{ident}.so", "-lm"]
+        cmd = [*cc, *CFLAGS, "-I.", f"-I{fmi_header_dir()}", *compiled, "-o", f"{ident}.so", "-lm"]
         proc = subprocess.run(cmd, cwd=tmp, capture_output=True, text=True, check=False)
         if proc.returncode != 0:
             raise FmuBuildError(f"compiling {ident}.so failed ({' '.join(cmd)}):\n{proc.stderr}")

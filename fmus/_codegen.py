@@ -117,8 +117,17 @@ def _casadi_code(ident: str, funs: dict[str, ca.Function]) -> tuple[str, str]:
 
 
 def _c_string(s: str) -> str:
-    out = s.replace("\\", "\\\\").replace('"', '\\"')
-    return '"' + "".join(ch if 32 <= ord(ch) < 127 else f"\\x{ord(ch):02x}" for ch in out) + '"'
+    """A C string literal of ``s`` (UTF-8; non-ASCII bytes as 3-digit octal escapes)."""
+    out = []
+    for byte in s.encode("utf-8"):
+        ch = chr(byte)
+        if ch in '"\\?':
+            out.append("\\" + ch)
+        elif 32 <= byte < 127:
+            out.append(ch)
+        else:
+            out.append(f"\\{byte:03o}")
+    return '"' + "".join(out) + '"'
 
 
 def _c_array(ctype: str, name: str, items: list[str]) -> str:

@@ -172,22 +172,35 @@ def test_extract_fmu_reuses_a_complete_extraction(defaults: dict[str, Path], tmp
     assert (dest / "marker").read_text() == "kept"
 
 
-def test_fmpy_compile_rebuilds_a_working_binary(defaults: dict[str, Path], tmp_path: Path) -> None:
-    """fmpy's CMake route (`fmpy compile`) rebuilds the binary from sources/ alone."""
+def test_fmpy_compile_rebuilds_working_binaries(defaults: dict[str, Path], tmp_path: Path) -> None:
+    """fmpy's CMake route (`fmpy compile`) rebuilds the binaries from sources/ alone.
+
+    CMake builds export every symbol; both libraries are loaded RTLD_GLOBAL to show that
+    the per-model table stays private (a shared `nsw_model` would mix the two models).
+    """
     if shutil.which("cmake") is None:
         pytest.skip("cmake is not installed")
+    import ctypes
+
     from fmpy.build import build_platform_binary
 
-    unzip = extract_fmu(defaults["sni_controller"], tmp_path / "src")
-    shutil.rmtree(unzip / "binaries")
-    build_platform_binary(str(unzip.resolve()))
-    assert (unzip / "binaries" / "linux64" / "sni_controller.so").is_file()
+    dirs = {}
+    for name in ("double_integrator", "sni_controller"):
+        unzip = extract_fmu(defaults[name], tmp_path / name)
+        shutil.rmtree(unzip / "binaries")
+        build_platform_binary(str(unzip.resolve()))
+        lib = unzip / "binaries" / "linux64" / f"{name}.so"
+        ctypes.CDLL(str(lib), mode=ctypes.RTLD_GLOBAL)
+        dirs[name] = unzip
     sig = np.array([(0.0, 1.0, 0.0, 0.0)], dtype=[("time", float), ("xi.x", float),
                                                     ("xi.y", float), ("xi.z", float)])
-    res = simulate_fmu(str(unzip), stop_time=1.0, step_size=0.01, input=sig, output=["u.x"],
-                       start_values={"sigma": 1.0})
+    res = simulate_fmu(str(dirs["sni_controller"]), stop_time=1.0, step_size=0.01, input=sig,
+                       output=["u.x"], start_values={"sigma": 1.0})
     exact = -0.1 - 0.9 * np.exp(-10.0 * res["time"])
     assert np.max(np.abs(res["u.x"] - exact)) < 1e-6
+    res = simulate_fmu(str(dirs["double_integrator"]), stop_time=1.0, step_size=0.01,
+                       output=["pos.z"], start_values={"init_vel.z": 2.0})
+    assert np.max(np.abs(res["pos.z"] - 2.0 * res["time"])) < 1e-12
 
 
 def _cli(argv: list[str]) -> int:
@@ -220,3 +233,24 @@ def test_cli_build_from_scenario(tmp_path: Path, capsys: pytest.CaptureFixture[s
     assert _cli(["fmus", "build", str(scenario), "--out", str(tmp_path)]) == 0
     built = {Path(line.split()[0]).name for line in capsys.readouterr().out.splitlines()}
     assert "sni_controller.fmu" in built
+
+
+def test_unusual_names_survive_into_c_and_xml(tmp_path: Path) -> None:
+    """Quotes, backslashes and non-ASCII in a name: flat naming, exact text in messages."""
+    import dataclasses
+
+    from fmu_helpers import Instance, Unit
+
+    good = double_integrator_model()
+    odd = 'a_cmd "x" \\ é?1'
+    model = dataclasses.replace(good, inputs=(Variable(odd, "m/s2", 0.0, "odd"),) + good.inputs[1:])
+    path = build_fmu(model, tmp_path).path
+    assert validate_fmu(str(path)) == []
+    unit = Unit(path, tmp_path / "u")
+    assert unit.md.variableNamingConvention == "flat" and odd in unit.vr
+    inst = Instance(unit, "odd")
+    inst.start()
+    with pytest.raises(Exception, match="failed with status 3"):
+        inst.set({odd: float("nan")})
+    assert any(f"'{odd}' must be finite" in m for _, m in inst.messages)
+    inst.free()
