@@ -134,6 +134,19 @@ def test_project_function_is_applied(tmp_path: Path) -> None:
     angle = np.unwrap(np.arctan2(res["c.y"], res["c.x"]))
     substeps = np.round(res["time"] / 0.05)
     assert np.max(np.abs(angle - (0.25 + substeps * turn))) < 1e-12
+    # integration_step 0.07 s in 0.5 s communication steps: 7 sub-steps of 0.07 s and a
+    # last one shortened to 0.01 s, so each communication step turns by exactly this:
+    res = simulate_fmu(str(path), stop_time=10.0, step_size=0.5, output_interval=0.5,
+                       output=["c.x", "c.y"], start_values={"integration_step": 0.07})
+
+    def rk4_turn(dt: float) -> float:
+        z = 3.0j * dt
+        return float(np.angle(1 + z + z**2 / 2 + z**3 / 6 + z**4 / 24))
+
+    per_step = 7 * rk4_turn(0.07) + rk4_turn(0.5 - 7 * 0.07)
+    angle = np.unwrap(np.arctan2(res["c.y"], res["c.x"]))
+    k = np.round(res["time"] / 0.5)
+    assert np.max(np.abs(angle - k * per_step)) < 1e-12
 
 
 def _zip(path: Path, entries: list[tuple[zipfile.ZipInfo | str, bytes]]) -> Path:
