@@ -34,8 +34,11 @@ What is measured, in this process unless said otherwise:
   observer is attached (niswarm's loop includes its recorder: again in libcosim's
   favour).  libcosim steps slaves on worker threads; by default the child is pinned to
   one CPU (``--libcosim-all-cpus`` lifts that) and both its wall and its CPU time are
-  reported.  ``libcosim/niswarm`` = libcosim simulate_until wall (or CPU) time / niswarm
-  loop time: above 1 means niswarm is faster.
+  reported.  ``lc/ns`` = libcosim simulate_until wall (or CPU) time / niswarm loop time
+  on the full ring system; ``lc/twin`` = the same against niswarm (Jacobi algorithm, as
+  libcosim) running libcosim's system exactly (:func:`own_position_scenario`: N one-agent
+  groups pinned to a target at the origin, so xi_i = y_i): the like-for-like ratio.
+  Above 1 means niswarm is faster.
 
 Loop and bare-loop times are taken both as wall time (``perf_counter``) and as process CPU
 time (``process_time``; niswarm's loop is single-threaded, so its CPU time is what one
@@ -62,6 +65,7 @@ from pathlib import Path
 import numpy as np
 
 from niswarm.orchestrator import LoadedScenario, Scenario
+from niswarm.orchestrator._algorithm import AlgorithmKind, algorithm_for
 from niswarm.orchestrator._checks import semantic_problems
 from niswarm.orchestrator._execution import Execution, RunStatus, StatusKind
 from niswarm.orchestrator._observers import Recorder
@@ -69,7 +73,8 @@ from niswarm.orchestrator._supply import ScenarioFmus, build_scenario_fmus
 from niswarm.orchestrator._system import SystemStructure
 
 __all__ = ["SizeFigures", "LibcosimFigures", "scaling_scenario", "build_benchmark_fmus",
-           "measure_size", "format_table", "main"]
+           "own_position_scenario", "measure_size", "format_table", "format_libcosim_table",
+           "main"]
 
 FULL_SIZES = (4, 16, 64, 256, 1024)
 QUICK_SIZES = (4, 16, 64)
@@ -88,11 +93,8 @@ def default_duration(n: int) -> float:
 
 
 # --------------------------------------------------------------------------- the system
-def scaling_scenario(n: int, *, duration: float, rng: np.random.Generator) -> Scenario:
-    """The benchmark scenario for ``n`` agents (validated like a scenario file).
-
-    Raises ValueError listing every problem if the generated scenario is invalid.
-    """
+def _ring_agents(n: int, rng: np.random.Generator) -> tuple[list[str], list[float], float, list[dict]]:
+    """Names, formation phases [rad], radius [m] and agent records (slot + xy noise)."""
     if n < 3:
         raise ValueError(f"'n' must be >= 3 for a ring (got {n})")
     names = [f"cf{i + 1}" for i in range(n)]
@@ -102,15 +104,38 @@ def scaling_scenario(n: int, *, duration: float, rng: np.random.Generator) -> Sc
     agents = [{"name": name, "position": (TARGET[0] + radius * math.cos(p) + dx,
                                           TARGET[1] + radius * math.sin(p) + dy, TARGET[2])}
               for name, p, (dx, dy) in zip(names, phases, noise)]
-    data = {
-        "name": f"scaling-{n}",
-        "description": f"cosim_scaling benchmark: {n} quadcopters on a ring",
+    return names, phases, radius, agents
+
+
+def _validated(data: dict) -> Scenario:
+    scenario = Scenario.model_validate(data)
+    problems = semantic_problems(scenario, base_dir=Path.cwd())
+    if problems:
+        raise ValueError("benchmark scenario is invalid: " + "; ".join(f"{p}: {m}" for p, m in problems))
+    return scenario
+
+
+def _common(name: str, description: str, duration: float, agents: list[dict]) -> dict:
+    return {
+        "name": name, "description": description,
         "simulation": {"duration": duration, "communication_step": COMM_STEP,
                        "integration_step": INTEGRATION_STEP},
         "controller": {"sigma": 20.0,
                        "transfer_function": {"num": [-1.0, -1.0], "den": [1.0, 10.0]}},
         "plant": {"model": "quadcopter"},
         "agents": agents,
+        "outputs": {"csv": False},
+    }
+
+
+def scaling_scenario(n: int, *, duration: float, rng: np.random.Generator) -> Scenario:
+    """The benchmark scenario for ``n`` agents (validated like a scenario file).
+
+    Raises ValueError listing every problem if the generated scenario is invalid.
+    """
+    names, phases, radius, agents = _ring_agents(n, rng)
+    return _validated(_common(f"scaling-{n}", f"cosim_scaling: {n} quadcopters on a ring",
+                              duration, agents) | {
         "groups": [{"name": "A", "agents": names,
                     "formation": {"kind": "circle", "radius": radius, "angular_rate": 0.02,
                                   "phases": phases}}],
@@ -118,13 +143,26 @@ def scaling_scenario(n: int, *, duration: float, rng: np.random.Generator) -> Sc
         "graph": {"edges": [{"between": [names[i], names[(i + 1) % n]], "weight": 1.0}
                             for i in range(n)],
                   "pins": [{"target": "T1", "agent": names[0], "gain": 1.0}]},
-        "outputs": {"csv": False},
-    }
-    scenario = Scenario.model_validate(data)
-    problems = semantic_problems(scenario, base_dir=Path.cwd())
-    if problems:
-        raise ValueError("benchmark scenario is invalid: " + "; ".join(f"{p}: {m}" for p, m in problems))
-    return scenario
+    })
+
+
+def own_position_scenario(n: int, *, duration: float, rng: np.random.Generator) -> Scenario:
+    """libcosim's comparison system as a niswarm scenario: xi_i = y_i exactly.
+
+    Each agent is its own group (zero formation offset) pinned with gain 1 to a static
+    target at the origin, so L_f = I, r = 0 and xi = L_f (y - h) + L_tau r = y: every
+    controller sees only its own plant's position, as in the libcosim wiring.  Same
+    agents and initial positions as :func:`scaling_scenario` for the same ``rng`` state.
+    """
+    names, _, _, agents = _ring_agents(n, rng)
+    return _validated(_common(f"own-position-{n}", f"cosim_scaling: {n} decoupled loops",
+                              duration, agents) | {
+        "groups": [{"name": f"G{name}", "agents": [name],
+                    "formation": {"kind": "constant", "offsets": [(0.0, 0.0, 0.0)]}}
+                   for name in names],
+        "targets": [{"name": "T0", "trajectory": {"kind": "static", "position": (0.0, 0.0, 0.0)}}],
+        "graph": {"pins": [{"target": "T0", "agent": name, "gain": 1.0} for name in names]},
+    })
 
 
 # --------------------------------------------------------------------------- records
@@ -152,6 +190,8 @@ class SizeFigures:
     raw_s: float
     raw_cpu_s: float
     libcosim: LibcosimFigures | None
+    twin_loop_s: float = math.nan  # niswarm on libcosim's own-position system
+    twin_loop_cpu_s: float = math.nan
 
     @property
     def wall_per_sim(self) -> float:
@@ -200,11 +240,13 @@ class _LoopClock:
         pass
 
 
-def _time_run(structure: SystemStructure, workdir: Path) -> tuple[float, float, float]:
+def _time_run(structure: SystemStructure, workdir: Path, *,
+              algorithm: AlgorithmKind = AlgorithmKind.SEQUENTIAL) -> tuple[float, float, float]:
     """(setup, loop wall, loop CPU) seconds of one full niswarm execution."""
     clock = _LoopClock()
     wall0 = time.perf_counter()
-    ex = Execution(structure, workdir=workdir, observers=[Recorder(every=1), clock])
+    ex = Execution(structure, workdir=workdir, algorithm=algorithm_for(algorithm),
+                   observers=[Recorder(every=1), clock])
     status = ex.run()
     if status.kind is not StatusKind.COMPLETED:
         raise RuntimeError(f"niswarm run of {structure.m} agents did not complete: {status}")
@@ -352,48 +394,72 @@ def measure_size(n: int, *, duration: float, fmus: ScenarioFmus, workdir: Path,
     ``fmus`` from :func:`build_benchmark_fmus`; temporary files go under ``workdir``.
     Each time is the minimum over ``repeats`` runs (niswarm, bare loop, libcosim in turn).
     """
-    scenario = scaling_scenario(n, duration=duration, rng=np.random.default_rng(seed))
-    loaded = LoadedScenario(scenario, workdir / f"scaling-{n}.toml", "")
-    structure = SystemStructure.build(loaded, plant_fmus={k: b.path for k, b in fmus.plants.items()},
-                                      controller_fmu=fmus.controller.path)
-    best = dict.fromkeys(("setup", "loop", "loop_cpu", "raw", "raw_cpu"), math.inf)
+    structure = _structure(scaling_scenario(n, duration=duration, rng=np.random.default_rng(seed)),
+                           fmus, workdir)
+    twin = (_structure(own_position_scenario(n, duration=duration, rng=np.random.default_rng(seed)),
+                       fmus, workdir) if libcosim else None)
+    keys = ("setup", "loop", "loop_cpu", "raw", "raw_cpu") + (("twin", "twin_cpu") if twin else ())
+    best = dict.fromkeys(keys, math.inf)
     lc: LibcosimFigures | None = None
     for _ in range(repeats):
         with tempfile.TemporaryDirectory(prefix="niswarm-bench-", dir=workdir) as tmp:
-            times = (*_time_run(structure, Path(tmp)), *_time_raw(structure, Path(tmp)))
+            times = [*_time_run(structure, Path(tmp)), *_time_raw(structure, Path(tmp))]
+            if twin is not None:  # Jacobi: the order libcosim exchanges values in
+                times += _time_run(twin, Path(tmp), algorithm=AlgorithmKind.JACOBI)[1:]
         best = {k: min(v, t) for (k, v), t in zip(best.items(), times)}
-        if libcosim:
-            lc = _best(lc, _run_libcosim(structure, one_cpu=libcosim_one_cpu))
+        if twin is not None:
+            lc = _best(lc, _run_libcosim(twin, one_cpu=libcosim_one_cpu))
     return SizeFigures(n, structure.n_steps * structure.step, structure.n_steps,
                        best["setup"], best["loop"], best["loop_cpu"], best["raw"],
-                       best["raw_cpu"], lc)
+                       best["raw_cpu"], lc, best.get("twin", math.nan),
+                       best.get("twin_cpu", math.nan))
+
+
+def _structure(scenario: Scenario, fmus: ScenarioFmus, workdir: Path) -> SystemStructure:
+    loaded = LoadedScenario(scenario, workdir / f"{scenario.name}.toml", "")
+    return SystemStructure.build(loaded, plant_fmus={k: b.path for k, b in fmus.plants.items()},
+                                 controller_fmu=fmus.controller.path)
 
 
 # --------------------------------------------------------------------------- output
 _HEADER = ("N", "sim s", "steps", "setup s", "wall/sim", "agent-steps/s", "RTF", "(CPU)",
-           "master/raw", "(CPU)", "us/doStep", "lc/ns wall", "lc/ns CPU")
+           "master/raw", "(CPU)", "us/doStep")
+_LC_HEADER = ("N", "lc setup s", "lc wall s", "lc CPU s", "lc/ns wall", "lc/ns CPU",
+              "lc/twin wall", "lc/twin CPU")
 
 
 def _row(f: SizeFigures) -> tuple[str, ...]:
-    lc = f.libcosim
-    if lc is None:
-        ratios = ("-", "-")
-    elif lc.error:
-        ratios = ("failed", "failed")
-    else:
-        ratios = (f"{lc.wall_s / f.loop_s:.2f}", f"{lc.cpu_s / f.loop_cpu_s:.2f}")
     return (str(f.n), f"{f.simulated_s:g}", str(f.n_steps), f"{f.setup_s:.2f}",
             f"{f.wall_per_sim:.3f}", f"{f.agent_steps_per_s:,.0f}", f"{f.real_time_factor:.2f}",
-            f"{f.real_time_factor_cpu:.2f}", f"{f.master_over_raw:.2f}", f"{f.master_over_raw_cpu:.2f}", f"{f.us_per_dostep:.2f}",
-            *ratios)
+            f"{f.real_time_factor_cpu:.2f}", f"{f.master_over_raw:.2f}",
+            f"{f.master_over_raw_cpu:.2f}", f"{f.us_per_dostep:.2f}")
 
 
-def format_table(rows: Sequence[SizeFigures]) -> str:
-    cells = [_HEADER, *(_row(f) for f in rows)]
-    widths = [max(len(c[i]) for c in cells) for i in range(len(_HEADER))]
+def _lc_row(f: SizeFigures) -> tuple[str, ...]:
+    lc = f.libcosim
+    if lc is None or lc.error:
+        return (str(f.n), *(["failed" if lc else "-"] * (len(_LC_HEADER) - 1)))
+    return (str(f.n), f"{lc.setup_s:.2f}", f"{lc.wall_s:.3f}", f"{lc.cpu_s:.3f}",
+            f"{lc.wall_s / f.loop_s:.2f}", f"{lc.cpu_s / f.loop_cpu_s:.2f}",
+            f"{lc.wall_s / f.twin_loop_s:.2f}", f"{lc.cpu_s / f.twin_loop_cpu_s:.2f}")
+
+
+def _grid(header: tuple[str, ...], body: list[tuple[str, ...]]) -> str:
+    cells = [header, *body]
+    widths = [max(len(c[i]) for c in cells) for i in range(len(header))]
     lines = ["  ".join(c.rjust(w) for c, w in zip(line, widths)) for line in cells]
     lines.insert(1, "  ".join("-" * w for w in widths))
     return "\n".join(lines)
+
+
+def format_table(rows: Sequence[SizeFigures]) -> str:
+    """The niswarm table: one line per N."""
+    return _grid(_HEADER, [_row(f) for f in rows])
+
+
+def format_libcosim_table(rows: Sequence[SizeFigures]) -> str:
+    """The libcosim comparison table: one line per N."""
+    return _grid(_LC_HEADER, [_lc_row(f) for f in rows])
 
 
 def _linearity(rows: Sequence[SizeFigures]) -> str:
@@ -416,11 +482,13 @@ def _notes(rows: Sequence[SizeFigures], *, one_cpu: bool) -> list[str]:
         "N and steps (1.00 = a master that costs nothing); (CPU) = the same with process "
         "CPU times, less disturbed by other jobs on a shared machine.",
         "us/doStep = mean bare fmi2DoStep call [us] (plants and controllers together).",
-        "lc/ns = libcosimpy simulate_until time / niswarm loop time, wall / wall and "
-        "CPU / CPU (> 1: niswarm faster); "
         "libcosim system: same FMUs, 6N one-to-one connections, each controller's xi wired "
         "from ITS OWN plant's pos - the graph sum, formation and target are OMITTED "
-        "(libcosim cannot sum signals without an extra FMU), no libcosim observer.",
+        "(libcosim cannot sum signals without an extra FMU); no libcosim observer.",
+        "lc/ns = libcosim simulate_until time / niswarm loop time on the full ring system "
+        "(niswarm does more work); lc/twin = the same against niswarm (Jacobi) running "
+        "libcosim's own-position system (N one-agent groups pinned to a target at the "
+        "origin: xi_i = y_i exactly) - the like-for-like ratio. > 1: niswarm faster.",
         f"libcosim child {'pinned to one CPU' if one_cpu else 'free to use every CPU'}; "
         "'CPU' = its process CPU time (all threads).",
     ]
@@ -475,6 +543,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     print()
     print(format_table(rows))
     print()
+    if not args.no_libcosim:
+        print(format_libcosim_table(rows))
+        print()
     for line in [_linearity(rows), *_notes(rows, one_cpu=one_cpu)]:
         if line:
             print(line)

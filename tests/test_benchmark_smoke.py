@@ -10,7 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from niswarm.models import laplacians
 from niswarm.orchestrator import ScenarioSignals
+from niswarm.orchestrator._structure import scenario_topology
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -60,9 +62,11 @@ def test_measure_size_gives_finite_positive_figures(bench, fmus, tmp_path: Path)
     assert all(math.isfinite(x) and x > 0 for x in figures), figures
     # the libcosim child must run the same system (6 N connections) without failing
     assert f.libcosim is not None and f.libcosim.error == ""
-    assert all(math.isfinite(x) and x > 0 for x in (f.libcosim.wall_s, f.libcosim.cpu_s))
-    table = bench.format_table([f])
-    assert table.splitlines()[2].split()[0] == "4"
+    assert all(math.isfinite(x) and x > 0 for x in (f.libcosim.wall_s, f.libcosim.cpu_s,
+                                                     f.twin_loop_s, f.twin_loop_cpu_s))
+    for table in (bench.format_table([f]), bench.format_libcosim_table([f])):
+        assert table.splitlines()[2].split()[0] == "4"
+        assert "nan" not in table and "failed" not in table
 
 
 def test_libcosim_system_is_connected(bench, fmus, tmp_path: Path) -> None:  # noqa: ANN001
@@ -83,3 +87,18 @@ def test_libcosim_system_is_connected(bench, fmus, tmp_path: Path) -> None:  # n
     final = np.array(lc.final_positions)
     assert final.shape == (4, 3) and np.isfinite(final).all()
     assert (final[:, 2] < 1.0 - 0.01).all(), final
+
+
+def test_twin_scenario_feeds_each_controller_its_own_position(bench) -> None:  # noqa: ANN001
+    """xi = L_f (y - h) + L_tau r must equal y for the own-position system (exact:
+    L_f = I, L_tau = -1, r = 0 and h = 0 are all exact in floating point)."""
+    sc = bench.own_position_scenario(5, duration=0.1, rng=np.random.default_rng(1))
+    lap = laplacians(scenario_topology(sc))
+    sig = ScenarioSignals.from_scenario(sc)
+    y = np.random.default_rng(2).normal(size=(5, 3))
+    t = np.array([0.05])
+    xi = lap.L_f @ (y - sig.formation(t)[0]) + lap.L_tau @ sig.targets(t)[0]
+    np.testing.assert_array_equal(xi, y)
+    # same initial positions as the ring scenario drawn from the same seed
+    ring = bench.scaling_scenario(5, duration=0.1, rng=np.random.default_rng(1))
+    assert [a.position for a in sc.agents] == [a.position for a in ring.agents]
