@@ -7,6 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from fmpy import simulate_fmu
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from fmpy.fmi1 import FMICallException
 from scipy.linalg import expm
 
@@ -190,3 +192,39 @@ def test_invalid_realisation_is_rejected() -> None:
         controller_model([[float("nan")]], [1.0], [9.0], -1.0, sigma=1.0)
     with pytest.raises(ValueError, match="'initial_state' must be a finite \\(3, 1\\) array"):
         controller_model(*PAPER, sigma=1.0, initial_state=[1.0, 2.0])
+
+
+@pytest.fixture(scope="module")
+def third_order(tmp_path_factory: pytest.TempPathFactory) -> Unit:
+    a = np.diag([-1.0, -2.0, -3.0])
+    built = build_fmu(controller_model(a, [1.0, 1.0, 1.0], [1.0, 1.0, 1.0], -1.0, sigma=1.0,
+                                       name="ctrl3"), tmp_path_factory.mktemp("ctrl3"))
+    return Unit(built.path, tmp_path_factory.mktemp("ctrl3_unit"))
+
+
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1))
+def test_any_realisation_set_as_parameters_matches_scipy(third_order: Unit, seed: int) -> None:
+    """Random 3rd-order (A, B, C, D, sigma) set before initialisation, random steps."""
+    rng = np.random.default_rng(seed)
+    a, b, c = rng.normal(scale=3.0, size=(3, 3)), rng.normal(size=3), rng.normal(size=3)
+    d, sigma = float(rng.normal()), float(rng.uniform(0.1, 30.0))
+    params = {"sigma": sigma, "D": d}
+    params |= {f"A[{i + 1},{j + 1}]": float(a[i, j]) for i in range(3) for j in range(3)}
+    params |= {f"B[{i + 1}]": float(b[i]) for i in range(3)}
+    params |= {f"C[{i + 1}]": float(c[i]) for i in range(3)}
+    inst = Instance(third_order, "rand")
+    inst.start(params)
+    steps = rng.choice([0.001, 0.01, 0.0173, 0.05], size=30)
+    xi = rng.normal(size=(30, 3))
+    got = []
+    for k, (xi_k, h) in enumerate(zip(xi, steps)):
+        inst.set(dict(zip(XI, xi_k)))
+        got.append(inst.get(U))
+        inst.slave.doStep(float(np.sum(steps[:k])), float(h))
+    got.append(inst.get(U))
+    inst.free()
+    ref = _reference(a, b, c, d, sigma, xi, steps)
+    # Two exact discretisations (Taylor scaling-and-squaring in C vs scipy's Pade):
+    # round-off relative to the trajectory's size, amplified by at most ||A|| h ~ 1.
+    assert np.max(np.abs(np.array(got) - ref)) < 1e-10 * max(1.0, float(np.max(np.abs(ref))))
