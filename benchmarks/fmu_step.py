@@ -26,6 +26,7 @@ from pathlib import Path
 
 from fmpy import read_model_description
 from fmpy.fmi2 import FMU2Slave
+from fmpy.model_description import ModelDescription
 
 from niswarm.fmus import build_all, default_requests, extract_fmu, fmi_header_dir
 
@@ -92,7 +93,7 @@ def _compile_driver(workdir: Path) -> Path:
     return exe
 
 
-def _slave(unzip: Path, md: object, name: str) -> FMU2Slave:
+def _slave(unzip: Path, md: ModelDescription, name: str) -> FMU2Slave:
     slave = FMU2Slave(guid=md.guid, unzipDirectory=str(unzip),
                       modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
     slave.instantiate()
@@ -124,7 +125,7 @@ def _time_ctypes(slave: FMU2Slave, h: float, n: int) -> float:
     return (time.perf_counter() - t0) / n * 1e6
 
 
-def _time_c(driver: Path, unzip: Path, md: object, h: float, n: int) -> float:
+def _time_c(driver: Path, unzip: Path, md: ModelDescription, h: float, n: int) -> float:
     so = unzip / "binaries" / "linux64" / f"{md.coSimulation.modelIdentifier}.so"
     out = subprocess.run([str(driver), str(so), md.guid, repr(h), str(n), "0"],
                          capture_output=True, text=True, check=True)

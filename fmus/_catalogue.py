@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 from niswarm.models._controller import controller_model
 from niswarm.models._double_integrator import double_integrator_model
@@ -18,6 +18,9 @@ from niswarm.models._linear import LinearModel
 from niswarm.models._spec import ContinuousModel
 
 from ._build import BuiltFmu, build_fmu
+
+if TYPE_CHECKING:  # the orchestrator imports niswarm.fmus: import its records lazily
+    from niswarm.orchestrator._scenario import PlantKind, Scenario
 
 __all__ = ["FmuRequest", "DEFAULT_SIGMA", "DEFAULT_TRANSFER_FUNCTION", "default_requests",
            "scenario_requests", "build_all", "quadcopter_factory"]
@@ -62,13 +65,20 @@ def default_requests(*, integration_step: float = 1e-3) -> list[FmuRequest]:
     return [FmuRequest(m, integration_step) for m in models]
 
 
-def _plant_kinds(scenario: Any) -> list[str]:
-    plants = [a.plant if a.plant is not None else scenario.plant for a in scenario.agents]
-    return sorted({str(p.model.value) for p in plants if p.fmu is None})
+def _plant_model(kind: PlantKind) -> ContinuousModel:
+    from niswarm.orchestrator._scenario import PlantKind
+
+    if kind is PlantKind.DOUBLE_INTEGRATOR:
+        return double_integrator_model()
+    quad = quadcopter_factory()
+    if quad is None:
+        raise RuntimeError("the scenario needs the quadcopter, but "
+                           "niswarm.models.quadcopter_model is not available")
+    return quad()
 
 
-def scenario_requests(scenario: Any) -> list[FmuRequest]:
-    """The FMUs a validated ``niswarm.orchestrator`` Scenario needs (not its overrides)."""
+def scenario_requests(scenario: Scenario) -> list[FmuRequest]:
+    """The FMUs a validated scenario needs (third-party FMU overrides are not built)."""
     step = scenario.simulation.integration_step
     ctrl = scenario.controller
     models: list[ContinuousModel | LinearModel] = []
@@ -78,15 +88,9 @@ def scenario_requests(scenario: Any) -> list[FmuRequest]:
     elif ctrl.fmu is None and ctrl.state_space is not None:
         ss = ctrl.state_space
         models.append(controller_model(ss.A, ss.B, ss.C, ss.D, sigma=ctrl.sigma))
-    for kind in _plant_kinds(scenario):
-        if kind == "double-integrator":
-            models.append(double_integrator_model())
-        elif kind == "quadcopter":
-            quad = quadcopter_factory()
-            if quad is None:
-                raise RuntimeError("the scenario needs the quadcopter, but "
-                                   "niswarm.models.quadcopter_model is not available")
-            models.append(quad())
+    plants = [a.plant if a.plant is not None else scenario.plant for a in scenario.agents]
+    kinds = sorted({p.model for p in plants if p.fmu is None}, key=lambda k: k.value)
+    models += [_plant_model(kind) for kind in kinds]
     return [FmuRequest(m, step) for m in models]
 
 

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from fmpy import read_model_description
+from fmpy.model_description import ScalarVariable
 
 from ._archive import read_member
 
@@ -49,7 +50,7 @@ class FmuInfo:
     output_dependencies: tuple[tuple[str, tuple[str, ...] | None], ...]  # None: all inputs
 
 
-def _port(v: object) -> PortInfo:
+def _port(v: ScalarVariable) -> PortInfo:
     start = getattr(v, "start", None)
     return PortInfo(name=v.name, value_reference=int(v.valueReference), causality=v.causality,
                     variability=v.variability, unit=v.unit or (v.declaredType.unit

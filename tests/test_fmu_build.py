@@ -267,3 +267,25 @@ def test_unusual_names_survive_into_c_and_xml(tmp_path: Path) -> None:
         inst.set({odd: float("nan")})
     assert any(f"'{odd}' must be finite" in m for _, m in inst.messages)
     inst.free()
+
+
+def test_scenario_requests_follow_the_scenario(tmp_path: Path) -> None:
+    """exp1 with the double integrator: the paper controller (sigma 20) and that plant."""
+    from niswarm.fmus import scenario_requests
+    from niswarm.orchestrator._load import load_scenario
+
+    source = Path(__file__).parents[1] / "scenarios" / "exp1.toml"
+    if not source.is_file():
+        pytest.skip("scenarios/exp1.toml is not present")
+    text = source.read_text()
+    assert 'model = "quadcopter"' in text
+    path = tmp_path / "di.toml"
+    path.write_text(text.replace('model = "quadcopter"', 'model = "double-integrator"')
+                    .replace("integration_step = 0.001", "integration_step = 0.002"))
+    requests = scenario_requests(load_scenario(path).scenario)
+    assert [r.model.name for r in requests] == ["sni_controller", "double_integrator"]
+    assert {r.integration_step for r in requests} == {0.002}
+    start = {v.name: v.start for v in requests[0].model.parameters}
+    # realise(-(s + 1)/(s + 10)): A = -10, B = 1, C = 9, D = -1
+    assert (start["sigma"], start["A[1,1]"], start["B[1]"], start["C[1]"], start["D"]) == \
+        (20.0, -10.0, 1.0, 9.0, -1.0)
