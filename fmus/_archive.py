@@ -52,7 +52,7 @@ def write_archive(path: Path, members: dict[str, bytes]) -> None:
             info = zipfile.ZipInfo(name, date_time=_FIXED_TIME)
             info.compress_type = zipfile.ZIP_DEFLATED
             info.create_system = 3  # Unix, so external_attr carries the mode
-            mode = 0o755 if name.endswith(".so") else 0o644
+            mode = 0o755 if name.startswith("binaries/") else 0o644
             info.external_attr = (stat.S_IFREG | mode) << 16
             zf.writestr(info, members[name], compress_type=zipfile.ZIP_DEFLATED,
                         compresslevel=9)

@@ -64,11 +64,12 @@ def _compile(ident: str, files: dict[str, str], compiled: tuple[str, ...]) -> by
     with tempfile.TemporaryDirectory(prefix="niswarm_build_") as tmp:
         for name, text in files.items():
             Path(tmp, name).write_text(text)
-        cmd = [*cc, *CFLAGS, "-I.", f"-I{fmi_header_dir()}", *compiled, "-o", f"{ident}.so", "-lm"]
+        lib = f"{ident}{fmpy.sharedLibraryExtension}"
+        cmd = [*cc, *CFLAGS, "-I.", f"-I{fmi_header_dir()}", *compiled, "-o", lib, "-lm"]
         proc = subprocess.run(cmd, cwd=tmp, capture_output=True, text=True, check=False)
         if proc.returncode != 0:
-            raise FmuBuildError(f"compiling {ident}.so failed ({' '.join(cmd)}):\n{proc.stderr}")
-        return Path(tmp, f"{ident}.so").read_bytes()
+            raise FmuBuildError(f"compiling {lib} failed ({' '.join(cmd)}):\n{proc.stderr}")
+        return Path(tmp, lib).read_bytes()
 
 
 def _with_guid(sources: FmuSources, guid: str) -> dict[str, str]:
@@ -95,7 +96,9 @@ def build_fmu(model: ContinuousModel | LinearModel, out_dir: Path, *,
     md = template.replace(GUID_PLACEHOLDER, guid)
     files = _with_guid(sources, guid)
     binary = _compile(ident, files, sources.compiled)
-    members = {"modelDescription.xml": md.encode(), f"binaries/linux64/{ident}.so": binary}
+    # binaries/linux64/<id>.so here (fmpy's FMI 2 platform name and library suffix).
+    lib = f"binaries/{fmpy.platform}/{ident}{fmpy.sharedLibraryExtension}"
+    members = {"modelDescription.xml": md.encode(), lib: binary}
     members.update({f"sources/{n}": t.encode() for n, t in files.items()})
     members.update({f"sources/{h}": (fmi_header_dir() / h).read_bytes() for h in _FMI_HEADERS})
     out_dir = Path(out_dir)
