@@ -20,9 +20,9 @@ What is measured, in this process unless said otherwise:
   ``wall/sim`` = loop / simulated time; ``agent-steps/s`` = N * n_steps / loop;
   ``RTF`` (real-time factor) = simulated time / loop.
 * ``raw``: the baseline: a second set of instances of the same two FMUs (same N, same
-  parameters, inputs set once by one exchange) stepped ``n_steps`` times by a bare
-  Python loop calling only the ctypes ``fmi2DoStep`` function pointer of every
-  controller and plant.  ``master/raw`` = loop / raw is the master's whole cost relative
+  parameters, inputs set once by one exchange) stepped ``n_steps`` times calling only
+  ``fmi2DoStep`` of every controller and plant, through the adapter's C batch loop (one
+  ctypes call per communication point, so no Python cost per instance).  ``master/raw`` = loop / raw is the master's whole cost relative
   to the FMU calls it cannot avoid (1.0 would be a free master); ``us/doStep`` =
   raw / (2 N n_steps).
 * libcosim (libcosimpy 0.0.6, in a subprocess because it can segfault): the same two
@@ -66,6 +66,7 @@ import numpy as np
 
 from niswarm.orchestrator import LoadedScenario, Scenario
 from niswarm.orchestrator._algorithm import AlgorithmKind, algorithm_for
+from niswarm.orchestrator._batch import BatchLibrary, StepBatch
 from niswarm.orchestrator._checks import semantic_problems
 from niswarm.orchestrator._execution import Execution, RunStatus, StatusKind
 from niswarm.orchestrator._observers import Recorder
@@ -254,31 +255,27 @@ def _time_run(structure: SystemStructure, workdir: Path, *,
 
 
 def _free(ex: Execution) -> None:
-    for agent in ex.runtime:
-        for slave in agent.slaves():
-            slave.terminate()
-            slave.free()
+    for slave in (*ex.controllers, *ex.plants):
+        slave.terminate()
+        slave.free()
 
 
 def _time_raw(structure: SystemStructure, workdir: Path) -> tuple[float, float]:
-    """(wall, CPU) seconds of a bare loop of ctypes fmi2DoStep calls over fresh instances."""
+    """(wall, CPU) seconds of the bare fmi2DoStep calls over fresh instances: the adapter's
+    C batch loop (one ctypes call per communication point; no Python per instance)."""
     ex = Execution(structure, workdir=workdir)
     ex.instantiate()
     try:
         ex.algorithm.exchange(ex, 0)  # inputs as in the run's first point, then held
-        calls = [(s._raw["fmi2DoStep"], s._component)  # noqa: SLF001 - the bare FMI call
-                 for agent in ex.runtime for s in (agent.controller, agent.plant)]
-        h, failed = structure.step, 0
+        step_all = StepBatch(BatchLibrary.build(workdir),
+                             [x for pair in zip(ex.controllers, ex.plants) for x in pair])
+        h = structure.step
         start, cpu = time.perf_counter(), time.process_time()
         for k in range(structure.n_steps):
-            t = structure.time(k)
-            for do_step, component in calls:
-                failed |= do_step(component, t, h, 1)
+            step_all(structure.time(k), h)
         raw, cpu = time.perf_counter() - start, time.process_time() - cpu
     finally:
         _free(ex)
-    if failed > 1:  # fmi2OK = 0, fmi2Warning = 1
-        raise RuntimeError(f"a bare fmi2DoStep failed for {structure.m} agents (status bits {failed})")
     return raw, cpu
 
 

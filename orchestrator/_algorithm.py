@@ -47,10 +47,9 @@ class SequentialAlgorithm:
     def exchange(self, ex: "Execution", k: int) -> None:
         ex.read_plants()
         ex.compute_xi(k)
-        for agent in ex.runtime:
-            agent.write_xi(ex.XI[agent.index])
-            ex.U[agent.index] = agent.read_u()
-            agent.write_u(ex.U[agent.index])
+        ex.write_xi()   # every controller's input first ...
+        ex.read_u()     # ... then its output: controllers are independent, so this equals
+        ex.write_u()    # the per-agent order write xi_i, read u_i, write u_i
 
     def advance(self, ex: "Execution", k: int) -> None:
         ex.step_all(k)
@@ -63,12 +62,10 @@ class JacobiAlgorithm:
 
     def exchange(self, ex: "Execution", k: int) -> None:
         ex.read_plants()
-        for agent in ex.runtime:
-            ex.U[agent.index] = agent.read_u()
+        ex.read_u()
         ex.compute_xi(k)
-        for agent in ex.runtime:
-            agent.write_xi(ex.XI[agent.index])
-            agent.write_u(ex.U[agent.index])
+        ex.write_xi()
+        ex.write_u()
 
     def advance(self, ex: "Execution", k: int) -> None:
         ex.step_all(k)

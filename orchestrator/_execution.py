@@ -16,10 +16,11 @@ from typing import Protocol
 import numpy as np
 
 from ._algorithm import JacobiAlgorithm, SequentialAlgorithm
-from ._slave import FmuError, FmuUnit, PortBlock, Slave
-from ._system import AgentSlaves, SystemStructure
+from ._batch import BatchLibrary, RealBatch, RealCall, StepBatch
+from ._slave import FmuError, FmuUnit, Slave
+from ._system import SystemStructure
 
-__all__ = ["Execution", "Observer", "RunStatus", "StatusKind", "AgentRuntime",
+__all__ = ["Execution", "Observer", "RunStatus", "StatusKind",
            "PLANT_OUTPUTS", "ATTITUDE_OUTPUTS", "THRUST_OUTPUTS"]
 
 PLANT_OUTPUTS = ("pos.x", "pos.y", "pos.z")
@@ -50,42 +51,6 @@ class Observer(Protocol):
     def on_start(self, ex: "Execution") -> None: ...
     def on_step(self, ex: "Execution", k: int) -> None: ...
     def on_end(self, ex: "Execution", status: RunStatus) -> None: ...
-
-
-class AgentRuntime:
-    """One agent's plant and controller slaves with their port blocks."""
-
-    __slots__ = ("index", "name", "plant", "controller", "_y", "_a", "_xi", "_u", "extras")
-
-    def __init__(self, index: int, spec: AgentSlaves, plant: Slave, controller: Slave,
-                 extras: Sequence[str]) -> None:
-        self.index, self.name = index, spec.name
-        self.plant, self.controller = plant, controller
-        self._y = plant.block([*PLANT_OUTPUTS, *extras])
-        self._a = plant.block(PLANT_INPUTS)
-        self._xi = controller.block(CONTROLLER_INPUTS)
-        self._u = controller.block(CONTROLLER_OUTPUTS)
-        self.extras = tuple(extras)
-
-    def read_y(self) -> np.ndarray:
-        """Position, then the extra outputs (attitude, thrusts) in one FMI call."""
-        self.plant.get_block(self._y)
-        return self._y.values
-
-    def write_xi(self, xi: np.ndarray) -> None:
-        self._xi.values[:] = xi
-        self.controller.set_block(self._xi)
-
-    def read_u(self) -> np.ndarray:
-        self.controller.get_block(self._u)
-        return self._u.values
-
-    def write_u(self, u: np.ndarray) -> None:
-        self._a.values[:] = u
-        self.plant.set_block(self._a)
-
-    def slaves(self) -> tuple[Slave, Slave]:
-        return self.controller, self.plant
 
 
 def _start_slave(unit: FmuUnit, name: str, ports, params, t0: float, t_end: float) -> Slave:
@@ -123,7 +88,9 @@ class Execution:
         self.Y, self.XI, self.U, self.H = (np.zeros((m, 3)) for _ in range(4))
         self.R = np.zeros((tau, 3))
         self.units: dict[Path, FmuUnit] = {}
-        self.runtime: list[AgentRuntime] = []
+        self.plants: list[Slave] = []
+        self.controllers: list[Slave] = []
+        self.batched = False
         self.extras: tuple[str, ...] = ()
         self.EXTRA = np.zeros((m, 0))
         self.k = 0
@@ -147,29 +114,53 @@ class Execution:
         return extras
 
     def instantiate(self) -> None:
+        """Start every slave, then group each phase's calls into one batch."""
         s = self.structure
         t_end = s.time(s.n_steps)
         self.extras = self._plant_extras()
-        self.EXTRA = np.zeros((s.m, len(self.extras)))
-        for i, spec in enumerate(s.agents):
-            plant = _start_slave(self._unit(spec.plant.path), f"{spec.name}.plant",
-                                 spec.plant.ports, spec.plant.parameters, s.t0, t_end)
-            ctrl = _start_slave(self._unit(spec.controller.path), f"{spec.name}.controller",
-                                spec.controller.ports, spec.controller.parameters, s.t0, t_end)
-            self.runtime.append(AgentRuntime(i, spec, plant, ctrl, self.extras))
+        plants: list[Slave] = []
+        controllers: list[Slave] = []
+        for spec in s.agents:
+            plants.append(_start_slave(self._unit(spec.plant.path), f"{spec.name}.plant",
+                                       spec.plant.ports, spec.plant.parameters, s.t0, t_end))
+            controllers.append(_start_slave(self._unit(spec.controller.path),
+                                            f"{spec.name}.controller", spec.controller.ports,
+                                            spec.controller.parameters, s.t0, t_end))
+        self.plants, self.controllers = plants, controllers
+        lib = BatchLibrary.build(self.workdir)
+        self.batched = lib.compiled
+        self._plant_out = RealBatch(lib, RealCall.GET, plants,
+                                    [p.block([*PLANT_OUTPUTS, *self.extras]) for p in plants])
+        self._plant_in = RealBatch(lib, RealCall.SET, plants, [p.block(PLANT_INPUTS) for p in plants])
+        self._ctrl_in = RealBatch(lib, RealCall.SET, controllers,
+                                  [c.block(CONTROLLER_INPUTS) for c in controllers])
+        self._ctrl_out = RealBatch(lib, RealCall.GET, controllers,
+                                   [c.block(CONTROLLER_OUTPUTS) for c in controllers])
+        self._step = StepBatch(lib, [x for pair in zip(controllers, plants) for x in pair])
 
     # ------------------------------------------------------------------ phases used by algorithms
     def read_plants(self) -> None:
-        for agent in self.runtime:
-            values = agent.read_y()
-            self.Y[agent.index] = values[:3]
-            if self.extras:
-                self.EXTRA[agent.index] = values[3:]
+        """Y (and EXTRA: attitude, thrusts) from every plant, one batched call."""
+        self._plant_out()
+        values = self._plant_out.values
+        self.Y[:] = values[:, :3]
+        self.EXTRA = values[:, 3:]
         if not np.isfinite(self.Y).all():
             bad = int(np.flatnonzero(~np.isfinite(self.Y).all(axis=1))[0])
-            name = self.runtime[bad].name
-            raise FmuError(f"{name}.plant", "fmi2GetReal", self.structure.time(self.k),
+            raise FmuError(self.plants[bad].name, "fmi2GetReal", self.structure.time(self.k),
                            "position is not finite (NaN or inf)")
+
+    def write_xi(self) -> None:
+        self._ctrl_in.values[:] = self.XI
+        self._ctrl_in()
+
+    def read_u(self) -> None:
+        self._ctrl_out()
+        self.U[:] = self._ctrl_out.values
+
+    def write_u(self) -> None:
+        self._plant_in.values[:] = self.U
+        self._plant_in()
 
     def compute_xi(self, k: int) -> None:
         s = self.structure
@@ -179,10 +170,8 @@ class Execution:
         self.XI[:] = s.L_f @ (self.Y - self.H) + s.L_tau @ self.R
 
     def step_all(self, k: int) -> None:
-        t, h = self.structure.time(k), self.structure.step
-        for agent in self.runtime:
-            agent.controller.do_step(t, h)
-            agent.plant.do_step(t, h)
+        """Every controller and plant from t_k to t_k + h, one batched call."""
+        self._step(self.structure.time(k), self.structure.step)
 
     # ------------------------------------------------------------------ run
     def run(self) -> RunStatus:
@@ -213,10 +202,9 @@ class Execution:
         return status
 
     def _free(self) -> None:
-        for agent in self.runtime:
-            for slave in agent.slaves():
-                try:
-                    slave.terminate()
-                except FmuError:
-                    pass
-                slave.free()
+        for slave in (*self.controllers, *self.plants):
+            try:
+                slave.terminate()
+            except FmuError:
+                pass  # the run's status already says what failed; free the instance anyway
+            slave.free()

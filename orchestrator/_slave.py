@@ -132,7 +132,8 @@ class Slave:
         self._callbacks = self._make_callbacks()
 
     # ------------------------------------------------------------------ the checkpoint
-    def _check(self, call: str, status: int) -> None:
+    def check(self, call: str, status: int) -> None:
+        """Raise :class:`FmuError` when ``status`` is above fmi2Warning."""
         if status > _FMI2_WARNING:
             log = " | ".join(self._messages[-5:]) or "no message from the FMU"
             raise FmuError(self.name, call, self.time,
@@ -151,6 +152,17 @@ class Slave:
         callbacks.stepFinished = fmi2StepFinishedTYPE()
         callbacks.componentEnvironment = None
         return callbacks
+
+    # ------------------------------------------------------------------ for batched calls
+    def function_address(self, name: str) -> int:
+        """Address of this instance's FMI function ``name`` (for ``_batch``)."""
+        return ctypes.cast(self._raw[name], ctypes.c_void_p).value or 0
+
+    @property
+    def component_address(self) -> int:
+        if not self._component:
+            raise FmuError(self.name, "batch", self.time, "not instantiated")
+        return int(self._component)
 
     # ------------------------------------------------------------------ names
     def variable_name(self, port: str) -> str:
@@ -180,7 +192,7 @@ class Slave:
 
     def setup(self, *, start_time: float, stop_time: float | None = None) -> None:
         self.time = start_time
-        self._check("fmi2SetupExperiment", self._raw["fmi2SetupExperiment"](
+        self.check("fmi2SetupExperiment", self._raw["fmi2SetupExperiment"](
             self._component, 0, 0.0, start_time, 1 if stop_time is not None else 0,
             stop_time or 0.0))
 
@@ -198,15 +210,15 @@ class Slave:
         return block.values.copy()
 
     def enter_initialization(self) -> None:
-        self._check("fmi2EnterInitializationMode",
+        self.check("fmi2EnterInitializationMode",
                     self._raw["fmi2EnterInitializationMode"](self._component))
 
     def exit_initialization(self) -> None:
-        self._check("fmi2ExitInitializationMode",
+        self.check("fmi2ExitInitializationMode",
                     self._raw["fmi2ExitInitializationMode"](self._component))
 
     def terminate(self) -> None:
-        self._check("fmi2Terminate", self._raw["fmi2Terminate"](self._component))
+        self.check("fmi2Terminate", self._raw["fmi2Terminate"](self._component))
 
     def free(self) -> None:
         if self._component:
@@ -216,13 +228,13 @@ class Slave:
 
     # ------------------------------------------------------------------ per step
     def set_block(self, block: PortBlock) -> None:
-        self._check("fmi2SetReal", self._set_real(self._component, block._vr, block.size,
+        self.check("fmi2SetReal", self._set_real(self._component, block._vr, block.size,
                                                   block._buffer))
 
     def get_block(self, block: PortBlock) -> None:
-        self._check("fmi2GetReal", self._get_real(self._component, block._vr, block.size,
+        self.check("fmi2GetReal", self._get_real(self._component, block._vr, block.size,
                                                   block._buffer))
 
     def do_step(self, time: float, step: float) -> None:
         self.time = time
-        self._check("fmi2DoStep", self._do_step(self._component, time, step, 1))
+        self.check("fmi2DoStep", self._do_step(self._component, time, step, 1))
