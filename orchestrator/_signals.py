@@ -29,7 +29,7 @@ from ._scenario import (
     WaypointsTrajectory,
 )
 
-__all__ = ["TargetSignal", "FormationSignal", "ScenarioSignals", "target_signal",
+__all__ = ["TimeSignal", "TargetSignal", "FormationSignal", "ScenarioSignals", "target_signal",
            "formation_signal"]
 
 Array = NDArray[np.float64]
@@ -37,8 +37,9 @@ TimeFunction = Callable[[Array], Array]
 
 
 @dataclass(frozen=True, slots=True)
-class TargetSignal:
-    """r(t) for one target; ``fn`` maps times (n,) to positions (n, 3) [m]."""
+class TimeSignal:
+    """A piecewise-smooth function of time: ``fn`` maps times (n,) to (n, 3) for a
+    target or (n, m_g, 3) for a group's formation [m]; ``breakpoints`` [s]."""
 
     fn: TimeFunction
     breakpoints: tuple[float, ...] = ()
@@ -47,15 +48,8 @@ class TargetSignal:
         return self.fn(np.atleast_1d(np.asarray(t, dtype=float)))
 
 
-@dataclass(frozen=True, slots=True)
-class FormationSignal:
-    """h(t) for one group; ``fn`` maps times (n,) to offsets (n, m_g, 3) [m]."""
-
-    fn: TimeFunction
-    breakpoints: tuple[float, ...] = ()
-
-    def __call__(self, t: Array) -> Array:
-        return self.fn(np.atleast_1d(np.asarray(t, dtype=float)))
+TargetSignal = TimeSignal
+FormationSignal = TimeSignal
 
 
 # ------------------------------------------------------------------------------ targets
