@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from ._catalogue import build_all, default_requests, quadcopter_factory, scenario_requests
+from ._catalogue import build_all, default_requests, scenario_requests
 from ._inspect import format_fmu_info, inspect_fmu
 
 __all__ = ["register"]
@@ -15,9 +15,6 @@ __all__ = ["register"]
 def _cmd_build(args: argparse.Namespace) -> int:
     if args.scenario is None:
         requests = default_requests()
-        if quadcopter_factory() is None:
-            print("note: niswarm.models.quadcopter_model is not available; "
-                  "built the controller and the double integrator only", file=sys.stderr)
     else:
         from niswarm.orchestrator._load import load_scenario
 

@@ -66,7 +66,7 @@ def _message(error: dict[str, Any], field: str) -> str:
             f"'{field}' must be an identifier of letters, digits, '_' or '-' (got {got})"),
         "union_tag_invalid": lambda: (
             f"unknown kind {ctx.get('tag')!r}; expected one of {ctx.get('expected_tags')}"),
-        "union_tag_not_found": lambda: f"'kind' is missing (one of the kinds is required)",
+        "union_tag_not_found": lambda: "'kind' is missing (one of the kinds is required)",
         "enum": lambda: f"'{field}' must be one of {ctx.get('expected')} (got {got})",
         "finite_number": lambda: f"'{field}' must be a finite number (got {got})",
     }

@@ -101,7 +101,6 @@ class Progress:
         self.last = now
         s = ex.structure
         sim = k * s.step
-        total = s.n_steps * s.step
         rtf = sim / max(now - self.wall0, 1e-9)
         width = 30
         done = int(width * k / max(s.n_steps, 1))

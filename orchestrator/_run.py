@@ -69,7 +69,7 @@ def run_scenario(loaded: LoadedScenario, out_dir: Path, *, plant: PlantKind | No
     fmus = build_scenario_fmus(scenario, out_dir / "fmus")
     structure = SystemStructure.build(
         loaded, plant_fmus={k: b.path for k, b in fmus.plants.items()},
-        controller_fmu=fmus.controller.path)
+        controller_fmu=fmus.controller.path if fmus.controller else None)
     recorder = Recorder(every=scenario.outputs.record_every)
     observers = [recorder, *observers] + ([Progress()] if progress else [])
     wall0 = time.perf_counter()

@@ -101,7 +101,7 @@ class SystemStructure:
 
     @classmethod
     def build(cls, loaded: LoadedScenario, *, plant_fmus: Mapping[PlantKind, Path],
-              controller_fmu: Path) -> "SystemStructure":
+              controller_fmu: Path | None) -> "SystemStructure":
         """Assemble the structure; ``plant_fmus`` / ``controller_fmu`` are our built FMUs,
         used wherever the scenario names no third-party FMU."""
         sc = loaded.scenario
@@ -139,7 +139,9 @@ def _plant_choice(sc: Scenario, base_dir: Path, name: str,
     return FmuChoice(plant_fmus[plant.model], {}, params)
 
 
-def _controller_choice(sc: Scenario, base_dir: Path, controller_fmu: Path) -> FmuChoice:
+def _controller_choice(sc: Scenario, base_dir: Path, controller_fmu: Path | None) -> FmuChoice:
     if sc.controller.fmu is not None:
         return _override(base_dir, sc.controller.fmu, {})
+    if controller_fmu is None:
+        raise ValueError("no controller FMU: build one or name a third-party 'controller.fmu'")
     return FmuChoice(controller_fmu, {}, {"sigma": sc.controller.sigma})
