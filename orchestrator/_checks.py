@@ -13,6 +13,7 @@ from pathlib import Path
 
 from ._scenario import (
     CircleFormation,
+    ControllerStart,
     ConstantFormation,
     PiecewiseFormation,
     Scenario,
@@ -176,6 +177,9 @@ def _controller_form(sc: Scenario) -> Found:
     c = sc.controller
     if (c.transfer_function is None) == (c.state_space is None):
         yield "controller", "give exactly one of 'transfer_function' or 'state_space'"
+    if c.start is ControllerStart.BUMPLESS and c.fmu is not None:
+        yield "controller.start", ("a bumpless start sets niswarm's controller state: "
+                                   "it cannot be used with a third-party 'controller.fmu'")
 
 
 def _finite(sc: Scenario) -> Found:

@@ -22,6 +22,7 @@ __all__ = [
     "Simulation",
     "TransferFunctionSpec",
     "StateSpaceSpec",
+    "ControllerStart",
     "FmuOverride",
     "Controller",
     "PlantKind",
@@ -87,6 +88,18 @@ class StateSpaceSpec(_Record):
     D: tuple[tuple[float, ...], ...]
 
 
+class ControllerStart(enum.StrEnum):
+    """Initial controller state x_c(0).
+
+    ``zero``: x_c(0) = 0, as in the paper, so u(0+) = sigma * N(inf) * xi(0) (a large first
+    command when agents start far from their slots).  ``bumpless``: x_c(0) is the
+    least-norm state with u(0+) = 0 on every axis (needs N(inf) = 0 or a non-zero C).
+    """
+
+    ZERO = "zero"
+    BUMPLESS = "bumpless"
+
+
 class FmuOverride(_Record):
     """Use a third-party FMI 2.0 Co-Simulation FMU in place of ours.
 
@@ -103,13 +116,13 @@ class FmuOverride(_Record):
 class Controller(_Record):
     """The outer loop u_i = sigma * N(s) * xi_i, applied on x, y and z independently.
 
-    The controller state starts at zero (the paper's setting), so the first command is
-    u(0+) = sigma * N(inf) * xi(0).
+    ``start`` chooses the controller's initial state (see :class:`ControllerStart`).
     """
 
     sigma: float = Field(20.0, gt=0, description="gain sigma > 0")
     transfer_function: TransferFunctionSpec | None = None
     state_space: StateSpaceSpec | None = None
+    start: ControllerStart = ControllerStart.ZERO
     fmu: FmuOverride | None = None
 
 

@@ -8,7 +8,6 @@ the parameter values to set on them.  It holds no FMU instance and no buffer.
 
 from __future__ import annotations
 
-import enum
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,16 +19,11 @@ from niswarm.models import Laplacians, StateSpace, Topology, formation_weights, 
 
 from ._checks import whole_steps
 from ._load import LoadedScenario
-from ._scenario import FmuOverride, Plant, PlantKind, Scenario
+from ._scenario import ControllerStart, FmuOverride, Plant, PlantKind, Scenario
 from ._signals import ScenarioSignals
 from ._structure import ordered_agents, scenario_realisation, scenario_topology
 
-__all__ = ["Role", "FmuChoice", "AgentSlaves", "SystemStructure", "plant_of"]
-
-
-class Role(enum.Enum):
-    PLANT = "plant"
-    CONTROLLER = "controller"
+__all__ = ["FmuChoice", "AgentSlaves", "SystemStructure", "plant_of", "bumpless_states"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -86,6 +80,7 @@ class SystemStructure:
     step: float
     n_steps: int
     event_steps: tuple[int, ...]
+    controller_start: np.ndarray  # (m, n_c, 3) initial controller states x_c(0)
 
     @property
     def agent_names(self) -> tuple[str, ...]:
@@ -116,14 +111,16 @@ class SystemStructure:
                        if (k := whole_steps(b - sim.start_time, sim.communication_step)) is not None
                        and 0 < k < n_steps)
         group_of = {name: gi for gi, g in enumerate(sc.groups) for name in g.agents}
+        realisation = scenario_realisation(sc)
+        xc0 = _initial_controller_states(sc, topology, lap, realisation, signals)
         agents = tuple(
             AgentSlaves(a.name, group_of[a.name],
                         _plant_choice(sc, loaded.base_dir, a.name, plant_fmus),
-                        _controller_choice(sc, loaded.base_dir, controller_fmu))
-            for a in ordered_agents(sc))
+                        _controller_choice(sc, loaded.base_dir, controller_fmu, xc0[i]))
+            for i, a in enumerate(ordered_agents(sc)))
         return cls(sc, loaded.source, topology, sp.csr_array(lap.L_f), sp.csr_array(lap.L_tau),
-                   formation_weights(topology), scenario_realisation(sc), signals, agents,
-                   sim.start_time, sim.communication_step, n_steps, events)
+                   formation_weights(topology), realisation, signals, agents,
+                   sim.start_time, sim.communication_step, n_steps, events, xc0)
 
 
 def _override(base_dir: Path, fmu: FmuOverride, extra: Mapping[str, float]) -> FmuChoice:
@@ -139,9 +136,39 @@ def _plant_choice(sc: Scenario, base_dir: Path, name: str,
     return FmuChoice(plant_fmus[plant.model], {}, params)
 
 
-def _controller_choice(sc: Scenario, base_dir: Path, controller_fmu: Path | None) -> FmuChoice:
+def bumpless_states(realisation: StateSpace, xi0: np.ndarray) -> np.ndarray:
+    """Least-norm x_c(0) with C x_c + D xi(0) = 0 per axis: (m, n_c, 3) for xi0 (m, 3)."""
+    C, D = np.asarray(realisation.C, dtype=float), float(np.asarray(realisation.D).ravel()[0])
+    norm = float((C @ C.T).item())
+    if norm == 0.0:
+        if D != 0.0:
+            raise ValueError("a bumpless start needs N(inf) = 0 or a realisation with C != 0")
+        return np.zeros((xi0.shape[0], C.shape[1], 3))
+    gain = -(C.T / norm) * D  # (n_c, 1)
+    return np.einsum("c,md->mcd", gain[:, 0], xi0)
+
+
+def _initial_controller_states(sc: Scenario, topology: Topology, lap: Laplacians,
+                               realisation: StateSpace, signals: ScenarioSignals) -> np.ndarray:
+    """x_c(0) per agent (m, n_c, 3): zero, or bumpless from xi(0) at the initial positions."""
+    m, nc = len(topology.agents), realisation.A.shape[0]
+    if sc.controller.start is ControllerStart.ZERO:
+        return np.zeros((m, nc, 3))
+    t0 = np.array([sc.simulation.start_time])
+    p0 = np.array([a.position for a in ordered_agents(sc)])
+    xi0 = lap.L_f @ (p0 - signals.formation(t0)[0]) + lap.L_tau @ signals.targets(t0)[0]
+    return bumpless_states(realisation, xi0)
+
+
+def _controller_choice(sc: Scenario, base_dir: Path, controller_fmu: Path | None,
+                       xc0: np.ndarray) -> FmuChoice:
+    """``xc0`` (n_c, 3): this agent's initial controller state (our FMU's ``init_xc``)."""
     if sc.controller.fmu is not None:
         return _override(base_dir, sc.controller.fmu, {})
     if controller_fmu is None:
         raise ValueError("no controller FMU: build one or name a third-party 'controller.fmu'")
-    return FmuChoice(controller_fmu, {}, {"sigma": sc.controller.sigma})
+    params = {"sigma": sc.controller.sigma}
+    if np.any(xc0):
+        params |= {f"init_xc.{ax}[{k + 1}]": float(xc0[k, d])
+                   for d, ax in enumerate("xyz") for k in range(xc0.shape[0])}
+    return FmuChoice(controller_fmu, {}, params)

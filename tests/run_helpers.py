@@ -34,7 +34,7 @@ def with_step(tmp_path: Path, name: str, step: float) -> LoadedScenario:
         "communication_step = 0.01": f"communication_step = {step!r}"}))
 
 
-def _inputs(loaded: LoadedScenario):  # noqa: ANN202
+def reference_inputs(loaded: LoadedScenario):  # noqa: ANN202
     sc = loaded.scenario
     sig = ScenarioSignals.from_scenario(sc)
     lap = laplacians(scenario_topology(sc))
@@ -48,7 +48,7 @@ def _inputs(loaded: LoadedScenario):  # noqa: ANN202
 
 def sampled(loaded: LoadedScenario) -> ReferenceSolution:
     """Exact sampled-data reference on the scenario's own communication grid."""
-    kw, _ = _inputs(loaded)
+    kw, _ = reference_inputs(loaded)
     sim = loaded.scenario.simulation
     n = round(sim.duration / sim.communication_step)
     return sampled_reference(**kw, step=sim.communication_step, n_steps=n, t0=sim.start_time)
@@ -56,5 +56,5 @@ def sampled(loaded: LoadedScenario) -> ReferenceSolution:
 
 def continuous(loaded: LoadedScenario, times: np.ndarray) -> ReferenceSolution:
     """Continuous-time reference sampled at ``times``."""
-    kw, sig = _inputs(loaded)
+    kw, sig = reference_inputs(loaded)
     return continuous_reference(**kw, times=times, breakpoints=sig.breakpoints)

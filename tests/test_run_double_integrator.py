@@ -112,3 +112,29 @@ def test_jacobi_variant_converges_at_first_order(tmp_path: Path) -> None:
         t = np.load(result.out_dir / "results.npz")["t"]
         errors.append(np.abs(y - continuous(loaded, t).y).max())
     assert errors[0] / errors[1] >= 1.8, errors
+
+
+def test_bumpless_start_zeroes_the_first_command(tmp_path: Path) -> None:
+    from run_helpers import variant
+
+    from niswarm.orchestrator import load_scenario
+    from niswarm.orchestrator._system import bumpless_states
+
+    zero = run_scenario(load_scenario(variant(tmp_path, "exp1", filename="z.toml")), tmp_path / "z",
+                        plant=DI, progress=False)
+    # theory-notes: x_c(0) = 0 gives |u(0+)| ~ 34 m/s^2 for Exp 1's farthest agent
+    assert np.linalg.norm(zero.recording.u[0], axis=1).max() == pytest.approx(34.0, abs=1.0)
+    loaded = load_scenario(variant(tmp_path, "exp1", filename="b.toml", replace={
+        "sigma = 20.0": 'sigma = 20.0\nstart = "bumpless"'}))
+    result = run_scenario(loaded, tmp_path / "b", plant=DI, progress=False)
+    data = np.load(result.out_dir / "results.npz")
+    assert np.abs(data["u"][0]).max() < 1e-12
+    # and the whole run is the exact sampled-data loop started from that controller state
+    from run_helpers import reference_inputs
+
+    kw, _ = reference_inputs(loaded)
+    from niswarm.models import sampled_reference
+
+    xi0 = data["xi"][0]
+    ref = sampled_reference(**kw, step=0.01, n_steps=4000, xc0=bumpless_states(kw["controller"], xi0))
+    assert np.abs(data["y"] - ref.y).max() < 1e-6
