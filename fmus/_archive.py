@@ -118,6 +118,14 @@ def _copy_bounded(zf: zipfile.ZipFile, info: zipfile.ZipInfo, dest: Path) -> Non
             out.write(chunk)
 
 
+def _open_zip(archive: Path) -> zipfile.ZipFile:
+    """Open ``archive``; a file that is not a zip is an UnsafeArchiveError naming it."""
+    try:
+        return zipfile.ZipFile(archive)
+    except zipfile.BadZipFile as exc:
+        raise UnsafeArchiveError(f"{archive}: not a zip archive (an FMU is a zip file): {exc}") from exc
+
+
 def safe_extract(archive: Path, dest: Path, *, limits: ArchiveLimits = ArchiveLimits()) -> Path:
     """Extract ``archive`` into the existing directory ``dest`` after checking every entry.
 
@@ -125,7 +133,7 @@ def safe_extract(archive: Path, dest: Path, *, limits: ArchiveLimits = ArchiveLi
     Returns ``dest``.
     """
     dest = dest.resolve()
-    with zipfile.ZipFile(archive) as zf:
+    with _open_zip(archive) as zf:
         infos = _checked_infos(zf, limits)
         for info in infos:
             target = (dest / info.filename).resolve()
@@ -141,7 +149,7 @@ def safe_extract(archive: Path, dest: Path, *, limits: ArchiveLimits = ArchiveLi
 
 def read_member(archive: Path, name: str, *, limits: ArchiveLimits = ArchiveLimits()) -> bytes:
     """The bytes of one entry of ``archive``, after the same checks as :func:`safe_extract`."""
-    with zipfile.ZipFile(archive) as zf:
+    with _open_zip(archive) as zf:
         infos = {i.filename: i for i in _checked_infos(zf, limits)}
         if name not in infos:
             raise KeyError(f"{archive}: no entry {name!r}")

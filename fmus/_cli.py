@@ -6,6 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from ._build import FmuBuildError
 from ._catalogue import build_all, default_requests, scenario_requests
 from ._inspect import format_fmu_info, inspect_fmu
 
@@ -19,7 +20,12 @@ def _cmd_build(args: argparse.Namespace) -> int:
         from niswarm.orchestrator._load import load_scenario
 
         requests = scenario_requests(load_scenario(args.scenario).scenario)
-    for built in build_all(requests, args.out):
+    try:
+        built_fmus = build_all(requests, args.out)
+    except FmuBuildError as exc:
+        print(f"niswarm fmus build: {exc}", file=sys.stderr)
+        return 1
+    for built in built_fmus:
         print(f"{built.path}  sha256={built.sha256}")
     return 0
 

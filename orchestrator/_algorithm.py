@@ -26,17 +26,27 @@ reads and writes inside :meth:`exchange`:
 from __future__ import annotations
 
 import enum
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
 if TYPE_CHECKING:
     from ._execution import Execution
 
-__all__ = ["AlgorithmKind", "SequentialAlgorithm", "JacobiAlgorithm", "algorithm_for"]
+__all__ = ["Algorithm", "AlgorithmKind", "SequentialAlgorithm", "JacobiAlgorithm", "algorithm_for"]
 
 
 class AlgorithmKind(enum.StrEnum):
     SEQUENTIAL = "sequential"
     JACOBI = "jacobi"
+
+
+class Algorithm(Protocol):
+    """Per communication point k: ``exchange`` (reads and writes), observers, ``advance``."""
+
+    kind: AlgorithmKind
+
+    def exchange(self, ex: "Execution", k: int) -> None: ...
+
+    def advance(self, ex: "Execution", k: int) -> None: ...
 
 
 class SequentialAlgorithm:
@@ -71,6 +81,6 @@ class JacobiAlgorithm:
         ex.step_all(k)
 
 
-def algorithm_for(kind: AlgorithmKind) -> SequentialAlgorithm | JacobiAlgorithm:
+def algorithm_for(kind: AlgorithmKind) -> Algorithm:
     return {AlgorithmKind.SEQUENTIAL: SequentialAlgorithm,
             AlgorithmKind.JACOBI: JacobiAlgorithm}[kind]()

@@ -78,7 +78,8 @@ class RealBatch:
                  blocks: Sequence[PortBlock]) -> None:
         self.lib, self.call_kind, self.slaves = lib, call, tuple(slaves)
         self.n, self.k = len(self.slaves), (blocks[0].size if blocks else 0)
-        self.values = np.zeros((self.n, self.k))
+        self.values = np.zeros((self.n, self.k))  # never reallocated: its address is cached
+        self._values_ptr = self.values.ctypes.data
         self._fns = _pointers([s.function_address(call.value) for s in self.slaves])
         self._comps = _pointers([s.component_address for s in self.slaves])
         self._blocks = tuple(blocks)
@@ -88,7 +89,7 @@ class RealBatch:
     def __call__(self) -> None:
         if self.lib.real is not None:
             failed = self.lib.real(self.n, self._fns, self._comps, self._vrs, self.k,
-                                   self.values.ctypes.data, self._status)
+                                   self._values_ptr, self._status)
             if failed >= 0:
                 self.slaves[failed].check(self.call_kind.value, self._status[failed])
             return

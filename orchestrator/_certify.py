@@ -9,11 +9,22 @@ from niswarm.models import Certificate, certificate
 from ._scenario import Scenario
 from ._structure import scenario_controller, scenario_topology
 
-__all__ = ["certify", "format_certificate"]
+__all__ = ["CertifyError", "certify", "format_certificate"]
+
+
+class CertifyError(ValueError):
+    """The certificate could not be computed (e.g. N(s) too ill-conditioned)."""
 
 
 def certify(scenario: Scenario) -> Certificate:
     """Theorem 2's conditions and closed-loop figures for a validated scenario."""
+    try:
+        return _certify(scenario)
+    except (np.linalg.LinAlgError, FloatingPointError, OverflowError) as exc:
+        raise CertifyError(f"controller: the certificate cannot be computed for this N(s): {exc}") from exc
+
+
+def _certify(scenario: Scenario) -> Certificate:
     return certificate(controller=scenario_controller(scenario), sigma=scenario.controller.sigma,
                        topology=scenario_topology(scenario),
                        step=scenario.simulation.communication_step)
@@ -62,7 +73,7 @@ def format_certificate(cert: Certificate, *, title: str) -> str:
     s = cert.sampled
     bound = "none found up to 10 s" if s.max_stable_step is None else f"{s.max_stable_step:.6g} s"
     lines.append(f"  {_mark(s.stable)} sampled data at h = {s.step:g} s: spectral radius "
-                 f"{s.spectral_radius:.6f} < 1; largest stable h: {bound}")
+                 f"{s.spectral_radius:.6f} {'<' if s.stable else '>='} 1; largest stable h: {bound}")
     for note in cert.notes:
         lines.append(f"  note: {note}")
     lines.append(f"  => {'all conditions hold' if cert.ok else 'FAILED: ' + '; '.join(cert.problems())}")

@@ -7,19 +7,20 @@ consistent, because they need the graph built from those names.
 
 from __future__ import annotations
 
-import math
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 from ._scenario import (
     CircleFormation,
     ControllerStart,
+    Plant,
     ConstantFormation,
     PiecewiseFormation,
     Scenario,
     StaticThenVelocityTrajectory,
     WaypointsTrajectory,
 )
+from ._plant_names import plant_parameter_names
 from ._theory_checks import theory_problems
 
 __all__ = ["semantic_problems", "whole_steps"]
@@ -182,19 +183,63 @@ def _controller_form(sc: Scenario) -> Found:
                                    "it cannot be used with a third-party 'controller.fmu'")
 
 
-def _finite(sc: Scenario) -> Found:
-    sim = sc.simulation
-    if not math.isfinite(sim.start_time + sim.duration):
-        yield "simulation", "times must be finite"
+def _plant_parameters(sc: Scenario) -> Found:
+    """Overrides must name parameters of the built-in plant model they apply to."""
+    def unknown(plant: Plant) -> list[str]:
+        if plant.fmu is not None:
+            return []
+        known = plant_parameter_names(plant.model)
+        return sorted(set(plant.parameters) - known)
+
+    for name in unknown(sc.plant):
+        yield "plant.parameters", f"{sc.plant.model.value} has no parameter {name!r}"
+    for k, agent in enumerate(sc.agents):
+        if agent.plant is not None:
+            for name in unknown(agent.plant):
+                yield f"agents[{k}].plant.parameters", f"{agent.plant.model.value} has no parameter {name!r}"
 
 
-def semantic_problems(sc: Scenario, *, base_dir: Path) -> list[tuple[str, str]]:
-    """Every cross-field problem of ``sc`` as ``(path, message)``, in file order."""
+def _record_grid(sc: Scenario) -> Found:
+    """record_every must divide the step count and every event step (metrics split there)."""
+    every, sim = sc.outputs.record_every, sc.simulation
+    if every == 1:
+        return
+    n = whole_steps(sim.duration, sim.communication_step)
+    if n is not None and n % every:
+        yield "outputs.record_every", f"must divide the {n} communication steps (got {every})"
+    for path, t in _event_times(sc):
+        k = whole_steps(t - sim.start_time, sim.communication_step)
+        if k is not None and n is not None and 0 < k < n and k % every:
+            yield "outputs.record_every", f"must divide the step of the event at {path} = {t} s (got {every})"
+
+
+# Each check with the top-level sections it reads: it runs when all of them are valid.
+_CHECKS: tuple[tuple[Callable[[Scenario], Found], frozenset[str]], ...] = (
+    (_names, frozenset({"agents", "groups", "targets"})),
+    (_membership, frozenset({"agents", "groups"})),
+    (_formation_sizes, frozenset({"groups"})),
+    (_graph_names, frozenset({"groups", "targets", "graph"})),
+    (_waypoints, frozenset({"targets"})),
+    (_time_grid, frozenset({"simulation", "targets", "groups"})),
+    (_controller_form, frozenset({"controller"})),
+    (_plant_parameters, frozenset({"plant", "agents"})),
+    (_record_grid, frozenset({"simulation", "outputs", "targets", "groups"})),
+)
+
+
+def semantic_problems(sc: Scenario, *, base_dir: Path,
+                      valid: frozenset[str] | None = None) -> list[tuple[str, str]]:
+    """Every cross-field problem of ``sc`` as ``(path, message)``, in file order.
+
+    ``valid``: the top-level sections that passed the schema (None: all of them); checks
+    that read another section are skipped, and the theory checks need a clean scenario.
+    """
     problems: list[tuple[str, str]] = []
-    for check in (_names, _membership, _formation_sizes, _graph_names, _waypoints,
-                  _time_grid, _controller_form, _finite):
-        problems.extend(check(sc))
-    problems.extend(_fmu_paths(sc, base_dir))
-    if not problems:
+    for check, needs in _CHECKS:
+        if valid is None or needs <= valid:
+            problems.extend(check(sc))
+    if valid is None or {"controller", "plant", "agents"} <= valid:
+        problems.extend(_fmu_paths(sc, base_dir))
+    if valid is None and not problems:
         problems.extend(theory_problems(sc))
     return problems

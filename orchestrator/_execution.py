@@ -8,14 +8,14 @@ communication point after the exchange and before the step.
 from __future__ import annotations
 
 import enum
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
 
 import numpy as np
 
-from ._algorithm import JacobiAlgorithm, SequentialAlgorithm
+from ._algorithm import Algorithm, SequentialAlgorithm
 from ._batch import BatchLibrary, RealBatch, RealCall, StepBatch
 from ._slave import FmuError, FmuUnit, Slave
 from ._system import SystemStructure
@@ -29,6 +29,9 @@ THRUST_OUTPUTS = ("thrust.1", "thrust.2", "thrust.3", "thrust.4")
 PLANT_INPUTS = ("a_cmd.x", "a_cmd.y", "a_cmd.z")
 CONTROLLER_INPUTS = ("xi.x", "xi.y", "xi.z")
 CONTROLLER_OUTPUTS = ("u.x", "u.y", "u.z")
+
+
+_CHUNK = 1024  # communication points of h(t), r(t) evaluated at once
 
 
 class StatusKind(enum.StrEnum):
@@ -53,20 +56,18 @@ class Observer(Protocol):
     def on_end(self, ex: "Execution", status: RunStatus) -> None: ...
 
 
-def _start_slave(unit: FmuUnit, name: str, ports, params, t0: float, t_end: float) -> Slave:
-    slave = Slave(unit, instance_name=name, ports=ports)
+def _initialise(slave: Slave, params: Mapping[str, float], t0: float, t_end: float) -> None:
+    """Instantiate, set parameters (every name must exist), initialise."""
     slave.instantiate()
     slave.setup(start_time=t0, stop_time=t_end)
-    known = {k: v for k, v in params.items() if slave.variable_name(k) in unit.value_references}
-    missing = sorted(set(params) - set(known) - {"init_yaw"})
+    refs = slave.unit.value_references
+    missing = sorted(k for k in params if slave.variable_name(k) not in refs)
     if missing:
-        raise FmuError(name, "set parameters", t0, f"{unit.path.name} has no parameter(s) {missing}")
-    if "init_yaw" in params and "init_yaw" not in known:
-        raise FmuError(name, "set parameters", t0, f"{unit.path.name} cannot start at a non-zero yaw")
-    slave.set_reals(known)
+        raise FmuError(slave.name, "set parameters", t0,
+                       f"{slave.unit.path.name} has no parameter(s) {missing}")
+    slave.set_reals(params)
     slave.enter_initialization()
     slave.exit_initialization()
-    return slave
 
 
 class Execution:
@@ -78,7 +79,7 @@ class Execution:
     """
 
     def __init__(self, structure: SystemStructure, *, workdir: Path,
-                 algorithm: SequentialAlgorithm | JacobiAlgorithm | None = None,
+                 algorithm: Algorithm | None = None,
                  observers: Sequence[Observer] = ()) -> None:
         self.structure = structure
         self.algorithm = algorithm or SequentialAlgorithm()
@@ -91,6 +92,8 @@ class Execution:
         self.plants: list[Slave] = []
         self.controllers: list[Slave] = []
         self.batched = False
+        self._chunk_start, self._chunk_b = 0, np.zeros((0, m, 3))
+        self._chunk_h, self._chunk_r = np.zeros((0, m, 3)), np.zeros((0, tau, 3))
         self.extras: tuple[str, ...] = ()
         self.EXTRA = np.zeros((m, 0))
         self.k = 0
@@ -118,15 +121,14 @@ class Execution:
         s = self.structure
         t_end = s.time(s.n_steps)
         self.extras = self._plant_extras()
-        plants: list[Slave] = []
-        controllers: list[Slave] = []
+        plants, controllers = self.plants, self.controllers  # filled as they start: freed on failure
         for spec in s.agents:
-            plants.append(_start_slave(self._unit(spec.plant.path), f"{spec.name}.plant",
-                                       spec.plant.ports, spec.plant.parameters, s.t0, t_end))
-            controllers.append(_start_slave(self._unit(spec.controller.path),
-                                            f"{spec.name}.controller", spec.controller.ports,
-                                            spec.controller.parameters, s.t0, t_end))
-        self.plants, self.controllers = plants, controllers
+            for slaves, choice, role in ((plants, spec.plant, "plant"),
+                                         (controllers, spec.controller, "controller")):
+                slave = Slave(self._unit(choice.path), instance_name=f"{spec.name}.{role}",
+                              ports=choice.ports)
+                slaves.append(slave)
+                _initialise(slave, choice.parameters, s.t0, t_end)
         lib = BatchLibrary.build(self.workdir)
         self.batched = lib.compiled
         self._plant_out = RealBatch(lib, RealCall.GET, plants,
@@ -157,17 +159,34 @@ class Execution:
     def read_u(self) -> None:
         self._ctrl_out()
         self.U[:] = self._ctrl_out.values
+        if not np.isfinite(self.U).all():
+            bad = int(np.flatnonzero(~np.isfinite(self.U).all(axis=1))[0])
+            raise FmuError(self.controllers[bad].name, "fmi2GetReal", self.structure.time(self.k),
+                           "command u is not finite (NaN or inf)")
 
     def write_u(self) -> None:
         self._plant_in.values[:] = self.U
         self._plant_in()
 
     def compute_xi(self, k: int) -> None:
+        """xi = L_f (y - h) + L_tau r = L_f y + b_k, with b_k = L_tau r(t_k) - L_f h(t_k)
+        precomputed for a chunk of steps (it does not depend on the plants)."""
+        j = k - self._chunk_start
+        if not 0 <= j < len(self._chunk_b):
+            self._load_chunk(k)
+            j = 0
+        self.H[:] = self._chunk_h[j]
+        self.R[:] = self._chunk_r[j]
+        np.add(self.structure.L_f @ self.Y, self._chunk_b[j], out=self.XI)
+
+    def _load_chunk(self, k: int) -> None:
         s = self.structure
-        t = np.array([s.time(k)])
-        self.H[:] = s.signals.formation(t)[0]
-        self.R[:] = s.signals.targets(t)[0]
-        self.XI[:] = s.L_f @ (self.Y - self.H) + s.L_tau @ self.R
+        ks = np.arange(k, min(k + _CHUNK, s.n_steps + 1))
+        t = s.t0 + ks * s.step  # t_k = t0 + k h, from the integer counter
+        self._chunk_h, self._chunk_r = s.signals.formation(t), s.signals.targets(t)
+        L_f, L_tau = s.L_f, s.L_tau
+        self._chunk_b = np.stack([L_tau @ r - L_f @ h for h, r in zip(self._chunk_h, self._chunk_r)])
+        self._chunk_start = k
 
     def step_all(self, k: int) -> None:
         """Every controller and plant from t_k to t_k + h, one batched call."""
@@ -195,6 +214,9 @@ class Execution:
                                f"by the user at t = {self.structure.time(self.k):.6g} s", self.k)
         except FmuError as exc:
             status = RunStatus(StatusKind.FAILED, str(exc), self.k)
+        except Exception as exc:  # an observer, a manipulator, memory: still save what we have
+            status = RunStatus(StatusKind.FAILED, f"{type(exc).__name__} at t = "
+                               f"{self.structure.time(self.k):.6g} s: {exc}", self.k)
         finally:
             self._free()
         for obs in self.observers:

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, get_args
 
-from pydantic import ValidationError
+from pydantic import TypeAdapter, ValidationError
 
 from ._checks import semantic_problems
 from ._problems import Problem, ScenarioError, format_path
@@ -123,13 +123,33 @@ def parse_scenario_text(text: str, *, file: str, base_dir: Path) -> tuple[Scenar
     lines = TomlLineIndex(text)
     try:
         scenario = Scenario.model_validate(data)
+        schema: list[Problem] = []
+        valid: frozenset[str] | None = None
     except ValidationError as exc:
-        return None, _schema_problems(exc, file, lines)
-    problems = [
+        schema = _schema_problems(exc, file, lines)
+        scenario, valid = _valid_sections(data, exc)
+    problems = schema + [
         Problem(file, path, message, lines.line_of(path))
-        for path, message in semantic_problems(scenario, base_dir=base_dir)
+        for path, message in semantic_problems(scenario, base_dir=base_dir, valid=valid)
     ]
     return (scenario if not problems else None), problems
+
+
+def _valid_sections(data: Any, error: ValidationError) -> tuple[Scenario, frozenset[str]]:
+    """The top-level sections without schema errors, validated on their own, so the
+    cross-field checks that need only those can still run (every problem at once)."""
+    failed = {item["loc"][0] for item in error.errors() if item["loc"]}
+    if not isinstance(data, dict) or not failed:
+        return Scenario.model_construct(), frozenset()
+    values: dict[str, Any] = {}
+    for name, info in Scenario.model_fields.items():
+        if name in failed:
+            continue
+        if name in data:
+            values[name] = TypeAdapter(info.rebuild_annotation()).validate_python(data[name])
+        elif not info.is_required():
+            values[name] = info.get_default(call_default_factory=True)
+    return Scenario.model_construct(**values), frozenset(values)
 
 
 def _read(path: Path) -> tuple[str | None, list[Problem]]:

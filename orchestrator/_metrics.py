@@ -27,11 +27,14 @@ def compute_metrics(rec: Recording, *, agents: Sequence[str], events: Sequence[f
     e_max = e_norm.max(axis=1)                  # (n,)
     xi_norm = np.linalg.norm(rec.xi, axis=2)
     segments = []
-    for a, b in _segments(rec.t, events):
+    bounds = _segments(rec.t, events)
+    for j, (a, b) in enumerate(bounds):
         t, err = rec.t[a:b], e_max[a:b]
         value, when = peak(t, err)
+        last = j == len(bounds) - 1
         segments.append({
-            "t_start": float(t[0]), "t_end": float(t[-1]),
+            # [t_start, t_end): t_end is the next event; the last segment is closed at the end
+            "t_start": float(t[0]), "t_end": float(t[-1] if last else rec.t[b]),
             "settle_time_s": {f"{th:g}": settle_time(t, err, th) for th in THRESHOLDS},
             "peak_e_norm_m": float(value), "t_peak_s": float(when)})
     per_agent = {

@@ -41,6 +41,7 @@ class Recorder:
     def __init__(self, *, every: int = 1) -> None:
         self.every = every
         self.count = 0
+        self.started = False
 
     def on_start(self, ex: Execution) -> None:
         s = ex.structure
@@ -52,6 +53,7 @@ class Recorder:
         self.extra = np.zeros((n, m, len(ex.extras)))
         self.extras = ex.extras
         self.eta = s.eta
+        self.started = True
 
     def on_step(self, ex: Execution, k: int) -> None:
         if k % self.every:
@@ -66,10 +68,11 @@ class Recorder:
     def on_end(self, ex: Execution, status: RunStatus) -> None:
         pass
 
-    def recording(self) -> Recording:
+    def recording(self) -> Recording | None:
+        """The recorded points, or None when the execution never started."""
+        if not self.started:
+            return None
         n = self.count
-        if not hasattr(self, "t"):
-            raise RuntimeError("nothing was recorded: the execution never started")
         y, h, r = self.y[:n], self.h[:n], self.r[:n]
         c = np.einsum("ik,nkd->nid", self.eta, r)
         q = thrust = None

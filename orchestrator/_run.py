@@ -17,7 +17,8 @@ from ._execution import Execution, Observer, RunStatus, StatusKind
 from ._load import LoadedScenario
 from ._metrics import compute_metrics
 from ._observers import Progress, Recorder, Recording
-from ._results import write_csv, write_json, write_npz
+from ._plant_names import plant_parameter_names
+from ._results import RESULT_FILES, write_csv, write_json, write_npz
 from ._scenario import Plant, PlantKind, Scenario
 from ._supply import build_scenario_fmus
 from ._system import SystemStructure
@@ -35,9 +36,15 @@ class RunResult:
 
 
 def with_plant(scenario: Scenario, kind: PlantKind) -> Scenario:
-    """The scenario with every built-in plant switched to ``kind`` (parameters kept)."""
+    """The scenario with every built-in plant switched to ``kind``; parameter overrides the
+    new kind does not have (e.g. ``mass`` for the double integrator) are dropped."""
+    known = plant_parameter_names(kind)
+
     def switch(plant: Plant) -> Plant:
-        return plant if plant.fmu is not None else plant.model_copy(update={"model": kind})
+        if plant.fmu is not None:
+            return plant
+        kept = {k: v for k, v in plant.parameters.items() if k in known}
+        return plant.model_copy(update={"model": kind, "parameters": kept})
 
     agents = tuple(a.model_copy(update={"plant": switch(a.plant)}) if a.plant else a
                    for a in scenario.agents)
@@ -81,7 +88,7 @@ def run_scenario(loaded: LoadedScenario, out_dir: Path, *, plant: PlantKind | No
     wall = time.perf_counter() - wall0
     simulated = status.steps_completed * structure.step
     rtf = simulated / wall if wall > 0 else float("inf")
-    recording = recorder.recording() if hasattr(recorder, "t") else None
+    recording = recorder.recording()
     _write(out_dir, structure, recording, status)
     write_json(out_dir / "run.json", {
         "status": str(status), "scenario": scenario.model_dump(mode="json"),
@@ -104,8 +111,17 @@ def _loop(s: SystemStructure) -> dict:
 
 
 def _write(out_dir: Path, s: SystemStructure, rec: Recording | None, status: RunStatus) -> None:
-    if rec is None or rec.t.size == 0:
-        return
+    """Write this run's result files and remove any a previous run left that this one
+    does not write (so no file describes another run)."""
+    written = set()
+    if rec is not None and rec.t.size:
+        written = _write_recording(out_dir, s, rec, status)
+    for name in RESULT_FILES:
+        if name != "run.json" and name not in written:
+            (out_dir / name).unlink(missing_ok=True)
+
+
+def _write_recording(out_dir: Path, s: SystemStructure, rec: Recording, status: RunStatus) -> set[str]:
     names, targets = s.agent_names, s.topology.targets
     write_npz(out_dir / "results.npz", rec, agents=names, groups=[a.group for a in s.agents],
               group_names=s.topology.group_names, targets=targets)
@@ -114,3 +130,4 @@ def _write(out_dir: Path, s: SystemStructure, rec: Recording | None, status: Run
     events = [s.time(k) for k in s.event_steps]
     write_json(out_dir / "metrics.json", compute_metrics(rec, agents=names, events=events)
                | {"complete": status.kind is StatusKind.COMPLETED})
+    return {"results.npz", "metrics.json"} | ({"results.csv"} if s.scenario.outputs.csv else set())

@@ -19,7 +19,7 @@ from niswarm.models import Laplacians, StateSpace, Topology, formation_weights, 
 
 from ._checks import whole_steps
 from ._load import LoadedScenario
-from ._scenario import ControllerStart, FmuOverride, Plant, PlantKind, Scenario
+from ._scenario import Agent, ControllerStart, FmuOverride, Plant, PlantKind, Scenario
 from ._signals import ScenarioSignals
 from ._structure import ordered_agents, scenario_realisation, scenario_topology
 
@@ -45,14 +45,12 @@ class AgentSlaves:
     controller: FmuChoice
 
 
-def plant_of(scenario: Scenario, agent_name: str) -> Plant:
+def plant_of(scenario: Scenario, agent: Agent) -> Plant:
     """The plant record in force for an agent (its own, else the scenario's)."""
-    agent = next(a for a in scenario.agents if a.name == agent_name)
     return agent.plant if agent.plant is not None else scenario.plant
 
 
-def _initial_parameters(scenario: Scenario, name: str) -> dict[str, float]:
-    agent = next(a for a in scenario.agents if a.name == name)
+def _initial_parameters(agent: Agent) -> dict[str, float]:
     params = {f"init_pos.{ax}": v for ax, v in zip("xyz", agent.position)}
     params |= {f"init_vel.{ax}": v for ax, v in zip("xyz", agent.velocity)}
     if agent.yaw != 0.0:
@@ -115,7 +113,7 @@ class SystemStructure:
         xc0 = _initial_controller_states(sc, topology, lap, realisation, signals)
         agents = tuple(
             AgentSlaves(a.name, group_of[a.name],
-                        _plant_choice(sc, loaded.base_dir, a.name, plant_fmus),
+                        _plant_choice(sc, loaded.base_dir, a, plant_fmus),
                         _controller_choice(sc, loaded.base_dir, controller_fmu, xc0[i]))
             for i, a in enumerate(ordered_agents(sc)))
         return cls(sc, loaded.source, topology, sp.csr_array(lap.L_f), sp.csr_array(lap.L_tau),
@@ -127,10 +125,10 @@ def _override(base_dir: Path, fmu: FmuOverride, extra: Mapping[str, float]) -> F
     return FmuChoice(base_dir / fmu.path, dict(fmu.ports), {**extra, **fmu.parameters})
 
 
-def _plant_choice(sc: Scenario, base_dir: Path, name: str,
+def _plant_choice(sc: Scenario, base_dir: Path, agent: Agent,
                   plant_fmus: Mapping[PlantKind, Path]) -> FmuChoice:
-    plant = plant_of(sc, name)
-    params = {**_initial_parameters(sc, name), **plant.parameters}
+    plant = plant_of(sc, agent)
+    params = {**_initial_parameters(agent), **plant.parameters}
     if plant.fmu is not None:
         return _override(base_dir, plant.fmu, params)
     return FmuChoice(plant_fmus[plant.model], {}, params)

@@ -240,9 +240,7 @@ def test_cli_build_and_info(tmp_path: Path, capsys: pytest.CaptureFixture[str]) 
 
 
 def test_cli_build_from_scenario(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    scenario = Path(__file__).parents[1] / "scenarios" / "exp1.toml"
-    if not scenario.is_file():
-        pytest.skip("scenarios/exp1.toml is not present")
+    scenario = Path(__file__).parents[1] / "scenarios" / "exp1.toml"  # shipped: must exist
     assert _cli(["fmus", "build", str(scenario), "--out", str(tmp_path)]) == 0
     built = {Path(line.split()[0]).name for line in capsys.readouterr().out.splitlines()}
     assert "sni_controller.fmu" in built
@@ -274,9 +272,7 @@ def test_scenario_requests_follow_the_scenario(tmp_path: Path) -> None:
     from niswarm.fmus import scenario_requests
     from niswarm.orchestrator._load import load_scenario
 
-    source = Path(__file__).parents[1] / "scenarios" / "exp1.toml"
-    if not source.is_file():
-        pytest.skip("scenarios/exp1.toml is not present")
+    source = Path(__file__).parents[1] / "scenarios" / "exp1.toml"  # shipped: must exist
     text = source.read_text()
     assert 'model = "quadcopter"' in text
     path = tmp_path / "di.toml"

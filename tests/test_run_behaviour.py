@@ -149,3 +149,26 @@ def test_run_plots_include_eigenvalue_loci_from_run_json(tmp_path: Path) -> None
     for name in ("trajectories_xy", "xi_norm", "tracking_error", "eigenvalue_loci"):
         assert (out / "plots" / f"{name}.png").stat().st_size > 1000, name
         assert (out / "plots" / f"{name}.svg").is_file(), name
+
+
+def test_a_failed_run_removes_the_previous_runs_results(tmp_path: Path) -> None:
+    out = tmp_path / "again"
+    run_scenario(load_scenario(SCENARIOS / "exp1.toml"), out, plant=DI, progress=False)
+    assert (out / "results.npz").is_file()
+    notzip = tmp_path / "notzip.fmu"
+    notzip.write_text("this is not an FMU")
+    path = variant(tmp_path, "exp1", replace={"[plant]": f'[controller.fmu]\npath = "{notzip}"\n\n[plant]'})
+    result = run_scenario(load_scenario(path), out, plant=DI, progress=False)
+    status = json.loads((out / "run.json").read_text())["status"]
+    assert status.startswith("failed") and "not a zip archive" in status
+    assert result.recording is None
+    # no results.npz / metrics.json / results.csv from the earlier run beside this run.json
+    assert sorted(p.name for p in out.iterdir() if p.is_file()) == ["run.json"]
+
+
+def test_cli_reports_an_output_path_that_is_a_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    assert main(["run", str(SCENARIOS / "exp1.toml"), "--plant", "double-integrator",
+                 "--out", str(blocker), "--quiet"]) == 1
+    assert "niswarm run:" in capsys.readouterr().err

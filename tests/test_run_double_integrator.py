@@ -65,7 +65,7 @@ def test_metrics_settle_times_match_reference(runs: dict, name: str, settle: tup
                                               tol_1cm: float) -> None:
     _, data, metrics = runs[(name, 0.001)]
     first = metrics["segments"][0]
-    assert first["t_start"] == 0.0 and first["t_end"] < 25.0
+    assert first["t_start"] == 0.0 and first["t_end"] == 25.0  # [0, 25): ends at the event
     # 1) against the exact sampled-data reference at the same h = 1 ms (independent
     #    computation of e and of the settle time): within 0.02 s.
     loaded = runs[(name, 0.001)][0]

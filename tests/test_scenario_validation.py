@@ -68,6 +68,10 @@ BROKEN = [
      "colour", "unknown field 'colour'", "colour ="),
     ("event-off-grid", EXP1, "t_start = 25.0", "t_start = 25.005",
      "targets[0].trajectory.t_start", "communication point", "t_start = 25.005"),
+    ("unknown-plant-parameter", EXP1, 'model = "quadcopter"', 'model = "quadcopter"\nparameters = { mas = 0.03 }',
+     "plant.parameters", "quadcopter has no parameter 'mas'", "parameters = { mas"),
+    ("record-every-not-dividing", EXP1, "plots = false", "plots = false\nrecord_every = 7",
+     "outputs.record_every", "must divide the 4000 communication steps (got 7)", "record_every = 7"),
     ("unknown-kind", EXP1, 'kind = "static-then-velocity"', 'kind = "teleport"',
      "targets[0].trajectory", "unknown kind 'teleport'", '"teleport"'),
 ]
@@ -104,6 +108,17 @@ def test_all_problems_reported_at_once(tmp_path: Path) -> None:
     path.write_text(text)
     paths = {p.path for p in validate_file(path)}
     assert {"controller.sigma", "simulation.communication_step", "agents[0].position[2]"} <= paths
+
+
+def test_schema_and_cross_field_problems_reported_together(tmp_path: Path) -> None:
+    # a type error in [controller] must not hide a broken graph reference elsewhere
+    text = EXP1.read_text().replace("sigma = 20.0", 'sigma = "abc"').replace(
+        '{ between = ["cf3", "cf4"], weight = 1.0 }', '{ between = ["cf3", "cf9"], weight = 1.0 }')
+    path = tmp_path / "mixed.toml"
+    path.write_text(text)
+    found = {(p.path, p.message) for p in validate_file(path)}
+    assert ("controller.sigma", "'sigma' must be of type float (got 'abc')") in found
+    assert ("graph.edges[2].between", "unknown agent 'cf9'") in found
 
 
 def test_missing_file(tmp_path: Path) -> None:

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import math
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -188,7 +189,11 @@ def load_recording(directory: Path | str) -> Recording:
     path = directory / "results.npz"
     if not path.is_file():
         raise FileNotFoundError(f"no results.npz in {directory}")
-    with np.load(path, allow_pickle=False) as data:
+    try:
+        archive = np.load(path, allow_pickle=False)
+    except (OSError, ValueError, zipfile.BadZipFile) as exc:
+        raise RecordingError(f"{path}: not a readable results.npz ({exc})") from exc
+    with archive as data:
         required = ("t", "agents", "groups", "group_names", "targets", *_AGENT_FIELDS, "r")
         missing = [k for k in required if k not in data.files]
         if missing:
