@@ -23,7 +23,7 @@ import fmpy
 from niswarm.models._linear import LinearModel
 from niswarm.models._spec import ContinuousModel
 
-from ._archive import write_archive
+from ._archive import read_member, write_archive
 from ._codegen import GUID_PLACEHOLDER, FmuSources, check_model, generate_sources
 from ._model_description import ModelDescriptionInput, model_description_xml
 
@@ -76,12 +76,26 @@ def _with_guid(sources: FmuSources, guid: str) -> dict[str, str]:
     return {name: text.replace(GUID_PLACEHOLDER, guid) for name, text in sources.files}
 
 
+def _same_description(path: Path, md: str) -> bool:
+    """True when ``path`` is a readable FMU with exactly this model description and a binary."""
+    if not path.is_file():
+        return False
+    try:
+        lib = f"binaries/{fmpy.platform}/{path.stem}{fmpy.sharedLibraryExtension}"
+        return read_member(path, "modelDescription.xml") == md.encode() and bool(read_member(path, lib))
+    except (KeyError, ValueError, OSError):
+        return False
+
+
 def build_fmu(model: ContinuousModel | LinearModel, out_dir: Path, *,
-              integration_step: float = 1e-3) -> BuiltFmu:
+              integration_step: float = 1e-3, rebuild: bool = False) -> BuiltFmu:
     """Build ``<out_dir>/<model.name>.fmu`` and return its path and sha256.
 
     ``integration_step`` [s] is the default RK4 sub-step of ODE models (an FMU
     parameter, settable before initialisation); linear models are discretised exactly.
+    An FMU already at that path whose model description is identical (same GUID, which
+    hashes the description and every source) is reused without compiling, unless
+    ``rebuild``.
     """
     if not (isinstance(integration_step, int | float) and 0.0 < integration_step < float("inf")):
         raise ValueError(f"'integration_step' must be > 0 and finite (got {integration_step!r})")
@@ -94,6 +108,11 @@ def build_fmu(model: ContinuousModel | LinearModel, out_dir: Path, *,
     template = model_description_xml(model, info)
     guid = _guid([template.encode()] + [f"{n}\n{t}".encode() for n, t in sources.files])
     md = template.replace(GUID_PLACEHOLDER, guid)
+    out_dir = Path(out_dir)
+    path = out_dir / f"{ident}.fmu"
+    if not rebuild and _same_description(path, md):
+        return BuiltFmu(path=path, sha256=hashlib.sha256(path.read_bytes()).hexdigest(),
+                        model_name=ident)
     files = _with_guid(sources, guid)
     binary = _compile(ident, files, sources.compiled)
     # binaries/linux64/<id>.so here (fmpy's FMI 2 platform name and library suffix).
@@ -101,9 +120,7 @@ def build_fmu(model: ContinuousModel | LinearModel, out_dir: Path, *,
     members = {"modelDescription.xml": md.encode(), lib: binary}
     members.update({f"sources/{n}": t.encode() for n, t in files.items()})
     members.update({f"sources/{h}": (fmi_header_dir() / h).read_bytes() for h in _FMI_HEADERS})
-    out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    path = out_dir / f"{ident}.fmu"
     write_archive(path, members)
     return BuiltFmu(path=path, sha256=hashlib.sha256(path.read_bytes()).hexdigest(),
                     model_name=ident)

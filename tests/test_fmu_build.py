@@ -285,3 +285,19 @@ def test_scenario_requests_follow_the_scenario(tmp_path: Path) -> None:
     # realise(-(s + 1)/(s + 10)): A = -10, B = 1, C = 9, D = -1
     assert (start["sigma"], start["A[1,1]"], start["B[1]"], start["C[1]"], start["D"]) == \
         (20.0, -10.0, 1.0, 9.0, -1.0)
+
+
+def test_an_identical_fmu_is_reused_and_a_changed_one_rebuilt(tmp_path: Path) -> None:
+    from niswarm.models import double_integrator_model
+
+    first = build_fmu(double_integrator_model(), tmp_path)
+    mtime = first.path.stat().st_mtime_ns
+    again = build_fmu(double_integrator_model(), tmp_path)
+    assert again.sha256 == first.sha256 and first.path.stat().st_mtime_ns == mtime  # not rewritten
+    forced = build_fmu(double_integrator_model(), tmp_path, rebuild=True)
+    assert forced.sha256 == first.sha256  # reproducible: the rebuild is byte-identical
+    changed = build_fmu(double_integrator_model(), tmp_path, integration_step=2e-3)
+    assert changed.sha256 != first.sha256  # another description: compiled anew
+    first.path.write_bytes(b"corrupt")
+    repaired = build_fmu(double_integrator_model(), tmp_path)
+    assert repaired.sha256 == first.sha256
