@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 
+import json
+
 import numpy as np
 import pytest
 from run_helpers import SCENARIOS
@@ -45,3 +47,20 @@ def test_no_nan_and_limits_hold(flight: dict) -> None:
     assert tilt.max() <= params.tilt_max + np.radians(0.5)  # 0.5 deg: attitude-loop transient
     assert flight["thrust"].min() >= params.motor_thrust_min - 1e-12
     assert flight["thrust"].max() <= params.motor_thrust_max + 1e-12
+
+
+def test_per_agent_plants_mix_quadcopters_and_double_integrators(tmp_path_factory: pytest.TempPathFactory) -> None:
+    from run_helpers import variant
+
+    tmp = tmp_path_factory.mktemp("mixed")
+    path = variant(tmp, "exp1", replace={
+        'name = "cf2"\nposition = [0.4, 0.7, 0.6]':
+        'name = "cf2"\nposition = [0.4, 0.7, 0.6]\nplant = { model = "double-integrator" }'})
+    result = run_scenario(load_scenario(path), tmp / "out", progress=False)
+    assert str(result.status) == "completed"
+    data = dict(np.load(tmp / "out" / "results.npz"))
+    assert "thrust" not in data  # only recorded when every plant reports motor thrusts
+    np.testing.assert_array_equal(data["q"][:, 1], np.broadcast_to([1.0, 0, 0, 0], data["q"][:, 1].shape))
+    assert _worst(data, 15.0, 25.0) < 0.01  # the same bound as the all-quadcopter flight
+    run = json.loads((tmp / "out" / "run.json").read_text())
+    assert len(run["fmus"]) == 3  # controller, quadcopter, double integrator
