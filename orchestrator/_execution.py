@@ -20,7 +20,7 @@ from ._batch import BatchLibrary, RealBatch, RealCall, StepBatch
 from ._slave import FmuError, FmuUnit, Slave
 from ._system import SystemStructure
 
-__all__ = ["Execution", "Observer", "RunStatus", "StatusKind",
+__all__ = ["Execution", "Manipulator", "Observer", "RunStatus", "StatusKind",
            "PLANT_OUTPUTS", "ATTITUDE_OUTPUTS", "THRUST_OUTPUTS"]
 
 PLANT_OUTPUTS = ("pos.x", "pos.y", "pos.z")
@@ -70,6 +70,13 @@ def _initialise(slave: Slave, params: Mapping[str, float], t0: float, t_end: flo
     slave.exit_initialization()
 
 
+class Manipulator(Protocol):
+    """Changes what the master sees or sends at a communication point (noise, faults...)."""
+
+    def on_measure(self, ex: "Execution", k: int) -> None:
+        """Called after the plants are read: may change ``ex.Y_MEASURED``."""
+
+
 class Execution:
     """Instantiates every slave, then runs ``exchange -> observers -> advance`` per point.
 
@@ -80,13 +87,16 @@ class Execution:
 
     def __init__(self, structure: SystemStructure, *, workdir: Path,
                  algorithm: Algorithm | None = None,
-                 observers: Sequence[Observer] = ()) -> None:
+                 observers: Sequence[Observer] = (),
+                 manipulators: Sequence[Manipulator] = ()) -> None:
         self.structure = structure
         self.algorithm = algorithm or SequentialAlgorithm()
         self.observers = tuple(observers)
+        self.manipulators = tuple(manipulators)
         self.workdir = workdir
         m, tau = structure.m, len(structure.topology.targets)
         self.Y, self.XI, self.U, self.H = (np.zeros((m, 3)) for _ in range(4))
+        self.Y_MEASURED = self.Y  # the same array unless a manipulator measures differently
         self.R = np.zeros((tau, 3))
         self.units: dict[Path, FmuUnit] = {}
         self.plants: list[Slave] = []
@@ -151,6 +161,8 @@ class Execution:
             bad = int(np.flatnonzero(~np.isfinite(self.Y).all(axis=1))[0])
             raise FmuError(self.plants[bad].name, "fmi2GetReal", self.structure.time(self.k),
                            "position is not finite (NaN or inf)")
+        for manipulator in self.manipulators:
+            manipulator.on_measure(self, self.k)
 
     def write_xi(self) -> None:
         self._ctrl_in.values[:] = self.XI
@@ -177,7 +189,7 @@ class Execution:
             j = 0
         self.H[:] = self._chunk_h[j]
         self.R[:] = self._chunk_r[j]
-        np.add(self.structure.L_f @ self.Y, self._chunk_b[j], out=self.XI)
+        np.add(self.structure.L_f @ self.Y_MEASURED, self._chunk_b[j], out=self.XI)
 
     def _load_chunk(self, k: int) -> None:
         s = self.structure

@@ -10,11 +10,14 @@ from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
 
+import numpy as np
+
 from niswarm.models import diagonal_blocks
 
 from ._algorithm import AlgorithmKind, algorithm_for
 from ._execution import Execution, Observer, RunStatus, StatusKind
 from ._load import LoadedScenario
+from ._manipulators import PositionNoise
 from ._metrics import compute_metrics
 from ._observers import Progress, Recorder, Recording
 from ._plant_names import plant_parameter_names
@@ -82,7 +85,7 @@ def run_scenario(loaded: LoadedScenario, out_dir: Path, *, plant: PlantKind | No
     wall0 = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="niswarm-fmus-") as workdir:
         execution = Execution(structure, workdir=Path(workdir), algorithm=algorithm_for(algorithm),
-                              observers=observers)
+                              observers=observers, manipulators=_manipulators(scenario))
         status = execution.run()
         hashes = {str(unit.path): unit.sha256 for unit in execution.units.values()}
     wall = time.perf_counter() - wall0
@@ -98,6 +101,14 @@ def run_scenario(loaded: LoadedScenario, out_dir: Path, *, plant: PlantKind | No
         "steps_completed": status.steps_completed, "n_steps": structure.n_steps,
         "loop": _loop(structure)})
     return RunResult(out_dir, status, recording, wall, rtf)
+
+
+def _manipulators(scenario: Scenario) -> list[PositionNoise]:
+    """The scenario's measurement model; randomness only from a Generator seeded by ``seed``."""
+    std = scenario.measurement.position_noise_std
+    if std == 0.0:
+        return []
+    return [PositionNoise(std=std, rng=np.random.default_rng(scenario.seed))]
 
 
 def _loop(s: SystemStructure) -> dict:

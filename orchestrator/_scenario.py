@@ -45,6 +45,7 @@ __all__ = [
     "Link",
     "Pin",
     "Graph",
+    "Measurement",
     "ReplayBackend",
     "Outputs",
     "Scenario",
@@ -288,6 +289,17 @@ class ReplayBackend(enum.StrEnum):
     MESHCAT = "meshcat"
 
 
+class Measurement(_Record):
+    """What the base station sees: the true positions plus zero-mean Gaussian noise.
+
+    ``position_noise_std`` [m] per axis, drawn from the run's seeded generator at every
+    communication point (the paper's Loco Positioning system quotes 0.1 m accuracy).
+    Recorded ``y`` stays the true position; ``xi`` is computed from the measured one.
+    """
+
+    position_noise_std: float = Field(0.0, ge=0, description="[m] per axis")
+
+
 class Outputs(_Record):
     csv: bool = True
     replay: tuple[ReplayBackend, ...] = ()
@@ -309,4 +321,5 @@ class Scenario(_Record):
     groups: tuple[Group, ...] = Field(min_length=1)
     targets: tuple[Target, ...] = Field(min_length=1)
     graph: Graph
+    measurement: Measurement = Measurement()
     outputs: Outputs = Outputs()

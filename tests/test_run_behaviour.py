@@ -172,3 +172,27 @@ def test_cli_reports_an_output_path_that_is_a_file(tmp_path: Path, capsys: pytes
     assert main(["run", str(SCENARIOS / "exp1.toml"), "--plant", "double-integrator",
                  "--out", str(blocker), "--quiet"]) == 1
     assert "niswarm run:" in capsys.readouterr().err
+
+
+def test_position_noise_is_seeded_gaussian_and_feeds_only_xi(tmp_path: Path) -> None:
+    from niswarm.models import laplacians
+    from niswarm.orchestrator._structure import scenario_topology
+
+    def run(seed: int, name: str) -> dict:
+        path = variant(tmp_path, "exp1", filename=f"{name}.toml", replace={
+            "seed = 0": f"seed = {seed}\n\n[measurement]\nposition_noise_std = 0.1"})
+        result = run_scenario(load_scenario(path), tmp_path / name, plant=DI, progress=False)
+        assert str(result.status) == "completed"
+        return dict(np.load(tmp_path / name / "results.npz"))
+
+    a, b, c = run(7, "a"), run(7, "b"), run(8, "c")
+    assert all(np.array_equal(a[k], b[k]) for k in a)  # same seed: bit-identical
+    assert not np.array_equal(a["y"], c["y"])          # another seed: another run
+    # recover the injected noise from what was recorded: xi = L_f (y + n - h) + L_tau r
+    lap = laplacians(scenario_topology(load_scenario(SCENARIOS / "exp1.toml").scenario))
+    L_f, L_tau = lap.L_f.toarray(), lap.L_tau.toarray()
+    clean = np.einsum("ij,njd->nid", L_f, a["y"] - a["h"]) + np.einsum("ik,nkd->nid", L_tau, a["r"])
+    noise = np.einsum("ij,njd->nid", np.linalg.inv(L_f), a["xi"] - clean)
+    # 48,012 samples: the sample std is within ~0.3 % of 0.1 m (3 % allowed); mean ~ 0
+    assert noise.std() == pytest.approx(0.1, rel=0.03)
+    assert abs(noise.mean()) < 5 * 0.1 / np.sqrt(noise.size)
