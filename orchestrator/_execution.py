@@ -74,7 +74,8 @@ class Manipulator(Protocol):
     """Changes what the master sees or sends at a communication point (noise, faults...)."""
 
     def on_measure(self, ex: "Execution", k: int) -> None:
-        """Called after the plants are read: may change ``ex.Y_MEASURED``."""
+        """Called after the plants are read, in order: may replace ``ex.Y_MEASURED``
+        (which starts as the true ``ex.Y``) with an array of its own."""
 
 
 class Execution:
@@ -161,6 +162,7 @@ class Execution:
             bad = int(np.flatnonzero(~np.isfinite(self.Y).all(axis=1))[0])
             raise FmuError(self.plants[bad].name, "fmi2GetReal", self.structure.time(self.k),
                            "position is not finite (NaN or inf)")
+        self.Y_MEASURED = self.Y  # each manipulator may replace it, in order
         for manipulator in self.manipulators:
             manipulator.on_measure(self, self.k)
 

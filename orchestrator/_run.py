@@ -15,9 +15,9 @@ import numpy as np
 from niswarm.models import diagonal_blocks
 
 from ._algorithm import AlgorithmKind, algorithm_for
-from ._execution import Execution, Observer, RunStatus, StatusKind
+from ._execution import Execution, Manipulator, Observer, RunStatus, StatusKind
 from ._load import LoadedScenario
-from ._manipulators import PositionNoise
+from ._manipulators import PositionDelay, PositionNoise
 from ._metrics import compute_metrics
 from ._observers import Progress, Recorder, Recording
 from ._plant_names import plant_parameter_names
@@ -103,12 +103,16 @@ def run_scenario(loaded: LoadedScenario, out_dir: Path, *, plant: PlantKind | No
     return RunResult(out_dir, status, recording, wall, rtf)
 
 
-def _manipulators(scenario: Scenario) -> list[PositionNoise]:
-    """The scenario's measurement model; randomness only from a Generator seeded by ``seed``."""
-    std = scenario.measurement.position_noise_std
-    if std == 0.0:
-        return []
-    return [PositionNoise(std=std, rng=np.random.default_rng(scenario.seed))]
+def _manipulators(scenario: Scenario) -> list[Manipulator]:
+    """The scenario's measurement model, sensor noise then link delay; randomness only
+    from a Generator seeded by the scenario's ``seed``."""
+    m = scenario.measurement
+    out: list[Manipulator] = []
+    if m.position_noise_std > 0.0:
+        out.append(PositionNoise(std=m.position_noise_std, rng=np.random.default_rng(scenario.seed)))
+    if m.delay_steps > 0:
+        out.append(PositionDelay(steps=m.delay_steps))
+    return out
 
 
 def _loop(s: SystemStructure) -> dict:

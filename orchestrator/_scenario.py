@@ -293,11 +293,14 @@ class Measurement(_Record):
     """What the base station sees: the true positions plus zero-mean Gaussian noise.
 
     ``position_noise_std`` [m] per axis, drawn from the run's seeded generator at every
-    communication point (the paper's Loco Positioning system quotes 0.1 m accuracy).
-    Recorded ``y`` stays the true position; ``xi`` is computed from the measured one.
+    communication point (the paper's Loco Positioning system quotes 0.1 m accuracy), then
+    delayed by ``delay_steps`` communication steps (the radio link; before the first
+    delayed sample arrives the initial measurement is held).  Recorded ``y`` stays the true
+    position; ``xi`` is computed from the measured one.
     """
 
     position_noise_std: float = Field(0.0, ge=0, description="[m] per axis")
+    delay_steps: int = Field(0, ge=0, description="link latency in communication steps")
 
 
 class Outputs(_Record):

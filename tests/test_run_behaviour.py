@@ -196,3 +196,21 @@ def test_position_noise_is_seeded_gaussian_and_feeds_only_xi(tmp_path: Path) -> 
     # 48,012 samples: the sample std is within ~0.3 % of 0.1 m (3 % allowed); mean ~ 0
     assert noise.std() == pytest.approx(0.1, rel=0.03)
     assert abs(noise.mean()) < 5 * 0.1 / np.sqrt(noise.size)
+
+
+def test_link_delay_feeds_positions_from_d_steps_ago(tmp_path: Path) -> None:
+    from niswarm.models import laplacians
+    from niswarm.orchestrator._structure import scenario_topology
+
+    d = 5
+    path = variant(tmp_path, "exp1", replace={"seed = 0": f"seed = 0\n\n[measurement]\ndelay_steps = {d}"})
+    run_scenario(load_scenario(path), tmp_path / "delay", plant=DI, progress=False)
+    a = dict(np.load(tmp_path / "delay" / "results.npz"))
+    lap = laplacians(scenario_topology(load_scenario(path).scenario))
+    L_f, L_tau = lap.L_f.toarray(), lap.L_tau.toarray()
+    k = np.arange(a["t"].size)
+    y_seen = a["y"][np.maximum(k - d, 0)]  # the initial measurement is held for k < d
+    xi = np.einsum("ij,njd->nid", L_f, y_seen - a["h"]) + np.einsum("ik,nkd->nid", L_tau, a["r"])
+    np.testing.assert_allclose(a["xi"], xi, rtol=0, atol=1e-12)
+    # a 50 ms latency is inside the sampled-data margin here: the formation still settles
+    assert np.linalg.norm(a["e"][(a["t"] > 15) & (a["t"] < 25)], axis=2).max() < 0.01
