@@ -88,6 +88,7 @@ def run_scenario(loaded: LoadedScenario, out_dir: Path, *, plant: PlantKind | No
                               observers=observers, manipulators=_manipulators(scenario))
         status = execution.run()
         hashes = {str(unit.path): unit.sha256 for unit in execution.units.values()}
+        batched = execution.batched
     wall = time.perf_counter() - wall0
     simulated = status.steps_completed * structure.step
     rtf = simulated / wall if wall > 0 else float("inf")
@@ -96,7 +97,8 @@ def run_scenario(loaded: LoadedScenario, out_dir: Path, *, plant: PlantKind | No
     write_json(out_dir / "run.json", {
         "status": str(status), "scenario": scenario.model_dump(mode="json"),
         "scenario_file": str(loaded.source), "seed": scenario.seed,
-        "algorithm": algorithm.value, "versions": _versions(), "fmus": hashes,
+        "algorithm": algorithm.value, "batched_fmi_calls": batched,
+        "versions": _versions(), "fmus": hashes,
         "wall_time_s": wall, "simulated_time_s": simulated, "real_time_factor": rtf,
         "steps_completed": status.steps_completed, "n_steps": structure.n_steps,
         "loop": _loop(structure)})

@@ -204,11 +204,6 @@ class Slave:
         block.values[:] = [float(v) for v in values.values()]
         self.set_block(block)
 
-    def get_reals(self, names: Sequence[str]) -> np.ndarray:
-        block = self.block(names)
-        self.get_block(block)
-        return block.values.copy()
-
     def enter_initialization(self) -> None:
         self.check("fmi2EnterInitializationMode",
                     self._raw["fmi2EnterInitializationMode"](self._component))

@@ -78,7 +78,6 @@ class SystemStructure:
     step: float
     n_steps: int
     event_steps: tuple[int, ...]
-    controller_start: np.ndarray  # (m, n_c, 3) initial controller states x_c(0)
 
     @property
     def agent_names(self) -> tuple[str, ...]:
@@ -118,7 +117,7 @@ class SystemStructure:
             for i, a in enumerate(ordered_agents(sc)))
         return cls(sc, loaded.source, topology, sp.csr_array(lap.L_f), sp.csr_array(lap.L_tau),
                    formation_weights(topology), realisation, signals, agents,
-                   sim.start_time, sim.communication_step, n_steps, events, xc0)
+                   sim.start_time, sim.communication_step, n_steps, events)
 
 
 def _override(base_dir: Path, fmu: FmuOverride, extra: Mapping[str, float]) -> FmuChoice:
