@@ -18,6 +18,7 @@ inequality, and ``N(s) = -1`` (``Im N = 0`` everywhere) gives a marginally stabl
 from __future__ import annotations
 
 import enum
+from typing import Any
 from dataclasses import dataclass
 
 import numpy as np
@@ -152,16 +153,20 @@ def _pole_failures(poles: NDArray[np.complex128]) -> list[NIFailure]:
     return failures
 
 
+def _dc_gain(system: TransferFunction | StateSpace, failures: list[NIFailure]) -> Any:
+    """N(0), or None with a failure appended when s = 0 is a pole."""
+    try:
+        return system.dc_gain
+    except LTIError:
+        failures.append(NIFailure(NICondition.DC_GAIN_NOT_NEGATIVE, 0.0,
+                                  "N(s) has a pole at s = 0: N(0) is undefined"))
+        return None
+
+
 def _check_siso(tf: TransferFunction, poles: NDArray[np.complex128]) -> NIReport:
     failures = _pole_failures(poles)
     failures += _siso_imag_failures(tf)
-    dc: float | None
-    try:
-        dc = tf.dc_gain
-    except LTIError:
-        dc = None
-        failures.append(NIFailure(NICondition.DC_GAIN_NOT_NEGATIVE, 0.0,
-                                  "N(s) has a pole at s = 0: N(0) is undefined"))
+    dc = _dc_gain(tf, failures)
     if dc is not None and not dc < 0:
         failures.append(NIFailure(NICondition.DC_GAIN_NOT_NEGATIVE, 0.0,
                                   f"N(0) must be < 0 (got {dc:.6g})"))
@@ -265,13 +270,7 @@ def _check_mimo(ss: StateSpace, *, mimo_grid: int) -> NIReport:
     margin = np.linalg.eigvalsh(1j * (N - np.conj(np.swapaxes(N, -1, -2))))[:, 0]
     tol = 1e-12 * (1.0 + np.linalg.norm(N, axis=(1, 2)))
     failures += _grid_bands(w, margin, tol)
-    dc: NDArray[np.float64] | None
-    try:
-        dc = ss.dc_gain
-    except LTIError:
-        dc = None
-        failures.append(NIFailure(NICondition.DC_GAIN_NOT_NEGATIVE, 0.0,
-                                  "N(s) has a pole at s = 0: N(0) is undefined"))
+    dc = _dc_gain(ss, failures)
     if dc is not None:
         top = float(np.max(np.linalg.eigvalsh((dc + dc.T) / 2)))
         if not top < 0:

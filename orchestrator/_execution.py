@@ -122,7 +122,7 @@ class Execution:
         """Attitude and thrust outputs, recorded when every plant has them."""
         extras: tuple[str, ...] = ()
         for group in (ATTITUDE_OUTPUTS, THRUST_OUTPUTS):
-            if all(all(self._unit(a.plant.path).value_references.get(a.plant.ports.get(p, p)) is not None
+            if all(all(a.plant.variable_name(p) in self._unit(a.plant.path).value_references
                        for p in group) for a in self.structure.agents):
                 extras += group
         return extras

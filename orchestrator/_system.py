@@ -34,6 +34,10 @@ class FmuChoice:
     ports: Mapping[str, str]
     parameters: Mapping[str, float]
 
+    def variable_name(self, port: str) -> str:
+        """The FMU's variable for a niswarm port (identity unless mapped)."""
+        return self.ports.get(port, port)
+
 
 @dataclass(frozen=True, slots=True)
 class AgentSlaves:
