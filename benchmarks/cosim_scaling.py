@@ -64,14 +64,11 @@ from pathlib import Path
 
 import numpy as np
 
-from niswarm.orchestrator import LoadedScenario, Scenario
-from niswarm.orchestrator._algorithm import AlgorithmKind, algorithm_for
-from niswarm.orchestrator._batch import BatchLibrary, StepBatch
-from niswarm.orchestrator._checks import semantic_problems
-from niswarm.orchestrator._execution import Execution, RunStatus, StatusKind
-from niswarm.orchestrator._observers import Recorder
-from niswarm.orchestrator._supply import ScenarioFmus, build_scenario_fmus
-from niswarm.orchestrator._system import SystemStructure
+from niswarm.orchestrator import (AlgorithmKind, Execution, LoadedScenario, Recorder, RunStatus,
+                                  Scenario, ScenarioError, ScenarioFmus, StartEvent, StatusKind,
+                                  StepEvent, SystemStructure, algorithm_for, build_scenario_fmus,
+                                  loads_scenario)
+from niswarm.orchestrator.master import BatchLibrary, StepBatch
 
 __all__ = ["SizeFigures", "LibcosimFigures", "scaling_scenario", "build_benchmark_fmus",
            "own_position_scenario", "measure_size", "format_table", "format_libcosim_table",
@@ -109,11 +106,10 @@ def _ring_agents(n: int, rng: np.random.Generator) -> tuple[list[str], list[floa
 
 
 def _validated(data: dict) -> Scenario:
-    scenario = Scenario.model_validate(data)
-    problems = semantic_problems(scenario, base_dir=Path.cwd())
-    if problems:
-        raise ValueError("benchmark scenario is invalid: " + "; ".join(f"{p}: {m}" for p, m in problems))
-    return scenario
+    try:
+        return loads_scenario(data, file="<benchmark>").scenario
+    except ScenarioError as exc:
+        raise ValueError(f"benchmark scenario is invalid: {exc}") from exc
 
 
 def _common(name: str, description: str, duration: float, agents: list[dict]) -> dict:
@@ -230,14 +226,15 @@ class _LoopClock:
     def __init__(self) -> None:
         self.start = self.end = self.cpu_start = self.cpu_end = math.nan
 
-    def on_start(self, ex: Execution) -> None:
+    def on_start(self, event: StartEvent) -> None:
+        self.n_steps = event.structure.n_steps
         self.start, self.cpu_start = time.perf_counter(), time.process_time()
 
-    def on_step(self, ex: Execution, k: int) -> None:
-        if k == ex.structure.n_steps:
+    def on_step(self, event: StepEvent) -> None:
+        if event.k == self.n_steps:
             self.end, self.cpu_end = time.perf_counter(), time.process_time()
 
-    def on_end(self, ex: Execution, status: RunStatus) -> None:
+    def on_end(self, status: RunStatus) -> None:
         pass
 
 
@@ -254,12 +251,6 @@ def _time_run(structure: SystemStructure, workdir: Path, *,
     return clock.start - wall0, clock.end - clock.start, clock.cpu_end - clock.cpu_start
 
 
-def _free(ex: Execution) -> None:
-    for slave in (*ex.controllers, *ex.plants):
-        slave.terminate()
-        slave.free()
-
-
 def _time_raw(structure: SystemStructure, workdir: Path) -> tuple[float, float]:
     """(wall, CPU) seconds of the bare fmi2DoStep calls over fresh instances: the adapter's
     C batch loop (one ctypes call per communication point; no Python per instance)."""
@@ -267,15 +258,14 @@ def _time_raw(structure: SystemStructure, workdir: Path) -> tuple[float, float]:
     ex.instantiate()
     try:
         ex.algorithm.exchange(ex, 0)  # inputs as in the run's first point, then held
-        step_all = StepBatch(BatchLibrary.build(workdir),
-                             [x for pair in zip(ex.controllers, ex.plants) for x in pair])
+        step_all = StepBatch(BatchLibrary.build(workdir), ex.slaves)
         h = structure.step
         start, cpu = time.perf_counter(), time.process_time()
         for k in range(structure.n_steps):
             step_all(structure.time(k), h)
         raw, cpu = time.perf_counter() - start, time.process_time() - cpu
     finally:
-        _free(ex)
+        ex.free()
     return raw, cpu
 
 

@@ -10,12 +10,12 @@ from ._archive import (ArchiveLimits, UnsafeArchiveError, extract_fmu, read_memb
                        safe_extract)
 from ._build import CFLAGS, BuiltFmu, FmuBuildError, build_fmu, fmi_header_dir
 from ._catalogue import (DEFAULT_SIGMA, DEFAULT_TRANSFER_FUNCTION, FmuRequest, build_all,
-                         default_requests, scenario_requests)
+                         controller_request, default_requests, plant_request)
 from ._inspect import FmuInfo, PortInfo, format_fmu_info, inspect_fmu
 
 __all__ = [
     "ArchiveLimits", "BuiltFmu", "CFLAGS", "DEFAULT_SIGMA", "DEFAULT_TRANSFER_FUNCTION",
     "FmuBuildError", "FmuInfo", "FmuRequest", "PortInfo", "UnsafeArchiveError", "build_all",
     "build_fmu", "default_requests", "extract_fmu", "fmi_header_dir", "format_fmu_info",
-    "inspect_fmu", "read_member", "safe_extract", "scenario_requests",
+    "inspect_fmu", "read_member", "safe_extract", "controller_request", "plant_request",
 ]

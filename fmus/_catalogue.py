@@ -1,4 +1,4 @@
-"""Which FMUs a run needs: the defaults, or those of a scenario.
+"""Which FMUs to build: the defaults, a built-in plant, or a controller for any N(s).
 
 A :class:`FmuRequest` pairs a model with its integration step; :func:`build_all` builds
 a list of them.
@@ -9,21 +9,14 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
 
-from niswarm.models._controller import controller_model
-from niswarm.models._double_integrator import double_integrator_model
-from niswarm.models._quadcopter import quadcopter_model
-from niswarm.models._linear import LinearModel
-from niswarm.models._spec import ContinuousModel
+from niswarm.models import (ContinuousModel, LinearModel, PlantKind, TransferFunction,
+                            controller_model, plant_spec, realise)
 
 from ._build import BuiltFmu, build_fmu
 
-if TYPE_CHECKING:  # the orchestrator imports niswarm.fmus: import its records lazily
-    from niswarm.orchestrator._scenario import PlantKind, Scenario
-
 __all__ = ["FmuRequest", "DEFAULT_SIGMA", "DEFAULT_TRANSFER_FUNCTION", "default_requests",
-           "scenario_requests", "build_all"]
+           "plant_request", "controller_request", "build_all"]
 
 DEFAULT_SIGMA = 20.0
 # The paper's N(s) = -(s + 1) / (s + 10), coefficients highest power first.
@@ -41,8 +34,6 @@ class FmuRequest:
 
 
 def _controller_from_tf(num: Sequence[float], den: Sequence[float], sigma: float) -> LinearModel:
-    from niswarm.models._tf import TransferFunction, realise
-
     ss = realise(TransferFunction(tuple(num), tuple(den)))
     return controller_model(ss.A, ss.B, ss.C, ss.D, sigma=sigma)
 
@@ -50,33 +41,28 @@ def _controller_from_tf(num: Sequence[float], den: Sequence[float], sigma: float
 def default_requests(*, integration_step: float = 1e-3) -> list[FmuRequest]:
     """Paper controller (sigma = 20), double integrator and quadcopter."""
     num, den = DEFAULT_TRANSFER_FUNCTION
-    models: list[ContinuousModel | LinearModel] = [
-        _controller_from_tf(num, den, DEFAULT_SIGMA), double_integrator_model(), quadcopter_model()]
-    return [FmuRequest(m, integration_step) for m in models]
+    return [controller_request(num=num, den=den, sigma=DEFAULT_SIGMA,
+                               integration_step=integration_step),
+            FmuRequest(plant_spec(PlantKind.DOUBLE_INTEGRATOR).model(), integration_step),
+            FmuRequest(plant_spec(PlantKind.QUADCOPTER).model(), integration_step)]
 
 
-def _plant_model(kind: PlantKind) -> ContinuousModel:
-    from niswarm.orchestrator._scenario import PlantKind
-
-    return {PlantKind.DOUBLE_INTEGRATOR: double_integrator_model,
-            PlantKind.QUADCOPTER: quadcopter_model}[kind]()
+def plant_request(kind: PlantKind, *, integration_step: float = 1e-3) -> FmuRequest:
+    """The FMU of the built-in plant ``kind`` (from the plant catalogue)."""
+    return FmuRequest(plant_spec(kind).model(), integration_step, PlantKind(kind))
 
 
-def scenario_requests(scenario: Scenario) -> list[FmuRequest]:
-    """The FMUs a validated scenario needs (third-party FMU overrides are not built)."""
-    step = scenario.simulation.integration_step
-    ctrl = scenario.controller
-    models: list[ContinuousModel | LinearModel] = []
-    if ctrl.fmu is None and ctrl.transfer_function is not None:
-        models.append(_controller_from_tf(ctrl.transfer_function.num,
-                                          ctrl.transfer_function.den, ctrl.sigma))
-    elif ctrl.fmu is None and ctrl.state_space is not None:
-        ss = ctrl.state_space
-        models.append(controller_model(ss.A, ss.B, ss.C, ss.D, sigma=ctrl.sigma))
-    plants = [a.plant if a.plant is not None else scenario.plant for a in scenario.agents]
-    kinds = sorted({p.model for p in plants if p.fmu is None}, key=lambda k: k.value)
-    return ([FmuRequest(m, step) for m in models]
-            + [FmuRequest(_plant_model(kind), step, kind) for kind in kinds])
+def controller_request(*, num: Sequence[float] | None = None, den: Sequence[float] | None = None,
+                       state_space: tuple[Sequence, Sequence, Sequence, Sequence] | None = None,
+                       sigma: float, integration_step: float = 1e-3) -> FmuRequest:
+    """The SNI controller FMU for N(s) given as ``num``/``den`` (highest power first) or as
+    ``state_space = (A, B, C, D)``, with gain ``sigma``."""
+    if state_space is not None:
+        A, B, C, D = state_space
+        return FmuRequest(controller_model(A, B, C, D, sigma=sigma), integration_step)
+    if num is None or den is None:
+        raise ValueError("controller_request needs 'num' and 'den', or 'state_space'")
+    return FmuRequest(_controller_from_tf(num, den, sigma), integration_step)
 
 
 def build_all(requests: Sequence[FmuRequest], out_dir: Path) -> list[BuiltFmu]:

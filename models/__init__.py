@@ -66,3 +66,10 @@ from ._spec import ContinuousModel, Variable
 __all__ += ["ContinuousModel", "LinearModel", "Variable", "controller_model",
             "double_integrator_model"]
 # --- end FMU-ready models ---
+
+# --- plant catalogue ---
+from ._plants import (ATTITUDE_OUTPUTS, COMMAND_INPUTS, POSITION_OUTPUTS, THRUST_OUTPUTS,
+                      VELOCITY_OUTPUTS, PlantKind, PlantSpec, plant_spec)
+
+__all__ += ["ATTITUDE_OUTPUTS", "COMMAND_INPUTS", "POSITION_OUTPUTS", "PlantKind", "PlantSpec",
+            "THRUST_OUTPUTS", "VELOCITY_OUTPUTS", "plant_spec"]

@@ -1,47 +1,68 @@
-"""One run end to end: build FMUs, assemble the system, execute, write the results."""
+"""One run end to end: scenario → system structure → FMUs → execution → results."""
 
 from __future__ import annotations
 
 import platform
 import tempfile
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from niswarm.models import diagonal_blocks
+from niswarm.models import PlantKind, diagonal_blocks, plant_spec
 
-from ._algorithm import AlgorithmKind, algorithm_for
-from ._execution import Execution, Manipulator, Observer, RunStatus, StatusKind
-from ._load import LoadedScenario
-from ._manipulators import PositionDelay, PositionNoise
-from ._metrics import compute_metrics
-from ._observers import Progress, Recorder, Recording
-from ._plant_names import plant_parameter_names
-from ._results import RESULT_FILES, write_csv, write_json, write_npz
-from ._scenario import Plant, PlantKind, Scenario
-from ._supply import build_scenario_fmus
-from ._system import SystemStructure
+from ._fmus import build_scenario_fmus
+from .master._algorithm import AlgorithmKind, algorithm_for
+from .master._execution import Execution, Manipulator, Observer, RunStatus, StatusKind
+from .master._manipulators import PositionDelay, PositionNoise
+from .master._observers import Progress, Recorder
+from .master._structure import SystemStructure
+from .results._metrics import compute_metrics
+from .results._reader import RESULT_FILES
+from .results._recording import Recording
+from .results._writer import write_csv, write_json, write_npz
+from .scenario._format import Plant, Scenario
+from .scenario._load import LoadedScenario, load_scenario
 
 __all__ = ["RunResult", "run_scenario", "with_plant"]
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, eq=False)
 class RunResult:
-    out_dir: Path
+    """What a run produced.
+
+    Attributes:
+        status: how it ended (``status.kind``, ``status.detail``, steps completed).
+        out_dir: the run directory written, or None for a run in memory.
+        recording: the time series (None when the execution never started).
+        metrics: ``metrics.json``'s content (None when nothing was recorded).
+        run_info: ``run.json``'s content.
+        wall_time_s: wall time of the execution [s] (FMU build excluded).
+        real_time_factor: simulated time / wall time.
+    """
+
     status: RunStatus
+    out_dir: Path | None
     recording: Recording | None
+    metrics: Mapping[str, Any] | None
+    run_info: Mapping[str, Any]
     wall_time_s: float
     real_time_factor: float
+
+    @property
+    def completed(self) -> bool:
+        """Whether the run reached its end."""
+        return self.status.kind is StatusKind.COMPLETED
 
 
 def with_plant(scenario: Scenario, kind: PlantKind) -> Scenario:
     """The scenario with every built-in plant switched to ``kind``; parameter overrides the
     new kind does not have (e.g. ``mass`` for the double integrator) are dropped."""
-    known = plant_parameter_names(kind)
+    known = plant_spec(kind).parameter_names
 
     def switch(plant: Plant) -> Plant:
         if plant.fmu is not None:
@@ -64,45 +85,82 @@ def _versions() -> dict[str, str]:
     return out
 
 
-def run_scenario(loaded: LoadedScenario, out_dir: Path, *, plant: PlantKind | None = None,
-                 algorithm: AlgorithmKind = AlgorithmKind.SEQUENTIAL,
-                 progress: bool = True, observers: Sequence[Observer] = ()) -> RunResult:
-    """Run ``loaded`` and write results.npz, results.csv, metrics.json and run.json to ``out_dir``.
+def _loaded(scenario: LoadedScenario | Scenario | str | Path) -> LoadedScenario:
+    if isinstance(scenario, LoadedScenario):
+        return scenario
+    if isinstance(scenario, Scenario):
+        return LoadedScenario(scenario, Path.cwd() / "<scenario>", "")
+    if isinstance(scenario, (str, Path)):
+        return load_scenario(scenario)
+    raise TypeError("'scenario' must be a LoadedScenario, a Scenario or a path "
+                    f"(got {type(scenario).__name__})")
 
-    ``observers`` are added after the recorder (e.g. a manipulator or a test probe).
-    Never raises for an FMU failure or Ctrl-C: what was recorded up to the last completed
-    communication point is written and ``run.json["status"]`` says what happened.
+
+def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
+                 out_dir: Path | str | None = None, plant: PlantKind | None = None,
+                 algorithm: AlgorithmKind = AlgorithmKind.SEQUENTIAL, progress: bool = False,
+                 observers: Sequence[Observer] = ()) -> RunResult:
+    """Build the FMUs a scenario needs, co-simulate it and return (and write) its results.
+
+    Args:
+        scenario: a loaded scenario, a :class:`Scenario` record (relative FMU paths then
+            resolve against the current folder) or the path of a scenario file.
+        out_dir: the run directory for ``results.npz``, ``results.csv``, ``metrics.json``,
+            ``run.json`` and the built FMUs (``fmus/``); None: run in memory, write nothing.
+        plant: run every built-in plant as this kind instead (overrides the scenario).
+        algorithm: the master algorithm (default: sequential, the paper's base station).
+        progress: show a progress line on stderr (only on a terminal).
+        observers: added after the recorder (e.g. a test probe).
+
+    Returns:
+        A :class:`RunResult`.  An FMU failure or Ctrl-C does not raise: what was recorded
+        up to the last completed communication point is kept and ``status`` says what
+        happened.
+
+    Raises:
+        ScenarioError: when ``scenario`` is a path to an invalid file.
+        niswarm.fmus.FmuBuildError: when our FMUs cannot be built.
     """
-    scenario = with_plant(loaded.scenario, plant) if plant else loaded.scenario
-    loaded = LoadedScenario(scenario, loaded.source, loaded.text)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    fmus = build_scenario_fmus(scenario, out_dir / "fmus")
-    structure = SystemStructure.build(
-        loaded, plant_fmus={k: b.path for k, b in fmus.plants.items()},
-        controller_fmu=fmus.controller.path if fmus.controller else None)
-    recorder = Recorder(every=scenario.outputs.record_every)
-    observers = [recorder, *observers] + ([Progress()] if progress else [])
-    wall0 = time.perf_counter()
-    with tempfile.TemporaryDirectory(prefix="niswarm-fmus-") as workdir:
-        execution = Execution(structure, workdir=Path(workdir), algorithm=algorithm_for(algorithm),
-                              observers=observers, manipulators=_manipulators(scenario))
+    loaded = _loaded(scenario)
+    sc = with_plant(loaded.scenario, plant) if plant else loaded.scenario
+    loaded = LoadedScenario(sc, loaded.source, loaded.text)
+    out = Path(out_dir) if out_dir is not None else None
+    with tempfile.TemporaryDirectory(prefix="niswarm-run-") as scratch:
+        fmu_dir = out / "fmus" if out is not None else Path(scratch) / "fmus"
+        if out is not None:
+            out.mkdir(parents=True, exist_ok=True)
+        fmus = build_scenario_fmus(sc, fmu_dir)
+        structure = SystemStructure.build(
+            loaded, plant_fmus={k: b.path for k, b in fmus.plants.items()},
+            controller_fmu=fmus.controller.path if fmus.controller else None)
+        recorder = Recorder(every=sc.outputs.record_every)
+        all_observers = [recorder, *observers] + ([Progress()] if progress else [])
+        workdir = Path(scratch) / "work"
+        workdir.mkdir()
+        execution = Execution(structure, workdir=workdir, algorithm=algorithm_for(algorithm),
+                              observers=all_observers, manipulators=_manipulators(sc))
+        wall0 = time.perf_counter()
         status = execution.run()
-        hashes = {str(unit.path): unit.sha256 for unit in execution.units.values()}
-        batched = execution.batched
-    wall = time.perf_counter() - wall0
+        wall = time.perf_counter() - wall0
     simulated = status.steps_completed * structure.step
     rtf = simulated / wall if wall > 0 else float("inf")
     recording = recorder.recording()
-    _write(out_dir, structure, recording, status)
-    write_json(out_dir / "run.json", {
-        "status": str(status), "scenario": scenario.model_dump(mode="json"),
-        "scenario_file": str(loaded.source), "seed": scenario.seed,
-        "algorithm": algorithm.value, "batched_fmi_calls": batched,
-        "versions": _versions(), "fmus": hashes,
+    metrics = None
+    if recording is not None and recording.t.size:
+        events = [structure.time(k) for k in structure.event_steps]
+        metrics = compute_metrics(recording, events=events) | {
+            "complete": status.kind is StatusKind.COMPLETED}
+    run_info = {
+        "status": str(status), "scenario": sc.model_dump(mode="json"),
+        "scenario_file": str(loaded.source), "seed": sc.seed,
+        "algorithm": algorithm.value, "batched_fmi_calls": execution.batched,
+        "versions": _versions(), "fmus": execution.fmu_hashes(),
         "wall_time_s": wall, "simulated_time_s": simulated, "real_time_factor": rtf,
         "steps_completed": status.steps_completed, "n_steps": structure.n_steps,
-        "loop": _loop(structure)})
-    return RunResult(out_dir, status, recording, wall, rtf)
+        "loop": _loop(structure)}
+    if out is not None:
+        _write(out, sc, recording, metrics, run_info)
+    return RunResult(status, out, recording, metrics, run_info, wall, rtf)
 
 
 def _manipulators(scenario: Scenario) -> list[Manipulator]:
@@ -117,7 +175,7 @@ def _manipulators(scenario: Scenario) -> list[Manipulator]:
     return out
 
 
-def _loop(s: SystemStructure) -> dict:
+def _loop(s: SystemStructure) -> dict[str, Any]:
     """What the eigenvalue-loci plot needs: N(s) (one axis), sigma and every L_ii."""
     tf = s.realisation.to_transfer_function()
     blocks = diagonal_blocks(s.topology)
@@ -127,24 +185,20 @@ def _loop(s: SystemStructure) -> dict:
                                                       blocks)]}
 
 
-def _write(out_dir: Path, s: SystemStructure, rec: Recording | None, status: RunStatus) -> None:
-    """Write this run's result files and remove any a previous run left that this one
-    does not write (so no file describes another run)."""
-    written = set()
-    if rec is not None and rec.t.size:
-        written = _write_recording(out_dir, s, rec, status)
+def _write(out_dir: Path, sc: Scenario, rec: Recording | None,
+           metrics: Mapping[str, Any] | None, run_info: Mapping[str, Any]) -> None:
+    """Write this run's result files, remove any a previous run left that this one does
+    not write (so no file describes another run), and write run.json last."""
+    written: set[str] = set()
+    if rec is not None and rec.t.size and metrics is not None:
+        write_npz(out_dir / "results.npz", rec)
+        written.add("results.npz")
+        if sc.outputs.csv:
+            write_csv(out_dir / "results.csv", rec)
+            written.add("results.csv")
+        write_json(out_dir / "metrics.json", metrics)
+        written.add("metrics.json")
     for name in RESULT_FILES:
         if name != "run.json" and name not in written:
             (out_dir / name).unlink(missing_ok=True)
-
-
-def _write_recording(out_dir: Path, s: SystemStructure, rec: Recording, status: RunStatus) -> set[str]:
-    names, targets = s.agent_names, s.topology.targets
-    write_npz(out_dir / "results.npz", rec, agents=names, groups=[a.group for a in s.agents],
-              group_names=s.topology.group_names, targets=targets)
-    if s.scenario.outputs.csv:
-        write_csv(out_dir / "results.csv", rec, agents=names, targets=targets)
-    events = [s.time(k) for k in s.event_steps]
-    write_json(out_dir / "metrics.json", compute_metrics(rec, agents=names, events=events)
-               | {"complete": status.kind is StatusKind.COMPLETED})
-    return {"results.npz", "metrics.json"} | ({"results.csv"} if s.scenario.outputs.csv else set())
+    write_json(out_dir / "run.json", run_info)

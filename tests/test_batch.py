@@ -10,18 +10,16 @@ from run_helpers import SCENARIOS
 
 from niswarm.fmus import build_fmu
 from niswarm.models import double_integrator_model
-from niswarm.orchestrator import _batch, load_scenario
-from niswarm.orchestrator._batch import BatchLibrary, RealBatch, RealCall, StepBatch
-from niswarm.orchestrator._run import run_scenario
-from niswarm.orchestrator._scenario import PlantKind
-from niswarm.orchestrator._slave import FmuError, FmuUnit, Slave
+from niswarm.orchestrator import PlantKind, load_scenario, run_scenario
+from niswarm.orchestrator.master import (BatchLibrary, FmuError, FmuUnit, RealBatch, RealCall, Slave,
+                                         StepBatch)
 
 
 def test_python_fallback_gives_bit_identical_results(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     loaded = load_scenario(SCENARIOS / "exp2.toml")
-    compiled = run_scenario(loaded, tmp_path / "c", plant=PlantKind.DOUBLE_INTEGRATOR, progress=False)
-    monkeypatch.setattr(_batch.BatchLibrary, "build", classmethod(lambda cls, workdir: cls(None, None)))
-    fallback = run_scenario(loaded, tmp_path / "py", plant=PlantKind.DOUBLE_INTEGRATOR, progress=False)
+    compiled = run_scenario(loaded, out_dir=tmp_path / "c", plant=PlantKind.DOUBLE_INTEGRATOR, progress=False)
+    monkeypatch.setattr(BatchLibrary, "build", classmethod(lambda cls, workdir: cls(None, None)))
+    fallback = run_scenario(loaded, out_dir=tmp_path / "py", plant=PlantKind.DOUBLE_INTEGRATOR, progress=False)
     a, b = np.load(compiled.out_dir / "results.npz"), np.load(fallback.out_dir / "results.npz")
     for key in a.files:
         assert np.array_equal(a[key], b[key]), key

@@ -12,7 +12,7 @@ import pytest
 
 from niswarm.models import laplacians
 from niswarm.orchestrator import ScenarioSignals
-from niswarm.orchestrator._structure import scenario_topology
+from niswarm.orchestrator.scenario import scenario_topology
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from niswarm.orchestrator._cli import main
+from niswarm.orchestrator.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
 

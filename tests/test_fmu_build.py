@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import hashlib
 import shutil
 import stat
@@ -18,8 +17,7 @@ from fmpy.validation import validate_fmu
 
 from niswarm.fmus import (ArchiveLimits, UnsafeArchiveError, build_fmu, default_requests,
                           extract_fmu, inspect_fmu, safe_extract)
-from niswarm.fmus._cli import register
-from niswarm.fmus._units import base_unit_exponents
+from niswarm.orchestrator.cli import main
 from niswarm.models import ContinuousModel, Variable, controller_model, double_integrator_model
 
 PAPER = ([[-10.0]], [1.0], [9.0], -1.0)
@@ -85,13 +83,6 @@ def test_model_structure_and_units(defaults: dict[str, Path]) -> None:
     assert plant.coSimulation.canGetAndSetFMUstate
 
 
-def test_unit_parser() -> None:
-    assert base_unit_exponents("m/s2") == {"m": 1, "s": -2}
-    assert base_unit_exponents("kg.m2") == {"kg": 1, "m": 2}
-    assert base_unit_exponents("N.m") == {"kg": 1, "m": 2, "s": -2}
-    assert base_unit_exponents("1/s") == {"s": -1}
-    assert base_unit_exponents("1") == {}
-    assert base_unit_exponents("furlong") is None
 
 
 def test_inconsistent_models_are_rejected(tmp_path: Path) -> None:
@@ -217,10 +208,7 @@ def test_fmpy_compile_rebuilds_working_binaries(defaults: dict[str, Path], tmp_p
 
 
 def _cli(argv: list[str]) -> int:
-    parser = argparse.ArgumentParser()
-    register(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args(argv)
-    return args.handler(args)
+    return main(argv)
 
 
 def test_cli_build_and_info(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -269,8 +257,8 @@ def test_unusual_names_survive_into_c_and_xml(tmp_path: Path) -> None:
 
 def test_scenario_requests_follow_the_scenario(tmp_path: Path) -> None:
     """exp1 with the double integrator: the paper controller (sigma 20) and that plant."""
-    from niswarm.fmus import scenario_requests
-    from niswarm.orchestrator._load import load_scenario
+    from niswarm.orchestrator import scenario_requests
+    from niswarm.orchestrator import load_scenario
 
     source = Path(__file__).parents[1] / "scenarios" / "exp1.toml"  # shipped: must exist
     text = source.read_text()

@@ -10,10 +10,10 @@ import pytest
 from run_helpers import SCENARIOS, variant
 
 from niswarm.orchestrator import load_scenario
-from niswarm.orchestrator._cli import main
-from niswarm.orchestrator._execution import Execution, RunStatus
-from niswarm.orchestrator._run import run_scenario
-from niswarm.orchestrator._scenario import PlantKind
+from niswarm.orchestrator.cli import main
+from niswarm.orchestrator import Execution, RunStatus, StartEvent, StepEvent
+from niswarm.orchestrator import run_scenario
+from niswarm.orchestrator import PlantKind
 
 DI = PlantKind.DOUBLE_INTEGRATOR
 
@@ -24,19 +24,19 @@ class _InterruptAt:
     def __init__(self, k: int) -> None:
         self.k = k
 
-    def on_start(self, ex: Execution) -> None: ...
+    def on_start(self, event: StartEvent) -> None: ...
 
-    def on_step(self, ex: Execution, k: int) -> None:
-        if k == self.k:
+    def on_step(self, event: StepEvent) -> None:
+        if event.k == self.k:
             raise KeyboardInterrupt
 
-    def on_end(self, ex: Execution, status: RunStatus) -> None: ...
+    def on_end(self, status: RunStatus) -> None: ...
 
 
 def test_same_seed_gives_bit_identical_results(tmp_path: Path) -> None:
     loaded = load_scenario(SCENARIOS / "exp2.toml")
-    a = run_scenario(loaded, tmp_path / "a", progress=False)
-    b = run_scenario(loaded, tmp_path / "b", progress=False)
+    a = run_scenario(loaded, out_dir=tmp_path / "a", progress=False)
+    b = run_scenario(loaded, out_dir=tmp_path / "b", progress=False)
     da, db = np.load(a.out_dir / "results.npz"), np.load(b.out_dir / "results.npz")
     assert sorted(da.files) == sorted(db.files)
     for key in da.files:
@@ -48,7 +48,7 @@ def test_same_seed_gives_bit_identical_results(tmp_path: Path) -> None:
 
 def test_interrupted_run_keeps_results_up_to_the_last_step(tmp_path: Path) -> None:
     loaded = load_scenario(SCENARIOS / "exp1.toml")
-    result = run_scenario(loaded, tmp_path / "int", plant=DI, progress=False,
+    result = run_scenario(loaded, out_dir=tmp_path / "int", plant=DI, progress=False,
                           observers=[_InterruptAt(1234)])
     run = json.loads((tmp_path / "int" / "run.json").read_text())
     assert run["status"].startswith("interrupted") and "t = 12.34 s" in run["status"]
@@ -64,9 +64,9 @@ def test_interrupted_run_keeps_results_up_to_the_last_step(tmp_path: Path) -> No
 def test_an_interrupt_does_not_clobber_a_previous_complete_run(tmp_path: Path) -> None:
     loaded = load_scenario(SCENARIOS / "exp1.toml")
     out = tmp_path / "same"
-    run_scenario(loaded, out, plant=DI, progress=False)
+    run_scenario(loaded, out_dir=out, plant=DI, progress=False)
     assert np.load(out / "results.npz")["t"].size == 4001
-    run_scenario(loaded, out, plant=DI, progress=False, observers=[_InterruptAt(10)])
+    run_scenario(loaded, out_dir=out, plant=DI, progress=False, observers=[_InterruptAt(10)])
     # the new (partial) results replace the old ones atomically: readable, and only temp-free files
     assert np.load(out / "results.npz")["t"].size == 11
     assert not [p for p in out.iterdir() if p.name.endswith(".tmp")]
@@ -76,12 +76,12 @@ def test_unknown_port_mapping_fails_with_a_named_status(tmp_path: Path) -> None:
     text = (SCENARIOS / "exp1.toml").read_text()
     fmu_dir = tmp_path / "built"
     # build our controller FMU first, then name it as a "third-party" FMU with a bad mapping
-    run_scenario(load_scenario(SCENARIOS / "exp1.toml"), fmu_dir, plant=DI, progress=False)
+    run_scenario(load_scenario(SCENARIOS / "exp1.toml"), out_dir=fmu_dir, plant=DI, progress=False)
     ctrl = next((fmu_dir / "fmus").glob("sni_controller*.fmu"))
     text = text.replace("[plant]", f'[controller.fmu]\npath = "{ctrl}"\nports = {{ "xi.x" = "in_x" }}\n\n[plant]')
     path = tmp_path / "bad-ports.toml"
     path.write_text(text)
-    result = run_scenario(load_scenario(path), tmp_path / "bad", plant=DI, progress=False)
+    result = run_scenario(load_scenario(path), out_dir=tmp_path / "bad", plant=DI, progress=False)
     status = json.loads((tmp_path / "bad" / "run.json").read_text())["status"]
     assert status.startswith("failed") and "cf1.controller" in status and "'in_x'" in status
     assert result.recording is None
@@ -118,19 +118,20 @@ class _FakeTerminal:
 
 
 def test_progress_line_on_a_terminal_only(tmp_path: Path) -> None:
-    from niswarm.orchestrator._observers import Progress
+    from niswarm.orchestrator import Progress
 
     path = variant(tmp_path, "exp1", replace={"duration = 40.0": "duration = 1.0",
                                               "t_start = 25.0": "t_start = 0.5"})
     term = _FakeTerminal()
-    run_scenario(load_scenario(path), tmp_path / "p", plant=DI, progress=False,
+    run_scenario(load_scenario(path), out_dir=tmp_path / "p", plant=DI, progress=False,
                  observers=[Progress(stream=term, interval=0.0)])
     text = "".join(term.parts)
-    assert "t =     1.00 / 1.00 s" in text and "real-time factor" in text and "completed" in text
+    assert "t =     1.00 / 1.00 s" in text and "real-time factor" in text
+    assert "completed" not in text and text.endswith("\n")  # the status is the summary's
     import io
 
     quiet = io.StringIO()  # not a TTY: nothing written
-    run_scenario(load_scenario(path), tmp_path / "q", plant=DI, progress=False,
+    run_scenario(load_scenario(path), out_dir=tmp_path / "q", plant=DI, progress=False,
                  observers=[Progress(stream=quiet, interval=0.0)])
     assert quiet.getvalue() == ""
 
@@ -153,12 +154,12 @@ def test_run_plots_include_eigenvalue_loci_from_run_json(tmp_path: Path) -> None
 
 def test_a_failed_run_removes_the_previous_runs_results(tmp_path: Path) -> None:
     out = tmp_path / "again"
-    run_scenario(load_scenario(SCENARIOS / "exp1.toml"), out, plant=DI, progress=False)
+    run_scenario(load_scenario(SCENARIOS / "exp1.toml"), out_dir=out, plant=DI, progress=False)
     assert (out / "results.npz").is_file()
     notzip = tmp_path / "notzip.fmu"
     notzip.write_text("this is not an FMU")
     path = variant(tmp_path, "exp1", replace={"[plant]": f'[controller.fmu]\npath = "{notzip}"\n\n[plant]'})
-    result = run_scenario(load_scenario(path), out, plant=DI, progress=False)
+    result = run_scenario(load_scenario(path), out_dir=out, plant=DI, progress=False)
     status = json.loads((out / "run.json").read_text())["status"]
     assert status.startswith("failed") and "not a zip archive" in status
     assert result.recording is None
@@ -176,12 +177,12 @@ def test_cli_reports_an_output_path_that_is_a_file(tmp_path: Path, capsys: pytes
 
 def test_position_noise_is_seeded_gaussian_and_feeds_only_xi(tmp_path: Path) -> None:
     from niswarm.models import laplacians
-    from niswarm.orchestrator._structure import scenario_topology
+    from niswarm.orchestrator.scenario import scenario_topology
 
     def run(seed: int, name: str) -> dict:
         path = variant(tmp_path, "exp1", filename=f"{name}.toml", replace={
             "seed = 0": f"seed = {seed}\n\n[measurement]\nposition_noise_std = 0.1"})
-        result = run_scenario(load_scenario(path), tmp_path / name, plant=DI, progress=False)
+        result = run_scenario(load_scenario(path), out_dir=tmp_path / name, plant=DI, progress=False)
         assert str(result.status) == "completed"
         return dict(np.load(tmp_path / name / "results.npz"))
 
@@ -200,11 +201,11 @@ def test_position_noise_is_seeded_gaussian_and_feeds_only_xi(tmp_path: Path) -> 
 
 def test_link_delay_feeds_positions_from_d_steps_ago(tmp_path: Path) -> None:
     from niswarm.models import laplacians
-    from niswarm.orchestrator._structure import scenario_topology
+    from niswarm.orchestrator.scenario import scenario_topology
 
     d = 5
     path = variant(tmp_path, "exp1", replace={"seed = 0": f"seed = 0\n\n[measurement]\ndelay_steps = {d}"})
-    run_scenario(load_scenario(path), tmp_path / "delay", plant=DI, progress=False)
+    run_scenario(load_scenario(path), out_dir=tmp_path / "delay", plant=DI, progress=False)
     a = dict(np.load(tmp_path / "delay" / "results.npz"))
     lap = laplacians(scenario_topology(load_scenario(path).scenario))
     L_f, L_tau = lap.L_f.toarray(), lap.L_tau.toarray()

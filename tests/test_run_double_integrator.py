@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from run_helpers import continuous, sampled, with_step
 
-from niswarm.orchestrator._algorithm import AlgorithmKind
-from niswarm.orchestrator._run import run_scenario
-from niswarm.orchestrator._scenario import PlantKind
+from niswarm.orchestrator import AlgorithmKind
+from niswarm.orchestrator import run_scenario
+from niswarm.orchestrator import PlantKind
 
 DI = PlantKind.DOUBLE_INTEGRATOR
 
@@ -24,7 +24,7 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[tuple[str, float], tu
     for name, step in [("exp1", 0.01), ("exp1", 0.004), ("exp1", 0.002), ("exp1", 0.001),
                        ("exp2", 0.01), ("exp2", 0.001)]:
         loaded = with_step(tmp, name, step)
-        result = run_scenario(loaded, tmp / f"{name}-{step:g}", plant=DI, progress=False)
+        result = run_scenario(loaded, out_dir=tmp / f"{name}-{step:g}", plant=DI, progress=False)
         assert str(result.status) == "completed"
         data = dict(np.load(result.out_dir / "results.npz"))
         metrics = json.loads((result.out_dir / "metrics.json").read_text())
@@ -106,7 +106,7 @@ def test_jacobi_variant_converges_at_first_order(tmp_path: Path) -> None:
     errors = []
     for step in (0.004, 0.002):
         loaded = with_step(tmp_path, "exp1", step)
-        result = run_scenario(loaded, tmp_path / f"jac-{step:g}", plant=DI,
+        result = run_scenario(loaded, out_dir=tmp_path / f"jac-{step:g}", plant=DI,
                               algorithm=AlgorithmKind.JACOBI, progress=False)
         y = np.load(result.out_dir / "results.npz")["y"]
         t = np.load(result.out_dir / "results.npz")["t"]
@@ -118,15 +118,15 @@ def test_bumpless_start_zeroes_the_first_command(tmp_path: Path) -> None:
     from run_helpers import variant
 
     from niswarm.orchestrator import load_scenario
-    from niswarm.orchestrator._system import bumpless_states
+    from niswarm.orchestrator.master import bumpless_states
 
-    zero = run_scenario(load_scenario(variant(tmp_path, "exp1", filename="z.toml")), tmp_path / "z",
+    zero = run_scenario(load_scenario(variant(tmp_path, "exp1", filename="z.toml")), out_dir=tmp_path / "z",
                         plant=DI, progress=False)
     # theory-notes: x_c(0) = 0 gives |u(0+)| ~ 34 m/s^2 for Exp 1's farthest agent
     assert np.linalg.norm(zero.recording.u[0], axis=1).max() == pytest.approx(34.0, abs=1.0)
     loaded = load_scenario(variant(tmp_path, "exp1", filename="b.toml", replace={
         "sigma = 20.0": 'sigma = 20.0\nstart = "bumpless"'}))
-    result = run_scenario(loaded, tmp_path / "b", plant=DI, progress=False)
+    result = run_scenario(loaded, out_dir=tmp_path / "b", plant=DI, progress=False)
     data = np.load(result.out_dir / "results.npz")
     assert np.abs(data["u"][0]).max() < 1e-12
     # and the whole run is the exact sampled-data loop started from that controller state

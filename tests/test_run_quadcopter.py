@@ -10,13 +10,13 @@ from run_helpers import SCENARIOS
 
 from niswarm.models import QuadcopterParams
 from niswarm.orchestrator import load_scenario
-from niswarm.orchestrator._run import run_scenario
+from niswarm.orchestrator import run_scenario
 
 
 @pytest.fixture(scope="module", params=["exp1", "exp2"])
 def flight(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> dict:
     out = tmp_path_factory.mktemp(f"quad-{request.param}")
-    result = run_scenario(load_scenario(SCENARIOS / f"{request.param}.toml"), out, progress=False)
+    result = run_scenario(load_scenario(SCENARIOS / f"{request.param}.toml"), out_dir=out, progress=False)
     assert str(result.status) == "completed"
     return dict(np.load(out / "results.npz"))
 
@@ -55,7 +55,7 @@ def test_per_agent_plants_mix_quadcopters_and_double_integrators(tmp_path_factor
     path = variant(tmp, "exp1", replace={
         'name = "cf2"\nposition = [0.4, 0.7, 0.6]':
         'name = "cf2"\nposition = [0.4, 0.7, 0.6]\nplant = { model = "double-integrator" }'})
-    result = run_scenario(load_scenario(path), tmp / "out", progress=False)
+    result = run_scenario(load_scenario(path), out_dir=tmp / "out", progress=False)
     assert str(result.status) == "completed"
     data = dict(np.load(tmp / "out" / "results.npz"))
     assert "thrust" not in data  # only recorded when every plant reports motor thrusts

@@ -10,8 +10,8 @@ import pytest
 from run_helpers import SCENARIOS
 
 from niswarm.orchestrator import load_scenario
-from niswarm.orchestrator._run import run_scenario
-from niswarm.orchestrator._scenario import PlantKind
+from niswarm.orchestrator import run_scenario
+from niswarm.orchestrator import PlantKind
 
 pythonfmu = pytest.importorskip("pythonfmu")
 
@@ -66,9 +66,9 @@ def test_third_party_controller_agrees_with_ours(tmp_path: Path, third_party_fmu
                                    f"ports = {{ {ports} }}\nparameters = {{ gain = 20.0 }}\n\n[plant]")
     path = tmp_path / "third-party.toml"
     path.write_text(text)
-    ours = run_scenario(load_scenario(SCENARIOS / "exp1.toml"), tmp_path / "ours",
+    ours = run_scenario(load_scenario(SCENARIOS / "exp1.toml"), out_dir=tmp_path / "ours",
                         plant=PlantKind.DOUBLE_INTEGRATOR, progress=False)
-    theirs = run_scenario(load_scenario(path), tmp_path / "theirs",
+    theirs = run_scenario(load_scenario(path), out_dir=tmp_path / "theirs",
                           plant=PlantKind.DOUBLE_INTEGRATOR, progress=False)
     assert str(theirs.status) == "completed"
     a, b = np.load(ours.out_dir / "results.npz"), np.load(theirs.out_dir / "results.npz")

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from niswarm.orchestrator import ScenarioError, load_scenario, validate_file
-from niswarm.orchestrator._cli import main
+from niswarm.orchestrator.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
 EXP1 = ROOT / "scenarios" / "exp1.toml"
@@ -131,7 +131,7 @@ def test_cli_exit_code_counts_problems_and_never_tracebacks(tmp_path: Path) -> N
         "communication_step = 0.01", "communication_step = -0.01")
     path = tmp_path / "two.toml"
     path.write_text(text)
-    proc = subprocess.run([sys.executable, "-m", "niswarm.orchestrator._cli", "validate", str(path)],
+    proc = subprocess.run([sys.executable, "-m", "niswarm.orchestrator.cli", "validate", str(path)],
                           capture_output=True, text=True, check=False)
     assert proc.returncode == 2
     assert "Traceback" not in proc.stdout + proc.stderr

@@ -1,8 +1,7 @@
-"""replay / plot subcommands and write_replays, through an argparse parser of our own."""
+"""replay / plot subcommands and write_replays, through the niswarm command line."""
 
 from __future__ import annotations
 
-import argparse
 import shutil
 from pathlib import Path
 
@@ -11,14 +10,11 @@ import pytest
 from viz_fixtures import quad_run  # noqa: F401
 
 from niswarm.viz import Backend, write_replays
-from niswarm.viz._cli import register
+from niswarm.orchestrator.cli import main
 
 
 def _run(argv: list[str]) -> int:
-    parser = argparse.ArgumentParser(prog="niswarm")
-    register(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args(argv)
-    return args.handler(args)
+    return main(argv)
 
 
 @pytest.fixture()

@@ -13,8 +13,8 @@ from viz_browser import THREE_HOOK, chromium_context  # noqa: F401
 from viz_fixtures import HOSTILE_TITLE, quad_run  # noqa: F401
 
 from niswarm.viz import load_recording, serve_live
-from niswarm.viz._live import LiveViewer
-from niswarm.viz._mesh import quadcopter_mesh
+from niswarm.viz import LiveViewer
+from niswarm.viz import quadcopter_mesh
 
 
 @pytest.fixture(scope="module")

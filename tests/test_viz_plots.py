@@ -10,7 +10,7 @@ import pytest
 from viz_fixtures import quad_run  # noqa: F401
 
 from niswarm.viz import load_recording, plot_eigenvalue_loci, plot_run
-from niswarm.viz._plots import figure_eigenvalue_loci, figure_errors, figure_trajectories, figure_xi, loci_frequencies
+from niswarm.viz import figure_eigenvalue_loci, figure_errors, figure_trajectories, figure_xi, loci_frequencies
 
 
 def _line(fig, gid: str):

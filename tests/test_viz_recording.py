@@ -9,7 +9,7 @@ import pytest
 from viz_fixtures import HOSTILE_TITLE, di_run, quad_run, synthetic_arrays  # noqa: F401
 
 from niswarm.viz import RecordingError, load_recording, resample
-from niswarm.viz._recording import frame_times
+from niswarm.viz import frame_times
 
 
 def test_load_round_trips_every_field(quad_run: Path) -> None:

@@ -23,6 +23,15 @@ __all__ = [
     "write_replays",
     "write_plots",
     "serve_live",
+    "LiveViewer",
+    "frame_times",
+    "figure_trajectories",
+    "figure_xi",
+    "figure_errors",
+    "figure_eigenvalue_loci",
+    "loci_frequencies",
+    "quadcopter_mesh",
+    "replay_path",
 ]
 
 _WHERE = {
@@ -30,6 +39,15 @@ _WHERE = {
     "write_replays": "._cli",
     "write_plots": "._cli",
     "serve_live": "._live",
+    "LiveViewer": "._live",
+    "frame_times": "._recording",
+    "figure_trajectories": "._plots",
+    "figure_xi": "._plots",
+    "figure_errors": "._plots",
+    "figure_eigenvalue_loci": "._plots",
+    "loci_frequencies": "._plots",
+    "quadcopter_mesh": "._mesh",
+    "replay_path": "._cli",
     "write_meshcat_replay": "._meshcat_replay",
     "plot_run": "._plots",
     "plot_eigenvalue_loci": "._plots",
@@ -42,11 +60,14 @@ _WHERE = {
 }
 
 if TYPE_CHECKING:
-    from ._cli import Backend, write_replays
-    from ._live import serve_live
+    from ._cli import Backend, replay_path, write_plots, write_replays
+    from ._live import LiveViewer, serve_live
+    from ._mesh import quadcopter_mesh
     from ._meshcat_replay import write_meshcat_replay
-    from ._plots import plot_eigenvalue_loci, plot_run
-    from ._recording import Frames, Recording, RecordingError, load_recording, resample
+    from ._plots import (figure_eigenvalue_loci, figure_errors, figure_trajectories, figure_xi,
+                         loci_frequencies, plot_eigenvalue_loci, plot_run)
+    from ._recording import (Frames, Recording, RecordingError, frame_times, load_recording,
+                             resample)
     from ._viser_replay import write_viser_replay
 
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import enum
 import json
 import sys
 from collections.abc import Sequence
@@ -11,16 +10,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ._recording import Recording, RecordingError, load_recording
+from niswarm.orchestrator.results import Recording, RecordingError, load_recording
+from niswarm.orchestrator.scenario import ReplayBackend
 
 __all__ = ["Backend", "register", "write_replays", "replay_path", "write_plots"]
 
 
-class Backend(enum.Enum):
-    """Static HTML replay backends."""
-
-    VISER = "viser"
-    MESHCAT = "meshcat"
+Backend = ReplayBackend  # the scenario format's enum: one list of backends
 
 
 def replay_path(directory: Path, backend: Backend) -> Path:

@@ -35,7 +35,7 @@ with warnings.catch_warnings():  # meshcat.visualizer imports zmq.eventloop.iolo
     from meshcat.animation import Animation, AnimationClip, AnimationTrack
     from meshcat.servers.tree import SceneTree, find_node
 
-from ._io import atomic_write_text
+from niswarm.orchestrator.results import write_text_atomic
 from ._mesh import TriMesh, diamond_mesh, quadcopter_mesh, star_mesh
 from ._recording import Frames, Recording, resample
 from ._scene import CAMERA_FOV, TRAIL_BANDS, Layout, frames_per_band, grid_lines, layout_for, safe_names
@@ -289,4 +289,6 @@ def write_meshcat_replay(recording: Recording, out: Path, *, fps: float = 30.0) 
 
     fps: playback frames per second sampled from the results, in (0, 50].
     """
-    return atomic_write_text(Path(out), meshcat_html(recording, fps=fps))
+    out = Path(out)
+    write_text_atomic(out, meshcat_html(recording, fps=fps))
+    return out

@@ -16,7 +16,7 @@ import numpy as np
 from matplotlib.figure import Figure
 from numpy.typing import NDArray
 
-from ._io import atomic_write
+from niswarm.orchestrator.results import write_bytes_atomic
 from ._recording import Recording
 from ._style import group_hex
 
@@ -119,7 +119,9 @@ def _save(fig: Figure, stem: Path, formats: Sequence[str]) -> list[Path]:
         buf = io.BytesIO()
         fig.savefig(buf, format=fmt, dpi=150)
         data = buf.getvalue()
-        paths.append(atomic_write(stem.with_name(f"{stem.name}.{fmt}"), lambda fh, d=data: fh.write(d)))
+        path = stem.with_name(f"{stem.name}.{fmt}")
+        write_bytes_atomic(path, data)
+        paths.append(path)
     return paths
 
 

@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ._io import atomic_write_text
+from niswarm.orchestrator.results import write_text_atomic
 from ._mesh import TriMesh, diamond_mesh, quadcopter_mesh, star_mesh
 from ._recording import Frames, Recording, resample
 from ._scene import CAMERA_FOV, TRAIL_SECONDS, Layout, layout_for, safe_names
@@ -179,6 +179,8 @@ def write_viser_replay(recording: Recording, out: Path, *, fps: float = 30.0) ->
 
     fps: playback frames per second sampled from the results, in (0, 50].
     """
-    return atomic_write_text(Path(out), viser_html(recording, fps=fps))
+    out = Path(out)
+    write_text_atomic(out, viser_html(recording, fps=fps))
+    return out
 
 

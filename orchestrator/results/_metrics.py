@@ -8,7 +8,7 @@ import numpy as np
 
 from niswarm.models import peak, settle_time
 
-from ._observers import Recording
+from ._recording import Recording
 
 __all__ = ["THRESHOLDS", "compute_metrics"]
 
@@ -21,8 +21,14 @@ def _segments(t: np.ndarray, events: Sequence[float]) -> list[tuple[int, int]]:
     return [(a, b) for a, b in zip(edges, edges[1:]) if b > a]
 
 
-def compute_metrics(rec: Recording, *, agents: Sequence[str], events: Sequence[float]) -> dict:
-    """metrics.json content; ``events`` are the target event times inside the run [s]."""
+def compute_metrics(rec: Recording, *, events: Sequence[float] = ()) -> dict:
+    """``metrics.json``'s content (``docs/orchestrator.md``).
+
+    Args:
+        rec: the run's recording (at least one sample).
+        events: target event times inside the run [s]; segments split there.
+    """
+    agents = rec.agents
     e_norm = np.linalg.norm(rec.e, axis=2)      # (n, m)
     e_max = e_norm.max(axis=1)                  # (n,)
     xi_norm = np.linalg.norm(rec.xi, axis=2)

@@ -17,6 +17,8 @@ from typing import Annotated, Literal, Union
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
+from niswarm.models import PlantKind
+
 __all__ = [
     "Vec3",
     "Simulation",
@@ -128,11 +130,6 @@ class Controller(_Record):
 
 
 # --------------------------------------------------------------------------- plants and agents
-class PlantKind(enum.StrEnum):
-    QUADCOPTER = "quadcopter"
-    DOUBLE_INTEGRATOR = "double-integrator"
-
-
 class Plant(_Record):
     """Plant model and parameter overrides (FMU parameter names, e.g. ``mass``)."""
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import re
 import tomllib
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, get_args
@@ -17,10 +18,11 @@ from pydantic import TypeAdapter, ValidationError
 
 from ._checks import semantic_problems
 from ._problems import Problem, ScenarioError, format_path
-from ._scenario import Formation, Scenario, Trajectory
+from ._format import Formation, Scenario, Trajectory
 from ._toml_lines import TomlLineIndex
 
-__all__ = ["LoadedScenario", "load_scenario", "validate_file", "parse_scenario_text"]
+__all__ = ["LoadedScenario", "load_scenario", "loads_scenario", "validate_file",
+           "validate_scenario", "parse_scenario_text"]
 
 _TOML_LINE = re.compile(r"\(at line (\d+), column (\d+)\)")
 _UNION_PARENTS = {"trajectory", "formation"}
@@ -28,7 +30,14 @@ _UNION_PARENTS = {"trajectory", "formation"}
 
 @dataclass(frozen=True, slots=True)
 class LoadedScenario:
-    """A validated scenario and where it came from (relative FMU paths resolve there)."""
+    """A validated scenario and where it came from.
+
+    Attributes:
+        scenario: the frozen, validated record.
+        source: the file it was read from (for text or a dict: ``base_dir / "<string>"``);
+            relative FMU paths in the scenario resolve against ``source.parent``.
+        text: the TOML text as read ("" when built from a dict).
+    """
 
     scenario: Scenario
     source: Path
@@ -36,6 +45,7 @@ class LoadedScenario:
 
     @property
     def base_dir(self) -> Path:
+        """The folder relative FMU paths resolve against."""
         return self.source.parent
 
 
@@ -120,7 +130,11 @@ def parse_scenario_text(text: str, *, file: str, base_dir: Path) -> tuple[Scenar
         match = _TOML_LINE.search(str(exc))
         line = int(match.group(1)) if match else None
         return None, [Problem(file, "<toml>", f"TOML syntax error: {exc}", line)]
-    lines = TomlLineIndex(text)
+    return _parse_data(data, file=file, base_dir=base_dir, lines=TomlLineIndex(text))
+
+
+def _parse_data(data: Any, *, file: str, base_dir: Path,
+                lines: TomlLineIndex) -> tuple[Scenario | None, list[Problem]]:
     try:
         scenario = Scenario.model_validate(data)
         schema: list[Problem] = []
@@ -171,8 +185,60 @@ def validate_file(path: str | Path) -> list[Problem]:
     return problems
 
 
+def validate_scenario(source: str | Mapping[str, Any], *, base_dir: Path | None = None,
+                      file: str = "<string>") -> list[Problem]:
+    """Every problem of a scenario given as TOML text or as a dict (empty when valid).
+
+    Args:
+        source: TOML text, or the parsed table (a mapping) of a scenario.
+        base_dir: folder relative FMU paths resolve against (default: the current folder).
+        file: the name problems carry in their location.
+    """
+    return _parse_source(source, base_dir=base_dir, file=file)[1]
+
+
+def _parse_source(source: str | Mapping[str, Any], *, base_dir: Path | None,
+                  file: str) -> tuple[Scenario | None, list[Problem]]:
+    base = Path.cwd() if base_dir is None else Path(base_dir)
+    if isinstance(source, str):
+        return parse_scenario_text(source, file=file, base_dir=base)
+    if not isinstance(source, Mapping):
+        raise TypeError(f"'source' must be TOML text or a mapping (got {type(source).__name__})")
+    return _parse_data(dict(source), file=file, base_dir=base, lines=TomlLineIndex(""))
+
+
+def loads_scenario(source: str | Mapping[str, Any], *, base_dir: Path | None = None,
+                   file: str = "<string>") -> LoadedScenario:
+    """Validate a scenario given as TOML text or as a dict.
+
+    Args:
+        source: TOML text, or the parsed table (a mapping) of a scenario.
+        base_dir: folder relative FMU paths resolve against (default: the current folder).
+        file: the name problems carry in their location.
+
+    Returns:
+        The :class:`LoadedScenario` (``source`` = ``base_dir / file``).
+
+    Raises:
+        ScenarioError: listing every problem (a ValueError).
+    """
+    scenario, problems = _parse_source(source, base_dir=base_dir, file=file)
+    if scenario is None:
+        raise ScenarioError(problems)
+    base = Path.cwd() if base_dir is None else Path(base_dir)
+    return LoadedScenario(scenario=scenario, source=base / file,
+                          text=source if isinstance(source, str) else "")
+
+
 def load_scenario(path: str | Path) -> LoadedScenario:
-    """Load and validate a scenario file; raise :class:`ScenarioError` listing every problem."""
+    """Load and validate a scenario file.
+
+    Args:
+        path: a TOML scenario file (``docs/scenario.md``).
+
+    Raises:
+        ScenarioError: listing every problem with file, field path and line (a ValueError).
+    """
     path = Path(path)
     text, problems = _read(path)
     if text is None:

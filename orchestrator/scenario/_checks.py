@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
-from ._scenario import (
+from ._format import (
     CircleFormation,
     ControllerStart,
     Plant,
@@ -20,8 +20,8 @@ from ._scenario import (
     StaticThenVelocityTrajectory,
     WaypointsTrajectory,
 )
-from ._plant_names import plant_parameter_names
-from ._theory_checks import theory_problems
+from niswarm.models import plant_spec
+from ._theory import theory_problems
 
 __all__ = ["semantic_problems", "whole_steps"]
 
@@ -188,7 +188,7 @@ def _plant_parameters(sc: Scenario) -> Found:
     def unknown(plant: Plant) -> list[str]:
         if plant.fmu is not None:
             return []
-        known = plant_parameter_names(plant.model)
+        known = plant_spec(plant.model).parameter_names
         return sorted(set(plant.parameters) - known)
 
     for name in unknown(sc.plant):

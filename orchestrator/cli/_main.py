@@ -14,15 +14,15 @@ import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from ._load import load_scenario, validate_file
-from ._problems import ScenarioError
+from ..scenario._load import load_scenario, validate_file
+from ..scenario._problems import ScenarioError
 
 __all__ = ["main", "build_parser"]
 
 Handler = Callable[[argparse.Namespace], int]
 
 # Other sub-packages add their own subcommands through a ``register(subparsers)`` function.
-_PLUGINS = ("niswarm.fmus._cli", "niswarm.viz._cli", "niswarm.orchestrator._run_cli")
+_PLUGINS = ("niswarm.orchestrator.cli._fmus", "niswarm.viz._cli", "niswarm.orchestrator.cli._run")
 
 
 def _cmd_validate(args: argparse.Namespace) -> int:
@@ -40,7 +40,7 @@ def _cmd_validate(args: argparse.Namespace) -> int:
 
 
 def _cmd_check(args: argparse.Namespace) -> int:
-    from ._certify import certify, format_certificate
+    from ..scenario._certify import certify, format_certificate
 
     loaded = load_scenario(args.scenario)
     cert = certify(loaded.scenario)
@@ -52,11 +52,11 @@ def _cmd_check(args: argparse.Namespace) -> int:
 
 
 def _cmd_schema(args: argparse.Namespace) -> int:
-    from ._scenario import Scenario
+    from ..scenario._format import Scenario
 
     text = json.dumps(Scenario.model_json_schema(), indent=2) + "\n"
     if args.out:
-        from ._atomic import write_text_atomic
+        from ..results._atomic import write_text_atomic
 
         write_text_atomic(Path(args.out), text)
     else:

@@ -6,8 +6,8 @@ import numpy as np
 
 from niswarm.models import Certificate, certificate
 
-from ._scenario import Scenario
-from ._structure import scenario_controller, scenario_topology
+from ._format import Scenario
+from ._graph import scenario_controller, scenario_topology
 
 __all__ = ["CertifyError", "certify", "format_certificate"]
 

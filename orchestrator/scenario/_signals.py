@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.interpolate import CubicSpline
 
-from ._scenario import (
+from ._format import (
     CircleFormation,
     CircleTrajectory,
     ConstantFormation,

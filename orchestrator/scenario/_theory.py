@@ -6,8 +6,8 @@ from collections.abc import Iterator
 
 from niswarm.models import Assumption, LTIError, check_assumptions, check_sni
 
-from ._scenario import Scenario
-from ._structure import scenario_controller, scenario_topology
+from ._format import Scenario
+from ._graph import scenario_controller, scenario_topology
 
 __all__ = ["theory_problems"]
 

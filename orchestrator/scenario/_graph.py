@@ -18,7 +18,7 @@ from niswarm.models import (
     realise,
 )
 
-from ._scenario import Agent, Scenario
+from ._format import Agent, Scenario
 
 __all__ = ["scenario_topology", "scenario_controller", "scenario_realisation", "ordered_agents"]
 

@@ -6,9 +6,10 @@ import argparse
 import sys
 from pathlib import Path
 
-from ._build import FmuBuildError
-from ._catalogue import build_all, default_requests, scenario_requests
-from ._inspect import format_fmu_info, inspect_fmu
+from niswarm.fmus import FmuBuildError, build_all, default_requests, format_fmu_info, inspect_fmu
+
+from .._fmus import scenario_requests
+from ..scenario._load import load_scenario
 
 __all__ = ["register"]
 
@@ -17,8 +18,6 @@ def _cmd_build(args: argparse.Namespace) -> int:
     if args.scenario is None:
         requests = default_requests()
     else:
-        from niswarm.orchestrator._load import load_scenario
-
         requests = scenario_requests(load_scenario(args.scenario).scenario)
     try:
         built_fmus = build_all(requests, args.out)

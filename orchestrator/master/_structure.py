@@ -17,11 +17,11 @@ import scipy.sparse as sp
 
 from niswarm.models import Laplacians, StateSpace, Topology, formation_weights, laplacians
 
-from ._checks import whole_steps
-from ._load import LoadedScenario
-from ._scenario import Agent, ControllerStart, FmuOverride, Plant, PlantKind, Scenario
-from ._signals import ScenarioSignals
-from ._structure import ordered_agents, scenario_realisation, scenario_topology
+from ..scenario._checks import whole_steps
+from ..scenario._load import LoadedScenario
+from ..scenario._format import Agent, ControllerStart, FmuOverride, Plant, PlantKind, Scenario
+from ..scenario._signals import ScenarioSignals
+from ..scenario._graph import ordered_agents, scenario_realisation, scenario_topology
 
 __all__ = ["FmuChoice", "AgentSlaves", "SystemStructure", "plant_of", "bumpless_states"]
 

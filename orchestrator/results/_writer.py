@@ -10,27 +10,26 @@ from __future__ import annotations
 import csv
 import io
 import json
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ._atomic import atomic_writer, write_text_atomic
-from ._observers import Recording
+from ._recording import Recording
 
-__all__ = ["write_npz", "write_csv", "write_json", "RESULT_FILES"]
-
-RESULT_FILES = ("results.npz", "results.csv", "metrics.json", "run.json")
+__all__ = ["write_npz", "write_csv", "write_json"]
 
 
-def write_npz(path: Path, rec: Recording, *, agents: Sequence[str], groups: Sequence[int],
-              group_names: Sequence[str], targets: Sequence[str]) -> None:
-    """The arrays of issue 4's contract (strings as numpy unicode, no pickles)."""
+def write_npz(path: Path, rec: Recording) -> None:
+    """``results.npz``: the arrays of the results contract (strings as numpy unicode, no
+    pickles; see :mod:`niswarm.orchestrator.results`)."""
     arrays: dict[str, np.ndarray] = {
-        "t": rec.t, "agents": np.array(agents, dtype=str),
-        "groups": np.array(groups, dtype=np.int64), "group_names": np.array(group_names, dtype=str),
-        "targets": np.array(targets, dtype=str),
+        "t": rec.t, "agents": np.array(rec.agents, dtype=str),
+        "groups": np.asarray(rec.groups, dtype=np.int64),
+        "group_names": np.array(rec.group_names, dtype=str),
+        "targets": np.array(rec.targets, dtype=str),
         "y": rec.y, "e": rec.e, "xi": rec.xi, "u": rec.u, "r": rec.r, "h": rec.h, "c": rec.c}
     if rec.q is not None:
         arrays["q"] = rec.q
@@ -40,8 +39,8 @@ def write_npz(path: Path, rec: Recording, *, agents: Sequence[str], groups: Sequ
         np.savez(handle, **arrays)
 
 
-def _columns(rec: Recording, agents: Sequence[str], targets: Sequence[str]
-             ) -> tuple[list[str], list[np.ndarray]]:
+def _columns(rec: Recording) -> tuple[list[str], list[np.ndarray]]:
+    agents, targets = rec.agents, rec.targets
     names, cols = ["time"], [rec.t]
     per_agent = {"y": rec.y, "e": rec.e, "xi": rec.xi, "u": rec.u, "h": rec.h}
     for i, agent in enumerate(agents):
@@ -60,9 +59,10 @@ def _columns(rec: Recording, agents: Sequence[str], targets: Sequence[str]
     return names, cols
 
 
-def write_csv(path: Path, rec: Recording, *, agents: Sequence[str], targets: Sequence[str]) -> None:
-    """fmpy-style CSV: a ``time`` column, then one column per scalar signal (``cf1.y.x``)."""
-    names, cols = _columns(rec, agents, targets)
+def write_csv(path: Path, rec: Recording) -> None:
+    """``results.csv``, fmpy-style: a ``time`` column, then one column per scalar signal
+    (``cf1.y.x``, ``cf1.q.w``, ``T1.r.x``)."""
+    names, cols = _columns(rec)
     buffer = io.StringIO()
     writer = csv.writer(buffer, lineterminator="\n")
     writer.writerow(names)
@@ -72,4 +72,5 @@ def write_csv(path: Path, rec: Recording, *, agents: Sequence[str], targets: Seq
 
 
 def write_json(path: Path, data: Mapping[str, Any]) -> None:
+    """Indented JSON, atomically; non-finite floats are refused (ValueError)."""
     write_text_atomic(path, json.dumps(data, indent=2, allow_nan=False, default=str) + "\n")

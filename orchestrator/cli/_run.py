@@ -8,10 +8,10 @@ from pathlib import Path
 
 from niswarm.fmus import FmuBuildError
 
-from ._algorithm import AlgorithmKind
-from ._execution import StatusKind
-from ._load import load_scenario
-from ._scenario import PlantKind, ReplayBackend
+from ..master._algorithm import AlgorithmKind
+from ..master._execution import StatusKind
+from ..scenario._load import load_scenario
+from ..scenario._format import PlantKind, ReplayBackend
 
 __all__ = ["register"]
 
@@ -32,7 +32,7 @@ def _post(out: Path, replay: tuple[ReplayBackend, ...], plots: bool) -> None:
     from niswarm import viz
 
     if replay:
-        for path in viz.write_replays(out, [viz.Backend(b.value) for b in replay]):
+        for path in viz.write_replays(out, list(replay)):
             print(f"replay: {path}")
     if plots:
         for path in viz.write_plots(out):
@@ -40,12 +40,12 @@ def _post(out: Path, replay: tuple[ReplayBackend, ...], plots: bool) -> None:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from ._run import run_scenario
+    from .._run import run_scenario
 
     loaded = load_scenario(args.scenario)
     out: Path = args.out or Path("runs") / loaded.scenario.name
     try:
-        result = run_scenario(loaded, out, plant=args.plant, algorithm=args.algorithm,
+        result = run_scenario(loaded, out_dir=out, plant=args.plant, algorithm=args.algorithm,
                               progress=not args.quiet)
     except FmuBuildError as exc:
         print(f"{args.scenario}: cannot build the FMUs it needs: {exc}", file=sys.stderr)

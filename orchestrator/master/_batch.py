@@ -50,7 +50,7 @@ class BatchLibrary:
         cc = os.environ.get("CC", "gcc").split()
         if shutil.which(cc[0]) is None:
             return cls(None, None)
-        source = resources.files("niswarm.orchestrator").joinpath("c/niswarm_batch.c")
+        source = resources.files("niswarm.orchestrator.master").joinpath("c/niswarm_batch.c")
         lib_path = Path(workdir) / "libniswarm_batch.so"
         with resources.as_file(source) as src:
             proc = subprocess.run([*cc, "-shared", "-fPIC", "-O2", str(src), "-o", str(lib_path)],

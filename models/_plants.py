@@ -1,0 +1,78 @@
+"""The plant catalogue: what each built-in plant kind is (model, ports, parameters).
+
+This is the one place that maps a :class:`PlantKind` to its CasADi model; the scenario
+format, the FMU builder and the master all ask it.  Every built-in plant has the same
+ports, so one can stand in for another:
+
+- inputs ``a_cmd.x/y/z`` [m/s²] (acceleration command, ENU world) and ``yaw_cmd`` [rad];
+- outputs ``pos.*`` [m], ``vel.*`` [m/s], ``q.w/x/y/z`` (attitude, wxyz), ``omega.*``
+  [rad/s]; the quadcopter adds ``thrust.1..4`` [N];
+- parameters ``init_pos.*``, ``init_vel.*`` (and ``init_yaw``, physical parameters for the
+  quadcopter).
+"""
+
+from __future__ import annotations
+
+import enum
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import cache
+
+from ._double_integrator import double_integrator_model
+from ._quadcopter import quadcopter_model
+from ._spec import ContinuousModel
+
+__all__ = ["PlantKind", "PlantSpec", "plant_spec", "POSITION_OUTPUTS", "VELOCITY_OUTPUTS",
+           "ATTITUDE_OUTPUTS", "THRUST_OUTPUTS", "COMMAND_INPUTS"]
+
+POSITION_OUTPUTS = ("pos.x", "pos.y", "pos.z")
+VELOCITY_OUTPUTS = ("vel.x", "vel.y", "vel.z")
+ATTITUDE_OUTPUTS = ("q.w", "q.x", "q.y", "q.z")
+THRUST_OUTPUTS = ("thrust.1", "thrust.2", "thrust.3", "thrust.4")
+COMMAND_INPUTS = ("a_cmd.x", "a_cmd.y", "a_cmd.z")
+
+
+class PlantKind(enum.StrEnum):
+    """A built-in plant model (the scenario's ``plant.model``)."""
+
+    QUADCOPTER = "quadcopter"
+    DOUBLE_INTEGRATOR = "double-integrator"
+
+
+@dataclass(frozen=True, slots=True)
+class PlantSpec:
+    """One plant kind: its model factory and the names of its FMU variables."""
+
+    kind: PlantKind
+    factory: Callable[[], ContinuousModel]
+
+    def model(self) -> ContinuousModel:
+        """A new CasADi model with default parameters."""
+        return self.factory()
+
+    @property
+    def parameter_names(self) -> frozenset[str]:
+        """FMU parameter names (e.g. ``mass``, ``init_pos.x``)."""
+        return _names(self.kind)[0]
+
+    @property
+    def output_names(self) -> tuple[str, ...]:
+        """FMU output names, in the model's order."""
+        return _names(self.kind)[1]
+
+
+_CATALOGUE: dict[PlantKind, PlantSpec] = {
+    PlantKind.QUADCOPTER: PlantSpec(PlantKind.QUADCOPTER, quadcopter_model),
+    PlantKind.DOUBLE_INTEGRATOR: PlantSpec(PlantKind.DOUBLE_INTEGRATOR, double_integrator_model),
+}
+
+
+@cache
+def _names(kind: PlantKind) -> tuple[frozenset[str], tuple[str, ...]]:
+    model = _CATALOGUE[kind].factory()
+    return frozenset(v.name for v in model.parameters), tuple(v.name for v in model.outputs)
+
+
+def plant_spec(kind: PlantKind) -> PlantSpec:
+    """The catalogue entry of ``kind``."""
+    return _CATALOGUE[PlantKind(kind)]

@@ -1,0 +1,58 @@
+"""From a scenario to FMU files: which of our FMUs it needs, built into a folder.
+
+This is the one mapping scenario → FMU requests (``niswarm.fmus`` knows models and
+builds, not scenarios).  Third-party FMUs the scenario names are not built.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from niswarm.fmus import BuiltFmu, FmuRequest, build_all, controller_request, plant_request
+from niswarm.models import PlantKind
+
+from .scenario._format import Scenario
+
+__all__ = ["ScenarioFmus", "scenario_requests", "build_scenario_fmus"]
+
+
+@dataclass(frozen=True, slots=True)
+class ScenarioFmus:
+    """Built FMUs: the controller (None when the scenario names a third-party one) and
+    one plant FMU per plant kind the scenario uses without a third-party FMU."""
+
+    controller: BuiltFmu | None
+    plants: dict[PlantKind, BuiltFmu]
+
+
+def scenario_requests(scenario: Scenario) -> list[FmuRequest]:
+    """The FMUs a validated ``scenario`` needs: its controller (unless third-party), then
+    one plant per built-in plant kind in use, sorted by kind name."""
+    step = scenario.simulation.integration_step
+    ctrl = scenario.controller
+    requests: list[FmuRequest] = []
+    if ctrl.fmu is None and ctrl.transfer_function is not None:
+        requests.append(controller_request(num=ctrl.transfer_function.num,
+                                           den=ctrl.transfer_function.den, sigma=ctrl.sigma,
+                                           integration_step=step))
+    elif ctrl.fmu is None and ctrl.state_space is not None:
+        ss = ctrl.state_space
+        requests.append(controller_request(state_space=(ss.A, ss.B, ss.C, ss.D),
+                                           sigma=ctrl.sigma, integration_step=step))
+    plants = [a.plant if a.plant is not None else scenario.plant for a in scenario.agents]
+    kinds = sorted({p.model for p in plants if p.fmu is None}, key=lambda k: k.value)
+    return requests + [plant_request(kind, integration_step=step) for kind in kinds]
+
+
+def build_scenario_fmus(scenario: Scenario, out_dir: Path) -> ScenarioFmus:
+    """Build (into ``out_dir``) every FMU of ours that ``scenario`` needs.
+
+    Raises:
+        niswarm.fmus.FmuBuildError: when the C compiler or the packaging fails.
+    """
+    requests = scenario_requests(scenario)
+    built = build_all(requests, out_dir)
+    controller = next((b for r, b in zip(requests, built) if r.plant is None), None)
+    plants = {r.plant: b for r, b in zip(requests, built) if r.plant is not None}
+    return ScenarioFmus(controller, plants)

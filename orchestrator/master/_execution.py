@@ -1,0 +1,392 @@
+"""The execution: FMU instances of a system structure, stepped by an algorithm.
+
+Runtime state lives here (slaves, buffers, the step counter); the configuration lives
+in the frozen :class:`~niswarm.orchestrator.master.SystemStructure`.
+
+Call order (libcosim's, written down): :meth:`Execution.run` instantiates every slave,
+calls each observer's ``on_start``, then for every communication point
+``k = 0 .. n_steps`` (``t_k = t0 + k h``):
+
+1. ``algorithm.exchange(execution, k)`` — reads and writes through the phase methods
+   (:meth:`~Execution.read_plants`, :meth:`~Execution.compute_xi`, ...); inside
+   :meth:`~Execution.read_plants` every manipulator, in order, turns the true positions
+   into what the base station measures;
+2. every observer's ``on_step`` with a :class:`StepEvent` (read-only views);
+3. ``algorithm.advance(execution, k)`` (not after the last point): every slave from t_k
+   to t_{k+1};
+
+then frees every slave and calls each observer's ``on_end`` with the :class:`RunStatus`.
+The buffers are private: observers and manipulators see read-only views.
+"""
+
+from __future__ import annotations
+
+import enum
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from niswarm.models import ATTITUDE_OUTPUTS, COMMAND_INPUTS, POSITION_OUTPUTS, THRUST_OUTPUTS
+
+from ._algorithm import Algorithm, SequentialAlgorithm
+from ._batch import BatchLibrary, RealBatch, RealCall, StepBatch
+from ._slave import FmuError, FmuUnit, Slave
+from ._structure import SystemStructure
+
+__all__ = ["Execution", "Manipulator", "Measurement", "Observer", "RunStatus", "StartEvent",
+           "StatusKind", "StepEvent"]
+
+CONTROLLER_INPUTS = ("xi.x", "xi.y", "xi.z")
+CONTROLLER_OUTPUTS = ("u.x", "u.y", "u.z")
+
+
+_CHUNK = 1024  # communication points of h(t), r(t) evaluated at once
+
+
+class StatusKind(enum.StrEnum):
+    """How a run ended."""
+
+    COMPLETED = "completed"
+    INTERRUPTED = "interrupted"
+    FAILED = "failed"
+
+
+@dataclass(frozen=True, slots=True)
+class RunStatus:
+    """How a run ended: ``kind``, a ``detail`` naming the instance and time, and the
+    number of communication steps completed."""
+
+    kind: StatusKind
+    detail: str = ""
+    steps_completed: int = 0
+
+    def __str__(self) -> str:
+        return f"{self.kind.value}: {self.detail}" if self.detail else self.kind.value
+
+
+def _read_only(array: NDArray[np.float64]) -> NDArray[np.float64]:
+    view = array.view()
+    view.flags.writeable = False
+    return view
+
+
+@dataclass(frozen=True, slots=True)
+class StartEvent:
+    """Given to ``Observer.on_start`` once every slave is initialised.
+
+    Attributes:
+        structure: the frozen system structure being run.
+        extras: names of the extra plant outputs of each :class:`StepEvent` (``q.w`` ...
+            ``q.z`` and ``thrust.1..4`` when every plant has them), in column order.
+    """
+
+    structure: SystemStructure
+    extras: tuple[str, ...]
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class StepEvent:
+    """One communication point after the exchange and before the step; read-only views
+    that are overwritten at the next point (copy what you keep).
+
+    Attributes:
+        k: communication point index; t: its time t0 + k h [s].
+        y: (m, 3) true positions [m]; y_measured: (m, 3) what the base station measured
+            (after every manipulator) [m]; xi: (m, 3) controller inputs [m];
+        u: (m, 3) acceleration commands [m/s²]; h: (m, 3) formation offsets [m];
+        r: (tau, 3) target positions [m]; extra: (m, n_extra) the plant outputs named by
+            :attr:`StartEvent.extras`.  Agents are ordered group by group.
+    """
+
+    k: int
+    t: float
+    y: NDArray[np.float64]
+    y_measured: NDArray[np.float64]
+    xi: NDArray[np.float64]
+    u: NDArray[np.float64]
+    h: NDArray[np.float64]
+    r: NDArray[np.float64]
+    extra: NDArray[np.float64]
+
+
+class Observer(Protocol):
+    """Watches an execution (the recorder, a progress line, a test probe)."""
+
+    def on_start(self, event: StartEvent) -> None:
+        """Once, after every slave is initialised and before the first point."""
+
+    def on_step(self, event: StepEvent) -> None:
+        """At every communication point, after the exchange."""
+
+    def on_end(self, status: RunStatus) -> None:
+        """Once, after every slave is freed (also after a failure or Ctrl-C)."""
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Measurement:
+    """What a manipulator receives at a communication point.
+
+    Attributes:
+        k: communication point index; t: its time [s].
+        true: (m, 3) the plants' true positions [m] (read-only).
+        measured: (m, 3) the measurement so far [m] (read-only): the true positions for
+            the first manipulator, the previous manipulator's output for the next.
+    """
+
+    k: int
+    t: float
+    true: NDArray[np.float64]
+    measured: NDArray[np.float64]
+
+
+class Manipulator(Protocol):
+    """Changes what the base station measures (sensor noise, link delay, ...)."""
+
+    def measure(self, point: Measurement) -> NDArray[np.float64]:
+        """Return the (m, 3) positions the base station receives at ``point`` [m].
+
+        The result may be an array the manipulator owns and overwrites at the next call;
+        it must not be ``point.true`` modified in place.
+        """
+        ...
+
+
+def _initialise(slave: Slave, params: Mapping[str, float], t0: float, t_end: float) -> None:
+    """Instantiate, set parameters (every name must exist), initialise."""
+    slave.instantiate()
+    slave.setup(start_time=t0, stop_time=t_end)
+    refs = slave.unit.value_references
+    missing = sorted(k for k in params if slave.variable_name(k) not in refs)
+    if missing:
+        raise FmuError(slave.name, "set parameters", t0,
+                       f"{slave.unit.path.name} has no parameter(s) {missing}")
+    slave.set_reals(params)
+    slave.enter_initialization()
+    slave.exit_initialization()
+
+
+class Execution:
+    """Instantiates every slave, then runs ``exchange -> observers -> advance`` per point.
+
+    Args:
+        structure: what to run.
+        workdir: a folder for extracted FMUs and the compiled batch loop.
+        algorithm: the master algorithm (default :class:`SequentialAlgorithm`).
+        observers: called in order at start, at every point and at the end.
+        manipulators: applied in order to the measured positions at every point.
+    """
+
+    def __init__(self, structure: SystemStructure, *, workdir: Path,
+                 algorithm: Algorithm | None = None,
+                 observers: Sequence[Observer] = (),
+                 manipulators: Sequence[Manipulator] = ()) -> None:
+        self.structure = structure
+        self.algorithm = algorithm or SequentialAlgorithm()
+        self.observers = tuple(observers)
+        self.manipulators = tuple(manipulators)
+        self.workdir = workdir
+        m, tau = structure.m, len(structure.topology.targets)
+        self._y, self._xi, self._u, self._h = (np.zeros((m, 3)) for _ in range(4))
+        self._y_measured = self._y  # the same array unless a manipulator measures differently
+        self._r = np.zeros((tau, 3))
+        self._units: dict[Path, FmuUnit] = {}
+        self._plants: list[Slave] = []
+        self._controllers: list[Slave] = []
+        self._batched = False
+        self._chunk_start, self._chunk_b = 0, np.zeros((0, m, 3))
+        self._chunk_h, self._chunk_r = np.zeros((0, m, 3)), np.zeros((0, tau, 3))
+        self._extras: tuple[str, ...] = ()
+        self._extra = np.zeros((m, 0))
+        self._k = 0
+        self._views = tuple(_read_only(a) for a in (self._y, self._xi, self._u, self._h, self._r))
+
+    @property
+    def k(self) -> int:
+        """The current communication point index."""
+        return self._k
+
+    @property
+    def batched(self) -> bool:
+        """Whether FMI calls go through the compiled batch loop (else a Python loop)."""
+        return self._batched
+
+    @property
+    def extras(self) -> tuple[str, ...]:
+        """Extra plant outputs recorded per agent (attitude, thrusts), once instantiated."""
+        return self._extras
+
+    @property
+    def slaves(self) -> tuple[Slave, ...]:
+        """Every instance once instantiated, in step order: controller then plant, per agent."""
+        return tuple(x for pair in zip(self._controllers, self._plants) for x in pair)
+
+    def fmu_hashes(self) -> dict[str, str]:
+        """sha256 of every FMU file opened, by path."""
+        return {str(unit.path): unit.sha256 for unit in self._units.values()}
+
+    # ------------------------------------------------------------------ set-up
+    def _unit(self, path: Path) -> FmuUnit:
+        if path not in self._units:
+            try:
+                self._units[path] = FmuUnit.open(path, workdir=self.workdir)
+            except (OSError, ValueError) as exc:  # unreadable, unsafe or not FMI 2.0 CS
+                raise FmuError(path.name, "open FMU", None, str(exc)) from exc
+        return self._units[path]
+
+    def _plant_extras(self) -> tuple[str, ...]:
+        """Attitude and thrust outputs, recorded when every plant has them."""
+        extras: tuple[str, ...] = ()
+        for group in (ATTITUDE_OUTPUTS, THRUST_OUTPUTS):
+            if all(all(a.plant.variable_name(p) in self._unit(a.plant.path).value_references
+                       for p in group) for a in self.structure.agents):
+                extras += group
+        return extras
+
+    def instantiate(self) -> None:
+        """Start every slave, then group each phase's calls into one batch."""
+        s = self.structure
+        t_end = s.time(s.n_steps)
+        self._extras = self._plant_extras()
+        plants, controllers = self._plants, self._controllers  # filled as they start: freed on failure
+        for spec in s.agents:
+            for slaves, choice, role in ((plants, spec.plant, "plant"),
+                                         (controllers, spec.controller, "controller")):
+                slave = Slave(self._unit(choice.path), instance_name=f"{spec.name}.{role}",
+                              ports=choice.ports)
+                slaves.append(slave)
+                _initialise(slave, choice.parameters, s.t0, t_end)
+        lib = BatchLibrary.build(self.workdir)
+        self._batched = lib.compiled
+        self._plant_out = RealBatch(lib, RealCall.GET, plants,
+                                    [p.block([*POSITION_OUTPUTS, *self._extras]) for p in plants])
+        self._plant_in = RealBatch(lib, RealCall.SET, plants,
+                                   [p.block(COMMAND_INPUTS) for p in plants])
+        self._ctrl_in = RealBatch(lib, RealCall.SET, controllers,
+                                  [c.block(CONTROLLER_INPUTS) for c in controllers])
+        self._ctrl_out = RealBatch(lib, RealCall.GET, controllers,
+                                   [c.block(CONTROLLER_OUTPUTS) for c in controllers])
+        self._step = StepBatch(lib, self.slaves)
+        self._extra = _read_only(self._plant_out.values[:, 3:])  # its buffer is never reallocated
+
+    # ------------------------------------------------------------------ phases used by algorithms
+    def read_plants(self) -> None:
+        """y (and the extras: attitude, thrusts) from every plant, one batched call; then
+        every manipulator in order makes the measured positions."""
+        self._plant_out()
+        self._y[:] = self._plant_out.values[:, :3]
+        if not np.isfinite(self._y).all():
+            bad = int(np.flatnonzero(~np.isfinite(self._y).all(axis=1))[0])
+            raise FmuError(self._plants[bad].name, "fmi2GetReal", self.structure.time(self._k),
+                           "position is not finite (NaN or inf)")
+        self._y_measured = self._y
+        if self.manipulators:
+            self._measure()
+
+    def _measure(self) -> None:
+        k, t = self._k, self.structure.time(self._k)
+        true = self._views[0]
+        measured = true
+        for manipulator in self.manipulators:
+            out = manipulator.measure(Measurement(k, t, true, measured))
+            if not (isinstance(out, np.ndarray) and out.shape == self._y.shape):
+                raise TypeError(f"{type(manipulator).__name__}.measure must return an array of "
+                                f"shape {self._y.shape} (got {getattr(out, 'shape', type(out))})")
+            measured = _read_only(out)
+        self._y_measured = measured
+
+    def write_xi(self) -> None:
+        """xi_i to every controller, one batched call."""
+        self._ctrl_in.values[:] = self._xi
+        self._ctrl_in()
+
+    def read_u(self) -> None:
+        """u_i from every controller, one batched call."""
+        self._ctrl_out()
+        self._u[:] = self._ctrl_out.values
+        if not np.isfinite(self._u).all():
+            bad = int(np.flatnonzero(~np.isfinite(self._u).all(axis=1))[0])
+            raise FmuError(self._controllers[bad].name, "fmi2GetReal",
+                           self.structure.time(self._k), "command u is not finite (NaN or inf)")
+
+    def write_u(self) -> None:
+        """u_i to every plant, one batched call."""
+        self._plant_in.values[:] = self._u
+        self._plant_in()
+
+    def compute_xi(self, k: int) -> None:
+        """xi = L_f (y - h) + L_tau r = L_f y + b_k, with b_k = L_tau r(t_k) - L_f h(t_k)
+        precomputed for a chunk of steps (it does not depend on the plants); y is the
+        measured position."""
+        j = k - self._chunk_start
+        if not 0 <= j < len(self._chunk_b):
+            self._load_chunk(k)
+            j = 0
+        self._h[:] = self._chunk_h[j]
+        self._r[:] = self._chunk_r[j]
+        np.add(self.structure.L_f @ self._y_measured, self._chunk_b[j], out=self._xi)
+
+    def _load_chunk(self, k: int) -> None:
+        s = self.structure
+        ks = np.arange(k, min(k + _CHUNK, s.n_steps + 1))
+        t = s.t0 + ks * s.step  # t_k = t0 + k h, from the integer counter
+        self._chunk_h, self._chunk_r = s.signals.formation(t), s.signals.targets(t)
+        L_f, L_tau = s.L_f, s.L_tau
+        self._chunk_b = np.stack([L_tau @ r - L_f @ h for h, r in zip(self._chunk_h, self._chunk_r)])
+        self._chunk_start = k
+
+    def step_all(self, k: int) -> None:
+        """Every controller and plant from t_k to t_k + h, one batched call."""
+        self._step(self.structure.time(k), self.structure.step)
+
+    # ------------------------------------------------------------------ run
+    def _event(self, k: int) -> StepEvent:
+        y, xi, u, h, r = self._views
+        measured = y if self._y_measured is self._y else self._y_measured
+        return StepEvent(k, self.structure.time(k), y, measured, xi, u, h, r, self._extra)
+
+    def run(self) -> RunStatus:
+        """Run to the end; never raises for FMU errors or Ctrl-C (see the status)."""
+        status = RunStatus(StatusKind.COMPLETED, steps_completed=0)
+        n = self.structure.n_steps
+        try:
+            self.instantiate()
+            start = StartEvent(self.structure, self._extras)
+            for obs in self.observers:
+                obs.on_start(start)
+            for k in range(n + 1):
+                self._k = k
+                self.algorithm.exchange(self, k)
+                if self.observers:
+                    event = self._event(k)
+                    for obs in self.observers:
+                        obs.on_step(event)
+                if k < n:
+                    self.algorithm.advance(self, k)
+            status = RunStatus(StatusKind.COMPLETED, steps_completed=n)
+        except KeyboardInterrupt:
+            status = RunStatus(StatusKind.INTERRUPTED,
+                               f"by the user at t = {self.structure.time(self._k):.6g} s", self._k)
+        except FmuError as exc:
+            status = RunStatus(StatusKind.FAILED, str(exc), self._k)
+        except Exception as exc:  # an observer, a manipulator, memory: still save what we have
+            status = RunStatus(StatusKind.FAILED, f"{type(exc).__name__} at t = "
+                               f"{self.structure.time(self._k):.6g} s: {exc}", self._k)
+        finally:
+            self.free()
+        for obs in self.observers:
+            obs.on_end(status)
+        return status
+
+    def free(self) -> None:
+        """Terminate and free every instance (:meth:`run` does this itself; for callers
+        that called :meth:`instantiate` directly)."""
+        for slave in (*self._controllers, *self._plants):
+            try:
+                slave.terminate()
+            except FmuError:
+                pass  # the run's status already says what failed; free the instance anyway
+            slave.free()

@@ -1,0 +1,118 @@
+"""Observers of an execution: the time-series recorder and the progress line."""
+
+from __future__ import annotations
+
+import sys
+import time
+from typing import TextIO
+
+import numpy as np
+
+from niswarm.models import ATTITUDE_OUTPUTS, THRUST_OUTPUTS
+
+from ..results._recording import Recording
+from ._execution import RunStatus, StartEvent, StepEvent
+
+__all__ = ["Recorder", "Progress"]
+
+
+def _frozen(array: np.ndarray) -> np.ndarray:
+    array.setflags(write=False)
+    return array
+
+
+class Recorder:
+    """Keeps every ``every``-th communication point in preallocated arrays.
+
+    Args:
+        every: record each ``every``-th communication point (1: all of them).
+    """
+
+    def __init__(self, *, every: int = 1) -> None:
+        if every < 1:
+            raise ValueError(f"'every' must be >= 1 (got {every})")
+        self.every = every
+        self.count = 0
+        self._start: StartEvent | None = None
+
+    def on_start(self, event: StartEvent) -> None:
+        s = event.structure
+        n = s.n_steps // self.every + 1
+        m, tau = s.m, len(s.topology.targets)
+        self.t = np.zeros(n)
+        self.y, self.xi, self.u, self.h = (np.zeros((n, m, 3)) for _ in range(4))
+        self.r = np.zeros((n, tau, 3))
+        self.extra = np.zeros((n, m, len(event.extras)))
+        self._start = event
+
+    def on_step(self, event: StepEvent) -> None:
+        if event.k % self.every:
+            return
+        j = self.count
+        self.t[j] = event.t
+        self.y[j], self.xi[j], self.u[j], self.h[j] = event.y, event.xi, event.u, event.h
+        self.r[j] = event.r
+        self.extra[j] = event.extra
+        self.count = j + 1
+
+    def on_end(self, status: RunStatus) -> None:
+        pass
+
+    def recording(self) -> Recording | None:
+        """The recorded points as a :class:`Recording` (``source`` None), or None when the
+        execution never started."""
+        if self._start is None:
+            return None
+        s, n = self._start.structure, self.count
+        y, h, r = self.y[:n].copy(), self.h[:n].copy(), self.r[:n].copy()
+        c = np.einsum("ik,nkd->nid", s.eta, r)
+        q = thrust = None
+        names = list(self._start.extras)
+        if set(ATTITUDE_OUTPUTS) <= set(names):
+            q = _frozen(self.extra[:n, :, [names.index(v) for v in ATTITUDE_OUTPUTS]])
+        if set(THRUST_OUTPUTS) <= set(names):
+            thrust = _frozen(self.extra[:n, :, [names.index(v) for v in THRUST_OUTPUTS]])
+        return Recording(
+            source=None, title=s.scenario.name, t=_frozen(self.t[:n].copy()),
+            agents=s.agent_names, groups=_frozen(np.array([a.group for a in s.agents], dtype=np.int64)),
+            group_names=s.topology.group_names, targets=s.topology.targets,
+            y=_frozen(y), e=_frozen(y - h - c), xi=_frozen(self.xi[:n].copy()),
+            u=_frozen(self.u[:n].copy()), r=_frozen(r), h=_frozen(h), c=_frozen(c),
+            q=q, thrust=thrust)
+
+
+class Progress:
+    """Simulated time and real-time factor on one terminal line (only on a TTY).
+
+    The real-time factor is simulated time / wall time since ``on_start``.
+    """
+
+    def __init__(self, *, stream: TextIO | None = None, interval: float = 0.5) -> None:
+        self.stream = stream or sys.stderr
+        self.interval = interval
+        self.enabled = bool(getattr(self.stream, "isatty", lambda: False)())
+
+    def on_start(self, event: StartEvent) -> None:
+        self.structure = event.structure
+        self.wall0 = self.last = time.perf_counter()
+
+    def on_step(self, event: StepEvent) -> None:
+        if not self.enabled:
+            return
+        now = time.perf_counter()
+        s = self.structure
+        if now - self.last < self.interval and event.k < s.n_steps:
+            return
+        self.last = now
+        sim = event.k * s.step
+        rtf = sim / max(now - self.wall0, 1e-9)
+        width = 30
+        done = int(width * event.k / max(s.n_steps, 1))
+        self.stream.write(f"\r[{'#' * done}{'.' * (width - done)}] t = {event.t:8.2f} / "
+                          f"{s.time(s.n_steps):.2f} s  real-time factor {rtf:7.2f}x")
+        self.stream.flush()
+
+    def on_end(self, status: RunStatus) -> None:
+        if self.enabled:
+            self.stream.write("\n")
+            self.stream.flush()

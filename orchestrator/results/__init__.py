@@ -1,0 +1,27 @@
+"""niswarm.orchestrator.results: the results contract of a run.
+
+Stage 4 of a run.  A run directory holds:
+
+- ``results.npz`` (numpy, no pickles): ``t`` (n,) [s]; ``agents`` (m,), ``groups`` (m,)
+  group index, ``group_names``, ``targets`` (τ,) names; ``y``, ``e``, ``xi``, ``h``, ``c``
+  (n, m, 3) [m]; ``u`` (n, m, 3) [m/s²]; ``r`` (n, τ, 3) [m]; optional ``q`` (n, m, 4)
+  wxyz and ``thrust`` (n, m, 4) [N];
+- ``results.csv`` (one column per scalar signal), ``metrics.json``, and ``run.json`` (the
+  scenario as run, status, versions, FMU hashes, timing) — the last word on the folder.
+
+:class:`Recording` is the in-memory form of ``results.npz`` (what the recorder makes,
+the writer stores, :func:`load_recording` reads back and ``niswarm.viz`` draws);
+:class:`Results` reads a whole run directory.
+"""
+
+from ._atomic import atomic_writer, write_bytes_atomic, write_text_atomic
+from ._metrics import THRESHOLDS, compute_metrics
+from ._reader import RESULT_FILES, Results
+from ._recording import Recording, RecordingError, load_recording
+from ._writer import write_csv, write_json, write_npz
+
+__all__ = [
+    "RESULT_FILES", "Recording", "RecordingError", "Results", "THRESHOLDS", "atomic_writer",
+    "compute_metrics", "load_recording", "write_bytes_atomic", "write_csv", "write_json",
+    "write_npz", "write_text_atomic",
+]

@@ -1,0 +1,32 @@
+"""niswarm.orchestrator.scenario: the scenario format, loading, validation and certificate.
+
+Stage 1 of a run: a TOML file (or text, or a dict) becomes a frozen, validated
+:class:`Scenario`; every problem is reported with its file, field path and line.
+"""
+
+from ._certify import CertifyError, certify, format_certificate
+from ._format import (Agent, CircleFormation, CircleTrajectory, ConstantFormation, Controller,
+                      ControllerStart, Edge, FmuOverride, Formation, Graph, Group, Link,
+                      LissajousTrajectory, Measurement, Outputs, Pin, PiecewiseFormation,
+                      PiecewiseSegment, Plant, PlantKind, ReplayBackend, Scenario, Simulation,
+                      StateSpaceSpec, StaticThenVelocityTrajectory, StaticTrajectory, Target,
+                      Trajectory, TransferFunctionSpec, Vec3, WaypointsTrajectory)
+from ._graph import ordered_agents, scenario_controller, scenario_realisation, scenario_topology
+from ._load import (LoadedScenario, load_scenario, loads_scenario, parse_scenario_text,
+                    validate_file, validate_scenario)
+from ._problems import Problem, ScenarioError
+from ._signals import (FormationSignal, ScenarioSignals, TargetSignal, TimeSignal,
+                       formation_signal, target_signal)
+
+__all__ = [
+    "Agent", "CertifyError", "CircleFormation", "CircleTrajectory", "ConstantFormation",
+    "Controller", "ControllerStart", "Edge", "FmuOverride", "Formation", "FormationSignal",
+    "Graph", "Group", "Link", "LissajousTrajectory", "LoadedScenario", "Measurement", "Outputs",
+    "Pin", "PiecewiseFormation", "PiecewiseSegment", "Plant", "PlantKind", "Problem",
+    "ReplayBackend", "Scenario", "ScenarioError", "ScenarioSignals", "Simulation",
+    "StateSpaceSpec", "StaticThenVelocityTrajectory", "StaticTrajectory", "Target",
+    "TargetSignal", "TimeSignal", "Trajectory", "TransferFunctionSpec", "Vec3",
+    "WaypointsTrajectory", "certify", "format_certificate", "formation_signal",
+    "load_scenario", "loads_scenario", "ordered_agents", "parse_scenario_text", "scenario_controller",
+    "scenario_realisation", "scenario_topology", "target_signal", "validate_file", "validate_scenario",
+]
