@@ -62,9 +62,11 @@ int main(int argc, char **argv) {
     fmi2Component c = inst("bench", fmi2CoSimulation, argv[2], "", &cb, fmi2False, fmi2False);
     if (!c || setup(c, fmi2False, 0.0, 0.0, fmi2False, 0.0) || enter(c) || leave(c)) return 1;
     if (set_real(c, &vr, 1, &one)) return 1;
-    for (k = 0; k < n / 10; k++) do_step(c, k * h, h, fmi2True); /* warm-up */
+    /* warm-up, then the timed steps continue the same clock (the FMU checks the time) */
+    for (k = 0; k < n / 10; k++)
+        if (do_step(c, k * h, h, fmi2True) != fmi2OK) return 1;
     clock_gettime(CLOCK_MONOTONIC, &t0);
-    for (k = 0; k < n; k++)
+    for (k = n / 10; k < n / 10 + n; k++)
         if (do_step(c, k * h, h, fmi2True) != fmi2OK) return 1;
     clock_gettime(CLOCK_MONOTONIC, &t1);
     printf("%.6f\n", ((t1.tv_sec - t0.tv_sec) * 1e9 + (t1.tv_nsec - t0.tv_nsec)) / n);
@@ -105,24 +107,30 @@ def _slave(unzip: Path, md: ModelDescription, name: str) -> FMU2Slave:
 
 
 def _time_fmpy(slave: FMU2Slave, h: float, n: int) -> float:
+    """Steps 0 .. n + n // 10 - 1 (the first tenth is a warm-up)."""
     for k in range(n // 10):
         slave.doStep(k * h, h)
     t0 = time.perf_counter()
-    for k in range(n):
+    for k in range(n // 10, n // 10 + n):
         slave.doStep(k * h, h)
     return (time.perf_counter() - t0) / n * 1e6
 
 
-def _time_ctypes(slave: FMU2Slave, h: float, n: int) -> float:
+def _time_ctypes(slave: FMU2Slave, h: float, n: int, *, first: int) -> float:
+    """Steps ``first`` .. first + n - 1, continuing the slave's clock (the FMU checks it)."""
     fn, comp = slave.dll.fmi2DoStep, slave.component
     fn.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int]
     fn.restype = ctypes.c_int
     hh = ctypes.c_double(h)
-    times = [ctypes.c_double(k * h) for k in range(n)]
+    times = [ctypes.c_double(k * h) for k in range(first, first + n)]
+    failed = 0
     t0 = time.perf_counter()
     for k in range(n):
-        fn(comp, times[k], hh, 1)
-    return (time.perf_counter() - t0) / n * 1e6
+        failed |= fn(comp, times[k], hh, 1)
+    elapsed = time.perf_counter() - t0
+    if failed:
+        raise RuntimeError(f"fmi2DoStep failed while timing {slave.modelIdentifier}")
+    return elapsed / n * 1e6
 
 
 def _time_c(driver: Path, unzip: Path, md: ModelDescription, h: float, n: int) -> float:
@@ -142,7 +150,7 @@ def measure(*, h: float, steps: int) -> list[Figures]:
             md = read_model_description(str(unzip))
             slave = _slave(unzip, md, built.model_name)
             fmpy_us = _time_fmpy(slave, h, steps)
-            ctypes_us = _time_ctypes(slave, h, steps)
+            ctypes_us = _time_ctypes(slave, h, steps, first=steps // 10 + steps)
             slave.freeInstance()
             c_us = min(_time_c(driver, unzip, md, h, steps * 5) for _ in range(3))
             figures.append(Figures(built.model_name, fmpy_us, ctypes_us, c_us))

@@ -6,8 +6,8 @@ reproducible ``.fmu``; ``inspect_fmu(path)`` reads one back; ``extract_fmu`` unp
 untrusted FMU safely.
 """
 
-from ._archive import (ArchiveLimits, UnsafeArchiveError, extract_fmu, read_member,
-                       safe_extract)
+from ._archive import (ArchiveLimits, UnsafeArchiveError, check_model_identifier, extract_fmu,
+                       read_member, safe_extract)
 from ._build import CFLAGS, BuiltFmu, FmuBuildError, build_fmu, fmi_header_dir
 from ._catalogue import (DEFAULT_SIGMA, DEFAULT_TRANSFER_FUNCTION, FmuRequest, build_all,
                          controller_request, default_requests, plant_request)
@@ -18,4 +18,5 @@ __all__ = [
     "FmuBuildError", "FmuInfo", "FmuRequest", "PortInfo", "UnsafeArchiveError", "build_all",
     "build_fmu", "default_requests", "extract_fmu", "fmi_header_dir", "format_fmu_info",
     "inspect_fmu", "read_member", "safe_extract", "controller_request", "plant_request",
+    "check_model_identifier",
 ]

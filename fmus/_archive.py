@@ -19,8 +19,8 @@ import zipfile
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 
-__all__ = ["ArchiveLimits", "UnsafeArchiveError", "write_archive", "safe_extract",
-           "read_member", "extract_fmu"]
+__all__ = ["ArchiveLimits", "UnsafeArchiveError", "check_model_identifier", "write_archive",
+           "safe_extract", "read_member", "extract_fmu"]
 
 _FIXED_TIME = (1980, 1, 1, 0, 0, 0)
 _CHUNK = 1 << 16
@@ -38,6 +38,18 @@ class ArchiveLimits:
     max_total_bytes: int = 1 << 30      # 1 GiB uncompressed in total
     max_member_bytes: int = 512 << 20   # 512 MiB per entry
     max_ratio: float = 200.0            # uncompressed / compressed per entry (> 1 MiB)
+
+
+def check_model_identifier(identifier: str) -> None:
+    """Raise UnsafeArchiveError (a ValueError) unless ``identifier`` is a plain file name.
+
+    The binary is ``binaries/<platform>/<identifier><suffix>``; a path separator (``/``,
+    ``\\``), a drive colon, ``..`` or a NUL would load a library from elsewhere.
+    """
+    bad = (not isinstance(identifier, str) or identifier in ("", ".", "..")
+           or any(ch in identifier for ch in "/\\:\x00"))
+    if bad:
+        raise UnsafeArchiveError(f"modelIdentifier {identifier!r} is not a plain file name")
 
 
 def write_archive(path: Path, members: dict[str, bytes]) -> None:

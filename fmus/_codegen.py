@@ -9,6 +9,7 @@ Everything here is a pure function of the model, so the sources are reproducible
 from __future__ import annotations
 
 import enum
+import itertools
 import re
 import tempfile
 from dataclasses import dataclass
@@ -19,13 +20,17 @@ import casadi as ca
 from niswarm.models._linear import LinearModel
 from niswarm.models._spec import ContinuousModel
 
-__all__ = ["ModelKind", "FmuSources", "generate_sources", "normalised_model",
-           "GUID_PLACEHOLDER", "WRAPPER_FILES"]
+__all__ = ["ModelKind", "FmuSources", "generate_sources", "mark_unused_parameters",
+           "normalised_model", "GUID_PLACEHOLDER", "WRAPPER_FILES"]
 
 GUID_PLACEHOLDER = "{00000000-0000-0000-0000-000000000000}"
 _C_DIR = Path(__file__).with_name("c")
 WRAPPER_FILES = ("niswarm_fmi2.c", "niswarm_model.h")
 _IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
+# A function definition as CasADi's CodeGenerator writes one: on one line, ending in '{',
+# the body closed by a '}' alone on its line.
+_DEFINITION = re.compile(r"^(?:static|CASADI_SYMBOL_EXPORT)\b[^;{]*\(([^()]*)\)\s*\{$")
+_PARAMETER = re.compile(r"([A-Za-z_]\w*)\s*(?:\[[^\]]*\])?\s*$")
 
 
 class ModelKind(enum.Enum):
@@ -104,6 +109,37 @@ def _casadi_functions(model: ContinuousModel | LinearModel) -> dict[str, ca.Func
     return funs
 
 
+def _parameter_names(params: str) -> list[str]:
+    names = []
+    for param in params.split(","):
+        match = _PARAMETER.search(param.strip())
+        if param.strip() not in ("", "void") and match:
+            names.append(match.group(1))
+    return names
+
+
+def mark_unused_parameters(code: str) -> str:
+    """``code`` with ``(void)name;`` at the top of each function body not using ``name``.
+
+    CasADi's generated functions take ``iw``, ``w`` and ``mem`` whether they use them or
+    not; the casts let the FMU's sources compile cleanly under ``-Wall -Wextra``
+    (``-Wunused-parameter``), as ``fmpy compile --all-warnings --warning-as-error`` does.
+    """
+    lines = code.split("\n")
+    out = []
+    for i, line in enumerate(lines):
+        out.append(line)
+        match = _DEFINITION.match(line)
+        if match is None:
+            continue
+        body = "\n".join(itertools.takewhile(lambda text: text != "}", lines[i + 1:]))
+        unused = [n for n in _parameter_names(match.group(1))
+                  if not re.search(rf"\b{re.escape(n)}\b", body)]
+        if unused:
+            out.append("  " + " ".join(f"(void){n};" for n in unused))
+    return "\n".join(out)
+
+
 def _casadi_code(ident: str, funs: dict[str, ca.Function]) -> tuple[str, str]:
     cg = ca.CodeGenerator(f"{ident}_casadi", {"with_header": True, "casadi_real": "double",
                                               "casadi_int": "long long int"})
@@ -111,7 +147,7 @@ def _casadi_code(ident: str, funs: dict[str, ca.Function]) -> tuple[str, str]:
         cg.add(funs[key])
     with tempfile.TemporaryDirectory(prefix="niswarm_cg_") as tmp:
         cg.generate(f"{tmp}/")
-        c_text = Path(tmp, f"{ident}_casadi.c").read_text()
+        c_text = mark_unused_parameters(Path(tmp, f"{ident}_casadi.c").read_text())
         h_text = Path(tmp, f"{ident}_casadi.h").read_text()
     return c_text, h_text
 

@@ -14,6 +14,9 @@
  * evaluated on demand from the current state and the current inputs, so fmi2SetReal
  * followed by fmi2GetReal reflects direct feedthrough at once.
  *
+ * fmi2DoStep refuses a currentCommunicationPoint that is not the instance's own time (to
+ * NSW_TIME_RTOL, below): a master that skips or repeats a step gets fmi2Error and a message.
+ *
  * No mutable globals: every piece of runtime state lives in the Instance, so many
  * instances can share one loaded library.  Every invalid call returns fmi2Error with a
  * message through the logger callback and never aborts the process.
@@ -32,6 +35,11 @@
 #define NSW_SERIAL_VERSION 1
 #define NSW_MAX_SUBSTEPS 100000000LL
 #define NSW_TAYLOR_TERMS 30
+/* fmi2DoStep accepts a currentCommunicationPoint within NSW_TIME_RTOL * max(1 s, |t|) of the
+ * instance's own time t (which it sets to currentCommunicationPoint + h after every step, so
+ * round-off never accumulates): a few ulps of a master's t0 + k h or t += h, and the 1 ns
+ * rounding of integer-nanosecond masters, pass; a jump or a step back is an error. */
+#define NSW_TIME_RTOL 1e-9
 
 typedef enum {
     ST_INSTANTIATED = 1,
@@ -935,6 +943,11 @@ fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real currentCommunicationPoint,
     if (!isfinite(t0)) return fail(c, "fmi2DoStep: currentCommunicationPoint is not finite");
     if (!(h > 0.0) || !isfinite(h))
         return fail(c, "fmi2DoStep: communicationStepSize must be > 0 and finite (got %g)", h);
+    if (fabs(t0 - c->time) > NSW_TIME_RTOL * fmax(1.0, fabs(c->time)))
+        return fail(c, "fmi2DoStep: currentCommunicationPoint = %.17g s but the instance is at "
+                       "t = %.17g s (a %s of %.3g s; tolerance %.3g s)",
+                    t0, c->time, t0 > c->time ? "jump forward" : "step back",
+                    fabs(t0 - c->time), NSW_TIME_RTOL * fmax(1.0, fabs(c->time)));
     if (c->stop_time_defined && t0 + h > c->stop_time * (1.0 + 1e-12) + 1e-12)
         return fail(c, "fmi2DoStep: t + h = %.17g s is beyond stopTime = %.17g s", t0 + h,
                     c->stop_time);

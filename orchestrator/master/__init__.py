@@ -4,7 +4,8 @@ Stage 3 of a run: a frozen :class:`SystemStructure` (agents, graph matrices, tim
 FMU choices) is run by an :class:`Execution` (FMU instances — slaves — and buffers)
 under an :class:`Algorithm`, watched by :class:`Observer` s and with the measurement
 changed by :class:`Manipulator` s.  The FMU adapter (:class:`FmuUnit`, :class:`Slave`,
-the batched calls) is the only code in niswarm that calls FMI functions.
+the batched calls, niswarm's own ctypes FMI 2.0 binding in ``_fmi2``) is the only code in
+niswarm that calls FMI functions.
 """
 
 from ._algorithm import (Algorithm, AlgorithmKind, JacobiAlgorithm, SequentialAlgorithm,

@@ -1,6 +1,6 @@
 """Batched FMI calls: one phase of a communication point on many slaves at once.
 
-Part of the FMU adapter (with ``_slave.py``): at every communication point the master
+Part of the FMU adapter (with ``_slave.py`` and ``_fmi2.py``): at every communication point the master
 makes the same call on every instance.  :class:`RealBatch` (``fmi2SetReal`` /
 ``fmi2GetReal`` of one port block on n slaves) and :class:`StepBatch` (``fmi2DoStep``)
 do that through a small C loop (``c/niswarm_batch.c``, compiled once per execution into

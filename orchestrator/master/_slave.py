@@ -5,9 +5,10 @@ files) and shared by all of its instances.  A :class:`Slave` is one instance.  N
 are resolved to value references once, when a :class:`PortBlock` is made; after that a
 communication step costs one ctypes call per block and no Python lists.
 
-Every FMI call goes through :meth:`Slave._check`, the one checkpoint that turns a
+Every FMI call goes through :meth:`Slave.check`, the one checkpoint that turns a
 status above ``fmi2Warning`` into an :class:`FmuError` naming the instance, the call,
-the simulated time and the FMU's last log messages.
+the simulated time and the FMU's last log messages.  The C functions are called through
+niswarm's own binding (``_fmi2.py``); fmpy only reads the model description.
 """
 
 from __future__ import annotations
@@ -20,23 +21,14 @@ from pathlib import Path
 
 import numpy as np
 from fmpy import read_model_description
-from fmpy.fmi2 import (
-    FMU2Slave,
-    fmi2CallbackAllocateMemoryTYPE,
-    fmi2CallbackFreeMemoryTYPE,
-    fmi2CallbackFunctions,
-    fmi2CallbackLoggerTYPE,
-    fmi2StepFinishedTYPE,
-    calloc,
-    free,
-)
 
 from niswarm.fmus import extract_fmu
+
+from ._fmi2 import Fmi2Instance, Fmi2InstantiateError, Fmi2Library, status_name
 
 __all__ = ["FmuError", "FmuUnit", "PortBlock", "Slave"]
 
 _FMI2_WARNING = 1
-_STATUS = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pending"}
 
 
 class FmuError(RuntimeError):
@@ -58,7 +50,10 @@ def _sha256(path: Path) -> str:
 
 @dataclass(frozen=True, slots=True, eq=False)
 class FmuUnit:
-    """One extracted FMI 2.0 Co-Simulation FMU, shared by its instances."""
+    """One extracted FMI 2.0 Co-Simulation FMU, shared by its instances.
+
+    ``library`` is its binary, loaded while at least one instance exists.
+    """
 
     path: Path
     sha256: str
@@ -66,10 +61,17 @@ class FmuUnit:
     model_description: object
     value_references: Mapping[str, int]
     causality: Mapping[str, str]
+    library: Fmi2Library
 
     @classmethod
     def open(cls, path: Path, *, workdir: Path) -> "FmuUnit":
-        """Extract ``path`` under ``workdir`` (safely) and read its model description."""
+        """Extract ``path`` under ``workdir`` (safely) and read its model description.
+
+        Raises:
+            ValueError: unsafe archive, not FMI 2.0 Co-Simulation, a modelIdentifier that is
+                not a plain file name, or no binary for this platform.
+            OSError: unreadable file.
+        """
         path = Path(path)
         sha = _sha256(path)
         unzip_dir = extract_fmu(path, workdir / f"{path.stem}-{sha[:12]}")
@@ -79,9 +81,10 @@ class FmuUnit:
         if md.fmiVersion != "2.0":
             raise ValueError(f"{path}: FMI version {md.fmiVersion!r} is not supported (need 2.0)")
         variables = md.modelVariables
+        library = Fmi2Library.for_fmu(unzip_dir, md.coSimulation.modelIdentifier)
         return cls(path, sha, unzip_dir, md,
                    {v.name: v.valueReference for v in variables},
-                   {v.name: v.causality for v in variables})
+                   {v.name: v.causality for v in variables}, library)
 
     def references(self, names: Sequence[str]) -> np.ndarray:
         """Value references of ``names``; KeyError lists every unknown name."""
@@ -117,52 +120,35 @@ class Slave:
         self.unit = unit
         self.name = instance_name
         self._ports = dict(ports or {})
-        self._messages: list[str] = []
         self.time: float | None = None
-        md = unit.model_description
-        self._fmu = FMU2Slave(guid=md.guid, unzipDirectory=str(unit.unzip_dir),
-                              modelIdentifier=md.coSimulation.modelIdentifier,
-                              instanceName=instance_name)
-        self._raw = self._fmu._functions  # ctypes functions of the loaded library
-        # the per-step calls, bound once (the co-simulation loop is the hottest path)
-        self._set_real = self._raw["fmi2SetReal"]
-        self._get_real = self._raw["fmi2GetReal"]
-        self._do_step = self._raw["fmi2DoStep"]
-        self._component = None
-        self._callbacks = self._make_callbacks()
+        self._fmi: Fmi2Instance | None = None
+        self._component: int | None = None
+        self._set_real = self._get_real = self._do_step = self._unavailable
 
     # ------------------------------------------------------------------ the checkpoint
     def check(self, call: str, status: int) -> None:
         """Raise :class:`FmuError` when ``status`` is above fmi2Warning."""
         if status > _FMI2_WARNING:
-            log = " | ".join(self._messages[-5:]) or "no message from the FMU"
+            messages = self._fmi.messages if self._fmi is not None else []
+            log = " | ".join(messages[-5:]) or "no message from the FMU"
             raise FmuError(self.name, call, self.time,
-                           f"status {_STATUS.get(status, status)}; FMU log: {log}")
-
-    def _make_callbacks(self) -> fmi2CallbackFunctions:
-        def logger(env, instance, status, category, message):  # noqa: ANN001
-            text = message.decode("utf-8", "replace") if message else ""
-            self._messages.append(f"[{_STATUS.get(status, status)}] {text}")
-            del self._messages[:-50]
-
-        callbacks = fmi2CallbackFunctions()
-        callbacks.logger = fmi2CallbackLoggerTYPE(logger)
-        callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        callbacks.stepFinished = fmi2StepFinishedTYPE()
-        callbacks.componentEnvironment = None
-        return callbacks
+                           f"status {status_name(status)}; FMU log: {log}")
 
     # ------------------------------------------------------------------ for batched calls
     def function_address(self, name: str) -> int:
         """Address of this instance's FMI function ``name`` (for ``_batch``)."""
-        return ctypes.cast(self._raw[name], ctypes.c_void_p).value or 0
+        return self._instance("batch").function_address(name)
 
     @property
     def component_address(self) -> int:
         if not self._component:
             raise FmuError(self.name, "batch", self.time, "not instantiated")
         return int(self._component)
+
+    def _instance(self, call: str) -> Fmi2Instance:
+        if self._fmi is None or self._fmi.component is None:
+            raise FmuError(self.name, call, self.time, "not instantiated")
+        return self._fmi
 
     # ------------------------------------------------------------------ names
     def variable_name(self, port: str) -> str:
@@ -180,21 +166,28 @@ class Slave:
 
     # ------------------------------------------------------------------ life cycle
     def instantiate(self, *, logging: bool = False) -> None:
+        if self._fmi is not None and self._fmi.component is not None:
+            raise FmuError(self.name, "fmi2Instantiate", None, "already instantiated")
         md = self.unit.model_description
-        resources = (self.unit.unzip_dir / "resources").as_uri().encode()
-        self._component = self._raw["fmi2Instantiate"](
-            self.name.encode(), 1, md.guid.encode(), resources,
-            ctypes.byref(self._callbacks), 0, 1 if logging else 0)
-        if not self._component:
-            log = " | ".join(self._messages[-5:]) or "no message"
-            raise FmuError(self.name, "fmi2Instantiate", None, log)
-        self._fmu.component = self._component
+        try:
+            self._fmi = Fmi2Instance(self.unit.library, instance_name=self.name, guid=md.guid,
+                                     resource_uri=(self.unit.unzip_dir / "resources").as_uri(),
+                                     logging_on=logging)
+        except Fmi2InstantiateError as exc:
+            raise FmuError(self.name, "fmi2Instantiate", None, str(exc)) from exc
+        except OSError as exc:  # the library does not load or lacks an FMI function
+            raise FmuError(self.name, "load library", None, str(exc)) from exc
+        self._component = self._fmi.component
+        # the per-step calls, bound once (the co-simulation loop is the hottest path)
+        self._set_real = self._fmi.functions["fmi2SetReal"]
+        self._get_real = self._fmi.functions["fmi2GetReal"]
+        self._do_step = self._fmi.functions["fmi2DoStep"]
 
     def setup(self, *, start_time: float, stop_time: float | None = None) -> None:
         self.time = start_time
-        self.check("fmi2SetupExperiment", self._raw["fmi2SetupExperiment"](
-            self._component, 0, 0.0, start_time, 1 if stop_time is not None else 0,
-            stop_time or 0.0))
+        fmi = self._instance("fmi2SetupExperiment")
+        self.check("fmi2SetupExperiment",
+                   fmi.setup_experiment(start_time=start_time, stop_time=stop_time))
 
     def set_reals(self, values: Mapping[str, float]) -> None:
         """Set variables by niswarm port/parameter name (initialisation; not per step)."""
@@ -205,21 +198,22 @@ class Slave:
         self.set_block(block)
 
     def enter_initialization(self) -> None:
-        self.check("fmi2EnterInitializationMode",
-                    self._raw["fmi2EnterInitializationMode"](self._component))
+        fmi = self._instance("fmi2EnterInitializationMode")
+        self.check("fmi2EnterInitializationMode", fmi.enter_initialization_mode())
 
     def exit_initialization(self) -> None:
-        self.check("fmi2ExitInitializationMode",
-                    self._raw["fmi2ExitInitializationMode"](self._component))
+        fmi = self._instance("fmi2ExitInitializationMode")
+        self.check("fmi2ExitInitializationMode", fmi.exit_initialization_mode())
 
     def terminate(self) -> None:
-        self.check("fmi2Terminate", self._raw["fmi2Terminate"](self._component))
+        self.check("fmi2Terminate", self._instance("fmi2Terminate").terminate())
 
     def free(self) -> None:
-        if self._component:
-            self._raw["fmi2FreeInstance"](self._component)
+        """``fmi2FreeInstance``; the unit's library is unloaded with its last instance."""
+        if self._fmi is not None and self._fmi.component is not None:
             self._component = None
-            self._fmu.freeLibrary()
+            self._set_real = self._get_real = self._do_step = self._unavailable
+            self._fmi.free()
 
     # ------------------------------------------------------------------ per step
     def set_block(self, block: PortBlock) -> None:
@@ -233,3 +227,8 @@ class Slave:
     def do_step(self, time: float, step: float) -> None:
         self.time = time
         self.check("fmi2DoStep", self._do_step(self._component, time, step, 1))
+
+    def _unavailable(self, *_args: object) -> int:
+        """Stands in for the per-step calls before ``instantiate`` and after ``free``."""
+        raise FmuError(self.name, "FMI call", self.time, "the instance is not instantiated "
+                       "(or already freed)")
