@@ -6,6 +6,8 @@ reproducible ``.fmu``; ``inspect_fmu(path)`` reads one back; ``extract_fmu`` unp
 untrusted FMU safely.
 """
 
+from niswarm.models import __version__
+
 from ._archive import (ArchiveLimits, UnsafeArchiveError, extract_fmu, read_member,
                        safe_extract)
 from ._build import CFLAGS, BuiltFmu, FmuBuildError, build_fmu, fmi_header_dir
@@ -14,6 +16,7 @@ from ._catalogue import (DEFAULT_SIGMA, DEFAULT_TRANSFER_FUNCTION, FmuRequest, b
 from ._inspect import FmuInfo, PortInfo, format_fmu_info, inspect_fmu
 
 __all__ = [
+    "__version__",
     "ArchiveLimits", "BuiltFmu", "CFLAGS", "DEFAULT_SIGMA", "DEFAULT_TRANSFER_FUNCTION",
     "FmuBuildError", "FmuInfo", "FmuRequest", "PortInfo", "UnsafeArchiveError", "build_all",
     "build_fmu", "default_requests", "extract_fmu", "fmi_header_dir", "format_fmu_info",

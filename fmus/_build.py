@@ -20,8 +20,8 @@ from pathlib import Path
 import casadi as ca
 import fmpy
 
-from niswarm.models._linear import LinearModel
-from niswarm.models._spec import ContinuousModel
+from niswarm.models import LinearModel
+from niswarm.models import ContinuousModel
 
 from ._archive import read_member, write_archive
 from ._codegen import GUID_PLACEHOLDER, FmuSources, check_model, generate_sources

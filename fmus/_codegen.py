@@ -16,8 +16,8 @@ from pathlib import Path
 
 import casadi as ca
 
-from niswarm.models._linear import LinearModel
-from niswarm.models._spec import ContinuousModel
+from niswarm.models import LinearModel
+from niswarm.models import ContinuousModel
 
 __all__ = ["ModelKind", "FmuSources", "generate_sources", "normalised_model",
            "GUID_PLACEHOLDER", "WRAPPER_FILES"]

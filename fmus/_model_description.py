@@ -17,8 +17,8 @@ from xml.sax.saxutils import quoteattr
 
 import casadi as ca
 
-from niswarm.models._linear import LinearModel
-from niswarm.models._spec import ContinuousModel, Variable
+from niswarm.models import LinearModel
+from niswarm.models import ContinuousModel, Variable
 
 from ._codegen import normalised_model
 from ._units import BASE_UNITS, base_unit_exponents

@@ -1,4 +1,14 @@
-"""niswarm.models."""
+"""niswarm.models: the theory core and the CasADi models.
+
+- Theory: LTI systems and N(s) realisations, the exact SNI test, graph Laplacians, the
+  paper's Assumptions 1–3 and Lemma 3 (formation weights), the stability certificate
+  (continuous and sampled-data) and exact reference solutions of the double-integrator
+  network.
+- Models: the quadcopter (rigid body + inner loop), the SNI controller and the double
+  integrator as FMU-ready specs; the plant catalogue (:func:`plant_spec`).
+"""
+
+from ._version import __version__
 
 # --- theory core: LTI systems, NI test, graph algebra, certificate, references ---
 from ._assumptions import Assumption, AssumptionReport, AssumptionResult, check_assumptions
@@ -18,6 +28,7 @@ from ._tf import LTIError, StateSpace, TransferFunction, discretise_zoh, realise
 from ._tracking import peak, settle_time, tracking_error, worst_agent_error
 
 __all__ = [
+    "__version__",
     # theory core
     "Assumption", "AssumptionReport", "AssumptionResult", "Certificate", "CertificateError",
     "DirectedEdge", "FormationCheck", "GroupStability", "LTIError", "Laplacians",

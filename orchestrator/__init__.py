@@ -16,6 +16,8 @@ A run goes through four stages, one sub-package each:
 :func:`run_scenario` does all four.
 """
 
+from niswarm.models import __version__
+
 from ._fmus import ScenarioFmus, build_scenario_fmus, scenario_requests
 from ._run import RunResult, run_scenario, with_plant
 from .master import (Algorithm, AlgorithmKind, Execution, FmuError, JacobiAlgorithm,
@@ -28,6 +30,7 @@ from .scenario import (LoadedScenario, PlantKind, Problem, Scenario, ScenarioErr
                        loads_scenario, validate_file, validate_scenario)
 
 __all__ = [
+    "__version__",
     "Algorithm", "AlgorithmKind", "Execution", "FmuError", "JacobiAlgorithm", "LoadedScenario",
     "Manipulator", "Measurement", "Observer", "PlantKind", "PositionDelay", "PositionNoise",
     "Problem", "Progress", "Recorder", "Recording", "RecordingError", "Results", "RunResult",

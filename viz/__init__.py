@@ -9,7 +9,10 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING, Any
 
+from niswarm.models import __version__
+
 __all__ = [
+    "__version__",
     "Backend",
     "Frames",
     "Recording",
@@ -32,6 +35,7 @@ __all__ = [
     "loci_frequencies",
     "quadcopter_mesh",
     "replay_path",
+    "register",
 ]
 
 _WHERE = {
@@ -48,6 +52,7 @@ _WHERE = {
     "loci_frequencies": "._plots",
     "quadcopter_mesh": "._mesh",
     "replay_path": "._cli",
+    "register": "._cli",
     "write_meshcat_replay": "._meshcat_replay",
     "plot_run": "._plots",
     "plot_eigenvalue_loci": "._plots",

@@ -14,6 +14,8 @@ import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+from niswarm.models import __version__
+
 from ..scenario._load import load_scenario, validate_file
 from ..scenario._problems import ScenarioError
 
@@ -21,8 +23,9 @@ __all__ = ["main", "build_parser"]
 
 Handler = Callable[[argparse.Namespace], int]
 
-# Other sub-packages add their own subcommands through a ``register(subparsers)`` function.
-_PLUGINS = ("niswarm.orchestrator.cli._fmus", "niswarm.viz._cli", "niswarm.orchestrator.cli._run")
+# Modules (or packages) that add their own subcommands through a ``register(subparsers)``
+# function; niswarm.viz is optional (the ``viz`` extra).
+_PLUGINS = ("niswarm.orchestrator.cli._fmus", "niswarm.viz", "niswarm.orchestrator.cli._run")
 
 
 def _cmd_validate(args: argparse.Namespace) -> int:
@@ -68,6 +71,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="niswarm",
         description="Co-simulate quadcopter swarms under negative-imaginary formation control.")
+    parser.add_argument("--version", action="version", version=f"niswarm {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
 
     p = sub.add_parser("validate", help="report every problem in a scenario file")

@@ -25,7 +25,7 @@ import enum
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Protocol
+from typing import NamedTuple, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -88,8 +88,7 @@ class StartEvent:
     extras: tuple[str, ...]
 
 
-@dataclass(frozen=True, slots=True, eq=False)
-class StepEvent:
+class StepEvent(NamedTuple):  # a NamedTuple: immutable and cheap to make at every point
     """One communication point after the exchange and before the step; read-only views
     that are overwritten at the next point (copy what you keep).
 
@@ -126,8 +125,7 @@ class Observer(Protocol):
         """Once, after every slave is freed (also after a failure or Ctrl-C)."""
 
 
-@dataclass(frozen=True, slots=True, eq=False)
-class Measurement:
+class Measurement(NamedTuple):
     """What a manipulator receives at a communication point.
 
     Attributes:
