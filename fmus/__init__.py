@@ -13,7 +13,8 @@ from ._archive import (ArchiveLimits, UnsafeArchiveError, check_model_identifier
 from ._build import CFLAGS, BuiltFmu, FmuBuildError, build_fmu, fmi_header_dir
 from ._catalogue import (DEFAULT_SIGMA, DEFAULT_TRANSFER_FUNCTION, FmuRequest, build_all,
                          controller_request, default_requests, plant_request)
-from ._inspect import FmuInfo, PortInfo, format_fmu_info, inspect_fmu
+from ._inspect import (FmuInfo, InvalidFmuError, PortInfo, format_fmu_info, inspect_fmu,
+                       load_model_description)
 
 __all__ = [
     "__version__",
@@ -21,5 +22,5 @@ __all__ = [
     "FmuBuildError", "FmuInfo", "FmuRequest", "PortInfo", "UnsafeArchiveError", "build_all",
     "build_fmu", "default_requests", "extract_fmu", "fmi_header_dir", "format_fmu_info",
     "inspect_fmu", "read_member", "safe_extract", "controller_request", "plant_request",
-    "check_model_identifier",
+    "check_model_identifier", "InvalidFmuError", "load_model_description",
 ]

@@ -4,18 +4,26 @@ Writing: entries sorted by name, fixed timestamp (1980-01-01 00:00:00), fixed
 permissions and compression, so the same contents give a byte-identical archive.
 
 Reading: :func:`safe_extract` refuses absolute paths, ``..`` components, backslashes,
-drive letters, symbolic links and other special files, duplicate names, and zip bombs
-(too many entries, too large in total, or an implausible compression ratio).
+drive letters, symbolic links and other special files, duplicate names, compression other
+than stored or deflate, a model description too large to parse safely, and zip bombs (too
+many entries, too large in total or per entry, or an implausible compression ratio, per
+entry and over the whole archive) — all from the central directory, before anything is
+written; an entry that inflates beyond its declared size, or whose data is corrupt, is
+cut off with :class:`UnsafeArchiveError`.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
 import shutil
 import stat
+import struct
 import tempfile
 import zipfile
+import zlib
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 
@@ -32,12 +40,29 @@ class UnsafeArchiveError(ValueError):
 
 @dataclass(frozen=True, slots=True)
 class ArchiveLimits:
-    """Bounds on what an archive may expand to."""
+    """Bounds on what an untrusted archive may expand to (docs/fmus.md, "Untrusted FMUs").
+
+    The defaults admit every real FMU seen (niswarm's own; third-party FMUs of up to 10 MB
+    and 152 entries with per-entry ratios up to 17 and model descriptions up to 350 KB) with
+    a wide margin, and bound what a hostile one costs.
+
+    Attributes:
+        max_entries: entries in the archive.
+        max_total_bytes: uncompressed size of all entries [bytes].
+        max_member_bytes: uncompressed size of one entry [bytes].
+        max_ratio: uncompressed / compressed size, of every entry larger than
+            ``ratio_min_bytes`` and of the whole archive when its total is larger.
+        ratio_min_bytes: below this size [bytes] a high ratio costs nothing and is allowed.
+        max_model_description_bytes: size of ``modelDescription.xml`` [bytes]; parsing
+            costs about 25 times its size in memory (8 MiB: ~65,000 variables, ~200 MB).
+    """
 
     max_entries: int = 10_000
-    max_total_bytes: int = 1 << 30      # 1 GiB uncompressed in total
-    max_member_bytes: int = 512 << 20   # 512 MiB per entry
-    max_ratio: float = 200.0            # uncompressed / compressed per entry (> 1 MiB)
+    max_total_bytes: int = 1 << 30            # 1 GiB
+    max_member_bytes: int = 512 << 20         # 512 MiB
+    max_ratio: float = 200.0
+    ratio_min_bytes: int = 64 << 10           # 64 KiB
+    max_model_description_bytes: int = 8 << 20  # 8 MiB
 
 
 def check_model_identifier(identifier: str) -> None:
@@ -91,13 +116,23 @@ def _check_info(info: zipfile.ZipInfo, limits: ArchiveLimits) -> None:
                                  f"(mode {oct(mode)})")
     if info.flag_bits & 0x1:
         raise UnsafeArchiveError(f"entry {info.filename!r}: encrypted")
+    if info.compress_type not in (zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED):
+        raise UnsafeArchiveError(f"entry {info.filename!r}: compression method "
+                                 f"{info.compress_type} (an FMU uses stored or deflate)")
     if info.file_size > limits.max_member_bytes:
         raise UnsafeArchiveError(f"entry {info.filename!r}: {info.file_size} bytes exceeds "
                                  f"{limits.max_member_bytes}")
-    if info.file_size > (1 << 20) and info.file_size > limits.max_ratio * max(info.compress_size, 1):
-        raise UnsafeArchiveError(f"entry {info.filename!r}: compression ratio "
-                                 f"{info.file_size / max(info.compress_size, 1):.0f} exceeds "
-                                 f"{limits.max_ratio:.0f}")
+    if info.filename == "modelDescription.xml" and \
+            info.file_size > limits.max_model_description_bytes:
+        raise UnsafeArchiveError(f"modelDescription.xml: {info.file_size} bytes exceeds "
+                                 f"{limits.max_model_description_bytes}")
+    _check_ratio(f"entry {info.filename!r}", info.file_size, info.compress_size, limits)
+
+
+def _check_ratio(what: str, size: int, compressed: int, limits: ArchiveLimits) -> None:
+    if size > limits.ratio_min_bytes and size > limits.max_ratio * max(compressed, 1):
+        raise UnsafeArchiveError(f"{what}: compression ratio {size / max(compressed, 1):.0f} "
+                                 f"exceeds {limits.max_ratio:.0f}")
 
 
 def _checked_infos(zf: zipfile.ZipFile, limits: ArchiveLimits) -> list[zipfile.ZipInfo]:
@@ -105,7 +140,7 @@ def _checked_infos(zf: zipfile.ZipFile, limits: ArchiveLimits) -> list[zipfile.Z
     if len(infos) > limits.max_entries:
         raise UnsafeArchiveError(f"{len(infos)} entries exceeds {limits.max_entries}")
     seen: set[str] = set()
-    total = 0
+    total = compressed = 0
     for info in infos:
         key = str(_check_name(info.filename)).rstrip("/")
         if key in seen:
@@ -113,15 +148,22 @@ def _checked_infos(zf: zipfile.ZipFile, limits: ArchiveLimits) -> list[zipfile.Z
         seen.add(key)
         _check_info(info, limits)
         total += info.file_size
+        compressed += info.compress_size
     if total > limits.max_total_bytes:
         raise UnsafeArchiveError(f"{total} bytes uncompressed exceeds {limits.max_total_bytes}")
+    _check_ratio(f"{len(infos)} entries", total, compressed, limits)
     return infos
+
+
+# What zipfile and zlib raise on a damaged archive or entry (CRC, deflate stream, headers).
+_CORRUPT = (zipfile.BadZipFile, zlib.error, EOFError, struct.error, ValueError, OverflowError,
+            NotImplementedError, RuntimeError)
 
 
 def _copy_bounded(zf: zipfile.ZipFile, info: zipfile.ZipInfo, dest: Path) -> None:
     """Copy one entry, stopping if it inflates beyond its declared size (lying headers)."""
     written = 0
-    with zf.open(info) as src, open(dest, "wb") as out:
+    with _reading(info.filename), zf.open(info) as src, open(dest, "wb") as out:
         while chunk := src.read(_CHUNK):
             written += len(chunk)
             if written > info.file_size:
@@ -130,12 +172,23 @@ def _copy_bounded(zf: zipfile.ZipFile, info: zipfile.ZipInfo, dest: Path) -> Non
             out.write(chunk)
 
 
+@contextlib.contextmanager
+def _reading(name: str) -> Iterator[None]:
+    """Turn zipfile's and zlib's errors while reading ``name`` into UnsafeArchiveError."""
+    try:
+        yield
+    except UnsafeArchiveError:
+        raise
+    except _CORRUPT as exc:
+        raise UnsafeArchiveError(f"entry {name!r}: corrupt data ({exc})") from exc
+
+
 def _open_zip(archive: Path) -> zipfile.ZipFile:
-    """Open ``archive``; a file that is not a zip is an UnsafeArchiveError naming it."""
+    """Open ``archive``; a file that is not a zip is an UnsafeArchiveError (callers name it)."""
     try:
         return zipfile.ZipFile(archive)
-    except zipfile.BadZipFile as exc:
-        raise UnsafeArchiveError(f"{archive}: not a zip archive (an FMU is a zip file): {exc}") from exc
+    except _CORRUPT as exc:
+        raise UnsafeArchiveError(f"not a zip archive (an FMU is a zip file): {exc}") from exc
 
 
 def safe_extract(archive: Path, dest: Path, *, limits: ArchiveLimits = ArchiveLimits()) -> Path:
@@ -165,7 +218,7 @@ def read_member(archive: Path, name: str, *, limits: ArchiveLimits = ArchiveLimi
         infos = {i.filename: i for i in _checked_infos(zf, limits)}
         if name not in infos:
             raise KeyError(f"{archive}: no entry {name!r}")
-        with zf.open(infos[name]) as src:
+        with _reading(name), zf.open(infos[name]) as src:
             data = src.read(infos[name].file_size + 1)
         if len(data) > infos[name].file_size:
             raise UnsafeArchiveError(f"entry {name!r}: inflates beyond its declared size")

@@ -1,19 +1,78 @@
-"""Read what an FMU offers (ports, parameters, dependencies) for ``niswarm fmus info``."""
+"""Read what an FMU offers (ports, parameters, dependencies) for ``niswarm fmus info``.
+
+Everything here treats the FMU as untrusted input: the archive is checked first
+(``_archive``), the model description must be UTF-8 FMI 2.0 XML within the size limit,
+and whatever fmpy's parser raises becomes one :class:`InvalidFmuError` with a one-line
+reason, so ``niswarm fmus info`` never prints a traceback.
+"""
 
 from __future__ import annotations
 
 import hashlib
+import re
 import tempfile
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
 from fmpy import read_model_description
-from fmpy.model_description import ScalarVariable
+from fmpy.model_description import ModelDescription, ScalarVariable
 
-from ._archive import read_member
+from ._archive import ArchiveLimits, UnsafeArchiveError, check_model_identifier, read_member
 
-__all__ = ["PortInfo", "FmuInfo", "inspect_fmu", "format_fmu_info"]
+__all__ = ["PortInfo", "FmuInfo", "InvalidFmuError", "inspect_fmu", "format_fmu_info",
+           "load_model_description"]
+
+_VERSION = re.compile(rb"<fmiModelDescription\b[^>]*?\bfmiVersion\s*=\s*([\"'])(.*?)\1", re.S)
+_MAX_REASON = 300
+
+
+class InvalidFmuError(ValueError):
+    """An FMU whose model description niswarm cannot read (the reason is one line)."""
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    if (type(exc).__module__ == "builtins" and type(exc) is not Exception) or not text:
+        text = f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+    return text if len(text) <= _MAX_REASON else text[:_MAX_REASON - 3] + "..."
+
+
+def load_model_description(data: bytes) -> ModelDescription:
+    """Parse the bytes of an FMI 2.0 ``modelDescription.xml`` (validated by fmpy's schema).
+
+    Raises:
+        InvalidFmuError: not UTF-8, not FMI 2.0, not well-formed, not valid against the
+            schema, or a modelIdentifier that is not a plain file name.
+    """
+    try:
+        data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise InvalidFmuError(f"modelDescription.xml is not UTF-8 (FMI 2.0 requires it): "
+                              f"byte {exc.start} is {data[exc.start:exc.start + 1]!r}") from exc
+    found = _VERSION.search(data[:1 << 16])
+    version = found.group(2).decode("utf-8", "replace") if found else None
+    if version != "2.0":
+        what = "no fmiVersion attribute" if version is None else f"FMI version {version!r}"
+        raise InvalidFmuError(f"modelDescription.xml: {what}; niswarm reads FMI 2.0 only")
+    with tempfile.TemporaryDirectory(prefix="niswarm_md_") as tmp:
+        xml = Path(tmp, "modelDescription.xml")
+        xml.write_bytes(data)
+        try:
+            md = read_model_description(str(xml))
+        except Exception as exc:  # noqa: BLE001 - fmpy/lxml raise bare Exception and others
+            raise InvalidFmuError(f"modelDescription.xml is not a valid FMI 2.0 model "
+                                  f"description: {_one_line(exc).replace(tmp, '')}") from exc
+    if md.fmiVersion != "2.0":
+        raise InvalidFmuError(f"modelDescription.xml: FMI version {md.fmiVersion!r}; "
+                              f"niswarm reads FMI 2.0 only")
+    for interface in (md.coSimulation, md.modelExchange):
+        if interface is not None:
+            try:
+                check_model_identifier(interface.modelIdentifier)
+            except UnsafeArchiveError as exc:
+                raise InvalidFmuError(f"modelDescription.xml: {exc}") from exc
+    return md
 
 
 @dataclass(frozen=True, slots=True)
@@ -25,8 +84,9 @@ class PortInfo:
     causality: str
     variability: str
     unit: str | None
-    start: float | None
+    start: float | int | bool | str | None  # typed by ``type``
     description: str
+    type: str = "Real"  # Real, Integer, Boolean, String or Enumeration
 
 
 @dataclass(frozen=True, slots=True)
@@ -50,13 +110,29 @@ class FmuInfo:
     output_dependencies: tuple[tuple[str, tuple[str, ...] | None], ...]  # None: all inputs
 
 
-def _port(v: ScalarVariable) -> PortInfo:
+def _start(v: ScalarVariable) -> float | int | bool | str | None:
     start = getattr(v, "start", None)
+    if start is None or (start == "" and v.type != "String"):
+        return None
+    if v.type == "Real":
+        return float(start)
+    if v.type in ("Integer", "Enumeration"):
+        return int(start)
+    if v.type == "Boolean":
+        return str(start).strip().lower() in ("true", "1")
+    return str(start)
+
+
+def _port(v: ScalarVariable) -> PortInfo:
+    try:
+        start = _start(v)
+    except ValueError as exc:  # the schema checks types; this is a last line of defence
+        raise InvalidFmuError(f"variable {v.name!r}: start {v.start!r} is not a "
+                              f"{v.type}") from exc
+    unit = v.unit or (getattr(v.declaredType, "unit", None) if v.declaredType else None)
     return PortInfo(name=v.name, value_reference=int(v.valueReference), causality=v.causality,
-                    variability=v.variability, unit=v.unit or (v.declaredType.unit
-                                                               if v.declaredType else None),
-                    start=float(start) if start not in (None, "") else None,
-                    description=v.description or "")
+                    variability=v.variability, unit=unit, start=start,
+                    description=v.description or "", type=v.type)
 
 
 def _platforms(path: Path) -> tuple[str, ...]:
@@ -66,23 +142,29 @@ def _platforms(path: Path) -> tuple[str, ...]:
     return tuple(sorted(dirs))
 
 
-def inspect_fmu(path: Path) -> FmuInfo:
-    """The interface of the FMU at ``path`` (checked as an untrusted archive first)."""
+def inspect_fmu(path: Path, *, limits: ArchiveLimits = ArchiveLimits()) -> FmuInfo:
+    """The interface of the FMU at ``path`` (checked as an untrusted archive first).
+
+    Raises:
+        FileNotFoundError: no such file.
+        InvalidFmuError: not a file, no or an unusable model description (a ValueError).
+        UnsafeArchiveError: not a zip, corrupt, or refused by ``limits`` (a ValueError).
+    """
     path = Path(path)
-    if not path.is_file():
+    if not path.exists():
         raise FileNotFoundError(f"FMU {str(path)!r} does not exist")
-    read_member(path, "modelDescription.xml")  # safety checks of the whole archive
-    with tempfile.TemporaryDirectory(prefix="niswarm_info_") as tmp:
-        md_dir = Path(tmp)
-        with zipfile.ZipFile(path) as zf:
-            (md_dir / "modelDescription.xml").write_bytes(zf.read("modelDescription.xml"))
-        md = read_model_description(str(md_dir / "modelDescription.xml"))
+    if not path.is_file():
+        raise InvalidFmuError("is not a file (an FMU is a zip file)")
+    try:
+        data = read_member(path, "modelDescription.xml", limits=limits)  # checks every entry
+    except KeyError as exc:
+        raise InvalidFmuError("no modelDescription.xml in the archive") from exc
+    md = load_model_description(data)
     ports = [_port(v) for v in md.modelVariables]
     source_files: tuple[str, ...] = ()
-    for interface in (md.coSimulation, md.modelExchange):
-        if interface is not None and md.buildConfigurations:
-            source_files = tuple(md.buildConfigurations[0].sourceFileSets[0].sourceFiles)
-            break
+    sets = md.buildConfigurations[0].sourceFileSets if md.buildConfigurations else []
+    if sets:
+        source_files = tuple(sets[0].sourceFiles)
     deps = tuple((u.variable.name, None if u.dependencies is None
                   else tuple(d.name for d in u.dependencies)) for u in md.outputs)
     return FmuInfo(
@@ -97,8 +179,16 @@ def inspect_fmu(path: Path) -> FmuInfo:
         output_dependencies=deps)
 
 
+def _start_text(start: float | int | bool | str) -> str:
+    if isinstance(start, bool):
+        return "true" if start else "false"
+    if isinstance(start, str):
+        return repr(start)
+    return f"{start:g}"
+
+
 def _port_line(p: PortInfo) -> str:
-    start = "" if p.start is None else f" = {p.start:g}"
+    start = "" if p.start is None else f" = {_start_text(p.start)}"
     unit = f" [{p.unit}]" if p.unit else ""
     return f"  {p.value_reference:>4}  {p.name}{unit}{start}  {p.description}"
 

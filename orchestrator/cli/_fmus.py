@@ -30,10 +30,12 @@ def _cmd_build(args: argparse.Namespace) -> int:
 
 
 def _cmd_info(args: argparse.Namespace) -> int:
+    """Print the FMU's interface (exit 0), or one line saying why it cannot (exit 1)."""
     try:
         info = inspect_fmu(args.fmu)
-    except (OSError, ValueError, KeyError) as exc:
-        print(f"{args.fmu}: {exc}", file=sys.stderr)
+    except (OSError, ValueError) as exc:  # unreadable, unsafe or invalid: never a traceback
+        reason = " ".join(str(exc).split())
+        print(f"niswarm fmus info: {args.fmu}: {reason}", file=sys.stderr)
         return 1
     print(format_fmu_info(info))
     return 0

@@ -8,7 +8,9 @@ communication step costs one ctypes call per block and no Python lists.
 Every FMI call goes through :meth:`Slave.check`, the one checkpoint that turns a
 status above ``fmi2Warning`` into an :class:`FmuError` naming the instance, the call,
 the simulated time and the FMU's last log messages.  The C functions are called through
-niswarm's own binding (``_fmi2.py``); fmpy only reads the model description.
+niswarm's own binding (``_fmi2.py``); fmpy only parses the model description (through
+:func:`niswarm.fmus.load_model_description`, which also refuses a modelIdentifier that is
+not a plain file name before any library is loaded).
 """
 
 from __future__ import annotations
@@ -20,9 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from fmpy import read_model_description
-
-from niswarm.fmus import extract_fmu
+from niswarm.fmus import extract_fmu, load_model_description
 
 from ._fmi2 import Fmi2Instance, Fmi2InstantiateError, Fmi2Library, status_name
 
@@ -75,7 +75,7 @@ class FmuUnit:
         path = Path(path)
         sha = _sha256(path)
         unzip_dir = extract_fmu(path, workdir / f"{path.stem}-{sha[:12]}")
-        md = read_model_description(str(unzip_dir))
+        md = load_model_description((unzip_dir / "modelDescription.xml").read_bytes())
         if md.coSimulation is None:
             raise ValueError(f"{path}: not an FMI 2.0 Co-Simulation FMU (no <CoSimulation>)")
         if md.fmiVersion != "2.0":
