@@ -42,7 +42,7 @@ class UnsafeArchiveError(ValueError):
 class ArchiveLimits:
     """Bounds on what an untrusted archive may expand to (docs/fmus.md, "Untrusted FMUs").
 
-    The defaults admit every real FMU seen (niswarm's own; third-party FMUs of up to 10 MB
+    The defaults admit every real FMU seen (niswarm's own; 30 third-party FMUs of up to 10 MB
     and 152 entries with per-entry ratios up to 17 and model descriptions up to 350 KB) with
     a wide margin, and bound what a hostile one costs.
 
