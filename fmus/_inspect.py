@@ -27,6 +27,7 @@ class PortInfo:
     unit: str | None
     start: float | None
     description: str
+    type: str = "Real"  # FMI 2 type element: Real, Integer, Boolean, String or Enumeration
 
 
 @dataclass(frozen=True, slots=True)
@@ -56,7 +57,7 @@ def _port(v: ScalarVariable) -> PortInfo:
                     variability=v.variability, unit=v.unit or (v.declaredType.unit
                                                                if v.declaredType else None),
                     start=float(start) if start not in (None, "") else None,
-                    description=v.description or "")
+                    description=v.description or "", type=str(v.type))
 
 
 def _platforms(path: Path) -> tuple[str, ...]:

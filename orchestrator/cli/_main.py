@@ -10,7 +10,9 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import os
 import sys
+import traceback
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -26,7 +28,7 @@ _PLUGINS = ("niswarm.orchestrator.cli._fmus", "niswarm.viz._cli", "niswarm.orche
 
 
 def _cmd_validate(args: argparse.Namespace) -> int:
-    problems = validate_file(args.scenario)
+    problems = validate_file(args.scenario, allow_unstable=args.allow_unstable)
     if args.json:
         print(json.dumps([p.to_dict() for p in problems], indent=2))
     else:
@@ -42,7 +44,7 @@ def _cmd_validate(args: argparse.Namespace) -> int:
 def _cmd_check(args: argparse.Namespace) -> int:
     from ..scenario._certify import certify, format_certificate
 
-    loaded = load_scenario(args.scenario)
+    loaded = load_scenario(args.scenario, allow_unstable=True)  # check says why it is unstable
     cert = certify(loaded.scenario)
     if args.json:
         print(json.dumps(cert.to_dict(), indent=2))
@@ -73,6 +75,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("validate", help="report every problem in a scenario file")
     p.add_argument("scenario", type=Path)
     p.add_argument("--json", action="store_true", help="print problems as JSON")
+    p.add_argument("--allow-unstable", action="store_true",
+                   help="do not count an unstable stability certificate as a problem")
     p.set_defaults(handler=_cmd_validate)
 
     p = sub.add_parser("check", help="print the stability certificate of a scenario")
@@ -95,9 +99,27 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+_EXIT_INTERRUPTED = 130
+_EXIT_INTERNAL = 70  # EX_SOFTWARE: a niswarm bug, not bad input
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    """Run the ``niswarm`` command line; return the exit code.
+
+    ``validate`` exits with the number of problems (capped at 255); Ctrl-C at any point
+    exits 130 with one line; an unexpected error prints one line naming it (set
+    ``NISWARM_TRACEBACK=1`` for the traceback) and exits 70.
+    """
+    try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        return _dispatch(args)
+    except KeyboardInterrupt:
+        print("niswarm: interrupted", file=sys.stderr)
+        return _EXIT_INTERRUPTED
+
+
+def _dispatch(args: argparse.Namespace) -> int:
     handler: Handler = args.handler
     try:
         return handler(args)
@@ -105,12 +127,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         for problem in exc.problems:
             print(problem, file=sys.stderr)
         return min(len(exc.problems), 255) or 1
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
     except (OSError, ValueError) as exc:  # bad paths, unreadable or invalid files
         print(f"niswarm {args.command}: {exc}", file=sys.stderr)
         return 1
+    except Exception as exc:  # noqa: BLE001 - last resort: one line, never a traceback
+        if os.environ.get("NISWARM_TRACEBACK"):
+            traceback.print_exc()
+        print(f"niswarm {args.command}: internal error: {type(exc).__name__}: {exc} "
+              "(a bug: please report it with the input; NISWARM_TRACEBACK=1 shows where)",
+              file=sys.stderr)
+        return _EXIT_INTERNAL
 
 
 if __name__ == "__main__":  # pragma: no cover

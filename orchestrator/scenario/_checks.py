@@ -7,6 +7,7 @@ consistent, because they need the graph built from those names.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
@@ -21,17 +22,29 @@ from ._format import (
     WaypointsTrajectory,
 )
 from niswarm.models import plant_spec
+from ._third_party import third_party_problems
 from ._theory import theory_problems
 
-__all__ = ["semantic_problems", "whole_steps"]
+__all__ = ["semantic_problems", "whole_steps", "MAX_STEPS", "MAX_SUBSTEPS", "MAX_TIME"]
 
 Found = Iterator[tuple[str, str]]
 _GRID_TOL = 1e-9
 
+MAX_STEPS = 10**9
+"""Most communication steps a run may have."""
+MAX_SUBSTEPS = 10**6
+"""Most integration steps per communication step (communication / integration step)."""
+MAX_TIME = 1e9
+"""Largest |time| [s] of the run's grid (start_time + duration): beyond it, t0 + k h no
+longer resolves the step of any sensible run (1e9 s is about 32 years)."""
+
 
 def whole_steps(span: float, step: float) -> int | None:
-    """``span / step`` when it is a whole number (within 1e-9 relative), else None."""
+    """``span / step`` when it is a whole number (within 1e-9 relative), else None
+    (also when the ratio is not finite)."""
     ratio = span / step
+    if not math.isfinite(ratio):
+        return None
     count = round(ratio)
     return count if abs(ratio - count) <= _GRID_TOL * max(1.0, abs(ratio)) else None
 
@@ -68,6 +81,12 @@ def _membership(sc: Scenario) -> Found:
             yield f"agents[{k}]", f"agent {agent.name!r} belongs to no group"
 
 
+def _unknown_agent(name: str, agents: set[str]) -> str:
+    if name in agents:
+        return f"agent {name!r} is in no group (list it in a group's 'agents')"
+    return f"unknown agent {name!r}"
+
+
 def _formation_sizes(sc: Scenario) -> Found:
     for gi, group in enumerate(sc.groups):
         size, f, base = len(group.agents), group.formation, f"groups[{gi}].formation"
@@ -86,14 +105,21 @@ def _formation_sizes(sc: Scenario) -> Found:
 
 def _graph_names(sc: Scenario) -> Found:
     group_of = {name: g.name for g in sc.groups for name in g.agents}
-    targets = {t.name for t in sc.targets}
+    # agents only sharpens a message ("in no group"): the check runs without that section
+    agents = {a.name for a in getattr(sc, "agents", None) or ()}
+    yield from _edges(sc, group_of, agents)
+    yield from _links(sc, group_of, agents)
+    yield from _pins(sc, group_of, agents)
+
+
+def _edges(sc: Scenario, group_of: dict[str, str], agents: set[str]) -> Found:
     seen: dict[frozenset[str], int] = {}
     for k, edge in enumerate(sc.graph.edges):
         a, b = edge.between
         where = f"graph.edges[{k}]"
         unknown = [n for n in (a, b) if n not in group_of]
         for name in unknown:
-            yield f"{where}.between", f"unknown agent {name!r}"
+            yield f"{where}.between", _unknown_agent(name, agents)
         if unknown:
             continue
         if a == b:
@@ -105,21 +131,40 @@ def _graph_names(sc: Scenario) -> Found:
         if key in seen:
             yield f"{where}.between", f"duplicate edge (first at graph.edges[{seen[key]}])"
         seen.setdefault(key, k)
+
+
+def _links(sc: Scenario, group_of: dict[str, str], agents: set[str]) -> Found:
+    seen: dict[tuple[str, str], int] = {}
     for k, link in enumerate(sc.graph.links):
         where = f"graph.links[{k}]"
         bad = False
         for field, name in (("source", link.source), ("sink", link.sink)):
             if name not in group_of:
                 bad = True
-                yield f"{where}.{field}", f"unknown agent {name!r}"
+                yield f"{where}.{field}", _unknown_agent(name, agents)
         if not bad and group_of[link.source] == group_of[link.sink]:
             yield where, (f"{link.source!r} and {link.sink!r} are both in group {group_of[link.sink]!r}: "
                           "use graph.edges inside a group")
+        key = (link.source, link.sink)
+        if key in seen:
+            yield where, (f"duplicate link {link.source!r} -> {link.sink!r} "
+                          f"(first at graph.links[{seen[key]}])")
+        seen.setdefault(key, k)
+
+
+def _pins(sc: Scenario, group_of: dict[str, str], agents: set[str]) -> Found:
+    targets = {t.name for t in sc.targets}
+    seen: dict[tuple[str, str], int] = {}
     for k, pin in enumerate(sc.graph.pins):
         if pin.target not in targets:
             yield f"graph.pins[{k}].target", f"unknown target {pin.target!r}"
         if pin.agent not in group_of:
-            yield f"graph.pins[{k}].agent", f"unknown agent {pin.agent!r}"
+            yield f"graph.pins[{k}].agent", _unknown_agent(pin.agent, agents)
+        key = (pin.target, pin.agent)
+        if key in seen:
+            yield f"graph.pins[{k}]", (f"duplicate pin {pin.target!r} -> {pin.agent!r} "
+                                       f"(first at graph.pins[{seen[key]}])")
+        seen.setdefault(key, k)
 
 
 def _waypoints(sc: Scenario) -> Found:
@@ -148,9 +193,32 @@ def _event_times(sc: Scenario) -> Iterator[tuple[str, float]]:
                 yield f"groups[{gi}].formation.segments[{si}].t_start", seg.t_start
 
 
+def _time_limits(sc: Scenario) -> Found:
+    """Grid sizes a run can hold: step count, sub-steps per step, largest time."""
+    sim = sc.simulation
+    h = sim.communication_step
+    steps = sim.duration / h
+    if steps > MAX_STEPS:
+        count = f"{steps:.6g}" if math.isfinite(steps) else "too many"
+        yield ("simulation.duration", f"needs {count} communication steps of {h:g} s: "
+               f"a run has at most {MAX_STEPS:.0e} (raise communication_step or shorten it)")
+    if h / sim.integration_step > MAX_SUBSTEPS:
+        yield ("simulation.integration_step",
+               f"gives {h / sim.integration_step:.6g} integration steps per communication "
+               f"step: at most {MAX_SUBSTEPS:.0e} (got {sim.integration_step:g} s)")
+    end = abs(sim.start_time) + sim.duration
+    if not end <= MAX_TIME:
+        yield ("simulation.start_time" if abs(sim.start_time) > MAX_TIME / 2 else "simulation.duration",
+               f"the run reaches |t| = {end:.6g} s: times beyond {MAX_TIME:.0e} s are refused "
+               "(t0 + k h would no longer resolve the step)")
+
+
 def _time_grid(sc: Scenario) -> Found:
     sim = sc.simulation
     h = sim.communication_step
+    if any(True for _ in _time_limits(sc)):
+        yield from _time_limits(sc)
+        return
     if whole_steps(sim.duration, h) is None:
         yield ("simulation.duration",
                f"must be a whole number of communication steps of {h} s (got {sim.duration} s = "
@@ -166,12 +234,8 @@ def _time_grid(sc: Scenario) -> Found:
 
 
 def _fmu_paths(sc: Scenario, base_dir: Path) -> Found:
-    overrides = [("controller.fmu.path", sc.controller.fmu), ("plant.fmu.path", sc.plant.fmu)]
-    overrides += [(f"agents[{k}].plant.fmu.path", a.plant.fmu if a.plant else None)
-                  for k, a in enumerate(sc.agents)]
-    for path, fmu in overrides:
-        if fmu is not None and not (base_dir / fmu.path).is_file():
-            yield path, f"no FMU file at {fmu.path!r} (relative to the scenario file)"
+    """Every third-party FMU: the file exists, then its interface fits its role."""
+    yield from third_party_problems(sc, base_dir)
 
 
 def _controller_form(sc: Scenario) -> Found:
@@ -202,7 +266,7 @@ def _plant_parameters(sc: Scenario) -> Found:
 def _record_grid(sc: Scenario) -> Found:
     """record_every must divide the step count and every event step (metrics split there)."""
     every, sim = sc.outputs.record_every, sc.simulation
-    if every == 1:
+    if every == 1 or any(True for _ in _time_limits(sc)):
         return
     n = whole_steps(sim.duration, sim.communication_step)
     if n is not None and n % every:
@@ -211,6 +275,14 @@ def _record_grid(sc: Scenario) -> Found:
         k = whole_steps(t - sim.start_time, sim.communication_step)
         if k is not None and n is not None and 0 < k < n and k % every:
             yield "outputs.record_every", f"must divide the step of the event at {path} = {t} s (got {every})"
+
+
+def _delay(sc: Scenario) -> Found:
+    """The link delay must be shorter than the run (its buffer holds delay + 1 points)."""
+    sim, delay = sc.simulation, sc.measurement.delay_steps
+    n = whole_steps(sim.duration, sim.communication_step)
+    if delay and n is not None and delay >= n:
+        yield "measurement.delay_steps", f"must be < the {n} communication steps of the run (got {delay})"
 
 
 # Each check with the top-level sections it reads: it runs when all of them are valid.
@@ -224,6 +296,7 @@ _CHECKS: tuple[tuple[Callable[[Scenario], Found], frozenset[str]], ...] = (
     (_controller_form, frozenset({"controller"})),
     (_plant_parameters, frozenset({"plant", "agents"})),
     (_record_grid, frozenset({"simulation", "outputs", "targets", "groups"})),
+    (_delay, frozenset({"simulation", "measurement"})),
 )
 
 

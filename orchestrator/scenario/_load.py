@@ -17,8 +17,10 @@ from typing import Any, get_args
 from pydantic import TypeAdapter, ValidationError
 
 from ._checks import semantic_problems
-from ._problems import Problem, ScenarioError, format_path
+from ._nesting import data_nesting_problem, text_nesting_problem
+from ._problems import Problem, ProblemKind, ScenarioError, format_path
 from ._format import Formation, Scenario, Trajectory
+from ._theory import stability_problems
 from ._toml_lines import TomlLineIndex
 
 __all__ = ["LoadedScenario", "load_scenario", "loads_scenario", "validate_file",
@@ -109,9 +111,20 @@ def _clean_loc(loc: tuple[Any, ...]) -> tuple[str | int, ...]:
                  if not (k > 0 and loc[k - 1] in _UNION_PARENTS and part in _TAGS))
 
 
+def _counted_failed_items(item: dict[str, Any]) -> bool:
+    """pydantic also reports ``too_short`` for a list whose items all failed: the list
+    was long enough, its items' own errors say what is wrong."""
+    given = item.get("input")
+    least = (item.get("ctx") or {}).get("min_length")
+    return (item["type"] == "too_short" and isinstance(given, (list, tuple))
+            and isinstance(least, int) and len(given) >= least)
+
+
 def _schema_problems(error: ValidationError, file: str, lines: TomlLineIndex) -> list[Problem]:
     problems = []
     for item in error.errors(include_url=False):
+        if _counted_failed_items(item):
+            continue
         loc = _clean_loc(tuple(item["loc"]))
         names = [p for p in loc if isinstance(p, str)]
         field = names[-1] if names else "value"
@@ -122,19 +135,33 @@ def _schema_problems(error: ValidationError, file: str, lines: TomlLineIndex) ->
     return problems
 
 
-def parse_scenario_text(text: str, *, file: str, base_dir: Path) -> tuple[Scenario | None, list[Problem]]:
-    """Parse TOML text into a Scenario; return it (or None) and every problem found."""
+def parse_scenario_text(text: str, *, file: str, base_dir: Path,
+                        allow_unstable: bool = False) -> tuple[Scenario | None, list[Problem]]:
+    """Parse TOML text into a Scenario; return it (or None) and every problem found.
+
+    ``allow_unstable``: do not count an unstable certificate as a problem.
+    """
+    deep = text_nesting_problem(text)
+    if deep is not None:
+        return None, [Problem(file, "<toml>", deep[1], deep[0])]
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         match = _TOML_LINE.search(str(exc))
         line = int(match.group(1)) if match else None
         return None, [Problem(file, "<toml>", f"TOML syntax error: {exc}", line)]
-    return _parse_data(data, file=file, base_dir=base_dir, lines=TomlLineIndex(text))
+    except RecursionError:  # the pre-scan should have caught it; never a traceback
+        return None, [Problem(file, "<toml>", "nested too deeply for the TOML parser")]
+    return _parse_data(data, file=file, base_dir=base_dir, lines=TomlLineIndex(text),
+                       allow_unstable=allow_unstable)
 
 
-def _parse_data(data: Any, *, file: str, base_dir: Path,
-                lines: TomlLineIndex) -> tuple[Scenario | None, list[Problem]]:
+def _parse_data(data: Any, *, file: str, base_dir: Path, lines: TomlLineIndex,
+                allow_unstable: bool = False) -> tuple[Scenario | None, list[Problem]]:
+    deep = data_nesting_problem(data)
+    if deep is not None:
+        path = format_path(deep[0])
+        return None, [Problem(file, path, deep[1], lines.line_of(path))]
     try:
         scenario = Scenario.model_validate(data)
         schema: list[Problem] = []
@@ -146,6 +173,9 @@ def _parse_data(data: Any, *, file: str, base_dir: Path,
         Problem(file, path, message, lines.line_of(path))
         for path, message in semantic_problems(scenario, base_dir=base_dir, valid=valid)
     ]
+    if not problems and not allow_unstable:
+        problems = [Problem(file, path, message, lines.line_of(path), ProblemKind.UNSTABLE)
+                    for path, message in stability_problems(scenario)]
     return (scenario if not problems else None), problems
 
 
@@ -171,50 +201,60 @@ def _read(path: Path) -> tuple[str | None, list[Problem]]:
         return path.read_text(encoding="utf-8"), []
     except FileNotFoundError:
         return None, [Problem(str(path), "<file>", "no such file")]
-    except (OSError, UnicodeDecodeError) as exc:
+    except (OSError, UnicodeDecodeError, ValueError) as exc:  # ValueError: NUL in the path
         return None, [Problem(str(path), "<file>", f"cannot read: {exc}")]
 
 
-def validate_file(path: str | Path) -> list[Problem]:
-    """Every problem in the scenario file at ``path`` (empty when it is valid)."""
+def validate_file(path: str | Path, *, allow_unstable: bool = False) -> list[Problem]:
+    """Every problem in the scenario file at ``path`` (empty when it is valid).
+
+    Args:
+        path: a TOML scenario file.
+        allow_unstable: do not report an unstable certificate (a :class:`ProblemKind`
+            ``unstable`` problem: the sampled-data loop diverges at this step).
+    """
     path = Path(path)
     text, problems = _read(path)
     if text is None:
         return problems
-    _, problems = parse_scenario_text(text, file=str(path), base_dir=path.parent)
+    _, problems = parse_scenario_text(text, file=str(path), base_dir=path.parent,
+                                      allow_unstable=allow_unstable)
     return problems
 
 
 def validate_scenario(source: str | Mapping[str, Any], *, base_dir: Path | None = None,
-                      file: str = "<string>") -> list[Problem]:
+                      file: str = "<string>", allow_unstable: bool = False) -> list[Problem]:
     """Every problem of a scenario given as TOML text or as a dict (empty when valid).
 
     Args:
         source: TOML text, or the parsed table (a mapping) of a scenario.
         base_dir: folder relative FMU paths resolve against (default: the current folder).
         file: the name problems carry in their location.
+        allow_unstable: do not report an unstable certificate.
     """
-    return _parse_source(source, base_dir=base_dir, file=file)[1]
+    return _parse_source(source, base_dir=base_dir, file=file, allow_unstable=allow_unstable)[1]
 
 
-def _parse_source(source: str | Mapping[str, Any], *, base_dir: Path | None,
-                  file: str) -> tuple[Scenario | None, list[Problem]]:
+def _parse_source(source: str | Mapping[str, Any], *, base_dir: Path | None, file: str,
+                  allow_unstable: bool) -> tuple[Scenario | None, list[Problem]]:
     base = Path.cwd() if base_dir is None else Path(base_dir)
     if isinstance(source, str):
-        return parse_scenario_text(source, file=file, base_dir=base)
+        return parse_scenario_text(source, file=file, base_dir=base, allow_unstable=allow_unstable)
     if not isinstance(source, Mapping):
         raise TypeError(f"'source' must be TOML text or a mapping (got {type(source).__name__})")
-    return _parse_data(dict(source), file=file, base_dir=base, lines=TomlLineIndex(""))
+    return _parse_data(dict(source), file=file, base_dir=base, lines=TomlLineIndex(""),
+                       allow_unstable=allow_unstable)
 
 
 def loads_scenario(source: str | Mapping[str, Any], *, base_dir: Path | None = None,
-                   file: str = "<string>") -> LoadedScenario:
+                   file: str = "<string>", allow_unstable: bool = False) -> LoadedScenario:
     """Validate a scenario given as TOML text or as a dict.
 
     Args:
         source: TOML text, or the parsed table (a mapping) of a scenario.
         base_dir: folder relative FMU paths resolve against (default: the current folder).
         file: the name problems carry in their location.
+        allow_unstable: accept a scenario whose certificate says the run diverges.
 
     Returns:
         The :class:`LoadedScenario` (``source`` = ``base_dir / file``).
@@ -222,7 +262,8 @@ def loads_scenario(source: str | Mapping[str, Any], *, base_dir: Path | None = N
     Raises:
         ScenarioError: listing every problem (a ValueError).
     """
-    scenario, problems = _parse_source(source, base_dir=base_dir, file=file)
+    scenario, problems = _parse_source(source, base_dir=base_dir, file=file,
+                                       allow_unstable=allow_unstable)
     if scenario is None:
         raise ScenarioError(problems)
     base = Path.cwd() if base_dir is None else Path(base_dir)
@@ -230,11 +271,12 @@ def loads_scenario(source: str | Mapping[str, Any], *, base_dir: Path | None = N
                           text=source if isinstance(source, str) else "")
 
 
-def load_scenario(path: str | Path) -> LoadedScenario:
+def load_scenario(path: str | Path, *, allow_unstable: bool = False) -> LoadedScenario:
     """Load and validate a scenario file.
 
     Args:
         path: a TOML scenario file (``docs/scenario.md``).
+        allow_unstable: accept a scenario whose certificate says the run diverges.
 
     Raises:
         ScenarioError: listing every problem with file, field path and line (a ValueError).
@@ -243,7 +285,8 @@ def load_scenario(path: str | Path) -> LoadedScenario:
     text, problems = _read(path)
     if text is None:
         raise ScenarioError(problems)
-    scenario, problems = parse_scenario_text(text, file=str(path), base_dir=path.parent)
+    scenario, problems = parse_scenario_text(text, file=str(path), base_dir=path.parent,
+                                             allow_unstable=allow_unstable)
     if scenario is None:
         raise ScenarioError(problems)
     return LoadedScenario(scenario=scenario, source=path, text=text)

@@ -2,10 +2,24 @@
 
 from __future__ import annotations
 
+import enum
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
-__all__ = ["Problem", "ScenarioError", "format_path"]
+__all__ = ["Problem", "ProblemKind", "ScenarioError", "format_path"]
+
+
+class ProblemKind(enum.StrEnum):
+    """What a problem is about.
+
+    ``invalid``: the file is wrong (syntax, schema, names, sizes, theory assumptions).
+    ``unstable``: the file is well formed but the stability certificate says the run would
+    diverge (the sampled-data loop at this communication step); ``--allow-unstable``
+    (``allow_unstable=True``) accepts it.
+    """
+
+    INVALID = "invalid"
+    UNSTABLE = "unstable"
 
 
 def format_path(loc: Iterable[str | int]) -> str:
@@ -21,19 +35,22 @@ def format_path(loc: Iterable[str | int]) -> str:
 
 @dataclass(frozen=True, slots=True)
 class Problem:
-    """One problem: ``file``, dotted ``path`` of the field, optional 1-based ``line``."""
+    """One problem: ``file``, dotted ``path`` of the field, optional 1-based ``line``,
+    and its ``kind`` (see :class:`ProblemKind`)."""
 
     file: str
     path: str
     message: str
     line: int | None = None
+    kind: ProblemKind = ProblemKind.INVALID
 
     def __str__(self) -> str:
         where = f"{self.file}:{self.line}" if self.line is not None else self.file
         return f"{where}: {self.path}: {self.message}"
 
     def to_dict(self) -> dict[str, object]:
-        return {"file": self.file, "path": self.path, "line": self.line, "message": self.message}
+        return {"file": self.file, "path": self.path, "line": self.line,
+                "message": self.message, "kind": self.kind.value}
 
 
 class ScenarioError(ValueError):
