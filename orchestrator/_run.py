@@ -27,6 +27,8 @@ from .results._recording import Recording
 from .results._writer import write_csv, write_json, write_npz
 from .scenario._format import Plant, Scenario
 from .scenario._load import LoadedScenario, load_scenario
+from .scenario._problems import Problem, ProblemKind, ScenarioError
+from .scenario._theory import stability_problems
 
 __all__ = ["RunResult", "run_scenario", "with_plant"]
 
@@ -85,21 +87,29 @@ def _versions() -> dict[str, str]:
     return out
 
 
-def _loaded(scenario: LoadedScenario | Scenario | str | Path) -> LoadedScenario:
+def _loaded(scenario: LoadedScenario | Scenario | str | Path, allow_unstable: bool) -> LoadedScenario:
     if isinstance(scenario, LoadedScenario):
         return scenario
     if isinstance(scenario, Scenario):
         return LoadedScenario(scenario, Path.cwd() / "<scenario>", "")
     if isinstance(scenario, (str, Path)):
-        return load_scenario(scenario)
+        return load_scenario(scenario, allow_unstable=allow_unstable)
     raise TypeError("'scenario' must be a LoadedScenario, a Scenario or a path "
                     f"(got {type(scenario).__name__})")
+
+
+def _refuse_unstable(loaded: LoadedScenario) -> None:
+    """The certificate's sampled-data check: raise when it says the run diverges."""
+    found = stability_problems(loaded.scenario)
+    if found:
+        raise ScenarioError([Problem(str(loaded.source), path, message, None, ProblemKind.UNSTABLE)
+                             for path, message in found])
 
 
 def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
                  out_dir: Path | str | None = None, plant: PlantKind | None = None,
                  algorithm: AlgorithmKind = AlgorithmKind.SEQUENTIAL, progress: bool = False,
-                 observers: Sequence[Observer] = ()) -> RunResult:
+                 observers: Sequence[Observer] = (), allow_unstable: bool = False) -> RunResult:
     """Build the FMUs a scenario needs, co-simulate it and return (and write) its results.
 
     Args:
@@ -111,6 +121,8 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
         algorithm: the master algorithm (default: sequential, the paper's base station).
         progress: show a progress line on stderr (only on a terminal).
         observers: added after the recorder (e.g. a test probe).
+        allow_unstable: run even when the stability certificate says the sampled-data
+            loop diverges at this communication step (refused by default).
 
     Returns:
         A :class:`RunResult`.  An FMU failure or Ctrl-C does not raise: what was recorded
@@ -118,10 +130,13 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
         happened.
 
     Raises:
-        ScenarioError: when ``scenario`` is a path to an invalid file.
+        ScenarioError: when ``scenario`` is a path to an invalid file, or the certificate
+            says the run diverges and ``allow_unstable`` is False.
         niswarm.fmus.FmuBuildError: when our FMUs cannot be built.
     """
-    loaded = _loaded(scenario)
+    loaded = _loaded(scenario, allow_unstable)
+    if not allow_unstable:
+        _refuse_unstable(loaded)
     sc = with_plant(loaded.scenario, plant) if plant else loaded.scenario
     loaded = LoadedScenario(sc, loaded.source, loaded.text)
     out = Path(out_dir) if out_dir is not None else None

@@ -120,15 +120,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     """Add ``replay``, ``view`` and ``plot`` to the ``niswarm`` command line."""
     p = subparsers.add_parser("replay", help="write a self-contained HTML replay of a run")
     p.add_argument("dir", type=Path, help="run directory holding results.npz")
-    p.add_argument("--backend", choices=[b.value for b in Backend], default=Backend.VISER.value)
+    p.add_argument("--backend", choices=[b.value for b in Backend], default=Backend.VISER.value,
+                   help=f"replay library (default {Backend.VISER.value})")
     p.add_argument("--out", type=Path, default=None, help="output file (default DIR/replay-<backend>.html)")
     p.add_argument("--fps", type=_fps, default=30.0, help="frames per second sampled (≤ 50, default 30)")
     p.set_defaults(handler=_cmd_replay)
 
     p = subparsers.add_parser("view", help="serve a run live in the browser (viser)")
     p.add_argument("dir", type=Path, help="run directory holding results.npz")
-    p.add_argument("--port", type=int, default=8080)
-    p.add_argument("--host", default="127.0.0.1", help="bind address (default: this machine only)")
+    p.add_argument("--port", type=int, default=8080,
+                   help="TCP port (default 8080; 0: any free port); a busy port is an error")
+    p.add_argument("--host", default="127.0.0.1",
+                   help="bind address (default 127.0.0.1: this machine only; 0.0.0.0 or :: "
+                        "serves every network interface); IPv6 addresses work, e.g. ::1")
     p.add_argument("--fps", type=_fps, default=30.0, help="frames per second sampled (≤ 50, default 30)")
     p.set_defaults(handler=_cmd_view)
 

@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import contextlib
+import errno
 import io
+import socket
+import sys
 import threading
 from typing import Any
 
@@ -13,9 +16,45 @@ from ._recording import Recording, resample
 from ._scene import CAMERA_FOV, layout_for
 from ._viser_replay import pose_frame, populate_scene
 
-__all__ = ["LiveViewer", "serve_live"]
+__all__ = ["LiveViewer", "binds_every_interface", "check_address", "serve_live"]
 
 _SPEEDS = ("0.25x", "0.5x", "1x", "2x", "4x")
+_WILDCARDS = {"0.0.0.0": "127.0.0.1", "::": "::1", "": "127.0.0.1"}
+
+
+def _url_host(host: str) -> str:
+    """The host part of a URL: IPv6 in brackets; a wildcard as this machine's loopback."""
+    host = _WILDCARDS.get(host, host)
+    return f"[{host}]" if ":" in host else host
+
+
+def binds_every_interface(host: str) -> bool:
+    """Whether ``host`` is a wildcard address (reachable from every network interface)."""
+    return host in _WILDCARDS
+
+
+def check_address(host: str, port: int) -> None:
+    """Raise OSError naming ``host:port`` when it cannot be bound (busy, unknown host, no
+    permission); port 0 asks for any free port.  viser itself would silently move to the
+    next free port, so a busy port is caught here first."""
+    if not 0 <= port <= 65535:
+        raise OSError(f"port must be in 0..65535 (got {port})")
+    where = f"[{host}]:{port}" if ":" in host else f"{host}:{port}"
+    try:
+        family, kind, proto, _, address = socket.getaddrinfo(
+            host or None, port, type=socket.SOCK_STREAM, flags=socket.AI_PASSIVE)[0]
+    except (socket.gaierror, UnicodeError) as exc:
+        raise OSError(f"cannot serve on {where}: unknown host {host!r} ({exc})") from None
+    with socket.socket(family, kind, proto) as probe:
+        probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as the server does
+        try:
+            probe.bind(address)
+        except OSError as exc:
+            if exc.errno == errno.EADDRINUSE:
+                raise OSError(f"port {port} on {host} is busy (another program listens "
+                              "there): choose another with --port, or --port 0 for any "
+                              "free port") from None
+            raise OSError(f"cannot serve on {where}: {exc.strerror or exc}") from None
 
 
 class LiveViewer:
@@ -33,8 +72,13 @@ class LiveViewer:
         self._lock = threading.RLock()
         self.frame = 0
         layout = layout_for(recording)
+        check_address(host, port)
+        self.host = host
         with contextlib.redirect_stdout(io.StringIO()):  # we print our own one-line URL
             self.server = viser.ViserServer(host=host, port=port, verbose=False)
+        if port and self.server.get_port() != port:  # taken between the check and the bind
+            self.close()
+            raise OSError(f"port {port} on {host} is busy: choose another with --port")
         self.server.initial_camera.position = tuple(layout.camera)
         self.server.initial_camera.look_at = tuple(layout.look_at)
         self.server.initial_camera.fov = CAMERA_FOV
@@ -45,8 +89,9 @@ class LiveViewer:
 
     @property
     def url(self) -> str:
-        """http://host:port of the running server."""
-        return f"http://{self.server.get_host()}:{self.server.get_port()}"
+        """http://host:port of the running server (IPv6 hosts in brackets; for a wildcard
+        bind, this machine's loopback address)."""
+        return f"http://{_url_host(self.host)}:{self.server.get_port()}"
 
     def _build_gui(self) -> None:
         gui, t = self.server.gui, self.frames.t
@@ -128,9 +173,17 @@ def serve_live(
     """Serve ``recording`` with viser at http://host:port until Ctrl-C (or ``stop`` is set).
 
     The page has a time slider, play/pause, playback speed, loop and one visibility
-    toggle per group. host defaults to 127.0.0.1 (this machine only).
+    toggle per group. host defaults to 127.0.0.1 (this machine only); a wildcard host
+    (0.0.0.0, ::) serves every network interface and prints a warning.
+
+    Raises:
+        OSError: when ``host:port`` cannot be bound (busy port, unknown host).
     """
     viewer = LiveViewer(recording, host=host, port=port, fps=fps)
+    if binds_every_interface(host):
+        print(f"niswarm view: warning: --host {host or '0.0.0.0'} serves every network "
+              f"interface: anyone who can reach this machine on port "
+              f"{viewer.server.get_port()} can watch this run", file=sys.stderr, flush=True)
     print(f"niswarm view: {recording.title} at {viewer.url} (Ctrl-C to stop)", flush=True)
     stop = threading.Event() if stop is None else stop
     try:

@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import enum
 import sys
+from collections.abc import Callable
 from pathlib import Path
+from typing import TypeVar
 
 from niswarm.fmus import FmuBuildError
 
@@ -16,6 +19,21 @@ from ..scenario._format import PlantKind, ReplayBackend
 __all__ = ["register"]
 
 _EXIT = {StatusKind.COMPLETED: 0, StatusKind.FAILED: 1, StatusKind.INTERRUPTED: 130}
+
+_E = TypeVar("_E", bound=enum.StrEnum)
+
+
+def _choice(kind: type[_E], option: str) -> Callable[[str], _E]:
+    """argparse ``type=`` for an enum that answers with the valid choices."""
+    def parse(text: str) -> _E:
+        try:
+            return kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"'{option}' must be one of {', '.join(k.value for k in kind)} (got {text!r})"
+            ) from None
+    parse.__name__ = option  # argparse names the option by it in other errors
+    return parse
 
 
 def _backends(text: str) -> tuple[ReplayBackend, ...]:
@@ -42,11 +60,11 @@ def _post(out: Path, replay: tuple[ReplayBackend, ...], plots: bool) -> None:
 def _cmd_run(args: argparse.Namespace) -> int:
     from .._run import run_scenario
 
-    loaded = load_scenario(args.scenario)
+    loaded = load_scenario(args.scenario, allow_unstable=args.allow_unstable)
     out: Path = args.out or Path("runs") / loaded.scenario.name
     try:
         result = run_scenario(loaded, out_dir=out, plant=args.plant, algorithm=args.algorithm,
-                              progress=not args.quiet)
+                              progress=not args.quiet, allow_unstable=args.allow_unstable)
     except FmuBuildError as exc:
         print(f"{args.scenario}: cannot build the FMUs it needs: {exc}", file=sys.stderr)
         return 1
@@ -67,12 +85,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("run", help="co-simulate a scenario and write its results")
     p.add_argument("scenario", type=Path)
     p.add_argument("--out", type=Path, help="output folder (default runs/<scenario name>)")
-    p.add_argument("--plant", type=PlantKind, choices=list(PlantKind),
+    p.add_argument("--plant", type=_choice(PlantKind, "--plant"),
+                   metavar="{" + ",".join(k.value for k in PlantKind) + "}",
                    help="use this plant for every agent (overrides the scenario)")
-    p.add_argument("--algorithm", type=AlgorithmKind, choices=list(AlgorithmKind),
+    p.add_argument("--algorithm", type=_choice(AlgorithmKind, "--algorithm"),
+                   metavar="{" + ",".join(k.value for k in AlgorithmKind) + "}",
                    default=AlgorithmKind.SEQUENTIAL, help="master algorithm (default sequential)")
     p.add_argument("--replay", type=_backends, default=None,
                    help="write HTML replays when the run ends, e.g. viser,meshcat")
     p.add_argument("--plots", action="store_true", help="write the paper-style plots")
     p.add_argument("--quiet", action="store_true", help="no progress line, no summary")
+    p.add_argument("--allow-unstable", action="store_true",
+                   help="run even when the stability certificate says the run diverges")
     p.set_defaults(handler=_cmd_run)
