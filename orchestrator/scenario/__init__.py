@@ -14,7 +14,7 @@ from ._format import (Agent, CircleFormation, CircleTrajectory, ConstantFormatio
 from ._graph import ordered_agents, scenario_controller, scenario_realisation, scenario_topology
 from ._load import (LoadedScenario, load_scenario, loads_scenario, parse_scenario_text,
                     validate_file, validate_scenario)
-from ._problems import Problem, ScenarioError
+from ._problems import Problem, ProblemKind, ScenarioError
 from ._signals import (FormationSignal, ScenarioSignals, TargetSignal, TimeSignal,
                        formation_signal, target_signal)
 
@@ -22,7 +22,7 @@ __all__ = [
     "Agent", "CertifyError", "CircleFormation", "CircleTrajectory", "ConstantFormation",
     "Controller", "ControllerStart", "Edge", "FmuOverride", "Formation", "FormationSignal",
     "Graph", "Group", "Link", "LissajousTrajectory", "LoadedScenario", "Measurement", "Outputs",
-    "Pin", "PiecewiseFormation", "PiecewiseSegment", "Plant", "PlantKind", "Problem",
+    "Pin", "PiecewiseFormation", "PiecewiseSegment", "Plant", "PlantKind", "Problem", "ProblemKind",
     "ReplayBackend", "Scenario", "ScenarioError", "ScenarioSignals", "Simulation",
     "StateSpaceSpec", "StaticThenVelocityTrajectory", "StaticTrajectory", "Target",
     "TargetSignal", "TimeSignal", "Trajectory", "TransferFunctionSpec", "Vec3",

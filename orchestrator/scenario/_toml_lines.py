@@ -98,6 +98,8 @@ class TomlLineIndex:
             elif "=" in line:
                 key, _, value = line.partition("=")
                 parts = table + [k.strip() for k in key.split(".")]
+                for end in range(len(table) + 1, len(parts)):  # a.b.c = 1 defines a, a.b
+                    self._record(parts[:end], lineno)
                 self._record(parts, lineno)
                 value = value.strip()
                 if value.startswith("["):
