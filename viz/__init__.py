@@ -32,6 +32,12 @@ __all__ = [
     "loci_frequencies",
     "quadcopter_mesh",
     "replay_path",
+    "write_report",
+    "report_html",
+    "report_path",
+    "EventKind",
+    "TimelineEvent",
+    "timeline_events",
 ]
 
 _WHERE = {
@@ -57,6 +63,12 @@ _WHERE = {
     "load_recording": "._recording",
     "resample": "._recording",
     "write_viser_replay": "._viser_replay",
+    "write_report": "._report",
+    "report_html": "._report",
+    "report_path": "._report",
+    "EventKind": "._report",
+    "TimelineEvent": "._report",
+    "timeline_events": "._report",
 }
 
 if TYPE_CHECKING:
@@ -68,6 +80,8 @@ if TYPE_CHECKING:
                          loci_frequencies, plot_eigenvalue_loci, plot_run)
     from ._recording import (Frames, Recording, RecordingError, frame_times, load_recording,
                              resample)
+    from ._report import (EventKind, TimelineEvent, report_html, report_path, timeline_events,
+                          write_report)
     from ._viser_replay import write_viser_replay
 
 

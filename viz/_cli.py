@@ -1,4 +1,4 @@
-"""``niswarm replay``, ``niswarm view`` and ``niswarm plot`` (registered into the niswarm CLI)."""
+"""``niswarm replay``, ``view``, ``plot`` and ``report`` (registered into the niswarm CLI)."""
 
 from __future__ import annotations
 
@@ -106,6 +106,14 @@ def _cmd_plot(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_report(args: argparse.Namespace) -> int:
+    from ._report import write_report
+
+    path = write_report(args.dir, args.out, fps=args.fps)
+    print(f"report: {path} ({path.stat().st_size / 1e6:.2f} MB)")
+    return 0
+
+
 def _fps(text: str) -> float:
     try:
         value = float(text)
@@ -117,7 +125,7 @@ def _fps(text: str) -> float:
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    """Add ``replay``, ``view`` and ``plot`` to the ``niswarm`` command line."""
+    """Add ``replay``, ``view``, ``plot`` and ``report`` to the ``niswarm`` command line."""
     p = subparsers.add_parser("replay", help="write a self-contained HTML replay of a run")
     p.add_argument("dir", type=Path, help="run directory holding results.npz")
     p.add_argument("--backend", choices=[b.value for b in Backend], default=Backend.VISER.value)
@@ -136,3 +144,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("dir", type=Path, help="run directory holding results.npz")
     p.add_argument("--out", type=Path, default=None, help="output directory (default DIR/plots)")
     p.set_defaults(handler=_cmd_plot)
+
+    p = subparsers.add_parser("report", help="write one self-contained HTML page of a run (report.html)")
+    p.add_argument("dir", type=Path, help="run directory holding run.json")
+    p.add_argument("--out", type=Path, default=None, help="output file (default DIR/report.html)")
+    p.add_argument("--fps", type=_fps, default=30.0, help="frames per second of the embedded replay (≤ 50, default 30)")
+    p.set_defaults(handler=_cmd_report)

@@ -26,8 +26,8 @@ def _backends(text: str) -> tuple[ReplayBackend, ...]:
             f"'--replay' takes a comma-separated list of {[b.value for b in ReplayBackend]} (got {text!r})")
 
 
-def _post(out: Path, replay: tuple[ReplayBackend, ...], plots: bool) -> None:
-    if not replay and not plots:
+def _post(out: Path, replay: tuple[ReplayBackend, ...], plots: bool, report: bool = False) -> None:
+    if not replay and not plots and not report:
         return
     from niswarm import viz
 
@@ -37,6 +37,8 @@ def _post(out: Path, replay: tuple[ReplayBackend, ...], plots: bool) -> None:
     if plots:
         for path in viz.write_plots(out):
             print(f"plot: {path}")
+    if report:
+        print(f"report: {viz.write_report(out)}")
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
@@ -58,8 +60,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
         print(f"run {s}", file=sys.stderr)
     outputs = loaded.scenario.outputs
     replay = args.replay if args.replay is not None else outputs.replay
-    if result.recording is not None:
-        _post(out, tuple(replay), args.plots or outputs.plots)
+    recorded = result.recording is not None
+    _post(out, tuple(replay) if recorded else (), recorded and (args.plots or outputs.plots), args.report)
     return _EXIT[s.kind]
 
 
@@ -74,5 +76,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--replay", type=_backends, default=None,
                    help="write HTML replays when the run ends, e.g. viser,meshcat")
     p.add_argument("--plots", action="store_true", help="write the paper-style plots")
+    p.add_argument("--report", action="store_true",
+                   help="write DIR/report.html: certificate, graph, metrics, figures, 3D replay")
     p.add_argument("--quiet", action="store_true", help="no progress line, no summary")
     p.set_defaults(handler=_cmd_run)
