@@ -283,7 +283,7 @@ def _figures(inp: _Inputs, events: Sequence[TimelineEvent]) -> tuple[str, dict[s
                 "fig-loci": "Eigenvalue loci of L_ii ⊗ N(jω)/(jω)² per group with the critical point 1/σ (paper Fig. 4b)."}
     if loci is not None:
         figs["fig-loci"] = loci
-    parts = [_cursor_bar(rec, events), '<div class="figs">']
+    parts = [_timeline(events), '<div class="figs">']
     for fid, fig in figs.items():
         cls = ' class="fig full"' if fid == "fig-loci" else ' class="fig"'
         parts.append(f'<figure{cls} id="{fid}">{fig.svg}<figcaption>{captions[fid]}</figcaption></figure>')
@@ -291,14 +291,20 @@ def _figures(inp: _Inputs, events: Sequence[TimelineEvent]) -> tuple[str, dict[s
     return "".join(parts), figs
 
 
-def _cursor_bar(rec: Recording, events: Sequence[TimelineEvent]) -> str:
-    t0, t1 = float(rec.t[0]), float(rec.t[-1])
+def _timeline(events: Sequence[TimelineEvent]) -> str:
     marks = "".join(f'<a data-seek="{e.t!r}" data-kind="{e.kind.value}" title="{_esc(e.label)}">t = {e.t:.2f} s: {_esc(e.label)}</a>'
                     for e in events)
+    return f'<div class="events" id="timeline">{("timeline: " + marks) if marks else "no timeline events"}</div>'
+
+
+def _cursor_bar(rec: Recording | None) -> str:
+    """The page-wide time cursor (under the navigation bar, always in view)."""
+    if rec is None:
+        return ""
+    t0, t1 = float(rec.t[0]), float(rec.t[-1])
     return (f'<div class="cursor-bar" id="cursor-bar"><button id="cursor-play" type="button" title="play the replay">▶</button>'
             f'<input id="cursor" type="range" min="{t0!r}" max="{t1!r}" step="any" value="{t0!r}" aria-label="time cursor">'
-            f'<span class="time" id="cursor-time">t = {t0:.2f} s</span></div>'
-            f'<div class="events" id="timeline">{("events: " + marks) if marks else "no timeline events"}</div>')
+            f'<span class="time" id="cursor-time">t = {t0:.2f} s</span></div>')
 
 
 def _replay(inp: _Inputs, fps: float) -> str:
@@ -380,7 +386,7 @@ def report_html(directory: Path | str, *, fps: float = 30.0) -> str:
             f'<meta name="viewport" content="width=device-width, initial-scale=1">'
             f"<title>{_esc(name)} · niswarm report</title><style>{CSS}</style></head><body>"
             f'<header class="top"><h1 id="report-title">{_esc(name)}</h1><p class="desc" id="report-description">'
-            f"{_esc(description)}</p></header><nav>{nav}</nav><main>{''.join(sections)}</main>"
+            f"{_esc(description)}</p></header><div class=\"sticky\"><nav>{nav}</nav>{_cursor_bar(rec)}</div><main>{''.join(sections)}</main>"
             f'<script type="application/json" id="report-data">{json_for_script(data)}</script>{script}</body></html>')
 
 

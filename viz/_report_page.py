@@ -10,7 +10,8 @@ CSS = """
 body { margin: 0; font: 14px/1.5 system-ui, -apple-system, "Segoe UI", sans-serif; color: var(--fg); background: #f5f6f8; }
 header.top { background: #fff; border-bottom: 1px solid var(--line); padding: 18px 28px 10px; }
 header.top h1 { margin: 0 0 4px; font-size: 24px; }
-nav { position: sticky; top: 0; z-index: 10; background: #1d232b; padding: 6px 28px; }
+.sticky { position: sticky; top: 0; z-index: 10; }
+nav { background: #1d232b; padding: 6px 28px; }
 nav a { color: #dfe6ee; margin-right: 18px; text-decoration: none; font-size: 13px; }
 main { max-width: 1180px; margin: 0 auto; padding: 10px 28px 60px; }
 section { background: #fff; border: 1px solid var(--line); border-radius: 8px; padding: 14px 20px; margin: 16px 0; }
@@ -36,8 +37,8 @@ code, .hash { font-family: ui-monospace, monospace; font-size: 12px; word-break:
 .fig svg.wide { max-width: 1100px; } .fig figcaption { color: var(--muted); font-size: 12px; }
 .figs { display: grid; grid-template-columns: 1fr 1fr; gap: 8px 20px; } .figs .full { grid-column: 1 / -1; }
 svg.graph { max-width: 100%; height: auto; }
-.cursor-bar { position: sticky; top: 30px; z-index: 9; background: #fff; border: 1px solid var(--line); border-radius: 8px;
-  padding: 6px 14px; display: flex; gap: 12px; align-items: center; margin: 10px 0; }
+.cursor-bar { background: rgba(255,255,255,0.96); border-bottom: 1px solid var(--line); box-shadow: 0 1px 3px rgba(0,0,0,0.08);
+  padding: 4px 28px; display: flex; gap: 12px; align-items: center; }
 .cursor-bar input[type=range] { flex: 1; } .cursor-bar .time { font-family: ui-monospace, monospace; min-width: 130px; }
 .cursor-bar button { font: inherit; padding: 2px 10px; }
 .events { font-size: 12px; color: var(--muted); } .events a { color: #0a6fb5; cursor: pointer; margin-right: 10px; }
@@ -147,7 +148,8 @@ BRIDGE_JS = """<script>
   let last = null;
   window.addEventListener("message", (e) => {
     const m = e.data || {};
-    if (!window.niswarm) return;
+    // only the report page may steer (a library in meshcat's bundle re-posts messages to itself)
+    if (!window.niswarm || e.source !== window.parent || window.parent === window) return;
     if (m.type === "niswarm-seek" && typeof m.t === "number") window.niswarm.seek(m.t);
     else if (m.type === "niswarm-play") window.niswarm.play();
   });
