@@ -17,13 +17,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from run_helpers import SCENARIOS, variant
-from viz_browser import chromium_context, open_file  # noqa: F401
-from viz_fixtures import HOSTILE_TITLE, write_synthetic_run
-
 from niswarm.orchestrator import PlantKind, Results, loads_scenario, run_scenario
 from niswarm.orchestrator.cli import main
 from niswarm.viz import report_html, timeline_events, write_report
+from run_helpers import SCENARIOS, variant
+from viz_browser import chromium_context, open_file  # noqa: F401
+from viz_fixtures import HOSTILE_TITLE, write_synthetic_run
 
 SECTIONS = ("overview", "certificate", "graph", "metrics", "figures", "replay", "scenario")
 
@@ -99,7 +98,7 @@ def _check_json(path: Path) -> dict:
     return json.loads(out.getvalue())
 
 
-def _at(d: dict, path: str):  # noqa: ANN202
+def _at(d: dict, path: str):
     for part in path.split("."):
         d = d[int(part)] if isinstance(d, list) else d[part]
     return d
@@ -133,9 +132,9 @@ def test_scenario_toml_round_trips_to_the_scenario_as_run(exp2_run: Path, exp2_p
 
 
 def _table(page: str, table_id: str) -> list[list[str]]:
-    body = re.search(rf'<table class="data" id="{table_id}">.*?<tbody>(.*?)</tbody>', page, re.S).group(1)
-    return [[html.unescape(re.sub(r"<[^>]+>", "", c)).strip() for c in re.findall(r"<td[^>]*>(.*?)</td>", row, re.S)]
-            for row in re.findall(r"<tr[^>]*>(.*?)</tr>", body, re.S)]
+    body = re.search(rf'<table class="data" id="{table_id}">.*?<tbody>(.*?)</tbody>', page, re.DOTALL).group(1)
+    return [[html.unescape(re.sub(r"<[^>]+>", "", c)).strip() for c in re.findall(r"<td[^>]*>(.*?)</td>", row, re.DOTALL)]
+            for row in re.findall(r"<tr[^>]*>(.*?)</tr>", body, re.DOTALL)]
 
 
 def _num(cell: str) -> float | None:
@@ -169,14 +168,14 @@ def test_metrics_tables_equal_metrics_json(exp1_run: Path, exp2_run: Path, exp2_
 
 def test_graph_draws_every_agent_target_edge_link_and_pin(exp2_run: Path, exp2_page: str) -> None:
     sc = loads_scenario(Results(exp2_run).run["scenario"]).scenario
-    svg = re.search(r'<svg class="graph".*?</svg>', exp2_page, re.S).group(0)
+    svg = re.search(r'<svg class="graph".*?</svg>', exp2_page, re.DOTALL).group(0)
     assert svg.count('class="agent"') == len(sc.agents) == 6
     assert svg.count('class="target"') == len(sc.targets) == 3
     assert svg.count('class="edge"') == len(sc.graph.edges) == 6
     assert svg.count('class="pin"') == len(sc.graph.pins) == 4
     assert svg.count('class="link positive"') == 1 and svg.count('class="link negative"') == 1
     assert '<g class="link negative" data-source="cf2" data-sink="cf6" data-weight="-1.0">' in svg
-    again = re.search(r'<svg class="graph".*?</svg>', report_html(exp2_run, fps=10.0), re.S).group(0)
+    again = re.search(r'<svg class="graph".*?</svg>', report_html(exp2_run, fps=10.0), re.DOTALL).group(0)
     assert again == svg  # deterministic layout
 
 

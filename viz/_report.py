@@ -24,12 +24,22 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
 from niswarm.models import peak, settle_time
-from niswarm.orchestrator import Results, Scenario, ScenarioError, certify, loads_scenario
+from niswarm.orchestrator import (
+    Results,
+    Scenario,
+    ScenarioError,
+    certify,
+    loads_scenario,
+)
 from niswarm.orchestrator.results import Recording, RecordingError, write_text_atomic
 
-from ._plots import figure_eigenvalue_loci, figure_errors, figure_trajectories, figure_xi
+from ._plots import (
+    figure_eigenvalue_loci,
+    figure_errors,
+    figure_trajectories,
+    figure_xi,
+)
 from ._recording import frame_times
 from ._report_cert import certificate_html, json_for_script
 from ._report_figs import SvgFigure, svg_figure
@@ -38,8 +48,16 @@ from ._report_page import BRIDGE_JS, CSS, PAGE_JS
 from ._report_toml import toml_dumps
 from ._style import group_hex
 
-__all__ = ["write_report", "report_html", "report_path", "EventKind", "TimelineEvent",
-           "timeline_events", "EVENT_SOURCES", "SECTIONS"]
+__all__ = [
+    "EVENT_SOURCES",
+    "SECTIONS",
+    "EventKind",
+    "TimelineEvent",
+    "report_html",
+    "report_path",
+    "timeline_events",
+    "write_report",
+]
 
 SECTIONS = ("overview", "certificate", "graph", "metrics", "figures", "replay", "scenario")
 _TRAJ_FPS = 10.0  # agent dots on the XY figure: positions sampled at 10 per second

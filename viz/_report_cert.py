@@ -18,7 +18,7 @@ import numpy as np
 from ._plots import loci_frequencies
 from ._report_figs import SvgFigure, figure_imag_n, svg_figure
 
-__all__ = ["certificate_html", "polynomial_text", "json_for_script"]
+__all__ = ["certificate_html", "json_for_script", "polynomial_text"]
 
 Cert = Mapping[str, Any]
 

@@ -15,12 +15,11 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-
 from niswarm.orchestrator import Scenario
 
 from ._style import group_hex
 
-__all__ = ["graph_svg", "GraphLayout", "graph_layout"]
+__all__ = ["GraphLayout", "graph_layout", "graph_svg"]
 
 _NODE_R = 15.0
 _TARGET_R = 13.0

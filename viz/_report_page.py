@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-__all__ = ["CSS", "PAGE_JS", "BRIDGE_JS"]
+__all__ = ["BRIDGE_JS", "CSS", "PAGE_JS"]
 
 CSS = """
 :root { --fg: #1d232b; --muted: #5b6570; --line: #d9dee4; --ok: #11804a; --bad: #c0392b; --warn: #b8860b; }
