@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from ._tf import StateSpace, TransferFunction, discretise_zoh, realise
 
@@ -26,6 +26,7 @@ __all__ = [
     "positive",
     "sampled_spectral_radius",
     "siso_state_space",
+    "spectral_radius_map",
     "stable_sigma_range",
 ]
 
@@ -112,6 +113,44 @@ def sampled_spectral_radius(controller: TransferFunction | StateSpace, *, sigma:
     Ad, Bd = discretise_zoh(ss, step)
     return max(mode_spectral_radius(ss, sigma=sigma, eigenvalue=lam, step=step, Ad=Ad, Bd=Bd)
                for lam in eigenvalues)
+
+
+def spectral_radius_map(controller: TransferFunction | StateSpace, *, sigmas: ArrayLike,
+                        steps: ArrayLike, eigenvalues: ArrayLike) -> FloatArray:
+    """:func:`sampled_spectral_radius` on a grid: ``out[i, j]`` for ``sigmas[i]`` and
+    ``steps[j]`` [s], the largest over ``eigenvalues``.
+
+    The same mode matrices with the same arithmetic, built for all ``sigma`` and modes
+    of one step at once and discretised once per step (fast enough for 200 x 200).
+
+    Returns:
+        Array of shape ``(len(sigmas), len(steps))``.
+    """
+    sig = np.asarray(sigmas, dtype=float).ravel()
+    hs = np.asarray(steps, dtype=float).ravel()
+    lam = np.asarray(eigenvalues).ravel()
+    lam = lam.astype(complex) if np.iscomplexobj(lam) and np.any(lam.imag != 0) else lam.real.astype(float)
+    for s in sig:
+        positive("sigma", float(s))
+    ss = siso_state_space(controller)
+    n = ss.n_states
+    out = np.empty((sig.size, hs.size))
+    d = (sig[:, None] * ss.D[0, 0]) * lam[None, :]                  # (S, L)
+    c = sig[:, None, None] * ss.C[0][None, None, :]                 # (S, 1, n)
+    for j, h in enumerate(hs):
+        positive("step", float(h))
+        Ad, Bd = discretise_zoh(ss, float(h))
+        M = np.zeros((sig.size, lam.size, n + 2, n + 2), dtype=lam.dtype)
+        M[..., 0, 0] = 1.0 + 0.5 * h * h * d
+        M[..., 0, 1] = h
+        M[..., 0, 2:] = 0.5 * h * h * c
+        M[..., 1, 0] = h * d
+        M[..., 1, 1] = 1.0
+        M[..., 1, 2:] = h * c
+        M[..., 2:, 0] = Bd[:, 0][None, None, :] * lam[None, :, None]
+        M[..., 2:, 2:] = Ad
+        out[:, j] = np.max(np.abs(np.linalg.eigvals(M)), axis=(1, 2))
+    return out
 
 
 def mode_spectral_radius(ss: StateSpace, *, sigma: float, eigenvalue: complex, step: float,

@@ -15,7 +15,7 @@ import numpy as np
 
 from niswarm.models import PlantKind, diagonal_blocks, plant_spec
 
-from ._fmus import build_scenario_fmus
+from ._fmus import ScenarioFmus, build_scenario_fmus
 from .master._algorithm import AlgorithmKind, algorithm_for
 from .master._execution import Execution, Manipulator, Observer, RunStatus, StatusKind
 from .master._manipulators import PositionDelay, PositionNoise
@@ -99,7 +99,8 @@ def _loaded(scenario: LoadedScenario | Scenario | str | Path) -> LoadedScenario:
 def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
                  out_dir: Path | str | None = None, plant: PlantKind | None = None,
                  algorithm: AlgorithmKind = AlgorithmKind.SEQUENTIAL, progress: bool = False,
-                 observers: Sequence[Observer] = ()) -> RunResult:
+                 observers: Sequence[Observer] = (),
+                 fmus: ScenarioFmus | None = None) -> RunResult:
     """Build the FMUs a scenario needs, co-simulate it and return (and write) its results.
 
     Args:
@@ -111,6 +112,8 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
         algorithm: the master algorithm (default: sequential, the paper's base station).
         progress: show a progress line on stderr (only on a terminal).
         observers: added after the recorder (e.g. a test probe).
+        fmus: prebuilt FMUs for exactly ``scenario_requests(scenario)`` (after ``plant``),
+            e.g. built once for a whole sweep; None: build them (into ``out_dir/fmus``).
 
     Returns:
         A :class:`RunResult`.  An FMU failure or Ctrl-C does not raise: what was recorded
@@ -129,7 +132,8 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
         fmu_dir = out / "fmus" if out is not None else Path(scratch) / "fmus"
         if out is not None:
             out.mkdir(parents=True, exist_ok=True)
-        fmus = build_scenario_fmus(sc, fmu_dir)
+        if fmus is None:
+            fmus = build_scenario_fmus(sc, fmu_dir)
         structure = SystemStructure.build(
             loaded, plant_fmus={k: b.path for k, b in fmus.plants.items()},
             controller_fmu=fmus.controller.path if fmus.controller else None)

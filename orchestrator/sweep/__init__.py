@@ -1,0 +1,31 @@
+"""niswarm.orchestrator.sweep: parameter studies and Monte Carlo runs on Dask distributed.
+
+A sweep file (TOML, ``docs/sweep.md``) names a base scenario and axes over its fields;
+:func:`load_sweep` validates it, :func:`expand_cases` lists its cases (deterministic
+per-case seeds), :func:`run_sweep` validates every case, builds each distinct FMU once
+and runs the cases on a Dask cluster (a LocalCluster by default), writing
+``sweep.csv``, ``sweep.parquet`` and ``sweep.json``.  :func:`stability_map` and
+:func:`write_sweep_plots` draw the results against the theory.
+
+Dask distributed and pyarrow are optional (``pip install 'niswarm[sweep]'``); only
+:func:`run_sweep` and the plots need them.
+"""
+
+from ._cases import Case, PathError, case_seed, expand_cases, set_path
+from ._format import (Axis, Combine, Distribution, Draw, Keep, Range, SeedMode, Spacing,
+                      SweepSpec)
+from ._load import LoadedSweep, SweepError, load_sweep, loads_sweep
+from ._plan import request_key, validate_cases
+from ._plots import read_table, write_sweep_plots
+from ._runner import SweepDependencyError, SweepResult, require_dask, run_sweep
+from ._stability_map import StabilityMap, stability_map
+from ._table import RUN_DEPENDENT
+from ._worker import CaseStatus
+
+__all__ = [
+    "Axis", "Case", "CaseStatus", "Combine", "Distribution", "Draw", "Keep", "LoadedSweep",
+    "PathError", "RUN_DEPENDENT", "Range", "SeedMode", "Spacing", "StabilityMap",
+    "SweepDependencyError", "SweepError", "SweepResult", "SweepSpec", "case_seed",
+    "expand_cases", "load_sweep", "loads_sweep", "read_table", "request_key", "require_dask",
+    "run_sweep", "set_path", "stability_map", "validate_cases", "write_sweep_plots",
+]

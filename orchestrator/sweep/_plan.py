@@ -1,0 +1,123 @@
+"""Before anything runs: validate every case, then build each distinct FMU once.
+
+Every case's table goes through the scenario validator; all problems of all cases are
+raised together, each naming its case and axis values (a problem shared by many cases
+is reported once with their indices).  FMU requests are keyed by their build input (model
+name, variables with start values, integration step, plant kind); each distinct one is
+built once into ``<out>/fmus/<key>/`` and addressed by its file's sha256 from then on.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from niswarm.fmus import BuiltFmu, FmuRequest, build_fmu
+
+from .._fmus import scenario_requests
+from ..scenario._load import LoadedScenario, loads_scenario
+from ..scenario._problems import Problem, ScenarioError
+from ._cases import Case
+from ._load import LoadedSweep, SweepError
+from ._worker import FmuRef
+
+__all__ = ["CaseFmus", "FmuStore", "build_fmus", "request_key", "validate_cases"]
+
+_SHOWN_CASES = 8
+
+
+def _problem(loaded: LoadedSweep, cases: Sequence[Case], path: str, message: str) -> Problem:
+    indices = ", ".join(str(c.index) for c in cases[:_SHOWN_CASES])
+    more = f", ... ({len(cases)} cases)" if len(cases) > _SHOWN_CASES else ""
+    which = (f"case {cases[0].index}: {cases[0].label}" if len(cases) == 1
+             else f"cases {indices}{more}; first: {cases[0].label}")
+    return Problem(str(loaded.source), path, f"{message} [{which}]")
+
+
+def validate_cases(loaded: LoadedSweep, cases: Sequence[Case]) -> tuple[LoadedScenario, ...]:
+    """The validated scenario of every case, in order.
+
+    Raises:
+        SweepError: every problem of every case at once.
+    """
+    found: dict[tuple[str, str], list[Case]] = {}
+    scenarios: list[LoadedScenario] = []
+    base = loaded.base_source
+    for case in cases:
+        for path, message in case.path_errors:
+            found.setdefault((path, message), []).append(case)
+        try:
+            scenarios.append(loads_scenario(case.scenario, base_dir=base.parent, file=base.name))
+        except ScenarioError as exc:
+            for p in exc.problems:
+                found.setdefault((p.path, p.message), []).append(case)
+    if found:
+        raise SweepError([_problem(loaded, cs, path, msg) for (path, msg), cs in found.items()])
+    return tuple(scenarios)
+
+
+def request_key(request: FmuRequest) -> str:
+    """A hex digest of the request's build input: model class, name, description and
+    variables (with start values), extra metadata, integration step and plant kind."""
+    m = request.model
+    text = repr((type(m).__name__, m.name, m.description, m.states, m.inputs, m.outputs,
+                 m.parameters, sorted(m.extra.items()), float(request.integration_step),
+                 request.plant.value if request.plant else None))
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+@dataclass(frozen=True, slots=True)
+class CaseFmus:
+    """One case's FMUs: the controller (None: third-party) and ``(kind, FMU)`` per plant."""
+
+    controller: FmuRef | None
+    plants: tuple[tuple[str, FmuRef], ...]
+
+    @property
+    def shas(self) -> tuple[str, ...]:
+        refs = ([self.controller] if self.controller else []) + [r for _, r in self.plants]
+        return tuple(r.sha256 for r in refs)
+
+
+@dataclass(frozen=True, slots=True)
+class FmuStore:
+    """The sweep's built FMUs: per case its refs, and per sha256 the file on the client."""
+
+    cases: tuple[CaseFmus, ...]
+    files: dict[str, Path]
+
+    def record(self, root: Path) -> list[dict[str, str]]:
+        """``sweep.json``'s FMU list: sha256 and path relative to ``root``, by sha256."""
+        return [{"sha256": sha, "file": str(path.relative_to(root))}
+                for sha, path in sorted(self.files.items())]
+
+
+def _ref(built: BuiltFmu) -> FmuRef:
+    return FmuRef(built.sha256, built.path.name, built.model_name)
+
+
+def build_fmus(scenarios: Sequence[LoadedScenario], fmu_dir: Path) -> FmuStore:
+    """Build every distinct FMU the cases need once, into ``fmu_dir/<key[:16]>/`` (an
+    FMU already there with the same model description is reused, e.g. on ``--resume``).
+
+    Raises:
+        niswarm.fmus.FmuBuildError: when a build fails.
+    """
+    built: dict[str, BuiltFmu] = {}
+    cases = []
+    for loaded in scenarios:
+        controller: FmuRef | None = None
+        plants: list[tuple[str, FmuRef]] = []
+        for request in scenario_requests(loaded.scenario):
+            key = request_key(request)
+            if key not in built:
+                built[key] = build_fmu(request.model, fmu_dir / key[:16],
+                                       integration_step=request.integration_step)
+            if request.plant is None:
+                controller = _ref(built[key])
+            else:
+                plants.append((request.plant.value, _ref(built[key])))
+        cases.append(CaseFmus(controller, tuple(plants)))
+    return FmuStore(tuple(cases), {b.sha256: b.path for b in built.values()})

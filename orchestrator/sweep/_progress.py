@@ -1,0 +1,67 @@
+"""The sweep's progress line: cases done / failed, rate and ETA, on a stream."""
+
+from __future__ import annotations
+
+import sys
+import time
+from typing import TextIO
+
+__all__ = ["SweepProgress"]
+
+
+def _clock(seconds: float) -> str:
+    s = int(round(seconds))
+    return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}"
+
+
+class SweepProgress:
+    """Counts finished cases and prints ``done/total, failed, ETA``.
+
+    On a terminal the line is redrawn in place; otherwise a line is printed at most every
+    ``every_s`` seconds and at the end.  ``enabled=False`` prints nothing.
+    """
+
+    def __init__(self, *, total: int, skipped: int, name: str, enabled: bool = True,
+                 stream: TextIO | None = None, every_s: float = 10.0) -> None:
+        self.total, self.done, self.failed = total, skipped, 0
+        self._todo = total - skipped
+        self._name, self._enabled = name, enabled
+        self._stream = stream if stream is not None else sys.stderr
+        self._tty = self._stream.isatty()
+        self._every, self._t0, self._last = every_s, time.perf_counter(), float("-inf")
+        self._first: float | None = None
+
+    @property
+    def time_to_first_s(self) -> float | None:
+        """Seconds from the start to the first finished case (None before it)."""
+        return self._first
+
+    def line(self) -> str:
+        """The current progress text."""
+        elapsed = time.perf_counter() - self._t0
+        ran = self.done - (self.total - self._todo)
+        left = self.total - self.done
+        eta = _clock(elapsed / ran * left) if ran and left else ("0:00:00" if not left else "?")
+        return (f"sweep {self._name}: {self.done}/{self.total} done, {self.failed} failed, "
+                f"elapsed {_clock(elapsed)}, ETA {eta}")
+
+    def case_finished(self, *, failed: bool) -> None:
+        """Count one finished case and maybe print."""
+        self.done += 1
+        self.failed += int(failed)
+        if self._first is None:
+            self._first = time.perf_counter() - self._t0
+        now = time.perf_counter()
+        if self.done == self.total or now - self._last >= (0.2 if self._tty else self._every):
+            self._last = now
+            self._print()
+
+    def _print(self) -> None:
+        if not self._enabled:
+            return
+        if self._tty:
+            end = "\n" if self.done == self.total else ""
+            self._stream.write("\r\x1b[2K" + self.line() + end)
+        else:
+            self._stream.write(self.line() + "\n")
+        self._stream.flush()

@@ -1,0 +1,58 @@
+"""The stability map: the certificate's sampled-data spectral radius over sigma x h.
+
+From the theory only (``niswarm.models.spectral_radius_map``, the same mode matrices as
+``niswarm check``), no FMUs: the scenario's N(s) and the eigenvalues of its graph's
+diagonal blocks (or of the whole L_f when the groups cycle), as the certificate does.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from niswarm.models import check_assumptions, diagonal_blocks, laplacians, spectral_radius_map
+
+from ..scenario._format import Scenario
+from ..scenario._graph import scenario_controller, scenario_topology
+
+__all__ = ["StabilityMap", "stability_map"]
+
+
+@dataclass(frozen=True, slots=True)
+class StabilityMap:
+    """``radius[i, j]`` at ``sigmas[i]`` and ``steps[j]`` [s]; < 1 is stable."""
+
+    sigmas: NDArray[np.float64]
+    steps: NDArray[np.float64]
+    radius: NDArray[np.float64]
+
+    @property
+    def stable(self) -> NDArray[np.bool_]:
+        return self.radius < 1.0
+
+
+def _mode_eigenvalues(scenario: Scenario) -> NDArray[np.complex128] | NDArray[np.float64]:
+    topology = scenario_topology(scenario)
+    if check_assumptions(topology).group_order is None:
+        return np.linalg.eigvals(laplacians(topology).L_f.toarray())
+    return np.concatenate([np.linalg.eigvalsh(b) for b in diagonal_blocks(topology)])
+
+
+def stability_map(scenario: Scenario, *, sigmas: ArrayLike, steps: ArrayLike) -> StabilityMap:
+    """The sampled-data spectral radius of ``scenario``'s loop for every (sigma, step).
+
+    Args:
+        scenario: a validated scenario (its N(s) and graph; its own sigma and step unused).
+        sigmas: gains, shape (S,), each > 0.
+        steps: communication steps [s], shape (H,), each > 0.
+
+    Returns:
+        A :class:`StabilityMap` with ``radius`` of shape (S, H).
+    """
+    s = np.asarray(sigmas, dtype=float).ravel()
+    h = np.asarray(steps, dtype=float).ravel()
+    radius = spectral_radius_map(scenario_controller(scenario), sigmas=s, steps=h,
+                                 eigenvalues=_mode_eigenvalues(scenario))
+    return StabilityMap(s, h, radius)

@@ -1,0 +1,181 @@
+"""What runs on a Dask worker: one case through the public API, with prebuilt FMUs.
+
+The FMUs arrive as bytes (scattered once per sweep, moved by Dask to the workers that
+need them); each worker writes them once into its own scratch folder, content
+addressed by sha256 and verified, so a case never builds an FMU and no shared
+filesystem is needed.
+"""
+
+from __future__ import annotations
+
+import enum
+import hashlib
+import os
+import socket
+import tempfile
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from niswarm.fmus import BuiltFmu
+from niswarm.models import PlantKind
+
+from .._fmus import ScenarioFmus
+from .._run import RunResult, run_scenario
+from ..master._execution import StatusKind
+from ..results._atomic import write_bytes_atomic
+from ..results._reader import RESULT_FILES
+from ..scenario._load import loads_scenario
+from ._format import Keep
+
+__all__ = ["CaseStatus", "CaseTask", "FmuRef", "run_case"]
+
+
+class CaseStatus(enum.StrEnum):
+    """How a case ended.
+
+    ``completed``: ran to the end, tracking error below the sweep's ``divergence_m``;
+    ``diverged``: ran (or failed) with non-finite or larger-than-``divergence_m`` errors;
+    ``failed``: an FMU or set-up error; ``interrupted``: stopped by the user; ``lost``:
+    its worker died more often than Dask allows; ``error``: the case function raised.
+    """
+
+    COMPLETED = "completed"
+    DIVERGED = "diverged"
+    FAILED = "failed"
+    INTERRUPTED = "interrupted"
+    LOST = "lost"
+    ERROR = "error"
+
+
+FINISHED = frozenset({CaseStatus.COMPLETED, CaseStatus.DIVERGED, CaseStatus.FAILED})
+
+
+@dataclass(frozen=True, slots=True)
+class FmuRef:
+    """A prebuilt FMU: its sha256 (hex), file name and model name."""
+
+    sha256: str
+    file_name: str
+    model_name: str
+
+
+@dataclass(frozen=True, slots=True)
+class CaseTask:
+    """Everything a worker needs to run one case (plain data, pickled to the worker).
+
+    Attributes:
+        index: the case index.
+        scenario: the case's scenario table.
+        base_source: the base scenario file; relative third-party FMU paths resolve
+            against its folder on the worker.
+        controller: our controller FMU, or None for a third-party one.
+        plants: ``(plant kind, FMU)`` per built-in plant kind the case uses.
+        keep: what to return besides the metrics.
+        divergence_m: tracking error [m] above which a run counts as diverged.
+    """
+
+    index: int
+    scenario: Mapping[str, Any]
+    base_source: str
+    controller: FmuRef | None
+    plants: tuple[tuple[str, FmuRef], ...]
+    keep: Keep
+    divergence_m: float
+
+
+def _fmu_root() -> Path:
+    try:
+        from distributed import get_worker
+
+        return Path(get_worker().local_directory) / "niswarm-fmus"
+    except (ImportError, ValueError):  # not on a worker: a per-user temp folder
+        return Path(tempfile.gettempdir()) / f"niswarm-fmus-{os.getuid()}"
+
+
+def _materialise(ref: FmuRef, blobs: Mapping[str, bytes], root: Path) -> BuiltFmu:
+    """The FMU's path in ``root/<sha256>/``, written (once, atomically) after checking
+    the bytes hash to ``ref.sha256``."""
+    path = root / ref.sha256 / ref.file_name
+    if not path.is_file():
+        data = blobs[ref.sha256]
+        got = hashlib.sha256(data).hexdigest()
+        if got != ref.sha256:
+            raise ValueError(f"FMU {ref.file_name}: sha256 {got} != expected {ref.sha256}")
+        write_bytes_atomic(path, data)
+    return BuiltFmu(path=path, sha256=ref.sha256, model_name=ref.model_name)
+
+
+def _worker_name() -> str:
+    try:
+        from distributed import get_worker
+
+        return str(get_worker().address)
+    except (ImportError, ValueError):
+        return f"{socket.gethostname()}:{os.getpid()}"
+
+
+def _max_error(result: RunResult) -> float:
+    rec = result.recording
+    if rec is None or not rec.t.size:
+        return float("nan")
+    e = np.linalg.norm(rec.e, axis=2)
+    return float(np.max(e)) if np.isfinite(e).all() else float("inf")
+
+
+def _status(result: RunResult, max_e: float, divergence_m: float) -> CaseStatus:
+    kind = result.status.kind
+    if kind is StatusKind.INTERRUPTED:
+        return CaseStatus.INTERRUPTED
+    if "not finite" in result.status.detail or max_e > divergence_m:
+        return CaseStatus.DIVERGED
+    return CaseStatus.COMPLETED if kind is StatusKind.COMPLETED else CaseStatus.FAILED
+
+
+def _files(out: Path) -> dict[str, bytes]:
+    return {name: (out / name).read_bytes() for name in RESULT_FILES if (out / name).is_file()}
+
+
+def run_case(task: CaseTask, blobs: Mapping[str, bytes]) -> dict[str, Any]:
+    """Run one case; return its outcome as plain data (status, metrics, timing, worker,
+    and with ``keep = results`` the run directory's files as bytes).
+
+    Args:
+        task: the case.
+        blobs: FMU bytes by sha256 (at least the ones ``task`` names).
+
+    Returns:
+        ``{"index", "status", "detail", "steps_completed", "n_steps", "metrics",
+        "max_e_norm_m", "wall_time_s", "real_time_factor", "case_wall_s", "worker",
+        "fmus", "run_info", "files"}``.
+    """
+    t0 = time.perf_counter()
+    base = Path(task.base_source)
+    loaded = loads_scenario(dict(task.scenario), base_dir=base.parent, file=base.name)
+    root = _fmu_root()
+    fmus = ScenarioFmus(
+        controller=_materialise(task.controller, blobs, root) if task.controller else None,
+        plants={PlantKind(k): _materialise(ref, blobs, root) for k, ref in task.plants})
+    files: dict[str, bytes] = {}
+    if task.keep is Keep.RESULTS:
+        with tempfile.TemporaryDirectory(prefix="niswarm-case-") as tmp:
+            result = run_scenario(loaded, out_dir=Path(tmp) / "run", fmus=fmus)
+            files = _files(Path(tmp) / "run")
+    else:
+        result = run_scenario(loaded, fmus=fmus)
+    max_e = _max_error(result)
+    status = _status(result, max_e, task.divergence_m)
+    return {
+        "index": task.index, "status": status.value, "detail": result.status.detail,
+        "steps_completed": result.status.steps_completed,
+        "n_steps": int(result.run_info["n_steps"]),
+        "metrics": dict(result.metrics) if result.metrics is not None else None,
+        "max_e_norm_m": max_e, "wall_time_s": result.wall_time_s,
+        "real_time_factor": result.real_time_factor,
+        "case_wall_s": time.perf_counter() - t0, "worker": _worker_name(),
+        "fmus": sorted(set(result.run_info["fmus"].values())),
+        "run_info": dict(result.run_info), "files": files}
