@@ -175,7 +175,7 @@ class SweepSpec(_Record):
                                 description="number of cases of a random sweep")
     repeats: int = Field(1, ge=1, le=100_000, description="cases per axis point")
     seeds: SeedMode = SeedMode.DERIVED
-    divergence_m: float = Field(100.0, gt=0, description="a tracking error above this [m] "
+    divergence_m: float = Field(10.0, gt=0, description="a tracking error above this [m] "
                                 "marks a completed case as diverged")
 
     @model_validator(mode="after")

@@ -207,6 +207,8 @@ def _run_tasks(client: Any, tasks: Sequence[CaseTask], store: FmuStore, hashes: 
                collector: _Collector, retries: int) -> None:
     from distributed import as_completed
 
+    if not tasks:
+        return
     needed = sorted({sha for t in tasks for sha in store.cases[t.index].shas})
     scattered = client.scatter([store.files[sha].read_bytes() for sha in needed], hash=True)
     blobs = dict(zip(needed, scattered))
