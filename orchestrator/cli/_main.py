@@ -27,7 +27,8 @@ Handler = Callable[[argparse.Namespace], int]
 
 # Modules (or packages) that add their own subcommands through a ``register(subparsers)``
 # function; niswarm.viz is optional (the ``viz`` extra).
-_PLUGINS = ("niswarm.orchestrator.cli._fmus", "niswarm.viz", "niswarm.orchestrator.cli._run")
+_PLUGINS = ("niswarm.orchestrator.cli._fmus", "niswarm.viz", "niswarm.orchestrator.cli._run",
+            "niswarm.orchestrator.cli._sweep")
 
 
 def _cmd_validate(args: argparse.Namespace) -> int:
