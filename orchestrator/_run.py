@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import platform
+import shutil
 import tempfile
 import time
 from collections.abc import Mapping, Sequence
@@ -22,7 +24,8 @@ from .master._manipulators import PositionDelay, PositionNoise
 from .master._observers import Progress, Recorder
 from .master._structure import SystemStructure
 from .results._metrics import compute_metrics
-from .results._reader import RESULT_FILES
+from .master._interrupt import terminate_as_interrupt
+from .results._publish import StagedRun
 from .results._recording import Recording
 from .results._writer import write_csv, write_json, write_npz
 from .scenario._format import Plant, Scenario
@@ -107,60 +110,91 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
             resolve against the current folder) or the path of a scenario file.
         out_dir: the run directory for ``results.npz``, ``results.csv``, ``metrics.json``,
             ``run.json`` and the built FMUs (``fmus/``); None: run in memory, write nothing.
+            The run is written into a staging folder beside it and published in one step,
+            replacing a previous run directory there as a whole (``docs/orchestrator.md``).
         plant: run every built-in plant as this kind instead (overrides the scenario).
         algorithm: the master algorithm (default: sequential, the paper's base station).
         progress: show a progress line on stderr (only on a terminal).
         observers: added after the recorder (e.g. a test probe).
 
     Returns:
-        A :class:`RunResult`.  An FMU failure or Ctrl-C does not raise: what was recorded
-        up to the last completed communication point is kept and ``status`` says what
+        A :class:`RunResult`.  An FMU failure (a crash or hang of an out-of-process FMU
+        too), Ctrl-C or SIGTERM during the simulation does not raise: what was recorded up
+        to the last completed communication point is kept and ``status`` says what
         happened.
 
     Raises:
         ScenarioError: when ``scenario`` is a path to an invalid file.
         niswarm.fmus.FmuBuildError: when our FMUs cannot be built.
+        RunFolderError: (an OSError) when ``out_dir`` is a file or a non-empty folder that
+            is not a run directory.
+        KeyboardInterrupt: on Ctrl-C or SIGTERM while the FMUs are built or the results
+            written; nothing is published then and ``out_dir`` is left as it was.
     """
     loaded = _loaded(scenario)
     sc = with_plant(loaded.scenario, plant) if plant else loaded.scenario
     loaded = LoadedScenario(sc, loaded.source, loaded.text)
     out = Path(out_dir) if out_dir is not None else None
-    with tempfile.TemporaryDirectory(prefix="niswarm-run-") as scratch:
-        fmu_dir = out / "fmus" if out is not None else Path(scratch) / "fmus"
+    with contextlib.ExitStack() as stack:
+        stack.enter_context(terminate_as_interrupt())  # SIGTERM like Ctrl-C, temp folders removed
+        scratch = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="niswarm-run-")))
+        stage = stack.enter_context(StagedRun(out)) if out is not None else None
+        fmu_dir = (stage.path if stage is not None else scratch) / "fmus"
         if out is not None:
-            out.mkdir(parents=True, exist_ok=True)
+            _reuse_fmus(out / "fmus", fmu_dir)
         fmus = build_scenario_fmus(sc, fmu_dir)
         structure = SystemStructure.build(
             loaded, plant_fmus={k: b.path for k, b in fmus.plants.items()},
             controller_fmu=fmus.controller.path if fmus.controller else None)
         recorder = Recorder(every=sc.outputs.record_every)
         all_observers = [recorder, *observers] + ([Progress()] if progress else [])
-        workdir = Path(scratch) / "work"
+        workdir = scratch / "work"
         workdir.mkdir()
         execution = Execution(structure, workdir=workdir, algorithm=algorithm_for(algorithm),
                               observers=all_observers, manipulators=_manipulators(sc))
         wall0 = time.perf_counter()
         status = execution.run()
         wall = time.perf_counter() - wall0
-    simulated = status.steps_completed * structure.step
-    rtf = simulated / wall if wall > 0 else float("inf")
-    recording = recorder.recording()
-    metrics = None
-    if recording is not None and recording.t.size:
-        events = [structure.time(k) for k in structure.event_steps]
-        metrics = compute_metrics(recording, events=events) | {
-            "complete": status.kind is StatusKind.COMPLETED}
-    run_info = {
-        "status": str(status), "scenario": sc.model_dump(mode="json"),
-        "scenario_file": str(loaded.source), "seed": sc.seed,
-        "algorithm": algorithm.value, "batched_fmi_calls": execution.batched,
-        "versions": _versions(), "fmus": execution.fmu_hashes(),
-        "wall_time_s": wall, "simulated_time_s": simulated, "real_time_factor": rtf,
-        "steps_completed": status.steps_completed, "n_steps": structure.n_steps,
-        "loop": _loop(structure)}
-    if out is not None:
-        _write(out, sc, recording, metrics, run_info)
+        simulated = status.steps_completed * structure.step
+        rtf = simulated / wall if wall > 0 else float("inf")
+        recording = recorder.recording()
+        metrics = None
+        if recording is not None and recording.t.size:
+            events = [structure.time(k) for k in structure.event_steps]
+            metrics = compute_metrics(recording, events=events) | {
+                "complete": status.kind is StatusKind.COMPLETED}
+        hashes = execution.fmu_hashes()
+        if stage is not None and out is not None:  # built FMUs are published into out/fmus
+            hashes = {_moved(p, stage.path, stage.out): h for p, h in hashes.items()}
+        run_info = {
+            "status": str(status), "scenario": sc.model_dump(mode="json"),
+            "scenario_file": str(loaded.source), "seed": sc.seed,
+            "algorithm": algorithm.value, "batched_fmi_calls": execution.batched,
+            "versions": _versions(), "fmus": hashes,
+            "wall_time_s": wall, "simulated_time_s": simulated, "real_time_factor": rtf,
+            "steps_completed": status.steps_completed, "n_steps": structure.n_steps,
+            "loop": _loop(structure)}
+        if stage is not None:
+            _write(stage.path, sc, recording, metrics, run_info)
+            stage.publish()
     return RunResult(status, out, recording, metrics, run_info, wall, rtf)
+
+
+def _reuse_fmus(previous: Path, fmu_dir: Path) -> None:
+    """Copy the previous run's built FMUs into the new run's ``fmus/`` (the builder reuses
+    an FMU whose model description is unchanged instead of compiling it again)."""
+    if not previous.is_dir() or previous.is_symlink():
+        return
+    fmu_dir.mkdir(parents=True, exist_ok=True)
+    for fmu in previous.glob("*.fmu"):
+        if fmu.is_file() and not fmu.is_symlink():
+            shutil.copy2(fmu, fmu_dir / fmu.name)
+
+
+def _moved(path: str, staging: Path, out: Path) -> str:
+    """``path`` as it will be once the staging folder is published as ``out``."""
+    p = Path(path)
+    return str(out / p.relative_to(staging)) if p.is_relative_to(staging) else path
 
 
 def _manipulators(scenario: Scenario) -> list[Manipulator]:
@@ -187,18 +221,10 @@ def _loop(s: SystemStructure) -> dict[str, Any]:
 
 def _write(out_dir: Path, sc: Scenario, rec: Recording | None,
            metrics: Mapping[str, Any] | None, run_info: Mapping[str, Any]) -> None:
-    """Write this run's result files, remove any a previous run left that this one does
-    not write (so no file describes another run), and write run.json last."""
-    written: set[str] = set()
+    """Write this run's result files into its (fresh, staging) folder, run.json last."""
     if rec is not None and rec.t.size and metrics is not None:
         write_npz(out_dir / "results.npz", rec)
-        written.add("results.npz")
         if sc.outputs.csv:
             write_csv(out_dir / "results.csv", rec)
-            written.add("results.csv")
         write_json(out_dir / "metrics.json", metrics)
-        written.add("metrics.json")
-    for name in RESULT_FILES:
-        if name != "run.json" and name not in written:
-            (out_dir / name).unlink(missing_ok=True)
     write_json(out_dir / "run.json", run_info)

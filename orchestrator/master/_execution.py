@@ -34,6 +34,8 @@ from niswarm.models import ATTITUDE_OUTPUTS, COMMAND_INPUTS, POSITION_OUTPUTS, T
 
 from ._algorithm import Algorithm, SequentialAlgorithm
 from ._batch import BatchLibrary, RealBatch, RealCall, StepBatch
+from ._guards import check_positions
+from ._interrupt import interrupt_reason
 from ._slave import FmuError, FmuUnit, Slave
 from ._structure import SystemStructure
 
@@ -278,10 +280,9 @@ class Execution:
         every manipulator in order makes the measured positions."""
         self._plant_out()
         self._y[:] = self._plant_out.values[:, :3]
-        if not np.isfinite(self._y).all():
-            bad = int(np.flatnonzero(~np.isfinite(self._y).all(axis=1))[0])
-            raise FmuError(self._plants[bad].name, "fmi2GetReal", self.structure.time(self._k),
-                           "position is not finite (NaN or inf)")
+        check_positions(self._y, bound=self.structure.scenario.simulation.position_bound,
+                        agents=self.structure.agents, plants=self._plants,
+                        time=self.structure.time(self._k))
         self._y_measured = self._y
         if self.manipulators:
             self._measure()
@@ -367,9 +368,9 @@ class Execution:
                 if k < n:
                     self.algorithm.advance(self, k)
             status = RunStatus(StatusKind.COMPLETED, steps_completed=n)
-        except KeyboardInterrupt:
-            status = RunStatus(StatusKind.INTERRUPTED,
-                               f"by the user at t = {self.structure.time(self._k):.6g} s", self._k)
+        except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM inside terminate_as_interrupt
+            status = RunStatus(StatusKind.INTERRUPTED, f"{interrupt_reason(exc)} at t = "
+                               f"{self.structure.time(self._k):.6g} s", self._k)
         except FmuError as exc:
             status = RunStatus(StatusKind.FAILED, str(exc), self._k)
         except Exception as exc:  # an observer, a manipulator, memory: still save what we have

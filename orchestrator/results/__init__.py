@@ -16,12 +16,13 @@ the writer stores, :func:`load_recording` reads back and ``niswarm.viz`` draws);
 
 from ._atomic import atomic_writer, write_bytes_atomic, write_text_atomic
 from ._metrics import THRESHOLDS, compute_metrics
+from ._publish import RunFolderError, StagedRun, check_run_folder
 from ._reader import RESULT_FILES, Results
 from ._recording import Recording, RecordingError, load_recording
 from ._writer import write_csv, write_json, write_npz
 
 __all__ = [
-    "RESULT_FILES", "Recording", "RecordingError", "Results", "THRESHOLDS", "atomic_writer",
-    "compute_metrics", "load_recording", "write_bytes_atomic", "write_csv", "write_json",
+    "RESULT_FILES", "Recording", "RecordingError", "Results", "RunFolderError", "StagedRun",
+    "THRESHOLDS", "atomic_writer", "check_run_folder", "compute_metrics", "load_recording", "write_bytes_atomic", "write_csv", "write_json",
     "write_npz", "write_text_atomic",
 ]

@@ -10,6 +10,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import math
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -71,6 +72,32 @@ def write_csv(path: Path, rec: Recording) -> None:
     write_text_atomic(path, buffer.getvalue())
 
 
+def _finite(value: Any, where: str, found: dict[str, str]) -> Any:
+    """``value`` with every non-finite float replaced by None, its location noted in ``found``."""
+    if isinstance(value, float) and not math.isfinite(value):
+        found[where or "."] = repr(float(value))  # 'inf', '-inf' or 'nan'
+        return None
+    if isinstance(value, Mapping):
+        return {k: _finite(v, f"{where}.{k}" if where else str(k), found) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite(v, f"{where}[{i}]", found) for i, v in enumerate(value)]
+    return value
+
+
 def write_json(path: Path, data: Mapping[str, Any]) -> None:
-    """Indented JSON, atomically; non-finite floats are refused (ValueError)."""
-    write_text_atomic(path, json.dumps(data, indent=2, allow_nan=False, default=str) + "\n")
+    """Indented JSON, atomically.
+
+    JSON has no inf or NaN: a non-finite float is written as ``null`` and its location and
+    value are listed under the top-level key ``"non_finite"`` (e.g.
+    ``{"agents.cf1.rms_e_norm_m": "inf"}``), so the file is always written and says why.
+
+    Raises:
+        ValueError: when ``data`` already has a ``"non_finite"`` key and non-finite values.
+    """
+    found: dict[str, str] = {}
+    clean = _finite(data, "", found)
+    if found:
+        if "non_finite" in clean:
+            raise ValueError(f"{path.name}: 'non_finite' is reserved for non-finite values")
+        clean["non_finite"] = found
+    write_text_atomic(path, json.dumps(clean, indent=2, allow_nan=False, default=str) + "\n")

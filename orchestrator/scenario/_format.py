@@ -72,6 +72,9 @@ class Simulation(_Record):
     communication_step: float = Field(0.01, gt=0, description="master's exchange period h [s]")
     integration_step: float = Field(0.001, gt=0, description="FMU-internal RK4 step [s]")
     start_time: float = Field(0.0, description="t0 [s]")
+    position_bound: float = Field(
+        1e6, gt=0, description="a run whose agent leaves ‖y_i‖ ≤ position_bound [m] stops as "
+                               "diverged (status names the agent and time)")
 
 
 # --------------------------------------------------------------------------- controller
