@@ -80,10 +80,11 @@ class RealBatch:
         self.n, self.k = len(self.slaves), (blocks[0].size if blocks else 0)
         self.values = np.zeros((self.n, self.k))  # never reallocated: its address is cached
         self._values_ptr = self.values.ctypes.data
-        self._fns = _pointers([s.function_address(call.value) for s in self.slaves])
-        self._comps = _pointers([s.component_address for s in self.slaves])
         self._blocks = tuple(blocks)
-        self._vrs = _pointers([ctypes.addressof(b._vr) for b in blocks])
+        if lib.compiled:  # addresses exist for in-process slaves only
+            self._fns = _pointers([s.function_address(call.value) for s in self.slaves])
+            self._comps = _pointers([s.component_address for s in self.slaves])
+            self._vrs = _pointers([ctypes.addressof(b._vr) for b in blocks])
         self._status = (ctypes.c_int * max(self.n, 1))()
 
     def __call__(self) -> None:
@@ -107,8 +108,9 @@ class StepBatch:
 
     def __init__(self, lib: BatchLibrary, slaves: Sequence[Slave]) -> None:
         self.lib, self.slaves, self.n = lib, tuple(slaves), len(slaves)
-        self._fns = _pointers([s.function_address("fmi2DoStep") for s in self.slaves])
-        self._comps = _pointers([s.component_address for s in self.slaves])
+        if lib.step is not None:  # addresses exist for in-process slaves only
+            self._fns = _pointers([s.function_address("fmi2DoStep") for s in self.slaves])
+            self._comps = _pointers([s.component_address for s in self.slaves])
         self._status = (ctypes.c_int * max(self.n, 1))()
 
     def __call__(self, time: float, step: float) -> None:

@@ -36,6 +36,7 @@ from ._algorithm import Algorithm, SequentialAlgorithm
 from ._batch import BatchLibrary, RealBatch, RealCall, StepBatch
 from ._guards import check_positions
 from ._interrupt import interrupt_reason
+from ._proxy import SlaveFactory
 from ._slave import FmuError, FmuUnit, Slave
 from ._structure import SystemStructure
 
@@ -194,6 +195,7 @@ class Execution:
         self._y_measured = self._y  # the same array unless a manipulator measures differently
         self._r = np.zeros((tau, 3))
         self._units: dict[Path, FmuUnit] = {}
+        self._factory = SlaveFactory(workdir)  # in process, or in a worker process per FMU
         self._plants: list[Slave] = []
         self._controllers: list[Slave] = []
         self._batched = False
@@ -255,11 +257,12 @@ class Execution:
         for spec in s.agents:
             for slaves, choice, role in ((plants, spec.plant, "plant"),
                                          (controllers, spec.controller, "controller")):
-                slave = Slave(self._unit(choice.path), instance_name=f"{spec.name}.{role}",
-                              ports=choice.ports)
+                slave = self._factory.make(self._unit(choice.path), choice, f"{spec.name}.{role}")
                 slaves.append(slave)
                 _initialise(slave, choice.parameters, s.t0, t_end)
-        lib = BatchLibrary.build(self.workdir)
+        # the C loop cannot call into a worker process: then the Python (reference) path
+        lib = (BatchLibrary(None, None) if self._factory.out_of_process
+               else BatchLibrary.build(self.workdir))
         self._batched = lib.compiled
         self._plant_out = RealBatch(lib, RealCall.GET, plants,
                                     [p.block([*POSITION_OUTPUTS, *self._extras]) for p in plants])
@@ -389,3 +392,4 @@ class Execution:
             except FmuError:
                 pass  # the run's status already says what failed; free the instance anyway
             slave.free()
+        self._factory.close()

@@ -19,7 +19,8 @@ from niswarm.models import Laplacians, StateSpace, Topology, formation_weights, 
 
 from ..scenario._checks import whole_steps
 from ..scenario._load import LoadedScenario
-from ..scenario._format import Agent, ControllerStart, FmuOverride, Plant, PlantKind, Scenario
+from ..scenario._format import (Agent, ControllerStart, FmuOverride, FmuProcess, Plant, PlantKind,
+                               Scenario)
 from ..scenario._signals import ScenarioSignals
 from ..scenario._graph import ordered_agents, scenario_realisation, scenario_topology
 
@@ -33,6 +34,8 @@ class FmuChoice:
     path: Path
     ports: Mapping[str, str]
     parameters: Mapping[str, float]
+    process: FmuProcess = FmuProcess.IN  # ours run in process; third-party FMUs choose
+    call_timeout: float = 10.0  # [s] per FMI call, out of process only
 
     def variable_name(self, port: str) -> str:
         """The FMU's variable for a niswarm port (identity unless mapped)."""
@@ -125,7 +128,8 @@ class SystemStructure:
 
 
 def _override(base_dir: Path, fmu: FmuOverride, extra: Mapping[str, float]) -> FmuChoice:
-    return FmuChoice(base_dir / fmu.path, dict(fmu.ports), {**extra, **fmu.parameters})
+    return FmuChoice(base_dir / fmu.path, dict(fmu.ports), {**extra, **fmu.parameters},
+                     fmu.process, fmu.call_timeout)
 
 
 def _plant_choice(sc: Scenario, base_dir: Path, agent: Agent,

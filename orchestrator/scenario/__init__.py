@@ -5,6 +5,7 @@ Stage 1 of a run: a TOML file (or text, or a dict) becomes a frozen, validated
 """
 
 from ._certify import CertifyError, certify, format_certificate
+from ._format import FmuProcess
 from ._format import (Agent, CircleFormation, CircleTrajectory, ConstantFormation, Controller,
                       ControllerStart, Edge, FmuOverride, Formation, Graph, Group, Link,
                       LissajousTrajectory, Measurement, Outputs, Pin, PiecewiseFormation,
@@ -26,7 +27,7 @@ __all__ = [
     "ReplayBackend", "Scenario", "ScenarioError", "ScenarioSignals", "Simulation",
     "StateSpaceSpec", "StaticThenVelocityTrajectory", "StaticTrajectory", "Target",
     "TargetSignal", "TimeSignal", "Trajectory", "TransferFunctionSpec", "Vec3",
-    "WaypointsTrajectory", "certify", "format_certificate", "formation_signal",
+    "WaypointsTrajectory", "FmuProcess", "certify", "format_certificate", "formation_signal",
     "load_scenario", "loads_scenario", "ordered_agents", "parse_scenario_text", "scenario_controller",
     "scenario_realisation", "scenario_topology", "target_signal", "validate_file", "validate_scenario",
 ]

@@ -26,6 +26,7 @@ __all__ = [
     "StateSpaceSpec",
     "ControllerStart",
     "FmuOverride",
+    "FmuProcess",
     "Controller",
     "PlantKind",
     "Plant",
@@ -106,17 +107,34 @@ class ControllerStart(enum.StrEnum):
     BUMPLESS = "bumpless"
 
 
+class FmuProcess(enum.StrEnum):
+    """Where a third-party FMU's native code runs.
+
+    ``out`` (the default): in a worker process of its own, so a crash (segfault, abort,
+    ``exit``) or a hang ends the run with a ``failed`` status and the results so far instead
+    of taking niswarm down.  ``in``: inside niswarm's process (fastest; for trusted FMUs).
+    """
+
+    IN = "in"
+    OUT = "out"
+
+
 class FmuOverride(_Record):
     """Use a third-party FMI 2.0 Co-Simulation FMU in place of ours.
 
     ``ports`` maps niswarm port names (e.g. ``xi.x``, ``u.x``, ``pos.x``, ``a_cmd.x``)
     to the FMU's variable names; unmapped ports keep their niswarm name.
-    ``path`` is relative to the scenario file.
+    ``path`` is relative to the scenario file.  ``process`` chooses where it runs
+    (:class:`FmuProcess`); out of process, an FMI call that takes longer than
+    ``call_timeout`` seconds ends the run as hung.
     """
 
     path: str = Field(min_length=1)
     ports: dict[str, str] = Field(default_factory=dict)
     parameters: dict[str, float] = Field(default_factory=dict)
+    process: FmuProcess = FmuProcess.OUT
+    call_timeout: float = Field(10.0, gt=0, le=86400.0,
+                                description="[s] per FMI call, out of process only")
 
 
 class Controller(_Record):

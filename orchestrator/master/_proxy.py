@@ -1,0 +1,346 @@
+"""Out-of-process FMUs: a worker process per FMU file, a proxy per instance.
+
+FMUs are untrusted native code.  One that segfaults, aborts or calls ``exit()`` inside
+niswarm's process takes niswarm (and the run's results) down with it; one that loops
+forever ignores Ctrl-C.  A :class:`ProxySlave` has the interface of the in-process
+:class:`~niswarm.orchestrator.master.Slave` (the execution and the algorithms need no
+special case), but every FMI call is a request over a pipe to an :class:`FmuWorker`
+process (``_worker.py``), which makes the very same call through the adapter's own
+``Slave``.  So (the anchors are libcosim's proxy-fmu and fmpy's remoting):
+
+- a worker that dies during a call raises :class:`FmuCrashed`, ``<instance> crashed
+  (signal 11) at t = … s in fmi2DoStep`` (or ``(exit code 0)``: an FMU that calls
+  ``exit(0)`` is a crash, not a success);
+- a call that gets no answer within ``call_timeout`` seconds kills the worker and raises
+  :class:`FmuCrashed` ``<instance> hung (no answer within … s) …``;
+- Ctrl-C or SIGTERM while waiting for a worker kills it (it ignores both itself).
+
+The execution turns either into a ``failed`` status and keeps what was recorded.  The
+batched C loop cannot call into another process: when any slave is out of process the
+execution uses the per-slave Python path (the reference path) for all of them.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import signal
+import struct
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from ..scenario._format import FmuProcess
+from ._launcher import LauncherError, launcher
+from ._slave import FmuError, FmuUnit, PortBlock, Slave
+from ._structure import FmuChoice
+from ._wire import MAX_REPLY, Op, Reply
+
+__all__ = ["FmuCrashed", "FmuWorker", "ProxySlave", "SlaveFactory", "STARTUP_TIMEOUT"]
+
+STARTUP_TIMEOUT = 60.0  # [s] for a forked worker to open its FMU
+_EXIT_WAIT = 5.0  # [s] for a worker whose pipe closed to be reaped
+_ID = struct.Struct("<I")
+_ID_BLOCK = struct.Struct("<II")
+
+
+class FmuCrashed(FmuError):
+    """An out-of-process FMU's worker died or hung during a call.
+
+    Attributes:
+        how: ``crashed (signal 11)``, ``crashed (exit code 0)`` or ``hung (no answer …)``.
+    """
+
+    def __init__(self, instance: str, call: str, time: float | None, how: str,
+                 note: str = "") -> None:
+        self.instance, self.call, self.time, self.how = instance, call, time, how
+        at = f" at t = {time:.6g} s" if time is not None else ""
+        RuntimeError.__init__(self, f"{instance} {how}{at} in {call}{note}")
+
+
+class _Relayed(FmuError):
+    """An :class:`FmuError` raised in the worker, with its message unchanged."""
+
+    def __init__(self, instance: str, call: str, time: float | None, message: str) -> None:
+        self.instance, self.call, self.time = instance, call, time
+        RuntimeError.__init__(self, message)
+
+
+def _relayed(payload: bytes) -> _Relayed:
+    (t,) = struct.unpack_from("<d", payload)
+    instance, call, message = payload[8:].decode("utf-8", "replace").split("\0", 2)
+    return _Relayed(instance, call, None if math.isnan(t) else t, message)
+
+
+def _exit_text(returncode: int | None) -> tuple[str, str]:
+    """(how, note) for a worker's exit status."""
+    if returncode is None:
+        return "crashed (no exit status)", ""
+    if returncode < 0:
+        try:
+            name = signal.Signals(-returncode).name
+        except ValueError:
+            name = "unknown signal"
+        return f"crashed (signal {-returncode})", f" ({name})"
+    return f"crashed (exit code {returncode})", " (the FMU ended its process)"
+
+
+class FmuWorker:
+    """A worker process serving the instances of one FMU file.
+
+    Args:
+        fmu: the FMU file; workdir: the execution's work folder (the worker reuses the
+            extraction made there).
+        call_timeout: seconds a call may take before the worker is killed as hung.
+
+    Raises:
+        FmuError: when no worker can be started.
+    """
+
+    def __init__(self, fmu: Path, *, workdir: Path, call_timeout: float) -> None:
+        self.fmu, self.call_timeout = Path(fmu), float(call_timeout)
+        self._launcher = launcher()
+        try:
+            self._conn, self.pid = self._launcher.start_worker(str(self.fmu), str(workdir))
+        except LauncherError as exc:
+            raise FmuError(self.fmu.name, "start worker process", None, str(exc)) from exc
+        self._ready = False
+        self.exitcode: int | None = None  # once reaped
+        self.failure: FmuError | None = None  # set once the worker is unusable
+        self.users = 0  # live proxies
+
+    @property
+    def alive(self) -> bool:
+        return self.failure is None and not self._conn.closed
+
+    # ------------------------------------------------------------------ requests
+    def request(self, op: Op, payload: bytes, *, instance: str, call: str,
+                time: float | None) -> bytes:
+        """One call: send ``op``, wait for the reply, return its payload.
+
+        Raises:
+            FmuCrashed: the worker died, hung, or died earlier.
+            FmuError: the call failed in the worker (the in-process message).
+        """
+        if not self.alive:
+            raise self.failure or FmuCrashed(instance, call, time, "not running")
+        done = False
+        try:
+            if not self._ready:
+                self._expect_ready(instance)
+            self._conn.send_bytes(bytes([op]) + payload)
+            reply = self._receive(self.call_timeout)
+            done = True
+        except (BrokenPipeError, ConnectionResetError, EOFError):
+            raise self._dead(instance, call, time) from None
+        except TimeoutError:
+            self.kill()
+            self.failure = FmuCrashed(instance, call, time,
+                                      f"hung (no answer within {self.call_timeout:g} s)",
+                                      "; its worker process was killed")
+            raise self.failure from None
+        finally:
+            if not done and self.failure is None:  # Ctrl-C, SIGTERM: the reply is lost
+                self.kill()
+                self.failure = FmuCrashed(instance, call, time, "stopped",
+                                          " (interrupted while waiting)")
+        code, body = reply[0], reply[1:]
+        if code == Reply.OK:
+            return body
+        if code == Reply.FMU_ERROR:
+            raise _relayed(body)
+        raise FmuError(instance, call, time, body.decode("utf-8", "replace"))
+
+    def _expect_ready(self, instance: str) -> None:
+        reply = self._receive(STARTUP_TIMEOUT)
+        if reply[:1] != bytes([Reply.READY]):
+            self.failure = FmuError(instance, "open FMU (worker process)", None,
+                                    reply[1:].decode("utf-8", "replace"))
+            self.kill()
+            raise self.failure
+        self._ready = True
+
+    def _receive(self, timeout: float) -> bytes:
+        """The next reply (raises TimeoutError, EOFError)."""
+        if not self._conn.poll(timeout):
+            raise TimeoutError
+        try:
+            reply = self._conn.recv_bytes(MAX_REPLY)
+        except OSError as exc:  # longer than MAX_REPLY: a broken worker
+            raise EOFError from exc
+        if not reply:
+            raise EOFError
+        return reply
+
+    def _dead(self, instance: str, call: str, time: float | None) -> FmuCrashed:
+        self._conn.close()
+        how, note = _exit_text(self._reap(_EXIT_WAIT))
+        self.failure = FmuCrashed(instance, call, time, how, note)
+        return self.failure
+
+    def _reap(self, timeout: float) -> int | None:
+        if self.exitcode is None:
+            try:
+                self.exitcode = self._launcher.reap(self.pid, timeout)
+            except LauncherError:
+                return None
+        return self.exitcode
+
+    # ------------------------------------------------------------------ life cycle
+    def kill(self) -> None:
+        """End the worker now (SIGKILL) and close the pipe."""
+        if self.exitcode is None:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(self.pid, signal.SIGKILL)  # a zombie until reaped: the pid is not reused
+        self.close()
+
+    def close(self) -> None:
+        """Close the pipe (a live worker frees its instances and exits) and reap it
+        (idempotent)."""
+        self._conn.close()
+        self._reap(_EXIT_WAIT)
+
+
+class ProxySlave:
+    """One FMU instance in an :class:`FmuWorker`; the interface of :class:`Slave`.
+
+    Args:
+        worker: the process that holds the instance.
+        unit: the FMU (opened in niswarm's process too, for names and references).
+        instance_name: e.g. ``cf1.plant``; ports: niswarm port -> FMU variable.
+    """
+
+    def __init__(self, worker: FmuWorker, unit: FmuUnit, *, instance_name: str,
+                 ports: Mapping[str, str] | None = None) -> None:
+        self.unit, self.name, self.time = unit, instance_name, None
+        self._worker, self._ports = worker, dict(ports or {})
+        self._id = worker.users = worker.users + 1
+        self._blocks: dict[int, tuple[PortBlock, int]] = {}
+        self._freed = False
+        self._call(Op.NEW, _ID.pack(self._id) + instance_name.encode("utf-8"), "load FMU")
+
+    def _call(self, op: Op, payload: bytes, call: str) -> bytes:
+        return self._worker.request(op, payload, instance=self.name, call=call, time=self.time)
+
+    # ------------------------------------------------------------------ names
+    def variable_name(self, port: str) -> str:
+        """The FMU's variable for a niswarm port (identity unless mapped)."""
+        return self._ports.get(port, port)
+
+    def block(self, ports: Sequence[str]) -> PortBlock:
+        """A port block, known to the worker too (see :meth:`Slave.block`)."""
+        names = [self.variable_name(p) for p in ports]
+        unknown = [f"{p!r}" + (f" (mapped to {n!r})" if n != p else "")
+                   for p, n in zip(ports, names) if n not in self.unit.value_references]
+        if unknown:
+            raise FmuError(self.name, "resolve ports", self.time,
+                           f"{self.unit.path.name} has no variable for port(s) {', '.join(unknown)}")
+        block = PortBlock(ports, self.unit.references(names))
+        bid = len(self._blocks)
+        self._call(Op.BLOCK, _ID_BLOCK.pack(self._id, bid) + "\0".join(names).encode("utf-8"),
+                   "resolve ports")
+        self._blocks[id(block)] = (block, bid)  # holds the block: its id stays unique
+        return block
+
+    def _bid(self, block: PortBlock) -> int:
+        entry = self._blocks.get(id(block))
+        if entry is None or entry[0] is not block:
+            raise ValueError(f"{self.name}: this port block was not made by this slave")
+        return entry[1]
+
+    # ------------------------------------------------------------------ no in-process addresses
+    def function_address(self, name: str) -> int:
+        raise FmuError(self.name, "batch", self.time, "runs out of process: no function address")
+
+    @property
+    def component_address(self) -> int:
+        raise FmuError(self.name, "batch", self.time, "runs out of process: no component address")
+
+    # ------------------------------------------------------------------ life cycle
+    def instantiate(self, *, logging: bool = False) -> None:
+        self._call(Op.INSTANTIATE, struct.pack("<IB", self._id, int(logging)), "fmi2Instantiate")
+
+    def setup(self, *, start_time: float, stop_time: float | None = None) -> None:
+        self.time = start_time
+        self._call(Op.SETUP, struct.pack("<Idd?", self._id, start_time, stop_time or 0.0,
+                                         stop_time is not None), "fmi2SetupExperiment")
+
+    def set_reals(self, values: Mapping[str, float]) -> None:
+        """Set variables by niswarm port/parameter name (initialisation; not per step)."""
+        if not values:
+            return
+        block = self.block(list(values))
+        block.values[:] = [float(v) for v in values.values()]
+        self.set_block(block)
+
+    def enter_initialization(self) -> None:
+        self._call(Op.ENTER_INIT, _ID.pack(self._id), "fmi2EnterInitializationMode")
+
+    def exit_initialization(self) -> None:
+        self._call(Op.EXIT_INIT, _ID.pack(self._id), "fmi2ExitInitializationMode")
+
+    def terminate(self) -> None:
+        self._call(Op.TERMINATE, _ID.pack(self._id), "fmi2Terminate")
+
+    def free(self) -> None:
+        """Free the instance; the last one freed closes the worker.  Never raises."""
+        if self._freed:
+            return
+        self._freed = True
+        if self._worker.alive:
+            try:
+                self._call(Op.FREE, _ID.pack(self._id), "fmi2FreeInstance")
+            except FmuError:
+                pass  # the run's status already says what failed
+        self._worker.users -= 1
+        if self._worker.users <= 0 and self._worker.alive:
+            self._worker.close()
+
+    # ------------------------------------------------------------------ per step
+    def set_block(self, block: PortBlock) -> None:
+        self._call(Op.SET, _ID_BLOCK.pack(self._id, self._bid(block))
+                   + block.values.astype("<f8", copy=False).tobytes(), "fmi2SetReal")
+
+    def get_block(self, block: PortBlock) -> None:
+        reply = self._call(Op.GET, _ID_BLOCK.pack(self._id, self._bid(block)), "fmi2GetReal")
+        block.values[:] = np.frombuffer(reply, dtype="<f8")
+
+    def do_step(self, time: float, step: float) -> None:
+        self.time = time
+        self._call(Op.STEP, struct.pack("<Idd", self._id, time, step), "fmi2DoStep")
+
+
+class SlaveFactory:
+    """Makes each instance in process or in a worker, as its :class:`FmuChoice` says; one
+    worker per FMU file (and call timeout), shared by that FMU's instances.
+
+    Args:
+        workdir: the execution's work folder.
+    """
+
+    def __init__(self, workdir: Path) -> None:
+        self.workdir = workdir
+        self._workers: dict[tuple[Path, float], FmuWorker] = {}
+
+    @property
+    def out_of_process(self) -> bool:
+        """Whether any instance made so far runs in a worker."""
+        return bool(self._workers)
+
+    def make(self, unit: FmuUnit, choice: FmuChoice, instance_name: str) -> Slave | ProxySlave:
+        """An instance of ``unit`` named ``instance_name`` (not yet instantiated)."""
+        if choice.process is FmuProcess.IN:
+            return Slave(unit, instance_name=instance_name, ports=choice.ports)
+        key = (unit.path, choice.call_timeout)
+        worker = self._workers.get(key)
+        if worker is None or not worker.alive:
+            worker = self._workers[key] = FmuWorker(unit.path, workdir=self.workdir,
+                                                    call_timeout=choice.call_timeout)
+        return ProxySlave(worker, unit, instance_name=instance_name, ports=choice.ports)
+
+    def close(self) -> None:
+        """Stop every worker (after the instances are freed; idempotent)."""
+        for worker in self._workers.values():
+            worker.close()
