@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -12,7 +13,7 @@ from run_helpers import SCENARIOS, variant
 from niswarm.orchestrator import load_scenario
 from niswarm.orchestrator.cli import main
 from niswarm.orchestrator import Execution, RunStatus, StartEvent, StepEvent
-from niswarm.orchestrator import run_scenario
+from niswarm.orchestrator import Scenario, ScenarioError, run_scenario
 from niswarm.orchestrator import PlantKind
 
 DI = PlantKind.DOUBLE_INTEGRATOR
@@ -81,7 +82,12 @@ def test_unknown_port_mapping_fails_with_a_named_status(tmp_path: Path) -> None:
     text = text.replace("[plant]", f'[controller.fmu]\npath = "{ctrl}"\nports = {{ "xi.x" = "in_x" }}\n\n[plant]')
     path = tmp_path / "bad-ports.toml"
     path.write_text(text)
-    result = run_scenario(load_scenario(path), out_dir=tmp_path / "bad", plant=DI, progress=False)
+    # validation names the mapped variable and the line ...
+    with pytest.raises(ScenarioError, match=r"bad-ports.toml:\d+: controller.fmu.ports\[\"xi.x\"\].*'in_x'"):
+        load_scenario(path)
+    # ... and a record that skipped validation still fails at run time with a named status
+    record = Scenario.model_validate(tomllib.loads(text))
+    result = run_scenario(record, out_dir=tmp_path / "bad", plant=DI, progress=False)
     status = json.loads((tmp_path / "bad" / "run.json").read_text())["status"]
     assert status.startswith("failed") and "cf1.controller" in status and "'in_x'" in status
     assert result.recording is None
