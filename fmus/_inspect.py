@@ -86,7 +86,7 @@ class PortInfo:
     unit: str | None
     start: float | int | bool | str | None  # typed by ``type``
     description: str
-    type: str = "Real"  # Real, Integer, Boolean, String or Enumeration
+    type: str = "Real"  # FMI 2 type element: Real, Integer, Boolean, String or Enumeration
 
 
 @dataclass(frozen=True, slots=True)
@@ -132,7 +132,7 @@ def _port(v: ScalarVariable) -> PortInfo:
     unit = v.unit or (getattr(v.declaredType, "unit", None) if v.declaredType else None)
     return PortInfo(name=v.name, value_reference=int(v.valueReference), causality=v.causality,
                     variability=v.variability, unit=unit, start=start,
-                    description=v.description or "", type=v.type)
+                    description=v.description or "", type=str(v.type))
 
 
 def _platforms(path: Path) -> tuple[str, ...]:

@@ -34,6 +34,9 @@ from niswarm.models import ATTITUDE_OUTPUTS, COMMAND_INPUTS, POSITION_OUTPUTS, T
 
 from ._algorithm import Algorithm, SequentialAlgorithm
 from ._batch import BatchLibrary, RealBatch, RealCall, StepBatch
+from ._guards import check_positions
+from ._interrupt import interrupt_reason
+from ._proxy import SlaveFactory
 from ._slave import FmuError, FmuUnit, Slave
 from ._structure import SystemStructure
 
@@ -192,6 +195,7 @@ class Execution:
         self._y_measured = self._y  # the same array unless a manipulator measures differently
         self._r = np.zeros((tau, 3))
         self._units: dict[Path, FmuUnit] = {}
+        self._factory = SlaveFactory(workdir)  # in process, or in a worker process per FMU
         self._plants: list[Slave] = []
         self._controllers: list[Slave] = []
         self._batched = False
@@ -253,11 +257,12 @@ class Execution:
         for spec in s.agents:
             for slaves, choice, role in ((plants, spec.plant, "plant"),
                                          (controllers, spec.controller, "controller")):
-                slave = Slave(self._unit(choice.path), instance_name=f"{spec.name}.{role}",
-                              ports=choice.ports)
+                slave = self._factory.make(self._unit(choice.path), choice, f"{spec.name}.{role}")
                 slaves.append(slave)
                 _initialise(slave, choice.parameters, s.t0, t_end)
-        lib = BatchLibrary.build(self.workdir)
+        # the C loop cannot call into a worker process: then the Python (reference) path
+        lib = (BatchLibrary(None, None) if self._factory.out_of_process
+               else BatchLibrary.build(self.workdir))
         self._batched = lib.compiled
         self._plant_out = RealBatch(lib, RealCall.GET, plants,
                                     [p.block([*POSITION_OUTPUTS, *self._extras]) for p in plants])
@@ -276,10 +281,9 @@ class Execution:
         every manipulator in order makes the measured positions."""
         self._plant_out()
         self._y[:] = self._plant_out.values[:, :3]
-        if not np.isfinite(self._y).all():
-            bad = int(np.flatnonzero(~np.isfinite(self._y).all(axis=1))[0])
-            raise FmuError(self._plants[bad].name, "fmi2GetReal", self.structure.time(self._k),
-                           "position is not finite (NaN or inf)")
+        check_positions(self._y, bound=self.structure.scenario.simulation.position_bound,
+                        agents=self.structure.agents, plants=self._plants,
+                        time=self.structure.time(self._k))
         self._y_measured = self._y
         if self.manipulators:
             self._measure()
@@ -365,9 +369,9 @@ class Execution:
                 if k < n:
                     self.algorithm.advance(self, k)
             status = RunStatus(StatusKind.COMPLETED, steps_completed=n)
-        except KeyboardInterrupt:
-            status = RunStatus(StatusKind.INTERRUPTED,
-                               f"by the user at t = {self.structure.time(self._k):.6g} s", self._k)
+        except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM inside terminate_as_interrupt
+            status = RunStatus(StatusKind.INTERRUPTED, f"{interrupt_reason(exc)} at t = "
+                               f"{self.structure.time(self._k):.6g} s", self._k)
         except FmuError as exc:
             status = RunStatus(StatusKind.FAILED, str(exc), self._k)
         except Exception as exc:  # an observer, a manipulator, memory: still save what we have
@@ -388,3 +392,4 @@ class Execution:
             except FmuError:
                 pass  # the run's status already says what failed; free the instance anyway
             slave.free()
+        self._factory.close()
