@@ -74,6 +74,10 @@ def _message(error: dict[str, Any], field: str) -> str:
         "extra_forbidden": lambda: f"unknown field '{field}'",
         "too_short": lambda: f"'{field}' needs at least {ctx.get('min_length')} item(s) (got {got})",
         "too_long": lambda: f"'{field}' takes at most {ctx.get('max_length')} item(s) (got {got})",
+        "string_too_long": lambda: (
+            f"'{field}' takes at most {ctx.get('max_length')} characters (got {got})"),
+        "string_too_short": lambda: (
+            f"'{field}' needs at least {ctx.get('min_length')} character(s) (got {got})"),
         "string_pattern_mismatch": lambda: (
             f"'{field}' must be an identifier of letters, digits, '_' or '-' (got {got})"),
         "union_tag_invalid": lambda: (

@@ -33,6 +33,15 @@ def format_path(loc: Iterable[str | int]) -> str:
     return out or "<file>"
 
 
+def _printable(text: str) -> str:
+    """``text`` with every non-printable character (newline, CR, NUL, bidi controls ...)
+    written as its Python escape, so one problem is always one terminal line."""
+    if text.isprintable():
+        return text
+    return "".join(ch if ch.isprintable() else ch.encode("unicode_escape").decode("ascii")
+                   for ch in text)
+
+
 @dataclass(frozen=True, slots=True)
 class Problem:
     """One problem: ``file``, dotted ``path`` of the field, optional 1-based ``line``,
@@ -45,8 +54,9 @@ class Problem:
     kind: ProblemKind = ProblemKind.INVALID
 
     def __str__(self) -> str:
+        """``file:line: path: message`` on one line (control characters escaped)."""
         where = f"{self.file}:{self.line}" if self.line is not None else self.file
-        return f"{where}: {self.path}: {self.message}"
+        return _printable(f"{where}: {self.path}: {self.message}")
 
     def to_dict(self) -> dict[str, object]:
         return {"file": self.file, "path": self.path, "line": self.line,

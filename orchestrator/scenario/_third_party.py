@@ -87,7 +87,7 @@ def _read(file: Path) -> tuple[FmuInfo | None, str | None]:
             return None, "no FMU file"
         return inspect_fmu(file), None
     except Exception as exc:  # noqa: BLE001 - an untrusted file: any failure is a problem
-        return None, f"cannot be read as an FMU: {type(exc).__name__}: {exc}"
+        return None, f"cannot be read as an FMU: {type(exc).__name__}: {' '.join(str(exc).split())}"
 
 
 def _port_problem(port: str, name: str, accepted: tuple[str, ...],

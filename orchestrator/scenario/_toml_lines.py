@@ -12,7 +12,9 @@ import re
 __all__ = ["TomlLineIndex"]
 
 _KEY = r"[A-Za-z0-9_\-]+"
-_INLINE_KEY = re.compile(rf"({_KEY})\s*=")
+# the look-behind lets a match start only where a key starts: linear, not quadratic,
+# on a long run of key characters (a 100 kB string value)
+_INLINE_KEY = re.compile(rf"(?<![A-Za-z0-9_\-])({_KEY})\s*=")
 
 
 def _strip_comment(line: str) -> str:
@@ -26,6 +28,12 @@ def _strip_comment(line: str) -> str:
         elif ch == "#":
             return line[:i]
     return line
+
+
+def _bare(key: str) -> str:
+    """A key as tomllib names it: ``"agents"`` and ``'agents'`` are ``agents``."""
+    key = key.strip()
+    return key[1:-1] if len(key) >= 2 and key[0] == key[-1] and key[0] in "\"'" else key
 
 
 def _join(parts: list[str | int]) -> str:
@@ -86,18 +94,18 @@ class TomlLineIndex:
                     array = None
                 continue
             if line.startswith("[["):
-                names = [n.strip() for n in line.strip("[] ").split(".")]
+                names = [_bare(n) for n in line.strip("[] ").split(".")]
                 key = tuple(names)
                 counters[key] = counters.get(key, -1) + 1
                 table = self._resolve(names, counters)
                 self._record(table, lineno)
             elif line.startswith("["):
-                names = [n.strip() for n in line.strip("[] ").split(".")]
+                names = [_bare(n) for n in line.strip("[] ").split(".")]
                 table = self._resolve(names, counters)
                 self._record(table, lineno)
             elif "=" in line:
                 key, _, value = line.partition("=")
-                parts = table + [k.strip() for k in key.split(".")]
+                parts = table + [_bare(k) for k in key.split(".")]
                 for end in range(len(table) + 1, len(parts)):  # a.b.c = 1 defines a, a.b
                     self._record(parts[:end], lineno)
                 self._record(parts, lineno)
