@@ -151,10 +151,16 @@ def bumpless_states(realisation: StateSpace, xi0: np.ndarray) -> np.ndarray:
 
 def _initial_controller_states(sc: Scenario, topology: Topology, lap: Laplacians,
                                realisation: StateSpace, signals: ScenarioSignals) -> np.ndarray:
-    """x_c(0) per agent (m, n_c, 3): zero, or bumpless from xi(0) at the initial positions."""
+    """x_c(0) per agent (m, n_c, 3): zero, explicit, or bumpless from xi(0) at the initial
+    positions."""
     m, nc = len(topology.agents), realisation.A.shape[0]
     if sc.controller.start is ControllerStart.ZERO:
         return np.zeros((m, nc, 3))
+    if sc.controller.start is ControllerStart.EXPLICIT:  # validated: n_c values per axis
+        given = sc.controller.initial_state
+        return np.array([np.column_stack([given[a.name].x, given[a.name].y, given[a.name].z])
+                         if a.name in given else np.zeros((nc, 3)) for a in ordered_agents(sc)],
+                        dtype=float).reshape(m, nc, 3)
     t0 = np.array([sc.simulation.start_time])
     p0 = np.array([a.position for a in ordered_agents(sc)])
     xi0 = lap.L_f @ (p0 - signals.formation(t0)[0]) + lap.L_tau @ signals.targets(t0)[0]

@@ -5,7 +5,7 @@ Stage 1 of a run: a TOML file (or text, or a dict) becomes a frozen, validated
 """
 
 from ._certify import CertifyError, certify, format_certificate
-from ._format import (Agent, CircleFormation, CircleTrajectory, ConstantFormation, Controller,
+from ._format import (Agent, AxisStates, CircleFormation, CircleTrajectory, ConstantFormation, Controller,
                       ControllerStart, Edge, FmuOverride, Formation, Graph, Group, Link,
                       LissajousTrajectory, Measurement, Outputs, Pin, PiecewiseFormation,
                       PiecewiseSegment, Plant, PlantKind, ReplayBackend, Scenario, Simulation,
@@ -19,7 +19,7 @@ from ._signals import (FormationSignal, ScenarioSignals, TargetSignal, TimeSigna
                        formation_signal, target_signal)
 
 __all__ = [
-    "Agent", "CertifyError", "CircleFormation", "CircleTrajectory", "ConstantFormation",
+    "Agent", "AxisStates", "CertifyError", "CircleFormation", "CircleTrajectory", "ConstantFormation",
     "Controller", "ControllerStart", "Edge", "FmuOverride", "Formation", "FormationSignal",
     "Graph", "Group", "Link", "LissajousTrajectory", "LoadedScenario", "Measurement", "Outputs",
     "Pin", "PiecewiseFormation", "PiecewiseSegment", "Plant", "PlantKind", "Problem", "ProblemKind",

@@ -13,6 +13,8 @@ from pathlib import Path
 
 from ._format import (
     CircleFormation,
+    CircleTrajectory,
+    LissajousTrajectory,
     ControllerStart,
     Plant,
     ConstantFormation,
@@ -21,7 +23,11 @@ from ._format import (
     StaticThenVelocityTrajectory,
     WaypointsTrajectory,
 )
+import numpy as np
+
 from niswarm.models import plant_spec
+
+from ._graph import scenario_realisation
 from ._third_party import third_party_problems
 from ._theory import theory_problems
 
@@ -92,6 +98,9 @@ def _formation_sizes(sc: Scenario) -> Found:
         size, f, base = len(group.agents), group.formation, f"groups[{gi}].formation"
         if isinstance(f, CircleFormation) and len(f.phases) != size:
             yield f"{base}.phases", f"needs one phase per agent of group {group.name!r}: {size} (got {len(f.phases)})"
+        if isinstance(f, CircleFormation) and isinstance(f.radius, tuple) and len(f.radius) != size:
+            yield (f"{base}.radius", f"needs one radius per agent of group {group.name!r} (or one "
+                   f"for the group): {size} (got {len(f.radius)})")
         elif isinstance(f, ConstantFormation) and len(f.offsets) != size:
             yield f"{base}.offsets", f"needs one offset per agent of group {group.name!r}: {size} (got {len(f.offsets)})"
         elif isinstance(f, PiecewiseFormation):
@@ -183,6 +192,8 @@ def _event_times(sc: Scenario) -> Iterator[tuple[str, float]]:
         tr = target.trajectory
         if isinstance(tr, StaticThenVelocityTrajectory):
             yield f"targets[{k}].trajectory.t_start", tr.t_start
+        elif isinstance(tr, (CircleTrajectory, LissajousTrajectory)) and tr.t_start is not None:
+            yield f"targets[{k}].trajectory.t_start", tr.t_start
         elif isinstance(tr, WaypointsTrajectory):
             yield f"targets[{k}].trajectory.times[0]", tr.times[0]
             yield f"targets[{k}].trajectory.times[{len(tr.times) - 1}]", tr.times[-1]
@@ -242,9 +253,32 @@ def _controller_form(sc: Scenario) -> Found:
     c = sc.controller
     if (c.transfer_function is None) == (c.state_space is None):
         yield "controller", "give exactly one of 'transfer_function' or 'state_space'"
-    if c.start is ControllerStart.BUMPLESS and c.fmu is not None:
-        yield "controller.start", ("a bumpless start sets niswarm's controller state: "
+    if c.start is not ControllerStart.ZERO and c.fmu is not None:
+        yield "controller.start", (f"a {c.start.value} start sets niswarm's controller state: "
                                    "it cannot be used with a third-party 'controller.fmu'")
+    if c.initial_state and c.start is not ControllerStart.EXPLICIT:
+        yield "controller.initial_state", "is used only with start = \"explicit\""
+
+
+def _initial_state(sc: Scenario) -> Found:
+    """Explicit controller states: known agents, n_c values per axis."""
+    c = sc.controller
+    if c.start is not ControllerStart.EXPLICIT:
+        return
+    agents = {a.name for a in sc.agents}
+    try:
+        n_c = scenario_realisation(sc).A.shape[0]
+    except (ArithmeticError, ValueError, np.linalg.LinAlgError):
+        n_c = None  # the controller's own problem is reported by the theory checks
+    for name, states in c.initial_state.items():
+        where = f"controller.initial_state.{name}"
+        if name not in agents:
+            yield where, f"unknown agent {name!r}"
+        for axis in "xyz":
+            got = len(getattr(states, axis))
+            if n_c is not None and got != n_c:
+                yield (f"{where}.{axis}", f"needs one value per controller state: {n_c} "
+                       f"(got {got})")
 
 
 def _plant_parameters(sc: Scenario) -> Found:
@@ -297,6 +331,7 @@ _CHECKS: tuple[tuple[Callable[[Scenario], Found], frozenset[str]], ...] = (
     (_plant_parameters, frozenset({"plant", "agents"})),
     (_record_grid, frozenset({"simulation", "outputs", "targets", "groups"})),
     (_delay, frozenset({"simulation", "measurement"})),
+    (_initial_state, frozenset({"controller", "agents"})),
 )
 
 

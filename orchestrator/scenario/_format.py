@@ -13,9 +13,10 @@ Units are SI throughout (m, s, rad, m/s); positions are ENU world coordinates wi
 from __future__ import annotations
 
 import enum
-from typing import Annotated, Literal, Union
+import math
+from typing import Annotated, Any, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, field_validator
 
 from niswarm.models import PlantKind
 
@@ -25,6 +26,7 @@ __all__ = [
     "TransferFunctionSpec",
     "StateSpaceSpec",
     "ControllerStart",
+    "AxisStates",
     "FmuOverride",
     "Controller",
     "PlantKind",
@@ -97,10 +99,23 @@ class ControllerStart(enum.StrEnum):
     ``zero``: x_c(0) = 0, as in the paper, so u(0+) = sigma * N(inf) * xi(0) (a large first
     command when agents start far from their slots).  ``bumpless``: x_c(0) is the
     least-norm state with u(0+) = 0 on every axis (needs N(inf) = 0 or a non-zero C).
+    ``explicit``: x_c(0) as given in ``controller.initial_state`` (zero for agents it
+    does not name), in the coordinates of the controller's realisation.
     """
 
     ZERO = "zero"
     BUMPLESS = "bumpless"
+    EXPLICIT = "explicit"
+
+
+class AxisStates(_Record):
+    """One agent's controller state x_c(0) per axis: n_c values each (the realisation's
+    coordinates: ``state_space`` as written, or the controllable canonical form of
+    ``transfer_function``)."""
+
+    x: tuple[float, ...] = Field(min_length=1)
+    y: tuple[float, ...] = Field(min_length=1)
+    z: tuple[float, ...] = Field(min_length=1)
 
 
 class FmuOverride(_Record):
@@ -127,6 +142,9 @@ class Controller(_Record):
     state_space: StateSpaceSpec | None = None
     start: ControllerStart = ControllerStart.ZERO
     fmu: FmuOverride | None = None
+    # --- scenario expressiveness (issue 11): explicit initial controller state ---
+    initial_state: dict[str, AxisStates] = Field(
+        default_factory=dict, description="agent name -> x_c(0) per axis (start = 'explicit')")
 
 
 # --------------------------------------------------------------------------- plants and agents
@@ -170,23 +188,33 @@ class WaypointsTrajectory(_Record):
 
 
 class CircleTrajectory(_Record):
-    """centre + radius * (cos(rate t + phase), sin(rate t + phase), 0)."""
+    """centre + radius * (cos(rate t + phase), sin(rate t + phase), 0).
+
+    With ``t_start``: held at the start point (angle ``phase``) until ``t_start``, then
+    the angle is rate (t - t_start) + phase.
+    """
 
     kind: Literal["circle"]
     centre: Vec3
     radius: float = Field(gt=0)
     angular_rate: float = Field(description="[rad/s]")
     phase: float = 0.0
+    t_start: float | None = Field(None, description="static until this time [s] (an event)")
 
 
 class LissajousTrajectory(_Record):
-    """centre + amplitude * sin(frequency t + phase), per axis."""
+    """centre + amplitude * sin(frequency t + phase), per axis.
+
+    With ``t_start``: held at centre + amplitude * sin(phase) until ``t_start``, then
+    frequency (t - t_start) replaces frequency t.
+    """
 
     kind: Literal["lissajous"]
     centre: Vec3
     amplitude: Vec3
     frequency: Vec3 = Field(description="[rad/s] per axis")
     phase: Vec3 = (0.0, 0.0, 0.0)
+    t_start: float | None = Field(None, description="static until this time [s] (an event)")
 
 
 Trajectory = Annotated[
@@ -202,11 +230,32 @@ class Target(_Record):
 
 
 # --------------------------------------------------------------------------- formations
+def _positive_number(value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError("must be a number or a list of numbers")
+    if not (math.isfinite(value) and value > 0):
+        raise ValueError("must be > 0 and finite")
+    return float(value)
+
+
+def _radii(value: Any) -> float | tuple[float, ...]:
+    """One radius for the group, or one per agent: a single message either way."""
+    if isinstance(value, (list, tuple)):
+        if not value:
+            raise ValueError("needs at least one radius")
+        return tuple(_positive_number(v) for v in value)
+    return _positive_number(value)
+
+
 class CircleFormation(_Record):
-    """The paper's rotating circle h_i(t) = radius (cos(rate t + phase_i), sin(rate t + phase_i), z)."""
+    """The paper's rotating circle h_i(t) = radius (cos(rate t + phase_i), sin(rate t + phase_i), z).
+
+    ``radius`` is one value for the group or one per agent (radius_i).
+    """
 
     kind: Literal["circle"]
-    radius: float = Field(gt=0, description="[m]")
+    radius: Annotated[float | tuple[float, ...], BeforeValidator(_radii)] = Field(
+        description="[m] > 0, one for the group or one per group agent")
     angular_rate: float = Field(description="[rad/s]")
     phases: tuple[float, ...] = Field(min_length=1, description="one phase per group agent [rad]")
     z: float = Field(0.0, description="vertical offset [m]")

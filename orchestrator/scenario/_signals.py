@@ -79,22 +79,32 @@ def _(tr: WaypointsTrajectory) -> TargetSignal:
     return TargetSignal(lambda t: spline(np.clip(t, lo, hi)), (float(lo), float(hi)))
 
 
+def _moving_time(t: Array, t_start: float | None) -> Array:
+    """The time a moving target's formula sees: t, or max(t - t_start, 0) when it waits."""
+    return t if t_start is None else np.maximum(t - t_start, 0.0)
+
+
+def _events(t_start: float | None) -> tuple[float, ...]:
+    return () if t_start is None else (float(t_start),)
+
+
 @target_signal.register
 def _(tr: CircleTrajectory) -> TargetSignal:
     c = np.asarray(tr.centre, dtype=float)
 
     def fn(t: Array) -> Array:
-        a = tr.angular_rate * t + tr.phase
+        a = tr.angular_rate * _moving_time(t, tr.t_start) + tr.phase
         return c + tr.radius * np.stack([np.cos(a), np.sin(a), np.zeros_like(a)], axis=1)
 
-    return TargetSignal(fn)
+    return TargetSignal(fn, _events(tr.t_start))
 
 
 @target_signal.register
 def _(tr: LissajousTrajectory) -> TargetSignal:
     c, amp = np.asarray(tr.centre, dtype=float), np.asarray(tr.amplitude, dtype=float)
     w, ph = np.asarray(tr.frequency, dtype=float), np.asarray(tr.phase, dtype=float)
-    return TargetSignal(lambda t: c + amp * np.sin(t[:, None] * w + ph))
+    return TargetSignal(lambda t: c + amp * np.sin(_moving_time(t, tr.t_start)[:, None] * w + ph),
+                        _events(tr.t_start))
 
 
 # ------------------------------------------------------------------------------ formations
@@ -106,10 +116,11 @@ def formation_signal(formation: object) -> FormationSignal:
 @formation_signal.register
 def _(f: CircleFormation) -> FormationSignal:
     phases = np.asarray(f.phases, dtype=float)
+    radius = np.asarray(f.radius, dtype=float)  # () or (m_g,): broadcasts over agents
 
     def fn(t: Array) -> Array:
         a = f.angular_rate * t[:, None] + phases
-        return np.stack([f.radius * np.cos(a), f.radius * np.sin(a),
+        return np.stack([radius * np.cos(a), radius * np.sin(a),
                          np.full_like(a, f.z)], axis=2)
 
     return FormationSignal(fn)
