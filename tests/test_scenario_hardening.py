@@ -220,3 +220,22 @@ def test_third_party_plant_must_map_initial_state(tmp_path: Path) -> None:
     assert [p.path for p in problems] == ["plant.fmu.ports"] * 3
     assert all("must map init_pos.*, init_vel.*" in p.message for p in problems)
     assert {p.message.split("'")[3] for p in problems} == {"init_vel.x", "init_vel.y", "init_vel.z"}
+
+
+# ---------------------------------------------------------------- docs and schema in sync
+def _schema_fields(schema: dict) -> set[str]:
+    names: set[str] = set(schema.get("properties", {}))
+    for definition in schema.get("$defs", {}).values():
+        names |= set(definition.get("properties", {}))
+    return names
+
+
+def test_every_schema_field_is_documented(capsys) -> None:
+    assert main(["schema"]) == 0
+    schema = json.loads(capsys.readouterr().out)
+    fields = _schema_fields(schema)
+    assert {"initial_state", "t_start", "radius"} <= fields
+    docs = (Path(__file__).resolve().parents[1] / "docs" / "scenario.md").read_text()
+    undocumented = sorted(f for f in fields if f"`{f}`" not in docs and f"`{f} " not in docs
+                          and f".{f}`" not in docs and f"{f} =" not in docs and f"[{f}]" not in docs)
+    assert undocumented == []
