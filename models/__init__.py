@@ -1,4 +1,14 @@
-"""niswarm.models."""
+"""niswarm.models: the theory core and the CasADi models.
+
+- Theory: LTI systems and N(s) realisations, the exact SNI test, graph Laplacians, the
+  paper's Assumptions 1–3 and Lemma 3 (formation weights), the stability certificate
+  (continuous and sampled-data) and exact reference solutions of the double-integrator
+  network.
+- Models: the quadcopter (rigid body + inner loop), the SNI controller and the double
+  integrator as FMU-ready specs; the plant catalogue (:func:`plant_spec`).
+"""
+
+from ._version import __version__
 
 # --- theory core: LTI systems, NI test, graph algebra, certificate, references ---
 from ._assumptions import Assumption, AssumptionReport, AssumptionResult, check_assumptions
@@ -13,11 +23,12 @@ from ._ni import (NICheckMethod, NICondition, NIFailure, NIReport, check_sni,
 from ._reference import (ReferenceInputError, ReferenceSolution, continuous_reference,
                          sampled_reference)
 from ._stability import (CertificateError, SigmaSweep, closed_loop_roots, largest_stable_step,
-                         sampled_spectral_radius, stable_sigma_range)
+                         sampled_spectral_radius, spectral_radius_map, stable_sigma_range)
 from ._tf import LTIError, StateSpace, TransferFunction, discretise_zoh, realise
 from ._tracking import peak, settle_time, tracking_error, worst_agent_error
 
 __all__ = [
+    "__version__",
     # theory core
     "Assumption", "AssumptionReport", "AssumptionResult", "Certificate", "CertificateError",
     "DirectedEdge", "FormationCheck", "GroupStability", "LTIError", "Laplacians",
@@ -28,7 +39,7 @@ __all__ = [
     "check_sni", "closed_loop_roots", "continuous_reference", "diagonal_blocks",
     "discretise_zoh", "formation_weights", "group_indices", "imaginary_part_margin",
     "laplacians", "largest_stable_step", "peak", "realise", "sampled_reference",
-    "sampled_spectral_radius", "settle_time", "stable_sigma_range", "tracking_error",
+    "sampled_spectral_radius", "settle_time", "spectral_radius_map", "stable_sigma_range", "tracking_error",
     "worst_agent_error",
 ]
 

@@ -9,7 +9,10 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING, Any
 
+from niswarm.models import __version__
+
 __all__ = [
+    "__version__",
     "Backend",
     "Frames",
     "Recording",
@@ -32,6 +35,13 @@ __all__ = [
     "loci_frequencies",
     "quadcopter_mesh",
     "replay_path",
+    "register",
+    "write_report",
+    "report_html",
+    "report_path",
+    "EventKind",
+    "TimelineEvent",
+    "timeline_events",
 ]
 
 _WHERE = {
@@ -48,6 +58,7 @@ _WHERE = {
     "loci_frequencies": "._plots",
     "quadcopter_mesh": "._mesh",
     "replay_path": "._cli",
+    "register": "._cli",
     "write_meshcat_replay": "._meshcat_replay",
     "plot_run": "._plots",
     "plot_eigenvalue_loci": "._plots",
@@ -57,6 +68,12 @@ _WHERE = {
     "load_recording": "._recording",
     "resample": "._recording",
     "write_viser_replay": "._viser_replay",
+    "write_report": "._report",
+    "report_html": "._report",
+    "report_path": "._report",
+    "EventKind": "._report",
+    "TimelineEvent": "._report",
+    "timeline_events": "._report",
 }
 
 if TYPE_CHECKING:
@@ -68,6 +85,8 @@ if TYPE_CHECKING:
                          loci_frequencies, plot_eigenvalue_loci, plot_run)
     from ._recording import (Frames, Recording, RecordingError, frame_times, load_recording,
                              resample)
+    from ._report import (EventKind, TimelineEvent, report_html, report_path, timeline_events,
+                          write_report)
     from ._viser_replay import write_viser_replay
 
 
