@@ -49,7 +49,8 @@ def validate_cases(loaded: LoadedSweep, cases: Sequence[Case]) -> tuple[LoadedSc
         for path, message in case.path_errors:
             found.setdefault((path, message), []).append(case)
         try:
-            scenarios.append(loads_scenario(case.scenario, base_dir=base.parent, file=base.name))
+            scenarios.append(loads_scenario(case.scenario, base_dir=base.parent, file=base.name,
+                                            allow_unstable=True))  # rows record divergence
         except ScenarioError as exc:
             for p in exc.problems:
                 found.setdefault((p.path, p.message), []).append(case)
