@@ -116,7 +116,8 @@ def _inputs(results: Results) -> _Inputs:
     scenario, problem = None, None
     raw = results.run.get("scenario")
     try:
-        scenario = loads_scenario(raw).scenario if isinstance(raw, Mapping) else None
+        scenario = (loads_scenario(raw, allow_unstable=True).scenario  # it ran: describe it
+                    if isinstance(raw, Mapping) else None)
         if scenario is None:
             problem = "run.json holds no scenario"
     except ScenarioError as exc:
