@@ -20,11 +20,9 @@ from pathlib import Path
 import casadi as ca
 import fmpy
 
-from niswarm.models._linear import LinearModel
-from niswarm.models._spec import ContinuousModel
 
 from ._archive import read_member, write_archive
-from ._codegen import GUID_PLACEHOLDER, FmuSources, check_model, generate_sources
+from ._codegen import AnyModel, GUID_PLACEHOLDER, FmuSources, check_model, generate_sources
 from ._model_description import ModelDescriptionInput, model_description_xml
 
 __all__ = ["BuiltFmu", "FmuBuildError", "build_fmu", "fmi_header_dir", "CFLAGS"]
@@ -87,12 +85,13 @@ def _same_description(path: Path, md: str) -> bool:
         return False
 
 
-def build_fmu(model: ContinuousModel | LinearModel, out_dir: Path, *,
+def build_fmu(model: AnyModel, out_dir: Path, *,
               integration_step: float = 1e-3, rebuild: bool = False) -> BuiltFmu:
     """Build ``<out_dir>/<model.name>.fmu`` and return its path and sha256.
 
     ``integration_step`` [s] is the default RK4 sub-step of ODE models (an FMU
-    parameter, settable before initialisation); linear models are discretised exactly.
+    parameter, settable before initialisation); linear models are discretised exactly;
+    static models (:class:`~niswarm.models.StaticModel`) have no state to integrate.
     An FMU already at that path whose model description is identical (same GUID, which
     hashes the description and every source) is reused without compiling, unless
     ``rebuild``.

@@ -17,9 +17,10 @@ from pathlib import Path
 import casadi as ca
 
 from niswarm.models._linear import LinearModel
-from niswarm.models._spec import ContinuousModel
+from niswarm.models._spec import ContinuousModel, StaticModel
 
-__all__ = ["ModelKind", "FmuSources", "generate_sources", "normalised_model",
+__all__ = ["AnyModel", "ModelKind", "FmuSources", "generate_sources", "model_kind",
+           "normalised_model",
            "GUID_PLACEHOLDER", "WRAPPER_FILES"]
 
 GUID_PLACEHOLDER = "{00000000-0000-0000-0000-000000000000}"
@@ -33,6 +34,10 @@ class ModelKind(enum.Enum):
 
     ODE = "NSW_KIND_ODE"        # fixed-step RK4 of ode(x, u, p)
     LINEAR = "NSW_KIND_LINEAR"  # exact zero-order-hold discretisation of (A, B)
+    STATIC = "NSW_KIND_STATIC"  # no state: y = output(t, u, p) at the FMU's current time
+
+
+AnyModel = ContinuousModel | LinearModel | StaticModel
 
 
 @dataclass(frozen=True, slots=True)
@@ -43,15 +48,22 @@ class FmuSources:
     compiled: tuple[str, ...]
 
 
-def normalised_model(model: ContinuousModel | LinearModel) -> ContinuousModel:
+def normalised_model(model: AnyModel) -> ContinuousModel:
     """The model as a :class:`ContinuousModel` (for ports and dependency analysis)."""
-    return model.as_continuous() if isinstance(model, LinearModel) else model
+    return model.as_continuous() if isinstance(model, LinearModel | StaticModel) else model
 
 
-def check_model(model: ContinuousModel | LinearModel) -> None:
+def model_kind(model: AnyModel) -> ModelKind:
+    """How the FMU of ``model`` steps."""
+    if isinstance(model, LinearModel):
+        return ModelKind.LINEAR
+    return ModelKind.STATIC if isinstance(model, StaticModel) else ModelKind.ODE
+
+
+def check_model(model: AnyModel) -> None:
     """Raise ValueError naming the first thing that makes ``model`` unbuildable."""
-    if not isinstance(model, ContinuousModel | LinearModel):
-        raise TypeError(f"'model' must be a ContinuousModel or LinearModel "
+    if not isinstance(model, ContinuousModel | LinearModel | StaticModel):
+        raise TypeError(f"'model' must be a ContinuousModel, LinearModel or StaticModel "
                         f"(got {type(model).__name__})")
     if not _IDENT.match(model.name):
         raise ValueError(f"model name must be a C identifier (got {model.name!r})")
@@ -91,8 +103,10 @@ def _dense_function(name: str, fun: ca.Function) -> ca.Function:
                        [fun.name_out(k) for k in range(fun.n_out())])
 
 
-def _casadi_functions(model: ContinuousModel | LinearModel) -> dict[str, ca.Function]:
+def _casadi_functions(model: AnyModel) -> dict[str, ca.Function]:
     ident = model.name
+    if isinstance(model, StaticModel):
+        return {"output": _dense_function(f"{ident}_output", model.output)}
     if isinstance(model, LinearModel):
         mats = _dense_function(f"{ident}_matrices", model.matrices)
         return {"matrices": mats, "init": _dense_function(f"{ident}_init", model.init)}
@@ -141,11 +155,11 @@ def _fn_entry(ident: str, key: str, present: bool) -> str:
     return f"{{{ident}_{key}, {ident}_{key}_work}}"
 
 
-def _model_table(model: ContinuousModel | LinearModel, funs: dict[str, ca.Function],
+def _model_table(model: AnyModel, funs: dict[str, ca.Function],
                  integration_step: float, guid: str) -> str:
     ident = model.name
-    kind = ModelKind.LINEAR if isinstance(model, LinearModel) else ModelKind.ODE
-    nx, nu, ny, np_ = (len(model.states), len(model.inputs), len(model.outputs),
+    kind = model_kind(model)
+    nx, nu, ny, np_ = (0 if kind is ModelKind.STATIC else len(model.states), len(model.inputs), len(model.outputs),
                        len(model.parameters))
     lines = [f"/* {ident}_model.c: niswarm model table (generated; do not edit). */\n",
              "#include <stddef.h>\n", '#include "niswarm_model.h"\n',
@@ -170,7 +184,7 @@ def _model_table(model: ContinuousModel | LinearModel, funs: dict[str, ca.Functi
     return "".join(lines)
 
 
-def generate_sources(model: ContinuousModel | LinearModel, *, integration_step: float,
+def generate_sources(model: AnyModel, *, integration_step: float,
                      guid: str = GUID_PLACEHOLDER) -> FmuSources:
     """Every C source of the FMU of ``model`` (wrapper, CasADi code, model table)."""
     check_model(model)

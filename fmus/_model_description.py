@@ -18,9 +18,9 @@ from xml.sax.saxutils import quoteattr
 import casadi as ca
 
 from niswarm.models._linear import LinearModel
-from niswarm.models._spec import ContinuousModel, Variable
+from niswarm.models._spec import ContinuousModel, StaticModel, Variable
 
-from ._codegen import normalised_model
+from ._codegen import AnyModel, normalised_model
 from ._units import BASE_UNITS, base_unit_exponents
 
 __all__ = ["ModelDescriptionInput", "model_description_xml", "output_dependencies",
@@ -72,10 +72,14 @@ def output_dependencies(model: ContinuousModel) -> list[list[int]]:
     return _with_symbols(model, build)
 
 
-def initial_dependencies(model: ContinuousModel) -> list[tuple[list[int], list[int]]]:
-    """For each output at initialisation, (input positions, parameter positions)."""
-    def build(_x: ca.SX | ca.MX, u: ca.SX | ca.MX, p: ca.SX | ca.MX) -> list:
-        x0 = ca.reshape(model.init(p), -1, 1)
+def initial_dependencies(model: ContinuousModel, *, free_state: bool = False
+                         ) -> list[tuple[list[int], list[int]]]:
+    """For each output at initialisation, (input positions, parameter positions).
+
+    ``free_state``: the state at initialisation is not ``init(p)`` but set by the FMU
+    (the time of a static model), so it stays a free symbol."""
+    def build(x: ca.SX | ca.MX, u: ca.SX | ca.MX, p: ca.SX | ca.MX) -> list:
+        x0 = x if free_state else ca.reshape(model.init(p), -1, 1)
         y = ca.reshape(model.output(x0, u, p), -1, 1)
         return list(zip(_sparsity_rows(ca.jacobian_sparsity(y, u)),
                         _sparsity_rows(ca.jacobian_sparsity(y, p))))
@@ -135,10 +139,10 @@ def _deps_attr(indices: list[int]) -> str:
     return " ".join(str(i) for i in indices)
 
 
-def _model_structure(model: ContinuousModel) -> list[str]:
+def _model_structure(model: ContinuousModel, *, static: bool) -> list[str]:
     nu, ny = len(model.inputs), len(model.outputs)
     step = output_dependencies(model)
-    init = initial_dependencies(model)
+    init = initial_dependencies(model, free_state=static)
     lines = ["  <ModelStructure>", "    <Outputs>"]
     for k in range(ny):
         deps = [i + 1 for i in step[k]]
@@ -162,10 +166,10 @@ def _vendor_annotations(extra: dict[str, str]) -> list[str]:
     return lines
 
 
-def model_description_xml(model: ContinuousModel | LinearModel,
-                          info: ModelDescriptionInput) -> str:
+def model_description_xml(model: AnyModel, info: ModelDescriptionInput) -> str:
     """The complete modelDescription.xml text of the FMU of ``model``."""
-    linear = isinstance(model, LinearModel)
+    static = isinstance(model, StaticModel)
+    linear = isinstance(model, LinearModel) or static  # no integration_step parameter
     cont = normalised_model(model)
     params = cont.parameters
     if not linear:
@@ -200,6 +204,6 @@ def model_description_xml(model: ContinuousModel | LinearModel,
               f'  <DefaultExperiment startTime="0.0" stopTime="10.0" stepSize="{_num(step_hint)}"/>']
     lines += _vendor_annotations(cont.extra)
     lines += _variables(cont, params)
-    lines += _model_structure(cont)
+    lines += _model_structure(cont, static=static)
     lines.append("</fmiModelDescription>")
     return "\n".join(lines) + "\n"

@@ -73,3 +73,15 @@ from ._plants import (ATTITUDE_OUTPUTS, COMMAND_INPUTS, POSITION_OUTPUTS, THRUST
 
 __all__ += ["ATTITUDE_OUTPUTS", "COMMAND_INPUTS", "POSITION_OUTPUTS", "PlantKind", "PlantSpec",
             "THRUST_OUTPUTS", "VELOCITY_OUTPUTS", "plant_spec"]
+
+# --- base station as a model (issue 9: export) ---
+from ._base_station import (BASE_STATION_NAME, FormationCircle, FormationConstant,
+                            FormationPath, FormationPiecewise, TargetCircle, TargetLissajous,
+                            TargetPath, TargetRamp, TargetStatic, TargetWaypoints,
+                            base_station_model)
+from ._spec import StaticModel
+
+__all__ += ["BASE_STATION_NAME", "FormationCircle", "FormationConstant", "FormationPath",
+            "FormationPiecewise", "StaticModel", "TargetCircle", "TargetLissajous", "TargetPath",
+            "TargetRamp", "TargetStatic", "TargetWaypoints", "base_station_model"]
+# --- end base station ---

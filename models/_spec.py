@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import casadi as ca
 
-__all__ = ["Variable", "ContinuousModel"]
+__all__ = ["Variable", "ContinuousModel", "StaticModel"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -84,3 +84,55 @@ class ContinuousModel:
             if got != size_out:
                 problems.append(f"{fname}: output must have {size_out} elements (got {got})")
         return problems
+
+
+@dataclass(frozen=True, slots=True)
+class StaticModel:
+    """A memoryless, time-varying map ``y = output(t, u, p)``: no state.
+
+    * ``output``: ``casadi.Function`` with inputs ``(t, u, p)`` (``t`` one element, the
+      FMU's current time [s]) and one output ``y``.  Output dependencies on inputs are
+      read from its Jacobian sparsity, as for :class:`ContinuousModel`.
+
+    The FMU evaluates ``output`` on demand at its current time (``startTime`` during
+    initialisation, ``t + h`` after ``fmi2DoStep(t, h)``) and the current inputs, so a
+    nonzero dependency is direct feedthrough; ``fmi2DoStep`` only advances the time.
+    """
+
+    name: str
+    description: str
+    inputs: tuple[Variable, ...]
+    outputs: tuple[Variable, ...]
+    parameters: tuple[Variable, ...]
+    output: ca.Function
+    extra: dict[str, str] = field(default_factory=dict)
+
+    def check(self) -> list[str]:
+        """Return every size mismatch between the variable lists and ``output``."""
+        fun = self.output
+        sizes_in = (1, len(self.inputs), len(self.parameters))
+        if fun.n_in() != 3 or fun.n_out() != 1:
+            return [f"output: expected (t, u, p) -> y (got {fun.n_in()} inputs, "
+                    f"{fun.n_out()} outputs)"]
+        problems = [f"output: input {k} must have {want} elements (got {fun.numel_in(k)})"
+                    for k, want in enumerate(sizes_in) if fun.numel_in(k) != want]
+        if fun.numel_out(0) != len(self.outputs):
+            problems.append(f"output: output must have {len(self.outputs)} elements "
+                            f"(got {fun.numel_out(0)})")
+        return problems
+
+    def as_continuous(self) -> ContinuousModel:
+        """The same map as a :class:`ContinuousModel` whose one state is the time (t' = 1),
+        for port and dependency analysis; the FMU itself never integrates it."""
+        x = ca.SX.sym("x", 1)
+        u = ca.SX.sym("u", len(self.inputs))
+        p = ca.SX.sym("p", len(self.parameters))
+        return ContinuousModel(
+            name=self.name, description=self.description,
+            states=(Variable("time", "s", 0.0, "the FMU's current time"),),
+            inputs=self.inputs, outputs=self.outputs, parameters=self.parameters,
+            ode=ca.Function("ode", [x, u, p], [ca.SX.ones(1)], ["x", "u", "p"], ["xdot"]),
+            output=ca.Function("output", [x, u, p], [self.output(x, u, p)],
+                               ["x", "u", "p"], ["y"]),
+            init=ca.Function("init", [p], [ca.SX.zeros(1)], ["p"], ["x0"]),
+            extra=dict(self.extra))

@@ -9,6 +9,9 @@
  *  - NSW_KIND_LINEAR: x' = A x + B u is discretised exactly for the communication step
  *    h that fmi2DoStep receives (matrix exponential of [[A, B], [0, 0]] h by scaling and
  *    squaring with a Taylor series), cached per instance for the last h.
+ *  - NSW_KIND_STATIC: no state; y = output(t, u, p) with t the instance's current time
+ *    (startTime during initialisation, t + h after fmi2DoStep(t, h)); fmi2DoStep only
+ *    advances the time.
  *
  * Inputs are held constant over a communication step (zero-order hold).  Outputs are
  * evaluated on demand from the current state and the current inputs, so fmi2SetReal
@@ -220,6 +223,7 @@ static int apply_projection(Instance *c) {
 
 /* x = init(p) (projected): the state during initialization and after it. */
 static fmi2Status compute_initial_state(Instance *c, const char *fn) {
+    if (c->m->kind == NSW_KIND_STATIC) return fmi2OK; /* no state */
     if (call1(c, &c->m->init, c->p, NULL, NULL, c->x) != 0 || apply_projection(c) != 0)
         return fail(c, "%s: evaluating the initial state failed", fn);
     if (!all_finite(c->x, c->m->nx))
@@ -246,7 +250,8 @@ static fmi2Status compute_outputs(Instance *c, const char *fn) {
             for (j = 0; j < m->nu; j++) acc += c->D[i + j * m->ny] * c->u[j];
             c->y[i] = acc;
         }
-    } else if (call1(c, &m->output, c->x, c->u, c->p, c->y) != 0) {
+    } else if (call1(c, &m->output, m->kind == NSW_KIND_STATIC ? &c->time : c->x, c->u, c->p,
+                     c->y) != 0) {
         return fail(c, "%s: evaluating the outputs failed", fn);
     }
     if (!all_finite(c->y, m->ny)) return fail(c, "%s: an output is not finite", fn);
@@ -938,7 +943,9 @@ fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real currentCommunicationPoint,
     if (c->stop_time_defined && t0 + h > c->stop_time * (1.0 + 1e-12) + 1e-12)
         return fail(c, "fmi2DoStep: t + h = %.17g s is beyond stopTime = %.17g s", t0 + h,
                     c->stop_time);
-    s = (c->m->kind == NSW_KIND_LINEAR) ? step_linear(c, h) : step_ode(c, t0, h);
+    if (c->m->kind == NSW_KIND_LINEAR) s = step_linear(c, h);
+    else if (c->m->kind == NSW_KIND_STATIC) s = fmi2OK; /* nothing to integrate */
+    else s = step_ode(c, t0, h);
     if (s != fmi2OK) return s;
     c->time = t0 + h;
     c->outputs_valid = 0;

@@ -25,7 +25,8 @@ typedef struct {
 
 typedef enum {
     NSW_KIND_ODE = 0,   /* x' = ode(x,u,p), y = output(x,u,p); fixed-step RK4 */
-    NSW_KIND_LINEAR = 1 /* x' = A x + B u, y = C x + D u with (A,B,C,D) = matrices(p); exact ZOH */
+    NSW_KIND_LINEAR = 1, /* x' = A x + B u, y = C x + D u with (A,B,C,D) = matrices(p); exact ZOH */
+    NSW_KIND_STATIC = 2  /* no state (nx = 0): y = output(t, u, p) at the current time */
 } NswKind;
 
 typedef struct {
@@ -41,8 +42,8 @@ typedef struct {
     const double *input_start;        /* nu values */
     const double *parameter_start;    /* np values */
     NswFunction ode;      /* (x, u, p) -> xdot        (ODE kind) */
-    NswFunction output;   /* (x, u, p) -> y           (ODE kind) */
-    NswFunction init;     /* (p) -> x0                (both kinds) */
+    NswFunction output;   /* (x, u, p) -> y (ODE kind); (t, u, p) -> y (STATIC kind) */
+    NswFunction init;     /* (p) -> x0                (ODE and LINEAR kinds) */
     NswFunction project;  /* (x) -> x after each RK4 sub-step, optional */
     NswFunction matrices; /* (p) -> (A, B, C, D) dense, column major (LINEAR kind) */
 } NswModel;

@@ -22,7 +22,8 @@ __all__ = ["main", "build_parser"]
 Handler = Callable[[argparse.Namespace], int]
 
 # Other sub-packages add their own subcommands through a ``register(subparsers)`` function.
-_PLUGINS = ("niswarm.orchestrator.cli._fmus", "niswarm.viz._cli", "niswarm.orchestrator.cli._run")
+_PLUGINS = ("niswarm.orchestrator.cli._fmus", "niswarm.viz._cli", "niswarm.orchestrator.cli._run",
+            "niswarm.orchestrator.cli._export")
 
 
 def _cmd_validate(args: argparse.Namespace) -> int:

@@ -15,12 +15,20 @@ reads and writes inside :meth:`exchange`:
     ``niswarm.models.sampled_reference``; against the continuous-time loop its error is
     first order in h (the hold on u), with no extra delay.
 
-``JacobiAlgorithm`` (for comparison with generic masters such as libcosim)
-    1. read every output first: y_i(t_k) from plants and u_i from controllers, whose
-       inputs still hold xi(t_{k-1});
-    2. compute xi(t_k); write xi to controllers and the u read in 1. to plants.
-    Consequence: the feedthrough term sigma*D*xi reaches the plant one step late; the
-    result still converges at first order in h but differs at finite h.
+``JacobiAlgorithm`` (what a generic master, libcosim, does with the exported swarm)
+    The base station is treated as what it is in an exported system (``niswarm export``):
+    one more FMU, stepped with the others, whose outputs are read before any input is
+    written.  At k = 0 every feedthrough is propagated, as libcosim's initialisation
+    does: y(0) -> xi(0) -> u(0) = sigma (C x_c(0) + D xi(0)) (the sequential exchange).
+    At k >= 1:
+    1. xi(t_k) = L_f (y(t_{k-1}) - h(t_k)) + L_tau r(t_k): the base station's output after
+       its step, its inputs still holding the positions measured at t_{k-1};
+    2. read y_i(t_k) from plants and u_i from controllers, whose inputs still hold
+       xi(t_{k-1});
+    3. write xi(t_k) to controllers and the u read in 2. to plants.
+    Consequence: the base station and the controller's feedthrough sigma*D*xi each add
+    one communication step of delay; the result still converges at first order in h
+    but differs at finite h.  It reproduces libcosim on an exported system exactly.
 """
 
 from __future__ import annotations
@@ -66,14 +74,18 @@ class SequentialAlgorithm:
 
 
 class JacobiAlgorithm:
-    """All outputs are read before any input is written (one-step feedthrough delay)."""
+    """All outputs (the base station's too) are read before any input is written; at
+    k = 0 every feedthrough is propagated first, as libcosim's initialisation does."""
 
     kind = AlgorithmKind.JACOBI
 
     def exchange(self, ex: "Execution", k: int) -> None:
+        if k == 0:  # initialisation: y(0) -> xi(0) -> u(0) = sigma (C x_c(0) + D xi(0))
+            SequentialAlgorithm().exchange(ex, k)
+            return
+        ex.compute_xi(k)  # from the positions measured at k - 1 (the base station's inputs)
         ex.read_plants()
-        ex.read_u()
-        ex.compute_xi(k)
+        ex.read_u()       # controllers' inputs still hold xi(t_{k-1})
         ex.write_xi()
         ex.write_u()
 

@@ -1,0 +1,202 @@
+"""The exported system: every FMU instance, its parameter values and every connection.
+
+Format independent: the SSP, OSP and container writers all read one
+:class:`ExportedSystem`, built from a validated scenario by :func:`exported_system`:
+
+* per agent ``<agent>_plant`` (its plant FMU) and ``<agent>_controller`` (its controller
+  FMU), with the parameters niswarm's own master sets (initial position, velocity and yaw,
+  plant overrides, sigma, the controller's initial state when ``start = "bumpless"``) and
+  the integration step of every FMU that has one;
+* ``base_station``: the base-station FMU (``niswarm.models.base_station_model``), every
+  weight, gain and signal parameter bound to the scenario's value;
+* connections ``<agent>_plant.pos.* -> base_station.<agent>.pos.*``,
+  ``base_station.<agent>.xi.* -> <agent>_controller.xi.*`` and
+  ``<agent>_controller.u.* -> <agent>_plant.a_cmd.*`` (third-party FMUs through their port
+  mapping).
+
+What the exported FMUs cannot carry is refused (:class:`ExportRefused`), never dropped.
+"""
+
+from __future__ import annotations
+
+import enum
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+
+import fmpy
+from niswarm.fmus import build_fmu
+
+from .._fmus import build_scenario_fmus
+from ..master._structure import FmuChoice, SystemStructure
+from ..scenario._format import Scenario
+from ..scenario._graph import ordered_agents
+from ..scenario._load import LoadedScenario
+from ._model import base_station_of
+
+__all__ = [
+    "BASE_STATION_INSTANCE",
+    "ExportRefused",
+    "ExportedConnection",
+    "ExportedInstance",
+    "ExportedSystem",
+    "InstanceRole",
+    "exported_system",
+    "unexportable",
+]
+
+BASE_STATION_INSTANCE = "base_station"
+_AXES = ("x", "y", "z")
+
+
+class ExportRefused(ValueError):
+    """The scenario uses features the exported FMUs cannot carry (each one named)."""
+
+    def __init__(self, reasons: list[str]) -> None:
+        self.reasons = list(reasons)
+        super().__init__("cannot export this scenario without changing what it simulates:\n"
+                         + "\n".join(f"  - {r}" for r in reasons))
+
+
+class InstanceRole(enum.StrEnum):
+    PLANT = "plant"
+    CONTROLLER = "controller"
+    BASE_STATION = "base_station"
+
+
+@dataclass(frozen=True, slots=True)
+class ExportedInstance:
+    """One FMU instance: ``name``, the ``fmu`` file, ``parameters`` to bind (variable
+    name -> value), its ``role`` and the ``agent`` it belongs to (None: base station)."""
+
+    name: str
+    fmu: Path
+    parameters: Mapping[str, float]
+    role: InstanceRole
+    agent: str | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class ExportedConnection:
+    """``source.output -> target.input`` (one scalar Real, one to one)."""
+
+    source: str
+    output: str
+    target: str
+    input: str
+
+
+@dataclass(frozen=True, slots=True)
+class ExportedSystem:
+    """Everything a writer needs.
+
+    Attributes:
+        name: the scenario's name.  description: its description.
+        instances: base station first, then plant and controller of each agent, group by
+            group.  connections: every connection.
+        agents: agent names group by group; targets: target names.
+        start_time, stop_time, step: the experiment [s] (communication step ``step``).
+        outputs: (instance, variable) pairs worth recording: positions, xi, u, r, h.
+    """
+
+    name: str
+    description: str
+    instances: tuple[ExportedInstance, ...]
+    connections: tuple[ExportedConnection, ...]
+    agents: tuple[str, ...]
+    targets: tuple[str, ...]
+    start_time: float
+    stop_time: float
+    step: float
+    outputs: tuple[tuple[str, str], ...]
+
+    def instance(self, name: str) -> ExportedInstance:
+        """The instance called ``name``."""
+        return next(i for i in self.instances if i.name == name)
+
+    @property
+    def fmus(self) -> tuple[Path, ...]:
+        """Every distinct FMU file, in first-use order."""
+        return tuple(dict.fromkeys(i.fmu for i in self.instances))
+
+
+def unexportable(scenario: Scenario) -> list[str]:
+    """What of ``scenario`` the exported FMUs cannot carry (empty: exportable)."""
+    reasons = []
+    m = scenario.measurement
+    if m.position_noise_std > 0.0:
+        reasons.append(f"measurement.position_noise_std = {m.position_noise_std:g} m: sensor "
+                       "noise is a niswarm manipulator (seeded in the master); the "
+                       "base-station FMU has no noise source")
+    if m.delay_steps > 0:
+        reasons.append(f"measurement.delay_steps = {m.delay_steps}: the link delay is a niswarm "
+                       "manipulator; the base-station FMU has no delay line")
+    return reasons
+
+
+def _has_variables(fmu: Path) -> frozenset[str]:
+    return frozenset(v.name for v in fmpy.read_model_description(str(fmu)).modelVariables)
+
+
+def _with_step(choice: FmuChoice, step: float, known: dict[Path, frozenset[str]]) -> dict[str, float]:
+    if choice.path not in known:
+        known[choice.path] = _has_variables(choice.path)
+    params = dict(choice.parameters)
+    if "integration_step" in known[choice.path] and "integration_step" not in params:
+        params["integration_step"] = step
+    return params
+
+
+def exported_system(loaded: LoadedScenario, fmu_dir: Path) -> ExportedSystem:
+    """Build every FMU the scenario needs (base station included) into ``fmu_dir`` and
+    describe the whole closed loop.
+
+    Raises:
+        ExportRefused: naming every feature that cannot be exported.
+        niswarm.fmus.FmuBuildError: when an FMU cannot be built.
+    """
+    sc = loaded.scenario
+    reasons = unexportable(sc)
+    if reasons:
+        raise ExportRefused(reasons)
+    built = build_scenario_fmus(sc, fmu_dir)
+    bs_model = base_station_of(sc)
+    bs = build_fmu(bs_model, fmu_dir)
+    structure = SystemStructure.build(
+        loaded, plant_fmus={k: b.path for k, b in built.plants.items()},
+        controller_fmu=built.controller.path if built.controller else None)
+    step = sc.simulation.integration_step
+    known: dict[Path, frozenset[str]] = {}
+    instances = [ExportedInstance(BASE_STATION_INSTANCE, bs.path,
+                                  {v.name: v.start for v in bs_model.parameters},
+                                  InstanceRole.BASE_STATION)]
+    sensed: list[ExportedConnection] = []    # plant -> base station
+    commanded: list[ExportedConnection] = []  # base station -> controller
+    actuated: list[ExportedConnection] = []   # controller -> plant
+    outputs: list[tuple[str, str]] = []
+    for spec in structure.agents:
+        plant, ctrl = f"{spec.name}_plant", f"{spec.name}_controller"
+        instances += [ExportedInstance(plant, spec.plant.path, _with_step(spec.plant, step, known),
+                                       InstanceRole.PLANT, spec.name),
+                      ExportedInstance(ctrl, spec.controller.path,
+                                       _with_step(spec.controller, step, known),
+                                       InstanceRole.CONTROLLER, spec.name)]
+        for ax in _AXES:
+            pos = spec.plant.variable_name(f"pos.{ax}")
+            sensed.append(ExportedConnection(plant, pos, BASE_STATION_INSTANCE,
+                                             f"{spec.name}.pos.{ax}"))
+            commanded.append(ExportedConnection(BASE_STATION_INSTANCE, f"{spec.name}.xi.{ax}",
+                                                ctrl, spec.controller.variable_name(f"xi.{ax}")))
+            actuated.append(ExportedConnection(ctrl, spec.controller.variable_name(f"u.{ax}"),
+                                               plant, spec.plant.variable_name(f"a_cmd.{ax}")))
+            outputs += [(plant, pos), (BASE_STATION_INSTANCE, f"{spec.name}.xi.{ax}"),
+                        (ctrl, spec.controller.variable_name(f"u.{ax}")),
+                        (BASE_STATION_INSTANCE, f"{spec.name}.h.{ax}")]
+    outputs += [(BASE_STATION_INSTANCE, f"{t.name}.r.{ax}") for t in sc.targets for ax in _AXES]
+    sim = sc.simulation
+    return ExportedSystem(
+        name=sc.name, description=sc.description, instances=tuple(instances),
+        connections=(*sensed, *commanded, *actuated), agents=tuple(a.name for a in ordered_agents(sc)),
+        targets=tuple(t.name for t in sc.targets), start_time=sim.start_time,
+        stop_time=structure.time(structure.n_steps), step=sim.communication_step,
+        outputs=tuple(outputs))
