@@ -30,6 +30,7 @@ from fmpy.model_description import (
     DefaultExperiment,
     ModelDescription,
     ModelVariable,
+    Unknown,
 )
 
 from ..results._atomic import write_bytes_atomic
@@ -102,6 +103,10 @@ def _configuration(system: ExportedSystem) -> Configuration:
         coSimulation=CoSimulation(modelIdentifier="container_fmu",
                                   fixedInternalStepSize=system.step),
         modelVariables=exposed)
+    for v in exposed:  # no inputs: every output depends on parameters and time only
+        if v.causality == "output":
+            md.outputs.append(Unknown(variable=v))
+            md.initialUnknowns.append(Unknown(variable=v))
     return Configuration(parallelDoStep=False, modelDescription=md,
                          components=list(components.values()), connections=connections,
                          variableMappings=mappings)
