@@ -17,8 +17,7 @@ from xml.sax.saxutils import quoteattr
 
 import casadi as ca
 
-from niswarm.models._linear import LinearModel
-from niswarm.models._spec import ContinuousModel, StaticModel, Variable
+from niswarm.models import ContinuousModel, LinearModel, StaticModel, Variable
 
 from ._codegen import AnyModel, normalised_model
 from ._units import BASE_UNITS, base_unit_exponents
