@@ -10,6 +10,9 @@
 
 from __future__ import annotations
 
+import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import fmpy
@@ -17,7 +20,7 @@ import numpy as np
 import pytest
 from fmpy.fmi2 import FMU2Slave
 from fmpy.validation import validate_fmu
-from niswarm.fmus import build_fmu
+from niswarm.fmus import build_fmu, extract_fmu
 from niswarm.models import laplacians
 from niswarm.orchestrator import ScenarioSignals, loads_scenario
 from niswarm.orchestrator.export import base_station_of
@@ -144,3 +147,26 @@ def test_xi_r_h_equal_the_independent_evaluation(built: tuple[Path, object], tmp
     slave.freeInstance()
     print("worst |FMU - reference|:", worst)
     assert max(worst.values()) <= 1e-12, worst
+
+
+def test_sources_compile_with_all_warnings_and_fmpy_rebuilds_it(built: tuple[Path, object],
+                                                                tmp_path: Path) -> None:
+    # the same gate as the other FMUs (test_fmu_wrapper_checks.py): the static kind of the
+    # wrapper and the base station's generated code compile under -Wall -Wextra -Wpedantic
+    # -Werror, and `fmpy compile --warning-as-error` rebuilds the binary from sources/.
+    fmu = built[0]
+    unzip = extract_fmu(fmu, tmp_path / "src")
+    md = fmpy.read_model_description(str(unzip))
+    files = list(md.buildConfigurations[0].sourceFileSets[0].sourceFiles)
+    proc = subprocess.run(["gcc", "-c", "-O2", "-fPIC", "-Wall", "-Wextra", "-Wpedantic",
+                           "-Werror", "-I", str(unzip / "sources"),
+                           *[str(unzip / "sources" / f) for f in files]],
+                          cwd=tmp_path, capture_output=True, text=True, check=False)
+    assert proc.returncode == 0 and proc.stderr == "", proc.stderr
+    copy = tmp_path / fmu.name
+    shutil.copy(fmu, copy)
+    proc = subprocess.run([sys.executable, "-m", "fmpy", "compile", "--all-warnings",
+                           "--warning-as-error", str(copy)], capture_output=True, text=True,
+                          check=False, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    assert validate_fmu(str(copy)) == []
