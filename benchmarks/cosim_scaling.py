@@ -36,8 +36,10 @@ What is measured, in this process unless said otherwise:
   one CPU (``--libcosim-all-cpus`` lifts that) and both its wall and its CPU time are
   reported.  ``lc/ns`` = libcosim simulate_until wall (or CPU) time / niswarm loop time
   on the full ring system; ``lc/twin`` = the same against niswarm (Jacobi algorithm, as
-  libcosim) running libcosim's system exactly (:func:`own_position_scenario`: N one-agent
-  groups pinned to a target at the origin, so xi_i = y_i): the like-for-like ratio.
+  libcosim) running libcosim's system (:func:`own_position_scenario`: N one-agent
+  groups pinned to a target at the origin, so xi_i = y_i): the like-for-like ratio of
+  cost (niswarm's Jacobi also delays xi by one step, as an exported base-station FMU does,
+  where libcosim's direct wires do not: values differ, the work per step is the same).
   Above 1 means niswarm is faster.
 
 Loop and bare-loop times are taken both as wall time (``perf_counter``) and as process CPU
