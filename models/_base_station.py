@@ -318,8 +318,13 @@ def base_station_model(topology: Topology, targets: Sequence[TargetPath],
         description=(f"niswarm base station of {m} agents and {len(r)} targets: "
                      "xi = L_f (y - h(t)) + L_tau r(t) at the FMU's current time. Direct "
                      "feedthrough from every agent's position to its own xi and to the xi of "
-                     "every agent that listens to it: a Jacobi master (every output read "
-                     "before any input is written) adds one communication step of delay."),
+                     "every agent that listens to it. A master that writes the positions and "
+                     "reads xi at the same communication point (niswarm sequential; a "
+                     "container transferring plant -> base station -> controller -> plant in "
+                     "order) gives the paper's base station; a Jacobi master (every output "
+                     "read before any input is written: libcosim, fmpy.ssp) adds one "
+                     "communication step of delay here and one at the controller's "
+                     "feedthrough."),
         inputs=inputs, outputs=tuple(outputs), parameters=tuple(par.variables),
         output=ca.Function("output", [t, y, par.vector()], [out], ["t", "u", "p"], ["y"]),
         extra={"role": "base_station", "agents": " ".join(agents),

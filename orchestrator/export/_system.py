@@ -111,8 +111,15 @@ class ExportedSystem:
     outputs: tuple[tuple[str, str], ...]
 
     def instance(self, name: str) -> ExportedInstance:
-        """The instance called ``name``."""
-        return next(i for i in self.instances if i.name == name)
+        """The instance called ``name``.
+
+        Raises:
+            KeyError: when there is none.
+        """
+        for inst in self.instances:
+            if inst.name == name:
+                return inst
+        raise KeyError(f"no instance {name!r} (instances: {[i.name for i in self.instances]})")
 
     @property
     def fmus(self) -> tuple[Path, ...]:
@@ -145,6 +152,18 @@ def _with_step(choice: FmuChoice, step: float, known: dict[Path, frozenset[str]]
     if "integration_step" in known[choice.path] and "integration_step" not in params:
         params["integration_step"] = step
     return params
+
+
+def _check_file_names(instances: list[ExportedInstance]) -> None:
+    """The writers put every FMU in one folder by file name: two different files with the
+    same name would overwrite each other."""
+    by_name: dict[str, set[Path]] = {}
+    for inst in instances:
+        by_name.setdefault(inst.fmu.name, set()).add(inst.fmu.resolve())
+    clashes = {n: sorted(map(str, p)) for n, p in by_name.items() if len(p) > 1}
+    if clashes:
+        raise ExportRefused([f"different FMUs share the file name {n!r}: {paths}; rename one"
+                             for n, paths in sorted(clashes.items())])
 
 
 def exported_system(loaded: LoadedScenario, fmu_dir: Path) -> ExportedSystem:
@@ -193,6 +212,7 @@ def exported_system(loaded: LoadedScenario, fmu_dir: Path) -> ExportedSystem:
                         (ctrl, spec.controller.variable_name(f"u.{ax}")),
                         (BASE_STATION_INSTANCE, f"{spec.name}.h.{ax}")]
     outputs += [(BASE_STATION_INSTANCE, f"{t.name}.r.{ax}") for t in sc.targets for ax in _AXES]
+    _check_file_names(instances)
     sim = sc.simulation
     return ExportedSystem(
         name=sc.name, description=sc.description, instances=tuple(instances),
