@@ -28,7 +28,7 @@ Handler = Callable[[argparse.Namespace], int]
 # Modules (or packages) that add their own subcommands through a ``register(subparsers)``
 # function; niswarm.viz is optional (the ``viz`` extra).
 _PLUGINS = ("niswarm.orchestrator.cli._fmus", "niswarm.viz", "niswarm.orchestrator.cli._run",
-            "niswarm.orchestrator.cli._sweep")
+            "niswarm.orchestrator.cli._sweep", "niswarm.orchestrator.cli._export")
 
 
 def _cmd_validate(args: argparse.Namespace) -> int:
