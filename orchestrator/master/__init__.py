@@ -4,7 +4,9 @@ Stage 3 of a run: a frozen :class:`SystemStructure` (agents, graph matrices, tim
 FMU choices) is run by an :class:`Execution` (FMU instances — slaves — and buffers)
 under an :class:`Algorithm`, watched by :class:`Observer` s and with the measurement
 changed by :class:`Manipulator` s.  The FMU adapter (:class:`FmuUnit`, :class:`Slave`,
-the batched calls) is the only code in niswarm that calls FMI functions.
+the batched calls) is the only code in niswarm that calls FMI functions; a
+:class:`ProxySlave` runs an untrusted FMU's instance in a worker process
+(:class:`FmuWorker`, made by :class:`SlaveFactory`) through that same adapter.
 """
 
 from ._algorithm import (Algorithm, AlgorithmKind, JacobiAlgorithm, SequentialAlgorithm,
@@ -14,13 +16,18 @@ from ._execution import (Execution, Manipulator, Measurement, Observer, RunStatu
                          StatusKind, StepEvent)
 from ._manipulators import PositionDelay, PositionNoise
 from ._observers import Progress, Recorder
+from ._guards import DivergenceError
+from ._interrupt import Terminated, terminate_as_interrupt
+from ._proxy import FmuCrashed, FmuWorker, ProxySlave, SlaveFactory
 from ._slave import FmuError, FmuUnit, PortBlock, Slave
 from ._structure import AgentSlaves, FmuChoice, SystemStructure, bumpless_states, plant_of
 
 __all__ = [
-    "AgentSlaves", "Algorithm", "AlgorithmKind", "BatchLibrary", "Execution", "FmuChoice",
-    "FmuError", "FmuUnit", "JacobiAlgorithm", "Manipulator", "Measurement", "Observer",
-    "PortBlock", "PositionDelay", "PositionNoise", "Progress", "RealBatch", "RealCall",
-    "Recorder", "RunStatus", "SequentialAlgorithm", "Slave", "StartEvent", "StatusKind",
-    "StepBatch", "StepEvent", "SystemStructure", "algorithm_for", "bumpless_states", "plant_of",
+    "AgentSlaves", "Algorithm", "AlgorithmKind", "BatchLibrary", "DivergenceError", "Execution",
+    "FmuChoice", "FmuCrashed", "FmuError", "FmuUnit", "FmuWorker", "JacobiAlgorithm",
+    "Manipulator", "Measurement", "Observer", "PortBlock", "PositionDelay", "PositionNoise",
+    "Progress", "ProxySlave", "RealBatch", "RealCall", "Recorder", "RunStatus",
+    "SequentialAlgorithm", "Slave", "SlaveFactory", "StartEvent", "StatusKind", "StepBatch",
+    "StepEvent", "SystemStructure", "Terminated", "algorithm_for", "bumpless_states",
+    "plant_of", "terminate_as_interrupt",
 ]

@@ -343,6 +343,7 @@ class Execution:
     def step_all(self, k: int) -> None:
         """Every controller and plant from t_k to t_k + h, one batched call."""
         self._step(self.structure.time(k), self.structure.step)
+        self._factory.flush()  # out-of-process steps run in parallel: their replies, here
 
     # ------------------------------------------------------------------ run
     def _event(self, k: int) -> StepEvent:

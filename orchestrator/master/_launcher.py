@@ -28,7 +28,6 @@ import subprocess
 import sys
 import threading
 import time
-from multiprocessing.connection import Connection
 
 __all__ = ["Launcher", "launcher"]
 
@@ -88,8 +87,8 @@ class Launcher:
                 raise LauncherError("the FMU worker launcher ended")
             return reply
 
-    def start_worker(self, fmu: str, workdir: str) -> tuple[Connection, int]:
-        """Fork a worker serving ``fmu``; returns (its connection, its pid).
+    def start_worker(self, fmu: str, workdir: str) -> tuple[int, int]:
+        """Fork a worker serving ``fmu``; returns (the socket fd to talk to it, its pid).
 
         Raises:
             LauncherError: when the launcher is gone.
@@ -104,7 +103,7 @@ class Launcher:
         finally:
             theirs.close()
         (pid,) = _PID.unpack(reply[1:])
-        return Connection(ours.detach()), pid
+        return ours.detach(), pid
 
     def reap(self, pid: int, timeout: float) -> int:
         """Wait for worker ``pid`` to end (killing it after ``timeout`` s); its exit code
@@ -146,7 +145,7 @@ def _fork_worker(ctrl: socket.socket, message: bytes, fds: list[int]) -> None:
         code = 1
         try:
             ctrl.close()
-            serve(fmu, workdir, Connection(fds[0]))
+            serve(fmu, workdir, fds[0])
             code = 0
         finally:
             os._exit(code)

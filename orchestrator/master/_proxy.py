@@ -27,7 +27,8 @@ import math
 import os
 import signal
 import struct
-from collections.abc import Mapping, Sequence
+from collections import deque
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -36,11 +37,12 @@ from ..scenario._format import FmuProcess
 from ._launcher import LauncherError, launcher
 from ._slave import FmuError, FmuUnit, PortBlock, Slave
 from ._structure import FmuChoice
-from ._wire import MAX_REPLY, Op, Reply
+from ._wire import Channel, Op, Reply
 
 __all__ = ["FmuCrashed", "FmuWorker", "ProxySlave", "SlaveFactory", "STARTUP_TIMEOUT"]
 
 STARTUP_TIMEOUT = 60.0  # [s] for a forked worker to open its FMU
+_MAX_PENDING = 64  # posted calls awaiting their replies, at most
 _EXIT_WAIT = 5.0  # [s] for a worker whose pipe closed to be reaped
 _ID = struct.Struct("<I")
 _ID_BLOCK = struct.Struct("<II")
@@ -103,79 +105,102 @@ class FmuWorker:
         self.fmu, self.call_timeout = Path(fmu), float(call_timeout)
         self._launcher = launcher()
         try:
-            self._conn, self.pid = self._launcher.start_worker(str(self.fmu), str(workdir))
+            fd, self.pid = self._launcher.start_worker(str(self.fmu), str(workdir))
         except LauncherError as exc:
             raise FmuError(self.fmu.name, "start worker process", None, str(exc)) from exc
+        self._channel = Channel(fd)
         self._ready = False
+        self._pending: deque[tuple[str, str, float | None]] = deque()  # unanswered requests
         self.exitcode: int | None = None  # once reaped
         self.failure: FmuError | None = None  # set once the worker is unusable
         self.users = 0  # live proxies
 
     @property
     def alive(self) -> bool:
-        return self.failure is None and not self._conn.closed
+        return self.failure is None and not self._channel.closed
 
     # ------------------------------------------------------------------ requests
     def request(self, op: Op, payload: bytes, *, instance: str, call: str,
                 time: float | None) -> bytes:
-        """One call: send ``op``, wait for the reply, return its payload.
+        """One call: send ``op``, wait for its reply (and any earlier one), return its payload.
 
         Raises:
             FmuCrashed: the worker died, hung, or died earlier.
-            FmuError: the call failed in the worker (the in-process message).
+            FmuError: this or an earlier posted call failed in the worker (the in-process
+                message, naming that call).
         """
+        self.post(op, payload, instance=instance, call=call, time=time)
+        return self.flush()
+
+    def post(self, op: Op, payload: bytes, *, instance: str, call: str,
+             time: float | None) -> None:
+        """Send ``op`` without waiting; its reply is checked by the next :meth:`flush`
+        (or :meth:`request`).  Pipelined calls of different workers run in parallel."""
         if not self.alive:
             raise self.failure or FmuCrashed(instance, call, time, "not running")
+        if len(self._pending) >= _MAX_PENDING:  # else both sides could block on full sockets
+            self.flush()
+        self._pending.append((instance, call, time))
+        with self._guard():
+            if not self._ready:
+                self._expect_ready()
+            self._channel.send(op, payload)
+
+    def flush(self) -> bytes:
+        """Wait for every posted call's reply, in order; the last reply's payload.
+
+        Raises:
+            FmuCrashed, FmuError: as :meth:`request`, for the first call that failed.
+        """
+        body, error = b"", None
+        with self._guard():
+            while self._pending:
+                code, body = self._channel.receive(self.call_timeout)
+                instance, call, time = self._pending.popleft()
+                if code != Reply.OK and error is None:
+                    error = (_relayed(body) if code == Reply.FMU_ERROR else
+                             FmuError(instance, call, time, body.decode("utf-8", "replace")))
+        if error is not None:
+            raise error
+        return body
+
+    @contextlib.contextmanager
+    def _guard(self) -> Iterator[None]:
+        """Turn a dead, hung or interrupted exchange into :class:`FmuCrashed`, attributed
+        to the oldest unanswered call (the one the worker was in)."""
         done = False
         try:
-            if not self._ready:
-                self._expect_ready(instance)
-            self._conn.send_bytes(bytes([op]) + payload)
-            reply = self._receive(self.call_timeout)
+            yield
             done = True
         except (BrokenPipeError, ConnectionResetError, EOFError):
-            raise self._dead(instance, call, time) from None
+            raise self._dead(*self._oldest()) from None
         except TimeoutError:
             self.kill()
-            self.failure = FmuCrashed(instance, call, time,
+            self.failure = FmuCrashed(*self._oldest(),
                                       f"hung (no answer within {self.call_timeout:g} s)",
                                       "; its worker process was killed")
             raise self.failure from None
         finally:
-            if not done and self.failure is None:  # Ctrl-C, SIGTERM: the reply is lost
+            if not done and self.failure is None:  # Ctrl-C, SIGTERM: the replies are lost
                 self.kill()
-                self.failure = FmuCrashed(instance, call, time, "stopped",
+                self.failure = FmuCrashed(*self._oldest(), "stopped",
                                           " (interrupted while waiting)")
-        code, body = reply[0], reply[1:]
-        if code == Reply.OK:
-            return body
-        if code == Reply.FMU_ERROR:
-            raise _relayed(body)
-        raise FmuError(instance, call, time, body.decode("utf-8", "replace"))
 
-    def _expect_ready(self, instance: str) -> None:
-        reply = self._receive(STARTUP_TIMEOUT)
-        if reply[:1] != bytes([Reply.READY]):
+    def _oldest(self) -> tuple[str, str, float | None]:
+        return self._pending[0] if self._pending else (self.fmu.name, "FMI call", None)
+
+    def _expect_ready(self) -> None:
+        code, body = self._channel.receive(STARTUP_TIMEOUT)
+        if code != Reply.READY:
+            instance = self._oldest()[0]
             self.failure = FmuError(instance, "open FMU (worker process)", None,
-                                    reply[1:].decode("utf-8", "replace"))
+                                    body.decode("utf-8", "replace"))
             self.kill()
             raise self.failure
         self._ready = True
 
-    def _receive(self, timeout: float) -> bytes:
-        """The next reply (raises TimeoutError, EOFError)."""
-        if not self._conn.poll(timeout):
-            raise TimeoutError
-        try:
-            reply = self._conn.recv_bytes(MAX_REPLY)
-        except OSError as exc:  # longer than MAX_REPLY: a broken worker
-            raise EOFError from exc
-        if not reply:
-            raise EOFError
-        return reply
-
     def _dead(self, instance: str, call: str, time: float | None) -> FmuCrashed:
-        self._conn.close()
+        self._channel.close()
         how, note = _exit_text(self._reap(_EXIT_WAIT))
         self.failure = FmuCrashed(instance, call, time, how, note)
         return self.failure
@@ -199,7 +224,7 @@ class FmuWorker:
     def close(self) -> None:
         """Close the pipe (a live worker frees its instances and exits) and reap it
         (idempotent)."""
-        self._conn.close()
+        self._channel.close()
         self._reap(_EXIT_WAIT)
 
 
@@ -308,8 +333,12 @@ class ProxySlave:
         block.values[:] = np.frombuffer(reply, dtype="<f8")
 
     def do_step(self, time: float, step: float) -> None:
+        """Posted (not awaited): the execution waits for every worker's steps at once
+        (:meth:`SlaveFactory.flush`), so workers step in parallel; a failure is raised
+        there, at the same communication point as in process."""
         self.time = time
-        self._call(Op.STEP, struct.pack("<Idd", self._id, time, step), "fmi2DoStep")
+        self._worker.post(Op.STEP, struct.pack("<Idd", self._id, time, step),
+                          instance=self.name, call="fmi2DoStep", time=time)
 
 
 class SlaveFactory:
@@ -339,6 +368,12 @@ class SlaveFactory:
             worker = self._workers[key] = FmuWorker(unit.path, workdir=self.workdir,
                                                     call_timeout=choice.call_timeout)
         return ProxySlave(worker, unit, instance_name=instance_name, ports=choice.ports)
+
+    def flush(self) -> None:
+        """Wait for every worker's posted calls (the steps); raise the first failure."""
+        for worker in self._workers.values():
+            if worker.alive:
+                worker.flush()
 
     def close(self) -> None:
         """Stop every worker (after the instances are freed; idempotent)."""

@@ -15,14 +15,13 @@ import math
 import signal
 import struct
 from collections.abc import Callable
-from multiprocessing.connection import Connection
 from pathlib import Path
 
 import numpy as np
 
 from ._launcher import die_with_parent
 from ._slave import FmuError, FmuUnit, PortBlock, Slave
-from ._wire import Op, Reply
+from ._wire import Channel, Op, Reply
 
 __all__ = ["serve"]
 
@@ -107,35 +106,36 @@ def _fmu_error(exc: FmuError) -> bytes:
     return struct.pack("<d", time) + text.encode("utf-8", "replace")
 
 
-def _answer(server: _Server, message: bytes) -> bytes:
+def _answer(server: _Server, code: int, payload: bytes) -> tuple[int, bytes]:
     try:
-        return bytes([Reply.OK]) + server.handlers[message[0]](message[1:])
+        return Reply.OK, server.handlers[code](payload)
     except FmuError as exc:
-        return bytes([Reply.FMU_ERROR]) + _fmu_error(exc)
-    except Exception as exc:  # noqa: BLE001 - reported to the master, which decides
-        return bytes([Reply.ERROR]) + f"{type(exc).__name__}: {exc}".encode("utf-8", "replace")
+        return Reply.FMU_ERROR, _fmu_error(exc)
+    except Exception as exc:  # noqa: BLE001 - reported to niswarm, which decides
+        return Reply.ERROR, f"{type(exc).__name__}: {exc}".encode("utf-8", "replace")
 
 
-def serve(fmu: str, workdir: str, conn: Connection) -> None:
+def serve(fmu: str, workdir: str, fd: int) -> None:
     """The worker's main: open ``fmu`` (reusing its extraction under ``workdir``), say
-    READY, then answer requests on ``conn`` until the master closes it."""
+    READY, then answer requests on socket ``fd`` until niswarm closes it."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     die_with_parent()  # the launcher's child: ends when the launcher (and niswarm) ends
+    channel = Channel(fd)
     try:
         unit = FmuUnit.open(Path(fmu), workdir=Path(workdir))
-    except Exception as exc:  # noqa: BLE001 - unreadable or unsafe FMU: tell the master
-        conn.send_bytes(bytes([Reply.ERROR]) + f"{type(exc).__name__}: {exc}".encode("utf-8", "replace"))
+    except Exception as exc:  # noqa: BLE001 - unreadable or unsafe FMU: tell niswarm
+        channel.send(Reply.ERROR, f"{type(exc).__name__}: {exc}".encode("utf-8", "replace"))
         return
-    conn.send_bytes(bytes([Reply.READY]))
+    channel.send(Reply.READY)
     server = _Server(unit)
     try:
         while True:
             try:
-                message = conn.recv_bytes()
+                code, payload = channel.receive()
             except EOFError:
-                return  # the master closed the pipe: done
-            conn.send_bytes(_answer(server, message))
+                return  # niswarm closed the socket: done
+            channel.send(*_answer(server, code, payload))
     finally:
-        for slave in server.slaves.values():  # the master went away without freeing them
+        for slave in server.slaves.values():  # niswarm went away without freeing them
             slave.free()
