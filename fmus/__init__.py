@@ -8,8 +8,8 @@ untrusted FMU safely.
 
 from niswarm.models import __version__
 
-from ._archive import (ArchiveLimits, UnsafeArchiveError, extract_fmu, read_member,
-                       safe_extract)
+from ._archive import (ArchiveLimits, UnsafeArchiveError, check_model_identifier, extract_fmu,
+                       read_member, safe_extract)
 from ._build import CFLAGS, BuiltFmu, FmuBuildError, build_fmu, fmi_header_dir
 from ._catalogue import (DEFAULT_SIGMA, DEFAULT_TRANSFER_FUNCTION, FmuRequest, build_all,
                          controller_request, default_requests, plant_request)
@@ -21,4 +21,5 @@ __all__ = [
     "FmuBuildError", "FmuInfo", "FmuRequest", "PortInfo", "UnsafeArchiveError", "build_all",
     "build_fmu", "default_requests", "extract_fmu", "fmi_header_dir", "format_fmu_info",
     "inspect_fmu", "read_member", "safe_extract", "controller_request", "plant_request",
+    "check_model_identifier",
 ]

@@ -17,7 +17,7 @@ import numpy as np
 
 from niswarm.models import PlantKind, diagonal_blocks, plant_spec
 
-from ._fmus import build_scenario_fmus
+from ._fmus import ScenarioFmus, build_scenario_fmus
 from .master._algorithm import AlgorithmKind, algorithm_for
 from .master._execution import Execution, Manipulator, Observer, RunStatus, StatusKind
 from .master._manipulators import PositionDelay, PositionNoise
@@ -30,6 +30,8 @@ from .results._recording import Recording
 from .results._writer import write_csv, write_json, write_npz
 from .scenario._format import Plant, Scenario
 from .scenario._load import LoadedScenario, load_scenario
+from .scenario._problems import Problem, ProblemKind, ScenarioError
+from .scenario._theory import stability_problems
 
 __all__ = ["RunResult", "run_scenario", "with_plant"]
 
@@ -88,21 +90,30 @@ def _versions() -> dict[str, str]:
     return out
 
 
-def _loaded(scenario: LoadedScenario | Scenario | str | Path) -> LoadedScenario:
+def _loaded(scenario: LoadedScenario | Scenario | str | Path, allow_unstable: bool) -> LoadedScenario:
     if isinstance(scenario, LoadedScenario):
         return scenario
     if isinstance(scenario, Scenario):
         return LoadedScenario(scenario, Path.cwd() / "<scenario>", "")
     if isinstance(scenario, (str, Path)):
-        return load_scenario(scenario)
+        return load_scenario(scenario, allow_unstable=allow_unstable)
     raise TypeError("'scenario' must be a LoadedScenario, a Scenario or a path "
                     f"(got {type(scenario).__name__})")
+
+
+def _refuse_unstable(loaded: LoadedScenario) -> None:
+    """The certificate's sampled-data check: raise when it says the run diverges."""
+    found = stability_problems(loaded.scenario)
+    if found:
+        raise ScenarioError([Problem(str(loaded.source), path, message, None, ProblemKind.UNSTABLE)
+                             for path, message in found])
 
 
 def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
                  out_dir: Path | str | None = None, plant: PlantKind | None = None,
                  algorithm: AlgorithmKind = AlgorithmKind.SEQUENTIAL, progress: bool = False,
-                 observers: Sequence[Observer] = ()) -> RunResult:
+                 observers: Sequence[Observer] = (), allow_unstable: bool = False,
+                 fmus: ScenarioFmus | None = None) -> RunResult:
     """Build the FMUs a scenario needs, co-simulate it and return (and write) its results.
 
     Args:
@@ -116,6 +127,10 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
         algorithm: the master algorithm (default: sequential, the paper's base station).
         progress: show a progress line on stderr (only on a terminal).
         observers: added after the recorder (e.g. a test probe).
+        allow_unstable: run even when the stability certificate says the sampled-data
+            loop diverges at this communication step (refused by default).
+        fmus: prebuilt FMUs for exactly ``scenario_requests(scenario)`` (after ``plant``),
+            e.g. built once for a whole sweep; None: build them (into ``out_dir/fmus``).
 
     Returns:
         A :class:`RunResult`.  An FMU failure (a crash or hang of an out-of-process FMU
@@ -124,14 +139,17 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
         happened.
 
     Raises:
-        ScenarioError: when ``scenario`` is a path to an invalid file.
+        ScenarioError: when ``scenario`` is a path to an invalid file, or the certificate
+            says the run diverges and ``allow_unstable`` is False.
         niswarm.fmus.FmuBuildError: when our FMUs cannot be built.
         RunFolderError: (an OSError) when ``out_dir`` is a file or a non-empty folder that
             is not a run directory.
         KeyboardInterrupt: on Ctrl-C or SIGTERM while the FMUs are built or the results
             written; nothing is published then and ``out_dir`` is left as it was.
     """
-    loaded = _loaded(scenario)
+    loaded = _loaded(scenario, allow_unstable)
+    if not allow_unstable:
+        _refuse_unstable(loaded)
     sc = with_plant(loaded.scenario, plant) if plant else loaded.scenario
     loaded = LoadedScenario(sc, loaded.source, loaded.text)
     out = Path(out_dir) if out_dir is not None else None
@@ -142,7 +160,8 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
         fmu_dir = (stage.path if stage is not None else scratch) / "fmus"
         if out is not None:
             _reuse_fmus(out / "fmus", fmu_dir)
-        fmus = build_scenario_fmus(sc, fmu_dir)
+        if fmus is None:
+            fmus = build_scenario_fmus(sc, fmu_dir)
         structure = SystemStructure.build(
             loaded, plant_fmus={k: b.path for k, b in fmus.plants.items()},
             controller_fmu=fmus.controller.path if fmus.controller else None)
