@@ -165,7 +165,10 @@ def test_a_failed_run_removes_the_previous_runs_results(tmp_path: Path) -> None:
     notzip = tmp_path / "notzip.fmu"
     notzip.write_text("this is not an FMU")
     path = variant(tmp_path, "exp1", replace={"[plant]": f'[controller.fmu]\npath = "{notzip}"\n\n[plant]'})
-    result = run_scenario(load_scenario(path), out_dir=out, plant=DI, progress=False)
+    with pytest.raises(ScenarioError, match="not a zip archive"):  # validation says so first
+        load_scenario(path)
+    record = Scenario.model_validate(tomllib.loads(path.read_text()))  # validation skipped
+    result = run_scenario(record, out_dir=out, plant=DI, progress=False)
     status = json.loads((out / "run.json").read_text())["status"]
     assert status.startswith("failed") and "not a zip archive" in status
     assert result.recording is None
