@@ -53,3 +53,17 @@ def test_publish_falls_back_to_two_renames_without_an_exchange(
             stage.publish()
         assert Results(out).status == text
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+
+
+def test_a_reader_never_mixes_two_runs(tmp_path: Path) -> None:
+    from niswarm.orchestrator import RecordingError
+
+    short = {"duration = 40.0": "duration = 1.0", "t_start = 25.0": "t_start = 0.5"}
+    exp1, exp2 = (variant(tmp_path, name, replace=short) for name in ("exp1", "exp2"))
+    out = tmp_path / "run"
+    run_scenario(load_scenario(exp1), out_dir=out, plant=DI)
+    reader = Results(out)  # run.json of Exp 1 read; the arrays not yet
+    run_scenario(load_scenario(exp2), out_dir=out, plant=DI)
+    with pytest.raises(RecordingError, match="replaced by another run"):
+        reader.array("y")
+    assert len(Results(out).recording.agents) == 6  # opened again: Exp 2, whole

@@ -95,7 +95,7 @@ class Launcher:
         """
         ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
         try:
-            reply = self._exchange(b"S" + f"{fmu}\0{workdir}".encode("utf-8"),
+            reply = self._exchange(b"S" + f"{fmu}\0{workdir}".encode(),
                                    [theirs.fileno()], 30.0)
         except BaseException:
             ours.close()

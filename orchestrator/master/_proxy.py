@@ -39,7 +39,7 @@ from ._slave import FmuError, FmuUnit, PortBlock, Slave
 from ._structure import FmuChoice
 from ._wire import Channel, Op, Reply
 
-__all__ = ["FmuCrashed", "FmuWorker", "ProxySlave", "SlaveFactory", "STARTUP_TIMEOUT"]
+__all__ = ["STARTUP_TIMEOUT", "FmuCrashed", "FmuWorker", "ProxySlave", "SlaveFactory"]
 
 STARTUP_TIMEOUT = 60.0  # [s] for a forked worker to open its FMU
 _MAX_PENDING = 64  # posted calls awaiting their replies, at most

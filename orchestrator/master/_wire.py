@@ -16,7 +16,7 @@ import select
 import struct
 import time
 
-__all__ = ["Channel", "HEADER", "MAX_REPLY", "Op", "Reply"]
+__all__ = ["HEADER", "MAX_REPLY", "Channel", "Op", "Reply"]
 
 HEADER = struct.Struct("<BI")
 

@@ -24,6 +24,7 @@ import shutil
 import signal
 import tempfile
 from collections.abc import Iterator
+from typing import Self
 from pathlib import Path
 
 __all__ = ["RunFolderError", "StagedRun", "check_run_folder"]
@@ -137,7 +138,7 @@ class StagedRun:
         """Delete the staging folder (idempotent; after :meth:`publish`, the previous run)."""
         shutil.rmtree(self.path, ignore_errors=True)
 
-    def __enter__(self) -> "StagedRun":
+    def __enter__(self) -> Self:
         return self
 
     def __exit__(self, *exc: object) -> None:

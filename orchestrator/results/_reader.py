@@ -29,11 +29,22 @@ def _read_json(path: Path) -> dict[str, Any]:
     return data
 
 
+def _identity(path: Path) -> tuple[int, int, int]:
+    """(device, inode, mtime) of a file, or zeros when it is gone."""
+    try:
+        st = path.stat()
+    except OSError:
+        return (0, 0, 0)
+    return (st.st_dev, st.st_ino, st.st_mtime_ns)
+
+
 class Results:
     """The results of one run, read from its directory.
 
     ``run.json`` is the last word on what the folder holds: its ``status`` says whether
-    the run completed; the other files are read lazily.
+    the run completed; the other files are read lazily, and a file read after another run
+    was published into the same folder raises :class:`RecordingError` instead of mixing
+    the two runs.
 
     Args:
         directory: a folder written by ``niswarm run`` / :func:`run_scenario`.
@@ -48,8 +59,16 @@ class Results:
         path = self.directory / "run.json"
         if not path.is_file():
             raise FileNotFoundError(f"no run.json in {self.directory} (not a run directory)")
+        self._identity = _identity(path)
         self.run: Mapping[str, Any] = _read_json(path)
         self._arrays: dict[str, NDArray[Any]] | None = None
+
+    def _same_run(self) -> None:
+        """Raise when the folder was replaced by another run since run.json was read (a run
+        directory is published as a whole, so its run.json is then another file)."""
+        if _identity(self.directory / "run.json") != self._identity:
+            raise RecordingError(f"{self.directory} was replaced by another run while being "
+                                 "read; open it again")
 
     @property
     def status(self) -> str:
@@ -65,7 +84,9 @@ class Results:
     def metrics(self) -> Mapping[str, Any] | None:
         """``metrics.json`` (None when the run recorded nothing)."""
         path = self.directory / "metrics.json"
-        return _read_json(path) if path.is_file() else None
+        metrics = _read_json(path) if path.is_file() else None
+        self._same_run()
+        return metrics
 
     @cached_property
     def recording(self) -> Recording:
@@ -75,7 +96,9 @@ class Results:
             FileNotFoundError: when the run recorded nothing.
             RecordingError: when the file breaks the contract.
         """
-        return load_recording(self.directory)
+        recording = load_recording(self.directory)
+        self._same_run()
+        return recording
 
     @cached_property
     def names(self) -> tuple[str, ...]:
@@ -104,6 +127,7 @@ class Results:
                     self._arrays = {k: data[k] for k in data.files}
             except (OSError, ValueError, zipfile.BadZipFile) as exc:
                 raise RecordingError(f"{path}: not a readable results.npz ({exc})") from exc
+            self._same_run()
         return self._arrays
 
     def __repr__(self) -> str:

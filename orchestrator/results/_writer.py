@@ -20,7 +20,7 @@ import numpy as np
 from ._atomic import atomic_writer, write_text_atomic
 from ._recording import Recording
 
-__all__ = ["write_npz", "write_csv", "write_json"]
+__all__ = ["write_csv", "write_json", "write_npz"]
 
 
 def write_npz(path: Path, rec: Recording) -> None:
