@@ -56,16 +56,26 @@ class RunFigures:
         return self.out_loop_s / self.in_loop_s
 
 
-def _drive(slave: Slave | ProxySlave, iterations: int) -> float:
-    """Seconds for ``iterations`` × (set a_cmd, doStep, get pos) on an initialised slave."""
-    inp, out = slave.block(["a_cmd.x", "a_cmd.y", "a_cmd.z"]), slave.block(["pos.x", "pos.y", "pos.z"])
-    inp.values[:] = (0.1, -0.2, 0.05)
-    t0 = time.perf_counter()
-    for k in range(iterations):
-        slave.set_block(inp)
-        slave.do_step(k * 0.01, 0.01)
-        slave.get_block(out)
-    return time.perf_counter() - t0
+class _Driver:
+    """(set a_cmd, doStep, get pos) loops on one initialised slave; the step counter k
+    carries on across loops (t_k = k h: an FMU refuses to step back in time)."""
+
+    def __init__(self, slave: Slave | ProxySlave) -> None:
+        self.slave, self.k = slave, 0
+        self.inp = slave.block(["a_cmd.x", "a_cmd.y", "a_cmd.z"])
+        self.out = slave.block(["pos.x", "pos.y", "pos.z"])
+        self.inp.values[:] = (0.1, -0.2, 0.05)
+
+    def __call__(self, iterations: int) -> float:
+        """Seconds for ``iterations`` loops."""
+        slave, inp, out, k0 = self.slave, self.inp, self.out, self.k
+        t0 = time.perf_counter()
+        for k in range(k0, k0 + iterations):
+            slave.set_block(inp)
+            slave.do_step(k * 0.01, 0.01)
+            slave.get_block(out)
+        self.k = k0 + iterations
+        return time.perf_counter() - t0
 
 
 def _start(slave: Slave | ProxySlave) -> None:
@@ -85,9 +95,10 @@ def measure_calls(plant_fmu: Path, workdir: Path, *, iterations: int) -> CallFig
     remote = ProxySlave(worker, unit, instance_name="bench.out")
     first_worker = time.perf_counter() - t0
     _start(remote)
-    _drive(local, 50), _drive(remote, 50)  # warm-up
-    t_in = min(_drive(local, iterations) for _ in range(3))
-    t_out = min(_drive(remote, iterations) for _ in range(3))
+    drive_in, drive_out = _Driver(local), _Driver(remote)
+    drive_in(50), drive_out(50)  # warm-up
+    t_in = min(drive_in(iterations) for _ in range(3))
+    t_out = min(drive_out(iterations) for _ in range(3))
     for slave in (local, remote):
         slave.terminate()
         slave.free()
