@@ -16,14 +16,24 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from niswarm.orchestrator import PlantKind, load_scenario, run_scenario
 from niswarm.orchestrator.cli import main
-from niswarm.orchestrator.sweep import (RUN_DEPENDENT, CaseStatus, Keep, SweepDependencyError,
-                                        SweepError, case_seed, expand_cases, load_sweep,
-                                        loads_sweep, read_table, require_dask, run_sweep,
-                                        stability_map, write_sweep_plots)
-
+from niswarm.orchestrator.sweep import (
+    RUN_DEPENDENT,
+    CaseStatus,
+    Keep,
+    SweepDependencyError,
+    SweepError,
+    case_seed,
+    expand_cases,
+    load_sweep,
+    loads_sweep,
+    read_table,
+    require_dask,
+    run_sweep,
+    stability_map,
+    write_sweep_plots,
+)
 from run_helpers import SCENARIOS, variant
 
 SIGMAS = (5.0, 10.0, 20.0, 40.0)
@@ -83,7 +93,7 @@ def _stable_columns(table: dict[str, list]) -> dict[str, list]:
 def test_sigma_sweep_equals_separate_runs_bit_for_bit(sigma_sweep):
     """Row by row the sweep's metrics are exactly those of four separate run_scenario runs
     (metrics.json compared as dicts, the table's columns as floats; tolerance: none)."""
-    tmp, result = sigma_sweep
+    _, result = sigma_sweep
     assert result.counts["completed"] == 4 and result.complete
     base = load_scenario(SCENARIOS / "exp1.toml")
     table = read_table(result.out_dir)

@@ -89,7 +89,7 @@ class Range(_Record):
     spacing: Spacing = Spacing.LINEAR
 
     @model_validator(mode="after")
-    def _log_positive(self) -> "Range":
+    def _log_positive(self) -> Range:
         if self.spacing is Spacing.LOG and not (self.start > 0 and self.stop > 0):
             raise ValueError("a log range needs 'start' > 0 and 'stop' > 0")
         return self
@@ -119,7 +119,7 @@ class Draw(_Record):
     count: int | None = Field(None, ge=1, le=100_000)
 
     @model_validator(mode="after")
-    def _parameters(self) -> "Draw":
+    def _parameters(self) -> Draw:
         if self.distribution is Distribution.NORMAL:
             if self.mean is None or self.std is None:
                 raise ValueError("a normal draw needs 'mean' and 'std'")
@@ -148,7 +148,7 @@ class Axis(_Record):
     random: Draw | None = None
 
     @model_validator(mode="after")
-    def _exactly_one(self) -> "Axis":
+    def _exactly_one(self) -> Axis:
         given = [k for k in ("values", "range", "random") if getattr(self, k) is not None]
         if len(given) != 1:
             raise ValueError("needs exactly one of 'values', 'range' or 'random' "
@@ -179,7 +179,7 @@ class SweepSpec(_Record):
                                 "marks a completed case as diverged")
 
     @model_validator(mode="after")
-    def _combine(self) -> "SweepSpec":
+    def _combine(self) -> SweepSpec:
         if self.combine is Combine.RANDOM and self.samples is None:
             raise ValueError("a random sweep needs 'samples'")
         if self.combine is not Combine.RANDOM and self.samples is not None:

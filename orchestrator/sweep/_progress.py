@@ -10,7 +10,7 @@ __all__ = ["SweepProgress"]
 
 
 def _clock(seconds: float) -> str:
-    s = int(round(seconds))
+    s = round(seconds)
     return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}"
 
 
@@ -18,17 +18,20 @@ class SweepProgress:
     """Counts finished cases and prints ``done/total, failed, ETA``.
 
     On a terminal the line is redrawn in place; otherwise a line is printed at most every
-    ``every_s`` seconds and at the end.  ``enabled=False`` prints nothing.
+    ``every_s`` seconds and at the end.  ``enabled=False`` prints nothing.  Times count
+    from ``t0`` (a ``time.perf_counter()`` value; default: now).
     """
 
     def __init__(self, *, total: int, skipped: int, name: str, enabled: bool = True,
-                 stream: TextIO | None = None, every_s: float = 10.0) -> None:
+                 stream: TextIO | None = None, every_s: float = 10.0,
+                 t0: float | None = None) -> None:
         self.total, self.done, self.failed = total, skipped, 0
         self._todo = total - skipped
         self._name, self._enabled = name, enabled
         self._stream = stream if stream is not None else sys.stderr
         self._tty = self._stream.isatty()
-        self._every, self._t0, self._last = every_s, time.perf_counter(), float("-inf")
+        self._every, self._last = every_s, float("-inf")
+        self._t0 = time.perf_counter() if t0 is None else t0
         self._first: float | None = None
 
     @property

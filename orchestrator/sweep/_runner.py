@@ -68,8 +68,10 @@ class SweepResult:
         ran: cases run by this call; ``skipped``: finished cases reused by ``resume``.
         counts: cases per :class:`CaseStatus` value.
         scheduler: the scheduler address; ``dashboard``: its dashboard link (or None).
-        wall_time_s: wall time of this call [s]; ``time_to_first_s``: to the first
-            finished case [s] (None when nothing ran).
+        wall_time_s: wall time of this call [s]; ``time_to_first_s``: from the call to
+            the first finished case [s] (None when nothing ran); ``startup_s``: from the
+            call until the cluster was ready (validation, FMU builds, cluster start);
+            ``span_s``: from submitting the cases to the last outcome [s].
     """
 
     out_dir: Path
@@ -81,6 +83,8 @@ class SweepResult:
     dashboard: str | None
     wall_time_s: float
     time_to_first_s: float | None
+    startup_s: float = 0.0
+    span_s: float = 0.0
     fmus: dict[str, str] = field(default_factory=dict)
 
     @property
@@ -147,10 +151,20 @@ def _client(*, workers: int | None, scheduler: str | None) -> Iterator[Any]:
             yield client
         return
     n = workers or len(os.sched_getaffinity(0))
-    with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR) as cluster:
-        with Client(cluster) as client:
-            yield client
+    with (LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                       dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR) as cluster,
+          Client(cluster) as client):
+        yield client
+
+
+def _warm_up(client: Any) -> None:
+    """Import the case code on every connected worker now, so the first cases do not pay
+    the imports (numpy, scipy, casadi, fmpy) inside their own time."""
+
+    def load() -> None:
+        import niswarm.orchestrator.sweep._worker  # noqa: F401
+
+    client.run(load)
 
 
 def _attempts(client: Any, keys: Sequence[str], retries: int) -> dict[str, int]:
@@ -296,10 +310,11 @@ def run_sweep(loaded: LoadedSweep, out_dir: Path | str, *, workers: int | None =
             stale.unlink()
     done = _finished_rows(out, hashes) if resume else {}
     bar = SweepProgress(total=len(cases), skipped=len(done), name=loaded.spec.name,
-                        enabled=progress)
+                        enabled=progress, t0=t0)
     collector = _Collector(out, cases, hashes, keep, bar, dict(done))
     todo = [t for t in _tasks(loaded, cases, store, keep) if t.index not in done]
     cluster: dict[str, Any] = {}
+    t_ready = t_end = t0
     try:
         with _client(workers=workers, scheduler=scheduler) as client:
             cluster = {"scheduler": client.scheduler.address,
@@ -307,7 +322,10 @@ def run_sweep(loaded: LoadedSweep, out_dir: Path | str, *, workers: int | None =
                        "workers": len(client.scheduler_info(n_workers=-1)["workers"])}
             if progress:
                 _announce(cluster, len(todo), len(done))
+            _warm_up(client)
+            t_ready = time.perf_counter()
             _run_tasks(client, todo, store, hashes, collector, retries)
+            t_end = time.perf_counter()
     finally:
         _write_outputs(loaded, out, cases, store, hashes, collector.outcomes, cluster,
                        time.perf_counter() - t0)
@@ -315,8 +333,8 @@ def run_sweep(loaded: LoadedSweep, out_dir: Path | str, *, workers: int | None =
                  if c.index in collector.outcomes)
     return SweepResult(out, rows, len(todo), len(done), _counts(collector.outcomes, len(cases)),
                        cluster.get("scheduler", ""), cluster.get("dashboard"),
-                       time.perf_counter() - t0, bar.time_to_first_s,
-                       {sha: str(p) for sha, p in store.files.items()})
+                       time.perf_counter() - t0, bar.time_to_first_s, t_ready - t0,
+                       max(0.0, t_end - t_ready), {sha: str(p) for sha, p in store.files.items()})
 
 
 def _dashboard(client: Any) -> str | None:

@@ -5,7 +5,8 @@ Columns (docs/sweep.md): ``case``, ``repeat``, one per axis path, ``seed``, ``st
 ``seg<j>.settle_<th>cm_s`` and ``seg<j>.peak_e_m``; ``max_e_m``; over agents
 ``rms_e_m.max``/``.mean``, ``final_e_m.max``, ``peak_xi_m.max``; per agent
 ``<agent>.rms_e_m``, ``.final_e_m``, ``.peak_xi_m``; then the run-dependent columns
-``wall_time_s``, ``real_time_factor``, ``case_wall_s``, ``worker``, ``attempts``.
+``wall_time_s``, ``real_time_factor``, ``case_wall_s``, ``case_cpu_s``, ``worker``,
+``attempts``.
 Rows are sorted by case index, so the table never depends on completion order.
 """
 
@@ -24,7 +25,8 @@ from ._cases import Case
 
 __all__ = ["RUN_DEPENDENT", "flat_row", "write_tables"]
 
-RUN_DEPENDENT = ("wall_time_s", "real_time_factor", "case_wall_s", "worker", "attempts")
+RUN_DEPENDENT = ("wall_time_s", "real_time_factor", "case_wall_s", "case_cpu_s", "worker",
+                 "attempts")
 
 
 def _cm(threshold: str) -> str:

@@ -20,7 +20,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
 from niswarm.fmus import BuiltFmu
 from niswarm.models import PlantKind
 
@@ -150,10 +149,10 @@ def run_case(task: CaseTask, blobs: Mapping[str, bytes]) -> dict[str, Any]:
 
     Returns:
         ``{"index", "status", "detail", "steps_completed", "n_steps", "metrics",
-        "max_e_norm_m", "wall_time_s", "real_time_factor", "case_wall_s", "worker",
+        "max_e_norm_m", "wall_time_s", "real_time_factor", "case_wall_s", "case_cpu_s", "worker",
         "fmus", "run_info", "files"}``.
     """
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     base = Path(task.base_source)
     loaded = loads_scenario(dict(task.scenario), base_dir=base.parent, file=base.name)
     root = _fmu_root()
@@ -176,6 +175,7 @@ def run_case(task: CaseTask, blobs: Mapping[str, bytes]) -> dict[str, Any]:
         "metrics": dict(result.metrics) if result.metrics is not None else None,
         "max_e_norm_m": max_e, "wall_time_s": result.wall_time_s,
         "real_time_factor": result.real_time_factor,
-        "case_wall_s": time.perf_counter() - t0, "worker": _worker_name(),
+        "case_wall_s": time.perf_counter() - t0, "case_cpu_s": time.process_time() - cpu0,
+        "worker": _worker_name(),
         "fmus": sorted(set(result.run_info["fmus"].values())),
         "run_info": dict(result.run_info), "files": files}
