@@ -10,9 +10,13 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import os
 import sys
+import traceback
 from collections.abc import Callable, Sequence
 from pathlib import Path
+
+from niswarm.models import __version__
 
 from ..scenario._load import load_scenario, validate_file
 from ..scenario._problems import ScenarioError
@@ -21,13 +25,14 @@ __all__ = ["main", "build_parser"]
 
 Handler = Callable[[argparse.Namespace], int]
 
-# Other sub-packages add their own subcommands through a ``register(subparsers)`` function.
-_PLUGINS = ("niswarm.orchestrator.cli._fmus", "niswarm.viz._cli", "niswarm.orchestrator.cli._run",
+# Modules (or packages) that add their own subcommands through a ``register(subparsers)``
+# function; niswarm.viz is optional (the ``viz`` extra).
+_PLUGINS = ("niswarm.orchestrator.cli._fmus", "niswarm.viz", "niswarm.orchestrator.cli._run",
             "niswarm.orchestrator.cli._sweep")
 
 
 def _cmd_validate(args: argparse.Namespace) -> int:
-    problems = validate_file(args.scenario)
+    problems = validate_file(args.scenario, allow_unstable=args.allow_unstable)
     if args.json:
         print(json.dumps([p.to_dict() for p in problems], indent=2))
     else:
@@ -43,7 +48,7 @@ def _cmd_validate(args: argparse.Namespace) -> int:
 def _cmd_check(args: argparse.Namespace) -> int:
     from ..scenario._certify import certify, format_certificate
 
-    loaded = load_scenario(args.scenario)
+    loaded = load_scenario(args.scenario, allow_unstable=True)  # check says why it is unstable
     cert = certify(loaded.scenario)
     if args.json:
         print(json.dumps(cert.to_dict(), indent=2))
@@ -69,11 +74,14 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="niswarm",
         description="Co-simulate quadcopter swarms under negative-imaginary formation control.")
+    parser.add_argument("--version", action="version", version=f"niswarm {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
 
     p = sub.add_parser("validate", help="report every problem in a scenario file")
     p.add_argument("scenario", type=Path)
     p.add_argument("--json", action="store_true", help="print problems as JSON")
+    p.add_argument("--allow-unstable", action="store_true",
+                   help="do not count an unstable stability certificate as a problem")
     p.set_defaults(handler=_cmd_validate)
 
     p = sub.add_parser("check", help="print the stability certificate of a scenario")
@@ -96,9 +104,27 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+_EXIT_INTERRUPTED = 130
+_EXIT_INTERNAL = 70  # EX_SOFTWARE: a niswarm bug, not bad input
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    """Run the ``niswarm`` command line; return the exit code.
+
+    ``validate`` exits with the number of problems (capped at 255); Ctrl-C at any point
+    exits 130 with one line; an unexpected error prints one line naming it (set
+    ``NISWARM_TRACEBACK=1`` for the traceback) and exits 70.
+    """
+    try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        return _dispatch(args)
+    except KeyboardInterrupt:
+        print("niswarm: interrupted", file=sys.stderr)
+        return _EXIT_INTERRUPTED
+
+
+def _dispatch(args: argparse.Namespace) -> int:
     handler: Handler = args.handler
     try:
         return handler(args)
@@ -106,12 +132,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         for problem in exc.problems:
             print(problem, file=sys.stderr)
         return min(len(exc.problems), 255) or 1
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
     except (OSError, ValueError) as exc:  # bad paths, unreadable or invalid files
         print(f"niswarm {args.command}: {exc}", file=sys.stderr)
         return 1
+    except Exception as exc:  # noqa: BLE001 - last resort: one line, never a traceback
+        if os.environ.get("NISWARM_TRACEBACK"):
+            traceback.print_exc()
+        print(f"niswarm {args.command}: internal error: {type(exc).__name__}: {exc} "
+              "(a bug: please report it with the input; NISWARM_TRACEBACK=1 shows where)",
+              file=sys.stderr)
+        return _EXIT_INTERNAL
 
 
 if __name__ == "__main__":  # pragma: no cover

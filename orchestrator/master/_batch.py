@@ -1,6 +1,6 @@
 """Batched FMI calls: one phase of a communication point on many slaves at once.
 
-Part of the FMU adapter (with ``_slave.py``): at every communication point the master
+Part of the FMU adapter (with ``_slave.py`` and ``_fmi2.py``): at every communication point the master
 makes the same call on every instance.  :class:`RealBatch` (``fmi2SetReal`` /
 ``fmi2GetReal`` of one port block on n slaves) and :class:`StepBatch` (``fmi2DoStep``)
 do that through a small C loop (``c/niswarm_batch.c``, compiled once per execution into
@@ -80,10 +80,11 @@ class RealBatch:
         self.n, self.k = len(self.slaves), (blocks[0].size if blocks else 0)
         self.values = np.zeros((self.n, self.k))  # never reallocated: its address is cached
         self._values_ptr = self.values.ctypes.data
-        self._fns = _pointers([s.function_address(call.value) for s in self.slaves])
-        self._comps = _pointers([s.component_address for s in self.slaves])
         self._blocks = tuple(blocks)
-        self._vrs = _pointers([ctypes.addressof(b._vr) for b in blocks])
+        if lib.compiled:  # addresses exist for in-process slaves only
+            self._fns = _pointers([s.function_address(call.value) for s in self.slaves])
+            self._comps = _pointers([s.component_address for s in self.slaves])
+            self._vrs = _pointers([ctypes.addressof(b._vr) for b in blocks])
         self._status = (ctypes.c_int * max(self.n, 1))()
 
     def __call__(self) -> None:
@@ -107,8 +108,9 @@ class StepBatch:
 
     def __init__(self, lib: BatchLibrary, slaves: Sequence[Slave]) -> None:
         self.lib, self.slaves, self.n = lib, tuple(slaves), len(slaves)
-        self._fns = _pointers([s.function_address("fmi2DoStep") for s in self.slaves])
-        self._comps = _pointers([s.component_address for s in self.slaves])
+        if lib.step is not None:  # addresses exist for in-process slaves only
+            self._fns = _pointers([s.function_address("fmi2DoStep") for s in self.slaves])
+            self._comps = _pointers([s.component_address for s in self.slaves])
         self._status = (ctypes.c_int * max(self.n, 1))()
 
     def __call__(self, time: float, step: float) -> None:
