@@ -160,6 +160,7 @@ values = [0.01, 0.05, 0.2]
     smap = stability_map(load_scenario(SCENARIOS / "exp1.toml").scenario, sigmas=[40.0],
                          steps=[0.01, 0.05, 0.2])
     assert list(smap.stable[0]) == [s == "completed" for s in status]
+    assert read_table(out)["spectral_radius"] == [float(r) for r in smap.radius[0]]
     before = read_table(out)
     for index in (0, 2):
         (out / "rows" / f"{index:06d}.json").unlink()
@@ -196,7 +197,8 @@ def test_stability_map_equals_check_json(tmp_path, capsys, sigma, step):
                                               "communication_step = 0.01": f"communication_step = {step}"})
     main(["check", str(path), "--json"])
     expected = json.loads(capsys.readouterr().out)["sampled"]["spectral_radius"]
-    smap = stability_map(load_scenario(path).scenario, sigmas=[sigma, 1.0], steps=[step, 0.001])
+    smap = stability_map(load_scenario(path, allow_unstable=True).scenario, sigmas=[sigma, 1.0],
+                         steps=[step, 0.001])
     assert math.isclose(smap.radius[0, 0], expected, rel_tol=1e-12)
 
 

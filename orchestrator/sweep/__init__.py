@@ -12,54 +12,21 @@ Dask distributed and pyarrow are optional (``pip install 'niswarm[sweep]'``); on
 """
 
 from ._cases import Case, PathError, case_seed, expand_cases, set_path
-from ._format import (
-                      Axis,
-                      Combine,
-                      Distribution,
-                      Draw,
-                      Keep,
-                      Range,
-                      SeedMode,
-                      Spacing,
-                      SweepSpec,
-)
+from ._format import (Axis, Combine, Distribution, Draw, Keep, Range, SeedMode, Spacing,
+                      SweepSpec)
 from ._load import LoadedSweep, SweepError, load_sweep, loads_sweep
 from ._plan import request_key, validate_cases
 from ._plots import read_table, write_sweep_plots
 from ._runner import SweepDependencyError, SweepResult, require_dask, run_sweep
-from ._stability_map import StabilityMap, stability_map
+from ._stability_map import StabilityMap, scenario_spectral_radius, stability_map
 from ._table import RUN_DEPENDENT
 from ._worker import CaseStatus
 
 __all__ = [
-                      "RUN_DEPENDENT",
-                      "Axis",
-                      "Case",
-                      "CaseStatus",
-                      "Combine",
-                      "Distribution",
-                      "Draw",
-                      "Keep",
-                      "LoadedSweep",
-                      "PathError",
-                      "Range",
-                      "SeedMode",
-                      "Spacing",
-                      "StabilityMap",
-                      "SweepDependencyError",
-                      "SweepError",
-                      "SweepResult",
-                      "SweepSpec",
-                      "case_seed",
-                      "expand_cases",
-                      "load_sweep",
-                      "loads_sweep",
-                      "read_table",
-                      "request_key",
-                      "require_dask",
-                      "run_sweep",
-                      "set_path",
-                      "stability_map",
-                      "validate_cases",
-                      "write_sweep_plots",
+    "RUN_DEPENDENT", "Axis", "Case", "CaseStatus", "Combine", "Distribution", "Draw", "Keep",
+    "LoadedSweep", "PathError", "Range", "SeedMode", "Spacing", "StabilityMap",
+    "SweepDependencyError", "SweepError", "SweepResult", "SweepSpec", "case_seed",
+    "expand_cases", "load_sweep", "loads_sweep", "read_table", "request_key", "require_dask",
+    "run_sweep", "scenario_spectral_radius", "set_path", "stability_map", "validate_cases",
+    "write_sweep_plots",
 ]

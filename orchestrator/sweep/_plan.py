@@ -37,7 +37,8 @@ def _problem(loaded: LoadedSweep, cases: Sequence[Case], path: str, message: str
 
 
 def validate_cases(loaded: LoadedSweep, cases: Sequence[Case]) -> tuple[LoadedScenario, ...]:
-    """The validated scenario of every case, in order.
+    """The validated scenario of every case, in order.  A case the stability certificate
+    says diverges is valid here: a sweep runs it and records what happens.
 
     Raises:
         SweepError: every problem of every case at once.
@@ -49,7 +50,8 @@ def validate_cases(loaded: LoadedSweep, cases: Sequence[Case]) -> tuple[LoadedSc
         for path, message in case.path_errors:
             found.setdefault((path, message), []).append(case)
         try:
-            scenarios.append(loads_scenario(case.scenario, base_dir=base.parent, file=base.name))
+            scenarios.append(loads_scenario(case.scenario, base_dir=base.parent, file=base.name,
+                                            allow_unstable=True))
         except ScenarioError as exc:
             for p in exc.problems:
                 found.setdefault((p.path, p.message), []).append(case)

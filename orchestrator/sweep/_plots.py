@@ -193,7 +193,8 @@ def write_sweep_plots(out_dir: Path | str, *, metric: str = "rms_e_m.max",
 def _map_figure(info: Mapping[str, Any], table: Mapping[str, list[Any]], n: int) -> Any:
     reference = info["reference_scenario"]
     base = Path(info["base_scenario"])
-    scenario = loads_scenario(reference, base_dir=base.parent, file=base.name).scenario
+    scenario = loads_scenario(reference, base_dir=base.parent, file=base.name,
+                              allow_unstable=True).scenario
     sig_vals = table.get(SIGMA_PATH) or [scenario.controller.sigma]
     step_vals = table.get(STEP_PATH) or [scenario.simulation.communication_step]
     s_lo, s_hi = _span(sig_vals, (1.0, 100.0))

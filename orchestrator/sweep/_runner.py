@@ -28,6 +28,7 @@ from ._format import Keep
 from ._load import LoadedSweep
 from ._plan import FmuStore, build_fmus, validate_cases
 from ._progress import SweepProgress
+from ._stability_map import scenario_spectral_radius
 from ._table import flat_row, write_tables
 from ._worker import FINISHED, CaseStatus, CaseTask, run_case
 
@@ -197,13 +198,15 @@ class _Collector:
     hashes: Sequence[str]
     keep: Keep
     progress: SweepProgress
+    radii: Sequence[float | None]
     outcomes: dict[int, dict[str, Any]] = field(default_factory=dict)
 
     def add(self, outcome: dict[str, Any], attempts: int | None) -> None:
         index = int(outcome["index"])
         _keep_files(self.out, index, outcome, self.keep)
         stored = {k: v for k, v in outcome.items() if k not in ("files", "run_info")}
-        stored |= {"case_hash": self.hashes[index], "attempts": attempts}
+        stored |= {"case_hash": self.hashes[index], "attempts": attempts,
+                   "spectral_radius": self.radii[index]}
         write_text_atomic(_row_path(self.out, index), json.dumps(stored, default=str) + "\n")
         self.outcomes[index] = stored
         self.progress.case_finished(failed=stored["status"] != CaseStatus.COMPLETED.value)
@@ -311,7 +314,8 @@ def run_sweep(loaded: LoadedSweep, out_dir: Path | str, *, workers: int | None =
     done = _finished_rows(out, hashes) if resume else {}
     bar = SweepProgress(total=len(cases), skipped=len(done), name=loaded.spec.name,
                         enabled=progress, t0=t0)
-    collector = _Collector(out, cases, hashes, keep, bar, dict(done))
+    radii = [scenario_spectral_radius(s.scenario) for s in scenarios]
+    collector = _Collector(out, cases, hashes, keep, bar, radii, dict(done))
     todo = [t for t in _tasks(loaded, cases, store, keep) if t.index not in done]
     cluster: dict[str, Any] = {}
     t_ready = t_end = t0

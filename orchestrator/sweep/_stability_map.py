@@ -21,7 +21,7 @@ from numpy.typing import ArrayLike, NDArray
 from ..scenario._format import Scenario
 from ..scenario._graph import scenario_controller, scenario_topology
 
-__all__ = ["StabilityMap", "stability_map"]
+__all__ = ["StabilityMap", "scenario_spectral_radius", "stability_map"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -42,6 +42,18 @@ def _mode_eigenvalues(scenario: Scenario) -> NDArray[np.complex128] | NDArray[np
     if check_assumptions(topology).group_order is None:
         return np.linalg.eigvals(laplacians(topology).L_f.toarray())
     return np.concatenate([np.linalg.eigvalsh(b) for b in diagonal_blocks(topology)])
+
+
+def scenario_spectral_radius(scenario: Scenario) -> float | None:
+    """The certificate's sampled-data spectral radius at the scenario's own sigma and
+    step (None when N(s) is too ill-conditioned to compute it)."""
+    try:
+        smap = stability_map(scenario, sigmas=[scenario.controller.sigma],
+                             steps=[scenario.simulation.communication_step])
+    except (np.linalg.LinAlgError, ValueError, FloatingPointError, OverflowError):
+        return None
+    value = float(smap.radius[0, 0])
+    return value if np.isfinite(value) else None
 
 
 def stability_map(scenario: Scenario, *, sigmas: ArrayLike, steps: ArrayLike) -> StabilityMap:

@@ -1,7 +1,8 @@
 """The sweep's table: one flat row per case, written as sweep.csv and sweep.parquet.
 
 Columns (docs/sweep.md): ``case``, ``repeat``, one per axis path, ``seed``, ``status``,
-``detail``, ``steps_completed``, ``n_steps``; per segment ``j`` between target events
+``detail``, ``steps_completed``, ``n_steps``, ``spectral_radius`` (the certificate's
+sampled-data spectral radius at the case's sigma and step, < 1: stable); per segment ``j`` between target events
 ``seg<j>.settle_<th>cm_s`` and ``seg<j>.peak_e_m``; ``max_e_m``; over agents
 ``rms_e_m.max``/``.mean``, ``final_e_m.max``, ``peak_xi_m.max``; per agent
 ``<agent>.rms_e_m``, ``.final_e_m``, ``.peak_xi_m``; then the run-dependent columns
@@ -58,7 +59,8 @@ def flat_row(case: Case, outcome: Mapping[str, Any]) -> dict[str, Any]:
     row: dict[str, Any] = {"case": case.index, "repeat": case.repeat}
     row |= {path: value for path, value in case.values}
     row |= {"seed": case.seed, "status": outcome["status"], "detail": outcome.get("detail", ""),
-            "steps_completed": outcome.get("steps_completed"), "n_steps": outcome.get("n_steps")}
+            "steps_completed": outcome.get("steps_completed"), "n_steps": outcome.get("n_steps"),
+            "spectral_radius": outcome.get("spectral_radius")}
     row |= _metric_columns(outcome.get("metrics"))
     max_e = outcome.get("max_e_norm_m")
     row["max_e_m"] = None if max_e is None or math.isnan(max_e) else max_e

@@ -154,7 +154,8 @@ def run_case(task: CaseTask, blobs: Mapping[str, bytes]) -> dict[str, Any]:
     """
     t0, cpu0 = time.perf_counter(), time.process_time()
     base = Path(task.base_source)
-    loaded = loads_scenario(dict(task.scenario), base_dir=base.parent, file=base.name)
+    loaded = loads_scenario(dict(task.scenario), base_dir=base.parent, file=base.name,
+                            allow_unstable=True)
     root = _fmu_root()
     fmus = ScenarioFmus(
         controller=_materialise(task.controller, blobs, root) if task.controller else None,
@@ -162,10 +163,11 @@ def run_case(task: CaseTask, blobs: Mapping[str, bytes]) -> dict[str, Any]:
     files: dict[str, bytes] = {}
     if task.keep is Keep.RESULTS:
         with tempfile.TemporaryDirectory(prefix="niswarm-case-") as tmp:
-            result = run_scenario(loaded, out_dir=Path(tmp) / "run", fmus=fmus)
+            result = run_scenario(loaded, out_dir=Path(tmp) / "run", fmus=fmus,
+                                  allow_unstable=True)
             files = _files(Path(tmp) / "run")
     else:
-        result = run_scenario(loaded, fmus=fmus)
+        result = run_scenario(loaded, fmus=fmus, allow_unstable=True)
     max_e = _max_error(result)
     status = _status(result, max_e, task.divergence_m)
     return {
