@@ -294,3 +294,38 @@ def test_schema_and_list(tmp_path, capsys):
     assert {"axes", "scenario", "combine", "repeats", "seeds"} <= set(schema["properties"])
     assert main(["sweep", str(_write(tmp_path, _sweep_text(SIGMA_AXIS))), "--list"]) == 0
     assert capsys.readouterr().out.count("case ") == 4
+
+
+@pytest.mark.slow
+def test_worker_lost_mid_case_is_rescheduled_and_recorded(cluster, tmp_path):
+    """SIGKILL the worker process running a (long) case: Dask reschedules it on a
+    worker, the case completes, and its row records 2 attempts."""
+    import os
+    import signal
+    import threading
+    import time
+
+    from distributed import Client
+
+    axes = '[[axes]]\npath = "simulation.duration"\nvalues = [400.0]\n'
+    loaded = load_sweep(_write(tmp_path, _sweep_text(axes)))
+    out, box = tmp_path / "out", {}
+    thread = threading.Thread(target=lambda: box.update(
+        r=run_sweep(loaded, out, scheduler=cluster.scheduler_address)))
+    with Client(cluster.scheduler_address) as probe:
+        thread.start()
+        victim, deadline = None, time.monotonic() + 300
+        while victim is None and time.monotonic() < deadline and thread.is_alive():
+            busy = [w for w, keys in probe.processing().items()
+                    if any(str(k).startswith("niswarm-case-0-") for k in keys)]
+            victim = busy[0] if busy else None
+            time.sleep(0.05)
+        assert victim is not None, "the case never started"
+        time.sleep(0.3)
+        pid = probe.run(os.getpid, workers=[victim])[victim]
+        os.kill(pid, signal.SIGKILL)
+        thread.join(600)
+    result = box["r"]
+    assert result.counts["completed"] == 1
+    row = json.loads((out / "rows" / "000000.json").read_text())
+    assert row["attempts"] == 2 and row["worker"] != victim

@@ -1,7 +1,7 @@
 """Running a sweep on Dask distributed: a LocalCluster by default, any scheduler by address.
 
 Order of work: expand the cases, validate every one (all problems at once), build each
-distinct FMU once, scatter the FMU bytes, submit one task per unfinished case, and
+distinct FMU once, ship the FMU bytes (one small task each), submit one task per unfinished case, and
 collect outcomes as they finish — each written at once to ``rows/<case>.json`` (so an
 interrupted sweep resumes where it stopped), the tables and ``sweep.json`` at the end.
 """
@@ -30,7 +30,7 @@ from ._plan import FmuStore, build_fmus, validate_cases
 from ._progress import SweepProgress
 from ._stability_map import scenario_spectral_radius
 from ._table import flat_row, write_tables
-from ._worker import FINISHED, CaseStatus, CaseTask, run_case
+from ._worker import FINISHED, CaseStatus, CaseTask, fmu_bytes, run_case
 
 __all__ = ["SweepDependencyError", "SweepResult", "require_dask", "run_sweep"]
 
@@ -227,8 +227,10 @@ def _run_tasks(client: Any, tasks: Sequence[CaseTask], store: FmuStore, hashes: 
     if not tasks:
         return
     needed = sorted({sha for t in tasks for sha in store.cases[t.index].shas})
-    scattered = client.scatter([store.files[sha].read_bytes() for sha in needed], hash=True)
-    blobs = dict(zip(needed, scattered))
+    # Each FMU's bytes travel inside a small task (not scattered data): the scheduler keeps
+    # its spec, so when a worker holding the bytes dies they are recomputed, not lost.
+    blobs = {sha: client.submit(fmu_bytes, store.files[sha].read_bytes(), key=f"niswarm-fmu-{sha}",
+                                pure=False) for sha in needed}
     futures = {}
     for task in tasks:
         mine = {sha: blobs[sha] for sha in store.cases[task.index].shas}

@@ -1,7 +1,7 @@
 """What runs on a Dask worker: one case through the public API, with prebuilt FMUs.
 
-The FMUs arrive as bytes (scattered once per sweep, moved by Dask to the workers that
-need them); each worker writes them once into its own scratch folder, content
+The FMUs arrive as bytes (one task per FMU holding them, moved by Dask to the workers
+that need them and recomputed from its spec if a worker holding them dies); each worker writes them once into its own scratch folder, content
 addressed by sha256 and verified, so a case never builds an FMU and no shared
 filesystem is needed.
 """
@@ -31,7 +31,7 @@ from ..results._reader import RESULT_FILES
 from ..scenario._load import loads_scenario
 from ._format import Keep
 
-__all__ = ["CaseStatus", "CaseTask", "FmuRef", "run_case"]
+__all__ = ["CaseStatus", "CaseTask", "FmuRef", "fmu_bytes", "run_case"]
 
 
 class CaseStatus(enum.StrEnum):
@@ -85,6 +85,11 @@ class CaseTask:
     plants: tuple[tuple[str, FmuRef], ...]
     keep: Keep
     divergence_m: float
+
+
+def fmu_bytes(data: bytes) -> bytes:
+    """The task that carries one FMU's bytes to the workers (returns them unchanged)."""
+    return data
 
 
 def _fmu_root() -> Path:
