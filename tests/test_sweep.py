@@ -329,3 +329,34 @@ def test_worker_lost_mid_case_is_rescheduled_and_recorded(cluster, tmp_path):
     assert result.counts["completed"] == 1
     row = json.loads((out / "rows" / "000000.json").read_text())
     assert row["attempts"] == 2 and row["worker"] != victim
+
+
+@pytest.mark.slow
+def test_sigterm_mid_sweep_then_resume_runs_only_the_missing(cluster, tmp_path):
+    """`niswarm sweep` stopped by SIGTERM after some cases exits 130 with partial tables;
+    `--resume` then runs exactly the cases without a row (counted)."""
+    import signal
+    import subprocess
+    import time
+
+    axes = ('[[axes]]\npath = "measurement.position_noise_std"\n'
+            'values = [0.0, 0.01, 0.02, 0.03, 0.04, 0.05]\n')  # one build input: 2 FMUs
+    path = _write(tmp_path, _sweep_text(axes).replace("30.0", "150.0"))
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "niswarm.orchestrator.cli", "sweep", str(path), "--out",
+           str(out), "--scheduler", cluster.scheduler_address, "--quiet"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 300
+    while time.monotonic() < deadline and proc.poll() is None:
+        if len(list((out / "rows").glob("*.json"))) >= 1:
+            break
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    done = len(list((out / "rows").glob("*.json")))
+    assert proc.returncode == 130, err.decode()[-2000:]
+    info = json.loads((out / "sweep.json").read_text())
+    assert 1 <= done < 6 and info["complete"] is False and info["counts"]["not run"] == 6 - done
+    assert len(read_table(out)["case"]) == done
+    resumed = run_sweep(load_sweep(path), out, scheduler=cluster.scheduler_address, resume=True)
+    assert (resumed.ran, resumed.skipped, len(resumed.rows)) == (6 - done, done, 6)

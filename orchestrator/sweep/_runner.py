@@ -21,6 +21,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
+from ..master._interrupt import terminate_as_interrupt
 from ..results._atomic import write_bytes_atomic, write_text_atomic
 from ..results._writer import write_json
 from ._cases import Case, expand_cases
@@ -301,6 +302,9 @@ def run_sweep(loaded: LoadedSweep, out_dir: Path | str, *, workers: int | None =
         SweepError: when any case is invalid (every problem of every case).
         SweepDependencyError: when Dask distributed or pyarrow is missing.
         niswarm.fmus.FmuBuildError: when an FMU cannot be built.
+        KeyboardInterrupt: on Ctrl-C or SIGTERM (in the main thread); the unfinished cases
+            are cancelled and the tables and ``sweep.json`` of the finished ones written
+            first (``"complete": false``), so ``resume`` can continue.
     """
     require_dask()
     t0 = time.perf_counter()
@@ -322,7 +326,7 @@ def run_sweep(loaded: LoadedSweep, out_dir: Path | str, *, workers: int | None =
     cluster: dict[str, Any] = {}
     t_ready = t_end = t0
     try:
-        with _client(workers=workers, scheduler=scheduler) as client:
+        with terminate_as_interrupt(), _client(workers=workers, scheduler=scheduler) as client:
             cluster = {"scheduler": client.scheduler.address,
                        "dashboard": _dashboard(client),
                        "workers": len(client.scheduler_info(n_workers=-1)["workers"])}
