@@ -39,17 +39,22 @@ from run_helpers import SCENARIOS, variant
 SIGMAS = (5.0, 10.0, 20.0, 40.0)
 
 
-def _sweep_text(axes: str, *, extra: str = "") -> str:
+NOISE_M = 0.02
+
+
+def _sweep_text(axes: str, *, extra: str = "", noise: bool = False) -> str:
+    seeds = "derived" if noise else "base"
     return f"""
 name = "t"
 seed = 7
 scenario = "{SCENARIOS / 'exp1.toml'}"
-seeds = "base"
+seeds = "{seeds}"
 {extra}
 [overrides]
 "plant.model" = "double-integrator"
 "simulation.duration" = 30.0
 "outputs.csv" = false
+"measurement.position_noise_std" = {NOISE_M if noise else 0.0}
 {axes}
 """
 
@@ -79,7 +84,7 @@ def cluster():
 @pytest.fixture(scope="module")
 def sigma_sweep(cluster, tmp_path_factory):
     tmp = tmp_path_factory.mktemp("sigma")
-    loaded = load_sweep(_write(tmp, _sweep_text(SIGMA_AXIS)))
+    loaded = load_sweep(_write(tmp, _sweep_text(SIGMA_AXIS, noise=True)))
     result = run_sweep(loaded, tmp / "out", scheduler=cluster.scheduler_address,
                        keep=Keep.METRICS)
     return tmp, result
@@ -92,16 +97,21 @@ def _stable_columns(table: dict[str, list]) -> dict[str, list]:
 @pytest.mark.slow
 def test_sigma_sweep_equals_separate_runs_bit_for_bit(sigma_sweep):
     """Row by row the sweep's metrics are exactly those of four separate run_scenario runs
-    (metrics.json compared as dicts, the table's columns as floats; tolerance: none)."""
+    with the case's derived noise seed (metrics.json compared as dicts, the table's columns
+    as floats; tolerance: none)."""
     _, result = sigma_sweep
     assert result.counts["completed"] == 4 and result.complete
     base = load_scenario(SCENARIOS / "exp1.toml")
     table = read_table(result.out_dir)
     assert table["controller.sigma"] == list(SIGMAS)
+    assert table["seed"] == [case_seed(7, i) for i in range(4)]
     for i, sigma in enumerate(SIGMAS):
         sc = base.scenario.model_copy(update={
             "controller": base.scenario.controller.model_copy(update={"sigma": sigma}),
-            "simulation": base.scenario.simulation.model_copy(update={"duration": 30.0})})
+            "simulation": base.scenario.simulation.model_copy(update={"duration": 30.0}),
+            "measurement": base.scenario.measurement.model_copy(
+                update={"position_noise_std": NOISE_M}),
+            "seed": case_seed(7, i)})
         alone = run_scenario(sc, plant=PlantKind.DOUBLE_INTEGRATOR)
         stored = json.loads((result.out_dir / "cases" / f"{i:06d}" / "metrics.json").read_text())
         assert stored == json.loads(json.dumps(dict(alone.metrics)))

@@ -45,6 +45,13 @@ def _floats(values: Sequence[Any]) -> np.ndarray:
     return np.array([np.nan if v is None else float(v) for v in values], dtype=float)
 
 
+def _completed_metric(table: Mapping[str, list[Any]], metric: str) -> np.ndarray:
+    """The metric of completed cases; NaN for every other status (diverged, failed ...)."""
+    y = _floats(table[metric])
+    status = table.get("status", ["completed"] * y.size)
+    return np.where([s == "completed" for s in status], y, np.nan)
+
+
 def _save(fig: Any, path: Path) -> Path:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=130)
@@ -59,10 +66,10 @@ def _log_axis(values: np.ndarray) -> bool:
 
 def figure_metric_vs_axis(table: Mapping[str, list[Any]], axis: str, metric: str) -> Any:
     """The metric's median against ``axis``, with 10–90 % and 25–75 % bands over every
-    other case at the same axis value (seeds, repeats, other axes)."""
+    other completed case at the same axis value (seeds, repeats, other axes)."""
     from matplotlib.figure import Figure
 
-    x, y = _floats(table[axis]), _floats(table[metric])
+    x, y = _floats(table[axis]), _completed_metric(table, metric)
     xs = np.unique(x[np.isfinite(x)])
     groups = [y[(x == v) & np.isfinite(y)] for v in xs]
     keep = [k for k, g in enumerate(groups) if g.size]
@@ -81,7 +88,7 @@ def figure_metric_vs_axis(table: Mapping[str, list[Any]], axis: str, metric: str
     if _log_axis(x):
         ax.set_xscale("log")
     n = max((g.size for g in groups), default=0)
-    ax.set_title(f"{metric} vs {axis} (up to {n} case(s) per point)")
+    ax.set_title(f"{metric} vs {axis} (completed cases, up to {n} per point)", fontsize=9)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
@@ -89,10 +96,11 @@ def figure_metric_vs_axis(table: Mapping[str, list[Any]], axis: str, metric: str
 
 
 def figure_heatmap(table: Mapping[str, list[Any]], x_axis: str, y_axis: str, metric: str) -> Any:
-    """The metric's median per (``x_axis``, ``y_axis``) cell; empty cells stay blank."""
+    """The metric's median over the completed cases per (``x_axis``, ``y_axis``) cell;
+    cells without one stay blank."""
     from matplotlib.figure import Figure
 
-    x, y, z = _floats(table[x_axis]), _floats(table[y_axis]), _floats(table[metric])
+    x, y, z = _floats(table[x_axis]), _floats(table[y_axis]), _completed_metric(table, metric)
     xs, ys = np.unique(x[np.isfinite(x)]), np.unique(y[np.isfinite(y)])
     grid = np.full((ys.size, xs.size), np.nan)
     for i, yv in enumerate(ys):
@@ -107,7 +115,7 @@ def figure_heatmap(table: Mapping[str, list[Any]], x_axis: str, y_axis: str, met
     ax.set_yticks(range(ys.size), [f"{v:g}" for v in ys], fontsize=7)
     ax.set_xlabel(x_axis)
     ax.set_ylabel(y_axis)
-    ax.set_title(f"median {metric}")
+    ax.set_title(f"median {metric} (completed cases; blank: none)")
     fig.colorbar(mesh, ax=ax, label=metric)
     fig.tight_layout()
     return fig

@@ -33,6 +33,11 @@ class SweepProgress:
         self._every, self._last = every_s, float("-inf")
         self._t0 = time.perf_counter() if t0 is None else t0
         self._first: float | None = None
+        self._t_run: float | None = None
+
+    def start(self) -> None:
+        """Mark the moment the cases were submitted: the ETA's rate counts from here."""
+        self._t_run = time.perf_counter()
 
     @property
     def time_to_first_s(self) -> float | None:
@@ -41,10 +46,12 @@ class SweepProgress:
 
     def line(self) -> str:
         """The current progress text."""
-        elapsed = time.perf_counter() - self._t0
+        now = time.perf_counter()
+        elapsed = now - self._t0
+        running = now - (self._t_run if self._t_run is not None else self._t0)
         ran = self.done - (self.total - self._todo)
         left = self.total - self.done
-        eta = _clock(elapsed / ran * left) if ran and left else ("0:00:00" if not left else "?")
+        eta = _clock(running / ran * left) if ran and left else ("0:00:00" if not left else "?")
         return (f"sweep {self._name}: {self.done}/{self.total} done, {self.failed} failed, "
                 f"elapsed {_clock(elapsed)}, ETA {eta}")
 

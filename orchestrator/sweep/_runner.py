@@ -334,6 +334,7 @@ def run_sweep(loaded: LoadedSweep, out_dir: Path | str, *, workers: int | None =
                 _announce(cluster, len(todo), len(done))
             _warm_up(client)
             t_ready = time.perf_counter()
+            bar.start()
             _run_tasks(client, todo, store, hashes, collector, retries)
             t_end = time.perf_counter()
     finally:
