@@ -37,7 +37,8 @@ def _problem(loaded: LoadedSweep, cases: Sequence[Case], path: str, message: str
 
 
 def validate_cases(loaded: LoadedSweep, cases: Sequence[Case]) -> tuple[LoadedScenario, ...]:
-    """The validated scenario of every case, in order.
+    """The validated scenario of every case, in order.  A case the stability certificate
+    says diverges is valid here: a sweep runs it and records what happens.
 
     Raises:
         SweepError: every problem of every case at once.
