@@ -336,7 +336,12 @@ def _replay(inp: _Inputs, fps: float) -> str:
     page = page[:cut] + BRIDGE_JS + page[cut:]
     return ('<p class="desc">meshcat replay embedded in the page (drag to orbit, scroll to zoom; meshcat\'s '
             "panel has play, pause and speed). It follows the time cursor and drives it while playing.</p>"
-            f'<iframe class="replay" id="replay-frame" title="3D replay" srcdoc="{html.escape(page, quote=True)}"></iframe>')
+            f'<iframe class="replay" id="replay-frame" title="3D replay" srcdoc="{_attribute(page)}"></iframe>')
+
+
+def _attribute(text: str) -> str:
+    """``text`` inside a double-quoted attribute: only ``&`` and ``"`` need escaping there."""
+    return text.replace("&", "&amp;").replace('"', "&quot;")
 
 
 def _scenario_toml(inp: _Inputs) -> str:
