@@ -274,6 +274,10 @@ def test_report_in_chromium(chromium_context, exp2_run: Path, tmp_path: Path) ->
     page.evaluate("window.niswarmReport.setTime(12.0, true)")
     page.wait_for_function("Math.abs(document.getElementById('replay-frame').contentWindow.viewer.animator.actions[0].time"
                            " - 12.0) < 1e-6")
+    # the paused replay reports 12 s back (after any message it sent while still playing)
+    page.wait_for_function("Math.abs(window.niswarmReport.replayTime - 12.0) < 1e-6"
+                           " && Math.abs(window.niswarmReport.time() - 12.0) < 1e-6")
+    loaded.next_frames()
     x = float(page.get_attribute("#fig-err line.time-cursor", "x1"))
     assert _invert(data["figures"]["fig-err"], x, 0.0)[0] == pytest.approx(12.0, abs=1e-9)
     dots = page.evaluate("[...document.querySelectorAll('#fig-traj circle.agent-dot')]"
@@ -290,3 +294,9 @@ def test_report_in_chromium(chromium_context, exp2_run: Path, tmp_path: Path) ->
     assert not math.isclose(page.evaluate("window.niswarmReport.time()"), 12.0)
     assert loaded.page_errors == [] and loaded.console_errors == []
     assert loaded.foreign_requests() == []
+    # a hostile scenario *name* (a run.json no scenario validates: title, legends, figures)
+    hostile = open_file(chromium_context, write_report(write_synthetic_run(tmp_path / "synthetic", n=401), fps=5.0),
+                        ready=READY)
+    assert hostile.page.inner_text("#report-title") == HOSTILE_TITLE
+    assert hostile.page.evaluate("window.__pwned === undefined")
+    assert hostile.page_errors == [] and hostile.foreign_requests() == []  # <img src=x> fetched nothing

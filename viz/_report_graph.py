@@ -133,15 +133,18 @@ def _links(scenario: Scenario, lay: GraphLayout) -> list[str]:
 
 def _pins(scenario: Scenario, lay: GraphLayout) -> list[str]:
     out = []
+    seen: dict[str, int] = {}
     for p in scenario.graph.pins:
         a, b = lay.targets[p.target], lay.agents[p.agent]
+        nth = seen[p.target] = seen.get(p.target, -1) + 1
+        at = 0.3 + 0.25 * (nth % 2)  # labels of one target's pins apart
         x0, y0, x1, y1 = _shorten(a, b, _TARGET_R, _NODE_R + 4)
         names = html.escape(f"{p.target} → {p.agent}")
         out.append(f'<g class="pin" data-target="{html.escape(p.target)}" data-agent="{html.escape(p.agent)}" '
                    f'data-gain="{p.gain!r}"><title>pin {names}, gain {p.gain:g}</title>'
                    f'<line x1="{x0:.1f}" y1="{y0:.1f}" x2="{x1:.1f}" y2="{y1:.1f}" stroke="{_PIN}" stroke-width="1.6" '
                    f'stroke-dasharray="2 3" marker-end="url(#ng-arrow-pin)"/>'
-                   + _label(x0 + 0.35 * (x1 - x0), y0 + 0.35 * (y1 - y0), f"g={p.gain:g}", color=_PIN, cls="pin") + "</g>")
+                   + _label(x0 + at * (x1 - x0), y0 + at * (y1 - y0), f"g={p.gain:g}", color=_PIN, cls="pin") + "</g>")
     return out
 
 

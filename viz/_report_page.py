@@ -36,7 +36,8 @@ code, .hash { font-family: ui-monospace, monospace; font-size: 12px; word-break:
 .fig { margin: 10px 0; } .fig svg { width: 100%; height: auto; max-width: 760px; display: block; }
 .fig svg.wide { max-width: 1100px; } .fig figcaption { color: var(--muted); font-size: 12px; }
 .figs { display: grid; grid-template-columns: 1fr 1fr; gap: 8px 20px; } .figs .full { grid-column: 1 / -1; }
-svg.graph { max-width: 100%; height: auto; }
+.fig svg.graph { width: auto; max-width: 100%; height: auto; }
+#fig-traj { grid-row: span 2; }
 .cursor-bar { background: rgba(255,255,255,0.96); border-bottom: 1px solid var(--line); box-shadow: 0 1px 3px rgba(0,0,0,0.08);
   padding: 4px 28px; display: flex; gap: 12px; align-items: center; }
 .cursor-bar input[type=range] { flex: 1; } .cursor-bar .time { font-family: ui-monospace, monospace; min-width: 130px; }
