@@ -11,21 +11,21 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from niswarm.models import PlantKind, diagonal_blocks, plant_spec
 
 from ._fmus import build_scenario_fmus
 from .master._algorithm import AlgorithmKind, algorithm_for
 from .master._execution import Execution, Manipulator, Observer, RunStatus, StatusKind
 from .master._manipulators import PositionDelay, PositionNoise
+from .master._radio import BernoulliLoss, GilbertElliottLoss, LossProcess, RadioLink
+from .master._streams import RandomStream, stream_generator
 from .master._observers import Progress, Recorder
 from .master._structure import SystemStructure
 from .results._metrics import compute_metrics
 from .results._reader import RESULT_FILES
 from .results._recording import Recording
 from .results._writer import write_csv, write_json, write_npz
-from .scenario._format import Plant, Scenario
+from .scenario._format import LossModel, Plant, Radio, Scenario
 from .scenario._load import LoadedScenario, load_scenario
 
 __all__ = ["RunResult", "run_scenario", "with_plant"]
@@ -137,8 +137,9 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
         all_observers = [recorder, *observers] + ([Progress()] if progress else [])
         workdir = Path(scratch) / "work"
         workdir.mkdir()
+        radio = _radio_link(sc)
         execution = Execution(structure, workdir=workdir, algorithm=algorithm_for(algorithm),
-                              observers=all_observers, manipulators=_manipulators(sc))
+                              observers=all_observers, manipulators=_manipulators(sc, radio))
         wall0 = time.perf_counter()
         status = execution.run()
         wall = time.perf_counter() - wall0
@@ -150,6 +151,8 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
         events = [structure.time(k) for k in structure.event_steps]
         metrics = compute_metrics(recording, events=events) | {
             "complete": status.kind is StatusKind.COMPLETED}
+        if radio is not None:
+            metrics["radio"] = radio.statistics().summary(structure.agent_names)
     run_info = {
         "status": str(status), "scenario": sc.model_dump(mode="json"),
         "scenario_file": str(loaded.source), "seed": sc.seed,
@@ -163,13 +166,37 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
     return RunResult(status, out, recording, metrics, run_info, wall, rtf)
 
 
-def _manipulators(scenario: Scenario) -> list[Manipulator]:
-    """The scenario's measurement model, sensor noise then link delay; randomness only
-    from a Generator seeded by the scenario's ``seed``."""
+def _loss_process(radio: Radio) -> LossProcess | None:
+    if radio.loss is LossModel.BERNOULLI:
+        return BernoulliLoss(p=radio.loss_probability)
+    if radio.loss is LossModel.GILBERT_ELLIOTT:
+        return GilbertElliottLoss(p_good_to_bad=radio.p_good_to_bad,
+                                  p_bad_to_good=radio.p_bad_to_good,
+                                  loss_good=radio.loss_good, loss_bad=radio.loss_bad)
+    return None
+
+
+def _radio_link(scenario: Scenario) -> RadioLink | None:
+    """The scenario's radio, or None when every report arrives at every step (then the
+    run is exactly the run without a radio)."""
+    radio = scenario.radio
+    if radio.loss is LossModel.NONE and radio.uplink_every == 1:
+        return None
+    return RadioLink(loss=_loss_process(radio), every=radio.uplink_every,
+                     rng=stream_generator(scenario.seed, RandomStream.RADIO))
+
+
+def _manipulators(scenario: Scenario, radio: RadioLink | None) -> list[Manipulator]:
+    """The scenario's measurement chain: sensor noise, then the radio (loss, report
+    rate), then the link latency; randomness only from Generators derived from the
+    scenario's ``seed``, one stream per source."""
     m = scenario.measurement
     out: list[Manipulator] = []
     if m.position_noise_std > 0.0:
-        out.append(PositionNoise(std=m.position_noise_std, rng=np.random.default_rng(scenario.seed)))
+        out.append(PositionNoise(std=m.position_noise_std,
+                                 rng=stream_generator(scenario.seed, RandomStream.POSITION_NOISE)))
+    if radio is not None:
+        out.append(radio)
     if m.delay_steps > 0:
         out.append(PositionDelay(steps=m.delay_steps))
     return out

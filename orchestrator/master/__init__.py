@@ -14,11 +14,15 @@ from ._execution import (Execution, Manipulator, Measurement, Observer, RunStatu
                          StatusKind, StepEvent)
 from ._manipulators import PositionDelay, PositionNoise
 from ._observers import Progress, Recorder
+from ._radio import BernoulliLoss, GilbertElliottLoss, LinkStatistics, LossProcess, RadioLink
+from ._streams import RandomStream, stream_generator
 from ._slave import FmuError, FmuUnit, PortBlock, Slave
 from ._structure import AgentSlaves, FmuChoice, SystemStructure, bumpless_states, plant_of
 
 __all__ = [
-    "AgentSlaves", "Algorithm", "AlgorithmKind", "BatchLibrary", "Execution", "FmuChoice",
+    "AgentSlaves", "Algorithm", "AlgorithmKind", "BatchLibrary", "BernoulliLoss",
+    "GilbertElliottLoss", "LinkStatistics", "LossProcess", "RadioLink", "RandomStream",
+    "stream_generator", "Execution", "FmuChoice",
     "FmuError", "FmuUnit", "JacobiAlgorithm", "Manipulator", "Measurement", "Observer",
     "PortBlock", "PositionDelay", "PositionNoise", "Progress", "RealBatch", "RealCall",
     "Recorder", "RunStatus", "SequentialAlgorithm", "Slave", "StartEvent", "StatusKind",

@@ -7,8 +7,8 @@ Stage 1 of a run: a TOML file (or text, or a dict) becomes a frozen, validated
 from ._certify import CertifyError, certify, format_certificate
 from ._format import (Agent, CircleFormation, CircleTrajectory, ConstantFormation, Controller,
                       ControllerStart, Edge, FmuOverride, Formation, Graph, Group, Link,
-                      LissajousTrajectory, Measurement, Outputs, Pin, PiecewiseFormation,
-                      PiecewiseSegment, Plant, PlantKind, ReplayBackend, Scenario, Simulation,
+                      LissajousTrajectory, LossModel, Measurement, Outputs, Pin, PiecewiseFormation,
+                      PiecewiseSegment, Plant, PlantKind, Radio, ReplayBackend, Scenario, Simulation,
                       StateSpaceSpec, StaticThenVelocityTrajectory, StaticTrajectory, Target,
                       Trajectory, TransferFunctionSpec, Vec3, WaypointsTrajectory)
 from ._graph import ordered_agents, scenario_controller, scenario_realisation, scenario_topology
@@ -21,9 +21,9 @@ from ._signals import (FormationSignal, ScenarioSignals, TargetSignal, TimeSigna
 __all__ = [
     "Agent", "CertifyError", "CircleFormation", "CircleTrajectory", "ConstantFormation",
     "Controller", "ControllerStart", "Edge", "FmuOverride", "Formation", "FormationSignal",
-    "Graph", "Group", "Link", "LissajousTrajectory", "LoadedScenario", "Measurement", "Outputs",
+    "Graph", "Group", "Link", "LissajousTrajectory", "LoadedScenario", "LossModel", "Measurement", "Outputs",
     "Pin", "PiecewiseFormation", "PiecewiseSegment", "Plant", "PlantKind", "Problem",
-    "ReplayBackend", "Scenario", "ScenarioError", "ScenarioSignals", "Simulation",
+    "Radio", "ReplayBackend", "Scenario", "ScenarioError", "ScenarioSignals", "Simulation",
     "StateSpaceSpec", "StaticThenVelocityTrajectory", "StaticTrajectory", "Target",
     "TargetSignal", "TimeSignal", "Trajectory", "TransferFunctionSpec", "Vec3",
     "WaypointsTrajectory", "certify", "format_certificate", "formation_signal",

@@ -13,6 +13,7 @@ from pathlib import Path
 from ._format import (
     CircleFormation,
     ControllerStart,
+    LossModel,
     Plant,
     ConstantFormation,
     PiecewiseFormation,
@@ -213,6 +214,22 @@ def _record_grid(sc: Scenario) -> Found:
             yield "outputs.record_every", f"must divide the step of the event at {path} = {t} s (got {every})"
 
 
+def _radio(sc: Scenario) -> Found:
+    """Loss parameters must belong to the chosen loss model (a value the model ignores is a
+    mistake), and a Gilbert-Elliott chain must be able to enter its bad state."""
+    radio, defaults = sc.radio, type(sc.radio)()
+    users = {"loss_probability": LossModel.BERNOULLI,
+             **{f: LossModel.GILBERT_ELLIOTT for f in
+                ("p_good_to_bad", "p_bad_to_good", "loss_good", "loss_bad")}}
+    for field, model in users.items():
+        if radio.loss is not model and getattr(radio, field) != getattr(defaults, field):
+            yield f"radio.{field}", (f"is used only by loss = '{model.value}' "
+                                     f"(got loss = '{radio.loss.value}')")
+    if radio.loss is LossModel.GILBERT_ELLIOTT and radio.p_good_to_bad == 0 and radio.loss_good == 0:
+        yield "radio.p_good_to_bad", ("must be > 0 or no packet is ever lost "
+                                      "(got 0 with loss_good = 0)")
+
+
 # Each check with the top-level sections it reads: it runs when all of them are valid.
 _CHECKS: tuple[tuple[Callable[[Scenario], Found], frozenset[str]], ...] = (
     (_names, frozenset({"agents", "groups", "targets"})),
@@ -224,6 +241,7 @@ _CHECKS: tuple[tuple[Callable[[Scenario], Found], frozenset[str]], ...] = (
     (_controller_form, frozenset({"controller"})),
     (_plant_parameters, frozenset({"plant", "agents"})),
     (_record_grid, frozenset({"simulation", "outputs", "targets", "groups"})),
+    (_radio, frozenset({"radio"})),
 )
 
 

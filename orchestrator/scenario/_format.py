@@ -48,6 +48,8 @@ __all__ = [
     "Pin",
     "Graph",
     "Measurement",
+    "LossModel",
+    "Radio",
     "ReplayBackend",
     "Outputs",
     "Scenario",
@@ -300,6 +302,43 @@ class Measurement(_Record):
     delay_steps: int = Field(0, ge=0, description="link latency in communication steps")
 
 
+# --------------------------------------------------------------------------- flight realism
+# (issue 10: radio, wind; docs/realism.md gives every field's source)
+class LossModel(enum.StrEnum):
+    """How the radio drops position packets (``radio.loss``).
+
+    ``none``: every packet arrives.  ``bernoulli``: each packet is lost independently with
+    ``loss_probability``.  ``gilbert-elliott``: a two-state Markov chain per link (good,
+    bad) moves at every packet with ``p_good_to_bad`` / ``p_bad_to_good`` and loses the
+    packet with ``loss_good`` / ``loss_bad`` in that state: bursts of mean length
+    1 / ``p_bad_to_good`` packets when ``loss_bad = 1``.
+    """
+
+    NONE = "none"
+    BERNOULLI = "bernoulli"
+    GILBERT_ELLIOTT = "gilbert-elliott"
+
+
+class Radio(_Record):
+    """The position link of every agent to the base station (one independent link each).
+
+    A position report is sent every ``uplink_every`` communication steps (the first, at
+    t0, always arrives: the base station knows where the agents start); a lost report or
+    a step without one leaves the base station holding the last value it received.  The
+    losses are drawn from their own stream of the scenario's ``seed`` (the position noise
+    keeps its stream).  The radio acts after ``measurement.position_noise_std`` and before
+    ``measurement.delay_steps`` (the latency).
+    """
+
+    loss: LossModel = LossModel.NONE
+    loss_probability: float = Field(0.0, ge=0, lt=1, description="bernoulli: P(lost) per packet")
+    p_good_to_bad: float = Field(0.0, ge=0, le=1, description="gilbert-elliott: P(good -> bad) per packet")
+    p_bad_to_good: float = Field(1.0, gt=0, le=1, description="gilbert-elliott: P(bad -> good) per packet")
+    loss_good: float = Field(0.0, ge=0, le=1, description="gilbert-elliott: P(lost) in the good state")
+    loss_bad: float = Field(1.0, ge=0, le=1, description="gilbert-elliott: P(lost) in the bad state")
+    uplink_every: int = Field(1, ge=1, description="position report period [communication steps]")
+
+
 class Outputs(_Record):
     csv: bool = True
     replay: tuple[ReplayBackend, ...] = ()
@@ -322,4 +361,5 @@ class Scenario(_Record):
     targets: tuple[Target, ...] = Field(min_length=1)
     graph: Graph
     measurement: Measurement = Measurement()
+    radio: Radio = Radio()
     outputs: Outputs = Outputs()

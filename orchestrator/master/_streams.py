@@ -1,0 +1,37 @@
+"""Random streams of a run: one seeded ``numpy.random.Generator`` per source of randomness.
+
+Every stream derives from the scenario's ``seed`` alone, so a run is bit-identical per
+seed, and adding a source (radio, wind, ...) never shifts another's draws.  The position
+noise keeps the root stream ``default_rng(seed)`` it has always used; every other source
+gets the child ``SeedSequence(seed, spawn_key=(stream,))`` — what ``SeedSequence.spawn``
+would give, independent of the root and of each other.
+"""
+
+from __future__ import annotations
+
+import enum
+
+import numpy as np
+
+__all__ = ["RandomStream", "stream_generator"]
+
+
+class RandomStream(enum.IntEnum):
+    """Which source draws from a generator (the value is its spawn key)."""
+
+    POSITION_NOISE = 0  # the root stream: default_rng(seed)
+    RADIO = 1
+    WIND = 2
+
+
+def stream_generator(seed: int, stream: RandomStream) -> np.random.Generator:
+    """The generator of ``stream`` for a run with ``seed`` (>= 0).
+
+    Raises:
+        ValueError: when ``seed`` is negative.
+    """
+    if seed < 0:
+        raise ValueError(f"'seed' must be >= 0 (got {seed})")
+    if stream is RandomStream.POSITION_NOISE:
+        return np.random.default_rng(seed)
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(int(stream),)))
