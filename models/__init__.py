@@ -69,7 +69,7 @@ __all__ += ["ContinuousModel", "LinearModel", "Variable", "controller_model",
 
 # --- plant catalogue ---
 from ._plants import (ATTITUDE_OUTPUTS, COMMAND_INPUTS, POSITION_OUTPUTS, THRUST_OUTPUTS,
-                      VELOCITY_OUTPUTS, PlantKind, PlantSpec, plant_spec)
+                      VELOCITY_OUTPUTS, WIND_INPUTS, PlantKind, PlantSpec, plant_spec)
 
 __all__ += ["ATTITUDE_OUTPUTS", "COMMAND_INPUTS", "POSITION_OUTPUTS", "PlantKind", "PlantSpec",
-            "THRUST_OUTPUTS", "VELOCITY_OUTPUTS", "plant_spec"]
+            "THRUST_OUTPUTS", "VELOCITY_OUTPUTS", "WIND_INPUTS", "plant_spec"]

@@ -1,6 +1,10 @@
 """The double-integrator agent: the ideal plant of the paper's proof, p'' = a_cmd.
 
-It has the same ports as the quadcopter (inputs ``a_cmd.x/y/z`` and ``yaw_cmd``;
+With wind: p'' = a_cmd - D (p' - wind), D = diag(drag_xy, drag_xy, drag_z) [1/s], 0 by
+default (the ideal agent has no aerodynamics; set the drag to let the wind act).
+
+It has the same ports as the quadcopter (inputs ``a_cmd.x/y/z``, ``yaw_cmd`` and
+``wind.x/y/z`` [m/s];
 outputs ``pos.*``, ``vel.*``, ``q.*``, ``omega.*``), so a scenario can swap one for
 the other per run.  The attitude is level and still: ``q = (1, 0, 0, 0)``,
 ``omega = 0``; ``yaw_cmd`` is accepted and ignored.  No output depends directly on an
@@ -25,34 +29,40 @@ def _ports() -> tuple[tuple[Variable, ...], tuple[Variable, ...], tuple[Variable
                       for a in _AXES))
     inputs = (tuple(Variable(f"a_cmd.{a}", "m/s2", 0.0, f"commanded acceleration {a} (ENU world)")
                     for a in _AXES)
-              + (Variable("yaw_cmd", "rad", 0.0, "commanded yaw (ignored: attitude stays level)"),))
+              + (Variable("yaw_cmd", "rad", 0.0, "commanded yaw (ignored: attitude stays level)"),)
+              + tuple(Variable(f"wind.{a}", "m/s", 0.0, f"air velocity at the agent {a} (ENU world)")
+                      for a in _AXES))
     outputs = (states
                + tuple(Variable(f"q.{c}", "1", s, f"attitude quaternion {c} (level)")
                        for c, s in zip("wxyz", (1.0, 0.0, 0.0, 0.0)))
                + tuple(Variable(f"omega.{a}", "rad/s", 0.0, f"body rate {a} (zero)") for a in _AXES))
     parameters = (tuple(Variable(f"init_pos.{a}", "m", 0.0, f"initial position {a}") for a in _AXES)
                   + tuple(Variable(f"init_vel.{a}", "m/s", 0.0, f"initial velocity {a}")
-                          for a in _AXES))
+                          for a in _AXES)
+                  + (Variable("drag_xy", "1/s", 0.0, "drag per unit mass on the x/y airspeed"),
+                     Variable("drag_z", "1/s", 0.0, "drag per unit mass on the z airspeed")))
     return states, inputs, outputs, parameters
 
 
 def double_integrator_model(*, name: str = "double_integrator") -> ContinuousModel:
-    """Three decoupled double integrators ``p'' = a_cmd`` [m, m/s, m/s2].
+    """Three decoupled double integrators ``p'' = a_cmd - D (p' - wind)`` [m, m/s, m/s2].
 
-    State ``x = (pos (3), vel (3))``; ``x(0) = (init_pos, init_vel)``.
+    State ``x = (pos (3), vel (3))``; ``x(0) = (init_pos, init_vel)``; inputs
+    ``(a_cmd (3), yaw_cmd, wind (3))``; parameters ``(init_pos, init_vel, drag_xy, drag_z)``.
     """
     states, inputs, outputs, parameters = _ports()
     x = ca.SX.sym("x", 6)
-    u = ca.SX.sym("u", 4)
-    p = ca.SX.sym("p", 6)
+    u = ca.SX.sym("u", 7)
+    p = ca.SX.sym("p", 8)
+    drag = ca.vertcat(p[6], p[6], p[7])
     level = ca.DM([1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
     return ContinuousModel(
         name=name,
         description="Double-integrator agent p'' = a_cmd with the quadcopter's ports",
         states=states, inputs=inputs, outputs=outputs, parameters=parameters,
-        ode=ca.Function("ode", [x, u, p], [ca.vertcat(x[3:6], u[0:3])],
+        ode=ca.Function("ode", [x, u, p], [ca.vertcat(x[3:6], u[0:3] - drag * (x[3:6] - u[4:7]))],
                         ["x", "u", "p"], ["xdot"]),
         output=ca.Function("output", [x, u, p], [ca.vertcat(x, level)],
                            ["x", "u", "p"], ["y"]),
-        init=ca.Function("init", [p], [p], ["p"], ["x0"]),
+        init=ca.Function("init", [p], [p[0:6]], ["p"], ["x0"]),
     )

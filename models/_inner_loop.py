@@ -71,6 +71,7 @@ class QuadSymbols:
     init_pos: ca.SX
     init_vel: ca.SX
     init_yaw: ca.SX
+    drag: ca.SX  # (3,) drag per unit mass on the body-frame airspeed [1/s]
 
     @staticmethod
     def of(p: ca.SX) -> QuadSymbols:
@@ -94,6 +95,7 @@ class QuadSymbols:
             init_pos=vec("init_pos.x", "init_pos.y", "init_pos.z"),
             init_vel=vec("init_vel.x", "init_vel.y", "init_vel.z"),
             init_yaw=p[k["init_yaw"]],
+            drag=vec("drag_xy", "drag_xy", "drag_z"),
         )
 
 

@@ -4,7 +4,9 @@ This is the one place that maps a :class:`PlantKind` to its CasADi model; the sc
 format, the FMU builder and the master all ask it.  Every built-in plant has the same
 ports, so one can stand in for another:
 
-- inputs ``a_cmd.x/y/z`` [m/s²] (acceleration command, ENU world) and ``yaw_cmd`` [rad];
+- inputs ``a_cmd.x/y/z`` [m/s²] (acceleration command, ENU world), ``yaw_cmd`` [rad] and
+  ``wind.x/y/z`` [m/s] (air velocity at the vehicle, ENU; acts through the drag
+  parameters ``drag_xy``, ``drag_z`` [1/s], 0 by default);
 - outputs ``pos.*`` [m], ``vel.*`` [m/s], ``q.w/x/y/z`` (attitude, wxyz), ``omega.*``
   [rad/s]; the quadcopter adds ``thrust.1..4`` [N];
 - parameters ``init_pos.*``, ``init_vel.*`` (and ``init_yaw``, physical parameters for the
@@ -23,13 +25,14 @@ from ._quadcopter import quadcopter_model
 from ._spec import ContinuousModel
 
 __all__ = ["PlantKind", "PlantSpec", "plant_spec", "POSITION_OUTPUTS", "VELOCITY_OUTPUTS",
-           "ATTITUDE_OUTPUTS", "THRUST_OUTPUTS", "COMMAND_INPUTS"]
+           "ATTITUDE_OUTPUTS", "THRUST_OUTPUTS", "COMMAND_INPUTS", "WIND_INPUTS"]
 
 POSITION_OUTPUTS = ("pos.x", "pos.y", "pos.z")
 VELOCITY_OUTPUTS = ("vel.x", "vel.y", "vel.z")
 ATTITUDE_OUTPUTS = ("q.w", "q.x", "q.y", "q.z")
 THRUST_OUTPUTS = ("thrust.1", "thrust.2", "thrust.3", "thrust.4")
 COMMAND_INPUTS = ("a_cmd.x", "a_cmd.y", "a_cmd.z")
+WIND_INPUTS = ("wind.x", "wind.y", "wind.z")
 
 
 class PlantKind(enum.StrEnum):
@@ -56,6 +59,11 @@ class PlantSpec:
         return _names(self.kind)[0]
 
     @property
+    def parameter_defaults(self) -> dict[str, float]:
+        """FMU parameter start values by name (a new dict)."""
+        return dict(_defaults(self.kind))
+
+    @property
     def output_names(self) -> tuple[str, ...]:
         """FMU output names, in the model's order."""
         return _names(self.kind)[1]
@@ -71,6 +79,11 @@ _CATALOGUE: dict[PlantKind, PlantSpec] = {
 def _names(kind: PlantKind) -> tuple[frozenset[str], tuple[str, ...]]:
     model = _CATALOGUE[kind].factory()
     return frozenset(v.name for v in model.parameters), tuple(v.name for v in model.outputs)
+
+
+@cache
+def _defaults(kind: PlantKind) -> tuple[tuple[str, float], ...]:
+    return tuple((v.name, v.start) for v in _CATALOGUE[kind].factory().parameters)
 
 
 def plant_spec(kind: PlantKind) -> PlantSpec:

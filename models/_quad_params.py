@@ -101,6 +101,11 @@ class QuadcopterParams:
     att_kd: float = _P_ATT  # 1/s: roll/pitch rate gain
     yaw_kp: float = _MOTOR_TAU * _A_YAW**2 * _B_YAW  # 1/s2: yaw attitude gain
     yaw_kd: float = _MOTOR_TAU * (_A_YAW**2 + 2.0 * _A_YAW * _B_YAW)  # 1/s: yaw rate gain
+    # 1/s: linear aerodynamic (rotor) drag per unit mass, body frame, on the airspeed
+    # v - wind: a_drag = -R diag(drag_xy, drag_xy, drag_z) R^T (v - wind).  0 (none) by
+    # default; docs/realism.md gives RotorPy's identified value (~0.26 1/s horizontal).
+    drag_xy: float = 0.0
+    drag_z: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("init_pos", "init_vel", "inertia"):
@@ -170,6 +175,8 @@ _SCALAR_PARAMS: dict[str, tuple[str, str]] = {
     "att_kd": ("1/s", "inner loop: roll/pitch body-rate gain"),
     "yaw_kp": ("1/s2", "inner loop: yaw attitude gain"),
     "yaw_kd": ("1/s", "inner loop: yaw body-rate gain"),
+    "drag_xy": ("1/s", "aerodynamic drag per unit mass on the body-x/y airspeed"),
+    "drag_z": ("1/s", "aerodynamic drag per unit mass on the body-z airspeed"),
 }
 
 
@@ -221,6 +228,9 @@ def _validate(p: QuadcopterParams) -> None:
                  "att_kp", "att_kd", "yaw_kp", "yaw_kd"):
         value = getattr(p, name)
         _require(value > 0.0, f"{name!r} must be > 0 (got {value!r})")
+    for name in ("drag_xy", "drag_z"):
+        value = getattr(p, name)
+        _require(value >= 0.0, f"{name!r} must be >= 0 (got {value!r})")
     for k, value in enumerate(p.inertia):
         _require(value > 0.0, f"'inertia[{k}]' must be > 0 (got {value!r})")
     _require(0.0 < p.tilt_max < math.pi / 2,

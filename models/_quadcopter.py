@@ -3,7 +3,7 @@
 Rigid body (the paper's eq. 8, ENU, +Z up)::
 
     p' = v
-    m v' = -m g e_z + R(q) (0, 0, sum T_i)
+    m v' = -m g e_z + R(q) (0, 0, sum T_i) - m R D R^T (v - wind)   (D = diag(drag_xy, drag_xy, drag_z))
     q' = ½ q ⊗ (0, ω)                     (unit quaternion (w, x, y, z), body → world)
     I ω' = -ω × I ω + tau(T)              (X-frame mixer, see allocation_matrix)
     T_i' = (T_cmd,i - T_i) / motor_tau    (first-order motor lag, T_cmd in range)
@@ -13,7 +13,8 @@ The inner loop runs inside the model, in continuous time, so one FMU is the quad
 plus its inner loop and behaves as ``p'' ≈ a_cmd`` within the inner-loop bandwidth.
 
 State (17): pos (3), vel (3), q (4), omega (3), motor thrusts (4).  Inputs: a_cmd.x/y/z
-[m/s2], yaw_cmd [rad].  Outputs (no direct feedthrough, all are states): pos, vel,
+[m/s2], yaw_cmd [rad], wind.x/y/z [m/s] (air velocity at the vehicle, ENU; 0 = still
+air; acts only through the drag, 0 by default).  Outputs (no direct feedthrough, all are states): pos, vel,
 q (normalised), omega, thrust.1..4.  Parameters: :data:`PARAMETER_NAMES`.
 """
 
@@ -54,7 +55,7 @@ RISE_TIME_90_YAW = 0.398  # s
 
 _VEC = ("x", "y", "z")
 
-INPUT_NAMES = ("a_cmd.x", "a_cmd.y", "a_cmd.z", "yaw_cmd")
+INPUT_NAMES = ("a_cmd.x", "a_cmd.y", "a_cmd.z", "yaw_cmd", "wind.x", "wind.y", "wind.z")
 OUTPUT_NAMES = (*(f"pos.{c}" for c in _VEC), *(f"vel.{c}" for c in _VEC),
                 "q.w", "q.x", "q.y", "q.z", *(f"omega.{c}" for c in _VEC),
                 "thrust.1", "thrust.2", "thrust.3", "thrust.4")
@@ -79,7 +80,9 @@ def _state_variables(x0: list[float]) -> tuple[Variable, ...]:
 def _input_variables() -> tuple[Variable, ...]:
     acc = tuple(Variable(f"a_cmd.{c}", "m/s2", 0.0,
                          f"commanded acceleration, world frame ENU ({c})") for c in _VEC)
-    return (*acc, Variable("yaw_cmd", "rad", 0.0, "commanded heading about world +Z"))
+    wind = tuple(Variable(f"wind.{c}", "m/s", 0.0,
+                          f"air velocity at the vehicle, world frame ENU ({c})") for c in _VEC)
+    return (*acc, Variable("yaw_cmd", "rad", 0.0, "commanded heading about world +Z"), *wind)
 
 
 def _parameter_variables(params: QuadcopterParams) -> tuple[Variable, ...]:
@@ -92,7 +95,9 @@ def _rhs(x: ca.SX, u: ca.SX, s: QuadSymbols) -> ca.SX:
     vel, q, omega, thrust = x[3:6], x[6:10], x[10:13], x[13:17]
     rot = quat_to_rotmat(quat_normalise(q))
     wrench = allocation_matrix(s) @ thrust
-    acc = rot[:, 2] * wrench[0] / s.mass - ca.vertcat(0.0, 0.0, s.gravity)
+    airspeed_body = rot.T @ (vel - u[4:7])
+    drag = rot @ (s.drag * airspeed_body)
+    acc = rot[:, 2] * wrench[0] / s.mass - ca.vertcat(0.0, 0.0, s.gravity) - drag
     i_omega = s.inertia * omega
     omega_dot = (wrench[1:4] - ca.cross(omega, i_omega)) / s.inertia
     thrust_cmd = inner_loop_thrusts(u[0:3], u[3], rot, omega, s)

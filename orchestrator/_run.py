@@ -19,13 +19,14 @@ from .master._execution import Execution, Manipulator, Observer, RunStatus, Stat
 from .master._manipulators import PositionDelay, PositionNoise
 from .master._radio import BernoulliLoss, GilbertElliottLoss, LossProcess, RadioLink
 from .master._streams import RandomStream, stream_generator
+from .master._wind import DrydenTurbulence, WindField
 from .master._observers import Progress, Recorder
 from .master._structure import SystemStructure
 from .results._metrics import compute_metrics
 from .results._reader import RESULT_FILES
 from .results._recording import Recording
 from .results._writer import write_csv, write_json, write_npz
-from .scenario._format import LossModel, Plant, Radio, Scenario
+from .scenario._format import LossModel, Plant, Radio, Scenario, Turbulence
 from .scenario._load import LoadedScenario, load_scenario
 
 __all__ = ["RunResult", "run_scenario", "with_plant"]
@@ -139,7 +140,8 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
         workdir.mkdir()
         radio = _radio_link(sc)
         execution = Execution(structure, workdir=workdir, algorithm=algorithm_for(algorithm),
-                              observers=all_observers, manipulators=_manipulators(sc, radio))
+                              observers=all_observers, manipulators=_manipulators(sc, radio),
+                              wind=_wind_field(sc, structure.m))
         wall0 = time.perf_counter()
         status = execution.run()
         wall = time.perf_counter() - wall0
@@ -200,6 +202,20 @@ def _manipulators(scenario: Scenario, radio: RadioLink | None) -> list[Manipulat
     if m.delay_steps > 0:
         out.append(PositionDelay(steps=m.delay_steps))
     return out
+
+
+def _wind_field(scenario: Scenario, m: int) -> WindField | None:
+    """The scenario's wind at the m agents, or None in still air (then the plants' wind
+    inputs are never written: the run is exactly the run without wind)."""
+    wind = scenario.wind
+    if wind.turbulence is Turbulence.NONE and not any(wind.mean):
+        return None
+    gusts = None
+    if wind.turbulence is Turbulence.DRYDEN:
+        gusts = DrydenTurbulence(sigma=wind.sigma, length_scale=wind.length_scale, mean=wind.mean,
+                                 step=scenario.simulation.communication_step, m=m,
+                                 rng=stream_generator(scenario.seed, RandomStream.WIND))
+    return WindField(mean=wind.mean, turbulence=gusts, m=m)
 
 
 def _loop(s: SystemStructure) -> dict[str, Any]:

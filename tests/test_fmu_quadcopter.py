@@ -61,7 +61,9 @@ def tilt(ys):
 def reference(u, duration, params):
     """Independent run of the CasADi model: our own RK4 at 1 ms, outputs every 10 ms."""
     model = quadcopter_model(params)
-    x, uu, p = (ca.SX.sym(n, k) for n, k in (("x", 17), ("u", 4), ("p", len(model.parameters))))
+    x, uu, p = (ca.SX.sym(n, k) for n, k in (("x", 17), ("u", len(model.inputs)),
+                                             ("p", len(model.parameters))))
+    u = (*u, 0.0, 0.0, 0.0)  # still air
     h = INTEGRATION_STEP
     k1 = model.ode(x, uu, p)
     k2 = model.ode(x + h / 2 * k1, uu, p)
@@ -74,7 +76,7 @@ def reference(u, duration, params):
     xs = np.asarray(step.mapaccum(n)(x0, np.tile(np.asarray(u, float)[:, None], (1, n)),
                                      np.tile(np.asarray(pv)[:, None], (1, n))))
     xs = np.hstack([x0[:, None], xs])[:, ::int(round(COMM_STEP / h))]
-    return np.asarray(model.output(xs, np.zeros((4, xs.shape[1])), pv), float)
+    return np.asarray(model.output(xs, np.zeros((len(model.inputs), xs.shape[1])), pv), float)
 
 
 def test_fmu_validates_with_no_problems(quad_fmu):

@@ -56,9 +56,12 @@ def rk4_step(model):
 
 
 def simulate(rk4_step, x0, u, p, duration):
-    """States (17, n+1) at t_k = k H; u (4,) constant or (4, n) held over each step."""
+    """States (17, n+1) at t_k = k H; u (4,) constant or (4, n) held over each step
+    (a_cmd, yaw_cmd; the wind inputs are padded with zeros: still air)."""
     n = int(round(duration / H))
     u = np.asarray(u, float)
+    still_air = np.zeros((rk4_step.size1_in(1) - u.shape[0], *u.shape[1:]))
+    u = np.concatenate([u, still_air])
     us = np.tile(u[:, None], (1, n)) if u.ndim == 1 else u
     xs = rk4_step.mapaccum(n)(x0, us, np.tile(np.asarray(p, float)[:, None], (1, n)))
     return np.hstack([np.asarray(x0, float)[:, None], np.asarray(xs)])
@@ -99,7 +102,8 @@ def crossing_time(t, y, level):
 
 def test_model_matches_the_spec_and_has_no_feedthrough(model):
     assert model.check() == []
-    assert [v.name for v in model.inputs] == ["a_cmd.x", "a_cmd.y", "a_cmd.z", "yaw_cmd"]
+    assert [v.name for v in model.inputs] == ["a_cmd.x", "a_cmd.y", "a_cmd.z", "yaw_cmd",
+                                             "wind.x", "wind.y", "wind.z"]
     assert [v.name for v in model.outputs] == [
         "pos.x", "pos.y", "pos.z", "vel.x", "vel.y", "vel.z", "q.w", "q.x", "q.y", "q.z",
         "omega.x", "omega.y", "omega.z", "thrust.1", "thrust.2", "thrust.3", "thrust.4"]
@@ -121,7 +125,7 @@ def test_hover_thrust_is_a_quarter_of_the_weight_and_hover_is_an_equilibrium(mod
     x0 = initial_state(model, p)
     # m g / 4 computed here, not by the model; 1e-12 N is ~1e-11 relative: round-off.
     assert np.allclose(x0[13:17], params.mass * params.gravity / 4, rtol=0, atol=1e-12)
-    xdot = np.asarray(model.ode(x0, [0, 0, 0, 0], p), float).ravel()
+    xdot = np.asarray(model.ode(x0, [0] * len(model.inputs), p), float).ravel()
     assert np.max(np.abs(xdot)) < 1e-12  # exact trim: the inner loop commands m g / 4 too
 
 
@@ -130,7 +134,7 @@ def test_mixer_torques_match_cross_products(model, params):
     x = np.zeros(17)
     x[6] = 1.0  # level, heading +x
     x[13:17] = thrusts
-    xdot = np.asarray(model.ode(x, [0, 0, 0, 0], params.values()), float).ravel()
+    xdot = np.asarray(model.ode(x, [0] * len(model.inputs), params.values()), float).ravel()
     d = params.arm / math.sqrt(2)
     # Crazyflie layout: M1 front-right, M2 rear-right, M3 rear-left, M4 front-left;
     # M1, M3 spin counter-clockwise (reaction torque -z), M2, M4 clockwise (+z).
@@ -150,12 +154,12 @@ def test_quaternion_is_wxyz_body_to_world(model, params):
     x = np.zeros(17)
     x[6:10] = [c, c, 0, 0]
     x[13:17] = 0.1
-    xdot = np.asarray(model.ode(x, [0, 0, 0, 0], params.values()), float).ravel()
+    xdot = np.asarray(model.ode(x, [0] * len(model.inputs), params.values()), float).ravel()
     f = 0.4 / params.mass
     assert np.allclose(xdot[3:6], [0, -f, -params.gravity], rtol=0, atol=1e-12)
     # Output order is (w, x, y, z) and init_yaw gives a rotation about +Z.
     p = params.with_overrides(init_yaw=0.7).values()
-    y0 = np.asarray(model.output(model.init(p), [0, 0, 0, 0], p), float).ravel()
+    y0 = np.asarray(model.output(model.init(p), [0] * len(model.inputs), p), float).ravel()
     assert np.allclose(y0[6:10], [math.cos(0.35), 0, 0, math.sin(0.35)], rtol=0, atol=1e-15)
 
 
@@ -245,7 +249,7 @@ def test_rk4_with_1_ms_is_well_inside_its_stability_region(model, params):
     p = params.values()
     x0 = initial_state(model, p)
     x = ca.SX.sym("x", 17)
-    jac = ca.Function("j", [x], [ca.jacobian(model.ode(x, [0, 0, 0, 0], p), x)])
+    jac = ca.Function("j", [x], [ca.jacobian(model.ode(x, [0] * len(model.inputs), p), x)])
     lam = np.linalg.eigvals(np.asarray(jac(x0), float))
     assert np.max(lam.real) < 1e-9  # hover is stable (zeros: position, heading, |q|)
     assert np.max(np.abs(lam)) == pytest.approx(1 / params.motor_tau, rel=1e-6)

@@ -11,18 +11,20 @@ from ._algorithm import (Algorithm, AlgorithmKind, JacobiAlgorithm, SequentialAl
                          algorithm_for)
 from ._batch import BatchLibrary, RealBatch, RealCall, StepBatch
 from ._execution import (Execution, Manipulator, Measurement, Observer, RunStatus, StartEvent,
-                         StatusKind, StepEvent)
+                         StatusKind, StepEvent, WindSource)
 from ._manipulators import PositionDelay, PositionNoise
 from ._observers import Progress, Recorder
 from ._radio import BernoulliLoss, GilbertElliottLoss, LinkStatistics, LossProcess, RadioLink
 from ._streams import RandomStream, stream_generator
+from ._wind import DrydenTurbulence, ShapingFilter, WindField, dryden_filter
 from ._slave import FmuError, FmuUnit, PortBlock, Slave
 from ._structure import AgentSlaves, FmuChoice, SystemStructure, bumpless_states, plant_of
 
 __all__ = [
     "AgentSlaves", "Algorithm", "AlgorithmKind", "BatchLibrary", "BernoulliLoss",
     "GilbertElliottLoss", "LinkStatistics", "LossProcess", "RadioLink", "RandomStream",
-    "stream_generator", "Execution", "FmuChoice",
+    "stream_generator", "DrydenTurbulence", "ShapingFilter", "WindField", "WindSource",
+    "dryden_filter", "Execution", "FmuChoice",
     "FmuError", "FmuUnit", "JacobiAlgorithm", "Manipulator", "Measurement", "Observer",
     "PortBlock", "PositionDelay", "PositionNoise", "Progress", "RealBatch", "RealCall",
     "Recorder", "RunStatus", "SequentialAlgorithm", "Slave", "StartEvent", "StatusKind",

@@ -30,7 +30,8 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from niswarm.models import ATTITUDE_OUTPUTS, COMMAND_INPUTS, POSITION_OUTPUTS, THRUST_OUTPUTS
+from niswarm.models import (ATTITUDE_OUTPUTS, COMMAND_INPUTS, POSITION_OUTPUTS, THRUST_OUTPUTS,
+                            WIND_INPUTS)
 
 from ._algorithm import Algorithm, SequentialAlgorithm
 from ._batch import BatchLibrary, RealBatch, RealCall, StepBatch
@@ -38,9 +39,10 @@ from ._slave import FmuError, FmuUnit, Slave
 from ._structure import SystemStructure
 
 __all__ = ["Execution", "Manipulator", "Measurement", "Observer", "RunStatus", "StartEvent",
-           "StatusKind", "StepEvent"]
+           "StatusKind", "StepEvent", "WindSource"]
 
 CONTROLLER_INPUTS = ("xi.x", "xi.y", "xi.z")
+WIND_INPUTS = ("wind.x", "wind.y", "wind.z")
 CONTROLLER_OUTPUTS = ("u.x", "u.y", "u.z")
 
 
@@ -155,6 +157,14 @@ class Manipulator(Protocol):
         ...
 
 
+class WindSource(Protocol):
+    """The air velocity at every agent (written to the plants' ``wind.x/y/z`` inputs)."""
+
+    def velocity(self, k: int) -> NDArray[np.float64]:
+        """(m, 3) wind at communication point ``k`` [m/s, ENU], held over the step."""
+        ...
+
+
 def _initialise(slave: Slave, params: Mapping[str, float], t0: float, t_end: float) -> None:
     """Instantiate, set parameters (every name must exist), initialise."""
     slave.instantiate()
@@ -178,13 +188,17 @@ class Execution:
         algorithm: the master algorithm (default :class:`SequentialAlgorithm`).
         observers: called in order at start, at every point and at the end.
         manipulators: applied in order to the measured positions at every point.
+        wind: the air velocity written to every plant with its command (None: the plants'
+            ``wind`` inputs keep their start value, still air).
     """
 
     def __init__(self, structure: SystemStructure, *, workdir: Path,
                  algorithm: Algorithm | None = None,
                  observers: Sequence[Observer] = (),
-                 manipulators: Sequence[Manipulator] = ()) -> None:
+                 manipulators: Sequence[Manipulator] = (),
+                 wind: WindSource | None = None) -> None:
         self.structure = structure
+        self.wind = wind
         self.algorithm = algorithm or SequentialAlgorithm()
         self.observers = tuple(observers)
         self.manipulators = tuple(manipulators)
@@ -197,6 +211,7 @@ class Execution:
         self._plants: list[Slave] = []
         self._controllers: list[Slave] = []
         self._batched = False
+        self._wind_in: RealBatch | None = None
         self._chunk_start, self._chunk_b = 0, np.zeros((0, m, 3))
         self._chunk_h, self._chunk_r = np.zeros((0, m, 3)), np.zeros((0, tau, 3))
         self._extras: tuple[str, ...] = ()
@@ -269,6 +284,8 @@ class Execution:
                                   [c.block(CONTROLLER_INPUTS) for c in controllers])
         self._ctrl_out = RealBatch(lib, RealCall.GET, controllers,
                                    [c.block(CONTROLLER_OUTPUTS) for c in controllers])
+        self._wind_in = (RealBatch(lib, RealCall.SET, plants, [p.block(WIND_INPUTS) for p in plants])
+                         if self.wind is not None else None)
         self._step = StepBatch(lib, self.slaves)
         self._extra = _read_only(self._plant_out.values[:, 3:])  # its buffer is never reallocated
 
@@ -313,9 +330,12 @@ class Execution:
                            self.structure.time(self._k), "command u is not finite (NaN or inf)")
 
     def write_u(self) -> None:
-        """u_i to every plant, one batched call."""
+        """u_i to every plant, one batched call (and the wind, when there is one)."""
         self._plant_in.values[:] = self._u
         self._plant_in()
+        if self._wind_in is not None:
+            self._wind_in.values[:] = self.wind.velocity(self._k)
+            self._wind_in()
 
     def compute_xi(self, k: int) -> None:
         """xi = L_f (y - h) + L_tau r = L_f y + b_k, with b_k = L_tau r(t_k) - L_f h(t_k)

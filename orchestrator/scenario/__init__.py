@@ -10,7 +10,8 @@ from ._format import (Agent, CircleFormation, CircleTrajectory, ConstantFormatio
                       LissajousTrajectory, LossModel, Measurement, Outputs, Pin, PiecewiseFormation,
                       PiecewiseSegment, Plant, PlantKind, Radio, ReplayBackend, Scenario, Simulation,
                       StateSpaceSpec, StaticThenVelocityTrajectory, StaticTrajectory, Target,
-                      Trajectory, TransferFunctionSpec, Vec3, WaypointsTrajectory)
+                      Trajectory, TransferFunctionSpec, Turbulence, Vec3, WaypointsTrajectory,
+                      Wind)
 from ._graph import ordered_agents, scenario_controller, scenario_realisation, scenario_topology
 from ._load import (LoadedScenario, load_scenario, loads_scenario, parse_scenario_text,
                     validate_file, validate_scenario)
@@ -25,8 +26,8 @@ __all__ = [
     "Pin", "PiecewiseFormation", "PiecewiseSegment", "Plant", "PlantKind", "Problem",
     "Radio", "ReplayBackend", "Scenario", "ScenarioError", "ScenarioSignals", "Simulation",
     "StateSpaceSpec", "StaticThenVelocityTrajectory", "StaticTrajectory", "Target",
-    "TargetSignal", "TimeSignal", "Trajectory", "TransferFunctionSpec", "Vec3",
-    "WaypointsTrajectory", "certify", "format_certificate", "formation_signal",
+    "TargetSignal", "TimeSignal", "Trajectory", "TransferFunctionSpec", "Turbulence", "Vec3",
+    "WaypointsTrajectory", "Wind", "certify", "format_certificate", "formation_signal",
     "load_scenario", "loads_scenario", "ordered_agents", "parse_scenario_text", "scenario_controller",
     "scenario_realisation", "scenario_topology", "target_signal", "validate_file", "validate_scenario",
 ]

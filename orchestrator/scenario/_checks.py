@@ -19,6 +19,7 @@ from ._format import (
     PiecewiseFormation,
     Scenario,
     StaticThenVelocityTrajectory,
+    Turbulence,
     WaypointsTrajectory,
 )
 from niswarm.models import plant_spec
@@ -230,6 +231,38 @@ def _radio(sc: Scenario) -> Found:
                                       "(got 0 with loss_good = 0)")
 
 
+def _wind(sc: Scenario) -> Found:
+    """Turbulence needs a positive sigma, positive length scales and a horizontal mean wind
+    to carry it; a wind needs a plant with drag to act on."""
+    wind = sc.wind
+    dryden = wind.turbulence is Turbulence.DRYDEN
+    if not dryden and any(wind.sigma):
+        yield "wind.sigma", "is used only by turbulence = 'dryden' (got turbulence = 'none')"
+    if dryden:
+        if any(s < 0 for s in wind.sigma) or not any(wind.sigma):
+            yield "wind.sigma", f"must be >= 0 with at least one > 0 (got {list(wind.sigma)})"
+        if any(L <= 0 for L in wind.length_scale):
+            yield "wind.length_scale", f"must be > 0 (got {list(wind.length_scale)})"
+        if wind.mean[0] == 0 and wind.mean[1] == 0:
+            yield "wind.mean", ("needs a horizontal part: Dryden turbulence is carried past the "
+                                f"vehicle at the mean wind speed (got {list(wind.mean)})")
+    if (dryden or any(wind.mean)) and not _any_drag(sc):
+        yield "wind", ("acts through the plants' drag, which is 0 for every agent: set "
+                       "plant.parameters.drag_xy / drag_z [1/s] (docs/realism.md)")
+
+
+def _any_drag(sc: Scenario) -> bool:
+    """Whether some agent's plant has drag (a third-party plant FMU may have)."""
+    for agent in sc.agents:
+        plant = agent.plant or sc.plant
+        if plant.fmu is not None:
+            return True
+        defaults = plant_spec(plant.model).parameter_defaults
+        if any(plant.parameters.get(n, defaults.get(n, 0.0)) > 0 for n in ("drag_xy", "drag_z")):
+            return True
+    return False
+
+
 # Each check with the top-level sections it reads: it runs when all of them are valid.
 _CHECKS: tuple[tuple[Callable[[Scenario], Found], frozenset[str]], ...] = (
     (_names, frozenset({"agents", "groups", "targets"})),
@@ -242,6 +275,7 @@ _CHECKS: tuple[tuple[Callable[[Scenario], Found], frozenset[str]], ...] = (
     (_plant_parameters, frozenset({"plant", "agents"})),
     (_record_grid, frozenset({"simulation", "outputs", "targets", "groups"})),
     (_radio, frozenset({"radio"})),
+    (_wind, frozenset({"wind", "plant", "agents"})),
 )
 
 

@@ -50,6 +50,8 @@ __all__ = [
     "Measurement",
     "LossModel",
     "Radio",
+    "Turbulence",
+    "Wind",
     "ReplayBackend",
     "Outputs",
     "Scenario",
@@ -339,6 +341,32 @@ class Radio(_Record):
     uplink_every: int = Field(1, ge=1, description="position report period [communication steps]")
 
 
+class Turbulence(enum.StrEnum):
+    """Gusts on top of the mean wind (``wind.turbulence``): ``none`` or ``dryden``."""
+
+    NONE = "none"
+    DRYDEN = "dryden"
+
+
+class Wind(_Record):
+    """The air velocity at every agent: a constant ``mean`` plus turbulence.
+
+    The plants feel it through their drag (``drag_xy``, ``drag_z`` [1/s]: the force is
+    ``-m D (v - wind)``).  Dryden turbulence (MIL-F-8785C) is carried past each vehicle
+    at the mean horizontal wind speed, an independent realisation per agent, drawn from
+    the wind's own stream of ``seed``; ``sigma`` and ``length_scale`` are given along the
+    mean wind, across it and vertically.  Defaults of ``length_scale``: the low-altitude
+    model at its lowest height, 10 ft: L_w = 10 ft, L_u = L_v = 10 ft / (0.177 +
+    0.000823 * 10)^1.2 (docs/realism.md).
+    """
+
+    mean: Vec3 = Field((0.0, 0.0, 0.0), description="constant wind, ENU [m/s]")
+    turbulence: Turbulence = Turbulence.NONE
+    sigma: Vec3 = Field((0.0, 0.0, 0.0), description="dryden: std along, across, vertical [m/s]")
+    length_scale: Vec3 = Field((23.05, 23.05, 3.048),
+                               description="dryden: L_u, L_v, L_w [m]")
+
+
 class Outputs(_Record):
     csv: bool = True
     replay: tuple[ReplayBackend, ...] = ()
@@ -362,4 +390,5 @@ class Scenario(_Record):
     graph: Graph
     measurement: Measurement = Measurement()
     radio: Radio = Radio()
+    wind: Wind = Wind()
     outputs: Outputs = Outputs()
