@@ -22,7 +22,7 @@ from .master._streams import RandomStream, stream_generator
 from .master._wind import DrydenTurbulence, WindField
 from .master._observers import Progress, Recorder
 from .master._structure import SystemStructure
-from .results._metrics import compute_metrics
+from .results._metrics import CommandLimits, compute_metrics
 from .results._reader import RESULT_FILES
 from .results._recording import Recording
 from .results._writer import write_csv, write_json, write_npz
@@ -151,10 +151,11 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
     metrics = None
     if recording is not None and recording.t.size:
         events = [structure.time(k) for k in structure.event_steps]
-        metrics = compute_metrics(recording, events=events) | {
+        metrics = compute_metrics(recording, events=events,
+                                  limits=_command_limits(sc, structure.agent_names)) | {
             "complete": status.kind is StatusKind.COMPLETED}
         if radio is not None:
-            metrics["radio"] = radio.statistics().summary(structure.agent_names)
+            _add_radio(metrics, radio.statistics().summary(structure.agent_names))
     run_info = {
         "status": str(status), "scenario": sc.model_dump(mode="json"),
         "scenario_file": str(loaded.source), "seed": sc.seed,
@@ -166,6 +167,33 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
     if out is not None:
         _write(out, sc, recording, metrics, run_info)
     return RunResult(status, out, recording, metrics, run_info, wall, rtf)
+
+
+def _command_limits(sc: Scenario, order: Sequence[str]) -> list[CommandLimits | None]:
+    """Per agent (in ``order``), the inner-loop limits of a built-in quadcopter plant (its
+    defaults with the scenario's overrides); None for other plants."""
+    by_name = {a.name: a for a in sc.agents}
+    out: list[CommandLimits | None] = []
+    for name in order:
+        plant = by_name[name].plant or sc.plant
+        if plant.fmu is not None or plant.model is not PlantKind.QUADCOPTER:
+            out.append(None)
+            continue
+        p = plant_spec(plant.model).parameter_defaults | plant.parameters
+        out.append(CommandLimits(a_z_min=p["collective_thrust_min"] / p["mass"],
+                                 a_z_max=p["collective_thrust_max"] / p["mass"],
+                                 gravity=p["gravity"], tilt_max=p["tilt_max"]))
+    return out
+
+
+def _add_radio(metrics: dict[str, Any], radio: dict[str, Any]) -> None:
+    """The radio's counts in ``metrics``: ``radio`` itself, and ``packets_lost`` per group
+    and per agent beside the other figures."""
+    metrics["radio"] = radio
+    for name, link in radio["agents"].items():
+        metrics["agents"][name]["packets_lost"] = link["lost"]
+    for group in metrics["groups"].values():
+        group["packets_lost"] = sum(radio["agents"][a]["lost"] for a in group["agents"])
 
 
 def _loss_process(radio: Radio) -> LossProcess | None:

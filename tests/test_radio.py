@@ -44,7 +44,15 @@ def test_zero_loss_radio_is_bit_identical_to_no_radio() -> None:
     lossless = _run(_exp1(measurement=noise, radio={"loss": "bernoulli", "loss_probability": 0.0}))
     for field in ("y", "xi", "u", "e"):
         assert np.array_equal(getattr(base.recording, field), getattr(lossless.recording, field)), field
-    assert {k: v for k, v in lossless.metrics.items() if k != "radio"} == base.metrics
+    def without_counts(metrics: dict) -> dict:
+        out = {k: v for k, v in metrics.items() if k != "radio"}
+        out["agents"] = {a: {k: v for k, v in f.items() if k != "packets_lost"}
+                         for a, f in metrics["agents"].items()}
+        out["groups"] = {g: {k: v for k, v in f.items() if k != "packets_lost"}
+                         for g, f in metrics["groups"].items()}
+        return out
+
+    assert without_counts(lossless.metrics) == base.metrics
     assert lossless.metrics["radio"]["lost"] == 0 and lossless.metrics["radio"]["sent"] == 4 * 4000
 
 
@@ -63,6 +71,8 @@ def test_bernoulli_loss_rate_is_within_three_sigma_of_p() -> None:
     fresh = np.all(np.abs(seen[1:] - y[1:]) < 1e-12, axis=2)
     assert np.all(held ^ fresh)
     assert held.sum() == radio["lost"]
+    assert result.metrics["groups"]["A"]["packets_lost"] == radio["lost"]
+    assert result.metrics["agents"]["cf2"]["packets_lost"] == radio["agents"]["cf2"]["lost"]
     # a fifth of the reports lost still settles the formation before the target moves
     assert np.linalg.norm(result.recording.e[(result.recording.t > 20) & (result.recording.t < 25)],
                           axis=2).max() < 0.01

@@ -15,13 +15,13 @@ the writer stores, :func:`load_recording` reads back and ``niswarm.viz`` draws);
 """
 
 from ._atomic import atomic_writer, write_bytes_atomic, write_text_atomic
-from ._metrics import THRESHOLDS, compute_metrics
+from ._metrics import MOVING_AVERAGE_S, THRESHOLDS, CommandLimits, compute_metrics
 from ._reader import RESULT_FILES, Results
 from ._recording import Recording, RecordingError, load_recording
 from ._writer import write_csv, write_json, write_npz
 
 __all__ = [
-    "RESULT_FILES", "Recording", "RecordingError", "Results", "THRESHOLDS", "atomic_writer",
+    "CommandLimits", "MOVING_AVERAGE_S", "RESULT_FILES", "Recording", "RecordingError", "Results", "THRESHOLDS", "atomic_writer",
     "compute_metrics", "load_recording", "write_bytes_atomic", "write_csv", "write_json",
     "write_npz", "write_text_atomic",
 ]

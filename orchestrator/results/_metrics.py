@@ -1,18 +1,90 @@
-"""Run metrics: settle times and peaks per segment between target events, per-agent figures."""
+"""Run metrics: settle times and peaks per segment between target events, per-agent figures,
+and the figures of noisy runs per group and per agent (steady RMS and 95th percentile of
+‖e_i‖, settle time of a moving-average error, command saturation time)."""
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import NDArray
 
 from niswarm.models import peak, settle_time
 
 from ._recording import Recording
 
-__all__ = ["THRESHOLDS", "compute_metrics"]
+__all__ = ["MOVING_AVERAGE_S", "THRESHOLDS", "CommandLimits", "compute_metrics"]
 
 THRESHOLDS = (0.05, 0.01)  # m
+MOVING_AVERAGE_S = 1.0  # s, window of the moving-average error
+
+
+@dataclass(frozen=True, slots=True)
+class CommandLimits:
+    """What a quadcopter's inner loop can do (it clips the command beyond these).
+
+    Attributes:
+        a_z_min, a_z_max: collective specific thrust range, collective_thrust_min/max
+            divided by the mass [m/s²]; gravity [m/s²]; tilt_max [rad].
+    """
+
+    a_z_min: float
+    a_z_max: float
+    gravity: float
+    tilt_max: float
+
+    def saturated(self, u: NDArray[np.float64]) -> NDArray[np.bool_]:
+        """(n,) whether the commands u (n, 3) [m/s²] are clipped: the vertical specific
+        thrust is out of range, or the horizontal part exceeds what the tilt and the
+        thrust allow (the inner loop's ``limit_specific_thrust``)."""
+        a_z = u[:, 2] + self.gravity
+        clipped_z = (a_z < self.a_z_min) | (a_z > self.a_z_max)
+        a_z = np.clip(a_z, self.a_z_min, self.a_z_max)
+        h_max = np.minimum(a_z * np.tan(self.tilt_max),
+                           np.sqrt(np.maximum(self.a_z_max**2 - a_z**2, 0.0)))
+        return clipped_z | (np.hypot(u[:, 0], u[:, 1]) > h_max)
+
+
+def _moving_average(t: NDArray[np.float64], x: NDArray[np.float64],
+                    window: float) -> NDArray[np.float64]:
+    """Causal mean of x (n,) over the samples in (t - window, t]."""
+    c = np.concatenate([[0.0], np.cumsum(x)])
+    first = np.searchsorted(t, t - window, side="right")
+    idx = np.arange(t.size)
+    return (c[idx + 1] - c[first]) / (idx + 1 - first)
+
+
+def _steady(norms: NDArray[np.float64]) -> dict[str, float]:
+    """RMS and 95th percentile of ‖e‖ samples (any shape) [m]."""
+    return {"rms_e_norm_m": float(np.sqrt(np.mean(norms**2))),
+            "p95_e_norm_m": float(np.percentile(norms, 95.0))}
+
+
+def _group_metrics(rec: Recording, e_norm: NDArray[np.float64],
+                   bounds: list[tuple[int, int]], saturated: NDArray[np.bool_] | None,
+                   dt: float) -> dict[str, dict]:
+    """Per group, per segment: the steady window (the segment's second half), RMS and 95th
+    percentile of ‖e_i‖ over it (all the group's agents), the settle time of the moving
+    average of max_i ‖e_i‖; the group's command saturation time."""
+    out: dict[str, dict] = {}
+    for g, name in enumerate(rec.group_names):
+        members = rec.group_members(g)
+        worst = e_norm[:, members].max(axis=1)
+        ma = _moving_average(rec.t, worst, MOVING_AVERAGE_S)
+        segments = []
+        for a, b in bounds:
+            half = a + (b - a) // 2
+            segments.append({
+                "steady_from_s": float(rec.t[half]),
+                **_steady(e_norm[half:b, members]),
+                "ma_settle_time_s": {f"{th:g}": settle_time(rec.t[a:b], ma[a:b], th)
+                                     for th in THRESHOLDS}})
+        entry: dict = {"agents": [rec.agents[i] for i in members], "segments": segments}
+        if saturated is not None:
+            entry["saturation_time_s"] = float(saturated[:, members].any(axis=1).sum() * dt)
+        out[name] = entry
+    return out
 
 
 def _segments(t: np.ndarray, events: Sequence[float]) -> list[tuple[int, int]]:
@@ -21,13 +93,22 @@ def _segments(t: np.ndarray, events: Sequence[float]) -> list[tuple[int, int]]:
     return [(a, b) for a, b in zip(edges, edges[1:]) if b > a]
 
 
-def compute_metrics(rec: Recording, *, events: Sequence[float] = ()) -> dict:
+def compute_metrics(rec: Recording, *, events: Sequence[float] = (),
+                    limits: Sequence[CommandLimits | None] | None = None) -> dict:
     """``metrics.json``'s content (``docs/orchestrator.md``).
 
     Args:
         rec: the run's recording (at least one sample).
         events: target event times inside the run [s]; segments split there.
+        limits: per agent (recording order), the command limits of its plant, or None
+            for a plant without (the double integrator); saturation times are reported
+            when given.
+
+    Raises:
+        ValueError: when ``limits`` does not have one entry per agent.
     """
+    if limits is not None and len(limits) != rec.m:
+        raise ValueError(f"'limits' needs one entry per agent: {rec.m} (got {len(limits)})")
     agents = rec.agents
     e_norm = np.linalg.norm(rec.e, axis=2)      # (n, m)
     e_max = e_norm.max(axis=1)                  # (n,)
@@ -43,10 +124,22 @@ def compute_metrics(rec: Recording, *, events: Sequence[float] = ()) -> dict:
             "t_start": float(t[0]), "t_end": float(t[-1] if last else rec.t[b]),
             "settle_time_s": {f"{th:g}": settle_time(t, err, th) for th in THRESHOLDS},
             "peak_e_norm_m": float(value), "t_peak_s": float(when)})
-    per_agent = {
-        name: {"final_e_norm_m": float(e_norm[-1, i]),
-               "rms_e_norm_m": float(np.sqrt(np.mean(e_norm[:, i] ** 2))),
-               "peak_xi_norm_m": float(xi_norm[:, i].max())}
-        for i, name in enumerate(agents)}
+    dt = float(rec.t[1] - rec.t[0]) if rec.n > 1 else 0.0  # the recording period [s]
+    saturated = None
+    if limits is not None:
+        saturated = np.zeros(e_norm.shape, dtype=bool)
+        for i, lim in enumerate(limits):
+            if lim is not None:
+                saturated[:, i] = lim.saturated(rec.u[:, i])
+    per_agent = {}
+    for i, name in enumerate(agents):
+        per_agent[name] = {
+            "final_e_norm_m": float(e_norm[-1, i]),
+            "rms_e_norm_m": float(np.sqrt(np.mean(e_norm[:, i] ** 2))),
+            "peak_xi_norm_m": float(xi_norm[:, i].max()),
+            "steady": [_steady(e_norm[a + (b - a) // 2:b, i]) for a, b in bounds]}
+        if saturated is not None:
+            per_agent[name]["saturation_time_s"] = float(saturated[:, i].sum() * dt)
     return {"thresholds_m": list(THRESHOLDS), "segments": segments, "agents": per_agent,
-            "samples": int(rec.t.size)}
+            "groups": _group_metrics(rec, e_norm, bounds, saturated, dt),
+            "moving_average_s": MOVING_AVERAGE_S, "samples": int(rec.t.size)}
