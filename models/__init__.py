@@ -22,7 +22,8 @@ from ._ni import (NICheckMethod, NICondition, NIFailure, NIReport, check_sni,
                   imaginary_part_margin)
 from ._reference import (ReferenceInputError, ReferenceSolution, continuous_reference,
                          sampled_reference)
-from ._stability import (CertificateError, SigmaSweep, closed_loop_roots, largest_stable_step,
+from ._stability import (CertificateError, SigmaSweep, closed_loop_roots,
+                         delayed_spectral_radius, largest_stable_delay, largest_stable_step,
                          sampled_spectral_radius, stable_sigma_range)
 from ._tf import LTIError, StateSpace, TransferFunction, discretise_zoh, realise
 from ._tracking import peak, settle_time, tracking_error, worst_agent_error
@@ -38,8 +39,8 @@ __all__ = [
     "UndirectedEdge", "certificate", "check_assumptions", "check_formation_weights",
     "check_sni", "closed_loop_roots", "continuous_reference", "diagonal_blocks",
     "discretise_zoh", "formation_weights", "group_indices", "imaginary_part_margin",
-    "laplacians", "largest_stable_step", "peak", "realise", "sampled_reference",
-    "sampled_spectral_radius", "settle_time", "stable_sigma_range", "tracking_error",
+    "laplacians", "delayed_spectral_radius", "largest_stable_delay", "largest_stable_step",
+    "peak", "realise", "sampled_reference", "sampled_spectral_radius", "settle_time", "stable_sigma_range", "tracking_error",
     "worst_agent_error",
 ]
 

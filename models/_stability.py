@@ -21,6 +21,8 @@ __all__ = [
     "CertificateError",
     "SigmaSweep",
     "closed_loop_roots",
+    "delayed_spectral_radius",
+    "largest_stable_delay",
     "largest_stable_step",
     "mode_spectral_radius",
     "positive",
@@ -119,6 +121,59 @@ def mode_spectral_radius(ss: StateSpace, *, sigma: float, eigenvalue: complex, s
     """Spectral radius of one mode's sampled loop, given ``discretise_zoh(ss, step)``."""
     M = _sampled_mode_matrix(ss, sigma, eigenvalue, step, Ad, Bd)
     return float(np.max(np.abs(np.linalg.eigvals(M))))
+
+
+def _delayed_mode_matrix(ss: StateSpace, sigma: float, lam: complex, step: float,
+                         Ad: FloatArray, Bd: FloatArray, delay: int) -> NDArray[Any]:
+    """The sampled loop whose controller sees p of ``delay`` steps ago: state
+    ``(p_k, v_k, x_c,k, p_{k-1}, ..., p_{k-delay})``."""
+    if delay == 0:
+        return _sampled_mode_matrix(ss, sigma, lam, step, Ad, Bd)
+    n, h = ss.n_states, step
+    size = n + 2 + delay
+    seen = size - 1  # the column of p_{k-delay}
+    d, c = sigma * ss.D[0, 0] * lam, sigma * ss.C[0]
+    M = np.zeros((size, size), dtype=_dtype(lam))
+    M[0, 0], M[0, 1], M[0, 2:n + 2], M[0, seen] = 1.0, h, 0.5 * h * h * c, 0.5 * h * h * d
+    M[1, 1], M[1, 2:n + 2], M[1, seen] = 1.0, h * c, h * d
+    M[2:n + 2, 2:n + 2] = Ad
+    M[2:n + 2, seen] += Bd[:, 0] * lam
+    M[n + 2, 0] = 1.0  # p_{k-1} <- p_k
+    for j in range(1, delay):
+        M[n + 2 + j, n + 1 + j] = 1.0  # p_{k-j-1} <- p_{k-j}
+    return M
+
+
+def delayed_spectral_radius(controller: TransferFunction | StateSpace, *, sigma: float,
+                            eigenvalues: NDArray[Any], step: float, delay_steps: int) -> float:
+    """Largest spectral radius over ``eigenvalues`` of the sampled loop with a pure
+    latency: the controller's input xi_k is computed from the positions of
+    ``delay_steps`` communication points ago (the master's ``measurement.delay_steps``).
+
+    Raises:
+        CertificateError: when ``delay_steps`` < 0 or ``step`` <= 0.
+    """
+    positive("step", step)
+    if delay_steps < 0:
+        raise CertificateError(f"'delay_steps' must be >= 0 (got {delay_steps})")
+    ss = siso_state_space(controller)
+    Ad, Bd = discretise_zoh(ss, step)
+    return max(float(np.max(np.abs(np.linalg.eigvals(
+        _delayed_mode_matrix(ss, sigma, lam, step, Ad, Bd, delay_steps)))))
+        for lam in eigenvalues)
+
+
+def largest_stable_delay(controller: TransferFunction | StateSpace, *, sigma: float,
+                         eigenvalues: NDArray[Any], step: float,
+                         max_delay: int = 1000) -> int | None:
+    """The largest latency [communication steps] for which the sampled loop is stable,
+    counting up from 0 to the first unstable delay; -1 when even no delay is unstable,
+    None when every delay up to ``max_delay`` is stable."""
+    for delay in range(max_delay + 1):
+        if delayed_spectral_radius(controller, sigma=sigma, eigenvalues=eigenvalues,
+                                   step=step, delay_steps=delay) >= 1.0:
+            return delay - 1
+    return None
 
 
 def largest_stable_step(controller: TransferFunction | StateSpace, *, sigma: float,

@@ -12,7 +12,7 @@ from run_helpers import SCENARIOS
 from niswarm.models import laplacians
 from niswarm.orchestrator import Measurement, PlantKind, loads_scenario, run_scenario, validate_scenario
 from niswarm.orchestrator.master import GilbertElliottLoss, RadioLink
-from niswarm.orchestrator.scenario import scenario_topology
+from niswarm.orchestrator.scenario import scenario_realisation, scenario_topology
 
 DI = PlantKind.DOUBLE_INTEGRATOR
 
@@ -140,3 +140,36 @@ def test_radio_fields_are_validated() -> None:
     assert any(p.path == "radio.loss_probability" for p in validate_scenario(certain))
     never = _exp1(radio={"loss": "gilbert-elliott", "p_good_to_bad": 0.0})
     assert any("no packet is ever lost" in p.message for p in validate_scenario(never))
+
+
+def _hover_di(delay: int) -> dict:
+    """exp1 with double integrators holding a fixed square around a static target."""
+    data = _exp1(measurement={"delay_steps": delay})
+    data["simulation"]["duration"] = 60.0
+    data["targets"][0]["trajectory"] = {"kind": "static", "position": [0.0, 0.0, 1.0]}
+    data["groups"][0]["formation"] = {"kind": "constant", "offsets": [
+        [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]]}
+    return data
+
+
+def test_latency_margin_and_growth_rate_are_the_delayed_loops_spectral_radius() -> None:
+    from niswarm.models import (delayed_spectral_radius, diagonal_blocks, largest_stable_delay,
+                                sampled_spectral_radius)
+
+    sc = loads_scenario(_hover_di(0)).scenario
+    eigs = np.concatenate([np.linalg.eigvals(b) for b in diagonal_blocks(scenario_topology(sc))])
+    N, sigma, h = scenario_realisation(sc), sc.controller.sigma, sc.simulation.communication_step
+    # no delay: the certificate's own sampled loop
+    assert delayed_spectral_radius(N, sigma=sigma, eigenvalues=eigs, step=h, delay_steps=0) == \
+        sampled_spectral_radius(N, sigma=sigma, eigenvalues=eigs, step=h)
+    d_max = largest_stable_delay(N, sigma=sigma, eigenvalues=eigs, step=h)
+    assert d_max == 9  # 90 ms at 100 Hz for exp1
+    for d in (d_max, d_max + 1):
+        rho = delayed_spectral_radius(N, sigma=sigma, eigenvalues=eigs, step=h, delay_steps=d)
+        e = np.abs(_run(_hover_di(d)).recording.e).max(axis=(1, 2))
+        # the envelope of the error per 5 s window, from t = 10 s (fast modes gone)
+        env = np.array([e[k:k + 500].max() for k in range(1000, 6000, 500)])
+        rate = np.median(np.diff(np.log(env))) / 500  # per communication step
+        # measured -2.3e-3 vs -2.34e-3 (d = 9) and 2.81e-4 vs 2.84e-4 (d = 10): 5 % allowed
+        assert rate == pytest.approx(np.log(rho), rel=0.05), d
+        assert (rate < 0) == (d == d_max)
