@@ -173,3 +173,14 @@ def test_latency_margin_and_growth_rate_are_the_delayed_loops_spectral_radius() 
         # measured -2.3e-3 vs -2.34e-3 (d = 9) and 2.81e-4 vs 2.84e-4 (d = 10): 5 % allowed
         assert rate == pytest.approx(np.log(rho), rel=0.05), d
         assert (rate < 0) == (d == d_max)
+
+
+@pytest.mark.parametrize("name", ["exp1_hardware", "exp2_hardware"])
+def test_hardware_scenarios_validate_and_run(name: str) -> None:
+    data = tomllib.loads((SCENARIOS / f"{name}.toml").read_text())
+    assert validate_scenario(data) == []
+    data["simulation"]["duration"] = 1.0
+    result = run_scenario(loads_scenario(data))
+    assert result.completed, result.status
+    radio = result.metrics["radio"]
+    assert radio["sent"] == len(data["agents"]) * 100 and 0 <= radio["lost"] < radio["sent"]

@@ -1,0 +1,112 @@
+"""Figures of docs/realism.md: what sensing, radio and wind do to Exp 1 and Exp 2.
+
+Run ``python benchmarks/realism_figures.py`` (a few minutes on 2 cores) or with
+``--quick`` (fewer bisection steps).  Prints, for the shipped scenarios:
+
+1. steady RMS and 95th percentile of ‖e_i‖ per group (second half of each segment) for
+   ``exp1_hardware`` / ``exp2_hardware`` with quadcopters, and the same with one realism
+   source at a time (LPS noise only, radio only, wind only) — no on-board estimator exists
+   yet, so the base station receives the raw fixes;
+2. for Exp 1 (no noise, no wind): the largest latency [steps] and the largest Bernoulli
+   loss rate at which the formation still settles below 5 cm before the target moves
+   (max_i ‖e_i‖ over t in [15, 25) s), double integrators and quadcopters, found by
+   bisection (loss: seeded, seed 0), beside the certificate's exact prediction for pure
+   latency (``niswarm.models.largest_stable_delay``; it models the double integrator).
+"""
+
+from __future__ import annotations
+
+import argparse
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+from niswarm.models import PlantKind, diagonal_blocks, largest_stable_delay
+from niswarm.orchestrator import loads_scenario, run_scenario
+from niswarm.orchestrator.scenario import scenario_realisation, scenario_topology
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENARIOS = ROOT / "scenarios"
+SETTLED = 0.05  # m
+
+
+def _data(name: str) -> dict:
+    return tomllib.loads((SCENARIOS / f"{name}.toml").read_text())
+
+
+def _steady(data: dict) -> dict[str, tuple[float, float, str]]:
+    result = run_scenario(loads_scenario(data))
+    out = {}
+    for g, entry in result.metrics["groups"].items():
+        seg = entry["segments"][0]  # before the target moves
+        out[g] = (seg["rms_e_norm_m"], seg["p95_e_norm_m"], str(result.status))
+    return out
+
+
+def _settles(data: dict) -> bool:
+    result = run_scenario(loads_scenario(data))
+    if not result.completed:
+        return False
+    rec = result.recording
+    window = (rec.t >= 15.0) & (rec.t < 25.0)
+    return bool(np.linalg.norm(rec.e[window], axis=2).max() < SETTLED)
+
+
+def _exp1(plant: PlantKind, **sections: dict) -> dict:
+    data = _data("exp1")
+    data["simulation"]["duration"] = 25.0
+    data["plant"] = {"model": plant.value}
+    data.update(sections)
+    return data
+
+
+def largest_settling_delay(plant: PlantKind, hi: int = 40) -> int:
+    """Largest delay [steps] that settles, by bisection on [0, hi]."""
+    lo = 0
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        lo, hi = (mid, hi) if _settles(_exp1(plant, measurement={"delay_steps": mid})) else (lo, mid)
+    return lo
+
+
+def largest_settling_loss(plant: PlantKind, *, iterations: int) -> float:
+    """Largest Bernoulli loss rate that settles, by bisection on [0, 0.99]."""
+    lo, hi = 0.0, 0.99
+    for _ in range(iterations):
+        mid = 0.5 * (lo + hi)
+        radio = {"loss": "bernoulli", "loss_probability": mid}
+        lo, hi = (mid, hi) if _settles(_exp1(plant, radio=radio)) else (lo, mid)
+    return lo
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="fewer bisection steps")
+    args = parser.parse_args()
+    print("1. steady ‖e_i‖ per group, first segment's second half (quadcopters, raw LPS fixes)")
+    for name in ("exp1_hardware", "exp2_hardware"):
+        full = _data(name)
+        variants = {"all": full}
+        for keep in ("measurement", "radio", "wind"):
+            v = {k: val for k, val in full.items() if k not in {"measurement", "radio", "wind"} - {keep}}
+            variants[f"{keep} only"] = v
+        for label, data in variants.items():
+            for g, (rms, p95, status) in _steady(data).items():
+                print(f"  {name:14s} {label:17s} group {g}: RMS {rms * 100:7.2f} cm   "
+                      f"p95 {p95 * 100:7.2f} cm   ({status})")
+    print("2. Exp 1 settles below 5 cm (t in [15, 25) s): largest latency and loss rate")
+    sc = loads_scenario(_exp1(PlantKind.DOUBLE_INTEGRATOR)).scenario
+    eigs = np.concatenate([np.linalg.eigvals(b) for b in diagonal_blocks(scenario_topology(sc))])
+    predicted = largest_stable_delay(scenario_realisation(sc), sigma=sc.controller.sigma,
+                                     eigenvalues=eigs, step=sc.simulation.communication_step)
+    print(f"  certificate (double integrator, pure latency): stable up to {predicted} steps")
+    for plant in (PlantKind.DOUBLE_INTEGRATOR, PlantKind.QUADCOPTER):
+        delay = largest_settling_delay(plant)
+        loss = largest_settling_loss(plant, iterations=5 if args.quick else 8)
+        print(f"  {plant.value:17s}: latency {delay} steps ({delay * 10} ms); "
+              f"Bernoulli loss {loss:.3f}")
+
+
+if __name__ == "__main__":
+    main()
