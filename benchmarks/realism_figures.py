@@ -3,10 +3,10 @@
 Run ``python benchmarks/realism_figures.py`` (a few minutes on 2 cores) or with
 ``--quick`` (fewer bisection steps).  Prints, for the shipped scenarios:
 
-1. steady RMS and 95th percentile of ‖e_i‖ per group (second half of each segment) for
-   ``exp1_hardware`` / ``exp2_hardware`` with quadcopters, and the same with one realism
-   source at a time (LPS noise only, radio only, wind only) — no on-board estimator exists
-   yet, so the base station receives the raw fixes;
+1. steady RMS and 95th percentile of ‖e_i‖ per group (second half of the first segment)
+   for ``exp1_hardware`` / ``exp2_hardware`` with quadcopters, with the scenarios'
+   estimator and with raw fixes, and with one realism source at a time (the estimator
+   stays on unless "raw");
 2. for Exp 1 (no noise, no wind): the largest latency [steps] and the largest Bernoulli
    loss rate at which the formation still settles below 5 cm before the target moves
    (max_i ‖e_i‖ over t in [15, 25) s), double integrators and quadcopters, found by
@@ -84,16 +84,20 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer bisection steps")
     args = parser.parse_args()
-    print("1. steady ‖e_i‖ per group, first segment's second half (quadcopters, raw LPS fixes)")
+    print("1. steady ‖e_i‖ per group, first segment's second half (quadcopters)")
     for name in ("exp1_hardware", "exp2_hardware"):
         full = _data(name)
-        variants = {"all": full}
-        for keep in ("measurement", "radio", "wind"):
-            v = {k: val for k, val in full.items() if k not in {"measurement", "radio", "wind"} - {keep}}
-            variants[f"{keep} only"] = v
+        raw = {k: v for k, v in full.items() if k != "estimator"}
+        sources = {"measurement", "radio", "wind"}
+        variants = {"all, estimator": full, "all, raw fixes": raw}
+        for keep in sorted(sources):
+            off = sources - {keep} | ({"estimator"} if keep != "measurement" else set())
+            variants[f"{keep} only"] = {k: val for k, val in full.items() if k not in off}
+        variants["measurement, raw"] = {k: val for k, val in raw.items()
+                                        if k not in sources - {"measurement"}}
         for label, data in variants.items():
             for g, (rms, p95, status) in _steady(data).items():
-                print(f"  {name:14s} {label:17s} group {g}: RMS {rms * 100:7.2f} cm   "
+                print(f"  {name:14s} {label:18s} group {g}: RMS {rms * 100:7.2f} cm   "
                       f"p95 {p95 * 100:7.2f} cm   ({status})")
     print("2. Exp 1 settles below 5 cm (t in [15, 25) s): largest latency and loss rate")
     sc = loads_scenario(_exp1(PlantKind.DOUBLE_INTEGRATOR)).scenario

@@ -19,6 +19,7 @@ from ._fmus import ScenarioFmus, build_scenario_fmus
 from .master._algorithm import AlgorithmKind, algorithm_for
 from .master._execution import Execution, Manipulator, Observer, RunStatus, StatusKind
 from .master._manipulators import PositionDelay, PositionNoise
+from .master._estimator import CommandKalmanFilter
 from .master._radio import BernoulliLoss, GilbertElliottLoss, LossProcess, RadioLink
 from .master._streams import RandomStream, stream_generator
 from .master._wind import DrydenTurbulence, WindField
@@ -29,7 +30,7 @@ from .master._interrupt import terminate_as_interrupt
 from .results._publish import StagedRun
 from .results._recording import Recording
 from .results._writer import write_csv, write_json, write_npz
-from .scenario._format import LossModel, Plant, Radio, Scenario, Turbulence
+from .scenario._format import EstimatorKind, LossModel, Plant, Radio, Scenario, Turbulence
 from .scenario._load import LoadedScenario, load_scenario
 from .scenario._problems import Problem, ProblemKind, ScenarioError
 from .scenario._theory import stability_problems
@@ -270,14 +271,19 @@ def _radio_link(scenario: Scenario) -> RadioLink | None:
 
 
 def _manipulators(scenario: Scenario, radio: RadioLink | None) -> list[Manipulator]:
-    """The scenario's measurement chain: sensor noise, then the radio (loss, report
-    rate), then the link latency; randomness only from Generators derived from the
+    """The scenario's measurement chain: sensor noise, the agent's estimator, then the
+    radio (loss, report rate), then the link latency; randomness only from Generators derived from the
     scenario's ``seed``, one stream per source."""
     m = scenario.measurement
     out: list[Manipulator] = []
     if m.position_noise_std > 0.0:
         out.append(PositionNoise(std=m.position_noise_std,
                                  rng=stream_generator(scenario.seed, RandomStream.POSITION_NOISE)))
+    est = scenario.estimator
+    if est.kind is EstimatorKind.COMMAND_KALMAN:
+        out.append(CommandKalmanFilter(step=scenario.simulation.communication_step,
+                                       acceleration_psd=est.acceleration_psd,
+                                       fix_std=est.fix_std or m.position_noise_std))
     if radio is not None:
         out.append(radio)
     if m.delay_steps > 0:

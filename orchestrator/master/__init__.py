@@ -15,6 +15,7 @@ from ._execution import (Execution, Manipulator, Measurement, Observer, RunStatu
                          StatusKind, StepEvent, WindSource)
 from ._manipulators import PositionDelay, PositionNoise
 from ._observers import Progress, Recorder
+from ._estimator import CommandKalmanFilter
 from ._radio import BernoulliLoss, GilbertElliottLoss, LinkStatistics, LossProcess, RadioLink
 from ._streams import RandomStream, stream_generator
 from ._wind import DrydenTurbulence, ShapingFilter, WindField, dryden_filter
@@ -24,7 +25,7 @@ from ._structure import AgentSlaves, FmuChoice, SystemStructure, bumpless_states
 __all__ = [
     "AgentSlaves", "Algorithm", "AlgorithmKind", "BatchLibrary", "BernoulliLoss",
     "GilbertElliottLoss", "LinkStatistics", "LossProcess", "RadioLink", "RandomStream",
-    "stream_generator", "DrydenTurbulence", "ShapingFilter", "WindField", "WindSource",
+    "stream_generator", "CommandKalmanFilter", "DrydenTurbulence", "ShapingFilter", "WindField", "WindSource",
     "dryden_filter", "Execution", "FmuChoice",
     "FmuError", "FmuUnit", "JacobiAlgorithm", "Manipulator", "Measurement", "Observer",
     "PortBlock", "PositionDelay", "PositionNoise", "Progress", "RealBatch", "RealCall",

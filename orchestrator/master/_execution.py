@@ -138,12 +138,15 @@ class Measurement(NamedTuple):
         true: (m, 3) the plants' true positions [m] (read-only).
         measured: (m, 3) the measurement so far [m] (read-only): the true positions for
             the first manipulator, the previous manipulator's output for the next.
+        command: (m, 3) the acceleration command held over the last step [m/s²]
+            (read-only; zeros at the first point), or None when not given.
     """
 
     k: int
     t: float
     true: NDArray[np.float64]
     measured: NDArray[np.float64]
+    command: NDArray[np.float64] | None = None
 
 
 class Manipulator(Protocol):
@@ -307,10 +310,10 @@ class Execution:
 
     def _measure(self) -> None:
         k, t = self._k, self.structure.time(self._k)
-        true = self._views[0]
+        true, command = self._views[0], self._views[2]  # u still holds u_{k-1}
         measured = true
         for manipulator in self.manipulators:
-            out = manipulator.measure(Measurement(k, t, true, measured))
+            out = manipulator.measure(Measurement(k, t, true, measured, command))
             if not (isinstance(out, np.ndarray) and out.shape == self._y.shape):
                 raise TypeError(f"{type(manipulator).__name__}.measure must return an array of "
                                 f"shape {self._y.shape} (got {getattr(out, 'shape', type(out))})")

@@ -7,7 +7,7 @@ Stage 1 of a run: a TOML file (or text, or a dict) becomes a frozen, validated
 from ._certify import CertifyError, certify, format_certificate
 from ._format import FmuProcess
 from ._format import (Agent, CircleFormation, CircleTrajectory, ConstantFormation, Controller,
-                      ControllerStart, Edge, FmuOverride, Formation, Graph, Group, Link,
+                      ControllerStart, Edge, Estimator, EstimatorKind, FmuOverride, Formation, Graph, Group, Link,
                       LissajousTrajectory, LossModel, Measurement, Outputs, Pin, PiecewiseFormation,
                       PiecewiseSegment, Plant, PlantKind, Radio, ReplayBackend, Scenario, Simulation,
                       StateSpaceSpec, StaticThenVelocityTrajectory, StaticTrajectory, Target,
@@ -22,7 +22,7 @@ from ._signals import (FormationSignal, ScenarioSignals, TargetSignal, TimeSigna
 
 __all__ = [
     "Agent", "CertifyError", "CircleFormation", "CircleTrajectory", "ConstantFormation",
-    "Controller", "ControllerStart", "Edge", "FmuOverride", "Formation", "FormationSignal",
+    "Controller", "ControllerStart", "Edge", "Estimator", "EstimatorKind", "FmuOverride", "Formation", "FormationSignal",
     "FmuProcess", "Graph", "Group", "Link", "LissajousTrajectory", "LoadedScenario", "LossModel",
     "Measurement", "Outputs", "Pin", "PiecewiseFormation", "PiecewiseSegment", "Plant",
     "PlantKind", "Problem", "ProblemKind", "Radio", "ReplayBackend", "Scenario", "ScenarioError",

@@ -14,6 +14,7 @@ from pathlib import Path
 from ._format import (
     CircleFormation,
     ControllerStart,
+    EstimatorKind,
     LossModel,
     Plant,
     ConstantFormation,
@@ -315,6 +316,15 @@ def _wind(sc: Scenario) -> Found:
                        "plant.parameters.drag_xy / drag_z [1/s] (docs/realism.md)")
 
 
+def _estimator(sc: Scenario) -> Found:
+    """A Kalman filter needs a fix noise: its own ``fix_std`` or the applied one."""
+    est = sc.estimator
+    if (est.kind is EstimatorKind.COMMAND_KALMAN and est.fix_std is None
+            and sc.measurement.position_noise_std == 0):
+        yield "estimator.fix_std", ("must be given when measurement.position_noise_std is 0 "
+                                    "(the filter needs a fix noise > 0)")
+
+
 def _any_drag(sc: Scenario) -> bool:
     """Whether some agent's plant has drag (a third-party plant FMU may have)."""
     for agent in sc.agents:
@@ -348,6 +358,7 @@ _CHECKS: tuple[tuple[Callable[[Scenario], Found], frozenset[str]], ...] = (
     (_record_grid, frozenset({"simulation", "outputs", "targets", "groups"})),
     (_radio, frozenset({"radio"})),
     (_wind, frozenset({"wind", "plant", "agents"})),
+    (_estimator, frozenset({"estimator", "measurement"})),
     (_delay, frozenset({"simulation", "measurement"})),
 )
 

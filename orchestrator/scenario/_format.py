@@ -53,6 +53,8 @@ __all__ = [
     "Radio",
     "Turbulence",
     "Wind",
+    "EstimatorKind",
+    "Estimator",
     "ReplayBackend",
     "Outputs",
     "Scenario",
@@ -388,6 +390,29 @@ class Wind(_Record):
                                description="dryden: L_u, L_v, L_w [m]")
 
 
+class EstimatorKind(enum.StrEnum):
+    """What turns the fixes into the position the agent reports (``estimator.kind``):
+    ``none`` (the raw fix) or ``command-kalman`` (a steady-state Kalman filter on the
+    constant-velocity model driven by the agent's acceleration command)."""
+
+    NONE = "none"
+    COMMAND_KALMAN = "command-kalman"
+
+
+class Estimator(_Record):
+    """The agent's position estimator, between the fixes and the radio.
+
+    ``acceleration_psd`` q [m²/s³] is the white-acceleration intensity the filter
+    allows beyond the command (inner-loop lag, drag, wind): smaller smooths more and
+    trusts the command more.  ``fix_std`` [m] is the filter's fix noise (default: the
+    ``measurement.position_noise_std`` actually applied).
+    """
+
+    kind: EstimatorKind = EstimatorKind.NONE
+    acceleration_psd: float = Field(0.01, gt=0, description="q [m^2/s^3]")
+    fix_std: float | None = Field(None, gt=0, description="[m]; default measurement.position_noise_std")
+
+
 class Outputs(_Record):
     csv: bool = True
     replay: tuple[ReplayBackend, ...] = ()
@@ -412,4 +437,5 @@ class Scenario(_Record):
     measurement: Measurement = Measurement()
     radio: Radio = Radio()
     wind: Wind = Wind()
+    estimator: Estimator = Estimator()
     outputs: Outputs = Outputs()
