@@ -13,22 +13,24 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from niswarm.models import PlantKind, diagonal_blocks, plant_spec
 
 from ._fmus import ScenarioFmus, build_scenario_fmus
 from .master._algorithm import AlgorithmKind, algorithm_for
 from .master._execution import Execution, Manipulator, Observer, RunStatus, StatusKind
 from .master._manipulators import PositionDelay, PositionNoise
+from .master._estimator import CommandKalmanFilter
+from .master._radio import BernoulliLoss, GilbertElliottLoss, LossProcess, RadioLink
+from .master._streams import RandomStream, stream_generator
+from .master._wind import DrydenTurbulence, WindField
 from .master._observers import Progress, Recorder
 from .master._structure import SystemStructure
-from .results._metrics import compute_metrics
+from .results._metrics import CommandLimits, compute_metrics
 from .master._interrupt import terminate_as_interrupt
 from .results._publish import StagedRun
 from .results._recording import Recording
 from .results._writer import write_csv, write_json, write_npz
-from .scenario._format import Plant, Scenario
+from .scenario._format import EstimatorKind, LossModel, Plant, Radio, Scenario, Turbulence
 from .scenario._load import LoadedScenario, load_scenario
 from .scenario._problems import Problem, ProblemKind, ScenarioError
 from .scenario._theory import stability_problems
@@ -169,8 +171,10 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
         all_observers = [recorder, *observers] + ([Progress()] if progress else [])
         workdir = scratch / "work"
         workdir.mkdir()
+        radio = _radio_link(sc)
         execution = Execution(structure, workdir=workdir, algorithm=algorithm_for(algorithm),
-                              observers=all_observers, manipulators=_manipulators(sc))
+                              observers=all_observers, manipulators=_manipulators(sc, radio),
+                              wind=_wind_field(sc, structure.m))
         wall0 = time.perf_counter()
         status = execution.run()
         wall = time.perf_counter() - wall0
@@ -180,8 +184,11 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
         metrics = None
         if recording is not None and recording.t.size:
             events = [structure.time(k) for k in structure.event_steps]
-            metrics = compute_metrics(recording, events=events) | {
+            metrics = compute_metrics(recording, events=events,
+                                      limits=_command_limits(sc, structure.agent_names)) | {
                 "complete": status.kind is StatusKind.COMPLETED}
+            if radio is not None:
+                _add_radio(metrics, radio.statistics().summary(structure.agent_names))
         hashes = execution.fmu_hashes()
         if stage is not None and out is not None:  # built FMUs are published into out/fmus
             hashes = {_moved(p, stage.path, stage.out): h for p, h in hashes.items()}
@@ -216,16 +223,86 @@ def _moved(path: str, staging: Path, out: Path) -> str:
     return str(out / p.relative_to(staging)) if p.is_relative_to(staging) else path
 
 
-def _manipulators(scenario: Scenario) -> list[Manipulator]:
-    """The scenario's measurement model, sensor noise then link delay; randomness only
-    from a Generator seeded by the scenario's ``seed``."""
+def _command_limits(sc: Scenario, order: Sequence[str]) -> list[CommandLimits | None]:
+    """Per agent (in ``order``), the inner-loop limits of a built-in quadcopter plant (its
+    defaults with the scenario's overrides); None for other plants."""
+    by_name = {a.name: a for a in sc.agents}
+    out: list[CommandLimits | None] = []
+    for name in order:
+        plant = by_name[name].plant or sc.plant
+        if plant.fmu is not None or plant.model is not PlantKind.QUADCOPTER:
+            out.append(None)
+            continue
+        p = plant_spec(plant.model).parameter_defaults | plant.parameters
+        out.append(CommandLimits(a_z_min=p["collective_thrust_min"] / p["mass"],
+                                 a_z_max=p["collective_thrust_max"] / p["mass"],
+                                 gravity=p["gravity"], tilt_max=p["tilt_max"]))
+    return out
+
+
+def _add_radio(metrics: dict[str, Any], radio: dict[str, Any]) -> None:
+    """The radio's counts in ``metrics``: ``radio`` itself, and ``packets_lost`` per group
+    and per agent beside the other figures."""
+    metrics["radio"] = radio
+    for name, link in radio["agents"].items():
+        metrics["agents"][name]["packets_lost"] = link["lost"]
+    for group in metrics["groups"].values():
+        group["packets_lost"] = sum(radio["agents"][a]["lost"] for a in group["agents"])
+
+
+def _loss_process(radio: Radio) -> LossProcess | None:
+    if radio.loss is LossModel.BERNOULLI:
+        return BernoulliLoss(p=radio.loss_probability)
+    if radio.loss is LossModel.GILBERT_ELLIOTT:
+        return GilbertElliottLoss(p_good_to_bad=radio.p_good_to_bad,
+                                  p_bad_to_good=radio.p_bad_to_good,
+                                  loss_good=radio.loss_good, loss_bad=radio.loss_bad)
+    return None
+
+
+def _radio_link(scenario: Scenario) -> RadioLink | None:
+    """The scenario's radio, or None when every report arrives at every step (then the
+    run is exactly the run without a radio)."""
+    radio = scenario.radio
+    if radio.loss is LossModel.NONE and radio.uplink_every == 1:
+        return None
+    return RadioLink(loss=_loss_process(radio), every=radio.uplink_every,
+                     rng=stream_generator(scenario.seed, RandomStream.RADIO))
+
+
+def _manipulators(scenario: Scenario, radio: RadioLink | None) -> list[Manipulator]:
+    """The scenario's measurement chain: sensor noise, the agent's estimator, then the
+    radio (loss, report rate), then the link latency; randomness only from Generators derived from the
+    scenario's ``seed``, one stream per source."""
     m = scenario.measurement
     out: list[Manipulator] = []
     if m.position_noise_std > 0.0:
-        out.append(PositionNoise(std=m.position_noise_std, rng=np.random.default_rng(scenario.seed)))
+        out.append(PositionNoise(std=m.position_noise_std,
+                                 rng=stream_generator(scenario.seed, RandomStream.POSITION_NOISE)))
+    est = scenario.estimator
+    if est.kind is EstimatorKind.COMMAND_KALMAN:
+        out.append(CommandKalmanFilter(step=scenario.simulation.communication_step,
+                                       acceleration_psd=est.acceleration_psd,
+                                       fix_std=est.fix_std or m.position_noise_std))
+    if radio is not None:
+        out.append(radio)
     if m.delay_steps > 0:
         out.append(PositionDelay(steps=m.delay_steps))
     return out
+
+
+def _wind_field(scenario: Scenario, m: int) -> WindField | None:
+    """The scenario's wind at the m agents, or None in still air (then the plants' wind
+    inputs are never written: the run is exactly the run without wind)."""
+    wind = scenario.wind
+    if wind.turbulence is Turbulence.NONE and not any(wind.mean):
+        return None
+    gusts = None
+    if wind.turbulence is Turbulence.DRYDEN:
+        gusts = DrydenTurbulence(sigma=wind.sigma, length_scale=wind.length_scale, mean=wind.mean,
+                                 step=scenario.simulation.communication_step, m=m,
+                                 rng=stream_generator(scenario.seed, RandomStream.WIND))
+    return WindField(mean=wind.mean, turbulence=gusts, m=m)
 
 
 def _loop(s: SystemStructure) -> dict[str, Any]:

@@ -16,11 +16,14 @@ from ._format import (
     CircleTrajectory,
     LissajousTrajectory,
     ControllerStart,
+    EstimatorKind,
+    LossModel,
     Plant,
     ConstantFormation,
     PiecewiseFormation,
     Scenario,
     StaticThenVelocityTrajectory,
+    Turbulence,
     WaypointsTrajectory,
 )
 import numpy as np
@@ -311,6 +314,63 @@ def _record_grid(sc: Scenario) -> Found:
             yield "outputs.record_every", f"must divide the step of the event at {path} = {t} s (got {every})"
 
 
+def _radio(sc: Scenario) -> Found:
+    """Loss parameters must belong to the chosen loss model (a value the model ignores is a
+    mistake), and a Gilbert-Elliott chain must be able to enter its bad state."""
+    radio, defaults = sc.radio, type(sc.radio)()
+    users = {"loss_probability": LossModel.BERNOULLI,
+             **{f: LossModel.GILBERT_ELLIOTT for f in
+                ("p_good_to_bad", "p_bad_to_good", "loss_good", "loss_bad")}}
+    for field, model in users.items():
+        if radio.loss is not model and getattr(radio, field) != getattr(defaults, field):
+            yield f"radio.{field}", (f"is used only by loss = '{model.value}' "
+                                     f"(got loss = '{radio.loss.value}')")
+    if radio.loss is LossModel.GILBERT_ELLIOTT and radio.p_good_to_bad == 0 and radio.loss_good == 0:
+        yield "radio.p_good_to_bad", ("must be > 0 or no packet is ever lost "
+                                      "(got 0 with loss_good = 0)")
+
+
+def _wind(sc: Scenario) -> Found:
+    """Turbulence needs a positive sigma, positive length scales and a horizontal mean wind
+    to carry it; a wind needs a plant with drag to act on."""
+    wind = sc.wind
+    dryden = wind.turbulence is Turbulence.DRYDEN
+    if not dryden and any(wind.sigma):
+        yield "wind.sigma", "is used only by turbulence = 'dryden' (got turbulence = 'none')"
+    if dryden:
+        if any(s < 0 for s in wind.sigma) or not any(wind.sigma):
+            yield "wind.sigma", f"must be >= 0 with at least one > 0 (got {list(wind.sigma)})"
+        if any(L <= 0 for L in wind.length_scale):
+            yield "wind.length_scale", f"must be > 0 (got {list(wind.length_scale)})"
+        if wind.mean[0] == 0 and wind.mean[1] == 0:
+            yield "wind.mean", ("needs a horizontal part: Dryden turbulence is carried past the "
+                                f"vehicle at the mean wind speed (got {list(wind.mean)})")
+    if (dryden or any(wind.mean)) and not _any_drag(sc):
+        yield "wind", ("acts through the plants' drag, which is 0 for every agent: set "
+                       "plant.parameters.drag_xy / drag_z [1/s] (docs/realism.md)")
+
+
+def _estimator(sc: Scenario) -> Found:
+    """A Kalman filter needs a fix noise: its own ``fix_std`` or the applied one."""
+    est = sc.estimator
+    if (est.kind is EstimatorKind.COMMAND_KALMAN and est.fix_std is None
+            and sc.measurement.position_noise_std == 0):
+        yield "estimator.fix_std", ("must be given when measurement.position_noise_std is 0 "
+                                    "(the filter needs a fix noise > 0)")
+
+
+def _any_drag(sc: Scenario) -> bool:
+    """Whether some agent's plant has drag (a third-party plant FMU may have)."""
+    for agent in sc.agents:
+        plant = agent.plant or sc.plant
+        if plant.fmu is not None:
+            return True
+        defaults = plant_spec(plant.model).parameter_defaults
+        if any(plant.parameters.get(n, defaults.get(n, 0.0)) > 0 for n in ("drag_xy", "drag_z")):
+            return True
+    return False
+
+
 def _delay(sc: Scenario) -> Found:
     """The link delay must be shorter than the run (its buffer holds delay + 1 points)."""
     sim, delay = sc.simulation, sc.measurement.delay_steps
@@ -330,6 +390,9 @@ _CHECKS: tuple[tuple[Callable[[Scenario], Found], frozenset[str]], ...] = (
     (_controller_form, frozenset({"controller"})),
     (_plant_parameters, frozenset({"plant", "agents"})),
     (_record_grid, frozenset({"simulation", "outputs", "targets", "groups"})),
+    (_radio, frozenset({"radio"})),
+    (_wind, frozenset({"wind", "plant", "agents"})),
+    (_estimator, frozenset({"estimator", "measurement"})),
     (_delay, frozenset({"simulation", "measurement"})),
     (_initial_state, frozenset({"controller", "agents"})),
 )

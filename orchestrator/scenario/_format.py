@@ -51,6 +51,12 @@ __all__ = [
     "Pin",
     "Graph",
     "Measurement",
+    "LossModel",
+    "Radio",
+    "Turbulence",
+    "Wind",
+    "EstimatorKind",
+    "Estimator",
     "ReplayBackend",
     "Outputs",
     "Scenario",
@@ -370,6 +376,92 @@ class Measurement(_Record):
     delay_steps: int = Field(0, ge=0, description="link latency in communication steps")
 
 
+# --------------------------------------------------------------------------- flight realism
+# (issue 10: radio, wind; docs/realism.md gives every field's source)
+class LossModel(enum.StrEnum):
+    """How the radio drops position packets (``radio.loss``).
+
+    ``none``: every packet arrives.  ``bernoulli``: each packet is lost independently with
+    ``loss_probability``.  ``gilbert-elliott``: a two-state Markov chain per link (good,
+    bad) moves at every packet with ``p_good_to_bad`` / ``p_bad_to_good`` and loses the
+    packet with ``loss_good`` / ``loss_bad`` in that state: bursts of mean length
+    1 / ``p_bad_to_good`` packets when ``loss_bad = 1``.
+    """
+
+    NONE = "none"
+    BERNOULLI = "bernoulli"
+    GILBERT_ELLIOTT = "gilbert-elliott"
+
+
+class Radio(_Record):
+    """The position link of every agent to the base station (one independent link each).
+
+    A position report is sent every ``uplink_every`` communication steps (the first, at
+    t0, always arrives: the base station knows where the agents start); a lost report or
+    a step without one leaves the base station holding the last value it received.  The
+    losses are drawn from their own stream of the scenario's ``seed`` (the position noise
+    keeps its stream).  The radio acts after ``measurement.position_noise_std`` and before
+    ``measurement.delay_steps`` (the latency).
+    """
+
+    loss: LossModel = LossModel.NONE
+    loss_probability: float = Field(0.0, ge=0, lt=1, description="bernoulli: P(lost) per packet")
+    p_good_to_bad: float = Field(0.0, ge=0, le=1, description="gilbert-elliott: P(good -> bad) per packet")
+    p_bad_to_good: float = Field(1.0, gt=0, le=1, description="gilbert-elliott: P(bad -> good) per packet")
+    loss_good: float = Field(0.0, ge=0, le=1, description="gilbert-elliott: P(lost) in the good state")
+    loss_bad: float = Field(1.0, ge=0, le=1, description="gilbert-elliott: P(lost) in the bad state")
+    uplink_every: int = Field(1, ge=1, description="position report period [communication steps]")
+
+
+class Turbulence(enum.StrEnum):
+    """Gusts on top of the mean wind (``wind.turbulence``): ``none`` or ``dryden``."""
+
+    NONE = "none"
+    DRYDEN = "dryden"
+
+
+class Wind(_Record):
+    """The air velocity at every agent: a constant ``mean`` plus turbulence.
+
+    The plants feel it through their drag (``drag_xy``, ``drag_z`` [1/s]: the force is
+    ``-m D (v - wind)``).  Dryden turbulence (MIL-F-8785C) is carried past each vehicle
+    at the mean horizontal wind speed, an independent realisation per agent, drawn from
+    the wind's own stream of ``seed``; ``sigma`` and ``length_scale`` are given along the
+    mean wind, across it and vertically.  Defaults of ``length_scale``: the low-altitude
+    model at its lowest height, 10 ft: L_w = 10 ft, L_u = L_v = 10 ft / (0.177 +
+    0.000823 * 10)^1.2 (docs/realism.md).
+    """
+
+    mean: Vec3 = Field((0.0, 0.0, 0.0), description="constant wind, ENU [m/s]")
+    turbulence: Turbulence = Turbulence.NONE
+    sigma: Vec3 = Field((0.0, 0.0, 0.0), description="dryden: std along, across, vertical [m/s]")
+    length_scale: Vec3 = Field((23.05, 23.05, 3.048),
+                               description="dryden: L_u, L_v, L_w [m]")
+
+
+class EstimatorKind(enum.StrEnum):
+    """What turns the fixes into the position the agent reports (``estimator.kind``):
+    ``none`` (the raw fix) or ``command-kalman`` (a steady-state Kalman filter on the
+    constant-velocity model driven by the agent's acceleration command)."""
+
+    NONE = "none"
+    COMMAND_KALMAN = "command-kalman"
+
+
+class Estimator(_Record):
+    """The agent's position estimator, between the fixes and the radio.
+
+    ``acceleration_psd`` q [m²/s³] is the white-acceleration intensity the filter
+    allows beyond the command (inner-loop lag, drag, wind): smaller smooths more and
+    trusts the command more.  ``fix_std`` [m] is the filter's fix noise (default: the
+    ``measurement.position_noise_std`` actually applied).
+    """
+
+    kind: EstimatorKind = EstimatorKind.NONE
+    acceleration_psd: float = Field(0.01, gt=0, description="q [m^2/s^3]")
+    fix_std: float | None = Field(None, gt=0, description="[m]; default measurement.position_noise_std")
+
+
 class Outputs(_Record):
     csv: bool = True
     replay: tuple[ReplayBackend, ...] = ()
@@ -392,4 +484,7 @@ class Scenario(_Record):
     targets: tuple[Target, ...] = Field(min_length=1)
     graph: Graph
     measurement: Measurement = Measurement()
+    radio: Radio = Radio()
+    wind: Wind = Wind()
+    estimator: Estimator = Estimator()
     outputs: Outputs = Outputs()
