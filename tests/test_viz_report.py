@@ -161,6 +161,16 @@ def test_metrics_tables_equal_metrics_json(exp1_run: Path, exp2_run: Path, exp2_
     for j, seg in enumerate(metrics["segments"]):
         peaks = [float(r[4]) for r in groups if r[1].startswith(f"{seg['t_start']:.6g}–")]
         assert len(peaks) == 2 and max(peaks) == pytest.approx(seg["peak_e_norm_m"], rel=1e-5)
+    steady = _table(exp2_page, "metrics-steady")
+    want = [(g, seg) for g, entry in metrics["groups"].items() for seg in entry["segments"]]
+    assert len(steady) == len(want) == 4
+    for row, (g, seg) in zip(steady, want, strict=True):
+        assert row[0] == g
+        assert [float(v) for v in row[2:5]] == pytest.approx(
+            [seg["steady_from_s"], seg["rms_e_norm_m"], seg["p95_e_norm_m"]], rel=1e-5)
+        for cell, th in zip(row[5:7], ("0.05", "0.01"), strict=True):
+            value = seg["ma_settle_time_s"][th]
+            assert (cell == "—") if value is None else float(cell) == pytest.approx(value, rel=1e-5)
     # one group: its row equals the whole swarm's segment row
     page1 = (exp1_run / "report.html").read_text(encoding="utf-8")
     assert _table(page1, "metrics-groups")[0][2:] == _table(page1, "metrics-segments")[0][2:]

@@ -251,15 +251,43 @@ def _metrics(inp: _Inputs) -> str:
         out.append(f'<h3>Per group and segment</h3><table class="data" id="metrics-groups"><thead><tr><th>group</th>'
                    f"<th>segment [s]</th>{th_head}<th>peak ‖e‖ [m]</th><th>at t [s]</th></tr></thead><tbody>"
                    f"{_group_segment_rows(rec, metrics.get('segments', []), th)}</tbody></table>")
+    if isinstance(metrics.get("groups"), Mapping):
+        out.append(_steady_table(metrics["groups"], metrics.get("segments", []), th, float(metrics.get("moving_average_s", 1.0))))
     out.append(_agent_table(metrics.get("agents", {}), rec))
     if not metrics.get("complete", True):
         out.append('<p class="flag bad">The run did not complete: these figures cover what was recorded.</p>')
     return "".join(out)
 
 
+def _steady_table(groups: Mapping[str, Mapping[str, Any]], segments: Sequence[Mapping[str, Any]],
+                  thresholds: Sequence[float], window: float) -> str:
+    """``metrics.json["groups"]``: per group and segment, the steady window's RMS and 95th
+    percentile of ‖e_i‖, the moving-average settle times, and the command saturation time."""
+    rows = []
+    for g, (name, entry) in enumerate(groups.items()):
+        sat = entry.get("saturation_time_s")
+        for j, seg in enumerate(entry.get("segments", [])):
+            span = (f'{_fmt(segments[j]["t_start"])}–{_fmt(segments[j]["t_end"])}' if j < len(segments) else str(j))
+            ma = seg.get("ma_settle_time_s", {})
+            rows.append(f'<tr data-group="{_esc(name)}" data-segment="{j}"><td style="color:{group_hex(g)}">{_esc(name)}</td>'
+                        f'<td class="num">{span}</td><td class="num">{_fmt(seg.get("steady_from_s"))}</td>'
+                        f'<td class="num">{_fmt(seg.get("rms_e_norm_m"))}</td><td class="num">{_fmt(seg.get("p95_e_norm_m"))}</td>'
+                        + "".join(f'<td class="num">{_fmt(ma.get(f"{v:g}"))}</td>' for v in thresholds)
+                        + f'<td class="num">{_fmt(sat) if j == 0 else ""}</td></tr>')
+    ma_head = "".join(f"<th>{window:g} s mean settled to {v * 100:g} cm [s]</th>" for v in thresholds)
+    return ('<h3>Per group and segment: steady state</h3><p class="desc">Over each segment&#39;s second half (from '
+            '"steady from"): RMS and 95th percentile of every agent&#39;s ‖e_i‖; settle times of the moving mean of the '
+            "worst agent's ‖e_i‖ (for noisy runs); time any agent's command was saturated (quadcopters).</p>"
+            '<table class="data" id="metrics-steady"><thead><tr><th>group</th><th>segment [s]</th><th>steady from [s]</th>'
+            f'<th>RMS ‖e‖ [m]</th><th>p95 ‖e‖ [m]</th>{ma_head}<th>saturated [s]</th></tr></thead><tbody>'
+            f"{''.join(rows)}</tbody></table>")
+
+
 def _agent_table(agents: Mapping[str, Mapping[str, float]], rec: Recording | None) -> str:
     keys = (("final_e_norm_m", "final ‖e‖ [m]"), ("rms_e_norm_m", "RMS ‖e‖ [m]"), ("peak_xi_norm_m", "peak ‖ξ‖ [m]"))
-    head = "".join(f"<th>{label}</th>" for _, label in keys)
+    optional = tuple((k, label) for k, label in (("saturation_time_s", "saturated [s]"), ("packets_lost", "packets lost"))
+                     if any(k in v for v in agents.values()))  # noisy / quadcopter runs only
+    head = "".join(f"<th>{label}</th>" for _, label in keys + optional)
     groups: list[tuple[str, list[str]]] = (
         [(name, [rec.agents[i] for i in rec.group_members(g)]) for g, name in enumerate(rec.group_names)]
         if rec is not None else [("all", list(agents))])
@@ -270,11 +298,13 @@ def _agent_table(agents: Mapping[str, Mapping[str, float]], rec: Recording | Non
             summary = (max(v["final_e_norm_m"] for v in vals), math.sqrt(np.mean([v["rms_e_norm_m"] ** 2 for v in vals])),
                        max(v["peak_xi_norm_m"] for v in vals))
             rows.append(f'<tr class="group-row" data-group="{_esc(name)}"><td style="color:{group_hex(g)}">group '
-                        f"{_esc(name)} (max / RMS / max)</td>" + "".join(f'<td class="num">{_fmt(v)}</td>' for v in summary) + "</tr>")
+                        f"{_esc(name)} (max / RMS / max)</td>" + "".join(f'<td class="num">{_fmt(v)}</td>' for v in summary)
+                        + "".join(f'<td class="num">{_fmt(sum(v.get(k, 0) for v in vals)) if k == "packets_lost" else ""}</td>'
+                                  for k, _ in optional) + "</tr>")
         for a in members:
             if a in agents:
                 rows.append(f'<tr data-agent="{_esc(a)}"><td>{_esc(a)}</td>'
-                            + "".join(f'<td class="num">{_fmt(agents[a][k])}</td>' for k, _ in keys) + "</tr>")
+                            + "".join(f'<td class="num">{_fmt(agents[a].get(k))}</td>' for k, _ in keys + optional) + "</tr>")
     return (f'<h3>Per group and agent</h3><table class="data" id="metrics-agents"><thead><tr><th>agent</th>{head}</tr>'
             f"</thead><tbody>{''.join(rows)}</tbody></table>")
 
