@@ -154,8 +154,10 @@ def test_metrics_tables_equal_metrics_json(exp1_run: Path, exp2_run: Path, exp2_
                 assert _num(cell) == pytest.approx(value, rel=1e-5)
     agents = {r[0]: r[1:] for r in _table(exp2_page, "metrics-agents") if not r[0].startswith("group")}
     for name, m in metrics["agents"].items():
-        assert [float(v) for v in agents[name]] == pytest.approx(
+        assert [float(v) for v in agents[name][:3]] == pytest.approx(
             [m["final_e_norm_m"], m["rms_e_norm_m"], m["peak_xi_norm_m"]], rel=1e-5)
+        if "packets_lost" in m:  # the radio's count, when the run has one
+            assert float(agents[name][-1]) == m["packets_lost"]
     # the worst group's peak per segment is the swarm's peak (computed independently of metrics.json)
     groups = _table(exp2_page, "metrics-groups")
     for j, seg in enumerate(metrics["segments"]):
