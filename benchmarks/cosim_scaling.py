@@ -258,7 +258,7 @@ def _time_raw(structure: SystemStructure, workdir: Path) -> tuple[float, float]:
     ex.instantiate()
     try:
         ex.algorithm.exchange(ex, 0)  # inputs as in the run's first point, then held
-        step_all = StepBatch(BatchLibrary.build(workdir), ex.slaves)
+        step_all = StepBatch(BatchLibrary.load(), ex.slaves)
         h = structure.step
         start, cpu = time.perf_counter(), time.process_time()
         for k in range(structure.n_steps):

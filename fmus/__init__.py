@@ -8,13 +8,16 @@ untrusted FMU safely.
 
 from ._archive import (ArchiveLimits, UnsafeArchiveError, extract_fmu, read_member,
                        safe_extract)
+from ._cache import (CACHE_ENV, NO_CACHE_ENV, cache_dir, cache_key, compiler_command,
+                     compiler_identity, store_bytes)
 from ._build import CFLAGS, BuiltFmu, FmuBuildError, build_fmu, fmi_header_dir
 from ._catalogue import (DEFAULT_SIGMA, DEFAULT_TRANSFER_FUNCTION, FmuRequest, build_all,
                          controller_request, default_requests, plant_request)
 from ._inspect import FmuInfo, PortInfo, format_fmu_info, inspect_fmu
 
 __all__ = [
-    "ArchiveLimits", "BuiltFmu", "CFLAGS", "DEFAULT_SIGMA", "DEFAULT_TRANSFER_FUNCTION",
+    "ArchiveLimits", "BuiltFmu", "CACHE_ENV", "CFLAGS", "NO_CACHE_ENV", "cache_dir",
+    "cache_key", "compiler_command", "compiler_identity", "store_bytes", "DEFAULT_SIGMA", "DEFAULT_TRANSFER_FUNCTION",
     "FmuBuildError", "FmuInfo", "FmuRequest", "PortInfo", "UnsafeArchiveError", "build_all",
     "build_fmu", "default_requests", "extract_fmu", "fmi_header_dir", "format_fmu_info",
     "inspect_fmu", "read_member", "safe_extract", "controller_request", "plant_request",

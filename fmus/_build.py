@@ -4,14 +4,16 @@ Pipeline: CasADi C code + model table (``_codegen``) -> modelDescription.xml
 (``_model_description``) -> deterministic GUID (hash of both) -> gcc -> reproducible zip
 (``_archive``).  The same model and options give a byte-identical model description
 and, with the same compiler, a byte-identical .fmu.
+
+Compiled FMUs are kept in the per-user build cache (``_cache``), keyed by the model
+description (whose GUID hashes every source, the C wrapper included), the compiler,
+its flags and the FMI headers: building the same FMU again copies it from there and
+compiles nothing.
 """
 
 from __future__ import annotations
 
 import hashlib
-import os
-import shlex
-import shutil
 import subprocess
 import tempfile
 from dataclasses import dataclass
@@ -24,6 +26,7 @@ from niswarm.models._linear import LinearModel
 from niswarm.models._spec import ContinuousModel
 
 from ._archive import read_member, write_archive
+from ._cache import cache_dir, cache_key, compiler_command, compiler_identity, store_bytes
 from ._codegen import GUID_PLACEHOLDER, FmuSources, check_model, generate_sources
 from ._model_description import ModelDescriptionInput, model_description_xml
 
@@ -57,15 +60,17 @@ def _guid(parts: list[bytes]) -> str:
     return f"{{{digest[0:8]}-{digest[8:12]}-{digest[12:16]}-{digest[16:20]}-{digest[20:32]}}}"
 
 
-def _compile(ident: str, files: dict[str, str], compiled: tuple[str, ...]) -> bytes:
-    cc = shlex.split(os.environ.get("CC", "gcc")) or ["gcc"]
-    if shutil.which(cc[0]) is None:
-        raise FmuBuildError(f"C compiler {cc[0]!r} not found (set CC or install gcc)")
+def _command(cc: list[str], ident: str, compiled: tuple[str, ...]) -> list[str]:
+    """The compiler command line (run in the folder of the sources); part of the cache key."""
+    lib = f"{ident}{fmpy.sharedLibraryExtension}"
+    return [*cc, *CFLAGS, "-I.", f"-I{fmi_header_dir()}", *compiled, "-o", lib, "-lm"]
+
+
+def _compile(cmd: list[str], ident: str, files: dict[str, str]) -> bytes:
     with tempfile.TemporaryDirectory(prefix="niswarm_build_") as tmp:
         for name, text in files.items():
             Path(tmp, name).write_text(text)
         lib = f"{ident}{fmpy.sharedLibraryExtension}"
-        cmd = [*cc, *CFLAGS, "-I.", f"-I{fmi_header_dir()}", *compiled, "-o", lib, "-lm"]
         proc = subprocess.run(cmd, cwd=tmp, capture_output=True, text=True, check=False)
         if proc.returncode != 0:
             raise FmuBuildError(f"compiling {lib} failed ({' '.join(cmd)}):\n{proc.stderr}")
@@ -87,15 +92,65 @@ def _same_description(path: Path, md: str) -> bool:
         return False
 
 
+def _compiler() -> tuple[list[str], bytes]:
+    cc = compiler_command()
+    try:
+        return cc, compiler_identity(cc)
+    except FileNotFoundError as exc:
+        raise FmuBuildError(str(exc)) from exc
+
+
+def _build_key(md: str, compiler: bytes, cmd: list[str]) -> str:
+    """The cache key of one FMU: everything its bytes depend on."""
+    headers = [(fmi_header_dir() / h).read_bytes() for h in _FMI_HEADERS]
+    return cache_key([b"niswarm-fmu-1", md.encode(), compiler, "\x00".join(cmd).encode(),
+                      fmpy.platform.encode(), fmpy.sharedLibraryExtension.encode(), *headers])
+
+
+def _archive_members(ident: str, md: str, files: dict[str, str], binary: bytes) -> dict[str, bytes]:
+    # binaries/linux64/<id>.so here (fmpy's FMI 2 platform name and library suffix).
+    lib = f"binaries/{fmpy.platform}/{ident}{fmpy.sharedLibraryExtension}"
+    members = {"modelDescription.xml": md.encode(), lib: binary}
+    members.update({f"sources/{n}": t.encode() for n, t in files.items()})
+    members.update({f"sources/{h}": (fmi_header_dir() / h).read_bytes() for h in _FMI_HEADERS})
+    return members
+
+
+def _built(path: Path, ident: str) -> BuiltFmu:
+    return BuiltFmu(path=path, sha256=hashlib.sha256(path.read_bytes()).hexdigest(),
+                    model_name=ident)
+
+
+def _publish(entry: Path, path: Path) -> None:
+    """Copy the cache ``entry`` to ``path`` unless ``path`` already holds the same bytes."""
+    data = entry.read_bytes()
+    if path.is_file() and path.read_bytes() == data:
+        return  # not rewritten: its mtime (and anything watching it) stays
+    store_bytes(path, data)
+
+
 def build_fmu(model: ContinuousModel | LinearModel, out_dir: Path, *,
-              integration_step: float = 1e-3, rebuild: bool = False) -> BuiltFmu:
+              integration_step: float = 1e-3, rebuild: bool = False,
+              cache: bool = True) -> BuiltFmu:
     """Build ``<out_dir>/<model.name>.fmu`` and return its path and sha256.
 
-    ``integration_step`` [s] is the default RK4 sub-step of ODE models (an FMU
-    parameter, settable before initialisation); linear models are discretised exactly.
-    An FMU already at that path whose model description is identical (same GUID, which
-    hashes the description and every source) is reused without compiling, unless
-    ``rebuild``.
+    Args:
+        model: what to build.
+        out_dir: the folder of the .fmu (created).
+        integration_step: [s] the default RK4 sub-step of ODE models (an FMU parameter,
+            settable before initialisation); linear models are discretised exactly.
+        rebuild: compile even when the cache (or ``out_dir``) holds this FMU.
+        cache: use the per-user build cache (also off when ``NISWARM_NO_CACHE`` is set;
+            ``NISWARM_CACHE_DIR`` relocates it).  Without it, an FMU already at the path
+            whose model description is identical (same GUID, which hashes the description
+            and every source) is reused without compiling.
+
+    Returns:
+        The :class:`BuiltFmu`.
+
+    Raises:
+        ValueError: an unbuildable model or a bad ``integration_step``.
+        FmuBuildError: the compiler is missing or fails.
     """
     if not (isinstance(integration_step, int | float) and 0.0 < integration_step < float("inf")):
         raise ValueError(f"'integration_step' must be > 0 and finite (got {integration_step!r})")
@@ -109,18 +164,23 @@ def build_fmu(model: ContinuousModel | LinearModel, out_dir: Path, *,
     guid = _guid([template.encode()] + [f"{n}\n{t}".encode() for n, t in sources.files])
     md = template.replace(GUID_PLACEHOLDER, guid)
     out_dir = Path(out_dir)
-    path = out_dir / f"{ident}.fmu"
-    if not rebuild and _same_description(path, md):
-        return BuiltFmu(path=path, sha256=hashlib.sha256(path.read_bytes()).hexdigest(),
-                        model_name=ident)
-    files = _with_guid(sources, guid)
-    binary = _compile(ident, files, sources.compiled)
-    # binaries/linux64/<id>.so here (fmpy's FMI 2 platform name and library suffix).
-    lib = f"binaries/{fmpy.platform}/{ident}{fmpy.sharedLibraryExtension}"
-    members = {"modelDescription.xml": md.encode(), lib: binary}
-    members.update({f"sources/{n}": t.encode() for n, t in files.items()})
-    members.update({f"sources/{h}": (fmi_header_dir() / h).read_bytes() for h in _FMI_HEADERS})
     out_dir.mkdir(parents=True, exist_ok=True)
-    write_archive(path, members)
-    return BuiltFmu(path=path, sha256=hashlib.sha256(path.read_bytes()).hexdigest(),
-                    model_name=ident)
+    path = out_dir / f"{ident}.fmu"
+    folder = cache_dir("fmus") if cache else None
+    if folder is None and not rebuild and _same_description(path, md):
+        return _built(path, ident)
+    cc, compiler = _compiler()
+    cmd = _command(cc, ident, sources.compiled)
+    entry = folder / _build_key(md, compiler, cmd) / f"{ident}.fmu" if folder is not None else None
+    if entry is not None and not rebuild and _same_description(entry, md):
+        _publish(entry, path)
+        return _built(path, ident)
+    files = _with_guid(sources, guid)
+    members = _archive_members(ident, md, files, _compile(cmd, ident, files))
+    if entry is None:
+        write_archive(path, members)
+    else:
+        entry.parent.mkdir(parents=True, exist_ok=True)
+        write_archive(entry, members)  # private temporary name, then one rename
+        _publish(entry, path)
+    return _built(path, ident)

@@ -65,6 +65,8 @@ def controller_request(*, num: Sequence[float] | None = None, den: Sequence[floa
     return FmuRequest(_controller_from_tf(num, den, sigma), integration_step)
 
 
-def build_all(requests: Sequence[FmuRequest], out_dir: Path) -> list[BuiltFmu]:
-    """Build every request into ``out_dir``."""
-    return [build_fmu(r.model, out_dir, integration_step=r.integration_step) for r in requests]
+def build_all(requests: Sequence[FmuRequest], out_dir: Path, *, cache: bool = True) -> list[BuiltFmu]:
+    """Build every request into ``out_dir`` (through the build cache unless ``cache`` is
+    False; see :func:`build_fmu`)."""
+    return [build_fmu(r.model, out_dir, integration_step=r.integration_step, cache=cache)
+            for r in requests]

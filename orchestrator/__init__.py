@@ -18,7 +18,7 @@ A run goes through four stages, one sub-package each:
 
 from ._fmus import ScenarioFmus, build_scenario_fmus, scenario_requests
 from ._run import RunResult, run_scenario, with_plant
-from .master import (Algorithm, AlgorithmKind, Execution, FmuError, JacobiAlgorithm,
+from .master import (Algorithm, AlgorithmKind, BlockEvent, Execution, FmuError, JacobiAlgorithm, LoopPath,
                      Manipulator, Measurement, Observer, PositionDelay, PositionNoise, Progress,
                      Recorder, RunStatus, SequentialAlgorithm, StartEvent, StatusKind,
                      StepEvent, SystemStructure, algorithm_for)
@@ -28,7 +28,7 @@ from .scenario import (LoadedScenario, PlantKind, Problem, Scenario, ScenarioErr
                        loads_scenario, validate_file, validate_scenario)
 
 __all__ = [
-    "Algorithm", "AlgorithmKind", "Execution", "FmuError", "JacobiAlgorithm", "LoadedScenario",
+    "Algorithm", "AlgorithmKind", "BlockEvent", "Execution", "LoopPath", "FmuError", "JacobiAlgorithm", "LoadedScenario",
     "Manipulator", "Measurement", "Observer", "PlantKind", "PositionDelay", "PositionNoise",
     "Problem", "Progress", "Recorder", "Recording", "RecordingError", "Results", "RunResult",
     "RunStatus", "Scenario", "ScenarioError", "ScenarioFmus", "ScenarioSignals",

@@ -17,7 +17,7 @@ from niswarm.models import PlantKind, diagonal_blocks, plant_spec
 
 from ._fmus import build_scenario_fmus
 from .master._algorithm import AlgorithmKind, algorithm_for
-from .master._execution import Execution, Manipulator, Observer, RunStatus, StatusKind
+from .master._execution import Execution, LoopPath, Manipulator, Observer, RunStatus, StatusKind
 from .master._manipulators import PositionDelay, PositionNoise
 from .master._observers import Progress, Recorder
 from .master._structure import SystemStructure
@@ -99,7 +99,7 @@ def _loaded(scenario: LoadedScenario | Scenario | str | Path) -> LoadedScenario:
 def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
                  out_dir: Path | str | None = None, plant: PlantKind | None = None,
                  algorithm: AlgorithmKind = AlgorithmKind.SEQUENTIAL, progress: bool = False,
-                 observers: Sequence[Observer] = ()) -> RunResult:
+                 observers: Sequence[Observer] = (), loop: LoopPath | None = None) -> RunResult:
     """Build the FMUs a scenario needs, co-simulate it and return (and write) its results.
 
     Args:
@@ -111,6 +111,8 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
         algorithm: the master algorithm (default: sequential, the paper's base station).
         progress: show a progress line on stderr (only on a terminal).
         observers: added after the recorder (e.g. a test probe).
+        loop: force a step loop (``LoopPath.PYTHON``: the reference path); None: the
+            fastest one the run allows.  ``run.json`` records ``loop_path`` and why.
 
     Returns:
         A :class:`RunResult`.  An FMU failure or Ctrl-C does not raise: what was recorded
@@ -138,7 +140,8 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
         workdir = Path(scratch) / "work"
         workdir.mkdir()
         execution = Execution(structure, workdir=workdir, algorithm=algorithm_for(algorithm),
-                              observers=all_observers, manipulators=_manipulators(sc))
+                              observers=all_observers, manipulators=_manipulators(sc),
+                              loop=loop)
         wall0 = time.perf_counter()
         status = execution.run()
         wall = time.perf_counter() - wall0
@@ -154,6 +157,7 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
         "status": str(status), "scenario": sc.model_dump(mode="json"),
         "scenario_file": str(loaded.source), "seed": sc.seed,
         "algorithm": algorithm.value, "batched_fmi_calls": execution.batched,
+        "loop_path": execution.loop_path.value, "loop_path_reason": execution.loop_path_reason,
         "versions": _versions(), "fmus": execution.fmu_hashes(),
         "wall_time_s": wall, "simulated_time_s": simulated, "real_time_factor": rtf,
         "steps_completed": status.steps_completed, "n_steps": structure.n_steps,

@@ -18,7 +18,7 @@ from niswarm.orchestrator.master import (BatchLibrary, FmuError, FmuUnit, RealBa
 def test_python_fallback_gives_bit_identical_results(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     loaded = load_scenario(SCENARIOS / "exp2.toml")
     compiled = run_scenario(loaded, out_dir=tmp_path / "c", plant=PlantKind.DOUBLE_INTEGRATOR, progress=False)
-    monkeypatch.setattr(BatchLibrary, "build", classmethod(lambda cls, workdir: cls(None, None)))
+    monkeypatch.setattr(BatchLibrary, "load", classmethod(lambda cls: cls(None, None)))
     fallback = run_scenario(loaded, out_dir=tmp_path / "py", plant=PlantKind.DOUBLE_INTEGRATOR, progress=False)
     a, b = np.load(compiled.out_dir / "results.npz"), np.load(fallback.out_dir / "results.npz")
     for key in a.files:
@@ -43,7 +43,7 @@ def slaves(tmp_path: Path) -> list[Slave]:
 
 
 def test_batched_get_set_step_match_the_double_integrator(tmp_path: Path, slaves: list[Slave]) -> None:
-    lib = BatchLibrary.build(tmp_path)
+    lib = BatchLibrary.load()
     assert lib.compiled
     pos = RealBatch(lib, RealCall.GET, slaves, [s.block(["pos.x", "pos.y", "pos.z"]) for s in slaves])
     acc = RealBatch(lib, RealCall.SET, slaves, [s.block(["a_cmd.x", "a_cmd.y", "a_cmd.z"]) for s in slaves])
@@ -58,7 +58,7 @@ def test_batched_get_set_step_match_the_double_integrator(tmp_path: Path, slaves
 
 
 def test_a_failing_instance_is_named(tmp_path: Path, slaves: list[Slave]) -> None:
-    lib = BatchLibrary.build(tmp_path)
+    lib = BatchLibrary.load()
     acc = RealBatch(lib, RealCall.SET, slaves, [s.block(["a_cmd.x", "a_cmd.y", "a_cmd.z"]) for s in slaves])
     acc.values[1, 0] = np.nan  # the FMU rejects non-finite inputs with fmi2Error
     with pytest.raises(FmuError, match=r"cf2\.plant: fmi2SetReal failed"):

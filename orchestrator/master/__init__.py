@@ -9,16 +9,18 @@ the batched calls) is the only code in niswarm that calls FMI functions.
 
 from ._algorithm import (Algorithm, AlgorithmKind, JacobiAlgorithm, SequentialAlgorithm,
                          algorithm_for)
-from ._batch import BatchLibrary, RealBatch, RealCall, StepBatch
-from ._execution import (Execution, Manipulator, Measurement, Observer, RunStatus, StartEvent,
-                         StatusKind, StepEvent)
+from ._batch import (BatchLibrary, LoopFailure, LoopPhase, NativeLoop, RealBatch, RealCall,
+                     StepBatch, callable_from_c)
+from ._execution import (BlockEvent, Execution, LoopPath, Manipulator, Measurement, Observer,
+                         RunStatus, StartEvent, StatusKind, StepEvent)
 from ._manipulators import PositionDelay, PositionNoise
 from ._observers import Progress, Recorder
 from ._slave import FmuError, FmuUnit, PortBlock, Slave
 from ._structure import AgentSlaves, FmuChoice, SystemStructure, bumpless_states, plant_of
 
 __all__ = [
-    "AgentSlaves", "Algorithm", "AlgorithmKind", "BatchLibrary", "Execution", "FmuChoice",
+    "AgentSlaves", "Algorithm", "AlgorithmKind", "BatchLibrary", "BlockEvent", "Execution",
+    "FmuChoice", "LoopFailure", "LoopPath", "LoopPhase", "NativeLoop", "callable_from_c",
     "FmuError", "FmuUnit", "JacobiAlgorithm", "Manipulator", "Measurement", "Observer",
     "PortBlock", "PositionDelay", "PositionNoise", "Progress", "RealBatch", "RealCall",
     "Recorder", "RunStatus", "SequentialAlgorithm", "Slave", "StartEvent", "StatusKind",

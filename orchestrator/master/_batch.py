@@ -3,8 +3,9 @@
 Part of the FMU adapter (with ``_slave.py``): at every communication point the master
 makes the same call on every instance.  :class:`RealBatch` (``fmi2SetReal`` /
 ``fmi2GetReal`` of one port block on n slaves) and :class:`StepBatch` (``fmi2DoStep``)
-do that through a small C loop (``c/niswarm_batch.c``, compiled once per execution into
-its work folder), one ctypes call per phase instead of one per instance.  When no C
+do that through a small C loop (``c/niswarm_batch.c``, compiled once per install into the
+build cache and loaded once per process), one ctypes call per phase instead of one per
+instance.  When no C
 compiler is available, the same classes loop in Python over the same function pointers.
 Either way every status passes :meth:`Slave.check` (the one checkpoint).
 """
@@ -13,18 +14,35 @@ from __future__ import annotations
 
 import ctypes
 import enum
-import os
-import shutil
+import functools
 import subprocess
+import tempfile
 from collections.abc import Sequence
+from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
 import numpy as np
+from niswarm.fmus import (
+    cache_dir,
+    cache_key,
+    compiler_command,
+    compiler_identity,
+    store_bytes,
+)
 
 from ._slave import PortBlock, Slave
 
-__all__ = ["BatchLibrary", "RealCall", "RealBatch", "StepBatch"]
+__all__ = [
+    "BatchLibrary",
+    "LoopFailure",
+    "LoopPhase",
+    "NativeLoop",
+    "RealBatch",
+    "RealCall",
+    "StepBatch",
+    "callable_from_c",
+]
 
 _WARNING = 1
 
@@ -34,37 +52,77 @@ class RealCall(enum.Enum):
     GET = "fmi2GetReal"
 
 
+_SOURCE = "c/niswarm_batch.c"
+_CFLAGS = ("-shared", "-fPIC", "-O2", "-ffp-contract=off")
+_LIB_NAME = "libniswarm_batch.so"
+
+
+def _compile_library(cc: list[str], source: Path, out: Path) -> bool:
+    proc = subprocess.run([*cc, *_CFLAGS, str(source), "-o", str(out), "-lm"],
+                          capture_output=True, text=True, check=False)
+    return proc.returncode == 0
+
+
+@functools.cache
+def _library(key: str, cc: tuple[str, ...], folder: Path | None) -> ctypes.CDLL | None:
+    """The loaded batch library for cache ``key``: compiled at most once per process
+    (and once per install when the build cache ``folder`` is enabled); None when the
+    compiler fails.  Memoised: a process never maps the library twice."""
+    source = resources.files("niswarm.orchestrator.master").joinpath(_SOURCE)
+    with resources.as_file(source) as src:
+        if folder is not None:
+            lib_path = folder / key / _LIB_NAME
+            if not lib_path.is_file():
+                with tempfile.TemporaryDirectory(prefix="niswarm-batch-") as tmp:
+                    if not _compile_library(list(cc), src, Path(tmp) / _LIB_NAME):
+                        return None
+                    store_bytes(lib_path, (Path(tmp) / _LIB_NAME).read_bytes(), mode=0o755)
+            return ctypes.CDLL(str(lib_path))
+        with tempfile.TemporaryDirectory(prefix="niswarm-batch-") as tmp:
+            lib_path = Path(tmp) / _LIB_NAME
+            if not _compile_library(list(cc), src, lib_path):
+                return None
+            return ctypes.CDLL(str(lib_path))  # stays mapped after the file is removed
+
+
+def _declare(lib: ctypes.CDLL) -> tuple[ctypes._CFuncPtr, ctypes._CFuncPtr, ctypes._CFuncPtr]:
+    real, step, loop = lib.niswarm_batch_real, lib.niswarm_batch_step, lib.niswarm_loop_run
+    real.restype = step.restype = ctypes.c_int
+    real.argtypes = [ctypes.c_size_t, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p,
+                     ctypes.c_size_t, ctypes.c_void_p, ctypes.c_void_p]
+    step.argtypes = [ctypes.c_size_t, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_double,
+                     ctypes.c_double, ctypes.c_void_p]
+    loop.restype = ctypes.c_long
+    loop.argtypes = [ctypes.c_void_p, ctypes.c_long, ctypes.c_long, ctypes.c_void_p,
+                     ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
+    return real, step, loop
+
+
 class BatchLibrary:
     """The compiled batch loops, or ``None`` members when no compiler is available."""
 
-    def __init__(self, real: ctypes._CFuncPtr | None, step: ctypes._CFuncPtr | None) -> None:
-        self.real, self.step = real, step
+    def __init__(self, real: ctypes._CFuncPtr | None, step: ctypes._CFuncPtr | None,
+                 loop: ctypes._CFuncPtr | None = None) -> None:
+        self.real, self.step, self.loop = real, step, loop
 
     @property
     def compiled(self) -> bool:
         return self.real is not None
 
     @classmethod
-    def build(cls, workdir: Path) -> "BatchLibrary":
-        """Compile ``niswarm_batch.c`` into ``workdir``; fall back to Python loops if that fails."""
-        cc = os.environ.get("CC", "gcc").split()
-        if shutil.which(cc[0]) is None:
+    def load(cls) -> BatchLibrary:
+        """The batch loops of ``c/niswarm_batch.c``: compiled once per install into the
+        build cache (``niswarm.fmus.cache_dir("batch")``, keyed by the source, the compiler
+        and its flags) and loaded once per process; Python loops when no compiler works."""
+        cc = compiler_command()
+        try:
+            identity = compiler_identity(cc)
+        except FileNotFoundError:
             return cls(None, None)
-        source = resources.files("niswarm.orchestrator.master").joinpath("c/niswarm_batch.c")
-        lib_path = Path(workdir) / "libniswarm_batch.so"
-        with resources.as_file(source) as src:
-            proc = subprocess.run([*cc, "-shared", "-fPIC", "-O2", str(src), "-o", str(lib_path)],
-                                  capture_output=True, text=True, check=False)
-        if proc.returncode != 0:
-            return cls(None, None)
-        lib = ctypes.CDLL(str(lib_path))
-        real, step = lib.niswarm_batch_real, lib.niswarm_batch_step
-        real.restype = step.restype = ctypes.c_int
-        real.argtypes = [ctypes.c_size_t, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p,
-                         ctypes.c_size_t, ctypes.c_void_p, ctypes.c_void_p]
-        step.argtypes = [ctypes.c_size_t, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_double,
-                         ctypes.c_double, ctypes.c_void_p]
-        return cls(real, step)
+        source = resources.files("niswarm.orchestrator.master").joinpath(_SOURCE).read_bytes()
+        key = cache_key([b"niswarm-batch-1", source, identity, "\x00".join(_CFLAGS).encode()])
+        lib = _library(key, tuple(cc), cache_dir("batch"))
+        return cls(*_declare(lib)) if lib is not None else cls(None, None)
 
 
 def _pointers(items: Sequence[int]) -> ctypes.Array:
@@ -86,12 +144,16 @@ class RealBatch:
         self._vrs = _pointers([ctypes.addressof(b._vr) for b in blocks])
         self._status = (ctypes.c_int * max(self.n, 1))()
 
-    def __call__(self) -> None:
+    def __call__(self, time: float | None = None) -> None:
+        """One call on every slave; ``time`` [s] (the communication point) names the time
+        in the error of a failing slave."""
         if self.lib.real is not None:
             failed = self.lib.real(self.n, self._fns, self._comps, self._vrs, self.k,
                                    self._values_ptr, self._status)
             if failed >= 0:
-                self.slaves[failed].check(self.call_kind.value, self._status[failed])
+                slave = self.slaves[failed]
+                slave.time = time if time is not None else slave.time
+                slave.check(self.call_kind.value, self._status[failed])
             return
         for i, (slave, block) in enumerate(zip(self.slaves, self._blocks)):
             if self.call_kind is RealCall.SET:
@@ -121,3 +183,116 @@ class StepBatch:
             slave = self.slaves[failed]
             slave.time = time
             slave.check("fmi2DoStep", self._status[failed])
+
+
+class LoopPhase(enum.IntEnum):
+    """Where a point of :class:`NativeLoop` failed (``niswarm_loop.fail_phase``)."""
+
+    OK = 0
+    DO_STEP = 1
+    GET_Y = 2
+    Y_NOT_FINITE = 3
+    SET_XI = 4
+    GET_U = 5
+    U_NOT_FINITE = 6
+    SET_U = 7
+
+
+class _LoopStruct(ctypes.Structure):
+    _fields_ = [("m", ctypes.c_size_t), ("n_out", ctypes.c_size_t),
+                *((name, ctypes.c_void_p) for name in (
+                    "plant_get", "plant_set", "plant_comp", "plant_out_vr", "plant_in_vr",
+                    "ctrl_get", "ctrl_set", "ctrl_comp", "ctrl_in_vr", "ctrl_out_vr")),
+                ("n_step", ctypes.c_size_t), ("step_fn", ctypes.c_void_p),
+                ("step_comp", ctypes.c_void_p), ("indptr", ctypes.c_void_p),
+                ("indices", ctypes.c_void_p), ("data", ctypes.c_void_p),
+                ("t0", ctypes.c_double), ("h", ctypes.c_double), ("jacobi", ctypes.c_int),
+                ("fail_phase", ctypes.c_int), ("fail_index", ctypes.c_int),
+                ("fail_status", ctypes.c_int), ("fail_k", ctypes.c_long)]
+
+
+@dataclass(frozen=True, slots=True)
+class LoopFailure:
+    """The first failure of a :class:`NativeLoop` call: ``phase``, the agent (or, for a
+    doStep, the slave in step order) ``index``, the FMI ``status`` and the point ``k``
+    (for a doStep: the step's start point)."""
+
+    phase: LoopPhase
+    index: int
+    status: int
+    k: int
+
+
+def callable_from_c(slave: object) -> bool:
+    """Whether the C loop may call ``slave``'s FMI functions directly: an in-process
+    :class:`Slave` (an out-of-process slave sets ``in_process = False``)."""
+    return isinstance(slave, Slave) and bool(getattr(slave, "in_process", True))
+
+
+class NativeLoop:
+    """Whole communication points in one C call (``niswarm_loop_run``): the exchange of
+    the sequential or Jacobi algorithm and every slave's doStep, the same FMI calls in
+    the same order as the Python reference path, with bit-identical arithmetic.
+
+    Args:
+        lib: a compiled :class:`BatchLibrary`.
+        plant_out, plant_in, ctrl_in, ctrl_out: the four port batches (agent order).
+        step: every slave's doStep, in step order.
+        L_f: (m, m) sparse CSR formation Laplacian.
+        t0, h: [s] t_k = t0 + k h.
+        jacobi: Jacobi order (u read before xi is written) instead of sequential.
+    """
+
+    def __init__(self, lib: BatchLibrary, *, plant_out: RealBatch, plant_in: RealBatch,
+                 ctrl_in: RealBatch, ctrl_out: RealBatch, step: StepBatch, L_f: object,
+                 t0: float, h: float, jacobi: bool) -> None:
+        if lib.loop is None:
+            raise ValueError("NativeLoop needs a compiled BatchLibrary")
+        self._fn = lib.loop
+        self.m, self.n_out = plant_out.n, plant_out.k
+        csr = L_f.tocsr()  # summed in stored order, as scipy's csr_matvecs does
+        self._indptr = np.ascontiguousarray(csr.indptr, dtype=np.int32)
+        self._indices = np.ascontiguousarray(csr.indices, dtype=np.int32)
+        self._data = np.ascontiguousarray(csr.data, dtype=np.float64)
+        self._keep = (plant_out, plant_in, ctrl_in, ctrl_out, step)  # pointer arrays stay alive
+        s = _LoopStruct()
+        s.m, s.n_out = self.m, self.n_out
+        s.plant_get, s.plant_comp = _addr(plant_out._fns), _addr(plant_out._comps)
+        s.plant_out_vr, s.plant_set = _addr(plant_out._vrs), _addr(plant_in._fns)
+        s.plant_in_vr = _addr(plant_in._vrs)
+        s.ctrl_set, s.ctrl_comp, s.ctrl_in_vr = (_addr(ctrl_in._fns), _addr(ctrl_in._comps),
+                                                 _addr(ctrl_in._vrs))
+        s.ctrl_get, s.ctrl_out_vr = _addr(ctrl_out._fns), _addr(ctrl_out._vrs)
+        s.n_step, s.step_fn, s.step_comp = step.n, _addr(step._fns), _addr(step._comps)
+        s.indptr, s.indices = self._indptr.ctypes.data, self._indices.ctypes.data
+        s.data = self._data.ctypes.data
+        s.t0, s.h, s.jacobi = t0, h, int(jacobi)
+        self._struct = s
+        self._struct_ptr = ctypes.addressof(s)
+
+    def run(self, k0: int, count: int, b: np.ndarray, out: np.ndarray, xi: np.ndarray,
+            u: np.ndarray) -> tuple[int, LoopFailure | None]:
+        """Points ``k0 .. k0 + count - 1`` (each preceded by every doStep from t_{k-1}).
+
+        Args:
+            b: (>= count, m, 3) C-contiguous L_tau r_k - L_f h_k per point.
+            out: (>= count, m, n_out) plant outputs written per point (positions first).
+            xi, u: (>= count, m, 3) controller inputs and commands written per point.
+
+        Returns:
+            The number of points completed, and the failure that stopped the call (None).
+        """
+        for a, width in ((b, 3), (out, self.n_out), (xi, 3), (u, 3)):
+            if not (a.flags.c_contiguous and a.dtype == np.float64 and a.shape[0] >= count
+                    and a.shape[1:] == (self.m, width)):
+                raise ValueError(f"buffer of shape {a.shape} does not fit {count} points")
+        done = int(self._fn(self._struct_ptr, k0, count, b.ctypes.data, out.ctypes.data,
+                            xi.ctypes.data, u.ctypes.data))
+        s = self._struct
+        if s.fail_phase == LoopPhase.OK:
+            return done, None
+        return done, LoopFailure(LoopPhase(s.fail_phase), s.fail_index, s.fail_status, s.fail_k)
+
+
+def _addr(array: ctypes.Array) -> int:
+    return ctypes.addressof(array)

@@ -32,19 +32,38 @@ from numpy.typing import NDArray
 
 from niswarm.models import ATTITUDE_OUTPUTS, COMMAND_INPUTS, POSITION_OUTPUTS, THRUST_OUTPUTS
 
-from ._algorithm import Algorithm, SequentialAlgorithm
-from ._batch import BatchLibrary, RealBatch, RealCall, StepBatch
+from ._algorithm import Algorithm, AlgorithmKind, JacobiAlgorithm, SequentialAlgorithm
+from ._batch import (BatchLibrary, LoopFailure, LoopPhase, NativeLoop, RealBatch, RealCall,
+                     StepBatch, callable_from_c)
 from ._slave import FmuError, FmuUnit, Slave
 from ._structure import SystemStructure
 
-__all__ = ["Execution", "Manipulator", "Measurement", "Observer", "RunStatus", "StartEvent",
-           "StatusKind", "StepEvent"]
+__all__ = ["BlockEvent", "Execution", "LoopPath", "Manipulator", "Measurement", "Observer",
+           "RunStatus", "StartEvent", "StatusKind", "StepEvent"]
 
 CONTROLLER_INPUTS = ("xi.x", "xi.y", "xi.z")
 CONTROLLER_OUTPUTS = ("u.x", "u.y", "u.z")
 
 
 _CHUNK = 1024  # communication points of h(t), r(t) evaluated at once
+_Y_NOT_FINITE = "position is not finite (NaN or inf)"
+_U_NOT_FINITE = "command u is not finite (NaN or inf)"
+_BLOCK_AGENT_POINTS = 1 << 16  # agent-points per C call in block mode (≈ 9 MB of buffers)
+
+
+class LoopPath(enum.StrEnum):
+    """Which step loop ran (``run.json``'s ``loop_path``).
+
+    ``PYTHON`` is the reference: the algorithm's phase methods, one batched call per
+    phase.  ``C_POINT`` makes one C call per communication point (the whole exchange and
+    every doStep) and calls observers' ``on_step``; ``C_BLOCK`` runs many points per C call
+    and gives observers :class:`BlockEvent` s (every observer has ``on_block``).  Both C
+    paths are bit-identical to ``PYTHON`` (tests/test_loop_paths.py).
+    """
+
+    PYTHON = "python"
+    C_POINT = "c-per-point"
+    C_BLOCK = "c-block"
 
 
 class StatusKind(enum.StrEnum):
@@ -113,6 +132,29 @@ class StepEvent:
     extra: NDArray[np.float64]
 
 
+@dataclass(frozen=True, slots=True, eq=False)
+class BlockEvent:
+    """Consecutive communication points ``k0 .. k0 + count - 1`` at once (C block path):
+    the fields of :class:`StepEvent` with a leading point axis, read-only views
+    overwritten by the next block.
+
+    Attributes:
+        k0: first point; count: number of points; t: (count,) times t0 + k h [s];
+        y, y_measured, xi, u, h: (count, m, 3); r: (count, tau, 3); extra: (count, m, n_extra).
+    """
+
+    k0: int
+    count: int
+    t: NDArray[np.float64]
+    y: NDArray[np.float64]
+    y_measured: NDArray[np.float64]
+    xi: NDArray[np.float64]
+    u: NDArray[np.float64]
+    h: NDArray[np.float64]
+    r: NDArray[np.float64]
+    extra: NDArray[np.float64]
+
+
 class Observer(Protocol):
     """Watches an execution (the recorder, a progress line, a test probe)."""
 
@@ -120,7 +162,10 @@ class Observer(Protocol):
         """Once, after every slave is initialised and before the first point."""
 
     def on_step(self, event: StepEvent) -> None:
-        """At every communication point, after the exchange."""
+        """At every communication point, after the exchange.
+
+        An observer may also define ``on_block(event: BlockEvent)``, which then replaces
+        ``on_step``; when every observer has it, the C loop runs many points per call."""
 
     def on_end(self, status: RunStatus) -> None:
         """Once, after every slave is freed (also after a failure or Ctrl-C)."""
@@ -178,13 +223,19 @@ class Execution:
         algorithm: the master algorithm (default :class:`SequentialAlgorithm`).
         observers: called in order at start, at every point and at the end.
         manipulators: applied in order to the measured positions at every point.
+        loop: force a step loop (``LoopPath.PYTHON``: the reference); None: the fastest
+            one this run allows (:meth:`loop_path` says which and why).
     """
 
     def __init__(self, structure: SystemStructure, *, workdir: Path,
                  algorithm: Algorithm | None = None,
                  observers: Sequence[Observer] = (),
-                 manipulators: Sequence[Manipulator] = ()) -> None:
+                 manipulators: Sequence[Manipulator] = (),
+                 loop: LoopPath | None = None) -> None:
         self.structure = structure
+        self.requested_loop = LoopPath(loop) if loop is not None else None
+        self._path, self._path_reason = LoopPath.PYTHON, "not started"
+        self._native: NativeLoop | None = None
         self.algorithm = algorithm or SequentialAlgorithm()
         self.observers = tuple(observers)
         self.manipulators = tuple(manipulators)
@@ -213,6 +264,16 @@ class Execution:
     def batched(self) -> bool:
         """Whether FMI calls go through the compiled batch loop (else a Python loop)."""
         return self._batched
+
+    @property
+    def loop_path(self) -> LoopPath:
+        """The step loop that ran (or runs); see :class:`LoopPath`."""
+        return self._path
+
+    @property
+    def loop_path_reason(self) -> str:
+        """Why :attr:`loop_path` was chosen (e.g. ``manipulators run in Python``)."""
+        return self._path_reason
 
     @property
     def extras(self) -> tuple[str, ...]:
@@ -259,7 +320,7 @@ class Execution:
                               ports=choice.ports)
                 slaves.append(slave)
                 _initialise(slave, choice.parameters, s.t0, t_end)
-        lib = BatchLibrary.build(self.workdir)
+        lib = BatchLibrary.load()
         self._batched = lib.compiled
         self._plant_out = RealBatch(lib, RealCall.GET, plants,
                                     [p.block([*POSITION_OUTPUTS, *self._extras]) for p in plants])
@@ -271,17 +332,41 @@ class Execution:
                                    [c.block(CONTROLLER_OUTPUTS) for c in controllers])
         self._step = StepBatch(lib, self.slaves)
         self._extra = _read_only(self._plant_out.values[:, 3:])  # its buffer is never reallocated
+        self._path, self._path_reason = self._choose_path(lib)
+        if self._path is not LoopPath.PYTHON:
+            self._native = NativeLoop(
+                lib, plant_out=self._plant_out, plant_in=self._plant_in, ctrl_in=self._ctrl_in,
+                ctrl_out=self._ctrl_out, step=self._step, L_f=s.L_f, t0=s.t0, h=s.step,
+                jacobi=self.algorithm.kind is AlgorithmKind.JACOBI)
+
+    def _choose_path(self, lib: BatchLibrary) -> tuple[LoopPath, str]:
+        """The one place that decides which step loop runs, and why."""
+        if self.requested_loop is LoopPath.PYTHON:
+            return LoopPath.PYTHON, "requested"
+        if lib.loop is None:
+            return LoopPath.PYTHON, "no C compiler: the batch loop is not compiled"
+        if self.manipulators:
+            return LoopPath.PYTHON, "manipulators run in Python"
+        if type(self.algorithm) not in (SequentialAlgorithm, JacobiAlgorithm):
+            return LoopPath.PYTHON, f"algorithm {type(self.algorithm).__name__} runs in Python"
+        if not all(callable_from_c(x) for x in self.slaves):
+            return LoopPath.PYTHON, "an out-of-process FMU is called from Python"
+        blocks = all(callable(getattr(o, "on_block", None)) for o in self.observers)
+        if self.requested_loop is LoopPath.C_POINT or not blocks:
+            return LoopPath.C_POINT, ("requested" if self.requested_loop is LoopPath.C_POINT
+                                      else "an observer needs every point (no on_block)")
+        return LoopPath.C_BLOCK, "every observer takes blocks"
 
     # ------------------------------------------------------------------ phases used by algorithms
     def read_plants(self) -> None:
         """y (and the extras: attitude, thrusts) from every plant, one batched call; then
         every manipulator in order makes the measured positions."""
-        self._plant_out()
+        self._plant_out(self.structure.time(self._k))
         self._y[:] = self._plant_out.values[:, :3]
         if not np.isfinite(self._y).all():
             bad = int(np.flatnonzero(~np.isfinite(self._y).all(axis=1))[0])
             raise FmuError(self._plants[bad].name, "fmi2GetReal", self.structure.time(self._k),
-                           "position is not finite (NaN or inf)")
+                           _Y_NOT_FINITE)
         self._y_measured = self._y
         if self.manipulators:
             self._measure()
@@ -301,21 +386,21 @@ class Execution:
     def write_xi(self) -> None:
         """xi_i to every controller, one batched call."""
         self._ctrl_in.values[:] = self._xi
-        self._ctrl_in()
+        self._ctrl_in(self.structure.time(self._k))
 
     def read_u(self) -> None:
         """u_i from every controller, one batched call."""
-        self._ctrl_out()
+        self._ctrl_out(self.structure.time(self._k))
         self._u[:] = self._ctrl_out.values
         if not np.isfinite(self._u).all():
             bad = int(np.flatnonzero(~np.isfinite(self._u).all(axis=1))[0])
             raise FmuError(self._controllers[bad].name, "fmi2GetReal",
-                           self.structure.time(self._k), "command u is not finite (NaN or inf)")
+                           self.structure.time(self._k), _U_NOT_FINITE)
 
     def write_u(self) -> None:
         """u_i to every plant, one batched call."""
         self._plant_in.values[:] = self._u
-        self._plant_in()
+        self._plant_in(self.structure.time(self._k))
 
     def compute_xi(self, k: int) -> None:
         """xi = L_f (y - h) + L_tau r = L_f y + b_k, with b_k = L_tau r(t_k) - L_f h(t_k)
@@ -348,6 +433,83 @@ class Execution:
         measured = y if self._y_measured is self._y else self._y_measured
         return StepEvent(k, self.structure.time(k), y, measured, xi, u, h, r, self._extra)
 
+    def _run_python(self, n: int) -> None:
+        """The reference loop: the algorithm's phases, observers, then every doStep."""
+        for k in range(n + 1):
+            self._k = k
+            self.algorithm.exchange(self, k)
+            if self.observers:
+                event = self._event(k)
+                for obs in self.observers:
+                    obs.on_step(event)
+            if k < n:
+                self.algorithm.advance(self, k)
+
+    def _run_native(self, n: int) -> None:
+        """The C loop: points in calls of ``size`` (1 on :attr:`LoopPath.C_POINT`), never
+        across a chunk of precomputed b_k; observers after each call."""
+        m = self.structure.m
+        size = 1 if self._path is LoopPath.C_POINT else max(1, min(_CHUNK, _BLOCK_AGENT_POINTS // m))
+        out = np.zeros((size, m, self._plant_out.k))
+        xi, u = np.zeros((size, m, 3)), np.zeros((size, m, 3))
+        k = 0
+        while k <= n:
+            self._k = k
+            j = k - self._chunk_start
+            if not 0 <= j < len(self._chunk_b):
+                self._load_chunk(k)
+                j = 0
+            count = min(size, n + 1 - k, len(self._chunk_b) - j)
+            done, failure = self._native.run(k, count, self._chunk_b[j:], out, xi, u)
+            if done:
+                self._deliver(k, done, j, out, xi, u)
+                self._k = k + done - 1
+            if failure is not None:
+                self._k = failure.k
+                self._raise(failure)
+            k += done
+
+    def _deliver(self, k0: int, count: int, j: int, out: NDArray[np.float64],
+                 xi: NDArray[np.float64], u: NDArray[np.float64]) -> None:
+        """Points ``k0 ..`` just computed by C (``j``: their row in the chunk) to observers."""
+        if self._path is LoopPath.C_POINT:
+            self._plant_out.values[:] = out[0]
+            self._y[:], self._xi[:], self._u[:] = out[0, :, :3], xi[0], u[0]
+            self._h[:], self._r[:] = self._chunk_h[j], self._chunk_r[j]
+            event = self._event(k0)
+            for obs in self.observers:
+                obs.on_step(event)
+            return
+        s = self.structure
+        y = _read_only(out[:count, :, :3])
+        block = BlockEvent(k0, count, s.t0 + np.arange(k0, k0 + count) * s.step, y, y,
+                           _read_only(xi[:count]), _read_only(u[:count]),
+                           _read_only(self._chunk_h[j:j + count]),
+                           _read_only(self._chunk_r[j:j + count]), _read_only(out[:count, :, 3:]))
+        for obs in self.observers:
+            obs.on_block(block)
+
+    def _raise(self, failure: LoopFailure) -> None:
+        """Raise the :class:`FmuError` the Python path raises for the same failure."""
+        t = self.structure.time(failure.k)
+        i, status = failure.index, failure.status
+        if failure.phase is LoopPhase.DO_STEP:
+            slave = self._step.slaves[i]
+            slave.time = t
+            slave.check("fmi2DoStep", status)
+        elif failure.phase is LoopPhase.Y_NOT_FINITE:
+            raise FmuError(self._plants[i].name, "fmi2GetReal", t, _Y_NOT_FINITE)
+        elif failure.phase is LoopPhase.U_NOT_FINITE:
+            raise FmuError(self._controllers[i].name, "fmi2GetReal", t, _U_NOT_FINITE)
+        else:
+            slaves, call = {LoopPhase.GET_Y: (self._plants, "fmi2GetReal"),
+                            LoopPhase.SET_XI: (self._controllers, "fmi2SetReal"),
+                            LoopPhase.GET_U: (self._controllers, "fmi2GetReal"),
+                            LoopPhase.SET_U: (self._plants, "fmi2SetReal")}[failure.phase]
+            slaves[i].time = t
+            slaves[i].check(call, status)
+        raise FmuError("C loop", failure.phase.name, t, f"status {status}")  # check() raised
+
     def run(self) -> RunStatus:
         """Run to the end; never raises for FMU errors or Ctrl-C (see the status)."""
         status = RunStatus(StatusKind.COMPLETED, steps_completed=0)
@@ -357,15 +519,10 @@ class Execution:
             start = StartEvent(self.structure, self._extras)
             for obs in self.observers:
                 obs.on_start(start)
-            for k in range(n + 1):
-                self._k = k
-                self.algorithm.exchange(self, k)
-                if self.observers:
-                    event = self._event(k)
-                    for obs in self.observers:
-                        obs.on_step(event)
-                if k < n:
-                    self.algorithm.advance(self, k)
+            if self._native is None:
+                self._run_python(n)
+            else:
+                self._run_native(n)
             status = RunStatus(StatusKind.COMPLETED, steps_completed=n)
         except KeyboardInterrupt:
             status = RunStatus(StatusKind.INTERRUPTED,

@@ -11,7 +11,7 @@ import numpy as np
 from niswarm.models import ATTITUDE_OUTPUTS, THRUST_OUTPUTS
 
 from ..results._recording import Recording
-from ._execution import RunStatus, StartEvent, StepEvent
+from ._execution import BlockEvent, RunStatus, StartEvent, StepEvent
 
 __all__ = ["Recorder", "Progress"]
 
@@ -55,6 +55,21 @@ class Recorder:
         self.extra[j] = event.extra
         self.count = j + 1
 
+    def on_block(self, event: BlockEvent) -> None:
+        """The recorded points of a block (``k % every == 0``): the same rows, bit for
+        bit, as :meth:`on_step` at each of them."""
+        first = -event.k0 % self.every  # the block's first recorded row
+        rows = slice(first, event.count, self.every)
+        n = len(range(first, event.count, self.every))
+        if not n:
+            return
+        j = self.count
+        self.t[j:j + n] = event.t[rows]
+        self.y[j:j + n], self.xi[j:j + n] = event.y[rows], event.xi[rows]
+        self.u[j:j + n], self.h[j:j + n] = event.u[rows], event.h[rows]
+        self.r[j:j + n], self.extra[j:j + n] = event.r[rows], event.extra[rows]
+        self.count = j + n
+
     def on_end(self, status: RunStatus) -> None:
         pass
 
@@ -97,18 +112,25 @@ class Progress:
         self.wall0 = self.last = time.perf_counter()
 
     def on_step(self, event: StepEvent) -> None:
-        if not self.enabled:
-            return
+        if self.enabled:
+            self._show(event.k, event.t)
+
+    def on_block(self, event: BlockEvent) -> None:
+        """A block of points: shown as its last point."""
+        if self.enabled:
+            self._show(event.k0 + event.count - 1, float(event.t[-1]))
+
+    def _show(self, k: int, t: float) -> None:
         now = time.perf_counter()
         s = self.structure
-        if now - self.last < self.interval and event.k < s.n_steps:
+        if now - self.last < self.interval and k < s.n_steps:
             return
         self.last = now
-        sim = event.k * s.step
+        sim = k * s.step
         rtf = sim / max(now - self.wall0, 1e-9)
         width = 30
-        done = int(width * event.k / max(s.n_steps, 1))
-        self.stream.write(f"\r[{'#' * done}{'.' * (width - done)}] t = {event.t:8.2f} / "
+        done = int(width * k / max(s.n_steps, 1))
+        self.stream.write(f"\r[{'#' * done}{'.' * (width - done)}] t = {t:8.2f} / "
                           f"{s.time(s.n_steps):.2f} s  real-time factor {rtf:7.2f}x")
         self.stream.flush()
 

@@ -1,0 +1,133 @@
+"""The C step loops (one call per point, many points per call) are bit-identical to the
+Python reference path on Exp 1 and Exp 2 with both plants and both algorithms; runs with
+manipulators fall back to the Python path (and say so); failures name the same instance."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from niswarm.orchestrator import (
+    AlgorithmKind,
+    LoopPath,
+    PlantKind,
+    RunResult,
+    StepEvent,
+    load_scenario,
+    run_scenario,
+)
+from run_helpers import SCENARIOS
+
+_FIELDS = ("t", "y", "e", "xi", "u", "r", "h", "c", "q", "thrust")
+
+
+class _EveryPoint:
+    """An observer without ``on_block``: forces the per-point C path."""
+
+    def __init__(self) -> None:
+        self.points = 0
+
+    def on_start(self, event: object) -> None:
+        pass
+
+    def on_step(self, event: StepEvent) -> None:
+        self.points += 1
+
+    def on_end(self, status: object) -> None:
+        pass
+
+
+def _same(a: RunResult, b: RunResult) -> None:
+    assert str(a.status) == str(b.status)
+    for name in _FIELDS:
+        x, y = getattr(a.recording, name), getattr(b.recording, name)
+        assert (x is None) == (y is None), name
+        if x is not None:
+            assert x.shape == y.shape and np.array_equal(x, y), name  # bit for bit
+    assert a.metrics == b.metrics
+
+
+def _loaded(name: str, *, duration: float | None = None, **measurement: float):
+    loaded = load_scenario(SCENARIOS / name)
+    sc = loaded.scenario
+    update = {}
+    if duration is not None:
+        update["simulation"] = sc.simulation.model_copy(update={"duration": duration})
+    if measurement:
+        update["measurement"] = sc.measurement.model_copy(update=measurement)
+    return type(loaded)(sc.model_copy(update=update), loaded.source, loaded.text)
+
+
+@pytest.mark.parametrize("plant", [PlantKind.QUADCOPTER, PlantKind.DOUBLE_INTEGRATOR])
+@pytest.mark.parametrize("name", ["exp1.toml", "exp2.toml"])
+def test_c_paths_are_bit_identical_to_the_python_path(name: str, plant: PlantKind) -> None:
+    loaded = _loaded(name, duration=20.0)
+    ref = run_scenario(loaded, plant=plant, loop=LoopPath.PYTHON)
+    block = run_scenario(loaded, plant=plant)
+    probe = _EveryPoint()
+    point = run_scenario(loaded, plant=plant, observers=[probe])
+    assert ref.completed
+    assert (ref.run_info["loop_path"], block.run_info["loop_path"], point.run_info["loop_path"]) \
+        == ("python", "c-block", "c-per-point")
+    assert probe.points == ref.run_info["n_steps"] + 1
+    _same(ref, block)
+    _same(ref, point)
+
+
+def test_jacobi_c_path_is_bit_identical(tmp_path: Path) -> None:
+    loaded = _loaded("exp2.toml", duration=10.0)
+    ref = run_scenario(loaded, algorithm=AlgorithmKind.JACOBI, loop=LoopPath.PYTHON)
+    fast = run_scenario(loaded, algorithm=AlgorithmKind.JACOBI)
+    assert fast.run_info["loop_path"] == "c-block"
+    _same(ref, fast)
+    # and it is another schedule than the sequential one (the test can fail)
+    seq = run_scenario(loaded)
+    assert not np.array_equal(seq.recording.y, fast.recording.y)
+
+
+@pytest.mark.parametrize("plant", [PlantKind.QUADCOPTER, PlantKind.DOUBLE_INTEGRATOR])
+@pytest.mark.parametrize("measurement", [{"position_noise_std": 0.01}, {"delay_steps": 3},
+                                         {"position_noise_std": 0.01, "delay_steps": 2}])
+def test_manipulators_fall_back_to_the_python_path(plant: PlantKind, measurement: dict) -> None:
+    loaded = _loaded("exp1.toml", duration=5.0, **measurement)
+    auto = run_scenario(loaded, plant=plant)
+    ref = run_scenario(loaded, plant=plant, loop=LoopPath.PYTHON)
+    assert auto.run_info["loop_path"] == "python"
+    assert auto.run_info["loop_path_reason"] == "manipulators run in Python"
+    assert ref.run_info["loop_path_reason"] == "requested"
+    _same(ref, auto)
+    # the manipulators act: the run differs from the unmanipulated one
+    clean = run_scenario(_loaded("exp1.toml", duration=5.0), plant=plant)
+    assert not np.array_equal(clean.recording.y, auto.recording.y)
+
+
+def test_record_every_keeps_the_same_rows() -> None:
+    loaded = _loaded("exp1.toml", duration=12.34)
+    sc = loaded.scenario
+    sparse = type(loaded)(sc.model_copy(update={"outputs": sc.outputs.model_copy(
+        update={"record_every": 7})}), loaded.source, loaded.text)
+    ref = run_scenario(sparse, loop=LoopPath.PYTHON)
+    block = run_scenario(sparse)
+    assert block.run_info["loop_path"] == "c-block"
+    assert ref.recording.n == 1234 // 7 + 1
+    _same(ref, block)
+
+
+@pytest.mark.parametrize("sigma, k_fail", [(1e300, 1), (1e154, 2)])
+def test_a_failing_point_gives_the_same_status_and_recording(sigma: float, k_fail: int) -> None:
+    """sigma so large that u overflows: the controller FMU refuses to return a non-finite
+    output at point k_fail (1e300: at once; 1e154: xi grows to ~1e155 first); both paths
+    name the instance and that point's time, and keep the points before it."""
+    loaded = _loaded("exp1.toml", duration=1.0)
+    sc = loaded.scenario
+    loaded = type(loaded)(sc.model_copy(update={"controller": sc.controller.model_copy(
+        update={"sigma": sigma})}), loaded.source, loaded.text)
+    ref = run_scenario(loaded, plant=PlantKind.DOUBLE_INTEGRATOR, loop=LoopPath.PYTHON)
+    fast = run_scenario(loaded, plant=PlantKind.DOUBLE_INTEGRATOR)
+    assert fast.run_info["loop_path"] == "c-block"
+    assert str(ref.status).startswith(f"failed: cf1.controller: fmi2GetReal failed at t = "
+                                      f"{k_fail * 0.01:g} s")
+    assert ref.recording.n == k_fail and ref.status.steps_completed == k_fail
+    assert fast.status.steps_completed == k_fail
+    _same(ref, fast)
