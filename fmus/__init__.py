@@ -6,6 +6,8 @@ reproducible ``.fmu``; ``inspect_fmu(path)`` reads one back; ``extract_fmu`` unp
 untrusted FMU safely.
 """
 
+from niswarm.models import __version__
+
 from ._archive import (ArchiveLimits, UnsafeArchiveError, extract_fmu, read_member,
                        safe_extract)
 from ._cache import (CACHE_ENV, NO_CACHE_ENV, cache_dir, cache_key, compiler_command,
@@ -16,8 +18,10 @@ from ._catalogue import (DEFAULT_SIGMA, DEFAULT_TRANSFER_FUNCTION, FmuRequest, b
 from ._inspect import FmuInfo, PortInfo, format_fmu_info, inspect_fmu
 
 __all__ = [
-    "ArchiveLimits", "BuiltFmu", "CACHE_ENV", "CFLAGS", "NO_CACHE_ENV", "cache_dir",
-    "cache_key", "compiler_command", "compiler_identity", "store_bytes", "DEFAULT_SIGMA", "DEFAULT_TRANSFER_FUNCTION",
+    "__version__",
+    "ArchiveLimits", "BuiltFmu", "CACHE_ENV", "CFLAGS", "DEFAULT_SIGMA",
+    "DEFAULT_TRANSFER_FUNCTION", "NO_CACHE_ENV", "cache_dir", "cache_key", "compiler_command",
+    "compiler_identity", "store_bytes",
     "FmuBuildError", "FmuInfo", "FmuRequest", "PortInfo", "UnsafeArchiveError", "build_all",
     "build_fmu", "default_requests", "extract_fmu", "fmi_header_dir", "format_fmu_info",
     "inspect_fmu", "read_member", "safe_extract", "controller_request", "plant_request",

@@ -22,8 +22,8 @@ from pathlib import Path
 import casadi as ca
 import fmpy
 
-from niswarm.models._linear import LinearModel
-from niswarm.models._spec import ContinuousModel
+from niswarm.models import LinearModel
+from niswarm.models import ContinuousModel
 
 from ._archive import read_member, write_archive
 from ._cache import cache_dir, cache_key, compiler_command, compiler_identity, store_bytes

@@ -16,10 +16,12 @@ A run goes through four stages, one sub-package each:
 :func:`run_scenario` does all four.
 """
 
+from niswarm.models import __version__
+
 from ._fmus import ScenarioFmus, build_scenario_fmus, scenario_requests
 from ._run import RunResult, run_scenario, with_plant
-from .master import (Algorithm, AlgorithmKind, BlockEvent, Execution, FmuError, JacobiAlgorithm, LoopPath,
-                     Manipulator, Measurement, Observer, PositionDelay, PositionNoise, Progress,
+from .master import (Algorithm, AlgorithmKind, BlockEvent, Execution, FmuError, JacobiAlgorithm,
+                     LoopPath, Manipulator, Measurement, Observer, PositionDelay, PositionNoise, Progress,
                      Recorder, RunStatus, SequentialAlgorithm, StartEvent, StatusKind,
                      StepEvent, SystemStructure, algorithm_for)
 from .results import Recording, RecordingError, Results, compute_metrics, load_recording
@@ -28,7 +30,9 @@ from .scenario import (LoadedScenario, PlantKind, Problem, Scenario, ScenarioErr
                        loads_scenario, validate_file, validate_scenario)
 
 __all__ = [
-    "Algorithm", "AlgorithmKind", "BlockEvent", "Execution", "LoopPath", "FmuError", "JacobiAlgorithm", "LoadedScenario",
+    "__version__",
+    "Algorithm", "AlgorithmKind", "BlockEvent", "Execution", "FmuError", "JacobiAlgorithm",
+    "LoadedScenario", "LoopPath",
     "Manipulator", "Measurement", "Observer", "PlantKind", "PositionDelay", "PositionNoise",
     "Problem", "Progress", "Recorder", "Recording", "RecordingError", "Results", "RunResult",
     "RunStatus", "Scenario", "ScenarioError", "ScenarioFmus", "ScenarioSignals",
