@@ -45,14 +45,15 @@ def scenario_requests(scenario: Scenario) -> list[FmuRequest]:
     return requests + [plant_request(kind, integration_step=step) for kind in kinds]
 
 
-def build_scenario_fmus(scenario: Scenario, out_dir: Path) -> ScenarioFmus:
-    """Build (into ``out_dir``) every FMU of ours that ``scenario`` needs.
+def build_scenario_fmus(scenario: Scenario, out_dir: Path, *, cache: bool = True) -> ScenarioFmus:
+    """Build (into ``out_dir``) every FMU of ours that ``scenario`` needs, taking unchanged
+    ones from the per-user build cache unless ``cache`` is False.
 
     Raises:
         niswarm.fmus.FmuBuildError: when the C compiler or the packaging fails.
     """
     requests = scenario_requests(scenario)
-    built = build_all(requests, out_dir)
+    built = build_all(requests, out_dir, cache=cache)
     controller = next((b for r, b in zip(requests, built) if r.plant is None), None)
     plants = {r.plant: b for r, b in zip(requests, built) if r.plant is not None}
     return ScenarioFmus(controller, plants)

@@ -6,7 +6,7 @@ import platform
 import tempfile
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -43,6 +43,9 @@ class RunResult:
         run_info: ``run.json``'s content.
         wall_time_s: wall time of the execution [s] (FMU build excluded).
         real_time_factor: simulated time / wall time.
+        stage_times_s: wall time [s] of each stage: ``build`` (FMUs, from the build cache
+            when unchanged), ``simulate`` (the execution: set-up and step loop), ``write``
+            (the result files; 0 for a run in memory).
     """
 
     status: RunStatus
@@ -52,6 +55,7 @@ class RunResult:
     run_info: Mapping[str, Any]
     wall_time_s: float
     real_time_factor: float
+    stage_times_s: Mapping[str, float] = field(default_factory=dict)
 
     @property
     def completed(self) -> bool:
@@ -99,7 +103,8 @@ def _loaded(scenario: LoadedScenario | Scenario | str | Path) -> LoadedScenario:
 def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
                  out_dir: Path | str | None = None, plant: PlantKind | None = None,
                  algorithm: AlgorithmKind = AlgorithmKind.SEQUENTIAL, progress: bool = False,
-                 observers: Sequence[Observer] = (), loop: LoopPath | None = None) -> RunResult:
+                 observers: Sequence[Observer] = (), loop: LoopPath | None = None,
+                 cache: bool = True) -> RunResult:
     """Build the FMUs a scenario needs, co-simulate it and return (and write) its results.
 
     Args:
@@ -113,6 +118,8 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
         observers: added after the recorder (e.g. a test probe).
         loop: force a step loop (``LoopPath.PYTHON``: the reference path); None: the
             fastest one the run allows.  ``run.json`` records ``loop_path`` and why.
+        cache: take unchanged FMUs from the per-user build cache (see
+            :func:`niswarm.fmus.build_fmu`); False compiles them all.
 
     Returns:
         A :class:`RunResult`.  An FMU failure or Ctrl-C does not raise: what was recorded
@@ -131,7 +138,9 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
         fmu_dir = out / "fmus" if out is not None else Path(scratch) / "fmus"
         if out is not None:
             out.mkdir(parents=True, exist_ok=True)
-        fmus = build_scenario_fmus(sc, fmu_dir)
+        build0 = time.perf_counter()
+        fmus = build_scenario_fmus(sc, fmu_dir, cache=cache)
+        build = time.perf_counter() - build0
         structure = SystemStructure.build(
             loaded, plant_fmus={k: b.path for k, b in fmus.plants.items()},
             controller_fmu=fmus.controller.path if fmus.controller else None)
@@ -162,9 +171,11 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
         "wall_time_s": wall, "simulated_time_s": simulated, "real_time_factor": rtf,
         "steps_completed": status.steps_completed, "n_steps": structure.n_steps,
         "loop": _loop(structure)}
+    write0 = time.perf_counter()
     if out is not None:
         _write(out, sc, recording, metrics, run_info)
-    return RunResult(status, out, recording, metrics, run_info, wall, rtf)
+    stages = {"build": build, "simulate": wall, "write": time.perf_counter() - write0}
+    return RunResult(status, out, recording, metrics, run_info, wall, rtf, stages)
 
 
 def _manipulators(scenario: Scenario) -> list[Manipulator]:

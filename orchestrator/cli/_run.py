@@ -3,7 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import multiprocessing
+import os
 import sys
+import time
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 from niswarm.fmus import FmuBuildError
@@ -26,17 +31,66 @@ def _backends(text: str) -> tuple[ReplayBackend, ...]:
             f"'--replay' takes a comma-separated list of {[b.value for b in ReplayBackend]} (got {text!r})")
 
 
-def _post(out: Path, replay: tuple[ReplayBackend, ...], plots: bool) -> None:
-    if not replay and not plots:
-        return
+def _positive(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1 (got {text!r})")
+    return value
+
+
+def _replay_job(out: Path, backend: ReplayBackend) -> tuple[list[Path], float]:
+    """One replay (run in a worker process); its files and wall time [s]."""
+    t0 = time.perf_counter()
     from niswarm import viz
 
-    if replay:
-        for path in viz.write_replays(out, list(replay)):
-            print(f"replay: {path}")
+    return viz.write_replays(out, [backend]), time.perf_counter() - t0
+
+
+def _plots_job(out: Path) -> tuple[list[Path], float]:
+    """The plots (run in a worker process); their files and wall time [s]."""
+    t0 = time.perf_counter()
+    from niswarm import viz
+
+    return viz.write_plots(out), time.perf_counter() - t0
+
+
+def _post(out: Path, replay: tuple[ReplayBackend, ...], plots: bool, *,
+          jobs_max: int | None = None) -> dict[str, float]:
+    """Write the replays and plots, in up to ``jobs_max`` (default: the CPU count) worker
+    processes when there are several (each imports only its own library); print every file.
+
+    Returns:
+        Wall time [s] of each job (``replay viser``, ``plots`` ...).
+    """
+    jobs: list[tuple[str, Callable[..., tuple[list[Path], float]], tuple]] = [
+        (f"replay {b.value}", _replay_job, (out, b)) for b in dict.fromkeys(replay)]
     if plots:
-        for path in viz.write_plots(out):
-            print(f"plot: {path}")
+        jobs.append(("plots", _plots_job, (out,)))
+    workers = min(len(jobs), jobs_max or os.cpu_count() or 1)
+    if workers <= 1:
+        results = [fn(*job_args) for _, fn, job_args in jobs]
+    else:
+        methods = multiprocessing.get_all_start_methods()
+        context = multiprocessing.get_context("fork" if "fork" in methods else None)
+        with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+            futures = [pool.submit(fn, *job_args) for _, fn, job_args in jobs]
+            results = [f.result() for f in futures]
+    times: dict[str, float] = {}
+    for (name, _, _), (paths, seconds) in zip(jobs, results):
+        kind = "plot" if name == "plots" else "replay"
+        for path in paths:
+            print(f"{kind}: {path}")
+        times[name] = seconds
+    return times
+
+
+def _print_times(stages: dict[str, float], post_wall: float | None) -> None:
+    parts = ", ".join(f"{name} {seconds:.2f} s" for name, seconds in stages.items())
+    tail = f"; replays and plots together {post_wall:.2f} s" if post_wall is not None else ""
+    print(f"stage times: {parts}{tail}")
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
@@ -46,7 +100,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     out: Path = args.out or Path("runs") / loaded.scenario.name
     try:
         result = run_scenario(loaded, out_dir=out, plant=args.plant, algorithm=args.algorithm,
-                              progress=not args.quiet)
+                              progress=not args.quiet, cache=not args.no_cache)
     except FmuBuildError as exc:
         print(f"{args.scenario}: cannot build the FMUs it needs: {exc}", file=sys.stderr)
         return 1
@@ -58,8 +112,14 @@ def _cmd_run(args: argparse.Namespace) -> int:
         print(f"run {s}", file=sys.stderr)
     outputs = loaded.scenario.outputs
     replay = args.replay if args.replay is not None else outputs.replay
-    if result.recording is not None:
-        _post(out, tuple(replay), args.plots or outputs.plots)
+    stages = dict(result.stage_times_s)
+    post_wall = None
+    if result.recording is not None and (replay or args.plots or outputs.plots):
+        t0 = time.perf_counter()
+        stages |= _post(out, tuple(replay), args.plots or outputs.plots, jobs_max=args.jobs)
+        post_wall = time.perf_counter() - t0
+    if args.verbose:
+        _print_times(stages, post_wall)
     return _EXIT[s.kind]
 
 
@@ -75,4 +135,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="write HTML replays when the run ends, e.g. viser,meshcat")
     p.add_argument("--plots", action="store_true", help="write the paper-style plots")
     p.add_argument("--quiet", action="store_true", help="no progress line, no summary")
+    p.add_argument("--verbose", action="store_true",
+                   help="print the wall time of each stage (build, simulate, write, replays, plots)")
+    p.add_argument("--jobs", type=_positive, default=None,
+                   help="worker processes for the replays and plots (default: the CPU count)")
+    p.add_argument("--no-cache", action="store_true",
+                   help="compile every FMU instead of taking unchanged ones from the build cache "
+                        "(also NISWARM_NO_CACHE=1; NISWARM_CACHE_DIR moves the cache)")
     p.set_defaults(handler=_cmd_run)
