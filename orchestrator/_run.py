@@ -104,7 +104,7 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
                  out_dir: Path | str | None = None, plant: PlantKind | None = None,
                  algorithm: AlgorithmKind = AlgorithmKind.SEQUENTIAL, progress: bool = False,
                  observers: Sequence[Observer] = (), loop: LoopPath | None = None,
-                 cache: bool = True) -> RunResult:
+                 cache: bool = True, threads: int = 1) -> RunResult:
     """Build the FMUs a scenario needs, co-simulate it and return (and write) its results.
 
     Args:
@@ -118,6 +118,8 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
         observers: added after the recorder (e.g. a test probe).
         loop: force a step loop (``LoopPath.PYTHON``: the reference path); None: the
             fastest one the run allows.  ``run.json`` records ``loop_path`` and why.
+        threads: threads stepping disjoint sets of FMU instances (C loop only; results
+            bit-identical to one thread; ``run.json`` records ``threads`` and why).
         cache: take unchanged FMUs from the per-user build cache (see
             :func:`niswarm.fmus.build_fmu`); False compiles them all.
 
@@ -150,7 +152,7 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
         workdir.mkdir()
         execution = Execution(structure, workdir=workdir, algorithm=algorithm_for(algorithm),
                               observers=all_observers, manipulators=_manipulators(sc),
-                              loop=loop)
+                              loop=loop, threads=threads)
         wall0 = time.perf_counter()
         status = execution.run()
         wall = time.perf_counter() - wall0
@@ -167,6 +169,7 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
         "scenario_file": str(loaded.source), "seed": sc.seed,
         "algorithm": algorithm.value, "batched_fmi_calls": execution.batched,
         "loop_path": execution.loop_path.value, "loop_path_reason": execution.loop_path_reason,
+        "threads": execution.threads, "threads_reason": execution.threads_reason,
         "versions": _versions(), "fmus": execution.fmu_hashes(),
         "wall_time_s": wall, "simulated_time_s": simulated, "real_time_factor": rtf,
         "steps_completed": status.steps_completed, "n_steps": structure.n_steps,

@@ -131,3 +131,66 @@ def test_a_failing_point_gives_the_same_status_and_recording(sigma: float, k_fai
     assert ref.recording.n == k_fail and ref.status.steps_completed == k_fail
     assert fast.status.steps_completed == k_fail
     _same(ref, fast)
+
+
+@pytest.mark.parametrize("algorithm", [AlgorithmKind.SEQUENTIAL, AlgorithmKind.JACOBI])
+@pytest.mark.parametrize("plant", [PlantKind.QUADCOPTER, PlantKind.DOUBLE_INTEGRATOR])
+def test_two_threads_are_bit_identical_to_one(plant: PlantKind, algorithm: AlgorithmKind) -> None:
+    loaded = _loaded("exp2.toml", duration=3.0)
+    one = run_scenario(loaded, plant=plant, algorithm=algorithm)
+    two = run_scenario(loaded, plant=plant, algorithm=algorithm, threads=2)
+    point = run_scenario(loaded, plant=plant, algorithm=algorithm, threads=3,
+                         observers=[_EveryPoint()])
+    assert (one.run_info["threads"], two.run_info["threads"], point.run_info["threads"]) == (1, 2, 3)
+    assert point.run_info["loop_path"] == "c-per-point"
+    _same(one, two)
+    _same(one, point)
+
+
+def test_threads_with_a_failure_report_what_one_thread_reports() -> None:
+    loaded = _loaded("exp2.toml", duration=1.0)
+    sc = loaded.scenario
+    loaded = type(loaded)(sc.model_copy(update={"controller": sc.controller.model_copy(
+        update={"sigma": 1e154})}), loaded.source, loaded.text)
+    one = run_scenario(loaded, plant=PlantKind.DOUBLE_INTEGRATOR)
+    many = run_scenario(loaded, plant=PlantKind.DOUBLE_INTEGRATOR, threads=6)
+    assert many.run_info["threads"] == 6 and str(one.status).startswith("failed")
+    _same(one, many)
+
+
+def test_threads_are_refused_where_they_cannot_run(tmp_path: Path) -> None:
+    loaded = _loaded("exp1.toml", duration=0.5, delay_steps=1)
+    python = run_scenario(loaded, threads=2)
+    assert python.run_info["threads"] == 1
+    assert python.run_info["threads_reason"] == "the python path runs on one thread"
+    capped = run_scenario(_loaded("exp1.toml", duration=0.5), threads=9)
+    assert capped.run_info["threads"] == 4  # one per agent at most
+    with pytest.raises(ValueError, match="'threads' must be an integer >= 1"):
+        run_scenario(loaded, threads=0)
+
+
+def test_an_fmu_that_must_be_alone_in_its_process_gets_no_threads(tmp_path: Path) -> None:
+    """A third-party controller FMU that declares canBeInstantiatedOnlyOncePerProcess."""
+    import zipfile
+
+    first = run_scenario(_loaded("exp1.toml", duration=0.1), out_dir=tmp_path / "built",
+                         plant=PlantKind.DOUBLE_INTEGRATOR)
+    ctrl = next((first.out_dir / "fmus").glob("sni_controller*.fmu"))
+    once = tmp_path / "once.fmu"
+    with zipfile.ZipFile(ctrl) as src, zipfile.ZipFile(once, "w") as dst:
+        for item in src.infolist():
+            data = src.read(item)
+            if item.filename == "modelDescription.xml":
+                old = b'canBeInstantiatedOnlyOncePerProcess="false"'
+                assert old in data
+                data = data.replace(old, b'canBeInstantiatedOnlyOncePerProcess="true"')
+            dst.writestr(item, data)
+    text = (SCENARIOS / "exp1.toml").read_text().replace(
+        "duration = 40.0", "duration = 0.5").replace(
+        "[controller]\n", f'[controller]\nfmu = {{ path = "{once}" }}\n')
+    path = tmp_path / "once.toml"
+    path.write_text(text)
+    result = run_scenario(path, plant=PlantKind.DOUBLE_INTEGRATOR, threads=2)
+    assert result.completed and result.run_info["threads"] == 1
+    assert result.run_info["threads_reason"] == \
+        "refused: once.fmu declares canBeInstantiatedOnlyOncePerProcess"

@@ -100,7 +100,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     out: Path = args.out or Path("runs") / loaded.scenario.name
     try:
         result = run_scenario(loaded, out_dir=out, plant=args.plant, algorithm=args.algorithm,
-                              progress=not args.quiet, cache=not args.no_cache)
+                              progress=not args.quiet, cache=not args.no_cache,
+                              threads=args.threads)
     except FmuBuildError as exc:
         print(f"{args.scenario}: cannot build the FMUs it needs: {exc}", file=sys.stderr)
         return 1
@@ -137,6 +138,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress line, no summary")
     p.add_argument("--verbose", action="store_true",
                    help="print the wall time of each stage (build, simulate, write, replays, plots)")
+    p.add_argument("--threads", type=_positive, default=1,
+                   help="threads stepping the FMU instances (default 1; results are identical)")
     p.add_argument("--jobs", type=_positive, default=None,
                    help="worker processes for the replays and plots (default: the CPU count)")
     p.add_argument("--no-cache", action="store_true",

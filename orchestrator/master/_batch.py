@@ -53,7 +53,7 @@ class RealCall(enum.Enum):
 
 
 _SOURCE = "c/niswarm_batch.c"
-_CFLAGS = ("-shared", "-fPIC", "-O2", "-ffp-contract=off")
+_CFLAGS = ("-shared", "-fPIC", "-O2", "-ffp-contract=off", "-pthread")
 _LIB_NAME = "libniswarm_batch.so"
 
 
@@ -85,8 +85,11 @@ def _library(key: str, cc: tuple[str, ...], folder: Path | None) -> ctypes.CDLL 
             return ctypes.CDLL(str(lib_path))  # stays mapped after the file is removed
 
 
-def _declare(lib: ctypes.CDLL) -> tuple[ctypes._CFuncPtr, ctypes._CFuncPtr, ctypes._CFuncPtr]:
+def _declare(lib: ctypes.CDLL) -> tuple[ctypes._CFuncPtr, ...]:
     real, step, loop = lib.niswarm_batch_real, lib.niswarm_batch_step, lib.niswarm_loop_run
+    start, stop = lib.niswarm_pool_start, lib.niswarm_pool_stop
+    start.restype, start.argtypes = ctypes.c_int, [ctypes.c_void_p, ctypes.c_int]
+    stop.restype, stop.argtypes = None, [ctypes.c_void_p]
     real.restype = step.restype = ctypes.c_int
     real.argtypes = [ctypes.c_size_t, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p,
                      ctypes.c_size_t, ctypes.c_void_p, ctypes.c_void_p]
@@ -95,15 +98,17 @@ def _declare(lib: ctypes.CDLL) -> tuple[ctypes._CFuncPtr, ctypes._CFuncPtr, ctyp
     loop.restype = ctypes.c_long
     loop.argtypes = [ctypes.c_void_p, ctypes.c_long, ctypes.c_long, ctypes.c_void_p,
                      ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
-    return real, step, loop
+    return real, step, loop, start, stop
 
 
 class BatchLibrary:
     """The compiled batch loops, or ``None`` members when no compiler is available."""
 
     def __init__(self, real: ctypes._CFuncPtr | None, step: ctypes._CFuncPtr | None,
-                 loop: ctypes._CFuncPtr | None = None) -> None:
+                 loop: ctypes._CFuncPtr | None = None, pool_start: ctypes._CFuncPtr | None = None,
+                 pool_stop: ctypes._CFuncPtr | None = None) -> None:
         self.real, self.step, self.loop = real, step, loop
+        self.pool_start, self.pool_stop = pool_start, pool_stop
 
     @property
     def compiled(self) -> bool:
@@ -208,7 +213,8 @@ class _LoopStruct(ctypes.Structure):
                 ("indices", ctypes.c_void_p), ("data", ctypes.c_void_p),
                 ("t0", ctypes.c_double), ("h", ctypes.c_double), ("jacobi", ctypes.c_int),
                 ("fail_phase", ctypes.c_int), ("fail_index", ctypes.c_int),
-                ("fail_status", ctypes.c_int), ("fail_k", ctypes.c_long)]
+                ("fail_status", ctypes.c_int), ("fail_k", ctypes.c_long),
+                ("pool", ctypes.c_void_p)]
 
 
 @dataclass(frozen=True, slots=True)
@@ -241,14 +247,23 @@ class NativeLoop:
         L_f: (m, m) sparse CSR formation Laplacian.
         t0, h: [s] t_k = t0 + k h.
         jacobi: Jacobi order (u read before xi is written) instead of sequential.
+        threads: threads stepping disjoint sets of agents (1: the caller's only; at most
+            one per agent).  Every instance gets the same calls in the same order, so the
+            results are bit-identical to one thread.  Call :meth:`close` when done.
+
+    Raises:
+        ValueError: no compiled loop, a bad ``threads``, or threads that cannot start.
     """
 
     def __init__(self, lib: BatchLibrary, *, plant_out: RealBatch, plant_in: RealBatch,
                  ctrl_in: RealBatch, ctrl_out: RealBatch, step: StepBatch, L_f: object,
-                 t0: float, h: float, jacobi: bool) -> None:
+                 t0: float, h: float, jacobi: bool, threads: int = 1) -> None:
         if lib.loop is None:
             raise ValueError("NativeLoop needs a compiled BatchLibrary")
-        self._fn = lib.loop
+        if not 1 <= threads <= max(plant_out.n, 1):
+            raise ValueError(f"'threads' must be in 1..{plant_out.n} (got {threads})")
+        self._fn, self._stop = lib.loop, lib.pool_stop
+        self.threads = threads
         self.m, self.n_out = plant_out.n, plant_out.k
         csr = L_f.tocsr()  # summed in stored order, as scipy's csr_matvecs does
         self._indptr = np.ascontiguousarray(csr.indptr, dtype=np.int32)
@@ -269,6 +284,16 @@ class NativeLoop:
         s.t0, s.h, s.jacobi = t0, h, int(jacobi)
         self._struct = s
         self._struct_ptr = ctypes.addressof(s)
+        if threads > 1 and lib.pool_start(self._struct_ptr, threads) != 0:
+            raise ValueError(f"cannot start {threads} threads")
+
+    def close(self) -> None:
+        """Stop the worker threads (idempotent)."""
+        if self._struct.pool:
+            self._stop(self._struct_ptr)
+
+    def __del__(self) -> None:
+        self.close()
 
     def run(self, k0: int, count: int, b: np.ndarray, out: np.ndarray, xi: np.ndarray,
             u: np.ndarray) -> tuple[int, LoopFailure | None]:

@@ -223,14 +223,25 @@ class Execution:
         manipulators: applied in order to the measured positions at every point.
         loop: force a step loop (``LoopPath.PYTHON``: the reference); None: the fastest
             one this run allows (:meth:`loop_path` says which and why).
+        threads: threads stepping disjoint sets of FMU instances between exchanges (C
+            paths only; bit-identical to one thread).  Refused (one thread, with the
+            reason in :attr:`threads_reason`) on the Python path and when an FMU declares
+            ``canBeInstantiatedOnlyOncePerProcess``; at most one per agent.
+
+    Raises:
+        ValueError: ``threads`` < 1.
     """
 
     def __init__(self, structure: SystemStructure, *, workdir: Path,
                  algorithm: Algorithm | None = None,
                  observers: Sequence[Observer] = (),
                  manipulators: Sequence[Manipulator] = (),
-                 loop: LoopPath | None = None) -> None:
+                 loop: LoopPath | None = None, threads: int = 1) -> None:
+        if not (isinstance(threads, int) and threads >= 1):
+            raise ValueError(f"'threads' must be an integer >= 1 (got {threads!r})")
         self.structure = structure
+        self.requested_threads = threads
+        self._threads, self._threads_reason = 1, "one thread requested"
         self.requested_loop = LoopPath(loop) if loop is not None else None
         self._path, self._path_reason = LoopPath.PYTHON, "not started"
         self._native: NativeLoop | None = None
@@ -272,6 +283,16 @@ class Execution:
     def loop_path_reason(self) -> str:
         """Why :attr:`loop_path` was chosen (e.g. ``manipulators run in Python``)."""
         return self._path_reason
+
+    @property
+    def threads(self) -> int:
+        """Threads that step the FMU instances (1 unless the C loop runs with more)."""
+        return self._threads
+
+    @property
+    def threads_reason(self) -> str:
+        """Why :attr:`threads` is what it is (e.g. an FMU that forbids it)."""
+        return self._threads_reason
 
     @property
     def extras(self) -> tuple[str, ...]:
@@ -332,10 +353,26 @@ class Execution:
         self._extra = _read_only(self._plant_out.values[:, 3:])  # its buffer is never reallocated
         self._path, self._path_reason = self._choose_path(lib)
         if self._path is not LoopPath.PYTHON:
+            self._threads, self._threads_reason = self._choose_threads()
             self._native = NativeLoop(
                 lib, plant_out=self._plant_out, plant_in=self._plant_in, ctrl_in=self._ctrl_in,
                 ctrl_out=self._ctrl_out, step=self._step, L_f=s.L_f, t0=s.t0, h=s.step,
-                jacobi=self.algorithm.kind is AlgorithmKind.JACOBI)
+                jacobi=self.algorithm.kind is AlgorithmKind.JACOBI, threads=self._threads)
+        elif self.requested_threads > 1:
+            self._threads_reason = f"the {self._path.value} path runs on one thread"
+
+    def _choose_threads(self) -> tuple[int, str]:
+        """Threads for the C loop: as requested, unless an FMU forbids sharing a process."""
+        wanted = self.requested_threads
+        if wanted == 1:
+            return 1, "one thread requested"
+        once = sorted(u.path.name for u in self._units.values()
+                      if getattr(u.model_description.coSimulation,
+                                 "canBeInstantiatedOnlyOncePerProcess", False))
+        if once:
+            return 1, f"refused: {', '.join(once)} declares canBeInstantiatedOnlyOncePerProcess"
+        n = min(wanted, self.structure.m)
+        return n, "requested" if n == wanted else f"requested {wanted}, one per agent at most"
 
     def _choose_path(self, lib: BatchLibrary) -> tuple[LoopPath, str]:
         """The one place that decides which step loop runs, and why."""
@@ -539,6 +576,8 @@ class Execution:
     def free(self) -> None:
         """Terminate and free every instance (:meth:`run` does this itself; for callers
         that called :meth:`instantiate` directly)."""
+        if self._native is not None:
+            self._native.close()  # worker threads stop before any instance is freed
         for slave in (*self._controllers, *self._plants):
             try:
                 slave.terminate()

@@ -48,6 +48,13 @@ enum {
 };
 
 typedef struct {
+    int phase, index, status;
+    long k;
+} niswarm_failure;
+
+typedef struct niswarm_pool niswarm_pool;
+
+typedef struct {
     size_t m;                           /* agents */
     size_t n_out;                       /* plant outputs read per agent: 3 positions + extras */
     void *const *plant_get, *const *plant_set, *const *plant_comp;
@@ -62,41 +69,61 @@ typedef struct {
     int jacobi;                         /* 0: sequential, 1: Jacobi */
     int fail_phase, fail_index, fail_status;  /* set when a point fails */
     long fail_k;
+    niswarm_pool *pool;                 /* worker threads (niswarm_pool_start), or NULL */
 } niswarm_loop;
 
-static int fail(niswarm_loop *c, int phase, size_t i, int status, long k)
+/* The slice of the work one thread does: agents [lo, hi) and, when it owns the steps,
+ * step slots [step_lo, step_hi) (agent i's controller and plant are slots 2i and 2i+1). */
+typedef struct {
+    size_t lo, hi, step_lo, step_hi;
+} niswarm_slice;
+
+static int fail(niswarm_failure *f, int phase, size_t i, int status, long k)
 {
-    c->fail_phase = phase;
-    c->fail_index = (int)i;
-    c->fail_status = status;
-    c->fail_k = k;
+    f->phase = phase;
+    f->index = (int)i;
+    f->status = status;
+    f->k = k;
     return 1;
 }
 
-static int read_block(niswarm_loop *c, void *const *fns, void *const *comps,
+static int read_block(const niswarm_slice *r, void *const *fns, void *const *comps,
                       const unsigned int *const *vrs, size_t width, double *values, int phase,
-                      long k)
+                      long k, niswarm_failure *f)
 {
-    for (size_t i = 0; i < c->m; ++i) {
+    for (size_t i = r->lo; i < r->hi; ++i) {
         int s = ((niswarm_real_fn)fns[i])(comps[i], vrs[i], width, values + i * width);
-        if (s > 1) return fail(c, phase, i, s, k);
+        if (s > 1) return fail(f, phase, i, s, k);
     }
     return 0;
 }
 
-static int finite_rows(niswarm_loop *c, const double *v, size_t width, int phase, long k)
+static int write_block(const niswarm_slice *r, void *const *fns, void *const *comps,
+                       const unsigned int *const *vrs, double *values, int phase, long k,
+                       niswarm_failure *f)
 {
-    for (size_t i = 0; i < c->m; ++i)
-        for (size_t d = 0; d < 3; ++d)
-            if (!isfinite(v[i * width + d])) return fail(c, phase, i, 0, k);
+    for (size_t i = r->lo; i < r->hi; ++i) {
+        int s = ((niswarm_real_fn)fns[i])(comps[i], vrs[i], 3, values + 3 * i);
+        if (s > 1) return fail(f, phase, i, s, k);
+    }
     return 0;
 }
 
-/* xi = L_f y + b: y rows of width `width` (positions first), xi and b (m, 3). */
-static void graph_sum(const niswarm_loop *c, const double *y, size_t width, const double *b,
-                      double *xi)
+static int finite_rows(const niswarm_slice *r, const double *v, size_t width, int phase,
+                       long k, niswarm_failure *f)
 {
-    for (size_t i = 0; i < c->m; ++i) {
+    for (size_t i = r->lo; i < r->hi; ++i)
+        for (size_t d = 0; d < 3; ++d)
+            if (!isfinite(v[i * width + d])) return fail(f, phase, i, 0, k);
+    return 0;
+}
+
+/* xi = L_f y + b for rows [lo, hi): y rows of width `width` (positions first), xi, b (m, 3).
+ * Each row sums in stored order from 0, then adds b: scipy's csr_matvecs, then np.add. */
+static void graph_sum(const niswarm_loop *c, const niswarm_slice *r, const double *y,
+                      size_t width, const double *b, double *xi)
+{
+    for (size_t i = r->lo; i < r->hi; ++i) {
         double acc[3] = {0.0, 0.0, 0.0};
         for (int32_t jj = c->indptr[i]; jj < c->indptr[i + 1]; ++jj) {
             const double a = c->data[jj];
@@ -111,29 +138,231 @@ static void graph_sum(const niswarm_loop *c, const double *y, size_t width, cons
     }
 }
 
-static int exchange(niswarm_loop *c, long k, const double *b, double *out, double *xi, double *u)
+/* First half of point k on a slice: doStep from t_{k-1} (k > 0), read y (and u for Jacobi). */
+static int point_first(const niswarm_loop *c, const niswarm_slice *r, long k, double *out,
+                       double *u, niswarm_failure *f)
 {
-    if (read_block(c, c->plant_get, c->plant_comp, c->plant_out_vr, c->n_out, out, NSW_GET_Y, k))
+    if (k > 0) {
+        const double t = c->t0 + (double)(k - 1) * c->h;
+        for (size_t i = r->step_lo; i < r->step_hi; ++i) {
+            int s = ((niswarm_step_fn)c->step_fn[i])(c->step_comp[i], t, c->h, 1);
+            if (s > 1) return fail(f, NSW_DO_STEP, i, s, k - 1);
+        }
+    }
+    if (read_block(r, c->plant_get, c->plant_comp, c->plant_out_vr, c->n_out, out, NSW_GET_Y, k, f))
         return 1;
-    if (finite_rows(c, out, c->n_out, NSW_Y_NOT_FINITE, k)) return 1;
+    if (finite_rows(r, out, c->n_out, NSW_Y_NOT_FINITE, k, f)) return 1;
     if (c->jacobi) {
-        if (read_block(c, c->ctrl_get, c->ctrl_comp, c->ctrl_out_vr, 3, u, NSW_GET_U, k)) return 1;
-        if (finite_rows(c, u, 3, NSW_U_NOT_FINITE, k)) return 1;
-    }
-    graph_sum(c, out, c->n_out, b, xi);
-    for (size_t i = 0; i < c->m; ++i) {
-        int s = ((niswarm_real_fn)c->ctrl_set[i])(c->ctrl_comp[i], c->ctrl_in_vr[i], 3, xi + 3 * i);
-        if (s > 1) return fail(c, NSW_SET_XI, i, s, k);
-    }
-    if (!c->jacobi) {
-        if (read_block(c, c->ctrl_get, c->ctrl_comp, c->ctrl_out_vr, 3, u, NSW_GET_U, k)) return 1;
-        if (finite_rows(c, u, 3, NSW_U_NOT_FINITE, k)) return 1;
-    }
-    for (size_t i = 0; i < c->m; ++i) {
-        int s = ((niswarm_real_fn)c->plant_set[i])(c->plant_comp[i], c->plant_in_vr[i], 3, u + 3 * i);
-        if (s > 1) return fail(c, NSW_SET_U, i, s, k);
+        if (read_block(r, c->ctrl_get, c->ctrl_comp, c->ctrl_out_vr, 3, u, NSW_GET_U, k, f)) return 1;
+        if (finite_rows(r, u, 3, NSW_U_NOT_FINITE, k, f)) return 1;
     }
     return 0;
+}
+
+/* Second half (needs every agent's y): xi, write xi, (read u), write u. */
+static int point_second(const niswarm_loop *c, const niswarm_slice *r, long k, const double *b,
+                        const double *out, double *xi, double *u, niswarm_failure *f)
+{
+    graph_sum(c, r, out, c->n_out, b, xi);
+    if (write_block(r, c->ctrl_set, c->ctrl_comp, c->ctrl_in_vr, xi, NSW_SET_XI, k, f)) return 1;
+    if (!c->jacobi) {
+        if (read_block(r, c->ctrl_get, c->ctrl_comp, c->ctrl_out_vr, 3, u, NSW_GET_U, k, f)) return 1;
+        if (finite_rows(r, u, 3, NSW_U_NOT_FINITE, k, f)) return 1;
+    }
+    return write_block(r, c->plant_set, c->plant_comp, c->plant_in_vr, u, NSW_SET_U, k, f);
+}
+
+static void report(niswarm_loop *c, const niswarm_failure *f)
+{
+    c->fail_phase = f->phase;
+    c->fail_index = f->index;
+    c->fail_status = f->status;
+    c->fail_k = f->k;
+}
+
+/* ------------------------------------------------------------------ worker threads
+ * n threads (the caller is thread 0) each own a contiguous slice of agents and the two
+ * step slots of each.  Per point: every thread runs point_first on its slice; barrier;
+ * point_second; barrier.  Each FMU instance gets exactly the calls, in exactly the order,
+ * of the one-thread loop; only calls on different instances overlap (the FMUs keep no
+ * shared mutable state), so the results are bit-identical.  After a barrier every thread
+ * sees every failure and all stop at the same point; the failure reported is the one
+ * the one-thread loop meets first (lowest phase rank, then lowest index). */
+#include <pthread.h>
+#include <stdlib.h>
+
+struct niswarm_pool {
+    niswarm_loop *c;
+    int n;
+    pthread_t *threads;
+    pthread_barrier_t barrier;
+    niswarm_slice *slices;
+    niswarm_failure *fails;
+    long k0, count, done;
+    const double *b;
+    double *out, *xi, *u;
+    int quit, ready, parity;
+    pthread_mutex_t gate;              /* workers wait here until every thread exists */
+    pthread_cond_t opened;
+};
+
+typedef struct {
+    niswarm_pool *pool;
+    int id;
+} niswarm_worker;
+
+static int phase_rank(int jacobi, int phase)
+{   /* the order in which the one-thread loop meets the phases */
+    static const int seq[] = {0, 1, 2, 3, 4, 5, 6, 7};
+    static const int jac[] = {0, 1, 2, 3, 6, 4, 5, 7};  /* step, y, y?, u, u?, xi, u-set */
+    return jacobi ? jac[phase] : seq[phase];
+}
+
+/* Failure slots come in two sets used on alternate barriers: a thread writes its slot of
+ * set `parity` before a barrier and every thread reads that whole set after it; the next
+ * half-point writes the other set, which nobody reads until the next barrier (by then
+ * every thread has finished reading this one). */
+static int any_failure(const niswarm_pool *p, int parity)
+{
+    for (int i = 0; i < p->n; ++i)
+        if (p->fails[parity * p->n + i].phase != NSW_OK) return 1;
+    return 0;
+}
+
+static void pool_points(niswarm_pool *p, int id)
+{
+    const niswarm_loop *c = p->c;
+    const niswarm_slice *r = &p->slices[id];
+    const size_t m = c->m;
+    int parity = 0;
+    for (long j = 0; j < p->count; ++j) {
+        const long k = p->k0 + j;
+        double *out = p->out + (size_t)j * m * c->n_out;
+        double *xi = p->xi + (size_t)j * m * 3, *u = p->u + (size_t)j * m * 3;
+        niswarm_failure *f = &p->fails[parity * p->n + id];
+        f->phase = NSW_OK;
+        point_first(c, r, k, out, u, f);
+        pthread_barrier_wait(&p->barrier);
+        if (any_failure(p, parity)) break;
+        parity ^= 1;
+        f = &p->fails[parity * p->n + id];
+        f->phase = NSW_OK;
+        point_second(c, r, k, p->b + (size_t)j * m * 3, out, xi, u, f);
+        pthread_barrier_wait(&p->barrier);
+        if (any_failure(p, parity)) break;
+        parity ^= 1;
+        if (id == 0) p->done = j + 1;
+    }
+    if (id == 0) p->parity = parity;
+}
+
+static void *pool_main(void *arg)
+{
+    niswarm_worker *w = arg;
+    niswarm_pool *p = w->pool;
+    pthread_mutex_lock(&p->gate);
+    while (!p->ready && !p->quit) pthread_cond_wait(&p->opened, &p->gate);
+    const int quit = p->quit;
+    pthread_mutex_unlock(&p->gate);
+    while (!quit) {
+        pthread_barrier_wait(&p->barrier);  /* a job (or quit) is posted */
+        if (p->quit) break;
+        pool_points(p, w->id);
+        pthread_barrier_wait(&p->barrier);  /* job finished */
+    }
+    free(w);
+    return NULL;
+}
+
+static void pool_free(niswarm_pool *p)
+{
+    pthread_barrier_destroy(&p->barrier);
+    pthread_mutex_destroy(&p->gate);
+    pthread_cond_destroy(&p->opened);
+    free(p->threads); free(p->slices); free(p->fails); free(p);
+}
+
+/* Start n - 1 worker threads for loop c (n >= 2; agents split as evenly as possible).
+ * Returns 0, or -1 when threads cannot be created (c->pool stays NULL). */
+int niswarm_pool_start(niswarm_loop *c, int n)
+{
+    if (n < 2 || c->n_step != 2 * c->m || (size_t)n > c->m) return -1;
+    niswarm_pool *p = calloc(1, sizeof *p);
+    if (!p) return -1;
+    p->c = c;
+    p->n = n;
+    p->threads = calloc((size_t)n, sizeof *p->threads);
+    p->slices = calloc((size_t)n, sizeof *p->slices);
+    p->fails = calloc(2 * (size_t)n, sizeof *p->fails);
+    if (!p->threads || !p->slices || !p->fails || pthread_barrier_init(&p->barrier, NULL, (unsigned)n)) {
+        free(p->threads); free(p->slices); free(p->fails); free(p);
+        return -1;
+    }
+
+    for (int i = 0; i < n; ++i) {
+        p->slices[i].lo = c->m * (size_t)i / (size_t)n;
+        p->slices[i].hi = c->m * (size_t)(i + 1) / (size_t)n;
+        p->slices[i].step_lo = 2 * p->slices[i].lo;
+        p->slices[i].step_hi = 2 * p->slices[i].hi;
+    }
+    pthread_mutex_init(&p->gate, NULL);
+    pthread_cond_init(&p->opened, NULL);
+    int started = 1;
+    for (int i = 1; i < n; ++i) {
+        niswarm_worker *w = malloc(sizeof *w);
+        if (!w) break;
+        w->pool = p;
+        w->id = i;
+        if (pthread_create(&p->threads[i], NULL, pool_main, w)) {
+            free(w);
+            break;
+        }
+        ++started;
+    }
+    pthread_mutex_lock(&p->gate);
+    p->ready = started == n;
+    p->quit = !p->ready;
+    pthread_cond_broadcast(&p->opened);
+    pthread_mutex_unlock(&p->gate);
+    if (p->quit) {  /* fewer threads than asked: the started ones exit at the gate */
+        for (int i = 1; i < started; ++i) pthread_join(p->threads[i], NULL);
+        pool_free(p);
+        return -1;
+    }
+    c->pool = p;
+    return 0;
+}
+
+/* Stop and join the worker threads of c (no-op without a pool). */
+void niswarm_pool_stop(niswarm_loop *c)
+{
+    niswarm_pool *p = c->pool;
+    if (!p) return;
+    p->quit = 1;
+    pthread_barrier_wait(&p->barrier);  /* the workers wake, see quit and exit */
+    for (int i = 1; i < p->n; ++i) pthread_join(p->threads[i], NULL);
+    pool_free(p);
+    c->pool = NULL;
+}
+
+static long pool_run(niswarm_loop *c, long k0, long count, const double *b, double *out,
+                     double *xi, double *u)
+{
+    niswarm_pool *p = c->pool;
+    p->k0 = k0; p->count = count; p->b = b; p->out = out; p->xi = xi; p->u = u; p->done = 0;
+    pthread_barrier_wait(&p->barrier);  /* post the job */
+    pool_points(p, 0);
+    pthread_barrier_wait(&p->barrier);  /* every worker finished */
+    const niswarm_failure *first = NULL;
+    for (int i = 0; i < p->n && p->done < count; ++i) {  /* the set of the last barrier */
+        const niswarm_failure *f = &p->fails[p->parity * p->n + i];
+        if (f->phase == NSW_OK) continue;
+        if (!first || phase_rank(c->jacobi, f->phase) < phase_rank(c->jacobi, first->phase)
+            || (f->phase == first->phase && f->index < first->index))
+            first = f;
+    }
+    if (first) report(c, first);
+    return p->done;
 }
 
 /* Points k0 .. k0 + count - 1.  b: (count, m, 3); out: (count, m, n_out) plant outputs;
@@ -144,18 +373,17 @@ long niswarm_loop_run(niswarm_loop *c, long k0, long count, const double *b, dou
 {
     const size_t m = c->m;
     c->fail_phase = NSW_OK;
+    if (c->pool) return pool_run(c, k0, count, b, out, xi, u);
+    const niswarm_slice all = {0, m, 0, c->n_step};
+    niswarm_failure f = {NSW_OK, 0, 0, 0};
     for (long j = 0; j < count; ++j) {
         const long k = k0 + j;
-        if (k > 0) {
-            const double t = c->t0 + (double)(k - 1) * c->h;
-            for (size_t i = 0; i < c->n_step; ++i) {
-                int s = ((niswarm_step_fn)c->step_fn[i])(c->step_comp[i], t, c->h, 1);
-                if (s > 1) { fail(c, NSW_DO_STEP, i, s, k - 1); return j; }
-            }
-        }
-        if (exchange(c, k, b + (size_t)j * m * 3, out + (size_t)j * m * c->n_out,
-                     xi + (size_t)j * m * 3, u + (size_t)j * m * 3))
+        double *o = out + (size_t)j * m * c->n_out;
+        double *x = xi + (size_t)j * m * 3, *v = u + (size_t)j * m * 3;
+        if (point_first(c, &all, k, o, v, &f) || point_second(c, &all, k, b + (size_t)j * m * 3, o, x, v, &f)) {
+            report(c, &f);
             return j;
+        }
     }
     return count;
 }
