@@ -64,7 +64,8 @@ from pathlib import Path
 
 import numpy as np
 
-from niswarm.orchestrator import (AlgorithmKind, Execution, LoadedScenario, Recorder, RunStatus,
+from niswarm.orchestrator import (AlgorithmKind, BlockEvent, Execution, LoadedScenario, LoopPath,
+                                  Recorder, RunStatus,
                                   Scenario, ScenarioError, ScenarioFmus, StartEvent, StatusKind,
                                   StepEvent, SystemStructure, algorithm_for, build_scenario_fmus,
                                   loads_scenario)
@@ -74,7 +75,7 @@ __all__ = ["SizeFigures", "LibcosimFigures", "scaling_scenario", "build_benchmar
            "own_position_scenario", "measure_size", "format_table", "format_libcosim_table",
            "main"]
 
-FULL_SIZES = (4, 16, 64, 256, 1024)
+FULL_SIZES = (4, 16, 64, 256, 1024, 2048, 4096)
 QUICK_SIZES = (4, 16, 64)
 QUICK_DURATION = 0.1
 COMM_STEP = 0.01
@@ -87,7 +88,7 @@ LIBCOSIM_TIMEOUT_S = 600.0
 
 def default_duration(n: int) -> float:
     """Simulated time [s] for N agents in a full run (keeps the run to a few minutes)."""
-    return 2.0 if n <= 64 else 1.0 if n <= 256 else 0.5
+    return 2.0 if n <= 64 else 1.0 if n <= 256 else 0.5 if n <= 1024 else 0.25
 
 
 # --------------------------------------------------------------------------- the system
@@ -189,6 +190,14 @@ class SizeFigures:
     libcosim: LibcosimFigures | None
     twin_loop_s: float = math.nan  # niswarm on libcosim's own-position system
     twin_loop_cpu_s: float = math.nan
+    # "before": the Python reference path (every run's loop before the C loop existed)
+    py_loop_s: float = math.nan
+    py_loop_cpu_s: float = math.nan
+    py_twin_loop_s: float = math.nan
+    py_twin_loop_cpu_s: float = math.nan
+    # the C loop on ``threads`` threads (wall: CPU time sums over threads)
+    threads: int = 1
+    thr_loop_s: float = math.nan
 
     @property
     def wall_per_sim(self) -> float:
@@ -215,6 +224,14 @@ class SizeFigures:
         return self.loop_cpu_s / self.raw_cpu_s
 
     @property
+    def master_over_raw_cpu_before(self) -> float:
+        return self.py_loop_cpu_s / self.raw_cpu_s
+
+    @property
+    def real_time_factor_threads(self) -> float:
+        return self.simulated_s / self.thr_loop_s
+
+    @property
     def us_per_dostep(self) -> float:
         return 1e6 * self.raw_s / (2 * self.n * self.n_steps)
 
@@ -234,20 +251,30 @@ class _LoopClock:
         if event.k == self.n_steps:
             self.end, self.cpu_end = time.perf_counter(), time.process_time()
 
+    def on_block(self, event: BlockEvent) -> None:  # lets the C loop run many points per call
+        if event.k0 + event.count - 1 == self.n_steps:
+            self.end, self.cpu_end = time.perf_counter(), time.process_time()
+
     def on_end(self, status: RunStatus) -> None:
         pass
 
 
 def _time_run(structure: SystemStructure, workdir: Path, *,
-              algorithm: AlgorithmKind = AlgorithmKind.SEQUENTIAL) -> tuple[float, float, float]:
-    """(setup, loop wall, loop CPU) seconds of one full niswarm execution."""
+              algorithm: AlgorithmKind = AlgorithmKind.SEQUENTIAL,
+              loop: LoopPath | None = None, threads: int = 1) -> tuple[float, float, float]:
+    """(setup, loop wall, loop CPU) seconds of one full niswarm execution on ``loop``
+    (None: the fastest, the C block loop; ``LoopPath.PYTHON``: the reference path, what
+    every run used before the C loop) with ``threads``."""
     clock = _LoopClock()
     wall0 = time.perf_counter()
     ex = Execution(structure, workdir=workdir, algorithm=algorithm_for(algorithm),
-                   observers=[Recorder(every=1), clock])
+                   observers=[Recorder(every=1), clock], loop=loop, threads=threads)
     status = ex.run()
     if status.kind is not StatusKind.COMPLETED:
         raise RuntimeError(f"niswarm run of {structure.m} agents did not complete: {status}")
+    want = loop or LoopPath.C_BLOCK
+    if ex.loop_path is not want or ex.threads != min(threads, structure.m):
+        raise RuntimeError(f"ran {ex.loop_path} on {ex.threads} thread(s), not {want} on {threads}")
     return clock.start - wall0, clock.end - clock.start, clock.cpu_end - clock.cpu_start
 
 
@@ -375,31 +402,46 @@ def build_benchmark_fmus(out_dir: Path) -> ScenarioFmus:
 
 def measure_size(n: int, *, duration: float, fmus: ScenarioFmus, workdir: Path,
                  repeats: int = 1, libcosim: bool = True, libcosim_one_cpu: bool = True,
-                 seed: int = 0) -> SizeFigures:
+                 seed: int = 0, threads: int = 2, before: bool = True) -> SizeFigures:
     """All figures for ``n`` agents over ``duration`` simulated seconds.
 
     ``fmus`` from :func:`build_benchmark_fmus`; temporary files go under ``workdir``.
     Each time is the minimum over ``repeats`` runs (niswarm, bare loop, libcosim in turn).
+    ``before`` also times the Python reference path; ``threads`` > 1 also times the C
+    loop on that many threads.
     """
     structure = _structure(scaling_scenario(n, duration=duration, rng=np.random.default_rng(seed)),
                            fmus, workdir)
     twin = (_structure(own_position_scenario(n, duration=duration, rng=np.random.default_rng(seed)),
                        fmus, workdir) if libcosim else None)
-    keys = ("setup", "loop", "loop_cpu", "raw", "raw_cpu") + (("twin", "twin_cpu") if twin else ())
-    best = dict.fromkeys(keys, math.inf)
+    jacobi = AlgorithmKind.JACOBI  # the order libcosim exchanges values in
+    runs: dict[str, object] = {
+        "setup/loop/loop_cpu": lambda d: _time_run(structure, d),
+        "raw/raw_cpu": lambda d: _time_raw(structure, d)}
+    if before:
+        runs["-/py/py_cpu"] = lambda d: _time_run(structure, d, loop=LoopPath.PYTHON)
+    if threads > 1:
+        runs["-/thr/-"] = lambda d: _time_run(structure, d, threads=threads)
+    if twin is not None:
+        runs["-/twin/twin_cpu"] = lambda d: _time_run(twin, d, algorithm=jacobi)
+        if before:
+            runs["-/py_twin/py_twin_cpu"] = lambda d: _time_run(twin, d, algorithm=jacobi,
+                                                                 loop=LoopPath.PYTHON)
+    best: dict[str, float] = {}
     lc: LibcosimFigures | None = None
     for _ in range(repeats):
-        with tempfile.TemporaryDirectory(prefix="niswarm-bench-", dir=workdir) as tmp:
-            times = [*_time_run(structure, Path(tmp)), *_time_raw(structure, Path(tmp))]
-            if twin is not None:  # Jacobi: the order libcosim exchanges values in
-                times += _time_run(twin, Path(tmp), algorithm=AlgorithmKind.JACOBI)[1:]
-        best = {k: min(v, t) for (k, v), t in zip(best.items(), times)}
+        for names, run in runs.items():
+            with tempfile.TemporaryDirectory(prefix="niswarm-bench-", dir=workdir) as tmp:
+                for name, t in zip(names.split("/"), run(Path(tmp))):
+                    best[name] = min(best.get(name, math.inf), t)
         if twin is not None:
             lc = _best(lc, _run_libcosim(twin, one_cpu=libcosim_one_cpu))
+    nan = math.nan
     return SizeFigures(n, structure.n_steps * structure.step, structure.n_steps,
                        best["setup"], best["loop"], best["loop_cpu"], best["raw"],
-                       best["raw_cpu"], lc, best.get("twin", math.nan),
-                       best.get("twin_cpu", math.nan))
+                       best["raw_cpu"], lc, best.get("twin", nan), best.get("twin_cpu", nan),
+                       best.get("py", nan), best.get("py_cpu", nan), best.get("py_twin", nan),
+                       best.get("py_twin_cpu", nan), threads, best.get("thr", nan))
 
 
 def _structure(scenario: Scenario, fmus: ScenarioFmus, workdir: Path) -> SystemStructure:
@@ -447,6 +489,55 @@ def format_table(rows: Sequence[SizeFigures]) -> str:
 def format_libcosim_table(rows: Sequence[SizeFigures]) -> str:
     """The libcosim comparison table: one line per N."""
     return _grid(_LC_HEADER, [_lc_row(f) for f in rows])
+
+
+def _ratio(a: float, b: float) -> str:
+    return f"{a / b:.2f}" if math.isfinite(a) and math.isfinite(b) and b > 0 else "-"
+
+
+def _per_agent_step(loop_s: float, f: SizeFigures) -> float:
+    return 1e6 * loop_s / (f.n * f.n_steps)
+
+
+def growth_exponent(rows: Sequence[SizeFigures], *, before: bool = False,
+                    n_min: int = 64) -> float:
+    """Least-squares slope of log(loop CPU time per step) against log(N) for N >= n_min
+    (1.0: cost linear in N, flat per agent-step); NaN with fewer than two sizes."""
+    pts = [(math.log(f.n), math.log((f.py_loop_cpu_s if before else f.loop_cpu_s) / f.n_steps))
+           for f in rows if f.n >= n_min]
+    pts = [p for p in pts if math.isfinite(p[1])]
+    if len(pts) < 2:
+        return math.nan
+    x, y = np.array(pts).T
+    return float(np.polyfit(x, y, 1)[0])
+
+
+def format_goal_table(rows: Sequence[SizeFigures]) -> str:
+    """The issue's goal table: before (the Python reference path) and after (the C
+    loop) per N, measured in this invocation."""
+    def line(goal: str, when: str, values: list[str]) -> tuple[str, ...]:
+        return (goal, when, *values)
+
+    lc_cpu = [f.libcosim.cpu_s if f.libcosim and not f.libcosim.error else math.nan for f in rows]
+    threads = rows[0].threads if rows else 1
+    body = [
+        line("master/raw CPU (<= 1.2)", "before", [_ratio(f.py_loop_cpu_s, f.raw_cpu_s) for f in rows]),
+        line("", "after", [_ratio(f.loop_cpu_s, f.raw_cpu_s) for f in rows]),
+        line("lc/twin CPU (>= 2)", "before", [_ratio(c, f.py_twin_loop_cpu_s) for c, f in zip(lc_cpu, rows)]),
+        line("", "after", [_ratio(c, f.twin_loop_cpu_s) for c, f in zip(lc_cpu, rows)]),
+        line("loop us/agent-step CPU (flat)", "before",
+             [f"{_per_agent_step(f.py_loop_cpu_s, f):.2f}" for f in rows]),
+        line("", "after", [f"{_per_agent_step(f.loop_cpu_s, f):.2f}" for f in rows]),
+        line("RTF 1 thread CPU (>= 1)", "before", [_ratio(f.simulated_s, f.py_loop_cpu_s) for f in rows]),
+        line("", "after", [_ratio(f.simulated_s, f.loop_cpu_s) for f in rows]),
+        line(f"RTF {threads} threads wall (>= 1)", "after",
+             [_ratio(f.simulated_s, f.thr_loop_s) for f in rows]),
+        line(f"{threads} threads / 1 thread wall", "after", [_ratio(f.loop_s, f.thr_loop_s) for f in rows]),
+    ]
+    grid = _grid(("goal", "", *(f"N={f.n}" for f in rows)), body)
+    exps = (f"growth exponent of the loop CPU time in N from 64 up (<= 1.05): before "
+            f"{growth_exponent(rows, before=True):.3f}, after {growth_exponent(rows):.3f}")
+    return f"{grid}\n{exps}"
 
 
 def _linearity(rows: Sequence[SizeFigures]) -> str:
@@ -503,6 +594,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--no-libcosim", action="store_true", help="skip the libcosimpy comparison")
     p.add_argument("--libcosim-all-cpus", action="store_true",
                    help="let libcosim's worker threads use every CPU (default: pinned to one)")
+    p.add_argument("--threads", type=int, default=2,
+                   help="also time the C loop on this many threads (default 2; 1: skip)")
+    p.add_argument("--no-before", action="store_true",
+                   help="skip the Python reference path (the 'before' figures)")
     p.add_argument("--json", type=Path, help="also write the figures to this JSON file")
     p.add_argument("--libcosim-child", action="store_true", help=argparse.SUPPRESS)
     return p
@@ -525,8 +620,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             t0 = time.perf_counter()
             rows.append(measure_size(n, duration=duration, fmus=fmus, workdir=Path(tmp),
                                      repeats=args.repeats, libcosim=not args.no_libcosim,
-                                     libcosim_one_cpu=one_cpu))
+                                     libcosim_one_cpu=one_cpu, threads=args.threads,
+                                     before=not args.no_before))
             print(f"  N = {n}: done in {time.perf_counter() - t0:.1f} s", flush=True)
+    print()
+    print(format_goal_table(rows))
     print()
     print(format_table(rows))
     print()

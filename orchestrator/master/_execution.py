@@ -198,6 +198,21 @@ class Manipulator(Protocol):
         ...
 
 
+def _graph_offsets(L_f: object, L_tau: object, h: NDArray[np.float64],
+                   r: NDArray[np.float64]) -> NDArray[np.float64]:
+    """b_k = L_tau r_k - L_f h_k for every point of a chunk: h (n, m, 3), r (n, tau, 3) ->
+    (n, m, 3), C-contiguous.  One sparse product per matrix with the points side by side
+    as columns; each element is summed in the same order as a per-point product, so the
+    bits are those of ``L_tau @ r[k] - L_f @ h[k]``."""
+    n, m = h.shape[0], h.shape[1]
+
+    def columns(a: NDArray[np.float64]) -> NDArray[np.float64]:  # (n, rows, 3) -> (rows, n*3)
+        return np.ascontiguousarray(a.transpose(1, 0, 2)).reshape(a.shape[1], n * 3)
+
+    b = L_tau @ columns(r) - L_f @ columns(h)
+    return np.ascontiguousarray(np.asarray(b).reshape(m, n, 3).transpose(1, 0, 2))
+
+
 def _initialise(slave: Slave, params: Mapping[str, float], t0: float, t_end: float) -> None:
     """Instantiate, set parameters (every name must exist), initialise."""
     slave.instantiate()
@@ -454,8 +469,7 @@ class Execution:
         ks = np.arange(k, min(k + _CHUNK, s.n_steps + 1))
         t = s.t0 + ks * s.step  # t_k = t0 + k h, from the integer counter
         self._chunk_h, self._chunk_r = s.signals.formation(t), s.signals.targets(t)
-        L_f, L_tau = s.L_f, s.L_tau
-        self._chunk_b = np.stack([L_tau @ r - L_f @ h for h, r in zip(self._chunk_h, self._chunk_r)])
+        self._chunk_b = _graph_offsets(s.L_f, s.L_tau, self._chunk_h, self._chunk_r)
         self._chunk_start = k
 
     def step_all(self, k: int) -> None:
