@@ -22,12 +22,10 @@ from pathlib import Path
 import casadi as ca
 import fmpy
 
-from niswarm.models import LinearModel
-from niswarm.models import ContinuousModel
 
 from ._archive import read_member, write_archive
 from ._cache import cache_dir, cache_key, compiler_command, compiler_identity, store_bytes
-from ._codegen import GUID_PLACEHOLDER, FmuSources, check_model, generate_sources
+from ._codegen import AnyModel, GUID_PLACEHOLDER, FmuSources, check_model, generate_sources
 from ._model_description import ModelDescriptionInput, model_description_xml
 
 __all__ = ["BuiltFmu", "FmuBuildError", "build_fmu", "fmi_header_dir", "CFLAGS"]
@@ -129,7 +127,7 @@ def _publish(entry: Path, path: Path) -> None:
     store_bytes(path, data)
 
 
-def build_fmu(model: ContinuousModel | LinearModel, out_dir: Path, *,
+def build_fmu(model: AnyModel, out_dir: Path, *,
               integration_step: float = 1e-3, rebuild: bool = False,
               cache: bool = True) -> BuiltFmu:
     """Build ``<out_dir>/<model.name>.fmu`` and return its path and sha256.
@@ -138,7 +136,8 @@ def build_fmu(model: ContinuousModel | LinearModel, out_dir: Path, *,
         model: what to build.
         out_dir: the folder of the .fmu (created).
         integration_step: [s] the default RK4 sub-step of ODE models (an FMU parameter,
-            settable before initialisation); linear models are discretised exactly.
+            settable before initialisation); linear models are discretised exactly;
+            static models (:class:`~niswarm.models.StaticModel`) have no state to integrate.
         rebuild: compile even when the cache (or ``out_dir``) holds this FMU.
         cache: use the per-user build cache (also off when ``NISWARM_NO_CACHE`` is set;
             ``NISWARM_CACHE_DIR`` relocates it).  Without it, an FMU already at the path

@@ -9,6 +9,7 @@ Everything here is a pure function of the model, so the sources are reproducible
 from __future__ import annotations
 
 import enum
+import itertools
 import re
 import tempfile
 from dataclasses import dataclass
@@ -16,16 +17,19 @@ from pathlib import Path
 
 import casadi as ca
 
-from niswarm.models import LinearModel
-from niswarm.models import ContinuousModel
+from niswarm.models import ContinuousModel, LinearModel, StaticModel
 
-__all__ = ["ModelKind", "FmuSources", "generate_sources", "normalised_model",
-           "GUID_PLACEHOLDER", "WRAPPER_FILES"]
+__all__ = ["AnyModel", "ModelKind", "FmuSources", "generate_sources", "mark_unused_parameters",
+           "model_kind", "normalised_model", "GUID_PLACEHOLDER", "WRAPPER_FILES"]
 
 GUID_PLACEHOLDER = "{00000000-0000-0000-0000-000000000000}"
 _C_DIR = Path(__file__).with_name("c")
 WRAPPER_FILES = ("niswarm_fmi2.c", "niswarm_model.h")
 _IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
+# A function definition as CasADi's CodeGenerator writes one: on one line, ending in '{',
+# the body closed by a '}' alone on its line.
+_DEFINITION = re.compile(r"^(?:static|CASADI_SYMBOL_EXPORT)\b[^;{]*\(([^()]*)\)\s*\{$")
+_PARAMETER = re.compile(r"([A-Za-z_]\w*)\s*(?:\[[^\]]*\])?\s*$")
 
 
 class ModelKind(enum.Enum):
@@ -33,6 +37,10 @@ class ModelKind(enum.Enum):
 
     ODE = "NSW_KIND_ODE"        # fixed-step RK4 of ode(x, u, p)
     LINEAR = "NSW_KIND_LINEAR"  # exact zero-order-hold discretisation of (A, B)
+    STATIC = "NSW_KIND_STATIC"  # no state: y = output(t, u, p) at the FMU's current time
+
+
+AnyModel = ContinuousModel | LinearModel | StaticModel
 
 
 @dataclass(frozen=True, slots=True)
@@ -43,15 +51,22 @@ class FmuSources:
     compiled: tuple[str, ...]
 
 
-def normalised_model(model: ContinuousModel | LinearModel) -> ContinuousModel:
+def normalised_model(model: AnyModel) -> ContinuousModel:
     """The model as a :class:`ContinuousModel` (for ports and dependency analysis)."""
-    return model.as_continuous() if isinstance(model, LinearModel) else model
+    return model.as_continuous() if isinstance(model, LinearModel | StaticModel) else model
 
 
-def check_model(model: ContinuousModel | LinearModel) -> None:
+def model_kind(model: AnyModel) -> ModelKind:
+    """How the FMU of ``model`` steps."""
+    if isinstance(model, LinearModel):
+        return ModelKind.LINEAR
+    return ModelKind.STATIC if isinstance(model, StaticModel) else ModelKind.ODE
+
+
+def check_model(model: AnyModel) -> None:
     """Raise ValueError naming the first thing that makes ``model`` unbuildable."""
-    if not isinstance(model, ContinuousModel | LinearModel):
-        raise TypeError(f"'model' must be a ContinuousModel or LinearModel "
+    if not isinstance(model, ContinuousModel | LinearModel | StaticModel):
+        raise TypeError(f"'model' must be a ContinuousModel, LinearModel or StaticModel "
                         f"(got {type(model).__name__})")
     if not _IDENT.match(model.name):
         raise ValueError(f"model name must be a C identifier (got {model.name!r})")
@@ -91,8 +106,10 @@ def _dense_function(name: str, fun: ca.Function) -> ca.Function:
                        [fun.name_out(k) for k in range(fun.n_out())])
 
 
-def _casadi_functions(model: ContinuousModel | LinearModel) -> dict[str, ca.Function]:
+def _casadi_functions(model: AnyModel) -> dict[str, ca.Function]:
     ident = model.name
+    if isinstance(model, StaticModel):
+        return {"output": _dense_function(f"{ident}_output", model.output)}
     if isinstance(model, LinearModel):
         mats = _dense_function(f"{ident}_matrices", model.matrices)
         return {"matrices": mats, "init": _dense_function(f"{ident}_init", model.init)}
@@ -104,6 +121,37 @@ def _casadi_functions(model: ContinuousModel | LinearModel) -> dict[str, ca.Func
     return funs
 
 
+def _parameter_names(params: str) -> list[str]:
+    names = []
+    for param in params.split(","):
+        match = _PARAMETER.search(param.strip())
+        if param.strip() not in ("", "void") and match:
+            names.append(match.group(1))
+    return names
+
+
+def mark_unused_parameters(code: str) -> str:
+    """``code`` with ``(void)name;`` at the top of each function body not using ``name``.
+
+    CasADi's generated functions take ``iw``, ``w`` and ``mem`` whether they use them or
+    not; the casts let the FMU's sources compile cleanly under ``-Wall -Wextra``
+    (``-Wunused-parameter``), as ``fmpy compile --all-warnings --warning-as-error`` does.
+    """
+    lines = code.split("\n")
+    out = []
+    for i, line in enumerate(lines):
+        out.append(line)
+        match = _DEFINITION.match(line)
+        if match is None:
+            continue
+        body = "\n".join(itertools.takewhile(lambda text: text != "}", lines[i + 1:]))
+        unused = [n for n in _parameter_names(match.group(1))
+                  if not re.search(rf"\b{re.escape(n)}\b", body)]
+        if unused:
+            out.append("  " + " ".join(f"(void){n};" for n in unused))
+    return "\n".join(out)
+
+
 def _casadi_code(ident: str, funs: dict[str, ca.Function]) -> tuple[str, str]:
     cg = ca.CodeGenerator(f"{ident}_casadi", {"with_header": True, "casadi_real": "double",
                                               "casadi_int": "long long int"})
@@ -111,7 +159,7 @@ def _casadi_code(ident: str, funs: dict[str, ca.Function]) -> tuple[str, str]:
         cg.add(funs[key])
     with tempfile.TemporaryDirectory(prefix="niswarm_cg_") as tmp:
         cg.generate(f"{tmp}/")
-        c_text = Path(tmp, f"{ident}_casadi.c").read_text()
+        c_text = mark_unused_parameters(Path(tmp, f"{ident}_casadi.c").read_text())
         h_text = Path(tmp, f"{ident}_casadi.h").read_text()
     return c_text, h_text
 
@@ -141,11 +189,11 @@ def _fn_entry(ident: str, key: str, present: bool) -> str:
     return f"{{{ident}_{key}, {ident}_{key}_work}}"
 
 
-def _model_table(model: ContinuousModel | LinearModel, funs: dict[str, ca.Function],
+def _model_table(model: AnyModel, funs: dict[str, ca.Function],
                  integration_step: float, guid: str) -> str:
     ident = model.name
-    kind = ModelKind.LINEAR if isinstance(model, LinearModel) else ModelKind.ODE
-    nx, nu, ny, np_ = (len(model.states), len(model.inputs), len(model.outputs),
+    kind = model_kind(model)
+    nx, nu, ny, np_ = (0 if kind is ModelKind.STATIC else len(model.states), len(model.inputs), len(model.outputs),
                        len(model.parameters))
     lines = [f"/* {ident}_model.c: niswarm model table (generated; do not edit). */\n",
              "#include <stddef.h>\n", '#include "niswarm_model.h"\n',
@@ -170,7 +218,7 @@ def _model_table(model: ContinuousModel | LinearModel, funs: dict[str, ca.Functi
     return "".join(lines)
 
 
-def generate_sources(model: ContinuousModel | LinearModel, *, integration_step: float,
+def generate_sources(model: AnyModel, *, integration_step: float,
                      guid: str = GUID_PLACEHOLDER) -> FmuSources:
     """Every C source of the FMU of ``model`` (wrapper, CasADi code, model table)."""
     check_model(model)

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import platform
+import shutil
 import tempfile
 import time
 from collections.abc import Mapping, Sequence
@@ -11,22 +13,27 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from niswarm.models import PlantKind, diagonal_blocks, plant_spec
 
-from ._fmus import build_scenario_fmus
+from ._fmus import ScenarioFmus, build_scenario_fmus
 from .master._algorithm import AlgorithmKind, algorithm_for
 from .master._execution import Execution, LoopPath, Manipulator, Observer, RunStatus, StatusKind
 from .master._manipulators import PositionDelay, PositionNoise
+from .master._estimator import CommandKalmanFilter
+from .master._radio import BernoulliLoss, GilbertElliottLoss, LossProcess, RadioLink
+from .master._streams import RandomStream, stream_generator
+from .master._wind import DrydenTurbulence, WindField
 from .master._observers import Progress, Recorder
 from .master._structure import SystemStructure
-from .results._metrics import compute_metrics
-from .results._reader import RESULT_FILES
+from .results._metrics import CommandLimits, compute_metrics
+from .master._interrupt import terminate_as_interrupt
+from .results._publish import StagedRun
 from .results._recording import Recording
 from .results._writer import write_csv, write_json, write_npz
-from .scenario._format import Plant, Scenario
+from .scenario._format import EstimatorKind, LossModel, Plant, Radio, Scenario, Turbulence
 from .scenario._load import LoadedScenario, load_scenario
+from .scenario._problems import Problem, ProblemKind, ScenarioError
+from .scenario._theory import stability_problems
 
 __all__ = ["RunResult", "run_scenario", "with_plant"]
 
@@ -89,21 +96,30 @@ def _versions() -> dict[str, str]:
     return out
 
 
-def _loaded(scenario: LoadedScenario | Scenario | str | Path) -> LoadedScenario:
+def _loaded(scenario: LoadedScenario | Scenario | str | Path, allow_unstable: bool) -> LoadedScenario:
     if isinstance(scenario, LoadedScenario):
         return scenario
     if isinstance(scenario, Scenario):
         return LoadedScenario(scenario, Path.cwd() / "<scenario>", "")
     if isinstance(scenario, (str, Path)):
-        return load_scenario(scenario)
+        return load_scenario(scenario, allow_unstable=allow_unstable)
     raise TypeError("'scenario' must be a LoadedScenario, a Scenario or a path "
                     f"(got {type(scenario).__name__})")
+
+
+def _refuse_unstable(loaded: LoadedScenario) -> None:
+    """The certificate's sampled-data check: raise when it says the run diverges."""
+    found = stability_problems(loaded.scenario)
+    if found:
+        raise ScenarioError([Problem(str(loaded.source), path, message, None, ProblemKind.UNSTABLE)
+                             for path, message in found])
 
 
 def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
                  out_dir: Path | str | None = None, plant: PlantKind | None = None,
                  algorithm: AlgorithmKind = AlgorithmKind.SEQUENTIAL, progress: bool = False,
-                 observers: Sequence[Observer] = (), loop: LoopPath | None = None,
+                 observers: Sequence[Observer] = (), allow_unstable: bool = False,
+                 fmus: ScenarioFmus | None = None, loop: LoopPath | None = None,
                  cache: bool = True, threads: int = 1) -> RunResult:
     """Build the FMUs a scenario needs, co-simulate it and return (and write) its results.
 
@@ -112,85 +128,199 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
             resolve against the current folder) or the path of a scenario file.
         out_dir: the run directory for ``results.npz``, ``results.csv``, ``metrics.json``,
             ``run.json`` and the built FMUs (``fmus/``); None: run in memory, write nothing.
+            The run is written into a staging folder beside it and published in one step,
+            replacing a previous run directory there as a whole (``docs/orchestrator.md``).
         plant: run every built-in plant as this kind instead (overrides the scenario).
         algorithm: the master algorithm (default: sequential, the paper's base station).
         progress: show a progress line on stderr (only on a terminal).
         observers: added after the recorder (e.g. a test probe).
+        allow_unstable: run even when the stability certificate says the sampled-data
+            loop diverges at this communication step (refused by default).
+        fmus: prebuilt FMUs for exactly ``scenario_requests(scenario)`` (after ``plant``),
+            e.g. built once for a whole sweep; None: build them (into ``out_dir/fmus``).
         loop: force a step loop (``LoopPath.PYTHON``: the reference path); None: the
             fastest one the run allows.  ``run.json`` records ``loop_path`` and why.
-        threads: threads stepping disjoint sets of FMU instances (C loop only; results
-            bit-identical to one thread; ``run.json`` records ``threads`` and why).
         cache: take unchanged FMUs from the per-user build cache (see
             :func:`niswarm.fmus.build_fmu`); False compiles them all.
+        threads: threads stepping disjoint sets of FMU instances (C loop only; results
+            bit-identical to one thread; ``run.json`` records ``threads`` and why).
 
     Returns:
-        A :class:`RunResult`.  An FMU failure or Ctrl-C does not raise: what was recorded
-        up to the last completed communication point is kept and ``status`` says what
+        A :class:`RunResult`.  An FMU failure (a crash or hang of an out-of-process FMU
+        too), Ctrl-C or SIGTERM during the simulation does not raise: what was recorded up
+        to the last completed communication point is kept and ``status`` says what
         happened.
 
     Raises:
-        ScenarioError: when ``scenario`` is a path to an invalid file.
+        ScenarioError: when ``scenario`` is a path to an invalid file, or the certificate
+            says the run diverges and ``allow_unstable`` is False.
         niswarm.fmus.FmuBuildError: when our FMUs cannot be built.
+        RunFolderError: (an OSError) when ``out_dir`` is a file or a non-empty folder that
+            is not a run directory.
+        KeyboardInterrupt: on Ctrl-C or SIGTERM while the FMUs are built or the results
+            written; nothing is published then and ``out_dir`` is left as it was.
     """
-    loaded = _loaded(scenario)
+    loaded = _loaded(scenario, allow_unstable)
+    if not allow_unstable:
+        _refuse_unstable(loaded)
     sc = with_plant(loaded.scenario, plant) if plant else loaded.scenario
     loaded = LoadedScenario(sc, loaded.source, loaded.text)
     out = Path(out_dir) if out_dir is not None else None
-    with tempfile.TemporaryDirectory(prefix="niswarm-run-") as scratch:
-        fmu_dir = out / "fmus" if out is not None else Path(scratch) / "fmus"
+    with contextlib.ExitStack() as stack:
+        stack.enter_context(terminate_as_interrupt())  # SIGTERM like Ctrl-C, temp folders removed
+        scratch = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="niswarm-run-")))
+        stage = stack.enter_context(StagedRun(out)) if out is not None else None
+        fmu_dir = (stage.path if stage is not None else scratch) / "fmus"
         if out is not None:
-            out.mkdir(parents=True, exist_ok=True)
+            _reuse_fmus(out / "fmus", fmu_dir)
         build0 = time.perf_counter()
-        fmus = build_scenario_fmus(sc, fmu_dir, cache=cache)
+        if fmus is None:
+            fmus = build_scenario_fmus(sc, fmu_dir, cache=cache)
         build = time.perf_counter() - build0
         structure = SystemStructure.build(
             loaded, plant_fmus={k: b.path for k, b in fmus.plants.items()},
             controller_fmu=fmus.controller.path if fmus.controller else None)
         recorder = Recorder(every=sc.outputs.record_every)
         all_observers = [recorder, *observers] + ([Progress()] if progress else [])
-        workdir = Path(scratch) / "work"
+        workdir = scratch / "work"
         workdir.mkdir()
+        radio = _radio_link(sc)
         execution = Execution(structure, workdir=workdir, algorithm=algorithm_for(algorithm),
-                              observers=all_observers, manipulators=_manipulators(sc),
-                              loop=loop, threads=threads)
+                              observers=all_observers, manipulators=_manipulators(sc, radio),
+                              wind=_wind_field(sc, structure.m), loop=loop, threads=threads)
         wall0 = time.perf_counter()
         status = execution.run()
         wall = time.perf_counter() - wall0
-    simulated = status.steps_completed * structure.step
-    rtf = simulated / wall if wall > 0 else float("inf")
-    recording = recorder.recording()
-    metrics = None
-    if recording is not None and recording.t.size:
-        events = [structure.time(k) for k in structure.event_steps]
-        metrics = compute_metrics(recording, events=events) | {
-            "complete": status.kind is StatusKind.COMPLETED}
-    run_info = {
-        "status": str(status), "scenario": sc.model_dump(mode="json"),
-        "scenario_file": str(loaded.source), "seed": sc.seed,
-        "algorithm": algorithm.value, "batched_fmi_calls": execution.batched,
-        "loop_path": execution.loop_path.value, "loop_path_reason": execution.loop_path_reason,
-        "threads": execution.threads, "threads_reason": execution.threads_reason,
-        "versions": _versions(), "fmus": execution.fmu_hashes(),
-        "wall_time_s": wall, "simulated_time_s": simulated, "real_time_factor": rtf,
-        "steps_completed": status.steps_completed, "n_steps": structure.n_steps,
-        "loop": _loop(structure)}
-    write0 = time.perf_counter()
-    if out is not None:
-        _write(out, sc, recording, metrics, run_info)
-    stages = {"build": build, "simulate": wall, "write": time.perf_counter() - write0}
+        simulated = status.steps_completed * structure.step
+        rtf = simulated / wall if wall > 0 else float("inf")
+        recording = recorder.recording()
+        metrics = None
+        if recording is not None and recording.t.size:
+            events = [structure.time(k) for k in structure.event_steps]
+            metrics = compute_metrics(recording, events=events,
+                                      limits=_command_limits(sc, structure.agent_names)) | {
+                "complete": status.kind is StatusKind.COMPLETED}
+            if radio is not None:
+                _add_radio(metrics, radio.statistics().summary(structure.agent_names))
+        hashes = execution.fmu_hashes()
+        if stage is not None and out is not None:  # built FMUs are published into out/fmus
+            hashes = {_moved(p, stage.path, stage.out): h for p, h in hashes.items()}
+        run_info = {
+            "status": str(status), "scenario": sc.model_dump(mode="json"),
+            "scenario_file": str(loaded.source), "seed": sc.seed,
+            "algorithm": algorithm.value, "batched_fmi_calls": execution.batched,
+            "loop_path": execution.loop_path.value,
+            "loop_path_reason": execution.loop_path_reason,
+            "threads": execution.threads, "threads_reason": execution.threads_reason,
+            "versions": _versions(), "fmus": hashes,
+            "wall_time_s": wall, "simulated_time_s": simulated, "real_time_factor": rtf,
+            "steps_completed": status.steps_completed, "n_steps": structure.n_steps,
+            "loop": _loop(structure)}
+        write0 = time.perf_counter()
+        if stage is not None:
+            _write(stage.path, sc, recording, metrics, run_info)
+            stage.publish()
+        stages = {"build": build, "simulate": wall, "write": time.perf_counter() - write0}
     return RunResult(status, out, recording, metrics, run_info, wall, rtf, stages)
 
 
-def _manipulators(scenario: Scenario) -> list[Manipulator]:
-    """The scenario's measurement model, sensor noise then link delay; randomness only
-    from a Generator seeded by the scenario's ``seed``."""
+def _reuse_fmus(previous: Path, fmu_dir: Path) -> None:
+    """Copy the previous run's built FMUs into the new run's ``fmus/`` (the builder reuses
+    an FMU whose model description is unchanged instead of compiling it again)."""
+    if not previous.is_dir() or previous.is_symlink():
+        return
+    fmu_dir.mkdir(parents=True, exist_ok=True)
+    for fmu in previous.glob("*.fmu"):
+        if fmu.is_file() and not fmu.is_symlink():
+            shutil.copy2(fmu, fmu_dir / fmu.name)
+
+
+def _moved(path: str, staging: Path, out: Path) -> str:
+    """``path`` as it will be once the staging folder is published as ``out``."""
+    p = Path(path)
+    return str(out / p.relative_to(staging)) if p.is_relative_to(staging) else path
+
+
+def _command_limits(sc: Scenario, order: Sequence[str]) -> list[CommandLimits | None]:
+    """Per agent (in ``order``), the inner-loop limits of a built-in quadcopter plant (its
+    defaults with the scenario's overrides); None for other plants."""
+    by_name = {a.name: a for a in sc.agents}
+    out: list[CommandLimits | None] = []
+    for name in order:
+        plant = by_name[name].plant or sc.plant
+        if plant.fmu is not None or plant.model is not PlantKind.QUADCOPTER:
+            out.append(None)
+            continue
+        p = plant_spec(plant.model).parameter_defaults | plant.parameters
+        out.append(CommandLimits(a_z_min=p["collective_thrust_min"] / p["mass"],
+                                 a_z_max=p["collective_thrust_max"] / p["mass"],
+                                 gravity=p["gravity"], tilt_max=p["tilt_max"]))
+    return out
+
+
+def _add_radio(metrics: dict[str, Any], radio: dict[str, Any]) -> None:
+    """The radio's counts in ``metrics``: ``radio`` itself, and ``packets_lost`` per group
+    and per agent beside the other figures."""
+    metrics["radio"] = radio
+    for name, link in radio["agents"].items():
+        metrics["agents"][name]["packets_lost"] = link["lost"]
+    for group in metrics["groups"].values():
+        group["packets_lost"] = sum(radio["agents"][a]["lost"] for a in group["agents"])
+
+
+def _loss_process(radio: Radio) -> LossProcess | None:
+    if radio.loss is LossModel.BERNOULLI:
+        return BernoulliLoss(p=radio.loss_probability)
+    if radio.loss is LossModel.GILBERT_ELLIOTT:
+        return GilbertElliottLoss(p_good_to_bad=radio.p_good_to_bad,
+                                  p_bad_to_good=radio.p_bad_to_good,
+                                  loss_good=radio.loss_good, loss_bad=radio.loss_bad)
+    return None
+
+
+def _radio_link(scenario: Scenario) -> RadioLink | None:
+    """The scenario's radio, or None when every report arrives at every step (then the
+    run is exactly the run without a radio)."""
+    radio = scenario.radio
+    if radio.loss is LossModel.NONE and radio.uplink_every == 1:
+        return None
+    return RadioLink(loss=_loss_process(radio), every=radio.uplink_every,
+                     rng=stream_generator(scenario.seed, RandomStream.RADIO))
+
+
+def _manipulators(scenario: Scenario, radio: RadioLink | None) -> list[Manipulator]:
+    """The scenario's measurement chain: sensor noise, the agent's estimator, then the
+    radio (loss, report rate), then the link latency; randomness only from Generators derived from the
+    scenario's ``seed``, one stream per source."""
     m = scenario.measurement
     out: list[Manipulator] = []
     if m.position_noise_std > 0.0:
-        out.append(PositionNoise(std=m.position_noise_std, rng=np.random.default_rng(scenario.seed)))
+        out.append(PositionNoise(std=m.position_noise_std,
+                                 rng=stream_generator(scenario.seed, RandomStream.POSITION_NOISE)))
+    est = scenario.estimator
+    if est.kind is EstimatorKind.COMMAND_KALMAN:
+        out.append(CommandKalmanFilter(step=scenario.simulation.communication_step,
+                                       acceleration_psd=est.acceleration_psd,
+                                       fix_std=est.fix_std or m.position_noise_std))
+    if radio is not None:
+        out.append(radio)
     if m.delay_steps > 0:
         out.append(PositionDelay(steps=m.delay_steps))
     return out
+
+
+def _wind_field(scenario: Scenario, m: int) -> WindField | None:
+    """The scenario's wind at the m agents, or None in still air (then the plants' wind
+    inputs are never written: the run is exactly the run without wind)."""
+    wind = scenario.wind
+    if wind.turbulence is Turbulence.NONE and not any(wind.mean):
+        return None
+    gusts = None
+    if wind.turbulence is Turbulence.DRYDEN:
+        gusts = DrydenTurbulence(sigma=wind.sigma, length_scale=wind.length_scale, mean=wind.mean,
+                                 step=scenario.simulation.communication_step, m=m,
+                                 rng=stream_generator(scenario.seed, RandomStream.WIND))
+    return WindField(mean=wind.mean, turbulence=gusts, m=m)
 
 
 def _loop(s: SystemStructure) -> dict[str, Any]:
@@ -205,18 +335,10 @@ def _loop(s: SystemStructure) -> dict[str, Any]:
 
 def _write(out_dir: Path, sc: Scenario, rec: Recording | None,
            metrics: Mapping[str, Any] | None, run_info: Mapping[str, Any]) -> None:
-    """Write this run's result files, remove any a previous run left that this one does
-    not write (so no file describes another run), and write run.json last."""
-    written: set[str] = set()
+    """Write this run's result files into its (fresh, staging) folder, run.json last."""
     if rec is not None and rec.t.size and metrics is not None:
         write_npz(out_dir / "results.npz", rec)
-        written.add("results.npz")
         if sc.outputs.csv:
             write_csv(out_dir / "results.csv", rec)
-            written.add("results.csv")
         write_json(out_dir / "metrics.json", metrics)
-        written.add("metrics.json")
-    for name in RESULT_FILES:
-        if name != "run.json" and name not in written:
-            (out_dir / name).unlink(missing_ok=True)
     write_json(out_dir / "run.json", run_info)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import enum
 import multiprocessing
 import os
 import sys
@@ -10,6 +11,7 @@ import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
+from typing import TypeVar
 
 from niswarm.fmus import FmuBuildError
 
@@ -21,6 +23,21 @@ from ..scenario._format import PlantKind, ReplayBackend
 __all__ = ["register"]
 
 _EXIT = {StatusKind.COMPLETED: 0, StatusKind.FAILED: 1, StatusKind.INTERRUPTED: 130}
+
+_E = TypeVar("_E", bound=enum.StrEnum)
+
+
+def _choice(kind: type[_E], option: str) -> Callable[[str], _E]:
+    """argparse ``type=`` for an enum that answers with the valid choices."""
+    def parse(text: str) -> _E:
+        try:
+            return kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"'{option}' must be one of {', '.join(k.value for k in kind)} (got {text!r})"
+            ) from None
+    parse.__name__ = option  # argparse names the option by it in other errors
+    return parse
 
 
 def _backends(text: str) -> tuple[ReplayBackend, ...]:
@@ -57,13 +74,14 @@ def _plots_job(out: Path) -> tuple[list[Path], float]:
     return viz.write_plots(out), time.perf_counter() - t0
 
 
-def _post(out: Path, replay: tuple[ReplayBackend, ...], plots: bool, *,
+def _post(out: Path, replay: tuple[ReplayBackend, ...], plots: bool, report: bool = False, *,
           jobs_max: int | None = None) -> dict[str, float]:
     """Write the replays and plots, in up to ``jobs_max`` (default: the CPU count) worker
-    processes when there are several (each imports only its own library); print every file.
+    processes when there are several (each imports only its own library), then the report;
+    print every file.
 
     Returns:
-        Wall time [s] of each job (``replay viser``, ``plots`` ...).
+        Wall time [s] of each job (``replay viser``, ``plots``, ``report`` ...).
     """
     jobs: list[tuple[str, Callable[..., tuple[list[Path], float]], tuple]] = [
         (f"replay {b.value}", _replay_job, (out, b)) for b in dict.fromkeys(replay)]
@@ -84,6 +102,12 @@ def _post(out: Path, replay: tuple[ReplayBackend, ...], plots: bool, *,
         for path in paths:
             print(f"{kind}: {path}")
         times[name] = seconds
+    if report:  # after the figures (it may use them)
+        t0 = time.perf_counter()
+        from niswarm import viz
+
+        print(f"report: {viz.write_report(out)}")
+        times["report"] = time.perf_counter() - t0
     return times
 
 
@@ -96,12 +120,12 @@ def _print_times(stages: dict[str, float], post_wall: float | None) -> None:
 def _cmd_run(args: argparse.Namespace) -> int:
     from .._run import run_scenario
 
-    loaded = load_scenario(args.scenario)
+    loaded = load_scenario(args.scenario, allow_unstable=args.allow_unstable)
     out: Path = args.out or Path("runs") / loaded.scenario.name
     try:
         result = run_scenario(loaded, out_dir=out, plant=args.plant, algorithm=args.algorithm,
-                              progress=not args.quiet, cache=not args.no_cache,
-                              threads=args.threads)
+                              progress=not args.quiet, allow_unstable=args.allow_unstable,
+                              cache=not args.no_cache, threads=args.threads)
     except FmuBuildError as exc:
         print(f"{args.scenario}: cannot build the FMUs it needs: {exc}", file=sys.stderr)
         return 1
@@ -113,11 +137,14 @@ def _cmd_run(args: argparse.Namespace) -> int:
         print(f"run {s}", file=sys.stderr)
     outputs = loaded.scenario.outputs
     replay = args.replay if args.replay is not None else outputs.replay
+    recorded = result.recording is not None
     stages = dict(result.stage_times_s)
     post_wall = None
-    if result.recording is not None and (replay or args.plots or outputs.plots):
+    plots = recorded and (args.plots or outputs.plots)
+    if (recorded and replay) or plots or args.report:
         t0 = time.perf_counter()
-        stages |= _post(out, tuple(replay), args.plots or outputs.plots, jobs_max=args.jobs)
+        stages |= _post(out, tuple(replay) if recorded else (), plots, args.report,
+                        jobs_max=args.jobs)
         post_wall = time.perf_counter() - t0
     if args.verbose:
         _print_times(stages, post_wall)
@@ -128,13 +155,17 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("run", help="co-simulate a scenario and write its results")
     p.add_argument("scenario", type=Path)
     p.add_argument("--out", type=Path, help="output folder (default runs/<scenario name>)")
-    p.add_argument("--plant", type=PlantKind, choices=list(PlantKind),
+    p.add_argument("--plant", type=_choice(PlantKind, "--plant"),
+                   metavar="{" + ",".join(k.value for k in PlantKind) + "}",
                    help="use this plant for every agent (overrides the scenario)")
-    p.add_argument("--algorithm", type=AlgorithmKind, choices=list(AlgorithmKind),
+    p.add_argument("--algorithm", type=_choice(AlgorithmKind, "--algorithm"),
+                   metavar="{" + ",".join(k.value for k in AlgorithmKind) + "}",
                    default=AlgorithmKind.SEQUENTIAL, help="master algorithm (default sequential)")
     p.add_argument("--replay", type=_backends, default=None,
                    help="write HTML replays when the run ends, e.g. viser,meshcat")
     p.add_argument("--plots", action="store_true", help="write the paper-style plots")
+    p.add_argument("--report", action="store_true",
+                   help="write DIR/report.html: certificate, graph, metrics, figures, 3D replay")
     p.add_argument("--quiet", action="store_true", help="no progress line, no summary")
     p.add_argument("--verbose", action="store_true",
                    help="print the wall time of each stage (build, simulate, write, replays, plots)")
@@ -145,4 +176,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-cache", action="store_true",
                    help="compile every FMU instead of taking unchanged ones from the build cache "
                         "(also NISWARM_NO_CACHE=1; NISWARM_CACHE_DIR moves the cache)")
+    p.add_argument("--allow-unstable", action="store_true",
+                   help="run even when the stability certificate says the run diverges")
     p.set_defaults(handler=_cmd_run)

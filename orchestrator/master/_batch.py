@@ -1,6 +1,6 @@
 """Batched FMI calls: one phase of a communication point on many slaves at once.
 
-Part of the FMU adapter (with ``_slave.py``): at every communication point the master
+Part of the FMU adapter (with ``_slave.py`` and ``_fmi2.py``): at every communication point the master
 makes the same call on every instance.  :class:`RealBatch` (``fmi2SetReal`` /
 ``fmi2GetReal`` of one port block on n slaves) and :class:`StepBatch` (``fmi2DoStep``)
 do that through a small C loop (``c/niswarm_batch.c``, compiled once per install into the
@@ -15,6 +15,7 @@ from __future__ import annotations
 import ctypes
 import enum
 import functools
+import math
 import subprocess
 import tempfile
 from collections.abc import Sequence
@@ -143,10 +144,11 @@ class RealBatch:
         self.n, self.k = len(self.slaves), (blocks[0].size if blocks else 0)
         self.values = np.zeros((self.n, self.k))  # never reallocated: its address is cached
         self._values_ptr = self.values.ctypes.data
-        self._fns = _pointers([s.function_address(call.value) for s in self.slaves])
-        self._comps = _pointers([s.component_address for s in self.slaves])
         self._blocks = tuple(blocks)
-        self._vrs = _pointers([ctypes.addressof(b._vr) for b in blocks])
+        if lib.compiled:  # addresses exist for in-process slaves only
+            self._fns = _pointers([s.function_address(call.value) for s in self.slaves])
+            self._comps = _pointers([s.component_address for s in self.slaves])
+            self._vrs = _pointers([ctypes.addressof(b._vr) for b in blocks])
         self._status = (ctypes.c_int * max(self.n, 1))()
 
     def __call__(self, time: float | None = None) -> None:
@@ -174,8 +176,9 @@ class StepBatch:
 
     def __init__(self, lib: BatchLibrary, slaves: Sequence[Slave]) -> None:
         self.lib, self.slaves, self.n = lib, tuple(slaves), len(slaves)
-        self._fns = _pointers([s.function_address("fmi2DoStep") for s in self.slaves])
-        self._comps = _pointers([s.component_address for s in self.slaves])
+        if lib.step is not None:  # addresses exist for in-process slaves only
+            self._fns = _pointers([s.function_address("fmi2DoStep") for s in self.slaves])
+            self._comps = _pointers([s.component_address for s in self.slaves])
         self._status = (ctypes.c_int * max(self.n, 1))()
 
     def __call__(self, time: float, step: float) -> None:
@@ -196,7 +199,7 @@ class LoopPhase(enum.IntEnum):
     OK = 0
     DO_STEP = 1
     GET_Y = 2
-    Y_NOT_FINITE = 3
+    Y_CHECK = 3  # a position not finite or near the bound: redo the point in Python
     SET_XI = 4
     GET_U = 5
     U_NOT_FINITE = 6
@@ -211,7 +214,8 @@ class _LoopStruct(ctypes.Structure):
                 ("n_step", ctypes.c_size_t), ("step_fn", ctypes.c_void_p),
                 ("step_comp", ctypes.c_void_p), ("indptr", ctypes.c_void_p),
                 ("indices", ctypes.c_void_p), ("data", ctypes.c_void_p),
-                ("t0", ctypes.c_double), ("h", ctypes.c_double), ("jacobi", ctypes.c_int),
+                ("t0", ctypes.c_double), ("h", ctypes.c_double), ("y_bound2", ctypes.c_double),
+                ("jacobi", ctypes.c_int),
                 ("fail_phase", ctypes.c_int), ("fail_index", ctypes.c_int),
                 ("fail_status", ctypes.c_int), ("fail_k", ctypes.c_long),
                 ("pool", ctypes.c_void_p)]
@@ -247,6 +251,9 @@ class NativeLoop:
         L_f: (m, m) sparse CSR formation Laplacian.
         t0, h: [s] t_k = t0 + k h.
         jacobi: Jacobi order (u read before xi is written) instead of sequential.
+        position_bound: [m] a point where some ‖y_i‖ is not finite or within a relative
+            1e-9 of this bound stops the call (``LoopPhase.Y_CHECK``) before anything is
+            written, for the caller to redo on the reference path, whose guard decides.
         threads: threads stepping disjoint sets of agents (1: the caller's only; at most
             one per agent).  Every instance gets the same calls in the same order, so the
             results are bit-identical to one thread.  Call :meth:`close` when done.
@@ -257,7 +264,8 @@ class NativeLoop:
 
     def __init__(self, lib: BatchLibrary, *, plant_out: RealBatch, plant_in: RealBatch,
                  ctrl_in: RealBatch, ctrl_out: RealBatch, step: StepBatch, L_f: object,
-                 t0: float, h: float, jacobi: bool, threads: int = 1) -> None:
+                 t0: float, h: float, jacobi: bool, threads: int = 1,
+                 position_bound: float = math.inf) -> None:
         if lib.loop is None:
             raise ValueError("NativeLoop needs a compiled BatchLibrary")
         if not 1 <= threads <= max(plant_out.n, 1):
@@ -282,6 +290,7 @@ class NativeLoop:
         s.indptr, s.indices = self._indptr.ctypes.data, self._indices.ctypes.data
         s.data = self._data.ctypes.data
         s.t0, s.h, s.jacobi = t0, h, int(jacobi)
+        s.y_bound2 = (position_bound * (1.0 - 1e-9)) ** 2 if position_bound < 1e150 else math.inf
         self._struct = s
         self._struct_ptr = ctypes.addressof(s)
         if threads > 1 and lib.pool_start(self._struct_ptr, threads) != 0:

@@ -30,23 +30,27 @@ from typing import NamedTuple, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from niswarm.models import ATTITUDE_OUTPUTS, COMMAND_INPUTS, POSITION_OUTPUTS, THRUST_OUTPUTS
+from niswarm.models import (ATTITUDE_OUTPUTS, COMMAND_INPUTS, POSITION_OUTPUTS, THRUST_OUTPUTS,
+                            WIND_INPUTS)
 
 from ._algorithm import Algorithm, AlgorithmKind, JacobiAlgorithm, SequentialAlgorithm
 from ._batch import (BatchLibrary, LoopFailure, LoopPhase, NativeLoop, RealBatch, RealCall,
                      StepBatch, callable_from_c)
+from ._guards import check_positions
+from ._interrupt import interrupt_reason
+from ._proxy import SlaveFactory
 from ._slave import FmuError, FmuUnit, Slave
 from ._structure import SystemStructure
 
 __all__ = ["BlockEvent", "Execution", "LoopPath", "Manipulator", "Measurement", "Observer",
-           "RunStatus", "StartEvent", "StatusKind", "StepEvent"]
+           "RunStatus", "StartEvent", "StatusKind", "StepEvent", "WindSource"]
 
 CONTROLLER_INPUTS = ("xi.x", "xi.y", "xi.z")
+WIND_INPUTS = ("wind.x", "wind.y", "wind.z")
 CONTROLLER_OUTPUTS = ("u.x", "u.y", "u.z")
 
 
 _CHUNK = 1024  # communication points of h(t), r(t) evaluated at once
-_Y_NOT_FINITE = "position is not finite (NaN or inf)"
 _U_NOT_FINITE = "command u is not finite (NaN or inf)"
 _BLOCK_AGENT_POINTS = 1 << 16  # agent-points per C call in block mode (≈ 9 MB of buffers)
 
@@ -178,12 +182,15 @@ class Measurement(NamedTuple):
         true: (m, 3) the plants' true positions [m] (read-only).
         measured: (m, 3) the measurement so far [m] (read-only): the true positions for
             the first manipulator, the previous manipulator's output for the next.
+        command: (m, 3) the acceleration command held over the last step [m/s²]
+            (read-only; zeros at the first point), or None when not given.
     """
 
     k: int
     t: float
     true: NDArray[np.float64]
     measured: NDArray[np.float64]
+    command: NDArray[np.float64] | None = None
 
 
 class Manipulator(Protocol):
@@ -211,6 +218,14 @@ def _graph_offsets(L_f: object, L_tau: object, h: NDArray[np.float64],
 
     b = L_tau @ columns(r) - L_f @ columns(h)
     return np.ascontiguousarray(np.asarray(b).reshape(m, n, 3).transpose(1, 0, 2))
+
+
+class WindSource(Protocol):
+    """The air velocity at every agent (written to the plants' ``wind.x/y/z`` inputs)."""
+
+    def velocity(self, k: int) -> NDArray[np.float64]:
+        """(m, 3) wind at communication point ``k`` [m/s, ENU], held over the step."""
+        ...
 
 
 def _initialise(slave: Slave, params: Mapping[str, float], t0: float, t_end: float) -> None:
@@ -242,6 +257,8 @@ class Execution:
             paths only; bit-identical to one thread).  Refused (one thread, with the
             reason in :attr:`threads_reason`) on the Python path and when an FMU declares
             ``canBeInstantiatedOnlyOncePerProcess``; at most one per agent.
+        wind: the air velocity written to every plant with its command (None: the plants'
+            ``wind`` inputs keep their start value, still air).
 
     Raises:
         ValueError: ``threads`` < 1.
@@ -251,10 +268,12 @@ class Execution:
                  algorithm: Algorithm | None = None,
                  observers: Sequence[Observer] = (),
                  manipulators: Sequence[Manipulator] = (),
-                 loop: LoopPath | None = None, threads: int = 1) -> None:
+                 loop: LoopPath | None = None, threads: int = 1,
+                 wind: WindSource | None = None) -> None:
         if not (isinstance(threads, int) and threads >= 1):
             raise ValueError(f"'threads' must be an integer >= 1 (got {threads!r})")
         self.structure = structure
+        self.wind = wind
         self.requested_threads = threads
         self._threads, self._threads_reason = 1, "one thread requested"
         self.requested_loop = LoopPath(loop) if loop is not None else None
@@ -269,9 +288,11 @@ class Execution:
         self._y_measured = self._y  # the same array unless a manipulator measures differently
         self._r = np.zeros((tau, 3))
         self._units: dict[Path, FmuUnit] = {}
+        self._factory = SlaveFactory(workdir)  # in process, or in a worker process per FMU
         self._plants: list[Slave] = []
         self._controllers: list[Slave] = []
         self._batched = False
+        self._wind_in: RealBatch | None = None
         self._chunk_start, self._chunk_b = 0, np.zeros((0, m, 3))
         self._chunk_h, self._chunk_r = np.zeros((0, m, 3)), np.zeros((0, tau, 3))
         self._extras: tuple[str, ...] = ()
@@ -350,11 +371,12 @@ class Execution:
         for spec in s.agents:
             for slaves, choice, role in ((plants, spec.plant, "plant"),
                                          (controllers, spec.controller, "controller")):
-                slave = Slave(self._unit(choice.path), instance_name=f"{spec.name}.{role}",
-                              ports=choice.ports)
+                slave = self._factory.make(self._unit(choice.path), choice, f"{spec.name}.{role}")
                 slaves.append(slave)
                 _initialise(slave, choice.parameters, s.t0, t_end)
-        lib = BatchLibrary.load()
+        # the C loop cannot call into a worker process: then the Python (reference) path
+        lib = (BatchLibrary(None, None) if self._factory.out_of_process
+               else BatchLibrary.load())
         self._batched = lib.compiled
         self._plant_out = RealBatch(lib, RealCall.GET, plants,
                                     [p.block([*POSITION_OUTPUTS, *self._extras]) for p in plants])
@@ -364,6 +386,8 @@ class Execution:
                                   [c.block(CONTROLLER_INPUTS) for c in controllers])
         self._ctrl_out = RealBatch(lib, RealCall.GET, controllers,
                                    [c.block(CONTROLLER_OUTPUTS) for c in controllers])
+        self._wind_in = (RealBatch(lib, RealCall.SET, plants, [p.block(WIND_INPUTS) for p in plants])
+                         if self.wind is not None else None)
         self._step = StepBatch(lib, self.slaves)
         self._extra = _read_only(self._plant_out.values[:, 3:])  # its buffer is never reallocated
         self._path, self._path_reason = self._choose_path(lib)
@@ -372,7 +396,8 @@ class Execution:
             self._native = NativeLoop(
                 lib, plant_out=self._plant_out, plant_in=self._plant_in, ctrl_in=self._ctrl_in,
                 ctrl_out=self._ctrl_out, step=self._step, L_f=s.L_f, t0=s.t0, h=s.step,
-                jacobi=self.algorithm.kind is AlgorithmKind.JACOBI, threads=self._threads)
+                jacobi=self.algorithm.kind is AlgorithmKind.JACOBI, threads=self._threads,
+                position_bound=s.scenario.simulation.position_bound)
         elif self.requested_threads > 1:
             self._threads_reason = f"the {self._path.value} path runs on one thread"
 
@@ -393,14 +418,16 @@ class Execution:
         """The one place that decides which step loop runs, and why."""
         if self.requested_loop is LoopPath.PYTHON:
             return LoopPath.PYTHON, "requested"
+        if not all(callable_from_c(x) for x in self.slaves):
+            return LoopPath.PYTHON, "an out-of-process FMU is called from Python"
         if lib.loop is None:
             return LoopPath.PYTHON, "no C compiler: the batch loop is not compiled"
         if self.manipulators:
             return LoopPath.PYTHON, "manipulators run in Python"
+        if self.wind is not None:
+            return LoopPath.PYTHON, "the wind field runs in Python"
         if type(self.algorithm) not in (SequentialAlgorithm, JacobiAlgorithm):
             return LoopPath.PYTHON, f"algorithm {type(self.algorithm).__name__} runs in Python"
-        if not all(callable_from_c(x) for x in self.slaves):
-            return LoopPath.PYTHON, "an out-of-process FMU is called from Python"
         blocks = all(callable(getattr(o, "on_block", None)) for o in self.observers)
         if self.requested_loop is LoopPath.C_POINT or not blocks:
             return LoopPath.C_POINT, ("requested" if self.requested_loop is LoopPath.C_POINT
@@ -413,20 +440,19 @@ class Execution:
         every manipulator in order makes the measured positions."""
         self._plant_out(self.structure.time(self._k))
         self._y[:] = self._plant_out.values[:, :3]
-        if not np.isfinite(self._y).all():
-            bad = int(np.flatnonzero(~np.isfinite(self._y).all(axis=1))[0])
-            raise FmuError(self._plants[bad].name, "fmi2GetReal", self.structure.time(self._k),
-                           _Y_NOT_FINITE)
+        check_positions(self._y, bound=self.structure.scenario.simulation.position_bound,
+                        agents=self.structure.agents, plants=self._plants,
+                        time=self.structure.time(self._k))
         self._y_measured = self._y
         if self.manipulators:
             self._measure()
 
     def _measure(self) -> None:
         k, t = self._k, self.structure.time(self._k)
-        true = self._views[0]
+        true, command = self._views[0], self._views[2]  # u still holds u_{k-1}
         measured = true
         for manipulator in self.manipulators:
-            out = manipulator.measure(Measurement(k, t, true, measured))
+            out = manipulator.measure(Measurement(k, t, true, measured, command))
             if not (isinstance(out, np.ndarray) and out.shape == self._y.shape):
                 raise TypeError(f"{type(manipulator).__name__}.measure must return an array of "
                                 f"shape {self._y.shape} (got {getattr(out, 'shape', type(out))})")
@@ -448,9 +474,12 @@ class Execution:
                            self.structure.time(self._k), _U_NOT_FINITE)
 
     def write_u(self) -> None:
-        """u_i to every plant, one batched call."""
+        """u_i to every plant, one batched call (and the wind, when there is one)."""
         self._plant_in.values[:] = self._u
         self._plant_in(self.structure.time(self._k))
+        if self._wind_in is not None:
+            self._wind_in.values[:] = self.wind.velocity(self._k)
+            self._wind_in(self.structure.time(self._k))
 
     def compute_xi(self, k: int) -> None:
         """xi = L_f (y - h) + L_tau r = L_f y + b_k, with b_k = L_tau r(t_k) - L_f h(t_k)
@@ -475,6 +504,7 @@ class Execution:
     def step_all(self, k: int) -> None:
         """Every controller and plant from t_k to t_k + h, one batched call."""
         self._step(self.structure.time(k), self.structure.step)
+        self._factory.flush()  # out-of-process steps run in parallel: their replies, here
 
     # ------------------------------------------------------------------ run
     def _event(self, k: int) -> StepEvent:
@@ -513,10 +543,29 @@ class Execution:
             if done:
                 self._deliver(k, done, j, out, xi, u)
                 self._k = k + done - 1
-            if failure is not None:
+            k += done
+            if failure is not None and failure.phase is LoopPhase.Y_CHECK:
+                self._reference_point(k)  # the guard of the reference path decides
+                k += 1
+            elif failure is not None:
                 self._k = failure.k
                 self._raise(failure)
-            k += done
+
+    def _reference_point(self, k: int) -> None:
+        """Point ``k`` (every doStep to t_k already done) on the reference path: its
+        exchange, then the observers."""
+        self._k = k
+        self.algorithm.exchange(self, k)
+        if self._path is LoopPath.C_POINT:
+            event = self._event(k)
+            for obs in self.observers:
+                obs.on_step(event)
+            return
+        one = BlockEvent(k, 1, np.array([self.structure.time(k)]), *(
+            _read_only(a[None]) for a in (self._y, self._y_measured, self._xi, self._u,
+                                          self._h, self._r, self._plant_out.values[:, 3:])))
+        for obs in self.observers:
+            obs.on_block(one)
 
     def _deliver(self, k0: int, count: int, j: int, out: NDArray[np.float64],
                  xi: NDArray[np.float64], u: NDArray[np.float64]) -> None:
@@ -546,8 +595,6 @@ class Execution:
             slave = self._step.slaves[i]
             slave.time = t
             slave.check("fmi2DoStep", status)
-        elif failure.phase is LoopPhase.Y_NOT_FINITE:
-            raise FmuError(self._plants[i].name, "fmi2GetReal", t, _Y_NOT_FINITE)
         elif failure.phase is LoopPhase.U_NOT_FINITE:
             raise FmuError(self._controllers[i].name, "fmi2GetReal", t, _U_NOT_FINITE)
         else:
@@ -573,9 +620,9 @@ class Execution:
             else:
                 self._run_native(n)
             status = RunStatus(StatusKind.COMPLETED, steps_completed=n)
-        except KeyboardInterrupt:
-            status = RunStatus(StatusKind.INTERRUPTED,
-                               f"by the user at t = {self.structure.time(self._k):.6g} s", self._k)
+        except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM inside terminate_as_interrupt
+            status = RunStatus(StatusKind.INTERRUPTED, f"{interrupt_reason(exc)} at t = "
+                               f"{self.structure.time(self._k):.6g} s", self._k)
         except FmuError as exc:
             status = RunStatus(StatusKind.FAILED, str(exc), self._k)
         except Exception as exc:  # an observer, a manipulator, memory: still save what we have
@@ -598,3 +645,4 @@ class Execution:
             except FmuError:
                 pass  # the run's status already says what failed; free the instance anyway
             slave.free()
+        self._factory.close()

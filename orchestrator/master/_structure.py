@@ -19,7 +19,8 @@ from niswarm.models import Laplacians, StateSpace, Topology, formation_weights, 
 
 from ..scenario._checks import whole_steps
 from ..scenario._load import LoadedScenario
-from ..scenario._format import Agent, ControllerStart, FmuOverride, Plant, PlantKind, Scenario
+from ..scenario._format import (Agent, ControllerStart, FmuOverride, FmuProcess, Plant, PlantKind,
+                               Scenario)
 from ..scenario._signals import ScenarioSignals
 from ..scenario._graph import ordered_agents, scenario_realisation, scenario_topology
 
@@ -33,6 +34,8 @@ class FmuChoice:
     path: Path
     ports: Mapping[str, str]
     parameters: Mapping[str, float]
+    process: FmuProcess = FmuProcess.IN  # ours run in process; third-party FMUs choose
+    call_timeout: float = 10.0  # [s] per FMI call, out of process only
 
     def variable_name(self, port: str) -> str:
         """The FMU's variable for a niswarm port (identity unless mapped)."""
@@ -125,7 +128,8 @@ class SystemStructure:
 
 
 def _override(base_dir: Path, fmu: FmuOverride, extra: Mapping[str, float]) -> FmuChoice:
-    return FmuChoice(base_dir / fmu.path, dict(fmu.ports), {**extra, **fmu.parameters})
+    return FmuChoice(base_dir / fmu.path, dict(fmu.ports), {**extra, **fmu.parameters},
+                     fmu.process, fmu.call_timeout)
 
 
 def _plant_choice(sc: Scenario, base_dir: Path, agent: Agent,
@@ -151,10 +155,16 @@ def bumpless_states(realisation: StateSpace, xi0: np.ndarray) -> np.ndarray:
 
 def _initial_controller_states(sc: Scenario, topology: Topology, lap: Laplacians,
                                realisation: StateSpace, signals: ScenarioSignals) -> np.ndarray:
-    """x_c(0) per agent (m, n_c, 3): zero, or bumpless from xi(0) at the initial positions."""
+    """x_c(0) per agent (m, n_c, 3): zero, explicit, or bumpless from xi(0) at the initial
+    positions."""
     m, nc = len(topology.agents), realisation.A.shape[0]
     if sc.controller.start is ControllerStart.ZERO:
         return np.zeros((m, nc, 3))
+    if sc.controller.start is ControllerStart.EXPLICIT:  # validated: n_c values per axis
+        given = sc.controller.initial_state
+        return np.array([np.column_stack([given[a.name].x, given[a.name].y, given[a.name].z])
+                         if a.name in given else np.zeros((nc, 3)) for a in ordered_agents(sc)],
+                        dtype=float).reshape(m, nc, 3)
     t0 = np.array([sc.simulation.start_time])
     p0 = np.array([a.position for a in ordered_agents(sc)])
     xi0 = lap.L_f @ (p0 - signals.formation(t0)[0]) + lap.L_tau @ signals.targets(t0)[0]

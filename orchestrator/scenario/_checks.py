@@ -7,31 +7,53 @@ consistent, because they need the graph built from those names.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
 from ._format import (
     CircleFormation,
+    CircleTrajectory,
+    LissajousTrajectory,
     ControllerStart,
+    EstimatorKind,
+    LossModel,
     Plant,
     ConstantFormation,
     PiecewiseFormation,
     Scenario,
     StaticThenVelocityTrajectory,
+    Turbulence,
     WaypointsTrajectory,
 )
+import numpy as np
+
 from niswarm.models import plant_spec
+
+from ._graph import scenario_realisation
+from ._third_party import third_party_problems
 from ._theory import theory_problems
 
-__all__ = ["semantic_problems", "whole_steps"]
+__all__ = ["semantic_problems", "whole_steps", "MAX_STEPS", "MAX_SUBSTEPS", "MAX_TIME"]
 
 Found = Iterator[tuple[str, str]]
 _GRID_TOL = 1e-9
 
+MAX_STEPS = 10**9
+"""Most communication steps a run may have."""
+MAX_SUBSTEPS = 10**6
+"""Most integration steps per communication step (communication / integration step)."""
+MAX_TIME = 1e9
+"""Largest |time| [s] of the run's grid (start_time + duration): beyond it, t0 + k h no
+longer resolves the step of any sensible run (1e9 s is about 32 years)."""
+
 
 def whole_steps(span: float, step: float) -> int | None:
-    """``span / step`` when it is a whole number (within 1e-9 relative), else None."""
+    """``span / step`` when it is a whole number (within 1e-9 relative), else None
+    (also when the ratio is not finite)."""
     ratio = span / step
+    if not math.isfinite(ratio):
+        return None
     count = round(ratio)
     return count if abs(ratio - count) <= _GRID_TOL * max(1.0, abs(ratio)) else None
 
@@ -68,11 +90,20 @@ def _membership(sc: Scenario) -> Found:
             yield f"agents[{k}]", f"agent {agent.name!r} belongs to no group"
 
 
+def _unknown_agent(name: str, agents: set[str]) -> str:
+    if name in agents:
+        return f"agent {name!r} is in no group (list it in a group's 'agents')"
+    return f"unknown agent {name!r}"
+
+
 def _formation_sizes(sc: Scenario) -> Found:
     for gi, group in enumerate(sc.groups):
         size, f, base = len(group.agents), group.formation, f"groups[{gi}].formation"
         if isinstance(f, CircleFormation) and len(f.phases) != size:
             yield f"{base}.phases", f"needs one phase per agent of group {group.name!r}: {size} (got {len(f.phases)})"
+        if isinstance(f, CircleFormation) and isinstance(f.radius, tuple) and len(f.radius) != size:
+            yield (f"{base}.radius", f"needs one radius per agent of group {group.name!r} (or one "
+                   f"for the group): {size} (got {len(f.radius)})")
         elif isinstance(f, ConstantFormation) and len(f.offsets) != size:
             yield f"{base}.offsets", f"needs one offset per agent of group {group.name!r}: {size} (got {len(f.offsets)})"
         elif isinstance(f, PiecewiseFormation):
@@ -86,14 +117,21 @@ def _formation_sizes(sc: Scenario) -> Found:
 
 def _graph_names(sc: Scenario) -> Found:
     group_of = {name: g.name for g in sc.groups for name in g.agents}
-    targets = {t.name for t in sc.targets}
+    # agents only sharpens a message ("in no group"): the check runs without that section
+    agents = {a.name for a in getattr(sc, "agents", None) or ()}
+    yield from _edges(sc, group_of, agents)
+    yield from _links(sc, group_of, agents)
+    yield from _pins(sc, group_of, agents)
+
+
+def _edges(sc: Scenario, group_of: dict[str, str], agents: set[str]) -> Found:
     seen: dict[frozenset[str], int] = {}
     for k, edge in enumerate(sc.graph.edges):
         a, b = edge.between
         where = f"graph.edges[{k}]"
         unknown = [n for n in (a, b) if n not in group_of]
         for name in unknown:
-            yield f"{where}.between", f"unknown agent {name!r}"
+            yield f"{where}.between", _unknown_agent(name, agents)
         if unknown:
             continue
         if a == b:
@@ -105,21 +143,40 @@ def _graph_names(sc: Scenario) -> Found:
         if key in seen:
             yield f"{where}.between", f"duplicate edge (first at graph.edges[{seen[key]}])"
         seen.setdefault(key, k)
+
+
+def _links(sc: Scenario, group_of: dict[str, str], agents: set[str]) -> Found:
+    seen: dict[tuple[str, str], int] = {}
     for k, link in enumerate(sc.graph.links):
         where = f"graph.links[{k}]"
         bad = False
         for field, name in (("source", link.source), ("sink", link.sink)):
             if name not in group_of:
                 bad = True
-                yield f"{where}.{field}", f"unknown agent {name!r}"
+                yield f"{where}.{field}", _unknown_agent(name, agents)
         if not bad and group_of[link.source] == group_of[link.sink]:
             yield where, (f"{link.source!r} and {link.sink!r} are both in group {group_of[link.sink]!r}: "
                           "use graph.edges inside a group")
+        key = (link.source, link.sink)
+        if key in seen:
+            yield where, (f"duplicate link {link.source!r} -> {link.sink!r} "
+                          f"(first at graph.links[{seen[key]}])")
+        seen.setdefault(key, k)
+
+
+def _pins(sc: Scenario, group_of: dict[str, str], agents: set[str]) -> Found:
+    targets = {t.name for t in sc.targets}
+    seen: dict[tuple[str, str], int] = {}
     for k, pin in enumerate(sc.graph.pins):
         if pin.target not in targets:
             yield f"graph.pins[{k}].target", f"unknown target {pin.target!r}"
         if pin.agent not in group_of:
-            yield f"graph.pins[{k}].agent", f"unknown agent {pin.agent!r}"
+            yield f"graph.pins[{k}].agent", _unknown_agent(pin.agent, agents)
+        key = (pin.target, pin.agent)
+        if key in seen:
+            yield f"graph.pins[{k}]", (f"duplicate pin {pin.target!r} -> {pin.agent!r} "
+                                       f"(first at graph.pins[{seen[key]}])")
+        seen.setdefault(key, k)
 
 
 def _waypoints(sc: Scenario) -> Found:
@@ -138,6 +195,8 @@ def _event_times(sc: Scenario) -> Iterator[tuple[str, float]]:
         tr = target.trajectory
         if isinstance(tr, StaticThenVelocityTrajectory):
             yield f"targets[{k}].trajectory.t_start", tr.t_start
+        elif isinstance(tr, (CircleTrajectory, LissajousTrajectory)) and tr.t_start is not None:
+            yield f"targets[{k}].trajectory.t_start", tr.t_start
         elif isinstance(tr, WaypointsTrajectory):
             yield f"targets[{k}].trajectory.times[0]", tr.times[0]
             yield f"targets[{k}].trajectory.times[{len(tr.times) - 1}]", tr.times[-1]
@@ -148,9 +207,32 @@ def _event_times(sc: Scenario) -> Iterator[tuple[str, float]]:
                 yield f"groups[{gi}].formation.segments[{si}].t_start", seg.t_start
 
 
+def _time_limits(sc: Scenario) -> Found:
+    """Grid sizes a run can hold: step count, sub-steps per step, largest time."""
+    sim = sc.simulation
+    h = sim.communication_step
+    steps = sim.duration / h
+    if steps > MAX_STEPS:
+        count = f"{steps:.6g}" if math.isfinite(steps) else "too many"
+        yield ("simulation.duration", f"needs {count} communication steps of {h:g} s: "
+               f"a run has at most {MAX_STEPS:.0e} (raise communication_step or shorten it)")
+    if h / sim.integration_step > MAX_SUBSTEPS:
+        yield ("simulation.integration_step",
+               f"gives {h / sim.integration_step:.6g} integration steps per communication "
+               f"step: at most {MAX_SUBSTEPS:.0e} (got {sim.integration_step:g} s)")
+    end = abs(sim.start_time) + sim.duration
+    if not end <= MAX_TIME:
+        yield ("simulation.start_time" if abs(sim.start_time) > MAX_TIME / 2 else "simulation.duration",
+               f"the run reaches |t| = {end:.6g} s: times beyond {MAX_TIME:.0e} s are refused "
+               "(t0 + k h would no longer resolve the step)")
+
+
 def _time_grid(sc: Scenario) -> Found:
     sim = sc.simulation
     h = sim.communication_step
+    if any(True for _ in _time_limits(sc)):
+        yield from _time_limits(sc)
+        return
     if whole_steps(sim.duration, h) is None:
         yield ("simulation.duration",
                f"must be a whole number of communication steps of {h} s (got {sim.duration} s = "
@@ -166,21 +248,40 @@ def _time_grid(sc: Scenario) -> Found:
 
 
 def _fmu_paths(sc: Scenario, base_dir: Path) -> Found:
-    overrides = [("controller.fmu.path", sc.controller.fmu), ("plant.fmu.path", sc.plant.fmu)]
-    overrides += [(f"agents[{k}].plant.fmu.path", a.plant.fmu if a.plant else None)
-                  for k, a in enumerate(sc.agents)]
-    for path, fmu in overrides:
-        if fmu is not None and not (base_dir / fmu.path).is_file():
-            yield path, f"no FMU file at {fmu.path!r} (relative to the scenario file)"
+    """Every third-party FMU: the file exists, then its interface fits its role."""
+    yield from third_party_problems(sc, base_dir)
 
 
 def _controller_form(sc: Scenario) -> Found:
     c = sc.controller
     if (c.transfer_function is None) == (c.state_space is None):
         yield "controller", "give exactly one of 'transfer_function' or 'state_space'"
-    if c.start is ControllerStart.BUMPLESS and c.fmu is not None:
-        yield "controller.start", ("a bumpless start sets niswarm's controller state: "
+    if c.start is not ControllerStart.ZERO and c.fmu is not None:
+        yield "controller.start", (f"a {c.start.value} start sets niswarm's controller state: "
                                    "it cannot be used with a third-party 'controller.fmu'")
+    if c.initial_state and c.start is not ControllerStart.EXPLICIT:
+        yield "controller.initial_state", "is used only with start = \"explicit\""
+
+
+def _initial_state(sc: Scenario) -> Found:
+    """Explicit controller states: known agents, n_c values per axis."""
+    c = sc.controller
+    if c.start is not ControllerStart.EXPLICIT:
+        return
+    agents = {a.name for a in sc.agents}
+    try:
+        n_c = scenario_realisation(sc).A.shape[0]
+    except (ArithmeticError, ValueError, np.linalg.LinAlgError):
+        n_c = None  # the controller's own problem is reported by the theory checks
+    for name, states in c.initial_state.items():
+        where = f"controller.initial_state.{name}"
+        if name not in agents:
+            yield where, f"unknown agent {name!r}"
+        for axis in "xyz":
+            got = len(getattr(states, axis))
+            if n_c is not None and got != n_c:
+                yield (f"{where}.{axis}", f"needs one value per controller state: {n_c} "
+                       f"(got {got})")
 
 
 def _plant_parameters(sc: Scenario) -> Found:
@@ -202,7 +303,7 @@ def _plant_parameters(sc: Scenario) -> Found:
 def _record_grid(sc: Scenario) -> Found:
     """record_every must divide the step count and every event step (metrics split there)."""
     every, sim = sc.outputs.record_every, sc.simulation
-    if every == 1:
+    if every == 1 or any(True for _ in _time_limits(sc)):
         return
     n = whole_steps(sim.duration, sim.communication_step)
     if n is not None and n % every:
@@ -211,6 +312,71 @@ def _record_grid(sc: Scenario) -> Found:
         k = whole_steps(t - sim.start_time, sim.communication_step)
         if k is not None and n is not None and 0 < k < n and k % every:
             yield "outputs.record_every", f"must divide the step of the event at {path} = {t} s (got {every})"
+
+
+def _radio(sc: Scenario) -> Found:
+    """Loss parameters must belong to the chosen loss model (a value the model ignores is a
+    mistake), and a Gilbert-Elliott chain must be able to enter its bad state."""
+    radio, defaults = sc.radio, type(sc.radio)()
+    users = {"loss_probability": LossModel.BERNOULLI,
+             **{f: LossModel.GILBERT_ELLIOTT for f in
+                ("p_good_to_bad", "p_bad_to_good", "loss_good", "loss_bad")}}
+    for field, model in users.items():
+        if radio.loss is not model and getattr(radio, field) != getattr(defaults, field):
+            yield f"radio.{field}", (f"is used only by loss = '{model.value}' "
+                                     f"(got loss = '{radio.loss.value}')")
+    if radio.loss is LossModel.GILBERT_ELLIOTT and radio.p_good_to_bad == 0 and radio.loss_good == 0:
+        yield "radio.p_good_to_bad", ("must be > 0 or no packet is ever lost "
+                                      "(got 0 with loss_good = 0)")
+
+
+def _wind(sc: Scenario) -> Found:
+    """Turbulence needs a positive sigma, positive length scales and a horizontal mean wind
+    to carry it; a wind needs a plant with drag to act on."""
+    wind = sc.wind
+    dryden = wind.turbulence is Turbulence.DRYDEN
+    if not dryden and any(wind.sigma):
+        yield "wind.sigma", "is used only by turbulence = 'dryden' (got turbulence = 'none')"
+    if dryden:
+        if any(s < 0 for s in wind.sigma) or not any(wind.sigma):
+            yield "wind.sigma", f"must be >= 0 with at least one > 0 (got {list(wind.sigma)})"
+        if any(L <= 0 for L in wind.length_scale):
+            yield "wind.length_scale", f"must be > 0 (got {list(wind.length_scale)})"
+        if wind.mean[0] == 0 and wind.mean[1] == 0:
+            yield "wind.mean", ("needs a horizontal part: Dryden turbulence is carried past the "
+                                f"vehicle at the mean wind speed (got {list(wind.mean)})")
+    if (dryden or any(wind.mean)) and not _any_drag(sc):
+        yield "wind", ("acts through the plants' drag, which is 0 for every agent: set "
+                       "plant.parameters.drag_xy / drag_z [1/s] (docs/realism.md)")
+
+
+def _estimator(sc: Scenario) -> Found:
+    """A Kalman filter needs a fix noise: its own ``fix_std`` or the applied one."""
+    est = sc.estimator
+    if (est.kind is EstimatorKind.COMMAND_KALMAN and est.fix_std is None
+            and sc.measurement.position_noise_std == 0):
+        yield "estimator.fix_std", ("must be given when measurement.position_noise_std is 0 "
+                                    "(the filter needs a fix noise > 0)")
+
+
+def _any_drag(sc: Scenario) -> bool:
+    """Whether some agent's plant has drag (a third-party plant FMU may have)."""
+    for agent in sc.agents:
+        plant = agent.plant or sc.plant
+        if plant.fmu is not None:
+            return True
+        defaults = plant_spec(plant.model).parameter_defaults
+        if any(plant.parameters.get(n, defaults.get(n, 0.0)) > 0 for n in ("drag_xy", "drag_z")):
+            return True
+    return False
+
+
+def _delay(sc: Scenario) -> Found:
+    """The link delay must be shorter than the run (its buffer holds delay + 1 points)."""
+    sim, delay = sc.simulation, sc.measurement.delay_steps
+    n = whole_steps(sim.duration, sim.communication_step)
+    if delay and n is not None and delay >= n:
+        yield "measurement.delay_steps", f"must be < the {n} communication steps of the run (got {delay})"
 
 
 # Each check with the top-level sections it reads: it runs when all of them are valid.
@@ -224,6 +390,11 @@ _CHECKS: tuple[tuple[Callable[[Scenario], Found], frozenset[str]], ...] = (
     (_controller_form, frozenset({"controller"})),
     (_plant_parameters, frozenset({"plant", "agents"})),
     (_record_grid, frozenset({"simulation", "outputs", "targets", "groups"})),
+    (_radio, frozenset({"radio"})),
+    (_wind, frozenset({"wind", "plant", "agents"})),
+    (_estimator, frozenset({"estimator", "measurement"})),
+    (_delay, frozenset({"simulation", "measurement"})),
+    (_initial_state, frozenset({"controller", "agents"})),
 )
 
 

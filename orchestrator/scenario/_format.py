@@ -13,9 +13,10 @@ Units are SI throughout (m, s, rad, m/s); positions are ENU world coordinates wi
 from __future__ import annotations
 
 import enum
-from typing import Annotated, Literal, Union
+import math
+from typing import Annotated, Any, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, field_validator
 
 from niswarm.models import PlantKind
 
@@ -25,7 +26,9 @@ __all__ = [
     "TransferFunctionSpec",
     "StateSpaceSpec",
     "ControllerStart",
+    "AxisStates",
     "FmuOverride",
+    "FmuProcess",
     "Controller",
     "PlantKind",
     "Plant",
@@ -48,6 +51,12 @@ __all__ = [
     "Pin",
     "Graph",
     "Measurement",
+    "LossModel",
+    "Radio",
+    "Turbulence",
+    "Wind",
+    "EstimatorKind",
+    "Estimator",
     "ReplayBackend",
     "Outputs",
     "Scenario",
@@ -72,6 +81,9 @@ class Simulation(_Record):
     communication_step: float = Field(0.01, gt=0, description="master's exchange period h [s]")
     integration_step: float = Field(0.001, gt=0, description="FMU-internal RK4 step [s]")
     start_time: float = Field(0.0, description="t0 [s]")
+    position_bound: float = Field(
+        1e6, gt=0, description="a run whose agent leaves ‖y_i‖ ≤ position_bound [m] stops as "
+                               "diverged (status names the agent and time)")
 
 
 # --------------------------------------------------------------------------- controller
@@ -97,10 +109,35 @@ class ControllerStart(enum.StrEnum):
     ``zero``: x_c(0) = 0, as in the paper, so u(0+) = sigma * N(inf) * xi(0) (a large first
     command when agents start far from their slots).  ``bumpless``: x_c(0) is the
     least-norm state with u(0+) = 0 on every axis (needs N(inf) = 0 or a non-zero C).
+    ``explicit``: x_c(0) as given in ``controller.initial_state`` (zero for agents it
+    does not name), in the coordinates of the controller's realisation.
     """
 
     ZERO = "zero"
     BUMPLESS = "bumpless"
+    EXPLICIT = "explicit"
+
+
+class AxisStates(_Record):
+    """One agent's controller state x_c(0) per axis: n_c values each (the realisation's
+    coordinates: ``state_space`` as written, or the controllable canonical form of
+    ``transfer_function``)."""
+
+    x: tuple[float, ...] = Field(min_length=1)
+    y: tuple[float, ...] = Field(min_length=1)
+    z: tuple[float, ...] = Field(min_length=1)
+
+
+class FmuProcess(enum.StrEnum):
+    """Where a third-party FMU's native code runs.
+
+    ``out`` (the default): in a worker process of its own, so a crash (segfault, abort,
+    ``exit``) or a hang ends the run with a ``failed`` status and the results so far instead
+    of taking niswarm down.  ``in``: inside niswarm's process (fastest; for trusted FMUs).
+    """
+
+    IN = "in"
+    OUT = "out"
 
 
 class FmuOverride(_Record):
@@ -108,12 +145,17 @@ class FmuOverride(_Record):
 
     ``ports`` maps niswarm port names (e.g. ``xi.x``, ``u.x``, ``pos.x``, ``a_cmd.x``)
     to the FMU's variable names; unmapped ports keep their niswarm name.
-    ``path`` is relative to the scenario file.
+    ``path`` is relative to the scenario file.  ``process`` chooses where it runs
+    (:class:`FmuProcess`); out of process, an FMI call that takes longer than
+    ``call_timeout`` seconds ends the run as hung.
     """
 
     path: str = Field(min_length=1)
     ports: dict[str, str] = Field(default_factory=dict)
     parameters: dict[str, float] = Field(default_factory=dict)
+    process: FmuProcess = FmuProcess.OUT
+    call_timeout: float = Field(10.0, gt=0, le=86400.0,
+                                description="[s] per FMI call, out of process only")
 
 
 class Controller(_Record):
@@ -127,6 +169,9 @@ class Controller(_Record):
     state_space: StateSpaceSpec | None = None
     start: ControllerStart = ControllerStart.ZERO
     fmu: FmuOverride | None = None
+    # --- scenario expressiveness (issue 11): explicit initial controller state ---
+    initial_state: dict[str, AxisStates] = Field(
+        default_factory=dict, description="agent name -> x_c(0) per axis (start = 'explicit')")
 
 
 # --------------------------------------------------------------------------- plants and agents
@@ -170,23 +215,33 @@ class WaypointsTrajectory(_Record):
 
 
 class CircleTrajectory(_Record):
-    """centre + radius * (cos(rate t + phase), sin(rate t + phase), 0)."""
+    """centre + radius * (cos(rate t + phase), sin(rate t + phase), 0).
+
+    With ``t_start``: held at the start point (angle ``phase``) until ``t_start``, then
+    the angle is rate (t - t_start) + phase.
+    """
 
     kind: Literal["circle"]
     centre: Vec3
     radius: float = Field(gt=0)
     angular_rate: float = Field(description="[rad/s]")
     phase: float = 0.0
+    t_start: float | None = Field(None, description="static until this time [s] (an event)")
 
 
 class LissajousTrajectory(_Record):
-    """centre + amplitude * sin(frequency t + phase), per axis."""
+    """centre + amplitude * sin(frequency t + phase), per axis.
+
+    With ``t_start``: held at centre + amplitude * sin(phase) until ``t_start``, then
+    frequency (t - t_start) replaces frequency t.
+    """
 
     kind: Literal["lissajous"]
     centre: Vec3
     amplitude: Vec3
     frequency: Vec3 = Field(description="[rad/s] per axis")
     phase: Vec3 = (0.0, 0.0, 0.0)
+    t_start: float | None = Field(None, description="static until this time [s] (an event)")
 
 
 Trajectory = Annotated[
@@ -202,11 +257,32 @@ class Target(_Record):
 
 
 # --------------------------------------------------------------------------- formations
+def _positive_number(value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError("must be a number or a list of numbers")
+    if not (math.isfinite(value) and value > 0):
+        raise ValueError("must be > 0 and finite")
+    return float(value)
+
+
+def _radii(value: Any) -> float | tuple[float, ...]:
+    """One radius for the group, or one per agent: a single message either way."""
+    if isinstance(value, (list, tuple)):
+        if not value:
+            raise ValueError("needs at least one radius")
+        return tuple(_positive_number(v) for v in value)
+    return _positive_number(value)
+
+
 class CircleFormation(_Record):
-    """The paper's rotating circle h_i(t) = radius (cos(rate t + phase_i), sin(rate t + phase_i), z)."""
+    """The paper's rotating circle h_i(t) = radius (cos(rate t + phase_i), sin(rate t + phase_i), z).
+
+    ``radius`` is one value for the group or one per agent (radius_i).
+    """
 
     kind: Literal["circle"]
-    radius: float = Field(gt=0, description="[m]")
+    radius: Annotated[float | tuple[float, ...], BeforeValidator(_radii)] = Field(
+        description="[m] > 0, one for the group or one per group agent")
     angular_rate: float = Field(description="[rad/s]")
     phases: tuple[float, ...] = Field(min_length=1, description="one phase per group agent [rad]")
     z: float = Field(0.0, description="vertical offset [m]")
@@ -300,6 +376,92 @@ class Measurement(_Record):
     delay_steps: int = Field(0, ge=0, description="link latency in communication steps")
 
 
+# --------------------------------------------------------------------------- flight realism
+# (issue 10: radio, wind; docs/realism.md gives every field's source)
+class LossModel(enum.StrEnum):
+    """How the radio drops position packets (``radio.loss``).
+
+    ``none``: every packet arrives.  ``bernoulli``: each packet is lost independently with
+    ``loss_probability``.  ``gilbert-elliott``: a two-state Markov chain per link (good,
+    bad) moves at every packet with ``p_good_to_bad`` / ``p_bad_to_good`` and loses the
+    packet with ``loss_good`` / ``loss_bad`` in that state: bursts of mean length
+    1 / ``p_bad_to_good`` packets when ``loss_bad = 1``.
+    """
+
+    NONE = "none"
+    BERNOULLI = "bernoulli"
+    GILBERT_ELLIOTT = "gilbert-elliott"
+
+
+class Radio(_Record):
+    """The position link of every agent to the base station (one independent link each).
+
+    A position report is sent every ``uplink_every`` communication steps (the first, at
+    t0, always arrives: the base station knows where the agents start); a lost report or
+    a step without one leaves the base station holding the last value it received.  The
+    losses are drawn from their own stream of the scenario's ``seed`` (the position noise
+    keeps its stream).  The radio acts after ``measurement.position_noise_std`` and before
+    ``measurement.delay_steps`` (the latency).
+    """
+
+    loss: LossModel = LossModel.NONE
+    loss_probability: float = Field(0.0, ge=0, lt=1, description="bernoulli: P(lost) per packet")
+    p_good_to_bad: float = Field(0.0, ge=0, le=1, description="gilbert-elliott: P(good -> bad) per packet")
+    p_bad_to_good: float = Field(1.0, gt=0, le=1, description="gilbert-elliott: P(bad -> good) per packet")
+    loss_good: float = Field(0.0, ge=0, le=1, description="gilbert-elliott: P(lost) in the good state")
+    loss_bad: float = Field(1.0, ge=0, le=1, description="gilbert-elliott: P(lost) in the bad state")
+    uplink_every: int = Field(1, ge=1, description="position report period [communication steps]")
+
+
+class Turbulence(enum.StrEnum):
+    """Gusts on top of the mean wind (``wind.turbulence``): ``none`` or ``dryden``."""
+
+    NONE = "none"
+    DRYDEN = "dryden"
+
+
+class Wind(_Record):
+    """The air velocity at every agent: a constant ``mean`` plus turbulence.
+
+    The plants feel it through their drag (``drag_xy``, ``drag_z`` [1/s]: the force is
+    ``-m D (v - wind)``).  Dryden turbulence (MIL-F-8785C) is carried past each vehicle
+    at the mean horizontal wind speed, an independent realisation per agent, drawn from
+    the wind's own stream of ``seed``; ``sigma`` and ``length_scale`` are given along the
+    mean wind, across it and vertically.  Defaults of ``length_scale``: the low-altitude
+    model at its lowest height, 10 ft: L_w = 10 ft, L_u = L_v = 10 ft / (0.177 +
+    0.000823 * 10)^1.2 (docs/realism.md).
+    """
+
+    mean: Vec3 = Field((0.0, 0.0, 0.0), description="constant wind, ENU [m/s]")
+    turbulence: Turbulence = Turbulence.NONE
+    sigma: Vec3 = Field((0.0, 0.0, 0.0), description="dryden: std along, across, vertical [m/s]")
+    length_scale: Vec3 = Field((23.05, 23.05, 3.048),
+                               description="dryden: L_u, L_v, L_w [m]")
+
+
+class EstimatorKind(enum.StrEnum):
+    """What turns the fixes into the position the agent reports (``estimator.kind``):
+    ``none`` (the raw fix) or ``command-kalman`` (a steady-state Kalman filter on the
+    constant-velocity model driven by the agent's acceleration command)."""
+
+    NONE = "none"
+    COMMAND_KALMAN = "command-kalman"
+
+
+class Estimator(_Record):
+    """The agent's position estimator, between the fixes and the radio.
+
+    ``acceleration_psd`` q [m²/s³] is the white-acceleration intensity the filter
+    allows beyond the command (inner-loop lag, drag, wind): smaller smooths more and
+    trusts the command more.  ``fix_std`` [m] is the filter's fix noise (default: the
+    ``measurement.position_noise_std`` actually applied).
+    """
+
+    kind: EstimatorKind = EstimatorKind.NONE
+    acceleration_psd: float = Field(0.01, gt=0, description="q [m^2/s^3]")
+    fix_std: float | None = Field(None, gt=0, description="[m]; default measurement.position_noise_std")
+
+
 class Outputs(_Record):
     csv: bool = True
     replay: tuple[ReplayBackend, ...] = ()
@@ -322,4 +484,7 @@ class Scenario(_Record):
     targets: tuple[Target, ...] = Field(min_length=1)
     graph: Graph
     measurement: Measurement = Measurement()
+    radio: Radio = Radio()
+    wind: Wind = Wind()
+    estimator: Estimator = Estimator()
     outputs: Outputs = Outputs()

@@ -43,7 +43,7 @@ int niswarm_batch_step(size_t n, void *const *fns, void *const *comps, double t,
 
 /* Phases, as reported in niswarm_loop.fail_phase (values match LoopPhase in _batch.py). */
 enum {
-    NSW_OK = 0, NSW_DO_STEP = 1, NSW_GET_Y = 2, NSW_Y_NOT_FINITE = 3, NSW_SET_XI = 4,
+    NSW_OK = 0, NSW_DO_STEP = 1, NSW_GET_Y = 2, NSW_Y_CHECK = 3, NSW_SET_XI = 4,
     NSW_GET_U = 5, NSW_U_NOT_FINITE = 6, NSW_SET_U = 7
 };
 
@@ -66,6 +66,7 @@ typedef struct {
     const int32_t *indptr, *indices;    /* L_f in CSR */
     const double *data;
     double t0, h;                       /* t_k = t0 + k h */
+    double y_bound2;                    /* flag a point whose |y_i|^2 is not <= this */
     int jacobi;                         /* 0: sequential, 1: Jacobi */
     int fail_phase, fail_index, fail_status;  /* set when a point fails */
     long fail_k;
@@ -118,6 +119,20 @@ static int finite_rows(const niswarm_slice *r, const double *v, size_t width, in
     return 0;
 }
 
+/* Flag point k when a position is not finite or may exceed the bound (y_bound2 is the
+ * squared bound shrunk by a relative 1e-9, so no point the exact guard would stop passes):
+ * the caller then redoes the point on the Python reference path, whose guard decides. */
+static int check_positions(const niswarm_loop *c, const niswarm_slice *r, const double *y,
+                           long k, niswarm_failure *f)
+{
+    for (size_t i = r->lo; i < r->hi; ++i) {
+        const double *p = y + i * c->n_out;
+        const double ss = p[0] * p[0] + p[1] * p[1] + p[2] * p[2];
+        if (!(ss <= c->y_bound2)) return fail(f, NSW_Y_CHECK, i, 0, k);
+    }
+    return 0;
+}
+
 /* xi = L_f y + b for rows [lo, hi): y rows of width `width` (positions first), xi, b (m, 3).
  * Each row sums in stored order from 0, then adds b: scipy's csr_matvecs, then np.add. */
 static void graph_sum(const niswarm_loop *c, const niswarm_slice *r, const double *y,
@@ -151,7 +166,7 @@ static int point_first(const niswarm_loop *c, const niswarm_slice *r, long k, do
     }
     if (read_block(r, c->plant_get, c->plant_comp, c->plant_out_vr, c->n_out, out, NSW_GET_Y, k, f))
         return 1;
-    if (finite_rows(r, out, c->n_out, NSW_Y_NOT_FINITE, k, f)) return 1;
+    if (check_positions(c, r, out, k, f)) return 1;
     if (c->jacobi) {
         if (read_block(r, c->ctrl_get, c->ctrl_comp, c->ctrl_out_vr, 3, u, NSW_GET_U, k, f)) return 1;
         if (finite_rows(r, u, 3, NSW_U_NOT_FINITE, k, f)) return 1;
