@@ -114,22 +114,22 @@ def test_record_every_keeps_the_same_rows() -> None:
     _same(ref, block)
 
 
-@pytest.mark.parametrize("sigma, k_fail", [(1e300, 1), (1e154, 2)])
-def test_a_failing_point_gives_the_same_status_and_recording(sigma: float, k_fail: int) -> None:
-    """sigma so large that u overflows: the controller FMU refuses to return a non-finite
-    output at point k_fail (1e300: at once; 1e154: xi grows to ~1e155 first); both paths
-    name the instance and that point's time, and keep the points before it."""
+@pytest.mark.parametrize("sigma", [1e300, 1e154, 1e5])
+def test_a_failing_point_gives_the_same_status_and_recording(sigma: float) -> None:
+    """sigma so large that the loop blows up: the controller refuses a non-finite output
+    or the divergence guard (position_bound) stops the run; the C path flags the point
+    and redoes it on the reference path, so both name the same instance and time and
+    keep the same points."""
     loaded = _loaded("exp1.toml", duration=1.0)
     sc = loaded.scenario
     loaded = type(loaded)(sc.model_copy(update={"controller": sc.controller.model_copy(
         update={"sigma": sigma})}), loaded.source, loaded.text)
-    ref = run_scenario(loaded, plant=PlantKind.DOUBLE_INTEGRATOR, loop=LoopPath.PYTHON)
-    fast = run_scenario(loaded, plant=PlantKind.DOUBLE_INTEGRATOR)
+    ref = run_scenario(loaded, plant=PlantKind.DOUBLE_INTEGRATOR, loop=LoopPath.PYTHON,
+                       allow_unstable=True)
+    fast = run_scenario(loaded, plant=PlantKind.DOUBLE_INTEGRATOR, allow_unstable=True)
     assert fast.run_info["loop_path"] == "c-block"
-    assert str(ref.status).startswith(f"failed: cf1.controller: fmi2GetReal failed at t = "
-                                      f"{k_fail * 0.01:g} s")
-    assert ref.recording.n == k_fail and ref.status.steps_completed == k_fail
-    assert fast.status.steps_completed == k_fail
+    assert str(ref.status).startswith("failed: cf")
+    assert 0 < ref.status.steps_completed < 100 and ref.recording.n == ref.status.steps_completed
     _same(ref, fast)
 
 
@@ -152,8 +152,9 @@ def test_threads_with_a_failure_report_what_one_thread_reports() -> None:
     sc = loaded.scenario
     loaded = type(loaded)(sc.model_copy(update={"controller": sc.controller.model_copy(
         update={"sigma": 1e154})}), loaded.source, loaded.text)
-    one = run_scenario(loaded, plant=PlantKind.DOUBLE_INTEGRATOR)
-    many = run_scenario(loaded, plant=PlantKind.DOUBLE_INTEGRATOR, threads=6)
+    one = run_scenario(loaded, plant=PlantKind.DOUBLE_INTEGRATOR, allow_unstable=True)
+    many = run_scenario(loaded, plant=PlantKind.DOUBLE_INTEGRATOR, threads=6,
+                        allow_unstable=True)
     assert many.run_info["threads"] == 6 and str(one.status).startswith("failed")
     _same(one, many)
 

@@ -215,6 +215,7 @@ class _LoopStruct(ctypes.Structure):
                 ("step_comp", ctypes.c_void_p), ("indptr", ctypes.c_void_p),
                 ("indices", ctypes.c_void_p), ("data", ctypes.c_void_p),
                 ("t0", ctypes.c_double), ("h", ctypes.c_double), ("y_bound2", ctypes.c_double),
+                ("last_out", ctypes.c_void_p),
                 ("jacobi", ctypes.c_int),
                 ("fail_phase", ctypes.c_int), ("fail_index", ctypes.c_int),
                 ("fail_status", ctypes.c_int), ("fail_k", ctypes.c_long),
@@ -290,6 +291,8 @@ class NativeLoop:
         s.indptr, s.indices = self._indptr.ctypes.data, self._indices.ctypes.data
         s.data = self._data.ctypes.data
         s.t0, s.h, s.jacobi = t0, h, int(jacobi)
+        self.last_out = np.zeros((self.m, self.n_out))  # the plant outputs of the last point
+        s.last_out = self.last_out.ctypes.data
         s.y_bound2 = (position_bound * (1.0 - 1e-9)) ** 2 if position_bound < 1e150 else math.inf
         self._struct = s
         self._struct_ptr = ctypes.addressof(s)

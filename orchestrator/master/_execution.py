@@ -555,7 +555,12 @@ class Execution:
         """Point ``k`` (every doStep to t_k already done) on the reference path: its
         exchange, then the observers."""
         self._k = k
+        last = self._native.last_out  # the plant outputs of point k - 1 (Jacobi's xi)
+        self._plant_out.values[:] = last
+        self._y[:] = last[:, :3]
+        self._y_measured = self._y
         self.algorithm.exchange(self, k)
+        last[:] = self._plant_out.values  # for the C loop's next point
         if self._path is LoopPath.C_POINT:
             event = self._event(k)
             for obs in self.observers:

@@ -9,7 +9,8 @@
  * calls, in exactly the order, of the Python reference path (master/_execution.py with
  * the sequential or Jacobi algorithm): every slave's doStep from t_{k-1} (k > 0), read
  * every plant's outputs, check y finite, xi = L_f y + b_k (CSR, summed in scipy's order),
- * write xi, read u, check u finite, write u (Jacobi: read u before computing xi).  The
+ * write xi, read u, check u finite, write u (Jacobi, k > 0: xi from the previous point's
+ * positions, u read before xi is written).  The
  * arithmetic is the same sequence of IEEE operations as numpy's (compiled with
  * -ffp-contract=off: no fused multiply-add), so both paths give bit-identical results.
  * The function pointers are the instances' own (each FMU's library).
@@ -67,6 +68,7 @@ typedef struct {
     const double *data;
     double t0, h;                       /* t_k = t0 + k h */
     double y_bound2;                    /* flag a point whose |y_i|^2 is not <= this */
+    double *last_out;                   /* (m, n_out): the plant outputs of the last point done */
     int jacobi;                         /* 0: sequential, 1: Jacobi */
     int fail_phase, fail_index, fail_status;  /* set when a point fails */
     long fail_k;
@@ -167,24 +169,36 @@ static int point_first(const niswarm_loop *c, const niswarm_slice *r, long k, do
     if (read_block(r, c->plant_get, c->plant_comp, c->plant_out_vr, c->n_out, out, NSW_GET_Y, k, f))
         return 1;
     if (check_positions(c, r, out, k, f)) return 1;
-    if (c->jacobi) {
+    if (c->jacobi && k > 0) {
         if (read_block(r, c->ctrl_get, c->ctrl_comp, c->ctrl_out_vr, 3, u, NSW_GET_U, k, f)) return 1;
         if (finite_rows(r, u, 3, NSW_U_NOT_FINITE, k, f)) return 1;
     }
     return 0;
 }
 
-/* Second half (needs every agent's y): xi, write xi, (read u), write u. */
+/* Second half (needs every agent's y): xi, write xi, (read u), write u.  Jacobi (k > 0):
+ * xi from the positions of the previous point `prev` (the base station's inputs), u read
+ * in the first half; at k = 0 every algorithm runs the sequential order. */
 static int point_second(const niswarm_loop *c, const niswarm_slice *r, long k, const double *b,
-                        const double *out, double *xi, double *u, niswarm_failure *f)
+                        const double *out, const double *prev, double *xi, double *u,
+                        niswarm_failure *f)
 {
-    graph_sum(c, r, out, c->n_out, b, xi);
+    const int jacobi = c->jacobi && k > 0;
+    graph_sum(c, r, jacobi ? prev : out, c->n_out, b, xi);
     if (write_block(r, c->ctrl_set, c->ctrl_comp, c->ctrl_in_vr, xi, NSW_SET_XI, k, f)) return 1;
-    if (!c->jacobi) {
+    if (!jacobi) {
         if (read_block(r, c->ctrl_get, c->ctrl_comp, c->ctrl_out_vr, 3, u, NSW_GET_U, k, f)) return 1;
         if (finite_rows(r, u, 3, NSW_U_NOT_FINITE, k, f)) return 1;
     }
     return write_block(r, c->plant_set, c->plant_comp, c->plant_in_vr, u, NSW_SET_U, k, f);
+}
+
+/* Keep the plant outputs of the last point done (the next call's Jacobi xi needs them). */
+static void keep_last(niswarm_loop *c, const double *out, long done)
+{
+    if (done <= 0) return;
+    const double *src = out + (size_t)(done - 1) * c->m * c->n_out;
+    for (size_t i = 0; i < c->m * c->n_out; ++i) c->last_out[i] = src[i];
 }
 
 static void report(niswarm_loop *c, const niswarm_failure *f)
@@ -262,7 +276,8 @@ static void pool_points(niswarm_pool *p, int id)
         parity ^= 1;
         f = &p->fails[parity * p->n + id];
         f->phase = NSW_OK;
-        point_second(c, r, k, p->b + (size_t)j * m * 3, out, xi, u, f);
+        const double *prev = j ? out - m * c->n_out : c->last_out;
+        point_second(c, r, k, p->b + (size_t)j * m * 3, out, prev, xi, u, f);
         pthread_barrier_wait(&p->barrier);
         if (any_failure(p, parity)) break;
         parity ^= 1;
@@ -377,6 +392,7 @@ static long pool_run(niswarm_loop *c, long k0, long count, const double *b, doub
             first = f;
     }
     if (first) report(c, first);
+    keep_last(c, out, p->done);
     return p->done;
 }
 
@@ -395,10 +411,14 @@ long niswarm_loop_run(niswarm_loop *c, long k0, long count, const double *b, dou
         const long k = k0 + j;
         double *o = out + (size_t)j * m * c->n_out;
         double *x = xi + (size_t)j * m * 3, *v = u + (size_t)j * m * 3;
-        if (point_first(c, &all, k, o, v, &f) || point_second(c, &all, k, b + (size_t)j * m * 3, o, x, v, &f)) {
+        const double *prev = j ? o - m * c->n_out : c->last_out;
+        if (point_first(c, &all, k, o, v, &f)
+            || point_second(c, &all, k, b + (size_t)j * m * 3, o, prev, x, v, &f)) {
             report(c, &f);
+            keep_last(c, out, j);
             return j;
         }
     }
+    keep_last(c, out, count);
     return count;
 }
