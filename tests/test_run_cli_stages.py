@@ -7,9 +7,8 @@ import re
 from pathlib import Path
 
 import pytest
-from run_helpers import variant
-
 from niswarm.orchestrator.cli import main
+from run_helpers import variant
 
 
 @pytest.mark.parametrize("jobs", ["1", "2"])
