@@ -171,7 +171,8 @@ def test_threads_are_refused_where_they_cannot_run(tmp_path: Path) -> None:
 
 
 def test_an_fmu_that_must_be_alone_in_its_process_gets_no_threads(tmp_path: Path) -> None:
-    """A third-party controller FMU that declares canBeInstantiatedOnlyOncePerProcess."""
+    """A third-party controller FMU (run in process) that declares
+    canBeInstantiatedOnlyOncePerProcess."""
     import zipfile
 
     first = run_scenario(_loaded("exp1.toml", duration=0.1), out_dir=tmp_path / "built",
@@ -188,10 +189,15 @@ def test_an_fmu_that_must_be_alone_in_its_process_gets_no_threads(tmp_path: Path
             dst.writestr(item, data)
     text = (SCENARIOS / "exp1.toml").read_text().replace(
         "duration = 40.0", "duration = 0.5").replace(
-        "[controller]\n", f'[controller]\nfmu = {{ path = "{once}" }}\n')
+        "[controller]\n", f'[controller]\nfmu = {{ path = "{once}", process = "in" }}\n')
     path = tmp_path / "once.toml"
     path.write_text(text)
     result = run_scenario(path, plant=PlantKind.DOUBLE_INTEGRATOR, threads=2)
     assert result.completed and result.run_info["threads"] == 1
     assert result.run_info["threads_reason"] == \
         "refused: once.fmu declares canBeInstantiatedOnlyOncePerProcess"
+    # out of process (the default for third-party FMUs) the C loop cannot call it
+    path.write_text(text.replace(', process = "in"', ""))
+    proxied = run_scenario(path, plant=PlantKind.DOUBLE_INTEGRATOR)
+    assert proxied.completed and proxied.run_info["loop_path"] == "python"
+    assert proxied.run_info["loop_path_reason"] == "an out-of-process FMU is called from Python"
