@@ -4,9 +4,9 @@ FMUs are untrusted native code.  One that segfaults, aborts or calls ``exit()`` 
 niswarm's process takes niswarm (and the run's results) down with it; one that loops
 forever ignores Ctrl-C.  A :class:`ProxySlave` has the interface of the in-process
 :class:`~niswarm.orchestrator.master.Slave` (the execution and the algorithms need no
-special case), but every FMI call is a request over a pipe to an :class:`FmuWorker`
-process (``_worker.py``), which makes the very same call through the adapter's own
-``Slave``.  So (the anchors are libcosim's proxy-fmu and fmpy's remoting):
+special case), but every FMI call is a request over a Unix socket to an
+:class:`FmuWorker` process (``_worker.py``, forked by the per-process launcher in
+``_launcher.py``), which makes the very same call through the adapter's own ``Slave``.  So (the anchors are libcosim's proxy-fmu and fmpy's remoting):
 
 - a worker that dies during a call raises :class:`FmuCrashed`, ``<instance> crashed
   (signal 11) at t = … s in fmi2DoStep`` (or ``(exit code 0)``: an FMU that calls
@@ -70,10 +70,15 @@ class _Relayed(FmuError):
         RuntimeError.__init__(self, message)
 
 
-def _relayed(payload: bytes) -> _Relayed:
-    (t,) = struct.unpack_from("<d", payload)
-    instance, call, message = payload[8:].decode("utf-8", "replace").split("\0", 2)
-    return _Relayed(instance, call, None if math.isnan(t) else t, message)
+def _relayed(payload: bytes, instance: str, call: str, time: float | None) -> _Relayed:
+    """The worker's FmuError (or, if the reply is malformed, one saying so)."""
+    try:
+        (t,) = struct.unpack_from("<d", payload)
+        name, what, message = payload[8:].decode("utf-8", "replace").split("\0", 2)
+    except (struct.error, ValueError):
+        return _Relayed(instance, call, time, f"{instance}: {call} failed: malformed reply "
+                                              "from its worker process")
+    return _Relayed(name, what, None if math.isnan(t) else t, message)
 
 
 def _exit_text(returncode: int | None) -> tuple[str, str]:
@@ -114,6 +119,13 @@ class FmuWorker:
         self.exitcode: int | None = None  # once reaped
         self.failure: FmuError | None = None  # set once the worker is unusable
         self.users = 0  # live proxies
+        self._ids = 0  # instance ids handed out (never reused)
+
+    def new_id(self) -> int:
+        """A fresh instance id (a proxy's name for its instance in the worker)."""
+        self._ids += 1
+        self.users += 1
+        return self._ids
 
     @property
     def alive(self) -> bool:
@@ -158,7 +170,7 @@ class FmuWorker:
                 code, body = self._channel.receive(self.call_timeout)
                 instance, call, time = self._pending.popleft()
                 if code != Reply.OK and error is None:
-                    error = (_relayed(body) if code == Reply.FMU_ERROR else
+                    error = (_relayed(body, instance, call, time) if code == Reply.FMU_ERROR else
                              FmuError(instance, call, time, body.decode("utf-8", "replace")))
         if error is not None:
             raise error
@@ -241,7 +253,7 @@ class ProxySlave:
                  ports: Mapping[str, str] | None = None) -> None:
         self.unit, self.name, self.time = unit, instance_name, None
         self._worker, self._ports = worker, dict(ports or {})
-        self._id = worker.users = worker.users + 1
+        self._id = worker.new_id()
         self._blocks: dict[int, tuple[PortBlock, int]] = {}
         self._freed = False
         self._call(Op.NEW, _ID.pack(self._id) + instance_name.encode("utf-8"), "load FMU")
@@ -274,6 +286,12 @@ class ProxySlave:
         if entry is None or entry[0] is not block:
             raise ValueError(f"{self.name}: this port block was not made by this slave")
         return entry[1]
+
+    def check(self, call: str, status: int) -> None:
+        """Raise :class:`FmuError` when ``status`` is above fmi2Warning (:meth:`Slave.check`;
+        the worker already checks every call it makes)."""
+        if status > 1:
+            raise FmuError(self.name, call, self.time, f"status {status}")
 
     # ------------------------------------------------------------------ no in-process addresses
     def function_address(self, name: str) -> int:
