@@ -16,30 +16,45 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from niswarm.orchestrator import PlantKind, load_scenario, run_scenario
 from niswarm.orchestrator.cli import main
-from niswarm.orchestrator.sweep import (RUN_DEPENDENT, CaseStatus, Keep, SweepDependencyError,
-                                        SweepError, case_seed, expand_cases, load_sweep,
-                                        loads_sweep, read_table, require_dask, run_sweep,
-                                        stability_map, write_sweep_plots)
-
+from niswarm.orchestrator.sweep import (
+    RUN_DEPENDENT,
+    CaseStatus,
+    Keep,
+    SweepDependencyError,
+    SweepError,
+    case_seed,
+    expand_cases,
+    load_sweep,
+    loads_sweep,
+    read_table,
+    require_dask,
+    run_sweep,
+    stability_map,
+    write_sweep_plots,
+)
 from run_helpers import SCENARIOS, variant
 
 SIGMAS = (5.0, 10.0, 20.0, 40.0)
 
 
-def _sweep_text(axes: str, *, extra: str = "") -> str:
+NOISE_M = 0.02
+
+
+def _sweep_text(axes: str, *, extra: str = "", noise: bool = False) -> str:
+    seeds = "derived" if noise else "base"
     return f"""
 name = "t"
 seed = 7
 scenario = "{SCENARIOS / 'exp1.toml'}"
-seeds = "base"
+seeds = "{seeds}"
 {extra}
 [overrides]
 "plant.model" = "double-integrator"
 "simulation.duration" = 30.0
 "outputs.csv" = false
+"measurement.position_noise_std" = {NOISE_M if noise else 0.0}
 {axes}
 """
 
@@ -69,7 +84,7 @@ def cluster():
 @pytest.fixture(scope="module")
 def sigma_sweep(cluster, tmp_path_factory):
     tmp = tmp_path_factory.mktemp("sigma")
-    loaded = load_sweep(_write(tmp, _sweep_text(SIGMA_AXIS)))
+    loaded = load_sweep(_write(tmp, _sweep_text(SIGMA_AXIS, noise=True)))
     result = run_sweep(loaded, tmp / "out", scheduler=cluster.scheduler_address,
                        keep=Keep.METRICS)
     return tmp, result
@@ -82,16 +97,21 @@ def _stable_columns(table: dict[str, list]) -> dict[str, list]:
 @pytest.mark.slow
 def test_sigma_sweep_equals_separate_runs_bit_for_bit(sigma_sweep):
     """Row by row the sweep's metrics are exactly those of four separate run_scenario runs
-    (metrics.json compared as dicts, the table's columns as floats; tolerance: none)."""
-    tmp, result = sigma_sweep
+    with the case's derived noise seed (metrics.json compared as dicts, the table's columns
+    as floats; tolerance: none)."""
+    _, result = sigma_sweep
     assert result.counts["completed"] == 4 and result.complete
     base = load_scenario(SCENARIOS / "exp1.toml")
     table = read_table(result.out_dir)
     assert table["controller.sigma"] == list(SIGMAS)
+    assert table["seed"] == [case_seed(7, i) for i in range(4)]
     for i, sigma in enumerate(SIGMAS):
         sc = base.scenario.model_copy(update={
             "controller": base.scenario.controller.model_copy(update={"sigma": sigma}),
-            "simulation": base.scenario.simulation.model_copy(update={"duration": 30.0})})
+            "simulation": base.scenario.simulation.model_copy(update={"duration": 30.0}),
+            "measurement": base.scenario.measurement.model_copy(
+                update={"position_noise_std": NOISE_M}),
+            "seed": case_seed(7, i)})
         alone = run_scenario(sc, plant=PlantKind.DOUBLE_INTEGRATOR)
         stored = json.loads((result.out_dir / "cases" / f"{i:06d}" / "metrics.json").read_text())
         assert stored == json.loads(json.dumps(dict(alone.metrics)))
@@ -150,6 +170,7 @@ values = [0.01, 0.05, 0.2]
     smap = stability_map(load_scenario(SCENARIOS / "exp1.toml").scenario, sigmas=[40.0],
                          steps=[0.01, 0.05, 0.2])
     assert list(smap.stable[0]) == [s == "completed" for s in status]
+    assert read_table(out)["spectral_radius"] == [float(r) for r in smap.radius[0]]
     before = read_table(out)
     for index in (0, 2):
         (out / "rows" / f"{index:06d}.json").unlink()
@@ -186,7 +207,8 @@ def test_stability_map_equals_check_json(tmp_path, capsys, sigma, step):
                                               "communication_step = 0.01": f"communication_step = {step}"})
     main(["check", str(path), "--json"])
     expected = json.loads(capsys.readouterr().out)["sampled"]["spectral_radius"]
-    smap = stability_map(load_scenario(path).scenario, sigmas=[sigma, 1.0], steps=[step, 0.001])
+    smap = stability_map(load_scenario(path, allow_unstable=True).scenario, sigmas=[sigma, 1.0],
+                         steps=[step, 0.001])
     assert math.isclose(smap.radius[0, 0], expected, rel_tol=1e-12)
 
 
@@ -282,3 +304,69 @@ def test_schema_and_list(tmp_path, capsys):
     assert {"axes", "scenario", "combine", "repeats", "seeds"} <= set(schema["properties"])
     assert main(["sweep", str(_write(tmp_path, _sweep_text(SIGMA_AXIS))), "--list"]) == 0
     assert capsys.readouterr().out.count("case ") == 4
+
+
+@pytest.mark.slow
+def test_worker_lost_mid_case_is_rescheduled_and_recorded(cluster, tmp_path):
+    """SIGKILL the worker process running a (long) case: Dask reschedules it on a
+    worker, the case completes, and its row records 2 attempts."""
+    import os
+    import signal
+    import threading
+    import time
+
+    from distributed import Client
+
+    axes = '[[axes]]\npath = "simulation.duration"\nvalues = [400.0]\n'
+    loaded = load_sweep(_write(tmp_path, _sweep_text(axes)))
+    out, box = tmp_path / "out", {}
+    thread = threading.Thread(target=lambda: box.update(
+        r=run_sweep(loaded, out, scheduler=cluster.scheduler_address)))
+    with Client(cluster.scheduler_address) as probe:
+        thread.start()
+        victim, deadline = None, time.monotonic() + 300
+        while victim is None and time.monotonic() < deadline and thread.is_alive():
+            busy = [w for w, keys in probe.processing().items()
+                    if any(str(k).startswith("niswarm-case-0-") for k in keys)]
+            victim = busy[0] if busy else None
+            time.sleep(0.05)
+        assert victim is not None, "the case never started"
+        time.sleep(0.3)
+        pid = probe.run(os.getpid, workers=[victim])[victim]
+        os.kill(pid, signal.SIGKILL)
+        thread.join(600)
+    result = box["r"]
+    assert result.counts["completed"] == 1
+    row = json.loads((out / "rows" / "000000.json").read_text())
+    assert row["attempts"] == 2 and row["worker"] != victim
+
+
+@pytest.mark.slow
+def test_sigterm_mid_sweep_then_resume_runs_only_the_missing(cluster, tmp_path):
+    """`niswarm sweep` stopped by SIGTERM after some cases exits 130 with partial tables;
+    `--resume` then runs exactly the cases without a row (counted)."""
+    import signal
+    import subprocess
+    import time
+
+    axes = ('[[axes]]\npath = "measurement.position_noise_std"\n'
+            'values = [0.0, 0.01, 0.02, 0.03, 0.04, 0.05]\n')  # one build input: 2 FMUs
+    path = _write(tmp_path, _sweep_text(axes).replace("30.0", "150.0"))
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "niswarm.orchestrator.cli", "sweep", str(path), "--out",
+           str(out), "--scheduler", cluster.scheduler_address, "--quiet"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 300
+    while time.monotonic() < deadline and proc.poll() is None:
+        if len(list((out / "rows").glob("*.json"))) >= 1:
+            break
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    done = len(list((out / "rows").glob("*.json")))
+    assert proc.returncode == 130, err.decode()[-2000:]
+    info = json.loads((out / "sweep.json").read_text())
+    assert 1 <= done < 6 and info["complete"] is False and info["counts"]["not run"] == 6 - done
+    assert len(read_table(out)["case"]) == done
+    resumed = run_sweep(load_sweep(path), out, scheduler=cluster.scheduler_address, resume=True)
+    assert (resumed.ran, resumed.skipped, len(resumed.rows)) == (6 - done, done, 6)
