@@ -42,7 +42,7 @@ class CommandLimits:
         clipped_z = (a_z < self.a_z_min) | (a_z > self.a_z_max)
         a_z = np.clip(a_z, self.a_z_min, self.a_z_max)
         h_max = np.minimum(a_z * np.tan(self.tilt_max),
-                           np.sqrt(np.maximum(self.a_z_max**2 - a_z**2, 0.0)))
+                           np.sqrt(np.maximum(np.square(self.a_z_max) - a_z**2, 0.0)))
         return clipped_z | (np.hypot(u[:, 0], u[:, 1]) > h_max)
 
 
