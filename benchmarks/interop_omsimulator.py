@@ -34,38 +34,40 @@ def _ok(status: object, what: str) -> None:
         raise RuntimeError(f"OMSimulator: {what} returned {status}")
 
 
-def run_capi(system: ExportedSystem, workdir: Path) -> tuple[np.ndarray, float]:
-    """Positions (n + 1, m, 3) at every communication point, and the stepping wall time."""
+def run_capi(system: ExportedSystem, workdir: Path, *, model: str = "model") -> tuple[np.ndarray, float]:
+    """Positions (n + 1, m, 3) at every communication point, and the stepping wall time.
+
+    ``model`` names the OMSimulator model (unique per call: the SSP importer keeps its own)."""
     from OMSimulator import Capi
 
     _ok(Capi.setTempDirectory(str(workdir)), "setTempDirectory")
-    _ok(Capi.newModel("model"), "newModel")
-    _ok(Capi.addSystem("model.root", 1), "addSystem (weakly coupled)")
+    _ok(Capi.newModel(model), "newModel")
+    _ok(Capi.addSystem(f"{model}.root", 1), "addSystem (weakly coupled)")
     for inst in system.instances:
-        _ok(Capi.addSubModel(f"model.root.{inst.name}", str(inst.fmu)), f"addSubModel {inst.name}")
+        _ok(Capi.addSubModel(f"{model}.root.{inst.name}", str(inst.fmu)), f"addSubModel {inst.name}")
     for c in system.connections:
-        _ok(Capi.addConnection(f"model.root.{c.source}.{c.output}",
-                               f"model.root.{c.target}.{c.input}"), f"addConnection {c}")
+        _ok(Capi.addConnection(f"{model}.root.{c.source}.{c.output}",
+                               f"{model}.root.{c.target}.{c.input}"), f"addConnection {c}")
     n = round((system.stop_time - system.start_time) / system.step)
-    _ok(Capi.setResultFile("model", str(workdir / "model_res.mat")), "setResultFile")
-    _ok(Capi.setStartTime("model", system.start_time), "setStartTime")
-    _ok(Capi.setStopTime("model", system.stop_time), "setStopTime")
-    _ok(Capi.setFixedStepSize("model.root", system.step), "setFixedStepSize")
-    _ok(Capi.instantiate("model"), "instantiate")
+    _ok(Capi.setResultFile(model, str(workdir / "model_res.mat")), "setResultFile")
+    _ok(Capi.setStartTime(model, system.start_time), "setStartTime")
+    _ok(Capi.setStopTime(model, system.stop_time), "setStopTime")
+    _ok(Capi.setFixedStepSize(f"{model}.root", system.step), "setFixedStepSize")
+    _ok(Capi.instantiate(model), "instantiate")
     for inst in system.instances:
         for key, value in inst.parameters.items():
-            _ok(Capi.setReal(f"model.root.{inst.name}.{key}", float(value)), f"setReal {key}")
-    _ok(Capi.initialize("model"), "initialize")
-    refs = [f"model.root.{a}_plant.pos.{ax}" for a in system.agents for ax in "xyz"]
+            _ok(Capi.setReal(f"{model}.root.{inst.name}.{key}", float(value)), f"setReal {key}")
+    _ok(Capi.initialize(model), "initialize")
+    refs = [f"{model}.root.{a}_plant.pos.{ax}" for a in system.agents for ax in "xyz"]
     out = np.zeros((n + 1, len(refs)))
     t0 = time.perf_counter()
     for k in range(n + 1):
         if k:
-            _ok(Capi.stepUntil("model", system.start_time + k * system.step), f"stepUntil {k}")
+            _ok(Capi.stepUntil(model, system.start_time + k * system.step), f"stepUntil {k}")
         out[k] = [Capi.getReal(r)[0] for r in refs]
     wall = time.perf_counter() - t0
-    Capi.terminate("model")
-    Capi.delete("model")
+    Capi.terminate(model)
+    Capi.delete(model)
     return out.reshape(n + 1, -1, 3), wall
 
 
@@ -104,7 +106,7 @@ def main() -> int:
         seq = run_scenario(loaded, plant=DI)
         jac = run_scenario(loaded, plant=DI, algorithm=AlgorithmKind.JACOBI)
         (work / name / "oms").mkdir(exist_ok=True)
-        y, wall = run_capi(result.system, work / name / "oms")
+        y, wall = run_capi(result.system, work / name / "oms", model=f"capi_{name}")
         print(f"{name}: OMSimulator C API: max |y - niswarm sequential| = "
               f"{np.abs(y - seq.recording.y).max():.2e} m, max |y - niswarm Jacobi| = "
               f"{np.abs(y - jac.recording.y).max():.2e} m; stepping wall {wall:.2f} s "
