@@ -255,12 +255,16 @@ class Fmi2Instance:
         self._keep = keep_messages
         self._callbacks = self._make_callbacks(library._libc)
         self.functions = library.acquire()
-        component = self.functions["fmi2Instantiate"](
-            instance_name.encode(), _CO_SIMULATION, guid.encode(), resource_uri.encode(),
-            ctypes.byref(self._callbacks), 0, 1 if logging_on else 0)
+        component = None
+        try:
+            component = self.functions["fmi2Instantiate"](
+                instance_name.encode(), _CO_SIMULATION, guid.encode(), resource_uri.encode(),
+                ctypes.byref(self._callbacks), 0, 1 if logging_on else 0)
+        finally:
+            if not component:  # NULL, or an exception: this instance holds nothing
+                self.functions = dict.fromkeys(FUNCTIONS, _freed)
+                library.release()
         if not component:
-            self.functions = {}
-            library.release()
             raise Fmi2InstantiateError(self.messages)
         self.component: int | None = int(component)
 
