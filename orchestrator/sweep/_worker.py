@@ -1,7 +1,7 @@
 """What runs on a Dask worker: one case through the public API, with prebuilt FMUs.
 
-The FMUs arrive as bytes (scattered once per sweep, moved by Dask to the workers that
-need them); each worker writes them once into its own scratch folder, content
+The FMUs arrive as bytes (one task per FMU holding them, moved by Dask to the workers
+that need them and recomputed from its spec if a worker holding them dies); each worker writes them once into its own scratch folder, content
 addressed by sha256 and verified, so a case never builds an FMU and no shared
 filesystem is needed.
 """
@@ -20,7 +20,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
 from niswarm.fmus import BuiltFmu
 from niswarm.models import PlantKind
 
@@ -32,7 +31,7 @@ from ..results._reader import RESULT_FILES
 from ..scenario._load import loads_scenario
 from ._format import Keep
 
-__all__ = ["CaseStatus", "CaseTask", "FmuRef", "run_case"]
+__all__ = ["CaseStatus", "CaseTask", "FmuRef", "fmu_bytes", "run_case"]
 
 
 class CaseStatus(enum.StrEnum):
@@ -86,6 +85,11 @@ class CaseTask:
     plants: tuple[tuple[str, FmuRef], ...]
     keep: Keep
     divergence_m: float
+
+
+def fmu_bytes(data: bytes) -> bytes:
+    """The task that carries one FMU's bytes to the workers (returns them unchanged)."""
+    return data
 
 
 def _fmu_root() -> Path:
@@ -150,12 +154,13 @@ def run_case(task: CaseTask, blobs: Mapping[str, bytes]) -> dict[str, Any]:
 
     Returns:
         ``{"index", "status", "detail", "steps_completed", "n_steps", "metrics",
-        "max_e_norm_m", "wall_time_s", "real_time_factor", "case_wall_s", "worker",
+        "max_e_norm_m", "wall_time_s", "real_time_factor", "case_wall_s", "case_cpu_s", "worker",
         "fmus", "run_info", "files"}``.
     """
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     base = Path(task.base_source)
-    loaded = loads_scenario(dict(task.scenario), base_dir=base.parent, file=base.name)
+    loaded = loads_scenario(dict(task.scenario), base_dir=base.parent, file=base.name,
+                            allow_unstable=True)  # a sweep maps the unstable region on purpose
     root = _fmu_root()
     fmus = ScenarioFmus(
         controller=_materialise(task.controller, blobs, root) if task.controller else None,
@@ -163,10 +168,10 @@ def run_case(task: CaseTask, blobs: Mapping[str, bytes]) -> dict[str, Any]:
     files: dict[str, bytes] = {}
     if task.keep is Keep.RESULTS:
         with tempfile.TemporaryDirectory(prefix="niswarm-case-") as tmp:
-            result = run_scenario(loaded, out_dir=Path(tmp) / "run", fmus=fmus)
+            result = run_scenario(loaded, out_dir=Path(tmp) / "run", fmus=fmus, allow_unstable=True)
             files = _files(Path(tmp) / "run")
     else:
-        result = run_scenario(loaded, fmus=fmus)
+        result = run_scenario(loaded, fmus=fmus, allow_unstable=True)
     max_e = _max_error(result)
     status = _status(result, max_e, task.divergence_m)
     return {
@@ -176,6 +181,7 @@ def run_case(task: CaseTask, blobs: Mapping[str, bytes]) -> dict[str, Any]:
         "metrics": dict(result.metrics) if result.metrics is not None else None,
         "max_e_norm_m": max_e, "wall_time_s": result.wall_time_s,
         "real_time_factor": result.real_time_factor,
-        "case_wall_s": time.perf_counter() - t0, "worker": _worker_name(),
+        "case_wall_s": time.perf_counter() - t0, "case_cpu_s": time.process_time() - cpu0,
+        "worker": _worker_name(),
         "fmus": sorted(set(result.run_info["fmus"].values())),
         "run_info": dict(result.run_info), "files": files}
