@@ -90,8 +90,8 @@ def test_a_diverging_run_stops_at_the_position_bound_naming_agent_and_time(tmp_p
     # h = 0.125 s destabilises Exp 1's sampled-data loop (double integrators): ‖y‖ grows to ~9 m
     path = variant(tmp_path, "exp1", replace={
         "communication_step = 0.01": "communication_step = 0.125\nposition_bound = 5.0"})
-    loaded = load_scenario(path)
-    result = run_scenario(loaded, out_dir=tmp_path / "div", plant=DI)
+    loaded = load_scenario(path, allow_unstable=True)  # unstable on purpose
+    result = run_scenario(loaded, out_dir=tmp_path / "div", plant=DI, allow_unstable=True)
     # the exact sampled-data solution says which agent first leaves 5 m, and when
     ref = sampled(loaded)
     norms = np.linalg.norm(ref.y, axis=2)

@@ -186,7 +186,8 @@ def test_stability_map_equals_check_json(tmp_path, capsys, sigma, step):
                                               "communication_step = 0.01": f"communication_step = {step}"})
     main(["check", str(path), "--json"])
     expected = json.loads(capsys.readouterr().out)["sampled"]["spectral_radius"]
-    smap = stability_map(load_scenario(path).scenario, sigmas=[sigma, 1.0], steps=[step, 0.001])
+    smap = stability_map(load_scenario(path, allow_unstable=True).scenario, sigmas=[sigma, 1.0],
+                         steps=[step, 0.001])
     assert math.isclose(smap.radius[0, 0], expected, rel_tol=1e-12)
 
 
