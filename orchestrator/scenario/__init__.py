@@ -6,12 +6,14 @@ Stage 1 of a run: a TOML file (or text, or a dict) becomes a frozen, validated
 
 from ._certify import CertifyError, certify, format_certificate
 from ._format import FmuProcess
-from ._format import (Agent, AxisStates, CircleFormation, CircleTrajectory, ConstantFormation, Controller,
-                      ControllerStart, Edge, FmuOverride, Formation, Graph, Group, Link,
-                      LissajousTrajectory, Measurement, Outputs, Pin, PiecewiseFormation,
-                      PiecewiseSegment, Plant, PlantKind, ReplayBackend, Scenario, Simulation,
+from ._format import (Agent, AxisStates, CircleFormation, CircleTrajectory, ConstantFormation,
+                      Controller, ControllerStart, Edge, Estimator, EstimatorKind, FmuOverride,
+                      Formation, Graph, Group, Link, LissajousTrajectory, LossModel, Measurement,
+                      Outputs, Pin, PiecewiseFormation, PiecewiseSegment, Plant, PlantKind, Radio,
+                      ReplayBackend, Scenario, Simulation,
                       StateSpaceSpec, StaticThenVelocityTrajectory, StaticTrajectory, Target,
-                      Trajectory, TransferFunctionSpec, Vec3, WaypointsTrajectory)
+                      Trajectory, TransferFunctionSpec, Turbulence, Vec3, WaypointsTrajectory,
+                      Wind)
 from ._graph import ordered_agents, scenario_controller, scenario_realisation, scenario_topology
 from ._load import (LoadedScenario, load_scenario, loads_scenario, parse_scenario_text,
                     validate_file, validate_scenario)
@@ -20,14 +22,15 @@ from ._signals import (FormationSignal, ScenarioSignals, TargetSignal, TimeSigna
                        formation_signal, target_signal)
 
 __all__ = [
-    "Agent", "AxisStates", "CertifyError", "CircleFormation", "CircleTrajectory", "ConstantFormation",
-    "Controller", "ControllerStart", "Edge", "FmuOverride", "Formation", "FormationSignal",
-    "Graph", "Group", "Link", "LissajousTrajectory", "LoadedScenario", "Measurement", "Outputs",
-    "Pin", "PiecewiseFormation", "PiecewiseSegment", "Plant", "PlantKind", "Problem", "ProblemKind",
-    "ReplayBackend", "Scenario", "ScenarioError", "ScenarioSignals", "Simulation",
-    "StateSpaceSpec", "StaticThenVelocityTrajectory", "StaticTrajectory", "Target",
-    "TargetSignal", "TimeSignal", "Trajectory", "TransferFunctionSpec", "Vec3",
-    "WaypointsTrajectory", "FmuProcess", "certify", "format_certificate", "formation_signal",
+    "Agent", "AxisStates", "CertifyError", "CircleFormation", "CircleTrajectory",
+    "ConstantFormation", "Controller", "ControllerStart", "Edge", "Estimator", "EstimatorKind",
+    "FmuOverride", "FmuProcess", "Formation", "FormationSignal", "Graph", "Group", "Link",
+    "LissajousTrajectory", "LoadedScenario", "LossModel", "Measurement", "Outputs",
+    "PiecewiseFormation", "PiecewiseSegment", "Pin", "Plant", "PlantKind", "Problem",
+    "ProblemKind", "Radio", "ReplayBackend", "Scenario", "ScenarioError", "ScenarioSignals",
+    "Simulation", "StateSpaceSpec", "StaticThenVelocityTrajectory", "StaticTrajectory",
+    "Target", "TargetSignal", "TimeSignal", "Trajectory", "TransferFunctionSpec", "Turbulence",
+    "Vec3", "WaypointsTrajectory", "Wind", "certify", "format_certificate", "formation_signal",
     "load_scenario", "loads_scenario", "ordered_agents", "parse_scenario_text", "scenario_controller",
     "scenario_realisation", "scenario_topology", "target_signal", "validate_file", "validate_scenario",
 ]

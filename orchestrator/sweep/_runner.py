@@ -1,7 +1,7 @@
 """Running a sweep on Dask distributed: a LocalCluster by default, any scheduler by address.
 
 Order of work: expand the cases, validate every one (all problems at once), build each
-distinct FMU once, scatter the FMU bytes, submit one task per unfinished case, and
+distinct FMU once, ship the FMU bytes (one small task each), submit one task per unfinished case, and
 collect outcomes as they finish — each written at once to ``rows/<case>.json`` (so an
 interrupted sweep resumes where it stopped), the tables and ``sweep.json`` at the end.
 """
@@ -21,6 +21,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
+from ..master._interrupt import terminate_as_interrupt
 from ..results._atomic import write_bytes_atomic, write_text_atomic
 from ..results._writer import write_json
 from ._cases import Case, expand_cases
@@ -28,8 +29,9 @@ from ._format import Keep
 from ._load import LoadedSweep
 from ._plan import FmuStore, build_fmus, validate_cases
 from ._progress import SweepProgress
+from ._stability_map import scenario_spectral_radius
 from ._table import flat_row, write_tables
-from ._worker import FINISHED, CaseStatus, CaseTask, run_case
+from ._worker import FINISHED, CaseStatus, CaseTask, fmu_bytes, run_case
 
 __all__ = ["SweepDependencyError", "SweepResult", "require_dask", "run_sweep"]
 
@@ -68,8 +70,10 @@ class SweepResult:
         ran: cases run by this call; ``skipped``: finished cases reused by ``resume``.
         counts: cases per :class:`CaseStatus` value.
         scheduler: the scheduler address; ``dashboard``: its dashboard link (or None).
-        wall_time_s: wall time of this call [s]; ``time_to_first_s``: to the first
-            finished case [s] (None when nothing ran).
+        wall_time_s: wall time of this call [s]; ``time_to_first_s``: from the call to
+            the first finished case [s] (None when nothing ran); ``startup_s``: from the
+            call until the cluster was ready (validation, FMU builds, cluster start);
+            ``span_s``: from submitting the cases to the last outcome [s].
     """
 
     out_dir: Path
@@ -81,6 +85,8 @@ class SweepResult:
     dashboard: str | None
     wall_time_s: float
     time_to_first_s: float | None
+    startup_s: float = 0.0
+    span_s: float = 0.0
     fmus: dict[str, str] = field(default_factory=dict)
 
     @property
@@ -147,10 +153,20 @@ def _client(*, workers: int | None, scheduler: str | None) -> Iterator[Any]:
             yield client
         return
     n = workers or len(os.sched_getaffinity(0))
-    with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR) as cluster:
-        with Client(cluster) as client:
-            yield client
+    with (LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                       dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR) as cluster,
+          Client(cluster) as client):
+        yield client
+
+
+def _warm_up(client: Any) -> None:
+    """Import the case code on every connected worker now, so the first cases do not pay
+    the imports (numpy, scipy, casadi, fmpy) inside their own time."""
+
+    def load() -> None:
+        import niswarm.orchestrator.sweep._worker  # noqa: F401
+
+    client.run(load)
 
 
 def _attempts(client: Any, keys: Sequence[str], retries: int) -> dict[str, int]:
@@ -183,13 +199,15 @@ class _Collector:
     hashes: Sequence[str]
     keep: Keep
     progress: SweepProgress
+    radii: Sequence[float | None]
     outcomes: dict[int, dict[str, Any]] = field(default_factory=dict)
 
     def add(self, outcome: dict[str, Any], attempts: int | None) -> None:
         index = int(outcome["index"])
         _keep_files(self.out, index, outcome, self.keep)
         stored = {k: v for k, v in outcome.items() if k not in ("files", "run_info")}
-        stored |= {"case_hash": self.hashes[index], "attempts": attempts}
+        stored |= {"case_hash": self.hashes[index], "attempts": attempts,
+                   "spectral_radius": self.radii[index]}
         write_text_atomic(_row_path(self.out, index), json.dumps(stored, default=str) + "\n")
         self.outcomes[index] = stored
         self.progress.case_finished(failed=stored["status"] != CaseStatus.COMPLETED.value)
@@ -210,8 +228,10 @@ def _run_tasks(client: Any, tasks: Sequence[CaseTask], store: FmuStore, hashes: 
     if not tasks:
         return
     needed = sorted({sha for t in tasks for sha in store.cases[t.index].shas})
-    scattered = client.scatter([store.files[sha].read_bytes() for sha in needed], hash=True)
-    blobs = dict(zip(needed, scattered))
+    # Each FMU's bytes travel inside a small task (not scattered data): the scheduler keeps
+    # its spec, so when a worker holding the bytes dies they are recomputed, not lost.
+    blobs = {sha: client.submit(fmu_bytes, store.files[sha].read_bytes(), key=f"niswarm-fmu-{sha}",
+                                pure=False) for sha in needed}
     futures = {}
     for task in tasks:
         mine = {sha: blobs[sha] for sha in store.cases[task.index].shas}
@@ -282,6 +302,9 @@ def run_sweep(loaded: LoadedSweep, out_dir: Path | str, *, workers: int | None =
         SweepError: when any case is invalid (every problem of every case).
         SweepDependencyError: when Dask distributed or pyarrow is missing.
         niswarm.fmus.FmuBuildError: when an FMU cannot be built.
+        KeyboardInterrupt: on Ctrl-C or SIGTERM (in the main thread); the unfinished cases
+            are cancelled and the tables and ``sweep.json`` of the finished ones written
+            first (``"complete": false``), so ``resume`` can continue.
     """
     require_dask()
     t0 = time.perf_counter()
@@ -296,18 +319,24 @@ def run_sweep(loaded: LoadedSweep, out_dir: Path | str, *, workers: int | None =
             stale.unlink()
     done = _finished_rows(out, hashes) if resume else {}
     bar = SweepProgress(total=len(cases), skipped=len(done), name=loaded.spec.name,
-                        enabled=progress)
-    collector = _Collector(out, cases, hashes, keep, bar, dict(done))
+                        enabled=progress, t0=t0)
+    radii = [scenario_spectral_radius(s.scenario) for s in scenarios]
+    collector = _Collector(out, cases, hashes, keep, bar, radii, dict(done))
     todo = [t for t in _tasks(loaded, cases, store, keep) if t.index not in done]
     cluster: dict[str, Any] = {}
+    t_ready = t_end = t0
     try:
-        with _client(workers=workers, scheduler=scheduler) as client:
+        with terminate_as_interrupt(), _client(workers=workers, scheduler=scheduler) as client:
             cluster = {"scheduler": client.scheduler.address,
                        "dashboard": _dashboard(client),
                        "workers": len(client.scheduler_info(n_workers=-1)["workers"])}
             if progress:
                 _announce(cluster, len(todo), len(done))
+            _warm_up(client)
+            t_ready = time.perf_counter()
+            bar.start()
             _run_tasks(client, todo, store, hashes, collector, retries)
+            t_end = time.perf_counter()
     finally:
         _write_outputs(loaded, out, cases, store, hashes, collector.outcomes, cluster,
                        time.perf_counter() - t0)
@@ -315,8 +344,8 @@ def run_sweep(loaded: LoadedSweep, out_dir: Path | str, *, workers: int | None =
                  if c.index in collector.outcomes)
     return SweepResult(out, rows, len(todo), len(done), _counts(collector.outcomes, len(cases)),
                        cluster.get("scheduler", ""), cluster.get("dashboard"),
-                       time.perf_counter() - t0, bar.time_to_first_s,
-                       {sha: str(p) for sha, p in store.files.items()})
+                       time.perf_counter() - t0, bar.time_to_first_s, t_ready - t0,
+                       max(0.0, t_end - t_ready), {sha: str(p) for sha, p in store.files.items()})
 
 
 def _dashboard(client: Any) -> str | None:
