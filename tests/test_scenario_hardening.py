@@ -239,3 +239,17 @@ def test_every_schema_field_is_documented(capsys) -> None:
     undocumented = sorted(f for f in fields if f"`{f}`" not in docs and f"`{f} " not in docs
                           and f".{f}`" not in docs and f"{f} =" not in docs and f"[{f}]" not in docs)
     assert undocumented == []
+
+
+def test_scenario_files_are_read_with_a_size_cap(tmp_path: Path) -> None:
+    """Issue 11 item 7: ``niswarm validate /dev/zero`` used to grow until the kernel killed
+    it; a file above the cap is one located problem and is never read whole."""
+    from niswarm.orchestrator import validate_file
+    from niswarm.orchestrator.cli import main
+
+    problems = validate_file("/dev/zero")
+    assert [(p.path, "byte limit" in p.message) for p in problems] == [("<file>", True)]
+    big = tmp_path / "big.toml"
+    big.write_bytes(b"# " + b"x" * (4 * 1024 * 1024) + b"\n")
+    assert main(["validate", str(big)]) == 1
+    assert "byte limit" in validate_file(big)[0].message

@@ -200,9 +200,20 @@ def _valid_sections(data: Any, error: ValidationError) -> tuple[Scenario, frozen
     return Scenario.model_construct(**values), frozenset(values)
 
 
+MAX_SCENARIO_BYTES = 4 * 1024 * 1024
+"""Largest scenario file read [bytes] (4 MiB; the shipped ones are under 5 KiB)."""
+
+
 def _read(path: Path) -> tuple[str | None, list[Problem]]:
+    """The file's text, read at most :data:`MAX_SCENARIO_BYTES` + 1 bytes (``/dev/zero``
+    or a huge file is refused without being read whole)."""
     try:
-        return path.read_text(encoding="utf-8"), []
+        with path.open("rb") as handle:
+            data = handle.read(MAX_SCENARIO_BYTES + 1)
+        if len(data) > MAX_SCENARIO_BYTES:
+            return None, [Problem(str(path), "<file>", f"larger than the {MAX_SCENARIO_BYTES} byte "
+                                  "limit for a scenario file")]
+        return data.decode("utf-8"), []
     except FileNotFoundError:
         return None, [Problem(str(path), "<file>", "no such file")]
     except (OSError, UnicodeDecodeError, ValueError) as exc:  # ValueError: NUL in the path
