@@ -20,8 +20,8 @@ from niswarm.models import __version__
 
 from ._fmus import ScenarioFmus, build_scenario_fmus, scenario_requests
 from ._run import RunResult, run_scenario, with_plant
-from .master import (Algorithm, AlgorithmKind, Execution, FmuError, JacobiAlgorithm,
-                     Manipulator, Measurement, Observer, PositionDelay, PositionNoise, Progress,
+from .master import (Algorithm, AlgorithmKind, BlockEvent, Execution, FmuError, JacobiAlgorithm,
+                     LoopPath, Manipulator, Measurement, Observer, PositionDelay, PositionNoise, Progress,
                      Recorder, RunStatus, SequentialAlgorithm, StartEvent, StatusKind,
                      StepEvent, SystemStructure, algorithm_for)
 from .results import Recording, RecordingError, Results, compute_metrics, load_recording
@@ -31,7 +31,8 @@ from .scenario import (LoadedScenario, PlantKind, Problem, Scenario, ScenarioErr
 
 __all__ = [
     "__version__",
-    "Algorithm", "AlgorithmKind", "Execution", "FmuError", "JacobiAlgorithm", "LoadedScenario",
+    "Algorithm", "AlgorithmKind", "BlockEvent", "Execution", "FmuError", "JacobiAlgorithm",
+    "LoadedScenario", "LoopPath",
     "Manipulator", "Measurement", "Observer", "PlantKind", "PositionDelay", "PositionNoise",
     "Problem", "Progress", "Recorder", "Recording", "RecordingError", "Results", "RunResult",
     "RunStatus", "Scenario", "ScenarioError", "ScenarioFmus", "ScenarioSignals",

@@ -4,8 +4,12 @@ from __future__ import annotations
 
 import argparse
 import enum
+import multiprocessing
+import os
 import sys
+import time
 from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import TypeVar
 
@@ -44,19 +48,73 @@ def _backends(text: str) -> tuple[ReplayBackend, ...]:
             f"'--replay' takes a comma-separated list of {[b.value for b in ReplayBackend]} (got {text!r})")
 
 
-def _post(out: Path, replay: tuple[ReplayBackend, ...], plots: bool, report: bool = False) -> None:
-    if not replay and not plots and not report:
-        return
+def _positive(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1 (got {text!r})")
+    return value
+
+
+def _replay_job(out: Path, backend: ReplayBackend) -> tuple[list[Path], float]:
+    """One replay (run in a worker process); its files and wall time [s]."""
+    t0 = time.perf_counter()
     from niswarm import viz
 
-    if replay:
-        for path in viz.write_replays(out, list(replay)):
-            print(f"replay: {path}")
+    return viz.write_replays(out, [backend]), time.perf_counter() - t0
+
+
+def _plots_job(out: Path) -> tuple[list[Path], float]:
+    """The plots (run in a worker process); their files and wall time [s]."""
+    t0 = time.perf_counter()
+    from niswarm import viz
+
+    return viz.write_plots(out), time.perf_counter() - t0
+
+
+def _post(out: Path, replay: tuple[ReplayBackend, ...], plots: bool, report: bool = False, *,
+          jobs_max: int | None = None) -> dict[str, float]:
+    """Write the replays and plots, in up to ``jobs_max`` (default: the CPU count) worker
+    processes when there are several (each imports only its own library), then the report;
+    print every file.
+
+    Returns:
+        Wall time [s] of each job (``replay viser``, ``plots``, ``report`` ...).
+    """
+    jobs: list[tuple[str, Callable[..., tuple[list[Path], float]], tuple]] = [
+        (f"replay {b.value}", _replay_job, (out, b)) for b in dict.fromkeys(replay)]
     if plots:
-        for path in viz.write_plots(out):
-            print(f"plot: {path}")
-    if report:
+        jobs.append(("plots", _plots_job, (out,)))
+    workers = min(len(jobs), jobs_max or os.cpu_count() or 1)
+    if workers <= 1:
+        results = [fn(*job_args) for _, fn, job_args in jobs]
+    else:
+        methods = multiprocessing.get_all_start_methods()
+        context = multiprocessing.get_context("fork" if "fork" in methods else None)
+        with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+            futures = [pool.submit(fn, *job_args) for _, fn, job_args in jobs]
+            results = [f.result() for f in futures]
+    times: dict[str, float] = {}
+    for (name, _, _), (paths, seconds) in zip(jobs, results):
+        kind = "plot" if name == "plots" else "replay"
+        for path in paths:
+            print(f"{kind}: {path}")
+        times[name] = seconds
+    if report:  # after the figures (it may use them)
+        t0 = time.perf_counter()
+        from niswarm import viz
+
         print(f"report: {viz.write_report(out)}")
+        times["report"] = time.perf_counter() - t0
+    return times
+
+
+def _print_times(stages: dict[str, float], post_wall: float | None) -> None:
+    parts = ", ".join(f"{name} {seconds:.2f} s" for name, seconds in stages.items())
+    tail = f"; replays and plots together {post_wall:.2f} s" if post_wall is not None else ""
+    print(f"stage times: {parts}{tail}")
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
@@ -66,7 +124,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     out: Path = args.out or Path("runs") / loaded.scenario.name
     try:
         result = run_scenario(loaded, out_dir=out, plant=args.plant, algorithm=args.algorithm,
-                              progress=not args.quiet, allow_unstable=args.allow_unstable)
+                              progress=not args.quiet, allow_unstable=args.allow_unstable,
+                              cache=not args.no_cache, threads=args.threads)
     except FmuBuildError as exc:
         print(f"{args.scenario}: cannot build the FMUs it needs: {exc}", file=sys.stderr)
         return 1
@@ -79,7 +138,16 @@ def _cmd_run(args: argparse.Namespace) -> int:
     outputs = loaded.scenario.outputs
     replay = args.replay if args.replay is not None else outputs.replay
     recorded = result.recording is not None
-    _post(out, tuple(replay) if recorded else (), recorded and (args.plots or outputs.plots), args.report)
+    stages = dict(result.stage_times_s)
+    post_wall = None
+    plots = recorded and (args.plots or outputs.plots)
+    if (recorded and replay) or plots or args.report:
+        t0 = time.perf_counter()
+        stages |= _post(out, tuple(replay) if recorded else (), plots, args.report,
+                        jobs_max=args.jobs)
+        post_wall = time.perf_counter() - t0
+    if args.verbose:
+        _print_times(stages, post_wall)
     return _EXIT[s.kind]
 
 
@@ -99,6 +167,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--report", action="store_true",
                    help="write DIR/report.html: certificate, graph, metrics, figures, 3D replay")
     p.add_argument("--quiet", action="store_true", help="no progress line, no summary")
+    p.add_argument("--verbose", action="store_true",
+                   help="print the wall time of each stage (build, simulate, write, replays, plots)")
+    p.add_argument("--threads", type=_positive, default=1,
+                   help="threads stepping the FMU instances (default 1; results are identical)")
+    p.add_argument("--jobs", type=_positive, default=None,
+                   help="worker processes for the replays and plots (default: the CPU count)")
+    p.add_argument("--no-cache", action="store_true",
+                   help="compile every FMU instead of taking unchanged ones from the build cache "
+                        "(also NISWARM_NO_CACHE=1; NISWARM_CACHE_DIR moves the cache)")
     p.add_argument("--allow-unstable", action="store_true",
                    help="run even when the stability certificate says the run diverges")
     p.set_defaults(handler=_cmd_run)

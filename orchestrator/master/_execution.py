@@ -33,16 +33,17 @@ from numpy.typing import NDArray
 from niswarm.models import (ATTITUDE_OUTPUTS, COMMAND_INPUTS, POSITION_OUTPUTS, THRUST_OUTPUTS,
                             WIND_INPUTS)
 
-from ._algorithm import Algorithm, SequentialAlgorithm
-from ._batch import BatchLibrary, RealBatch, RealCall, StepBatch
+from ._algorithm import Algorithm, AlgorithmKind, JacobiAlgorithm, SequentialAlgorithm
+from ._batch import (BatchLibrary, LoopFailure, LoopPhase, NativeLoop, RealBatch, RealCall,
+                     StepBatch, callable_from_c)
 from ._guards import check_positions
 from ._interrupt import interrupt_reason
 from ._proxy import SlaveFactory
 from ._slave import FmuError, FmuUnit, Slave
 from ._structure import SystemStructure
 
-__all__ = ["Execution", "Manipulator", "Measurement", "Observer", "RunStatus", "StartEvent",
-           "StatusKind", "StepEvent", "WindSource"]
+__all__ = ["BlockEvent", "Execution", "LoopPath", "Manipulator", "Measurement", "Observer",
+           "RunStatus", "StartEvent", "StatusKind", "StepEvent", "WindSource"]
 
 CONTROLLER_INPUTS = ("xi.x", "xi.y", "xi.z")
 WIND_INPUTS = ("wind.x", "wind.y", "wind.z")
@@ -50,6 +51,23 @@ CONTROLLER_OUTPUTS = ("u.x", "u.y", "u.z")
 
 
 _CHUNK = 1024  # communication points of h(t), r(t) evaluated at once
+_U_NOT_FINITE = "command u is not finite (NaN or inf)"
+_BLOCK_AGENT_POINTS = 1 << 16  # agent-points per C call in block mode (≈ 9 MB of buffers)
+
+
+class LoopPath(enum.StrEnum):
+    """Which step loop ran (``run.json``'s ``loop_path``).
+
+    ``PYTHON`` is the reference: the algorithm's phase methods, one batched call per
+    phase.  ``C_POINT`` makes one C call per communication point (the whole exchange and
+    every doStep) and calls observers' ``on_step``; ``C_BLOCK`` runs many points per C call
+    and gives observers :class:`BlockEvent` s (every observer has ``on_block``).  Both C
+    paths are bit-identical to ``PYTHON`` (tests/test_loop_paths.py).
+    """
+
+    PYTHON = "python"
+    C_POINT = "c-per-point"
+    C_BLOCK = "c-block"
 
 
 class StatusKind(enum.StrEnum):
@@ -117,6 +135,29 @@ class StepEvent(NamedTuple):  # a NamedTuple: immutable and cheap to make at eve
     extra: NDArray[np.float64]
 
 
+@dataclass(frozen=True, slots=True, eq=False)
+class BlockEvent:
+    """Consecutive communication points ``k0 .. k0 + count - 1`` at once (C block path):
+    the fields of :class:`StepEvent` with a leading point axis, read-only views
+    overwritten by the next block.
+
+    Attributes:
+        k0: first point; count: number of points; t: (count,) times t0 + k h [s];
+        y, y_measured, xi, u, h: (count, m, 3); r: (count, tau, 3); extra: (count, m, n_extra).
+    """
+
+    k0: int
+    count: int
+    t: NDArray[np.float64]
+    y: NDArray[np.float64]
+    y_measured: NDArray[np.float64]
+    xi: NDArray[np.float64]
+    u: NDArray[np.float64]
+    h: NDArray[np.float64]
+    r: NDArray[np.float64]
+    extra: NDArray[np.float64]
+
+
 class Observer(Protocol):
     """Watches an execution (the recorder, a progress line, a test probe)."""
 
@@ -124,7 +165,10 @@ class Observer(Protocol):
         """Once, after every slave is initialised and before the first point."""
 
     def on_step(self, event: StepEvent) -> None:
-        """At every communication point, after the exchange."""
+        """At every communication point, after the exchange.
+
+        An observer may also define ``on_block(event: BlockEvent)``, which then replaces
+        ``on_step``; when every observer has it, the C loop runs many points per call."""
 
     def on_end(self, status: RunStatus) -> None:
         """Once, after every slave is freed (also after a failure or Ctrl-C)."""
@@ -161,6 +205,21 @@ class Manipulator(Protocol):
         ...
 
 
+def _graph_offsets(L_f: object, L_tau: object, h: NDArray[np.float64],
+                   r: NDArray[np.float64]) -> NDArray[np.float64]:
+    """b_k = L_tau r_k - L_f h_k for every point of a chunk: h (n, m, 3), r (n, tau, 3) ->
+    (n, m, 3), C-contiguous.  One sparse product per matrix with the points side by side
+    as columns; each element is summed in the same order as a per-point product, so the
+    bits are those of ``L_tau @ r[k] - L_f @ h[k]``."""
+    n, m = h.shape[0], h.shape[1]
+
+    def columns(a: NDArray[np.float64]) -> NDArray[np.float64]:  # (n, rows, 3) -> (rows, n*3)
+        return np.ascontiguousarray(a.transpose(1, 0, 2)).reshape(a.shape[1], n * 3)
+
+    b = L_tau @ columns(r) - L_f @ columns(h)
+    return np.ascontiguousarray(np.asarray(b).reshape(m, n, 3).transpose(1, 0, 2))
+
+
 class WindSource(Protocol):
     """The air velocity at every agent (written to the plants' ``wind.x/y/z`` inputs)."""
 
@@ -192,17 +251,34 @@ class Execution:
         algorithm: the master algorithm (default :class:`SequentialAlgorithm`).
         observers: called in order at start, at every point and at the end.
         manipulators: applied in order to the measured positions at every point.
+        loop: force a step loop (``LoopPath.PYTHON``: the reference); None: the fastest
+            one this run allows (:meth:`loop_path` says which and why).
+        threads: threads stepping disjoint sets of FMU instances between exchanges (C
+            paths only; bit-identical to one thread).  Refused (one thread, with the
+            reason in :attr:`threads_reason`) on the Python path and when an FMU declares
+            ``canBeInstantiatedOnlyOncePerProcess``; at most one per agent.
         wind: the air velocity written to every plant with its command (None: the plants'
             ``wind`` inputs keep their start value, still air).
+
+    Raises:
+        ValueError: ``threads`` < 1.
     """
 
     def __init__(self, structure: SystemStructure, *, workdir: Path,
                  algorithm: Algorithm | None = None,
                  observers: Sequence[Observer] = (),
                  manipulators: Sequence[Manipulator] = (),
+                 loop: LoopPath | None = None, threads: int = 1,
                  wind: WindSource | None = None) -> None:
+        if not (isinstance(threads, int) and threads >= 1):
+            raise ValueError(f"'threads' must be an integer >= 1 (got {threads!r})")
         self.structure = structure
         self.wind = wind
+        self.requested_threads = threads
+        self._threads, self._threads_reason = 1, "one thread requested"
+        self.requested_loop = LoopPath(loop) if loop is not None else None
+        self._path, self._path_reason = LoopPath.PYTHON, "not started"
+        self._native: NativeLoop | None = None
         self.algorithm = algorithm or SequentialAlgorithm()
         self.observers = tuple(observers)
         self.manipulators = tuple(manipulators)
@@ -233,6 +309,26 @@ class Execution:
     def batched(self) -> bool:
         """Whether FMI calls go through the compiled batch loop (else a Python loop)."""
         return self._batched
+
+    @property
+    def loop_path(self) -> LoopPath:
+        """The step loop that ran (or runs); see :class:`LoopPath`."""
+        return self._path
+
+    @property
+    def loop_path_reason(self) -> str:
+        """Why :attr:`loop_path` was chosen (e.g. ``manipulators run in Python``)."""
+        return self._path_reason
+
+    @property
+    def threads(self) -> int:
+        """Threads that step the FMU instances (1 unless the C loop runs with more)."""
+        return self._threads
+
+    @property
+    def threads_reason(self) -> str:
+        """Why :attr:`threads` is what it is (e.g. an FMU that forbids it)."""
+        return self._threads_reason
 
     @property
     def extras(self) -> tuple[str, ...]:
@@ -280,7 +376,7 @@ class Execution:
                 _initialise(slave, choice.parameters, s.t0, t_end)
         # the C loop cannot call into a worker process: then the Python (reference) path
         lib = (BatchLibrary(None, None) if self._factory.out_of_process
-               else BatchLibrary.build(self.workdir))
+               else BatchLibrary.load())
         self._batched = lib.compiled
         self._plant_out = RealBatch(lib, RealCall.GET, plants,
                                     [p.block([*POSITION_OUTPUTS, *self._extras]) for p in plants])
@@ -294,12 +390,55 @@ class Execution:
                          if self.wind is not None else None)
         self._step = StepBatch(lib, self.slaves)
         self._extra = _read_only(self._plant_out.values[:, 3:])  # its buffer is never reallocated
+        self._path, self._path_reason = self._choose_path(lib)
+        if self._path is not LoopPath.PYTHON:
+            self._threads, self._threads_reason = self._choose_threads()
+            self._native = NativeLoop(
+                lib, plant_out=self._plant_out, plant_in=self._plant_in, ctrl_in=self._ctrl_in,
+                ctrl_out=self._ctrl_out, step=self._step, L_f=s.L_f, t0=s.t0, h=s.step,
+                jacobi=self.algorithm.kind is AlgorithmKind.JACOBI, threads=self._threads,
+                position_bound=s.scenario.simulation.position_bound)
+        elif self.requested_threads > 1:
+            self._threads_reason = f"the {self._path.value} path runs on one thread"
+
+    def _choose_threads(self) -> tuple[int, str]:
+        """Threads for the C loop: as requested, unless an FMU forbids sharing a process."""
+        wanted = self.requested_threads
+        if wanted == 1:
+            return 1, "one thread requested"
+        once = sorted(u.path.name for u in self._units.values()
+                      if getattr(u.model_description.coSimulation,
+                                 "canBeInstantiatedOnlyOncePerProcess", False))
+        if once:
+            return 1, f"refused: {', '.join(once)} declares canBeInstantiatedOnlyOncePerProcess"
+        n = min(wanted, self.structure.m)
+        return n, "requested" if n == wanted else f"requested {wanted}, one per agent at most"
+
+    def _choose_path(self, lib: BatchLibrary) -> tuple[LoopPath, str]:
+        """The one place that decides which step loop runs, and why."""
+        if self.requested_loop is LoopPath.PYTHON:
+            return LoopPath.PYTHON, "requested"
+        if not all(callable_from_c(x) for x in self.slaves):
+            return LoopPath.PYTHON, "an out-of-process FMU is called from Python"
+        if lib.loop is None:
+            return LoopPath.PYTHON, "no C compiler: the batch loop is not compiled"
+        if self.manipulators:
+            return LoopPath.PYTHON, "manipulators run in Python"
+        if self.wind is not None:
+            return LoopPath.PYTHON, "the wind field runs in Python"
+        if type(self.algorithm) not in (SequentialAlgorithm, JacobiAlgorithm):
+            return LoopPath.PYTHON, f"algorithm {type(self.algorithm).__name__} runs in Python"
+        blocks = all(callable(getattr(o, "on_block", None)) for o in self.observers)
+        if self.requested_loop is LoopPath.C_POINT or not blocks:
+            return LoopPath.C_POINT, ("requested" if self.requested_loop is LoopPath.C_POINT
+                                      else "an observer needs every point (no on_block)")
+        return LoopPath.C_BLOCK, "every observer takes blocks"
 
     # ------------------------------------------------------------------ phases used by algorithms
     def read_plants(self) -> None:
         """y (and the extras: attitude, thrusts) from every plant, one batched call; then
         every manipulator in order makes the measured positions."""
-        self._plant_out()
+        self._plant_out(self.structure.time(self._k))
         self._y[:] = self._plant_out.values[:, :3]
         check_positions(self._y, bound=self.structure.scenario.simulation.position_bound,
                         agents=self.structure.agents, plants=self._plants,
@@ -323,24 +462,24 @@ class Execution:
     def write_xi(self) -> None:
         """xi_i to every controller, one batched call."""
         self._ctrl_in.values[:] = self._xi
-        self._ctrl_in()
+        self._ctrl_in(self.structure.time(self._k))
 
     def read_u(self) -> None:
         """u_i from every controller, one batched call."""
-        self._ctrl_out()
+        self._ctrl_out(self.structure.time(self._k))
         self._u[:] = self._ctrl_out.values
         if not np.isfinite(self._u).all():
             bad = int(np.flatnonzero(~np.isfinite(self._u).all(axis=1))[0])
             raise FmuError(self._controllers[bad].name, "fmi2GetReal",
-                           self.structure.time(self._k), "command u is not finite (NaN or inf)")
+                           self.structure.time(self._k), _U_NOT_FINITE)
 
     def write_u(self) -> None:
         """u_i to every plant, one batched call (and the wind, when there is one)."""
         self._plant_in.values[:] = self._u
-        self._plant_in()
+        self._plant_in(self.structure.time(self._k))
         if self._wind_in is not None:
             self._wind_in.values[:] = self.wind.velocity(self._k)
-            self._wind_in()
+            self._wind_in(self.structure.time(self._k))
 
     def compute_xi(self, k: int) -> None:
         """xi = L_f (y - h) + L_tau r = L_f y + b_k, with b_k = L_tau r(t_k) - L_f h(t_k)
@@ -359,8 +498,7 @@ class Execution:
         ks = np.arange(k, min(k + _CHUNK, s.n_steps + 1))
         t = s.t0 + ks * s.step  # t_k = t0 + k h, from the integer counter
         self._chunk_h, self._chunk_r = s.signals.formation(t), s.signals.targets(t)
-        L_f, L_tau = s.L_f, s.L_tau
-        self._chunk_b = np.stack([L_tau @ r - L_f @ h for h, r in zip(self._chunk_h, self._chunk_r)])
+        self._chunk_b = _graph_offsets(s.L_f, s.L_tau, self._chunk_h, self._chunk_r)
         self._chunk_start = k
 
     def step_all(self, k: int) -> None:
@@ -374,6 +512,105 @@ class Execution:
         measured = y if self._y_measured is self._y else self._y_measured
         return StepEvent(k, self.structure.time(k), y, measured, xi, u, h, r, self._extra)
 
+    def _run_python(self, n: int) -> None:
+        """The reference loop: the algorithm's phases, observers, then every doStep."""
+        for k in range(n + 1):
+            self._k = k
+            self.algorithm.exchange(self, k)
+            if self.observers:
+                event = self._event(k)
+                for obs in self.observers:
+                    obs.on_step(event)
+            if k < n:
+                self.algorithm.advance(self, k)
+
+    def _run_native(self, n: int) -> None:
+        """The C loop: points in calls of ``size`` (1 on :attr:`LoopPath.C_POINT`), never
+        across a chunk of precomputed b_k; observers after each call."""
+        m = self.structure.m
+        size = 1 if self._path is LoopPath.C_POINT else max(1, min(_CHUNK, _BLOCK_AGENT_POINTS // m))
+        out = np.zeros((size, m, self._plant_out.k))
+        xi, u = np.zeros((size, m, 3)), np.zeros((size, m, 3))
+        k = 0
+        while k <= n:
+            self._k = k
+            j = k - self._chunk_start
+            if not 0 <= j < len(self._chunk_b):
+                self._load_chunk(k)
+                j = 0
+            count = min(size, n + 1 - k, len(self._chunk_b) - j)
+            done, failure = self._native.run(k, count, self._chunk_b[j:], out, xi, u)
+            if done:
+                self._deliver(k, done, j, out, xi, u)
+                self._k = k + done - 1
+            k += done
+            if failure is not None and failure.phase is LoopPhase.Y_CHECK:
+                self._reference_point(k)  # the guard of the reference path decides
+                k += 1
+            elif failure is not None:
+                self._k = failure.k
+                self._raise(failure)
+
+    def _reference_point(self, k: int) -> None:
+        """Point ``k`` (every doStep to t_k already done) on the reference path: its
+        exchange, then the observers."""
+        self._k = k
+        last = self._native.last_out  # the plant outputs of point k - 1 (Jacobi's xi)
+        self._plant_out.values[:] = last
+        self._y[:] = last[:, :3]
+        self._y_measured = self._y
+        self.algorithm.exchange(self, k)
+        last[:] = self._plant_out.values  # for the C loop's next point
+        if self._path is LoopPath.C_POINT:
+            event = self._event(k)
+            for obs in self.observers:
+                obs.on_step(event)
+            return
+        one = BlockEvent(k, 1, np.array([self.structure.time(k)]), *(
+            _read_only(a[None]) for a in (self._y, self._y_measured, self._xi, self._u,
+                                          self._h, self._r, self._plant_out.values[:, 3:])))
+        for obs in self.observers:
+            obs.on_block(one)
+
+    def _deliver(self, k0: int, count: int, j: int, out: NDArray[np.float64],
+                 xi: NDArray[np.float64], u: NDArray[np.float64]) -> None:
+        """Points ``k0 ..`` just computed by C (``j``: their row in the chunk) to observers."""
+        if self._path is LoopPath.C_POINT:
+            self._plant_out.values[:] = out[0]
+            self._y[:], self._xi[:], self._u[:] = out[0, :, :3], xi[0], u[0]
+            self._h[:], self._r[:] = self._chunk_h[j], self._chunk_r[j]
+            event = self._event(k0)
+            for obs in self.observers:
+                obs.on_step(event)
+            return
+        s = self.structure
+        y = _read_only(out[:count, :, :3])
+        block = BlockEvent(k0, count, s.t0 + np.arange(k0, k0 + count) * s.step, y, y,
+                           _read_only(xi[:count]), _read_only(u[:count]),
+                           _read_only(self._chunk_h[j:j + count]),
+                           _read_only(self._chunk_r[j:j + count]), _read_only(out[:count, :, 3:]))
+        for obs in self.observers:
+            obs.on_block(block)
+
+    def _raise(self, failure: LoopFailure) -> None:
+        """Raise the :class:`FmuError` the Python path raises for the same failure."""
+        t = self.structure.time(failure.k)
+        i, status = failure.index, failure.status
+        if failure.phase is LoopPhase.DO_STEP:
+            slave = self._step.slaves[i]
+            slave.time = t
+            slave.check("fmi2DoStep", status)
+        elif failure.phase is LoopPhase.U_NOT_FINITE:
+            raise FmuError(self._controllers[i].name, "fmi2GetReal", t, _U_NOT_FINITE)
+        else:
+            slaves, call = {LoopPhase.GET_Y: (self._plants, "fmi2GetReal"),
+                            LoopPhase.SET_XI: (self._controllers, "fmi2SetReal"),
+                            LoopPhase.GET_U: (self._controllers, "fmi2GetReal"),
+                            LoopPhase.SET_U: (self._plants, "fmi2SetReal")}[failure.phase]
+            slaves[i].time = t
+            slaves[i].check(call, status)
+        raise FmuError("C loop", failure.phase.name, t, f"status {status}")  # check() raised
+
     def run(self) -> RunStatus:
         """Run to the end; never raises for FMU errors or Ctrl-C (see the status)."""
         status = RunStatus(StatusKind.COMPLETED, steps_completed=0)
@@ -383,15 +620,10 @@ class Execution:
             start = StartEvent(self.structure, self._extras)
             for obs in self.observers:
                 obs.on_start(start)
-            for k in range(n + 1):
-                self._k = k
-                self.algorithm.exchange(self, k)
-                if self.observers:
-                    event = self._event(k)
-                    for obs in self.observers:
-                        obs.on_step(event)
-                if k < n:
-                    self.algorithm.advance(self, k)
+            if self._native is None:
+                self._run_python(n)
+            else:
+                self._run_native(n)
             status = RunStatus(StatusKind.COMPLETED, steps_completed=n)
         except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM inside terminate_as_interrupt
             status = RunStatus(StatusKind.INTERRUPTED, f"{interrupt_reason(exc)} at t = "
@@ -410,6 +642,8 @@ class Execution:
     def free(self) -> None:
         """Terminate and free every instance (:meth:`run` does this itself; for callers
         that called :meth:`instantiate` directly)."""
+        if self._native is not None:
+            self._native.close()  # worker threads stop before any instance is freed
         for slave in (*self._controllers, *self._plants):
             try:
                 slave.terminate()

@@ -1,15 +1,23 @@
-/* niswarm: one call from Python runs one FMI function on many FMU instances.
+/* niswarm: the co-simulation master's hot loops in C.
  *
- * The co-simulation master makes the same call (fmi2SetReal, fmi2GetReal, fmi2DoStep) on
- * every instance at every communication point.  From Python each call costs a few
- * microseconds of ctypes overhead, about as much as an RK4 doStep itself; these loops make
- * it one ctypes call per phase.  The function pointers are the instances' own (each FMU's
- * library), so this is exactly the sequence of FMI calls the Python loop would make.
+ * niswarm_batch_real / niswarm_batch_step: one FMI function (fmi2SetReal, fmi2GetReal,
+ * fmi2DoStep) on many FMU instances in one call from Python.  Both stop at the first
+ * instance whose status is above fmi2Warning and return its index (or -1 when all
+ * succeeded); statuses[i] holds each status for the caller to check.
  *
- * Both loops stop at the first instance whose status is above fmi2Warning and return its
- * index (or -1 when all succeeded); statuses[i] holds each status for the caller to check.
+ * niswarm_loop_run: whole communication points.  Per point k it makes exactly the FMI
+ * calls, in exactly the order, of the Python reference path (master/_execution.py with
+ * the sequential or Jacobi algorithm): every slave's doStep from t_{k-1} (k > 0), read
+ * every plant's outputs, check y finite, xi = L_f y + b_k (CSR, summed in scipy's order),
+ * write xi, read u, check u finite, write u (Jacobi, k > 0: xi from the previous point's
+ * positions, u read before xi is written).  The
+ * arithmetic is the same sequence of IEEE operations as numpy's (compiled with
+ * -ffp-contract=off: no fused multiply-add), so both paths give bit-identical results.
+ * The function pointers are the instances' own (each FMU's library).
  */
+#include <math.h>
 #include <stddef.h>
+#include <stdint.h>
 
 typedef int (*niswarm_real_fn)(void *, const unsigned int *, size_t, double *);
 typedef int (*niswarm_step_fn)(void *, double, double, int);
@@ -32,4 +40,385 @@ int niswarm_batch_step(size_t n, void *const *fns, void *const *comps, double t,
         if (statuses[i] > 1) return (int)i;
     }
     return -1;
+}
+
+/* Phases, as reported in niswarm_loop.fail_phase (values match LoopPhase in _batch.py). */
+enum {
+    NSW_OK = 0, NSW_DO_STEP = 1, NSW_GET_Y = 2, NSW_Y_CHECK = 3, NSW_SET_XI = 4,
+    NSW_GET_U = 5, NSW_U_NOT_FINITE = 6, NSW_SET_U = 7
+};
+
+typedef struct {
+    int phase, index, status;
+    long k;
+} niswarm_failure;
+
+typedef struct niswarm_pool niswarm_pool;
+
+typedef struct {
+    size_t m;                           /* agents */
+    size_t n_out;                       /* plant outputs read per agent: 3 positions + extras */
+    void *const *plant_get, *const *plant_set, *const *plant_comp;
+    const unsigned int *const *plant_out_vr, *const *plant_in_vr;
+    void *const *ctrl_get, *const *ctrl_set, *const *ctrl_comp;
+    const unsigned int *const *ctrl_in_vr, *const *ctrl_out_vr;
+    size_t n_step;                      /* every slave in step order */
+    void *const *step_fn, *const *step_comp;
+    const int32_t *indptr, *indices;    /* L_f in CSR */
+    const double *data;
+    double t0, h;                       /* t_k = t0 + k h */
+    double y_bound2;                    /* flag a point whose |y_i|^2 is not <= this */
+    double *last_out;                   /* (m, n_out): the plant outputs of the last point done */
+    int jacobi;                         /* 0: sequential, 1: Jacobi */
+    int fail_phase, fail_index, fail_status;  /* set when a point fails */
+    long fail_k;
+    niswarm_pool *pool;                 /* worker threads (niswarm_pool_start), or NULL */
+} niswarm_loop;
+
+/* The slice of the work one thread does: agents [lo, hi) and, when it owns the steps,
+ * step slots [step_lo, step_hi) (agent i's controller and plant are slots 2i and 2i+1). */
+typedef struct {
+    size_t lo, hi, step_lo, step_hi;
+} niswarm_slice;
+
+static int fail(niswarm_failure *f, int phase, size_t i, int status, long k)
+{
+    f->phase = phase;
+    f->index = (int)i;
+    f->status = status;
+    f->k = k;
+    return 1;
+}
+
+static int read_block(const niswarm_slice *r, void *const *fns, void *const *comps,
+                      const unsigned int *const *vrs, size_t width, double *values, int phase,
+                      long k, niswarm_failure *f)
+{
+    for (size_t i = r->lo; i < r->hi; ++i) {
+        int s = ((niswarm_real_fn)fns[i])(comps[i], vrs[i], width, values + i * width);
+        if (s > 1) return fail(f, phase, i, s, k);
+    }
+    return 0;
+}
+
+static int write_block(const niswarm_slice *r, void *const *fns, void *const *comps,
+                       const unsigned int *const *vrs, double *values, int phase, long k,
+                       niswarm_failure *f)
+{
+    for (size_t i = r->lo; i < r->hi; ++i) {
+        int s = ((niswarm_real_fn)fns[i])(comps[i], vrs[i], 3, values + 3 * i);
+        if (s > 1) return fail(f, phase, i, s, k);
+    }
+    return 0;
+}
+
+static int finite_rows(const niswarm_slice *r, const double *v, size_t width, int phase,
+                       long k, niswarm_failure *f)
+{
+    for (size_t i = r->lo; i < r->hi; ++i)
+        for (size_t d = 0; d < 3; ++d)
+            if (!isfinite(v[i * width + d])) return fail(f, phase, i, 0, k);
+    return 0;
+}
+
+/* Flag point k when a position is not finite or may exceed the bound (y_bound2 is the
+ * squared bound shrunk by a relative 1e-9, so no point the exact guard would stop passes):
+ * the caller then redoes the point on the Python reference path, whose guard decides. */
+static int check_positions(const niswarm_loop *c, const niswarm_slice *r, const double *y,
+                           long k, niswarm_failure *f)
+{
+    for (size_t i = r->lo; i < r->hi; ++i) {
+        const double *p = y + i * c->n_out;
+        const double ss = p[0] * p[0] + p[1] * p[1] + p[2] * p[2];
+        if (!(ss <= c->y_bound2)) return fail(f, NSW_Y_CHECK, i, 0, k);
+    }
+    return 0;
+}
+
+/* xi = L_f y + b for rows [lo, hi): y rows of width `width` (positions first), xi, b (m, 3).
+ * Each row sums in stored order from 0, then adds b: scipy's csr_matvecs, then np.add. */
+static void graph_sum(const niswarm_loop *c, const niswarm_slice *r, const double *y,
+                      size_t width, const double *b, double *xi)
+{
+    for (size_t i = r->lo; i < r->hi; ++i) {
+        double acc[3] = {0.0, 0.0, 0.0};
+        for (int32_t jj = c->indptr[i]; jj < c->indptr[i + 1]; ++jj) {
+            const double a = c->data[jj];
+            const double *x = y + (size_t)c->indices[jj] * width;
+            acc[0] += a * x[0];
+            acc[1] += a * x[1];
+            acc[2] += a * x[2];
+        }
+        xi[3 * i] = acc[0] + b[3 * i];
+        xi[3 * i + 1] = acc[1] + b[3 * i + 1];
+        xi[3 * i + 2] = acc[2] + b[3 * i + 2];
+    }
+}
+
+/* First half of point k on a slice: doStep from t_{k-1} (k > 0), read y (and u for Jacobi). */
+static int point_first(const niswarm_loop *c, const niswarm_slice *r, long k, double *out,
+                       double *u, niswarm_failure *f)
+{
+    if (k > 0) {
+        const double t = c->t0 + (double)(k - 1) * c->h;
+        for (size_t i = r->step_lo; i < r->step_hi; ++i) {
+            int s = ((niswarm_step_fn)c->step_fn[i])(c->step_comp[i], t, c->h, 1);
+            if (s > 1) return fail(f, NSW_DO_STEP, i, s, k - 1);
+        }
+    }
+    if (read_block(r, c->plant_get, c->plant_comp, c->plant_out_vr, c->n_out, out, NSW_GET_Y, k, f))
+        return 1;
+    if (check_positions(c, r, out, k, f)) return 1;
+    if (c->jacobi && k > 0) {
+        if (read_block(r, c->ctrl_get, c->ctrl_comp, c->ctrl_out_vr, 3, u, NSW_GET_U, k, f)) return 1;
+        if (finite_rows(r, u, 3, NSW_U_NOT_FINITE, k, f)) return 1;
+    }
+    return 0;
+}
+
+/* Second half (needs every agent's y): xi, write xi, (read u), write u.  Jacobi (k > 0):
+ * xi from the positions of the previous point `prev` (the base station's inputs), u read
+ * in the first half; at k = 0 every algorithm runs the sequential order. */
+static int point_second(const niswarm_loop *c, const niswarm_slice *r, long k, const double *b,
+                        const double *out, const double *prev, double *xi, double *u,
+                        niswarm_failure *f)
+{
+    const int jacobi = c->jacobi && k > 0;
+    graph_sum(c, r, jacobi ? prev : out, c->n_out, b, xi);
+    if (write_block(r, c->ctrl_set, c->ctrl_comp, c->ctrl_in_vr, xi, NSW_SET_XI, k, f)) return 1;
+    if (!jacobi) {
+        if (read_block(r, c->ctrl_get, c->ctrl_comp, c->ctrl_out_vr, 3, u, NSW_GET_U, k, f)) return 1;
+        if (finite_rows(r, u, 3, NSW_U_NOT_FINITE, k, f)) return 1;
+    }
+    return write_block(r, c->plant_set, c->plant_comp, c->plant_in_vr, u, NSW_SET_U, k, f);
+}
+
+/* Keep the plant outputs of the last point done (the next call's Jacobi xi needs them). */
+static void keep_last(niswarm_loop *c, const double *out, long done)
+{
+    if (done <= 0) return;
+    const double *src = out + (size_t)(done - 1) * c->m * c->n_out;
+    for (size_t i = 0; i < c->m * c->n_out; ++i) c->last_out[i] = src[i];
+}
+
+static void report(niswarm_loop *c, const niswarm_failure *f)
+{
+    c->fail_phase = f->phase;
+    c->fail_index = f->index;
+    c->fail_status = f->status;
+    c->fail_k = f->k;
+}
+
+/* ------------------------------------------------------------------ worker threads
+ * n threads (the caller is thread 0) each own a contiguous slice of agents and the two
+ * step slots of each.  Per point: every thread runs point_first on its slice; barrier;
+ * point_second; barrier.  Each FMU instance gets exactly the calls, in exactly the order,
+ * of the one-thread loop; only calls on different instances overlap (the FMUs keep no
+ * shared mutable state), so the results are bit-identical.  After a barrier every thread
+ * sees every failure and all stop at the same point; the failure reported is the one
+ * the one-thread loop meets first (lowest phase rank, then lowest index). */
+#include <pthread.h>
+#include <stdlib.h>
+
+struct niswarm_pool {
+    niswarm_loop *c;
+    int n;
+    pthread_t *threads;
+    pthread_barrier_t barrier;
+    niswarm_slice *slices;
+    niswarm_failure *fails;
+    long k0, count, done;
+    const double *b;
+    double *out, *xi, *u;
+    int quit, ready, parity;
+    pthread_mutex_t gate;              /* workers wait here until every thread exists */
+    pthread_cond_t opened;
+};
+
+typedef struct {
+    niswarm_pool *pool;
+    int id;
+} niswarm_worker;
+
+static int phase_rank(int jacobi, int phase)
+{   /* the order in which the one-thread loop meets the phases */
+    static const int seq[] = {0, 1, 2, 3, 4, 5, 6, 7};
+    static const int jac[] = {0, 1, 2, 3, 6, 4, 5, 7};  /* step, y, y?, u, u?, xi, u-set */
+    return jacobi ? jac[phase] : seq[phase];
+}
+
+/* Failure slots come in two sets used on alternate barriers: a thread writes its slot of
+ * set `parity` before a barrier and every thread reads that whole set after it; the next
+ * half-point writes the other set, which nobody reads until the next barrier (by then
+ * every thread has finished reading this one). */
+static int any_failure(const niswarm_pool *p, int parity)
+{
+    for (int i = 0; i < p->n; ++i)
+        if (p->fails[parity * p->n + i].phase != NSW_OK) return 1;
+    return 0;
+}
+
+static void pool_points(niswarm_pool *p, int id)
+{
+    const niswarm_loop *c = p->c;
+    const niswarm_slice *r = &p->slices[id];
+    const size_t m = c->m;
+    int parity = 0;
+    for (long j = 0; j < p->count; ++j) {
+        const long k = p->k0 + j;
+        double *out = p->out + (size_t)j * m * c->n_out;
+        double *xi = p->xi + (size_t)j * m * 3, *u = p->u + (size_t)j * m * 3;
+        niswarm_failure *f = &p->fails[parity * p->n + id];
+        f->phase = NSW_OK;
+        point_first(c, r, k, out, u, f);
+        pthread_barrier_wait(&p->barrier);
+        if (any_failure(p, parity)) break;
+        parity ^= 1;
+        f = &p->fails[parity * p->n + id];
+        f->phase = NSW_OK;
+        const double *prev = j ? out - m * c->n_out : c->last_out;
+        point_second(c, r, k, p->b + (size_t)j * m * 3, out, prev, xi, u, f);
+        pthread_barrier_wait(&p->barrier);
+        if (any_failure(p, parity)) break;
+        parity ^= 1;
+        if (id == 0) p->done = j + 1;
+    }
+    if (id == 0) p->parity = parity;
+}
+
+static void *pool_main(void *arg)
+{
+    niswarm_worker *w = arg;
+    niswarm_pool *p = w->pool;
+    pthread_mutex_lock(&p->gate);
+    while (!p->ready && !p->quit) pthread_cond_wait(&p->opened, &p->gate);
+    const int quit = p->quit;
+    pthread_mutex_unlock(&p->gate);
+    while (!quit) {
+        pthread_barrier_wait(&p->barrier);  /* a job (or quit) is posted */
+        if (p->quit) break;
+        pool_points(p, w->id);
+        pthread_barrier_wait(&p->barrier);  /* job finished */
+    }
+    free(w);
+    return NULL;
+}
+
+static void pool_free(niswarm_pool *p)
+{
+    pthread_barrier_destroy(&p->barrier);
+    pthread_mutex_destroy(&p->gate);
+    pthread_cond_destroy(&p->opened);
+    free(p->threads); free(p->slices); free(p->fails); free(p);
+}
+
+/* Start n - 1 worker threads for loop c (n >= 2; agents split as evenly as possible).
+ * Returns 0, or -1 when threads cannot be created (c->pool stays NULL). */
+int niswarm_pool_start(niswarm_loop *c, int n)
+{
+    if (n < 2 || c->n_step != 2 * c->m || (size_t)n > c->m) return -1;
+    niswarm_pool *p = calloc(1, sizeof *p);
+    if (!p) return -1;
+    p->c = c;
+    p->n = n;
+    p->threads = calloc((size_t)n, sizeof *p->threads);
+    p->slices = calloc((size_t)n, sizeof *p->slices);
+    p->fails = calloc(2 * (size_t)n, sizeof *p->fails);
+    if (!p->threads || !p->slices || !p->fails || pthread_barrier_init(&p->barrier, NULL, (unsigned)n)) {
+        free(p->threads); free(p->slices); free(p->fails); free(p);
+        return -1;
+    }
+
+    for (int i = 0; i < n; ++i) {
+        p->slices[i].lo = c->m * (size_t)i / (size_t)n;
+        p->slices[i].hi = c->m * (size_t)(i + 1) / (size_t)n;
+        p->slices[i].step_lo = 2 * p->slices[i].lo;
+        p->slices[i].step_hi = 2 * p->slices[i].hi;
+    }
+    pthread_mutex_init(&p->gate, NULL);
+    pthread_cond_init(&p->opened, NULL);
+    int started = 1;
+    for (int i = 1; i < n; ++i) {
+        niswarm_worker *w = malloc(sizeof *w);
+        if (!w) break;
+        w->pool = p;
+        w->id = i;
+        if (pthread_create(&p->threads[i], NULL, pool_main, w)) {
+            free(w);
+            break;
+        }
+        ++started;
+    }
+    pthread_mutex_lock(&p->gate);
+    p->ready = started == n;
+    p->quit = !p->ready;
+    pthread_cond_broadcast(&p->opened);
+    pthread_mutex_unlock(&p->gate);
+    if (p->quit) {  /* fewer threads than asked: the started ones exit at the gate */
+        for (int i = 1; i < started; ++i) pthread_join(p->threads[i], NULL);
+        pool_free(p);
+        return -1;
+    }
+    c->pool = p;
+    return 0;
+}
+
+/* Stop and join the worker threads of c (no-op without a pool). */
+void niswarm_pool_stop(niswarm_loop *c)
+{
+    niswarm_pool *p = c->pool;
+    if (!p) return;
+    p->quit = 1;
+    pthread_barrier_wait(&p->barrier);  /* the workers wake, see quit and exit */
+    for (int i = 1; i < p->n; ++i) pthread_join(p->threads[i], NULL);
+    pool_free(p);
+    c->pool = NULL;
+}
+
+static long pool_run(niswarm_loop *c, long k0, long count, const double *b, double *out,
+                     double *xi, double *u)
+{
+    niswarm_pool *p = c->pool;
+    p->k0 = k0; p->count = count; p->b = b; p->out = out; p->xi = xi; p->u = u; p->done = 0;
+    pthread_barrier_wait(&p->barrier);  /* post the job */
+    pool_points(p, 0);
+    pthread_barrier_wait(&p->barrier);  /* every worker finished */
+    const niswarm_failure *first = NULL;
+    for (int i = 0; i < p->n && p->done < count; ++i) {  /* the set of the last barrier */
+        const niswarm_failure *f = &p->fails[p->parity * p->n + i];
+        if (f->phase == NSW_OK) continue;
+        if (!first || phase_rank(c->jacobi, f->phase) < phase_rank(c->jacobi, first->phase)
+            || (f->phase == first->phase && f->index < first->index))
+            first = f;
+    }
+    if (first) report(c, first);
+    keep_last(c, out, p->done);
+    return p->done;
+}
+
+/* Points k0 .. k0 + count - 1.  b: (count, m, 3); out: (count, m, n_out) plant outputs;
+ * xi, u: (count, m, 3).  Returns the number of points completed (count on success); on a
+ * failure c->fail_* say where (fail_k: the point; for a doStep, the step's start point). */
+long niswarm_loop_run(niswarm_loop *c, long k0, long count, const double *b, double *out,
+                      double *xi, double *u)
+{
+    const size_t m = c->m;
+    c->fail_phase = NSW_OK;
+    if (c->pool) return pool_run(c, k0, count, b, out, xi, u);
+    const niswarm_slice all = {0, m, 0, c->n_step};
+    niswarm_failure f = {NSW_OK, 0, 0, 0};
+    for (long j = 0; j < count; ++j) {
+        const long k = k0 + j;
+        double *o = out + (size_t)j * m * c->n_out;
+        double *x = xi + (size_t)j * m * 3, *v = u + (size_t)j * m * 3;
+        const double *prev = j ? o - m * c->n_out : c->last_out;
+        if (point_first(c, &all, k, o, v, &f)
+            || point_second(c, &all, k, b + (size_t)j * m * 3, o, prev, x, v, &f)) {
+            report(c, &f);
+            keep_last(c, out, j);
+            return j;
+        }
+    }
+    keep_last(c, out, count);
+    return count;
 }

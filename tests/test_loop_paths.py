@@ -1,0 +1,203 @@
+"""The C step loops (one call per point, many points per call) are bit-identical to the
+Python reference path on Exp 1 and Exp 2 with both plants and both algorithms; runs with
+manipulators fall back to the Python path (and say so); failures name the same instance."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from niswarm.orchestrator import (
+    AlgorithmKind,
+    LoopPath,
+    PlantKind,
+    RunResult,
+    StepEvent,
+    load_scenario,
+    run_scenario,
+)
+from run_helpers import SCENARIOS
+
+_FIELDS = ("t", "y", "e", "xi", "u", "r", "h", "c", "q", "thrust")
+
+
+class _EveryPoint:
+    """An observer without ``on_block``: forces the per-point C path."""
+
+    def __init__(self) -> None:
+        self.points = 0
+
+    def on_start(self, event: object) -> None:
+        pass
+
+    def on_step(self, event: StepEvent) -> None:
+        self.points += 1
+
+    def on_end(self, status: object) -> None:
+        pass
+
+
+def _same(a: RunResult, b: RunResult) -> None:
+    assert str(a.status) == str(b.status)
+    for name in _FIELDS:
+        x, y = getattr(a.recording, name), getattr(b.recording, name)
+        assert (x is None) == (y is None), name
+        if x is not None:
+            assert x.shape == y.shape and np.array_equal(x, y), name  # bit for bit
+    assert a.metrics == b.metrics
+
+
+def _loaded(name: str, *, duration: float | None = None, **measurement: float):
+    loaded = load_scenario(SCENARIOS / name)
+    sc = loaded.scenario
+    update = {}
+    if duration is not None:
+        update["simulation"] = sc.simulation.model_copy(update={"duration": duration})
+    if measurement:
+        update["measurement"] = sc.measurement.model_copy(update=measurement)
+    return type(loaded)(sc.model_copy(update=update), loaded.source, loaded.text)
+
+
+@pytest.mark.parametrize("plant", [PlantKind.QUADCOPTER, PlantKind.DOUBLE_INTEGRATOR])
+@pytest.mark.parametrize("name", ["exp1.toml", "exp2.toml"])
+def test_c_paths_are_bit_identical_to_the_python_path(name: str, plant: PlantKind) -> None:
+    loaded = _loaded(name, duration=20.0)
+    ref = run_scenario(loaded, plant=plant, loop=LoopPath.PYTHON)
+    block = run_scenario(loaded, plant=plant)
+    probe = _EveryPoint()
+    point = run_scenario(loaded, plant=plant, observers=[probe])
+    assert ref.completed
+    assert (ref.run_info["loop_path"], block.run_info["loop_path"], point.run_info["loop_path"]) \
+        == ("python", "c-block", "c-per-point")
+    assert probe.points == ref.run_info["n_steps"] + 1
+    _same(ref, block)
+    _same(ref, point)
+
+
+def test_jacobi_c_path_is_bit_identical(tmp_path: Path) -> None:
+    loaded = _loaded("exp2.toml", duration=10.0)
+    ref = run_scenario(loaded, algorithm=AlgorithmKind.JACOBI, loop=LoopPath.PYTHON)
+    fast = run_scenario(loaded, algorithm=AlgorithmKind.JACOBI)
+    assert fast.run_info["loop_path"] == "c-block"
+    _same(ref, fast)
+    # and it is another schedule than the sequential one (the test can fail)
+    seq = run_scenario(loaded)
+    assert not np.array_equal(seq.recording.y, fast.recording.y)
+
+
+@pytest.mark.parametrize("plant", [PlantKind.QUADCOPTER, PlantKind.DOUBLE_INTEGRATOR])
+@pytest.mark.parametrize("measurement", [{"position_noise_std": 0.01}, {"delay_steps": 3},
+                                         {"position_noise_std": 0.01, "delay_steps": 2}])
+def test_manipulators_fall_back_to_the_python_path(plant: PlantKind, measurement: dict) -> None:
+    loaded = _loaded("exp1.toml", duration=5.0, **measurement)
+    auto = run_scenario(loaded, plant=plant)
+    ref = run_scenario(loaded, plant=plant, loop=LoopPath.PYTHON)
+    assert auto.run_info["loop_path"] == "python"
+    assert auto.run_info["loop_path_reason"] == "manipulators run in Python"
+    assert ref.run_info["loop_path_reason"] == "requested"
+    _same(ref, auto)
+    # the manipulators act: the run differs from the unmanipulated one
+    clean = run_scenario(_loaded("exp1.toml", duration=5.0), plant=plant)
+    assert not np.array_equal(clean.recording.y, auto.recording.y)
+
+
+def test_record_every_keeps_the_same_rows() -> None:
+    loaded = _loaded("exp1.toml", duration=12.34)
+    sc = loaded.scenario
+    sparse = type(loaded)(sc.model_copy(update={"outputs": sc.outputs.model_copy(
+        update={"record_every": 7})}), loaded.source, loaded.text)
+    ref = run_scenario(sparse, loop=LoopPath.PYTHON)
+    block = run_scenario(sparse)
+    assert block.run_info["loop_path"] == "c-block"
+    assert ref.recording.n == 1234 // 7 + 1
+    _same(ref, block)
+
+
+@pytest.mark.parametrize("sigma", [1e300, 1e154, 1e5])
+def test_a_failing_point_gives_the_same_status_and_recording(sigma: float) -> None:
+    """sigma so large that the loop blows up: the controller refuses a non-finite output
+    or the divergence guard (position_bound) stops the run; the C path flags the point
+    and redoes it on the reference path, so both name the same instance and time and
+    keep the same points."""
+    loaded = _loaded("exp1.toml", duration=1.0)
+    sc = loaded.scenario
+    loaded = type(loaded)(sc.model_copy(update={"controller": sc.controller.model_copy(
+        update={"sigma": sigma})}), loaded.source, loaded.text)
+    ref = run_scenario(loaded, plant=PlantKind.DOUBLE_INTEGRATOR, loop=LoopPath.PYTHON,
+                       allow_unstable=True)
+    fast = run_scenario(loaded, plant=PlantKind.DOUBLE_INTEGRATOR, allow_unstable=True)
+    assert fast.run_info["loop_path"] == "c-block"
+    assert str(ref.status).startswith("failed: cf")
+    assert 0 < ref.status.steps_completed < 100 and ref.recording.n == ref.status.steps_completed
+    _same(ref, fast)
+
+
+@pytest.mark.parametrize("algorithm", [AlgorithmKind.SEQUENTIAL, AlgorithmKind.JACOBI])
+@pytest.mark.parametrize("plant", [PlantKind.QUADCOPTER, PlantKind.DOUBLE_INTEGRATOR])
+def test_two_threads_are_bit_identical_to_one(plant: PlantKind, algorithm: AlgorithmKind) -> None:
+    loaded = _loaded("exp2.toml", duration=3.0)
+    one = run_scenario(loaded, plant=plant, algorithm=algorithm)
+    two = run_scenario(loaded, plant=plant, algorithm=algorithm, threads=2)
+    point = run_scenario(loaded, plant=plant, algorithm=algorithm, threads=3,
+                         observers=[_EveryPoint()])
+    assert (one.run_info["threads"], two.run_info["threads"], point.run_info["threads"]) == (1, 2, 3)
+    assert point.run_info["loop_path"] == "c-per-point"
+    _same(one, two)
+    _same(one, point)
+
+
+def test_threads_with_a_failure_report_what_one_thread_reports() -> None:
+    loaded = _loaded("exp2.toml", duration=1.0)
+    sc = loaded.scenario
+    loaded = type(loaded)(sc.model_copy(update={"controller": sc.controller.model_copy(
+        update={"sigma": 1e154})}), loaded.source, loaded.text)
+    one = run_scenario(loaded, plant=PlantKind.DOUBLE_INTEGRATOR, allow_unstable=True)
+    many = run_scenario(loaded, plant=PlantKind.DOUBLE_INTEGRATOR, threads=6,
+                        allow_unstable=True)
+    assert many.run_info["threads"] == 6 and str(one.status).startswith("failed")
+    _same(one, many)
+
+
+def test_threads_are_refused_where_they_cannot_run(tmp_path: Path) -> None:
+    loaded = _loaded("exp1.toml", duration=0.5, delay_steps=1)
+    python = run_scenario(loaded, threads=2)
+    assert python.run_info["threads"] == 1
+    assert python.run_info["threads_reason"] == "the python path runs on one thread"
+    capped = run_scenario(_loaded("exp1.toml", duration=0.5), threads=9)
+    assert capped.run_info["threads"] == 4  # one per agent at most
+    with pytest.raises(ValueError, match="'threads' must be an integer >= 1"):
+        run_scenario(loaded, threads=0)
+
+
+def test_an_fmu_that_must_be_alone_in_its_process_gets_no_threads(tmp_path: Path) -> None:
+    """A third-party controller FMU (run in process) that declares
+    canBeInstantiatedOnlyOncePerProcess."""
+    import zipfile
+
+    first = run_scenario(_loaded("exp1.toml", duration=0.1), out_dir=tmp_path / "built",
+                         plant=PlantKind.DOUBLE_INTEGRATOR)
+    ctrl = next((first.out_dir / "fmus").glob("sni_controller*.fmu"))
+    once = tmp_path / "once.fmu"
+    with zipfile.ZipFile(ctrl) as src, zipfile.ZipFile(once, "w") as dst:
+        for item in src.infolist():
+            data = src.read(item)
+            if item.filename == "modelDescription.xml":
+                old = b'canBeInstantiatedOnlyOncePerProcess="false"'
+                assert old in data
+                data = data.replace(old, b'canBeInstantiatedOnlyOncePerProcess="true"')
+            dst.writestr(item, data)
+    text = (SCENARIOS / "exp1.toml").read_text().replace(
+        "duration = 40.0", "duration = 0.5").replace(
+        "[controller]\n", f'[controller]\nfmu = {{ path = "{once}", process = "in" }}\n')
+    path = tmp_path / "once.toml"
+    path.write_text(text)
+    result = run_scenario(path, plant=PlantKind.DOUBLE_INTEGRATOR, threads=2)
+    assert result.completed and result.run_info["threads"] == 1
+    assert result.run_info["threads_reason"] == \
+        "refused: once.fmu declares canBeInstantiatedOnlyOncePerProcess"
+    # out of process (the default for third-party FMUs) the C loop cannot call it
+    path.write_text(text.replace(', process = "in"', ""))
+    proxied = run_scenario(path, plant=PlantKind.DOUBLE_INTEGRATOR)
+    assert proxied.completed and proxied.run_info["loop_path"] == "python"
+    assert proxied.run_info["loop_path_reason"] == "an out-of-process FMU is called from Python"
