@@ -139,14 +139,24 @@ class TargetWaypoints:
         return value
 
 
+def _moving_time(name: str, t: ca.SX, t_start: float | None, par: _Params) -> ca.SX:
+    """t, or max(t - t_start, 0) for a target that waits until ``t_start``."""
+    if t_start is None:
+        return t
+    t0 = par.take([Variable(f"{name}.t_start", "s", float(t_start), "static until this time")])
+    return ca.fmax(t - t0, 0.0)
+
+
 @dataclass(frozen=True, slots=True)
 class TargetCircle:
-    """r(t) = centre + radius (cos a, sin a, 0), a = angular_rate t + phase."""
+    """r(t) = centre + radius (cos a, sin a, 0), a = angular_rate t' + phase, with t' = t,
+    or max(t - t_start, 0) when ``t_start`` is given (held at its start point until then)."""
 
     centre: Vec3
     radius: float
     angular_rate: float
     phase: float
+    t_start: float | None = None
 
     def expression(self, name: str, t: ca.SX, par: _Params) -> ca.SX:
         c = par.take(_vec_vars(f"{name}.centre", self.centre, "m", "centre"))
@@ -154,25 +164,27 @@ class TargetCircle:
                       for key, unit, v in (("radius", "m", self.radius),
                                            ("angular_rate", "rad/s", self.angular_rate),
                                            ("phase", "rad", self.phase)))
-        a = w * t + ph
+        a = w * _moving_time(name, t, self.t_start, par) + ph
         return c + rad * ca.vertcat(ca.cos(a), ca.sin(a), 0.0)
 
 
 @dataclass(frozen=True, slots=True)
 class TargetLissajous:
-    """r(t) = centre + amplitude * sin(frequency t + phase), per axis."""
+    """r(t) = centre + amplitude * sin(frequency t' + phase), per axis, with t' as for
+    :class:`TargetCircle`."""
 
     centre: Vec3
     amplitude: Vec3
     frequency: Vec3
     phase: Vec3
+    t_start: float | None = None
 
     def expression(self, name: str, t: ca.SX, par: _Params) -> ca.SX:
         c = par.take(_vec_vars(f"{name}.centre", self.centre, "m", "centre"))
         amp = par.take(_vec_vars(f"{name}.amplitude", self.amplitude, "m", "amplitude"))
         w = par.take(_vec_vars(f"{name}.frequency", self.frequency, "rad/s", "frequency"))
         ph = par.take(_vec_vars(f"{name}.phase", self.phase, "rad", "phase"))
-        return c + amp * ca.sin(t * w + ph)
+        return c + amp * ca.sin(_moving_time(name, t, self.t_start, par) * w + ph)
 
 
 TargetPath = TargetStatic | TargetRamp | TargetWaypoints | TargetCircle | TargetLissajous
@@ -181,21 +193,28 @@ TargetPath = TargetStatic | TargetRamp | TargetWaypoints | TargetCircle | Target
 # ------------------------------------------------------------------------- formations
 @dataclass(frozen=True, slots=True)
 class FormationCircle:
-    """h_i(t) = (radius cos a_i, radius sin a_i, z), a_i = angular_rate t + phase_i."""
+    """h_i(t) = (r_i cos a_i, r_i sin a_i, z), a_i = angular_rate t + phase_i; one radius
+    for the group (parameter ``<group>.radius``) or one per agent (``<agent>.radius``)."""
 
-    radius: float
+    radius: float | tuple[float, ...]
     angular_rate: float
     phases: tuple[float, ...]
     z: float
 
     def expressions(self, group: str, agents: Sequence[str], t: ca.SX,
                     par: _Params) -> list[ca.SX]:
-        rad, w, z = (par.take([Variable(f"{group}.{key}", unit, float(v), f"formation {key}")])
-                     for key, unit, v in (("radius", "m", self.radius),
-                                          ("angular_rate", "rad/s", self.angular_rate),
-                                          ("z", "m", self.z)))
+        per_agent = isinstance(self.radius, tuple)
+        radii = self.radius if per_agent else (self.radius,) * len(agents)
+        if not per_agent:
+            shared = par.take([Variable(f"{group}.radius", "m", float(self.radius),
+                                        "formation radius")])
+        w, z = (par.take([Variable(f"{group}.{key}", unit, float(v), f"formation {key}")])
+                for key, unit, v in (("angular_rate", "rad/s", self.angular_rate),
+                                     ("z", "m", self.z)))
         out = []
-        for agent, phase in zip(agents, self.phases):
+        for agent, phase, r_i in zip(agents, self.phases, radii):
+            rad = (par.take([Variable(f"{agent}.radius", "m", float(r_i), "formation radius")])
+                   if per_agent else shared)
             ph = par.take([Variable(f"{agent}.phase", "rad", float(phase), "formation phase")])
             a = w * t + ph
             out.append(ca.vertcat(rad * ca.cos(a), rad * ca.sin(a), z))

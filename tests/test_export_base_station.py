@@ -37,7 +37,7 @@ SCENARIO = {
     "agents": [{"name": f"a{i}", "position": [0.1 * i, -0.2 * i, 0.5]} for i in range(1, 8)],
     "groups": [
         {"name": "G1", "agents": ["a1", "a2", "a3"],
-         "formation": {"kind": "circle", "radius": 0.8, "angular_rate": 0.3,
+         "formation": {"kind": "circle", "radius": [0.8, 0.9, 1.0], "angular_rate": 0.3,
                        "phases": [0.0, 2.0, 4.0], "z": 0.2}},
         {"name": "G2", "agents": ["a4", "a5"],
          "formation": {"kind": "constant", "offsets": [[0.5, 0.0, 0.1], [-0.5, 0.2, 0.0]]}},
@@ -55,10 +55,10 @@ SCENARIO = {
                                       "positions": [[0, 0, 1], [1, 0.5, 1.2], [1.5, -1, 0.8],
                                                     [0.2, 0.3, 1.0], [-1, 0, 1.1]]}},
         {"name": "T4", "trajectory": {"kind": "circle", "centre": [0.0, 0.0, 1.0], "radius": 1.5,
-                                      "angular_rate": 0.4, "phase": 0.3}},
+                                      "angular_rate": 0.4, "phase": 0.3, "t_start": 2.0}},
         {"name": "T5", "trajectory": {"kind": "lissajous", "centre": [0.0, 0.0, 1.0],
                                       "amplitude": [1.0, 0.5, 0.2], "frequency": [0.3, 0.6, 0.9],
-                                      "phase": [0.0, 0.5, 1.0]}},
+                                      "phase": [0.0, 0.5, 1.0], "t_start": 5.0}},
     ],
     "graph": {
         "edges": [{"between": ["a1", "a2"], "weight": 1.5}, {"between": ["a2", "a3"]},
@@ -130,7 +130,7 @@ def test_xi_r_h_equal_the_independent_evaluation(built: tuple[Path, object], tmp
     rng = np.random.default_rng(7)
     # Random times in [0, 12] (before, between and after every waypoint and event), and
     # the event times themselves; the FMU's time advances by variable steps.
-    times = np.sort(np.concatenate([rng.uniform(0.0, 12.0, 60), [3.0, 4.0, 8.0, 10.0, 12.0]]))
+    times = np.sort(np.concatenate([rng.uniform(0.0, 12.0, 60), [2.0, 3.0, 4.0, 5.0, 8.0, 10.0, 12.0]]))
     t_now, worst = 0.0, {"xi": 0.0, "r": 0.0, "h": 0.0}
     for t in times:
         if t > t_now:

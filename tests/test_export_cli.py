@@ -99,3 +99,14 @@ def test_a_bad_format_is_a_usage_error(capsys: pytest.CaptureFixture) -> None:
         main(["export", str(SCENARIOS / "exp1.toml"), "--format", "fmux"])
     assert exc.value.code == 2
     assert "'--format' takes" in capsys.readouterr().err
+
+
+def test_radio_wind_and_estimator_are_refused_by_name(tmp_path: Path) -> None:
+    path = variant(tmp_path, "exp1", replace={
+        '[plant]\nmodel = "quadcopter"': '[plant]\nparameters = { drag_xy = 0.1, drag_z = 0.1 }\nmodel = "quadcopter"',
+        "[outputs]": (
+        '[radio]\nloss = "bernoulli"\nloss_probability = 0.1\n\n'
+        "[wind]\nmean = [1.0, 0.0, 0.0]\n\n"
+        '[estimator]\nkind = "command-kalman"\nfix_std = 0.01\n\n[outputs]')})
+    reasons = unexportable(load_scenario(path).scenario)
+    assert [r.split(" ")[0] for r in reasons] == ["radio", "wind", "estimator.kind"]

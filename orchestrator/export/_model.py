@@ -65,13 +65,13 @@ def _(tr: WaypointsTrajectory) -> TargetPath:
 
 @target_path.register
 def _(tr: CircleTrajectory) -> TargetPath:
-    return TargetCircle(tuple(tr.centre), tr.radius, tr.angular_rate, tr.phase)
+    return TargetCircle(tuple(tr.centre), tr.radius, tr.angular_rate, tr.phase, tr.t_start)
 
 
 @target_path.register
 def _(tr: LissajousTrajectory) -> TargetPath:
     return TargetLissajous(tuple(tr.centre), tuple(tr.amplitude), tuple(tr.frequency),
-                           tuple(tr.phase))
+                           tuple(tr.phase), tr.t_start)
 
 
 @singledispatch
@@ -82,7 +82,8 @@ def formation_path(formation: object) -> FormationPath:
 
 @formation_path.register
 def _(f: CircleFormation) -> FormationPath:
-    return FormationCircle(f.radius, f.angular_rate, tuple(f.phases), f.z)
+    radius = tuple(f.radius) if isinstance(f.radius, tuple | list) else f.radius
+    return FormationCircle(radius, f.angular_rate, tuple(f.phases), f.z)
 
 
 @formation_path.register

@@ -29,7 +29,7 @@ from niswarm.fmus import build_fmu
 
 from .._fmus import build_scenario_fmus
 from ..master._structure import FmuChoice, SystemStructure
-from ..scenario._format import Scenario
+from ..scenario._format import EstimatorKind, Radio, Scenario, Turbulence
 from ..scenario._graph import ordered_agents
 from ..scenario._load import LoadedScenario
 from ._model import base_station_of
@@ -138,6 +138,18 @@ def unexportable(scenario: Scenario) -> list[str]:
     if m.delay_steps > 0:
         reasons.append(f"measurement.delay_steps = {m.delay_steps}: the link delay is a niswarm "
                        "manipulator; the base-station FMU has no delay line")
+    if scenario.radio != Radio():
+        reasons.append(f"radio (loss = {scenario.radio.loss.value}, uplink_every = "
+                       f"{scenario.radio.uplink_every}): packet loss and report rate are a niswarm "
+                       "manipulator; the exported connections deliver every value")
+    wind = scenario.wind
+    if wind.turbulence is not Turbulence.NONE or any(wind.mean):
+        reasons.append(f"wind (mean = {list(wind.mean)} m/s, turbulence = {wind.turbulence.value}):"
+                       " the air velocity is written by niswarm's master; no exported FMU "
+                       "produces it")
+    if scenario.estimator.kind is not EstimatorKind.NONE:
+        reasons.append(f"estimator.kind = {scenario.estimator.kind.value}: the position "
+                       "estimator runs in niswarm's master; the base-station FMU has none")
     return reasons
 
 
