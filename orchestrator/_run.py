@@ -8,7 +8,7 @@ import shutil
 import tempfile
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -17,7 +17,7 @@ from niswarm.models import PlantKind, diagonal_blocks, plant_spec
 
 from ._fmus import ScenarioFmus, build_scenario_fmus
 from .master._algorithm import AlgorithmKind, algorithm_for
-from .master._execution import Execution, Manipulator, Observer, RunStatus, StatusKind
+from .master._execution import Execution, LoopPath, Manipulator, Observer, RunStatus, StatusKind
 from .master._manipulators import PositionDelay, PositionNoise
 from .master._estimator import CommandKalmanFilter
 from .master._radio import BernoulliLoss, GilbertElliottLoss, LossProcess, RadioLink
@@ -50,6 +50,9 @@ class RunResult:
         run_info: ``run.json``'s content.
         wall_time_s: wall time of the execution [s] (FMU build excluded).
         real_time_factor: simulated time / wall time.
+        stage_times_s: wall time [s] of each stage: ``build`` (FMUs, from the build cache
+            when unchanged), ``simulate`` (the execution: set-up and step loop), ``write``
+            (the result files; 0 for a run in memory).
     """
 
     status: RunStatus
@@ -59,6 +62,7 @@ class RunResult:
     run_info: Mapping[str, Any]
     wall_time_s: float
     real_time_factor: float
+    stage_times_s: Mapping[str, float] = field(default_factory=dict)
 
     @property
     def completed(self) -> bool:
@@ -115,7 +119,8 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
                  out_dir: Path | str | None = None, plant: PlantKind | None = None,
                  algorithm: AlgorithmKind = AlgorithmKind.SEQUENTIAL, progress: bool = False,
                  observers: Sequence[Observer] = (), allow_unstable: bool = False,
-                 fmus: ScenarioFmus | None = None) -> RunResult:
+                 fmus: ScenarioFmus | None = None, loop: LoopPath | None = None,
+                 cache: bool = True, threads: int = 1) -> RunResult:
     """Build the FMUs a scenario needs, co-simulate it and return (and write) its results.
 
     Args:
@@ -133,6 +138,12 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
             loop diverges at this communication step (refused by default).
         fmus: prebuilt FMUs for exactly ``scenario_requests(scenario)`` (after ``plant``),
             e.g. built once for a whole sweep; None: build them (into ``out_dir/fmus``).
+        loop: force a step loop (``LoopPath.PYTHON``: the reference path); None: the
+            fastest one the run allows.  ``run.json`` records ``loop_path`` and why.
+        cache: take unchanged FMUs from the per-user build cache (see
+            :func:`niswarm.fmus.build_fmu`); False compiles them all.
+        threads: threads stepping disjoint sets of FMU instances (C loop only; results
+            bit-identical to one thread; ``run.json`` records ``threads`` and why).
 
     Returns:
         A :class:`RunResult`.  An FMU failure (a crash or hang of an out-of-process FMU
@@ -162,8 +173,10 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
         fmu_dir = (stage.path if stage is not None else scratch) / "fmus"
         if out is not None:
             _reuse_fmus(out / "fmus", fmu_dir)
+        build0 = time.perf_counter()
         if fmus is None:
-            fmus = build_scenario_fmus(sc, fmu_dir)
+            fmus = build_scenario_fmus(sc, fmu_dir, cache=cache)
+        build = time.perf_counter() - build0
         structure = SystemStructure.build(
             loaded, plant_fmus={k: b.path for k, b in fmus.plants.items()},
             controller_fmu=fmus.controller.path if fmus.controller else None)
@@ -174,7 +187,7 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
         radio = _radio_link(sc)
         execution = Execution(structure, workdir=workdir, algorithm=algorithm_for(algorithm),
                               observers=all_observers, manipulators=_manipulators(sc, radio),
-                              wind=_wind_field(sc, structure.m))
+                              wind=_wind_field(sc, structure.m), loop=loop, threads=threads)
         wall0 = time.perf_counter()
         status = execution.run()
         wall = time.perf_counter() - wall0
@@ -196,14 +209,19 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
             "status": str(status), "scenario": sc.model_dump(mode="json"),
             "scenario_file": str(loaded.source), "seed": sc.seed,
             "algorithm": algorithm.value, "batched_fmi_calls": execution.batched,
+            "loop_path": execution.loop_path.value,
+            "loop_path_reason": execution.loop_path_reason,
+            "threads": execution.threads, "threads_reason": execution.threads_reason,
             "versions": _versions(), "fmus": hashes,
             "wall_time_s": wall, "simulated_time_s": simulated, "real_time_factor": rtf,
             "steps_completed": status.steps_completed, "n_steps": structure.n_steps,
             "loop": _loop(structure)}
+        write0 = time.perf_counter()
         if stage is not None:
             _write(stage.path, sc, recording, metrics, run_info)
             stage.publish()
-    return RunResult(status, out, recording, metrics, run_info, wall, rtf)
+        stages = {"build": build, "simulate": wall, "write": time.perf_counter() - write0}
+    return RunResult(status, out, recording, metrics, run_info, wall, rtf, stages)
 
 
 def _reuse_fmus(previous: Path, fmu_dir: Path) -> None:

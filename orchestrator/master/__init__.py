@@ -12,9 +12,10 @@ adapter.
 
 from ._algorithm import (Algorithm, AlgorithmKind, JacobiAlgorithm, SequentialAlgorithm,
                          algorithm_for)
-from ._batch import BatchLibrary, RealBatch, RealCall, StepBatch
-from ._execution import (Execution, Manipulator, Measurement, Observer, RunStatus, StartEvent,
-                         StatusKind, StepEvent, WindSource)
+from ._batch import (BatchLibrary, LoopFailure, LoopPhase, NativeLoop, RealBatch, RealCall,
+                     StepBatch, callable_from_c)
+from ._execution import (BlockEvent, Execution, LoopPath, Manipulator, Measurement, Observer,
+                         RunStatus, StartEvent, StatusKind, StepEvent, WindSource)
 from ._manipulators import PositionDelay, PositionNoise
 from ._observers import Progress, Recorder
 from ._guards import DivergenceError
@@ -38,4 +39,5 @@ __all__ = [
     "SystemStructure", "Terminated", "WindField", "WindSource", "algorithm_for",
     "bumpless_states", "dryden_filter", "plant_of", "stream_generator",
     "terminate_as_interrupt",
+    "BlockEvent", "LoopFailure", "LoopPath", "LoopPhase", "NativeLoop", "callable_from_c",
 ]
