@@ -38,11 +38,12 @@ class CommandLimits:
         """(n,) whether the commands u (n, 3) [m/s²] are clipped: the vertical specific
         thrust is out of range, or the horizontal part exceeds what the tilt and the
         thrust allow (the inner loop's ``limit_specific_thrust``)."""
+        lo, hi = np.float64(self.a_z_min), np.float64(self.a_z_max)  # numpy: inf, not raise
         a_z = u[:, 2] + self.gravity
-        clipped_z = (a_z < self.a_z_min) | (a_z > self.a_z_max)
-        a_z = np.clip(a_z, self.a_z_min, self.a_z_max)
+        clipped_z = (a_z < lo) | (a_z > hi)
+        a_z = np.clip(a_z, lo, hi)
         h_max = np.minimum(a_z * np.tan(self.tilt_max),
-                           np.sqrt(np.maximum(self.a_z_max**2 - a_z**2, 0.0)))
+                           np.sqrt(np.maximum((hi - a_z) * (hi + a_z), 0.0)))
         return clipped_z | (np.hypot(u[:, 0], u[:, 1]) > h_max)
 
 
