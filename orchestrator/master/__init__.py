@@ -5,7 +5,9 @@ FMU choices) is run by an :class:`Execution` (FMU instances — slaves — and b
 under an :class:`Algorithm`, watched by :class:`Observer` s and with the measurement
 changed by :class:`Manipulator` s.  The FMU adapter (:class:`FmuUnit`, :class:`Slave`,
 the batched calls, niswarm's own ctypes FMI 2.0 binding in ``_fmi2``) is the only code in
-niswarm that calls FMI functions.
+niswarm that calls FMI functions; a :class:`ProxySlave` runs an untrusted FMU's instance
+in a worker process (:class:`FmuWorker`, made by :class:`SlaveFactory`) through that same
+adapter.
 """
 
 from ._algorithm import (Algorithm, AlgorithmKind, JacobiAlgorithm, SequentialAlgorithm,
@@ -15,6 +17,9 @@ from ._execution import (Execution, Manipulator, Measurement, Observer, RunStatu
                          StatusKind, StepEvent, WindSource)
 from ._manipulators import PositionDelay, PositionNoise
 from ._observers import Progress, Recorder
+from ._guards import DivergenceError
+from ._interrupt import Terminated, terminate_as_interrupt
+from ._proxy import FmuCrashed, FmuWorker, ProxySlave, SlaveFactory
 from ._estimator import CommandKalmanFilter
 from ._radio import BernoulliLoss, GilbertElliottLoss, LinkStatistics, LossProcess, RadioLink
 from ._streams import RandomStream, stream_generator
@@ -24,11 +29,13 @@ from ._structure import AgentSlaves, FmuChoice, SystemStructure, bumpless_states
 
 __all__ = [
     "AgentSlaves", "Algorithm", "AlgorithmKind", "BatchLibrary", "BernoulliLoss",
-    "GilbertElliottLoss", "LinkStatistics", "LossProcess", "RadioLink", "RandomStream",
-    "stream_generator", "CommandKalmanFilter", "DrydenTurbulence", "ShapingFilter", "WindField", "WindSource",
-    "dryden_filter", "Execution", "FmuChoice",
-    "FmuError", "FmuUnit", "JacobiAlgorithm", "Manipulator", "Measurement", "Observer",
-    "PortBlock", "PositionDelay", "PositionNoise", "Progress", "RealBatch", "RealCall",
-    "Recorder", "RunStatus", "SequentialAlgorithm", "Slave", "StartEvent", "StatusKind",
-    "StepBatch", "StepEvent", "SystemStructure", "algorithm_for", "bumpless_states", "plant_of",
+    "CommandKalmanFilter", "DivergenceError", "DrydenTurbulence", "Execution", "FmuChoice",
+    "FmuCrashed", "FmuError", "FmuUnit", "FmuWorker", "GilbertElliottLoss", "JacobiAlgorithm",
+    "LinkStatistics", "LossProcess", "Manipulator", "Measurement", "Observer", "PortBlock",
+    "PositionDelay", "PositionNoise", "Progress", "ProxySlave", "RadioLink", "RandomStream",
+    "RealBatch", "RealCall", "Recorder", "RunStatus", "SequentialAlgorithm", "ShapingFilter",
+    "Slave", "SlaveFactory", "StartEvent", "StatusKind", "StepBatch", "StepEvent",
+    "SystemStructure", "Terminated", "WindField", "WindSource", "algorithm_for",
+    "bumpless_states", "dryden_filter", "plant_of", "stream_generator",
+    "terminate_as_interrupt",
 ]

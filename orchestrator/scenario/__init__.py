@@ -6,10 +6,11 @@ Stage 1 of a run: a TOML file (or text, or a dict) becomes a frozen, validated
 
 from ._certify import CertifyError, certify, format_certificate
 from ._format import FmuProcess
-from ._format import (Agent, CircleFormation, CircleTrajectory, ConstantFormation, Controller,
-                      ControllerStart, Edge, Estimator, EstimatorKind, FmuOverride, Formation, Graph, Group, Link,
-                      LissajousTrajectory, LossModel, Measurement, Outputs, Pin, PiecewiseFormation,
-                      PiecewiseSegment, Plant, PlantKind, Radio, ReplayBackend, Scenario, Simulation,
+from ._format import (Agent, AxisStates, CircleFormation, CircleTrajectory, ConstantFormation,
+                      Controller, ControllerStart, Edge, Estimator, EstimatorKind, FmuOverride,
+                      Formation, Graph, Group, Link, LissajousTrajectory, LossModel, Measurement,
+                      Outputs, Pin, PiecewiseFormation, PiecewiseSegment, Plant, PlantKind, Radio,
+                      ReplayBackend, Scenario, Simulation,
                       StateSpaceSpec, StaticThenVelocityTrajectory, StaticTrajectory, Target,
                       Trajectory, TransferFunctionSpec, Turbulence, Vec3, WaypointsTrajectory,
                       Wind)
@@ -21,15 +22,15 @@ from ._signals import (FormationSignal, ScenarioSignals, TargetSignal, TimeSigna
                        formation_signal, target_signal)
 
 __all__ = [
-    "Agent", "CertifyError", "CircleFormation", "CircleTrajectory", "ConstantFormation",
-    "Controller", "ControllerStart", "Edge", "Estimator", "EstimatorKind", "FmuOverride", "Formation", "FormationSignal",
-    "FmuProcess", "Graph", "Group", "Link", "LissajousTrajectory", "LoadedScenario", "LossModel",
-    "Measurement", "Outputs", "Pin", "PiecewiseFormation", "PiecewiseSegment", "Plant",
-    "PlantKind", "Problem", "ProblemKind", "Radio", "ReplayBackend", "Scenario", "ScenarioError",
-    "ScenarioSignals", "Simulation", "StateSpaceSpec", "StaticThenVelocityTrajectory",
-    "StaticTrajectory", "Target", "TargetSignal", "TimeSignal", "Trajectory",
-    "TransferFunctionSpec", "Turbulence", "Vec3", "WaypointsTrajectory", "Wind", "certify",
-    "format_certificate", "formation_signal",
+    "Agent", "AxisStates", "CertifyError", "CircleFormation", "CircleTrajectory",
+    "ConstantFormation", "Controller", "ControllerStart", "Edge", "Estimator", "EstimatorKind",
+    "FmuOverride", "FmuProcess", "Formation", "FormationSignal", "Graph", "Group", "Link",
+    "LissajousTrajectory", "LoadedScenario", "LossModel", "Measurement", "Outputs",
+    "PiecewiseFormation", "PiecewiseSegment", "Pin", "Plant", "PlantKind", "Problem",
+    "ProblemKind", "Radio", "ReplayBackend", "Scenario", "ScenarioError", "ScenarioSignals",
+    "Simulation", "StateSpaceSpec", "StaticThenVelocityTrajectory", "StaticTrajectory",
+    "Target", "TargetSignal", "TimeSignal", "Trajectory", "TransferFunctionSpec", "Turbulence",
+    "Vec3", "WaypointsTrajectory", "Wind", "certify", "format_certificate", "formation_signal",
     "load_scenario", "loads_scenario", "ordered_agents", "parse_scenario_text", "scenario_controller",
     "scenario_realisation", "scenario_topology", "target_signal", "validate_file", "validate_scenario",
 ]
