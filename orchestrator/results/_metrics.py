@@ -58,8 +58,9 @@ def _moving_average(t: NDArray[np.float64], x: NDArray[np.float64],
 
 def _steady(norms: NDArray[np.float64]) -> dict[str, float]:
     """RMS and 95th percentile of ‖e‖ samples (any shape) [m]."""
-    return {"rms_e_norm_m": float(np.sqrt(np.mean(norms**2))),
-            "p95_e_norm_m": float(np.percentile(norms, 95.0))}
+    with np.errstate(invalid="ignore"):  # overflowed norms: inf - inf inside the percentile
+        p95 = float(np.percentile(norms, 95.0))
+    return {"rms_e_norm_m": float(np.sqrt(np.mean(norms**2))), "p95_e_norm_m": p95}
 
 
 def _group_metrics(rec: Recording, e_norm: NDArray[np.float64],
