@@ -370,3 +370,35 @@ def test_sigterm_mid_sweep_then_resume_runs_only_the_missing(cluster, tmp_path):
     assert len(read_table(out)["case"]) == done
     resumed = run_sweep(load_sweep(path), out, scheduler=cluster.scheduler_address, resume=True)
     assert (resumed.ran, resumed.skipped, len(resumed.rows)) == (6 - done, done, 6)
+
+
+def test_topology_axis_gives_connected_pinned_groups(tmp_path):
+    """Random topologies: 9 agents in 2 groups; every group's graph is connected (checked
+    by a search over its edges), has a pin, and its L_ii is positive definite (smallest
+    eigenvalue > 1e-9); Assumptions 1-3 hold; same seed, same graphs."""
+    from niswarm.models import diagonal_blocks
+    from niswarm.orchestrator import certify
+    from niswarm.orchestrator.scenario import scenario_topology
+    from niswarm.orchestrator.sweep import validate_cases
+
+    text = _sweep_text('[[axes]]\npath = "topology"\ntopology = { agents = 9, groups = 2, '
+                       'edge_probability = 0.2, pin_probability = 0.2, count = 6 }\n')
+    loaded = loads_sweep(text, file=tmp_path / "t.toml")
+    cases = expand_cases(loaded)
+    assert [c.scenario for c in cases] == [c.scenario for c in expand_cases(loaded)]
+    assert len({json.dumps(c.scenario["graph"]) for c in cases}) == 6
+    for loaded_case in validate_cases(loaded, cases):
+        sc = loaded_case.scenario
+        assert len(sc.agents) == 9 and [len(g.agents) for g in sc.groups] == [5, 4]
+        for group in sc.groups:
+            members = set(group.agents)
+            seen, todo = set(), [group.agents[0]]
+            while todo:
+                a = todo.pop()
+                seen.add(a)
+                todo += [b for e in sc.graph.edges for b in e.between
+                         if a in e.between and b != a and b not in seen]
+            assert seen == members
+            assert any(p.agent in members for p in sc.graph.pins)
+        assert min(np.linalg.eigvalsh(b).min() for b in diagonal_blocks(scenario_topology(sc))) > 1e-9
+        assert certify(sc).assumptions.ok

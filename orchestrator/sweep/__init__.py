@@ -20,13 +20,15 @@ from ._plots import read_table, write_sweep_plots
 from ._runner import SweepDependencyError, SweepResult, require_dask, run_sweep
 from ._stability_map import StabilityMap, scenario_spectral_radius, stability_map
 from ._table import RUN_DEPENDENT
+from ._topology import TopologyDraw, random_topology
 from ._worker import CaseStatus
 
 __all__ = [
     "RUN_DEPENDENT", "Axis", "Case", "CaseStatus", "Combine", "Distribution", "Draw", "Keep",
     "LoadedSweep", "PathError", "Range", "SeedMode", "Spacing", "StabilityMap",
-    "SweepDependencyError", "SweepError", "SweepResult", "SweepSpec", "case_seed",
+    "SweepDependencyError", "SweepError", "SweepResult", "SweepSpec", "TopologyDraw", "case_seed",
     "expand_cases", "load_sweep", "loads_sweep", "read_table", "request_key", "require_dask",
-    "run_sweep", "scenario_spectral_radius", "set_path", "stability_map", "validate_cases",
+    "random_topology", "run_sweep", "scenario_spectral_radius", "set_path", "stability_map",
+    "validate_cases",
     "write_sweep_plots",
 ]

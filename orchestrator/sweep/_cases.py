@@ -17,8 +17,9 @@ from typing import Any
 
 import numpy as np
 
-from ._format import Axis, Combine, Distribution, Draw, SeedMode, SweepSpec
+from ._format import TOPOLOGY_PATH, Axis, Combine, Distribution, Draw, SeedMode, SweepSpec
 from ._load import LoadedSweep
+from ._topology import random_topology
 
 __all__ = ["Case", "PathError", "case_seed", "expand_cases", "set_path"]
 
@@ -132,11 +133,26 @@ def _listed(axis: Axis) -> list[Any] | None:
     return None
 
 
+def _topologies(spec: SweepSpec) -> list[dict[str, Any]]:
+    """The topology axis' graphs (empty without one), drawn with its axis generator."""
+    for j, axis in enumerate(spec.axes):
+        if axis.topology is not None:
+            rng = _axis_rng(spec.seed, j)
+            n = int(spec.samples or 0) if spec.combine is Combine.RANDOM else int(axis.topology.count or 0)
+            return [random_topology(axis.topology, rng) for _ in range(n)]
+    return []
+
+
 def _axis_values(spec: SweepSpec) -> list[list[Any]]:
-    """Per axis, its values (grid/zip) or its ``samples`` draws (random)."""
+    """Per axis, its values (grid/zip) or its ``samples`` draws (random); a topology axis
+    gives the index of its graph."""
     out = []
     for j, axis in enumerate(spec.axes):
         rng = _axis_rng(spec.seed, j)
+        if axis.topology is not None:
+            n = int(spec.samples or 0) if spec.combine is Combine.RANDOM else int(axis.topology.count or 0)
+            out.append(list(range(n)))
+            continue
         listed = _listed(axis)
         if spec.combine is Combine.RANDOM:
             n = int(spec.samples or 0)
@@ -159,13 +175,17 @@ def _points(spec: SweepSpec) -> list[tuple[Any, ...]]:
 
 
 def _case_table(base: dict[str, Any], spec: SweepSpec, paths: Sequence[str],
-                point: tuple[Any, ...], seed: int) -> tuple[dict[str, Any], list[tuple[str, str]]]:
+                point: tuple[Any, ...], seed: int,
+                topologies: Sequence[dict[str, Any]]) -> tuple[dict[str, Any], list[tuple[str, str]]]:
     table = copy.deepcopy(base)
     errors: list[tuple[str, str]] = []
     if spec.seeds is SeedMode.DERIVED:
         table["seed"] = seed
     settings = list(spec.overrides.items()) + list(zip(paths, point))
     for path, value in settings:
+        if path == TOPOLOGY_PATH and topologies:
+            table.update(copy.deepcopy(topologies[int(value)]))
+            continue
         try:
             set_path(table, path, value)
         except PathError as exc:
@@ -178,12 +198,13 @@ def expand_cases(loaded: LoadedSweep) -> tuple[Case, ...]:
     each repeated ``repeats`` times."""
     spec = loaded.spec
     paths = [a.path for a in spec.axes]
+    topologies = _topologies(spec)
     cases = []
     for p, point in enumerate(_points(spec)):
         for r in range(spec.repeats):
             index = p * spec.repeats + r
             seed = case_seed(spec.seed, index)
-            table, errors = _case_table(loaded.base, spec, paths, point, seed)
+            table, errors = _case_table(loaded.base, spec, paths, point, seed, topologies)
             if "seed" in paths or "seed" in spec.overrides or spec.seeds is SeedMode.BASE:
                 seed = table.get("seed", 0)
             cases.append(Case(index, tuple(zip(paths, point)), r, seed, table, tuple(errors)))

@@ -12,9 +12,12 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field, JsonValue, model_validator
 
+from ._topology import TopologyDraw
+
 __all__ = ["Axis", "Combine", "Distribution", "Draw", "Keep", "Range", "SeedMode", "Spacing",
            "SweepSpec"]
 
+TOPOLOGY_PATH = "topology"
 _PATH_PATTERN = r"^[A-Za-z_][A-Za-z0-9_]*(\[\d+\])*(\.[A-Za-z_][A-Za-z0-9_\-]*(\[\d+\])*)*$"
 
 
@@ -139,20 +142,26 @@ class Axis(_Record):
 
     ``path`` names any scenario field, e.g. ``controller.sigma``,
     ``simulation.communication_step``, ``plant.parameters.mass``, ``agents[0].position``,
-    ``controller.transfer_function.num`` (a list value) or ``seed``.
+    ``controller.transfer_function.num`` (a list value) or ``seed``; ``topology`` with a
+    ``topology`` draw: random graphs replacing agents, groups, targets and graph (the
+    column holds the graph's index).
     """
 
     path: str = Field(pattern=_PATH_PATTERN, description="dotted scenario field path")
     values: tuple[JsonValue, ...] | None = Field(None, min_length=1)
     range: Range | None = None
     random: Draw | None = None
+    topology: TopologyDraw | None = None
 
     @model_validator(mode="after")
     def _exactly_one(self) -> Axis:
-        given = [k for k in ("values", "range", "random") if getattr(self, k) is not None]
+        given = [k for k in ("values", "range", "random", "topology")
+                 if getattr(self, k) is not None]
         if len(given) != 1:
-            raise ValueError("needs exactly one of 'values', 'range' or 'random' "
+            raise ValueError("needs exactly one of 'values', 'range', 'random' or 'topology' "
                              f"(got {given or 'none'})")
+        if (self.topology is not None) != (self.path == TOPOLOGY_PATH):
+            raise ValueError(f"a 'topology' draw goes with path = {TOPOLOGY_PATH!r}, and only it")
         return self
 
 

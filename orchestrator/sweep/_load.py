@@ -57,12 +57,13 @@ def _toml(text: str, file: str) -> tuple[dict[str, Any] | None, list[Problem]]:
 def _cross_problems(spec: SweepSpec) -> list[tuple[str, str]]:
     out: list[tuple[str, str]] = []
     for k, axis in enumerate(spec.axes):
-        draw = axis.random
+        draw = axis.random or axis.topology
+        kind = "random" if axis.random is not None else "topology"
         if draw is not None and spec.combine is not Combine.RANDOM and draw.count is None:
-            out.append((f"axes[{k}].random.count",
-                        f"a random axis of a {spec.combine.value} sweep needs 'count'"))
+            out.append((f"axes[{k}].{kind}.count",
+                        f"a {kind} axis of a {spec.combine.value} sweep needs 'count'"))
         if draw is not None and spec.combine is Combine.RANDOM and draw.count is not None:
-            out.append((f"axes[{k}].random.count",
+            out.append((f"axes[{k}].{kind}.count",
                         "'count' is not used on a random sweep (each sample draws once)"))
     if spec.combine is Combine.ZIP:
         lengths = {_axis_length(a) for a in spec.axes} - {None}
@@ -76,7 +77,7 @@ def _axis_length(axis: Any) -> int | None:
         return len(axis.values)
     if axis.range is not None:
         return axis.range.num
-    return axis.random.count
+    return (axis.random or axis.topology).count
 
 
 def _base(spec: SweepSpec, sweep_file: Path, lines: TomlLineIndex,
