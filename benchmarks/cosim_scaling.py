@@ -66,11 +66,25 @@ from pathlib import Path
 
 import numpy as np
 
-from niswarm.orchestrator import (AlgorithmKind, BlockEvent, Execution, LoadedScenario, LoopPath,
-                                  Recorder, RunStatus,
-                                  Scenario, ScenarioError, ScenarioFmus, StartEvent, StatusKind,
-                                  StepEvent, SystemStructure, algorithm_for, build_scenario_fmus,
-                                  loads_scenario)
+from niswarm.orchestrator import (
+    AlgorithmKind,
+    BlockEvent,
+    Execution,
+    LoadedScenario,
+    LoopPath,
+    Recorder,
+    RunStatus,
+    Scenario,
+    ScenarioError,
+    ScenarioFmus,
+    StartEvent,
+    StatusKind,
+    StepEvent,
+    SystemStructure,
+    algorithm_for,
+    build_scenario_fmus,
+    loads_scenario,
+)
 from niswarm.orchestrator.master import BatchLibrary, StepBatch
 
 __all__ = ["SizeFigures", "LibcosimFigures", "scaling_scenario", "build_benchmark_fmus",

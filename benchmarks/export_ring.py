@@ -34,6 +34,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+
 from niswarm.orchestrator import AlgorithmKind, PlantKind, loads_scenario, run_scenario
 from niswarm.orchestrator.export import ExportFormat, export_scenario
 

@@ -22,6 +22,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+
 from niswarm.orchestrator import AlgorithmKind, PlantKind, load_scenario, run_scenario
 from niswarm.orchestrator.export import ExportedSystem, ExportFormat, export_scenario
 

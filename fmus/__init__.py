@@ -8,15 +8,19 @@ untrusted FMU safely.
 
 from niswarm.models import __version__
 
-from ._archive import (ArchiveLimits, UnsafeArchiveError, check_model_identifier, extract_fmu,
-                       read_member, safe_extract)
-from ._cache import (CACHE_ENV, NO_CACHE_ENV, cache_dir, cache_key, compiler_command,
-                     compiler_identity, store_bytes)
+from ._archive import ArchiveLimits, UnsafeArchiveError, check_model_identifier, extract_fmu, read_member, safe_extract
 from ._build import CFLAGS, BuiltFmu, FmuBuildError, build_fmu, fmi_header_dir
-from ._catalogue import (DEFAULT_SIGMA, DEFAULT_TRANSFER_FUNCTION, FmuRequest, build_all,
-                         controller_request, default_requests, plant_request)
-from ._inspect import (FmuInfo, InvalidFmuError, PortInfo, format_fmu_info, inspect_fmu,
-                       load_model_description)
+from ._cache import CACHE_ENV, NO_CACHE_ENV, cache_dir, cache_key, compiler_command, compiler_identity, store_bytes
+from ._catalogue import (
+                       DEFAULT_SIGMA,
+                       DEFAULT_TRANSFER_FUNCTION,
+                       FmuRequest,
+                       build_all,
+                       controller_request,
+                       default_requests,
+                       plant_request,
+)
+from ._inspect import FmuInfo, InvalidFmuError, PortInfo, format_fmu_info, inspect_fmu, load_model_description
 
 __all__ = [
     "__version__",

@@ -22,10 +22,9 @@ from pathlib import Path
 import casadi as ca
 import fmpy
 
-
 from ._archive import read_member, write_archive
 from ._cache import cache_dir, cache_key, compiler_command, compiler_identity, store_bytes
-from ._codegen import AnyModel, GUID_PLACEHOLDER, FmuSources, check_model, generate_sources
+from ._codegen import GUID_PLACEHOLDER, AnyModel, FmuSources, check_model, generate_sources
 from ._model_description import ModelDescriptionInput, model_description_xml
 
 __all__ = ["BuiltFmu", "FmuBuildError", "build_fmu", "fmi_header_dir", "CFLAGS"]

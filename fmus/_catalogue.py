@@ -10,8 +10,15 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from niswarm.models import (ContinuousModel, LinearModel, PlantKind, TransferFunction,
-                            controller_model, plant_spec, realise)
+from niswarm.models import (
+    ContinuousModel,
+    LinearModel,
+    PlantKind,
+    TransferFunction,
+    controller_model,
+    plant_spec,
+    realise,
+)
 
 from ._build import BuiltFmu, build_fmu
 

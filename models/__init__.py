@@ -8,25 +8,37 @@
   integrator as FMU-ready specs; the plant catalogue (:func:`plant_spec`).
 """
 
-from ._version import __version__
-
 # --- theory core: LTI systems, NI test, graph algebra, certificate, references ---
 from ._assumptions import Assumption, AssumptionReport, AssumptionResult, check_assumptions
-from ._certificate import (Certificate, GroupStability, ModeStability, SampledDataCheck,
-                           certificate)
-from ._formation import (FormationCheck, SingularLaplacianError, check_formation_weights,
-                         formation_weights)
-from ._graph import (DirectedEdge, Laplacians, Pin, Topology, TopologyError, UndirectedEdge,
-                     diagonal_blocks, group_indices, laplacians)
-from ._ni import (NICheckMethod, NICondition, NIFailure, NIReport, check_sni,
-                  imaginary_part_margin)
-from ._reference import (ReferenceInputError, ReferenceSolution, continuous_reference,
-                         sampled_reference)
-from ._stability import (CertificateError, SigmaSweep, closed_loop_roots,
-                         delayed_spectral_radius, largest_stable_delay, largest_stable_step,
-                         sampled_spectral_radius, spectral_radius_map, stable_sigma_range)
+from ._certificate import Certificate, GroupStability, ModeStability, SampledDataCheck, certificate
+from ._formation import FormationCheck, SingularLaplacianError, check_formation_weights, formation_weights
+from ._graph import (
+                           DirectedEdge,
+                           Laplacians,
+                           Pin,
+                           Topology,
+                           TopologyError,
+                           UndirectedEdge,
+                           diagonal_blocks,
+                           group_indices,
+                           laplacians,
+)
+from ._ni import NICheckMethod, NICondition, NIFailure, NIReport, check_sni, imaginary_part_margin
+from ._reference import ReferenceInputError, ReferenceSolution, continuous_reference, sampled_reference
+from ._stability import (
+                           CertificateError,
+                           SigmaSweep,
+                           closed_loop_roots,
+                           delayed_spectral_radius,
+                           largest_stable_delay,
+                           largest_stable_step,
+                           sampled_spectral_radius,
+                           spectral_radius_map,
+                           stable_sigma_range,
+)
 from ._tf import LTIError, StateSpace, TransferFunction, discretise_zoh, realise
 from ._tracking import peak, settle_time, tracking_error, worst_agent_error
+from ._version import __version__
 
 __all__ = [
     "__version__",
@@ -81,17 +93,36 @@ __all__ += ["ContinuousModel", "LinearModel", "Variable", "controller_model",
 # --- end FMU-ready models ---
 
 # --- plant catalogue ---
-from ._plants import (ATTITUDE_OUTPUTS, COMMAND_INPUTS, POSITION_OUTPUTS, THRUST_OUTPUTS,
-                      VELOCITY_OUTPUTS, WIND_INPUTS, PlantKind, PlantSpec, plant_spec)
+from ._plants import (
+                           ATTITUDE_OUTPUTS,
+                           COMMAND_INPUTS,
+                           POSITION_OUTPUTS,
+                           THRUST_OUTPUTS,
+                           VELOCITY_OUTPUTS,
+                           WIND_INPUTS,
+                           PlantKind,
+                           PlantSpec,
+                           plant_spec,
+)
 
 __all__ += ["ATTITUDE_OUTPUTS", "COMMAND_INPUTS", "POSITION_OUTPUTS", "PlantKind", "PlantSpec",
             "THRUST_OUTPUTS", "VELOCITY_OUTPUTS", "WIND_INPUTS", "plant_spec"]
 
 # --- base station as a model (issue 9: export) ---
-from ._base_station import (BASE_STATION_NAME, FormationCircle, FormationConstant,
-                            FormationPath, FormationPiecewise, TargetCircle, TargetLissajous,
-                            TargetPath, TargetRamp, TargetStatic, TargetWaypoints,
-                            base_station_model)
+from ._base_station import (
+                           BASE_STATION_NAME,
+                           FormationCircle,
+                           FormationConstant,
+                           FormationPath,
+                           FormationPiecewise,
+                           TargetCircle,
+                           TargetLissajous,
+                           TargetPath,
+                           TargetRamp,
+                           TargetStatic,
+                           TargetWaypoints,
+                           base_station_model,
+)
 from ._spec import StaticModel
 
 __all__ += ["BASE_STATION_NAME", "FormationCircle", "FormationConstant", "FormationPath",

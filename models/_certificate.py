@@ -23,8 +23,7 @@ from ._assumptions import AssumptionReport, check_assumptions
 from ._formation import FormationCheck, SingularLaplacianError, check_formation_weights
 from ._graph import Topology, diagonal_blocks, laplacians
 from ._ni import NIReport, check_sni
-from ._stability import (closed_loop_roots, largest_stable_step, mode_spectral_radius,
-                         positive, siso_state_space)
+from ._stability import closed_loop_roots, largest_stable_step, mode_spectral_radius, positive, siso_state_space
 from ._tf import StateSpace, TransferFunction, discretise_zoh
 
 __all__ = ["Certificate", "GroupStability", "ModeStability", "SampledDataCheck", "certificate"]

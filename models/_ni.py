@@ -18,8 +18,8 @@ inequality, and ``N(s) = -1`` (``Im N = 0`` everywhere) gives a marginally stabl
 from __future__ import annotations
 
 import enum
-from typing import Any
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray

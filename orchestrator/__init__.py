@@ -20,14 +20,44 @@ from niswarm.models import __version__
 
 from ._fmus import ScenarioFmus, build_scenario_fmus, scenario_requests
 from ._run import RunResult, run_scenario, with_plant
-from .master import (Algorithm, AlgorithmKind, BlockEvent, Execution, FmuError, JacobiAlgorithm,
-                     LoopPath, Manipulator, Measurement, Observer, PositionDelay, PositionNoise, Progress,
-                     Recorder, RunStatus, SequentialAlgorithm, StartEvent, StatusKind,
-                     StepEvent, SystemStructure, algorithm_for)
+from .master import (
+                     Algorithm,
+                     AlgorithmKind,
+                     BlockEvent,
+                     Execution,
+                     FmuError,
+                     JacobiAlgorithm,
+                     LoopPath,
+                     Manipulator,
+                     Measurement,
+                     Observer,
+                     PositionDelay,
+                     PositionNoise,
+                     Progress,
+                     Recorder,
+                     RunStatus,
+                     SequentialAlgorithm,
+                     StartEvent,
+                     StatusKind,
+                     StepEvent,
+                     SystemStructure,
+                     algorithm_for,
+)
 from .results import Recording, RecordingError, Results, compute_metrics, load_recording
-from .scenario import (LoadedScenario, PlantKind, Problem, Scenario, ScenarioError,
-                       ScenarioSignals, certify, format_certificate, load_scenario,
-                       loads_scenario, validate_file, validate_scenario)
+from .scenario import (
+                     LoadedScenario,
+                     PlantKind,
+                     Problem,
+                     Scenario,
+                     ScenarioError,
+                     ScenarioSignals,
+                     certify,
+                     format_certificate,
+                     load_scenario,
+                     loads_scenario,
+                     validate_file,
+                     validate_scenario,
+)
 
 __all__ = [
     "__version__",

@@ -17,16 +17,16 @@ from niswarm.models import PlantKind, diagonal_blocks, plant_spec
 
 from ._fmus import ScenarioFmus, build_scenario_fmus
 from .master._algorithm import AlgorithmKind, algorithm_for
-from .master._execution import Execution, LoopPath, Manipulator, Observer, RunStatus, StatusKind
-from .master._manipulators import PositionDelay, PositionNoise
 from .master._estimator import CommandKalmanFilter
+from .master._execution import Execution, LoopPath, Manipulator, Observer, RunStatus, StatusKind
+from .master._interrupt import terminate_as_interrupt
+from .master._manipulators import PositionDelay, PositionNoise
+from .master._observers import Progress, Recorder
 from .master._radio import BernoulliLoss, GilbertElliottLoss, LossProcess, RadioLink
 from .master._streams import RandomStream, stream_generator
-from .master._wind import DrydenTurbulence, WindField
-from .master._observers import Progress, Recorder
 from .master._structure import SystemStructure
+from .master._wind import DrydenTurbulence, WindField
 from .results._metrics import CommandLimits, compute_metrics
-from .master._interrupt import terminate_as_interrupt
 from .results._publish import StagedRun
 from .results._recording import Recording
 from .results._writer import write_csv, write_json, write_npz

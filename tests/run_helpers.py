@@ -8,8 +8,7 @@ import numpy as np
 
 from niswarm.models import ReferenceSolution, continuous_reference, laplacians, sampled_reference
 from niswarm.orchestrator import LoadedScenario, load_scenario
-from niswarm.orchestrator.scenario import ScenarioSignals
-from niswarm.orchestrator.scenario import ordered_agents, scenario_realisation, scenario_topology
+from niswarm.orchestrator.scenario import ScenarioSignals, ordered_agents, scenario_realisation, scenario_topology
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"

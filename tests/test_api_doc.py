@@ -55,9 +55,8 @@ def test_no_private_imports_outside_internals_tests() -> None:
 def test_version_everywhere() -> None:
     from importlib import metadata
 
-    import niswarm.orchestrator
-
     import niswarm
+    import niswarm.orchestrator
 
     assert niswarm.__version__ == niswarm.orchestrator.__version__ == metadata.version("niswarm")
     proc = subprocess.run([sys.executable, "-m", "niswarm.orchestrator.cli", "--version"],

@@ -7,12 +7,22 @@ import json
 import numpy as np
 import pytest
 import scipy.signal as ssig
-
-from niswarm.models import (CertificateError, DirectedEdge, TransferFunction, certificate,
-                            closed_loop_roots, diagonal_blocks, laplacians, largest_stable_step,
-                            realise, sampled_reference, sampled_spectral_radius,
-                            stable_sigma_range)
 from theory_cases import N_PAPER, SIGMA, ring_topology, two_group_topology
+
+from niswarm.models import (
+    CertificateError,
+    DirectedEdge,
+    TransferFunction,
+    certificate,
+    closed_loop_roots,
+    diagonal_blocks,
+    laplacians,
+    largest_stable_step,
+    realise,
+    sampled_reference,
+    sampled_spectral_radius,
+    stable_sigma_range,
+)
 
 LAM_MIN = (5 - np.sqrt(17.0)) / 2  # smallest eigenvalue of L_f in Exp 1 (= 0.438447)
 

@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 from fmpy.fmi2 import FMU2Slave
 from fmpy.validation import validate_fmu
+
 from niswarm.fmus import build_fmu, extract_fmu
 from niswarm.models import laplacians
 from niswarm.orchestrator import ScenarioSignals, loads_scenario

@@ -9,6 +9,8 @@ from pathlib import Path
 import pytest
 from fmpy.ssp.ssd import read_ssd
 from fmpy.validation import validate_fmu
+from run_helpers import SCENARIOS, variant
+
 from niswarm.orchestrator import load_scenario
 from niswarm.orchestrator.cli import main
 from niswarm.orchestrator.export import (
@@ -17,7 +19,6 @@ from niswarm.orchestrator.export import (
     export_scenario,
     unexportable,
 )
-from run_helpers import SCENARIOS, variant
 
 OSP = "{http://opensimulationplatform.com/MSMI/OSPSystemStructure}"
 

@@ -62,6 +62,8 @@ if __name__ == "__main__":
 import fmpy
 import pytest
 from fmpy.ssp.simulation import simulate_ssp
+from run_helpers import continuous, variant, with_step
+
 from niswarm.orchestrator import (
     AlgorithmKind,
     Execution,
@@ -81,7 +83,6 @@ from niswarm.orchestrator.export import (
     export_scenario,
     ssp_parameter_set,
 )
-from run_helpers import continuous, variant, with_step
 
 DI = PlantKind.DOUBLE_INTEGRATOR
 

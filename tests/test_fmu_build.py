@@ -15,10 +15,17 @@ import pytest
 from fmpy import read_model_description, simulate_fmu
 from fmpy.validation import validate_fmu
 
-from niswarm.fmus import (ArchiveLimits, UnsafeArchiveError, build_fmu, default_requests,
-                          extract_fmu, inspect_fmu, safe_extract)
-from niswarm.orchestrator.cli import main
+from niswarm.fmus import (
+    ArchiveLimits,
+    UnsafeArchiveError,
+    build_fmu,
+    default_requests,
+    extract_fmu,
+    inspect_fmu,
+    safe_extract,
+)
 from niswarm.models import ContinuousModel, Variable, controller_model, double_integrator_model
+from niswarm.orchestrator.cli import main
 
 PAPER = ([[-10.0]], [1.0], [9.0], -1.0)
 
@@ -258,8 +265,7 @@ def test_unusual_names_survive_into_c_and_xml(tmp_path: Path) -> None:
 
 def test_scenario_requests_follow_the_scenario(tmp_path: Path) -> None:
     """exp1 with the double integrator: the paper controller (sigma 20) and that plant."""
-    from niswarm.orchestrator import scenario_requests
-    from niswarm.orchestrator import load_scenario
+    from niswarm.orchestrator import load_scenario, scenario_requests
 
     source = Path(__file__).parents[1] / "scenarios" / "exp1.toml"  # shipped: must exist
     text = source.read_text()

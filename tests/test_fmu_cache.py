@@ -13,10 +13,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 from fmpy import read_model_description, simulate_fmu
+from run_helpers import SCENARIOS
+
 from niswarm.fmus import CACHE_ENV, NO_CACHE_ENV, build_fmu, cache_dir
 from niswarm.models import controller_model, double_integrator_model
 from niswarm.orchestrator import PlantKind, load_scenario, run_scenario
-from run_helpers import SCENARIOS
 
 
 @pytest.fixture()

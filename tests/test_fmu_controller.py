@@ -7,15 +7,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 from fmpy import simulate_fmu
+from fmpy.fmi1 import FMICallException
+from fmu_helpers import Instance, Unit
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from fmpy.fmi1 import FMICallException
 from scipy.linalg import expm
 
 from niswarm.fmus import build_fmu
 from niswarm.models import controller_model
-
-from fmu_helpers import Instance, Unit
 
 XI = ["xi.x", "xi.y", "xi.z"]
 U = ["u.x", "u.y", "u.z"]

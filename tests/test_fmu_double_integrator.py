@@ -11,11 +11,10 @@ import numpy as np
 import pytest
 from fmpy import simulate_fmu
 from fmpy.fmi1 import FMICallException
+from fmu_helpers import Instance, Unit
 
 from niswarm.fmus import build_fmu
 from niswarm.models import double_integrator_model
-
-from fmu_helpers import Instance, Unit
 
 POS = ["pos.x", "pos.y", "pos.z"]
 VEL = ["vel.x", "vel.y", "vel.z"]

@@ -12,14 +12,13 @@ import tempfile
 from pathlib import Path
 
 import pytest
+from fmu_hostile import deflated, model_description, raw_zip, stored
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from niswarm.fmus import ArchiveLimits, inspect_fmu
 from niswarm.orchestrator.cli import main
 from niswarm.orchestrator.master import FmuUnit
-
-from fmu_hostile import deflated, model_description, raw_zip, stored
 
 MIB = 1 << 20
 BINARY = "binaries/linux64/hostile.so"
@@ -67,7 +66,7 @@ def test_info_prints_boolean_string_and_integer_start_values(tmp_path: Path) -> 
         [("flag", "Boolean", False), ("label", "String", "hi there"), ("count", "Integer", 3)]
 
 
-def _corrupt_deflate(text: str) -> "object":
+def _corrupt_deflate(text: str) -> object:
     entry = _md(text)
     data = bytearray(entry.data)
     data[len(data) // 3:len(data) // 3 + 8] = b"\xff" * 8  # an invalid block in the stream

@@ -72,10 +72,10 @@ if __name__ == "__main__":
     sys.exit(0)
 
 
+from fmu_helpers import Instance, Unit  # noqa: E402
+
 from niswarm.fmus import build_fmu  # noqa: E402  (the script part above needs none of this)
 from niswarm.models import controller_model, double_integrator_model  # noqa: E402
-
-from fmu_helpers import Instance, Unit  # noqa: E402
 
 POS = [f"pos.{a}" for a in AXES]
 XI = [f"xi.{a}" for a in AXES]

@@ -11,11 +11,10 @@ from pathlib import Path
 import pytest
 from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
+from fmu_helpers import Instance, Unit
 
 from niswarm.fmus import build_fmu, default_requests, extract_fmu
 from niswarm.models import controller_model, double_integrator_model
-
-from fmu_helpers import Instance, Unit
 
 WARNINGS = ["-Wall", "-Wextra", "-Wpedantic", "-Werror"]
 RTOL = 1e-9  # NSW_TIME_RTOL in fmus/c/niswarm_fmi2.c, documented in docs/fmus.md

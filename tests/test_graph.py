@@ -4,12 +4,22 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from niswarm.models import (Assumption, DirectedEdge, Pin, SingularLaplacianError, Topology,
-                            TopologyError, UndirectedEdge, check_assumptions,
-                            check_formation_weights, diagonal_blocks, formation_weights,
-                            laplacians)
 from theory_cases import ring_topology, two_group_topology
+
+from niswarm.models import (
+    Assumption,
+    DirectedEdge,
+    Pin,
+    SingularLaplacianError,
+    Topology,
+    TopologyError,
+    UndirectedEdge,
+    check_assumptions,
+    check_formation_weights,
+    diagonal_blocks,
+    formation_weights,
+    laplacians,
+)
 
 SQRT17 = np.sqrt(17.0)
 EXACT = 1e-12  # eigenvalues of small symmetric matrices: round-off only

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
+
 from niswarm.orchestrator.master._execution import _graph_offsets
 
 

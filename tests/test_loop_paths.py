@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from run_helpers import SCENARIOS
+
 from niswarm.orchestrator import (
     AlgorithmKind,
     LoopPath,
@@ -17,7 +19,6 @@ from niswarm.orchestrator import (
     load_scenario,
     run_scenario,
 )
-from run_helpers import SCENARIOS
 
 _FIELDS = ("t", "y", "e", "xi", "u", "r", "h", "c", "q", "thrust")
 

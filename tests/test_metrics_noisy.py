@@ -6,8 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from niswarm.orchestrator.results import (MOVING_AVERAGE_S, CommandLimits, Recording,
-                                          compute_metrics)
+from niswarm.orchestrator.results import MOVING_AVERAGE_S, CommandLimits, Recording, compute_metrics
 
 DT = 0.01
 

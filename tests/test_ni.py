@@ -7,10 +7,17 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.optimize import brentq
-
-from niswarm.models import (NICheckMethod, NICondition, StateSpace, TransferFunction,
-                            check_sni, imaginary_part_margin, realise)
 from theory_cases import N_PAPER
+
+from niswarm.models import (
+    NICheckMethod,
+    NICondition,
+    StateSpace,
+    TransferFunction,
+    check_sni,
+    imaginary_part_margin,
+    realise,
+)
 
 
 def conditions(report) -> set[NICondition]:

@@ -153,8 +153,7 @@ def _hover_di(delay: int) -> dict:
 
 
 def test_latency_margin_and_growth_rate_are_the_delayed_loops_spectral_radius() -> None:
-    from niswarm.models import (delayed_spectral_radius, diagonal_blocks, largest_stable_delay,
-                                sampled_spectral_radius)
+    from niswarm.models import delayed_spectral_radius, diagonal_blocks, largest_stable_delay, sampled_spectral_radius
 
     sc = loads_scenario(_hover_di(0)).scenario
     eigs = np.concatenate([np.linalg.eigvals(b) for b in diagonal_blocks(scenario_topology(sc))])

@@ -6,11 +6,21 @@ import numpy as np
 import pytest
 import scipy.linalg as sla
 from scipy.integrate import solve_ivp
-
-from niswarm.models import (ReferenceInputError, ReferenceSolution, continuous_reference,
-                            formation_weights, laplacians, peak, realise, sampled_reference,
-                            settle_time, tracking_error, worst_agent_error)
 from theory_cases import DURATION, N_PAPER, SIGMA, T_MOVE, Experiment, exp1, exp2
+
+from niswarm.models import (
+    ReferenceInputError,
+    ReferenceSolution,
+    continuous_reference,
+    formation_weights,
+    laplacians,
+    peak,
+    realise,
+    sampled_reference,
+    settle_time,
+    tracking_error,
+    worst_agent_error,
+)
 
 FINE = 1e-3  # evaluation grid [s]
 TIMES = np.arange(round(DURATION / FINE) + 1) * FINE

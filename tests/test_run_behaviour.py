@@ -10,11 +10,17 @@ import numpy as np
 import pytest
 from run_helpers import SCENARIOS, variant
 
-from niswarm.orchestrator import load_scenario
+from niswarm.orchestrator import (
+    PlantKind,
+    RunStatus,
+    Scenario,
+    ScenarioError,
+    StartEvent,
+    StepEvent,
+    load_scenario,
+    run_scenario,
+)
 from niswarm.orchestrator.cli import main
-from niswarm.orchestrator import Execution, RunStatus, StartEvent, StepEvent
-from niswarm.orchestrator import Scenario, ScenarioError, run_scenario
-from niswarm.orchestrator import PlantKind
 
 DI = PlantKind.DOUBLE_INTEGRATOR
 

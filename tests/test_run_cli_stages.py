@@ -7,8 +7,9 @@ import re
 from pathlib import Path
 
 import pytest
-from niswarm.orchestrator.cli import main
 from run_helpers import variant
+
+from niswarm.orchestrator.cli import main
 
 
 @pytest.mark.parametrize("jobs", ["1", "2"])

@@ -9,9 +9,7 @@ import numpy as np
 import pytest
 from run_helpers import continuous, sampled, with_step
 
-from niswarm.orchestrator import AlgorithmKind
-from niswarm.orchestrator import run_scenario
-from niswarm.orchestrator import PlantKind
+from niswarm.orchestrator import AlgorithmKind, PlantKind, run_scenario
 
 DI = PlantKind.DOUBLE_INTEGRATOR
 

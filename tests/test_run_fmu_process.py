@@ -14,8 +14,7 @@ import pytest
 from hostile_fmus import Fault, build_hostile_fmu, hostile_plant_scenario
 from run_helpers import sampled
 
-from niswarm.orchestrator import Results, RunStatus, StartEvent, StepEvent, load_scenario
-from niswarm.orchestrator import run_scenario
+from niswarm.orchestrator import Results, RunStatus, StartEvent, StepEvent, load_scenario, run_scenario
 from niswarm.orchestrator.cli import main
 
 

@@ -9,8 +9,7 @@ import pytest
 from run_helpers import SCENARIOS
 
 from niswarm.models import QuadcopterParams
-from niswarm.orchestrator import load_scenario
-from niswarm.orchestrator import run_scenario
+from niswarm.orchestrator import load_scenario, run_scenario
 
 
 @pytest.fixture(scope="module", params=["exp1", "exp2"])

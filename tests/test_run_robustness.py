@@ -13,8 +13,7 @@ import numpy as np
 import pytest
 from run_helpers import sampled, variant
 
-from niswarm.orchestrator import PlantKind, Results, RunStatus, StartEvent, StepEvent
-from niswarm.orchestrator import load_scenario, run_scenario
+from niswarm.orchestrator import PlantKind, Results, RunStatus, StartEvent, StepEvent, load_scenario, run_scenario
 from niswarm.orchestrator.results import RunFolderError, write_json
 
 DI = PlantKind.DOUBLE_INTEGRATOR

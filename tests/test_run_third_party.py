@@ -9,9 +9,7 @@ import numpy as np
 import pytest
 from run_helpers import SCENARIOS
 
-from niswarm.orchestrator import load_scenario
-from niswarm.orchestrator import run_scenario
-from niswarm.orchestrator import PlantKind
+from niswarm.orchestrator import PlantKind, load_scenario, run_scenario
 
 pythonfmu = pytest.importorskip("pythonfmu")
 

@@ -12,8 +12,7 @@ import pytest
 from run_helpers import variant
 from scenario_fmus import CONTROLLER_VARS, PLANT_VARS, write_fmu
 
-from niswarm.orchestrator import (PlantKind, ScenarioError, load_scenario, run_scenario,
-                                  validate_file)
+from niswarm.orchestrator import PlantKind, ScenarioError, load_scenario, run_scenario, validate_file
 from niswarm.orchestrator.cli import main
 from niswarm.orchestrator.scenario import ProblemKind
 

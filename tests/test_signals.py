@@ -9,8 +9,7 @@ import numpy as np
 from pydantic import TypeAdapter
 
 from niswarm.orchestrator import ScenarioSignals, load_scenario
-from niswarm.orchestrator.scenario import Formation, Trajectory
-from niswarm.orchestrator.scenario import formation_signal, target_signal
+from niswarm.orchestrator.scenario import Formation, Trajectory, formation_signal, target_signal
 
 ROOT = Path(__file__).resolve().parents[1]
 T = np.linspace(0.0, 40.0, 4001)

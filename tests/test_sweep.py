@@ -16,6 +16,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from run_helpers import SCENARIOS, variant
+
 from niswarm.orchestrator import PlantKind, load_scenario, run_scenario
 from niswarm.orchestrator.cli import main
 from niswarm.orchestrator.sweep import (
@@ -34,7 +36,6 @@ from niswarm.orchestrator.sweep import (
     stability_map,
     write_sweep_plots,
 )
-from run_helpers import SCENARIOS, variant
 
 SIGMAS = (5.0, 10.0, 20.0, 40.0)
 

@@ -9,9 +9,9 @@ import pytest
 import scipy.signal as ssig
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
+from theory_cases import N_PAPER
 
 from niswarm.models import LTIError, StateSpace, TransferFunction, discretise_zoh, realise
-from theory_cases import N_PAPER
 
 OMEGAS = np.array([0.01, 0.1, 1.0, 3.0, 10.0, 100.0, 1e4])
 

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from viz_fixtures import quad_run  # noqa: F401
 
-from niswarm.viz import Backend, write_replays
 from niswarm.orchestrator.cli import main
+from niswarm.viz import Backend, write_replays
 
 
 def _run(argv: list[str]) -> int:

@@ -12,9 +12,7 @@ import pytest
 from viz_browser import THREE_HOOK, chromium_context  # noqa: F401
 from viz_fixtures import HOSTILE_TITLE, quad_run  # noqa: F401
 
-from niswarm.viz import load_recording, serve_live
-from niswarm.viz import LiveViewer
-from niswarm.viz import quadcopter_mesh
+from niswarm.viz import LiveViewer, load_recording, quadcopter_mesh, serve_live
 
 
 @pytest.fixture(scope="module")

@@ -9,8 +9,16 @@ import numpy as np
 import pytest
 from viz_fixtures import quad_run  # noqa: F401
 
-from niswarm.viz import load_recording, plot_eigenvalue_loci, plot_run
-from niswarm.viz import figure_eigenvalue_loci, figure_errors, figure_trajectories, figure_xi, loci_frequencies
+from niswarm.viz import (
+    figure_eigenvalue_loci,
+    figure_errors,
+    figure_trajectories,
+    figure_xi,
+    load_recording,
+    loci_frequencies,
+    plot_eigenvalue_loci,
+    plot_run,
+)
 
 
 def _line(fig, gid: str):

@@ -8,8 +8,7 @@ import numpy as np
 import pytest
 from viz_fixtures import HOSTILE_TITLE, di_run, quad_run, synthetic_arrays  # noqa: F401
 
-from niswarm.viz import RecordingError, load_recording, resample
-from niswarm.viz import frame_times
+from niswarm.viz import RecordingError, frame_times, load_recording, resample
 
 
 def test_load_round_trips_every_field(quad_run: Path) -> None:

@@ -17,12 +17,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from niswarm.orchestrator import PlantKind, Results, loads_scenario, run_scenario
-from niswarm.orchestrator.cli import main
-from niswarm.viz import report_html, timeline_events, write_report
 from run_helpers import SCENARIOS, variant
 from viz_browser import chromium_context, open_file  # noqa: F401
 from viz_fixtures import HOSTILE_TITLE, write_synthetic_run
+
+from niswarm.orchestrator import PlantKind, Results, loads_scenario, run_scenario
+from niswarm.orchestrator.cli import main
+from niswarm.viz import report_html, timeline_events, write_report
 
 SECTIONS = ("overview", "certificate", "graph", "metrics", "figures", "replay", "scenario")
 

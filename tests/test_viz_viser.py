@@ -13,8 +13,7 @@ import zstandard
 from viz_browser import THREE_HOOK, chromium_context, open_file, region  # noqa: F401
 from viz_fixtures import HOSTILE_TITLE, quad_run  # noqa: F401
 
-from niswarm.viz import load_recording, write_viser_replay
-from niswarm.viz import quadcopter_mesh
+from niswarm.viz import load_recording, quadcopter_mesh, write_viser_replay
 
 READY = ("window.__niswarmThree && window.__niswarmThree.scenes.length > 0 && window.__niswarmThree.camera"
          " && document.querySelector('input.mantine-NumberInput-input') !== null")

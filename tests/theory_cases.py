@@ -8,8 +8,8 @@ with +1 and to cf2 with -1.  N(s) = -(s+1)/(s+10), sigma = 20, 40 s.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 

@@ -81,12 +81,17 @@ if TYPE_CHECKING:
     from ._live import LiveViewer, serve_live
     from ._mesh import quadcopter_mesh
     from ._meshcat_replay import write_meshcat_replay
-    from ._plots import (figure_eigenvalue_loci, figure_errors, figure_trajectories, figure_xi,
-                         loci_frequencies, plot_eigenvalue_loci, plot_run)
-    from ._recording import (Frames, Recording, RecordingError, frame_times, load_recording,
-                             resample)
-    from ._report import (EventKind, TimelineEvent, report_html, report_path, timeline_events,
-                          write_report)
+    from ._plots import (
+        figure_eigenvalue_loci,
+        figure_errors,
+        figure_trajectories,
+        figure_xi,
+        loci_frequencies,
+        plot_eigenvalue_loci,
+        plot_run,
+    )
+    from ._recording import Frames, Recording, RecordingError, frame_times, load_recording, resample
+    from ._report import EventKind, TimelineEvent, report_html, report_path, timeline_events, write_report
     from ._viser_replay import write_viser_replay
 
 

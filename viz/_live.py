@@ -14,7 +14,7 @@ import numpy as np
 
 from ._recording import Recording, resample
 from ._scene import CAMERA_FOV, layout_for
-from ._viser_replay import pose_frame, populate_scene
+from ._viser_replay import populate_scene, pose_frame
 
 __all__ = ["LiveViewer", "binds_every_interface", "check_address", "serve_live"]
 

@@ -36,6 +36,7 @@ with warnings.catch_warnings():  # meshcat.visualizer imports zmq.eventloop.iolo
     from meshcat.servers.tree import SceneTree, find_node
 
 from niswarm.orchestrator.results import write_text_atomic
+
 from ._mesh import TriMesh, diamond_mesh, quadcopter_mesh, star_mesh
 from ._recording import Frames, Recording, resample
 from ._scene import CAMERA_FOV, TRAIL_BANDS, Layout, frames_per_band, grid_lines, layout_for, safe_names

@@ -17,6 +17,7 @@ from matplotlib.figure import Figure
 from numpy.typing import NDArray
 
 from niswarm.orchestrator.results import write_bytes_atomic
+
 from ._recording import Recording
 from ._style import group_hex
 

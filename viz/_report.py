@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
 from niswarm.models import peak, settle_time
 from niswarm.orchestrator import (
     Results,

@@ -15,6 +15,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+
 from niswarm.orchestrator import Scenario
 
 from ._style import group_hex

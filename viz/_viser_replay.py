@@ -26,6 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from niswarm.orchestrator.results import write_text_atomic
+
 from ._mesh import TriMesh, diamond_mesh, quadcopter_mesh, star_mesh
 from ._recording import Frames, Recording, resample
 from ._scene import CAMERA_FOV, TRAIL_SECONDS, Layout, layout_for, safe_names

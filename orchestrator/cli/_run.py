@@ -17,8 +17,8 @@ from niswarm.fmus import FmuBuildError
 
 from ..master._algorithm import AlgorithmKind
 from ..master._execution import StatusKind
-from ..scenario._load import load_scenario
 from ..scenario._format import PlantKind, ReplayBackend
+from ..scenario._load import load_scenario
 
 __all__ = ["register"]
 

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import fmpy
+
 from niswarm.fmus import build_fmu
 
 from .._fmus import build_scenario_fmus

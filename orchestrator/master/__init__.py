@@ -10,23 +10,32 @@ in a worker process (:class:`FmuWorker`, made by :class:`SlaveFactory`) through 
 adapter.
 """
 
-from ._algorithm import (Algorithm, AlgorithmKind, JacobiAlgorithm, SequentialAlgorithm,
-                         algorithm_for)
-from ._batch import (BatchLibrary, LoopFailure, LoopPhase, NativeLoop, RealBatch, RealCall,
-                     StepBatch, callable_from_c)
-from ._execution import (BlockEvent, Execution, LoopPath, Manipulator, Measurement, Observer,
-                         RunStatus, StartEvent, StatusKind, StepEvent, WindSource)
-from ._manipulators import PositionDelay, PositionNoise
-from ._observers import Progress, Recorder
+from ._algorithm import Algorithm, AlgorithmKind, JacobiAlgorithm, SequentialAlgorithm, algorithm_for
+from ._batch import BatchLibrary, LoopFailure, LoopPhase, NativeLoop, RealBatch, RealCall, StepBatch, callable_from_c
+from ._estimator import CommandKalmanFilter
+from ._execution import (
+                         BlockEvent,
+                         Execution,
+                         LoopPath,
+                         Manipulator,
+                         Measurement,
+                         Observer,
+                         RunStatus,
+                         StartEvent,
+                         StatusKind,
+                         StepEvent,
+                         WindSource,
+)
 from ._guards import DivergenceError
 from ._interrupt import Terminated, terminate_as_interrupt
+from ._manipulators import PositionDelay, PositionNoise
+from ._observers import Progress, Recorder
 from ._proxy import FmuCrashed, FmuWorker, ProxySlave, SlaveFactory
-from ._estimator import CommandKalmanFilter
 from ._radio import BernoulliLoss, GilbertElliottLoss, LinkStatistics, LossProcess, RadioLink
-from ._streams import RandomStream, stream_generator
-from ._wind import DrydenTurbulence, ShapingFilter, WindField, dryden_filter
 from ._slave import FmuError, FmuUnit, PortBlock, Slave
+from ._streams import RandomStream, stream_generator
 from ._structure import AgentSlaves, FmuChoice, SystemStructure, bumpless_states, plant_of
+from ._wind import DrydenTurbulence, ShapingFilter, WindField, dryden_filter
 
 __all__ = [
     "AgentSlaves", "Algorithm", "AlgorithmKind", "BatchLibrary", "BernoulliLoss",

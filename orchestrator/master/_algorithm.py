@@ -52,9 +52,9 @@ class Algorithm(Protocol):
 
     kind: AlgorithmKind
 
-    def exchange(self, ex: "Execution", k: int) -> None: ...
+    def exchange(self, ex: Execution, k: int) -> None: ...
 
-    def advance(self, ex: "Execution", k: int) -> None: ...
+    def advance(self, ex: Execution, k: int) -> None: ...
 
 
 class SequentialAlgorithm:
@@ -62,14 +62,14 @@ class SequentialAlgorithm:
 
     kind = AlgorithmKind.SEQUENTIAL
 
-    def exchange(self, ex: "Execution", k: int) -> None:
+    def exchange(self, ex: Execution, k: int) -> None:
         ex.read_plants()
         ex.compute_xi(k)
         ex.write_xi()   # every controller's input first ...
         ex.read_u()     # ... then its output: controllers are independent, so this equals
         ex.write_u()    # the per-agent order write xi_i, read u_i, write u_i
 
-    def advance(self, ex: "Execution", k: int) -> None:
+    def advance(self, ex: Execution, k: int) -> None:
         ex.step_all(k)
 
 
@@ -79,7 +79,7 @@ class JacobiAlgorithm:
 
     kind = AlgorithmKind.JACOBI
 
-    def exchange(self, ex: "Execution", k: int) -> None:
+    def exchange(self, ex: Execution, k: int) -> None:
         if k == 0:  # initialisation: y(0) -> xi(0) -> u(0) = sigma (C x_c(0) + D xi(0))
             SequentialAlgorithm().exchange(ex, k)
             return
@@ -89,7 +89,7 @@ class JacobiAlgorithm:
         ex.write_xi()
         ex.write_u()
 
-    def advance(self, ex: "Execution", k: int) -> None:
+    def advance(self, ex: Execution, k: int) -> None:
         ex.step_all(k)
 
 

@@ -24,6 +24,7 @@ from importlib import resources
 from pathlib import Path
 
 import numpy as np
+
 from niswarm.fmus import (
     cache_dir,
     cache_key,

@@ -30,12 +30,10 @@ from typing import NamedTuple, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from niswarm.models import (ATTITUDE_OUTPUTS, COMMAND_INPUTS, POSITION_OUTPUTS, THRUST_OUTPUTS,
-                            WIND_INPUTS)
+from niswarm.models import ATTITUDE_OUTPUTS, COMMAND_INPUTS, POSITION_OUTPUTS, THRUST_OUTPUTS, WIND_INPUTS
 
 from ._algorithm import Algorithm, AlgorithmKind, JacobiAlgorithm, SequentialAlgorithm
-from ._batch import (BatchLibrary, LoopFailure, LoopPhase, NativeLoop, RealBatch, RealCall,
-                     StepBatch, callable_from_c)
+from ._batch import BatchLibrary, LoopFailure, LoopPhase, NativeLoop, RealBatch, RealCall, StepBatch, callable_from_c
 from ._guards import check_positions
 from ._interrupt import interrupt_reason
 from ._proxy import SlaveFactory

@@ -164,7 +164,7 @@ class Fmi2Library:
         self._users = 0
 
     @classmethod
-    def for_fmu(cls, unzip_dir: Path, model_identifier: str) -> "Fmi2Library":
+    def for_fmu(cls, unzip_dir: Path, model_identifier: str) -> Fmi2Library:
         """The library of an extracted FMU (checked by :func:`binary_path`; not loaded yet)."""
         return cls(binary_path(unzip_dir, model_identifier))
 

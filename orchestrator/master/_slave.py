@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
 from niswarm.fmus import extract_fmu, load_model_description
 
 from ._fmi2 import Fmi2Instance, Fmi2InstantiateError, Fmi2Library, status_name
@@ -64,7 +65,7 @@ class FmuUnit:
     library: Fmi2Library
 
     @classmethod
-    def open(cls, path: Path, *, workdir: Path) -> "FmuUnit":
+    def open(cls, path: Path, *, workdir: Path) -> FmuUnit:
         """Extract ``path`` under ``workdir`` (safely) and read its model description.
 
         Raises:

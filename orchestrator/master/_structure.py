@@ -18,11 +18,10 @@ import scipy.sparse as sp
 from niswarm.models import Laplacians, StateSpace, Topology, formation_weights, laplacians
 
 from ..scenario._checks import whole_steps
-from ..scenario._load import LoadedScenario
-from ..scenario._format import (Agent, ControllerStart, FmuOverride, FmuProcess, Plant, PlantKind,
-                               Scenario)
-from ..scenario._signals import ScenarioSignals
+from ..scenario._format import Agent, ControllerStart, FmuOverride, FmuProcess, Plant, PlantKind, Scenario
 from ..scenario._graph import ordered_agents, scenario_realisation, scenario_topology
+from ..scenario._load import LoadedScenario
+from ..scenario._signals import ScenarioSignals
 
 __all__ = ["FmuChoice", "AgentSlaves", "SystemStructure", "plant_of", "bumpless_states"]
 
@@ -100,7 +99,7 @@ class SystemStructure:
 
     @classmethod
     def build(cls, loaded: LoadedScenario, *, plant_fmus: Mapping[PlantKind, Path],
-              controller_fmu: Path | None) -> "SystemStructure":
+              controller_fmu: Path | None) -> SystemStructure:
         """Assemble the structure; ``plant_fmus`` / ``controller_fmu`` are our built FMUs,
         used wherever the scenario names no third-party FMU."""
         sc = loaded.scenario

@@ -24,8 +24,8 @@ import shutil
 import signal
 import tempfile
 from collections.abc import Iterator
-from typing import Self
 from pathlib import Path
+from typing import Self
 
 __all__ = ["RunFolderError", "StagedRun", "check_run_folder"]
 

@@ -22,7 +22,6 @@ The file contract (numpy ``.npz``, read with ``allow_pickle=False``):
 from __future__ import annotations
 
 import json
-import math
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path

@@ -5,21 +5,51 @@ Stage 1 of a run: a TOML file (or text, or a dict) becomes a frozen, validated
 """
 
 from ._certify import CertifyError, certify, format_certificate
-from ._format import FmuProcess
-from ._format import (Agent, AxisStates, CircleFormation, CircleTrajectory, ConstantFormation,
-                      Controller, ControllerStart, Edge, Estimator, EstimatorKind, FmuOverride,
-                      Formation, Graph, Group, Link, LissajousTrajectory, LossModel, Measurement,
-                      Outputs, Pin, PiecewiseFormation, PiecewiseSegment, Plant, PlantKind, Radio,
-                      ReplayBackend, Scenario, Simulation,
-                      StateSpaceSpec, StaticThenVelocityTrajectory, StaticTrajectory, Target,
-                      Trajectory, TransferFunctionSpec, Turbulence, Vec3, WaypointsTrajectory,
-                      Wind)
+from ._format import (
+                      Agent,
+                      AxisStates,
+                      CircleFormation,
+                      CircleTrajectory,
+                      ConstantFormation,
+                      Controller,
+                      ControllerStart,
+                      Edge,
+                      Estimator,
+                      EstimatorKind,
+                      FmuOverride,
+                      FmuProcess,
+                      Formation,
+                      Graph,
+                      Group,
+                      Link,
+                      LissajousTrajectory,
+                      LossModel,
+                      Measurement,
+                      Outputs,
+                      PiecewiseFormation,
+                      PiecewiseSegment,
+                      Pin,
+                      Plant,
+                      PlantKind,
+                      Radio,
+                      ReplayBackend,
+                      Scenario,
+                      Simulation,
+                      StateSpaceSpec,
+                      StaticThenVelocityTrajectory,
+                      StaticTrajectory,
+                      Target,
+                      Trajectory,
+                      TransferFunctionSpec,
+                      Turbulence,
+                      Vec3,
+                      WaypointsTrajectory,
+                      Wind,
+)
 from ._graph import ordered_agents, scenario_controller, scenario_realisation, scenario_topology
-from ._load import (LoadedScenario, load_scenario, loads_scenario, parse_scenario_text,
-                    validate_file, validate_scenario)
+from ._load import LoadedScenario, load_scenario, loads_scenario, parse_scenario_text, validate_file, validate_scenario
 from ._problems import Problem, ProblemKind, ScenarioError
-from ._signals import (FormationSignal, ScenarioSignals, TargetSignal, TimeSignal,
-                       formation_signal, target_signal)
+from ._signals import FormationSignal, ScenarioSignals, TargetSignal, TimeSignal, formation_signal, target_signal
 
 __all__ = [
     "Agent", "AxisStates", "CertifyError", "CircleFormation", "CircleTrajectory",

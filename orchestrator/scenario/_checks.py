@@ -11,28 +11,28 @@ import math
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
+import numpy as np
+
+from niswarm.models import plant_spec
+
 from ._format import (
     CircleFormation,
     CircleTrajectory,
-    LissajousTrajectory,
+    ConstantFormation,
     ControllerStart,
     EstimatorKind,
+    LissajousTrajectory,
     LossModel,
-    Plant,
-    ConstantFormation,
     PiecewiseFormation,
+    Plant,
     Scenario,
     StaticThenVelocityTrajectory,
     Turbulence,
     WaypointsTrajectory,
 )
-import numpy as np
-
-from niswarm.models import plant_spec
-
 from ._graph import scenario_realisation
-from ._third_party import third_party_problems
 from ._theory import theory_problems
+from ._third_party import third_party_problems
 
 __all__ = ["semantic_problems", "whole_steps", "MAX_STEPS", "MAX_SUBSTEPS", "MAX_TIME"]
 

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import enum
 import math
-from typing import Annotated, Any, Literal, Union
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, field_validator
 
@@ -245,8 +245,7 @@ class LissajousTrajectory(_Record):
 
 
 Trajectory = Annotated[
-    Union[StaticTrajectory, StaticThenVelocityTrajectory, WaypointsTrajectory,
-          CircleTrajectory, LissajousTrajectory],
+    StaticTrajectory | StaticThenVelocityTrajectory | WaypointsTrajectory | CircleTrajectory | LissajousTrajectory,
     Field(discriminator="kind"),
 ]
 
@@ -306,7 +305,7 @@ class PiecewiseFormation(_Record):
 
 
 Formation = Annotated[
-    Union[CircleFormation, ConstantFormation, PiecewiseFormation],
+    CircleFormation | ConstantFormation | PiecewiseFormation,
     Field(discriminator="kind"),
 ]
 

@@ -17,9 +17,9 @@ from typing import Any, get_args
 from pydantic import TypeAdapter, ValidationError
 
 from ._checks import semantic_problems
+from ._format import Formation, Scenario, Trajectory
 from ._nesting import data_nesting_problem, text_nesting_problem
 from ._problems import Problem, ProblemKind, ScenarioError, format_path
-from ._format import Formation, Scenario, Trajectory
 from ._theory import stability_problems
 from ._toml_lines import TomlLineIndex
 

@@ -157,7 +157,7 @@ class ScenarioSignals:
     formation_signals: tuple[FormationSignal, ...]
 
     @classmethod
-    def from_scenario(cls, scenario: Scenario) -> "ScenarioSignals":
+    def from_scenario(cls, scenario: Scenario) -> ScenarioSignals:
         return cls(tuple(target_signal(t.trajectory) for t in scenario.targets),
                    tuple(formation_signal(g.formation) for g in scenario.groups))
 

@@ -10,8 +10,16 @@ from typing import Any, TypeVar
 
 import numpy as np
 
-from niswarm.models import (Assumption, LTIError, NICondition, check_assumptions, check_sni,
-                            largest_stable_step, laplacians, sampled_spectral_radius)
+from niswarm.models import (
+    Assumption,
+    LTIError,
+    NICondition,
+    check_assumptions,
+    check_sni,
+    laplacians,
+    largest_stable_step,
+    sampled_spectral_radius,
+)
 
 from ._format import Scenario
 from ._graph import scenario_controller, scenario_topology

@@ -12,8 +12,7 @@ Dask distributed and pyarrow are optional (``pip install 'niswarm[sweep]'``); on
 """
 
 from ._cases import Case, PathError, case_seed, expand_cases, set_path
-from ._format import (Axis, Combine, Distribution, Draw, Keep, Range, SeedMode, Spacing,
-                      SweepSpec)
+from ._format import Axis, Combine, Distribution, Draw, Keep, Range, SeedMode, Spacing, SweepSpec
 from ._load import LoadedSweep, SweepError, load_sweep, loads_sweep
 from ._plan import request_key, validate_cases
 from ._plots import read_table, write_sweep_plots

@@ -10,13 +10,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
 from niswarm.models import (
     check_assumptions,
     diagonal_blocks,
     laplacians,
     spectral_radius_map,
 )
-from numpy.typing import ArrayLike, NDArray
 
 from ..scenario._format import Scenario
 from ..scenario._graph import scenario_controller, scenario_topology

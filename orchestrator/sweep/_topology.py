@@ -36,7 +36,7 @@ class TopologyDraw(BaseModel):
     count: int | None = Field(None, ge=1, le=100_000)
 
     @model_validator(mode="after")
-    def _sizes(self) -> "TopologyDraw":
+    def _sizes(self) -> TopologyDraw:
         if self.groups > self.agents:
             raise ValueError(f"needs 'groups' <= 'agents' (got {self.groups} > {self.agents})")
         return self

@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
 from niswarm.fmus import BuiltFmu
 from niswarm.models import PlantKind
 
