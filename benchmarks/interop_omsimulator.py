@@ -72,6 +72,20 @@ def run_capi(system: ExportedSystem, workdir: Path, *, model: str = "model") -> 
     return out.reshape(n + 1, -1, 3), wall
 
 
+def _equal_mask(y: np.ndarray, ref: np.ndarray, tol: float = 1e-12) -> np.ndarray:
+    """(n, m, 3) where OMSimulator's value equals niswarm's at the same point."""
+    close = np.abs(y - ref).max(axis=(1, 2)) <= tol
+    return np.broadcast_to(close[:, None, None], y.shape)
+
+
+def _alignment(y: np.ndarray, ref: np.ndarray, tol: float = 1e-12) -> tuple[int, int]:
+    """(points equal to niswarm's at the same k, points equal to niswarm's at k + 1)."""
+    same = np.abs(y - ref).max(axis=(1, 2)) <= tol
+    ahead = np.zeros_like(same)
+    ahead[:-1] = np.abs(y[:-1] - ref[1:]).max(axis=(1, 2)) <= tol
+    return int(same.sum()), int((ahead & ~same).sum())
+
+
 def try_ssp(path: Path) -> str:
     """Whether OMSimulator's SSP importer instantiates the exported file."""
     try:
@@ -112,6 +126,11 @@ def main() -> int:
               f"{np.abs(y - seq.recording.y).max():.2e} m, max |y - niswarm Jacobi| = "
               f"{np.abs(y - jac.recording.y).max():.2e} m; stepping wall {wall:.2f} s "
               f"(niswarm sequential {seq.wall_time_s:.2f} s)")
+        same, ahead = _alignment(y, seq.recording.y)
+        print(f"{name}: against niswarm sequential point by point: {same} points equal to "
+              f"{np.abs(y - seq.recording.y)[_equal_mask(y, seq.recording.y)].max():.1e} m, "
+              f"{ahead} points where OMSimulator's stepUntil(t_k) stopped one step later "
+              f"(they equal niswarm's y(t_(k+1)))")
         print(f"{name}: {try_ssp(result.ssp)}")
     return 0
 
