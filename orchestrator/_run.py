@@ -49,7 +49,8 @@ class RunResult:
         metrics: ``metrics.json``'s content (None when nothing was recorded).
         run_info: ``run.json``'s content.
         wall_time_s: wall time of the execution [s] (FMU build excluded).
-        real_time_factor: simulated time / wall time.
+        real_time_factor: simulated time / wall time of the stepping loop (instantiation
+            excluded; the progress line shows the same figure as the run goes).
         stage_times_s: wall time [s] of each stage: ``build`` (FMUs, from the build cache
             when unchanged), ``simulate`` (the execution: set-up and step loop), ``write``
             (the result files; 0 for a run in memory).
@@ -192,7 +193,8 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
         status = execution.run()
         wall = time.perf_counter() - wall0
         simulated = status.steps_completed * structure.step
-        rtf = simulated / wall if wall > 0 else float("inf")
+        loop_wall = execution.loop_wall_time_s  # the one real-time factor: loop only
+        rtf = simulated / loop_wall if loop_wall > 0 else float("inf")
         recording = recorder.recording()
         metrics = None
         if recording is not None and recording.t.size:
@@ -213,7 +215,8 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
             "loop_path_reason": execution.loop_path_reason,
             "threads": execution.threads, "threads_reason": execution.threads_reason,
             "versions": _versions(), "fmus": hashes,
-            "wall_time_s": wall, "simulated_time_s": simulated, "real_time_factor": rtf,
+            "wall_time_s": wall, "loop_wall_time_s": loop_wall, "simulated_time_s": simulated,
+            "real_time_factor": rtf,
             "steps_completed": status.steps_completed, "n_steps": structure.n_steps,
             "loop": _loop(structure)}
         write0 = time.perf_counter()

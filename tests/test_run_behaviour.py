@@ -230,3 +230,16 @@ def test_link_delay_feeds_positions_from_d_steps_ago(tmp_path: Path) -> None:
     np.testing.assert_allclose(a["xi"], xi, rtol=0, atol=1e-12)
     # a 50 ms latency is inside the sampled-data margin here: the formation still settles
     assert np.linalg.norm(a["e"][(a["t"] > 15) & (a["t"] < 25)], axis=2).max() < 0.01
+
+
+def test_one_real_time_factor_defined_on_the_stepping_loop(tmp_path: Path) -> None:
+    """Issue 11 polish: the summary and run.json report one real-time factor, simulated
+    time / wall time of the stepping loop (what the progress line measures from on_start),
+    not a second figure that includes instantiation."""
+    path = variant(tmp_path, "exp1", replace={"duration = 40.0": "duration = 1.0",
+                                              "t_start = 25.0": "t_start = 0.5"})
+    result = run_scenario(load_scenario(path), out_dir=tmp_path / "rtf", plant=DI)
+    info = json.loads((tmp_path / "rtf" / "run.json").read_text())
+    assert 0.0 < info["loop_wall_time_s"] <= info["wall_time_s"]
+    assert info["real_time_factor"] == info["simulated_time_s"] / info["loop_wall_time_s"]
+    assert result.real_time_factor == info["real_time_factor"]

@@ -22,6 +22,7 @@ The buffers are private: observers and manipulators see read-only views.
 from __future__ import annotations
 
 import enum
+import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -296,6 +297,8 @@ class Execution:
         self._extras: tuple[str, ...] = ()
         self._extra = np.zeros((m, 0))
         self._k = 0
+        self._loop_start: float | None = None
+        self._loop_wall = 0.0
         self._views = tuple(_read_only(a) for a in (self._y, self._xi, self._u, self._h, self._r))
 
     @property
@@ -616,6 +619,7 @@ class Execution:
         try:
             self.instantiate()
             start = StartEvent(self.structure, self._extras)
+            self._loop_start = time.perf_counter()
             for obs in self.observers:
                 obs.on_start(start)
             if self._native is None:
@@ -632,10 +636,18 @@ class Execution:
             status = RunStatus(StatusKind.FAILED, f"{type(exc).__name__} at t = "
                                f"{self.structure.time(self._k):.6g} s: {exc}", self._k)
         finally:
+            if self._loop_start is not None:
+                self._loop_wall = time.perf_counter() - self._loop_start
             self.free()
         for obs in self.observers:
             obs.on_end(status)
         return status
+
+    @property
+    def loop_wall_time_s(self) -> float:
+        """Wall time [s] of the stepping loop (from the observers' ``on_start`` to the last
+        communication point; instantiation excluded): the real-time factor's denominator."""
+        return self._loop_wall
 
     def free(self) -> None:
         """Terminate and free every instance (:meth:`run` does this itself; for callers
