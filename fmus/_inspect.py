@@ -25,6 +25,7 @@ __all__ = ["PortInfo", "FmuInfo", "InvalidFmuError", "inspect_fmu", "format_fmu_
 
 _VERSION = re.compile(rb"<fmiModelDescription\b[^>]*?\bfmiVersion\s*=\s*([\"'])(.*?)\1", re.S)
 _MAX_REASON = 300
+_DEFAULT_LIMITS = ArchiveLimits()
 
 
 class InvalidFmuError(ValueError):
@@ -142,7 +143,7 @@ def _platforms(path: Path) -> tuple[str, ...]:
     return tuple(sorted(dirs))
 
 
-def inspect_fmu(path: Path, *, limits: ArchiveLimits = ArchiveLimits()) -> FmuInfo:
+def inspect_fmu(path: Path, *, limits: ArchiveLimits = _DEFAULT_LIMITS) -> FmuInfo:
     """The interface of the FMU at ``path`` (checked as an untrusted archive first).
 
     Raises:

@@ -8,62 +8,55 @@
   integrator as FMU-ready specs; the plant catalogue (:func:`plant_spec`).
 """
 
-# --- theory core: LTI systems, NI test, graph algebra, certificate, references ---
 from ._assumptions import Assumption, AssumptionReport, AssumptionResult, check_assumptions
+from ._base_station import (
+    BASE_STATION_NAME,
+    FormationCircle,
+    FormationConstant,
+    FormationPath,
+    FormationPiecewise,
+    TargetCircle,
+    TargetLissajous,
+    TargetPath,
+    TargetRamp,
+    TargetStatic,
+    TargetWaypoints,
+    base_station_model,
+)
 from ._certificate import Certificate, GroupStability, ModeStability, SampledDataCheck, certificate
+from ._controller import controller_model
+from ._double_integrator import double_integrator_model
 from ._formation import FormationCheck, SingularLaplacianError, check_formation_weights, formation_weights
 from ._graph import (
-                           DirectedEdge,
-                           Laplacians,
-                           Pin,
-                           Topology,
-                           TopologyError,
-                           UndirectedEdge,
-                           diagonal_blocks,
-                           group_indices,
-                           laplacians,
+    DirectedEdge,
+    Laplacians,
+    Pin,
+    Topology,
+    TopologyError,
+    UndirectedEdge,
+    diagonal_blocks,
+    group_indices,
+    laplacians,
 )
-from ._ni import NICheckMethod, NICondition, NIFailure, NIReport, check_sni, imaginary_part_margin
-from ._reference import ReferenceInputError, ReferenceSolution, continuous_reference, sampled_reference
-from ._stability import (
-                           CertificateError,
-                           SigmaSweep,
-                           closed_loop_roots,
-                           delayed_spectral_radius,
-                           largest_stable_delay,
-                           largest_stable_step,
-                           sampled_spectral_radius,
-                           spectral_radius_map,
-                           stable_sigma_range,
-)
-from ._tf import LTIError, StateSpace, TransferFunction, discretise_zoh, realise
-from ._tracking import peak, settle_time, tracking_error, worst_agent_error
-from ._version import __version__
-
-__all__ = [
-    "__version__",
-    # theory core
-    "Assumption", "AssumptionReport", "AssumptionResult", "Certificate", "CertificateError",
-    "DirectedEdge", "FormationCheck", "GroupStability", "LTIError", "Laplacians",
-    "ModeStability", "NICheckMethod", "NICondition", "NIFailure", "NIReport", "Pin",
-    "ReferenceInputError", "ReferenceSolution", "SampledDataCheck", "SigmaSweep",
-    "SingularLaplacianError", "StateSpace", "Topology", "TopologyError", "TransferFunction",
-    "UndirectedEdge", "certificate", "check_assumptions", "check_formation_weights",
-    "check_sni", "closed_loop_roots", "continuous_reference", "diagonal_blocks",
-    "discretise_zoh", "formation_weights", "group_indices", "imaginary_part_margin",
-    "laplacians", "delayed_spectral_radius", "largest_stable_delay", "largest_stable_step",
-    "peak", "realise", "sampled_reference", "sampled_spectral_radius", "settle_time",
-    "spectral_radius_map", "stable_sigma_range", "tracking_error",
-    "worst_agent_error",
-]
-
-# --- quadcopter plant + inner loop (issue 3) ---
 from ._inner_loop_design import (
     AxisFigures,
     InnerLoopFigures,
     InnerLoopGains,
     design_inner_loop_gains,
     inner_loop_figures,
+)
+from ._linear import LinearModel
+from ._ni import NICheckMethod, NICondition, NIFailure, NIReport, check_sni, imaginary_part_margin
+from ._plants import (
+    ATTITUDE_OUTPUTS,
+    COMMAND_INPUTS,
+    POSITION_OUTPUTS,
+    THRUST_OUTPUTS,
+    VELOCITY_OUTPUTS,
+    WIND_INPUTS,
+    PlantKind,
+    PlantSpec,
+    plant_spec,
 )
 from ._quad_params import QuadcopterParams, QuadcopterParamsError
 from ._quadcopter import (
@@ -74,58 +67,47 @@ from ._quadcopter import (
     RISE_TIME_90_Z,
     quadcopter_model,
 )
+from ._reference import ReferenceInputError, ReferenceSolution, continuous_reference, sampled_reference
+from ._spec import ContinuousModel, StaticModel, Variable
+from ._stability import (
+    CertificateError,
+    SigmaSweep,
+    closed_loop_roots,
+    delayed_spectral_radius,
+    largest_stable_delay,
+    largest_stable_step,
+    sampled_spectral_radius,
+    spectral_radius_map,
+    stable_sigma_range,
+)
+from ._tf import LTIError, StateSpace, TransferFunction, discretise_zoh, realise
+from ._tracking import peak, settle_time, tracking_error, worst_agent_error
+from ._version import __version__
 
-__all__ += [
+__all__ = [
+    # theory core
+    "__version__", "Assumption", "AssumptionReport", "AssumptionResult", "Certificate",
+    "CertificateError", "DirectedEdge", "FormationCheck", "GroupStability", "LTIError",
+    "Laplacians", "ModeStability", "NICheckMethod", "NICondition", "NIFailure", "NIReport", "Pin",
+    "ReferenceInputError", "ReferenceSolution", "SampledDataCheck", "SigmaSweep",
+    "SingularLaplacianError", "StateSpace", "Topology", "TopologyError", "TransferFunction",
+    "UndirectedEdge", "certificate", "check_assumptions", "check_formation_weights", "check_sni",
+    "closed_loop_roots", "continuous_reference", "diagonal_blocks", "discretise_zoh",
+    "formation_weights", "group_indices", "imaginary_part_margin", "laplacians",
+    "delayed_spectral_radius", "largest_stable_delay", "largest_stable_step", "peak", "realise",
+    "sampled_reference", "sampled_spectral_radius", "settle_time", "spectral_radius_map",
+    "stable_sigma_range", "tracking_error", "worst_agent_error",
+    # quadcopter plant + inner loop
     "AxisFigures", "BANDWIDTH_XY", "BANDWIDTH_Z", "InnerLoopFigures", "InnerLoopGains",
     "QuadcopterParams", "QuadcopterParamsError", "RISE_TIME_90", "RISE_TIME_90_YAW",
     "RISE_TIME_90_Z", "design_inner_loop_gains", "inner_loop_figures", "quadcopter_model",
+    # FMU-ready models
+    "ContinuousModel", "LinearModel", "Variable", "controller_model", "double_integrator_model",
+    # plant catalogue
+    "ATTITUDE_OUTPUTS", "COMMAND_INPUTS", "POSITION_OUTPUTS", "PlantKind", "PlantSpec",
+    "THRUST_OUTPUTS", "VELOCITY_OUTPUTS", "WIND_INPUTS", "plant_spec",
+    # base station
+    "BASE_STATION_NAME", "FormationCircle", "FormationConstant", "FormationPath",
+    "FormationPiecewise", "StaticModel", "TargetCircle", "TargetLissajous", "TargetPath",
+    "TargetRamp", "TargetStatic", "TargetWaypoints", "base_station_model",
 ]
-# --- end quadcopter ---
-
-# --- FMU-ready models: linear spec, SNI controller, double integrator (issue 3) ---
-from ._controller import controller_model
-from ._double_integrator import double_integrator_model
-from ._linear import LinearModel
-from ._spec import ContinuousModel, Variable
-
-__all__ += ["ContinuousModel", "LinearModel", "Variable", "controller_model",
-            "double_integrator_model"]
-# --- end FMU-ready models ---
-
-# --- plant catalogue ---
-from ._plants import (
-                           ATTITUDE_OUTPUTS,
-                           COMMAND_INPUTS,
-                           POSITION_OUTPUTS,
-                           THRUST_OUTPUTS,
-                           VELOCITY_OUTPUTS,
-                           WIND_INPUTS,
-                           PlantKind,
-                           PlantSpec,
-                           plant_spec,
-)
-
-__all__ += ["ATTITUDE_OUTPUTS", "COMMAND_INPUTS", "POSITION_OUTPUTS", "PlantKind", "PlantSpec",
-            "THRUST_OUTPUTS", "VELOCITY_OUTPUTS", "WIND_INPUTS", "plant_spec"]
-
-# --- base station as a model (issue 9: export) ---
-from ._base_station import (
-                           BASE_STATION_NAME,
-                           FormationCircle,
-                           FormationConstant,
-                           FormationPath,
-                           FormationPiecewise,
-                           TargetCircle,
-                           TargetLissajous,
-                           TargetPath,
-                           TargetRamp,
-                           TargetStatic,
-                           TargetWaypoints,
-                           base_station_model,
-)
-from ._spec import StaticModel
-
-__all__ += ["BASE_STATION_NAME", "FormationCircle", "FormationConstant", "FormationPath",
-            "FormationPiecewise", "StaticModel", "TargetCircle", "TargetLissajous", "TargetPath",
-            "TargetRamp", "TargetStatic", "TargetWaypoints", "base_station_model"]
-# --- end base station ---

@@ -59,12 +59,14 @@ if __name__ == "__main__":
     sys.exit(0)
 
 
-import fmpy
-import pytest
-from fmpy.ssp.simulation import simulate_ssp
-from run_helpers import continuous, variant, with_step
+# The imports below come after the script entry point on purpose: the libcosim subprocess
+# runs this file as a script and must not load fmpy, pytest or niswarm (it exits above).
+import fmpy  # noqa: E402 -- not needed by the libcosim subprocess (see above)
+import pytest  # noqa: E402 -- not needed by the libcosim subprocess (see above)
+from fmpy.ssp.simulation import simulate_ssp  # noqa: E402 -- not needed by the libcosim subprocess
+from run_helpers import continuous, variant, with_step  # noqa: E402 -- not needed by the libcosim subprocess
 
-from niswarm.orchestrator import (
+from niswarm.orchestrator import (  # noqa: E402 -- not needed by the libcosim subprocess
     AlgorithmKind,
     Execution,
     JacobiAlgorithm,
@@ -77,7 +79,7 @@ from niswarm.orchestrator import (
     run_scenario,
     with_plant,
 )
-from niswarm.orchestrator.export import (
+from niswarm.orchestrator.export import (  # noqa: E402 -- not needed by the libcosim subprocess
     ExportFormat,
     ExportResult,
     export_scenario,

@@ -95,8 +95,8 @@ def test_continuous_matches_matrix_exponential_for_constant_inputs(bumpless) -> 
     lap = laplacians(exp.topology)
     L_f, L_tau = lap.L_f.toarray(), lap.L_tau.toarray()
     h0, r0 = exp.formation(0.0), exp.targets(0.0)
-    m, I, O = 4, np.eye(4), np.zeros((4, 4))
-    M = np.block([[O, I, O], [-SIGMA * L_f, O, 9 * SIGMA * I], [L_f, O, -10 * I]])
+    m, eye, zero = 4, np.eye(4), np.zeros((4, 4))
+    M = np.block([[zero, eye, zero], [-SIGMA * L_f, zero, 9 * SIGMA * eye], [L_f, zero, -10 * eye]])
     w = -L_f @ h0 + L_tau @ r0
     c = np.vstack([np.zeros((m, 3)), -SIGMA * w, w])
     xc0 = (L_f @ exp.p0 + w) / 9 if bumpless else np.zeros((m, 3))

@@ -54,7 +54,7 @@ def test_leading_zeros_of_numerator_are_dropped() -> None:
 
 def test_dc_gain_with_pole_at_origin_raises() -> None:
     with pytest.raises(LTIError, match="pole at s = 0"):
-        TransferFunction((1.0,), (1.0, 0.0)).dc_gain
+        _ = TransferFunction((1.0,), (1.0, 0.0)).dc_gain
 
 
 def test_realise_paper_controller_is_first_order_with_feedthrough() -> None:

@@ -161,7 +161,7 @@ def test_metrics_tables_equal_metrics_json(exp1_run: Path, exp2_run: Path, exp2_
             assert float(agents[name][-1]) == m["packets_lost"]
     # the worst group's peak per segment is the swarm's peak (computed independently of metrics.json)
     groups = _table(exp2_page, "metrics-groups")
-    for j, seg in enumerate(metrics["segments"]):
+    for seg in metrics["segments"]:
         peaks = [float(r[4]) for r in groups if r[1].startswith(f"{seg['t_start']:.6g}–")]
         assert len(peaks) == 2 and max(peaks) == pytest.approx(seg["peak_e_norm_m"], rel=1e-5)
     steady = _table(exp2_page, "metrics-steady")

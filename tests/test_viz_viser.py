@@ -67,10 +67,15 @@ _PROBE = """(nv) => {
   return out;
 }"""
 
-_SETTLED = """([nv, ref, tol]) => {
-  const got = (%s)(nv);
-  return got.length === ref.length && ref.every((p) => got.some((g) => Math.hypot(g.enu[0] - p[0], g.enu[1] - p[1], g.enu[2] - p[2]) < tol));
-}""" % _PROBE
+_SETTLED = (
+    """([nv, ref, tol]) => {
+  const got = ("""
+    + _PROBE
+    + """)(nv);
+  return got.length === ref.length && ref.every((p) => got.some((g) => """
+    """Math.hypot(g.enu[0] - p[0], g.enu[1] - p[1], g.enu[2] - p[2]) < tol));
+}"""
+)
 
 
 def _match(got: list[dict], ref: np.ndarray) -> list[dict]:

@@ -51,16 +51,16 @@ def _dc_offset(data: dict) -> np.ndarray:
         # one axis: states (p (m), v (m), x_c (m nc)); wind w (m) on that axis
         a_p = jac_x[np.ix_([axis, 3 + axis], [axis, 3 + axis])]
         b_a, b_w = jac_u[[axis, 3 + axis], axis], jac_u[[axis, 3 + axis], 4 + axis]
-        I = np.eye(m)
+        eye_m = np.eye(m)
         A = np.zeros((2 * m + m * nc,) * 2)
-        A[:2 * m, :2 * m] = np.kron(a_p, I)
-        Cx = np.kron(I, N.C)          # u = sigma (C x_c + D xi), xi = L_f p
+        A[:2 * m, :2 * m] = np.kron(a_p, eye_m)
+        Cx = np.kron(eye_m, N.C)          # u = sigma (C x_c + D xi), xi = L_f p
         A[:2 * m, :m] += sigma * np.kron(b_a[:, None], N.D[0, 0] * L_f)
         A[:2 * m, 2 * m:] = sigma * np.kron(b_a[:, None], Cx)
         A[2 * m:, :m] = np.kron(L_f, N.B)  # x_c' = A_c x_c + B_c xi
-        A[2 * m:, 2 * m:] = np.kron(I, N.A)
+        A[2 * m:, 2 * m:] = np.kron(eye_m, N.A)
         B = np.zeros((A.shape[0], m))
-        B[:2 * m] = np.kron(b_w[:, None], I)
+        B[:2 * m] = np.kron(b_w[:, None], eye_m)
         offsets[:, axis] = -(np.linalg.solve(A, B) @ np.full(m, MEAN[axis]))[:m]
     return offsets
 

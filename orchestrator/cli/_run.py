@@ -45,7 +45,8 @@ def _backends(text: str) -> tuple[ReplayBackend, ...]:
         return tuple(ReplayBackend(part.strip()) for part in text.split(",") if part.strip())
     except ValueError:
         raise argparse.ArgumentTypeError(
-            f"'--replay' takes a comma-separated list of {[b.value for b in ReplayBackend]} (got {text!r})")
+            f"'--replay' takes a comma-separated list of {[b.value for b in ReplayBackend]} (got {text!r})"
+        ) from None
 
 
 def _positive(text: str) -> int:

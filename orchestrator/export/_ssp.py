@@ -13,10 +13,14 @@ from __future__ import annotations
 import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from ..results._atomic import atomic_writer
 from ._system import ExportedSystem
 from ._xml import GENERATION_TOOL, number, xml_bytes
+
+if TYPE_CHECKING:
+    from fmpy.ssp.ssd import ParameterSet
 
 __all__ = ["SSD_NAME", "ssd_text", "ssp_parameter_set", "write_ssp"]
 
@@ -102,7 +106,7 @@ def write_ssp(system: ExportedSystem, path: Path) -> Path:
     return path
 
 
-def ssp_parameter_set(ssp: Path):
+def ssp_parameter_set(ssp: Path) -> ParameterSet:
     """The parameter bindings of an ``.ssp`` as one fmpy ``ParameterSet`` with names
     ``<component>.<variable>``: what ``fmpy.ssp.simulate_ssp(parameter_set=...)`` applies
     (it ignores the bindings in the file)."""

@@ -44,7 +44,6 @@ __all__ = ["BlockEvent", "Execution", "LoopPath", "Manipulator", "Measurement", 
            "RunStatus", "StartEvent", "StatusKind", "StepEvent", "WindSource"]
 
 CONTROLLER_INPUTS = ("xi.x", "xi.y", "xi.z")
-WIND_INPUTS = ("wind.x", "wind.y", "wind.z")
 CONTROLLER_OUTPUTS = ("u.x", "u.y", "u.z")
 
 

@@ -38,7 +38,7 @@ def scenario_topology(scenario: Scenario) -> Topology:
         group_names=tuple(g.name for g in scenario.groups),
         targets=tuple(t.name for t in scenario.targets),
         undirected=tuple(UndirectedEdge(e.between[0], e.between[1], e.weight) for e in graph.edges),
-        directed=tuple(DirectedEdge(l.source, l.sink, l.weight) for l in graph.links),
+        directed=tuple(DirectedEdge(link.source, link.sink, link.weight) for link in graph.links),
         pins=tuple(Pin(p.target, p.agent, p.gain) for p in graph.pins),
     )
 
