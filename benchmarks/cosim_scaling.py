@@ -22,7 +22,8 @@ What is measured, in this process unless said otherwise:
 * ``raw``: the baseline: a second set of instances of the same two FMUs (same N, same
   parameters, inputs set once by one exchange) stepped ``n_steps`` times calling only
   ``fmi2DoStep`` of every controller and plant, through the adapter's C batch loop (one
-  ctypes call per communication point, so no Python cost per instance).  ``master/raw`` = loop / raw is the master's whole cost relative
+  ctypes call per communication point, so no Python cost per instance).  ``master/raw`` =
+  loop / raw is the master's whole cost relative
   to the FMU calls it cannot avoid (1.0 would be a free master); ``us/doStep`` =
   raw / (2 N n_steps).
 * libcosim (libcosimpy 0.0.6, in a subprocess because it can segfault): the same two

@@ -65,17 +65,21 @@ def model_description(*, identifier: str = "hostile", version: str = "2.0",
     """A valid FMI 2.0 CS model description (Real input and output, Boolean, String and
     Integer parameters); ``padding`` goes into a comment (to make it large)."""
     comment = f"<!-- {padding} -->" if padding else ""
-    return f"""<?xml version="1.0" encoding="UTF-8"?>
+    return (f"""<?xml version="1.0" encoding="UTF-8"?>
 <fmiModelDescription fmiVersion="{version}" modelName="hostile"
     guid="{{00000000-0000-0000-0000-000000000001}}" description="a hostile FMU">{comment}
   <CoSimulation modelIdentifier="{identifier}"/>
   <ModelVariables>
-    <ScalarVariable name="u" valueReference="0" causality="input" variability="continuous"><Real start="0.5"/></ScalarVariable>
+    <ScalarVariable name="u" valueReference="0" causality="input" variability="continuous"><Real """
+f"""start="0.5"/></ScalarVariable>
     <ScalarVariable name="y" valueReference="1" causality="output" variability="continuous"><Real/></ScalarVariable>
-    <ScalarVariable name="flag" valueReference="2" causality="parameter" variability="fixed"><Boolean start="false"/></ScalarVariable>
-    <ScalarVariable name="label" valueReference="3" causality="parameter" variability="fixed"><String start="hi there"/></ScalarVariable>
-    <ScalarVariable name="count" valueReference="4" causality="parameter" variability="fixed"><Integer start="3"/></ScalarVariable>{extra_variables}
+    <ScalarVariable name="flag" valueReference="2" causality="parameter" variability="fixed"><Boolean """
+f"""start="false"/></ScalarVariable>
+    <ScalarVariable name="label" valueReference="3" causality="parameter" variability="fixed"><String start="hi """
+f"""there"/></ScalarVariable>
+    <ScalarVariable name="count" valueReference="4" causality="parameter" variability="fixed"><Integer """
+f"""start="3"/></ScalarVariable>{extra_variables}
   </ModelVariables>
   <ModelStructure><Outputs><Unknown index="2" dependencies="1"/></Outputs></ModelStructure>
 </fmiModelDescription>
-"""
+""")

@@ -80,8 +80,9 @@ _PROBE = """(names) => names.map((n) => {
 })"""
 
 
-_BANDS = """(n) => window.niswarm.trails[n].map((o) => [o.geometry.drawRange.start, o.geometry.drawRange.count,
-  o.material.opacity, o.geometry.getAttribute("position") === window.niswarm.trails[n][0].geometry.getAttribute("position")])"""
+_BANDS = ("""(n) => window.niswarm.trails[n].map((o) => [o.geometry.drawRange.start, o.geometry.drawRange.count,
+  o.material.opacity, o.geometry.getAttribute("position") === """
+"""window.niswarm.trails[n][0].geometry.getAttribute("position")])""")
 
 
 @pytest.mark.browser

@@ -159,7 +159,8 @@ def test_agent_in_no_group_is_named_as_such(tmp_path: Path) -> None:
 
 
 def test_positive_dc_gain_says_only_n0_fails(tmp_path: Path) -> None:
-    path = variant(tmp_path, "exp1", replace={"num = [-1.0, -1.0]": "num = [1.0]", "den = [1.0, 10.0]": "den = [1.0, 1.0]"})
+    path = variant(tmp_path, "exp1", replace={"num = [-1.0, -1.0]": "num = [1.0]", "den = [1.0, "
+                                                                                   "10.0]": "den = [1.0, 1.0]"})
     (problem,) = validate_file(path)
     assert problem.message.startswith("N(0) < 0 fails: N(0) must be < 0 (got 1)")
     assert "not strictly negative imaginary" not in problem.message

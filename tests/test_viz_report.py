@@ -134,7 +134,8 @@ def test_scenario_toml_round_trips_to_the_scenario_as_run(exp2_run: Path, exp2_p
 
 def _table(page: str, table_id: str) -> list[list[str]]:
     body = re.search(rf'<table class="data" id="{table_id}">.*?<tbody>(.*?)</tbody>', page, re.DOTALL).group(1)
-    return [[html.unescape(re.sub(r"<[^>]+>", "", c)).strip() for c in re.findall(r"<td[^>]*>(.*?)</td>", row, re.DOTALL)]
+    return [[html.unescape(re.sub(r"<[^>]+>", "", c)).strip()
+             for c in re.findall(r"<td[^>]*>(.*?)</td>", row, re.DOTALL)]
             for row in re.findall(r"<tr[^>]*>(.*?)</tr>", body, re.DOTALL)]
 
 
@@ -206,7 +207,8 @@ def test_non_rank_one_pinning_is_flagged(tmp_path: Path) -> None:
     scenario = loads_scenario(tomllib.loads(path.read_text())).scenario
     (run / "run.json").write_text(json.dumps({"scenario": scenario.model_dump(mode="json"), "status": "completed"}))
     page = report_html(run)
-    flagged = re.findall(r'<div class="eta" data-group="(\w+)"><h4>(.*?)</h4><p class="flag bad">⚠ pinning is not rank one', page)
+    flagged = re.findall(r'<div class="eta" data-group="(\w+)"><h4>(.*?)</h4><p class="flag bad">⚠ pinning is not '
+                         r'rank one', page)
     # B inherits it: cf6 listens to cf1 - cf2, which no longer cancels
     assert [g for g, _ in flagged] == [f["group"] for f in _check_json(path)["formation"] if not f["rows_agree"]]
     assert [g for g, _ in flagged] == ["A", "B"]

@@ -49,12 +49,13 @@ def test_page_embeds_one_recording_and_escapes_names(quad_html: Path) -> None:
 
 # Every drone mesh (matched by vertex count) with its pose relative to viser's world root
 # (the ancestor with zero translation that rotates ENU +z onto three.js +y).
-_PROBE = """(nv) => {
+_PROBE = ("""(nv) => {
   const T = window.__niswarmThree; const out = [];
   for (const s of T.scenes) s.traverse((o) => {
     if (!o.isMesh || o.geometry.attributes.position.count !== nv) return;
     let root = null;
-    for (let a = o.parent; a; a = a.parent) if (a.position.lengthSq() === 0 && Math.abs(a.quaternion.w) < 0.999999) root = a;
+    for (let a = o.parent; a; a = a.parent) if (a.position.lengthSq() === 0 && Math.abs(a.quaternion.w) < """
+"""0.999999) root = a;
     const w = o.getWorldPosition(o.position.clone());
     const rq = root.getWorldQuaternion(o.quaternion.clone()).invert();
     const q = rq.clone().multiply(o.getWorldQuaternion(o.quaternion.clone()));
@@ -65,7 +66,7 @@ _PROBE = """(nv) => {
                screen: [r.left + (n.x + 1) / 2 * r.width, r.top + (1 - n.y) / 2 * r.height] });
   });
   return out;
-}"""
+}""")
 
 _SETTLED = (
     """([nv, ref, tol]) => {

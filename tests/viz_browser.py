@@ -65,7 +65,8 @@ class LoadedPage:
     def next_frames(self, count: int = 3) -> None:
         """Wait for ``count`` animation frames (a render after a seek)."""
         self.page.evaluate(
-            "(n) => new Promise(r => { const f = (k) => k ? requestAnimationFrame(() => f(k - 1)) : r(); f(n); })", count
+            "(n) => new Promise(r => { const f = (k) => k ? requestAnimationFrame(() => f(k - 1)) : r(); f(n); "
+            "})", count
         )
 
     def screenshot(self, out: Path) -> np.ndarray:
@@ -101,7 +102,8 @@ def open_file(context: Any, html: Path, *, ready: str, timeout_ms: float = 60_00
     page.on("pageerror", lambda e: loaded.page_errors.append(str(e)))
     page.on(
         "console",
-        lambda m: loaded.console_errors.append(m.text) if m.type == "error" and not m.text.startswith(_BENIGN) else None,
+        lambda m: (loaded.console_errors.append(m.text)
+                   if m.type == "error" and not m.text.startswith(_BENIGN) else None),
     )
     page.goto(url)
     page.wait_for_function(ready, timeout=timeout_ms)

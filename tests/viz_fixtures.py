@@ -50,7 +50,8 @@ def synthetic_arrays(*, n: int = 4001, quadcopter: bool = True, seed: int = 7) -
     }
     if quadcopter:
         arrays["q"] = _tilt_quaternions(u)
-        arrays["thrust"] = np.repeat((0.033 * np.linalg.norm(u + [0.0, 0.0, 9.81], axis=-1) / 4.0)[..., None], 4, axis=-1)
+        arrays["thrust"] = np.repeat((0.033 * np.linalg.norm(u + [0.0, 0.0, 9.81], axis=-1) / 4.0)[..., None],
+                                     4, axis=-1)
     return arrays
 
 

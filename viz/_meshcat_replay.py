@@ -132,7 +132,8 @@ def _build_scene(vis: meshcat.Visualizer, recording: Recording, frames: Frames, 
         rgb = group_rgb(int(recording.groups[i]))
         node = root["agents"][name]
         node.set_object(_mesh_object(drone, color=rgb))
-        anim.clips[node.path] = _pose_clip(frame_keys, frames.y[:, i], frames.q[:, i] if recording.has_attitude else None, frames.fps)
+        anim.clips[node.path] = _pose_clip(frame_keys, frames.y[:, i],
+                                           frames.q[:, i] if recording.has_attitude else None, frames.fps)
         trail = frames.y[:, i].astype(np.float32).T  # the page clones bands 1.. sharing this buffer
         material = mg.LineBasicMaterial(color=_rgb_int(rgb), opacity=_TRAIL_OPACITY, transparent=True, linewidth=2)
         root["trails"][name]["b0"].set_object(mg.Line(mg.PointsGeometry(trail), material))

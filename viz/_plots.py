@@ -162,9 +162,11 @@ def _check_loci_inputs(
     if not (np.isfinite(sigma) and sigma > 0.0):
         raise ValueError(f"'sigma' must be > 0 (got {sigma!r})")
     if len(blocks) == 0 or len(blocks) != len(group_names):
-        raise ValueError(f"'blocks' and 'group_names' must be non-empty and equally long (got {len(blocks)} and {len(group_names)})")
+        raise ValueError(f"'blocks' and 'group_names' must be non-empty and equally long (got {len(blocks)} and "
+                         f"{len(group_names)})")
     if len(den) == 0 or den[0] == 0.0 or len(num) > len(den):
-        raise ValueError(f"'num'/'den' must describe a proper N(s) with a nonzero leading denominator (got num={list(num)}, den={list(den)})")
+        raise ValueError(f"'num'/'den' must describe a proper N(s) with a nonzero leading denominator (got "
+                         f"num={list(num)}, den={list(den)})")
     out = []
     for i, block in enumerate(blocks):
         arr = np.asarray(block, dtype=np.float64)

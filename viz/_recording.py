@@ -53,7 +53,9 @@ def _interp(t_new: NDArray[np.float64], t: NDArray[np.float64], x: NDArray[np.fl
     return np.stack(cols, axis=-1).reshape((t_new.shape[0], *x.shape[1:]))
 
 
-def _interp_quaternions(t_new: NDArray[np.float64], t: NDArray[np.float64], q: NDArray[np.float64]) -> NDArray[np.float64]:
+def _interp_quaternions(
+    t_new: NDArray[np.float64], t: NDArray[np.float64], q: NDArray[np.float64]
+) -> NDArray[np.float64]:
     """Normalised linear interpolation (nlerp) of (n, m, 4) quaternions, sign-continuous."""
     signs = np.ones(q.shape[:-1])
     signs[1:] = np.where(np.sum(q[1:] * q[:-1], axis=-1) < 0.0, -1.0, 1.0)

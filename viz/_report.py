@@ -166,7 +166,8 @@ def _overview(inp: _Inputs) -> str:
         ("real-time factor", f'{_fmt(run.get("real_time_factor"), ".3g")}×'),
         ("plant", _esc(plant) if plant else "—"),
         ("algorithm", f'{_esc(run.get("algorithm", "—"))}'
-                      + (f', batched FMI calls: {_fmt(run.get("batched_fmi_calls"))}' if "batched_fmi_calls" in run else "")),
+                      + (f', batched FMI calls: {_fmt(run.get("batched_fmi_calls"))}'
+                         if "batched_fmi_calls" in run else "")),
         ("seed", _esc(run.get("seed", sc.get("seed", "—")))),
         ("scenario file", f'<code>{_esc(run.get("scenario_file", "—"))}</code>'),
     ]
@@ -174,7 +175,8 @@ def _overview(inp: _Inputs) -> str:
     versions = run.get("versions") or {}
     vrows = "".join(f"<tr><td>{_esc(k)}</td><td>{_esc(v)}</td></tr>" for k, v in versions.items())
     fmus = run.get("fmus") or {}
-    frows = "".join(f'<tr><td>{_esc(Path(str(p)).name)}</td><td class="hash">{_esc(h)}</td><td><code>{_esc(p)}</code></td></tr>'
+    frows = "".join(f'<tr><td>{_esc(Path(str(p)).name)}</td><td '
+                    f'class="hash">{_esc(h)}</td><td><code>{_esc(p)}</code></td></tr>'
                     for p, h in fmus.items())
     return (f'<dl class="facts">{dl}</dl><div class="figs"><div><h3>Versions</h3><table class="data" id="versions">'
             f"<tbody>{vrows}</tbody></table></div><div><h3>FMUs</h3><table class=\"data\" id=\"fmus\"><thead><tr>"
@@ -220,13 +222,15 @@ def _group_segment_rows(rec: Recording, segments: Sequence[Mapping[str, Any]], t
         worst = e_norm[:, rec.group_members(g)].max(axis=1)
         for j, seg in enumerate(segments):
             last = j == len(segments) - 1
-            mask = (rec.t >= seg["t_start"] - 1e-9) & ((rec.t <= seg["t_end"] + 1e-9) if last else (rec.t < seg["t_end"] - 1e-9))
+            mask = (rec.t >= seg["t_start"] - 1e-9) & (
+                (rec.t <= seg["t_end"] + 1e-9) if last else (rec.t < seg["t_end"] - 1e-9))
             if not mask.any():
                 continue
             t, err = rec.t[mask], worst[mask]
             value, when = peak(t, err)
             settles = "".join(f'<td class="num">{_fmt(settle_time(t, err, th))}</td>' for th in thresholds)
-            rows.append(f'<tr data-group="{_esc(name)}" data-segment="{j}"><td><span class="sw" style="color:{group_hex(g)}">■</span> '
+            rows.append(f'<tr data-group="{_esc(name)}" data-segment="{j}"><td><span class="sw" '
+                        f'style="color:{group_hex(g)}">■</span> '
                         f'{_esc(name)}</td><td class="num">{_fmt(seg["t_start"])}–{_fmt(seg["t_end"])}</td>{settles}'
                         f'<td class="num">{_fmt(value)}</td><td class="num">{_fmt(when)}</td></tr>')
     return "".join(rows)
@@ -246,14 +250,16 @@ def _metrics(inp: _Inputs) -> str:
     out = ['<p class="desc">Settle time: from when the worst agent\'s ‖e_i‖ stays below the threshold to the '
            "segment's end (— : not within the segment). Segments split at target events.</p>",
            f'<h3>Per segment (all agents)</h3><table class="data" id="metrics-segments"><thead><tr><th>t start [s]</th>'
-           f"<th>t end [s]</th>{th_head}<th>peak ‖e‖ [m]</th><th>at t [s]</th></tr></thead><tbody>{seg_rows}</tbody></table>"]
+           f"<th>t end [s]</th>{th_head}<th>peak ‖e‖ [m]</th><th>at t "
+           f"[s]</th></tr></thead><tbody>{seg_rows}</tbody></table>"]
     rec = inp.recording
     if rec is not None:
         out.append(f'<h3>Per group and segment</h3><table class="data" id="metrics-groups"><thead><tr><th>group</th>'
                    f"<th>segment [s]</th>{th_head}<th>peak ‖e‖ [m]</th><th>at t [s]</th></tr></thead><tbody>"
                    f"{_group_segment_rows(rec, metrics.get('segments', []), th)}</tbody></table>")
     if isinstance(metrics.get("groups"), Mapping):
-        out.append(_steady_table(metrics["groups"], metrics.get("segments", []), th, float(metrics.get("moving_average_s", 1.0))))
+        out.append(_steady_table(metrics["groups"], metrics.get("segments", []), th,
+                                 float(metrics.get("moving_average_s", 1.0))))
     out.append(_agent_table(metrics.get("agents", {}), rec))
     if not metrics.get("complete", True):
         out.append('<p class="flag bad">The run did not complete: these figures cover what was recorded.</p>')
@@ -270,23 +276,26 @@ def _steady_table(groups: Mapping[str, Mapping[str, Any]], segments: Sequence[Ma
         for j, seg in enumerate(entry.get("segments", [])):
             span = (f'{_fmt(segments[j]["t_start"])}–{_fmt(segments[j]["t_end"])}' if j < len(segments) else str(j))
             ma = seg.get("ma_settle_time_s", {})
-            rows.append(f'<tr data-group="{_esc(name)}" data-segment="{j}"><td style="color:{group_hex(g)}">{_esc(name)}</td>'
+            rows.append(f'<tr data-group="{_esc(name)}" data-segment="{j}"><td '
+                        f'style="color:{group_hex(g)}">{_esc(name)}</td>'
                         f'<td class="num">{span}</td><td class="num">{_fmt(seg.get("steady_from_s"))}</td>'
-                        f'<td class="num">{_fmt(seg.get("rms_e_norm_m"))}</td><td class="num">{_fmt(seg.get("p95_e_norm_m"))}</td>'
+                        f'<td class="num">{_fmt(seg.get("rms_e_norm_m"))}</td><td '
+                        f'class="num">{_fmt(seg.get("p95_e_norm_m"))}</td>'
                         + "".join(f'<td class="num">{_fmt(ma.get(f"{v:g}"))}</td>' for v in thresholds)
                         + f'<td class="num">{_fmt(sat) if j == 0 else ""}</td></tr>')
     ma_head = "".join(f"<th>{window:g} s mean settled to {v * 100:g} cm [s]</th>" for v in thresholds)
     return ('<h3>Per group and segment: steady state</h3><p class="desc">Over each segment&#39;s second half (from '
-            '"steady from"): RMS and 95th percentile of every agent&#39;s ‖e_i‖; settle times of the moving mean of the '
-            "worst agent's ‖e_i‖ (for noisy runs); time any agent's command was saturated (quadcopters).</p>"
-            '<table class="data" id="metrics-steady"><thead><tr><th>group</th><th>segment [s]</th><th>steady from [s]</th>'
-            f'<th>RMS ‖e‖ [m]</th><th>p95 ‖e‖ [m]</th>{ma_head}<th>saturated [s]</th></tr></thead><tbody>'
+            '"steady from"): RMS and 95th percentile of every agent&#39;s ‖e_i‖; settle times of the moving mean of '
+            "the worst agent's ‖e_i‖ (for noisy runs); time any agent's command was saturated (quadcopters).</p>"
+            '<table class="data" id="metrics-steady"><thead><tr><th>group</th><th>segment [s]</th><th>steady from '
+            f'[s]</th><th>RMS ‖e‖ [m]</th><th>p95 ‖e‖ [m]</th>{ma_head}<th>saturated [s]</th></tr></thead><tbody>'
             f"{''.join(rows)}</tbody></table>")
 
 
 def _agent_table(agents: Mapping[str, Mapping[str, float]], rec: Recording | None) -> str:
     keys = (("final_e_norm_m", "final ‖e‖ [m]"), ("rms_e_norm_m", "RMS ‖e‖ [m]"), ("peak_xi_norm_m", "peak ‖ξ‖ [m]"))
-    optional = tuple((k, label) for k, label in (("saturation_time_s", "saturated [s]"), ("packets_lost", "packets lost"))
+    optional = tuple((k, label)
+                     for k, label in (("saturation_time_s", "saturated [s]"), ("packets_lost", "packets lost"))
                      if any(k in v for v in agents.values()))  # noisy / quadcopter runs only
     head = "".join(f"<th>{label}</th>" for _, label in keys + optional)
     groups: list[tuple[str, list[str]]] = (
@@ -296,16 +305,20 @@ def _agent_table(agents: Mapping[str, Mapping[str, float]], rec: Recording | Non
     for g, (name, members) in enumerate(groups):
         vals = [agents[a] for a in members if a in agents]
         if vals:
-            summary = (max(v["final_e_norm_m"] for v in vals), math.sqrt(np.mean([v["rms_e_norm_m"] ** 2 for v in vals])),
+            summary = (max(v["final_e_norm_m"] for v in vals),
+                       math.sqrt(np.mean([v["rms_e_norm_m"] ** 2 for v in vals])),
                        max(v["peak_xi_norm_m"] for v in vals))
             rows.append(f'<tr class="group-row" data-group="{_esc(name)}"><td style="color:{group_hex(g)}">group '
-                        f"{_esc(name)} (max / RMS / max)</td>" + "".join(f'<td class="num">{_fmt(v)}</td>' for v in summary)
-                        + "".join(f'<td class="num">{_fmt(sum(v.get(k, 0) for v in vals)) if k == "packets_lost" else ""}</td>'
+                        f"{_esc(name)} (max / RMS / max)</td>"
+                        + "".join(f'<td class="num">{_fmt(v)}</td>' for v in summary)
+                        + "".join(f'<td class="num">'
+                                  f'{_fmt(sum(v.get(k, 0) for v in vals)) if k == "packets_lost" else ""}</td>'
                                   for k, _ in optional) + "</tr>")
         for a in members:
             if a in agents:
                 rows.append(f'<tr data-agent="{_esc(a)}"><td>{_esc(a)}</td>'
-                            + "".join(f'<td class="num">{_fmt(agents[a].get(k))}</td>' for k, _ in keys + optional) + "</tr>")
+                            + "".join(f'<td class="num">{_fmt(agents[a].get(k))}</td>' for k, _ in keys + optional)
+                            + "</tr>")
     return (f'<h3>Per group and agent</h3><table class="data" id="metrics-agents"><thead><tr><th>agent</th>{head}</tr>'
             f"</thead><tbody>{''.join(rows)}</tbody></table>")
 
@@ -327,10 +340,13 @@ def _figures(inp: _Inputs, events: Sequence[TimelineEvent]) -> tuple[str, dict[s
     figs = {"fig-traj": svg_figure(figure_trajectories(rec)), "fig-xi": svg_figure(figure_xi(rec)),
             "fig-err": svg_figure(figure_errors(rec))}
     loci = _loci_figure(inp)
-    captions = {"fig-traj": "XY trajectories (paper Fig. 7a/9a): ○ start, △ end, ★ target; dots follow the time cursor.",
+    captions = {"fig-traj": "XY trajectories (paper Fig. 7a/9a): ○ start, △ end, ★ target; dots follow the time "
+                            "cursor.",
                 "fig-xi": "‖ξ_i(t)‖ per agent (paper Fig. 7b/9b); click to move the time cursor.",
-                "fig-err": "‖e_i(t)‖ per agent, log scale, with the 5 cm and 1 cm lines; click to move the time cursor.",
-                "fig-loci": "Eigenvalue loci of L_ii ⊗ N(jω)/(jω)² per group with the critical point 1/σ (paper Fig. 4b)."}
+                "fig-err": "‖e_i(t)‖ per agent, log scale, with the 5 cm and 1 cm lines; click to move the time "
+                           "cursor.",
+                "fig-loci": "Eigenvalue loci of L_ii ⊗ N(jω)/(jω)² per group with the critical point 1/σ (paper Fig. "
+                            "4b)."}
     if loci is not None:
         figs["fig-loci"] = loci
     parts = [_timeline(events), '<div class="figs">']
@@ -342,7 +358,8 @@ def _figures(inp: _Inputs, events: Sequence[TimelineEvent]) -> tuple[str, dict[s
 
 
 def _timeline(events: Sequence[TimelineEvent]) -> str:
-    marks = "".join(f'<a data-seek="{e.t!r}" data-kind="{e.kind.value}" title="{_esc(e.label)}">t = {e.t:.2f} s: {_esc(e.label)}</a>'
+    marks = "".join(f'<a data-seek="{e.t!r}" data-kind="{e.kind.value}" title="{_esc(e.label)}">t = {e.t:.2f} s: '
+                    f'{_esc(e.label)}</a>'
                     for e in events)
     return f'<div class="events" id="timeline">{("timeline: " + marks) if marks else "no timeline events"}</div>'
 
@@ -352,8 +369,10 @@ def _cursor_bar(rec: Recording | None) -> str:
     if rec is None:
         return ""
     t0, t1 = float(rec.t[0]), float(rec.t[-1])
-    return (f'<div class="cursor-bar" id="cursor-bar"><button id="cursor-play" type="button" title="play the replay">▶</button>'
-            f'<input id="cursor" type="range" min="{t0!r}" max="{t1!r}" step="any" value="{t0!r}" aria-label="time cursor">'
+    return (f'<div class="cursor-bar" id="cursor-bar"><button id="cursor-play" type="button" title="play the '
+            f'replay">▶</button>'
+            f'<input id="cursor" type="range" min="{t0!r}" max="{t1!r}" step="any" value="{t0!r}" aria-label="time '
+            f'cursor">'
             f'<span class="time" id="cursor-time">t = {t0:.2f} s</span></div>')
 
 
@@ -385,7 +404,8 @@ def _scenario_toml(inp: _Inputs) -> str:
     except (TypeError, ValueError) as exc:
         return _unavailable(f"the scenario cannot be written as TOML: {exc}")
     return (f'<details id="scenario-details"><summary>scenario as run (TOML, {len(text.splitlines())} lines; '
-            f'built-in plant overrides applied)</summary><pre class="toml" id="scenario-toml">{_esc(text)}</pre></details>')
+            f'built-in plant overrides applied)</summary><pre class="toml" '
+            f'id="scenario-toml">{_esc(text)}</pre></details>')
 
 
 def _traj_data(rec: Recording) -> dict[str, Any]:
@@ -423,8 +443,10 @@ def report_html(directory: Path | str, *, fps: float = 30.0) -> str:
     rec = inp.recording
     data = {"t0": float(rec.t[0]) if rec is not None else 0.0, "t1": float(rec.t[-1]) if rec is not None else 0.0,
             "figures": {fid: f.geometry() for fid, f in figs.items() if fid != "fig-loci"},
-            "timeFigures": ["fig-xi", "fig-err"], "traj": _traj_data(rec) if rec is not None else {"t": [], "xy": [], "colors": []},
-            "events": [{"t": e.t, "kind": e.kind.value, "label": e.label, "color": _EVENT_COLOURS[e.kind]} for e in events]}
+            "timeFigures": ["fig-xi", "fig-err"],
+            "traj": _traj_data(rec) if rec is not None else {"t": [], "xy": [], "colors": []},
+            "events": [{"t": e.t, "kind": e.kind.value, "label": e.label, "color": _EVENT_COLOURS[e.kind]}
+                       for e in events]}
     del cert_figs  # inline in the certificate body; no cursor on them
     sections = [
         _section("overview", "Run", _overview(inp)),
@@ -441,7 +463,8 @@ def report_html(directory: Path | str, *, fps: float = 30.0) -> str:
             f'<meta name="viewport" content="width=device-width, initial-scale=1">'
             f"<title>{_esc(name)} · niswarm report</title><style>{CSS}</style></head><body>"
             f'<header class="top"><h1 id="report-title">{_esc(name)}</h1><p class="desc" id="report-description">'
-            f"{_esc(description)}</p></header><div class=\"sticky\"><nav>{nav}</nav>{_cursor_bar(rec)}</div><main>{''.join(sections)}</main>"
+            f"{_esc(description)}</p></header><div "
+            f"class=\"sticky\"><nav>{nav}</nav>{_cursor_bar(rec)}</div><main>{''.join(sections)}</main>"
             f'<script type="application/json" id="report-data">{json_for_script(data)}</script>{script}</body></html>')
 
 

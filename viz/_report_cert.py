@@ -106,7 +106,8 @@ def _sni(d: Cert, num: Sequence[float] | None, den: Sequence[float] | None) -> t
 def _assumptions(d: Cert) -> str:
     rows = "".join(
         f'<tr><td>{r["assumption"]}</td><td>{html.escape(r["subject"])}</td><td>{_mark(r["ok"])}</td>'
-        f'<td>{html.escape(r["message"])}</td><td>{"" if r["value"] is None else _num(d, f"assumptions.results.{k}.value")}</td></tr>'
+        f'<td>{html.escape(r["message"])}</td>'
+        f'<td>{"" if r["value"] is None else _num(d, f"assumptions.results.{k}.value")}</td></tr>'
         for k, r in enumerate(d["assumptions"]["results"]))
     return ('<h3>Assumptions 1–3</h3><table class="data"><thead><tr><th>#</th><th>subject</th><th></th>'
             f"<th>finding</th><th>value</th></tr></thead><tbody>{rows}</tbody></table>")
@@ -128,7 +129,8 @@ def _eta(d: Cert, targets: Sequence[str]) -> str:
                 f"<td>{_num(d, f'formation.{g}.eta.{i}.{k}')}</td>" for k in range(len(targets))) + "</tr>"
             for i, agent in enumerate(f["agents"]))
         closed = "".join(f"<td>{_num(d, f'formation.{g}.closed_form.{k}')}</td>" for k in range(len(targets)))
-        out.append(f'<div class="eta" data-group="{html.escape(f["group"])}"><h4>{_mark(f["rows_agree"] and f["matches_closed_form"])} '
+        out.append(f'<div class="eta" '
+                   f'data-group="{html.escape(f["group"])}"><h4>{_mark(f["rows_agree"] and f["matches_closed_form"])} '
                    f'group {html.escape(f["group"])}</h4>{flag}<table class="data"><thead><tr><th>agent</th>{head}</tr>'
                    f'</thead><tbody>{rows}<tr class="closed"><td>g/Σg</td>{closed}</tr></tbody></table></div>')
     return "".join(out)

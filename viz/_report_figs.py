@@ -42,9 +42,9 @@ def _axes_geometry(fig: Figure) -> tuple[dict[str, Any], ...]:
     out = []
     for ax in fig.axes:
         x0, y0, w, h = ax.get_position().bounds
-        out.append({"x0": float(x0), "y0": float(y0), "w": float(w), "h": float(h), "xlim": list(map(float, ax.get_xlim())),
-                    "ylim": list(map(float, ax.get_ylim())), "xlog": ax.get_xscale() == "log",
-                    "ylog": ax.get_yscale() == "log"})
+        out.append({"x0": float(x0), "y0": float(y0), "w": float(w), "h": float(h),
+                    "xlim": list(map(float, ax.get_xlim())), "ylim": list(map(float, ax.get_ylim())),
+                    "xlog": ax.get_xscale() == "log", "ylog": ax.get_yscale() == "log"})
     return tuple(out)
 
 

@@ -104,7 +104,8 @@ def _edges(scenario: Scenario, lay: GraphLayout) -> list[str]:
         a, b = lay.agents[e.between[0]], lay.agents[e.between[1]]
         x0, y0, x1, y1 = _shorten(a, b, _NODE_R, _NODE_R)
         names = html.escape(f"{e.between[0]} — {e.between[1]}")
-        out.append(f'<g class="edge" data-between="{names}" data-weight="{e.weight!r}"><title>edge {names}, weight {e.weight:g}</title>'
+        out.append(f'<g class="edge" data-between="{names}" data-weight="{e.weight!r}"><title>edge {names}, weight '
+                   f'{e.weight:g}</title>'
                    f'<line x1="{x0:.1f}" y1="{y0:.1f}" x2="{x1:.1f}" y2="{y1:.1f}" stroke="{_EDGE}" '
                    f'stroke-width="{1.2 + 0.8 * min(e.weight, 4.0):.2f}"/>'
                    + _label((x0 + x1) / 2, (y0 + y1) / 2, f"{e.weight:g}", color="#444", cls="edge") + "</g>")
@@ -123,7 +124,8 @@ def _links(scenario: Scenario, lay: GraphLayout) -> list[str]:
                              else (_NEGATIVE, ' stroke-dasharray="6 4"', "negative"))
         names = html.escape(f"{link.source} → {link.sink}")
         lx, ly = (x0 + 2 * cxp + x1) / 4, (y0 + 2 * cyp + y1) / 4  # the curve's midpoint
-        out.append(f'<g class="link {sign}" data-source="{html.escape(link.source)}" data-sink="{html.escape(link.sink)}" '
+        out.append(f'<g class="link {sign}" data-source="{html.escape(link.source)}" '
+                   f'data-sink="{html.escape(link.sink)}" '
                    f'data-weight="{link.weight!r}"><title>link {names} ({html.escape(link.sink)} listens to '
                    f'{html.escape(link.source)}), weight {link.weight:g}</title>'
                    f'<path d="M{x0:.1f},{y0:.1f} Q{cxp:.1f},{cyp:.1f} {x1:.1f},{y1:.1f}" fill="none" stroke="{color}" '
@@ -169,7 +171,8 @@ def _nodes(scenario: Scenario, lay: GraphLayout) -> list[str]:
     for g, group in enumerate(scenario.groups):
         for name in group.agents:
             x, y = lay.agents[name]
-            out.append(f'<g class="agent" data-agent="{html.escape(name)}"><circle cx="{x:.1f}" cy="{y:.1f}" r="{_NODE_R}" '
+            out.append(f'<g class="agent" data-agent="{html.escape(name)}"><circle cx="{x:.1f}" cy="{y:.1f}" '
+                       f'r="{_NODE_R}" '
                        f'fill="{group_hex(g)}" stroke="#fff" stroke-width="1.5"/>'
                        f'<text x="{x:.1f}" y="{y + 4:.1f}" text-anchor="middle" fill="#fff" font-size="10" '
                        f'font-weight="600">{html.escape(name[:5])}</text><title>agent {html.escape(name)} '
@@ -195,7 +198,8 @@ def _legend(height: float) -> str:
     out, x = [], 20.0
     for _, color, dash, text in items:
         d = f' stroke-dasharray="{dash}"' if dash else ""
-        out.append(f'<line x1="{x:.0f}" y1="{y:.0f}" x2="{x + 28:.0f}" y2="{y:.0f}" stroke="{color}" stroke-width="2"{d}/>'
+        out.append(f'<line x1="{x:.0f}" y1="{y:.0f}" x2="{x + 28:.0f}" y2="{y:.0f}" stroke="{color}" '
+                   f'stroke-width="2"{d}/>'
                    f'<text x="{x + 34:.0f}" y="{y + 4:.0f}">{text}</text>')
         x += 150.0
     return '<g class="legend" font-size="11" fill="#333">' + "".join(out) + "</g>"

@@ -4,10 +4,11 @@ from __future__ import annotations
 
 __all__ = ["BRIDGE_JS", "CSS", "PAGE_JS"]
 
-CSS = """
+CSS = ("""
 :root { --fg: #1d232b; --muted: #5b6570; --line: #d9dee4; --ok: #11804a; --bad: #c0392b; --warn: #b8860b; }
 * { box-sizing: border-box; }
-body { margin: 0; font: 14px/1.5 system-ui, -apple-system, "Segoe UI", sans-serif; color: var(--fg); background: #f5f6f8; }
+body { margin: 0; font: 14px/1.5 system-ui, -apple-system, "Segoe UI", sans-serif; color: var(--fg); background: """
+"""#f5f6f8; }
 header.top { background: #fff; border-bottom: 1px solid var(--line); padding: 18px 28px 10px; }
 header.top h1 { margin: 0 0 4px; font-size: 24px; }
 .sticky { position: sticky; top: 0; z-index: 10; }
@@ -23,7 +24,8 @@ h3 { font-size: 15px; margin: 18px 0 6px; } h4 { font-size: 14px; margin: 12px 0
 dl.facts { display: grid; grid-template-columns: max-content 1fr; gap: 2px 16px; margin: 8px 0; }
 dl.facts dt { color: var(--muted); } dl.facts dd { margin: 0; }
 table.data { border-collapse: collapse; margin: 6px 0 10px; font-size: 13px; }
-table.data th, table.data td { border-bottom: 1px solid var(--line); padding: 3px 10px; text-align: left; vertical-align: top; }
+table.data th, table.data td { border-bottom: 1px solid var(--line); padding: 3px 10px; text-align: left; """
+"""vertical-align: top; }
 table.data th { background: #f0f2f5; font-weight: 600; }
 table.data td .num, td.num { font-family: ui-monospace, "SFMono-Regular", monospace; }
 tr.group-row td { font-weight: 600; background: #fafbfc; }
@@ -38,9 +40,11 @@ code, .hash { font-family: ui-monospace, monospace; font-size: 12px; word-break:
 .figs { display: grid; grid-template-columns: 1fr 1fr; gap: 8px 20px; } .figs .full { grid-column: 1 / -1; }
 .fig svg.graph { width: auto; max-width: 100%; height: auto; }
 #fig-traj { grid-row: span 2; }
-.cursor-bar { background: rgba(255,255,255,0.96); border-bottom: 1px solid var(--line); box-shadow: 0 1px 3px rgba(0,0,0,0.08);
+.cursor-bar { background: rgba(255,255,255,0.96); border-bottom: 1px solid var(--line); box-shadow: 0 1px 3px """
+"""rgba(0,0,0,0.08);
   padding: 4px 28px; display: flex; gap: 12px; align-items: center; }
-.cursor-bar input[type=range] { flex: 1; } .cursor-bar .time { font-family: ui-monospace, monospace; min-width: 130px; }
+.cursor-bar input[type=range] { flex: 1; } .cursor-bar .time { font-family: ui-monospace, monospace; min-width: """
+"""130px; }
 .cursor-bar button { font: inherit; padding: 2px 10px; }
 .events { font-size: 12px; color: var(--muted); } .events a { color: #0a6fb5; cursor: pointer; margin-right: 10px; }
 iframe.replay { width: 100%; height: 560px; border: 1px solid var(--line); border-radius: 6px; background: #eef1f5; }
@@ -48,18 +52,19 @@ details > summary { cursor: pointer; font-weight: 600; }
 pre.toml { background: #f6f8fa; padding: 10px 14px; border-radius: 6px; overflow: auto; font-size: 12.5px; }
 .unavailable { color: var(--bad); }
 @media (max-width: 900px) { .figs { grid-template-columns: 1fr; } }
-"""
+""")
 
 # The shared time cursor: a slider, the time figures' vertical lines, the agents' dots on the
 # XY trajectories, the timeline's event marks and the embedded replay (postMessage both ways).
-PAGE_JS = """
+PAGE_JS = ("""
 (function () {
   const data = JSON.parse(document.getElementById("report-data").textContent);
   const NS = "http://www.w3.org/2000/svg";
   const slider = document.getElementById("cursor");
   const readout = document.getElementById("cursor-time");
   const frame = document.getElementById("replay-frame");
-  const frac = (v, lim, log) => log ? (Math.log10(v) - Math.log10(lim[0])) / (Math.log10(lim[1]) - Math.log10(lim[0]))
+  const frac = (v, lim, log) => log ? (Math.log10(v) - Math.log10(lim[0])) / (Math.log10(lim[1]) - """
+"""Math.log10(lim[0]))
                                      : (v - lim[0]) / (lim[1] - lim[0]);
   const toSvg = (g, a, x, y) => [g.W * (a.x0 + a.w * frac(x, a.xlim, a.xlog)),
                                   g.H * (1 - a.y0 - a.h * frac(y, a.ylim, a.ylog))];
@@ -124,13 +129,15 @@ PAGE_JS = """
         });
       }
     }
-    if (seekReplay && frame && frame.contentWindow) frame.contentWindow.postMessage({ type: "niswarm-seek", t: t }, "*");
+    if (seekReplay && frame && frame.contentWindow) frame.contentWindow.postMessage({ type: "niswarm-seek", t: t """
+"""}, "*");
   }
   slider.addEventListener("input", () => setTime(parseFloat(slider.value), true));
   const play = document.getElementById("cursor-play");
   if (play) play.addEventListener("click", () => frame && frame.contentWindow &&
                                    frame.contentWindow.postMessage({ type: "niswarm-play" }, "*"));
-  for (const a of document.querySelectorAll("[data-seek]")) a.addEventListener("click", () => setTime(parseFloat(a.dataset.seek), true));
+  for (const a of document.querySelectorAll("[data-seek]")) a.addEventListener("click", () => """
+"""setTime(parseFloat(a.dataset.seek), true));
   window.addEventListener("message", (e) => {
     const m = e.data || {};
     if (frame && e.source === frame.contentWindow && m.type === "niswarm-time" && typeof m.t === "number") {
@@ -141,10 +148,10 @@ PAGE_JS = """
   window.niswarmReport = { setTime: setTime, time: () => current, replayTime: null, data: data };
   setTime(data.t0, false);
 })();
-"""
+""")
 
 # Runs inside the embedded meshcat replay: answers seek/play, reports its clock to the page.
-BRIDGE_JS = """<script>
+BRIDGE_JS = ("""<script>
 (function () {
   let last = null;
   window.addEventListener("message", (e) => {
@@ -158,11 +165,12 @@ BRIDGE_JS = """<script>
     const acts = (typeof viewer !== "undefined" && viewer.animator) ? viewer.animator.actions : [];
     if (window.niswarm && acts.length && window.parent !== window) {
       const t = window.niswarm.t0 + acts[0].time;
-      if (last === null || Math.abs(t - last) > 0.05) { last = t; window.parent.postMessage({ type: "niswarm-time", t: t }, "*"); }
+      if (last === null || Math.abs(t - last) > 0.05) { last = t; window.parent.postMessage({ type: """
+""""niswarm-time", t: t }, "*"); }
     }
     setTimeout(report, 100);
   };
   report();
 })();
 </script>
-"""
+""")

@@ -33,7 +33,9 @@ class Layout:
     radius: float
 
 
-def _camera_basis(direction: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+def _camera_basis(
+    direction: NDArray[np.float64],
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """(right, up, forward) unit vectors of a camera looking along -direction with +z up."""
     forward = -direction / np.linalg.norm(direction)
     right = np.cross(forward, [0.0, 0.0, 1.0])
@@ -80,7 +82,9 @@ def frames_per_band(fps: float, *, seconds: float = TRAIL_SECONDS, bands: int = 
     return max(1, int(round(seconds * fps / bands)))
 
 
-def trail_band_indices(frames: Frames, k: int, *, seconds: float = TRAIL_SECONDS, bands: int = TRAIL_BANDS) -> list[tuple[int, int]]:
+def trail_band_indices(
+    frames: Frames, k: int, *, seconds: float = TRAIL_SECONDS, bands: int = TRAIL_BANDS
+) -> list[tuple[int, int]]:
     """For frame k, the [start, stop] frame-index range of each trail band (newest first).
 
     The meshcat page script applies the same rule to its line strips' draw ranges.

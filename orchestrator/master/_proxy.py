@@ -6,7 +6,8 @@ forever ignores Ctrl-C.  A :class:`ProxySlave` has the interface of the in-proce
 :class:`~niswarm.orchestrator.master.Slave` (the execution and the algorithms need no
 special case), but every FMI call is a request over a Unix socket to an
 :class:`FmuWorker` process (``_worker.py``, forked by the per-process launcher in
-``_launcher.py``), which makes the very same call through the adapter's own ``Slave``.  So (the anchors are libcosim's proxy-fmu and fmpy's remoting):
+``_launcher.py``), which makes the very same call through the adapter's own ``Slave``.  So (the
+anchors are libcosim's proxy-fmu and fmpy's remoting):
 
 - a worker that dies during a call raises :class:`FmuCrashed`, ``<instance> crashed
   (signal 11) at t = … s in fmi2DoStep`` (or ``(exit code 0)``: an FMU that calls

@@ -105,7 +105,8 @@ def _formation_sizes(sc: Scenario) -> Found:
             yield (f"{base}.radius", f"needs one radius per agent of group {group.name!r} (or one "
                    f"for the group): {size} (got {len(f.radius)})")
         elif isinstance(f, ConstantFormation) and len(f.offsets) != size:
-            yield f"{base}.offsets", f"needs one offset per agent of group {group.name!r}: {size} (got {len(f.offsets)})"
+            yield f"{base}.offsets", (f"needs one offset per agent of group {group.name!r}: {size} (got "
+                                      f"{len(f.offsets)})")
         elif isinstance(f, PiecewiseFormation):
             for si, seg in enumerate(f.segments):
                 if len(seg.offsets) != size:

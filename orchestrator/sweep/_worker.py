@@ -1,7 +1,8 @@
 """What runs on a Dask worker: one case through the public API, with prebuilt FMUs.
 
 The FMUs arrive as bytes (one task per FMU holding them, moved by Dask to the workers
-that need them and recomputed from its spec if a worker holding them dies); each worker writes them once into its own scratch folder, content
+that need them and recomputed from its spec if a worker holding them dies); each worker
+writes them once into its own scratch folder, content
 addressed by sha256 and verified, so a case never builds an FMU and no shared
 filesystem is needed.
 """
