@@ -179,7 +179,7 @@ def _c_string(s: str) -> str:
 
 
 def _c_array(ctype: str, name: str, items: list[str]) -> str:
-    body = ", ".join(items) if items else ("0" if "char" not in ctype else "0")
+    body = ", ".join(items) if items else "0"  # C has no empty initialiser list: one zero
     return f"static {ctype} {name}[] = {{{body}}};\n"
 
 

@@ -51,11 +51,6 @@ class InnerLoopFigures:
     vertical: AxisFigures
     yaw: AxisFigures
 
-    def fastest_pole(self) -> float:
-        """Largest |pole| of the linearised inner loop [rad/s] (RK4 needs |λ| h < 2.78)."""
-        return max(abs(s) for ax in (self.horizontal, self.vertical, self.yaw)
-                   for s in ax.poles)
-
 
 @dataclass(frozen=True, slots=True)
 class InnerLoopGains:

@@ -115,11 +115,6 @@ class QuadcopterParams:
                 object.__setattr__(self, f.name, _as_real(f.name, getattr(self, f.name)))
         _validate(self)
 
-    @property
-    def hover_thrust(self) -> float:
-        """Thrust per motor in hover, ``mass * gravity / 4`` [N]."""
-        return self.mass * self.gravity / 4.0
-
     def with_overrides(self, **overrides: Any) -> QuadcopterParams:
         """A copy with some values replaced, by field name or FMI parameter name.
 
