@@ -19,6 +19,7 @@ from ..master._algorithm import AlgorithmKind
 from ..master._execution import StatusKind
 from ..scenario._format import PlantKind, ReplayBackend
 from ..scenario._load import load_scenario
+from ._args import positive_int
 
 __all__ = ["register"]
 
@@ -47,16 +48,6 @@ def _backends(text: str) -> tuple[ReplayBackend, ...]:
         raise argparse.ArgumentTypeError(
             f"'--replay' takes a comma-separated list of {[b.value for b in ReplayBackend]} (got {text!r})"
         ) from None
-
-
-def _positive(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        value = 0
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 1 (got {text!r})")
-    return value
 
 
 def _replay_job(out: Path, backend: ReplayBackend) -> tuple[list[Path], float]:
@@ -170,9 +161,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress line, no summary")
     p.add_argument("--verbose", action="store_true",
                    help="print the wall time of each stage (build, simulate, write, replays, plots)")
-    p.add_argument("--threads", type=_positive, default=1,
+    p.add_argument("--threads", type=positive_int, default=1,
                    help="threads stepping the FMU instances (default 1; results are identical)")
-    p.add_argument("--jobs", type=_positive, default=None,
+    p.add_argument("--jobs", type=positive_int, default=None,
                    help="worker processes for the replays and plots (default: the CPU count)")
     p.add_argument("--no-cache", action="store_true",
                    help="compile every FMU instead of taking unchanged ones from the build cache "

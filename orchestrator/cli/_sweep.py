@@ -9,17 +9,9 @@ from pathlib import Path
 
 from niswarm.fmus import FmuBuildError
 
+from ._args import positive_int
+
 __all__ = ["register"]
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        value = 0
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 1 (got {text!r})")
-    return value
 
 
 def _schema(out: Path | None) -> int:
@@ -110,7 +102,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("sweep", help="run a parameter study or Monte Carlo sweep on Dask")
     p.add_argument("file", type=Path, nargs="?", help="sweep file (TOML, docs/sweep.md)")
     p.add_argument("--out", type=Path, help="output folder")
-    p.add_argument("--workers", type=_positive_int,
+    p.add_argument("--workers", type=positive_int,
                    help="LocalCluster worker processes (default: one per CPU)")
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="run on this Dask scheduler (e.g. tcp://127.0.0.1:8786) instead")

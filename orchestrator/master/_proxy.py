@@ -36,7 +36,7 @@ import numpy as np
 
 from ..scenario._format import FmuProcess
 from ._launcher import LauncherError, launcher
-from ._slave import FmuError, FmuUnit, PortBlock, Slave
+from ._slave import FmuError, FmuUnit, PortBlock, Slave, resolve_block
 from ._structure import FmuChoice
 from ._wire import Channel, Op, Reply
 
@@ -270,12 +270,7 @@ class ProxySlave:
     def block(self, ports: Sequence[str]) -> PortBlock:
         """A port block, known to the worker too (see :meth:`Slave.block`)."""
         names = [self.variable_name(p) for p in ports]
-        unknown = [f"{p!r}" + (f" (mapped to {n!r})" if n != p else "")
-                   for p, n in zip(ports, names) if n not in self.unit.value_references]
-        if unknown:
-            raise FmuError(self.name, "resolve ports", self.time,
-                           f"{self.unit.path.name} has no variable for port(s) {', '.join(unknown)}")
-        block = PortBlock(ports, self.unit.references(names))
+        block = resolve_block(self.unit, ports, names, instance=self.name, time=self.time)
         bid = len(self._blocks)
         self._call(Op.BLOCK, _ID_BLOCK.pack(self._id, bid) + "\0".join(names).encode("utf-8"),
                    "resolve ports")

@@ -112,6 +112,18 @@ class PortBlock:
         self.values = np.ctypeslib.as_array(self._buffer)
 
 
+
+def resolve_block(unit: FmuUnit, ports: Sequence[str], names: Sequence[str], *, instance: str,
+                  time: float | None) -> PortBlock:
+    """The :class:`PortBlock` of ``ports`` (niswarm names) mapped to the FMU's ``names``;
+    :class:`FmuError` naming every port the FMU has no variable for."""
+    unknown = [f"{p!r}" + (f" (mapped to {n!r})" if n != p else "")
+               for p, n in zip(ports, names) if n not in unit.value_references]
+    if unknown:
+        raise FmuError(instance, "resolve ports", time,
+                       f"{unit.path.name} has no variable for port(s) {', '.join(unknown)}")
+    return PortBlock(ports, unit.references(names))
+
 class Slave:
     """One FMU instance. Call order: ``instantiate`` -> ``setup`` -> (set parameters) ->
     ``enter_initialization`` -> ``exit_initialization`` -> per step: ``set_block`` /
@@ -157,13 +169,8 @@ class Slave:
         return self._ports.get(port, port)
 
     def block(self, ports: Sequence[str]) -> PortBlock:
-        names = [self.variable_name(p) for p in ports]
-        unknown = [f"{p!r}" + (f" (mapped to {n!r})" if n != p else "")
-                   for p, n in zip(ports, names) if n not in self.unit.value_references]
-        if unknown:
-            raise FmuError(self.name, "resolve ports", self.time,
-                           f"{self.unit.path.name} has no variable for port(s) {', '.join(unknown)}")
-        return PortBlock(ports, self.unit.references(names))
+        return resolve_block(self.unit, ports, [self.variable_name(p) for p in ports],
+                             instance=self.name, time=self.time)
 
     # ------------------------------------------------------------------ life cycle
     def instantiate(self, *, logging: bool = False) -> None:
