@@ -20,11 +20,12 @@ from ._catalogue import (
                        default_requests,
                        plant_request,
 )
+from ._codegen import CodegenOptions
 from ._inspect import FmuInfo, InvalidFmuError, PortInfo, format_fmu_info, inspect_fmu, load_model_description
 
 __all__ = [
     "__version__",
-    "ArchiveLimits", "BuiltFmu", "CACHE_ENV", "CFLAGS", "DEFAULT_SIGMA",
+    "ArchiveLimits", "BuiltFmu", "CACHE_ENV", "CFLAGS", "CodegenOptions", "DEFAULT_SIGMA",
     "DEFAULT_TRANSFER_FUNCTION", "NO_CACHE_ENV", "cache_dir", "cache_key", "compiler_command",
     "compiler_identity", "store_bytes",
     "FmuBuildError", "FmuInfo", "FmuRequest", "PortInfo", "UnsafeArchiveError", "build_all",

@@ -24,7 +24,15 @@ import fmpy
 
 from ._archive import read_member, write_archive
 from ._cache import cache_dir, cache_key, compiler_command, compiler_identity, store_bytes
-from ._codegen import GUID_PLACEHOLDER, AnyModel, FmuSources, check_model, generate_sources
+from ._codegen import (
+    DEFAULT_CODEGEN,
+    GUID_PLACEHOLDER,
+    AnyModel,
+    CodegenOptions,
+    FmuSources,
+    check_model,
+    generate_sources,
+)
 from ._model_description import ModelDescriptionInput, model_description_xml
 
 __all__ = ["BuiltFmu", "FmuBuildError", "build_fmu", "fmi_header_dir", "CFLAGS"]
@@ -128,7 +136,7 @@ def _publish(entry: Path, path: Path) -> None:
 
 def build_fmu(model: AnyModel, out_dir: Path, *,
               integration_step: float = 1e-3, rebuild: bool = False,
-              cache: bool = True) -> BuiltFmu:
+              cache: bool = True, codegen: CodegenOptions = DEFAULT_CODEGEN) -> BuiltFmu:
     """Build ``<out_dir>/<model.name>.fmu`` and return its path and sha256.
 
     Args:
@@ -142,6 +150,8 @@ def build_fmu(model: AnyModel, out_dir: Path, *,
             ``NISWARM_CACHE_DIR`` relocates it).  Without it, an FMU already at the path
             whose model description is identical (same GUID, which hashes the description
             and every source) is reused without compiling.
+        codegen: how the CasADi functions become C (:class:`CodegenOptions`; the default,
+            every optimisation on, is bit-identical to every option off and faster).
 
     Returns:
         The :class:`BuiltFmu`.
@@ -154,7 +164,7 @@ def build_fmu(model: AnyModel, out_dir: Path, *,
         raise ValueError(f"'integration_step' must be > 0 and finite (got {integration_step!r})")
     check_model(model)
     ident = model.name
-    sources = generate_sources(model, integration_step=float(integration_step))
+    sources = generate_sources(model, integration_step=float(integration_step), options=codegen)
     info = ModelDescriptionInput(guid=GUID_PLACEHOLDER, source_files=sources.compiled,
                                  integration_step=float(integration_step),
                                  generation_tool=_GENERATION_TOOL)

@@ -19,8 +19,9 @@ import casadi as ca
 
 from niswarm.models import ContinuousModel, LinearModel, StaticModel
 
-__all__ = ["AnyModel", "ModelKind", "FmuSources", "generate_sources", "mark_unused_parameters",
-           "model_kind", "normalised_model", "GUID_PLACEHOLDER", "WRAPPER_FILES"]
+__all__ = ["AnyModel", "CodegenOptions", "DEFAULT_CODEGEN", "ModelKind", "FmuSources", "generate_sources",
+           "inline_min_max", "mark_unused_parameters", "model_kind", "normalised_model",
+           "GUID_PLACEHOLDER", "WRAPPER_FILES"]
 
 GUID_PLACEHOLDER = "{00000000-0000-0000-0000-000000000000}"
 _C_DIR = Path(__file__).with_name("c")
@@ -30,6 +31,32 @@ _IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
 # the body closed by a '}' alone on its line.
 _DEFINITION = re.compile(r"^(?:static|CASADI_SYMBOL_EXPORT)\b[^;{]*\(([^()]*)\)\s*\{$")
 _PARAMETER = re.compile(r"([A-Za-z_]\w*)\s*(?:\[[^\]]*\])?\s*$")
+# CasADi's C99 branch of its fmin / fmax helpers: a libm call through the PLT per use.
+_LIBM_MIN_MAX = {"return fmin(x, y);": "return (x < y || y != y) ? x : y;",
+                 "return fmax(x, y);": "return (x > y || y != y) ? x : y;"}
+
+
+@dataclass(frozen=True, slots=True)
+class CodegenOptions:
+    """How the model's CasADi functions become C (every option keeps IEEE arithmetic:
+    each one removes or moves operations, none rewrites one, so results are bit-identical
+    with every option on or off; ``tests/test_fmu_codegen_options.py`` checks it).
+
+    Attributes:
+        cse: common-subexpression elimination (``casadi.cse``) on every SX function.
+        hoist_invariants: evaluate the parts of ``ode(x, u, p)`` that depend on the inputs
+            and parameters only (``casadi.extract_parametric``) once per ``fmi2DoStep``
+            instead of in every RK4 stage (inputs are held over the step).
+        inline_min_max: CasADi's ``fmin``/``fmax`` helpers as inline comparisons with
+            C99's NaN rule (a NaN argument yields the other one) instead of libm calls.
+    """
+
+    cse: bool = True
+    hoist_invariants: bool = True
+    inline_min_max: bool = True
+
+
+DEFAULT_CODEGEN = CodegenOptions()
 
 
 class ModelKind(enum.Enum):
@@ -89,8 +116,9 @@ def _finite(v: float) -> bool:
     return v == v and v not in (float("inf"), float("-inf"))
 
 
-def _dense_function(name: str, fun: ca.Function) -> ca.Function:
-    """``fun`` renamed to ``name`` with dense column inputs and dense outputs."""
+def _dense_parts(fun: ca.Function, cse: bool) -> tuple[list, list]:
+    """Dense column inputs of ``fun`` and its outputs on them, flattened column-major
+    (SX when ``fun`` is SX-evaluable, else MX); common subexpressions merged (SX, ``cse``)."""
     for k in range(fun.n_in()):
         if not fun.sparsity_in(k).is_dense():
             raise ValueError(f"function {fun.name()!r}: input {k} must be dense")
@@ -102,22 +130,52 @@ def _dense_function(name: str, fun: ca.Function) -> ca.Function:
         outs = fun.call([ca.reshape(a, fun.size_in(k)) for k, a in enumerate(args)])
     # Column-major flattening: matrices reach C in the order the wrapper indexes them.
     flat = [ca.densify(ca.reshape(o, o.numel(), 1)) for o in outs]
+    if cse and flat and isinstance(flat[0], ca.SX):
+        flat = list(ca.cse(flat))
+    return args, flat
+
+
+def _dense_function(name: str, fun: ca.Function, options: CodegenOptions) -> ca.Function:
+    """``fun`` renamed to ``name`` with dense column inputs and dense outputs."""
+    args, flat = _dense_parts(fun, options.cse)
     return ca.Function(name, args, flat, [fun.name_in(k) for k in range(fun.n_in())],
                        [fun.name_out(k) for k in range(fun.n_out())])
 
 
-def _casadi_functions(model: AnyModel) -> dict[str, ca.Function]:
+def _ode_functions(ident: str, ode: ca.Function,
+                   options: CodegenOptions) -> dict[str, ca.Function]:
+    """``ode`` (x, u, p) -> xdot; with ``hoist_invariants`` (SX only) split into
+    ``ode_invariants`` (u, p) -> c, every subexpression free of x, and ``ode``
+    (x, u, p, c) -> xdot, the same graph with c in their place."""
+    args, (xdot,) = _dense_parts(ode, options.cse)
+    names = [ode.name_in(k) for k in range(ode.n_in())]
+    if not (options.hoist_invariants and isinstance(xdot, ca.SX)):
+        return {"ode": ca.Function(f"{ident}_ode", args, [xdot], names, ["xdot"])}
+    x, u, p = args
+    rest, symbols, invariants = ca.extract_parametric(xdot, ca.vertcat(u, p))
+    if not symbols:
+        return {"ode": ca.Function(f"{ident}_ode", args, [xdot], names, ["xdot"])}
+    c = ca.vertcat(*symbols)
+    values = ca.vertcat(*invariants)
+    if options.cse:
+        rest, values = ca.cse([rest, values])
+    return {"ode": ca.Function(f"{ident}_ode", [x, u, p, c], [rest], [*names, "c"], ["xdot"]),
+            "ode_invariants": ca.Function(f"{ident}_ode_invariants", [u, p], [values],
+                                          names[1:], ["c"])}
+
+
+def _casadi_functions(model: AnyModel, options: CodegenOptions) -> dict[str, ca.Function]:
     ident = model.name
     if isinstance(model, StaticModel):
-        return {"output": _dense_function(f"{ident}_output", model.output)}
+        return {"output": _dense_function(f"{ident}_output", model.output, options)}
     if isinstance(model, LinearModel):
-        mats = _dense_function(f"{ident}_matrices", model.matrices)
-        return {"matrices": mats, "init": _dense_function(f"{ident}_init", model.init)}
-    funs = {"ode": _dense_function(f"{ident}_ode", model.ode),
-            "output": _dense_function(f"{ident}_output", model.output),
-            "init": _dense_function(f"{ident}_init", model.init)}
+        mats = _dense_function(f"{ident}_matrices", model.matrices, options)
+        return {"matrices": mats, "init": _dense_function(f"{ident}_init", model.init, options)}
+    funs = {**_ode_functions(ident, model.ode, options),
+            "output": _dense_function(f"{ident}_output", model.output, options),
+            "init": _dense_function(f"{ident}_init", model.init, options)}
     if model.project is not None:
-        funs["project"] = _dense_function(f"{ident}_project", model.project)
+        funs["project"] = _dense_function(f"{ident}_project", model.project, options)
     return funs
 
 
@@ -152,7 +210,30 @@ def mark_unused_parameters(code: str) -> str:
     return "\n".join(out)
 
 
-def _casadi_code(ident: str, funs: dict[str, ca.Function]) -> tuple[str, str]:
+def inline_min_max(code: str) -> str:
+    """``code`` with CasADi's ``casadi_fmin``/``casadi_fmax`` helpers computing inline.
+
+    CasADi's helpers call libm's ``fmin``/``fmax`` (through the PLT of a shared library:
+    a call per use, some 25 per quadcopter ODE evaluation).  The replacements return what
+    C99 requires of ``fmin``/``fmax``: the smaller (larger) argument, the other one when
+    exactly one is a NaN, and for equal arguments the second (C leaves the sign of a zero
+    result open; glibc's x86-64 ``fmin`` also returns the second).
+
+    Raises:
+        ValueError: ``code`` has a ``casadi_fmin``/``casadi_fmax`` helper of another shape
+            (a CasADi version whose text this does not know): nothing is replaced silently.
+    """
+    for old, new in _LIBM_MIN_MAX.items():
+        helper = "casadi_fmin" if "fmin" in old else "casadi_fmax"
+        if f"casadi_real {helper}(" in code:
+            if code.count(old) != 1:
+                raise ValueError(f"unexpected CasADi {helper} helper: cannot inline it")
+            code = code.replace(old, new)
+    return code
+
+
+def _casadi_code(ident: str, funs: dict[str, ca.Function],
+                 options: CodegenOptions) -> tuple[str, str]:
     cg = ca.CodeGenerator(f"{ident}_casadi", {"with_header": True, "casadi_real": "double",
                                               "casadi_int": "long long int"})
     for key in sorted(funs):
@@ -161,6 +242,8 @@ def _casadi_code(ident: str, funs: dict[str, ca.Function]) -> tuple[str, str]:
         cg.generate(f"{tmp}/")
         c_text = mark_unused_parameters(Path(tmp, f"{ident}_casadi.c").read_text())
         h_text = Path(tmp, f"{ident}_casadi.h").read_text()
+    if options.inline_min_max:
+        c_text = inline_min_max(c_text)
     return c_text, h_text
 
 
@@ -213,18 +296,21 @@ def _model_table(model: AnyModel, funs: dict[str, ca.Function],
              "    input_names, output_names, parameter_names,\n",
              "    input_start, parameter_start,\n"]
     entries = [_fn_entry(ident, key, key in funs)
-               for key in ("ode", "output", "init", "project", "matrices")]
-    lines.append("    " + ",\n    ".join(entries) + "\n};\n")
+               for key in ("ode", "output", "init", "project", "matrices", "ode_invariants")]
+    n_invariants = funs["ode_invariants"].numel_out(0) if "ode_invariants" in funs else 0
+    lines.append("    " + ",\n    ".join(entries) + f",\n    {n_invariants}\n}};\n")
     return "".join(lines)
 
 
 def generate_sources(model: AnyModel, *, integration_step: float,
-                     guid: str = GUID_PLACEHOLDER) -> FmuSources:
-    """Every C source of the FMU of ``model`` (wrapper, CasADi code, model table)."""
+                     guid: str = GUID_PLACEHOLDER,
+                     options: CodegenOptions = DEFAULT_CODEGEN) -> FmuSources:
+    """Every C source of the FMU of ``model`` (wrapper, CasADi code, model table),
+    generated with ``options``."""
     check_model(model)
     ident = model.name
-    funs = _casadi_functions(model)
-    c_text, h_text = _casadi_code(ident, funs)
+    funs = _casadi_functions(model, options)
+    c_text, h_text = _casadi_code(ident, funs, options)
     files = {f"{ident}_casadi.c": c_text, f"{ident}_casadi.h": h_text,
              f"{ident}_model.c": _model_table(model, funs, integration_step, guid)}
     for name in WRAPPER_FILES:

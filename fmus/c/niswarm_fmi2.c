@@ -23,6 +23,14 @@
  * No mutable globals: every piece of runtime state lives in the Instance, so many
  * instances can share one loaded library.  Every invalid call returns fmi2Error with a
  * message through the logger callback and never aborts the process.
+ *
+ * Memory: an instance is one allocation (the Instance record, then x, u, p, y and the
+ * linear matrices, cache-line aligned), so a swarm of thousands of instances keeps a small
+ * working set.  Scratch that lives only during one call (RK4 stages, the ODE invariants,
+ * CasADi's arg/res/iw/w) is a Work on the calling thread's stack (NSW_STACK_CELLS cells;
+ * larger models get a scratch block of their own in the instance): it is shared by every
+ * instance a thread steps and never outlives the call, so instances stay independent and
+ * thread-agnostic (an instance may be called from any thread, one call at a time).
  */
 #include <math.h>
 #include <stdarg.h>
@@ -43,6 +51,16 @@
  * round-off never accumulates): a few ulps of a master's t0 + k h or t += h, and the 1 ns
  * rounding of integer-nanosecond masters, pass; a jump or a step back is an error. */
 #define NSW_TIME_RTOL 1e-9
+/* Scratch cells on the stack per FMI call (4 KiB); a model needing more uses its own. */
+#define NSW_STACK_CELLS 512
+#define NSW_ALIGN 64
+
+/* One cell of scratch: room and alignment for a double, a pointer or a casadi_int. */
+typedef union {
+    double d;
+    void *p;
+    long long int i;
+} NswCell;
 
 typedef enum {
     ST_INSTANTIATED = 1,
@@ -72,13 +90,6 @@ typedef struct {
     int stop_time_defined;
     int npar;            /* np plus one for the integration step of ODE models */
     double *x, *u, *p, *y;
-    /* RK4 scratch */
-    double *k1, *k2, *k3, *k4, *xt;
-    /* CasADi work */
-    const double **arg;
-    double **res;
-    long long int *iw;
-    double *w;
     /* linear models: A, B, C, D (column major) and the exact discretisation */
     double *A, *B, *C, *D, *Ad, *Bd;
     double *M, *E, *T, *S; /* (nx+nu)^2 scratch for the matrix exponential */
@@ -86,7 +97,21 @@ typedef struct {
     int disc_valid;
     double disc_h;
     int outputs_valid;
+    long long sz_arg, sz_res, sz_iw, sz_w; /* CasADi work sizes (largest over functions) */
+    size_t work_cells;   /* cells of one Work */
+    NswCell *own_work;   /* a Work of its own when work_cells > NSW_STACK_CELLS, else NULL */
+    void *block;         /* the one allocation holding all of the above */
 } Instance;
+
+/* Scratch of one FMI call (see the top of the file): carved from `cells`. */
+typedef struct {
+    double *k1, *k2, *k3, *k4, *xt; /* RK4 stages and stage state (nx each) */
+    double *inv;                    /* ODE invariants (n_invariants) */
+    const double **arg;             /* CasADi work */
+    double **res;
+    long long int *iw;
+    double *w;
+} Work;
 
 /* ------------------------------------------------------------------------- logging */
 
@@ -186,6 +211,33 @@ static void work_size(const NswFunction *f, long long *a, long long *r, long lon
     if (sw > *w) *w = sw;
 }
 
+/* Cells of one Work for instance c (each piece at least one cell). */
+static size_t work_cells(const Instance *c) {
+    size_t nx = (size_t)(c->m->nx > 0 ? c->m->nx : 1);
+    size_t ni = (size_t)(c->m->n_invariants > 0 ? c->m->n_invariants : 1);
+    return 5 * nx + ni + (size_t)c->sz_arg + (size_t)c->sz_res + (size_t)c->sz_iw +
+           (size_t)c->sz_w + 4;
+}
+
+/* Lay a Work out over `stack` (NSW_STACK_CELLS cells) or, if too small, the instance's own. */
+static Work bind_work(const Instance *c, NswCell *stack) {
+    NswCell *cell = c->own_work ? c->own_work : stack;
+    size_t nx = (size_t)(c->m->nx > 0 ? c->m->nx : 1);
+    size_t ni = (size_t)(c->m->n_invariants > 0 ? c->m->n_invariants : 1);
+    Work w;
+    w.k1 = &cell->d; cell += nx;
+    w.k2 = &cell->d; cell += nx;
+    w.k3 = &cell->d; cell += nx;
+    w.k4 = &cell->d; cell += nx;
+    w.xt = &cell->d; cell += nx;
+    w.inv = &cell->d; cell += ni;
+    w.arg = (const double **)(void *)cell; cell += c->sz_arg + 1;
+    w.res = (double **)(void *)cell; cell += c->sz_res + 1;
+    w.iw = &cell->i; cell += c->sz_iw + 1;
+    w.w = &cell->d;
+    return w;
+}
+
 static int all_finite(const double *v, int n) {
     int i;
     for (i = 0; i < n; i++)
@@ -195,24 +247,25 @@ static int all_finite(const double *v, int n) {
 
 /* ----------------------------------------------------------------- model calls */
 
-static int call1(Instance *c, const NswFunction *f, const double *a0, const double *a1,
-                 const double *a2, double *r0) {
-    c->arg[0] = a0;
-    c->arg[1] = a1;
-    c->arg[2] = a2;
-    c->res[0] = r0;
-    return f->eval(c->arg, c->res, c->iw, c->w, 0);
+static int call1(const Work *w, const NswFunction *f, const double *a0, const double *a1,
+                 const double *a2, const double *a3, double *r0) {
+    w->arg[0] = a0;
+    w->arg[1] = a1;
+    w->arg[2] = a2;
+    w->arg[3] = a3;
+    w->res[0] = r0;
+    return f->eval(w->arg, w->res, w->iw, w->w, 0);
 }
 
-static int eval_matrices(Instance *c) {
+static int eval_matrices(Instance *c, const Work *w) {
     const NswModel *m = c->m;
     if (c->matrices_valid) return 0;
-    c->arg[0] = c->p;
-    c->res[0] = c->A;
-    c->res[1] = c->B;
-    c->res[2] = c->C;
-    c->res[3] = c->D;
-    if (m->matrices.eval(c->arg, c->res, c->iw, c->w, 0) != 0) return -1;
+    w->arg[0] = c->p;
+    w->res[0] = c->A;
+    w->res[1] = c->B;
+    w->res[2] = c->C;
+    w->res[3] = c->D;
+    if (m->matrices.eval(w->arg, w->res, w->iw, w->w, 0) != 0) return -1;
     if (!all_finite(c->A, m->nx * m->nx) || !all_finite(c->B, m->nx * m->nu) ||
         !all_finite(c->C, m->ny * m->nx) || !all_finite(c->D, m->ny * m->nu))
         return -2;
@@ -221,18 +274,19 @@ static int eval_matrices(Instance *c) {
     return 0;
 }
 
-static int apply_projection(Instance *c) {
+static int apply_projection(Instance *c, const Work *w) {
     if (c->m->project.eval == NULL) return 0;
-    memcpy(c->xt, c->x, sizeof(double) * (size_t)c->m->nx);
-    c->arg[0] = c->xt;
-    c->res[0] = c->x;
-    return c->m->project.eval(c->arg, c->res, c->iw, c->w, 0);
+    memcpy(w->xt, c->x, sizeof(double) * (size_t)c->m->nx);
+    w->arg[0] = w->xt;
+    w->res[0] = c->x;
+    return c->m->project.eval(w->arg, w->res, w->iw, w->w, 0);
 }
 
 /* x = init(p) (projected): the state during initialization and after it. */
-static fmi2Status compute_initial_state(Instance *c, const char *fn) {
+static fmi2Status compute_initial_state(Instance *c, const Work *w, const char *fn) {
     if (c->m->kind == NSW_KIND_STATIC) return fmi2OK; /* no state */
-    if (call1(c, &c->m->init, c->p, NULL, NULL, c->x) != 0 || apply_projection(c) != 0)
+    if (call1(w, &c->m->init, c->p, NULL, NULL, NULL, c->x) != 0 ||
+        apply_projection(c, w) != 0)
         return fail(c, "%s: evaluating the initial state failed", fn);
     if (!all_finite(c->x, c->m->nx))
         return fail(c, "%s: the initial state computed from the parameters is not finite", fn);
@@ -241,14 +295,17 @@ static fmi2Status compute_initial_state(Instance *c, const char *fn) {
 
 static fmi2Status compute_outputs(Instance *c, const char *fn) {
     const NswModel *m = c->m;
+    NswCell stack[NSW_STACK_CELLS];
+    Work w;
     int i, j;
     if (c->outputs_valid) return fmi2OK;
+    w = bind_work(c, stack);
     if (c->state == ST_INITIALIZATION) {
-        fmi2Status s = compute_initial_state(c, fn);
+        fmi2Status s = compute_initial_state(c, &w, fn);
         if (s != fmi2OK) return s;
     }
     if (m->kind == NSW_KIND_LINEAR) {
-        int rc = eval_matrices(c);
+        int rc = eval_matrices(c, &w);
         if (rc != 0)
             return fail(c, "%s: the realisation matrices computed from the parameters are %s",
                         fn, rc == -2 ? "not finite" : "not computable");
@@ -258,8 +315,8 @@ static fmi2Status compute_outputs(Instance *c, const char *fn) {
             for (j = 0; j < m->nu; j++) acc += c->D[i + j * m->ny] * c->u[j];
             c->y[i] = acc;
         }
-    } else if (call1(c, &m->output, m->kind == NSW_KIND_STATIC ? &c->time : c->x, c->u, c->p,
-                     c->y) != 0) {
+    } else if (call1(&w, &m->output, m->kind == NSW_KIND_STATIC ? &c->time : c->x, c->u, c->p,
+                     NULL, c->y) != 0) {
         return fail(c, "%s: evaluating the outputs failed", fn);
     }
     if (!all_finite(c->y, m->ny)) return fail(c, "%s: an output is not finite", fn);
@@ -340,10 +397,10 @@ static int discretise(Instance *c, double h) {
     return 0;
 }
 
-static fmi2Status step_linear(Instance *c, double h) {
+static fmi2Status step_linear(Instance *c, const Work *w, double h) {
     const NswModel *m = c->m;
     int i, j;
-    int rc = eval_matrices(c);
+    int rc = eval_matrices(c, w);
     if (rc != 0) return fail(c, "fmi2DoStep: the realisation matrices are not finite");
     if (discretise(c, h) != 0)
         return fail(c, "fmi2DoStep: the exact discretisation for h = %g s is not finite", h);
@@ -351,30 +408,33 @@ static fmi2Status step_linear(Instance *c, double h) {
         double acc = 0.0;
         for (j = 0; j < m->nx; j++) acc += c->Ad[i + j * m->nx] * c->x[j];
         for (j = 0; j < m->nu; j++) acc += c->Bd[i + j * m->nx] * c->u[j];
-        c->xt[i] = acc;
+        w->xt[i] = acc;
     }
-    memcpy(c->x, c->xt, sizeof(double) * (size_t)m->nx);
+    memcpy(c->x, w->xt, sizeof(double) * (size_t)m->nx);
     return fmi2OK;
 }
 
 /* ------------------------------------------------------------------------- RK4 */
 
-static int rk4_substep(Instance *c, double dt) {
+/* One RK4 sub-step; w->inv holds the ODE invariants of the step's inputs (if any). */
+static int rk4_substep(Instance *c, const Work *w, double dt) {
     const NswModel *m = c->m;
+    const double *inv = m->n_invariants > 0 ? w->inv : NULL;
+    double *x = c->x, *xt = w->xt, *k1 = w->k1, *k2 = w->k2, *k3 = w->k3, *k4 = w->k4;
     int i, nx = m->nx;
-    if (call1(c, &m->ode, c->x, c->u, c->p, c->k1) != 0) return -1;
-    for (i = 0; i < nx; i++) c->xt[i] = c->x[i] + 0.5 * dt * c->k1[i];
-    if (call1(c, &m->ode, c->xt, c->u, c->p, c->k2) != 0) return -1;
-    for (i = 0; i < nx; i++) c->xt[i] = c->x[i] + 0.5 * dt * c->k2[i];
-    if (call1(c, &m->ode, c->xt, c->u, c->p, c->k3) != 0) return -1;
-    for (i = 0; i < nx; i++) c->xt[i] = c->x[i] + dt * c->k3[i];
-    if (call1(c, &m->ode, c->xt, c->u, c->p, c->k4) != 0) return -1;
+    if (call1(w, &m->ode, x, c->u, c->p, inv, k1) != 0) return -1;
+    for (i = 0; i < nx; i++) xt[i] = x[i] + 0.5 * dt * k1[i];
+    if (call1(w, &m->ode, xt, c->u, c->p, inv, k2) != 0) return -1;
+    for (i = 0; i < nx; i++) xt[i] = x[i] + 0.5 * dt * k2[i];
+    if (call1(w, &m->ode, xt, c->u, c->p, inv, k3) != 0) return -1;
+    for (i = 0; i < nx; i++) xt[i] = x[i] + dt * k3[i];
+    if (call1(w, &m->ode, xt, c->u, c->p, inv, k4) != 0) return -1;
     for (i = 0; i < nx; i++)
-        c->x[i] += dt / 6.0 * (c->k1[i] + 2.0 * c->k2[i] + 2.0 * c->k3[i] + c->k4[i]);
-    return apply_projection(c);
+        x[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+    return apply_projection(c, w);
 }
 
-static fmi2Status step_ode(Instance *c, double t0, double h) {
+static fmi2Status step_ode(Instance *c, const Work *w, double t0, double h) {
     const NswModel *m = c->m;
     double h_int = c->p[m->np];
     double q = h / h_int;
@@ -385,9 +445,13 @@ static fmi2Status step_ode(Instance *c, double t0, double h) {
     /* n sub-steps: n - 1 of h_int and a last one of h - (n - 1) h_int in (0, h_int]. */
     n = (long long)ceil(q - 1e-9);
     if (n < 1) n = 1;
+    /* The inputs are held over the step: their part of the ODE once, not in every stage. */
+    if (m->n_invariants > 0 &&
+        call1(w, &m->ode_invariants, c->u, c->p, NULL, NULL, w->inv) != 0)
+        return fail(c, "fmi2DoStep: evaluating the model failed at t = %.17g s", t0);
     for (k = 0; k < n; k++) {
         double dt = (k + 1 < n) ? h_int : h - (double)(n - 1) * h_int;
-        if (rk4_substep(c, dt) != 0)
+        if (rk4_substep(c, w, dt) != 0)
             return fail(c, "fmi2DoStep: evaluating the model failed near t = %.17g s",
                         t0 + (double)k * h_int);
         if (!all_finite(c->x, m->nx))
@@ -416,65 +480,77 @@ static void load_defaults(Instance *c) {
 }
 
 static void free_instance(Instance *c) {
-    void **blocks[] = {(void **)&c->x,  (void **)&c->u,  (void **)&c->p,  (void **)&c->y,
-                       (void **)&c->k1, (void **)&c->k2, (void **)&c->k3, (void **)&c->k4,
-                       (void **)&c->xt, (void **)&c->arg, (void **)&c->res, (void **)&c->iw,
-                       (void **)&c->w,  (void **)&c->A,  (void **)&c->B,  (void **)&c->C,
-                       (void **)&c->D,  (void **)&c->Ad, (void **)&c->Bd, (void **)&c->M,
-                       (void **)&c->E,  (void **)&c->T,  (void **)&c->S,  (void **)&c->name};
-    size_t i;
-    for (i = 0; i < sizeof blocks / sizeof blocks[0]; i++) {
-        nsw_free(c, *blocks[i]);
-        *blocks[i] = NULL;
-    }
-    {
-        fmi2CallbackFreeMemory fr = c->cb.freeMemory;
-        if (fr) fr(c);
-        else free(c);
-    }
+    fmi2CallbackFreeMemory fr = c->cb.freeMemory;
+    void *block = c->block;
+    if (fr) fr(block);
+    else free(block);
 }
 
-static int allocate_arrays(Instance *c) {
-    const NswModel *m = c->m;
+/* Hand out n doubles (at least one) at *at and advance it. */
+static double *carve(double **at, size_t n) {
+    double *out = *at;
+    *at += n ? n : 1;
+    return out;
+}
+
+/* The instance of model m in one cache-line aligned allocation (zeroed, arrays laid out,
+ * the name copied), or NULL when out of memory. */
+static Instance *new_instance(const NswModel *m, const fmi2CallbackFunctions *cb,
+                              const char *name) {
     long long sa = 4, sr = 4, si = 0, sw = 0;
-    int nx = m->nx, nu = m->nu, ny = m->ny, n = nx + nu;
-    size_t d = sizeof(double);
+    size_t nx = (size_t)m->nx, nu = (size_t)m->nu, ny = (size_t)m->ny, n = nx + nu;
+    size_t npar = (size_t)m->np + (m->has_integration_step ? 1 : 0);
+    size_t head = (sizeof(Instance) + NSW_ALIGN - 1) / NSW_ALIGN * NSW_ALIGN;
+    size_t doubles = nx + nu + npar + ny + 4, cells, len = strlen(name), bytes;
+    Instance probe, *c;
+    void *block;
+    double *at;
     work_size(&m->ode, &sa, &sr, &si, &sw);
+    work_size(&m->ode_invariants, &sa, &sr, &si, &sw);
     work_size(&m->output, &sa, &sr, &si, &sw);
     work_size(&m->init, &sa, &sr, &si, &sw);
     work_size(&m->project, &sa, &sr, &si, &sw);
     work_size(&m->matrices, &sa, &sr, &si, &sw);
-    c->x = nsw_alloc(c, (size_t)nx, d);
-    c->u = nsw_alloc(c, (size_t)nu, d);
-    c->p = nsw_alloc(c, (size_t)c->npar, d);
-    c->y = nsw_alloc(c, (size_t)ny, d);
-    c->k1 = nsw_alloc(c, (size_t)nx, d);
-    c->k2 = nsw_alloc(c, (size_t)nx, d);
-    c->k3 = nsw_alloc(c, (size_t)nx, d);
-    c->k4 = nsw_alloc(c, (size_t)nx, d);
-    c->xt = nsw_alloc(c, (size_t)nx, d);
-    c->arg = nsw_alloc(c, (size_t)sa, sizeof(const double *));
-    c->res = nsw_alloc(c, (size_t)sr, sizeof(double *));
-    c->iw = nsw_alloc(c, (size_t)si, sizeof(long long int));
-    c->w = nsw_alloc(c, (size_t)sw, d);
-    if (!c->x || !c->u || !c->p || !c->y || !c->k1 || !c->k2 || !c->k3 || !c->k4 || !c->xt ||
-        !c->arg || !c->res || !c->iw || !c->w)
-        return -1;
-    if (m->kind != NSW_KIND_LINEAR) return 0;
-    c->A = nsw_alloc(c, (size_t)(nx * nx), d);
-    c->B = nsw_alloc(c, (size_t)(nx * nu), d);
-    c->C = nsw_alloc(c, (size_t)(ny * nx), d);
-    c->D = nsw_alloc(c, (size_t)(ny * nu), d);
-    c->Ad = nsw_alloc(c, (size_t)(nx * nx), d);
-    c->Bd = nsw_alloc(c, (size_t)(nx * nu), d);
-    c->M = nsw_alloc(c, (size_t)(n * n), d);
-    c->E = nsw_alloc(c, (size_t)(n * n), d);
-    c->T = nsw_alloc(c, (size_t)(2 * n * n), d);
-    c->S = nsw_alloc(c, (size_t)(n * n), d);
-    if (!c->A || !c->B || !c->C || !c->D || !c->Ad || !c->Bd || !c->M || !c->E || !c->T ||
-        !c->S)
-        return -1;
-    return 0;
+    memset(&probe, 0, sizeof probe);
+    probe.m = m;
+    probe.sz_arg = sa, probe.sz_res = sr, probe.sz_iw = si, probe.sz_w = sw;
+    cells = work_cells(&probe);
+    if (m->kind == NSW_KIND_LINEAR) doubles += 3 * nx * nx + 2 * nx * nu + ny * nx + ny * nu +
+                                               5 * n * n + 10;
+    if (cells > NSW_STACK_CELLS) doubles += cells; /* NswCell is the size of a double */
+    bytes = NSW_ALIGN + head + doubles * sizeof(NswCell) + len + 1;
+    block = cb && cb->allocateMemory ? cb->allocateMemory(1, bytes) : calloc(1, bytes);
+    if (block == NULL) return NULL;
+    memset(block, 0, bytes);
+    c = (Instance *)(void *)((char *)block +
+                             (NSW_ALIGN - (size_t)((uintptr_t)block % NSW_ALIGN)) % NSW_ALIGN);
+    *c = probe;
+    c->block = block;
+    if (cb) c->cb = *cb;
+    c->npar = (int)npar;
+    c->work_cells = cells;
+    at = (double *)(void *)((char *)c + head);
+    /* hot data first: what every step and every exchange touches */
+    c->x = carve(&at, nx);
+    c->u = carve(&at, nu);
+    c->p = carve(&at, npar);
+    c->y = carve(&at, ny);
+    if (m->kind == NSW_KIND_LINEAR) {
+        c->Ad = carve(&at, nx * nx);
+        c->Bd = carve(&at, nx * nu);
+        c->C = carve(&at, ny * nx);
+        c->D = carve(&at, ny * nu);
+        c->A = carve(&at, nx * nx);
+        c->B = carve(&at, nx * nu);
+        c->M = carve(&at, n * n);
+        c->E = carve(&at, n * n);
+        c->T = carve(&at, 2 * n * n);
+        c->S = carve(&at, n * n);
+    }
+    if (cells > NSW_STACK_CELLS) c->own_work = (NswCell *)(void *)carve(&at, cells);
+    c->name = (char *)at;
+    memcpy(c->name, name, len + 1);
+    return c;
 }
 
 /* ======================================================================= FMI 2.0 */
@@ -510,7 +586,6 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
                               fmi2Boolean loggingOn) {
     const NswModel *m = &nsw_model;
     Instance tmp, *c;
-    size_t len;
     (void)fmuResourceLocation;
     (void)visible;
     memset(&tmp, 0, sizeof tmp);
@@ -531,25 +606,12 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
                 fmuGUID ? fmuGUID : "(null)", m->model_identifier, m->guid);
         return NULL;
     }
-    c = tmp.cb.allocateMemory ? tmp.cb.allocateMemory(1, sizeof(Instance))
-                              : calloc(1, sizeof(Instance));
+    c = new_instance(m, functions, instanceName);
     if (c == NULL) {
         nsw_log(&tmp, fmi2Error, "logStatusError", "fmi2Instantiate: out of memory");
         return NULL;
     }
-    memset(c, 0, sizeof *c);
-    c->m = m;
-    c->cb = tmp.cb;
     c->logging_on = loggingOn;
-    c->npar = m->np + (m->has_integration_step ? 1 : 0);
-    len = strlen(instanceName);
-    c->name = nsw_alloc(c, len + 1, 1);
-    if (c->name) memcpy(c->name, instanceName, len + 1);
-    if (c->name == NULL || allocate_arrays(c) != 0) {
-        nsw_log(&tmp, fmi2Error, "logStatusError", "fmi2Instantiate: out of memory");
-        free_instance(c);
-        return NULL;
-    }
     load_defaults(c);
     nsw_log(c, fmi2OK, "logAll", "fmi2Instantiate: %s instantiated", m->model_identifier);
     return c;
@@ -588,18 +650,21 @@ fmi2Status fmi2EnterInitializationMode(fmi2Component comp) {
 
 fmi2Status fmi2ExitInitializationMode(fmi2Component comp) {
     Instance *c = (Instance *)comp;
+    NswCell stack[NSW_STACK_CELLS];
+    Work w;
     fmi2Status s;
     if (!allowed(c, "fmi2ExitInitializationMode", M_INIT)) return fmi2Error;
+    w = bind_work(c, stack);
     if (c->m->has_integration_step && !(c->p[c->m->np] > 0.0))
         return fail(c, "fmi2ExitInitializationMode: 'integration_step' must be > 0 (got %g)",
                     c->p[c->m->np]);
     if (c->m->kind == NSW_KIND_LINEAR) {
-        int rc = eval_matrices(c);
+        int rc = eval_matrices(c, &w);
         if (rc != 0)
             return fail(c, "fmi2ExitInitializationMode: the realisation matrices are %s",
                         rc == -2 ? "not finite" : "not computable");
     }
-    s = compute_initial_state(c, "fmi2ExitInitializationMode");
+    s = compute_initial_state(c, &w, "fmi2ExitInitializationMode");
     if (s != fmi2OK) return s;
     c->state = ST_STEP_COMPLETE;
     c->outputs_valid = 0;
@@ -942,6 +1007,8 @@ fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real currentCommunicationPoint,
                       fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
     Instance *c = (Instance *)comp;
     double t0 = currentCommunicationPoint, h = communicationStepSize;
+    NswCell stack[NSW_STACK_CELLS];
+    Work w;
     fmi2Status s;
     (void)noSetFMUStatePriorToCurrentPoint;
     if (!allowed(c, "fmi2DoStep", M_STEP)) return fmi2Error;
@@ -956,9 +1023,10 @@ fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real currentCommunicationPoint,
     if (c->stop_time_defined && t0 + h > c->stop_time * (1.0 + 1e-12) + 1e-12)
         return fail(c, "fmi2DoStep: t + h = %.17g s is beyond stopTime = %.17g s", t0 + h,
                     c->stop_time);
-    if (c->m->kind == NSW_KIND_LINEAR) s = step_linear(c, h);
+    w = bind_work(c, stack);
+    if (c->m->kind == NSW_KIND_LINEAR) s = step_linear(c, &w, h);
     else if (c->m->kind == NSW_KIND_STATIC) s = fmi2OK; /* nothing to integrate */
-    else s = step_ode(c, t0, h);
+    else s = step_ode(c, &w, t0, h);
     if (s != fmi2OK) return s;
     c->time = t0 + h;
     c->outputs_valid = 0;

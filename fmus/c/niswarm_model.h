@@ -41,11 +41,15 @@ typedef struct {
     const char *const *parameter_names; /* np names */
     const double *input_start;        /* nu values */
     const double *parameter_start;    /* np values */
-    NswFunction ode;      /* (x, u, p) -> xdot        (ODE kind) */
+    NswFunction ode;      /* (x, u, p[, c]) -> xdot   (ODE kind) */
     NswFunction output;   /* (x, u, p) -> y (ODE kind); (t, u, p) -> y (STATIC kind) */
     NswFunction init;     /* (p) -> x0                (ODE and LINEAR kinds) */
     NswFunction project;  /* (x) -> x after each RK4 sub-step, optional */
     NswFunction matrices; /* (p) -> (A, B, C, D) dense, column major (LINEAR kind) */
+    /* (u, p) -> c: the parts of ode free of x, once per fmi2DoStep (inputs are held); ode
+     * then takes c as a fourth input.  NULL (and n_invariants 0): ode is (x, u, p). */
+    NswFunction ode_invariants;
+    int n_invariants;
 } NswModel;
 
 /* Hidden even when built without -fvisibility=hidden (e.g. by `fmpy compile`), so two
