@@ -92,7 +92,6 @@ typedef struct {
     double *x, *u, *p, *y;
     /* linear models: A, B, C, D (column major) and the exact discretisation */
     double *A, *B, *C, *D, *Ad, *Bd;
-    double *M, *E, *T, *S; /* (nx+nu)^2 scratch for the matrix exponential */
     int matrices_valid;
     int disc_valid;
     double disc_h;
@@ -107,6 +106,7 @@ typedef struct {
 typedef struct {
     double *k1, *k2, *k3, *k4, *xt; /* RK4 stages and stage state (nx each) */
     double *inv;                    /* ODE invariants (n_invariants) */
+    double *M, *E, *T, *S;          /* linear models: (nx+nu)^2 each (T twice) for expm */
     const double **arg;             /* CasADi work */
     double **res;
     long long int *iw;
@@ -215,8 +215,9 @@ static void work_size(const NswFunction *f, long long *a, long long *r, long lon
 static size_t work_cells(const Instance *c) {
     size_t nx = (size_t)(c->m->nx > 0 ? c->m->nx : 1);
     size_t ni = (size_t)(c->m->n_invariants > 0 ? c->m->n_invariants : 1);
-    return 5 * nx + ni + (size_t)c->sz_arg + (size_t)c->sz_res + (size_t)c->sz_iw +
-           (size_t)c->sz_w + 4;
+    size_t n = (size_t)(c->m->kind == NSW_KIND_LINEAR ? c->m->nx + c->m->nu : 0);
+    return 5 * nx + ni + 5 * n * n + (size_t)c->sz_arg + (size_t)c->sz_res +
+           (size_t)c->sz_iw + (size_t)c->sz_w + 8;
 }
 
 /* Lay a Work out over `stack` (NSW_STACK_CELLS cells) or, if too small, the instance's own. */
@@ -224,6 +225,7 @@ static Work bind_work(const Instance *c, NswCell *stack) {
     NswCell *cell = c->own_work ? c->own_work : stack;
     size_t nx = (size_t)(c->m->nx > 0 ? c->m->nx : 1);
     size_t ni = (size_t)(c->m->n_invariants > 0 ? c->m->n_invariants : 1);
+    size_t n = (size_t)(c->m->kind == NSW_KIND_LINEAR ? c->m->nx + c->m->nu : 0);
     Work w;
     w.k1 = &cell->d; cell += nx;
     w.k2 = &cell->d; cell += nx;
@@ -231,6 +233,10 @@ static Work bind_work(const Instance *c, NswCell *stack) {
     w.k4 = &cell->d; cell += nx;
     w.xt = &cell->d; cell += nx;
     w.inv = &cell->d; cell += ni;
+    w.M = &cell->d; cell += n * n + 1;
+    w.E = &cell->d; cell += n * n + 1;
+    w.T = &cell->d; cell += 2 * n * n + 1;
+    w.S = &cell->d; cell += n * n + 1;
     w.arg = (const double **)(void *)cell; cell += c->sz_arg + 1;
     w.res = (double **)(void *)cell; cell += c->sz_res + 1;
     w.iw = &cell->i; cell += c->sz_iw + 1;
@@ -377,20 +383,20 @@ static void expm(const double *M, double *E, double *T, double *S, int n) {
     }
 }
 
-static int discretise(Instance *c, double h) {
+static int discretise(Instance *c, const Work *w, double h) {
     const NswModel *m = c->m;
     int nx = m->nx, nu = m->nu, n = nx + nu, i, j;
     if (c->disc_valid && c->disc_h == h) return 0;
-    memset(c->M, 0, sizeof(double) * (size_t)(n * n));
+    memset(w->M, 0, sizeof(double) * (size_t)(n * n));
     for (j = 0; j < nx; j++)
-        for (i = 0; i < nx; i++) c->M[i + j * n] = c->A[i + j * nx] * h;
+        for (i = 0; i < nx; i++) w->M[i + j * n] = c->A[i + j * nx] * h;
     for (j = 0; j < nu; j++)
-        for (i = 0; i < nx; i++) c->M[i + (nx + j) * n] = c->B[i + j * nx] * h;
-    expm(c->M, c->E, c->T, c->S, n);
+        for (i = 0; i < nx; i++) w->M[i + (nx + j) * n] = c->B[i + j * nx] * h;
+    expm(w->M, w->E, w->T, w->S, n);
     for (j = 0; j < nx; j++)
-        for (i = 0; i < nx; i++) c->Ad[i + j * nx] = c->E[i + j * n];
+        for (i = 0; i < nx; i++) c->Ad[i + j * nx] = w->E[i + j * n];
     for (j = 0; j < nu; j++)
-        for (i = 0; i < nx; i++) c->Bd[i + j * nx] = c->E[i + (nx + j) * n];
+        for (i = 0; i < nx; i++) c->Bd[i + j * nx] = w->E[i + (nx + j) * n];
     if (!all_finite(c->Ad, nx * nx) || !all_finite(c->Bd, nx * nu)) return -1;
     c->disc_h = h;
     c->disc_valid = 1;
@@ -402,7 +408,7 @@ static fmi2Status step_linear(Instance *c, const Work *w, double h) {
     int i, j;
     int rc = eval_matrices(c, w);
     if (rc != 0) return fail(c, "fmi2DoStep: the realisation matrices are not finite");
-    if (discretise(c, h) != 0)
+    if (discretise(c, w, h) != 0)
         return fail(c, "fmi2DoStep: the exact discretisation for h = %g s is not finite", h);
     for (i = 0; i < m->nx; i++) {
         double acc = 0.0;
@@ -498,7 +504,7 @@ static double *carve(double **at, size_t n) {
 static Instance *new_instance(const NswModel *m, const fmi2CallbackFunctions *cb,
                               const char *name) {
     long long sa = 4, sr = 4, si = 0, sw = 0;
-    size_t nx = (size_t)m->nx, nu = (size_t)m->nu, ny = (size_t)m->ny, n = nx + nu;
+    size_t nx = (size_t)m->nx, nu = (size_t)m->nu, ny = (size_t)m->ny;
     size_t npar = (size_t)m->np + (m->has_integration_step ? 1 : 0);
     size_t head = (sizeof(Instance) + NSW_ALIGN - 1) / NSW_ALIGN * NSW_ALIGN;
     size_t doubles = nx + nu + npar + ny + 4, cells, len = strlen(name), bytes;
@@ -515,8 +521,7 @@ static Instance *new_instance(const NswModel *m, const fmi2CallbackFunctions *cb
     probe.m = m;
     probe.sz_arg = sa, probe.sz_res = sr, probe.sz_iw = si, probe.sz_w = sw;
     cells = work_cells(&probe);
-    if (m->kind == NSW_KIND_LINEAR) doubles += 3 * nx * nx + 2 * nx * nu + ny * nx + ny * nu +
-                                               5 * n * n + 10;
+    if (m->kind == NSW_KIND_LINEAR) doubles += 2 * nx * nx + 2 * nx * nu + ny * nx + ny * nu + 6;
     if (cells > NSW_STACK_CELLS) doubles += cells; /* NswCell is the size of a double */
     bytes = NSW_ALIGN + head + doubles * sizeof(NswCell) + len + 1;
     block = cb && cb->allocateMemory ? cb->allocateMemory(1, bytes) : calloc(1, bytes);
@@ -542,10 +547,6 @@ static Instance *new_instance(const NswModel *m, const fmi2CallbackFunctions *cb
         c->D = carve(&at, ny * nu);
         c->A = carve(&at, nx * nx);
         c->B = carve(&at, nx * nu);
-        c->M = carve(&at, n * n);
-        c->E = carve(&at, n * n);
-        c->T = carve(&at, 2 * n * n);
-        c->S = carve(&at, n * n);
     }
     if (cells > NSW_STACK_CELLS) c->own_work = (NswCell *)(void *)carve(&at, cells);
     c->name = (char *)at;
