@@ -1,6 +1,7 @@
 """The C step loops (one call per point, many points per call) are bit-identical to the
-Python reference path on Exp 1 and Exp 2 with both plants and both algorithms; runs with
-manipulators fall back to the Python path (and say so); failures name the same instance."""
+Python reference path on Exp 1 and Exp 2 with both plants and both algorithms, with the
+position noise and delay manipulators too (they run in C); other manipulators fall back to
+the Python path (and say so); failures name the same instance."""
 
 from __future__ import annotations
 
@@ -12,8 +13,10 @@ from run_helpers import SCENARIOS
 
 from niswarm.orchestrator import (
     AlgorithmKind,
+    BlockEvent,
     LoopPath,
     PlantKind,
+    PositionNoise,
     RunResult,
     StepEvent,
     load_scenario,
@@ -34,6 +37,25 @@ class _EveryPoint:
 
     def on_step(self, event: StepEvent) -> None:
         self.points += 1
+
+    def on_end(self, status: object) -> None:
+        pass
+
+
+class _Measured:
+    """Keeps every point's measured positions (on_step on the Python path, on_block in C)."""
+
+    def __init__(self) -> None:
+        self.rows: list[np.ndarray] = []
+
+    def on_start(self, event: object) -> None:
+        pass
+
+    def on_step(self, event: StepEvent) -> None:
+        self.rows.append(event.y_measured.copy())
+
+    def on_block(self, event: BlockEvent) -> None:
+        self.rows.extend(event.y_measured.copy())
 
     def on_end(self, status: object) -> None:
         pass
@@ -90,17 +112,64 @@ def test_jacobi_c_path_is_bit_identical(tmp_path: Path) -> None:
 @pytest.mark.parametrize("plant", [PlantKind.QUADCOPTER, PlantKind.DOUBLE_INTEGRATOR])
 @pytest.mark.parametrize("measurement", [{"position_noise_std": 0.01}, {"delay_steps": 3},
                                          {"position_noise_std": 0.01, "delay_steps": 2}])
-def test_manipulators_fall_back_to_the_python_path(plant: PlantKind, measurement: dict) -> None:
+def test_noise_and_delay_run_in_c_bit_identical(plant: PlantKind, measurement: dict) -> None:
     loaded = _loaded("exp1.toml", duration=5.0, **measurement)
-    auto = run_scenario(loaded, plant=plant)
-    ref = run_scenario(loaded, plant=plant, loop=LoopPath.PYTHON)
-    assert auto.run_info["loop_path"] == "python"
-    assert auto.run_info["loop_path_reason"] == "manipulators run in Python"
-    assert ref.run_info["loop_path_reason"] == "requested"
-    _same(ref, auto)
-    # the manipulators act: the run differs from the unmanipulated one
+    probes = [_Measured() for _ in range(3)]
+    ref = run_scenario(loaded, plant=plant, loop=LoopPath.PYTHON, observers=[probes[0]])
+    block = run_scenario(loaded, plant=plant, observers=[probes[1]])
+    point = run_scenario(loaded, plant=plant, observers=[_EveryPoint(), probes[2]])
+    assert (ref.run_info["loop_path"], block.run_info["loop_path"], point.run_info["loop_path"]) \
+        == ("python", "c-block", "c-per-point")
+    _same(ref, block)
+    _same(ref, point)
+    for probe in probes[1:]:  # what observers see as measured, point by point
+        assert np.array_equal(np.array(probe.rows), np.array(probes[0].rows))
+    # the manipulators act: the run differs from the unmanipulated one, and so do the
+    # measured positions from the true ones
     clean = run_scenario(_loaded("exp1.toml", duration=5.0), plant=plant)
-    assert not np.array_equal(clean.recording.y, auto.recording.y)
+    assert not np.array_equal(clean.recording.y, block.recording.y)
+    assert not np.array_equal(np.array(probes[0].rows), ref.recording.y)
+
+
+@pytest.mark.parametrize("algorithm", [AlgorithmKind.SEQUENTIAL, AlgorithmKind.JACOBI])
+def test_manipulated_runs_on_threads_are_bit_identical(algorithm: AlgorithmKind) -> None:
+    loaded = _loaded("exp2.toml", duration=3.0, position_noise_std=0.02, delay_steps=2)
+    ref = run_scenario(loaded, algorithm=algorithm, loop=LoopPath.PYTHON)
+    two = run_scenario(loaded, algorithm=algorithm, threads=2)
+    point = run_scenario(loaded, algorithm=algorithm, threads=3, observers=[_EveryPoint()])
+    assert (two.run_info["loop_path"], two.run_info["threads"]) == ("c-block", 2)
+    assert (point.run_info["loop_path"], point.run_info["threads"]) == ("c-per-point", 3)
+    _same(ref, two)
+    _same(ref, point)
+
+
+def test_a_block_of_draws_is_the_per_point_draws() -> None:
+    """What lets the C loop take a block of noise at once: Generator.normal of (K, m, 3)
+    is K draws of (m, 3), and PositionNoise serves each point's draw once, in order,
+    whichever path (blocks, single points, a skipped point) asks for it."""
+    per_point = np.random.default_rng(42)
+    ref = np.array([per_point.normal(0.0, 0.05, size=(5, 3)) for _ in range(40)])
+    assert np.array_equal(np.random.default_rng(42).normal(0.0, 0.05, size=(40, 5, 3)), ref)
+    noise = PositionNoise(std=0.05, rng=np.random.default_rng(42))
+    got = [noise.draws(0, 7, 5).copy(), noise.draws(3, 1, 5).copy(), noise.draws(3, 10, 5).copy()]
+    got.append(noise.draws(20, 4, 5).copy())  # points 13 .. 19 skipped: drawn, dropped
+    assert np.array_equal(got[0], ref[0:7]) and np.array_equal(got[1], ref[3:4])
+    assert np.array_equal(got[2], ref[3:13]) and np.array_equal(got[3], ref[20:24])
+    with pytest.raises(ValueError, match="no longer available"):
+        noise.draws(19, 1, 5)
+
+
+def test_other_manipulators_fall_back_to_the_python_path() -> None:
+    hardware = load_scenario(SCENARIOS / "exp1_hardware.toml")  # estimator and radio
+    sc = hardware.scenario
+    short = type(hardware)(sc.model_copy(update={"simulation": sc.simulation.model_copy(
+        update={"duration": 1.0})}), hardware.source, hardware.text)
+    auto = run_scenario(short)
+    ref = run_scenario(short, loop=LoopPath.PYTHON)
+    assert auto.run_info["loop_path"] == "python"
+    assert auto.run_info["loop_path_reason"].startswith("manipulator ")
+    assert auto.run_info["loop_path_reason"].endswith(" runs in Python")
+    _same(ref, auto)
 
 
 def test_record_every_keeps_the_same_rows() -> None:
@@ -116,12 +185,13 @@ def test_record_every_keeps_the_same_rows() -> None:
 
 
 @pytest.mark.parametrize("sigma", [1e300, 1e154, 1e5])
-def test_a_failing_point_gives_the_same_status_and_recording(sigma: float) -> None:
+@pytest.mark.parametrize("measurement", [{}, {"position_noise_std": 0.01, "delay_steps": 2}])
+def test_a_failing_point_gives_the_same_status_and_recording(sigma: float, measurement: dict) -> None:
     """sigma so large that the loop blows up: the controller refuses a non-finite output
     or the divergence guard (position_bound) stops the run; the C path flags the point
     and redoes it on the reference path, so both name the same instance and time and
     keep the same points."""
-    loaded = _loaded("exp1.toml", duration=1.0)
+    loaded = _loaded("exp1.toml", duration=1.0, **measurement)
     sc = loaded.scenario
     loaded = type(loaded)(sc.model_copy(update={"controller": sc.controller.model_copy(
         update={"sigma": sigma})}), loaded.source, loaded.text)
@@ -162,7 +232,7 @@ def test_threads_with_a_failure_report_what_one_thread_reports() -> None:
 
 def test_threads_are_refused_where_they_cannot_run(tmp_path: Path) -> None:
     loaded = _loaded("exp1.toml", duration=0.5, delay_steps=1)
-    python = run_scenario(loaded, threads=2)
+    python = run_scenario(loaded, threads=2, loop=LoopPath.PYTHON)
     assert python.run_info["threads"] == 1
     assert python.run_info["threads_reason"] == "the python path runs on one thread"
     capped = run_scenario(_loaded("exp1.toml", duration=0.5), threads=9)

@@ -18,7 +18,7 @@ import functools
 import math
 import subprocess
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -40,6 +40,8 @@ __all__ = [
     "LoopFailure",
     "LoopPhase",
     "NativeLoop",
+    "NativeStage",
+    "StageKind",
     "RealBatch",
     "RealCall",
     "StepBatch",
@@ -99,7 +101,7 @@ def _declare(lib: ctypes.CDLL) -> tuple[ctypes._CFuncPtr, ...]:
                      ctypes.c_double, ctypes.c_void_p]
     loop.restype = ctypes.c_long
     loop.argtypes = [ctypes.c_void_p, ctypes.c_long, ctypes.c_long, ctypes.c_void_p,
-                     ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
+                     ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
     return real, step, loop, start, stop
 
 
@@ -220,7 +222,40 @@ class _LoopStruct(ctypes.Structure):
                 ("jacobi", ctypes.c_int),
                 ("fail_phase", ctypes.c_int), ("fail_index", ctypes.c_int),
                 ("fail_status", ctypes.c_int), ("fail_k", ctypes.c_long),
-                ("pool", ctypes.c_void_p)]
+                ("pool", ctypes.c_void_p),
+                ("n_stages", ctypes.c_size_t), ("stages", ctypes.c_void_p),
+                ("last_meas", ctypes.c_void_p)]
+
+
+class StageKind(enum.IntEnum):
+    """A measurement stage the C loop runs (``NSW_STAGE_*`` in ``c/niswarm_batch.c``)."""
+
+    NOISE = 1  # measured += the point's pre-drawn noise row
+    DELAY = 2  # measured = what went in ``steps`` points ago (the first one before that)
+
+
+class _StageStruct(ctypes.Structure):
+    _fields_ = [("kind", ctypes.c_int), ("steps", ctypes.c_long), ("ring", ctypes.c_void_p),
+                ("noise", ctypes.c_void_p)]
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class NativeStage:
+    """A manipulator as the C loop runs it, sharing the manipulator's own state.
+
+    Attributes:
+        kind: what the stage does.
+        steps: DELAY: the delay in points (>= 1).
+        ring: DELAY: the manipulator's (steps + 1, m, 3) C-contiguous ring buffer, which
+            the C loop and the manipulator's ``measure`` both use.
+        noise: NOISE: ``noise(k0, count)`` -> (count, m, 3) C-contiguous: the noise of
+            points k0 .. k0 + count - 1, the numbers the manipulator's ``measure`` adds.
+    """
+
+    kind: StageKind
+    steps: int = 0
+    ring: np.ndarray | None = None
+    noise: Callable[[int, int], np.ndarray] | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -259,6 +294,8 @@ class NativeLoop:
         threads: threads stepping disjoint sets of agents (1: the caller's only; at most
             one per agent).  Every instance gets the same calls in the same order, so the
             results are bit-identical to one thread.  Call :meth:`close` when done.
+        stages: the measurement chain (the manipulators, in order); xi then sums the
+            measured positions, which :meth:`run` writes to ``meas``.
 
     Raises:
         ValueError: no compiled loop, a bad ``threads``, or threads that cannot start.
@@ -267,7 +304,7 @@ class NativeLoop:
     def __init__(self, lib: BatchLibrary, *, plant_out: RealBatch, plant_in: RealBatch,
                  ctrl_in: RealBatch, ctrl_out: RealBatch, step: StepBatch, L_f: object,
                  t0: float, h: float, jacobi: bool, threads: int = 1,
-                 position_bound: float = math.inf) -> None:
+                 position_bound: float = math.inf, stages: Sequence[NativeStage] = ()) -> None:
         if lib.loop is None:
             raise ValueError("NativeLoop needs a compiled BatchLibrary")
         if not 1 <= threads <= max(plant_out.n, 1):
@@ -295,6 +332,18 @@ class NativeLoop:
         self.last_out = np.zeros((self.m, self.n_out))  # the plant outputs of the last point
         s.last_out = self.last_out.ctypes.data
         s.y_bound2 = (position_bound * (1.0 - 1e-9)) ** 2 if position_bound < 1e150 else math.inf
+        self.stages = tuple(stages)
+        self._stage_structs = (_StageStruct * max(len(self.stages), 1))()
+        for st, spec in zip(self._stage_structs, self.stages):
+            st.kind, st.steps = int(spec.kind), spec.steps
+            if spec.kind is StageKind.DELAY:
+                if spec.ring is None or not (spec.ring.flags.c_contiguous and spec.ring.shape
+                                             == (spec.steps + 1, self.m, 3)):
+                    raise ValueError("a DELAY stage needs a (steps + 1, m, 3) C-contiguous ring")
+                st.ring = spec.ring.ctypes.data
+        s.n_stages, s.stages = len(self.stages), ctypes.addressof(self._stage_structs)
+        self.last_meas = np.zeros((self.m, 3))  # the measured positions of the last point
+        s.last_meas = self.last_meas.ctypes.data
         self._struct = s
         self._struct_ptr = ctypes.addressof(s)
         if threads > 1 and lib.pool_start(self._struct_ptr, threads) != 0:
@@ -309,23 +358,34 @@ class NativeLoop:
         self.close()
 
     def run(self, k0: int, count: int, b: np.ndarray, out: np.ndarray, xi: np.ndarray,
-            u: np.ndarray) -> tuple[int, LoopFailure | None]:
+            u: np.ndarray, meas: np.ndarray) -> tuple[int, LoopFailure | None]:
         """Points ``k0 .. k0 + count - 1`` (each preceded by every doStep from t_{k-1}).
 
         Args:
             b: (>= count, m, 3) C-contiguous L_tau r_k - L_f h_k per point.
             out: (>= count, m, n_out) plant outputs written per point (positions first).
             xi, u: (>= count, m, 3) controller inputs and commands written per point.
+            meas: (>= count, m, 3) measured positions written per point (with stages).
 
         Returns:
             The number of points completed, and the failure that stopped the call (None).
         """
-        for a, width in ((b, 3), (out, self.n_out), (xi, 3), (u, 3)):
+        for a, width in ((b, 3), (out, self.n_out), (xi, 3), (u, 3), (meas, 3)):
             if not (a.flags.c_contiguous and a.dtype == np.float64 and a.shape[0] >= count
                     and a.shape[1:] == (self.m, width)):
                 raise ValueError(f"buffer of shape {a.shape} does not fit {count} points")
+        keep = []  # the noise rows stay alive for the call
+        for st, spec in zip(self._stage_structs, self.stages):
+            if spec.kind is StageKind.NOISE:
+                rows = spec.noise(k0, count)
+                if not (rows.flags.c_contiguous and rows.dtype == np.float64
+                        and rows.shape == (count, self.m, 3)):
+                    raise ValueError(f"noise rows of shape {rows.shape} do not fit {count} points")
+                keep.append(rows)
+                st.noise = rows.ctypes.data
         done = int(self._fn(self._struct_ptr, k0, count, b.ctypes.data, out.ctypes.data,
-                            xi.ctypes.data, u.ctypes.data))
+                            xi.ctypes.data, u.ctypes.data, meas.ctypes.data))
+        del keep
         s = self._struct
         if s.fail_phase == LoopPhase.OK:
             return done, None

@@ -34,7 +34,17 @@ from numpy.typing import NDArray
 from niswarm.models import ATTITUDE_OUTPUTS, COMMAND_INPUTS, POSITION_OUTPUTS, THRUST_OUTPUTS, WIND_INPUTS
 
 from ._algorithm import Algorithm, AlgorithmKind, JacobiAlgorithm, SequentialAlgorithm
-from ._batch import BatchLibrary, LoopFailure, LoopPhase, NativeLoop, RealBatch, RealCall, StepBatch, callable_from_c
+from ._batch import (
+    BatchLibrary,
+    LoopFailure,
+    LoopPhase,
+    NativeLoop,
+    NativeStage,
+    RealBatch,
+    RealCall,
+    StepBatch,
+    callable_from_c,
+)
 from ._guards import check_positions
 from ._interrupt import interrupt_reason
 from ._proxy import SlaveFactory
@@ -397,7 +407,8 @@ class Execution:
                 lib, plant_out=self._plant_out, plant_in=self._plant_in, ctrl_in=self._ctrl_in,
                 ctrl_out=self._ctrl_out, step=self._step, L_f=s.L_f, t0=s.t0, h=s.step,
                 jacobi=self.algorithm.kind is AlgorithmKind.JACOBI, threads=self._threads,
-                position_bound=s.scenario.simulation.position_bound)
+                position_bound=s.scenario.simulation.position_bound,
+                stages=[st for st in self._stages() if st is not None])
         elif self.requested_threads > 1:
             self._threads_reason = f"the {self._path.value} path runs on one thread"
 
@@ -414,6 +425,12 @@ class Execution:
         n = min(wanted, self.structure.m)
         return n, "requested" if n == wanted else f"requested {wanted}, one per agent at most"
 
+    def _stages(self) -> list[NativeStage | None]:
+        """Every manipulator as a C-loop stage (None: it runs in Python only)."""
+        stage = "native_stage"
+        return [getattr(x, stage)(self.structure.m) if callable(getattr(x, stage, None)) else None
+                for x in self.manipulators]
+
     def _choose_path(self, lib: BatchLibrary) -> tuple[LoopPath, str]:
         """The one place that decides which step loop runs, and why."""
         if self.requested_loop is LoopPath.PYTHON:
@@ -422,8 +439,10 @@ class Execution:
             return LoopPath.PYTHON, "an out-of-process FMU is called from Python"
         if lib.loop is None:
             return LoopPath.PYTHON, "no C compiler: the batch loop is not compiled"
-        if self.manipulators:
-            return LoopPath.PYTHON, "manipulators run in Python"
+        python_only = [type(x).__name__ for x, st in zip(self.manipulators, self._stages())
+                       if st is None]
+        if python_only:
+            return LoopPath.PYTHON, f"manipulator {python_only[0]} runs in Python"
         if self.wind is not None:
             return LoopPath.PYTHON, "the wind field runs in Python"
         if type(self.algorithm) not in (SequentialAlgorithm, JacobiAlgorithm):
@@ -530,7 +549,7 @@ class Execution:
         m = self.structure.m
         size = 1 if self._path is LoopPath.C_POINT else max(1, min(_CHUNK, _BLOCK_AGENT_POINTS // m))
         out = np.zeros((size, m, self._plant_out.k))
-        xi, u = np.zeros((size, m, 3)), np.zeros((size, m, 3))
+        xi, u, meas = np.zeros((size, m, 3)), np.zeros((size, m, 3)), np.zeros((size, m, 3))
         k = 0
         while k <= n:
             self._k = k
@@ -539,9 +558,9 @@ class Execution:
                 self._load_chunk(k)
                 j = 0
             count = min(size, n + 1 - k, len(self._chunk_b) - j)
-            done, failure = self._native.run(k, count, self._chunk_b[j:], out, xi, u)
+            done, failure = self._native.run(k, count, self._chunk_b[j:], out, xi, u, meas)
             if done:
-                self._deliver(k, done, j, out, xi, u)
+                self._deliver(k, done, j, out, xi, u, meas if self.manipulators else None)
                 self._k = k + done - 1
             k += done
             if failure is not None and failure.phase is LoopPhase.Y_CHECK:
@@ -558,9 +577,10 @@ class Execution:
         last = self._native.last_out  # the plant outputs of point k - 1 (Jacobi's xi)
         self._plant_out.values[:] = last
         self._y[:] = last[:, :3]
-        self._y_measured = self._y
+        self._y_measured = _read_only(self._native.last_meas) if self.manipulators else self._y
         self.algorithm.exchange(self, k)
         last[:] = self._plant_out.values  # for the C loop's next point
+        self._native.last_meas[:] = self._y_measured
         if self._path is LoopPath.C_POINT:
             event = self._event(k)
             for obs in self.observers:
@@ -573,19 +593,23 @@ class Execution:
             obs.on_block(one)
 
     def _deliver(self, k0: int, count: int, j: int, out: NDArray[np.float64],
-                 xi: NDArray[np.float64], u: NDArray[np.float64]) -> None:
-        """Points ``k0 ..`` just computed by C (``j``: their row in the chunk) to observers."""
+                 xi: NDArray[np.float64], u: NDArray[np.float64],
+                 meas: NDArray[np.float64] | None) -> None:
+        """Points ``k0 ..`` just computed by C (``j``: their row in the chunk; ``meas``: the
+        measured positions, None when they are the true ones) to observers."""
         if self._path is LoopPath.C_POINT:
             self._plant_out.values[:] = out[0]
             self._y[:], self._xi[:], self._u[:] = out[0, :, :3], xi[0], u[0]
             self._h[:], self._r[:] = self._chunk_h[j], self._chunk_r[j]
+            self._y_measured = self._y if meas is None else _read_only(meas[0])
             event = self._event(k0)
             for obs in self.observers:
                 obs.on_step(event)
             return
         s = self.structure
         y = _read_only(out[:count, :, :3])
-        block = BlockEvent(k0, count, s.t0 + np.arange(k0, k0 + count) * s.step, y, y,
+        measured = y if meas is None else _read_only(meas[:count])
+        block = BlockEvent(k0, count, s.t0 + np.arange(k0, k0 + count) * s.step, y, measured,
                            _read_only(xi[:count]), _read_only(u[:count]),
                            _read_only(self._chunk_h[j:j + count]),
                            _read_only(self._chunk_r[j:j + count]), _read_only(out[:count, :, 3:]))

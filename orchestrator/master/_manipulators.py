@@ -1,10 +1,17 @@
-"""Manipulators: what stands between the swarm and the base station."""
+"""Manipulators: what stands between the swarm and the base station.
+
+:class:`PositionNoise` and :class:`PositionDelay` also run inside the C step loop
+(:meth:`native_stage`), sharing their state with :meth:`measure`: the noise of point k is
+drawn once, in point order, whichever path asks for it first (a (K, m, 3) draw is K (m, 3)
+draws of the same Generator), and the delay's ring buffer is one array both paths write.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 from numpy.typing import NDArray
 
+from ._batch import NativeStage, StageKind
 from ._execution import Measurement
 
 __all__ = ["PositionNoise", "PositionDelay"]
@@ -23,12 +30,42 @@ class PositionNoise:
             raise ValueError(f"'std' must be > 0 (got {std})")
         self.std, self.rng = std, rng
         self._out: NDArray[np.float64] | None = None
+        self._drawn = np.zeros((0, 0, 3))  # the noise of points _first .. _first + len - 1
+        self._first = 0
+
+    def draws(self, k0: int, count: int, m: int) -> NDArray[np.float64]:
+        """(count, m, 3) C-contiguous: the noise [m] of points ``k0 .. k0 + count - 1``.
+
+        Each point's (m, 3) block is drawn from ``rng`` once, in point order (points
+        skipped are drawn and dropped); points before ``k0`` are forgotten.
+
+        Raises:
+            ValueError: ``k0`` is before a point already forgotten, or ``m`` changed.
+        """
+        if k0 < self._first or (len(self._drawn) and self._drawn.shape[1] != m):
+            raise ValueError(f"noise of point {k0} for {m} agents is no longer available")
+        have = self._first + len(self._drawn)
+        if k0 + count > have:
+            more = self.rng.normal(0.0, self.std, size=(k0 + count - have, m, 3))
+            self._drawn = np.concatenate([self._drawn[k0 - self._first:], more[max(0, k0 - have):]]) \
+                if k0 < have else more[k0 - have:]
+        else:
+            self._drawn = self._drawn[k0 - self._first:]
+        self._first = k0
+        return self._drawn[:count]
 
     def measure(self, point: Measurement) -> NDArray[np.float64]:
         if self._out is None:
             self._out = np.empty_like(point.true)
-        np.add(point.measured, self.rng.normal(0.0, self.std, size=point.true.shape), out=self._out)
+        np.add(point.measured, self.draws(point.k, 1, point.true.shape[0])[0], out=self._out)
         return self._out
+
+    def native_stage(self, m: int) -> NativeStage | None:
+        """This noise as a C-loop stage for ``m`` agents (None for a subclass, whose
+        ``measure`` may differ)."""
+        if type(self) is not PositionNoise:
+            return None
+        return NativeStage(StageKind.NOISE, noise=lambda k0, count: self.draws(k0, count, m))
 
 
 class PositionDelay:
@@ -47,12 +84,26 @@ class PositionDelay:
         self._ring = np.zeros((0, 0, 3))
         self._out = np.zeros((0, 3))
 
+    def ring(self, m: int) -> NDArray[np.float64]:
+        """The (steps + 1, m, 3) ring buffer [m]: slot k mod (steps + 1) holds point k's input
+        (zeros until written; points start at k = 0, whose input slot 0 then holds)."""
+        if not self._ring.size:
+            self._ring = np.zeros((self.steps + 1, m, 3))
+            self._out = np.zeros((m, 3))
+        return self._ring
+
     def measure(self, point: Measurement) -> NDArray[np.float64]:
         k = point.k
-        if not self._ring.size:
-            self._ring = np.repeat(point.measured[None], self.steps + 1, axis=0)
-            self._out = np.empty_like(point.true)
-        self._ring[k % (self.steps + 1)] = point.measured
-        self._out[:] = (self._ring[(k - self.steps) % (self.steps + 1)] if k >= self.steps
-                        else self._ring[0])
+        fresh = not self._ring.size
+        ring = self.ring(point.true.shape[0])
+        if fresh:  # every slot holds the first measurement (what k < steps receives)
+            ring[:] = point.measured
+        ring[k % (self.steps + 1)] = point.measured
+        self._out[:] = ring[(k - self.steps) % (self.steps + 1)] if k >= self.steps else ring[0]
         return self._out
+
+    def native_stage(self, m: int) -> NativeStage | None:
+        """This delay as a C-loop stage for ``m`` agents (None for a subclass)."""
+        if type(self) is not PositionDelay:
+            return None
+        return NativeStage(StageKind.DELAY, steps=self.steps, ring=self.ring(m))

@@ -14,6 +14,13 @@
  * arithmetic is the same sequence of IEEE operations as numpy's (compiled with
  * -ffp-contract=off: no fused multiply-add), so both paths give bit-identical results.
  * The function pointers are the instances' own (each FMU's library).
+ *
+ * Measurement stages (the manipulators PositionNoise and PositionDelay, in their order):
+ * after the position check, each agent's measured position starts as its true position
+ * and passes every stage: noise adds that point's pre-drawn row (the same numbers, drawn
+ * from the same Generator, as the Python path's per-point draws: one IEEE addition each),
+ * delay writes it to slot k mod (S+1) of its ring and yields slot (k-S) mod (S+1) (slot 0
+ * while k < S).  xi then sums the measured positions (Jacobi: the previous point's).
  */
 #include <math.h>
 #include <stddef.h>
@@ -55,6 +62,16 @@ typedef struct {
 
 typedef struct niswarm_pool niswarm_pool;
 
+/* One measurement stage (values match StageKind in _batch.py). */
+enum { NSW_STAGE_NOISE = 1, NSW_STAGE_DELAY = 2 };
+
+typedef struct {
+    int kind;
+    long steps;              /* delay: S >= 1 */
+    double *ring;            /* delay: (S+1, m, 3), shared with the Python manipulator */
+    const double *noise;     /* noise: (count, m, 3) rows of this call's points */
+} niswarm_stage;
+
 typedef struct {
     size_t m;                           /* agents */
     size_t n_out;                       /* plant outputs read per agent: 3 positions + extras */
@@ -73,6 +90,9 @@ typedef struct {
     int fail_phase, fail_index, fail_status;  /* set when a point fails */
     long fail_k;
     niswarm_pool *pool;                 /* worker threads (niswarm_pool_start), or NULL */
+    size_t n_stages;                    /* measurement stages, in order (0: measured = true) */
+    niswarm_stage *stages;
+    double *last_meas;                  /* (m, 3): the measured positions of the last point */
 } niswarm_loop;
 
 /* The slice of the work one thread does: agents [lo, hi) and, when it owns the steps,
@@ -135,6 +155,36 @@ static int check_positions(const niswarm_loop *c, const niswarm_slice *r, const 
     return 0;
 }
 
+/* The measured positions of rows [lo, hi) at point k (j: its index in this call) through
+ * every stage: meas (m, 3). */
+static void measure(const niswarm_loop *c, const niswarm_slice *r, const double *y, long k,
+                    long j, double *meas)
+{
+    const size_t m = c->m;
+    for (size_t i = r->lo; i < r->hi; ++i) {
+        double v[3] = {y[i * c->n_out], y[i * c->n_out + 1], y[i * c->n_out + 2]};
+        for (size_t s = 0; s < c->n_stages; ++s) {
+            const niswarm_stage *g = &c->stages[s];
+            if (g->kind == NSW_STAGE_NOISE) {
+                const double *z = g->noise + ((size_t)j * m + i) * 3;
+                v[0] = v[0] + z[0];
+                v[1] = v[1] + z[1];
+                v[2] = v[2] + z[2];
+            } else {
+                const size_t slots = (size_t)g->steps + 1;
+                double *in = g->ring + ((size_t)k % slots * m + i) * 3;
+                const double *out = g->ring +
+                    ((k >= g->steps ? (size_t)(k - g->steps) % slots : 0) * m + i) * 3;
+                in[0] = v[0]; in[1] = v[1]; in[2] = v[2];
+                v[0] = out[0]; v[1] = out[1]; v[2] = out[2];
+            }
+        }
+        meas[3 * i] = v[0];
+        meas[3 * i + 1] = v[1];
+        meas[3 * i + 2] = v[2];
+    }
+}
+
 /* xi = L_f y + b for rows [lo, hi): y rows of width `width` (positions first), xi, b (m, 3).
  * Each row sums in stored order from 0, then adds b: scipy's csr_matvecs, then np.add. */
 static void graph_sum(const niswarm_loop *c, const niswarm_slice *r, const double *y,
@@ -155,9 +205,10 @@ static void graph_sum(const niswarm_loop *c, const niswarm_slice *r, const doubl
     }
 }
 
-/* First half of point k on a slice: doStep from t_{k-1} (k > 0), read y (and u for Jacobi). */
-static int point_first(const niswarm_loop *c, const niswarm_slice *r, long k, double *out,
-                       double *u, niswarm_failure *f)
+/* First half of point k (j-th of the call) on a slice: doStep from t_{k-1} (k > 0), read y,
+ * measure it (meas, with stages), read u for Jacobi. */
+static int point_first(const niswarm_loop *c, const niswarm_slice *r, long k, long j,
+                       double *out, double *meas, double *u, niswarm_failure *f)
 {
     if (k > 0) {
         const double t = c->t0 + (double)(k - 1) * c->h;
@@ -169,6 +220,7 @@ static int point_first(const niswarm_loop *c, const niswarm_slice *r, long k, do
     if (read_block(r, c->plant_get, c->plant_comp, c->plant_out_vr, c->n_out, out, NSW_GET_Y, k, f))
         return 1;
     if (check_positions(c, r, out, k, f)) return 1;
+    if (c->n_stages) measure(c, r, out, k, j, meas);
     if (c->jacobi && k > 0) {
         if (read_block(r, c->ctrl_get, c->ctrl_comp, c->ctrl_out_vr, 3, u, NSW_GET_U, k, f)) return 1;
         if (finite_rows(r, u, 3, NSW_U_NOT_FINITE, k, f)) return 1;
@@ -176,15 +228,16 @@ static int point_first(const niswarm_loop *c, const niswarm_slice *r, long k, do
     return 0;
 }
 
-/* Second half (needs every agent's y): xi, write xi, (read u), write u.  Jacobi (k > 0):
- * xi from the positions of the previous point `prev` (the base station's inputs), u read
- * in the first half; at k = 0 every algorithm runs the sequential order. */
+/* Second half (needs every agent's y): xi, write xi, (read u), write u.  `pos` holds the
+ * point's measured positions in rows of `width`, `prev` the previous point's (Jacobi,
+ * k > 0: xi from those, the base station's inputs; u read in the first half); at k = 0
+ * every algorithm runs the sequential order. */
 static int point_second(const niswarm_loop *c, const niswarm_slice *r, long k, const double *b,
-                        const double *out, const double *prev, double *xi, double *u,
-                        niswarm_failure *f)
+                        const double *pos, const double *prev, size_t width, double *xi,
+                        double *u, niswarm_failure *f)
 {
     const int jacobi = c->jacobi && k > 0;
-    graph_sum(c, r, jacobi ? prev : out, c->n_out, b, xi);
+    graph_sum(c, r, jacobi ? prev : pos, width, b, xi);
     if (write_block(r, c->ctrl_set, c->ctrl_comp, c->ctrl_in_vr, xi, NSW_SET_XI, k, f)) return 1;
     if (!jacobi) {
         if (read_block(r, c->ctrl_get, c->ctrl_comp, c->ctrl_out_vr, 3, u, NSW_GET_U, k, f)) return 1;
@@ -193,12 +246,32 @@ static int point_second(const niswarm_loop *c, const niswarm_slice *r, long k, c
     return write_block(r, c->plant_set, c->plant_comp, c->plant_in_vr, u, NSW_SET_U, k, f);
 }
 
-/* Keep the plant outputs of the last point done (the next call's Jacobi xi needs them). */
-static void keep_last(niswarm_loop *c, const double *out, long done)
+/* Keep the plant outputs and measured positions of the last point done (the next call's
+ * Jacobi xi needs them). */
+static void keep_last(niswarm_loop *c, const double *out, const double *meas, long done)
 {
     if (done <= 0) return;
     const double *src = out + (size_t)(done - 1) * c->m * c->n_out;
     for (size_t i = 0; i < c->m * c->n_out; ++i) c->last_out[i] = src[i];
+    if (!c->n_stages) return;
+    src = meas + (size_t)(done - 1) * c->m * 3;
+    for (size_t i = 0; i < c->m * 3; ++i) c->last_meas[i] = src[i];
+}
+
+/* Where point j's measured positions are (rows of *width): meas with stages, else y. */
+static double *measured(const niswarm_loop *c, double *out, double *meas, long j,
+                        size_t *width)
+{
+    *width = c->n_stages ? 3 : c->n_out;
+    return c->n_stages ? meas + (size_t)j * c->m * 3 : out + (size_t)j * c->m * c->n_out;
+}
+
+/* The measured positions of the point before point j of this call (the last call's last). */
+static const double *previous(const niswarm_loop *c, double *out, double *meas, long j)
+{
+    size_t width;
+    if (j > 0) return measured(c, out, meas, j - 1, &width);
+    return c->n_stages ? c->last_meas : c->last_out;
 }
 
 static void report(niswarm_loop *c, const niswarm_failure *f)
@@ -229,7 +302,7 @@ struct niswarm_pool {
     niswarm_failure *fails;
     long k0, count, done;
     const double *b;
-    double *out, *xi, *u;
+    double *out, *xi, *u, *meas;
     int quit, ready, parity;
     pthread_mutex_t gate;              /* workers wait here until every thread exists */
     pthread_cond_t opened;
@@ -269,15 +342,17 @@ static void pool_points(niswarm_pool *p, int id)
         double *out = p->out + (size_t)j * m * c->n_out;
         double *xi = p->xi + (size_t)j * m * 3, *u = p->u + (size_t)j * m * 3;
         niswarm_failure *f = &p->fails[parity * p->n + id];
+        size_t width;
+        double *pos = measured(c, p->out, p->meas, j, &width);
         f->phase = NSW_OK;
-        point_first(c, r, k, out, u, f);
+        point_first(c, r, k, j, out, pos, u, f);
         pthread_barrier_wait(&p->barrier);
         if (any_failure(p, parity)) break;
         parity ^= 1;
         f = &p->fails[parity * p->n + id];
         f->phase = NSW_OK;
-        const double *prev = j ? out - m * c->n_out : c->last_out;
-        point_second(c, r, k, p->b + (size_t)j * m * 3, out, prev, xi, u, f);
+        point_second(c, r, k, p->b + (size_t)j * m * 3, pos, previous(c, p->out, p->meas, j),
+                     width, xi, u, f);
         pthread_barrier_wait(&p->barrier);
         if (any_failure(p, parity)) break;
         parity ^= 1;
@@ -376,10 +451,11 @@ void niswarm_pool_stop(niswarm_loop *c)
 }
 
 static long pool_run(niswarm_loop *c, long k0, long count, const double *b, double *out,
-                     double *xi, double *u)
+                     double *xi, double *u, double *meas)
 {
     niswarm_pool *p = c->pool;
     p->k0 = k0; p->count = count; p->b = b; p->out = out; p->xi = xi; p->u = u; p->done = 0;
+    p->meas = meas;
     pthread_barrier_wait(&p->barrier);  /* post the job */
     pool_points(p, 0);
     pthread_barrier_wait(&p->barrier);  /* every worker finished */
@@ -392,33 +468,37 @@ static long pool_run(niswarm_loop *c, long k0, long count, const double *b, doub
             first = f;
     }
     if (first) report(c, first);
-    keep_last(c, out, p->done);
+    keep_last(c, out, meas, p->done);
     return p->done;
 }
 
 /* Points k0 .. k0 + count - 1.  b: (count, m, 3); out: (count, m, n_out) plant outputs;
- * xi, u: (count, m, 3).  Returns the number of points completed (count on success); on a
- * failure c->fail_* say where (fail_k: the point; for a doStep, the step's start point). */
+ * xi, u: (count, m, 3); meas: (count, m, 3) measured positions (used with stages only; the
+ * noise stages' rows must cover the same points).  Returns the number of points completed
+ * (count on success); on a failure c->fail_* say where (fail_k: the point; for a doStep,
+ * the step's start point). */
 long niswarm_loop_run(niswarm_loop *c, long k0, long count, const double *b, double *out,
-                      double *xi, double *u)
+                      double *xi, double *u, double *meas)
 {
     const size_t m = c->m;
     c->fail_phase = NSW_OK;
-    if (c->pool) return pool_run(c, k0, count, b, out, xi, u);
+    if (c->pool) return pool_run(c, k0, count, b, out, xi, u, meas);
     const niswarm_slice all = {0, m, 0, c->n_step};
     niswarm_failure f = {NSW_OK, 0, 0, 0};
     for (long j = 0; j < count; ++j) {
         const long k = k0 + j;
         double *o = out + (size_t)j * m * c->n_out;
         double *x = xi + (size_t)j * m * 3, *v = u + (size_t)j * m * 3;
-        const double *prev = j ? o - m * c->n_out : c->last_out;
-        if (point_first(c, &all, k, o, v, &f)
-            || point_second(c, &all, k, b + (size_t)j * m * 3, o, prev, x, v, &f)) {
+        size_t width;
+        double *pos = measured(c, out, meas, j, &width);
+        if (point_first(c, &all, k, j, o, pos, v, &f)
+            || point_second(c, &all, k, b + (size_t)j * m * 3, pos, previous(c, out, meas, j),
+                            width, x, v, &f)) {
             report(c, &f);
-            keep_last(c, out, j);
+            keep_last(c, out, meas, j);
             return j;
         }
     }
-    keep_last(c, out, count);
+    keep_last(c, out, meas, count);
     return count;
 }
