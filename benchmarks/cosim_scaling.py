@@ -67,12 +67,14 @@ from pathlib import Path
 
 import numpy as np
 
+from niswarm.fmus import BuiltFmu
 from niswarm.orchestrator import (
     AlgorithmKind,
     BlockEvent,
     Execution,
     LoadedScenario,
     LoopPath,
+    PlantKind,
     Recorder,
     RunStatus,
     Scenario,
@@ -123,10 +125,19 @@ def _ring_agents(n: int, rng: np.random.Generator) -> tuple[list[str], list[floa
     return names, phases, radius, agents
 
 
+FULL_CHECK_MAX_N = 512  # above: the schema only (the theory checks are dense O(N^3))
+
+
 def _validated(data: dict) -> Scenario:
+    """The scenario, validated like a scenario file up to FULL_CHECK_MAX_N agents; above,
+    by the schema only: the theory checks (dense eigenvalues of N x N Laplacians, minutes
+    at N = 4096) are skipped.  The ring's Laplacian spectrum lies in (0, 5] at every N, so
+    the certificate passed at small N holds; the run's completion checks the rest."""
     try:
+        if len(data["agents"]) > FULL_CHECK_MAX_N:
+            return Scenario.model_validate(data)
         return loads_scenario(data, file="<benchmark>").scenario
-    except ScenarioError as exc:
+    except (ScenarioError, ValueError) as exc:
         raise ValueError(f"benchmark scenario is invalid: {exc}") from exc
 
 
@@ -417,6 +428,19 @@ def build_benchmark_fmus(out_dir: Path) -> ScenarioFmus:
     return build_scenario_fmus(scenario, out_dir)
 
 
+def prebuilt_fmus(folder: Path) -> ScenarioFmus:
+    """``quadcopter.fmu`` and ``sni_controller.fmu`` from ``folder`` (e.g. built by another
+    version of niswarm, to compare FMU builds under the same master)."""
+    def built(name: str) -> BuiltFmu:
+        path = folder / f"{name}.fmu"
+        if not path.is_file():
+            raise SystemExit(f"--fmu-dir: {path} does not exist")
+        return BuiltFmu(path=path, sha256="", model_name=name)
+
+    return ScenarioFmus(controller=built("sni_controller"),
+                        plants={PlantKind.QUADCOPTER: built("quadcopter")})
+
+
 def measure_size(n: int, *, duration: float, fmus: ScenarioFmus, workdir: Path,
                  repeats: int = 1, libcosim: bool = True, libcosim_one_cpu: bool = True,
                  seed: int = 0, threads: int = 2, before: bool = True) -> SizeFigures:
@@ -471,7 +495,7 @@ def _structure(scenario: Scenario, fmus: ScenarioFmus, workdir: Path) -> SystemS
 _HEADER = ("N", "sim s", "steps", "setup s", "wall/sim", "agent-steps/s", "RTF", "(CPU)",
            "master/raw", "(CPU)", "us/doStep")
 _LC_HEADER = ("N", "lc setup s", "lc wall s", "lc CPU s", "lc/ns wall", "lc/ns CPU",
-              "lc/twin wall", "lc/twin CPU")
+              "lc/twin wall", "lc/twin CPU", "lc/raw CPU")
 
 
 def _row(f: SizeFigures) -> tuple[str, ...]:
@@ -487,7 +511,8 @@ def _lc_row(f: SizeFigures) -> tuple[str, ...]:
         return (str(f.n), *(["failed" if lc else "-"] * (len(_LC_HEADER) - 1)))
     return (str(f.n), f"{lc.setup_s:.2f}", f"{lc.wall_s:.3f}", f"{lc.cpu_s:.3f}",
             f"{lc.wall_s / f.loop_s:.2f}", f"{lc.cpu_s / f.loop_cpu_s:.2f}",
-            f"{lc.wall_s / f.twin_loop_s:.2f}", f"{lc.cpu_s / f.twin_loop_cpu_s:.2f}")
+            f"{lc.wall_s / f.twin_loop_s:.2f}", f"{lc.cpu_s / f.twin_loop_cpu_s:.2f}",
+            f"{lc.cpu_s / f.raw_cpu_s:.2f}")
 
 
 def _grid(header: tuple[str, ...], body: list[tuple[str, ...]]) -> str:
@@ -542,6 +567,8 @@ def format_goal_table(rows: Sequence[SizeFigures]) -> str:
         line("", "after", [_ratio(f.loop_cpu_s, f.raw_cpu_s) for f in rows]),
         line("lc/twin CPU (>= 2)", "before", [_ratio(c, f.py_twin_loop_cpu_s) for c, f in zip(lc_cpu, rows)]),
         line("", "after", [_ratio(c, f.twin_loop_cpu_s) for c, f in zip(lc_cpu, rows)]),
+        line("lc/raw CPU (lc/twin of a free master)", "", [_ratio(c, f.raw_cpu_s)
+                                                           for c, f in zip(lc_cpu, rows)]),
         line("loop us/agent-step CPU (flat)", "before",
              [f"{_per_agent_step(f.py_loop_cpu_s, f):.2f}" for f in rows]),
         line("", "after", [f"{_per_agent_step(f.loop_cpu_s, f):.2f}" for f in rows]),
@@ -584,6 +611,8 @@ def _notes(rows: Sequence[SizeFigures], *, one_cpu: bool) -> list[str]:
         "(niswarm does more work); lc/twin = the same against niswarm (Jacobi) running "
         "libcosim's own-position system (N one-agent groups pinned to a target at the "
         "origin: xi_i = y_i exactly) - the like-for-like ratio. > 1: niswarm faster.",
+        "lc/raw = libcosim CPU time / the bare doStep loop's CPU time (same FMUs, N, steps): "
+        "the lc/twin a master costing nothing beyond the doSteps would reach - its ceiling.",
         f"libcosim child {'pinned to one CPU' if one_cpu else 'free to use every CPU'}; "
         "'CPU' = its process CPU time (all threads).",
     ]
@@ -616,6 +645,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--no-before", action="store_true",
                    help="skip the Python reference path (the 'before' figures)")
     p.add_argument("--json", type=Path, help="also write the figures to this JSON file")
+    p.add_argument("--fmu-dir", type=Path, help="use quadcopter.fmu and sni_controller.fmu "
+                   "from this folder instead of building them")
     p.add_argument("--libcosim-child", action="store_true", help=argparse.SUPPRESS)
     return p
 
@@ -631,7 +662,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"cosim_scaling: {_machine()}", flush=True)
     rows: list[SizeFigures] = []
     with tempfile.TemporaryDirectory(prefix="niswarm-scaling-") as tmp:
-        fmus = build_benchmark_fmus(Path(tmp) / "fmus")
+        fmus = (build_benchmark_fmus(Path(tmp) / "fmus") if args.fmu_dir is None
+                else prebuilt_fmus(args.fmu_dir))
         for n in sizes:
             duration = args.duration or (QUICK_DURATION if args.quick else default_duration(n))
             t0 = time.perf_counter()
