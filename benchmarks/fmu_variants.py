@@ -117,13 +117,20 @@ static fmi2Component make(const Fmu *f, const char *name, const fmi2CallbackFunc
 }
 
 /* single <so> <guid> <in_vr> <out_vr> <steps> <h>: ns per (set, doStep, get), output hash
- * loop <plant so guid in out> <ctrl so guid in out> <n> <steps> <h>: ns per agent-step,
- *   bytes and allocations per agent, output hash */
+ * loop|loop2 <plant so guid in out> <ctrl so guid in out> <n> <steps> <h>: ns per agent-step,
+ *   bytes and allocations per agent, output hash.  loop: each agent's calls of a step one
+ *   after the other (each instance touched once per step); loop2: the master's order, two
+ *   passes over the agents per step (doSteps and position reads, then xi, u), so each
+ *   instance is touched twice per step. */
 int main(int argc, char **argv) {
     fmi2CallbackFunctions cb = {logger, count_calloc, free, NULL, NULL};
     uint64_t hash = 1469598103934665603ULL;
     int single = argc == 8 && strcmp(argv[1], "single") == 0;
-    if (!single && !(argc == 13 && strcmp(argv[1], "loop") == 0)) { fprintf(stderr, "bad arguments\n"); return 2; }
+    int two = argc == 13 && strcmp(argv[1], "loop2") == 0;
+    if (!single && !two && !(argc == 13 && strcmp(argv[1], "loop") == 0)) {
+        fprintf(stderr, "bad arguments\n");
+        return 2;
+    }
     Fmu plant, ctrl;
     if (load(&plant, argv[2], argv[3], argv[4], argv[5])) return 1;
     if (!single && load(&ctrl, argv[6], argv[7], argv[8], argv[9])) return 1;
@@ -144,6 +151,20 @@ int main(int argc, char **argv) {
     double t0 = 0.0;
     for (long k = 0; k < warm + steps; k++) {
         if (k == warm) t0 = now();
+        if (two) {  /* the same calls per instance in the same order, agents in two passes */
+            for (long i = 0; i < n; i++) {
+                double u[3];
+                if (ctrl.set(c[i], ctrl.in, 3, y + 3 * i) || ctrl.get(c[i], ctrl.out, 3, u) ||
+                    plant.set(p[i], plant.in, 3, u)) return 1;
+            }
+            for (long i = 0; i < n; i++) {
+                double *yi = y + 3 * i;
+                if (plant.step(p[i], k * h, h, fmi2True) || ctrl.step(c[i], k * h, h, fmi2True) ||
+                    plant.get(p[i], plant.out, 3, yi)) return 1;
+                hash = mix(hash, yi, 3);
+            }
+            continue;
+        }
         for (long i = 0; i < n; i++) {
             double u[3] = {2.0 * sin(0.05 * k + i), 1.5 * cos(0.03 * k + 2 * i), 0.5 * sin(0.02 * k)};
             double *yi = y + 3 * i;
@@ -220,9 +241,9 @@ def _single(driver: Path, v: Variant, steps: int) -> tuple[float, float, float, 
 
 
 def _loop(driver: Path, plant: Variant, ctrl: Variant, n: int,
-          agent_steps: int) -> tuple[float, float, float, str]:
+          agent_steps: int, mode: str = "loop") -> tuple[float, float, float, str]:
     steps = max(20, agent_steps // n)
-    return _run(driver, ["loop", str(plant.so), plant.guid, str(plant.in_vr), str(plant.out_vr),
+    return _run(driver, [mode, str(plant.so), plant.guid, str(plant.in_vr), str(plant.out_vr),
                          str(ctrl.so), ctrl.guid, str(ctrl.in_vr), str(ctrl.out_vr), str(n),
                          str(steps), repr(COMM_STEP)])
 
@@ -277,6 +298,7 @@ def _size_table(driver: Path, pairs: dict[str, tuple[Variant, Variant]], sizes: 
     best: dict[tuple[str, int], float] = {}
     mem: dict[str, tuple[float, float]] = {}
     hashes: dict[int, set[str]] = {}
+    current = pairs["current"]
     for _ in range(rounds):
         for n in sizes:
             for label, (plant, ctrl) in pairs.items():
@@ -284,6 +306,9 @@ def _size_table(driver: Path, pairs: dict[str, tuple[Variant, Variant]], sizes: 
                 best[label, n] = min(best.get((label, n), math.inf), ns)
                 mem[label] = (nbytes, nalloc)
                 hashes.setdefault(n, set()).add(digest)
+            ns, _, _, digest = _loop(driver, *current, n, agent_steps, mode="loop2")
+            best["two passes", n] = min(best.get(("two passes", n), math.inf), ns)
+            hashes[n].add(digest)
     lines = [f"{'FMUs':<10}  {'bytes/agent':>11}  {'allocs/agent':>12}  " +
              "  ".join(f"{f'N={n}':>9}" for n in sizes), "-" * (40 + 11 * len(sizes))]
     for label in pairs:
@@ -296,9 +321,12 @@ def _size_table(driver: Path, pairs: dict[str, tuple[Variant, Variant]], sizes: 
     if len(pairs) == 2:
         a, b = list(pairs)
         lines.append(f"{b} / {a}:" + "".join(f"  N={n}: {best[b, n] / best[a, n]:.3f}" for n in sizes))
-        same = all(len(h) == 1 for h in hashes.values())
-        lines.append(f"bits: every output of every step {'the same' if same else 'DIFFERENT'} "
-                     f"for {a} and {b}")
+    same = all(len(h) == 1 for h in hashes.values())
+    lines.append(f"bits: every output of every step {'the same' if same else 'DIFFERENT'} "
+                 f"for {', '.join(pairs)} and current in two passes")
+    lines.append("current in the master's order (two passes over the agents per step, each "
+                 "instance touched twice) / one pass:" + "".join(
+                     f"  N={n}: {best['two passes', n] / best['current', n]:.3f}" for n in sizes))
     return "\n".join(lines)
 
 
