@@ -184,20 +184,24 @@ def test_record_every_keeps_the_same_rows() -> None:
     _same(ref, block)
 
 
+@pytest.mark.parametrize("algorithm", [AlgorithmKind.SEQUENTIAL, AlgorithmKind.JACOBI])
 @pytest.mark.parametrize("sigma", [1e300, 1e154, 1e5])
 @pytest.mark.parametrize("measurement", [{}, {"position_noise_std": 0.01, "delay_steps": 2}])
-def test_a_failing_point_gives_the_same_status_and_recording(sigma: float, measurement: dict) -> None:
+def test_a_failing_point_gives_the_same_status_and_recording(sigma: float, measurement: dict,
+                                                             algorithm: AlgorithmKind) -> None:
     """sigma so large that the loop blows up: the controller refuses a non-finite output
     or the divergence guard (position_bound) stops the run; the C path flags the point
     and redoes it on the reference path, so both name the same instance and time and
-    keep the same points."""
+    keep the same points (the one-thread C loop meets point k + 1's failures agent by
+    agent, interleaved with point k's second half: it still reports the first in order)."""
     loaded = _loaded("exp1.toml", duration=1.0, **measurement)
     sc = loaded.scenario
     loaded = type(loaded)(sc.model_copy(update={"controller": sc.controller.model_copy(
         update={"sigma": sigma})}), loaded.source, loaded.text)
     ref = run_scenario(loaded, plant=PlantKind.DOUBLE_INTEGRATOR, loop=LoopPath.PYTHON,
-                       allow_unstable=True)
-    fast = run_scenario(loaded, plant=PlantKind.DOUBLE_INTEGRATOR, allow_unstable=True)
+                       allow_unstable=True, algorithm=algorithm)
+    fast = run_scenario(loaded, plant=PlantKind.DOUBLE_INTEGRATOR, allow_unstable=True,
+                        algorithm=algorithm)
     assert fast.run_info["loop_path"] == "c-block"
     assert str(ref.status).startswith("failed: cf")
     assert 0 < ref.status.steps_completed < 100 and ref.recording.n == ref.status.steps_completed

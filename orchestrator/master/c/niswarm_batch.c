@@ -22,6 +22,7 @@
  * delay writes it to slot k mod (S+1) of its ring and yields slot (k-S) mod (S+1) (slot 0
  * while k < S).  xi then sums the measured positions (Jacobi: the previous point's).
  */
+#include <limits.h>
 #include <math.h>
 #include <stddef.h>
 #include <stdint.h>
@@ -205,25 +206,37 @@ static void graph_sum(const niswarm_loop *c, const niswarm_slice *r, const doubl
     }
 }
 
+static int phase_rank(int jacobi, int phase)
+{   /* the order in which the one-thread loop meets the phases */
+    static const int seq[] = {0, 1, 2, 3, 4, 5, 6, 7};
+    static const int jac[] = {0, 1, 2, 3, 6, 4, 5, 7};  /* step, y, y?, u, u?, xi, u-set */
+    return jacobi ? jac[phase] : seq[phase];
+}
+
 /* First half of point k (j-th of the call) on a slice: doStep from t_{k-1} (k > 0), read y,
- * measure it (meas, with stages), read u for Jacobi. */
+ * measure it (meas, with stages), read u for Jacobi; only the parts whose phase ranks below
+ * `limit` (INT_MAX: all; the parts come in rank order). */
 static int point_first(const niswarm_loop *c, const niswarm_slice *r, long k, long j,
-                       double *out, double *meas, double *u, niswarm_failure *f)
+                       double *out, double *meas, double *u, niswarm_failure *f, int limit)
 {
-    if (k > 0) {
+    const int jac = c->jacobi;
+    if (k > 0 && limit > phase_rank(jac, NSW_DO_STEP)) {
         const double t = c->t0 + (double)(k - 1) * c->h;
         for (size_t i = r->step_lo; i < r->step_hi; ++i) {
             int s = ((niswarm_step_fn)c->step_fn[i])(c->step_comp[i], t, c->h, 1);
             if (s > 1) return fail(f, NSW_DO_STEP, i, s, k - 1);
         }
     }
+    if (limit <= phase_rank(jac, NSW_GET_Y)) return 0;
     if (read_block(r, c->plant_get, c->plant_comp, c->plant_out_vr, c->n_out, out, NSW_GET_Y, k, f))
         return 1;
+    if (limit <= phase_rank(jac, NSW_Y_CHECK)) return 0;
     if (check_positions(c, r, out, k, f)) return 1;
     if (c->n_stages) measure(c, r, out, k, j, meas);
-    if (c->jacobi && k > 0) {
+    if (jac && k > 0 && limit > phase_rank(jac, NSW_GET_U)) {
         if (read_block(r, c->ctrl_get, c->ctrl_comp, c->ctrl_out_vr, 3, u, NSW_GET_U, k, f)) return 1;
-        if (finite_rows(r, u, 3, NSW_U_NOT_FINITE, k, f)) return 1;
+        if (limit > phase_rank(jac, NSW_U_NOT_FINITE) &&
+            finite_rows(r, u, 3, NSW_U_NOT_FINITE, k, f)) return 1;
     }
     return 0;
 }
@@ -313,13 +326,6 @@ typedef struct {
     int id;
 } niswarm_worker;
 
-static int phase_rank(int jacobi, int phase)
-{   /* the order in which the one-thread loop meets the phases */
-    static const int seq[] = {0, 1, 2, 3, 4, 5, 6, 7};
-    static const int jac[] = {0, 1, 2, 3, 6, 4, 5, 7};  /* step, y, y?, u, u?, xi, u-set */
-    return jacobi ? jac[phase] : seq[phase];
-}
-
 /* Failure slots come in two sets used on alternate barriers: a thread writes its slot of
  * set `parity` before a barrier and every thread reads that whole set after it; the next
  * half-point writes the other set, which nobody reads until the next barrier (by then
@@ -345,7 +351,7 @@ static void pool_points(niswarm_pool *p, int id)
         size_t width;
         double *pos = measured(c, p->out, p->meas, j, &width);
         f->phase = NSW_OK;
-        point_first(c, r, k, j, out, pos, u, f);
+        point_first(c, r, k, j, out, pos, u, f, INT_MAX);
         pthread_barrier_wait(&p->barrier);
         if (any_failure(p, parity)) break;
         parity ^= 1;
@@ -472,6 +478,67 @@ static long pool_run(niswarm_loop *c, long k0, long count, const double *b, doub
     return p->done;
 }
 
+/* One thread, agent i's controller and plant in step slots 2i and 2i+1: point k0's first
+ * half, then per point k the second half of k and the first half of k + 1 agent by agent,
+ * so each instance is touched once per point (not twice, as in two passes over every
+ * agent): the same calls per instance in the same order, so the same bits.  Failures: a
+ * failure of point k's second half stops at once (everything before it in the one-thread
+ * order is done); after a failure of point k + 1's first half at agent a (phase rank r) the
+ * later agents still take point k's second half and the parts of k + 1 ranking below r,
+ * which the one-thread order makes before it, and the failure reported is the first in that
+ * order (lowest rank, then lowest agent). */
+static long run_fused(niswarm_loop *c, long k0, long count, const double *b, double *out,
+                      double *xi, double *u, double *meas)
+{
+    const size_t m = c->m;
+    const niswarm_slice all = {0, m, 0, c->n_step};
+    niswarm_failure f = {NSW_OK, 0, 0, 0};
+    size_t width, width1;
+    if (point_first(c, &all, k0, 0, out, measured(c, out, meas, 0, &width), u, &f, INT_MAX)) {
+        report(c, &f);
+        keep_last(c, out, meas, 0);
+        return 0;
+    }
+    for (long j = 0; j < count; ++j) {
+        const long k = k0 + j;
+        double *pos = measured(c, out, meas, j, &width);
+        const double *prev = previous(c, out, meas, j), *bj = b + (size_t)j * m * 3;
+        double *x = xi + (size_t)j * m * 3, *v = u + (size_t)j * m * 3;
+        if (j + 1 == count) {
+            if (point_second(c, &all, k, bj, pos, prev, width, x, v, &f)) {
+                report(c, &f);
+                keep_last(c, out, meas, j);
+                return j;
+            }
+            break;
+        }
+        double *o1 = out + (size_t)(j + 1) * m * c->n_out, *v1 = u + (size_t)(j + 1) * m * 3;
+        double *pos1 = measured(c, out, meas, j + 1, &width1);
+        niswarm_failure next = {NSW_OK, 0, 0, 0};
+        int limit = INT_MAX;
+        for (size_t i = 0; i < m; ++i) {
+            const niswarm_slice one = {i, i + 1, 2 * i, 2 * i + 2};
+            if (point_second(c, &one, k, bj, pos, prev, width, x, v, &f)) {
+                report(c, &f);
+                keep_last(c, out, meas, j);
+                return j;
+            }
+            niswarm_failure g = {NSW_OK, 0, 0, 0};
+            if (point_first(c, &one, k + 1, j + 1, o1, pos1, v1, &g, limit)) {
+                next = g;  /* ranks below every failure met so far: the first in order */
+                limit = phase_rank(c->jacobi, g.phase);
+            }
+        }
+        if (next.phase != NSW_OK) {
+            report(c, &next);
+            keep_last(c, out, meas, j + 1);
+            return j + 1;
+        }
+    }
+    keep_last(c, out, meas, count);
+    return count;
+}
+
 /* Points k0 .. k0 + count - 1.  b: (count, m, 3); out: (count, m, n_out) plant outputs;
  * xi, u: (count, m, 3); meas: (count, m, 3) measured positions (used with stages only; the
  * noise stages' rows must cover the same points).  Returns the number of points completed
@@ -483,6 +550,7 @@ long niswarm_loop_run(niswarm_loop *c, long k0, long count, const double *b, dou
     const size_t m = c->m;
     c->fail_phase = NSW_OK;
     if (c->pool) return pool_run(c, k0, count, b, out, xi, u, meas);
+    if (c->n_step == 2 * m) return run_fused(c, k0, count, b, out, xi, u, meas);
     const niswarm_slice all = {0, m, 0, c->n_step};
     niswarm_failure f = {NSW_OK, 0, 0, 0};
     for (long j = 0; j < count; ++j) {
@@ -491,7 +559,7 @@ long niswarm_loop_run(niswarm_loop *c, long k0, long count, const double *b, dou
         double *x = xi + (size_t)j * m * 3, *v = u + (size_t)j * m * 3;
         size_t width;
         double *pos = measured(c, out, meas, j, &width);
-        if (point_first(c, &all, k, j, o, pos, v, &f)
+        if (point_first(c, &all, k, j, o, pos, v, &f, INT_MAX)
             || point_second(c, &all, k, b + (size_t)j * m * 3, pos, previous(c, out, meas, j),
                             width, x, v, &f)) {
             report(c, &f);
