@@ -6,7 +6,7 @@
  * succeeded); statuses[i] holds each status for the caller to check.
  *
  * niswarm_loop_run: whole communication points.  Per point k it makes exactly the FMI
- * calls, in exactly the order, of the Python reference path (master/_execution.py with
+ * calls, in exactly the order per instance, of the Python reference path (master/_execution.py with
  * the sequential or Jacobi algorithm): every slave's doStep from t_{k-1} (k > 0), read
  * every plant's outputs, check y finite, xi = L_f y + b_k (CSR, summed in scipy's order),
  * write xi, read u, check u finite, write u (Jacobi, k > 0: xi from the previous point's
