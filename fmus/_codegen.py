@@ -17,7 +17,7 @@ from pathlib import Path
 
 import casadi as ca
 
-from niswarm.models import ContinuousModel, LinearModel, StaticModel
+from niswarm.models import ContinuousModel, DiscreteModel, LinearModel, StaticModel
 
 __all__ = ["AnyModel", "ModelKind", "FmuSources", "generate_sources", "mark_unused_parameters",
            "model_kind", "normalised_model", "GUID_PLACEHOLDER", "WRAPPER_FILES"]
@@ -38,9 +38,10 @@ class ModelKind(enum.Enum):
     ODE = "NSW_KIND_ODE"        # fixed-step RK4 of ode(x, u, p)
     LINEAR = "NSW_KIND_LINEAR"  # exact zero-order-hold discretisation of (A, B)
     STATIC = "NSW_KIND_STATIC"  # no state: y = output(t, u, p) at the FMU's current time
+    DISCRETE = "NSW_KIND_DISCRETE"  # x <- update(x, u, p, h) once per step
 
 
-AnyModel = ContinuousModel | LinearModel | StaticModel
+AnyModel = ContinuousModel | LinearModel | StaticModel | DiscreteModel
 
 
 @dataclass(frozen=True, slots=True)
@@ -53,20 +54,24 @@ class FmuSources:
 
 def normalised_model(model: AnyModel) -> ContinuousModel:
     """The model as a :class:`ContinuousModel` (for ports and dependency analysis)."""
-    return model.as_continuous() if isinstance(model, LinearModel | StaticModel) else model
+    return (model.as_continuous() if isinstance(model, LinearModel | StaticModel | DiscreteModel)
+            else model)
 
 
 def model_kind(model: AnyModel) -> ModelKind:
     """How the FMU of ``model`` steps."""
     if isinstance(model, LinearModel):
         return ModelKind.LINEAR
+    if isinstance(model, DiscreteModel):
+        return ModelKind.DISCRETE
     return ModelKind.STATIC if isinstance(model, StaticModel) else ModelKind.ODE
 
 
 def check_model(model: AnyModel) -> None:
     """Raise ValueError naming the first thing that makes ``model`` unbuildable."""
-    if not isinstance(model, ContinuousModel | LinearModel | StaticModel):
-        raise TypeError(f"'model' must be a ContinuousModel, LinearModel or StaticModel "
+    if not isinstance(model, ContinuousModel | LinearModel | StaticModel | DiscreteModel):
+        raise TypeError(f"'model' must be a ContinuousModel, LinearModel, StaticModel or "
+                        f"DiscreteModel "
                         f"(got {type(model).__name__})")
     if not _IDENT.match(model.name):
         raise ValueError(f"model name must be a C identifier (got {model.name!r})")
@@ -110,6 +115,10 @@ def _casadi_functions(model: AnyModel) -> dict[str, ca.Function]:
     ident = model.name
     if isinstance(model, StaticModel):
         return {"output": _dense_function(f"{ident}_output", model.output)}
+    if isinstance(model, DiscreteModel):
+        return {"update": _dense_function(f"{ident}_update", model.update),
+                "output": _dense_function(f"{ident}_output", model.output),
+                "init": _dense_function(f"{ident}_init", model.init)}
     if isinstance(model, LinearModel):
         mats = _dense_function(f"{ident}_matrices", model.matrices)
         return {"matrices": mats, "init": _dense_function(f"{ident}_init", model.init)}
@@ -213,7 +222,11 @@ def _model_table(model: AnyModel, funs: dict[str, ca.Function],
              "    input_names, output_names, parameter_names,\n",
              "    input_start, parameter_start,\n"]
     entries = [_fn_entry(ident, key, key in funs)
-               for key in ("ode", "output", "init", "project", "matrices")]
+               for key in ("ode", "output", "init", "project", "matrices", "update")]
+    noise = getattr(model, "noise", None)
+    entries.append(", ".join(str(v) for v in (
+        (noise.first, noise.count, noise.counter, noise.seed_parameter) if noise is not None
+        else (-1, 0, -1, -1))))
     lines.append("    " + ",\n    ".join(entries) + "\n};\n")
     return "".join(lines)
 

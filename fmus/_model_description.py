@@ -17,7 +17,7 @@ from xml.sax.saxutils import quoteattr
 
 import casadi as ca
 
-from niswarm.models import ContinuousModel, LinearModel, StaticModel, Variable
+from niswarm.models import ContinuousModel, DiscreteModel, LinearModel, StaticModel, Variable
 
 from ._codegen import AnyModel, normalised_model
 from ._units import BASE_UNITS, base_unit_exponents
@@ -168,7 +168,7 @@ def _vendor_annotations(extra: dict[str, str]) -> list[str]:
 def model_description_xml(model: AnyModel, info: ModelDescriptionInput) -> str:
     """The complete modelDescription.xml text of the FMU of ``model``."""
     static = isinstance(model, StaticModel)
-    linear = isinstance(model, LinearModel) or static  # no integration_step parameter
+    linear = isinstance(model, LinearModel | DiscreteModel) or static  # no integration_step
     cont = normalised_model(model)
     params = cont.parameters
     if not linear:

@@ -68,7 +68,8 @@ from ._quadcopter import (
     quadcopter_model,
 )
 from ._reference import ReferenceInputError, ReferenceSolution, continuous_reference, sampled_reference
-from ._spec import ContinuousModel, StaticModel, Variable
+from ._imu_kalman import IMU_KALMAN_INPUTS, IMU_KALMAN_OUTPUTS, imu_kalman_model
+from ._spec import ContinuousModel, DiscreteModel, NoiseStates, StaticModel, Variable
 from ._stability import (
     CertificateError,
     SigmaSweep,
@@ -102,7 +103,9 @@ __all__ = [
     "QuadcopterParams", "QuadcopterParamsError", "RISE_TIME_90", "RISE_TIME_90_YAW",
     "RISE_TIME_90_Z", "design_inner_loop_gains", "inner_loop_figures", "quadcopter_model",
     # FMU-ready models
-    "ContinuousModel", "LinearModel", "Variable", "controller_model", "double_integrator_model",
+    "ContinuousModel", "DiscreteModel", "LinearModel", "NoiseStates", "Variable",
+    "controller_model", "double_integrator_model", "imu_kalman_model", "IMU_KALMAN_INPUTS",
+    "IMU_KALMAN_OUTPUTS",
     # plant catalogue
     "ATTITUDE_OUTPUTS", "COMMAND_INPUTS", "POSITION_OUTPUTS", "PlantKind", "PlantSpec",
     "THRUST_OUTPUTS", "VELOCITY_OUTPUTS", "WIND_INPUTS", "plant_spec",

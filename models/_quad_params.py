@@ -19,6 +19,10 @@ Sources (cited next to each default):
   motor response time ``tau_m = 0.005`` s.  Förster does not identify the motor lag.
 * [FW]  Crazyflie firmware, ``position_controller_pid.c``: roll/pitch limits
   ``rLimit = pLimit = 20`` deg.
+* [BMI] Bosch Sensortec, "BMI088 data sheet", BST-BMI088-DS001 (rev. 1.3, 2018), the
+  Crazyflie 2.1's IMU: accelerometer output noise density 175 ug/sqrt(Hz) (typ.), gyroscope
+  output noise density 0.014 deg/s/sqrt(Hz) (typ.); zero-g offset +-20 mg, zero-rate
+  offset +-1 deg/s (typ.) — bounds, not values, so the biases default to 0.
 """
 
 from __future__ import annotations
@@ -47,6 +51,10 @@ _MOTOR_TAU = 0.005
 _P_ATT = 1.0 / (3.0 * _MOTOR_TAU)
 _A_YAW = 10.0
 _B_YAW = 1.0 / _MOTOR_TAU - 2.0 * _A_YAW
+# [BMI] noise densities in SI: 175e-6 g0 (g0 = 9.80665 m/s2) and 0.014 deg/s.
+_ACC_NOISE_DENSITY = 175e-6 * 9.80665  # m/s2/sqrt(Hz) = 1.716e-3
+_GYRO_NOISE_DENSITY = math.radians(0.014)  # rad/s/sqrt(Hz) = 2.443e-4
+_SEED_LIMIT = 2.0**53
 
 
 class QuadcopterParamsError(ValueError):
@@ -106,12 +114,20 @@ class QuadcopterParams:
     # default; docs/realism.md gives RotorPy's identified value (~0.26 1/s horizontal).
     drag_xy: float = 0.0
     drag_z: float = 0.0
+    # IMU outputs imu.acc.* (specific force) and imu.gyro.* (body rate), docs/realism.md:
+    # white noise of these densities [BMI], each output sample the mean over the last
+    # communication step (std density / sqrt(h)), plus a constant bias (body frame).
+    imu_acc_noise_density: float = _ACC_NOISE_DENSITY  # m/s2/sqrt(Hz)
+    imu_gyro_noise_density: float = _GYRO_NOISE_DENSITY  # rad/s/sqrt(Hz)
+    imu_acc_bias: tuple[float, float, float] = (0.0, 0.0, 0.0)  # m/s2, body frame
+    imu_gyro_bias: tuple[float, float, float] = (0.0, 0.0, 0.0)  # rad/s, body frame
+    imu_seed: float = 0.0  # seed of the IMU noise: an integer in [0, 2^53)
 
     def __post_init__(self) -> None:
-        for name in ("init_pos", "init_vel", "inertia"):
+        for name in _VECTOR_PARAMS:
             object.__setattr__(self, name, _as_vector3(name, getattr(self, name)))
         for f in fields(self):
-            if f.name not in ("init_pos", "init_vel", "inertia"):
+            if f.name not in _VECTOR_PARAMS:
                 object.__setattr__(self, f.name, _as_real(f.name, getattr(self, f.name)))
         _validate(self)
 
@@ -152,6 +168,8 @@ _VECTOR_PARAMS: dict[str, tuple[tuple[str, ...], str, str]] = {
     "init_pos": (("x", "y", "z"), "m", "initial position, world frame"),
     "init_vel": (("x", "y", "z"), "m/s", "initial velocity, world frame"),
     "inertia": (("xx", "yy", "zz"), "kg.m2", "principal moment of inertia, body frame"),
+    "imu_acc_bias": (("x", "y", "z"), "m/s2", "IMU: accelerometer bias, body frame"),
+    "imu_gyro_bias": (("x", "y", "z"), "rad/s", "IMU: gyroscope bias, body frame"),
 }
 
 _SCALAR_PARAMS: dict[str, tuple[str, str]] = {
@@ -172,6 +190,9 @@ _SCALAR_PARAMS: dict[str, tuple[str, str]] = {
     "yaw_kd": ("1/s", "inner loop: yaw body-rate gain"),
     "drag_xy": ("1/s", "aerodynamic drag per unit mass on the body-x/y airspeed"),
     "drag_z": ("1/s", "aerodynamic drag per unit mass on the body-z airspeed"),
+    "imu_acc_noise_density": ("m/s2/sqrt(Hz)", "IMU: accelerometer white-noise density"),
+    "imu_gyro_noise_density": ("rad/s/sqrt(Hz)", "IMU: gyroscope white-noise density"),
+    "imu_seed": ("1", "IMU: seed of the noise, an integer in [0, 2^53)"),
 }
 
 
@@ -223,9 +244,11 @@ def _validate(p: QuadcopterParams) -> None:
                  "att_kp", "att_kd", "yaw_kp", "yaw_kd"):
         value = getattr(p, name)
         _require(value > 0.0, f"{name!r} must be > 0 (got {value!r})")
-    for name in ("drag_xy", "drag_z"):
+    for name in ("drag_xy", "drag_z", "imu_acc_noise_density", "imu_gyro_noise_density"):
         value = getattr(p, name)
         _require(value >= 0.0, f"{name!r} must be >= 0 (got {value!r})")
+    _require(0.0 <= p.imu_seed < _SEED_LIMIT and p.imu_seed == math.floor(p.imu_seed),
+             f"'imu_seed' must be an integer in [0, 2^53) (got {p.imu_seed!r})")
     for k, value in enumerate(p.inertia):
         _require(value > 0.0, f"'inertia[{k}]' must be > 0 (got {value!r})")
     _require(0.0 < p.tilt_max < math.pi / 2,

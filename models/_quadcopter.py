@@ -12,20 +12,24 @@ with ``T_cmd = inner_loop_thrusts(a_cmd, yaw_cmd, R, ω)`` (see :mod:`._inner_lo
 The inner loop runs inside the model, in continuous time, so one FMU is the quadcopter
 plus its inner loop and behaves as ``p'' ≈ a_cmd`` within the inner-loop bandwidth.
 
-State (17): pos (3), vel (3), q (4), omega (3), motor thrusts (4).  Inputs: a_cmd.x/y/z
-[m/s2], yaw_cmd [rad], wind.x/y/z [m/s] (air velocity at the vehicle, ENU; 0 = still
-air; acts only through the drag, 0 by default).  Outputs (no direct feedthrough, all are states): pos, vel,
-q (normalised), omega, thrust.1..4.  Parameters: :data:`PARAMETER_NAMES`.
+State (17 + 7): pos (3), vel (3), q (4), omega (3), motor thrusts (4), then the IMU's
+noise samples (6) and their step counter, written by the FMU after every step
+(:mod:`._imu`).  Inputs: a_cmd.x/y/z [m/s2], yaw_cmd [rad], wind.x/y/z [m/s] (air
+velocity at the vehicle, ENU; 0 = still air; acts only through the drag, 0 by default).
+Outputs: pos, vel, q (normalised), omega, thrust.1..4 (states, no direct feedthrough),
+then imu.acc.x/y/z [m/s2] and imu.gyro.x/y/z [rad/s] (body frame; the accelerometer
+depends on the wind input through the drag).  Parameters: :data:`PARAMETER_NAMES`.
 """
 
 from __future__ import annotations
 
 import casadi as ca
 
+from ._imu import IMU_NOISE_STATE_NAMES, IMU_OUTPUT_NAMES, imu_output_variables, imu_outputs, imu_state_variables
 from ._inner_loop import QuadSymbols, allocation_matrix, inner_loop_thrusts
-from ._quad_params import QuadcopterParams, parameter_table
+from ._quad_params import PARAMETER_NAMES, QuadcopterParams, parameter_table
 from ._rotations import quat_derivative, quat_from_yaw, quat_normalise, quat_to_rotmat
-from ._spec import ContinuousModel, Variable
+from ._spec import ContinuousModel, NoiseStates, Variable
 
 __all__ = [
     "INPUT_NAMES",
@@ -56,9 +60,14 @@ RISE_TIME_90_YAW = 0.398  # s
 _VEC = ("x", "y", "z")
 
 INPUT_NAMES = ("a_cmd.x", "a_cmd.y", "a_cmd.z", "yaw_cmd", "wind.x", "wind.y", "wind.z")
-OUTPUT_NAMES = (*(f"pos.{c}" for c in _VEC), *(f"vel.{c}" for c in _VEC),
-                "q.w", "q.x", "q.y", "q.z", *(f"omega.{c}" for c in _VEC),
-                "thrust.1", "thrust.2", "thrust.3", "thrust.4")
+_STATE_OUTPUT_NAMES = (*(f"pos.{c}" for c in _VEC), *(f"vel.{c}" for c in _VEC),
+                       "q.w", "q.x", "q.y", "q.z", *(f"omega.{c}" for c in _VEC),
+                       "thrust.1", "thrust.2", "thrust.3", "thrust.4")
+OUTPUT_NAMES = (*_STATE_OUTPUT_NAMES, *IMU_OUTPUT_NAMES)
+_NX_BODY = len(_STATE_OUTPUT_NAMES)  # the rigid body and motors; the IMU noise states follow
+_NX = _NX_BODY + len(IMU_NOISE_STATE_NAMES)
+_NOISE = NoiseStates(first=_NX_BODY, count=6, counter=_NX - 1,
+                     seed_parameter=PARAMETER_NAMES.index("imu_seed"))
 
 
 _OUTPUT_DESCRIPTIONS = (
@@ -74,7 +83,7 @@ _OUTPUT_DESCRIPTIONS = (
 def _state_variables(x0: list[float]) -> tuple[Variable, ...]:
     units = ("m",) * 3 + ("m/s",) * 3 + ("1",) * 4 + ("rad/s",) * 3 + ("N",) * 4
     return tuple(Variable(n, u, float(s), d) for n, u, s, d in
-                 zip(OUTPUT_NAMES, units, x0, _OUTPUT_DESCRIPTIONS))
+                 zip(_STATE_OUTPUT_NAMES, units, x0, _OUTPUT_DESCRIPTIONS))
 
 
 def _input_variables() -> tuple[Variable, ...]:
@@ -105,18 +114,26 @@ def _rhs(x: ca.SX, u: ca.SX, s: QuadSymbols) -> ca.SX:
     return ca.vertcat(vel, acc, quat_derivative(q, omega), omega_dot, thrust_dot)
 
 
+def _imu(x: ca.SX, u: ca.SX, p: ca.SX, s: QuadSymbols) -> ca.SX:
+    """(6,) the IMU outputs: the specific force R^T (a - g_vec) from the model's own p''."""
+    rot = quat_to_rotmat(quat_normalise(x[6:10]))
+    acc = _rhs(x[0:_NX_BODY], u, s)[3:6]
+    force = rot.T @ (acc + ca.vertcat(0.0, 0.0, s.gravity))
+    return imu_outputs(specific_force_body=force, omega=x[10:13], noise=x[_NX_BODY:_NX_BODY + 6], p=p)
+
+
 def _functions(nx: int, nu: int, np_: int) -> tuple[ca.Function, ...]:
     x, u, p = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("p", np_)
     s = QuadSymbols.of(p)
-    ode = ca.Function("quadcopter_ode", [x, u, p], [_rhs(x, u, s)],
-                      ["x", "u", "p"], ["xdot"])
-    y = ca.vertcat(x[0:6], quat_normalise(x[6:10]), x[10:17])
+    xdot = ca.vertcat(_rhs(x[0:_NX_BODY], u, s), ca.SX.zeros(nx - _NX_BODY))
+    ode = ca.Function("quadcopter_ode", [x, u, p], [xdot], ["x", "u", "p"], ["xdot"])
+    y = ca.vertcat(x[0:6], quat_normalise(x[6:10]), x[10:17], _imu(x, u, p, s))
     output = ca.Function("quadcopter_output", [x, u, p], [y], ["x", "u", "p"], ["y"])
     hover = s.mass * s.gravity / 4.0
     x0 = ca.vertcat(s.init_pos, s.init_vel, quat_from_yaw(s.init_yaw), ca.SX.zeros(3),
-                    hover, hover, hover, hover)
+                    hover, hover, hover, hover, ca.SX.zeros(nx - _NX_BODY))
     init = ca.Function("quadcopter_init", [p], [x0], ["p"], ["x0"])
-    xp = ca.vertcat(x[0:6], quat_normalise(x[6:10]), x[10:17])
+    xp = ca.vertcat(x[0:6], quat_normalise(x[6:10]), x[10:nx])
     project = ca.Function("quadcopter_project", [x], [xp], ["x"], ["x_projected"])
     return ode, output, init, project
 
@@ -134,9 +151,11 @@ def quadcopter_model(params: QuadcopterParams | None = None) -> ContinuousModel:
     params = QuadcopterParams() if params is None else params
     inputs = _input_variables()
     parameters = _parameter_variables(params)
-    ode, output, init, project = _functions(len(OUTPUT_NAMES), len(inputs), len(parameters))
-    states = _state_variables(ca.DM(init(params.values())).full().ravel().tolist())
-    outputs = states  # every output is a state (normalised q equals the unit start q)
+    ode, output, init, project = _functions(_NX, len(inputs), len(parameters))
+    x0 = ca.DM(init(params.values())).full().ravel().tolist()
+    states = (*_state_variables(x0[:_NX_BODY]), *imu_state_variables())
+    # the first 17 outputs are states (normalised q equals the unit start q); then the IMU
+    outputs = (*states[:_NX_BODY], *imu_output_variables())
     return ContinuousModel(
         name="quadcopter",
         description="Crazyflie 2.1 quadcopter (Newton-Euler, quaternion attitude, motor "
@@ -144,4 +163,5 @@ def quadcopter_model(params: QuadcopterParams | None = None) -> ContinuousModel:
         states=states, inputs=inputs, outputs=outputs, parameters=parameters,
         ode=ode, output=output, init=init, project=project,
         extra={"rise_time_90": f"{RISE_TIME_90}", "bandwidth_xy": f"{BANDWIDTH_XY}"},
+        noise=_NOISE,
     )

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import casadi as ca
 
-__all__ = ["Variable", "ContinuousModel", "StaticModel"]
+__all__ = ["Variable", "ContinuousModel", "DiscreteModel", "NoiseStates", "StaticModel"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -32,6 +32,27 @@ class Variable:
     unit: str
     start: float
     description: str = ""
+
+
+@dataclass(frozen=True, slots=True)
+class NoiseStates:
+    """Seeded white noise inside an ODE model's FMU (``ContinuousModel.noise``).
+
+    After every ``fmi2DoStep(t, h)`` the FMU writes ``count`` independent N(0, 1/h) draws
+    (the mean over the step of white noise of unit intensity) into the states
+    ``first .. first + count - 1`` and adds 1 to the state ``counter`` (steps drawn so far,
+    0 at initialisation, when the noise states hold ``init``'s values).  Draw j of step n
+    is a pure function of (seed, n, j) (SplitMix64 at a counter, Box-Muller), the seed
+    being the parameter at index ``seed_parameter``: an integer in [0, 2^53).  Because
+    the counter and the samples are states, ``fmi2GetFMUstate``/``fmi2SetFMUstate`` and
+    serialisation restore the noise exactly.  The model's ``ode`` must give these states
+    a zero derivative (they are constant within a step) and ``project`` must keep them.
+    """
+
+    first: int
+    count: int
+    counter: int
+    seed_parameter: int
 
 
 @dataclass(frozen=True, slots=True)
@@ -62,10 +83,11 @@ class ContinuousModel:
     init: ca.Function
     project: ca.Function | None = None
     extra: dict[str, str] = field(default_factory=dict)
+    noise: NoiseStates | None = None
 
     def check(self) -> list[str]:
         """Return every size mismatch between the variable lists and the functions."""
-        problems: list[str] = []
+        problems: list[str] = _noise_problems(self.noise, len(self.states), len(self.parameters))
         nx, nu, ny, np_ = (len(self.states), len(self.inputs), len(self.outputs),
                            len(self.parameters))
         for fname, fun, sizes_in, size_out in (
@@ -136,3 +158,71 @@ class StaticModel:
                                ["x", "u", "p"], ["y"]),
             init=ca.Function("init", [p], [ca.SX.zeros(1)], ["p"], ["x0"]),
             extra=dict(self.extra))
+
+
+def _noise_problems(noise: NoiseStates | None, nx: int, np_: int) -> list[str]:
+    if noise is None:
+        return []
+    problems = []
+    if not (noise.count >= 1 and 0 <= noise.first and noise.first + noise.count <= nx):
+        problems.append(f"noise: states {noise.first}..{noise.first + noise.count - 1} "
+                        f"are not within the {nx} states")
+    if not (0 <= noise.counter < nx) or noise.first <= noise.counter < noise.first + noise.count:
+        problems.append(f"noise: counter state {noise.counter} must be another state")
+    if not 0 <= noise.seed_parameter < np_:
+        problems.append(f"noise: seed parameter {noise.seed_parameter} is not within the "
+                        f"{np_} parameters")
+    return problems
+
+
+@dataclass(frozen=True, slots=True)
+class DiscreteModel:
+    """A sampled system: ``x <- update(x, u, p, h)`` once per communication step,
+    ``y = output(x, u, p)``, ``x(0) = init(p)`` (e.g. a Kalman filter).
+
+    * ``update``: ``casadi.Function`` ``(x, u, p, h) -> x_next``, ``h`` (one element) the
+      communication step [s] that ``fmi2DoStep`` receives; the inputs are those held over
+      the step (set at its start).
+    * ``output``: ``(x, u, p) -> y``; its dependence on ``u`` is direct feedthrough (read
+      from its Jacobian sparsity).
+    * ``init``: ``(p) -> x0``.
+
+    The FMU has no ``integration_step`` parameter.
+    """
+
+    name: str
+    description: str
+    states: tuple[Variable, ...]
+    inputs: tuple[Variable, ...]
+    outputs: tuple[Variable, ...]
+    parameters: tuple[Variable, ...]
+    update: ca.Function
+    output: ca.Function
+    init: ca.Function
+    extra: dict[str, str] = field(default_factory=dict)
+
+    def check(self) -> list[str]:
+        """Return every size mismatch between the variable lists and the functions."""
+        nx, nu, np_ = len(self.states), len(self.inputs), len(self.parameters)
+        fun = self.update
+        if fun.n_in() != 4 or fun.n_out() != 1:
+            return [f"update: expected (x, u, p, h) -> x (got {fun.n_in()} inputs, "
+                    f"{fun.n_out()} outputs)"]
+        problems = [f"update: input {k} must have {want} elements (got {fun.numel_in(k)})"
+                    for k, want in enumerate((nx, nu, np_, 1)) if fun.numel_in(k) != want]
+        if fun.numel_out(0) != nx:
+            problems.append(f"update: output must have {nx} elements (got {fun.numel_out(0)})")
+        return problems + self.as_continuous().check()
+
+    def as_continuous(self) -> ContinuousModel:
+        """The same ports as a :class:`ContinuousModel` (``ode`` = 0), for port and
+        dependency analysis; the FMU itself calls ``update``."""
+        x = ca.SX.sym("x", len(self.states))
+        u = ca.SX.sym("u", len(self.inputs))
+        p = ca.SX.sym("p", len(self.parameters))
+        return ContinuousModel(
+            name=self.name, description=self.description, states=self.states,
+            inputs=self.inputs, outputs=self.outputs, parameters=self.parameters,
+            ode=ca.Function("ode", [x, u, p], [ca.SX.zeros(len(self.states))],
+                            ["x", "u", "p"], ["xdot"]),
+            output=self.output, init=self.init, extra=dict(self.extra))

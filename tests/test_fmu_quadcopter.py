@@ -61,7 +61,7 @@ def tilt(ys):
 def reference(u, duration, params):
     """Independent run of the CasADi model: our own RK4 at 1 ms, outputs every 10 ms."""
     model = quadcopter_model(params)
-    x, uu, p = (ca.SX.sym(n, k) for n, k in (("x", 17), ("u", len(model.inputs)),
+    x, uu, p = (ca.SX.sym(n, k) for n, k in (("x", len(model.states)), ("u", len(model.inputs)),
                                              ("p", len(model.parameters))))
     u = (*u, 0.0, 0.0, 0.0)  # still air
     h = INTEGRATION_STEP
@@ -76,7 +76,8 @@ def reference(u, duration, params):
     xs = np.asarray(step.mapaccum(n)(x0, np.tile(np.asarray(u, float)[:, None], (1, n)),
                                      np.tile(np.asarray(pv)[:, None], (1, n))))
     xs = np.hstack([x0[:, None], xs])[:, ::int(round(COMM_STEP / h))]
-    return np.asarray(model.output(xs, np.zeros((len(model.inputs), xs.shape[1])), pv), float)
+    y = np.asarray(model.output(xs, np.zeros((len(model.inputs), xs.shape[1])), pv), float)
+    return y[:len(OUTPUTS)]  # the states (the IMU's noise is drawn by the FMU, not here)
 
 
 def test_fmu_validates_with_no_problems(quad_fmu):

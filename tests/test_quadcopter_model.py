@@ -100,20 +100,24 @@ def crossing_time(t, y, level):
 # --- contract and ports -------------------------------------------------------------
 
 
-def test_model_matches_the_spec_and_has_no_feedthrough(model):
+def test_model_matches_the_spec_and_only_the_accelerometer_has_feedthrough(model):
     assert model.check() == []
     assert [v.name for v in model.inputs] == ["a_cmd.x", "a_cmd.y", "a_cmd.z", "yaw_cmd",
                                              "wind.x", "wind.y", "wind.z"]
     assert [v.name for v in model.outputs] == [
         "pos.x", "pos.y", "pos.z", "vel.x", "vel.y", "vel.z", "q.w", "q.x", "q.y", "q.z",
-        "omega.x", "omega.y", "omega.z", "thrust.1", "thrust.2", "thrust.3", "thrust.4"]
+        "omega.x", "omega.y", "omega.z", "thrust.1", "thrust.2", "thrust.3", "thrust.4",
+        "imu.acc.x", "imu.acc.y", "imu.acc.z", "imu.gyro.x", "imu.gyro.y", "imu.gyro.z"]
     names = [v.name for v in model.parameters]
     for required in ("init_pos.x", "init_vel.z", "init_yaw", "mass", "inertia.xx", "arm",
                      "torque_coeff", "motor_tau", "motor_thrust_max", "tilt_max", "att_kp"):
         assert required in names
     x, u, p = (ca.SX.sym(n, model.output.size1_in(k)) for k, n in enumerate("xup"))
     jac_u = ca.jacobian(model.output(x, u, p), u)
-    assert jac_u.nnz() == 0  # outputs depend on the state only
+    assert jac_u[:17, :].nnz() == 0  # the state outputs depend on the state only
+    # the accelerometer feels the drag, hence the wind (inputs 4..6), nothing else
+    rows, cols = jac_u.sparsity().get_triplet()
+    assert {r for r in rows} == {17, 18, 19} and {c for c in cols} == {4, 5, 6}
     assert ca.jacobian(model.ode(x, u, p), u).nnz() > 0  # a_cmd enters the ODE
 
 
@@ -131,7 +135,7 @@ def test_hover_thrust_is_a_quarter_of_the_weight_and_hover_is_an_equilibrium(mod
 
 def test_mixer_torques_match_cross_products(model, params):
     thrusts = np.array([0.05, 0.07, 0.06, 0.08])  # N, motors 1..4
-    x = np.zeros(17)
+    x = np.zeros(len(model.states))
     x[6] = 1.0  # level, heading +x
     x[13:17] = thrusts
     xdot = np.asarray(model.ode(x, [0] * len(model.inputs), params.values()), float).ravel()
@@ -151,7 +155,7 @@ def test_mixer_torques_match_cross_products(model, params):
 def test_quaternion_is_wxyz_body_to_world(model, params):
     # +90 deg about world x: body z points to world -y, so thrust accelerates along -y.
     c = math.sqrt(0.5)
-    x = np.zeros(17)
+    x = np.zeros(len(model.states))
     x[6:10] = [c, c, 0, 0]
     x[13:17] = 0.1
     xdot = np.asarray(model.ode(x, [0] * len(model.inputs), params.values()), float).ravel()
@@ -248,7 +252,7 @@ def test_measured_gain_at_the_stated_bandwidth_is_minus_3_db(model, rk4_step, pa
 def test_rk4_with_1_ms_is_well_inside_its_stability_region(model, params):
     p = params.values()
     x0 = initial_state(model, p)
-    x = ca.SX.sym("x", 17)
+    x = ca.SX.sym("x", len(model.states))
     jac = ca.Function("j", [x], [ca.jacobian(model.ode(x, [0] * len(model.inputs), p), x)])
     lam = np.linalg.eigvals(np.asarray(jac(x0), float))
     assert np.max(lam.real) < 1e-9  # hover is stable (zeros: position, heading, |q|)

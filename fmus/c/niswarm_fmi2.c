@@ -12,6 +12,11 @@
  *  - NSW_KIND_STATIC: no state; y = output(t, u, p) with t the instance's current time
  *    (startTime during initialisation, t + h after fmi2DoStep(t, h)); fmi2DoStep only
  *    advances the time.
+ *  - NSW_KIND_DISCRETE: a sampled system (e.g. a Kalman filter): fmi2DoStep(t, h) replaces
+ *    the state by update(x, u, p, h) once, whatever h is.
+ *
+ * ODE models may declare seeded noise states (niswarm_model.h): white-noise samples drawn
+ * after every step from a counter-based generator whose counter is itself a state.
  *
  * Inputs are held constant over a communication step (zero-order hold).  Outputs are
  * evaluated on demand from the current state and the current inputs, so fmi2SetReal
@@ -357,6 +362,52 @@ static fmi2Status step_linear(Instance *c, double h) {
     return fmi2OK;
 }
 
+/* ------------------------------------------------------------ discrete models */
+
+static fmi2Status step_discrete(Instance *c, double h) {
+    const NswModel *m = c->m;
+    c->arg[0] = c->x;
+    c->arg[1] = c->u;
+    c->arg[2] = c->p;
+    c->arg[3] = &h;
+    c->res[0] = c->xt;
+    if (m->update.eval(c->arg, c->res, c->iw, c->w, 0) != 0)
+        return fail(c, "fmi2DoStep: evaluating the update failed");
+    if (!all_finite(c->xt, m->nx)) return fail(c, "fmi2DoStep: the updated state is not finite");
+    memcpy(c->x, c->xt, sizeof(double) * (size_t)m->nx);
+    return fmi2OK;
+}
+
+/* ------------------------------------------------------------------ seeded noise */
+
+/* SplitMix64 (Steele, Lea & Flood 2014) at index i of the stream with key k. */
+static uint64_t splitmix64(uint64_t k, uint64_t i) {
+    uint64_t z = k + (i + 1u) * 0x9e3779b97f4a7c15ull;
+    z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ull;
+    z = (z ^ (z >> 27)) * 0x94d049bb133111ebull;
+    return z ^ (z >> 31);
+}
+
+static double open_unit(uint64_t r) { return ((double)(r >> 11) + 0.5) * 0x1.0p-53; }
+
+/* 1 when the seed parameter holds an integer in [0, 2^53). */
+static int valid_seed(double s) { return s >= 0.0 && s < 9007199254740992.0 && s == floor(s); }
+
+/* The noise samples of the step just taken (h > 0): N(0, 1/h) each, then counter + 1. */
+static void draw_noise(Instance *c, double h) {
+    const NswModel *m = c->m;
+    uint64_t key = splitmix64((uint64_t)c->p[m->noise_seed], 0x6e6f697365ull); /* "noise" */
+    uint64_t n = (uint64_t)c->x[m->noise_counter];
+    int j;
+    for (j = 0; j < m->noise_count; j++) {
+        uint64_t i = 2u * (n * (uint64_t)m->noise_count + (uint64_t)j);
+        double u1 = open_unit(splitmix64(key, i)), u2 = open_unit(splitmix64(key, i + 1u));
+        c->x[m->noise_first + j] =
+            sqrt(-2.0 * log(u1)) * cos(6.283185307179586 * u2) / sqrt(h);
+    }
+    c->x[m->noise_counter] = (double)(n + 1u);
+}
+
 /* ------------------------------------------------------------------------- RK4 */
 
 static int rk4_substep(Instance *c, double dt) {
@@ -444,6 +495,7 @@ static int allocate_arrays(Instance *c) {
     work_size(&m->init, &sa, &sr, &si, &sw);
     work_size(&m->project, &sa, &sr, &si, &sw);
     work_size(&m->matrices, &sa, &sr, &si, &sw);
+    work_size(&m->update, &sa, &sr, &si, &sw);
     c->x = nsw_alloc(c, (size_t)nx, d);
     c->u = nsw_alloc(c, (size_t)nu, d);
     c->p = nsw_alloc(c, (size_t)c->npar, d);
@@ -593,6 +645,10 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component comp) {
     if (c->m->has_integration_step && !(c->p[c->m->np] > 0.0))
         return fail(c, "fmi2ExitInitializationMode: 'integration_step' must be > 0 (got %g)",
                     c->p[c->m->np]);
+    if (c->m->noise_count > 0 && !valid_seed(c->p[c->m->noise_seed]))
+        return fail(c, "fmi2ExitInitializationMode: '%s' must be an integer in [0, 2^53) "
+                       "(got %.17g)",
+                    c->m->parameter_names[c->m->noise_seed], c->p[c->m->noise_seed]);
     if (c->m->kind == NSW_KIND_LINEAR) {
         int rc = eval_matrices(c);
         if (rc != 0)
@@ -958,8 +1014,10 @@ fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real currentCommunicationPoint,
                     c->stop_time);
     if (c->m->kind == NSW_KIND_LINEAR) s = step_linear(c, h);
     else if (c->m->kind == NSW_KIND_STATIC) s = fmi2OK; /* nothing to integrate */
+    else if (c->m->kind == NSW_KIND_DISCRETE) s = step_discrete(c, h);
     else s = step_ode(c, t0, h);
     if (s != fmi2OK) return s;
+    if (c->m->noise_count > 0) draw_noise(c, h);
     c->time = t0 + h;
     c->outputs_valid = 0;
     return fmi2OK;

@@ -26,7 +26,8 @@ typedef struct {
 typedef enum {
     NSW_KIND_ODE = 0,   /* x' = ode(x,u,p), y = output(x,u,p); fixed-step RK4 */
     NSW_KIND_LINEAR = 1, /* x' = A x + B u, y = C x + D u with (A,B,C,D) = matrices(p); exact ZOH */
-    NSW_KIND_STATIC = 2  /* no state (nx = 0): y = output(t, u, p) at the current time */
+    NSW_KIND_STATIC = 2, /* no state (nx = 0): y = output(t, u, p) at the current time */
+    NSW_KIND_DISCRETE = 3 /* x <- update(x, u, p, h) once per fmi2DoStep; y = output(x,u,p) */
 } NswKind;
 
 typedef struct {
@@ -46,6 +47,15 @@ typedef struct {
     NswFunction init;     /* (p) -> x0                (ODE and LINEAR kinds) */
     NswFunction project;  /* (x) -> x after each RK4 sub-step, optional */
     NswFunction matrices; /* (p) -> (A, B, C, D) dense, column major (LINEAR kind) */
+    NswFunction update;   /* (x, u, p, h) -> x at the end of the step (DISCRETE kind) */
+    /* Seeded noise (ODE kind; -1 / 0 when none): after every fmi2DoStep(t, h) the wrapper
+     * writes noise_count independent N(0, 1/h) draws (the mean over the step of white noise
+     * of unit intensity) into the states [noise_first, noise_first + noise_count), draw j of
+     * step n being SplitMix64 at counter 2 (n noise_count + j) (+1) of the seed parameter
+     * noise_seed, by Box-Muller; n is the state noise_counter (steps drawn so far), so the
+     * noise is a function of (seed, step) and FMU-state snapshots carry it.  The model keeps
+     * those states constant (zero derivative). */
+    int noise_first, noise_count, noise_counter, noise_seed;
 } NswModel;
 
 /* Hidden even when built without -fvisibility=hidden (e.g. by `fmpy compile`), so two
