@@ -38,6 +38,7 @@ from ._graph import (
     group_indices,
     laplacians,
 )
+from ._imu_kalman import IMU_KALMAN_INPUTS, IMU_KALMAN_OUTPUTS, imu_kalman_model
 from ._inner_loop_design import (
     AxisFigures,
     InnerLoopFigures,
@@ -68,7 +69,6 @@ from ._quadcopter import (
     quadcopter_model,
 )
 from ._reference import ReferenceInputError, ReferenceSolution, continuous_reference, sampled_reference
-from ._imu_kalman import IMU_KALMAN_INPUTS, IMU_KALMAN_OUTPUTS, imu_kalman_model
 from ._spec import ContinuousModel, DiscreteModel, NoiseStates, StaticModel, Variable
 from ._stability import (
     CertificateError,

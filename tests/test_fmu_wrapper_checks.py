@@ -14,7 +14,7 @@ from fmpy.fmi1 import FMICallException
 from fmu_helpers import Instance, Unit
 
 from niswarm.fmus import build_fmu, default_requests, extract_fmu
-from niswarm.models import controller_model, double_integrator_model
+from niswarm.models import controller_model, double_integrator_model, imu_kalman_model
 
 WARNINGS = ["-Wall", "-Wextra", "-Wpedantic", "-Werror"]
 RTOL = 1e-9  # NSW_TIME_RTOL in fmus/c/niswarm_fmi2.c, documented in docs/fmus.md
@@ -37,7 +37,7 @@ def ctrl(tmp_path_factory: pytest.TempPathFactory) -> Unit:
 def defaults(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
     out = tmp_path_factory.mktemp("defaults")
     return [build_fmu(r.model, out, integration_step=r.integration_step).path
-            for r in default_requests()]
+            for r in default_requests()] + [build_fmu(imu_kalman_model(), out).path]
 
 
 def _errors(inst: Instance) -> str:
