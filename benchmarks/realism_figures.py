@@ -5,8 +5,10 @@ Run ``python benchmarks/realism_figures.py`` (a few minutes on 2 cores) or with
 
 1. steady RMS and 95th percentile of ‖e_i‖ per group (second half of the first segment)
    for ``exp1_hardware`` / ``exp2_hardware`` with quadcopters, with the scenarios'
-   estimator and with raw fixes, and with one realism source at a time (the estimator
-   stays on unless "raw");
+   estimator (the on-board IMU filter, ``imu-kalman``) and with raw fixes, and with one
+   realism source at a time (the estimator stays on unless "raw"); then the scenarios with
+   the command-driven filter instead (``command-kalman``), and the IMU filter without its
+   innovation gate;
 2. for Exp 1 (no noise, no wind): the largest latency [steps] and the largest Bernoulli
    loss rate at which the formation still settles below 5 cm before the target moves
    (max_i ‖e_i‖ over t in [15, 25) s), double integrators and quadcopters, found by
@@ -83,6 +85,7 @@ def largest_settling_loss(plant: PlantKind, *, iterations: int) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer bisection steps")
+    parser.add_argument("--steady-only", action="store_true", help="only part 1 (no bisection)")
     args = parser.parse_args()
     print("1. steady ‖e_i‖ per group, first segment's second half (quadcopters)")
     for name in ("exp1_hardware", "exp2_hardware"):
@@ -95,10 +98,21 @@ def main() -> None:
             variants[f"{keep} only"] = {k: val for k, val in full.items() if k not in off}
         variants["measurement, raw"] = {k: val for k, val in raw.items()
                                         if k not in sources - {"measurement"}}
+        variants["no wind"] = {k: val for k, val in full.items() if k != "wind"}
+        command = {"kind": "command-kalman", "acceleration_psd": 0.003}
+        no_outliers = full["measurement"] | {"outlier_probability": 0.0}
+        variants["all, command-kalman"] = full | {"estimator": command,
+                                                  "measurement": no_outliers}
+        variants["no wind, cmd-kalman"] = {k: val for k, val in variants["all, command-kalman"].items()
+                                           if k != "wind"}
+        variants["no wind, no gate"] = variants["no wind"] | {
+            "estimator": full["estimator"] | {"gate": 0.0}}
         for label, data in variants.items():
             for g, (rms, p95, status) in _steady(data).items():
-                print(f"  {name:14s} {label:18s} group {g}: RMS {rms * 100:7.2f} cm   "
+                print(f"  {name:14s} {label:20s} group {g}: RMS {rms * 100:7.2f} cm   "
                       f"p95 {p95 * 100:7.2f} cm   ({status})")
+    if args.steady_only:
+        return
     print("2. Exp 1 settles below 5 cm (t in [15, 25) s): largest latency and loss rate")
     sc = loads_scenario(_exp1(PlantKind.DOUBLE_INTEGRATOR)).scenario
     eigs = np.concatenate([np.linalg.eigvals(b) for b in diagonal_blocks(scenario_topology(sc))])

@@ -9,21 +9,30 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from niswarm.fmus import BuiltFmu, FmuRequest, build_all, controller_request, plant_request
-from niswarm.models import PlantKind
+from niswarm.fmus import BuiltFmu, FmuRequest, build_all, build_fmu, controller_request, plant_request
+from niswarm.models import PlantKind, imu_kalman_model
 
-from .scenario._format import Scenario
+from .scenario._format import EstimatorKind, Scenario
 
-__all__ = ["ScenarioFmus", "scenario_requests", "build_scenario_fmus"]
+__all__ = ["ScenarioFmus", "build_estimator_fmu", "scenario_requests", "build_scenario_fmus"]
 
 
 @dataclass(frozen=True, slots=True)
 class ScenarioFmus:
-    """Built FMUs: the controller (None when the scenario names a third-party one) and
-    one plant FMU per plant kind the scenario uses without a third-party FMU."""
+    """Built FMUs: the controller (None when the scenario names a third-party one), one
+    plant FMU per plant kind the scenario uses without a third-party FMU, and the on-board
+    estimator (``estimator.kind = "imu-kalman"``; None: none, or not built yet)."""
 
     controller: BuiltFmu | None
     plants: dict[PlantKind, BuiltFmu]
+    estimator: BuiltFmu | None = None
+
+
+def build_estimator_fmu(scenario: Scenario, out_dir: Path, *, cache: bool = True) -> BuiltFmu | None:
+    """The on-board estimator FMU (``imu_kalman``) when ``scenario`` has one, else None."""
+    if scenario.estimator.kind is not EstimatorKind.IMU_KALMAN:
+        return None
+    return build_fmu(imu_kalman_model(), out_dir, cache=cache)
 
 
 def scenario_requests(scenario: Scenario) -> list[FmuRequest]:
@@ -56,4 +65,4 @@ def build_scenario_fmus(scenario: Scenario, out_dir: Path, *, cache: bool = True
     built = build_all(requests, out_dir, cache=cache)
     controller = next((b for r, b in zip(requests, built) if r.plant is None), None)
     plants = {r.plant: b for r, b in zip(requests, built) if r.plant is not None}
-    return ScenarioFmus(controller, plants)
+    return ScenarioFmus(controller, plants, build_estimator_fmu(scenario, out_dir, cache=cache))

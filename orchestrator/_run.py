@@ -8,20 +8,21 @@ import shutil
 import tempfile
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from importlib import metadata
 from pathlib import Path
 from typing import Any
 
 from niswarm.models import PlantKind, diagonal_blocks, plant_spec
 
-from ._fmus import ScenarioFmus, build_scenario_fmus
+from ._fmus import ScenarioFmus, build_estimator_fmu, build_scenario_fmus
 from .master._algorithm import AlgorithmKind, algorithm_for
 from .master._estimator import CommandKalmanFilter
 from .master._execution import Execution, LoopPath, Manipulator, Observer, RunStatus, StatusKind
 from .master._interrupt import terminate_as_interrupt
-from .master._manipulators import PositionDelay, PositionNoise
+from .master._manipulators import FixHold, PositionDelay, PositionNoise, PositionOutliers
 from .master._observers import Progress, Recorder
+from .master._onboard import OnboardEstimator
 from .master._radio import BernoulliLoss, GilbertElliottLoss, LossProcess, RadioLink
 from .master._streams import RandomStream, stream_generator
 from .master._structure import SystemStructure
@@ -164,7 +165,7 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
     loaded = _loaded(scenario, allow_unstable)
     if not allow_unstable:
         _refuse_unstable(loaded)
-    sc = with_plant(loaded.scenario, plant) if plant else loaded.scenario
+    sc = _with_imu_seeds(with_plant(loaded.scenario, plant) if plant else loaded.scenario)
     loaded = LoadedScenario(sc, loaded.source, loaded.text)
     out = Path(out_dir) if out_dir is not None else None
     with contextlib.ExitStack() as stack:
@@ -177,6 +178,8 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
         build0 = time.perf_counter()
         if fmus is None:
             fmus = build_scenario_fmus(sc, fmu_dir, cache=cache)
+        if fmus.estimator is None:  # e.g. FMUs prebuilt for a sweep: the estimator here
+            fmus = replace(fmus, estimator=build_estimator_fmu(sc, fmu_dir, cache=cache))
         build = time.perf_counter() - build0
         structure = SystemStructure.build(
             loaded, plant_fmus={k: b.path for k, b in fmus.plants.items()},
@@ -186,8 +189,10 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
         workdir = scratch / "work"
         workdir.mkdir()
         radio = _radio_link(sc)
+        onboard = _onboard_estimator(sc, structure, fmus, scratch / "estimator")
         execution = Execution(structure, workdir=workdir, algorithm=algorithm_for(algorithm),
-                              observers=all_observers, manipulators=_manipulators(sc, radio),
+                              observers=all_observers,
+                              manipulators=_manipulators(sc, radio, onboard),
                               wind=_wind_field(sc, structure.m), loop=loop, threads=threads)
         wall0 = time.perf_counter()
         status = execution.run()
@@ -204,6 +209,8 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
                 "complete": status.kind is StatusKind.COMPLETED}
             if radio is not None:
                 _add_radio(metrics, radio.statistics().summary(structure.agent_names))
+            if onboard is not None:
+                metrics["estimator"] = onboard.statistics.summary()
         hashes = execution.fmu_hashes()
         if stage is not None and out is not None:  # built FMUs are published into out/fmus
             hashes = {_moved(p, stage.path, stage.out): h for p, h in hashes.items()}
@@ -291,16 +298,69 @@ def _radio_link(scenario: Scenario) -> RadioLink | None:
                      rng=stream_generator(scenario.seed, RandomStream.RADIO))
 
 
-def _manipulators(scenario: Scenario, radio: RadioLink | None) -> list[Manipulator]:
-    """The scenario's measurement chain: sensor noise, the agent's estimator, then the
-    radio (loss, report rate), then the link latency; randomness only from Generators derived from the
-    scenario's ``seed``, one stream per source."""
+def _with_imu_seeds(sc: Scenario) -> Scenario:
+    """With the on-board estimator, every built-in quadcopter gets the seed of its IMU
+    noise (``imu_seed``) from the scenario's IMU stream, one per agent in file order."""
+    if sc.estimator.kind is not EstimatorKind.IMU_KALMAN:
+        return sc
+    seeds = stream_generator(sc.seed, RandomStream.IMU).integers(0, 2**53, size=len(sc.agents))
+    agents = []
+    for agent, seed in zip(sc.agents, seeds):
+        plant = agent.plant or sc.plant
+        if plant.fmu is None and plant.model is PlantKind.QUADCOPTER:
+            plant = plant.model_copy(update={"parameters": {**plant.parameters,
+                                                            "imu_seed": float(seed)}})
+            agent = agent.model_copy(update={"plant": plant})
+        agents.append(agent)
+    return sc.model_copy(update={"agents": tuple(agents)})
+
+
+def _onboard_estimator(sc: Scenario, structure: SystemStructure, fmus: ScenarioFmus,
+                       workdir: Path) -> OnboardEstimator | None:
+    """One estimator FMU instance per agent (``estimator.kind = "imu-kalman"``), started at
+    the agent's initial position at rest; None without one."""
+    est = sc.estimator
+    if est.kind is not EstimatorKind.IMU_KALMAN or fmus.estimator is None:
+        return None
+    by_name = {a.name: a for a in sc.agents}
+    fix_std = est.fix_std or sc.measurement.position_noise_std
+    parameters = []
+    for name in structure.agent_names:
+        agent = by_name[name]
+        plant = agent.plant or sc.plant
+        gravity = plant.parameters.get("gravity", plant_spec(plant.model).parameter_defaults.get(
+            "gravity", 9.81)) if plant.fmu is None else 9.81
+        parameters.append({"acceleration_psd": est.acceleration_psd, "bias_psd": est.bias_psd,
+                           "fix_std": fix_std, "gate": est.gate, "gravity": gravity,
+                           "init_pos_std": fix_std,
+                           **{f"init_pos.{c}": v for c, v in zip("xyz", agent.position)}})
+    workdir.mkdir(parents=True, exist_ok=True)
+    return OnboardEstimator(fmu=fmus.estimator.path, workdir=workdir, names=structure.agent_names,
+                            parameters=parameters, step=structure.step,
+                            t_end=structure.time(structure.n_steps),
+                            fix_every=sc.measurement.fix_every)
+
+
+def _manipulators(scenario: Scenario, radio: RadioLink | None,
+                  onboard: OnboardEstimator | None = None) -> list[Manipulator]:
+    """The scenario's measurement chain: sensor noise, outliers, the agent's estimator (or
+    the last fix held between fixes), then the radio (loss, report rate), then the link
+    latency; randomness only from Generators derived from the scenario's ``seed``, one
+    stream per source."""
     m = scenario.measurement
     out: list[Manipulator] = []
     if m.position_noise_std > 0.0:
         out.append(PositionNoise(std=m.position_noise_std,
                                  rng=stream_generator(scenario.seed, RandomStream.POSITION_NOISE)))
+    if m.outlier_probability > 0.0:
+        out.append(PositionOutliers(probability=m.outlier_probability,
+                                    distance=m.outlier_distance, every=m.fix_every,
+                                    rng=stream_generator(scenario.seed, RandomStream.OUTLIERS)))
     est = scenario.estimator
+    if onboard is not None:
+        out.append(onboard)
+    elif m.fix_every > 1:
+        out.append(FixHold(every=m.fix_every))
     if est.kind is EstimatorKind.COMMAND_KALMAN:
         out.append(CommandKalmanFilter(step=scenario.simulation.communication_step,
                                        acceleration_psd=est.acceleration_psd,

@@ -28,8 +28,9 @@ from ._execution import (
 )
 from ._guards import DivergenceError
 from ._interrupt import Terminated, terminate_as_interrupt
-from ._manipulators import PositionDelay, PositionNoise
+from ._manipulators import FixHold, PositionDelay, PositionNoise, PositionOutliers
 from ._observers import Progress, Recorder
+from ._onboard import EstimatorStatistics, OnboardEstimator
 from ._proxy import FmuCrashed, FmuWorker, ProxySlave, SlaveFactory
 from ._radio import BernoulliLoss, GilbertElliottLoss, LinkStatistics, LossProcess, RadioLink
 from ._slave import FmuError, FmuUnit, PortBlock, Slave
@@ -39,7 +40,8 @@ from ._wind import DrydenTurbulence, ShapingFilter, WindField, dryden_filter
 
 __all__ = [
     "AgentSlaves", "Algorithm", "AlgorithmKind", "BatchLibrary", "BernoulliLoss",
-    "CommandKalmanFilter", "DivergenceError", "DrydenTurbulence", "Execution", "FmuChoice",
+    "CommandKalmanFilter", "DivergenceError", "EstimatorStatistics", "FixHold",
+    "OnboardEstimator", "PositionOutliers", "DrydenTurbulence", "Execution", "FmuChoice",
     "FmuCrashed", "FmuError", "FmuUnit", "FmuWorker", "GilbertElliottLoss", "JacobiAlgorithm",
     "LinkStatistics", "LossProcess", "Manipulator", "Measurement", "Observer", "PortBlock",
     "PositionDelay", "PositionNoise", "Progress", "ProxySlave", "RadioLink", "RandomStream",

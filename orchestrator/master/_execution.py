@@ -182,6 +182,10 @@ class Measurement(NamedTuple):
             the first manipulator, the previous manipulator's output for the next.
         command: (m, 3) the acceleration command held over the last step [m/s²]
             (read-only; zeros at the first point), or None when not given.
+        plant_outputs: (m, n) the plant outputs named by ``plant_output_names`` at this
+            point (read-only): the union of every manipulator's ``plant_outputs``
+            attribute (e.g. the IMU for an on-board estimator); None when none asks.
+        plant_output_names: the column names of ``plant_outputs``.
     """
 
     k: int
@@ -189,10 +193,18 @@ class Measurement(NamedTuple):
     true: NDArray[np.float64]
     measured: NDArray[np.float64]
     command: NDArray[np.float64] | None = None
+    plant_outputs: NDArray[np.float64] | None = None
+    plant_output_names: tuple[str, ...] = ()
 
 
 class Manipulator(Protocol):
-    """Changes what the base station measures (sensor noise, link delay, ...)."""
+    """Changes what the base station measures (sensor noise, link delay, ...).
+
+    Optional: a ``plant_outputs`` attribute (names of plant outputs it needs in
+    :attr:`Measurement.plant_outputs`, read from every plant at every point) and a
+    ``close()`` method, called once when the execution frees its slaves (e.g. to free the
+    FMU instances of an on-board estimator).
+    """
 
     def measure(self, point: Measurement) -> NDArray[np.float64]:
         """Return the (m, 3) positions the base station receives at ``point`` [m].
@@ -291,6 +303,8 @@ class Execution:
         self._controllers: list[Slave] = []
         self._batched = False
         self._wind_in: RealBatch | None = None
+        self._sensor_out: RealBatch | None = None  # plant outputs manipulators ask for
+        self._sensor_names: tuple[str, ...] = ()
         self._chunk_start, self._chunk_b = 0, np.zeros((0, m, 3))
         self._chunk_h, self._chunk_r = np.zeros((0, m, 3)), np.zeros((0, tau, 3))
         self._extras: tuple[str, ...] = ()
@@ -388,6 +402,11 @@ class Execution:
                                    [c.block(CONTROLLER_OUTPUTS) for c in controllers])
         self._wind_in = (RealBatch(lib, RealCall.SET, plants, [p.block(WIND_INPUTS) for p in plants])
                          if self.wind is not None else None)
+        self._sensor_names = tuple(dict.fromkeys(
+            n for mp in self.manipulators for n in getattr(mp, "plant_outputs", ())))
+        if self._sensor_names:
+            self._sensor_out = RealBatch(lib, RealCall.GET, plants,
+                                         [p.block(self._sensor_names) for p in plants])
         self._step = StepBatch(lib, self.slaves)
         self._extra = _read_only(self._plant_out.values[:, 3:])  # its buffer is never reallocated
         self._path, self._path_reason = self._choose_path(lib)
@@ -422,6 +441,9 @@ class Execution:
             return LoopPath.PYTHON, "an out-of-process FMU is called from Python"
         if lib.loop is None:
             return LoopPath.PYTHON, "no C compiler: the batch loop is not compiled"
+        if self._sensor_names:
+            return LoopPath.PYTHON, ("an on-board estimator (FMU per agent) is stepped by its "
+                                     "manipulator in Python")
         if self.manipulators:
             return LoopPath.PYTHON, "manipulators run in Python"
         if self.wind is not None:
@@ -450,9 +472,14 @@ class Execution:
     def _measure(self) -> None:
         k, t = self._k, self.structure.time(self._k)
         true, command = self._views[0], self._views[2]  # u still holds u_{k-1}
+        sensors = None
+        if self._sensor_out is not None:
+            self._sensor_out(t)
+            sensors = _read_only(self._sensor_out.values)
         measured = true
         for manipulator in self.manipulators:
-            out = manipulator.measure(Measurement(k, t, true, measured, command))
+            out = manipulator.measure(Measurement(k, t, true, measured, command, sensors,
+                                                  self._sensor_names))
             if not (isinstance(out, np.ndarray) and out.shape == self._y.shape):
                 raise TypeError(f"{type(manipulator).__name__}.measure must return an array of "
                                 f"shape {self._y.shape} (got {getattr(out, 'shape', type(out))})")
@@ -653,6 +680,10 @@ class Execution:
         that called :meth:`instantiate` directly)."""
         if self._native is not None:
             self._native.close()  # worker threads stop before any instance is freed
+        for manipulator in self.manipulators:
+            close = getattr(manipulator, "close", None)
+            if callable(close):
+                close()
         for slave in (*self._controllers, *self._plants):
             try:
                 slave.terminate()

@@ -22,6 +22,8 @@ class RandomStream(enum.IntEnum):
     POSITION_NOISE = 0  # the root stream: default_rng(seed)
     RADIO = 1
     WIND = 2
+    OUTLIERS = 3  # Loco Positioning outliers (measurement.outlier_*)
+    IMU = 4  # the seed of each agent's IMU noise, drawn inside its plant FMU
 
 
 def stream_generator(seed: int, stream: RandomStream) -> np.random.Generator:

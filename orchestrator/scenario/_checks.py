@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from niswarm.models import plant_spec
+from niswarm.models import PlantKind, plant_spec
 
 from ._format import (
     CircleFormation,
@@ -352,12 +352,25 @@ def _wind(sc: Scenario) -> Found:
 
 
 def _estimator(sc: Scenario) -> Found:
-    """A Kalman filter needs a fix noise: its own ``fix_std`` or the applied one."""
-    est = sc.estimator
-    if (est.kind is EstimatorKind.COMMAND_KALMAN and est.fix_std is None
-            and sc.measurement.position_noise_std == 0):
+    """A Kalman filter needs a fix noise: its own ``fix_std`` or the applied one; the IMU
+    filter needs plants with an IMU; fixes less often than every step need a filter that
+    knows it (or none)."""
+    est, meas = sc.estimator, sc.measurement
+    if (est.kind is not EstimatorKind.NONE and est.fix_std is None
+            and meas.position_noise_std == 0):
         yield "estimator.fix_std", ("must be given when measurement.position_noise_std is 0 "
                                     "(the filter needs a fix noise > 0)")
+    if est.kind is EstimatorKind.IMU_KALMAN:
+        kinds = sorted({(a.plant or sc.plant).model.value for a in sc.agents
+                        if (a.plant or sc.plant).fmu is None} - {PlantKind.QUADCOPTER.value})
+        if kinds:
+            yield "estimator.kind", ("'imu-kalman' needs plants with IMU outputs (imu.acc.*): "
+                                     f"the built-in 'quadcopter' (got {', '.join(kinds)})")
+    if est.kind is EstimatorKind.COMMAND_KALMAN and meas.fix_every > 1:
+        yield "measurement.fix_every", ("must be 1 with estimator.kind = 'command-kalman' (it "
+                                        "expects a fix at every step; use 'imu-kalman')")
+    if meas.outlier_probability > 0 and meas.outlier_distance == 0:
+        yield "measurement.outlier_distance", "must be > 0 when outlier_probability > 0 (got 0)"
 
 
 def _any_drag(sc: Scenario) -> bool:
@@ -393,7 +406,7 @@ _CHECKS: tuple[tuple[Callable[[Scenario], Found], frozenset[str]], ...] = (
     (_record_grid, frozenset({"simulation", "outputs", "targets", "groups"})),
     (_radio, frozenset({"radio"})),
     (_wind, frozenset({"wind", "plant", "agents"})),
-    (_estimator, frozenset({"estimator", "measurement"})),
+    (_estimator, frozenset({"estimator", "measurement", "plant", "agents"})),
     (_delay, frozenset({"simulation", "measurement"})),
     (_initial_state, frozenset({"controller", "agents"})),
 )

@@ -373,6 +373,12 @@ class Measurement(_Record):
 
     position_noise_std: float = Field(0.0, ge=0, description="[m] per axis")
     delay_steps: int = Field(0, ge=0, description="link latency in communication steps")
+    # Loco Positioning fixes (issue 10, docs/realism.md): one fix every `fix_every`
+    # communication steps (held in between without an estimator), each an outlier with
+    # `outlier_probability`, displaced `outlier_distance` in a uniform random direction.
+    fix_every: int = Field(1, ge=1, description="fix period [communication steps]")
+    outlier_probability: float = Field(0.0, ge=0, lt=1, description="P(outlier) per fix")
+    outlier_distance: float = Field(0.0, ge=0, description="[m] displacement of an outlier")
 
 
 # --------------------------------------------------------------------------- flight realism
@@ -440,11 +446,14 @@ class Wind(_Record):
 
 class EstimatorKind(enum.StrEnum):
     """What turns the fixes into the position the agent reports (``estimator.kind``):
-    ``none`` (the raw fix) or ``command-kalman`` (a steady-state Kalman filter on the
-    constant-velocity model driven by the agent's acceleration command)."""
+    ``none`` (the raw fix), ``command-kalman`` (a steady-state Kalman filter on the
+    constant-velocity model driven by the agent's acceleration command) or ``imu-kalman``
+    (the on-board estimator FMU per agent: a Kalman filter fusing the plant's IMU with the
+    fixes, with an innovation gate)."""
 
     NONE = "none"
     COMMAND_KALMAN = "command-kalman"
+    IMU_KALMAN = "imu-kalman"
 
 
 class Estimator(_Record):
@@ -459,6 +468,9 @@ class Estimator(_Record):
     kind: EstimatorKind = EstimatorKind.NONE
     acceleration_psd: float = Field(0.01, gt=0, description="q [m^2/s^3]")
     fix_std: float | None = Field(None, gt=0, description="[m]; default measurement.position_noise_std")
+    # imu-kalman only (docs/realism.md)
+    bias_psd: float = Field(1e-4, ge=0, description="imu-kalman: bias random walk q_b [m^2/s^5]")
+    gate: float = Field(16.27, ge=0, description="imu-kalman: innovation gate on d^2 (chi^2, 3 dof); 0: none")
 
 
 class Outputs(_Record):
