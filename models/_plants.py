@@ -8,7 +8,8 @@ ports, so one can stand in for another:
   ``wind.x/y/z`` [m/s] (air velocity at the vehicle, ENU; acts through the drag
   parameters ``drag_xy``, ``drag_z`` [1/s], 0 by default);
 - outputs ``pos.*`` [m], ``vel.*`` [m/s], ``q.w/x/y/z`` (attitude, wxyz), ``omega.*``
-  [rad/s]; the quadcopter adds ``thrust.1..4`` [N];
+  [rad/s]; the quadcopter adds ``thrust.1..4`` [N] and its IMU ``imu.acc.*`` [m/s²],
+  ``imu.gyro.*`` [rad/s];
 - parameters ``init_pos.*``, ``init_vel.*`` (and ``init_yaw``, physical parameters for the
   quadcopter).
 """
