@@ -153,3 +153,20 @@ def test_validation_says_where_the_sensing_does_not_fit(change: dict, path: str)
     data.update(change)
     problems = validate_scenario(data)
     assert [p.path for p in problems] == [path], problems
+
+
+def test_the_gate_drops_the_outliers_in_the_loop_at_a_lower_fix_rate() -> None:
+    """Fixes every 2nd step, 20 % of them 2 m off (d^2 ~ 400 against the gate's 16.27):
+    the filter is given a fix at exactly the even points and rejects the outliers, so the
+    rejections are Binomial(fixes, 0.2) plus the gate's 0.1 % of good fixes."""
+    p = 0.2
+    estimator = {"kind": "imu-kalman", "acceleration_psd": QA, "bias_psd": QB}
+    measurement = {"position_noise_std": SIGMA, "fix_every": 2, "outlier_probability": p,
+                   "outlier_distance": 2.0}
+    result, probe = _run(_exp1(10.0, measurement=measurement, estimator=estimator))
+    stats = result.metrics["estimator"]
+    n = 4 * 501  # points 0, 2, ..., 1000 for 4 agents
+    assert stats["fixes"] == n and stats["accepted"] + stats["rejected"] == n
+    assert abs(stats["rejected"] - p * n) < 3 * math.sqrt(n * p * (1 - p)) + 0.003 * n
+    err = (np.array(probe.seen) - np.array(probe.y))[500:]
+    assert np.sqrt((err**2).mean()) < 0.2 * SIGMA  # the outliers did not reach the estimate
