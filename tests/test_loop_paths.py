@@ -22,6 +22,7 @@ from niswarm.orchestrator import (
     load_scenario,
     run_scenario,
 )
+from niswarm.orchestrator.scenario import LossModel
 
 _FIELDS = ("t", "y", "e", "xi", "u", "r", "h", "c", "q", "thrust")
 
@@ -160,15 +161,14 @@ def test_a_block_of_draws_is_the_per_point_draws() -> None:
 
 
 def test_other_manipulators_fall_back_to_the_python_path() -> None:
-    hardware = load_scenario(SCENARIOS / "exp1_hardware.toml")  # estimator and radio
-    sc = hardware.scenario
-    short = type(hardware)(sc.model_copy(update={"simulation": sc.simulation.model_copy(
-        update={"duration": 1.0})}), hardware.source, hardware.text)
-    auto = run_scenario(short)
-    ref = run_scenario(short, loop=LoopPath.PYTHON)
+    loaded = _loaded("exp1.toml", duration=1.0, position_noise_std=0.01)
+    sc = loaded.scenario
+    lossy = type(loaded)(sc.model_copy(update={"radio": sc.radio.model_copy(
+        update={"loss": LossModel.BERNOULLI, "loss_probability": 0.2})}), loaded.source, loaded.text)
+    auto = run_scenario(lossy)
+    ref = run_scenario(lossy, loop=LoopPath.PYTHON)
     assert auto.run_info["loop_path"] == "python"
-    assert auto.run_info["loop_path_reason"].startswith("manipulator ")
-    assert auto.run_info["loop_path_reason"].endswith(" runs in Python")
+    assert auto.run_info["loop_path_reason"] == "manipulator RadioLink runs in Python"
     _same(ref, auto)
 
 
