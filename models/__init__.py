@@ -8,6 +8,7 @@
   integrator as FMU-ready specs; the plant catalogue (:func:`plant_spec`).
 """
 
+from ._agent_loop import AgentAxes, quadcopter_agent
 from ._assumptions import Assumption, AssumptionReport, AssumptionResult, check_assumptions
 from ._base_station import (
     BASE_STATION_NAME,
@@ -23,7 +24,7 @@ from ._base_station import (
     TargetWaypoints,
     base_station_model,
 )
-from ._certificate import Certificate, GroupStability, ModeStability, SampledDataCheck, certificate
+from ._certificate import AgentLoopCheck, Certificate, GroupStability, ModeStability, SampledDataCheck, certificate
 from ._controller import controller_model
 from ._double_integrator import double_integrator_model
 from ._formation import FormationCheck, SingularLaplacianError, check_formation_weights, formation_weights
@@ -58,7 +59,7 @@ from ._plants import (
     PlantSpec,
     plant_spec,
 )
-from ._quad_params import QuadcopterParams, QuadcopterParamsError
+from ._quad_params import ATTITUDE_POLE, YAW_POLE, QuadcopterParams, QuadcopterParamsError
 from ._quadcopter import (
     BANDWIDTH_XY,
     BANDWIDTH_Z,
@@ -86,7 +87,7 @@ from ._version import __version__
 
 __all__ = [
     # theory core
-    "__version__", "Assumption", "AssumptionReport", "AssumptionResult", "Certificate",
+    "__version__", "AgentAxes", "AgentLoopCheck", "quadcopter_agent", "Assumption", "AssumptionReport", "AssumptionResult", "Certificate",
     "CertificateError", "DirectedEdge", "FormationCheck", "GroupStability", "LTIError",
     "Laplacians", "ModeStability", "NICheckMethod", "NICondition", "NIFailure", "NIReport", "Pin",
     "ReferenceInputError", "ReferenceSolution", "SampledDataCheck", "SigmaSweep",
@@ -98,7 +99,7 @@ __all__ = [
     "sampled_reference", "sampled_spectral_radius", "settle_time", "spectral_radius_map",
     "stable_sigma_range", "tracking_error", "worst_agent_error",
     # quadcopter plant + inner loop
-    "AxisFigures", "BANDWIDTH_XY", "BANDWIDTH_Z", "InnerLoopFigures", "InnerLoopGains",
+    "ATTITUDE_POLE", "YAW_POLE", "AxisFigures", "BANDWIDTH_XY", "BANDWIDTH_Z", "InnerLoopFigures", "InnerLoopGains",
     "QuadcopterParams", "QuadcopterParamsError", "RISE_TIME_90", "RISE_TIME_90_YAW",
     "RISE_TIME_90_Z", "design_inner_loop_gains", "inner_loop_figures", "quadcopter_model",
     # FMU-ready models

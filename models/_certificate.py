@@ -8,11 +8,15 @@ triangular (Assumption 2), the closed loop's modes are those of each diagonal bl
     s^2 den(s) - sigma lam num(s) = 0.
 
 The sampled-data check models a co-simulation master with communication step ``h``
-(see :mod:`._stability`).
+(see :mod:`._stability`).  ``agents`` adds the same checks with other agent models in
+place of the double integrator, e.g. the quadcopter's closed inner loop per axis
+(:func:`quadcopter_agent`): :class:`AgentLoopCheck`, including the latency
+``delay_steps`` of the link.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -23,10 +27,20 @@ from ._assumptions import AssumptionReport, check_assumptions
 from ._formation import FormationCheck, SingularLaplacianError, check_formation_weights
 from ._graph import Topology, diagonal_blocks, laplacians
 from ._ni import NIReport, check_sni
-from ._stability import closed_loop_roots, largest_stable_step, mode_spectral_radius, positive, siso_state_space
+from ._stability import (
+    CertificateError,
+    closed_loop_roots,
+    delayed_spectral_radius,
+    largest_stable_delay,
+    largest_stable_step,
+    mode_spectral_radius,
+    positive,
+    siso_state_space,
+)
 from ._tf import StateSpace, TransferFunction, discretise_zoh
 
-__all__ = ["Certificate", "GroupStability", "ModeStability", "SampledDataCheck", "certificate"]
+__all__ = ["AgentLoopCheck", "Certificate", "GroupStability", "ModeStability",
+           "SampledDataCheck", "certificate"]
 
 FloatArray = NDArray[np.float64]
 NETWORK = "<network>"
@@ -76,6 +90,60 @@ class SampledDataCheck:
         return self.spectral_radius < 1.0
 
 
+@dataclass(frozen=True, slots=True)
+class AgentLoopCheck:
+    """The loop with one agent model ``P(s) = p/u`` (label e.g. ``"quadcopter horizontal"``).
+
+    ``groups`` hold the continuous roots per mode, each mode's ``spectral_radius`` at
+    ``sampled.step`` without latency; ``delayed_spectral_radius`` is the largest over the
+    modes with the link latency ``delay_steps``; ``max_stable_delay`` the largest stable
+    latency [steps] (None: stable up to 100 steps).
+    """
+
+    label: str
+    groups: tuple[GroupStability, ...]
+    sampled: SampledDataCheck
+    delay_steps: int
+    delayed_spectral_radius: float
+    max_stable_delay: int | None
+
+    @property
+    def stable(self) -> bool:
+        return (all(g.stable for g in self.groups) and self.sampled.stable
+                and self.delayed_spectral_radius < 1.0)
+
+    def problems(self) -> tuple[str, ...]:
+        """One message per failed condition of this agent model."""
+        out = [f"{self.label}: group '{g.group}': closed-loop pole {_cstr(m.slowest)} for "
+               f"eigenvalue {_cstr(m.eigenvalue)} is not in Re s < 0"
+               for g in self.groups for m in g.modes if not m.stable]
+        if not self.sampled.stable:
+            out.append(f"{self.label}: sampled-data loop unstable at step "
+                       f"{self.sampled.step:g} s (spectral radius "
+                       f"{self.sampled.spectral_radius:.6g})")
+        if self.delayed_spectral_radius >= 1.0 and self.delay_steps:
+            out.append(f"{self.label}: unstable with a latency of {self.delay_steps} steps "
+                       f"(spectral radius {self.delayed_spectral_radius:.6g}; largest stable "
+                       f"latency {self.max_stable_delay} steps)")
+        return tuple(out)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dictionary."""
+        return {"label": self.label, "stable": self.stable,
+                "groups": [{"group": g.group, "stable": g.stable, "slowest": _cjson(g.slowest.slowest),
+                            "modes": [{"eigenvalue": _cjson(m.eigenvalue),
+                                       "slowest": _cjson(m.slowest), "stable": m.stable,
+                                       "spectral_radius": m.spectral_radius} for m in g.modes]}
+                           for g in self.groups],
+                "sampled": {"step": self.sampled.step,
+                            "spectral_radius": self.sampled.spectral_radius,
+                            "stable": self.sampled.stable,
+                            "max_stable_step": self.sampled.max_stable_step},
+                "delay_steps": self.delay_steps,
+                "delayed_spectral_radius": self.delayed_spectral_radius,
+                "max_stable_delay": self.max_stable_delay}
+
+
 @dataclass(frozen=True, slots=True, eq=False)
 class Certificate:
     """Theorem 2's conditions and the closed-loop figures for one scenario."""
@@ -88,6 +156,7 @@ class Certificate:
     groups: tuple[GroupStability, ...]
     sampled: SampledDataCheck
     notes: tuple[str, ...]
+    agents: tuple[AgentLoopCheck, ...] = ()
 
     @property
     def dc_gain(self) -> float | None:
@@ -107,7 +176,7 @@ class Certificate:
     @property
     def ok(self) -> bool:
         return (self.ni.ok and self.assumptions.ok and self.continuous_stable
-                and self.sampled.stable)
+                and self.sampled.stable and all(a.stable for a in self.agents))
 
     def problems(self) -> tuple[str, ...]:
         """One human message per failed condition (empty when ``ok``)."""
@@ -119,6 +188,7 @@ class Certificate:
         if not self.sampled.stable:
             out.append(f"sampled-data loop unstable at step {self.sampled.step:g} s "
                        f"(spectral radius {self.sampled.spectral_radius:.6g})")
+        out += [msg for a in self.agents for msg in a.problems()]
         return tuple(out)
 
     def to_dict(self) -> dict[str, Any]:
@@ -159,16 +229,22 @@ class Certificate:
                         "spectral_radius": self.sampled.spectral_radius,
                         "stable": self.sampled.stable,
                         "max_stable_step": self.sampled.max_stable_step},
+            "agents": [a.to_dict() for a in self.agents],
             "notes": list(self.notes),
             "problems": list(self.problems()),
         }
 
 
 def certificate(*, controller: TransferFunction | StateSpace, sigma: float,
-                topology: Topology, step: float) -> Certificate:
+                topology: Topology, step: float,
+                agents: Sequence[tuple[str, TransferFunction | StateSpace]] = (),
+                delay_steps: int = 0) -> Certificate:
     """Check Theorem 2's conditions and compute the closed-loop figures.
 
-    ``sigma`` > 0 is the control gain, ``step`` [s] the communication step.  Modes are
+    ``sigma`` > 0 is the control gain, ``step`` [s] the communication step.  ``agents``:
+    ``(label, P(s))`` agent models checked besides the double integrator (continuous roots,
+    sampled loop, largest stable step and the loop with ``delay_steps`` of latency), e.g.
+    ``quadcopter_agent(params).items()``; their stability is part of ``ok``.  Modes are
     taken per group from the eigenvalues of ``L_ii`` (block triangular ``L_f``); when
     the groups form a cycle (Assumption 2 fails) the eigenvalues of the whole ``L_f``
     are used instead (group ``"<network>"``).  The largest stable step comes from
@@ -195,10 +271,39 @@ def certificate(*, controller: TransferFunction | StateSpace, sigma: float,
     max_step = largest_stable_step(ss, sigma=sigma, eigenvalues=all_eigs)
     label = (str(controller) if isinstance(controller, TransferFunction)
              else f"state space ({ss.n_states} states)")
+    if delay_steps < 0:
+        raise CertificateError(f"'delay_steps' must be >= 0 (got {delay_steps})")
+    checks = tuple(_agent_check(name, agent, ss, sigma, step, eig_sets, all_eigs, delay_steps)
+                   for name, agent in agents)
     return Certificate(controller=label, sigma=float(sigma), ni=check_sni(controller),
                        assumptions=assumptions, formation=formation, groups=groups,
                        sampled=SampledDataCheck(float(step), radius, max_step),
-                       notes=tuple(notes))
+                       notes=tuple(notes), agents=checks)
+
+
+def _agent_check(label: str, agent: TransferFunction | StateSpace, ss: StateSpace,
+                 sigma: float, step: float, eig_sets: list[tuple[str, NDArray[Any]]],
+                 all_eigs: NDArray[Any], delay: int) -> AgentLoopCheck:
+    groups = []
+    for name, eigs in eig_sets:
+        modes = []
+        for lam in eigs:
+            value = complex(lam) if np.imag(lam) != 0 else float(np.real(lam))
+            roots = closed_loop_roots(ss, sigma=sigma, eigenvalue=value, agent=agent)
+            slowest = _slowest(roots)
+            rho = delayed_spectral_radius(ss, sigma=sigma, eigenvalues=[value], step=step,
+                                          delay_steps=0, agent=agent)
+            modes.append(ModeStability(value, tuple(complex(r) for r in sorted(roots, key=_root_key)),
+                                       slowest, bool(slowest.real < 0), rho))
+        groups.append(GroupStability(name, tuple(modes)))
+    radius = max(m.spectral_radius for g in groups for m in g.modes)
+    max_step = largest_stable_step(ss, sigma=sigma, eigenvalues=all_eigs, agent=agent)
+    delayed = delayed_spectral_radius(ss, sigma=sigma, eigenvalues=all_eigs, step=step,
+                                      delay_steps=delay, agent=agent)
+    max_delay = largest_stable_delay(ss, sigma=sigma, eigenvalues=all_eigs, step=step,
+                                     max_delay=100, agent=agent)
+    return AgentLoopCheck(label, tuple(groups), SampledDataCheck(float(step), radius, max_step),
+                          int(delay), delayed, max_delay)
 
 
 def _mode_eigenvalues(topology: Topology,

@@ -11,9 +11,12 @@ Design (docs/quadcopter.md):
    ``b3d = A / |A|``; the heading ``yaw_cmd`` fixes ``b1d`` (Mellinger & Kumar 2011).
 3. **Collective thrust** (:func:`collective_thrust`): ``f = m A · b3`` (Lee, Leok &
    McClamroch 2010), clamped to the collective range.
-4. **Attitude** (:func:`attitude_torque`): geometric PD on SO(3) (Lee et al. 2010),
-   ``tau = I (-Kp e_R - Kd omega) + omega × I omega`` with per-axis gains (roll/pitch,
-   yaw) and a tilt-prioritised error: roll/pitch from the reduced attitude
+4. **Attitude** (:func:`attitude_torque`): the Crazyflie firmware's cascade, attitude P
+   -> body-rate PD, on a geometric SO(3) error (Lee et al. 2010): rate set-point
+   ``w_d = -K_a e_R``, angular-acceleration command ``alpha = K_w (w_d - w) - K_d w'``
+   (the rate loop's D term, on the measured rate: ``w'`` from the motor thrusts, see
+   :func:`angular_acceleration`), torque ``tau = I alpha + w × I w``; per-axis gains
+   (roll/pitch, yaw) and a tilt-prioritised error: roll/pitch from the reduced attitude
    ``Rᵀ(b3d × b3)``, yaw from the z component of ``½ vee(R_dᵀ R - Rᵀ R_d)``.
 5. **Allocation** (:func:`allocate`): X-frame mixer inverse; the yaw torque yields
    first (clamped to what the motors can add without leaving their range, never
@@ -33,6 +36,7 @@ __all__ = [
     "QuadSymbols",
     "allocate",
     "allocation_matrix",
+    "angular_acceleration",
     "attitude_torque",
     "collective_thrust",
     "desired_rotation",
@@ -57,7 +61,7 @@ class QuadSymbols:
 
     mass: ca.SX
     gravity: ca.SX
-    inertia: ca.SX  # (3,) principal moments [kg.m2]
+    inertia: ca.SX  # (3, 3) symmetric inertia tensor, body frame [kg.m2]
     arm: ca.SX
     torque_coeff: ca.SX
     motor_tau: ca.SX
@@ -66,8 +70,9 @@ class QuadSymbols:
     collective_thrust_min: ca.SX
     collective_thrust_max: ca.SX
     tilt_max: ca.SX
-    kp: ca.SX  # (3,) attitude gains (roll, pitch, yaw) [1/s2]
-    kd: ca.SX  # (3,) rate gains [1/s]
+    k_att: ca.SX  # (3,) attitude gains (roll, pitch, yaw): rate set-point per rad [1/s]
+    k_rate: ca.SX  # (3,) body-rate gains [1/s]
+    k_rate_d: ca.SX  # (3,) rate-derivative (angular-acceleration) gains [1]
     init_pos: ca.SX
     init_vel: ca.SX
     init_yaw: ca.SX
@@ -81,9 +86,12 @@ class QuadSymbols:
         def vec(*names: str) -> ca.SX:
             return ca.vertcat(*(p[k[n]] for n in names))
 
+        xx, yy, zz = (p[k[f"inertia.{c}"]] for c in ("xx", "yy", "zz"))
+        xy, xz, yz = (p[k[f"inertia_products.{c}"]] for c in ("xy", "xz", "yz"))
+        inertia = ca.vertcat(ca.horzcat(xx, xy, xz), ca.horzcat(xy, yy, yz),
+                             ca.horzcat(xz, yz, zz))
         return QuadSymbols(
-            mass=p[k["mass"]], gravity=p[k["gravity"]],
-            inertia=vec("inertia.xx", "inertia.yy", "inertia.zz"),
+            mass=p[k["mass"]], gravity=p[k["gravity"]], inertia=inertia,
             arm=p[k["arm"]], torque_coeff=p[k["torque_coeff"]],
             motor_tau=p[k["motor_tau"]],
             motor_thrust_min=p[k["motor_thrust_min"]],
@@ -91,7 +99,9 @@ class QuadSymbols:
             collective_thrust_min=p[k["collective_thrust_min"]],
             collective_thrust_max=p[k["collective_thrust_max"]],
             tilt_max=p[k["tilt_max"]],
-            kp=vec("att_kp", "att_kp", "yaw_kp"), kd=vec("att_kd", "att_kd", "yaw_kd"),
+            k_att=vec("att_p", "att_p", "yaw_p"),
+            k_rate=vec("att_rate_p", "att_rate_p", "yaw_rate_p"),
+            k_rate_d=vec("att_rate_d", "att_rate_d", "yaw_rate_d"),
             init_pos=vec("init_pos.x", "init_pos.y", "init_pos.z"),
             init_vel=vec("init_vel.x", "init_vel.y", "init_vel.z"),
             init_yaw=p[k["init_yaw"]],
@@ -132,16 +142,27 @@ def collective_thrust(spec_thrust: ca.SX, rot: ca.SX, s: QuadSymbols) -> ca.SX:
     return _clamp(f, s.collective_thrust_min, s.collective_thrust_max)
 
 
-def attitude_torque(rot: ca.SX, rot_d: ca.SX, omega: ca.SX, s: QuadSymbols) -> ca.SX:
-    """Body torque command (3,) [N.m] of the geometric PD attitude controller."""
+def angular_acceleration(torque: ca.SX, omega: ca.SX, s: QuadSymbols) -> ca.SX:
+    """Euler's equation ``w' = I⁻¹ (tau - w × I w)`` (3,) [rad/s2], body frame."""
+    return ca.solve(s.inertia, torque - ca.cross(omega, s.inertia @ omega))
+
+
+def attitude_torque(rot: ca.SX, rot_d: ca.SX, omega: ca.SX, torque: ca.SX,
+                    s: QuadSymbols) -> ca.SX:
+    """Body torque command (3,) [N.m] of the cascade attitude P -> rate PD controller.
+
+    ``torque`` (3,) [N.m] is the torque the motors produce now (from their thrust
+    states): the rate loop's D term acts on the angular acceleration it causes.
+    """
     # Tilt first: the reduced-attitude error Rᵀ(b3d × b3) (no yaw in it) for roll and
     # pitch, the z component of Lee's ½ vee(R_dᵀR - RᵀR_d) for yaw.  Both equal Lee's
     # error to first order, but a large heading error cannot tilt the body.
     e_tilt = rot.T @ ca.cross(rot_d[:, 2], rot[:, 2])
     e_yaw = 0.5 * vee(rot_d.T @ rot - rot.T @ rot_d)[2]
     e_r = ca.vertcat(e_tilt[0], e_tilt[1], e_yaw)
-    i_omega = s.inertia * omega
-    return s.inertia * (-s.kp * e_r - s.kd * omega) + ca.cross(omega, i_omega)
+    omega_d = -s.k_att * e_r
+    alpha = s.k_rate * (omega_d - omega) - s.k_rate_d * angular_acceleration(torque, omega, s)
+    return s.inertia @ alpha + ca.cross(omega, s.inertia @ omega)
 
 
 def allocation_matrix(s: QuadSymbols) -> ca.SX:
@@ -179,9 +200,11 @@ def allocate(f: ca.SX, tau: ca.SX, s: QuadSymbols) -> ca.SX:
 
 
 def inner_loop_thrusts(a_cmd: ca.SX, yaw_cmd: ca.SX, rot: ca.SX, omega: ca.SX,
-                       s: QuadSymbols) -> ca.SX:
-    """The whole inner loop: motor thrust commands (4,) [N] from the commands and state."""
+                       thrust: ca.SX, s: QuadSymbols) -> ca.SX:
+    """The whole inner loop: motor thrust commands (4,) [N] from the commands and state
+    (``thrust`` (4,) [N]: the motors' present thrusts)."""
     spec = limit_specific_thrust(a_cmd, s)
     rot_d = desired_rotation(spec, yaw_cmd)
     f = collective_thrust(spec, rot, s)
-    return allocate(f, attitude_torque(rot, rot_d, omega, s), s)
+    torque = (allocation_matrix(s) @ thrust)[1:4]
+    return allocate(f, attitude_torque(rot, rot_d, omega, torque, s), s)

@@ -1,15 +1,19 @@
 """Design figures of the inner loop from its linearisation about hover.
 
-About hover, with the motor lag and the geometric PD controller, each axis is linear:
+About hover, with the motor lag ``τ`` and the cascade attitude P (``k_a``) -> rate PD
+(``k_w``, rate-derivative ``k_d`` on the angular acceleration), each axis is linear:
 
 * roll/pitch (and so horizontal acceleration, ``a_h ≈ g θ`` with ``θ_d = a_cmd/g``):
-  ``G_xy(s) = kp / (τ s³ + s² + kd s + kp)``;
+  ``G_xy(s) = k_w k_a / (τ s³ + (1 + k_d) s² + k_w s + k_w k_a)``.  Derivation: the
+  torque lags its command, ``(τ s + 1) J s² θ = J (k_w (k_a (θ_d - θ) - s θ) - k_d s² θ)``;
+  the ``k_d`` term raises the pole sum from ``1/τ`` to ``(1 + k_d)/τ``.
 * vertical acceleration: ``G_z(s) = 1 / (τ s + 1)`` (the collective thrust is a
   feed-forward through the motor lag);
-* yaw angle: ``G_ψ(s) = kp_ψ / (τ s³ + s² + kd_ψ s + kp_ψ)``.
+* yaw angle: ``G_ψ(s)``, the same form with the yaw gains.
 
 :func:`inner_loop_figures` returns their -3 dB bandwidths, 90 % rise times and poles;
-:func:`design_inner_loop_gains` gives the default pole placement for another motor lag.
+:func:`design_inner_loop_gains` gives the default pole placement (all three poles of an
+axis at one real ``-p``) for any motor lag.
 """
 
 from __future__ import annotations
@@ -21,7 +25,7 @@ import numpy as np
 from scipy import optimize, signal
 from scipy.linalg import expm
 
-from ._quad_params import QuadcopterParams
+from ._quad_params import ATTITUDE_POLE, YAW_POLE, QuadcopterParams, triple_pole_gains
 
 __all__ = [
     "AxisFigures",
@@ -54,36 +58,48 @@ class InnerLoopFigures:
 
 @dataclass(frozen=True, slots=True)
 class InnerLoopGains:
-    """Attitude gains; ``as_overrides()`` feeds :meth:`QuadcopterParams.with_overrides`."""
+    """Cascade gains; ``as_overrides()`` feeds :meth:`QuadcopterParams.with_overrides`."""
 
-    att_kp: float  # 1/s2
-    att_kd: float  # 1/s
-    yaw_kp: float  # 1/s2
-    yaw_kd: float  # 1/s
+    att_p: float  # 1/s, rate set-point per rad
+    att_rate_p: float  # 1/s
+    att_rate_d: float  # 1
+    yaw_p: float  # 1/s
+    yaw_rate_p: float  # 1/s
+    yaw_rate_d: float  # 1
 
     def as_overrides(self) -> dict[str, float]:
-        """``{"att_kp": ..., "att_kd": ..., "yaw_kp": ..., "yaw_kd": ...}``."""
-        return {"att_kp": self.att_kp, "att_kd": self.att_kd,
-                "yaw_kp": self.yaw_kp, "yaw_kd": self.yaw_kd}
+        """``{"att_p": ..., "att_rate_p": ..., ..., "yaw_rate_d": ...}``."""
+        return {"att_p": self.att_p, "att_rate_p": self.att_rate_p,
+                "att_rate_d": self.att_rate_d, "yaw_p": self.yaw_p,
+                "yaw_rate_p": self.yaw_rate_p, "yaw_rate_d": self.yaw_rate_d}
 
 
-def design_inner_loop_gains(motor_tau: float, *, yaw_pole: float = 10.0) -> InnerLoopGains:
-    """Default pole placement for motor lag ``motor_tau`` [s].
+def design_inner_loop_gains(motor_tau: float, *, attitude_pole: float = ATTITUDE_POLE,
+                            yaw_pole: float = YAW_POLE) -> InnerLoopGains:
+    """Triple-pole placement for motor lag ``motor_tau`` [s].
 
-    Roll/pitch: triple pole at ``p = 1/(3 τ)`` (the fastest real triple pole the
-    structure allows: the pole sum is fixed at 1/τ).  Yaw: double pole at
-    ``yaw_pole`` [rad/s], the third at ``1/τ - 2 yaw_pole``.
+    Roll/pitch: all three roots of ``τ s³ + (1 + k_d) s² + k_w s + k_w k_a`` at
+    ``-attitude_pole`` [rad/s] (``k_d = 3 τ p - 1``, ``k_w = 3 τ p²``, ``k_a = p/3``);
+    yaw likewise at ``-yaw_pole``.  Any ``p > 0`` is reachable: the rate loop's D term
+    (angular-acceleration feedback) sets the pole sum.
+
+    Raises:
+        ValueError: when ``motor_tau``, ``attitude_pole`` or ``yaw_pole`` is not > 0.
     """
-    if not motor_tau > 0.0:
-        raise ValueError(f"'motor_tau' must be > 0 (got {motor_tau!r})")
-    if not 0.0 < yaw_pole < 1.0 / (3.0 * motor_tau):
-        raise ValueError(f"'yaw_pole' must be in (0, 1/(3 motor_tau)) = "
-                         f"(0, {1.0 / (3.0 * motor_tau)!r}) rad/s (got {yaw_pole!r})")
-    p = 1.0 / (3.0 * motor_tau)
-    b = 1.0 / motor_tau - 2.0 * yaw_pole
-    return InnerLoopGains(att_kp=p * p / 3.0, att_kd=p,
-                          yaw_kp=motor_tau * yaw_pole**2 * b,
-                          yaw_kd=motor_tau * (yaw_pole**2 + 2.0 * yaw_pole * b))
+    for name, value in (("motor_tau", motor_tau), ("attitude_pole", attitude_pole),
+                        ("yaw_pole", yaw_pole)):
+        if not (np.isfinite(value) and value > 0.0):
+            raise ValueError(f"{name!r} must be > 0 (got {value!r})")
+    att = triple_pole_gains(motor_tau, attitude_pole)
+    yaw = triple_pole_gains(motor_tau, yaw_pole)
+    return InnerLoopGains(att_p=att[0], att_rate_p=att[1], att_rate_d=att[2],
+                          yaw_p=yaw[0], yaw_rate_p=yaw[1], yaw_rate_d=yaw[2])
+
+
+def attitude_polynomial(motor_tau: float, k_att: float, k_rate: float,
+                        k_rate_d: float) -> list[float]:
+    """``[τ, 1 + k_d, k_w, k_w k_a]``: the closed attitude loop's denominator about hover."""
+    return [motor_tau, 1.0 + k_rate_d, k_rate, k_rate * k_att]
 
 
 def _step_response(num: list[float], den: list[float]) -> Callable[[float], float]:
@@ -124,7 +140,9 @@ def inner_loop_figures(params: QuadcopterParams | None = None) -> InnerLoopFigur
     p = QuadcopterParams() if params is None else params
     tau = p.motor_tau
     return InnerLoopFigures(
-        horizontal=_axis([p.att_kp], [tau, 1.0, p.att_kd, p.att_kp]),
+        horizontal=_axis([p.att_rate_p * p.att_p],
+                         attitude_polynomial(tau, p.att_p, p.att_rate_p, p.att_rate_d)),
         vertical=_axis([1.0], [tau, 1.0]),
-        yaw=_axis([p.yaw_kp], [tau, 1.0, p.yaw_kd, p.yaw_kp]),
+        yaw=_axis([p.yaw_rate_p * p.yaw_p],
+                  attitude_polynomial(tau, p.yaw_p, p.yaw_rate_p, p.yaw_rate_d)),
     )

@@ -11,14 +11,27 @@ Sources (cited next to each default):
 * [BC]  Bitcraze, "Crazyflie 2.1 datasheet/product page": takeoff weight 27 g,
   92 mm motor-to-motor diagonal (so 46 mm centre to motor).
 * [F15] J. Förster, "System Identification of the Crazyflie 2.0 Nano Quadrocopter",
-  BSc thesis, ETH Zürich, 2015: inertia, thrust curve, torque/thrust ratio.  The
-  Crazyflie firmware carries its numbers in ``physical_constants.c``
-  (``PWM_TO_THRUST_a = 0.091492681``, ``PWM_TO_THRUST_b = 0.067673604`` for PWM in
+  BSc thesis, ETH Zürich, 2015: the full inertia tensor (diagonal and products of
+  inertia), thrust curve, torque/thrust ratio (he also identifies the motors' transfer
+  function, PWM to rotor speed; its time constant is not used here, see [RP]).  The
+  Crazyflie firmware carries his numbers in ``physical_constants.c``
+  (``CRAZYFLIE_INERTIA`` rounded to 16.6/16.6/29.3e-6 with products 0.83/0.72/1.8e-6;
+  ``PWM_TO_THRUST_a = 0.091492681``, ``PWM_TO_THRUST_b = 0.067673604`` for PWM in
   [0, 1]; ``THRUST_TO_TORQUE_m = 0.005964552`` m).
-* [RP]  RotorPy (Folk, Paulos, Kumar, 2023), ``rotorpy/vehicles/crazyflie_params.py``:
-  motor response time ``tau_m = 0.005`` s.  Förster does not identify the motor lag.
+* [RP]  RotorPy (Folk, Paulos, Kumar, 2023), ``rotorpy/vehicles/crazyflie_params.py``
+  (2025): motor response time ``tau_m = 0.072`` s (earlier versions had 0.005, then
+  0.015 s); drag coefficients ``k_d = 1.02506e-6``, ``k_z = 7.553e-7`` kg/rad and
+  ``k_eta = 2.3e-8`` N/(rad/s)^2.  RotorPy's 0.072 s follows the data-driven
+  identification of Eschmann, Albani & Loianno, "Data-Driven System Identification of
+  Quadrotors Subject to Motor Delays", IROS 2024 (arXiv:2404.07837).
+* [DM]  drone-models (utiasDSL), ``so_rpy_rotor/params.toml``, ``cf2x_L250``: identified
+  collective-thrust time constant ``thrust_time_coef = 0.1108`` s (0.0654 s for
+  ``cf2x_P250``): the same order as [RP]; and the identified closed attitude loop of a
+  stock-firmware Crazyflie, ``rpy'' = -257.2 rpy - 20.2 rpy' + 207.1 rpy_cmd``
+  (natural frequency 16.0 rad/s, damping 0.63, -3 dB bandwidth 17.8 rad/s).
 * [FW]  Crazyflie firmware, ``position_controller_pid.c``: roll/pitch limits
-  ``rLimit = pLimit = 20`` deg.
+  ``rLimit = pLimit = 20`` deg; ``attitude_pid_controller.c``: the cascade attitude P
+  -> body-rate PID that :mod:`._inner_loop` reproduces.
 """
 
 from __future__ import annotations
@@ -27,7 +40,14 @@ import math
 from dataclasses import dataclass, fields, replace
 from typing import Any
 
+import numpy as np
+from numpy.typing import NDArray
+
 __all__ = [
+    "ATTITUDE_POLE",
+    "YAW_POLE",
+    "inertia_matrix",
+    "triple_pole_gains",
     "PARAMETER_NAMES",
     "QuadcopterParams",
     "QuadcopterParamsError",
@@ -40,13 +60,36 @@ GRAVITY = 9.81  # m/s2, the project convention (docs/conventions.md)
 # [F15] thrust of one motor at full PWM: a + b (PWM normalised to [0, 1]) [N].
 _MOTOR_THRUST_MAX = 0.091492681 + 0.067673604
 # [RP] first-order motor response time [s].
-_MOTOR_TAU = 0.005
-# Inner-loop design (docs/quadcopter.md): roll/pitch closed loop
-# tau_m s^3 + s^2 + kd s + kp with a triple pole at p = 1/(3 tau_m), hence
-# kd = p and kp = p^2 / 3; yaw closed loop with poles (a, a, 1/tau_m - 2a), a = 10 rad/s.
-_P_ATT = 1.0 / (3.0 * _MOTOR_TAU)
-_A_YAW = 10.0
-_B_YAW = 1.0 / _MOTOR_TAU - 2.0 * _A_YAW
+_MOTOR_TAU = 0.072
+# [F15] identified inertia tensor [kg.m2]: diagonal (xx, yy, zz), products (xy, xz, yz).
+_INERTIA = (16.571710e-6, 16.655602e-6, 29.261652e-6)
+_INERTIA_PRODUCTS = (0.830806e-6, 0.718277e-6, 1.800197e-6)
+# [RP] linear rotor drag per unit mass at hover: k * (4 hover rotor speeds) / mass, the
+# hover rotor speed sqrt(m g / (4 k_eta)) = 1696.8 rad/s for 27 g.
+_HOVER_ROTOR_SPEED = math.sqrt(0.027 * GRAVITY / (4.0 * 2.3e-8))
+_DRAG_XY = 1.02506e-6 * 4.0 * _HOVER_ROTOR_SPEED / 0.027
+_DRAG_Z = 7.553e-7 * 4.0 * _HOVER_ROTOR_SPEED / 0.027
+# Inner-loop design (docs/quadcopter.md): per axis the cascade attitude P -> rate PD with
+# angular-acceleration feedback gives tau s^3 + (1 + k_d) s^2 + k_w s + k_w k_a; all three
+# poles at -p (critically damped).  Roll/pitch: p = 35 rad/s, the triple pole whose
+# -3 dB bandwidth (p sqrt(2^(1/3) - 1) = 17.8 rad/s) is the identified closed-loop
+# bandwidth of the stock firmware [DM]; yaw: p = 10 rad/s (5x less torque authority).
+ATTITUDE_POLE = 35.0  # rad/s
+YAW_POLE = 10.0  # rad/s
+
+
+def triple_pole_gains(motor_tau: float, pole: float) -> tuple[float, float, float]:
+    """``(k_a, k_w, k_d)`` placing all roots of ``tau s^3 + (1 + k_d) s^2 + k_w s + k_w k_a``
+    at ``-pole``: ``k_d = 3 tau p - 1``, ``k_w = 3 tau p^2``, ``k_a = p / 3``.
+
+    ``k_a`` [1/s] is the attitude gain (rate set-point per rad), ``k_w`` [1/s] the body-rate
+    gain, ``k_d`` [1] the angular-acceleration (rate-derivative) gain.
+    """
+    return pole / 3.0, 3.0 * motor_tau * pole * pole, 3.0 * motor_tau * pole - 1.0
+
+
+_ATT = triple_pole_gains(_MOTOR_TAU, ATTITUDE_POLE)
+_YAW = triple_pole_gains(_MOTOR_TAU, YAW_POLE)
 
 
 class QuadcopterParamsError(ValueError):
@@ -80,8 +123,10 @@ class QuadcopterParams:
     # kg: [BC] takeoff weight 27 g with battery; add ~3-7 g for decks (e.g. Loco deck).
     mass: float = 0.027
     gravity: float = GRAVITY  # m/s2
-    # kg.m2: [F15] identified diagonal (Ixx, Iyy, Izz) = (1.395e-5, 1.436e-5, 2.173e-5).
-    inertia: tuple[float, float, float] = (1.395e-5, 1.436e-5, 2.173e-5)
+    # kg.m2: [F15] identified inertia tensor, diagonal (Ixx, Iyy, Izz) and products of
+    # inertia (Ixy, Ixz, Iyz), body frame (the products are 3-8 % of the diagonal).
+    inertia: tuple[float, float, float] = _INERTIA
+    inertia_products: tuple[float, float, float] = _INERTIA_PRODUCTS
     # m: [BC] centre of mass to motor axis (92 mm diagonal / 2); X frame, so the
     # roll/pitch moment arm is arm / sqrt(2) = 32.5 mm.
     arm: float = 0.046
@@ -97,21 +142,24 @@ class QuadcopterParams:
     collective_thrust_min: float = 0.1 * 4.0 * _MOTOR_THRUST_MAX
     collective_thrust_max: float = 0.9 * 4.0 * _MOTOR_THRUST_MAX
     tilt_max: float = math.radians(20.0)  # rad: [FW] 20 deg roll/pitch limit
-    att_kp: float = _P_ATT**2 / 3.0  # 1/s2: roll/pitch attitude gain (angular acc per rad)
-    att_kd: float = _P_ATT  # 1/s: roll/pitch rate gain
-    yaw_kp: float = _MOTOR_TAU * _A_YAW**2 * _B_YAW  # 1/s2: yaw attitude gain
-    yaw_kd: float = _MOTOR_TAU * (_A_YAW**2 + 2.0 * _A_YAW * _B_YAW)  # 1/s: yaw rate gain
-    # 1/s: linear aerodynamic (rotor) drag per unit mass, body frame, on the airspeed
-    # v - wind: a_drag = -R diag(drag_xy, drag_xy, drag_z) R^T (v - wind).  0 (none) by
-    # default; docs/realism.md gives RotorPy's identified value (~0.26 1/s horizontal).
-    drag_xy: float = 0.0
-    drag_z: float = 0.0
+    # Cascade (docs/quadcopter.md): rate set-point w_d = -att_p e_R, angular acceleration
+    # command att_rate_p (w_d - w) - att_rate_d w'; design: triple pole at ATTITUDE_POLE.
+    att_p: float = _ATT[0]  # 1/s: roll/pitch attitude gain (rate set-point per rad)
+    att_rate_p: float = _ATT[1]  # 1/s: roll/pitch body-rate gain
+    att_rate_d: float = _ATT[2]  # 1: roll/pitch rate-derivative (angular acc.) gain
+    yaw_p: float = _YAW[0]  # 1/s: yaw attitude gain
+    yaw_rate_p: float = _YAW[1]  # 1/s: yaw body-rate gain
+    yaw_rate_d: float = _YAW[2]  # 1: yaw rate-derivative gain
+    # 1/s: linear rotor drag per unit mass, body frame, on the airspeed v - wind:
+    # a_drag = -R diag(drag_xy, drag_xy, drag_z) R^T (v - wind); [RP] at hover for 27 g.
+    drag_xy: float = _DRAG_XY
+    drag_z: float = _DRAG_Z
 
     def __post_init__(self) -> None:
-        for name in ("init_pos", "init_vel", "inertia"):
+        for name in _VECTOR_PARAMS:
             object.__setattr__(self, name, _as_vector3(name, getattr(self, name)))
         for f in fields(self):
-            if f.name not in ("init_pos", "init_vel", "inertia"):
+            if f.name not in _VECTOR_PARAMS:
                 object.__setattr__(self, f.name, _as_real(f.name, getattr(self, f.name)))
         _validate(self)
 
@@ -151,7 +199,8 @@ class QuadcopterParams:
 _VECTOR_PARAMS: dict[str, tuple[tuple[str, ...], str, str]] = {
     "init_pos": (("x", "y", "z"), "m", "initial position, world frame"),
     "init_vel": (("x", "y", "z"), "m/s", "initial velocity, world frame"),
-    "inertia": (("xx", "yy", "zz"), "kg.m2", "principal moment of inertia, body frame"),
+    "inertia": (("xx", "yy", "zz"), "kg.m2", "moment of inertia, body frame"),
+    "inertia_products": (("xy", "xz", "yz"), "kg.m2", "product of inertia, body frame"),
 }
 
 _SCALAR_PARAMS: dict[str, tuple[str, str]] = {
@@ -166,10 +215,12 @@ _SCALAR_PARAMS: dict[str, tuple[str, str]] = {
     "collective_thrust_min": ("N", "inner loop: minimum collective thrust command"),
     "collective_thrust_max": ("N", "inner loop: maximum collective thrust command"),
     "tilt_max": ("rad", "inner loop: maximum tilt of the commanded thrust axis"),
-    "att_kp": ("1/s2", "inner loop: roll/pitch attitude gain"),
-    "att_kd": ("1/s", "inner loop: roll/pitch body-rate gain"),
-    "yaw_kp": ("1/s2", "inner loop: yaw attitude gain"),
-    "yaw_kd": ("1/s", "inner loop: yaw body-rate gain"),
+    "att_p": ("1/s", "inner loop: roll/pitch attitude gain (rate set-point per rad)"),
+    "att_rate_p": ("1/s", "inner loop: roll/pitch body-rate gain"),
+    "att_rate_d": ("1", "inner loop: roll/pitch angular-acceleration (rate D) gain"),
+    "yaw_p": ("1/s", "inner loop: yaw attitude gain (rate set-point per rad)"),
+    "yaw_rate_p": ("1/s", "inner loop: yaw body-rate gain"),
+    "yaw_rate_d": ("1", "inner loop: yaw angular-acceleration (rate D) gain"),
     "drag_xy": ("1/s", "aerodynamic drag per unit mass on the body-x/y airspeed"),
     "drag_z": ("1/s", "aerodynamic drag per unit mass on the body-z airspeed"),
 }
@@ -220,7 +271,7 @@ def _require(ok: bool, message: str) -> None:
 
 def _validate(p: QuadcopterParams) -> None:
     for name in ("mass", "gravity", "arm", "torque_coeff", "motor_tau",
-                 "att_kp", "att_kd", "yaw_kp", "yaw_kd"):
+                 "att_p", "att_rate_p", "yaw_p", "yaw_rate_p"):
         value = getattr(p, name)
         _require(value > 0.0, f"{name!r} must be > 0 (got {value!r})")
     for name in ("drag_xy", "drag_z"):
@@ -228,6 +279,9 @@ def _validate(p: QuadcopterParams) -> None:
         _require(value >= 0.0, f"{name!r} must be >= 0 (got {value!r})")
     for k, value in enumerate(p.inertia):
         _require(value > 0.0, f"'inertia[{k}]' must be > 0 (got {value!r})")
+    eig = min(np.linalg.eigvalsh(inertia_matrix(p)))
+    _require(eig > 0.0, f"the inertia tensor (inertia, inertia_products) must be positive "
+                        f"definite (smallest eigenvalue {eig!r} kg.m2)")
     _require(0.0 < p.tilt_max < math.pi / 2,
              f"'tilt_max' must be in (0, pi/2) rad (got {p.tilt_max!r})")
     _require(0.0 <= p.motor_thrust_min,
@@ -246,9 +300,16 @@ def _validate(p: QuadcopterParams) -> None:
              f"the weight mass * gravity = {weight!r} N must lie strictly between "
              f"'collective_thrust_min' = {p.collective_thrust_min!r} and "
              f"'collective_thrust_max' = {p.collective_thrust_max!r} (else no hover)")
-    # Routh-Hurwitz of tau s^3 + s^2 + kd s + kp: stable iff kd > tau * kp.
-    for kp, kd in (("att_kp", "att_kd"), ("yaw_kp", "yaw_kd")):
-        bound = p.motor_tau * getattr(p, kp)
+    # Routh-Hurwitz of tau s^3 + (1 + k_d) s^2 + k_w s + k_w k_a (k_w, k_a > 0 above):
+    # stable iff 1 + k_d > tau k_a.
+    for ka, kd in (("att_p", "att_rate_d"), ("yaw_p", "yaw_rate_d")):
+        bound = p.motor_tau * getattr(p, ka) - 1.0
         _require(getattr(p, kd) > bound,
-                 f"{kd!r} must be > motor_tau * {kp} = {bound!r} for a stable inner loop "
+                 f"{kd!r} must be > motor_tau * {ka} - 1 = {bound!r} for a stable inner loop "
                  f"(got {getattr(p, kd)!r})")
+
+
+def inertia_matrix(p: QuadcopterParams) -> NDArray[np.float64]:
+    """The symmetric inertia tensor (3, 3) [kg.m2] of ``p``, body frame."""
+    (xx, yy, zz), (xy, xz, yz) = p.inertia, p.inertia_products
+    return np.array([[xx, xy, xz], [xy, yy, yz], [xz, yz, zz]])

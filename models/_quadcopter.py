@@ -8,13 +8,15 @@ Rigid body (the paper's eq. 8, ENU, +Z up)::
     I ω' = -ω × I ω + tau(T)              (X-frame mixer, see allocation_matrix)
     T_i' = (T_cmd,i - T_i) / motor_tau    (first-order motor lag, T_cmd in range)
 
+(I: the full inertia tensor, products of inertia included.)
+
 with ``T_cmd = inner_loop_thrusts(a_cmd, yaw_cmd, R, ω)`` (see :mod:`._inner_loop`).
 The inner loop runs inside the model, in continuous time, so one FMU is the quadcopter
 plus its inner loop and behaves as ``p'' ≈ a_cmd`` within the inner-loop bandwidth.
 
 State (17): pos (3), vel (3), q (4), omega (3), motor thrusts (4).  Inputs: a_cmd.x/y/z
 [m/s2], yaw_cmd [rad], wind.x/y/z [m/s] (air velocity at the vehicle, ENU; 0 = still
-air; acts only through the drag, 0 by default).  Outputs (no direct feedthrough, all are states): pos, vel,
+air; acts only through the rotor drag).  Outputs (no direct feedthrough, all are states): pos, vel,
 q (normalised), omega, thrust.1..4.  Parameters: :data:`PARAMETER_NAMES`.
 """
 
@@ -22,7 +24,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from ._inner_loop import QuadSymbols, allocation_matrix, inner_loop_thrusts
+from ._inner_loop import QuadSymbols, allocation_matrix, angular_acceleration, inner_loop_thrusts
 from ._quad_params import QuadcopterParams, parameter_table
 from ._rotations import quat_derivative, quat_from_yaw, quat_normalise, quat_to_rotmat
 from ._spec import ContinuousModel, Variable
@@ -41,17 +43,18 @@ __all__ = [
 # Design figures of the default inner loop (docs/quadcopter.md), from its linearisation
 # about hover; ``inner_loop_figures(QuadcopterParams())`` recomputes them (the constants
 # are those values rounded up, so "reaches 90 % within RISE_TIME_90" is a sharp test).
-# Horizontal: a/a_cmd = p^3/(s+p)^3, p = 1/(3 motor_tau) = 66.67 rad/s; an Erlang-3 step
-# reaches 90 % at 5.3223/p = 0.07983 s; the -3 dB bandwidth is p*sqrt(2^(1/3)-1).
-RISE_TIME_90 = 0.080  # s, horizontal acceleration (the slowest translational axis)
-BANDWIDTH_XY = 33.99  # rad/s, horizontal acceleration
-# Vertical: a_z/a_cmd_z = 1/(motor_tau s + 1): 90 % at ln(10) motor_tau = 0.01151 s.
-RISE_TIME_90_Z = 0.0116  # s
-BANDWIDTH_Z = 200.0  # rad/s
-# Yaw angle: poles (10, 10, 180) rad/s, 90 % at 0.3946 s (small steps; the sin-shaped
-# attitude error makes a 0.2 rad step take 0.3958 s, a 0.5 rad step 0.403 s),
-# bandwidth 6.43 rad/s.
-RISE_TIME_90_YAW = 0.398  # s
+# Horizontal: a/a_cmd = p^3/(s+p)^3, p = ATTITUDE_POLE = 35 rad/s (cascade attitude P ->
+# rate PD, triple pole); an Erlang-3 step reaches 90 % at 5.3223/p = 0.15207 s; the -3 dB
+# bandwidth is p*sqrt(2^(1/3)-1) = 17.84 rad/s.
+RISE_TIME_90 = 0.153  # s, horizontal acceleration
+BANDWIDTH_XY = 17.84  # rad/s, horizontal acceleration
+# Vertical: a_z/a_cmd_z = 1/(motor_tau s + 1): 90 % at ln(10) motor_tau = 0.16579 s (the
+# slowest translational axis with motor_tau = 0.072 s).
+RISE_TIME_90_Z = 0.166  # s
+BANDWIDTH_Z = 13.89  # rad/s
+# Yaw angle: triple pole at YAW_POLE = 10 rad/s, 90 % at 0.5322 s (small steps; the
+# sin-shaped attitude error makes larger steps slower), bandwidth 5.10 rad/s.
+RISE_TIME_90_YAW = 0.536  # s
 
 _VEC = ("x", "y", "z")
 
@@ -98,9 +101,8 @@ def _rhs(x: ca.SX, u: ca.SX, s: QuadSymbols) -> ca.SX:
     airspeed_body = rot.T @ (vel - u[4:7])
     drag = rot @ (s.drag * airspeed_body)
     acc = rot[:, 2] * wrench[0] / s.mass - ca.vertcat(0.0, 0.0, s.gravity) - drag
-    i_omega = s.inertia * omega
-    omega_dot = (wrench[1:4] - ca.cross(omega, i_omega)) / s.inertia
-    thrust_cmd = inner_loop_thrusts(u[0:3], u[3], rot, omega, s)
+    omega_dot = angular_acceleration(wrench[1:4], omega, s)
+    thrust_cmd = inner_loop_thrusts(u[0:3], u[3], rot, omega, thrust, s)
     thrust_dot = (thrust_cmd - thrust) / s.motor_tau
     return ca.vertcat(vel, acc, quat_derivative(q, omega), omega_dot, thrust_dot)
 
@@ -125,11 +127,11 @@ def quadcopter_model(params: QuadcopterParams | None = None) -> ContinuousModel:
     """Crazyflie-like quadcopter with its inner loop (``p'' ≈ a_cmd``).
 
     ``params`` gives the start values of the FMU parameters (default: Crazyflie 2.1,
-    :class:`QuadcopterParams`).  The inner loop is a geometric SO(3) attitude
-    controller with a differential-flatness thrust mapping, tilt and thrust limits
-    (``docs/quadcopter.md``); with the defaults its horizontal acceleration response is
-    ``p^3/(s+p)^3``, p = 66.7 rad/s: bandwidth :data:`BANDWIDTH_XY` = 34 rad/s,
-    90 % rise time :data:`RISE_TIME_90` = 0.080 s; vertical :data:`RISE_TIME_90_Z`.
+    :class:`QuadcopterParams`).  The inner loop is the firmware's cascade (attitude P ->
+    body-rate PD with angular-acceleration feedback) on a geometric SO(3) error with a
+    differential-flatness thrust mapping, tilt and thrust limits (``docs/quadcopter.md``); with the defaults its horizontal acceleration response is
+    ``p^3/(s+p)^3``, p = 35 rad/s: bandwidth :data:`BANDWIDTH_XY` = 17.8 rad/s,
+    90 % rise time :data:`RISE_TIME_90` = 0.153 s; vertical :data:`RISE_TIME_90_Z`.
     """
     params = QuadcopterParams() if params is None else params
     inputs = _input_variables()
@@ -140,7 +142,7 @@ def quadcopter_model(params: QuadcopterParams | None = None) -> ContinuousModel:
     return ContinuousModel(
         name="quadcopter",
         description="Crazyflie 2.1 quadcopter (Newton-Euler, quaternion attitude, motor "
-                    "lag) with a geometric inner loop: p'' ~ a_cmd",
+                    "lag, rotor drag) with a cascade attitude/rate inner loop: p'' ~ a_cmd",
         states=states, inputs=inputs, outputs=outputs, parameters=parameters,
         ode=ode, output=output, init=init, project=project,
         extra={"rise_time_90": f"{RISE_TIME_90}", "bandwidth_xy": f"{BANDWIDTH_XY}"},

@@ -5,6 +5,11 @@ Per axis and per eigenvalue ``lam`` of ``L_ii``, a double integrator ``p'' = u``
 ``s^2 den(s) - sigma lam num(s)``.  Sampled data with communication step ``h``: ``xi_k``
 from ``p(t_k)``, ``u_k = sigma (C x_c,k + D xi_k)`` held over the step, the double
 integrator and ``N(s)`` (input held) discretised exactly; state ``(p, v, x_c)``.
+
+Every function takes an optional ``agent`` (a SISO strictly proper ``p / u``, e.g. one axis
+of :func:`quadcopter_agent`): the same loop with that agent in place of the double
+integrator (:mod:`._agent_loop`); ``agent=None`` is the double integrator, computed as
+before.
 """
 
 from __future__ import annotations
@@ -15,7 +20,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ._agent_loop import agent_closed_loop_roots, agent_mode_matrix, agent_state_space
 from ._tf import StateSpace, TransferFunction, discretise_zoh, realise
+
+Agent = TransferFunction | StateSpace | None
 
 __all__ = [
     "CertificateError",
@@ -55,14 +63,18 @@ def positive(name: str, value: float) -> None:
 
 
 def closed_loop_roots(controller: TransferFunction | StateSpace, *, sigma: float,
-                      eigenvalue: complex) -> NDArray[np.complex128]:
+                      eigenvalue: complex, agent: Agent = None) -> NDArray[np.complex128]:
     """Closed-loop poles of ``1/s^2`` with ``u = sigma N(s) lam p`` (positive feedback).
 
     Transfer function: roots of ``s^2 den(s) - sigma lam num(s)`` (after cancelling
     common roots of ``N``).  State space: eigenvalues of
     ``[[0, 1, 0], [sigma D lam, 0, sigma C], [B lam, 0, A]]`` (the same polynomial for a
-    minimal realisation; hidden controller modes included otherwise).
+    minimal realisation; hidden controller modes included otherwise).  With an ``agent``
+    ``P(s)``: the eigenvalues of the loop of ``P`` and a realisation of ``N``.
     """
+    if agent is not None:
+        return agent_closed_loop_roots(agent_state_space(agent), siso_state_space(controller),
+                                       sigma=sigma, eigenvalue=eigenvalue)
     if isinstance(controller, TransferFunction):
         tf = controller.minimal()
         poly = np.polysub(np.polymul([1.0, 0.0, 0.0], tf.den),
@@ -105,12 +117,16 @@ def _sampled_mode_matrix(ss: StateSpace, sigma: float, lam: complex, step: float
 
 
 def sampled_spectral_radius(controller: TransferFunction | StateSpace, *, sigma: float,
-                            eigenvalues: NDArray[Any], step: float) -> float:
+                            eigenvalues: NDArray[Any], step: float, agent: Agent = None) -> float:
     """Largest spectral radius over ``eigenvalues`` of the exact sampled-data loop.
 
-    State ``(p, v, x_c)`` per mode; ``step`` [s] is the communication step.
+    State ``(p, v, x_c)`` per mode (``(x_agent, x_c)`` with an ``agent``); ``step`` [s] is
+    the communication step.
     """
     positive("step", step)
+    if agent is not None:
+        return delayed_spectral_radius(controller, sigma=sigma, eigenvalues=eigenvalues,
+                                       step=step, delay_steps=0, agent=agent)
     ss = siso_state_space(controller)
     Ad, Bd = discretise_zoh(ss, step)
     return max(mode_spectral_radius(ss, sigma=sigma, eigenvalue=lam, step=step, Ad=Ad, Bd=Bd)
@@ -184,10 +200,12 @@ def _delayed_mode_matrix(ss: StateSpace, sigma: float, lam: complex, step: float
 
 
 def delayed_spectral_radius(controller: TransferFunction | StateSpace, *, sigma: float,
-                            eigenvalues: NDArray[Any], step: float, delay_steps: int) -> float:
+                            eigenvalues: NDArray[Any], step: float, delay_steps: int,
+                            agent: Agent = None) -> float:
     """Largest spectral radius over ``eigenvalues`` of the sampled loop with a pure
     latency: the controller's input xi_k is computed from the positions of
-    ``delay_steps`` communication points ago (the master's ``measurement.delay_steps``).
+    ``delay_steps`` communication points ago (the master's ``measurement.delay_steps``);
+    ``agent``: see the module docstring.
 
     Raises:
         CertificateError: when ``delay_steps`` < 0 or ``step`` <= 0.
@@ -197,6 +215,12 @@ def delayed_spectral_radius(controller: TransferFunction | StateSpace, *, sigma:
         raise CertificateError(f"'delay_steps' must be >= 0 (got {delay_steps})")
     ss = siso_state_space(controller)
     Ad, Bd = discretise_zoh(ss, step)
+    if agent is not None:
+        plant = agent_state_space(agent)
+        zoh = discretise_zoh(plant, step)
+        return max(float(np.max(np.abs(np.linalg.eigvals(agent_mode_matrix(
+            plant, ss, sigma=sigma, eigenvalue=lam, step=step, delay=delay_steps,
+            agent_zoh=zoh, controller_zoh=(Ad, Bd)))))) for lam in eigenvalues)
     return max(float(np.max(np.abs(np.linalg.eigvals(
         _delayed_mode_matrix(ss, sigma, lam, step, Ad, Bd, delay_steps)))))
         for lam in eigenvalues)
@@ -204,13 +228,13 @@ def delayed_spectral_radius(controller: TransferFunction | StateSpace, *, sigma:
 
 def largest_stable_delay(controller: TransferFunction | StateSpace, *, sigma: float,
                          eigenvalues: NDArray[Any], step: float,
-                         max_delay: int = 1000) -> int | None:
+                         max_delay: int = 1000, agent: Agent = None) -> int | None:
     """The largest latency [communication steps] for which the sampled loop is stable,
     counting up from 0 to the first unstable delay; -1 when even no delay is unstable,
-    None when every delay up to ``max_delay`` is stable."""
+    None when every delay up to ``max_delay`` is stable.  ``agent``: the module docstring."""
     for delay in range(max_delay + 1):
         if delayed_spectral_radius(controller, sigma=sigma, eigenvalues=eigenvalues,
-                                   step=step, delay_steps=delay) >= 1.0:
+                                   step=step, delay_steps=delay, agent=agent) >= 1.0:
             return delay - 1
     return None
 
@@ -218,7 +242,7 @@ def largest_stable_delay(controller: TransferFunction | StateSpace, *, sigma: fl
 def largest_stable_step(controller: TransferFunction | StateSpace, *, sigma: float,
                         eigenvalues: NDArray[Any], step_min: float = 1e-5,
                         step_max: float = 10.0, n_scan: int = 241,
-                        rtol: float = 1e-6) -> float | None:
+                        rtol: float = 1e-6, agent: Agent = None) -> float | None:
     """Largest communication step [s] below which the sampled loop is stable.
 
     Scans ``n_scan`` log-spaced steps in ``[step_min, step_max]`` for the *first* step
@@ -226,6 +250,7 @@ def largest_stable_step(controller: TransferFunction | StateSpace, *, sigma: flo
     point to relative tolerance ``rtol``.  Returns ``None`` when every scanned step is
     stable, ``0.0`` when even ``step_min`` is unstable.  Stability windows beyond the
     first crossing are ignored on purpose: steps above the returned value are unsafe.
+    ``agent``: see the module docstring.
     """
     positive("step_min", step_min)
     if not step_max > step_min or n_scan < 2:
@@ -235,7 +260,8 @@ def largest_stable_step(controller: TransferFunction | StateSpace, *, sigma: flo
     ss = siso_state_space(controller)
 
     def radius(h: float) -> float:
-        return sampled_spectral_radius(ss, sigma=sigma, eigenvalues=eigenvalues, step=h)
+        return sampled_spectral_radius(ss, sigma=sigma, eigenvalues=eigenvalues, step=h,
+                                       agent=agent)
 
     prev = None
     for h in steps:

@@ -19,6 +19,7 @@ from niswarm.fmus import build_fmu
 from niswarm.models import (
     RISE_TIME_90,
     RISE_TIME_90_YAW,
+    RISE_TIME_90_Z,
     QuadcopterParams,
     quadcopter_model,
 )
@@ -95,12 +96,12 @@ def test_fmu_step_reaches_90_percent_within_the_rise_time(quad_fmu, axis):
     params = QuadcopterParams()
     u = [0.0, 0.0, 0.0, 0.0]
     u[axis] = 1.0
-    t, ys = run(quad_fmu, u, 2.0)
-    a = acceleration(ys, params)
-    first_after = int(np.argmax(t >= RISE_TIME_90 - 1e-12))
-    assert a[axis, first_after] >= 0.9  # 90 % reached by RISE_TIME_90 (0.08 s)
-    if axis < 2:  # horizontal: the 10 ms before, it is not yet (the figure is sharp)
-        assert a[axis, first_after - 1] < 0.9
+    t, ys = run(quad_fmu, u, 3.0)
+    a = acceleration(ys, params)  # thrust acceleration: the inner loop's output
+    rise = RISE_TIME_90 if axis < 2 else RISE_TIME_90_Z
+    first_after = int(np.argmax(t >= rise - 1e-12))
+    assert a[axis, first_after] >= 0.9  # 90 % reached by the rise time (0.153 / 0.166 s)
+    assert a[axis, first_after - 1] < 0.9  # the 10 ms before, not yet (the figure is sharp)
     # No steady-state error (exact inversion; 1e-9 is round-off).
     assert np.allclose(a[:, -1], u[:3], rtol=0, atol=1e-9)
 
@@ -125,7 +126,8 @@ def test_fmu_yaw_step_reaches_90_percent_within_the_rise_time(quad_fmu):
 def test_fmu_large_command_keeps_tilt_and_thrust_limits(quad_fmu):
     params = QuadcopterParams()
     _, ys = run(quad_fmu, (30, 0, 0, 0), 3.0)
-    assert np.max(tilt(ys)) <= params.tilt_max + 1e-9  # no overshoot (critically damped)
+    # No overshoot (critically damped) but for the products of inertia: measured 2.4e-9 rad.
+    assert np.max(tilt(ys)) <= params.tilt_max + 1e-8
     assert np.min(ys[13:17]) >= params.motor_thrust_min - 1e-12
     assert np.max(ys[13:17]) <= params.motor_thrust_max + 1e-12
     assert np.allclose(acceleration(ys[:, -1:], params).ravel(),
@@ -135,10 +137,10 @@ def test_fmu_large_command_keeps_tilt_and_thrust_limits(quad_fmu):
 def test_fmu_parameters_are_settable_before_initialisation(quad_fmu):
     params = QuadcopterParams().with_overrides(mass=0.034, tilt_max=math.radians(10))
     start = {"mass": 0.034, "tilt_max": math.radians(10), "init_pos.z": 0.5}
-    _, ys = run(quad_fmu, (30, 0, 0, 0), 1.0, start)
+    _, ys = run(quad_fmu, (30, 0, 0, 0), 3.0, start)
     assert ys[2, 0] == 0.5
     assert np.allclose(ys[13:17, 0], 0.034 * params.gravity / 4, rtol=0, atol=1e-15)
-    assert np.max(tilt(ys)) <= math.radians(10) + 1e-9
+    assert np.max(tilt(ys)) <= math.radians(10) + 1e-8
     assert acceleration(ys[:, -1:], params)[0, 0] == pytest.approx(
         params.gravity * math.tan(math.radians(10)), abs=1e-9)
 

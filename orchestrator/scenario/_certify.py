@@ -4,10 +4,17 @@ from __future__ import annotations
 
 import numpy as np
 
-from niswarm.models import Certificate, certificate
+from niswarm.models import (
+    Certificate,
+    PlantKind,
+    QuadcopterParams,
+    StateSpace,
+    certificate,
+    quadcopter_agent,
+)
 
-from ._format import Scenario
-from ._graph import scenario_controller, scenario_topology
+from ._format import Plant, Scenario
+from ._graph import ordered_agents, scenario_controller, scenario_topology
 
 __all__ = ["CertifyError", "certify", "format_certificate"]
 
@@ -27,7 +34,31 @@ def certify(scenario: Scenario) -> Certificate:
 def _certify(scenario: Scenario) -> Certificate:
     return certificate(controller=scenario_controller(scenario), sigma=scenario.controller.sigma,
                        topology=scenario_topology(scenario),
-                       step=scenario.simulation.communication_step)
+                       step=scenario.simulation.communication_step,
+                       agents=agent_models(scenario),
+                       delay_steps=scenario.measurement.delay_steps)
+
+
+def agent_models(scenario: Scenario) -> tuple[tuple[str, StateSpace], ...]:
+    """Linear agent models of the scenario's built-in quadcopter plants, per axis.
+
+    One ``("quadcopter horizontal", P_xy)``, ``("quadcopter vertical", P_z)`` pair per
+    distinct parameter set (labelled with the agents that fly it when there are several);
+    double integrators and third-party plant FMUs add none (the certificate's own loop is
+    the double integrator's).
+    """
+    groups: dict[tuple[tuple[str, float], ...], list[str]] = {}
+    for agent in ordered_agents(scenario):
+        plant: Plant = agent.plant if agent.plant is not None else scenario.plant
+        if plant.model is PlantKind.QUADCOPTER and plant.fmu is None:
+            key = tuple(sorted(plant.parameters.items()))
+            groups.setdefault(key, []).append(agent.name)
+    out: list[tuple[str, StateSpace]] = []
+    for key, names in groups.items():
+        suffix = "" if len(groups) == 1 else f" ({', '.join(names)})"
+        axes = quadcopter_agent(QuadcopterParams().with_overrides(**dict(key)))
+        out += [(f"quadcopter {axis}{suffix}", model) for axis, model in axes.items()]
+    return tuple(out)
 
 
 def _mark(ok: bool) -> str:
@@ -74,6 +105,14 @@ def format_certificate(cert: Certificate, *, title: str) -> str:
     bound = "none found up to 10 s" if s.max_stable_step is None else f"{s.max_stable_step:.6g} s"
     lines.append(f"  {_mark(s.stable)} sampled data at h = {s.step:g} s: spectral radius "
                  f"{s.spectral_radius:.6f} {'<' if s.stable else '>='} 1; largest stable h: {bound}")
+    for a in cert.agents:
+        sa = a.sampled
+        worst = max((g.slowest for g in a.groups), key=lambda m: m.slowest.real)
+        delay = "none found up to 100" if a.max_stable_delay is None else f"{a.max_stable_delay}"
+        lines.append(f"  {_mark(a.stable)} agent model {a.label}: slowest pole "
+                     f"{_c(worst.slowest)}; spectral radius at h = {sa.step:g} s "
+                     f"{sa.spectral_radius:.6f}, with {a.delay_steps} steps of latency "
+                     f"{a.delayed_spectral_radius:.6f}; largest stable latency {delay} steps")
     for note in cert.notes:
         lines.append(f"  note: {note}")
     lines.append(f"  => {'all conditions hold' if cert.ok else 'FAILED: ' + '; '.join(cert.problems())}")
