@@ -87,7 +87,8 @@ from ._version import __version__
 
 __all__ = [
     # theory core
-    "__version__", "AgentAxes", "AgentLoopCheck", "quadcopter_agent", "Assumption", "AssumptionReport", "AssumptionResult", "Certificate",
+    "__version__", "AgentAxes", "AgentLoopCheck", "quadcopter_agent", "Assumption",
+    "AssumptionReport", "AssumptionResult", "Certificate",
     "CertificateError", "DirectedEdge", "FormationCheck", "GroupStability", "LTIError",
     "Laplacians", "ModeStability", "NICheckMethod", "NICondition", "NIFailure", "NIReport", "Pin",
     "ReferenceInputError", "ReferenceSolution", "SampledDataCheck", "SigmaSweep",

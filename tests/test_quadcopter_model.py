@@ -14,12 +14,12 @@ import pytest
 
 from niswarm.models import (
     ATTITUDE_POLE,
-    YAW_POLE,
     BANDWIDTH_XY,
     BANDWIDTH_Z,
     RISE_TIME_90,
     RISE_TIME_90_YAW,
     RISE_TIME_90_Z,
+    YAW_POLE,
     QuadcopterParams,
     QuadcopterParamsError,
     design_inner_loop_gains,
