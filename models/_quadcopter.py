@@ -131,7 +131,8 @@ def quadcopter_model(params: QuadcopterParams | None = None) -> ContinuousModel:
     body-rate PD with angular-acceleration feedback) on a geometric SO(3) error with a
     differential-flatness thrust mapping, tilt and thrust limits (``docs/quadcopter.md``);
     with the defaults its horizontal acceleration response is ``p^3/(s+p)^3``, p = 35 rad/s:
-    bandwidth :data:`BANDWIDTH_XY` = 17.8 rad/s, 90 % rise time :data:`RISE_TIME_90` = 0.153 s; vertical :data:`RISE_TIME_90_Z`.
+    bandwidth :data:`BANDWIDTH_XY` = 17.8 rad/s, 90 % rise time :data:`RISE_TIME_90` = 0.153 s;
+    vertical :data:`RISE_TIME_90_Z`.
     """
     params = QuadcopterParams() if params is None else params
     inputs = _input_variables()
