@@ -11,7 +11,8 @@ Run ``python benchmarks/realism_figures.py`` (a few minutes on 2 cores) or with
    loss rate at which the formation still settles below 5 cm before the target moves
    (max_i ‖e_i‖ over t in [15, 25) s), double integrators and quadcopters, found by
    bisection (loss: seeded, seed 0), beside the certificate's exact prediction for pure
-   latency (``niswarm.models.largest_stable_delay``; it models the double integrator).
+   latency (``niswarm.models.largest_stable_delay``: the double integrator, and each axis
+   of the quadcopter's linearised inner loop, ``niswarm.models.quadcopter_agent``).
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from niswarm.models import PlantKind, diagonal_blocks, largest_stable_delay
+from niswarm.models import PlantKind, diagonal_blocks, largest_stable_delay, quadcopter_agent
 from niswarm.orchestrator import loads_scenario, run_scenario
 from niswarm.orchestrator.scenario import scenario_realisation, scenario_topology
 
@@ -105,6 +106,11 @@ def main() -> None:
     predicted = largest_stable_delay(scenario_realisation(sc), sigma=sc.controller.sigma,
                                      eigenvalues=eigs, step=sc.simulation.communication_step)
     print(f"  certificate (double integrator, pure latency): stable up to {predicted} steps")
+    for axis, agent in quadcopter_agent().items():
+        quad = largest_stable_delay(scenario_realisation(sc), sigma=sc.controller.sigma,
+                                    eigenvalues=eigs, step=sc.simulation.communication_step,
+                                    agent=agent)
+        print(f"  certificate (quadcopter {axis}, pure latency): stable up to {quad} steps")
     for plant in (PlantKind.DOUBLE_INTEGRATOR, PlantKind.QUADCOPTER):
         delay = largest_settling_delay(plant)
         loss = largest_settling_loss(plant, iterations=5 if args.quick else 8)
