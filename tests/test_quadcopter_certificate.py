@@ -146,3 +146,16 @@ def test_scenario_certificate_checks_the_quadcopter_agents() -> None:
     data = tomllib.loads((SCENARIOS / "exp1.toml").read_text())
     data["plant"] = {"model": "double-integrator"}
     assert certify(loads_scenario(data).scenario).agents == ()
+
+
+def test_validation_refuses_a_step_the_inner_loop_cannot_take() -> None:
+    from niswarm.orchestrator import validate_scenario
+
+    data = tomllib.loads((SCENARIOS / "exp1.toml").read_text())
+    data["simulation"]["communication_step"] = 0.05  # stable for 1/s^2 (up to 0.122 s)
+    problems = validate_scenario(data)
+    assert [p.path for p in problems] == ["simulation.communication_step"]
+    assert "quadcopter horizontal inner-loop model" in problems[0].message
+    assert "largest stable communication_step is 0.0388" in problems[0].message
+    data["plant"] = {"model": "double-integrator"}
+    assert validate_scenario(data) == []

@@ -21,6 +21,7 @@ from niswarm.models import (
     sampled_spectral_radius,
 )
 
+from ._certify import agent_models
 from ._format import Scenario
 from ._graph import scenario_controller, scenario_topology
 
@@ -97,7 +98,9 @@ def stability_problems(sc: Scenario) -> list[tuple[str, str]]:
 
     The loop of every mode (eigenvalue of L_f) sampled at ``communication_step`` with a
     zero-order hold must have spectral radius < 1 (what ``niswarm check`` prints as
-    "sampled data"); otherwise the run diverges.
+    "sampled data"); otherwise the run diverges.  For quadcopter plants the loop with each
+    axis' inner-loop model (``niswarm check``'s "agent model" lines) must be stable too;
+    the latency is not part of this check (as for the double integrator).
     """
     h, sigma = sc.simulation.communication_step, sc.controller.sigma
     try:
@@ -109,7 +112,7 @@ def stability_problems(sc: Scenario) -> list[tuple[str, str]]:
                      f"the sampled-data loop at h = {h:g} s cannot be evaluated (spectral "
                      "radius not finite)")]
         if radius < 1.0:
-            return []
+            return _agent_problems(sc, n, eigenvalues)
         largest = largest_stable_step(n, sigma=sigma, eigenvalues=eigenvalues)
     except _NUMERIC as exc:
         return [("simulation.communication_step",
@@ -120,3 +123,23 @@ def stability_problems(sc: Scenario) -> list[tuple[str, str]]:
              f"the certificate says this run diverges: the sampled-data loop at h = {h:g} s "
              f"has spectral radius {radius:.6g} >= 1{bound} (see 'niswarm check'; "
              "--allow-unstable runs it anyway)")]
+
+
+def _agent_problems(sc: Scenario, n: Any, eigenvalues: np.ndarray) -> list[tuple[str, str]]:
+    """The same check with the quadcopter plants' linear agent models (per axis)."""
+    h, sigma = sc.simulation.communication_step, sc.controller.sigma
+    out = []
+    for label, agent in agent_models(sc):
+        radius = sampled_spectral_radius(n, sigma=sigma, eigenvalues=eigenvalues, step=h,
+                                         agent=agent)
+        if np.isfinite(radius) and radius < 1.0:
+            continue
+        largest = largest_stable_step(n, sigma=sigma, eigenvalues=eigenvalues, agent=agent)
+        bound = ("" if largest is None else
+                 f"; the largest stable communication_step is {largest:.6g} s")
+        out.append(("simulation.communication_step",
+                    f"the certificate says this run diverges: with the {label} inner-loop "
+                    f"model the sampled-data loop at h = {h:g} s has spectral radius "
+                    f"{radius:.6g} >= 1{bound} (see 'niswarm check'; --allow-unstable runs "
+                    "it anyway)"))
+    return out
