@@ -6,7 +6,8 @@ ports, so one can stand in for another:
 
 - inputs ``a_cmd.x/y/z`` [m/s²] (acceleration command, ENU world), ``yaw_cmd`` [rad] and
   ``wind.x/y/z`` [m/s] (air velocity at the vehicle, ENU; acts through the drag
-  parameters ``drag_xy``, ``drag_z`` [1/s], 0 by default);
+  parameters ``drag_xy``, ``drag_z`` [1/s]: 0 for the double integrator, RotorPy's
+  identified 0.258 / 0.190 for the quadcopter by default);
 - outputs ``pos.*`` [m], ``vel.*`` [m/s], ``q.w/x/y/z`` (attitude, wxyz), ``omega.*``
   [rad/s]; the quadcopter adds ``thrust.1..4`` [N];
 - parameters ``init_pos.*``, ``init_vel.*`` (and ``init_yaw``, physical parameters for the

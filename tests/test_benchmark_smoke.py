@@ -74,8 +74,10 @@ def test_libcosim_system_is_connected(bench, fmus, tmp_path: Path) -> None:  # n
 
     Unconnected, a_cmd stays 0 and each quadcopter hovers at z = 1 m.  Connected,
     xi = pos gives u(0+) = sigma N(inf) pos = -20 * pos, so a_cmd.z = -20 m/s^2 and the
-    plant drops (motors at minimum): after 0.1 s at least 1 cm lower (free fall would
-    give 4.9 cm; 1 cm leaves room for the inner loop's thrust lag).
+    plant drops (collective at its minimum, -7.45 m/s^2 through the 0.072 s thrust lag):
+    after 0.1 s at least 5 mm lower (the lag-filtered drop over the 0.09 s after the
+    command arrives is 7.45 (T^2/2 - tau T + tau^2 (1 - e^(-T/tau))) = 9.4 mm; measured
+    8.9-9.2 mm; unconnected it is 0).
     """
     scenario = bench.scaling_scenario(4, duration=0.1, rng=np.random.default_rng(0))
     loaded = bench.LoadedScenario(scenario, tmp_path / "s.toml", "")
@@ -86,7 +88,7 @@ def test_libcosim_system_is_connected(bench, fmus, tmp_path: Path) -> None:  # n
     assert lc.error == ""
     final = np.array(lc.final_positions)
     assert final.shape == (4, 3) and np.isfinite(final).all()
-    assert (final[:, 2] < 1.0 - 0.01).all(), final
+    assert (final[:, 2] < 1.0 - 0.005).all(), final
 
 
 def test_twin_scenario_feeds_each_controller_its_own_position(bench) -> None:  # noqa: ANN001
