@@ -128,7 +128,12 @@ def limit_specific_thrust(a_cmd: ca.SX, s: QuadSymbols) -> ca.SX:
 
 def desired_rotation(spec_thrust: ca.SX, yaw_cmd: ca.SX) -> ca.SX:
     """Desired body→world rotation (3, 3): z axis along ``spec_thrust``, heading yaw."""
-    b3 = spec_thrust / ca.norm_2(spec_thrust)
+    # Scaled before the norm so that |A| cannot overflow (A_z = 6e298 m/s2 for a 1e-300 kg
+    # vehicle): the same unit vector to round-off, never inf/inf.
+    big = ca.fmax(ca.fmax(ca.fabs(spec_thrust[0]), ca.fabs(spec_thrust[1])),
+                  ca.fabs(spec_thrust[2]))
+    scaled = spec_thrust / big
+    b3 = scaled / ca.norm_2(scaled)
     b1c = ca.vertcat(ca.cos(yaw_cmd), ca.sin(yaw_cmd), 0.0)
     b2 = ca.cross(b3, b1c)
     b2 = b2 / ca.norm_2(b2)

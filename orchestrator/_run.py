@@ -161,11 +161,13 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
         KeyboardInterrupt: on Ctrl-C or SIGTERM while the FMUs are built or the results
             written; nothing is published then and ``out_dir`` is left as it was.
     """
-    loaded = _loaded(scenario, allow_unstable)
-    if not allow_unstable:
-        _refuse_unstable(loaded)
+    # The certificate depends on the plant (a quadcopter's inner loop): check the scenario
+    # as it will run, after the ``plant`` override.
+    loaded = _loaded(scenario, allow_unstable or plant is not None)
     sc = with_plant(loaded.scenario, plant) if plant else loaded.scenario
     loaded = LoadedScenario(sc, loaded.source, loaded.text)
+    if not allow_unstable:
+        _refuse_unstable(loaded)
     out = Path(out_dir) if out_dir is not None else None
     with contextlib.ExitStack() as stack:
         stack.enter_context(terminate_as_interrupt())  # SIGTERM like Ctrl-C, temp folders removed

@@ -106,9 +106,14 @@ def _at(d: dict, path: str):
 
 
 @pytest.mark.parametrize("name", ["exp1", "exp2"])
-def test_certificate_numbers_equal_niswarm_check_json(name: str, exp1_run: Path, exp2_page: str) -> None:
+def test_certificate_numbers_equal_niswarm_check_json(name: str, exp1_run: Path, exp2_page: str,
+                                                     tmp_path: Path) -> None:
     page = (exp1_run / "report.html").read_text(encoding="utf-8") if name == "exp1" else exp2_page
-    expected = _check_json(SCENARIOS / f"{name}.toml")  # the shipped file, 40 s, quadcopters
+    # the shipped file, 40 s, with the plant the runs used (double integrators: the
+    # quadcopter's certificate adds its inner-loop agent models)
+    as_run = variant(tmp_path, name, replace={'model = "quadcopter"': 'model = "double-integrator"'})
+    expected = _check_json(as_run)
+    assert expected["agents"] == [] and _check_json(SCENARIOS / f"{name}.toml")["agents"]
     parsed = _parse(page)
     assert json.loads(parsed.blocks["certificate-json"]) == expected
     shown = {path for path, _, _ in parsed.cert}

@@ -112,7 +112,8 @@ def _print_times(stages: dict[str, float], post_wall: float | None) -> None:
 def _cmd_run(args: argparse.Namespace) -> int:
     from .._run import run_scenario
 
-    loaded = load_scenario(args.scenario, allow_unstable=args.allow_unstable)
+    # with --plant, run_scenario checks the certificate of the switched scenario
+    loaded = load_scenario(args.scenario, allow_unstable=args.allow_unstable or args.plant is not None)
     out: Path = args.out or Path("runs") / loaded.scenario.name
     try:
         result = run_scenario(loaded, out_dir=out, plant=args.plant, algorithm=args.algorithm,

@@ -8,6 +8,7 @@ from niswarm.models import (
     Certificate,
     PlantKind,
     QuadcopterParams,
+    QuadcopterParamsError,
     StateSpace,
     certificate,
     quadcopter_agent,
@@ -44,8 +45,9 @@ def agent_models(scenario: Scenario) -> tuple[tuple[str, StateSpace], ...]:
 
     One ``("quadcopter horizontal", P_xy)``, ``("quadcopter vertical", P_z)`` pair per
     distinct parameter set (labelled with the agents that fly it when there are several);
-    double integrators and third-party plant FMUs add none (the certificate's own loop is
-    the double integrator's).
+    double integrators, third-party plant FMUs and parameter sets that
+    :class:`QuadcopterParams` rejects (no hover, unstable gains) add none (the certificate's
+    own loop is the double integrator's).
     """
     groups: dict[tuple[tuple[str, float], ...], list[str]] = {}
     for agent in ordered_agents(scenario):
@@ -56,7 +58,11 @@ def agent_models(scenario: Scenario) -> tuple[tuple[str, StateSpace], ...]:
     out: list[tuple[str, StateSpace]] = []
     for key, names in groups.items():
         suffix = "" if len(groups) == 1 else f" ({', '.join(names)})"
-        axes = quadcopter_agent(QuadcopterParams().with_overrides(**dict(key)))
+        try:
+            params = QuadcopterParams().with_overrides(**dict(key))
+        except QuadcopterParamsError:  # not a flyable vehicle (the FMU takes it): no model
+            continue
+        axes = quadcopter_agent(params)
         out += [(f"quadcopter {axis}{suffix}", model) for axis, model in axes.items()]
     return tuple(out)
 
