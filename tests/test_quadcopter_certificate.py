@@ -88,6 +88,11 @@ def test_inner_loop_costs_latency_margin_and_drag_adds_damping() -> None:
     slow = TransferFunction((4.63**3,), tuple(np.poly([-4.63] * 3)))
     slow_agent = TransferFunction(slow.num, tuple(np.polymul(slow.den, [1.0, 0.0, 0.0])))
     assert sampled_spectral_radius(N_PAPER, agent=slow_agent, **kw) > 1.0
+    # drone-models' identified stock-firmware attitude loop 257.2/(s^2 + 20.2 s + 257.2) as
+    # G (no drag): stable (rho 0.9975) but one step of latency is already unstable
+    ident = TransferFunction((257.2,), (1.0, 20.2, 257.2, 0.0, 0.0))
+    assert sampled_spectral_radius(N_PAPER, agent=ident, **kw) == pytest.approx(0.9975, abs=1e-4)
+    assert largest_stable_delay(N_PAPER, agent=ident, **kw) == 0
 
 
 def _hover(delay: int) -> dict:
