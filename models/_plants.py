@@ -9,7 +9,8 @@ ports, so one can stand in for another:
   parameters ``drag_xy``, ``drag_z`` [1/s]: 0 for the double integrator, RotorPy's
   identified 0.258 / 0.190 for the quadcopter by default);
 - outputs ``pos.*`` [m], ``vel.*`` [m/s], ``q.w/x/y/z`` (attitude, wxyz), ``omega.*``
-  [rad/s]; the quadcopter adds ``thrust.1..4`` [N];
+  [rad/s]; the quadcopter adds ``thrust.1..4`` [N] and its IMU ``imu.acc.*`` [m/s²],
+  ``imu.gyro.*`` [rad/s];
 - parameters ``init_pos.*``, ``init_vel.*`` (and ``init_yaw``, physical parameters for the
   quadcopter).
 """

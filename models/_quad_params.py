@@ -32,6 +32,10 @@ Sources (cited next to each default):
 * [FW]  Crazyflie firmware, ``position_controller_pid.c``: roll/pitch limits
   ``rLimit = pLimit = 20`` deg; ``attitude_pid_controller.c``: the cascade attitude P
   -> body-rate PID that :mod:`._inner_loop` reproduces.
+* [BMI] Bosch Sensortec, "BMI088 data sheet", BST-BMI088-DS001 (rev. 1.3, 2018), the
+  Crazyflie 2.1's IMU: accelerometer output noise density 175 ug/sqrt(Hz) (typ.), gyroscope
+  output noise density 0.014 deg/s/sqrt(Hz) (typ.); zero-g offset +-20 mg, zero-rate
+  offset +-1 deg/s (typ.) — bounds, not values, so the biases default to 0.
 """
 
 from __future__ import annotations
@@ -90,6 +94,10 @@ def triple_pole_gains(motor_tau: float, pole: float) -> tuple[float, float, floa
 
 _ATT = triple_pole_gains(_MOTOR_TAU, ATTITUDE_POLE)
 _YAW = triple_pole_gains(_MOTOR_TAU, YAW_POLE)
+# [BMI] noise densities in SI: 175e-6 g0 (g0 = 9.80665 m/s2) and 0.014 deg/s.
+_ACC_NOISE_DENSITY = 175e-6 * 9.80665  # m/s2/sqrt(Hz) = 1.716e-3
+_GYRO_NOISE_DENSITY = math.radians(0.014)  # rad/s/sqrt(Hz) = 2.443e-4
+_SEED_LIMIT = 2.0**53
 
 
 class QuadcopterParamsError(ValueError):
@@ -154,6 +162,14 @@ class QuadcopterParams:
     # a_drag = -R diag(drag_xy, drag_xy, drag_z) R^T (v - wind); [RP] at hover for 27 g.
     drag_xy: float = _DRAG_XY
     drag_z: float = _DRAG_Z
+    # IMU outputs imu.acc.* (specific force) and imu.gyro.* (body rate), docs/realism.md:
+    # white noise of these densities [BMI], each output sample the mean over the last
+    # communication step (std density / sqrt(h)), plus a constant bias (body frame).
+    imu_acc_noise_density: float = _ACC_NOISE_DENSITY  # m/s2/sqrt(Hz)
+    imu_gyro_noise_density: float = _GYRO_NOISE_DENSITY  # rad/s/sqrt(Hz)
+    imu_acc_bias: tuple[float, float, float] = (0.0, 0.0, 0.0)  # m/s2, body frame
+    imu_gyro_bias: tuple[float, float, float] = (0.0, 0.0, 0.0)  # rad/s, body frame
+    imu_seed: float = 0.0  # seed of the IMU noise: an integer in [0, 2^53)
 
     def __post_init__(self) -> None:
         for name in _VECTOR_PARAMS:
@@ -201,6 +217,8 @@ _VECTOR_PARAMS: dict[str, tuple[tuple[str, ...], str, str]] = {
     "init_vel": (("x", "y", "z"), "m/s", "initial velocity, world frame"),
     "inertia": (("xx", "yy", "zz"), "kg.m2", "moment of inertia, body frame"),
     "inertia_products": (("xy", "xz", "yz"), "kg.m2", "product of inertia, body frame"),
+    "imu_acc_bias": (("x", "y", "z"), "m/s2", "IMU: accelerometer bias, body frame"),
+    "imu_gyro_bias": (("x", "y", "z"), "rad/s", "IMU: gyroscope bias, body frame"),
 }
 
 _SCALAR_PARAMS: dict[str, tuple[str, str]] = {
@@ -223,6 +241,9 @@ _SCALAR_PARAMS: dict[str, tuple[str, str]] = {
     "yaw_rate_d": ("1", "inner loop: yaw angular-acceleration (rate D) gain"),
     "drag_xy": ("1/s", "aerodynamic drag per unit mass on the body-x/y airspeed"),
     "drag_z": ("1/s", "aerodynamic drag per unit mass on the body-z airspeed"),
+    "imu_acc_noise_density": ("m/s2/sqrt(Hz)", "IMU: accelerometer white-noise density"),
+    "imu_gyro_noise_density": ("rad/s/sqrt(Hz)", "IMU: gyroscope white-noise density"),
+    "imu_seed": ("1", "IMU: seed of the noise, an integer in [0, 2^53)"),
 }
 
 
@@ -274,9 +295,11 @@ def _validate(p: QuadcopterParams) -> None:
                  "att_p", "att_rate_p", "yaw_p", "yaw_rate_p"):
         value = getattr(p, name)
         _require(value > 0.0, f"{name!r} must be > 0 (got {value!r})")
-    for name in ("drag_xy", "drag_z"):
+    for name in ("drag_xy", "drag_z", "imu_acc_noise_density", "imu_gyro_noise_density"):
         value = getattr(p, name)
         _require(value >= 0.0, f"{name!r} must be >= 0 (got {value!r})")
+    _require(0.0 <= p.imu_seed < _SEED_LIMIT and p.imu_seed == math.floor(p.imu_seed),
+             f"'imu_seed' must be an integer in [0, 2^53) (got {p.imu_seed!r})")
     for k, value in enumerate(p.inertia):
         _require(value > 0.0, f"'inertia[{k}]' must be > 0 (got {value!r})")
     eig = min(np.linalg.eigvalsh(inertia_matrix(p)))

@@ -55,8 +55,9 @@ def test_agent_model_is_the_linearised_casadi_model(overrides: dict) -> None:
     w = np.logspace(-1, 2.5, 40)
     agent = quadcopter_agent(params)
     for axis, ss in ((0, agent.horizontal), (1, agent.horizontal), (2, agent.vertical)):
-        # p_axis / a_cmd_axis of the 17-state linearisation about hover
-        lin = np.array([np.linalg.solve(1j * x_ * np.eye(17) - A, B[:, axis])[axis] for x_ in w])
+        # p_axis / a_cmd_axis of the linearisation about hover (17 body states; the IMU noise
+        # states have zero derivative)
+        lin = np.array([np.linalg.solve(1j * x_ * np.eye(A.shape[0]) - A, B[:, axis])[axis] for x_ in w])
         # 1e-9 relative: round-off of the two computations (measured ~1e-13)
         np.testing.assert_allclose(_response(ss, w), lin, rtol=1e-9, atol=0)
 

@@ -40,6 +40,9 @@ def _certify(scenario: Scenario) -> Certificate:
                        delay_steps=scenario.measurement.delay_steps)
 
 
+_NOT_IN_LINEAR_MODEL = ("init_", "imu_")
+
+
 def agent_models(scenario: Scenario) -> tuple[tuple[str, StateSpace], ...]:
     """Linear agent models of the scenario's built-in quadcopter plants, per axis.
 
@@ -53,7 +56,9 @@ def agent_models(scenario: Scenario) -> tuple[tuple[str, StateSpace], ...]:
     for agent in ordered_agents(scenario):
         plant: Plant = agent.plant if agent.plant is not None else scenario.plant
         if plant.model is PlantKind.QUADCOPTER and plant.fmu is None:
-            key = tuple(sorted(plant.parameters.items()))
+            # initial state and IMU noise do not enter the linear model about hover
+            key = tuple(sorted((k, v) for k, v in plant.parameters.items()
+                               if not k.startswith(_NOT_IN_LINEAR_MODEL)))
             groups.setdefault(key, []).append(agent.name)
     out: list[tuple[str, StateSpace]] = []
     for key, names in groups.items():
