@@ -165,3 +165,16 @@ def test_validation_refuses_a_step_the_inner_loop_cannot_take() -> None:
     assert "largest stable communication_step is 0.0388" in problems[0].message
     data["plant"] = {"model": "double-integrator"}
     assert validate_scenario(data) == []
+
+
+def test_run_certifies_the_plant_it_flies(tmp_path) -> None:
+    from run_helpers import variant
+
+    from niswarm.orchestrator import PlantKind, ScenarioError
+
+    path = variant(tmp_path, "exp1", replace={"communication_step = 0.01": "communication_step = 0.05",
+                                              "duration = 40.0": "duration = 1.0"})
+    with pytest.raises(ScenarioError, match="quadcopter horizontal inner-loop model"):
+        run_scenario(path)
+    # the same file with double integrators (stable up to h = 0.122 s) runs
+    assert run_scenario(path, plant=PlantKind.DOUBLE_INTEGRATOR).completed
