@@ -13,6 +13,8 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from niswarm.models import PlantKind, diagonal_blocks, plant_spec
 
 from ._fmus import ScenarioFmus, build_scenario_fmus
@@ -20,17 +22,19 @@ from .master._algorithm import AlgorithmKind, algorithm_for
 from .master._estimator import CommandKalmanFilter
 from .master._execution import Execution, LoopPath, Manipulator, Observer, RunStatus, StatusKind
 from .master._interrupt import terminate_as_interrupt
+from .master._links import Channel, LinkNetwork
 from .master._manipulators import PositionDelay, PositionNoise
 from .master._observers import Progress, Recorder
 from .master._radio import BernoulliLoss, GilbertElliottLoss, LossProcess, RadioLink
-from .master._streams import RandomStream, stream_generator
+from .master._streams import RandomStream, link_generator, stream_generator
 from .master._structure import SystemStructure
 from .master._wind import DrydenTurbulence, WindField
 from .results._metrics import CommandLimits, compute_metrics
 from .results._publish import StagedRun
 from .results._recording import Recording
 from .results._writer import write_csv, write_json, write_npz
-from .scenario._format import EstimatorKind, LossModel, Plant, Radio, Scenario, Turbulence
+from .scenario._format import (CommunicationMode, EstimatorKind, LinkRadio, LossModel, Plant, Radio,
+                               Scenario, Turbulence)
 from .scenario._load import LoadedScenario, load_scenario
 from .scenario._problems import Problem, ProblemKind, ScenarioError
 from .scenario._theory import stability_problems
@@ -186,9 +190,11 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
         workdir = scratch / "work"
         workdir.mkdir()
         radio = _radio_link(sc)
+        links = _link_network(sc, structure)
         execution = Execution(structure, workdir=workdir, algorithm=algorithm_for(algorithm),
                               observers=all_observers, manipulators=_manipulators(sc, radio),
-                              wind=_wind_field(sc, structure.m), loop=loop, threads=threads)
+                              wind=_wind_field(sc, structure.m), loop=loop, threads=threads,
+                              links=links)
         wall0 = time.perf_counter()
         status = execution.run()
         wall = time.perf_counter() - wall0
@@ -204,13 +210,16 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
                 "complete": status.kind is StatusKind.COMPLETED}
             if radio is not None:
                 _add_radio(metrics, radio.statistics().summary(structure.agent_names))
+            if links is not None:
+                _add_links(metrics, links.statistics().summary(structure.agent_names))
         hashes = execution.fmu_hashes()
         if stage is not None and out is not None:  # built FMUs are published into out/fmus
             hashes = {_moved(p, stage.path, stage.out): h for p, h in hashes.items()}
         run_info = {
             "status": str(status), "scenario": sc.model_dump(mode="json"),
             "scenario_file": str(loaded.source), "seed": sc.seed,
-            "algorithm": algorithm.value, "batched_fmi_calls": execution.batched,
+            "algorithm": algorithm.value, "communication_mode": sc.communication.mode.value,
+            "batched_fmi_calls": execution.batched,
             "loop_path": execution.loop_path.value,
             "loop_path_reason": execution.loop_path_reason,
             "threads": execution.threads, "threads_reason": execution.threads_reason,
@@ -271,7 +280,17 @@ def _add_radio(metrics: dict[str, Any], radio: dict[str, Any]) -> None:
         group["packets_lost"] = sum(radio["agents"][a]["lost"] for a in group["agents"])
 
 
-def _loss_process(radio: Radio) -> LossProcess | None:
+def _add_links(metrics: dict[str, Any], links: dict[str, Any]) -> None:
+    """Decentralised mode: the links' counts as ``links``, and ``packets_lost`` per agent
+    (the messages it missed) and per group beside the other figures."""
+    metrics["links"] = links
+    for name, incoming in links["agents"].items():
+        metrics["agents"][name]["packets_lost"] = incoming["lost"]
+    for group in metrics["groups"].values():
+        group["packets_lost"] = sum(links["agents"][a]["lost"] for a in group["agents"])
+
+
+def _loss_process(radio: Radio | LinkRadio) -> LossProcess | None:
     if radio.loss is LossModel.BERNOULLI:
         return BernoulliLoss(p=radio.loss_probability)
     if radio.loss is LossModel.GILBERT_ELLIOTT:
@@ -289,6 +308,28 @@ def _radio_link(scenario: Scenario) -> RadioLink | None:
         return None
     return RadioLink(loss=_loss_process(radio), every=radio.uplink_every,
                      rng=stream_generator(scenario.seed, RandomStream.RADIO))
+
+
+def _link_network(scenario: Scenario, structure: SystemStructure) -> LinkNetwork | None:
+    """Decentralised mode: a channel per directed link j -> i of L_f, with the settings in
+    force on it and its own random stream; None in base-station mode."""
+    comm = scenario.communication
+    if comm.mode is not CommunicationMode.DECENTRALISED:
+        return None
+    names = structure.agent_names
+    index = {name: i for i, name in enumerate(names)}
+    overrides = {(index[o.source], index[o.sink]): o for o in comm.links}
+    L = structure.L_f
+    rows = np.repeat(np.arange(structure.m), np.diff(L.indptr))
+    channels = {}
+    for i, j in zip(rows.tolist(), L.indices.tolist()):
+        if i == j:
+            continue
+        settings = comm.settings(overrides.get((j, i)))
+        channels[(j, i)] = Channel(loss=_loss_process(settings), latency=settings.latency_steps,
+                                   every=settings.broadcast_every,
+                                   rng=link_generator(scenario.seed, names[j], names[i]))
+    return LinkNetwork(L_f=L, channels=channels, names=names)
 
 
 def _manipulators(scenario: Scenario, radio: RadioLink | None) -> list[Manipulator]:

@@ -28,12 +28,13 @@ from ._execution import (
 )
 from ._guards import DivergenceError
 from ._interrupt import Terminated, terminate_as_interrupt
+from ._links import Channel, DirectedLinkStatistics, LinkNetwork
 from ._manipulators import PositionDelay, PositionNoise
 from ._observers import Progress, Recorder
 from ._proxy import FmuCrashed, FmuWorker, ProxySlave, SlaveFactory
 from ._radio import BernoulliLoss, GilbertElliottLoss, LinkStatistics, LossProcess, RadioLink
 from ._slave import FmuError, FmuUnit, PortBlock, Slave
-from ._streams import RandomStream, stream_generator
+from ._streams import RandomStream, link_generator, stream_generator
 from ._structure import AgentSlaves, FmuChoice, SystemStructure, bumpless_states, plant_of
 from ._wind import DrydenTurbulence, ShapingFilter, WindField, dryden_filter
 
@@ -49,4 +50,5 @@ __all__ = [
     "bumpless_states", "dryden_filter", "plant_of", "stream_generator",
     "terminate_as_interrupt",
     "BlockEvent", "LoopFailure", "LoopPath", "LoopPhase", "NativeLoop", "callable_from_c",
+    "Channel", "DirectedLinkStatistics", "LinkNetwork", "link_generator",
 ]

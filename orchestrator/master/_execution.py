@@ -26,7 +26,7 @@ import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import NamedTuple, Protocol
+from typing import TYPE_CHECKING, NamedTuple, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -40,6 +40,9 @@ from ._interrupt import interrupt_reason
 from ._proxy import SlaveFactory
 from ._slave import FmuError, FmuUnit, Slave
 from ._structure import SystemStructure
+
+if TYPE_CHECKING:
+    from ._links import LinkNetwork
 
 __all__ = ["BlockEvent", "Execution", "LoopPath", "Manipulator", "Measurement", "Observer",
            "RunStatus", "StartEvent", "StatusKind", "StepEvent", "WindSource"]
@@ -257,6 +260,9 @@ class Execution:
             ``canBeInstantiatedOnlyOncePerProcess``; at most one per agent.
         wind: the air velocity written to every plant with its command (None: the plants'
             ``wind`` inputs keep their start value, still air).
+        links: decentralised mode: each agent's xi from its own (measured) position and
+            its neighbours' messages over these links (None: the base station's
+            xi = L_f y + b).
 
     Raises:
         ValueError: ``threads`` < 1.
@@ -267,11 +273,12 @@ class Execution:
                  observers: Sequence[Observer] = (),
                  manipulators: Sequence[Manipulator] = (),
                  loop: LoopPath | None = None, threads: int = 1,
-                 wind: WindSource | None = None) -> None:
+                 wind: WindSource | None = None, links: LinkNetwork | None = None) -> None:
         if not (isinstance(threads, int) and threads >= 1):
             raise ValueError(f"'threads' must be an integer >= 1 (got {threads!r})")
         self.structure = structure
         self.wind = wind
+        self.links = links
         self.requested_threads = threads
         self._threads, self._threads_reason = 1, "one thread requested"
         self.requested_loop = LoopPath(loop) if loop is not None else None
@@ -426,6 +433,8 @@ class Execution:
             return LoopPath.PYTHON, "manipulators run in Python"
         if self.wind is not None:
             return LoopPath.PYTHON, "the wind field runs in Python"
+        if self.links is not None:
+            return LoopPath.PYTHON, "decentralised mode: the per-link messages run in Python"
         if type(self.algorithm) not in (SequentialAlgorithm, JacobiAlgorithm):
             return LoopPath.PYTHON, f"algorithm {type(self.algorithm).__name__} runs in Python"
         blocks = all(callable(getattr(o, "on_block", None)) for o in self.observers)
@@ -484,13 +493,17 @@ class Execution:
     def compute_xi(self, k: int) -> None:
         """xi = L_f (y - h) + L_tau r = L_f y + b_k, with b_k = L_tau r(t_k) - L_f h(t_k)
         precomputed for a chunk of steps (it does not depend on the plants); y is the
-        measured position."""
+        measured position.  In decentralised mode each agent's own measured position and
+        the messages its links deliver (:class:`~niswarm.orchestrator.master.LinkNetwork`)."""
         j = k - self._chunk_start
         if not 0 <= j < len(self._chunk_b):
             self._load_chunk(k)
             j = 0
         self._h[:] = self._chunk_h[j]
         self._r[:] = self._chunk_r[j]
+        if self.links is not None:
+            self.links.xi(k, self._y_measured, self._chunk_b[j], out=self._xi)
+            return
         np.add(self.structure.L_f @ self._y_measured, self._chunk_b[j], out=self._xi)
 
     def _load_chunk(self, k: int) -> None:

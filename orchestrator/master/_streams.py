@@ -10,10 +10,11 @@ would give, independent of the root and of each other.
 from __future__ import annotations
 
 import enum
+import hashlib
 
 import numpy as np
 
-__all__ = ["RandomStream", "stream_generator"]
+__all__ = ["RandomStream", "link_generator", "stream_generator"]
 
 
 class RandomStream(enum.IntEnum):
@@ -22,6 +23,7 @@ class RandomStream(enum.IntEnum):
     POSITION_NOISE = 0  # the root stream: default_rng(seed)
     RADIO = 1
     WIND = 2
+    LINK = 3  # decentralised mode: one child per directed link, see link_generator
 
 
 def stream_generator(seed: int, stream: RandomStream) -> np.random.Generator:
@@ -35,3 +37,21 @@ def stream_generator(seed: int, stream: RandomStream) -> np.random.Generator:
     if stream is RandomStream.POSITION_NOISE:
         return np.random.default_rng(seed)
     return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(int(stream),)))
+
+
+def link_generator(seed: int, source: str, sink: str) -> np.random.Generator:
+    """The generator of the directed link ``source`` -> ``sink`` (decentralised mode).
+
+    ``SeedSequence(seed, spawn_key=(3, w0, w1, w2, w3))``, the four words the first 128
+    bits of sha256(``"source->sink"``): named by its two agents, a link's stream does not
+    depend on the other links or on the agents' order, so adding a link or an agent
+    changes no other link's draws.
+
+    Raises:
+        ValueError: when ``seed`` is negative.
+    """
+    if seed < 0:
+        raise ValueError(f"'seed' must be >= 0 (got {seed})")
+    digest = hashlib.sha256(f"{source}->{sink}".encode()).digest()
+    words = tuple(int.from_bytes(digest[4 * i:4 * i + 4], "little") for i in range(4))
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(int(RandomStream.LINK), *words)))

@@ -46,6 +46,7 @@ from ._format import (
                       WaypointsTrajectory,
                       Wind,
 )
+from ._format import Communication, CommunicationMode, LinkOverride, LinkRadio
 from ._graph import ordered_agents, scenario_controller, scenario_realisation, scenario_topology
 from ._load import LoadedScenario, load_scenario, loads_scenario, parse_scenario_text, validate_file, validate_scenario
 from ._problems import Problem, ProblemKind, ScenarioError
@@ -63,4 +64,5 @@ __all__ = [
     "Vec3", "WaypointsTrajectory", "Wind", "certify", "format_certificate", "formation_signal",
     "load_scenario", "loads_scenario", "ordered_agents", "parse_scenario_text", "scenario_controller",
     "scenario_realisation", "scenario_topology", "target_signal", "validate_file", "validate_scenario",
+    "Communication", "CommunicationMode", "LinkOverride", "LinkRadio",
 ]

@@ -17,6 +17,9 @@ from niswarm.models import plant_spec
 
 from ._format import (
     CircleFormation,
+    CommunicationMode,
+    LinkRadio,
+    Radio,
     CircleTrajectory,
     ConstantFormation,
     ControllerStart,
@@ -315,20 +318,25 @@ def _record_grid(sc: Scenario) -> Found:
             yield "outputs.record_every", f"must divide the step of the event at {path} = {t} s (got {every})"
 
 
-def _radio(sc: Scenario) -> Found:
+def _loss_fields(radio: Radio | LinkRadio, where: str) -> Found:
     """Loss parameters must belong to the chosen loss model (a value the model ignores is a
     mistake), and a Gilbert-Elliott chain must be able to enter its bad state."""
-    radio, defaults = sc.radio, type(sc.radio)()
+    defaults = type(radio)()
     users = {"loss_probability": LossModel.BERNOULLI,
              **{f: LossModel.GILBERT_ELLIOTT for f in
                 ("p_good_to_bad", "p_bad_to_good", "loss_good", "loss_bad")}}
     for field, model in users.items():
         if radio.loss is not model and getattr(radio, field) != getattr(defaults, field):
-            yield f"radio.{field}", (f"is used only by loss = '{model.value}' "
-                                     f"(got loss = '{radio.loss.value}')")
+            yield f"{where}.{field}", (f"is used only by loss = '{model.value}' "
+                                       f"(got loss = '{radio.loss.value}')")
     if radio.loss is LossModel.GILBERT_ELLIOTT and radio.p_good_to_bad == 0 and radio.loss_good == 0:
-        yield "radio.p_good_to_bad", ("must be > 0 or no packet is ever lost "
-                                      "(got 0 with loss_good = 0)")
+        yield f"{where}.p_good_to_bad", ("must be > 0 or no packet is ever lost "
+                                         "(got 0 with loss_good = 0)")
+
+
+def _radio(sc: Scenario) -> Found:
+    """The base-station radio's loss parameters (see :func:`_loss_fields`)."""
+    yield from _loss_fields(sc.radio, "radio")
 
 
 def _wind(sc: Scenario) -> Found:
@@ -380,6 +388,74 @@ def _delay(sc: Scenario) -> Found:
         yield "measurement.delay_steps", f"must be < the {n} communication steps of the run (got {delay})"
 
 
+def _communication_mode(sc: Scenario) -> Found:
+    """Link settings belong to their mode: the base-station radio and latency are not
+    used in decentralised mode, the per-link settings only there."""
+    comm = sc.communication
+    if comm.mode is CommunicationMode.BASE_STATION:
+        if comm.link != LinkRadio():
+            yield "communication.link", ("is used only by mode = 'decentralised' "
+                                         "(got mode = 'base-station')")
+        if comm.links:
+            yield "communication.links", ("are used only by mode = 'decentralised' "
+                                          "(got mode = 'base-station')")
+        return
+    if sc.radio != Radio():
+        yield "radio", ("is the link to the base station: in mode = 'decentralised' set "
+                        "communication.link (and communication.links) instead")
+    if sc.measurement.delay_steps:
+        yield "measurement.delay_steps", (
+            "is the base station's latency: in mode = 'decentralised' set "
+            f"communication.link.latency_steps instead (got {sc.measurement.delay_steps})")
+
+
+def _link_fields(sc: Scenario) -> Found:
+    """Every link's settings (the default, and each override as it applies)."""
+    comm = sc.communication
+    yield from _loss_fields(comm.link, "communication.link")
+    for k, override in enumerate(comm.links):
+        yield from _loss_fields(comm.settings(override), f"communication.links[{k}]")
+
+
+def _link_names(sc: Scenario) -> Found:
+    """Each override names a directed link of the graph (``sink`` listens to ``source``:
+    an edge between them or a link source -> sink), at most once."""
+    agents = {a.name for a in sc.agents}
+    listens = {(e.between[0], e.between[1]) for e in sc.graph.edges}
+    listens |= {(b, a) for a, b in listens} | {(link.source, link.sink) for link in sc.graph.links}
+    first: dict[tuple[str, str], int] = {}
+    for k, override in enumerate(sc.communication.links):
+        pair = (override.source, override.sink)
+        unknown = [f for f, name in (("source", pair[0]), ("sink", pair[1])) if name not in agents]
+        for field in unknown:
+            yield f"communication.links[{k}].{field}", _unknown_agent(getattr(override, field), agents)
+        if unknown:
+            continue
+        if pair not in listens:
+            yield f"communication.links[{k}]", (
+                f"{pair[0]} -> {pair[1]} is not a link of the graph ({pair[1]} does not listen "
+                f"to {pair[0]}: no graph.edges or graph.links entry joins them)")
+        elif pair in first:
+            yield f"communication.links[{k}]", (
+                f"duplicate link {pair[0]} -> {pair[1]} (first at communication.links[{first[pair]}])")
+        else:
+            first[pair] = k
+
+
+def _link_latency(sc: Scenario) -> Found:
+    """Every link's latency must be shorter than the run (as the base station's)."""
+    sim, comm = sc.simulation, sc.communication
+    n = whole_steps(sim.duration, sim.communication_step)
+    if n is None:
+        return
+    for where, settings in (("communication.link", comm.link),
+                            *((f"communication.links[{k}]", comm.settings(o))
+                              for k, o in enumerate(comm.links))):
+        if settings.latency_steps >= n:
+            yield f"{where}.latency_steps", (f"must be < the {n} communication steps of the run "
+                                             f"(got {settings.latency_steps})")
+
+
 # Each check with the top-level sections it reads: it runs when all of them are valid.
 _CHECKS: tuple[tuple[Callable[[Scenario], Found], frozenset[str]], ...] = (
     (_names, frozenset({"agents", "groups", "targets"})),
@@ -392,6 +468,10 @@ _CHECKS: tuple[tuple[Callable[[Scenario], Found], frozenset[str]], ...] = (
     (_plant_parameters, frozenset({"plant", "agents"})),
     (_record_grid, frozenset({"simulation", "outputs", "targets", "groups"})),
     (_radio, frozenset({"radio"})),
+    (_communication_mode, frozenset({"communication", "radio", "measurement"})),
+    (_link_fields, frozenset({"communication"})),
+    (_link_names, frozenset({"communication", "graph", "agents"})),
+    (_link_latency, frozenset({"communication", "simulation"})),
     (_wind, frozenset({"wind", "plant", "agents"})),
     (_estimator, frozenset({"estimator", "measurement"})),
     (_delay, frozenset({"simulation", "measurement"})),

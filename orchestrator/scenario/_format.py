@@ -57,6 +57,10 @@ __all__ = [
     "Wind",
     "EstimatorKind",
     "Estimator",
+    "CommunicationMode",
+    "LinkRadio",
+    "LinkOverride",
+    "Communication",
     "ReplayBackend",
     "Outputs",
     "Scenario",
@@ -461,6 +465,69 @@ class Estimator(_Record):
     fix_std: float | None = Field(None, gt=0, description="[m]; default measurement.position_noise_std")
 
 
+# --------------------------------------------------------------------------- communication
+# (issue 10 item 6: the paper's Section V remark; docs/realism.md, "Decentralised mode")
+class CommunicationMode(enum.StrEnum):
+    """Who computes xi (``communication.mode``).
+
+    ``base-station``: one station receives every agent's position (``[radio]``,
+    ``measurement.delay_steps``) and computes xi = L_f (y - h) + L_tau r for all.
+    ``decentralised``: each agent computes its own xi_i from its own position (no link)
+    and the positions its neighbours broadcast, one radio link per directed edge j -> i
+    of the graph (``communication.link`` and ``communication.links``).
+    """
+
+    BASE_STATION = "base-station"
+    DECENTRALISED = "decentralised"
+
+
+class LinkRadio(_Record):
+    """One directed agent-to-agent link j -> i (decentralised mode): j's position messages
+    to i, broadcast every ``broadcast_every`` communication steps, lost by the loss model
+    (fields as in :class:`Radio`), delivered ``latency_steps`` steps after they are sent;
+    i holds the last message it received (the one sent at t0 always arrives)."""
+
+    loss: LossModel = LossModel.NONE
+    loss_probability: float = Field(0.0, ge=0, lt=1, description="bernoulli: P(lost) per message")
+    p_good_to_bad: float = Field(0.0, ge=0, le=1, description="gilbert-elliott: P(good -> bad) per message")
+    p_bad_to_good: float = Field(1.0, gt=0, le=1, description="gilbert-elliott: P(bad -> good) per message")
+    loss_good: float = Field(0.0, ge=0, le=1, description="gilbert-elliott: P(lost) in the good state")
+    loss_bad: float = Field(1.0, ge=0, le=1, description="gilbert-elliott: P(lost) in the bad state")
+    latency_steps: int = Field(0, ge=0, description="delivery delay [communication steps]")
+    broadcast_every: int = Field(1, ge=1, description="message period [communication steps]")
+
+
+class LinkOverride(LinkRadio):
+    """The settings of one directed link ``source`` -> ``sink`` (``sink`` listens to
+    ``source``).  Fields given replace those of ``communication.link``; the others are
+    inherited, except that an override giving ``loss`` takes the whole loss model (its
+    parameters) from itself."""
+
+    source: Name
+    sink: Name
+
+
+class Communication(_Record):
+    """How positions reach the agents' controllers (see :class:`CommunicationMode`).
+
+    ``link``: the default of every directed link (decentralised mode only);
+    ``links``: per-link overrides.
+    """
+
+    mode: CommunicationMode = CommunicationMode.BASE_STATION
+    link: LinkRadio = LinkRadio()
+    links: tuple[LinkOverride, ...] = ()
+
+    def settings(self, override: LinkOverride | None) -> LinkRadio:
+        """The settings in force on a link: ``link`` changed by ``override`` (None: none)."""
+        if override is None:
+            return self.link
+        given = override.model_fields_set - {"source", "sink"}
+        base = LinkRadio(latency_steps=self.link.latency_steps,
+                         broadcast_every=self.link.broadcast_every) if "loss" in given else self.link
+        return base.model_copy(update={name: getattr(override, name) for name in given})
+
+
 class Outputs(_Record):
     csv: bool = True
     replay: tuple[ReplayBackend, ...] = ()
@@ -486,4 +553,5 @@ class Scenario(_Record):
     radio: Radio = Radio()
     wind: Wind = Wind()
     estimator: Estimator = Estimator()
+    communication: Communication = Communication()
     outputs: Outputs = Outputs()
