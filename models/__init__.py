@@ -67,6 +67,11 @@ from ._quadcopter import (
     RISE_TIME_90_Z,
     quadcopter_model,
 )
+from ._decentral_stability import (
+    decentralised_loop_matrix,
+    decentralised_spectral_radius,
+    largest_stable_link_latency,
+)
 from ._reference import ReferenceInputError, ReferenceSolution, continuous_reference, sampled_reference
 from ._spec import ContinuousModel, StaticModel, Variable
 from ._stability import (
@@ -97,6 +102,7 @@ __all__ = [
     "delayed_spectral_radius", "largest_stable_delay", "largest_stable_step", "peak", "realise",
     "sampled_reference", "sampled_spectral_radius", "settle_time", "spectral_radius_map",
     "stable_sigma_range", "tracking_error", "worst_agent_error",
+    "decentralised_loop_matrix", "decentralised_spectral_radius", "largest_stable_link_latency",
     # quadcopter plant + inner loop
     "AxisFigures", "BANDWIDTH_XY", "BANDWIDTH_Z", "InnerLoopFigures", "InnerLoopGains",
     "QuadcopterParams", "QuadcopterParamsError", "RISE_TIME_90", "RISE_TIME_90_YAW",

@@ -1,0 +1,110 @@
+"""Stability of the decentralised sampled loop with a uniform per-link latency.
+
+In decentralised mode (the paper's Section V remark) agent i computes
+``xi_i = L_f[i, i] p_i(t_k) + sum_{j != i} L_f[i, j] p_j(t_{k-d})``: its own position
+without delay, its neighbours' as they arrive ``d`` communication steps late.  With
+``D = diag(L_f)`` and ``O = L_f - D`` that is ``xi_k = D p_k + O p_{k-d}``; D and O do not
+commute in general, so unlike the base station's latency (``xi_k = L_f p_{k-d}``, one
+eigenvalue of L_f per mode: :func:`~niswarm.models.delayed_spectral_radius`) the loop does
+not split into modes and is analysed whole, per axis, with state
+
+    (p_k, v_k, x_c,k, p_{k-1}, ..., p_{k-d}),   size m (2 + n_c + d),
+
+for double-integrator agents under ``u_k = sigma (C x_c,k + D_c xi_k)`` held over the step
+(zero-order hold) and the controller discretised exactly (ZOH) at the step.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ._stability import CertificateError, positive, siso_state_space
+from ._tf import StateSpace, TransferFunction, discretise_zoh
+
+__all__ = ["decentralised_loop_matrix", "decentralised_spectral_radius",
+           "largest_stable_link_latency"]
+
+
+def decentralised_loop_matrix(controller: TransferFunction | StateSpace, *, sigma: float,
+                              L_f: ArrayLike, step: float, delay_steps: int) -> NDArray[np.float64]:
+    """The one-step matrix of the decentralised sampled loop (one axis).
+
+    Args:
+        controller: N(s), SISO.
+        sigma: the gain sigma > 0.
+        L_f: (m, m) the formation Laplacian with pins (dense or sparse).
+        step: the communication step h [s].
+        delay_steps: every link's latency d [communication steps] >= 0.
+
+    Returns:
+        (m (2 + n_c + d),) square matrix: x_{k+1} = M x_k for x = (p, v, x_c agent by
+        agent, p_{k-1}, ..., p_{k-d}).
+
+    Raises:
+        CertificateError: ``sigma`` or ``step`` not > 0, ``delay_steps`` < 0, a non-SISO
+            controller or a non-square ``L_f``.
+    """
+    positive("sigma", sigma)
+    positive("step", step)
+    if delay_steps < 0:
+        raise CertificateError(f"'delay_steps' must be >= 0 (got {delay_steps})")
+    L = np.asarray(L_f.toarray() if hasattr(L_f, "toarray") else L_f, dtype=float)
+    if L.ndim != 2 or L.shape[0] != L.shape[1]:
+        raise CertificateError(f"'L_f' must be square (got shape {L.shape})")
+    ss = siso_state_space(controller)
+    Ad, Bd = discretise_zoh(ss, step)
+    m, nc, h, d = L.shape[0], ss.n_states, step, delay_steps
+    own = np.diag(np.diag(L))
+    seen_now, seen_late = (L, np.zeros_like(L)) if d == 0 else (own, L - own)
+    eye = np.eye(m)
+    C, Dc = np.asarray(ss.C, dtype=float)[0], float(np.asarray(ss.D).ravel()[0])
+    size = m * (2 + nc + d)
+    M = np.zeros((size, size))
+    p, v, x = slice(0, m), slice(m, 2 * m), slice(2 * m, (2 + nc) * m)
+    late = slice(size - m, size) if d else p  # the columns of p_{k-d}
+    # u_k = sigma (I (x) C) x_c + sigma D_c (seen_now p_k + seen_late p_{k-d})
+    u_x = sigma * np.kron(eye, C[None, :])
+    for rows, gain in ((p, 0.5 * h * h), (v, h)):
+        M[rows, p] += gain * sigma * Dc * seen_now
+        M[rows, late] += gain * sigma * Dc * seen_late
+        M[rows, x] += gain * u_x
+    M[p, p] += eye
+    M[p, v] += h * eye
+    M[v, v] += eye
+    M[x, x] = np.kron(eye, Ad)
+    bd = np.kron(eye, np.asarray(Bd, dtype=float)[:, :1])  # (m n_c, m)
+    M[x, p] += bd @ seen_now
+    M[x, late] += bd @ seen_late
+    if d:
+        first = (2 + nc) * m
+        M[first:first + m, p] = eye  # p_{k-1} <- p_k
+        for j in range(1, d):
+            M[first + j * m:first + (j + 1) * m, first + (j - 1) * m:first + j * m] = eye
+    return M
+
+
+def decentralised_spectral_radius(controller: TransferFunction | StateSpace, *, sigma: float,
+                                  L_f: ArrayLike, step: float, delay_steps: int) -> float:
+    """Spectral radius of :func:`decentralised_loop_matrix` (< 1: the sampled loop with
+    every link ``delay_steps`` late converges)."""
+    M = decentralised_loop_matrix(controller, sigma=sigma, L_f=L_f, step=step,
+                                  delay_steps=delay_steps)
+    return float(np.max(np.abs(np.linalg.eigvals(M))))
+
+
+def largest_stable_link_latency(controller: TransferFunction | StateSpace, *, sigma: float,
+                                L_f: Any, step: float, max_delay: int = 100) -> int | None:
+    """The largest uniform link latency [communication steps] at which the decentralised
+    loop is stable, counting up from 0 to the first unstable latency; -1 when even no
+    latency is unstable, None when every latency up to ``max_delay`` is stable.
+
+    Cost: one dense eigenvalue problem of size m (2 + n_c + d) per latency d (for Exp 1,
+    about 0.2 s at d = 100 and 7 s at d = 400)."""
+    for delay in range(max_delay + 1):
+        if decentralised_spectral_radius(controller, sigma=sigma, L_f=L_f, step=step,
+                                         delay_steps=delay) >= 1.0:
+            return delay - 1
+    return None
