@@ -25,6 +25,11 @@ from ._base_station import (
 )
 from ._certificate import Certificate, GroupStability, ModeStability, SampledDataCheck, certificate
 from ._controller import controller_model
+from ._decentral_stability import (
+    decentralised_loop_matrix,
+    decentralised_spectral_radius,
+    largest_stable_link_latency,
+)
 from ._double_integrator import double_integrator_model
 from ._formation import FormationCheck, SingularLaplacianError, check_formation_weights, formation_weights
 from ._graph import (
@@ -66,11 +71,6 @@ from ._quadcopter import (
     RISE_TIME_90_YAW,
     RISE_TIME_90_Z,
     quadcopter_model,
-)
-from ._decentral_stability import (
-    decentralised_loop_matrix,
-    decentralised_spectral_radius,
-    largest_stable_link_latency,
 )
 from ._reference import ReferenceInputError, ReferenceSolution, continuous_reference, sampled_reference
 from ._spec import ContinuousModel, StaticModel, Variable

@@ -33,8 +33,7 @@ from .results._metrics import CommandLimits, compute_metrics
 from .results._publish import StagedRun
 from .results._recording import Recording
 from .results._writer import write_csv, write_json, write_npz
-from .scenario._format import (CommunicationMode, EstimatorKind, LinkRadio, LossModel, Plant, Radio,
-                               Scenario, Turbulence)
+from .scenario._format import CommunicationMode, EstimatorKind, LinkRadio, LossModel, Plant, Radio, Scenario, Turbulence
 from .scenario._load import LoadedScenario, load_scenario
 from .scenario._problems import Problem, ProblemKind, ScenarioError
 from .scenario._theory import stability_problems

@@ -196,15 +196,15 @@ def test_each_link_draws_from_its_own_stream() -> None:
     grown = _drive(_ring({}, extra=True), n, 4)   # an agent and a link more
     links = _ring({}).links
     moved = links.index(("a1", "a2"))
-    for l, link in enumerate(links):
-        same = np.array_equal(base[:, l], changed[:, l])
-        assert same == (l != moved), link
-        assert np.array_equal(base[:, l], grown[:, _ring({}, extra=True).links.index(link)]), link
+    for n_l, link in enumerate(links):
+        same = np.array_equal(base[:, n_l], changed[:, n_l])
+        assert same == (n_l != moved), link
+        assert np.array_equal(base[:, n_l], grown[:, _ring({}, extra=True).links.index(link)]), link
     # the draws are the link's own generator's uniforms: arrived <=> u >= p, from k = 1
-    for l, (src, dst) in enumerate(links):
+    for n_l, (src, dst) in enumerate(links):
         u = link_generator(3, src, dst).random(n - 1)
         source = int(src[1:])
-        fresh = base[1:, l, 0] == 100.0 * source + np.arange(1, n)
+        fresh = base[1:, n_l, 0] == 100.0 * source + np.arange(1, n)
         assert np.array_equal(fresh, u >= 0.3), (src, dst)
 
 

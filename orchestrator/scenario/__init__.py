@@ -10,6 +10,8 @@ from ._format import (
                       AxisStates,
                       CircleFormation,
                       CircleTrajectory,
+                      Communication,
+                      CommunicationMode,
                       ConstantFormation,
                       Controller,
                       ControllerStart,
@@ -22,6 +24,8 @@ from ._format import (
                       Graph,
                       Group,
                       Link,
+                      LinkOverride,
+                      LinkRadio,
                       LissajousTrajectory,
                       LossModel,
                       Measurement,
@@ -46,7 +50,6 @@ from ._format import (
                       WaypointsTrajectory,
                       Wind,
 )
-from ._format import Communication, CommunicationMode, LinkOverride, LinkRadio
 from ._graph import ordered_agents, scenario_controller, scenario_realisation, scenario_topology
 from ._load import LoadedScenario, load_scenario, loads_scenario, parse_scenario_text, validate_file, validate_scenario
 from ._problems import Problem, ProblemKind, ScenarioError
