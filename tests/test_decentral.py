@@ -246,7 +246,7 @@ def test_uniform_link_latency_certificate_and_growth_rate() -> None:
     assert largest_stable_link_latency(N, sigma=sigma, L_f=L_f, step=h, max_delay=40) is None
     for d in (100, 200):
         assert decentralised_spectral_radius(N, sigma=sigma, L_f=L_f, step=h, delay_steps=d) < 1.0
-    for d in (10, 20):
+    for d in (20, 50):  # measured: 0.9 % and 0.3 % from log rho (rho = 0.99508, 0.99921)
         rho_link = decentralised_spectral_radius(N, sigma=sigma, L_f=L_f, step=h, delay_steps=d)
         assert rho_link < 1.0 <= delayed_spectral_radius(N, sigma=sigma, eigenvalues=eigs,
                                                          step=h, delay_steps=d)

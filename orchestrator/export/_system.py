@@ -30,7 +30,7 @@ from niswarm.fmus import build_fmu
 
 from .._fmus import build_scenario_fmus
 from ..master._structure import FmuChoice, SystemStructure
-from ..scenario._format import EstimatorKind, Radio, Scenario, Turbulence
+from ..scenario._format import CommunicationMode, EstimatorKind, Radio, Scenario, Turbulence
 from ..scenario._graph import ordered_agents
 from ..scenario._load import LoadedScenario
 from ._model import base_station_of
@@ -148,6 +148,9 @@ def unexportable(scenario: Scenario) -> list[str]:
         reasons.append(f"wind (mean = {list(wind.mean)} m/s, turbulence = {wind.turbulence.value}):"
                        " the air velocity is written by niswarm's master; no exported FMU "
                        "produces it")
+    if scenario.communication.mode is CommunicationMode.DECENTRALISED:
+        reasons.append("communication.mode = decentralised: the per-link messages are a niswarm "
+                       "master feature; the exported system has one base-station FMU")
     if scenario.estimator.kind is not EstimatorKind.NONE:
         reasons.append(f"estimator.kind = {scenario.estimator.kind.value}: the position "
                        "estimator runs in niswarm's master; the base-station FMU has none")

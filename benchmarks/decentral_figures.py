@@ -1,0 +1,98 @@
+"""Figures of docs/realism.md, "Decentralised mode": latency and loss per link.
+
+Run ``python benchmarks/decentral_figures.py`` (a few minutes on 2 cores; ``--quick``:
+fewer bisection steps).  Prints, for Exp 1 without noise or wind:
+
+1. the certificate's spectral radius of the sampled loop with a uniform latency d, base
+   station (``delayed_spectral_radius``: xi = L_f p_{k-d}) beside decentralised
+   (``decentralised_spectral_radius``: xi_i = L_ii p_i,k + sum_j L_ij p_j,k-d), and the
+   co-simulated decay rate of the error (double integrators, constant formation around a
+   static target; envelope of 5 s windows over [10, 45) s) against log rho;
+2. the largest uniform link latency and the largest Bernoulli link loss rate at which the
+   formation still settles below 5 cm before the target moves (max_i ‖e_i‖ over
+   t in [15, 25) s), decentralised, double integrators and quadcopters, by bisection
+   (loss: seeded, seed 0).
+"""
+
+from __future__ import annotations
+
+import argparse
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+from niswarm.models import PlantKind, decentralised_spectral_radius, delayed_spectral_radius, laplacians
+from niswarm.orchestrator import loads_scenario, run_scenario
+from niswarm.orchestrator.scenario import scenario_realisation, scenario_topology
+
+SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
+SETTLED = 0.05  # m
+
+
+def _exp1(plant: PlantKind, link: dict, duration: float = 25.0) -> dict:
+    data = tomllib.loads((SCENARIOS / "exp1.toml").read_text())
+    data["simulation"]["duration"] = duration
+    data["plant"] = {"model": plant.value}
+    data["communication"] = {"mode": "decentralised", "link": link}
+    return data
+
+
+def _hover(delay: int) -> dict:
+    data = _exp1(PlantKind.DOUBLE_INTEGRATOR, {"latency_steps": delay}, duration=50.0)
+    data["targets"][0]["trajectory"] = {"kind": "static", "position": [0.0, 0.0, 1.0]}
+    data["groups"][0]["formation"] = {"kind": "constant", "offsets": [
+        [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]]}
+    return data
+
+
+def _settles(data: dict) -> bool:
+    result = run_scenario(loads_scenario(data))
+    if not result.completed:
+        return False
+    rec = result.recording
+    window = (rec.t >= 15.0) & (rec.t < 25.0)
+    return bool(np.linalg.norm(rec.e[window], axis=2).max() < SETTLED)
+
+
+def _largest(settles, lo: float, hi: float, *, iterations: int, integer: bool) -> float:  # noqa: ANN001
+    for _ in range(iterations):
+        if integer and hi - lo <= 1:
+            break
+        mid = (lo + hi) // 2 if integer else 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if settles(mid) else (lo, mid)
+    return lo
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="fewer bisection steps")
+    args = parser.parse_args()
+    sc = loads_scenario(_hover(0)).scenario
+    N, sigma, h = scenario_realisation(sc), sc.controller.sigma, sc.simulation.communication_step
+    L_f = laplacians(scenario_topology(sc)).L_f.toarray()
+    eigs = np.linalg.eigvals(L_f)
+    print("1. uniform latency d: spectral radius, base station vs decentralised; co-simulated rate")
+    for d in (0, 5, 9, 10, 20, 50, 100, 200):
+        base = delayed_spectral_radius(N, sigma=sigma, eigenvalues=eigs, step=h, delay_steps=d)
+        dec = decentralised_spectral_radius(N, sigma=sigma, L_f=L_f, step=h, delay_steps=d)
+        line = f"  d = {d:3d}: base station rho = {base:.6f}   decentralised rho = {dec:.6f}"
+        if d in (20, 50):
+            e = np.abs(run_scenario(loads_scenario(_hover(d))).recording.e).max(axis=(1, 2))
+            env = np.array([e[k:k + 500].max() for k in range(1000, 4500, 500)])
+            rate = np.median(np.diff(np.log(env))) / 500
+            line += f"   co-sim rate {rate:.4e} vs log rho {np.log(dec):.4e} per step"
+        print(line)
+    print("2. decentralised Exp 1 settles below 5 cm (t in [15, 25) s): largest link latency, loss")
+    iterations = 5 if args.quick else 8
+    for plant in (PlantKind.DOUBLE_INTEGRATOR, PlantKind.QUADCOPTER):
+        delay = _largest(lambda d: _settles(_exp1(plant, {"latency_steps": int(d)})), 0, 256,
+                         iterations=iterations + 1, integer=True)
+        loss = _largest(lambda p: _settles(_exp1(plant, {"loss": "bernoulli", "loss_probability": p})),
+                        0.0, 0.99, iterations=iterations, integer=False)
+        print(f"  {plant.value:17s}: link latency {int(delay)} steps ({int(delay) * 10} ms); "
+              f"Bernoulli link loss {loss:.3f}")
+
+
+if __name__ == "__main__":
+    main()
