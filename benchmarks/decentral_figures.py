@@ -86,9 +86,9 @@ def main() -> None:
     print("2. decentralised Exp 1 settles below 5 cm (t in [15, 25) s): largest link latency, loss")
     iterations = 5 if args.quick else 8
     for plant in (PlantKind.DOUBLE_INTEGRATOR, PlantKind.QUADCOPTER):
-        delay = _largest(lambda d: _settles(_exp1(plant, {"latency_steps": int(d)})), 0, 256,
+        delay = _largest(lambda d, plant=plant: _settles(_exp1(plant, {"latency_steps": int(d)})), 0, 256,
                          iterations=iterations + 1, integer=True)
-        loss = _largest(lambda p: _settles(_exp1(plant, {"loss": "bernoulli", "loss_probability": p})),
+        loss = _largest(lambda p, plant=plant: _settles(_exp1(plant, {"loss": "bernoulli", "loss_probability": p})),
                         0.0, 0.99, iterations=iterations, integer=False)
         print(f"  {plant.value:17s}: link latency {int(delay)} steps ({int(delay) * 10} ms); "
               f"Bernoulli link loss {loss:.3f}")
