@@ -19,7 +19,7 @@ from niswarm.models import (
 )
 from niswarm.orchestrator import PlantKind, loads_scenario, run_scenario, validate_scenario
 from niswarm.orchestrator.master import BernoulliLoss, Channel, LinkNetwork, link_generator
-from niswarm.orchestrator.scenario import scenario_realisation, scenario_topology
+from niswarm.orchestrator.scenario import certify, scenario_realisation, scenario_topology
 
 DI = PlantKind.DOUBLE_INTEGRATOR
 
@@ -299,3 +299,15 @@ def test_an_override_inherits_the_default_link_unless_it_sets_the_loss_model() -
     assert (b.loss.value, b.loss_probability, b.p_good_to_bad, b.latency_steps) == \
         ("gilbert-elliott", 0.0, 0.1, 3)
 
+
+
+def test_the_certificate_notes_the_uniform_link_latency_radius() -> None:
+    notes = certify(loads_scenario(_decentral({"latency_steps": 20})).scenario).notes
+    sc = loads_scenario(_decentral()).scenario
+    rho = decentralised_spectral_radius(scenario_realisation(sc), sigma=sc.controller.sigma,
+                                        L_f=_laplacians(_decentral())[0], step=0.01, delay_steps=20)
+    assert any(f"every link 20 step(s) late (own positions undelayed): spectral radius {rho:.6f} "
+               "(stable" in n for n in notes), notes
+    mixed = _decentral({"latency_steps": 2}, [{"source": "cf1", "sink": "cf2", "latency_steps": 3}])
+    assert any("link latencies differ ([2, 3] steps)" in n for n in certify(loads_scenario(mixed).scenario).notes)
+    assert not any("decentralised" in n for n in certify(loads_scenario(_scenario()).scenario).notes)

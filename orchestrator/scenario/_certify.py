@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
-from niswarm.models import Certificate, certificate
+from niswarm.models import Certificate, certificate, decentralised_spectral_radius, laplacians
 
-from ._format import Scenario
-from ._graph import scenario_controller, scenario_topology
+from ._format import CommunicationMode, Scenario
+from ._graph import scenario_controller, scenario_realisation, scenario_topology
 
 __all__ = ["CertifyError", "certify", "format_certificate"]
 
@@ -25,9 +27,39 @@ def certify(scenario: Scenario) -> Certificate:
 
 
 def _certify(scenario: Scenario) -> Certificate:
-    return certificate(controller=scenario_controller(scenario), sigma=scenario.controller.sigma,
+    cert = certificate(controller=scenario_controller(scenario), sigma=scenario.controller.sigma,
                        topology=scenario_topology(scenario),
                        step=scenario.simulation.communication_step)
+    note = _link_latency_note(scenario)
+    return dataclasses.replace(cert, notes=(*cert.notes, note)) if note else cert
+
+
+_MAX_LOOP_STATES = 2000  # a dense eigenvalue problem of this size takes about a second
+
+
+def _link_latency_note(scenario: Scenario) -> str | None:
+    """Decentralised mode: the spectral radius of the sampled loop with every link's
+    latency (when all links have the same one; the agents' own positions undelayed)."""
+    comm = scenario.communication
+    if comm.mode is not CommunicationMode.DECENTRALISED:
+        return None
+    latencies = {comm.link.latency_steps} | {comm.settings(o).latency_steps for o in comm.links}
+    if len(latencies) > 1:
+        return (f"decentralised mode: link latencies differ ({sorted(latencies)} steps); the "
+                "uniform-latency spectral radius is not computed")
+    (d,) = latencies
+    controller = scenario_realisation(scenario)
+    size = len(scenario.agents) * (2 + controller.A.shape[0] + d)
+    if size > _MAX_LOOP_STATES:
+        return (f"decentralised mode: the loop with every link {d} step(s) late has {size} "
+                f"states per axis (> {_MAX_LOOP_STATES}); its spectral radius is not computed")
+    radius = decentralised_spectral_radius(
+        controller, sigma=scenario.controller.sigma,
+        L_f=laplacians(scenario_topology(scenario)).L_f, step=scenario.simulation.communication_step,
+        delay_steps=d)
+    verdict = "stable" if radius < 1.0 else "UNSTABLE"
+    return (f"decentralised mode, every link {d} step(s) late (own positions undelayed): "
+            f"spectral radius {radius:.6f} ({verdict}; loss and broadcast period not included)")
 
 
 def _mark(ok: bool) -> str:
