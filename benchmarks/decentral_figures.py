@@ -11,19 +11,24 @@ fewer bisection steps).  Prints, for Exp 1 without noise or wind:
 2. the largest uniform link latency and the largest Bernoulli link loss rate at which the
    formation still settles below 5 cm before the target moves (max_i ‖e_i‖ over
    t in [15, 25) s), decentralised, double integrators and quadcopters, by bisection
-   (loss: seeded, seed 0).
+   (loss: seeded, seed 0);
+3. the cost of the per-link messages: the stepping loop's wall time for a ring of N
+   double integrators (``cosim_scaling``'s scenario), base station on the Python path
+   (the reference) vs decentralised with ideal and with Bernoulli links, measured in the
+   same invocation (ratios; absolute times depend on the machine's load).
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 import tomllib
 from pathlib import Path
 
 import numpy as np
 
 from niswarm.models import PlantKind, decentralised_spectral_radius, delayed_spectral_radius, laplacians
-from niswarm.orchestrator import loads_scenario, run_scenario
+from niswarm.orchestrator import LoopPath, loads_scenario, run_scenario
 from niswarm.orchestrator.scenario import scenario_realisation, scenario_topology
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
@@ -64,6 +69,29 @@ def _largest(settles, lo: float, hi: float, *, iterations: int, integer: bool) -
     return lo
 
 
+def _loop_wall(sc, communication: dict | None) -> float:  # noqa: ANN001
+    """Best of two: the stepping loop's wall time [s] on the Python path."""
+    if communication is not None:
+        sc = sc.model_copy(update={"communication": type(sc.communication).model_validate(communication)})
+    return min(run_scenario(sc, plant=PlantKind.DOUBLE_INTEGRATOR, loop=LoopPath.PYTHON).run_info[
+        "loop_wall_time_s"] for _ in range(2))
+
+
+def cost(sizes: tuple[int, ...] = (4, 64, 256)) -> None:
+    """Section 3: loop wall time, decentralised against the base station (Python path)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from cosim_scaling import scaling_scenario  # the benchmark ring, as a scenario
+
+    for n in sizes:
+        sc = scaling_scenario(n, duration=2.0, rng=np.random.default_rng(0))
+        base = _loop_wall(sc, None)
+        ideal = _loop_wall(sc, {"mode": "decentralised"})
+        lossy = _loop_wall(sc, {"mode": "decentralised",
+                                "link": {"loss": "bernoulli", "loss_probability": 0.02}})
+        print(f"  N = {n:4d} ({2 * n} links), 200 points: base station {base * 1e3:8.1f} ms; "
+              f"decentralised ideal x{ideal / base:.2f}, Bernoulli x{lossy / base:.2f}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer bisection steps")
@@ -92,6 +120,8 @@ def main() -> None:
                         0.0, 0.99, iterations=iterations, integer=False)
         print(f"  {plant.value:17s}: link latency {int(delay)} steps ({int(delay) * 10} ms); "
               f"Bernoulli link loss {loss:.3f}")
+    print("3. cost of the links: stepping loop on the Python path (loaded machine: ratios)")
+    cost()
 
 
 if __name__ == "__main__":

@@ -18,7 +18,7 @@ from niswarm.models import (
     sampled_spectral_radius,
 )
 from niswarm.orchestrator import PlantKind, loads_scenario, run_scenario, validate_scenario
-from niswarm.orchestrator.master import BernoulliLoss, Channel, LinkNetwork, link_generator
+from niswarm.orchestrator.master import AlgorithmKind, BernoulliLoss, Channel, LinkNetwork, link_generator
 from niswarm.orchestrator.scenario import certify, scenario_realisation, scenario_topology
 
 DI = PlantKind.DOUBLE_INTEGRATOR
@@ -72,6 +72,15 @@ def test_ideal_links_equal_the_base_station_run(name: str) -> None:
     n_links = np.count_nonzero(_laplacians(_scenario(name))[0] - np.diag(np.diag(_laplacians(_scenario(name))[0])))
     assert len(links["links"]) == n_links and links["lost"] == 0
     assert links["sent"] == n_links * (base.recording.t.size - 1)
+
+
+def test_ideal_links_equal_the_base_station_run_under_jacobi() -> None:
+    """Under the Jacobi algorithm xi(t_k) is computed from the positions of t_{k-1}: the
+    messages then carry those, and ideal links still give the base station's run."""
+    base = _run(_scenario("exp1"), algorithm=AlgorithmKind.JACOBI)
+    dec = _run(_decentral(), algorithm=AlgorithmKind.JACOBI)
+    for field in ("y", "xi", "u"):
+        assert np.abs(getattr(base.recording, field) - getattr(dec.recording, field)).max() <= 1e-12
 
 
 def test_ideal_links_equal_the_base_station_run_with_quadcopters() -> None:
