@@ -23,7 +23,9 @@ class RandomStream(enum.IntEnum):
     POSITION_NOISE = 0  # the root stream: default_rng(seed)
     RADIO = 1
     WIND = 2
-    LINK = 3  # decentralised mode: one child per directed link, see link_generator
+    OUTLIERS = 3  # Loco Positioning outliers (measurement.outlier_*)
+    IMU = 4  # the seed of each agent's IMU noise, drawn inside its plant FMU
+    LINK = 5  # decentralised mode: one child per directed link, see link_generator
 
 
 def stream_generator(seed: int, stream: RandomStream) -> np.random.Generator:
@@ -42,7 +44,7 @@ def stream_generator(seed: int, stream: RandomStream) -> np.random.Generator:
 def link_generator(seed: int, source: str, sink: str) -> np.random.Generator:
     """The generator of the directed link ``source`` -> ``sink`` (decentralised mode).
 
-    ``SeedSequence(seed, spawn_key=(3, w0, w1, w2, w3))``, the four words the first 128
+    ``SeedSequence(seed, spawn_key=(5, w0, w1, w2, w3))``, the four words the first 128
     bits of sha256(``"source->sink"``): named by its two agents, a link's stream does not
     depend on the other links or on the agents' order, so adding a link or an agent
     changes no other link's draws.
