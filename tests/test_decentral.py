@@ -320,3 +320,14 @@ def test_the_certificate_notes_the_uniform_link_latency_radius() -> None:
     mixed = _decentral({"latency_steps": 2}, [{"source": "cf1", "sink": "cf2", "latency_steps": 3}])
     assert any("link latencies differ ([2, 3] steps)" in n for n in certify(loads_scenario(mixed).scenario).notes)
     assert not any("decentralised" in n for n in certify(loads_scenario(_scenario()).scenario).notes)
+
+
+def test_the_shipped_decentralised_scenario_validates_and_runs() -> None:
+    data = tomllib.loads((SCENARIOS / "exp1_decentralised.toml").read_text())
+    assert validate_scenario(data) == []
+    data["simulation"]["duration"] = 1.0
+    result = run_scenario(loads_scenario(data))
+    assert result.completed, result.status
+    links = result.metrics["links"]
+    assert links["sent"] == 8 * 100 and 0 <= links["lost"] < links["sent"]
+    assert result.run_info["communication_mode"] == "decentralised" and "radio" not in result.metrics
