@@ -293,6 +293,10 @@ def test_communication_fields_are_validated_with_locations() -> None:
                             "'gilbert-elliott'") for p in found)
     assert any(p.startswith("communication.links[4]: duplicate link cf2 -> cf1") for p in found)
     assert "communication.links[5].latency_steps: must be < the 4000 communication steps of the run (got 4000)" in found
+    inherited = problems(_decentral({"loss": "none", "loss_probability": 0.1},
+                                    [{"source": "cf1", "sink": "cf2", "latency_steps": 1}]))
+    assert inherited == ["communication.link.loss_probability: is used only by loss = "
+                         "'bernoulli' (got loss = 'none')"]  # once, where it is written
     bad_mode = _scenario("exp1", communication={"mode": "mesh"})
     assert any(p.startswith("communication.mode: 'mode' must be one of") for p in problems(bad_mode))
 

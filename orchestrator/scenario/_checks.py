@@ -427,7 +427,12 @@ def _link_fields(sc: Scenario) -> Found:
     comm = sc.communication
     yield from _loss_fields(comm.link, "communication.link")
     for k, override in enumerate(comm.links):
-        yield from _loss_fields(comm.settings(override), f"communication.links[{k}]")
+        given = override.model_fields_set
+        for path, message in _loss_fields(comm.settings(override), f"communication.links[{k}]"):
+            field = path.rsplit(".", 1)[1]
+            concerned = {field} | ({"loss_good"} if field == "p_good_to_bad" else set())
+            if "loss" in given or concerned & given:  # else the default's own problem
+                yield path, message
 
 
 def _link_names(sc: Scenario) -> Found:
@@ -463,7 +468,8 @@ def _link_latency(sc: Scenario) -> Found:
         return
     for where, settings in (("communication.link", comm.link),
                             *((f"communication.links[{k}]", comm.settings(o))
-                              for k, o in enumerate(comm.links))):
+                              for k, o in enumerate(comm.links)
+                              if "latency_steps" in o.model_fields_set)):
         if settings.latency_steps >= n:
             yield f"{where}.latency_steps", (f"must be < the {n} communication steps of the run "
                                              f"(got {settings.latency_steps})")
