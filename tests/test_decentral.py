@@ -335,3 +335,32 @@ def test_the_shipped_decentralised_scenario_validates_and_runs() -> None:
     links = result.metrics["links"]
     assert links["sent"] == 8 * 100 and 0 <= links["lost"] < links["sent"]
     assert result.run_info["communication_mode"] == "decentralised" and "radio" not in result.metrics
+
+
+def test_the_network_switches_to_a_smaller_graph_keeping_every_links_state() -> None:
+    """E.g. a failed agent removed from the graph: its links stop, the others go on."""
+    import scipy.sparse as sp
+
+    full = np.array([[2.0, -1.0, -1.0], [-1.0, 3.0, -1.0], [-1.0, -1.0, 2.0]])
+    without_2 = np.array([[1.0, -1.0, 0.0], [-1.0, 2.0, 0.0], [0.0, 0.0, 0.0]])
+    names = ["a0", "a1", "a2"]
+    channels = {(j, i): Channel(loss=None, latency=2, every=1, rng=link_generator(0, names[j], names[i]))
+                for i in range(3) for j in range(3) if i != j}
+    net = LinkNetwork(L_f=sp.csr_array(full), channels=channels, names=names)
+    out, b = np.zeros((3, 3)), np.full((3, 3), 0.5)
+    history = []
+    for k in range(12):
+        if k == 6:
+            net.use_graph(sp.csr_array(without_2))
+        own = (10.0 * np.arange(3)[:, None] + k) * np.ones((1, 3))
+        history.append(own)
+        net.xi(k, own, b, out=out)
+        late = history[max(k - 2, 0)]  # every message 2 steps late
+        L = full if k < 6 else without_2
+        expected = np.diag(L)[:, None] * own + (L - np.diag(np.diag(L))) @ late + b
+        np.testing.assert_allclose(out, expected, rtol=0, atol=1e-12)
+    stats = dict(zip(net.links, net.statistics().sent))
+    assert stats[("a0", "a1")] == stats[("a1", "a0")] == 11  # sent at k = 1 .. 11
+    assert all(stats[p] == 5 for p in net.links if "a2" in p)  # k = 1 .. 5, then removed
+    with pytest.raises(ValueError, match="without a channel"):
+        net.use_graph(sp.csr_array(np.ones((4, 4))))

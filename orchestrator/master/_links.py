@@ -75,6 +75,13 @@ class DirectedLinkStatistics:
                 "agents": {name: entry(*acc) for name, acc in per_agent.items()}}
 
 
+def _links_of(L: sp.csr_array) -> list[tuple[int, int]]:
+    """The directed links (source j, sink i) of the stored off-diagonal entries of L_f,
+    in CSR order (row i, then column j)."""
+    rows = np.repeat(np.arange(L.shape[0]), np.diff(L.indptr))
+    return [(j, i) for i, j in zip(rows.tolist(), L.indices.tolist()) if i != j]
+
+
 class LinkNetwork:
     """The messages over every directed link j -> i (L_f[i, j] != 0) and each agent's xi.
 
@@ -91,18 +98,14 @@ class LinkNetwork:
 
     def __init__(self, *, L_f: sp.csr_array, channels: Mapping[tuple[int, int], Channel],
                  names: Sequence[str]) -> None:
-        L = sp.csr_array(L_f)
-        m = L.shape[0]
-        rows = np.repeat(np.arange(m), np.diff(L.indptr))
-        cols = L.indices.astype(np.intp)
-        off = rows != cols
-        pairs = list(zip(cols[off].tolist(), rows[off].tolist()))  # (source, sink), CSR order
-        if set(pairs) != set(channels) or len(pairs) != len(set(pairs)):
+        pairs = _links_of(sp.csr_array(L_f))
+        if set(pairs) != set(channels):
             missing, extra = set(pairs) - set(channels), set(channels) - set(pairs)
             raise ValueError(f"channels must match the links of L_f (missing {sorted(missing)}, "
                              f"not links {sorted(extra)})")
         self._names = tuple(names)
         self._pairs = tuple(pairs)
+        self._index = {p: n for n, p in enumerate(pairs)}
         self._channels = tuple(channels[p] for p in pairs)
         for ch in self._channels:
             if ch.latency < 0 or ch.every < 1:
@@ -111,17 +114,6 @@ class LinkNetwork:
         self._source = np.array([p[0] for p in pairs], dtype=np.intp)
         self._latency = np.array([c.latency for c in self._channels], dtype=np.intp)
         self._every = np.array([c.every for c in self._channels], dtype=np.intp)
-        self._lossy = tuple(i for i, c in enumerate(self._channels) if c.loss is not None)
-        # the value of each stored entry: own position (diagonal) or a link's message
-        self._data = np.asarray(L.data, dtype=float)[:, None]
-        self._own = np.flatnonzero(~off)
-        self._own_rows = rows[~off]
-        self._link_entries = np.flatnonzero(off)
-        lengths = np.diff(L.indptr)
-        self._order = tuple((r, L.indptr[r] + q) for q in range(int(lengths.max(initial=0)))
-                            for r in [np.flatnonzero(lengths > q)])
-        self._z = np.zeros((L.nnz, 3))
-        self._acc = np.zeros((m, 3))
         n_links = len(pairs)
         self._ring = np.zeros((int(self._latency.max(initial=0)) + 1, n_links, 3))
         self._held = np.zeros((n_links, 3))
@@ -129,6 +121,38 @@ class LinkNetwork:
         self._sent, self._lost, self._burst, self._longest = (
             np.zeros(n_links, dtype=np.int64) for _ in range(4))
         self._first: int | None = None
+        self.use_graph(L_f)
+
+    def use_graph(self, L_f: sp.csr_array) -> None:
+        """From the next point on, combine with ``L_f`` (e.g. a failed agent removed): its
+        links must be links of the network; the others are no longer sent (nor counted),
+        every link keeps its state and stream.
+
+        Raises:
+            ValueError: when ``L_f`` has a link the network has no channel for.
+        """
+        L = sp.csr_array(L_f)
+        m = L.shape[0]
+        rows = np.repeat(np.arange(m), np.diff(L.indptr))
+        off = rows != L.indices
+        unknown = [p for p in _links_of(L) if p not in self._index]
+        if unknown:
+            raise ValueError(f"L_f has links without a channel: {sorted(unknown)}")
+        self._active = np.zeros(len(self._pairs), dtype=bool)
+        self._active[[self._index[p] for p in _links_of(L)]] = True
+        self._lossy = tuple(n for n, c in enumerate(self._channels)
+                            if c.loss is not None and self._active[n])
+        # the value of each stored entry: own position (diagonal) or a link's message
+        self._data = np.asarray(L.data, dtype=float)[:, None]
+        self._own = np.flatnonzero(~off)
+        self._own_rows = rows[~off]
+        self._link_entries = np.flatnonzero(off)
+        self._entry_link = np.array([self._index[p] for p in _links_of(L)], dtype=np.intp)
+        lengths = np.diff(L.indptr)
+        self._order = tuple((r, L.indptr[r] + q) for q in range(int(lengths.max(initial=0)))
+                            for r in [np.flatnonzero(lengths > q)])
+        self._z = np.zeros((L.nnz, 3))
+        self._acc = np.zeros((m, 3))
 
     @property
     def links(self) -> tuple[tuple[str, str], ...]:
@@ -156,7 +180,7 @@ class LinkNetwork:
         self._deliver(k, own)
         z = self._z
         z[self._own] = own[self._own_rows]
-        z[self._link_entries] = self._received
+        z[self._link_entries] = self._received[self._entry_link]
         products = self._data * z
         acc = self._acc
         acc[:] = 0.0
@@ -172,7 +196,7 @@ class LinkNetwork:
             self._received[:] = self._held
             return
         elapsed = k - self._first
-        sending = elapsed % self._every == 0
+        sending = (elapsed % self._every == 0) & self._active
         arrived = sending.copy()
         for i in self._lossy:
             if sending[i]:
