@@ -364,3 +364,11 @@ def test_the_network_switches_to_a_smaller_graph_keeping_every_links_state() -> 
     assert all(stats[p] == 5 for p in net.links if "a2" in p)  # k = 1 .. 5, then removed
     with pytest.raises(ValueError, match="without a channel"):
         net.use_graph(sp.csr_array(np.ones((4, 4))))
+
+
+def test_export_refuses_the_decentralised_mode() -> None:
+    from niswarm.orchestrator.export import unexportable
+
+    assert unexportable(loads_scenario(_scenario()).scenario) == []
+    reasons = unexportable(loads_scenario(_decentral()).scenario)
+    assert len(reasons) == 1 and reasons[0].startswith("communication.mode = decentralised")
