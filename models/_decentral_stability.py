@@ -28,8 +28,24 @@ __all__ = ["decentralised_loop_matrix", "decentralised_spectral_radius",
            "largest_stable_link_latency"]
 
 
+def _latency_matrix(delay_steps: int | ArrayLike, m: int) -> NDArray[np.intp]:
+    """(m, m) latency of every link j -> i at [i, j] (0 on the diagonal: the own position)."""
+    d = np.asarray(delay_steps)
+    if d.ndim == 0:
+        d = np.full((m, m), int(d))
+    if d.shape != (m, m) or not np.issubdtype(d.dtype, np.integer):
+        raise CertificateError(f"'delay_steps' must be an integer or an (m, m) integer array "
+                               f"(got {d.dtype} of shape {d.shape})")
+    if np.any(d < 0):
+        raise CertificateError(f"'delay_steps' must be >= 0 (got {int(d.min())})")
+    d = d.astype(np.intp).copy()
+    np.fill_diagonal(d, 0)
+    return d
+
+
 def decentralised_loop_matrix(controller: TransferFunction | StateSpace, *, sigma: float,
-                              L_f: ArrayLike, step: float, delay_steps: int) -> NDArray[np.float64]:
+                              L_f: ArrayLike, step: float,
+                              delay_steps: int | ArrayLike) -> NDArray[np.float64]:
     """The one-step matrix of the decentralised sampled loop (one axis).
 
     Args:
@@ -37,59 +53,62 @@ def decentralised_loop_matrix(controller: TransferFunction | StateSpace, *, sigm
         sigma: the gain sigma > 0.
         L_f: (m, m) the formation Laplacian with pins (dense or sparse).
         step: the communication step h [s].
-        delay_steps: every link's latency d [communication steps] >= 0.
+        delay_steps: every link's latency [communication steps] >= 0: one integer d for
+            all, or an (m, m) integer array with the latency of link j -> i at [i, j] (its
+            diagonal is ignored: an agent's own position is never late).
 
     Returns:
-        (m (2 + n_c + d),) square matrix: x_{k+1} = M x_k for x = (p, v, x_c agent by
-        agent, p_{k-1}, ..., p_{k-d}).
+        (m (2 + n_c + d),) square matrix, d the largest latency: x_{k+1} = M x_k for
+        x = (p, v, x_c agent by agent, p_{k-1}, ..., p_{k-d}).
 
     Raises:
-        CertificateError: ``sigma`` or ``step`` not > 0, ``delay_steps`` < 0, a non-SISO
+        CertificateError: ``sigma`` or ``step`` not > 0, a negative latency, a non-SISO
             controller or a non-square ``L_f``.
     """
     positive("sigma", sigma)
     positive("step", step)
-    if delay_steps < 0:
-        raise CertificateError(f"'delay_steps' must be >= 0 (got {delay_steps})")
     L = np.asarray(L_f.toarray() if hasattr(L_f, "toarray") else L_f, dtype=float)
     if L.ndim != 2 or L.shape[0] != L.shape[1]:
         raise CertificateError(f"'L_f' must be square (got shape {L.shape})")
+    m = L.shape[0]
+    lat = _latency_matrix(delay_steps, m)
     ss = siso_state_space(controller)
     Ad, Bd = discretise_zoh(ss, step)
-    m, nc, h, d = L.shape[0], ss.n_states, step, delay_steps
-    own = np.diag(np.diag(L))
-    seen_now, seen_late = (L, np.zeros_like(L)) if d == 0 else (own, L - own)
+    nc, h, d = ss.n_states, step, int(lat.max(initial=0))
     eye = np.eye(m)
     C, Dc = np.asarray(ss.C, dtype=float)[0], float(np.asarray(ss.D).ravel()[0])
-    size = m * (2 + nc + d)
+    first = (2 + nc) * m  # the columns of p_{k-1}; p_{k-j} at first + (j - 1) m
+    size = first + m * d
     M = np.zeros((size, size))
-    p, v, x = slice(0, m), slice(m, 2 * m), slice(2 * m, (2 + nc) * m)
-    late = slice(size - m, size) if d else p  # the columns of p_{k-d}
-    # u_k = sigma (I (x) C) x_c + sigma D_c (seen_now p_k + seen_late p_{k-d})
+    p, v, x = slice(0, m), slice(m, 2 * m), slice(2 * m, first)
+
+    def columns(j: int) -> slice:  # the state block of p_{k-j}
+        return p if j == 0 else slice(first + (j - 1) * m, first + j * m)
+
+    # xi_k = sum_j (L masked to latency j) p_{k-j};  u_k = sigma (I (x) C) x_c + sigma D_c xi_k
+    bd = np.kron(eye, np.asarray(Bd, dtype=float)[:, :1])  # (m n_c, m)
+    for j in np.unique(lat[L != 0]) if np.any(L) else ():
+        seen = np.where(lat == j, L, 0.0)
+        M[p, columns(int(j))] += 0.5 * h * h * sigma * Dc * seen
+        M[v, columns(int(j))] += h * sigma * Dc * seen
+        M[x, columns(int(j))] += bd @ seen
     u_x = sigma * np.kron(eye, C[None, :])
-    for rows, gain in ((p, 0.5 * h * h), (v, h)):
-        M[rows, p] += gain * sigma * Dc * seen_now
-        M[rows, late] += gain * sigma * Dc * seen_late
-        M[rows, x] += gain * u_x
+    M[p, x] += 0.5 * h * h * u_x
+    M[v, x] += h * u_x
     M[p, p] += eye
     M[p, v] += h * eye
     M[v, v] += eye
     M[x, x] = np.kron(eye, Ad)
-    bd = np.kron(eye, np.asarray(Bd, dtype=float)[:, :1])  # (m n_c, m)
-    M[x, p] += bd @ seen_now
-    M[x, late] += bd @ seen_late
-    if d:
-        first = (2 + nc) * m
-        M[first:first + m, p] = eye  # p_{k-1} <- p_k
-        for j in range(1, d):
-            M[first + j * m:first + (j + 1) * m, first + (j - 1) * m:first + j * m] = eye
+    for j in range(1, d + 1):  # p_{k-j} <- p_{k-j+1}
+        M[columns(j), columns(j - 1)] = eye
     return M
 
 
 def decentralised_spectral_radius(controller: TransferFunction | StateSpace, *, sigma: float,
-                                  L_f: ArrayLike, step: float, delay_steps: int) -> float:
+                                  L_f: ArrayLike, step: float,
+                                  delay_steps: int | ArrayLike) -> float:
     """Spectral radius of :func:`decentralised_loop_matrix` (< 1: the sampled loop with
-    every link ``delay_steps`` late converges)."""
+    these link latencies converges)."""
     M = decentralised_loop_matrix(controller, sigma=sigma, L_f=L_f, step=step,
                                   delay_steps=delay_steps)
     return float(np.max(np.abs(np.linalg.eigvals(M))))

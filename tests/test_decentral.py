@@ -10,6 +10,7 @@ import pytest
 from run_helpers import SCENARIOS
 
 from niswarm.models import (
+    decentralised_loop_matrix,
     decentralised_spectral_radius,
     delayed_spectral_radius,
     laplacians,
@@ -322,7 +323,8 @@ def test_the_certificate_notes_the_uniform_link_latency_radius() -> None:
     assert any(f"every link 20 step(s) late (own positions undelayed): spectral radius {rho:.6f} "
                "(stable" in n for n in notes), notes
     mixed = _decentral({"latency_steps": 2}, [{"source": "cf1", "sink": "cf2", "latency_steps": 3}])
-    assert any("link latencies differ ([2, 3] steps)" in n for n in certify(loads_scenario(mixed).scenario).notes)
+    assert any("link latencies up to 3 step(s) (own positions undelayed): spectral radius" in n
+               for n in certify(loads_scenario(mixed).scenario).notes)
     assert not any("decentralised" in n for n in certify(loads_scenario(_scenario()).scenario).notes)
 
 
@@ -372,3 +374,29 @@ def test_export_refuses_the_decentralised_mode() -> None:
     assert unexportable(loads_scenario(_scenario()).scenario) == []
     reasons = unexportable(loads_scenario(_decentral()).scenario)
     assert len(reasons) == 1 and reasons[0].startswith("communication.mode = decentralised")
+
+
+def test_the_co_simulation_is_the_certificates_linear_loop_with_per_link_latencies() -> None:
+    """Double integrators hovering: the tracking error of the co-simulation is, point by
+    point, M^k x_0 of the certificate's loop matrix with every link's own latency."""
+    data = _hover(20)
+    data["simulation"]["duration"] = 10.0
+    data["communication"]["links"] = [{"source": "cf2", "sink": "cf1", "latency_steps": 60},
+                                      {"source": "cf4", "sink": "cf3", "latency_steps": 35}]
+    sc = loads_scenario(data).scenario
+    rec = _run(data).recording
+    idx = {name: i for i, name in enumerate(rec.agents)}
+    latency = np.full((4, 4), 20)
+    latency[idx["cf1"], idx["cf2"]], latency[idx["cf3"], idx["cf4"]] = 60, 35
+    N = scenario_realisation(sc)
+    M = decentralised_loop_matrix(N, sigma=sc.controller.sigma, L_f=_laplacians(data)[0],
+                                  step=sc.simulation.communication_step, delay_steps=latency)
+    nc = N.A.shape[0]
+    for axis in range(3):  # x_0 = (e_0, v = 0, x_c = 0, the history: e_0 held)
+        e0 = rec.e[0, :, axis]
+        x = np.concatenate([e0, np.zeros(4 * (1 + nc)), np.tile(e0, 60)])
+        predicted = np.empty((rec.t.size, 4))
+        for k in range(rec.t.size):
+            predicted[k], x = x[:4], M @ x
+        # measured: 3e-15 m
+        np.testing.assert_allclose(rec.e[:, :, axis], predicted, rtol=0, atol=1e-12)

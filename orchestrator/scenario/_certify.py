@@ -39,27 +39,30 @@ _MAX_LOOP_STATES = 2000  # a dense eigenvalue problem of this size takes about a
 
 def _link_latency_note(scenario: Scenario) -> str | None:
     """Decentralised mode: the spectral radius of the sampled loop with every link's
-    latency (when all links have the same one; the agents' own positions undelayed)."""
+    latency (the agents' own positions undelayed)."""
     comm = scenario.communication
     if comm.mode is not CommunicationMode.DECENTRALISED:
         return None
-    latencies = {comm.link.latency_steps} | {comm.settings(o).latency_steps for o in comm.links}
-    if len(latencies) > 1:
-        return (f"decentralised mode: link latencies differ ({sorted(latencies)} steps); the "
-                "uniform-latency spectral radius is not computed")
-    (d,) = latencies
+    topology = scenario_topology(scenario)
+    index = topology.agent_index()
+    m = len(topology.agents)
+    latency = np.full((m, m), comm.link.latency_steps, dtype=int)
+    for override in comm.links:
+        latency[index[override.sink], index[override.source]] = comm.settings(override).latency_steps
     controller = scenario_realisation(scenario)
-    size = len(scenario.agents) * (2 + controller.A.shape[0] + d)
+    d = int(latency.max(initial=0))
+    size = m * (2 + controller.A.shape[0] + d)
+    which = (f"every link {d} step(s) late" if {comm.settings(o).latency_steps for o in comm.links}
+             <= {comm.link.latency_steps} else f"link latencies up to {d} step(s)")
     if size > _MAX_LOOP_STATES:
-        return (f"decentralised mode: the loop with every link {d} step(s) late has {size} "
-                f"states per axis (> {_MAX_LOOP_STATES}); its spectral radius is not computed")
+        return (f"decentralised mode: the loop with {which} has {size} states per axis "
+                f"(> {_MAX_LOOP_STATES}); its spectral radius is not computed")
     radius = decentralised_spectral_radius(
-        controller, sigma=scenario.controller.sigma,
-        L_f=laplacians(scenario_topology(scenario)).L_f, step=scenario.simulation.communication_step,
-        delay_steps=d)
+        controller, sigma=scenario.controller.sigma, L_f=laplacians(topology).L_f,
+        step=scenario.simulation.communication_step, delay_steps=latency)
     verdict = "stable" if radius < 1.0 else "UNSTABLE"
-    return (f"decentralised mode, every link {d} step(s) late (own positions undelayed): "
-            f"spectral radius {radius:.6f} ({verdict}; loss and broadcast period not included)")
+    return (f"decentralised mode, {which} (own positions undelayed): spectral radius "
+            f"{radius:.6f} ({verdict}; loss and broadcast period not included)")
 
 
 def _mark(ok: bool) -> str:
