@@ -1,4 +1,4 @@
-"""Stability of the decentralised sampled loop with a uniform per-link latency.
+"""Stability of the decentralised sampled loop with a latency on every link.
 
 In decentralised mode (the paper's Section V remark) agent i computes
 ``xi_i = L_f[i, i] p_i(t_k) + sum_{j != i} L_f[i, j] p_j(t_{k-d})``: its own position
@@ -11,7 +11,8 @@ not split into modes and is analysed whole, per axis, with state
     (p_k, v_k, x_c,k, p_{k-1}, ..., p_{k-d}),   size m (2 + n_c + d),
 
 for double-integrator agents under ``u_k = sigma (C x_c,k + D_c xi_k)`` held over the step
-(zero-order hold) and the controller discretised exactly (ZOH) at the step.
+(zero-order hold) and the controller discretised exactly (ZOH) at the step.  Latencies may
+also differ per link (``xi_i = L_ii p_i,k + sum_j L_ij p_j,k-d_ij``; d the largest).
 """
 
 from __future__ import annotations
