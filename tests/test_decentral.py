@@ -400,3 +400,34 @@ def test_the_co_simulation_is_the_certificates_linear_loop_with_per_link_latenci
             predicted[k], x = x[:4], M @ x
         # measured: 3e-15 m
         np.testing.assert_allclose(rec.e[:, :, axis], predicted, rtol=0, atol=1e-12)
+
+
+def test_vectorised_bernoulli_links_are_the_per_call_reference_bit_for_bit() -> None:
+    """Bernoulli links draw their uniforms in blocks; a loss process that is not a
+    BernoulliLoss takes the per-message call path (the reference): same messages."""
+    import scipy.sparse as sp
+
+    class PerCall:  # the rule of BernoulliLoss, through the per-call path
+        def __init__(self, p: float) -> None:
+            self.p = p
+
+        def lost(self, rng: np.random.Generator, m: int) -> np.ndarray:
+            return rng.random(m) < self.p
+
+    L = np.array([[2.0, -1.0, -1.0], [-1.0, 2.0, -1.0], [-1.0, -1.0, 2.0]])
+    names = ["a0", "a1", "a2"]
+
+    def network(make) -> LinkNetwork:  # noqa: ANN001
+        return LinkNetwork(L_f=sp.csr_array(L), names=names, channels={
+            (j, i): Channel(loss=make(0.1 + 0.2 * i), latency=j, every=1 + (i + j) % 3,
+                            rng=link_generator(7, names[j], names[i]))
+            for i in range(3) for j in range(3) if i != j})
+
+    fast, reference = network(lambda p: BernoulliLoss(p=p)), network(PerCall)
+    a, b = np.zeros((3, 3)), np.zeros((3, 3))
+    for k in range(1000):  # several blocks of 128 draws per link
+        own = (np.arange(3)[:, None] + 0.001 * k) * np.ones((1, 3))
+        fast.xi(k, own, np.zeros((3, 3)), out=a)
+        reference.xi(k, own, np.zeros((3, 3)), out=b)
+        assert np.array_equal(a, b) and np.array_equal(fast.received, reference.received), k
+    assert fast.statistics() == reference.statistics() and sum(fast.statistics().lost) > 100

@@ -27,9 +27,35 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
-from ._radio import LossProcess
+from ._radio import BernoulliLoss, LossProcess
 
 __all__ = ["Channel", "DirectedLinkStatistics", "LinkNetwork"]
+
+_BLOCK = 128  # uniforms drawn at once per Bernoulli link (the same sequence as one by one)
+
+
+class _BernoulliDraws:
+    """The Bernoulli links' losses, vectorised: each link's uniforms come from its own
+    generator in blocks of ``_BLOCK`` and are used in order, so link n loses its c-th
+    message exactly when the c-th ``rng.random()`` of its generator is < p — what
+    :class:`BernoulliLoss` decides one call at a time."""
+
+    def __init__(self, links: NDArray[np.intp], p: NDArray[np.float64],
+                 rngs: tuple[np.random.Generator, ...]) -> None:
+        self.links, self.p, self.rngs = links, p, rngs
+        self._u = np.zeros((len(links), _BLOCK))
+        self._next = np.full(len(links), _BLOCK, dtype=np.intp)  # empty: drawn on first use
+
+    def lost(self, sending: NDArray[np.bool_]) -> NDArray[np.bool_]:
+        """(len(links),) lost among the links sending now (False for the others)."""
+        rows = np.flatnonzero(sending[self.links])
+        for r in rows[self._next[rows] == _BLOCK]:
+            self._u[r] = self.rngs[r].random(_BLOCK)
+            self._next[r] = 0
+        out = np.zeros(len(self.links), dtype=bool)
+        out[rows] = self._u[rows, self._next[rows]] < self.p[rows]
+        self._next[rows] += 1
+        return out
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -121,6 +147,11 @@ class LinkNetwork:
         self._sent, self._lost, self._burst, self._longest = (
             np.zeros(n_links, dtype=np.int64) for _ in range(4))
         self._first: int | None = None
+        bernoulli = np.array([n for n, c in enumerate(self._channels)
+                              if isinstance(c.loss, BernoulliLoss)], dtype=np.intp)
+        self._bernoulli = _BernoulliDraws(
+            bernoulli, np.array([self._channels[n].loss.p for n in bernoulli], dtype=float),
+            tuple(self._channels[n].rng for n in bernoulli))
         self.use_graph(L_f)
 
     def use_graph(self, L_f: sp.csr_array) -> None:
@@ -140,8 +171,9 @@ class LinkNetwork:
             raise ValueError(f"L_f has links without a channel: {sorted(unknown)}")
         self._active = np.zeros(len(self._pairs), dtype=bool)
         self._active[[self._index[p] for p in _links_of(L)]] = True
-        self._lossy = tuple(n for n, c in enumerate(self._channels)
-                            if c.loss is not None and self._active[n])
+        self._lossy = tuple(n for n, c in enumerate(self._channels)  # other loss models
+                            if c.loss is not None and not isinstance(c.loss, BernoulliLoss)
+                            and self._active[n])
         # the value of each stored entry: own position (diagonal) or a link's message
         self._data = np.asarray(L.data, dtype=float)[:, None]
         self._own = np.flatnonzero(~off)
@@ -198,6 +230,7 @@ class LinkNetwork:
         elapsed = k - self._first
         sending = (elapsed % self._every == 0) & self._active
         arrived = sending.copy()
+        arrived[self._bernoulli.links] &= ~self._bernoulli.lost(sending)
         for i in self._lossy:
             if sending[i]:
                 ch = self._channels[i]
