@@ -62,7 +62,8 @@ def test_hover_reads_plus_g_on_z_and_no_rate(unit):
 
 
 def test_without_drag_the_specific_force_is_the_thrust_along_body_z(unit):
-    rows = _run(unit, QUIET, 100, 0.01, command=(1.0, -0.5, 0.3, 0.2),
+    no_drag = {"drag_xy": 0.0, "drag_z": 0.0}  # the plant's default has RotorPy's drag
+    rows = _run(unit, QUIET | no_drag, 100, 0.01, command=(1.0, -0.5, 0.3, 0.2),
                 names=ACC + ("thrust.1", "thrust.2", "thrust.3", "thrust.4"))
     p = QuadcopterParams()
     assert np.max(np.abs(rows[:, 0:2])) < 1e-12
