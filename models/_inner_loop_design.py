@@ -18,7 +18,6 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import optimize, signal
 from scipy.linalg import expm
 
 from ._quad_params import QuadcopterParams
@@ -88,6 +87,8 @@ def design_inner_loop_gains(motor_tau: float, *, yaw_pole: float = 10.0) -> Inne
 
 def _step_response(num: list[float], den: list[float]) -> Callable[[float], float]:
     """Exact unit-step response ``y(t) = C A⁻¹ (e^{At} - I) B`` (no pole at 0)."""
+    from scipy import signal  # here, not at import: scipy.signal costs ≈ 0.5 s to import
+
     a, b, c, d = signal.tf2ss(num, den)
     a_inv_b = np.linalg.solve(a, b)
 
@@ -98,6 +99,8 @@ def _step_response(num: list[float], den: list[float]) -> Callable[[float], floa
 
 
 def _axis(num: list[float], den: list[float]) -> AxisFigures:
+    from scipy import optimize  # here, not at import (≈ 0.2 s)
+
     poles = np.roots(den)
     slowest, fastest = min(abs(poles)), max(abs(poles))
     y = _step_response(num, den)

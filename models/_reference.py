@@ -24,7 +24,6 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
-from scipy.integrate import solve_ivp
 
 from ._tf import StateSpace, discretise_zoh
 
@@ -156,6 +155,8 @@ def continuous_reference(*, L_f: Any, L_tau: Any, controller: StateSpace, sigma:
     def rhs(time: float, z: FloatArray) -> FloatArray:
         Zt = z.reshape(n_state, 3)
         return (net.M @ Zt + net.F @ _w(net, formation, targets, time)).ravel()
+
+    from scipy.integrate import solve_ivp  # here, not at import (≈ 0.2 s)
 
     samples = np.empty((t.size, n_state, 3))
     for k, (a, b) in enumerate(zip(cuts[:-1], cuts[1:])):

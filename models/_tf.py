@@ -13,7 +13,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg as sla
-import scipy.signal as ssig
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
@@ -248,8 +247,11 @@ class StateSpace:
             raise LTIError(f"state space must be SISO (got {self.n_outputs}x{self.n_inputs})")
         if self.n_states == 0:
             return TransferFunction((float(self.D[0, 0]),), (1.0,))
-        num, den = ssig.ss2tf(self.A, self.B, self.C, self.D)
-        return TransferFunction(tuple(float(c) for c in num[0]), tuple(float(c) for c in den))
+        # scipy.signal.ss2tf's SISO formula, without importing scipy.signal (≈ 0.5 s):
+        # den = det(sI - A), num = det(sI - A + B C) + (D - 1) den
+        den = np.poly(self.A)
+        num = np.poly(self.A - np.dot(self.B, np.atleast_2d(self.C[0, :]))) + (self.D[0, 0] - 1) * den
+        return TransferFunction(tuple(float(c) for c in num), tuple(float(c) for c in den))
 
 
 def _controllable_part(A: FloatArray, B: FloatArray, C: FloatArray, *,
