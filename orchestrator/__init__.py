@@ -14,50 +14,15 @@ A run goes through four stages, one sub-package each:
    directory and the :class:`Results` reader.
 
 :func:`run_scenario` does all four.
+
+Names resolve lazily (PEP 562): ``import niswarm.orchestrator`` costs nothing, so the
+``niswarm`` command starts at once and imports only what its subcommand uses.
 """
 
-from niswarm.models import __version__
+from __future__ import annotations
 
-from ._fmus import ScenarioFmus, build_scenario_fmus, scenario_requests
-from ._run import RunResult, run_scenario, with_plant
-from .master import (
-                     Algorithm,
-                     AlgorithmKind,
-                     BlockEvent,
-                     Execution,
-                     FmuError,
-                     JacobiAlgorithm,
-                     LoopPath,
-                     Manipulator,
-                     Measurement,
-                     Observer,
-                     PositionDelay,
-                     PositionNoise,
-                     Progress,
-                     Recorder,
-                     RunStatus,
-                     SequentialAlgorithm,
-                     StartEvent,
-                     StatusKind,
-                     StepEvent,
-                     SystemStructure,
-                     algorithm_for,
-)
-from .results import Recording, RecordingError, Results, compute_metrics, load_recording
-from .scenario import (
-                     LoadedScenario,
-                     PlantKind,
-                     Problem,
-                     Scenario,
-                     ScenarioError,
-                     ScenarioSignals,
-                     certify,
-                     format_certificate,
-                     load_scenario,
-                     loads_scenario,
-                     validate_file,
-                     validate_scenario,
-)
+import importlib
+from typing import TYPE_CHECKING, Any
 
 __all__ = [
     "__version__",
@@ -71,3 +36,107 @@ __all__ = [
     "load_recording", "load_scenario", "loads_scenario", "run_scenario", "scenario_requests",
     "validate_file", "validate_scenario", "with_plant",
 ]
+
+_WHERE = {
+    "__version__": "niswarm.models",
+    "ScenarioFmus": "._fmus",
+    "build_scenario_fmus": "._fmus",
+    "scenario_requests": "._fmus",
+    "RunResult": "._run",
+    "run_scenario": "._run",
+    "with_plant": "._run",
+    "Algorithm": ".master",
+    "AlgorithmKind": ".master",
+    "BlockEvent": ".master",
+    "Execution": ".master",
+    "FmuError": ".master",
+    "JacobiAlgorithm": ".master",
+    "LoopPath": ".master",
+    "Manipulator": ".master",
+    "Measurement": ".master",
+    "Observer": ".master",
+    "PositionDelay": ".master",
+    "PositionNoise": ".master",
+    "Progress": ".master",
+    "Recorder": ".master",
+    "RunStatus": ".master",
+    "SequentialAlgorithm": ".master",
+    "StartEvent": ".master",
+    "StatusKind": ".master",
+    "StepEvent": ".master",
+    "SystemStructure": ".master",
+    "algorithm_for": ".master",
+    "Recording": ".results",
+    "RecordingError": ".results",
+    "Results": ".results",
+    "compute_metrics": ".results",
+    "load_recording": ".results",
+    "LoadedScenario": ".scenario",
+    "PlantKind": ".scenario",
+    "Problem": ".scenario",
+    "Scenario": ".scenario",
+    "ScenarioError": ".scenario",
+    "ScenarioSignals": ".scenario",
+    "certify": ".scenario",
+    "format_certificate": ".scenario",
+    "load_scenario": ".scenario",
+    "loads_scenario": ".scenario",
+    "validate_file": ".scenario",
+    "validate_scenario": ".scenario",
+}
+
+if TYPE_CHECKING:
+    from niswarm.models import __version__
+
+    from ._fmus import ScenarioFmus, build_scenario_fmus, scenario_requests
+    from ._run import RunResult, run_scenario, with_plant
+    from .master import (
+                         Algorithm,
+                         AlgorithmKind,
+                         BlockEvent,
+                         Execution,
+                         FmuError,
+                         JacobiAlgorithm,
+                         LoopPath,
+                         Manipulator,
+                         Measurement,
+                         Observer,
+                         PositionDelay,
+                         PositionNoise,
+                         Progress,
+                         Recorder,
+                         RunStatus,
+                         SequentialAlgorithm,
+                         StartEvent,
+                         StatusKind,
+                         StepEvent,
+                         SystemStructure,
+                         algorithm_for,
+    )
+    from .results import Recording, RecordingError, Results, compute_metrics, load_recording
+    from .scenario import (
+                         LoadedScenario,
+                         PlantKind,
+                         Problem,
+                         Scenario,
+                         ScenarioError,
+                         ScenarioSignals,
+                         certify,
+                         format_certificate,
+                         load_scenario,
+                         loads_scenario,
+                         validate_file,
+                         validate_scenario,
+    )
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _WHERE:
+        raise AttributeError(f"module 'niswarm.orchestrator' has no attribute {name!r}")
+    value = getattr(importlib.import_module(_WHERE[name], __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

@@ -12,6 +12,7 @@ import importlib
 import json
 import os
 import sys
+import time
 import traceback
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -21,7 +22,7 @@ from niswarm.models import __version__
 from ..scenario._load import load_scenario, validate_file
 from ..scenario._problems import ScenarioError
 
-__all__ = ["main", "build_parser"]
+__all__ = ["build_parser", "run_command_line"]
 
 Handler = Callable[[argparse.Namespace], int]
 
@@ -108,16 +109,20 @@ _EXIT_INTERRUPTED = 130
 _EXIT_INTERNAL = 70  # EX_SOFTWARE: a niswarm bug, not bad input
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Run the ``niswarm`` command line; return the exit code.
+def run_command_line(argv: Sequence[str] | None = None, *, started: float | None = None) -> int:
+    """The command line behind :func:`niswarm.orchestrator.cli.main`; return the exit code.
 
-    ``validate`` exits with the number of problems (capped at 255); Ctrl-C at any point
-    exits 130 with one line; an unexpected error prints one line naming it (set
-    ``NISWARM_TRACEBACK=1`` for the traceback) and exits 70.
+    Args:
+        argv: the arguments (default ``sys.argv[1:]``).
+        started: ``time.perf_counter()`` when the entry point began (before the imports);
+            subcommands read it as ``args.started`` (``run --verbose`` prints the imports'
+            time from it).  None: now.
     """
     try:
+        started = time.perf_counter() if started is None else started
         parser = build_parser()
         args = parser.parse_args(argv)
+        args.started = started
         return _dispatch(args)
     except KeyboardInterrupt:
         print("niswarm: interrupted", file=sys.stderr)
@@ -142,7 +147,3 @@ def _dispatch(args: argparse.Namespace) -> int:
               "(a bug: please report it with the input; NISWARM_TRACEBACK=1 shows where)",
               file=sys.stderr)
         return _EXIT_INTERNAL
-
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
