@@ -51,7 +51,9 @@ class RunResult:
         wall_time_s: wall time of the execution [s] (FMU build excluded).
         real_time_factor: simulated time / wall time of the stepping loop (instantiation
             excluded; the progress line shows the same figure as the run goes).
-        stage_times_s: wall time [s] of each stage: ``build`` (FMUs, from the build cache
+        stage_times_s: wall time [s] of each stage: ``check`` (the scenario loaded when given
+            as a path, and its stability certificate unless ``allow_unstable``), ``build``
+            (FMUs, from the build cache
             when unchanged), ``simulate`` (the execution: set-up and step loop), ``write``
             (the result files; 0 for a run in memory).
     """
@@ -161,9 +163,11 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
         KeyboardInterrupt: on Ctrl-C or SIGTERM while the FMUs are built or the results
             written; nothing is published then and ``out_dir`` is left as it was.
     """
+    check0 = time.perf_counter()
     loaded = _loaded(scenario, allow_unstable)
     if not allow_unstable:
         _refuse_unstable(loaded)
+    check = time.perf_counter() - check0
     sc = with_plant(loaded.scenario, plant) if plant else loaded.scenario
     loaded = LoadedScenario(sc, loaded.source, loaded.text)
     out = Path(out_dir) if out_dir is not None else None
@@ -223,7 +227,7 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
         if stage is not None:
             _write(stage.path, sc, recording, metrics, run_info)
             stage.publish()
-        stages = {"build": build, "simulate": wall, "write": time.perf_counter() - write0}
+        stages = {"check": check, "build": build, "simulate": wall, "write": time.perf_counter() - write0}
     return RunResult(status, out, recording, metrics, run_info, wall, rtf, stages)
 
 

@@ -23,8 +23,9 @@ def test_verbose_prints_every_stage(tmp_path: Path, capsys: pytest.CaptureFixtur
     text = capsys.readouterr().out
     line = next(x for x in text.splitlines() if x.startswith("stage times:"))
     names = re.findall(r"([a-z ]+?) (\d+\.\d\d) s", line.removeprefix("stage times:"))
-    assert [n.strip(", ;") for n, _ in names] == ["build", "simulate", "write", "replay meshcat",
-                                                  "plots", "replays and plots together"]
+    assert [n.strip(", ;") for n, _ in names] == [
+        "imports", "load", "check", "build", "simulate", "write", "replay meshcat", "plots",
+        "outputs together", "total"]
     assert (out / "replay-meshcat.html").stat().st_size > 100_000
     pngs = sorted(p.name for p in (out / "plots").glob("*.png"))
     assert pngs == ["eigenvalue_loci.png", "tracking_error.png", "trajectories_xy.png",

@@ -42,6 +42,10 @@ __all__ = [
     "EventKind",
     "TimelineEvent",
     "timeline_events",
+    "write_run_outputs",
+    "OutputKind",
+    "OutputFiles",
+    "freeze_layout",
 ]
 
 _WHERE = {
@@ -74,6 +78,10 @@ _WHERE = {
     "EventKind": "._report",
     "TimelineEvent": "._report",
     "timeline_events": "._report",
+    "write_run_outputs": "._outputs",
+    "OutputKind": "._outputs",
+    "OutputFiles": "._outputs",
+    "freeze_layout": "._plots",
 }
 
 if TYPE_CHECKING:
@@ -81,11 +89,13 @@ if TYPE_CHECKING:
     from ._live import LiveViewer, serve_live
     from ._mesh import quadcopter_mesh
     from ._meshcat_replay import write_meshcat_replay
+    from ._outputs import OutputFiles, OutputKind, write_run_outputs
     from ._plots import (
         figure_eigenvalue_loci,
         figure_errors,
         figure_trajectories,
         figure_xi,
+        freeze_layout,
         loci_frequencies,
         plot_eigenvalue_loci,
         plot_run,

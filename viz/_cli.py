@@ -8,8 +8,6 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-import numpy as np
-
 from niswarm.orchestrator.results import Recording, RecordingError, load_recording
 from niswarm.orchestrator.scenario import ReplayBackend
 
@@ -55,17 +53,13 @@ def _loop(directory: Path) -> dict | None:
 def write_plots(directory: Path | str, out_dir: Path | None = None) -> list[Path]:
     """The run's figures into ``out_dir`` (default ``DIR/plots``): trajectories, |xi|, |e|,
     and the eigenvalue loci when ``DIR/run.json`` records the loop."""
-    from ._plots import plot_eigenvalue_loci, plot_run
+    from ._plots import plot_figures, save_figure
 
     directory = Path(directory)
     out_dir = Path(out_dir) if out_dir is not None else directory / "plots"
-    paths = plot_run(load_recording(directory), out_dir)
-    loop = _loop(directory)
-    if loop:
-        paths += plot_eigenvalue_loci(
-            blocks=[np.array(g["L_ii"], dtype=float) for g in loop["groups"]],
-            num=loop["num"], den=loop["den"], sigma=float(loop["sigma"]),
-            out=out_dir / "eigenvalue_loci", group_names=[g["name"] for g in loop["groups"]])
+    paths: list[Path] = []
+    for stem, fig in plot_figures(load_recording(directory), _loop(directory)).items():
+        paths += save_figure(fig, out_dir / stem)
     return paths
 
 

@@ -9,11 +9,13 @@
 from __future__ import annotations
 
 import io
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from matplotlib.figure import Figure
+from matplotlib.layout_engine import ConstrainedLayoutEngine, TightLayoutEngine
 from numpy.typing import NDArray
 
 from niswarm.orchestrator.results import write_bytes_atomic
@@ -29,12 +31,18 @@ __all__ = [
     "plot_run",
     "plot_eigenvalue_loci",
     "loci_frequencies",
+    "freeze_layout",
+    "run_figures",
+    "plot_figures",
+    "save_figure",
     "ERROR_LINES",
+    "SAVE_DPI",
 ]
 
 ERROR_LINES: tuple[tuple[float, str], ...] = ((0.05, "5 cm"), (0.01, "1 cm"))
 _STYLES = ("-", "--", "-.", ":")
 _FORMATS = frozenset({"png", "svg", "pdf"})
+SAVE_DPI = 150.0  # raster resolution of the saved figures; their layout is computed at it
 
 
 def _text(s: str) -> str:
@@ -114,11 +122,38 @@ def figure_errors(recording: Recording) -> Figure:
     return fig
 
 
-def _save(fig: Figure, stem: Path, formats: Sequence[str]) -> list[Path]:
+def freeze_layout(fig: Figure, *, dpi: float = SAVE_DPI) -> Figure:
+    """Run ``fig``'s constrained layout once, as a save at ``dpi`` would, and keep it.
+
+    Every later save (PNG, SVG, the report's inline SVG) then draws with these axes
+    positions instead of solving the layout again (about as costly as a whole draw).
+    The result is the layout the first save at ``dpi`` would compute, so a PNG saved at
+    ``dpi`` is byte-identical to one saved without freezing.  Idempotent; returns ``fig``.
+    """
+    if not isinstance(fig.get_layout_engine(), (ConstrainedLayoutEngine, TightLayoutEngine)):
+        return fig  # no layout engine, or frozen already
+    screen_dpi = fig.dpi
+    fig.set_dpi(dpi)
+    try:
+        fig.draw_without_rendering()
+    finally:
+        fig.set_dpi(screen_dpi)
+    fig.set_layout_engine("none")
+    return fig
+
+
+def save_figure(fig: Figure, stem: Path, formats: Sequence[str] = ("png", "svg")) -> list[Path]:
+    """Write ``fig`` (layout frozen first) as ``stem`` + '.<fmt>' for each format, atomically.
+
+    Returns:
+        The files written, in ``formats`` order.
+    """
+    formats = _check_formats(formats)
+    freeze_layout(fig)
     paths = []
     for fmt in formats:
         buf = io.BytesIO()
-        fig.savefig(buf, format=fmt, dpi=150)
+        fig.savefig(buf, format=fmt, dpi=SAVE_DPI)
         data = buf.getvalue()
         path = stem.with_name(f"{stem.name}.{fmt}")
         write_bytes_atomic(path, data)
@@ -135,18 +170,31 @@ def _check_formats(formats: Sequence[str]) -> tuple[str, ...]:
     return tuple(formats)
 
 
+def run_figures(recording: Recording) -> dict[str, Figure]:
+    """The run's time-series figures by file stem: ``trajectories_xy``, ``xi_norm``, ``tracking_error``."""
+    return {"trajectories_xy": figure_trajectories(recording), "xi_norm": figure_xi(recording),
+            "tracking_error": figure_errors(recording)}
+
+
+def plot_figures(recording: Recording, loop: Mapping[str, Any] | None) -> dict[str, Figure]:
+    """Every figure of a run by file stem: :func:`run_figures`, and ``eigenvalue_loci`` when
+    ``loop`` (``run.json["loop"]``: ``num``, ``den``, ``sigma``, ``groups`` with ``name`` and
+    ``L_ii``) names at least one group."""
+    figures = run_figures(recording)
+    if isinstance(loop, Mapping) and loop.get("groups"):
+        figures["eigenvalue_loci"] = figure_eigenvalue_loci(
+            blocks=[np.array(g["L_ii"], dtype=float) for g in loop["groups"]], num=loop["num"], den=loop["den"],
+            sigma=float(loop["sigma"]), group_names=[str(g["name"]) for g in loop["groups"]])
+    return figures
+
+
 def plot_run(recording: Recording, out_dir: Path, *, formats: Sequence[str] = ("png", "svg")) -> list[Path]:
     """Write trajectories_xy, xi_norm and tracking_error figures into ``out_dir``; return the files."""
     formats = _check_formats(formats)
     out_dir = Path(out_dir)
-    figures = {
-        "trajectories_xy": figure_trajectories(recording),
-        "xi_norm": figure_xi(recording),
-        "tracking_error": figure_errors(recording),
-    }
     paths: list[Path] = []
-    for stem, fig in figures.items():
-        paths += _save(fig, out_dir / stem, formats)
+    for stem, fig in run_figures(recording).items():
+        paths += save_figure(fig, out_dir / stem, formats)
     return paths
 
 
@@ -227,4 +275,4 @@ def plot_eigenvalue_loci(
     formats = _check_formats(formats)
     fig = figure_eigenvalue_loci(blocks=blocks, num=num, den=den, sigma=sigma, group_names=group_names)
     out = Path(out)
-    return _save(fig, out.with_suffix("") if out.suffix in {f".{f}" for f in _FORMATS} else out, formats)
+    return save_figure(fig, out.with_suffix("") if out.suffix in {f".{f}" for f in _FORMATS} else out, formats)

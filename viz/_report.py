@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from matplotlib.figure import Figure
 
 from niswarm.models import peak, settle_time
 from niswarm.orchestrator import (
@@ -35,12 +36,7 @@ from niswarm.orchestrator import (
 )
 from niswarm.orchestrator.results import Recording, RecordingError, write_text_atomic
 
-from ._plots import (
-    figure_eigenvalue_loci,
-    figure_errors,
-    figure_trajectories,
-    figure_xi,
-)
+from ._plots import plot_figures
 from ._recording import frame_times
 from ._report_cert import certificate_html, json_for_script
 from ._report_figs import SvgFigure, svg_figure
@@ -51,6 +47,10 @@ from ._style import group_hex
 
 __all__ = [
     "EVENT_SOURCES",
+    "ReportParts",
+    "assemble_report",
+    "report_parts",
+    "report_svgs",
     "SECTIONS",
     "EventKind",
     "TimelineEvent",
@@ -323,38 +323,33 @@ def _agent_table(agents: Mapping[str, Mapping[str, float]], rec: Recording | Non
             f"</thead><tbody>{''.join(rows)}</tbody></table>")
 
 
-def _loci_figure(inp: _Inputs) -> SvgFigure | None:
-    loop = inp.results.run.get("loop")
-    if not isinstance(loop, Mapping) or not loop.get("groups"):
-        return None
-    fig = figure_eigenvalue_loci(blocks=[np.array(g["L_ii"], dtype=float) for g in loop["groups"]],
-                                 num=loop["num"], den=loop["den"], sigma=float(loop["sigma"]),
-                                 group_names=[str(g["name"]) for g in loop["groups"]])
-    return svg_figure(fig)
+_FIGURE_IDS = {"trajectories_xy": "fig-traj", "xi_norm": "fig-xi", "tracking_error": "fig-err",
+               "eigenvalue_loci": "fig-loci"}  # plot file stem -> the report's figure id
+_CAPTIONS = {"fig-traj": "XY trajectories (paper Fig. 7a/9a): ○ start, △ end, ★ target; dots follow the time "
+                         "cursor.",
+             "fig-xi": "‖ξ_i(t)‖ per agent (paper Fig. 7b/9b); click to move the time cursor.",
+             "fig-err": "‖e_i(t)‖ per agent, log scale, with the 5 cm and 1 cm lines; click to move the time "
+                        "cursor.",
+             "fig-loci": "Eigenvalue loci of L_ii ⊗ N(jω)/(jω)² per group with the critical point 1/σ (paper Fig. "
+                         "4b)."}
 
 
-def _figures(inp: _Inputs, events: Sequence[TimelineEvent]) -> tuple[str, dict[str, SvgFigure]]:
-    rec = inp.recording
-    if rec is None:
-        return _unavailable(inp.recording_problem or "no results.npz"), {}
-    figs = {"fig-traj": svg_figure(figure_trajectories(rec)), "fig-xi": svg_figure(figure_xi(rec)),
-            "fig-err": svg_figure(figure_errors(rec))}
-    loci = _loci_figure(inp)
-    captions = {"fig-traj": "XY trajectories (paper Fig. 7a/9a): ○ start, △ end, ★ target; dots follow the time "
-                            "cursor.",
-                "fig-xi": "‖ξ_i(t)‖ per agent (paper Fig. 7b/9b); click to move the time cursor.",
-                "fig-err": "‖e_i(t)‖ per agent, log scale, with the 5 cm and 1 cm lines; click to move the time "
-                           "cursor.",
-                "fig-loci": "Eigenvalue loci of L_ii ⊗ N(jω)/(jω)² per group with the critical point 1/σ (paper Fig. "
-                            "4b)."}
-    if loci is not None:
-        figs["fig-loci"] = loci
-    parts = [_timeline(events), '<div class="figs">']
-    for fid, fig in figs.items():
-        cls = ' class="fig full"' if fid == "fig-loci" else ' class="fig"'
-        parts.append(f'<figure{cls} id="{fid}">{fig.svg}<figcaption>{captions[fid]}</figcaption></figure>')
-    parts.append("</div>")
-    return "".join(parts), figs
+def report_svgs(figures: Mapping[str, Figure]) -> dict[str, SvgFigure]:
+    """The report's inline SVGs (by figure id) of the plots (by file stem, as
+    :func:`plot_figures` makes them); the figures' layouts are frozen in passing."""
+    return {_FIGURE_IDS[stem]: svg_figure(fig) for stem, fig in figures.items() if stem in _FIGURE_IDS}
+
+
+def _figures(parts: ReportParts, figs: Mapping[str, SvgFigure]) -> str:
+    if parts.recording_problem is not None:
+        return _unavailable(parts.recording_problem)
+    out = [_timeline(parts.events), '<div class="figs">']
+    for fid in _CAPTIONS:  # page order
+        if fid in figs:
+            cls = ' class="fig full"' if fid == "fig-loci" else ' class="fig"'
+            out.append(f'<figure{cls} id="{fid}">{figs[fid].svg}<figcaption>{_CAPTIONS[fid]}</figcaption></figure>')
+    out.append("</div>")
+    return "".join(out)
 
 
 def _timeline(events: Sequence[TimelineEvent]) -> str:
@@ -376,13 +371,9 @@ def _cursor_bar(rec: Recording | None) -> str:
             f'<span class="time" id="cursor-time">t = {t0:.2f} s</span></div>')
 
 
-def _replay(inp: _Inputs, fps: float) -> str:
-    rec = inp.recording
-    if rec is None:
-        return _unavailable(inp.recording_problem or "no results.npz")
-    from ._meshcat_replay import meshcat_html
-
-    page = meshcat_html(rec, fps=fps)
+def _replay(parts: ReportParts, page: str) -> str:
+    if parts.recording_problem is not None:
+        return _unavailable(parts.recording_problem)
     cut = page.rindex("</body>")
     page = page[:cut] + BRIDGE_JS + page[cut:]
     return ('<p class="desc">meshcat replay embedded in the page (drag to orbit, scroll to zoom; meshcat\'s '
@@ -421,6 +412,88 @@ def _section(sid: str, title: str, body: str) -> str:
     return f'<section id="{sid}" data-section="{sid}"><h2>{title}</h2>{body}</section>'
 
 
+@dataclass(frozen=True, slots=True, eq=False)
+class ReportParts:
+    """The report page without its figures and replay (picklable, so a worker process can
+    build it while others draw the figures and the replay).
+
+    Attributes:
+        head: the page from ``<!DOCTYPE html>`` to ``<main>`` (title, navigation, time cursor).
+        before_figures: the run, certificate, graph and metrics sections.
+        after_replay: the scenario section.
+        events: the timeline events.
+        recording_problem: why there are no figures and no replay, or None (the run recorded).
+        data: the page script's data, but the figures' geometry (``figures``).
+    """
+
+    head: str
+    before_figures: str
+    after_replay: str
+    events: tuple[TimelineEvent, ...]
+    recording_problem: str | None
+    data: Mapping[str, Any]
+
+
+def report_parts(directory: Path | str) -> ReportParts:
+    """Everything of the report of the run in ``directory`` but its figures and replay.
+
+    Raises:
+        FileNotFoundError: when ``directory`` has no ``run.json``.
+        RecordingError: when ``run.json`` is not a JSON object.
+    """
+    return _parts(_inputs(Results(directory)))
+
+
+def _parts(inp: _Inputs) -> ReportParts:
+    run = inp.results.run
+    sc = run.get("scenario") if isinstance(run.get("scenario"), Mapping) else {}
+    name = str(sc.get("name", inp.results.directory.name))
+    description = str(sc.get("description", ""))
+    events = timeline_events(inp.results)
+    cert_body, _ = _certificate(inp)  # its figures are inline in the body; no cursor on them
+    rec = inp.recording
+    data = {"t0": float(rec.t[0]) if rec is not None else 0.0, "t1": float(rec.t[-1]) if rec is not None else 0.0,
+            "timeFigures": ["fig-xi", "fig-err"],
+            "traj": _traj_data(rec) if rec is not None else {"t": [], "xy": [], "colors": []},
+            "events": [{"t": e.t, "kind": e.kind.value, "label": e.label, "color": _EVENT_COLOURS[e.kind]}
+                       for e in events]}
+    nav = "".join(f'<a href="#{sid}">{sid}</a>' for sid in SECTIONS)
+    head = (f'<!DOCTYPE html><html lang="en"><head><meta charset="utf-8">'
+            f'<meta name="viewport" content="width=device-width, initial-scale=1">'
+            f"<title>{_esc(name)} · niswarm report</title><style>{CSS}</style></head><body>"
+            f'<header class="top"><h1 id="report-title">{_esc(name)}</h1><p class="desc" id="report-description">'
+            f"{_esc(description)}</p></header><div "
+            f"class=\"sticky\"><nav>{nav}</nav>{_cursor_bar(rec)}</div><main>")
+    before = "".join([
+        _section("overview", "Run", _overview(inp)),
+        _section("certificate", "Stability certificate (Theorem 2)", cert_body),
+        _section("graph", "Communication graph", _graph(inp)),
+        _section("metrics", "Metrics", _metrics(inp)),
+    ])
+    problem = None if rec is not None else (inp.recording_problem or "no results.npz")
+    return ReportParts(head=head, before_figures=before, after_replay=_section("scenario", "Scenario",
+                                                                               _scenario_toml(inp)),
+                       events=events, recording_problem=problem, data=data)
+
+
+def assemble_report(parts: ReportParts, *, figures: Mapping[str, SvgFigure], replay_page: str | None) -> str:
+    """The report page from its parts, the figures' inline SVGs (by figure id, from
+    :func:`report_svgs`) and the meshcat replay page (None when nothing was recorded)."""
+    recorded = parts.recording_problem is None
+    figs = figures if recorded else {}
+    d = dict(parts.data)
+    data = {"t0": d["t0"], "t1": d["t1"],  # key order kept: the page is byte-stable
+            "figures": {fid: figs[fid].geometry() for fid in _CAPTIONS if fid in figs and fid != "fig-loci"},
+            "timeFigures": d["timeFigures"], "traj": d["traj"], "events": d["events"]}
+    replay = _replay(parts, replay_page) if recorded and replay_page is not None else _unavailable(
+        parts.recording_problem or "no replay")
+    script = f"<script>{PAGE_JS}</script>" if recorded else ""
+    return (parts.head + parts.before_figures + _section("figures", "Figures", _figures(parts, figs))
+            + _section("replay", "3D replay", replay) + parts.after_replay
+            + f'</main><script type="application/json" id="report-data">{json_for_script(data)}</script>{script}'
+              "</body></html>")
+
+
 def report_html(directory: Path | str, *, fps: float = 30.0) -> str:
     """The report page of the run in ``directory`` as a string (see the module docstring).
 
@@ -433,39 +506,15 @@ def report_html(directory: Path | str, *, fps: float = 30.0) -> str:
         RecordingError: when ``run.json`` is not a JSON object.
     """
     inp = _inputs(Results(directory))
-    run = inp.results.run
-    sc = run.get("scenario") if isinstance(run.get("scenario"), Mapping) else {}
-    name = str(sc.get("name", inp.results.directory.name))
-    description = str(sc.get("description", ""))
-    events = timeline_events(inp.results)
-    cert_body, cert_figs = _certificate(inp)
-    fig_body, figs = _figures(inp, events)
-    rec = inp.recording
-    data = {"t0": float(rec.t[0]) if rec is not None else 0.0, "t1": float(rec.t[-1]) if rec is not None else 0.0,
-            "figures": {fid: f.geometry() for fid, f in figs.items() if fid != "fig-loci"},
-            "timeFigures": ["fig-xi", "fig-err"],
-            "traj": _traj_data(rec) if rec is not None else {"t": [], "xy": [], "colors": []},
-            "events": [{"t": e.t, "kind": e.kind.value, "label": e.label, "color": _EVENT_COLOURS[e.kind]}
-                       for e in events]}
-    del cert_figs  # inline in the certificate body; no cursor on them
-    sections = [
-        _section("overview", "Run", _overview(inp)),
-        _section("certificate", "Stability certificate (Theorem 2)", cert_body),
-        _section("graph", "Communication graph", _graph(inp)),
-        _section("metrics", "Metrics", _metrics(inp)),
-        _section("figures", "Figures", fig_body),
-        _section("replay", "3D replay", _replay(inp, fps)),
-        _section("scenario", "Scenario", _scenario_toml(inp)),
-    ]
-    nav = "".join(f'<a href="#{sid}">{sid}</a>' for sid in SECTIONS)
-    script = f"<script>{PAGE_JS}</script>" if rec is not None else ""
-    return (f'<!DOCTYPE html><html lang="en"><head><meta charset="utf-8">'
-            f'<meta name="viewport" content="width=device-width, initial-scale=1">'
-            f"<title>{_esc(name)} · niswarm report</title><style>{CSS}</style></head><body>"
-            f'<header class="top"><h1 id="report-title">{_esc(name)}</h1><p class="desc" id="report-description">'
-            f"{_esc(description)}</p></header><div "
-            f"class=\"sticky\"><nav>{nav}</nav>{_cursor_bar(rec)}</div><main>{''.join(sections)}</main>"
-            f'<script type="application/json" id="report-data">{json_for_script(data)}</script>{script}</body></html>')
+    parts = _parts(inp)
+    figures: dict[str, SvgFigure] = {}
+    page = None
+    if inp.recording is not None:
+        from ._meshcat_replay import meshcat_html
+
+        figures = report_svgs(plot_figures(inp.recording, inp.results.run.get("loop")))
+        page = meshcat_html(inp.recording, fps=fps)
+    return assemble_report(parts, figures=figures, replay_page=page)
 
 
 def write_report(directory: Path | str, out: Path | str | None = None, *, fps: float = 30.0) -> Path:

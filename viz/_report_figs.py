@@ -18,6 +18,8 @@ import numpy as np
 from matplotlib.figure import Figure
 from numpy.typing import NDArray
 
+from ._plots import freeze_layout
+
 __all__ = ["SvgFigure", "figure_imag_n", "svg_figure"]
 
 _VIEWBOX = re.compile(r'viewBox="0 0 ([0-9.]+) ([0-9.]+)"')
@@ -49,7 +51,12 @@ def _axes_geometry(fig: Figure) -> tuple[dict[str, Any], ...]:
 
 
 def svg_figure(fig: Figure) -> SvgFigure:
-    """Render ``fig`` to an inline ``<svg>`` (no XML prolog) with its axes geometry."""
+    """Render ``fig`` to an inline ``<svg>`` (no XML prolog) with its axes geometry.
+
+    The layout is frozen first (:func:`~niswarm.viz.freeze_layout`): the same axes positions
+    as the figure's PNG, and no second layout when the figure is also saved as files.
+    """
+    freeze_layout(fig)
     buf = io.StringIO()
     with matplotlib.rc_context({"svg.fonttype": "none", "svg.hashsalt": "niswarm-report"}):
         fig.savefig(buf, format="svg", metadata={"Date": None})

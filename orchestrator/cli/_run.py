@@ -4,12 +4,9 @@ from __future__ import annotations
 
 import argparse
 import enum
-import multiprocessing
-import os
 import sys
 import time
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import TypeVar
 
@@ -50,69 +47,40 @@ def _backends(text: str) -> tuple[ReplayBackend, ...]:
         ) from None
 
 
-def _replay_job(out: Path, backend: ReplayBackend) -> tuple[list[Path], float]:
-    """One replay (run in a worker process); its files and wall time [s]."""
-    t0 = time.perf_counter()
-    from niswarm import viz
-
-    return viz.write_replays(out, [backend]), time.perf_counter() - t0
-
-
-def _plots_job(out: Path) -> tuple[list[Path], float]:
-    """The plots (run in a worker process); their files and wall time [s]."""
-    t0 = time.perf_counter()
-    from niswarm import viz
-
-    return viz.write_plots(out), time.perf_counter() - t0
-
-
 def _post(out: Path, replay: tuple[ReplayBackend, ...], plots: bool, report: bool = False, *,
           jobs_max: int | None = None) -> dict[str, float]:
-    """Write the replays and plots, in up to ``jobs_max`` (default: the CPU count) worker
-    processes when there are several (each imports only its own library), then the report;
-    print every file.
+    """Write the replays, plots and report (:func:`niswarm.viz.write_run_outputs`: in up to
+    ``jobs_max`` worker processes, default the CPU count, the report's work shared with the
+    others); print every file.
 
     Returns:
         Wall time [s] of each job (``replay viser``, ``plots``, ``report`` ...).
     """
-    jobs: list[tuple[str, Callable[..., tuple[list[Path], float]], tuple]] = [
-        (f"replay {b.value}", _replay_job, (out, b)) for b in dict.fromkeys(replay)]
-    if plots:
-        jobs.append(("plots", _plots_job, (out,)))
-    workers = min(len(jobs), jobs_max or os.cpu_count() or 1)
-    if workers <= 1:
-        results = [fn(*job_args) for _, fn, job_args in jobs]
-    else:
-        methods = multiprocessing.get_all_start_methods()
-        context = multiprocessing.get_context("fork" if "fork" in methods else None)
-        with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
-            futures = [pool.submit(fn, *job_args) for _, fn, job_args in jobs]
-            results = [f.result() for f in futures]
-    times: dict[str, float] = {}
-    for (name, _, _), (paths, seconds) in zip(jobs, results):
-        kind = "plot" if name == "plots" else "replay"
-        for path in paths:
-            print(f"{kind}: {path}")
-        times[name] = seconds
-    if report:  # after the figures (it may use them)
-        t0 = time.perf_counter()
-        from niswarm import viz
+    from niswarm import viz
 
-        print(f"report: {viz.write_report(out)}")
-        times["report"] = time.perf_counter() - t0
+    times: dict[str, float] = {}
+    for output in viz.write_run_outputs(out, replays=replay, plots=plots, report=report, jobs=jobs_max):
+        label = {viz.OutputKind.PLOTS: "plot", viz.OutputKind.REPORT: "report"}.get(output.kind, "replay")
+        for path in output.paths:
+            print(f"{label}: {path}")
+        times[output.kind.value] = output.seconds
     return times
 
 
-def _print_times(stages: dict[str, float], post_wall: float | None) -> None:
+def _print_times(stages: dict[str, float], post_wall: float | None, total: float) -> None:
     parts = ", ".join(f"{name} {seconds:.2f} s" for name, seconds in stages.items())
-    tail = f"; replays and plots together {post_wall:.2f} s" if post_wall is not None else ""
-    print(f"stage times: {parts}{tail}")
+    tail = f"; outputs together {post_wall:.2f} s" if post_wall is not None else ""
+    print(f"stage times: {parts}{tail}; total {total:.2f} s")
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
     from .._run import run_scenario
 
+    started = getattr(args, "started", None)
+    t_load = time.perf_counter()
+    stages = {"imports": t_load - started} if started is not None else {}
     loaded = load_scenario(args.scenario, allow_unstable=args.allow_unstable)
+    stages["load"] = time.perf_counter() - t_load
     out: Path = args.out or Path("runs") / loaded.scenario.name
     try:
         result = run_scenario(loaded, out_dir=out, plant=args.plant, algorithm=args.algorithm,
@@ -130,7 +98,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     outputs = loaded.scenario.outputs
     replay = args.replay if args.replay is not None else outputs.replay
     recorded = result.recording is not None
-    stages = dict(result.stage_times_s)
+    stages |= result.stage_times_s
     post_wall = None
     plots = recorded and (args.plots or outputs.plots)
     if (recorded and replay) or plots or args.report:
@@ -139,7 +107,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
                         jobs_max=args.jobs)
         post_wall = time.perf_counter() - t0
     if args.verbose:
-        _print_times(stages, post_wall)
+        _print_times(stages, post_wall, time.perf_counter() - (started if started is not None else t_load))
     return _EXIT[s.kind]
 
 
@@ -160,7 +128,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="write DIR/report.html: certificate, graph, metrics, figures, 3D replay")
     p.add_argument("--quiet", action="store_true", help="no progress line, no summary")
     p.add_argument("--verbose", action="store_true",
-                   help="print the wall time of each stage (build, simulate, write, replays, plots)")
+                   help="print the wall time of each stage (imports, load, check, build, simulate, write, "
+                        "each replay, plots, report) and the total")
     p.add_argument("--threads", type=positive_int, default=1,
                    help="threads stepping the FMU instances (default 1; results are identical)")
     p.add_argument("--jobs", type=positive_int, default=None,

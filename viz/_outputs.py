@@ -1,0 +1,203 @@
+"""A run's viewing outputs in one call: replays, plots and the report, in parallel, work shared.
+
+``niswarm run … --replay viser,meshcat --plots --report`` writes four things that overlap:
+the report embeds the meshcat replay page and inline SVGs of the very figures the plots
+save as PNG and SVG.  :func:`write_run_outputs` runs one job per output in up to ``jobs``
+worker processes (forked, so each imports only its own library: viser, meshcat or
+matplotlib), lets the meshcat job hand its page and the plots job its figures' SVGs to the
+report, and builds the rest of the report (certificate, graph, metrics, scenario) in a job
+of its own meanwhile; the parent then assembles the page.  Each figure is laid out once
+(:func:`~niswarm.viz.freeze_layout`) for its PNG, its SVG and the report.  The files are
+the ones the separate commands write (``niswarm replay``, ``plot``, ``report``).
+"""
+
+from __future__ import annotations
+
+import enum
+import multiprocessing
+import os
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import Future, ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from niswarm.orchestrator.results import load_recording, write_text_atomic
+
+from ._cli import Backend, replay_path
+from ._report import report_path
+
+__all__ = ["OutputKind", "OutputFiles", "write_run_outputs"]
+
+
+class OutputKind(enum.StrEnum):
+    """One output of a run (the value is the stage name ``--verbose`` prints)."""
+
+    REPLAY_VISER = "replay viser"
+    REPLAY_MESHCAT = "replay meshcat"
+    PLOTS = "plots"
+    REPORT = "report"
+
+
+_REPLAY_KINDS = {Backend.VISER: OutputKind.REPLAY_VISER, Backend.MESHCAT: OutputKind.REPLAY_MESHCAT}
+
+
+@dataclass(frozen=True, slots=True)
+class OutputFiles:
+    """What one output job wrote: its kind, its files and its wall time [s] (in its process;
+    for the report, its own job plus the assembly in the parent)."""
+
+    kind: OutputKind
+    paths: tuple[Path, ...]
+    seconds: float
+
+
+@dataclass(frozen=True, slots=True)
+class _Done:
+    """A job's answer: its files, wall time [s] and what it hands to the report (or None)."""
+
+    paths: tuple[Path, ...]
+    seconds: float
+    payload: Any = None
+
+
+def _viser_job(directory: Path, fps: float) -> _Done:
+    t0 = time.perf_counter()
+    from ._viser_replay import write_viser_replay
+
+    path = write_viser_replay(load_recording(directory), replay_path(directory, Backend.VISER), fps=fps)
+    return _Done((path,), time.perf_counter() - t0)
+
+
+def _meshcat_job(directory: Path, fps: float, hand_page: bool) -> _Done:
+    t0 = time.perf_counter()
+    from ._meshcat_replay import meshcat_html
+
+    page = meshcat_html(load_recording(directory), fps=fps)
+    path = replay_path(directory, Backend.MESHCAT)
+    write_text_atomic(path, page)
+    return _Done((path,), time.perf_counter() - t0, page if hand_page else None)
+
+
+def _plots_job(directory: Path, hand_svgs: bool) -> _Done:
+    t0 = time.perf_counter()
+    from ._cli import _loop
+    from ._plots import plot_figures, save_figure
+    from ._report import report_svgs
+
+    figures = plot_figures(load_recording(directory), _loop(directory))
+    paths: list[Path] = []
+    for stem, fig in figures.items():
+        paths += save_figure(fig, directory / "plots" / stem)
+    svgs = report_svgs(figures) if hand_svgs else None
+    return _Done(tuple(paths), time.perf_counter() - t0, svgs)
+
+
+def _report_job(directory: Path, fps: float, want_svgs: bool, want_page: bool) -> _Done:
+    """The report's parts; the figures' SVGs and the replay page too when no other job
+    makes them (``want_*``)."""
+    t0 = time.perf_counter()
+    from ._report import report_parts, report_svgs
+
+    parts = report_parts(directory)
+    svgs, page = None, None
+    if parts.recording_problem is None:
+        recording = load_recording(directory)
+        if want_svgs:
+            from ._cli import _loop
+            from ._plots import plot_figures
+
+            svgs = report_svgs(plot_figures(recording, _loop(directory)))
+        if want_page:
+            from ._meshcat_replay import meshcat_html
+
+            page = meshcat_html(recording, fps=fps)
+    return _Done((), time.perf_counter() - t0, (parts, svgs, page))
+
+
+@dataclass(frozen=True, slots=True)
+class _Job:
+    kind: OutputKind
+    fn: Callable[..., _Done]
+    args: tuple[Any, ...]
+
+
+def _jobs(directory: Path, replays: Sequence[Backend], plots: bool, report: bool, fps: float) -> list[_Job]:
+    """The jobs, longest first (a pool hands them out in this order)."""
+    backends = list(dict.fromkeys(replays))
+    out: list[_Job] = []
+    if plots:
+        out.append(_Job(OutputKind.PLOTS, _plots_job, (directory, report)))
+    if Backend.VISER in backends:
+        out.append(_Job(OutputKind.REPLAY_VISER, _viser_job, (directory, fps)))
+    if report:
+        out.append(_Job(OutputKind.REPORT, _report_job,
+                        (directory, fps, not plots, Backend.MESHCAT not in backends)))
+    if Backend.MESHCAT in backends:
+        out.append(_Job(OutputKind.REPLAY_MESHCAT, _meshcat_job, (directory, fps, report)))
+    return out
+
+
+def _run_jobs(jobs: list[_Job], workers: int) -> dict[OutputKind, _Done]:
+    if workers <= 1:
+        return {job.kind: job.fn(*job.args) for job in jobs}
+    methods = multiprocessing.get_all_start_methods()
+    context = multiprocessing.get_context("fork" if "fork" in methods else None)
+    with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+        futures: dict[OutputKind, Future[_Done]] = {job.kind: pool.submit(job.fn, *job.args) for job in jobs}
+        return {kind: future.result() for kind, future in futures.items()}
+
+
+def _assemble(directory: Path, done: dict[OutputKind, _Done]) -> _Done:
+    """The report page from the report job's parts and the other jobs' figures and page."""
+    t0 = time.perf_counter()
+    from ._report import assemble_report
+
+    parts, svgs, page = done[OutputKind.REPORT].payload
+    if OutputKind.PLOTS in done:
+        svgs = done[OutputKind.PLOTS].payload
+    if OutputKind.REPLAY_MESHCAT in done:
+        page = done[OutputKind.REPLAY_MESHCAT].payload
+    path = report_path(directory)
+    write_text_atomic(path, assemble_report(parts, figures=svgs or {}, replay_page=page))
+    return _Done((path,), done[OutputKind.REPORT].seconds + time.perf_counter() - t0)
+
+
+def write_run_outputs(directory: Path | str, *, replays: Sequence[Backend] = (), plots: bool = False,
+                      report: bool = False, jobs: int | None = None, fps: float = 30.0) -> list[OutputFiles]:
+    """Write a run directory's replays (``replay-<backend>.html``), plots (``plots/``) and
+    report (``report.html``), sharing work between them (see the module docstring).
+
+    Args:
+        directory: a run directory written by ``run_scenario`` (``results.npz`` and
+            ``run.json``; the report alone needs only ``run.json``).
+        replays: the replay backends (duplicates ignored).
+        plots: write the figures (PNG and SVG).
+        report: write the report page.
+        jobs: worker processes at most (default: the CPU count); 1 runs every job here.
+        fps: frames per second of the replays (the report's embedded one included), in (0, 50].
+
+    Returns:
+        One :class:`OutputFiles` per output, in the order replays, plots, report.
+
+    Raises:
+        TypeError: when ``replays`` holds something other than :class:`Backend` members.
+        ValueError: when ``jobs`` < 1 or ``fps`` is out of range.
+        FileNotFoundError, RecordingError: when the run directory lacks what an output needs.
+    """
+    directory = Path(directory)
+    unknown = [b for b in replays if not isinstance(b, Backend)]
+    if unknown:
+        raise TypeError(f"'replays' must hold Backend members (got {unknown!r})")
+    if jobs is not None and jobs < 1:
+        raise ValueError(f"'jobs' must be >= 1 (got {jobs})")
+    if not 0.0 < fps <= 50.0:
+        raise ValueError(f"'fps' must be in (0, 50] (got {fps!r})")
+    todo = _jobs(directory, replays, plots, report, fps)
+    done = _run_jobs(todo, min(len(todo), jobs or os.cpu_count() or 1))
+    if report:
+        done[OutputKind.REPORT] = _assemble(directory, done)
+    order = ([_REPLAY_KINDS[b] for b in dict.fromkeys(replays)] + [OutputKind.PLOTS] * plots
+             + [OutputKind.REPORT] * report)
+    return [OutputFiles(kind, done[kind].paths, done[kind].seconds) for kind in order]
