@@ -147,8 +147,115 @@ def _finish_page(page: str, recording: Recording) -> str:
     return page[:cut] + _legend(recording) + page[cut:]
 
 
-def viser_html(recording: Recording, *, fps: float = 30.0) -> str:
-    """The replay page as a string (see module docstring)."""
+class _Pose:
+    """A pose vector as viser's setter keeps it: the last value sent, and the same
+    "unchanged" rule (``np.allclose(new, current)``, rtol 1e-5, atol 1e-8, written out
+    for a handful of Python floats)."""
+
+    __slots__ = ("value",)
+
+    def __init__(self, value: Any) -> None:
+        self.value = tuple(map(float, value))
+
+    def changed(self, new: tuple[float, ...]) -> bool:
+        if all(abs(a - b) <= 1e-8 + 1e-5 * abs(b) for a, b in zip(new, self.value)):
+            return False
+        self.value = new
+        return True
+
+
+def _direct_recorder(server: Any, serializer: Any) -> tuple[Any, Any, str] | None:
+    """viser's message module, the serializer's insert and the scene's owner id, or None
+    when this viser does not have them (then the replay takes the setters' path)."""
+    try:
+        from viser import _messages as messages
+    except ImportError:
+        return None
+    insert = getattr(serializer, "_insert_message", None)
+    owner = getattr(server.scene, "_owner_id", None)
+    needed = ("SetPositionMessage", "SetOrientationMessage", "SceneNodeUpdateMessage")
+    if insert is None or not isinstance(owner, str) or not all(hasattr(messages, n) for n in needed):
+        return None
+    return messages, insert, owner
+
+
+def _trail_colour_frames(frames: Frames, i: int, rgb: tuple[int, int, int]) -> list[NDArray[np.uint8]]:
+    """Agent i's trail colours for frames 0 .. n_trail (constant from then on)."""
+    n_trail = max(1, int(round(TRAIL_SECONDS * frames.fps)))
+    last = min(n_trail, frames.t.shape[0] - 1)
+    return [trail_segments(frames, k, i, rgb)[1] for k in range(last + 1)]
+
+
+def _record_frames_direct(recorder: tuple[Any, Any, str], serializer: Any, handles: SceneHandles,
+                          recording: Recording, frames: Frames) -> None:
+    """Every frame's messages straight into the serializer: the messages, values and
+    order :func:`pose_frame` makes through the handles' setters, without the setters'
+    per-call casts, checks and live-client buffer (≈ 10x fewer Python calls).
+
+    Each trail's segments are slices of one float32 array of the agent's whole path (the
+    values ``trail_segments`` computes); its colours stop changing once the trail is full.
+    """
+    messages, insert, owner = recorder
+
+    def send(message: Any) -> None:
+        message.owner = owner
+        insert(message)
+
+    agents = [(h.name, _Pose(h.position), _Pose(h.wxyz)) for h in handles.agents]
+    trails = []
+    for i, h in enumerate(handles.trails):
+        y = frames.y[:, i]
+        path = np.stack([y[:-1], y[1:]], axis=1).astype(np.float32)  # (K-1, 2, 3)
+        colours = _trail_colour_frames(frames, i, group_rgb(int(recording.groups[i])))
+        trails.append((h.name, path, colours, [np.array(h.points)], [np.array(h.colors)]))
+    targets = [(h.name, _Pose(h.position)) for h in handles.targets]
+    centres = [(h.name, _Pose(h.position)) for h in handles.centres]
+    n_trail = max(1, int(round(TRAIL_SECONDS * frames.fps)))
+    n = frames.t.shape[0]
+    y, q, r, c = frames.y.tolist(), frames.q.tolist(), frames.r.tolist(), frames.centres.tolist()
+    for k in range(n):
+        for i, (name, pos, wxyz) in enumerate(agents):
+            if pos.changed(tuple(y[k][i])):
+                send(messages.SetPositionMessage(name, pos.value))
+            if handles.attitude and wxyz.changed(tuple(q[k][i])):
+                send(messages.SetOrientationMessage(name, wxyz.value))
+            t_name, path, colours, points_now, colours_now = trails[i]
+            seg = path[max(0, k - n_trail):k] if k > 0 else np.repeat(
+                frames.y[0:1, i], 2, axis=0).astype(np.float32)[None]
+            if not np.array_equal(points_now[0], seg):
+                points_now[0] = seg
+                send(messages.SceneNodeUpdateMessage(t_name, {"points": seg.copy()}))
+            col = colours[min(k, len(colours) - 1)]
+            if not np.array_equal(colours_now[0], col):
+                colours_now[0] = col
+                send(messages.SceneNodeUpdateMessage(t_name, {"colors": col.copy()}))
+        for j, (name, pos) in enumerate(targets):
+            if pos.changed(tuple(r[k][j])):
+                send(messages.SetPositionMessage(name, pos.value))
+        for g, (name, pos) in enumerate(centres):
+            if pos.changed(tuple(c[k][g])):
+                send(messages.SetPositionMessage(name, pos.value))
+        dt = frames.t[k + 1] - frames.t[k] if k + 1 < n else 1.0 / frames.fps
+        serializer.insert_sleep(float(dt))
+
+
+def _record_frames_setters(server: Any, serializer: Any, handles: SceneHandles, recording: Recording,
+                           frames: Frames) -> None:
+    """Every frame through the handles' setters (:func:`pose_frame`, as the live viewer
+    does): the reference the direct path must equal byte for byte."""
+    for k in range(frames.t.shape[0]):
+        with server.atomic():  # one event-loop wake-up per frame, not per message
+            pose_frame(handles, recording, frames, k)
+        dt = frames.t[k + 1] - frames.t[k] if k + 1 < frames.t.shape[0] else 1.0 / frames.fps
+        serializer.insert_sleep(float(dt))
+
+
+def viser_html(recording: Recording, *, fps: float = 30.0, _setters: bool = False) -> str:
+    """The replay page as a string (see module docstring).
+
+    The frames are recorded straight into viser's serializer (the same bytes as through
+    the scene handles' setters, which ``_setters=True`` forces; tests compare the two).
+    """
     import viser
 
     frames = resample(recording, fps=fps)
@@ -163,11 +270,11 @@ def viser_html(recording: Recording, *, fps: float = 30.0) -> str:
         serializer = server.get_scene_serializer()
         with server.atomic():
             handles = populate_scene(server.scene, recording, layout, frames)
-        for k in range(frames.t.shape[0]):
-            with server.atomic():  # one event-loop wake-up per frame, not per message
-                pose_frame(handles, recording, frames, k)
-            dt = frames.t[k + 1] - frames.t[k] if k + 1 < frames.t.shape[0] else 1.0 / frames.fps
-            serializer.insert_sleep(float(dt))
+        recorder = None if _setters else _direct_recorder(server, serializer)
+        if recorder is None:
+            _record_frames_setters(server, serializer, handles, recording, frames)
+        else:
+            _record_frames_direct(recorder, serializer, handles, recording, frames)
         page = serializer.as_html()
     finally:
         with contextlib.redirect_stdout(io.StringIO()):
