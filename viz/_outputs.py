@@ -18,7 +18,7 @@ import multiprocessing
 import os
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -45,8 +45,9 @@ _REPLAY_KINDS = {Backend.VISER: OutputKind.REPLAY_VISER, Backend.MESHCAT: Output
 
 @dataclass(frozen=True, slots=True)
 class OutputFiles:
-    """What one output job wrote: its kind, its files and its wall time [s] (in its process;
-    for the report, its own job plus the assembly in the parent)."""
+    """What one output wrote: its kind, its files and its wall time [s] (in its process; for
+    the plots, the sum over their figures' jobs; for the report, its own job plus the
+    assembly in the parent)."""
 
     kind: OutputKind
     paths: tuple[Path, ...]
@@ -80,18 +81,16 @@ def _meshcat_job(directory: Path, fps: float, hand_page: bool) -> _Done:
     return _Done((path,), time.perf_counter() - t0, page if hand_page else None)
 
 
-def _plots_job(directory: Path, hand_svgs: bool) -> _Done:
+def _figure_job(directory: Path, stem: str, hand_svg: bool) -> _Done:
+    """One figure of the plots (``plots/<stem>.png`` and ``.svg``), and its report SVG."""
     t0 = time.perf_counter()
     from ._cli import _loop
     from ._plots import plot_figures, save_figure
     from ._report import report_svgs
 
-    figures = plot_figures(load_recording(directory), _loop(directory))
-    paths: list[Path] = []
-    for stem, fig in figures.items():
-        paths += save_figure(fig, directory / "plots" / stem)
-    svgs = report_svgs(figures) if hand_svgs else None
-    return _Done(tuple(paths), time.perf_counter() - t0, svgs)
+    figures = plot_figures(load_recording(directory), _loop(directory), only=(stem,))
+    paths = save_figure(figures[stem], directory / "plots" / stem)
+    return _Done(tuple(paths), time.perf_counter() - t0, report_svgs(figures) if hand_svg else None)
 
 
 def _report_job(directory: Path, fps: float, want_svgs: bool, want_page: bool) -> _Done:
@@ -124,11 +123,13 @@ class _Job:
 
 
 def _jobs(directory: Path, replays: Sequence[Backend], plots: bool, report: bool, fps: float) -> list[_Job]:
-    """The jobs, longest first (a pool hands them out in this order)."""
+    """The jobs, longest first (a pool hands them out in this order); the plots are one job
+    per figure, so two workers share them evenly."""
+    from ._cli import _loop
+    from ._plots import plot_stems
+
     backends = list(dict.fromkeys(replays))
     out: list[_Job] = []
-    if plots:
-        out.append(_Job(OutputKind.PLOTS, _plots_job, (directory, report)))
     if Backend.VISER in backends:
         out.append(_Job(OutputKind.REPLAY_VISER, _viser_job, (directory, fps)))
     if report:
@@ -136,17 +137,40 @@ def _jobs(directory: Path, replays: Sequence[Backend], plots: bool, report: bool
                         (directory, fps, not plots, Backend.MESHCAT not in backends)))
     if Backend.MESHCAT in backends:
         out.append(_Job(OutputKind.REPLAY_MESHCAT, _meshcat_job, (directory, fps, report)))
+    if plots:
+        stems = plot_stems(_loop(directory))
+        costly = sorted(stems, key=lambda stem: stem != "tracking_error")  # the log axis: the slowest figure
+        out += [_Job(OutputKind.PLOTS, _figure_job, (directory, stem, report)) for stem in costly]
     return out
 
 
-def _run_jobs(jobs: list[_Job], workers: int) -> dict[OutputKind, _Done]:
+def _run_jobs(jobs: list[_Job], workers: int) -> list[_Done]:
+    """Each job's answer, in the order of ``jobs``."""
     if workers <= 1:
-        return {job.kind: job.fn(*job.args) for job in jobs}
+        return [job.fn(*job.args) for job in jobs]
     methods = multiprocessing.get_all_start_methods()
     context = multiprocessing.get_context("fork" if "fork" in methods else None)
     with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
-        futures: dict[OutputKind, Future[_Done]] = {job.kind: pool.submit(job.fn, *job.args) for job in jobs}
-        return {kind: future.result() for kind, future in futures.items()}
+        futures = [pool.submit(job.fn, *job.args) for job in jobs]
+        return [future.result() for future in futures]
+
+
+def _merge(jobs: list[_Job], answers: list[_Done], stems: Sequence[str]) -> dict[OutputKind, _Done]:
+    """One answer per kind: the figure jobs' files in plot order, their times summed, their
+    report SVGs in one mapping."""
+    done: dict[OutputKind, _Done] = {}
+    figures: dict[str, _Done] = {}
+    for job, answer in zip(jobs, answers):
+        if job.kind is OutputKind.PLOTS:
+            figures[job.args[1]] = answer
+        else:
+            done[job.kind] = answer
+    if figures:
+        ordered = [figures[stem] for stem in stems if stem in figures]
+        svgs = {fid: svg for a in ordered if a.payload for fid, svg in a.payload.items()}
+        done[OutputKind.PLOTS] = _Done(tuple(p for a in ordered for p in a.paths), sum(a.seconds for a in ordered),
+                                       svgs)
+    return done
 
 
 def _assemble(directory: Path, done: dict[OutputKind, _Done]) -> _Done:
@@ -194,8 +218,12 @@ def write_run_outputs(directory: Path | str, *, replays: Sequence[Backend] = (),
         raise ValueError(f"'jobs' must be >= 1 (got {jobs})")
     if not 0.0 < fps <= 50.0:
         raise ValueError(f"'fps' must be in (0, 50] (got {fps!r})")
+    from ._cli import _loop
+    from ._plots import plot_stems
+
     todo = _jobs(directory, replays, plots, report, fps)
-    done = _run_jobs(todo, min(len(todo), jobs or os.cpu_count() or 1))
+    answers = _run_jobs(todo, min(len(todo), jobs or os.cpu_count() or 1))
+    done = _merge(todo, answers, plot_stems(_loop(directory)) if plots else ())
     if report:
         done[OutputKind.REPORT] = _assemble(directory, done)
     order = ([_REPLAY_KINDS[b] for b in dict.fromkeys(replays)] + [OutputKind.PLOTS] * plots

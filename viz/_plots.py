@@ -34,6 +34,7 @@ __all__ = [
     "freeze_layout",
     "run_figures",
     "plot_figures",
+    "plot_stems",
     "save_figure",
     "ERROR_LINES",
     "SAVE_DPI",
@@ -176,16 +177,26 @@ def run_figures(recording: Recording) -> dict[str, Figure]:
             "tracking_error": figure_errors(recording)}
 
 
-def plot_figures(recording: Recording, loop: Mapping[str, Any] | None) -> dict[str, Figure]:
-    """Every figure of a run by file stem: :func:`run_figures`, and ``eigenvalue_loci`` when
-    ``loop`` (``run.json["loop"]``: ``num``, ``den``, ``sigma``, ``groups`` with ``name`` and
-    ``L_ii``) names at least one group."""
-    figures = run_figures(recording)
-    if isinstance(loop, Mapping) and loop.get("groups"):
-        figures["eigenvalue_loci"] = figure_eigenvalue_loci(
-            blocks=[np.array(g["L_ii"], dtype=float) for g in loop["groups"]], num=loop["num"], den=loop["den"],
-            sigma=float(loop["sigma"]), group_names=[str(g["name"]) for g in loop["groups"]])
-    return figures
+def _loci_from_loop(loop: Mapping[str, Any]) -> Figure:
+    return figure_eigenvalue_loci(
+        blocks=[np.array(g["L_ii"], dtype=float) for g in loop["groups"]], num=loop["num"], den=loop["den"],
+        sigma=float(loop["sigma"]), group_names=[str(g["name"]) for g in loop["groups"]])
+
+
+def plot_stems(loop: Mapping[str, Any] | None) -> tuple[str, ...]:
+    """The file stems :func:`plot_figures` makes for a run whose ``run.json["loop"]`` is ``loop``."""
+    with_loci = isinstance(loop, Mapping) and bool(loop.get("groups"))
+    return ("trajectories_xy", "xi_norm", "tracking_error") + (("eigenvalue_loci",) if with_loci else ())
+
+
+def plot_figures(recording: Recording, loop: Mapping[str, Any] | None, *,
+                 only: Sequence[str] | None = None) -> dict[str, Figure]:
+    """Every figure of a run by file stem (:func:`plot_stems`): :func:`run_figures`, and
+    ``eigenvalue_loci`` when ``loop`` (``run.json["loop"]``: ``num``, ``den``, ``sigma``,
+    ``groups`` with ``name`` and ``L_ii``) names at least one group; ``only``: just these stems."""
+    builders = {"trajectories_xy": lambda: figure_trajectories(recording), "xi_norm": lambda: figure_xi(recording),
+                "tracking_error": lambda: figure_errors(recording), "eigenvalue_loci": lambda: _loci_from_loop(loop)}
+    return {stem: builders[stem]() for stem in plot_stems(loop) if only is None or stem in only}
 
 
 def plot_run(recording: Recording, out_dir: Path, *, formats: Sequence[str] = ("png", "svg")) -> list[Path]:

@@ -15,7 +15,6 @@ from functools import singledispatch
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.interpolate import CubicSpline
 
 from ._format import (
     CircleFormation,
@@ -74,6 +73,8 @@ def _(tr: StaticThenVelocityTrajectory) -> TargetSignal:
 @target_signal.register
 def _(tr: WaypointsTrajectory) -> TargetSignal:
     times = np.asarray(tr.times, dtype=float)
+    from scipy.interpolate import CubicSpline  # here, not at import: scipy.interpolate costs ≈ 0.3 s
+
     spline = CubicSpline(times, np.asarray(tr.positions, dtype=float), bc_type="clamped")
     lo, hi = times[0], times[-1]
     return TargetSignal(lambda t: spline(np.clip(t, lo, hi)), (float(lo), float(hi)))
