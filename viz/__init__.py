@@ -45,6 +45,8 @@ __all__ = [
     "write_run_outputs",
     "OutputKind",
     "OutputFiles",
+    "OutputPool",
+    "job_count",
     "freeze_layout",
 ]
 
@@ -81,6 +83,8 @@ _WHERE = {
     "write_run_outputs": "._outputs",
     "OutputKind": "._outputs",
     "OutputFiles": "._outputs",
+    "OutputPool": "._outputs",
+    "job_count": "._outputs",
     "freeze_layout": "._plots",
 }
 
@@ -89,7 +93,7 @@ if TYPE_CHECKING:
     from ._live import LiveViewer, serve_live
     from ._mesh import quadcopter_mesh
     from ._meshcat_replay import write_meshcat_replay
-    from ._outputs import OutputFiles, OutputKind, write_run_outputs
+    from ._outputs import OutputFiles, OutputKind, OutputPool, job_count, write_run_outputs
     from ._plots import (
         figure_eigenvalue_loci,
         figure_errors,

@@ -2,23 +2,28 @@
 
 ``niswarm run … --replay viser,meshcat --plots --report`` writes four things that overlap:
 the report embeds the meshcat replay page and inline SVGs of the very figures the plots
-save as PNG and SVG.  :func:`write_run_outputs` runs one job per output in up to ``jobs``
-worker processes (forked, so each imports only its own library: viser, meshcat or
-matplotlib), lets the meshcat job hand its page and the plots job its figures' SVGs to the
-report, and builds the rest of the report (certificate, graph, metrics, scenario) in a job
-of its own meanwhile; the parent then assembles the page.  Each figure is laid out once
-(:func:`~niswarm.viz.freeze_layout`) for its PNG, its SVG and the report.  The files are
-the ones the separate commands write (``niswarm replay``, ``plot``, ``report``).
+save as PNG and SVG.  :func:`write_run_outputs` (or :meth:`OutputPool.write`) runs one job
+per replay, one per figure and one for the rest of the report (certificate, graph,
+metrics, scenario) in up to ``jobs`` forked worker processes, longest first; the meshcat
+job hands its page and each figure job its report SVG to the parent, which assembles the
+report page.  Each figure is laid out once (:func:`~niswarm.viz.freeze_layout`) for its
+PNG, its SVG and the report.  The files are the ones the separate commands write
+(``niswarm replay``, ``plot``, ``report``; tests compare them).
+
+``niswarm run`` enters an :class:`OutputPool` before the simulation, so the workers import
+matplotlib on the core the run leaves idle; they ignore SIGINT (the parent ends them on
+Ctrl-C, its own one-line exit).
 """
 
 from __future__ import annotations
 
 import enum
+import importlib
 import multiprocessing
 import os
+import signal
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -28,7 +33,7 @@ from niswarm.orchestrator.results import load_recording, write_text_atomic
 from ._cli import Backend, replay_path
 from ._report import report_path
 
-__all__ = ["OutputKind", "OutputFiles", "write_run_outputs"]
+__all__ = ["OutputKind", "OutputFiles", "OutputPool", "job_count", "write_run_outputs"]
 
 
 class OutputKind(enum.StrEnum):
@@ -144,15 +149,102 @@ def _jobs(directory: Path, replays: Sequence[Backend], plots: bool, report: bool
     return out
 
 
-def _run_jobs(jobs: list[_Job], workers: int) -> list[_Done]:
-    """Each job's answer, in the order of ``jobs``."""
-    if workers <= 1:
-        return [job.fn(*job.args) for job in jobs]
-    methods = multiprocessing.get_all_start_methods()
-    context = multiprocessing.get_context("fork" if "fork" in methods else None)
-    with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
-        futures = [pool.submit(job.fn, *job.args) for job in jobs]
-        return [future.result() for future in futures]
+def _ignore_sigint() -> None:
+    """Worker initialiser: Ctrl-C is the parent's to handle (it ends the workers); a worker
+    must not die of it with a traceback of its own."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _warm_up(modules: tuple[str, ...]) -> None:
+    """Import ``modules`` in a worker (while the parent still simulates)."""
+    for name in modules:
+        importlib.import_module(name)
+
+
+_MATPLOTLIB = ("matplotlib.figure", "matplotlib.backends.backend_agg", "matplotlib.backends.backend_svg",
+               "matplotlib.mathtext")
+
+
+class OutputPool:
+    """Worker processes for :meth:`write`, started early: enter it before the run, so that the
+    workers import matplotlib (every figure job needs it) while the run simulates, on the
+    core the run leaves idle.
+
+    Use as a context manager; leaving it ends the workers (at once on an exception, e.g.
+    Ctrl-C: the workers ignore SIGINT and leave it to this process).
+
+    Args:
+        jobs: worker processes at most (default: the CPU count); 1: no workers, every job
+            runs in this process.
+        figures: whether figures will be drawn (plots or report): then the workers import
+            matplotlib at start.
+    """
+
+    def __init__(self, *, jobs: int | None = None, figures: bool = True) -> None:
+        if jobs is not None and jobs < 1:
+            raise ValueError(f"'jobs' must be >= 1 (got {jobs})")
+        self._workers = min(jobs or os.cpu_count() or 1, _MAX_WORKERS)
+        self._figures = figures
+        self._pool: Any = None
+
+    def __enter__(self) -> OutputPool:
+        if self._workers > 1:
+            methods = multiprocessing.get_all_start_methods()
+            context = multiprocessing.get_context("fork" if "fork" in methods else None)
+            self._pool = context.Pool(self._workers, initializer=_ignore_sigint)
+            if self._figures:
+                for _ in range(self._workers):
+                    self._pool.apply_async(_warm_up, (_MATPLOTLIB,))
+        return self
+
+    def __exit__(self, kind: type[BaseException] | None, *_: object) -> None:
+        if self._pool is None:
+            return
+        if kind is None:
+            self._pool.close()
+        else:
+            self._pool.terminate()
+        self._pool.join()
+        self._pool = None
+
+    def run(self, jobs: list[_Job]) -> list[_Done]:
+        """Each job's answer, in the order of ``jobs`` (here when there are no workers)."""
+        if self._pool is None or len(jobs) <= 1:
+            return [job.fn(*job.args) for job in jobs]
+        pending = [self._pool.apply_async(job.fn, job.args) for job in jobs]
+        return [p.get() for p in pending]
+
+    def write(self, directory: Path | str, *, replays: Sequence[Backend] = (), plots: bool = False,
+              report: bool = False, fps: float = 30.0) -> list[OutputFiles]:
+        """Like :func:`write_run_outputs`, on this pool's workers."""
+        directory = Path(directory)
+        _check(replays, fps)
+        from ._cli import _loop
+        from ._plots import plot_stems
+
+        todo = _jobs(directory, replays, plots, report, fps)
+        done = _merge(todo, self.run(todo), plot_stems(_loop(directory)) if plots else ())
+        if report:
+            done[OutputKind.REPORT] = _assemble(directory, done)
+        order = ([_REPLAY_KINDS[b] for b in dict.fromkeys(replays)] + [OutputKind.PLOTS] * plots
+                 + [OutputKind.REPORT] * report)
+        return [OutputFiles(kind, done[kind].paths, done[kind].seconds) for kind in order]
+
+
+_MAX_WORKERS = 7  # the most jobs a run has: two replays, the report, four figures
+
+
+def _check(replays: Sequence[Backend], fps: float) -> None:
+    unknown = [b for b in replays if not isinstance(b, Backend)]
+    if unknown:
+        raise TypeError(f"'replays' must hold Backend members (got {unknown!r})")
+    if not 0.0 < fps <= 50.0:
+        raise ValueError(f"'fps' must be in (0, 50] (got {fps!r})")
+
+
+def job_count(*, replays: Sequence[Backend] = (), plots: bool = False, report: bool = False) -> int:
+    """How many jobs these outputs make at most (workers beyond it would idle)."""
+    return len(set(replays)) + (4 if plots else 0) + int(report)
 
 
 def _merge(jobs: list[_Job], answers: list[_Done], stems: Sequence[str]) -> dict[OutputKind, _Done]:
@@ -210,22 +302,9 @@ def write_run_outputs(directory: Path | str, *, replays: Sequence[Backend] = (),
         ValueError: when ``jobs`` < 1 or ``fps`` is out of range.
         FileNotFoundError, RecordingError: when the run directory lacks what an output needs.
     """
-    directory = Path(directory)
-    unknown = [b for b in replays if not isinstance(b, Backend)]
-    if unknown:
-        raise TypeError(f"'replays' must hold Backend members (got {unknown!r})")
     if jobs is not None and jobs < 1:
         raise ValueError(f"'jobs' must be >= 1 (got {jobs})")
-    if not 0.0 < fps <= 50.0:
-        raise ValueError(f"'fps' must be in (0, 50] (got {fps!r})")
-    from ._cli import _loop
-    from ._plots import plot_stems
-
-    todo = _jobs(directory, replays, plots, report, fps)
-    answers = _run_jobs(todo, min(len(todo), jobs or os.cpu_count() or 1))
-    done = _merge(todo, answers, plot_stems(_loop(directory)) if plots else ())
-    if report:
-        done[OutputKind.REPORT] = _assemble(directory, done)
-    order = ([_REPLAY_KINDS[b] for b in dict.fromkeys(replays)] + [OutputKind.PLOTS] * plots
-             + [OutputKind.REPORT] * report)
-    return [OutputFiles(kind, done[kind].paths, done[kind].seconds) for kind in order]
+    _check(replays, fps)
+    workers = min(jobs or os.cpu_count() or 1, max(1, job_count(replays=replays, plots=plots, report=report)))
+    with OutputPool(jobs=workers, figures=plots or report) as pool:
+        return pool.write(directory, replays=replays, plots=plots, report=report, fps=fps)

@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import enum
+import os
 import sys
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
-from typing import TypeVar
+from typing import Any, TypeVar
 
 from niswarm.fmus import FmuBuildError
 
@@ -47,24 +50,47 @@ def _backends(text: str) -> tuple[ReplayBackend, ...]:
         ) from None
 
 
-def _post(out: Path, replay: tuple[ReplayBackend, ...], plots: bool, report: bool = False, *,
-          jobs_max: int | None = None) -> dict[str, float]:
-    """Write the replays, plots and report (:func:`niswarm.viz.write_run_outputs`: in up to
-    ``jobs_max`` worker processes, default the CPU count, the report's work shared with the
-    others); print every file.
+@dataclass(frozen=True, slots=True)
+class _Wanted:
+    """The outputs asked for (command line over the scenario's ``[outputs]``)."""
+
+    replay: tuple[ReplayBackend, ...]
+    plots: bool
+    report: bool
+
+    def any(self) -> bool:
+        return bool(self.replay or self.plots or self.report)
+
+
+def _post(pool: Any, out: Path, wanted: _Wanted, recorded: bool) -> dict[str, float]:
+    """Write the replays, plots and report on ``pool`` (a :class:`niswarm.viz.OutputPool`: the
+    jobs in parallel, the report's work shared with the others); print every file.
+    Without a recording there is nothing to replay or plot: the report alone.
 
     Returns:
-        Wall time [s] of each job (``replay viser``, ``plots``, ``report`` ...).
+        Wall time [s] of each output (``replay viser``, ``plots``, ``report`` ...).
     """
     from niswarm import viz
 
     times: dict[str, float] = {}
-    for output in viz.write_run_outputs(out, replays=replay, plots=plots, report=report, jobs=jobs_max):
+    for output in pool.write(out, replays=wanted.replay if recorded else (), plots=recorded and wanted.plots,
+                             report=wanted.report):
         label = {viz.OutputKind.PLOTS: "plot", viz.OutputKind.REPORT: "report"}.get(output.kind, "replay")
         for path in output.paths:
             print(f"{label}: {path}")
         times[output.kind.value] = output.seconds
     return times
+
+
+def _output_pool(wanted: _Wanted, jobs: int | None) -> contextlib.AbstractContextManager[Any]:
+    """Worker processes for the outputs, started now so they import matplotlib while the run
+    simulates (:class:`niswarm.viz.OutputPool`); a null context when no output is wanted."""
+    if not wanted.any():
+        return contextlib.nullcontext()
+    from niswarm import viz
+
+    count = viz.job_count(replays=wanted.replay, plots=wanted.plots, report=wanted.report)
+    return viz.OutputPool(jobs=min(jobs or os.cpu_count() or 1, count), figures=wanted.plots or wanted.report)
 
 
 def _print_times(stages: dict[str, float], post_wall: float | None, total: float) -> None:
@@ -82,30 +108,30 @@ def _cmd_run(args: argparse.Namespace) -> int:
     loaded = load_scenario(args.scenario, allow_unstable=args.allow_unstable)
     stages["load"] = time.perf_counter() - t_load
     out: Path = args.out or Path("runs") / loaded.scenario.name
-    try:
-        result = run_scenario(loaded, out_dir=out, plant=args.plant, algorithm=args.algorithm,
-                              progress=not args.quiet, allow_unstable=args.allow_unstable,
-                              cache=not args.no_cache, threads=args.threads)
-    except FmuBuildError as exc:
-        print(f"{args.scenario}: cannot build the FMUs it needs: {exc}", file=sys.stderr)
-        return 1
-    s = result.status
-    if not args.quiet:
-        print(f"{args.scenario}: {s} — {s.steps_completed} steps, wall {result.wall_time_s:.2f} s, "
-              f"real-time factor {result.real_time_factor:.2f}x; results in {out}")
-    if s.kind is not StatusKind.COMPLETED:
-        print(f"run {s}", file=sys.stderr)
     outputs = loaded.scenario.outputs
-    replay = args.replay if args.replay is not None else outputs.replay
-    recorded = result.recording is not None
-    stages |= result.stage_times_s
-    post_wall = None
-    plots = recorded and (args.plots or outputs.plots)
-    if (recorded and replay) or plots or args.report:
-        t0 = time.perf_counter()
-        stages |= _post(out, tuple(replay) if recorded else (), plots, args.report,
-                        jobs_max=args.jobs)
-        post_wall = time.perf_counter() - t0
+    wanted = _Wanted(tuple(args.replay if args.replay is not None else outputs.replay),
+                     args.plots or outputs.plots, args.report)
+    with _output_pool(wanted, args.jobs) as pool:
+        try:
+            result = run_scenario(loaded, out_dir=out, plant=args.plant, algorithm=args.algorithm,
+                                  progress=not args.quiet, allow_unstable=args.allow_unstable,
+                                  cache=not args.no_cache, threads=args.threads)
+        except FmuBuildError as exc:
+            print(f"{args.scenario}: cannot build the FMUs it needs: {exc}", file=sys.stderr)
+            return 1
+        s = result.status
+        if not args.quiet:
+            print(f"{args.scenario}: {s} — {s.steps_completed} steps, wall {result.wall_time_s:.2f} s, "
+                  f"real-time factor {result.real_time_factor:.2f}x; results in {out}")
+        if s.kind is not StatusKind.COMPLETED:
+            print(f"run {s}", file=sys.stderr)
+        stages |= result.stage_times_s
+        post_wall = None
+        recorded = result.recording is not None
+        if (recorded and (wanted.replay or wanted.plots)) or wanted.report:
+            t0 = time.perf_counter()
+            stages |= _post(pool, out, wanted, recorded)
+            post_wall = time.perf_counter() - t0
     if args.verbose:
         _print_times(stages, post_wall, time.perf_counter() - (started if started is not None else t_load))
     return _EXIT[s.kind]
