@@ -5,7 +5,9 @@ A terminal's Ctrl-C reaches every process of the foreground group: the workers m
 die of it with tracebacks of their own, the command must exit 130 with its one line, and
 no worker may outlive it.  The driver replaces the run by a sleep that announces itself,
 so SIGINT is sent only once the workers exist and the command is "simulating": no timing
-assumption.
+assumption.  It also reports what the command's own process has imported by then: none of
+matplotlib, viser and meshcat (the workers import them; in the parent they would delay
+the run).
 """
 
 from __future__ import annotations
@@ -25,7 +27,8 @@ _DRIVER = textwrap.dedent("""
     import niswarm.orchestrator._run as run_module
 
     def simulating(*args, **kwargs):
-        print("simulating", flush=True)
+        heavy = sorted(m for m in ("matplotlib", "viser", "meshcat") if m in sys.modules)
+        print("simulating; imported:", *heavy, flush=True)
         time.sleep(120)  # SIGINT interrupts the sleep: KeyboardInterrupt here
 
     run_module.run_scenario = simulating
@@ -48,7 +51,8 @@ def test_ctrl_c_during_the_run_ends_workers_quietly(tmp_path: Path) -> None:
     proc = subprocess.Popen([sys.executable, "-c", _DRIVER, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, start_new_session=True)  # its own group: Ctrl-C as a terminal sends it
     try:
-        assert proc.stdout.readline().strip() == "simulating", proc.stderr.read()
+        # the viewing libraries load in the workers, not in the command's own process
+        assert proc.stdout.readline().strip() == "simulating; imported:", proc.stderr.read()
         os.killpg(proc.pid, signal.SIGINT)
         out, err = proc.communicate(timeout=60)
     finally:

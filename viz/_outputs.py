@@ -31,7 +31,6 @@ from typing import Any
 from niswarm.orchestrator.results import load_recording, write_text_atomic
 
 from ._cli import Backend, replay_path
-from ._report import report_path
 
 __all__ = ["OutputKind", "OutputFiles", "OutputPool", "job_count", "write_run_outputs"]
 
@@ -268,7 +267,7 @@ def _merge(jobs: list[_Job], answers: list[_Done], stems: Sequence[str]) -> dict
 def _assemble(directory: Path, done: dict[OutputKind, _Done]) -> _Done:
     """The report page from the report job's parts and the other jobs' figures and page."""
     t0 = time.perf_counter()
-    from ._report import assemble_report
+    from ._report import assemble_report, report_path
 
     parts, svgs, page = done[OutputKind.REPORT].payload
     if OutputKind.PLOTS in done:
