@@ -159,7 +159,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--threads", type=positive_int, default=1,
                    help="threads stepping the FMU instances (default 1; results are identical)")
     p.add_argument("--jobs", type=positive_int, default=None,
-                   help="worker processes for the replays and plots (default: the CPU count)")
+                   help="worker processes for the replays, plots and report (default: the CPU count; 1: none)")
     p.add_argument("--no-cache", action="store_true",
                    help="compile every FMU instead of taking unchanged ones from the build cache "
                         "(also NISWARM_NO_CACHE=1; NISWARM_CACHE_DIR moves the cache)")
