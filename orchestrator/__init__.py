@@ -22,6 +22,8 @@ Names resolve lazily (PEP 562): ``import niswarm.orchestrator`` costs nothing, s
 from __future__ import annotations
 
 import importlib
+import sys
+from importlib import metadata
 from typing import TYPE_CHECKING, Any
 
 __all__ = [
@@ -38,7 +40,6 @@ __all__ = [
 ]
 
 _WHERE = {
-    "__version__": "niswarm.models",
     "ScenarioFmus": "._fmus",
     "build_scenario_fmus": "._fmus",
     "scenario_requests": "._fmus",
@@ -85,8 +86,14 @@ _WHERE = {
     "validate_scenario": ".scenario",
 }
 
+try:  # what niswarm.models._version sets, without importing niswarm.models (≈ 0.5 s)
+    __version__: str = metadata.version("niswarm")
+except metadata.PackageNotFoundError:  # running from a source tree that is not installed
+    __version__ = "0+unknown"
+if "niswarm" in sys.modules:
+    sys.modules["niswarm"].__version__ = __version__  # the namespace package's, like every sub-package
+
 if TYPE_CHECKING:
-    from niswarm.models import __version__
 
     from ._fmus import ScenarioFmus, build_scenario_fmus, scenario_requests
     from ._run import RunResult, run_scenario, with_plant
