@@ -47,11 +47,12 @@ def _split(page: str) -> tuple[str, str]:
     return page[:match.start(1)] + page[match.end(1):], html.unescape(match.group(1))
 
 
-@pytest.mark.parametrize("jobs", [1, 2])
-def test_outputs_equal_the_separate_commands(run_dir: Path, tmp_path: Path, jobs: int) -> None:
+def test_outputs_equal_the_separate_commands(run_dir: Path, tmp_path: Path) -> None:
+    """Two workers (``--jobs 1`` runs the same job functions in this process: the CLI
+    stage test covers it)."""
     mine = _copy(run_dir, tmp_path / "mine")
     done = write_run_outputs(mine, replays=[Backend.MESHCAT, Backend.VISER], plots=True, report=True,
-                             jobs=jobs, fps=10.0)
+                             jobs=2, fps=10.0)
     assert [d.kind for d in done] == [OutputKind.REPLAY_MESHCAT, OutputKind.REPLAY_VISER, OutputKind.PLOTS,
                                       OutputKind.REPORT]
     assert all(d.seconds > 0.0 for d in done)
