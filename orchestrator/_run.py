@@ -165,12 +165,14 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
             written; nothing is published then and ``out_dir`` is left as it was.
     """
     check0 = time.perf_counter()
-    loaded = _loaded(scenario, allow_unstable)
+    # The certificate depends on the plant (a quadcopter's inner loop): check the scenario
+    # as it will run, after the ``plant`` override.
+    loaded = _loaded(scenario, allow_unstable or plant is not None)
+    sc = _with_imu_seeds(with_plant(loaded.scenario, plant) if plant else loaded.scenario)
+    loaded = LoadedScenario(sc, loaded.source, loaded.text)
     if not allow_unstable:
         _refuse_unstable(loaded)
     check = time.perf_counter() - check0
-    sc = _with_imu_seeds(with_plant(loaded.scenario, plant) if plant else loaded.scenario)
-    loaded = LoadedScenario(sc, loaded.source, loaded.text)
     out = Path(out_dir) if out_dir is not None else None
     with contextlib.ExitStack() as stack:
         stack.enter_context(terminate_as_interrupt())  # SIGTERM like Ctrl-C, temp folders removed

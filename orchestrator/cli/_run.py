@@ -105,7 +105,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     started = getattr(args, "started", None)
     t_load = time.perf_counter()
     stages = {"imports": t_load - started} if started is not None else {}
-    loaded = load_scenario(args.scenario, allow_unstable=args.allow_unstable)
+    # with --plant, run_scenario checks the certificate of the switched scenario
+    loaded = load_scenario(args.scenario, allow_unstable=args.allow_unstable or args.plant is not None)
     stages["load"] = time.perf_counter() - t_load
     out: Path = args.out or Path("runs") / loaded.scenario.name
     outputs = loaded.scenario.outputs
