@@ -13,6 +13,8 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from niswarm.models import PlantKind, diagonal_blocks, plant_spec
 
 from ._fmus import ScenarioFmus, build_estimator_fmu, build_scenario_fmus
@@ -20,18 +22,19 @@ from .master._algorithm import AlgorithmKind, algorithm_for
 from .master._estimator import CommandKalmanFilter
 from .master._execution import Execution, LoopPath, Manipulator, Observer, RunStatus, StatusKind
 from .master._interrupt import terminate_as_interrupt
+from .master._links import Channel, LinkNetwork
 from .master._manipulators import FixHold, PositionDelay, PositionNoise, PositionOutliers
 from .master._observers import Progress, Recorder
 from .master._onboard import OnboardEstimator
 from .master._radio import BernoulliLoss, GilbertElliottLoss, LossProcess, RadioLink
-from .master._streams import RandomStream, stream_generator
+from .master._streams import RandomStream, link_generator, stream_generator
 from .master._structure import SystemStructure
 from .master._wind import DrydenTurbulence, WindField
 from .results._metrics import CommandLimits, compute_metrics
 from .results._publish import StagedRun
 from .results._recording import Recording
 from .results._writer import write_csv, write_json, write_npz
-from .scenario._format import EstimatorKind, LossModel, Plant, Radio, Scenario, Turbulence
+from .scenario._format import CommunicationMode, EstimatorKind, LinkRadio, LossModel, Plant, Radio, Scenario, Turbulence
 from .scenario._load import LoadedScenario, load_scenario
 from .scenario._problems import Problem, ProblemKind, ScenarioError
 from .scenario._theory import stability_problems
@@ -52,7 +55,9 @@ class RunResult:
         wall_time_s: wall time of the execution [s] (FMU build excluded).
         real_time_factor: simulated time / wall time of the stepping loop (instantiation
             excluded; the progress line shows the same figure as the run goes).
-        stage_times_s: wall time [s] of each stage: ``build`` (FMUs, from the build cache
+        stage_times_s: wall time [s] of each stage: ``check`` (the scenario loaded when given
+            as a path, and its stability certificate unless ``allow_unstable``), ``build``
+            (FMUs, from the build cache
             when unchanged), ``simulate`` (the execution: set-up and step loop), ``write``
             (the result files; 0 for a run in memory).
     """
@@ -162,6 +167,7 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
         KeyboardInterrupt: on Ctrl-C or SIGTERM while the FMUs are built or the results
             written; nothing is published then and ``out_dir`` is left as it was.
     """
+    check0 = time.perf_counter()
     # The certificate depends on the plant (a quadcopter's inner loop): check the scenario
     # as it will run, after the ``plant`` override.
     loaded = _loaded(scenario, allow_unstable or plant is not None)
@@ -169,6 +175,7 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
     loaded = LoadedScenario(sc, loaded.source, loaded.text)
     if not allow_unstable:
         _refuse_unstable(loaded)
+    check = time.perf_counter() - check0
     out = Path(out_dir) if out_dir is not None else None
     with contextlib.ExitStack() as stack:
         stack.enter_context(terminate_as_interrupt())  # SIGTERM like Ctrl-C, temp folders removed
@@ -192,10 +199,12 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
         workdir.mkdir()
         radio = _radio_link(sc)
         onboard = _onboard_estimator(sc, structure, fmus, scratch / "estimator")
+        links = _link_network(sc, structure)
         execution = Execution(structure, workdir=workdir, algorithm=algorithm_for(algorithm),
                               observers=all_observers,
                               manipulators=_manipulators(sc, radio, onboard),
-                              wind=_wind_field(sc, structure.m), loop=loop, threads=threads)
+                              wind=_wind_field(sc, structure.m), loop=loop, threads=threads,
+                              links=links)
         wall0 = time.perf_counter()
         status = execution.run()
         wall = time.perf_counter() - wall0
@@ -211,6 +220,8 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
                 "complete": status.kind is StatusKind.COMPLETED}
             if radio is not None:
                 _add_radio(metrics, radio.statistics().summary(structure.agent_names))
+            if links is not None:
+                _add_links(metrics, links.statistics().summary(structure.agent_names))
             if onboard is not None:
                 metrics["estimator"] = onboard.statistics.summary()
         hashes = execution.fmu_hashes()
@@ -219,7 +230,8 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
         run_info = {
             "status": str(status), "scenario": sc.model_dump(mode="json"),
             "scenario_file": str(loaded.source), "seed": sc.seed,
-            "algorithm": algorithm.value, "batched_fmi_calls": execution.batched,
+            "algorithm": algorithm.value, "communication_mode": sc.communication.mode.value,
+            "batched_fmi_calls": execution.batched,
             "loop_path": execution.loop_path.value,
             "loop_path_reason": execution.loop_path_reason,
             "threads": execution.threads, "threads_reason": execution.threads_reason,
@@ -232,7 +244,7 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
         if stage is not None:
             _write(stage.path, sc, recording, metrics, run_info)
             stage.publish()
-        stages = {"build": build, "simulate": wall, "write": time.perf_counter() - write0}
+        stages = {"check": check, "build": build, "simulate": wall, "write": time.perf_counter() - write0}
     return RunResult(status, out, recording, metrics, run_info, wall, rtf, stages)
 
 
@@ -280,7 +292,17 @@ def _add_radio(metrics: dict[str, Any], radio: dict[str, Any]) -> None:
         group["packets_lost"] = sum(radio["agents"][a]["lost"] for a in group["agents"])
 
 
-def _loss_process(radio: Radio) -> LossProcess | None:
+def _add_links(metrics: dict[str, Any], links: dict[str, Any]) -> None:
+    """Decentralised mode: the links' counts as ``links``, and ``packets_lost`` per agent
+    (the messages it missed) and per group beside the other figures."""
+    metrics["links"] = links
+    for name, incoming in links["agents"].items():
+        metrics["agents"][name]["packets_lost"] = incoming["lost"]
+    for group in metrics["groups"].values():
+        group["packets_lost"] = sum(links["agents"][a]["lost"] for a in group["agents"])
+
+
+def _loss_process(radio: Radio | LinkRadio) -> LossProcess | None:
     if radio.loss is LossModel.BERNOULLI:
         return BernoulliLoss(p=radio.loss_probability)
     if radio.loss is LossModel.GILBERT_ELLIOTT:
@@ -298,6 +320,28 @@ def _radio_link(scenario: Scenario) -> RadioLink | None:
         return None
     return RadioLink(loss=_loss_process(radio), every=radio.uplink_every,
                      rng=stream_generator(scenario.seed, RandomStream.RADIO))
+
+
+def _link_network(scenario: Scenario, structure: SystemStructure) -> LinkNetwork | None:
+    """Decentralised mode: a channel per directed link j -> i of L_f, with the settings in
+    force on it and its own random stream; None in base-station mode."""
+    comm = scenario.communication
+    if comm.mode is not CommunicationMode.DECENTRALISED:
+        return None
+    names = structure.agent_names
+    index = {name: i for i, name in enumerate(names)}
+    overrides = {(index[o.source], index[o.sink]): o for o in comm.links}
+    L = structure.L_f
+    rows = np.repeat(np.arange(structure.m), np.diff(L.indptr))
+    channels = {}
+    for i, j in zip(rows.tolist(), L.indices.tolist()):
+        if i == j:
+            continue
+        settings = comm.settings(overrides.get((j, i)))
+        channels[(j, i)] = Channel(loss=_loss_process(settings), latency=settings.latency_steps,
+                                   every=settings.broadcast_every,
+                                   rng=link_generator(scenario.seed, names[j], names[i]))
+    return LinkNetwork(L_f=L, channels=channels, names=names)
 
 
 def _with_imu_seeds(sc: Scenario) -> Scenario:
