@@ -34,6 +34,7 @@ import numpy as np
 from numpy.typing import NDArray
 from rotorpy.vehicles.crazyflie_params import quad_params as ROTORPY_CRAZYFLIE
 from rotorpy.vehicles.multirotor import Multirotor
+from scipy.spatial.transform import Rotation
 
 from niswarm.models import QuadcopterParams, design_inner_loop_gains, quadcopter_model
 
@@ -96,11 +97,53 @@ def matched_params(qp: dict, *, drag: bool = True) -> QuadcopterParams:
 
 @dataclass(frozen=True, slots=True)
 class Trajectory:
-    """Samples every ``H``: time (n,), position (n, 3) [m], quaternion wxyz (n, 4)."""
+    """Samples every ``H``: time (n,), position (n, 3) [m], quaternion wxyz (n, 4).
+
+    For a RotorPy run also what differs, to first order, from our plant driven by the
+    same motor commands: ``force_excess`` (n, 3) [N, world] and ``damping`` (n, 3, 3)
+    [1/s] (:meth:`predicted_offset`).
+    """
 
     t: NDArray[np.float64]
     pos: NDArray[np.float64]
     quat: NDArray[np.float64]
+    force_excess: NDArray[np.float64] | None = None
+    damping: NDArray[np.float64] | None = None
+
+    def predicted_offset(self, mass: float) -> NDArray[np.float64]:
+        """(n, 3) [m]: the position offset of this RotorPy run from our plant predicted
+        from ``force_excess`` alone, ``m Δp'' = force_excess − m R D Rᵀ Δp'`` from rest
+        (trapezoidal force, explicit damping)."""
+        if self.force_excess is None or self.damping is None:
+            raise ValueError("only a RotorPy run has a force excess")
+        h = self.t[1] - self.t[0]
+        acc = self.force_excess / mass
+        vel, off = np.zeros(3), np.zeros((len(self.t), 3))
+        for k in range(len(self.t) - 1):
+            v_next = vel + h * (0.5 * (acc[k] + acc[k + 1]) - self.damping[k] @ vel)
+            off[k + 1] = off[k] + 0.5 * h * (vel + v_next)
+            vel = v_next
+        return off
+
+
+def _excess(qp: dict, aero: bool, drag: NDArray[np.float64], rot: NDArray[np.float64],
+            vel: NDArray[np.float64], speeds: NDArray[np.float64], thrust_lag: NDArray[np.float64]
+            ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """RotorPy's force minus ours (world, [N]) at one sample, and our drag R D Rᵀ.
+
+    Thrust: RotorPy's k_eta Σ ω_i² minus our lagged thrusts for the same commands (the
+    rotor-speed lag's loss, k [(lag δω_c)² − lag(δω_c²)] ≤ 0 per rotor by Jensen), along
+    b3.  Drag (aero): RotorPy's rotor drag scales with Σ ω_i, ours with 4 ω_hover:
+    −R K (Σ ω_i − 4 ω_hover) Rᵀ v (its hub-velocity terms ω × r_i cancel in the sum at
+    equal rotor speeds and are left out).
+    """
+    thrust_gap = qp["k_eta"] * np.sum(speeds ** 2) - np.sum(thrust_lag)
+    force = rot[:, 2] * thrust_gap
+    if aero:
+        k = np.array([qp["k_d"], qp["k_d"], qp["k_z"]])
+        excess = np.sum(speeds) - 4.0 * hover_rotor_speed(qp)
+        force = force - rot @ (k * excess * (rot.T @ vel))
+    return force, rot @ np.diag(drag) @ rot.T
 
 
 class OurModel:
@@ -110,6 +153,7 @@ class OurModel:
         model = quadcopter_model(params)
         self.p = np.array(params.values())
         self.tau = params.motor_tau
+        self.drag_xy, self.drag_z = params.drag_xy, params.drag_z
         self._ode, self._project = model.ode, model.project
         self.nx = len(model.states)
         self.x_hover = np.array(model.init(self.p)).ravel()
@@ -174,16 +218,26 @@ def simulate_rotorpy(model: OurModel, qp: dict, x0: NDArray[np.float64], command
     vehicle = Multirotor(copy.deepcopy(qp), initial_state=state, control_abstraction="cmd_motor_thrusts",
                          aero=aero, enable_ground=False, integrator_kwargs=_RK45)
     pos, quat = np.empty((steps + 1, 3)), np.empty((steps + 1, 4))
+    force, damping = np.empty((steps + 1, 3)), np.empty((steps + 1, 3, 3))
+    drag = np.array([model.drag_xy, model.drag_xy, model.drag_z])
+    thrust_lag = x0[13:17].copy()  # our motor model (exact ZOH step of the thrust lag)
+    decay = math.exp(-h / qp["tau_m"])
+    t_min, t_max = (qp["k_eta"] * qp[k] ** 2 for k in ("rotor_speed_min", "rotor_speed_max"))
     for k in range(steps + 1):
         q = state["q"]
         pos[k], quat[k] = state["x"], (q[3], q[0], q[1], q[2])
+        speeds = state["rotor_speeds"][list(order)]
+        force[k], damping[k] = _excess(qp, aero, drag, Rotation.from_quat(q).as_matrix(),
+                                       state["v"], speeds, thrust_lag)
         if k == steps:
             break
         x17 = np.concatenate([state["x"], state["v"], quat[k], state["w"],
-                              qp["k_eta"] * state["rotor_speeds"][list(order)] ** 2])
+                              qp["k_eta"] * speeds ** 2])
         t_cmd = model.thrust_cmd(x17, _inputs(command(k * h)))
         state = vehicle.step(state, {"cmd_motor_thrusts": t_cmd[inverse]}, h)
-    return Trajectory(np.arange(steps + 1) * h, pos, quat)
+        held = np.clip(t_cmd, t_min, t_max)
+        thrust_lag = held + (thrust_lag - held) * decay
+    return Trajectory(np.arange(steps + 1) * h, pos, quat, force, damping)
 
 
 def attitude_angle(qa: NDArray[np.float64], qb: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -209,7 +263,8 @@ class Case:
     omega0: tuple[float, float, float] = (0.0, 0.0, 0.0)  # initial body rate [rad/s]
 
 
-def _step_cmd(axis: int, size: float = 1.0, length: float = 1.0) -> Command:
+def step_command(axis: int, size: float = 1.0, length: float = 1.0) -> Command:
+    """a_cmd(t) [m/s2]: ``size`` on world axis ``axis`` for t < ``length`` [s], then 0."""
     def command(t: float) -> tuple[float, float, float]:
         a = [0.0, 0.0, 0.0]
         if t < length - 1e-12:
@@ -224,8 +279,8 @@ def cases() -> tuple[Case, ...]:
     return (
         Case("hover (trim)", 1.0, zero),
         Case("hover, recover from omega0 = (2, -1, 0.5) rad/s", 2.0, zero, (2.0, -1.0, 0.5)),
-        Case("a_cmd.x = 1 m/s2 for 1 s, then 0", 3.0, _step_cmd(0)),
-        Case("a_cmd.z = 1 m/s2 for 1 s, then 0", 3.0, _step_cmd(2)),
+        Case("a_cmd.x = 1 m/s2 for 1 s, then 0", 3.0, step_command(0)),
+        Case("a_cmd.z = 1 m/s2 for 1 s, then 0", 3.0, step_command(2)),
     )
 
 
@@ -239,17 +294,29 @@ class Comparison:
     max_att_rad: float  # max attitude angle between the two [rad]
     max_tilt_rad: float  # max tilt of the first trajectory [rad]
     final_pos_m: float  # ‖p‖ of the first trajectory at the end [m] (scale)
+    # max ‖Δp − offset‖ [m]: what the rotor-speed lag's thrust deficit does not
+    # explain (predicted_offset; NaN unless the first run is RotorPy's)
+    residual_m: float = math.nan
 
     def row(self) -> str:
-        return (f"| {self.case} | {self.pair} | {self.max_pos_m:.3e} | {self.max_att_rad:.3e} | "
-                f"{math.degrees(self.max_tilt_rad):.2f} | {self.final_pos_m:.4f} |")
+        res = "—" if math.isnan(self.residual_m) else f"{self.residual_m:.3e}"
+        return (f"| {self.case} | {self.pair} | {self.max_pos_m:.3e} | {res} | "
+                f"{self.max_att_rad:.3e} | {math.degrees(self.max_tilt_rad):.2f} | "
+                f"{self.final_pos_m:.4f} |")
 
 
-def compare(case: str, pair: str, a: Trajectory, b: Trajectory, x0: NDArray[np.float64]) -> Comparison:
-    """max ‖Δp‖, max attitude angle, a's max tilt and final displacement."""
-    return Comparison(case, pair, float(np.max(np.linalg.norm(a.pos - b.pos, axis=1))),
+def compare(case: str, pair: str, a: Trajectory, b: Trajectory, x0: NDArray[np.float64], *,
+            mass: float = ROTORPY_CRAZYFLIE["mass"]) -> Comparison:
+    """max ‖Δp‖, max attitude angle, a's max tilt and final displacement; if ``a`` is a
+    RotorPy run, the largest difference its thrust deficit does not explain."""
+    diff = a.pos - b.pos
+    residual = math.nan
+    if a.force_excess is not None:
+        diff_res = diff - a.predicted_offset(mass)
+        residual = float(np.max(np.linalg.norm(diff_res, axis=1)))
+    return Comparison(case, pair, float(np.max(np.linalg.norm(diff, axis=1))),
                       float(np.max(attitude_angle(a.quat, b.quat))), float(np.max(tilt(a.quat))),
-                      float(np.linalg.norm(a.pos[-1] - x0[0:3])))
+                      float(np.linalg.norm(a.pos[-1] - x0[0:3])), residual)
 
 
 def run_case(case: Case, *, qp: dict = ROTORPY_CRAZYFLIE,
@@ -309,8 +376,9 @@ def main() -> None:
           f"att_rate_p {p.att_rate_p:.1f}, att_rate_d {p.att_rate_d:.3f}; "
           f"rotor order (ours 1..4 -> RotorPy index) {rotor_order(qp)}")
     print(f"RotorPy integrator: {_RK45}; inner-loop step h = {H} s\n")
-    print("| case | pair | max ‖Δp‖ m | max Δattitude rad | max tilt ° | ‖p(end) − p0‖ m |")
-    print("|---|---|---|---|---|---|")
+    print("| case | pair | max ‖Δp‖ m | max ‖Δp − deficit offset‖ m | max Δattitude rad | max tilt ° "
+          "| ‖p(end) − p0‖ m |")
+    print("|---|---|---|---|---|---|---|")
     t0 = time.perf_counter()
     todo = cases()[2:3] if args.quick else cases()
     for case in todo:
