@@ -29,7 +29,6 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
-import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 from rotorpy.vehicles.crazyflie_params import quad_params as ROTORPY_CRAZYFLIE
