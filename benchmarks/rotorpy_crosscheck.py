@@ -45,7 +45,8 @@ _OUR_MOTORS = ((1.0, -1.0, -1.0), (-1.0, -1.0, 1.0), (-1.0, 1.0, -1.0), (1.0, 1.
 # RotorPy's integrator tolerances: far below the differences measured (1e-5 m and up).
 _RK45 = {"method": "RK45", "rtol": 1e-10, "atol": 1e-12}
 
-Command = Callable[[float], tuple[float, float, float]]
+# a_cmd [m/s2] from the step's start time [s] and the vehicle's position there (3,) [m]
+Command = Callable[[float, NDArray[np.float64]], tuple[float, float, float]]
 
 
 def rotor_order(qp: dict) -> tuple[int, ...]:
@@ -184,7 +185,7 @@ def simulate_ours(model: OurModel, x0: NDArray[np.float64], command: Command, st
     out = np.empty((steps + 1, _NX_BODY))
     out[0] = x[:_NX_BODY]
     for k in range(steps):
-        u = _inputs(command(k * h))
+        u = _inputs(command(k * h, x[0:3]))
         if sampled:
             t_cmd = model.thrust_cmd(x[:_NX_BODY], u)
 
@@ -232,7 +233,7 @@ def simulate_rotorpy(model: OurModel, qp: dict, x0: NDArray[np.float64], command
             break
         x17 = np.concatenate([state["x"], state["v"], quat[k], state["w"],
                               qp["k_eta"] * speeds ** 2])
-        t_cmd = model.thrust_cmd(x17, _inputs(command(k * h)))
+        t_cmd = model.thrust_cmd(x17, _inputs(command(k * h, state["x"])))
         state = vehicle.step(state, {"cmd_motor_thrusts": t_cmd[inverse]}, h)
         held = np.clip(t_cmd, t_min, t_max)
         thrust_lag = held + (thrust_lag - held) * decay
@@ -254,32 +255,65 @@ def tilt(q: NDArray[np.float64]) -> NDArray[np.float64]:
 
 @dataclass(frozen=True, slots=True)
 class Case:
-    """One manoeuvre: initial body state and a command a_cmd(t) [m/s2], duration [s]."""
+    """One manoeuvre: duration [s], a factory of its a_cmd law (fresh state per run) and
+    the initial body rate."""
 
     name: str
     duration: float
-    command: Command
+    command: Callable[[], Command]
     omega0: tuple[float, float, float] = (0.0, 0.0, 0.0)  # initial body rate [rad/s]
+    # False: the command feeds back the position, so the open-loop force-excess
+    # prediction of the gap does not apply (no residual column)
+    open_loop: bool = True
 
 
-def step_command(axis: int, size: float = 1.0, length: float = 1.0) -> Command:
+def step_command(axis: int, size: float = 1.0, length: float = 1.0) -> Callable[[], Command]:
     """a_cmd(t) [m/s2]: ``size`` on world axis ``axis`` for t < ``length`` [s], then 0."""
-    def command(t: float) -> tuple[float, float, float]:
+    def command(t: float, pos: NDArray[np.float64]) -> tuple[float, float, float]:
         a = [0.0, 0.0, 0.0]
         if t < length - 1e-12:
             a[axis] = size
         return (a[0], a[1], a[2])
-    return command
+    return lambda: command
+
+
+class NIOuterLoop:
+    """The paper's outer loop for one agent pinned to a static target (weight 1):
+    ``u = σ N(s) ξ``, ``ξ = p − r``, N(s) = −(s + 1)/(s + 10) = −1 + 9/(s + 10), σ = 20,
+    sampled every ``h_comm`` = 10 ms with ξ and u held (exact ZOH discretisation of
+    N's state x' = −10 x + ξ; this re-implements the controller FMU's N(s), which the
+    cross-check only needs as a common outer law for both plants)."""
+
+    def __init__(self, target: tuple[float, float, float], *, sigma: float = 20.0,
+                 h_comm: float = 0.01, h: float = H) -> None:
+        self.target, self.sigma = np.array(target), sigma
+        self.every = round(h_comm / h)
+        self.h = h
+        self.a_d, self.b_d = math.exp(-10.0 * h_comm), (1.0 - math.exp(-10.0 * h_comm)) / 10.0
+        self.x = np.zeros(3)
+        self.u = np.zeros(3)
+
+    def __call__(self, t: float, pos: NDArray[np.float64]) -> tuple[float, float, float]:
+        if round(t / self.h) % self.every == 0:
+            xi = pos - self.target
+            self.u = self.sigma * (9.0 * self.x - xi)
+            self.x = self.a_d * self.x + self.b_d * xi
+        return (float(self.u[0]), float(self.u[1]), float(self.u[2]))
+
+
+TARGET = (0.3, -0.2, 0.2)  # m, the outer-loop case's static target (from the origin)
 
 
 def cases() -> tuple[Case, ...]:
-    """The manoeuvres of the table (hover, hover recovery, steps in x and z)."""
-    zero: Command = lambda t: (0.0, 0.0, 0.0)  # noqa: E731
+    """The manoeuvres of the table (hover, hover recovery, steps in x and z, outer loop)."""
+    zero = step_command(0, size=0.0)
     return (
         Case("hover (trim)", 1.0, zero),
         Case("hover, recover from omega0 = (2, -1, 0.5) rad/s", 2.0, zero, (2.0, -1.0, 0.5)),
         Case("a_cmd.x = 1 m/s2 for 1 s, then 0", 3.0, step_command(0)),
         Case("a_cmd.z = 1 m/s2 for 1 s, then 0", 3.0, step_command(2)),
+        Case(f"NI outer loop (sigma 20, 100 Hz) to the target {TARGET} m", 5.0,
+             lambda: NIOuterLoop(TARGET), open_loop=False),
     )
 
 
@@ -305,12 +339,12 @@ class Comparison:
 
 
 def compare(case: str, pair: str, a: Trajectory, b: Trajectory, x0: NDArray[np.float64], *,
-            mass: float = ROTORPY_CRAZYFLIE["mass"]) -> Comparison:
+            mass: float = ROTORPY_CRAZYFLIE["mass"], predict: bool = True) -> Comparison:
     """max ‖Δp‖, max attitude angle, a's max tilt and final displacement; if ``a`` is a
     RotorPy run, the largest difference its thrust deficit does not explain."""
     diff = a.pos - b.pos
     residual = math.nan
-    if a.force_excess is not None:
+    if predict and a.force_excess is not None:
         diff_res = diff - a.predicted_offset(mass)
         residual = float(np.max(np.linalg.norm(diff_res, axis=1)))
     return Comparison(case, pair, float(np.max(np.linalg.norm(diff, axis=1))),
@@ -340,26 +374,41 @@ def run_case(case: Case, *, qp: dict = ROTORPY_CRAZYFLIE,
     def get(name: str) -> Trajectory:
         if name not in runs:
             if name == "rotorpy":
-                runs[name] = simulate_rotorpy(model, qp, x0, case.command, steps, aero=True, h=h)
+                runs[name] = simulate_rotorpy(model, qp, x0, case.command(), steps, aero=True, h=h)
             elif name == "ours":
-                runs[name] = simulate_ours(model, x0, case.command, steps, sampled=True, h=h)
+                runs[name] = simulate_ours(model, x0, case.command(), steps, sampled=True, h=h)
             elif name == "ours_cont":
-                runs[name] = simulate_ours(model, x0, case.command, steps, sampled=False, h=h)
+                runs[name] = simulate_ours(model, x0, case.command(), steps, sampled=False, h=h)
         return runs[name]
 
     for pair in pairs:
         if pair == "nodrag":
             bare = OurModel(matched_params(qp, drag=False))
-            a = simulate_rotorpy(bare, qp, x0, case.command, steps, aero=False, h=h)
-            b = simulate_ours(bare, x0, case.command, steps, sampled=True, h=h)
-            out.append(compare(case.name, "RotorPy aero off vs ours drag 0 (sampled)", a, b, x0))
+            a = simulate_rotorpy(bare, qp, x0, case.command(), steps, aero=False, h=h)
+            b = simulate_ours(bare, x0, case.command(), steps, sampled=True, h=h)
+            out.append(compare(case.name, "RotorPy aero off vs ours drag 0 (sampled)", a, b, x0,
+                               predict=case.open_loop))
         else:
             first, second = pair.split("-")
             label = {"rotorpy-ours": "RotorPy vs ours (sampled 1 ms)",
                      "rotorpy-ours_cont": "RotorPy vs ours (continuous, as the FMU)",
                      "ours-ours_cont": "ours sampled vs continuous"}[pair]
-            out.append(compare(case.name, label, get(first), get(second), x0))
+            out.append(compare(case.name, label, get(first), get(second), x0,
+                               predict=case.open_loop))
     return out
+
+
+def outer_loop_summary(qp: dict, case: Case) -> str:
+    """Final tracking errors [m] of the outer-loop case on both plants (aero on)."""
+    model = OurModel(matched_params(qp))
+    x0 = model.x_hover[:_NX_BODY].copy()
+    steps = round(case.duration / H)
+    rp = simulate_rotorpy(model, qp, x0, case.command(), steps, aero=True)
+    ours = simulate_ours(model, x0, case.command(), steps, sampled=False)
+    target = np.array(TARGET)
+    return (f"  outer loop after {case.duration} s: ‖p − r‖ RotorPy "
+            f"{np.linalg.norm(rp.pos[-1] - target):.3e} m, ours (continuous) "
+            f"{np.linalg.norm(ours.pos[-1] - target):.3e} m")
 
 
 def main() -> None:
@@ -385,6 +434,8 @@ def main() -> None:
                                                          "ours-ours_cont", "nodrag")
         for c in run_case(case, qp=qp, pairs=pairs):
             print(c.row(), flush=True)
+        if case.name.startswith("NI outer loop"):
+            print(outer_loop_summary(qp, case), flush=True)
     if not args.quick:
         fine = run_case(cases()[2], qp=qp, pairs=("rotorpy-ours",), h=H / 4)[0]
         print(fine.row().replace("(sampled 1 ms)", "(sampled 0.25 ms)"))

@@ -43,8 +43,8 @@ def _runs(case, *, drag: bool):
     model = BENCH.OurModel(BENCH.matched_params(QP, drag=drag))
     x0 = model.x_hover[:17].copy()
     steps = round(case.duration / BENCH.H)
-    rp = BENCH.simulate_rotorpy(model, QP, x0, case.command, steps, aero=drag)
-    ours = BENCH.simulate_ours(model, x0, case.command, steps, sampled=True)
+    rp = BENCH.simulate_rotorpy(model, QP, x0, case.command(), steps, aero=drag)
+    ours = BENCH.simulate_ours(model, x0, case.command(), steps, sampled=True)
     return rp, ours, x0
 
 
