@@ -26,6 +26,11 @@ from ._base_station import (
 )
 from ._certificate import AgentLoopCheck, Certificate, GroupStability, ModeStability, SampledDataCheck, certificate
 from ._controller import controller_model
+from ._decentral_stability import (
+    decentralised_loop_matrix,
+    decentralised_spectral_radius,
+    largest_stable_link_latency,
+)
 from ._double_integrator import double_integrator_model
 from ._formation import FormationCheck, SingularLaplacianError, check_formation_weights, formation_weights
 from ._graph import (
@@ -100,6 +105,7 @@ __all__ = [
     "delayed_spectral_radius", "largest_stable_delay", "largest_stable_step", "peak", "realise",
     "sampled_reference", "sampled_spectral_radius", "settle_time", "spectral_radius_map",
     "stable_sigma_range", "tracking_error", "worst_agent_error",
+    "decentralised_loop_matrix", "decentralised_spectral_radius", "largest_stable_link_latency",
     # quadcopter plant + inner loop
     "ATTITUDE_POLE", "YAW_POLE", "AxisFigures", "BANDWIDTH_XY", "BANDWIDTH_Z", "InnerLoopFigures", "InnerLoopGains",
     "QuadcopterParams", "QuadcopterParamsError", "RISE_TIME_90", "RISE_TIME_90_YAW",

@@ -10,6 +10,8 @@ from ._format import (
                       AxisStates,
                       CircleFormation,
                       CircleTrajectory,
+                      Communication,
+                      CommunicationMode,
                       ConstantFormation,
                       Controller,
                       ControllerStart,
@@ -22,6 +24,8 @@ from ._format import (
                       Graph,
                       Group,
                       Link,
+                      LinkOverride,
+                      LinkRadio,
                       LissajousTrajectory,
                       LossModel,
                       Measurement,
@@ -63,4 +67,5 @@ __all__ = [
     "Vec3", "WaypointsTrajectory", "Wind", "certify", "format_certificate", "formation_signal",
     "load_scenario", "loads_scenario", "ordered_agents", "parse_scenario_text", "scenario_controller",
     "scenario_realisation", "scenario_topology", "target_signal", "validate_file", "validate_scenario",
+    "Communication", "CommunicationMode", "LinkOverride", "LinkRadio",
 ]
