@@ -50,6 +50,7 @@ from ._ni import NICheckMethod, NICondition, NIFailure, NIReport, check_sni, ima
 from ._plants import (
     ATTITUDE_OUTPUTS,
     COMMAND_INPUTS,
+    MOTOR_INPUT,
     POSITION_OUTPUTS,
     THRUST_OUTPUTS,
     VELOCITY_OUTPUTS,
@@ -104,7 +105,7 @@ __all__ = [
     # FMU-ready models
     "ContinuousModel", "LinearModel", "Variable", "controller_model", "double_integrator_model",
     # plant catalogue
-    "ATTITUDE_OUTPUTS", "COMMAND_INPUTS", "POSITION_OUTPUTS", "PlantKind", "PlantSpec",
+    "ATTITUDE_OUTPUTS", "COMMAND_INPUTS", "MOTOR_INPUT", "POSITION_OUTPUTS", "PlantKind", "PlantSpec",
     "THRUST_OUTPUTS", "VELOCITY_OUTPUTS", "WIND_INPUTS", "plant_spec",
     # base station
     "BASE_STATION_NAME", "FormationCircle", "FormationConstant", "FormationPath",

@@ -3,8 +3,8 @@
 With wind: p'' = a_cmd - D (p' - wind), D = diag(drag_xy, drag_xy, drag_z) [1/s], 0 by
 default (the ideal agent has no aerodynamics; set the drag to let the wind act).
 
-It has the same ports as the quadcopter (inputs ``a_cmd.x/y/z``, ``yaw_cmd`` and
-``wind.x/y/z`` [m/s];
+It has the same ports as the quadcopter (inputs ``a_cmd.x/y/z``, ``yaw_cmd``,
+``wind.x/y/z`` [m/s] and ``motors_off``: 1 makes it fall, p'' = -g e_z minus the drag;
 outputs ``pos.*``, ``vel.*``, ``q.*``, ``omega.*``), so a scenario can swap one for
 the other per run.  The attitude is level and still: ``q = (1, 0, 0, 0)``,
 ``omega = 0``; ``yaw_cmd`` is accepted and ignored.  No output depends directly on an
@@ -20,6 +20,7 @@ from ._spec import ContinuousModel, Variable
 __all__ = ["double_integrator_model"]
 
 _AXES = ("x", "y", "z")
+GRAVITY = 9.81  # [m/s2] the fall of an agent whose motors stop (``motors_off = 1``)
 
 
 def _ports() -> tuple[tuple[Variable, ...], tuple[Variable, ...], tuple[Variable, ...],
@@ -31,7 +32,9 @@ def _ports() -> tuple[tuple[Variable, ...], tuple[Variable, ...], tuple[Variable
                     for a in _AXES)
               + (Variable("yaw_cmd", "rad", 0.0, "commanded yaw (ignored: attitude stays level)"),)
               + tuple(Variable(f"wind.{a}", "m/s", 0.0, f"air velocity at the agent {a} (ENU world)")
-                      for a in _AXES))
+                      for a in _AXES)
+              + (Variable("motors_off", "1", 0.0, "0: a_cmd acts; 1: the agent falls, "
+                          f"p'' = (0, 0, -{GRAVITY}) m/s2 (minus the drag)"),))
     outputs = (states
                + tuple(Variable(f"q.{c}", "1", s, f"attitude quaternion {c} (level)")
                        for c, s in zip("wxyz", (1.0, 0.0, 0.0, 0.0)))
@@ -48,19 +51,21 @@ def double_integrator_model(*, name: str = "double_integrator") -> ContinuousMod
     """Three decoupled double integrators ``p'' = a_cmd - D (p' - wind)`` [m, m/s, m/s2].
 
     State ``x = (pos (3), vel (3))``; ``x(0) = (init_pos, init_vel)``; inputs
-    ``(a_cmd (3), yaw_cmd, wind (3))``; parameters ``(init_pos, init_vel, drag_xy, drag_z)``.
+    ``(a_cmd (3), yaw_cmd, wind (3), motors_off)``; parameters ``(init_pos, init_vel, drag_xy, drag_z)``.
     """
     states, inputs, outputs, parameters = _ports()
     x = ca.SX.sym("x", 6)
-    u = ca.SX.sym("u", 7)
+    u = ca.SX.sym("u", 8)
     p = ca.SX.sym("p", 8)
     drag = ca.vertcat(p[6], p[6], p[7])
     level = ca.DM([1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    # motors_off = 0: exactly a_cmd (1 * a - 0 * g); 1: the fall of an agent without thrust
+    accel = (1.0 - u[7]) * u[0:3] - u[7] * ca.vertcat(0.0, 0.0, GRAVITY)
     return ContinuousModel(
         name=name,
         description="Double-integrator agent p'' = a_cmd with the quadcopter's ports",
         states=states, inputs=inputs, outputs=outputs, parameters=parameters,
-        ode=ca.Function("ode", [x, u, p], [ca.vertcat(x[3:6], u[0:3] - drag * (x[3:6] - u[4:7]))],
+        ode=ca.Function("ode", [x, u, p], [ca.vertcat(x[3:6], accel - drag * (x[3:6] - u[4:7]))],
                         ["x", "u", "p"], ["xdot"]),
         output=ca.Function("output", [x, u, p], [ca.vertcat(x, level)],
                            ["x", "u", "p"], ["y"]),

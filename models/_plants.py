@@ -6,7 +6,8 @@ ports, so one can stand in for another:
 
 - inputs ``a_cmd.x/y/z`` [m/s²] (acceleration command, ENU world), ``yaw_cmd`` [rad] and
   ``wind.x/y/z`` [m/s] (air velocity at the vehicle, ENU; acts through the drag
-  parameters ``drag_xy``, ``drag_z`` [1/s], 0 by default);
+  parameters ``drag_xy``, ``drag_z`` [1/s], 0 by default) and ``motors_off`` (0: running;
+  1: the motors stop and the agent falls — an agent failure, ``docs/realism.md``);
 - outputs ``pos.*`` [m], ``vel.*`` [m/s], ``q.w/x/y/z`` (attitude, wxyz), ``omega.*``
   [rad/s]; the quadcopter adds ``thrust.1..4`` [N];
 - parameters ``init_pos.*``, ``init_vel.*`` (and ``init_yaw``, physical parameters for the
@@ -25,7 +26,7 @@ from ._quadcopter import quadcopter_model
 from ._spec import ContinuousModel
 
 __all__ = ["PlantKind", "PlantSpec", "plant_spec", "POSITION_OUTPUTS", "VELOCITY_OUTPUTS",
-           "ATTITUDE_OUTPUTS", "THRUST_OUTPUTS", "COMMAND_INPUTS", "WIND_INPUTS"]
+           "ATTITUDE_OUTPUTS", "THRUST_OUTPUTS", "COMMAND_INPUTS", "WIND_INPUTS", "MOTOR_INPUT"]
 
 POSITION_OUTPUTS = ("pos.x", "pos.y", "pos.z")
 VELOCITY_OUTPUTS = ("vel.x", "vel.y", "vel.z")
@@ -33,6 +34,7 @@ ATTITUDE_OUTPUTS = ("q.w", "q.x", "q.y", "q.z")
 THRUST_OUTPUTS = ("thrust.1", "thrust.2", "thrust.3", "thrust.4")
 COMMAND_INPUTS = ("a_cmd.x", "a_cmd.y", "a_cmd.z")
 WIND_INPUTS = ("wind.x", "wind.y", "wind.z")
+MOTOR_INPUT = "motors_off"  # 0: running (start value); 1: motors stopped (the agent falls)
 
 
 class PlantKind(enum.StrEnum):

@@ -14,8 +14,10 @@ plus its inner loop and behaves as ``p'' ≈ a_cmd`` within the inner-loop bandw
 
 State (17): pos (3), vel (3), q (4), omega (3), motor thrusts (4).  Inputs: a_cmd.x/y/z
 [m/s2], yaw_cmd [rad], wind.x/y/z [m/s] (air velocity at the vehicle, ENU; 0 = still
-air; acts only through the drag, 0 by default).  Outputs (no direct feedthrough, all are states): pos, vel,
-q (normalised), omega, thrust.1..4.  Parameters: :data:`PARAMETER_NAMES`.
+air; acts only through the drag, 0 by default), motors_off (0: running; 1: every thrust
+command is 0 and the motors spin down with ``motor_tau``: an agent failure).  Outputs
+(no direct feedthrough, all are states): pos, vel, q (normalised), omega, thrust.1..4.
+Parameters: :data:`PARAMETER_NAMES`.
 """
 
 from __future__ import annotations
@@ -55,7 +57,8 @@ RISE_TIME_90_YAW = 0.398  # s
 
 _VEC = ("x", "y", "z")
 
-INPUT_NAMES = ("a_cmd.x", "a_cmd.y", "a_cmd.z", "yaw_cmd", "wind.x", "wind.y", "wind.z")
+INPUT_NAMES = ("a_cmd.x", "a_cmd.y", "a_cmd.z", "yaw_cmd", "wind.x", "wind.y", "wind.z",
+               "motors_off")
 OUTPUT_NAMES = (*(f"pos.{c}" for c in _VEC), *(f"vel.{c}" for c in _VEC),
                 "q.w", "q.x", "q.y", "q.z", *(f"omega.{c}" for c in _VEC),
                 "thrust.1", "thrust.2", "thrust.3", "thrust.4")
@@ -82,7 +85,9 @@ def _input_variables() -> tuple[Variable, ...]:
                          f"commanded acceleration, world frame ENU ({c})") for c in _VEC)
     wind = tuple(Variable(f"wind.{c}", "m/s", 0.0,
                           f"air velocity at the vehicle, world frame ENU ({c})") for c in _VEC)
-    return (*acc, Variable("yaw_cmd", "rad", 0.0, "commanded heading about world +Z"), *wind)
+    off = Variable("motors_off", "1", 0.0, "0: motors run; 1: every motor's thrust command is 0 "
+                   "(an agent failure: it falls)")
+    return (*acc, Variable("yaw_cmd", "rad", 0.0, "commanded heading about world +Z"), *wind, off)
 
 
 def _parameter_variables(params: QuadcopterParams) -> tuple[Variable, ...]:
@@ -100,7 +105,7 @@ def _rhs(x: ca.SX, u: ca.SX, s: QuadSymbols) -> ca.SX:
     acc = rot[:, 2] * wrench[0] / s.mass - ca.vertcat(0.0, 0.0, s.gravity) - drag
     i_omega = s.inertia * omega
     omega_dot = (wrench[1:4] - ca.cross(omega, i_omega)) / s.inertia
-    thrust_cmd = inner_loop_thrusts(u[0:3], u[3], rot, omega, s)
+    thrust_cmd = (1.0 - u[7]) * inner_loop_thrusts(u[0:3], u[3], rot, omega, s)  # motors_off
     thrust_dot = (thrust_cmd - thrust) / s.motor_tau
     return ca.vertcat(vel, acc, quat_derivative(q, omega), omega_dot, thrust_dot)
 

@@ -19,6 +19,7 @@ from ._fmus import ScenarioFmus, build_scenario_fmus
 from .master._algorithm import AlgorithmKind, algorithm_for
 from .master._estimator import CommandKalmanFilter
 from .master._execution import Execution, LoopPath, Manipulator, Observer, RunStatus, StatusKind
+from .master._failures import AgentFailures
 from .master._interrupt import terminate_as_interrupt
 from .master._manipulators import PositionDelay, PositionNoise
 from .master._observers import Progress, Recorder
@@ -26,6 +27,7 @@ from .master._radio import BernoulliLoss, GilbertElliottLoss, LossProcess, Radio
 from .master._streams import RandomStream, stream_generator
 from .master._structure import SystemStructure
 from .master._wind import DrydenTurbulence, WindField
+from .results._failure_metrics import failure_metrics, failure_recording
 from .results._metrics import CommandLimits, compute_metrics
 from .results._publish import StagedRun
 from .results._recording import Recording
@@ -186,9 +188,11 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
         workdir = scratch / "work"
         workdir.mkdir()
         radio = _radio_link(sc)
+        failures = AgentFailures(structure, sc.failures) if sc.failures else None
         execution = Execution(structure, workdir=workdir, algorithm=algorithm_for(algorithm),
                               observers=all_observers, manipulators=_manipulators(sc, radio),
-                              wind=_wind_field(sc, structure.m), loop=loop, threads=threads)
+                              wind=_wind_field(sc, structure.m), loop=loop, threads=threads,
+                              failures=failures)
         wall0 = time.perf_counter()
         status = execution.run()
         wall = time.perf_counter() - wall0
@@ -196,14 +200,20 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
         loop_wall = execution.loop_wall_time_s  # the one real-time factor: loop only
         rtf = simulated / loop_wall if loop_wall > 0 else float("inf")
         recording = recorder.recording()
+        if recording is not None and failures is not None:
+            recording = failure_recording(recording, structure.eta, [
+                (structure.time(k), eta) for k, eta in failures.eta_changes])
         metrics = None
         if recording is not None and recording.t.size:
             events = [structure.time(k) for k in structure.event_steps]
             metrics = compute_metrics(recording, events=events,
-                                      limits=_command_limits(sc, structure.agent_names)) | {
+                                      limits=_command_limits(sc, structure.agent_names),
+                                      failed_at=failures.failed_at() if failures else None) | {
                 "complete": status.kind is StatusKind.COMPLETED}
             if radio is not None:
                 _add_radio(metrics, radio.statistics().summary(structure.agent_names))
+            if failures is not None:
+                metrics["failures"] = failure_metrics(recording, failures.summary())
         hashes = execution.fmu_hashes()
         if stage is not None and out is not None:  # built FMUs are published into out/fmus
             hashes = {_moved(p, stage.path, stage.out): h for p, h in hashes.items()}
@@ -219,6 +229,8 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
             "real_time_factor": rtf,
             "steps_completed": status.steps_completed, "n_steps": structure.n_steps,
             "loop": _loop(structure)}
+        if failures is not None:
+            run_info["failures"] = failures.summary()
         write0 = time.perf_counter()
         if stage is not None:
             _write(stage.path, sc, recording, metrics, run_info)

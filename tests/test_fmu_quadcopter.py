@@ -63,7 +63,7 @@ def reference(u, duration, params):
     model = quadcopter_model(params)
     x, uu, p = (ca.SX.sym(n, k) for n, k in (("x", 17), ("u", len(model.inputs)),
                                              ("p", len(model.parameters))))
-    u = (*u, 0.0, 0.0, 0.0)  # still air
+    u = (*u, 0.0, 0.0, 0.0, 0.0)  # still air, motors running
     h = INTEGRATION_STEP
     k1 = model.ode(x, uu, p)
     k2 = model.ode(x + h / 2 * k1, uu, p)

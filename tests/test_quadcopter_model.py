@@ -103,7 +103,7 @@ def crossing_time(t, y, level):
 def test_model_matches_the_spec_and_has_no_feedthrough(model):
     assert model.check() == []
     assert [v.name for v in model.inputs] == ["a_cmd.x", "a_cmd.y", "a_cmd.z", "yaw_cmd",
-                                             "wind.x", "wind.y", "wind.z"]
+                                             "wind.x", "wind.y", "wind.z", "motors_off"]
     assert [v.name for v in model.outputs] == [
         "pos.x", "pos.y", "pos.z", "vel.x", "vel.y", "vel.z", "q.w", "q.x", "q.y", "q.z",
         "omega.x", "omega.y", "omega.z", "thrust.1", "thrust.2", "thrust.3", "thrust.4"]

@@ -31,10 +31,18 @@ from typing import NamedTuple, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from niswarm.models import ATTITUDE_OUTPUTS, COMMAND_INPUTS, POSITION_OUTPUTS, THRUST_OUTPUTS, WIND_INPUTS
+from niswarm.models import (
+    ATTITUDE_OUTPUTS,
+    COMMAND_INPUTS,
+    MOTOR_INPUT,
+    POSITION_OUTPUTS,
+    THRUST_OUTPUTS,
+    WIND_INPUTS,
+)
 
 from ._algorithm import Algorithm, AlgorithmKind, JacobiAlgorithm, SequentialAlgorithm
 from ._batch import BatchLibrary, LoopFailure, LoopPhase, NativeLoop, RealBatch, RealCall, StepBatch, callable_from_c
+from ._failures import AgentFailures
 from ._guards import check_positions
 from ._interrupt import interrupt_reason
 from ._proxy import SlaveFactory
@@ -79,13 +87,16 @@ class StatusKind(enum.StrEnum):
 @dataclass(frozen=True, slots=True)
 class RunStatus:
     """How a run ended: ``kind``, a ``detail`` naming the instance and time, and the
-    number of communication steps completed."""
+    number of communication steps completed.  A completed run's ``detail`` lists its
+    agent failures (``completed with failures: cf6 motor-stop at t = 20 s, ...``)."""
 
     kind: StatusKind
     detail: str = ""
     steps_completed: int = 0
 
     def __str__(self) -> str:
+        if self.kind is StatusKind.COMPLETED and self.detail:
+            return f"completed with failures: {self.detail}"
         return f"{self.kind.value}: {self.detail}" if self.detail else self.kind.value
 
 
@@ -257,6 +268,8 @@ class Execution:
             ``canBeInstantiatedOnlyOncePerProcess``; at most one per agent.
         wind: the air velocity written to every plant with its command (None: the plants'
             ``wind`` inputs keep their start value, still air).
+        failures: the run's agent failures (None: none; see ``_failures.py``): they switch
+            the graph and replace failed agents' commands, on the Python path.
 
     Raises:
         ValueError: ``threads`` < 1.
@@ -267,11 +280,13 @@ class Execution:
                  observers: Sequence[Observer] = (),
                  manipulators: Sequence[Manipulator] = (),
                  loop: LoopPath | None = None, threads: int = 1,
-                 wind: WindSource | None = None) -> None:
+                 wind: WindSource | None = None, failures: AgentFailures | None = None) -> None:
         if not (isinstance(threads, int) and threads >= 1):
             raise ValueError(f"'threads' must be an integer >= 1 (got {threads!r})")
         self.structure = structure
         self.wind = wind
+        self.failures = failures
+        self._L_f, self._L_tau = structure.L_f, structure.L_tau  # the graph in force
         self.requested_threads = threads
         self._threads, self._threads_reason = 1, "one thread requested"
         self.requested_loop = LoopPath(loop) if loop is not None else None
@@ -389,6 +404,8 @@ class Execution:
         self._wind_in = (RealBatch(lib, RealCall.SET, plants, [p.block(WIND_INPUTS) for p in plants])
                          if self.wind is not None else None)
         self._step = StepBatch(lib, self.slaves)
+        self._motors_off = ({i: self._plants[i].block([MOTOR_INPUT])  # resolved before the run
+                             for i in self.failures.motor_agents()} if self.failures else {})
         self._extra = _read_only(self._plant_out.values[:, 3:])  # its buffer is never reallocated
         self._path, self._path_reason = self._choose_path(lib)
         if self._path is not LoopPath.PYTHON:
@@ -426,6 +443,8 @@ class Execution:
             return LoopPath.PYTHON, "manipulators run in Python"
         if self.wind is not None:
             return LoopPath.PYTHON, "the wind field runs in Python"
+        if self.failures is not None:
+            return LoopPath.PYTHON, "agent failures switch the graph and the commands in Python"
         if type(self.algorithm) not in (SequentialAlgorithm, JacobiAlgorithm):
             return LoopPath.PYTHON, f"algorithm {type(self.algorithm).__name__} runs in Python"
         blocks = all(callable(getattr(o, "on_block", None)) for o in self.observers)
@@ -440,7 +459,8 @@ class Execution:
         every manipulator in order makes the measured positions."""
         self._plant_out(self.structure.time(self._k))
         self._y[:] = self._plant_out.values[:, :3]
-        check_positions(self._y, bound=self.structure.scenario.simulation.position_bound,
+        guarded = self._y if self.failures is None else self.failures.guarded(self._k, self._y)
+        check_positions(guarded, bound=self.structure.scenario.simulation.position_bound,
                         agents=self.structure.agents, plants=self._plants,
                         time=self.structure.time(self._k))
         self._y_measured = self._y
@@ -474,9 +494,16 @@ class Execution:
                            self.structure.time(self._k), _U_NOT_FINITE)
 
     def write_u(self) -> None:
-        """u_i to every plant, one batched call (and the wind, when there is one)."""
+        """u_i to every plant, one batched call (and the wind, when there is one); failed
+        agents get their failure's command (and ``motors_off``)."""
+        if self.failures is not None:
+            self.failures.command(self._k, self._y, self._u)
         self._plant_in.values[:] = self._u
         self._plant_in(self.structure.time(self._k))
+        if self.failures is not None:
+            for i in self.failures.stopping(self._k):
+                self._motors_off[i].values[:] = 1.0
+                self._plants[i].set_block(self._motors_off[i])
         if self._wind_in is not None:
             self._wind_in.values[:] = self.wind.velocity(self._k)
             self._wind_in(self.structure.time(self._k))
@@ -485,20 +512,26 @@ class Execution:
         """xi = L_f (y - h) + L_tau r = L_f y + b_k, with b_k = L_tau r(t_k) - L_f h(t_k)
         precomputed for a chunk of steps (it does not depend on the plants); y is the
         measured position."""
+        if self.failures is not None and self.failures.update_graph(k):
+            self._L_f, self._L_tau = self.failures.L_f, self.failures.L_tau
+            self._chunk_b = self._chunk_b[:0]  # b_k from the new graph on
         j = k - self._chunk_start
         if not 0 <= j < len(self._chunk_b):
             self._load_chunk(k)
             j = 0
         self._h[:] = self._chunk_h[j]
         self._r[:] = self._chunk_r[j]
-        np.add(self.structure.L_f @ self._y_measured, self._chunk_b[j], out=self._xi)
+        np.add(self._L_f @ self._y_measured, self._chunk_b[j], out=self._xi)
 
     def _load_chunk(self, k: int) -> None:
         s = self.structure
-        ks = np.arange(k, min(k + _CHUNK, s.n_steps + 1))
+        end = min(k + _CHUNK, s.n_steps + 1)
+        if self.failures is not None:  # a chunk never spans a change of the graph
+            end = min(end, self.failures.next_switch(k))
+        ks = np.arange(k, end)
         t = s.t0 + ks * s.step  # t_k = t0 + k h, from the integer counter
         self._chunk_h, self._chunk_r = s.signals.formation(t), s.signals.targets(t)
-        self._chunk_b = _graph_offsets(s.L_f, s.L_tau, self._chunk_h, self._chunk_r)
+        self._chunk_b = _graph_offsets(self._L_f, self._L_tau, self._chunk_h, self._chunk_r)
         self._chunk_start = k
 
     def step_all(self, k: int) -> None:
@@ -625,7 +658,8 @@ class Execution:
                 self._run_python(n)
             else:
                 self._run_native(n)
-            status = RunStatus(StatusKind.COMPLETED, steps_completed=n)
+            detail = self.failures.status_detail(n) if self.failures is not None else ""
+            status = RunStatus(StatusKind.COMPLETED, detail, steps_completed=n)
         except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM inside terminate_as_interrupt
             status = RunStatus(StatusKind.INTERRUPTED, f"{interrupt_reason(exc)} at t = "
                                f"{self.structure.time(self._k):.6g} s", self._k)

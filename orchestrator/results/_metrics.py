@@ -4,7 +4,7 @@ and the figures of noisy runs per group and per agent (steady RMS and 95th perce
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -56,8 +56,13 @@ def _moving_average(t: NDArray[np.float64], x: NDArray[np.float64],
     return (c[idx + 1] - c[first]) / (idx + 1 - first)
 
 
-def _steady(norms: NDArray[np.float64]) -> dict[str, float]:
-    """RMS and 95th percentile of ‖e‖ samples (any shape) [m]."""
+def _steady(norms: NDArray[np.float64], keep: NDArray[np.bool_] | None = None) -> dict[str, float]:
+    """RMS and 95th percentile of ‖e‖ samples (any shape) [m]; ``keep`` (same shape):
+    only those samples (NaN when none is kept)."""
+    if keep is not None and not keep.all():
+        norms = norms[keep]
+        if not norms.size:
+            return {"rms_e_norm_m": float("nan"), "p95_e_norm_m": float("nan")}
     with np.errstate(invalid="ignore"):  # overflowed norms: inf - inf inside the percentile
         p95 = float(np.percentile(norms, 95.0))
     return {"rms_e_norm_m": float(np.sqrt(np.mean(norms**2))), "p95_e_norm_m": p95}
@@ -65,13 +70,15 @@ def _steady(norms: NDArray[np.float64]) -> dict[str, float]:
 
 def _group_metrics(rec: Recording, e_norm: NDArray[np.float64],
                    bounds: list[tuple[int, int]], saturated: NDArray[np.bool_] | None,
-                   dt: float) -> dict[str, dict]:
+                   dt: float, active: NDArray[np.bool_] | None = None) -> dict[str, dict]:
     """Per group, per segment: the steady window (the segment's second half), RMS and 95th
     percentile of ‖e_i‖ over it (all the group's agents), the settle time of the moving
-    average of max_i ‖e_i‖; the group's command saturation time."""
+    average of max_i ‖e_i‖; the group's command saturation time.  ``e_norm`` is 0 where
+    an agent is not ``active`` (failed); RMS and percentiles skip those samples."""
     out: dict[str, dict] = {}
     for g, name in enumerate(rec.group_names):
         members = rec.group_members(g)
+        keep = None if active is None else active[:, members]
         worst = e_norm[:, members].max(axis=1)
         ma = _moving_average(rec.t, worst, MOVING_AVERAGE_S)
         segments = []
@@ -79,13 +86,44 @@ def _group_metrics(rec: Recording, e_norm: NDArray[np.float64],
             half = a + (b - a) // 2
             segments.append({
                 "steady_from_s": float(rec.t[half]),
-                **_steady(e_norm[half:b, members]),
+                **_steady(e_norm[half:b, members], None if keep is None else keep[half:b]),
                 "ma_settle_time_s": {f"{th:g}": settle_time(rec.t[a:b], ma[a:b], th)
                                      for th in THRESHOLDS}})
         entry: dict = {"agents": [rec.agents[i] for i in members], "segments": segments}
         if saturated is not None:
             entry["saturation_time_s"] = float(saturated[:, members].any(axis=1).sum() * dt)
+        if keep is not None:
+            entry["agents_remaining"] = [rec.agents[i] for i, a in zip(members, keep[-1]) if a]
         out[name] = entry
+    return out
+
+
+def _active(rec: Recording, failed_at: Mapping[str, float]) -> NDArray[np.bool_] | None:
+    """(n, m) True where an agent has not failed yet (None when none fails)."""
+    if not failed_at:
+        return None
+    unknown = sorted(set(failed_at) - set(rec.agents))
+    if unknown:
+        raise ValueError(f"'failed_at' names unknown agent(s) {unknown}")
+    active = np.ones((rec.n, rec.m), dtype=bool)
+    for name, t in failed_at.items():
+        active[:, rec.agents.index(name)] = rec.t < t - 1e-9 * max(1.0, abs(t))
+    return active
+
+
+def _failed_agent(e_norm: NDArray[np.float64], xi_norm: NDArray[np.float64],
+                  active: NDArray[np.bool_], bounds: list[tuple[int, int]],
+                  saturated: NDArray[np.bool_] | None, dt: float) -> dict:
+    """The per-agent figures of an agent that failed, over its samples before the failure
+    (NaN where it has none)."""
+    e, nan = e_norm[active], float("nan")
+    out = {"final_e_norm_m": float(e[-1]) if e.size else nan,
+           "rms_e_norm_m": float(np.sqrt(np.mean(e**2))) if e.size else nan,
+           "peak_xi_norm_m": float(xi_norm[active].max()) if e.size else nan,
+           "steady": [_steady(e_norm[a + (b - a) // 2:b], active[a + (b - a) // 2:b])
+                      for a, b in bounds]}
+    if saturated is not None:
+        out["saturation_time_s"] = float((saturated & active).sum() * dt)
     return out
 
 
@@ -96,7 +134,8 @@ def _segments(t: np.ndarray, events: Sequence[float]) -> list[tuple[int, int]]:
 
 
 def compute_metrics(rec: Recording, *, events: Sequence[float] = (),
-                    limits: Sequence[CommandLimits | None] | None = None) -> dict:
+                    limits: Sequence[CommandLimits | None] | None = None,
+                    failed_at: Mapping[str, float] | None = None) -> dict:
     """``metrics.json``'s content (``docs/orchestrator.md``).
 
     Args:
@@ -105,14 +144,20 @@ def compute_metrics(rec: Recording, *, events: Sequence[float] = (),
         limits: per agent (recording order), the command limits of its plant, or None
             for a plant without (the double integrator); saturation times are reported
             when given.
+        failed_at: agent name -> failure time [s]: from then on the agent is excluded
+            from every figure (its own figures cover the time before its failure).
 
     Raises:
-        ValueError: when ``limits`` does not have one entry per agent.
+        ValueError: when ``limits`` does not have one entry per agent, or ``failed_at``
+            names an unknown agent.
     """
     if limits is not None and len(limits) != rec.m:
         raise ValueError(f"'limits' needs one entry per agent: {rec.m} (got {len(limits)})")
     agents = rec.agents
+    active = _active(rec, failed_at or {})
     e_norm = np.linalg.norm(rec.e, axis=2)      # (n, m)
+    if active is not None:
+        e_norm = np.where(active, e_norm, 0.0)  # a failed agent never sets a worst case
     e_max = e_norm.max(axis=1)                  # (n,)
     xi_norm = np.linalg.norm(rec.xi, axis=2)
     segments = []
@@ -133,8 +178,15 @@ def compute_metrics(rec: Recording, *, events: Sequence[float] = (),
         for i, lim in enumerate(limits):
             if lim is not None:
                 saturated[:, i] = lim.saturated(rec.u[:, i])
+        if active is not None:
+            saturated &= active  # a failed agent's command is its failure's, not the loop's
     per_agent = {}
     for i, name in enumerate(agents):
+        if active is not None and not active[:, i].all():
+            per_agent[name] = _failed_agent(e_norm[:, i], xi_norm[:, i], active[:, i], bounds,
+                                            None if saturated is None else saturated[:, i], dt)
+            per_agent[name]["failed_at_s"] = float(failed_at[name])
+            continue
         per_agent[name] = {
             "final_e_norm_m": float(e_norm[-1, i]),
             "rms_e_norm_m": float(np.sqrt(np.mean(e_norm[:, i] ** 2))),
@@ -143,5 +195,5 @@ def compute_metrics(rec: Recording, *, events: Sequence[float] = (),
         if saturated is not None:
             per_agent[name]["saturation_time_s"] = float(saturated[:, i].sum() * dt)
     return {"thresholds_m": list(THRESHOLDS), "segments": segments, "agents": per_agent,
-            "groups": _group_metrics(rec, e_norm, bounds, saturated, dt),
+            "groups": _group_metrics(rec, e_norm, bounds, saturated, dt, active),
             "moving_average_s": MOVING_AVERAGE_S, "samples": int(rec.t.size)}

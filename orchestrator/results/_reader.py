@@ -77,8 +77,9 @@ class Results:
 
     @property
     def completed(self) -> bool:
-        """Whether the run reached its end."""
-        return self.status == "completed"
+        """Whether the run reached its end (``completed``, or ``completed with failures:
+        ...`` when agents failed on the way)."""
+        return self.status == "completed" or self.status.startswith("completed with failures: ")
 
     @cached_property
     def metrics(self) -> Mapping[str, Any] | None:

@@ -16,6 +16,8 @@ from ._format import (
                       Edge,
                       Estimator,
                       EstimatorKind,
+                      Failure,
+                      FailureMode,
                       FmuOverride,
                       FmuProcess,
                       Formation,
@@ -54,7 +56,8 @@ from ._signals import FormationSignal, ScenarioSignals, TargetSignal, TimeSignal
 __all__ = [
     "Agent", "AxisStates", "CertifyError", "CircleFormation", "CircleTrajectory",
     "ConstantFormation", "Controller", "ControllerStart", "Edge", "Estimator", "EstimatorKind",
-    "FmuOverride", "FmuProcess", "Formation", "FormationSignal", "Graph", "Group", "Link",
+    "Failure", "FailureMode", "FmuOverride", "FmuProcess", "Formation", "FormationSignal",
+    "Graph", "Group", "Link",
     "LissajousTrajectory", "LoadedScenario", "LossModel", "Measurement", "Outputs",
     "PiecewiseFormation", "PiecewiseSegment", "Pin", "Plant", "PlantKind", "Problem",
     "ProblemKind", "Radio", "ReplayBackend", "Scenario", "ScenarioError", "ScenarioSignals",

@@ -15,6 +15,7 @@ import numpy as np
 
 from niswarm.models import plant_spec
 
+from ._failure_checks import failure_problems
 from ._format import (
     CircleFormation,
     CircleTrajectory,
@@ -396,6 +397,7 @@ _CHECKS: tuple[tuple[Callable[[Scenario], Found], frozenset[str]], ...] = (
     (_estimator, frozenset({"estimator", "measurement"})),
     (_delay, frozenset({"simulation", "measurement"})),
     (_initial_state, frozenset({"controller", "agents"})),
+    (failure_problems, frozenset({"failures", "simulation", "agents"})),
 )
 
 

@@ -57,6 +57,8 @@ __all__ = [
     "Wind",
     "EstimatorKind",
     "Estimator",
+    "FailureMode",
+    "Failure",
     "ReplayBackend",
     "Outputs",
     "Scenario",
@@ -461,6 +463,34 @@ class Estimator(_Record):
     fix_std: float | None = Field(None, gt=0, description="[m]; default measurement.position_noise_std")
 
 
+class FailureMode(enum.StrEnum):
+    """How an agent fails (``failures[].mode``, docs/realism.md).
+
+    ``motor-stop``: its motors stop (the plant's ``motors_off`` input): a quadcopter loses
+    its thrust and falls, a double integrator falls at g.  ``land``: it leaves the
+    formation and descends to the ground below it under an on-board landing command.
+    """
+
+    MOTOR_STOP = "motor-stop"
+    LAND = "land"
+
+
+LANDING_SPEED = 0.3  # [m/s] default descent speed limit of a landing agent
+
+
+class Failure(_Record):
+    """One agent failure: at ``t`` the agent fails (``mode``); ``detection_delay`` later
+    the base station removes it from the graph and certifies the graph that remains."""
+
+    agent: Name
+    t: float = Field(description="failure time [s]: a communication point of the run")
+    mode: FailureMode
+    detection_delay: float = Field(0.0, ge=0, description="[s] until the base station "
+                                   "removes the agent; a whole number of steps")
+    landing_speed: float = Field(LANDING_SPEED, gt=0, le=10.0,
+                                 description="land: speed limit of the descent [m/s]")
+
+
 class Outputs(_Record):
     csv: bool = True
     replay: tuple[ReplayBackend, ...] = ()
@@ -486,4 +516,5 @@ class Scenario(_Record):
     radio: Radio = Radio()
     wind: Wind = Wind()
     estimator: Estimator = Estimator()
+    failures: tuple[Failure, ...] = ()
     outputs: Outputs = Outputs()

@@ -1,0 +1,52 @@
+"""Cross-field checks of ``[[failures]]``: known agents, times on the run's grid, one
+failure per agent, fields that belong to the chosen mode."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+from ._format import LANDING_SPEED, FailureMode, Scenario
+
+__all__ = ["failure_problems"]
+
+Found = Iterator[tuple[str, str]]
+_GRID_TOL = 1e-9
+
+
+def _on_grid(span: float, step: float) -> bool:
+    ratio = span / step
+    return abs(ratio - round(ratio)) <= _GRID_TOL * max(1.0, abs(ratio))
+
+
+def failure_problems(sc: Scenario) -> Found:
+    """Every problem of ``sc.failures`` as ``(path, message)``.
+
+    A failure must name a known agent (once), happen at a communication point in
+    [start_time, start_time + duration), and be detected ``detection_delay`` later on a
+    communication point (a detection after the end is allowed: the agent is then never
+    removed); ``landing_speed`` belongs to ``mode = "land"``.
+    """
+    sim = sc.simulation
+    t0, t_end, h = sim.start_time, sim.start_time + sim.duration, sim.communication_step
+    agents = {a.name for a in sc.agents}
+    first: dict[str, int] = {}
+    for k, failure in enumerate(sc.failures):
+        where = f"failures[{k}]"
+        if failure.agent not in agents:
+            yield f"{where}.agent", f"unknown agent {failure.agent!r}"
+        elif failure.agent in first:
+            yield (f"{where}.agent", f"agent {failure.agent!r} already fails at "
+                   f"failures[{first[failure.agent]}] (one failure per agent)")
+        first.setdefault(failure.agent, k)
+        if not t0 <= failure.t < t_end:
+            yield (f"{where}.t", f"must be inside the run, in [{t0:g}, {t_end:g}) s "
+                   f"(got {failure.t:g})")
+        elif not _on_grid(failure.t - t0, h):
+            yield (f"{where}.t", f"must fall on a communication point (t0 + k*{h:g} s) "
+                   f"(got {failure.t:g})")
+        if not _on_grid(failure.detection_delay, h):
+            yield (f"{where}.detection_delay", f"must be a whole number of communication "
+                   f"steps of {h:g} s (got {failure.detection_delay:g})")
+        if failure.mode is not FailureMode.LAND and failure.landing_speed != LANDING_SPEED:
+            yield (f"{where}.landing_speed", f"is used only by mode = 'land' "
+                   f"(got mode = '{failure.mode.value}')")
