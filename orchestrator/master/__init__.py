@@ -26,6 +26,7 @@ from ._execution import (
                          StepEvent,
                          WindSource,
 )
+from ._failures import AgentFailures, FailureEvent, certify_remaining, remaining_topology
 from ._guards import DivergenceError
 from ._interrupt import Terminated, terminate_as_interrupt
 from ._manipulators import PositionDelay, PositionNoise
@@ -38,7 +39,7 @@ from ._structure import AgentSlaves, FmuChoice, SystemStructure, bumpless_states
 from ._wind import DrydenTurbulence, ShapingFilter, WindField, dryden_filter
 
 __all__ = [
-    "AgentSlaves", "Algorithm", "AlgorithmKind", "BatchLibrary", "BernoulliLoss",
+    "AgentFailures", "AgentSlaves", "Algorithm", "AlgorithmKind", "BatchLibrary", "BernoulliLoss",
     "CommandKalmanFilter", "DivergenceError", "DrydenTurbulence", "Execution", "FmuChoice",
     "FmuCrashed", "FmuError", "FmuUnit", "FmuWorker", "GilbertElliottLoss", "JacobiAlgorithm",
     "LinkStatistics", "LossProcess", "Manipulator", "Measurement", "Observer", "PortBlock",
@@ -48,5 +49,6 @@ __all__ = [
     "SystemStructure", "Terminated", "WindField", "WindSource", "algorithm_for",
     "bumpless_states", "dryden_filter", "plant_of", "stream_generator",
     "terminate_as_interrupt",
+    "FailureEvent", "certify_remaining", "remaining_topology",
     "BlockEvent", "LoopFailure", "LoopPath", "LoopPhase", "NativeLoop", "callable_from_c",
 ]
