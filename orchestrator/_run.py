@@ -202,7 +202,7 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
         recording = recorder.recording()
         if recording is not None and failures is not None:
             recording = failure_recording(recording, structure.eta, [
-                (structure.time(k), eta) for k, eta in failures.eta_changes])
+                (structure.time(k), eta) for k, eta in failures.eta_changes], failures.failed_at())
         metrics = None
         if recording is not None and recording.t.size:
             events = [structure.time(k) for k in structure.event_steps]

@@ -14,6 +14,7 @@ from niswarm.models import PlantKind, plant_spec
 from niswarm.orchestrator import Results, loads_scenario, run_scenario, validate_scenario
 from niswarm.orchestrator.master import RunStatus, StatusKind
 from niswarm.orchestrator.scenario import certify
+from niswarm.viz import resample
 
 H = 0.01  # [s] exp2's communication step
 T_FAIL, DELAY = 20.0, 0.5  # [s]
@@ -203,6 +204,20 @@ def test_the_run_completes_with_the_failure_in_its_status_and_metrics(quad_runs)
     assert results.metrics["agents"]["cf6"]["failed_at_s"] == T_FAIL
     assert results.metrics["groups"]["B"]["agents_remaining"] == ["cf4", "cf5"]
     assert results.run["failures"][0]["certificate"]["ok"] is True
+
+
+def test_a_replay_shows_the_fallen_agent_on_the_ground(quad_runs):
+    """results.npz keeps the raw fall (no ground model); the replay clips it at z = 0."""
+    _, _, _, out = quad_runs
+    rec = Results(out).recording
+    assert rec.failed_at[5] == T_FAIL and np.isnan(rec.failed_at[:5]).all()
+    assert rec.y[-1, 5, 2] < -5.0  # 2 s of free fall: about 19 m below the ground
+    ground = rec.ground_view()
+    assert np.array_equal(ground[:, :5], rec.y[:, :5]) and np.array_equal(ground[:K_FAIL], rec.y[:K_FAIL])
+    assert np.array_equal(ground[K_FAIL:, 5, 2], np.maximum(rec.y[K_FAIL:, 5, 2], 0.0))
+    assert ground[-1, 5, 2] == 0.0
+    frames = resample(rec, fps=10.0)
+    assert frames.y[:, 5, 2].min() == 0.0
 
 
 def test_group_metrics_exclude_the_failed_agent_after_its_failure(quad_runs):

@@ -67,7 +67,8 @@ def resample(recording: Recording, *, fps: float = 30.0) -> Frames:
     """Resample positions, attitudes, targets and group centres to ``fps`` ≤ 50 frames/s.
 
     Linear interpolation between recorded samples (nlerp for attitudes); a level
-    attitude (1, 0, 0, 0) when the recording has no ``q``.
+    attitude (1, 0, 0, 0) when the recording has no ``q``; failed agents lie on the
+    ground (:meth:`Recording.ground_view`).
     """
     times = frame_times(float(recording.t[0]), float(recording.t[-1]), fps=fps)
     t = recording.t
@@ -79,7 +80,7 @@ def resample(recording: Recording, *, fps: float = 30.0) -> Frames:
     return Frames(
         fps=float(fps),
         t=times,
-        y=_interp(times, t, recording.y),
+        y=_interp(times, t, recording.ground_view()),  # a fallen agent lies at z = 0
         q=q,
         r=_interp(times, t, recording.r),
         centres=_interp(times, t, recording.group_centres()),

@@ -50,8 +50,9 @@ def layout_for(recording: Recording, *, fov: float = CAMERA_FOV, aspect: float =
     direction and backs off until every (sub-sampled) position lies inside 85 % of
     the vertical and horizontal half-angles of the view.
     """
-    pts = np.concatenate([recording.y[::10].reshape(-1, 3), recording.r[::10].reshape(-1, 3),
-                          recording.y[-1], recording.r[-1]])
+    y = recording.ground_view()  # a fallen agent on the ground, not kilometres below it
+    pts = np.concatenate([y[::10].reshape(-1, 3), recording.r[::10].reshape(-1, 3),
+                          y[-1], recording.r[-1]])
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     look_at = 0.5 * (lo + hi)
     radius = max(0.5 * float(np.linalg.norm(hi - lo)), 0.75)

@@ -5,7 +5,7 @@ Stage 4 of a run.  A run directory holds:
 - ``results.npz`` (numpy, no pickles): ``t`` (n,) [s]; ``agents`` (m,), ``groups`` (m,)
   group index, ``group_names``, ``targets`` (τ,) names; ``y``, ``e``, ``xi``, ``h``, ``c``
   (n, m, 3) [m]; ``u`` (n, m, 3) [m/s²]; ``r`` (n, τ, 3) [m]; optional ``q`` (n, m, 4)
-  wxyz and ``thrust`` (n, m, 4) [N];
+  wxyz, ``thrust`` (n, m, 4) [N] and ``failed_at`` (m,) [s] (NaN: never fails);
 - ``results.csv`` (one column per scalar signal), ``metrics.json``, and ``run.json`` (the
   scenario as run, status, versions, FMU hashes, timing) — the last word on the folder.
 

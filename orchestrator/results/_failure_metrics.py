@@ -23,18 +23,23 @@ def _frozen(array: NDArray[np.float64]) -> NDArray[np.float64]:
 
 
 def failure_recording(rec: Recording, eta0: NDArray[np.float64],
-                      changes: Sequence[tuple[float, NDArray[np.float64]]]) -> Recording:
-    """``rec`` with the formation centres ``c`` and errors ``e`` of the η in force.
+                      changes: Sequence[tuple[float, NDArray[np.float64]]],
+                      failed_at: Mapping[str, float]) -> Recording:
+    """``rec`` with the failure times and the formation centres ``c`` and errors ``e`` of
+    the η in force.
 
     Args:
         rec: the recording made with the scenario's η (``eta0``, (m, tau)).
         changes: (time [s], η (m, tau)) from which a removal's η holds, in time order.
+        failed_at: agent name -> failure time [s] (``Recording.failed_at``).
 
     Returns:
-        ``rec`` itself when nothing changes; else a copy in which, from each change on,
-        the agents whose row of η changed get c = η r and e = y - h - c (the other
-        samples keep their bits).
+        A copy of ``rec`` with ``failed_at``, in which, from each change on, the agents
+        whose row of η changed get c = η r and e = y - h - c (the other samples keep
+        their bits).
     """
+    times = _frozen(np.array([failed_at.get(a, np.nan) for a in rec.agents], dtype=float))
+    rec = dataclasses.replace(rec, failed_at=times)
     if not changes:
         return rec
     c, previous = np.array(rec.c), np.asarray(eta0, dtype=float)

@@ -15,6 +15,8 @@ The file contract (numpy ``.npz``, read with ``allow_pickle=False``):
 - ``u``: (n, m, 3) acceleration commands [m/s²]; ``r``: (n, τ, 3) target positions [m]
 - optional ``q``: (n, m, 4) attitude quaternions (w, x, y, z); absent ⇒ level
 - optional ``thrust``: (n, m, 4) rotor thrusts [N]
+- optional ``failed_at``: (m,) failure time of each agent [s], NaN for an agent that does
+  not fail (runs with ``[[failures]]``)
 
 ``DIR/run.json`` is read only for ``scenario.name`` (a title) when present.
 """
@@ -47,6 +49,7 @@ class Recording:
     t: (n,) [s]; y, e, xi, h, c: (n, m, 3) [m]; u: (n, m, 3) [m/s²]; r: (n, τ, 3) [m];
     q: (n, m, 4) unit quaternions (w, x, y, z) or None (level flight);
     thrust: (n, m, 4) [N] or None.
+    failed_at: (m,) failure time per agent [s] (NaN: it does not fail), or None.
     """
 
     source: Path | None
@@ -65,6 +68,7 @@ class Recording:
     c: NDArray[np.float64]
     q: NDArray[np.float64] | None = None
     thrust: NDArray[np.float64] | None = None
+    failed_at: NDArray[np.float64] | None = None
 
     @property
     def n(self) -> int:
@@ -80,6 +84,19 @@ class Recording:
     def has_attitude(self) -> bool:
         """Whether any attitude differs from level (q given and not all (1, 0, 0, 0))."""
         return self.q is not None and not bool(np.all(self.q == np.array([1.0, 0.0, 0.0, 0.0])))
+
+    def ground_view(self) -> NDArray[np.float64]:
+        """(n, m, 3) positions as a replay shows them [m]: ``y``, with a failed agent's z
+        clipped at the ground (z = 0) from its failure on (the simulation has no ground,
+        so the recorded ``y`` of a fallen agent keeps falling; ``docs/realism.md``)."""
+        if self.failed_at is None or not np.isfinite(self.failed_at).any():
+            return self.y
+        out = np.array(self.y)
+        for i in np.flatnonzero(np.isfinite(self.failed_at)):
+            after = self.t >= self.failed_at[i]
+            out[after, i, 2] = np.maximum(out[after, i, 2], 0.0)
+        out.setflags(write=False)
+        return out
 
     def group_members(self, g: int) -> NDArray[np.int64]:
         """Indices of the agents in group ``g``, ascending."""
@@ -143,6 +160,16 @@ def _load_groups(data: np.lib.npyio.NpzFile, m: int, p: int, where: Path) -> NDA
     return groups
 
 
+def _failure_times(data: np.lib.npyio.NpzFile, m: int, where: Path) -> NDArray[np.float64]:
+    arr = np.asarray(data["failed_at"])
+    if arr.shape != (m,) or arr.dtype.kind != "f" or np.isinf(arr).any():
+        raise RecordingError(f"'failed_at' in {where} must be ({m},) floats, finite or NaN "
+                             f"(got {arr.dtype}, {arr.shape})")
+    out = np.array(arr, dtype=np.float64)
+    out.setflags(write=False)
+    return out
+
+
 def _load_quaternions(q: NDArray[np.float64], where: Path) -> NDArray[np.float64]:
     norms = np.linalg.norm(q, axis=-1)
     if np.any(norms < 1e-9):
@@ -201,6 +228,7 @@ def load_recording(directory: Path | str) -> Recording:
         groups = _load_groups(data, m, len(group_names), path)
         q = _load_quaternions(_float_array(data, "q", (n, m, 4), path), path) if "q" in data.files else None
         thrust = _float_array(data, "thrust", (n, m, 4), path) if "thrust" in data.files else None
+        failed_at = _failure_times(data, m, path) if "failed_at" in data.files else None
     return Recording(
         source=directory,
         title=_title(directory),
@@ -212,6 +240,7 @@ def load_recording(directory: Path | str) -> Recording:
         r=r,
         q=q,
         thrust=thrust,
+        failed_at=failed_at,
         **fields,
     )
 

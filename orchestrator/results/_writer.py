@@ -36,6 +36,8 @@ def write_npz(path: Path, rec: Recording) -> None:
         arrays["q"] = rec.q
     if rec.thrust is not None:
         arrays["thrust"] = rec.thrust
+    if rec.failed_at is not None:
+        arrays["failed_at"] = rec.failed_at
     with atomic_writer(path) as handle:
         np.savez(handle, **arrays)
 
