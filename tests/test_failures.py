@@ -9,6 +9,7 @@ import tomllib
 import numpy as np
 import pytest
 from run_helpers import SCENARIOS
+from scenario_fmus import PLANT_VARS, write_fmu
 
 from niswarm.models import PlantKind, plant_spec
 from niswarm.orchestrator import Results, loads_scenario, run_scenario, validate_scenario
@@ -119,6 +120,21 @@ landing_speed = 1.0
     assert {(p.path, p.message) for p in bad} >= {
         ("failures[0].detection_delay", "'detection_delay' must be >= 0 (got -1.0)"),
         ("failures[1].mode", "'mode' must be one of 'motor-stop' or 'land' (got 'crash')")}
+
+
+def test_motor_stop_needs_a_motors_off_input_on_a_third_party_plant(tmp_path):
+    plant = write_fmu(tmp_path / "plant.fmu", PLANT_VARS)
+    data = _exp2(failures=[{"agent": "cf6", "t": T_FAIL, "mode": "motor-stop"}])
+    data["agents"][5]["plant"] = {"fmu": {"path": str(plant)}}
+    assert [(p.path, p.message) for p in validate_scenario(data)] == [(
+        "agents[5].plant.fmu.ports", "the FMU has no input variable 'motors_off' for niswarm "
+        "port 'motors_off' (a failure with mode = 'motor-stop' sets it to 1)")]
+    with_input = write_fmu(tmp_path / "plant2.fmu", (*PLANT_VARS, ("motors_off", "Real", "input")))
+    data["agents"][5]["plant"] = {"fmu": {"path": str(with_input)}}
+    assert validate_scenario(data) == []
+    data["failures"][0]["mode"] = "land"  # landing needs no new port
+    data["agents"][5]["plant"] = {"fmu": {"path": str(plant)}}
+    assert validate_scenario(data) == []
 
 
 def test_group_a_does_not_depend_on_cf6_and_keeps_its_trajectories_bit_for_bit(quad_runs):

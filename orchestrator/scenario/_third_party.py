@@ -16,9 +16,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from niswarm.models import COMMAND_INPUTS, POSITION_OUTPUTS
+from niswarm.models import COMMAND_INPUTS, MOTOR_INPUT, POSITION_OUTPUTS
 
-from ._format import FmuOverride, Plant, Scenario
+from ._format import FailureMode, FmuOverride, Plant, Scenario
 
 if TYPE_CHECKING:
     from niswarm.fmus import FmuInfo, PortInfo
@@ -43,10 +43,13 @@ class _Role:
     parameter_paths: Mapping[str, str]  # port -> field path naming it
 
 
-def _plant_role(where: str, plant: Plant, yaw: bool, table: str) -> _Role | None:
+def _plant_role(where: str, plant: Plant, yaw: bool, table: str, motors: bool = False) -> _Role | None:
+    """``motors``: one of its agents has a ``motor-stop`` failure (needs ``motors_off``)."""
     if plant.fmu is None:
         return None
     ports = {p: _STEP_INPUT for p in COMMAND_INPUTS} | {p: _OUTPUT for p in POSITION_OUTPUTS}
+    if motors:
+        ports[MOTOR_INPUT] = _STEP_INPUT
     paths = {p: f"{where}.ports" for p in _INITIAL_STATE}
     if yaw:
         paths["init_yaw"] = f"{where}.ports"
@@ -62,14 +65,16 @@ def _roles(sc: Scenario) -> list[_Role]:
         ports = {p: _STEP_INPUT for p in CONTROLLER_INPUTS} | {p: _OUTPUT for p in CONTROLLER_OUTPUTS}
         paths = {name: f"controller.fmu.parameters.{name}" for name in c.parameters}
         roles.append(_Role("controller.fmu", c, ports | {p: _SET_ONCE for p in paths}, paths))
+    stops = {f.agent for f in getattr(sc, "failures", ()) if f.mode is FailureMode.MOTOR_STOP}
     shared = [a for a in sc.agents if a.plant is None]
     if shared:
-        role = _plant_role("plant.fmu", sc.plant, any(a.yaw != 0.0 for a in shared), "plant")
+        role = _plant_role("plant.fmu", sc.plant, any(a.yaw != 0.0 for a in shared), "plant",
+                           any(a.name in stops for a in shared))
         roles += [role] if role else []
     for k, agent in enumerate(sc.agents):
         if agent.plant is not None:
             role = _plant_role(f"agents[{k}].plant.fmu", agent.plant, agent.yaw != 0.0,
-                               f"agents[{k}].plant")
+                               f"agents[{k}].plant", agent.name in stops)
             roles += [role] if role else []
     return roles
 
@@ -126,6 +131,8 @@ def _interface(role: _Role, info: FmuInfo) -> Found:
             where = role.parameter_paths.get(port, f"{role.where}.ports")
             if port in _INITIAL_STATE or port == "init_yaw":
                 problem += " (a third-party plant must map init_pos.*, init_vel.* and init_yaw)"
+            elif port == MOTOR_INPUT:
+                problem += " (a failure with mode = 'motor-stop' sets it to 1)"
         yield where, problem
 
 
