@@ -13,6 +13,7 @@ from scenario_fmus import PLANT_VARS, write_fmu
 
 from niswarm.models import PlantKind, plant_spec
 from niswarm.orchestrator import Results, loads_scenario, run_scenario, validate_scenario
+from niswarm.orchestrator.cli import main
 from niswarm.orchestrator.master import RunStatus, StatusKind
 from niswarm.orchestrator.scenario import certify
 from niswarm.viz import resample
@@ -325,3 +326,35 @@ def test_a_completed_status_with_a_detail_names_the_failures():
     assert str(RunStatus(StatusKind.COMPLETED, steps_completed=3)) == "completed"
     assert str(RunStatus(StatusKind.COMPLETED, "cf2 land at t = 1 s")) == (
         "completed with failures: cf2 land at t = 1 s")
+
+
+def test_check_certifies_the_graphs_the_failures_leave(tmp_path, capsys):
+    """`niswarm check` certifies, ahead of the run, each graph the base station will be
+    left with (removals accumulate in detection order)."""
+    path = tmp_path / "exp2-failures.toml"
+    path.write_text((SCENARIOS / "exp2.toml").read_text() + """
+[[failures]]
+agent = "cf1"
+t = 30.0
+mode = "land"
+[[failures]]
+agent = "cf6"
+t = 20.0
+mode = "motor-stop"
+detection_delay = 0.5
+""")
+    assert main(["check", "--json", str(path)]) == 0  # the scenario itself is certified
+    data = json.loads(capsys.readouterr().out)
+    first, second = data["after_failures"]
+    assert (first["t_detected_s"], first["removed"]) == (20.5, ["cf6"])
+    assert (second["t_detected_s"], second["removed"]) == (30.0, ["cf1", "cf6"])
+    exp2 = _exp2(duration=40.0)
+    assert first["certificate"] == json.loads(json.dumps(certify(
+        loads_scenario(_without(exp2, {"cf6"})).scenario).to_dict()))
+    assert second["certificate"] == json.loads(json.dumps(certify(
+        _reduced_scenario(exp2, {"cf1", "cf6"})).to_dict()))
+    assert not second["certificate"]["ok"]
+    main(["check", str(path)])
+    text = capsys.readouterr().out
+    assert f"{path} without cf6 (removed at t = 20.5 s)" in text
+    assert "✗ Assumption 1: group 'A': no agent is pinned to a target" in text

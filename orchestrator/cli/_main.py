@@ -46,14 +46,25 @@ def _cmd_validate(args: argparse.Namespace) -> int:
 
 
 def _cmd_check(args: argparse.Namespace) -> int:
+    from ..master._failures import certify_remaining, planned_removals
     from ..scenario._certify import certify, format_certificate
 
     loaded = load_scenario(args.scenario, allow_unstable=True)  # check says why it is unstable
     cert = certify(loaded.scenario)
+    after = [(t, removed, certify_remaining(loaded.scenario, topology) if topology else None)
+             for t, removed, topology in planned_removals(loaded.scenario)]
     if args.json:
-        print(json.dumps(cert.to_dict(), indent=2))
+        data = cert.to_dict()
+        if after:  # the graphs left by [[failures]], certified ahead of the run
+            data["after_failures"] = [{"t_detected_s": t, "removed": list(removed),
+                                       "certificate": c.to_dict() if c else None}
+                                      for t, removed, c in after]
+        print(json.dumps(data, indent=2))
     else:
         print(format_certificate(cert, title=str(args.scenario)))
+        for t, removed, c in after:
+            title = f"{args.scenario} without {', '.join(removed)} (removed at t = {t:g} s)"
+            print("\n" + (format_certificate(c, title=title) if c else f"{title}: no agent remains"))
     return 0 if cert.ok else 1
 
 

@@ -52,7 +52,7 @@ from ..scenario._graph import scenario_controller
 from ._structure import SystemStructure
 
 __all__ = ["LANDING_POSITION_GAIN", "LANDING_VELOCITY_GAIN", "AgentFailures", "FailureEvent",
-           "certify_remaining", "remaining_topology"]
+           "certify_remaining", "planned_removals", "remaining_topology"]
 
 LANDING_POSITION_GAIN = 1.0  # k_p [1/s]: desired descent velocity per metre to go
 LANDING_VELOCITY_GAIN = 4.0  # k_v [1/s]: acceleration per m/s of velocity error
@@ -96,6 +96,24 @@ def certify_remaining(scenario: Scenario, topology: Topology) -> Certificate:
     scenario's communication step, η) of the scenario's controller on ``topology``."""
     return certificate(controller=scenario_controller(scenario), sigma=scenario.controller.sigma,
                        topology=topology, step=scenario.simulation.communication_step)
+
+
+def planned_removals(scenario: Scenario) -> list[tuple[float, tuple[str, ...], Topology | None]]:
+    """What the base station will remove, in detection order: (detection time [s], every
+    agent removed by then, the remaining topology or None when none remains), one entry
+    per distinct detection time inside the run (what ``niswarm check`` certifies ahead)."""
+    from ..scenario._graph import scenario_topology
+
+    sim = scenario.simulation
+    t_end = sim.start_time + sim.duration
+    times = sorted({f.t + f.detection_delay for f in scenario.failures
+                    if f.t + f.detection_delay <= t_end + 1e-9 * max(1.0, abs(t_end))})
+    topology = scenario_topology(scenario)
+    out = []
+    for t in times:
+        removed = {f.agent for f in scenario.failures if f.t + f.detection_delay <= t}
+        out.append((t, tuple(sorted(removed)), remaining_topology(topology, removed)))
+    return out
 
 
 def _embedded(matrix: sp.csr_array, rows: NDArray[np.intp], cols: NDArray[np.intp] | None,
