@@ -230,7 +230,7 @@ def test_cli_build_and_info(tmp_path: Path, capsys: pytest.CaptureFixture[str]) 
     assert "u.x <- xi.x" in text and "sigma [1] = 20" in text
     info = inspect_fmu(tmp_path / "double_integrator.fmu")
     assert [p.name for p in info.inputs] == ["a_cmd.x", "a_cmd.y", "a_cmd.z", "yaw_cmd",
-                                            "wind.x", "wind.y", "wind.z"]
+                                            "wind.x", "wind.y", "wind.z", "motors_off"]
     assert info.platforms == ("linux64",)
     assert _cli(["fmus", "info", str(tmp_path / "missing.fmu")]) == 1
 
