@@ -14,6 +14,7 @@ from scenario_fmus import PLANT_VARS, write_fmu
 from niswarm.models import PlantKind, plant_spec
 from niswarm.orchestrator import Results, loads_scenario, run_scenario, validate_scenario
 from niswarm.orchestrator.cli import main
+from niswarm.orchestrator.export import unexportable
 from niswarm.orchestrator.master import RunStatus, StatusKind
 from niswarm.orchestrator.scenario import certify
 from niswarm.viz import resample
@@ -358,3 +359,9 @@ detection_delay = 0.5
     text = capsys.readouterr().out
     assert f"{path} without cf6 (removed at t = 20.5 s)" in text
     assert "✗ Assumption 1: group 'A': no agent is pinned to a target" in text
+
+
+def test_export_refuses_failures_by_name():
+    data = _exp2(failures=[{"agent": "cf6", "t": T_FAIL, "mode": "land"}])
+    (reason,) = unexportable(loads_scenario(data).scenario)
+    assert reason.startswith("failures (cf6): ")

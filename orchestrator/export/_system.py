@@ -151,6 +151,10 @@ def unexportable(scenario: Scenario) -> list[str]:
     if scenario.estimator.kind is not EstimatorKind.NONE:
         reasons.append(f"estimator.kind = {scenario.estimator.kind.value}: the position "
                        "estimator runs in niswarm's master; the base-station FMU has none")
+    if scenario.failures:
+        names = ", ".join(f.agent for f in scenario.failures)
+        reasons.append(f"failures ({names}): the failure commands and the graph switched at "
+                       "detection run in niswarm's master; the base-station FMU has one graph")
     return reasons
 
 
