@@ -204,7 +204,11 @@ class AgentFailures:
         if topology is None:
             return out | {"ok": False, "assumptions_broken": [], "certificate": None,
                           "problems": ["no agent remains"]}
-        cert = certify_remaining(s.scenario, topology)
+        try:
+            cert = certify_remaining(s.scenario, topology)
+        except (ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:  # the run goes on
+            return out | {"ok": False, "assumptions_broken": [], "certificate": None,
+                          "problems": [f"the certificate cannot be computed: {exc}"]}
         return out | {"ok": cert.ok, "assumptions_broken": _broken(cert),
                       "problems": list(cert.problems()),
                       "spectral_radius": cert.sampled.spectral_radius,
