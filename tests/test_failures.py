@@ -365,3 +365,20 @@ def test_export_refuses_failures_by_name():
     data = _exp2(failures=[{"agent": "cf6", "t": T_FAIL, "mode": "land"}])
     (reason,) = unexportable(loads_scenario(data).scenario)
     assert reason.startswith("failures (cf6): ")
+
+
+def test_errors_are_measured_against_the_formation_centre_of_the_remaining_graph():
+    """Group A pinned to T1 at cf1 and to T2 at cf2: its centre is η r with
+    η = -L_AA^-1 L_Aτ; once cf2 is removed, cf1 and cf3 follow T1 alone (η = (1, 0, 0))."""
+    data = _exp2(plant="double-integrator", failures=[
+        {"agent": "cf2", "t": 10.0, "mode": "land", "detection_delay": 0.0}])
+    data["graph"]["pins"][1]["agent"] = "cf2"  # T2 -> cf2 instead of cf1
+    rec = run_scenario(loads_scenario(data)).recording
+    L, Lt = _dense(data, set())
+    eta = -np.linalg.solve(L[:3, :3], Lt[:3])
+    assert not np.allclose(eta[0], [1.0, 0.0, 0.0])  # T2 pulls the centre before
+    before, after = slice(0, 1000), slice(1000, None)
+    assert np.allclose(rec.c[before, :3], np.einsum("ik,nkd->nid", eta, rec.r[before]), atol=1e-12)
+    for i in (0, 2):
+        assert np.allclose(rec.c[after, i], rec.r[after, 0], atol=1e-12)
+    assert np.array_equal(rec.e, rec.y - rec.h - rec.c)
