@@ -17,7 +17,7 @@ from niswarm.orchestrator.cli import main
 from niswarm.orchestrator.export import unexportable
 from niswarm.orchestrator.master import RunStatus, StatusKind
 from niswarm.orchestrator.scenario import certify
-from niswarm.viz import resample
+from niswarm.viz import figure_errors, resample
 
 H = 0.01  # [s] exp2's communication step
 T_FAIL, DELAY = 20.0, 0.5  # [s]
@@ -382,3 +382,12 @@ def test_errors_are_measured_against_the_formation_centre_of_the_remaining_graph
     for i in (0, 2):
         assert np.allclose(rec.c[after, i], rec.r[after, 0], atol=1e-12)
     assert np.array_equal(rec.e, rec.y - rec.h - rec.c)
+
+
+def test_the_error_plot_ends_a_failed_agents_line_at_its_failure(quad_runs):
+    _, _, _, out = quad_runs
+    fig = figure_errors(Results(out).recording)
+    lines = {line.get_gid(): line for line in fig.axes[0].get_lines()}
+    t6 = lines["err:cf6"].get_xdata()
+    assert t6[-1] == pytest.approx(T_FAIL - H) and lines["err:cf5"].get_xdata()[-1] == pytest.approx(22.0)
+    assert lines["failed:cf6"].get_xdata()[0] == t6[-1] and "failed:cf5" not in lines

@@ -85,9 +85,17 @@ def _norm_figure(recording: Recording, values: NDArray[np.float64], *, ylabel: s
     fig = Figure(figsize=(7.0, 4.0), layout="constrained")
     ax = fig.add_subplot()
     norms = np.linalg.norm(values, axis=-1)
+    failed = recording.failed_at if recording.failed_at is not None else np.full(recording.m, np.nan)
     for i in range(recording.m):
-        ax.plot(recording.t, norms[:, i], label=_agent_label(recording, i), gid=f"{gid}:{recording.agents[i]}",
-                **_agent_style(recording, i))
+        # a failed agent's line ends at its failure, marked x (its error after means nothing)
+        upto = recording.t < failed[i] if np.isfinite(failed[i]) else slice(None)
+        label = _agent_label(recording, i) + (" failed" if np.isfinite(failed[i]) else "")
+        line, = ax.plot(recording.t[upto], norms[upto, i], label=label,
+                        gid=f"{gid}:{recording.agents[i]}", **_agent_style(recording, i))
+        if np.isfinite(failed[i]) and np.any(upto):
+            last = int(np.flatnonzero(upto)[-1])
+            ax.plot(recording.t[last], norms[last, i], marker="x", markersize=8, color=line.get_color(),
+                    linestyle="none", gid=f"failed:{recording.agents[i]}")
     ax.set_xlabel("t [s]")
     ax.set_ylabel(ylabel)
     ax.set_xlim(recording.t[0], recording.t[-1])
