@@ -403,3 +403,27 @@ def test_topology_axis_gives_connected_pinned_groups(tmp_path):
             assert any(p.agent in members for p in sc.graph.pins)
         assert min(np.linalg.eigvalsh(b).min() for b in diagonal_blocks(scenario_topology(sc))) > 1e-9
         assert certify(sc).assumptions.ok
+
+
+def test_a_failed_agent_does_not_make_a_case_diverge(cluster, tmp_path):
+    """cf6 falls at 20 s (exp2_failure.toml): 2 s later it is 20 m below its slot, which
+    would exceed divergence_m = 10; excluded after its failure, the cases complete and
+    max_e_m is the remaining agents' worst error."""
+    text = f"""
+name = "fail"
+seed = 0
+scenario = "{SCENARIOS / 'exp2_failure.toml'}"
+seeds = "base"
+[overrides]
+"plant.model" = "double-integrator"
+"simulation.duration" = 22.0
+"outputs.csv" = false
+[[axes]]
+path = "failures[0].detection_delay"
+values = [0.0, 0.5]
+"""
+    result = run_sweep(load_sweep(_write(tmp_path, text)), tmp_path / "out",
+                       scheduler=cluster.scheduler_address)
+    table = read_table(result.out_dir)
+    assert table["status"] == ["completed", "completed"]
+    assert max(table["max_e_m"]) < 1.0  # the initial error (0.79 m), not cf6's fall

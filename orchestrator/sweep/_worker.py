@@ -129,6 +129,9 @@ def _max_error(result: RunResult) -> float:
     if rec is None or not rec.t.size:
         return float("nan")
     e = np.linalg.norm(rec.e, axis=2)
+    if rec.failed_at is not None:  # a failed agent (it falls) is out of the run's figures
+        until = np.where(np.isnan(rec.failed_at), np.inf, rec.failed_at)
+        e = np.where(rec.t[:, None] < until[None, :], e, 0.0)
     return float(np.max(e)) if np.isfinite(e).all() else float("inf")
 
 
