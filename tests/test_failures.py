@@ -15,7 +15,7 @@ from niswarm.models import PlantKind, plant_spec
 from niswarm.orchestrator import Results, loads_scenario, run_scenario, validate_scenario
 from niswarm.orchestrator.cli import main
 from niswarm.orchestrator.export import unexportable
-from niswarm.orchestrator.master import RunStatus, StatusKind
+from niswarm.orchestrator.master import AlgorithmKind, RunStatus, StatusKind
 from niswarm.orchestrator.scenario import certify
 from niswarm.viz import figure_errors, resample
 
@@ -391,3 +391,18 @@ def test_the_error_plot_ends_a_failed_agents_line_at_its_failure(quad_runs):
     t6 = lines["err:cf6"].get_xdata()
     assert t6[-1] == pytest.approx(T_FAIL - H) and lines["err:cf5"].get_xdata()[-1] == pytest.approx(22.0)
     assert lines["failed:cf6"].get_xdata()[0] == t6[-1] and "failed:cf5" not in lines
+
+
+def test_the_jacobi_master_handles_failures_too():
+    """Under the Jacobi algorithm (u read before xi is written) group A is again bit for
+    bit the run without the failure, and the base station switches graphs at 20.5 s."""
+    data = _exp2(plant="double-integrator", failures=[
+        {"agent": "cf6", "t": T_FAIL, "mode": "motor-stop", "detection_delay": DELAY}])
+    base = run_scenario(loads_scenario(_exp2(plant="double-integrator")), algorithm=AlgorithmKind.JACOBI)
+    run = run_scenario(loads_scenario(data), algorithm=AlgorithmKind.JACOBI)
+    assert run.status.kind is StatusKind.COMPLETED and run.run_info["failures"][0]["ok"]
+    assert np.array_equal(base.recording.y[:, :3], run.recording.y[:, :3])
+    rec, reduced = run.recording, _dense(data, {"cf6"})
+    for k in (K_DETECT, K_DETECT + 1, rec.n - 1):  # Jacobi: xi(t_k) from y(t_{k-1})
+        want = reduced[0] @ (rec.y[k - 1] - rec.h[k]) + reduced[1] @ rec.r[k]
+        assert np.abs(rec.xi[k] - want).max() < 1e-12
