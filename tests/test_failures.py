@@ -406,3 +406,18 @@ def test_the_jacobi_master_handles_failures_too():
     for k in (K_DETECT, K_DETECT + 1, rec.n - 1):  # Jacobi: xi(t_k) from y(t_{k-1})
         want = reduced[0] @ (rec.y[k - 1] - rec.h[k]) + reduced[1] @ rec.r[k]
         assert np.abs(rec.xi[k] - want).max() < 1e-12
+
+
+def test_a_landing_quadcopter_descends_at_its_speed_limit_to_the_ground():
+    data = _exp2(failures=[{"agent": "cf6", "t": 15.0, "mode": "land", "detection_delay": 0.2,
+                            "landing_speed": 0.25}])
+    run = run_scenario(loads_scenario(data))
+    rec, k0 = run.recording, 1500
+    y = rec.y[k0:, 5]
+    speed = np.linalg.norm(np.diff(y, axis=0), axis=1) / H
+    assert speed.max() < 0.25 * 1.02  # the speed limit, up to the inner loop's lag
+    assert np.abs(y[:, :2] - y[0, :2]).max() < 0.05  # it comes down where it was
+    entry = run.metrics["failures"][0]
+    # 1 m at 0.25 m/s, then the exponential approach of the cascade (pole -1 rad/s) to 1 cm
+    assert 4.0 < entry["t_ground_s"] - 15.0 < 8.0 and entry["ground_speed_m_s"] < 0.05
+    assert 0.0 < y[-1, 2] < 0.01  # on (just above) the ground, hovering: no ground model
