@@ -421,3 +421,38 @@ def test_a_landing_quadcopter_descends_at_its_speed_limit_to_the_ground():
     # 1 m at 0.25 m/s, then the exponential approach of the cascade (pole -1 rad/s) to 1 cm
     assert 4.0 < entry["t_ground_s"] - 15.0 < 8.0 and entry["ground_speed_m_s"] < 0.05
     assert 0.0 < y[-1, 2] < 0.01  # on (just above) the ground, hovering: no ground model
+
+
+def test_a_failure_run_equals_the_exact_sampled_loop_with_the_graph_switched():
+    """Double integrators, cf6's motors stop at 20 s, removed at 20.5 s: the co-simulation
+    equals the exact sampled-data loop (ZOH plant and controller, integrated here) in which
+    cf6's command becomes (0, 0, -g) at 20 s and the base station's matrices switch to the
+    reduced graph at 20.5 s (1e-6 m: the FMUs' RK4 at 1 ms on the controller)."""
+    from scipy.linalg import expm
+
+    from niswarm.orchestrator.scenario import ScenarioSignals, scenario_realisation
+
+    data = _exp2(plant="double-integrator", failures=[
+        {"agent": "cf6", "t": T_FAIL, "mode": "motor-stop", "detection_delay": DELAY}])
+    loaded = loads_scenario(data)
+    rec = run_scenario(loaded).recording
+    sc = loaded.scenario
+    N, sigma = scenario_realisation(sc), sc.controller.sigma
+    A, B, C, D = (np.atleast_2d(np.asarray(M, dtype=float)) for M in (N.A, N.B, N.C, N.D))
+    nc = A.shape[0]
+    aug = expm(np.block([[A, B], [np.zeros((1, nc + 1))]]) * H)
+    Ad, Bd = aug[:nc, :nc], aug[:nc, nc:]
+    signals = ScenarioSignals.from_scenario(sc)
+    full, reduced = _dense(data, set()), _dense(data, {"cf6"})
+    p = np.array([a["position"] for a in data["agents"]], dtype=float)  # cf1..cf6: group order
+    v, xc = np.zeros((6, 3)), np.zeros((6, nc, 3))
+    for k in range(rec.n):
+        assert np.abs(rec.y[k] - p).max() < 1e-6, k
+        t = np.array([k * H])
+        L, Lt = full if k < K_DETECT else reduced
+        xi = L @ (p - signals.formation(t)[0]) + Lt @ signals.targets(t)[0]
+        u = sigma * (np.einsum("c,mcd->md", C[0], xc) + D[0, 0] * xi)
+        if k >= K_FAIL:
+            u[5] = (0.0, 0.0, -G)
+        p, v = p + H * v + H**2 / 2 * u, v + H * u
+        xc = np.einsum("ij,mjd->mid", Ad, xc) + Bd[None, :, :] * xi[:, None, :]
