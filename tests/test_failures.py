@@ -187,9 +187,15 @@ def test_the_motors_really_stop(quad_runs):
     fall = -g * dt**2 / 2 + thrust[0].sum() / mass * (tau * dt - tau**2 * (1 - np.exp(-dt / tau)))
     v_f = (z[1] - z[0] - fall[1]) / dt[1]
     assert np.abs(z - (z[0] + v_f * dt + fall)).max() < 1e-6
+    # when it reaches z = 1 cm (GROUND_TOLERANCE) by that law, on a 1 ms grid, and how fast
+    fine = np.arange(0.0, 2.0, 1e-3)
+    decay = thrust[0].sum() / mass * tau
+    z_fine = z[0] + v_f * fine - g * fine**2 / 2 + decay * (fine - tau * (1 - np.exp(-fine / tau)))
+    hit = fine[np.argmax(z_fine <= 0.01)]
     entry = failed.metrics["failures"][0]
-    assert 20.44 <= entry["t_ground_s"] <= 20.48  # sqrt(2 z_f / g) = 0.45 s from 1 m
-    assert entry["ground_speed_m_s"] == pytest.approx(np.sqrt(2 * g * rec.y[K_FAIL, 5, 2]), rel=0.02)
+    assert T_FAIL + hit <= entry["t_ground_s"] < T_FAIL + hit + H + 1e-9  # the next sample
+    v_hit = v_f - g * hit + decay * (1 - np.exp(-hit / tau))
+    assert entry["ground_speed_m_s"] == pytest.approx(abs(v_hit), rel=0.03)  # backward difference
 
 
 def test_group_b_is_recertified_at_the_detection(quad_runs):
@@ -253,7 +259,8 @@ def test_group_metrics_exclude_the_failed_agent_after_its_failure(quad_runs):
     # cf6 is metres below its slot at the end but sets no worst case: the swarm settles
     # again after the disturbance cf6 causes until its removal
     assert e[-1, 5] > 10.0 and e[-1, :5].max() < 0.05
-    assert 20.5 < failed.metrics["segments"][0]["settle_time_s"]["0.05"] < 22.0
+    settle = failed.metrics["segments"][0]["settle_time_s"]["0.05"]
+    assert settle is not None and 20.5 < settle < 22.0
 
 
 @pytest.fixture(scope="module")
