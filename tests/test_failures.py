@@ -166,12 +166,27 @@ def test_the_base_station_uses_cf6_until_its_detection_then_the_reduced_graph(qu
     # the two graphs do disagree while cf6 falls (so the check above can fail)
     gap = max(np.abs(xi(k, full) - xi(k, reduced)).max() for k in range(K_FAIL, K_DETECT))
     assert gap > 0.5
-    assert rec.y[K_DETECT, 5, 2] < rec.y[K_FAIL, 5, 2] - 0.9  # it fell 0.9 m and more
+    assert rec.y[K_DETECT, 5, 2] < rec.y[K_FAIL, 5, 2] - 0.8  # it fell 0.8 m and more
+
+
+def _fall(t: np.ndarray, *, d: float, g: float, a0: float, tau: float) -> tuple[np.ndarray, ...]:
+    """The vertical fall v' = -g + a0 e^(-t/tau) - d v from z = 0: (displacement per unit
+    initial velocity, displacement from rest, velocity per unit initial velocity,
+    velocity from rest), closed form (d = 0: no drag)."""
+    decay = np.exp(-t / tau)
+    if d == 0.0:
+        return (t, -g * t**2 / 2 + a0 * tau * (t - tau * (1 - decay)), np.ones_like(t),
+                -g * t + a0 * tau * (1 - decay))
+    damp = np.exp(-d * t)
+    k = a0 / (d - 1 / tau)
+    return ((1 - damp) / d, -g / d * (t - (1 - damp) / d) + k * (tau * (1 - decay) - (1 - damp) / d),
+            damp, -g / d * (1 - damp) + k * (decay - damp))
 
 
 def test_the_motors_really_stop(quad_runs):
     """After 20 s cf6's thrusts decay as T(t_f) exp(-(t - t_f)/motor_tau) (the motor lag
-    with a zero command), and its height follows the fall under that decaying thrust."""
+    with a zero command), and its height follows the fall under that decaying thrust and
+    the vertical rotor drag."""
     _, failed, _, _ = quad_runs
     rec = failed.recording
     p = plant_spec(PlantKind.QUADCOPTER).parameter_defaults
@@ -181,20 +196,19 @@ def test_the_motors_really_stop(quad_runs):
     expected = thrust[0] * np.exp(-dt / tau)[:, None]
     assert np.abs(thrust - expected).max() < 1e-4 * thrust[0].max()  # RK4 at 1 ms on e^(-t/tau)
     assert np.all(rec.u[K_FAIL:, 5] == 0.0)  # the recorded command is the motors' zero
-    # z = z_f + v_f t - g t^2 / 2 + (T/m) (tau t - tau^2 (1 - e^(-t/tau))), tilt neglected;
-    # v_f from the first step
+    # z'' = -g + (T/m) e^(-t/tau) - d z' (tilt neglected, d = drag_z): z = z_f + v_f A(t) + F(t)
+    d, a0 = p.get("drag_z", 0.0), thrust[0].sum() / mass
     z = rec.y[K_FAIL:K_FAIL + 40, 5, 2]
-    fall = -g * dt**2 / 2 + thrust[0].sum() / mass * (tau * dt - tau**2 * (1 - np.exp(-dt / tau)))
-    v_f = (z[1] - z[0] - fall[1]) / dt[1]
-    assert np.abs(z - (z[0] + v_f * dt + fall)).max() < 1e-6
+    free, forced, _, _ = _fall(dt, d=d, g=g, a0=a0, tau=tau)
+    v_f = (z[1] - z[0] - forced[1]) / free[1]  # from the first step
+    assert np.abs(z - (z[0] + v_f * free + forced)).max() < 1e-6
     # when it reaches z = 1 cm (GROUND_TOLERANCE) by that law, on a 1 ms grid, and how fast
     fine = np.arange(0.0, 2.0, 1e-3)
-    decay = thrust[0].sum() / mass * tau
-    z_fine = z[0] + v_f * fine - g * fine**2 / 2 + decay * (fine - tau * (1 - np.exp(-fine / tau)))
-    hit = fine[np.argmax(z_fine <= 0.01)]
+    free, forced, v_free, v_forced = _fall(fine, d=d, g=g, a0=a0, tau=tau)
+    j = int(np.argmax(z[0] + v_f * free + forced <= 0.01))
     entry = failed.metrics["failures"][0]
-    assert T_FAIL + hit <= entry["t_ground_s"] < T_FAIL + hit + H + 1e-9  # the next sample
-    v_hit = v_f - g * hit + decay * (1 - np.exp(-hit / tau))
+    assert T_FAIL + fine[j] <= entry["t_ground_s"] < T_FAIL + fine[j] + H + 1e-9  # the next sample
+    v_hit = v_f * v_free[j] + v_forced[j]
     assert entry["ground_speed_m_s"] == pytest.approx(abs(v_hit), rel=0.03)  # backward difference
 
 

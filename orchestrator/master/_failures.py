@@ -47,6 +47,7 @@ from niswarm.models import (
     laplacians,
 )
 
+from ..scenario._certify import agent_models
 from ..scenario._format import Failure, FailureMode, Scenario
 from ..scenario._graph import scenario_controller
 from ._structure import SystemStructure
@@ -92,10 +93,18 @@ def remaining_topology(topology: Topology, removed: set[str]) -> Topology | None
 
 
 def certify_remaining(scenario: Scenario, topology: Topology) -> Certificate:
-    """The stability certificate (Theorem 2's conditions, the sampled-data loop at the
-    scenario's communication step, η) of the scenario's controller on ``topology``."""
+    """The stability certificate of ``scenario`` flown by ``topology``'s agents only:
+    Theorem 2's conditions, the sampled-data loop at the scenario's communication step
+    (with its latency and the remaining agents' plant models, as ``certify``), η."""
+    kept = set(topology.agents)
+    groups = tuple(g.model_copy(update={"agents": tuple(a for a in g.agents if a in kept)})
+                   for g in scenario.groups if any(a in kept for a in g.agents))
+    remaining = scenario.model_copy(update={  # only read for the agents' plant models
+        "agents": tuple(a for a in scenario.agents if a.name in kept), "groups": groups})
     return certificate(controller=scenario_controller(scenario), sigma=scenario.controller.sigma,
-                       topology=topology, step=scenario.simulation.communication_step)
+                       topology=topology, step=scenario.simulation.communication_step,
+                       agents=agent_models(remaining),
+                       delay_steps=scenario.measurement.delay_steps)
 
 
 def planned_removals(scenario: Scenario) -> list[tuple[float, tuple[str, ...], Topology | None]]:
