@@ -50,8 +50,8 @@ def test_agent_model_is_the_linearised_casadi_model(overrides: dict) -> None:
     p = params.values()
     f = model.ode(x, u, p)
     x0 = np.asarray(model.init(p), float).ravel()
-    A = np.asarray(ca.Function("A", [x, u], [ca.jacobian(f, x)])(x0, np.zeros(7)), float)
-    B = np.asarray(ca.Function("B", [x, u], [ca.jacobian(f, u)])(x0, np.zeros(7)), float)
+    A = np.asarray(ca.Function("A", [x, u], [ca.jacobian(f, x)])(x0, np.zeros(len(model.inputs))), float)
+    B = np.asarray(ca.Function("B", [x, u], [ca.jacobian(f, u)])(x0, np.zeros(len(model.inputs))), float)
     w = np.logspace(-1, 2.5, 40)
     agent = quadcopter_agent(params)
     for axis, ss in ((0, agent.horizontal), (1, agent.horizontal), (2, agent.vertical)):
