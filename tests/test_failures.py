@@ -477,3 +477,9 @@ def test_a_failure_run_equals_the_exact_sampled_loop_with_the_graph_switched():
             u[5] = (0.0, 0.0, -G)
         p, v = p + H * v + H**2 / 2 * u, v + H * u
         xc = np.einsum("ij,mjd->mid", Ad, xc) + Bd[None, :, :] * xi[:, None, :]
+
+
+def test_failures_are_refused_in_decentralised_mode():
+    data = _exp2(failures=[{"agent": "cf6", "t": T_FAIL, "mode": "land"}])
+    data["communication"] = {"mode": "decentralised"}
+    assert [p.path for p in validate_scenario(data)] == ["failures"]

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 
-from ._format import LANDING_SPEED, FailureMode, Scenario
+from ._format import LANDING_SPEED, CommunicationMode, FailureMode, Scenario
 
 __all__ = ["failure_problems"]
 
@@ -26,6 +26,10 @@ def failure_problems(sc: Scenario) -> Found:
     communication point (a detection after the end is allowed: the agent is then never
     removed); ``landing_speed`` belongs to ``mode = "land"``.
     """
+    communication = getattr(sc, "communication", None)
+    if sc.failures and communication is not None and communication.mode is CommunicationMode.DECENTRALISED:
+        yield ("failures", "are not supported with communication.mode = 'decentralised' yet: the "
+               "per-link network does not remove a failed agent (use the base station)")
     sim = sc.simulation
     t0, t_end, h = sim.start_time, sim.start_time + sim.duration, sim.communication_step
     agents = {a.name for a in sc.agents}
