@@ -31,7 +31,14 @@ from typing import TYPE_CHECKING, NamedTuple, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from niswarm.models import ATTITUDE_OUTPUTS, COMMAND_INPUTS, POSITION_OUTPUTS, THRUST_OUTPUTS, WIND_INPUTS
+from niswarm.models import (
+    ATTITUDE_OUTPUTS,
+    COMMAND_INPUTS,
+    MOTOR_INPUT,
+    POSITION_OUTPUTS,
+    THRUST_OUTPUTS,
+    WIND_INPUTS,
+)
 
 from ._algorithm import Algorithm, AlgorithmKind, JacobiAlgorithm, SequentialAlgorithm
 from ._batch import (
@@ -45,6 +52,7 @@ from ._batch import (
     StepBatch,
     callable_from_c,
 )
+from ._failures import AgentFailures
 from ._guards import check_positions
 from ._interrupt import interrupt_reason
 from ._proxy import SlaveFactory
@@ -92,13 +100,16 @@ class StatusKind(enum.StrEnum):
 @dataclass(frozen=True, slots=True)
 class RunStatus:
     """How a run ended: ``kind``, a ``detail`` naming the instance and time, and the
-    number of communication steps completed."""
+    number of communication steps completed.  A completed run's ``detail`` lists its
+    agent failures (``completed with failures: cf6 motor-stop at t = 20 s, ...``)."""
 
     kind: StatusKind
     detail: str = ""
     steps_completed: int = 0
 
     def __str__(self) -> str:
+        if self.kind is StatusKind.COMPLETED and self.detail:
+            return f"completed with failures: {self.detail}"
         return f"{self.kind.value}: {self.detail}" if self.detail else self.kind.value
 
 
@@ -282,6 +293,8 @@ class Execution:
             ``canBeInstantiatedOnlyOncePerProcess``; at most one per agent.
         wind: the air velocity written to every plant with its command (None: the plants'
             ``wind`` inputs keep their start value, still air).
+        failures: the run's agent failures (None: none; see ``_failures.py``): they switch
+            the graph and replace failed agents' commands, on the Python path.
         links: decentralised mode: each agent's xi from its own (measured) position and
             its neighbours' messages over these links (None: the base station's
             xi = L_f y + b).
@@ -295,12 +308,15 @@ class Execution:
                  observers: Sequence[Observer] = (),
                  manipulators: Sequence[Manipulator] = (),
                  loop: LoopPath | None = None, threads: int = 1,
-                 wind: WindSource | None = None, links: LinkNetwork | None = None) -> None:
+                 wind: WindSource | None = None, links: LinkNetwork | None = None,
+                 failures: AgentFailures | None = None) -> None:
         if not (isinstance(threads, int) and threads >= 1):
             raise ValueError(f"'threads' must be an integer >= 1 (got {threads!r})")
         self.structure = structure
         self.wind = wind
         self.links = links
+        self.failures = failures
+        self._L_f, self._L_tau = structure.L_f, structure.L_tau  # the graph in force
         self.requested_threads = threads
         self._threads, self._threads_reason = 1, "one thread requested"
         self.requested_loop = LoopPath(loop) if loop is not None else None
@@ -425,6 +441,8 @@ class Execution:
             self._sensor_out = RealBatch(lib, RealCall.GET, plants,
                                          [p.block(self._sensor_names) for p in plants])
         self._step = StepBatch(lib, self.slaves)
+        self._motors_off = ({i: self._plants[i].block([MOTOR_INPUT])  # resolved before the run
+                             for i in self.failures.motor_agents()} if self.failures else {})
         self._extra = _read_only(self._plant_out.values[:, 3:])  # its buffer is never reallocated
         self._path, self._path_reason = self._choose_path(lib)
         if self._path is not LoopPath.PYTHON:
@@ -476,6 +494,8 @@ class Execution:
             return LoopPath.PYTHON, "the wind field runs in Python"
         if self.links is not None:
             return LoopPath.PYTHON, "decentralised mode: the per-link messages run in Python"
+        if self.failures is not None:
+            return LoopPath.PYTHON, "agent failures switch the graph and the commands in Python"
         if type(self.algorithm) not in (SequentialAlgorithm, JacobiAlgorithm):
             return LoopPath.PYTHON, f"algorithm {type(self.algorithm).__name__} runs in Python"
         blocks = all(callable(getattr(o, "on_block", None)) for o in self.observers)
@@ -490,7 +510,8 @@ class Execution:
         every manipulator in order makes the measured positions."""
         self._plant_out(self.structure.time(self._k))
         self._y[:] = self._plant_out.values[:, :3]
-        check_positions(self._y, bound=self.structure.scenario.simulation.position_bound,
+        guarded = self._y if self.failures is None else self.failures.guarded(self._k, self._y)
+        check_positions(guarded, bound=self.structure.scenario.simulation.position_bound,
                         agents=self.structure.agents, plants=self._plants,
                         time=self.structure.time(self._k))
         self._y_measured = self._y
@@ -529,9 +550,16 @@ class Execution:
                            self.structure.time(self._k), _U_NOT_FINITE)
 
     def write_u(self) -> None:
-        """u_i to every plant, one batched call (and the wind, when there is one)."""
+        """u_i to every plant, one batched call (and the wind, when there is one); failed
+        agents get their failure's command (and ``motors_off``)."""
+        if self.failures is not None:
+            self.failures.command(self._k, self._y, self._u)
         self._plant_in.values[:] = self._u
         self._plant_in(self.structure.time(self._k))
+        if self.failures is not None:
+            for i in self.failures.stopping(self._k):
+                self._motors_off[i].values[:] = 1.0
+                self._plants[i].set_block(self._motors_off[i])
         if self._wind_in is not None:
             self._wind_in.values[:] = self.wind.velocity(self._k)
             self._wind_in(self.structure.time(self._k))
@@ -541,6 +569,9 @@ class Execution:
         precomputed for a chunk of steps (it does not depend on the plants); y is the
         measured position.  In decentralised mode each agent's own measured position and
         the messages its links deliver (:class:`~niswarm.orchestrator.master.LinkNetwork`)."""
+        if self.failures is not None and self.failures.update_graph(k):
+            self._L_f, self._L_tau = self.failures.L_f, self.failures.L_tau
+            self._chunk_b = self._chunk_b[:0]  # b_k from the new graph on
         j = k - self._chunk_start
         if not 0 <= j < len(self._chunk_b):
             self._load_chunk(k)
@@ -550,14 +581,17 @@ class Execution:
         if self.links is not None:
             self.links.xi(k, self._y_measured, self._chunk_b[j], out=self._xi)
             return
-        np.add(self.structure.L_f @ self._y_measured, self._chunk_b[j], out=self._xi)
+        np.add(self._L_f @ self._y_measured, self._chunk_b[j], out=self._xi)
 
     def _load_chunk(self, k: int) -> None:
         s = self.structure
-        ks = np.arange(k, min(k + _CHUNK, s.n_steps + 1))
+        end = min(k + _CHUNK, s.n_steps + 1)
+        if self.failures is not None:  # a chunk never spans a change of the graph
+            end = min(end, self.failures.next_switch(k))
+        ks = np.arange(k, end)
         t = s.t0 + ks * s.step  # t_k = t0 + k h, from the integer counter
         self._chunk_h, self._chunk_r = s.signals.formation(t), s.signals.targets(t)
-        self._chunk_b = _graph_offsets(s.L_f, s.L_tau, self._chunk_h, self._chunk_r)
+        self._chunk_b = _graph_offsets(self._L_f, self._L_tau, self._chunk_h, self._chunk_r)
         self._chunk_start = k
 
     def step_all(self, k: int) -> None:
@@ -689,7 +723,8 @@ class Execution:
                 self._run_python(n)
             else:
                 self._run_native(n)
-            status = RunStatus(StatusKind.COMPLETED, steps_completed=n)
+            detail = self.failures.status_detail(n) if self.failures is not None else ""
+            status = RunStatus(StatusKind.COMPLETED, detail, steps_completed=n)
         except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM inside terminate_as_interrupt
             status = RunStatus(StatusKind.INTERRUPTED, f"{interrupt_reason(exc)} at t = "
                                f"{self.structure.time(self._k):.6g} s", self._k)
