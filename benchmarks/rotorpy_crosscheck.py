@@ -173,7 +173,7 @@ class OurModel:
 
 
 def _inputs(a_cmd: tuple[float, float, float]) -> NDArray[np.float64]:
-    return np.array([*a_cmd, 0.0, 0.0, 0.0, 0.0])  # a_cmd, yaw_cmd 0, still air
+    return np.array([*a_cmd, 0.0, 0.0, 0.0, 0.0, 0.0])  # a_cmd, yaw_cmd 0, still air, motors running
 
 
 def simulate_ours(model: OurModel, x0: NDArray[np.float64], command: Command, steps: int, *,
