@@ -17,6 +17,7 @@ from niswarm.models import PlantKind, diagonal_blocks, plant_spec
 
 from ._fmus import ScenarioFmus, build_estimator_fmu, build_scenario_fmus
 from .master._algorithm import AlgorithmKind, algorithm_for
+from .master._downlink import CommandDownlink
 from .master._estimator import CommandKalmanFilter
 from .master._execution import Execution, LoopPath, Manipulator, Observer, RunStatus, StatusKind
 from .master._interrupt import terminate_as_interrupt
@@ -31,7 +32,7 @@ from .results._metrics import CommandLimits, compute_metrics
 from .results._publish import StagedRun
 from .results._recording import Recording
 from .results._writer import write_csv, write_json, write_npz
-from .scenario._format import EstimatorKind, LossModel, Plant, Radio, Scenario, Turbulence
+from .scenario._format import Downlink, EstimatorKind, LossModel, Plant, Radio, Scenario, Turbulence
 from .scenario._load import LoadedScenario, load_scenario
 from .scenario._problems import Problem, ProblemKind, ScenarioError
 from .scenario._theory import stability_problems
@@ -190,12 +191,13 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
         all_observers = [recorder, *observers] + ([Progress()] if progress else [])
         workdir = scratch / "work"
         workdir.mkdir()
-        radio = _radio_link(sc)
+        radio, downlink = _radio_link(sc), _downlink(sc, structure.m)
         onboard = _onboard_estimator(sc, structure, fmus, scratch / "estimator")
         execution = Execution(structure, workdir=workdir, algorithm=algorithm_for(algorithm),
                               observers=all_observers,
                               manipulators=_manipulators(sc, radio, onboard),
-                              wind=_wind_field(sc, structure.m), loop=loop, threads=threads)
+                              wind=_wind_field(sc, structure.m), downlink=downlink,
+                              loop=loop, threads=threads)
         wall0 = time.perf_counter()
         status = execution.run()
         wall = time.perf_counter() - wall0
@@ -211,6 +213,8 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
                 "complete": status.kind is StatusKind.COMPLETED}
             if radio is not None:
                 _add_radio(metrics, radio.statistics().summary(structure.agent_names))
+            if downlink is not None:
+                _add_downlink(metrics, downlink.statistics().summary(structure.agent_names))
             if onboard is not None:
                 metrics["estimator"] = onboard.statistics.summary()
         hashes = execution.fmu_hashes()
@@ -280,7 +284,17 @@ def _add_radio(metrics: dict[str, Any], radio: dict[str, Any]) -> None:
         group["packets_lost"] = sum(radio["agents"][a]["lost"] for a in group["agents"])
 
 
-def _loss_process(radio: Radio) -> LossProcess | None:
+def _add_downlink(metrics: dict[str, Any], downlink: dict[str, Any]) -> None:
+    """The command link's counts in ``metrics``: ``downlink`` (as ``radio``), and
+    ``commands_lost`` per group and per agent."""
+    metrics["downlink"] = downlink
+    for name, link in downlink["agents"].items():
+        metrics["agents"][name]["commands_lost"] = link["lost"]
+    for group in metrics["groups"].values():
+        group["commands_lost"] = sum(downlink["agents"][a]["lost"] for a in group["agents"])
+
+
+def _loss_process(radio: Radio | Downlink) -> LossProcess | None:
     if radio.loss is LossModel.BERNOULLI:
         return BernoulliLoss(p=radio.loss_probability)
     if radio.loss is LossModel.GILBERT_ELLIOTT:
@@ -298,6 +312,16 @@ def _radio_link(scenario: Scenario) -> RadioLink | None:
         return None
     return RadioLink(loss=_loss_process(radio), every=radio.uplink_every,
                      rng=stream_generator(scenario.seed, RandomStream.RADIO))
+
+
+def _downlink(scenario: Scenario, m: int) -> CommandDownlink | None:
+    """The scenario's command link for m agents, or None when every command arrives at
+    once (then the run is exactly the run without one)."""
+    link = scenario.radio.downlink
+    if link.loss is LossModel.NONE and link.delay_steps == 0:
+        return None
+    return CommandDownlink(agents=m, loss=_loss_process(link), delay_steps=link.delay_steps,
+                           rng=stream_generator(scenario.seed, RandomStream.DOWNLINK))
 
 
 def _with_imu_seeds(sc: Scenario) -> Scenario:

@@ -141,8 +141,10 @@ def unexportable(scenario: Scenario) -> list[str]:
                        "manipulator; the base-station FMU has no delay line")
     if scenario.radio != Radio():
         reasons.append(f"radio (loss = {scenario.radio.loss.value}, uplink_every = "
-                       f"{scenario.radio.uplink_every}): packet loss and report rate are a niswarm "
-                       "manipulator; the exported connections deliver every value")
+                       f"{scenario.radio.uplink_every}, downlink = "
+                       f"{scenario.radio.downlink.model_dump(mode='json')}): packet loss, latency "
+                       "and report rate are niswarm's master; the exported connections deliver "
+                       "every value")
     wind = scenario.wind
     if wind.turbulence is not Turbulence.NONE or any(wind.mean):
         reasons.append(f"wind (mean = {list(wind.mean)} m/s, turbulence = {wind.turbulence.value}):"

@@ -12,6 +12,7 @@ adapter.
 
 from ._algorithm import Algorithm, AlgorithmKind, JacobiAlgorithm, SequentialAlgorithm, algorithm_for
 from ._batch import BatchLibrary, LoopFailure, LoopPhase, NativeLoop, RealBatch, RealCall, StepBatch, callable_from_c
+from ._downlink import CommandDownlink
 from ._estimator import CommandKalmanFilter
 from ._execution import (
                          BlockEvent,
@@ -51,4 +52,5 @@ __all__ = [
     "bumpless_states", "dryden_filter", "plant_of", "stream_generator",
     "terminate_as_interrupt",
     "BlockEvent", "LoopFailure", "LoopPath", "LoopPhase", "NativeLoop", "callable_from_c",
+    "CommandDownlink",
 ]

@@ -26,7 +26,7 @@ import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import NamedTuple, Protocol
+from typing import TYPE_CHECKING, NamedTuple, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -40,6 +40,9 @@ from ._interrupt import interrupt_reason
 from ._proxy import SlaveFactory
 from ._slave import FmuError, FmuUnit, Slave
 from ._structure import SystemStructure
+
+if TYPE_CHECKING:
+    from ._downlink import CommandDownlink
 
 __all__ = ["BlockEvent", "Execution", "LoopPath", "Manipulator", "Measurement", "Observer",
            "RunStatus", "StartEvent", "StatusKind", "StepEvent", "WindSource"]
@@ -269,6 +272,8 @@ class Execution:
             ``canBeInstantiatedOnlyOncePerProcess``; at most one per agent.
         wind: the air velocity written to every plant with its command (None: the plants'
             ``wind`` inputs keep their start value, still air).
+        downlink: the command link: the plants get what it delivers instead of the
+            controllers' output (None: every command arrives at once).
 
     Raises:
         ValueError: ``threads`` < 1.
@@ -279,11 +284,13 @@ class Execution:
                  observers: Sequence[Observer] = (),
                  manipulators: Sequence[Manipulator] = (),
                  loop: LoopPath | None = None, threads: int = 1,
-                 wind: WindSource | None = None) -> None:
+                 wind: WindSource | None = None,
+                 downlink: CommandDownlink | None = None) -> None:
         if not (isinstance(threads, int) and threads >= 1):
             raise ValueError(f"'threads' must be an integer >= 1 (got {threads!r})")
         self.structure = structure
         self.wind = wind
+        self.downlink = downlink
         self.requested_threads = threads
         self._threads, self._threads_reason = 1, "one thread requested"
         self.requested_loop = LoopPath(loop) if loop is not None else None
@@ -448,6 +455,8 @@ class Execution:
             return LoopPath.PYTHON, "manipulators run in Python"
         if self.wind is not None:
             return LoopPath.PYTHON, "the wind field runs in Python"
+        if self.downlink is not None:
+            return LoopPath.PYTHON, "the command link (radio.downlink) runs in Python"
         if type(self.algorithm) not in (SequentialAlgorithm, JacobiAlgorithm):
             return LoopPath.PYTHON, f"algorithm {type(self.algorithm).__name__} runs in Python"
         blocks = all(callable(getattr(o, "on_block", None)) for o in self.observers)
@@ -472,6 +481,8 @@ class Execution:
     def _measure(self) -> None:
         k, t = self._k, self.structure.time(self._k)
         true, command = self._views[0], self._views[2]  # u still holds u_{k-1}
+        if self.downlink is not None:
+            command = self.downlink.applied  # what the agents applied over the last step
         sensors = None
         if self._sensor_out is not None:
             self._sensor_out(t)
@@ -501,8 +512,9 @@ class Execution:
                            self.structure.time(self._k), _U_NOT_FINITE)
 
     def write_u(self) -> None:
-        """u_i to every plant, one batched call (and the wind, when there is one)."""
-        self._plant_in.values[:] = self._u
+        """u_i to every plant, one batched call (and the wind, when there is one); with a
+        command link, what it delivers."""
+        self._plant_in.values[:] = self._u if self.downlink is None else self.downlink.deliver(self._u)
         self._plant_in(self.structure.time(self._k))
         if self._wind_in is not None:
             self._wind_in.values[:] = self.wind.velocity(self._k)

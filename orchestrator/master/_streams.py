@@ -24,6 +24,7 @@ class RandomStream(enum.IntEnum):
     WIND = 2
     OUTLIERS = 3  # Loco Positioning outliers (measurement.outlier_*)
     IMU = 4  # the seed of each agent's IMU noise, drawn inside its plant FMU
+    DOWNLINK = 6  # the command link's losses (radio.downlink); 5 is the decentralised links'
 
 
 def stream_generator(seed: int, stream: RandomStream) -> np.random.Generator:

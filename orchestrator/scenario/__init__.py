@@ -13,6 +13,7 @@ from ._format import (
                       ConstantFormation,
                       Controller,
                       ControllerStart,
+                      Downlink,
                       Edge,
                       Estimator,
                       EstimatorKind,
@@ -53,7 +54,7 @@ from ._signals import FormationSignal, ScenarioSignals, TargetSignal, TimeSignal
 
 __all__ = [
     "Agent", "AxisStates", "CertifyError", "CircleFormation", "CircleTrajectory",
-    "ConstantFormation", "Controller", "ControllerStart", "Edge", "Estimator", "EstimatorKind",
+    "ConstantFormation", "Controller", "ControllerStart", "Downlink", "Edge", "Estimator", "EstimatorKind",
     "FmuOverride", "FmuProcess", "Formation", "FormationSignal", "Graph", "Group", "Link",
     "LissajousTrajectory", "LoadedScenario", "LossModel", "Measurement", "Outputs",
     "PiecewiseFormation", "PiecewiseSegment", "Pin", "Plant", "PlantKind", "Problem",

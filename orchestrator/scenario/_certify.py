@@ -37,7 +37,8 @@ def _certify(scenario: Scenario) -> Certificate:
                        topology=scenario_topology(scenario),
                        step=scenario.simulation.communication_step,
                        agents=agent_models(scenario),
-                       delay_steps=scenario.measurement.delay_steps)
+                       # a delay anywhere in the loop: the position reports' and the commands'
+                       delay_steps=scenario.measurement.delay_steps + scenario.radio.downlink.delay_steps)
 
 
 _NOT_IN_LINEAR_MODEL = ("init_", "imu_")

@@ -20,11 +20,13 @@ from ._format import (
     CircleTrajectory,
     ConstantFormation,
     ControllerStart,
+    Downlink,
     EstimatorKind,
     LissajousTrajectory,
     LossModel,
     PiecewiseFormation,
     Plant,
+    Radio,
     Scenario,
     StaticThenVelocityTrajectory,
     Turbulence,
@@ -317,18 +319,24 @@ def _record_grid(sc: Scenario) -> Found:
 
 def _radio(sc: Scenario) -> Found:
     """Loss parameters must belong to the chosen loss model (a value the model ignores is a
-    mistake), and a Gilbert-Elliott chain must be able to enter its bad state."""
-    radio, defaults = sc.radio, type(sc.radio)()
+    mistake), and a Gilbert-Elliott chain must be able to enter its bad state; the same
+    for the command link (``radio.downlink``)."""
+    yield from _loss_fields(sc.radio, "radio")
+    yield from _loss_fields(sc.radio.downlink, "radio.downlink")
+
+
+def _loss_fields(link: Radio | Downlink, path: str) -> Found:
+    defaults = type(link)()
     users = {"loss_probability": LossModel.BERNOULLI,
              **{f: LossModel.GILBERT_ELLIOTT for f in
                 ("p_good_to_bad", "p_bad_to_good", "loss_good", "loss_bad")}}
     for field, model in users.items():
-        if radio.loss is not model and getattr(radio, field) != getattr(defaults, field):
-            yield f"radio.{field}", (f"is used only by loss = '{model.value}' "
-                                     f"(got loss = '{radio.loss.value}')")
-    if radio.loss is LossModel.GILBERT_ELLIOTT and radio.p_good_to_bad == 0 and radio.loss_good == 0:
-        yield "radio.p_good_to_bad", ("must be > 0 or no packet is ever lost "
-                                      "(got 0 with loss_good = 0)")
+        if link.loss is not model and getattr(link, field) != getattr(defaults, field):
+            yield f"{path}.{field}", (f"is used only by loss = '{model.value}' "
+                                      f"(got loss = '{link.loss.value}')")
+    if link.loss is LossModel.GILBERT_ELLIOTT and link.p_good_to_bad == 0 and link.loss_good == 0:
+        yield f"{path}.p_good_to_bad", ("must be > 0 or no packet is ever lost "
+                                        "(got 0 with loss_good = 0)")
 
 
 def _wind(sc: Scenario) -> Found:
@@ -386,11 +394,13 @@ def _any_drag(sc: Scenario) -> bool:
 
 
 def _delay(sc: Scenario) -> Found:
-    """The link delay must be shorter than the run (its buffer holds delay + 1 points)."""
-    sim, delay = sc.simulation, sc.measurement.delay_steps
+    """The link delays must be shorter than the run (a buffer holds delay + 1 points)."""
+    sim = sc.simulation
     n = whole_steps(sim.duration, sim.communication_step)
-    if delay and n is not None and delay >= n:
-        yield "measurement.delay_steps", f"must be < the {n} communication steps of the run (got {delay})"
+    for path, delay in (("measurement.delay_steps", sc.measurement.delay_steps),
+                        ("radio.downlink.delay_steps", sc.radio.downlink.delay_steps)):
+        if delay and n is not None and delay >= n:
+            yield path, f"must be < the {n} communication steps of the run (got {delay})"
 
 
 # Each check with the top-level sections it reads: it runs when all of them are valid.
@@ -407,7 +417,7 @@ _CHECKS: tuple[tuple[Callable[[Scenario], Found], frozenset[str]], ...] = (
     (_radio, frozenset({"radio"})),
     (_wind, frozenset({"wind", "plant", "agents"})),
     (_estimator, frozenset({"estimator", "measurement", "plant", "agents"})),
-    (_delay, frozenset({"simulation", "measurement"})),
+    (_delay, frozenset({"simulation", "measurement", "radio"})),
     (_initial_state, frozenset({"controller", "agents"})),
 )
 

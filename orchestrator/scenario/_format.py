@@ -52,6 +52,7 @@ __all__ = [
     "Graph",
     "Measurement",
     "LossModel",
+    "Downlink",
     "Radio",
     "Turbulence",
     "Wind",
@@ -398,6 +399,26 @@ class LossModel(enum.StrEnum):
     GILBERT_ELLIOTT = "gilbert-elliott"
 
 
+class Downlink(_Record):
+    """The command link of every agent from the base station (``[radio.downlink]``; one
+    independent link each; base-station mode only: in decentralised mode the controller
+    runs on board).
+
+    The command u_i computed at point k reaches agent i at point k + ``delay_steps``
+    unless it is lost (loss fields as in :class:`Radio`, drawn from the command link's
+    own stream of the scenario's ``seed``); the agent applies the last command it
+    received, held over the step, and zero (hover) until the first one arrives.
+    """
+
+    loss: LossModel = LossModel.NONE
+    loss_probability: float = Field(0.0, ge=0, lt=1, description="bernoulli: P(lost) per command")
+    p_good_to_bad: float = Field(0.0, ge=0, le=1, description="gilbert-elliott: P(good -> bad) per command")
+    p_bad_to_good: float = Field(1.0, gt=0, le=1, description="gilbert-elliott: P(bad -> good) per command")
+    loss_good: float = Field(0.0, ge=0, le=1, description="gilbert-elliott: P(lost) in the good state")
+    loss_bad: float = Field(1.0, ge=0, le=1, description="gilbert-elliott: P(lost) in the bad state")
+    delay_steps: int = Field(0, ge=0, description="command latency [communication steps]")
+
+
 class Radio(_Record):
     """The position link of every agent to the base station (one independent link each).
 
@@ -406,7 +427,8 @@ class Radio(_Record):
     a step without one leaves the base station holding the last value it received.  The
     losses are drawn from their own stream of the scenario's ``seed`` (the position noise
     keeps its stream).  The radio acts after ``measurement.position_noise_std`` and before
-    ``measurement.delay_steps`` (the latency).
+    ``measurement.delay_steps`` (the latency).  ``downlink``: the command link back to the
+    agents (:class:`Downlink`).
     """
 
     loss: LossModel = LossModel.NONE
@@ -416,6 +438,7 @@ class Radio(_Record):
     loss_good: float = Field(0.0, ge=0, le=1, description="gilbert-elliott: P(lost) in the good state")
     loss_bad: float = Field(1.0, ge=0, le=1, description="gilbert-elliott: P(lost) in the bad state")
     uplink_every: int = Field(1, ge=1, description="position report period [communication steps]")
+    downlink: Downlink = Downlink()
 
 
 class Turbulence(enum.StrEnum):

@@ -1,0 +1,189 @@
+"""The command link (base station -> agent, ``[radio.downlink]``): lost commands held by
+the agent, a latency in communication steps, counts in the metrics, the certificate's
+delay (issue 10 item 3).
+
+The plant's input is recovered from the recorded positions of double integrators started
+at rest: with the command a_k held over [t_k, t_k+1), y_{k+1} - 2 y_k + y_{k-1} =
+h²/2 (a_k + a_{k-1}) and y_1 - y_0 = h²/2 a_0, exactly (the FMU's integrator is exact
+for a quadratic), so a_k follows by recursion from the positions alone.
+"""
+
+from __future__ import annotations
+
+import tomllib
+
+import numpy as np
+import pytest
+from run_helpers import SCENARIOS
+
+from niswarm.models import delayed_spectral_radius, diagonal_blocks, largest_stable_delay
+from niswarm.orchestrator import PlantKind, loads_scenario, run_scenario, validate_scenario
+from niswarm.orchestrator.master import CommandDownlink
+from niswarm.orchestrator.scenario import certify, scenario_realisation, scenario_topology
+
+DI = PlantKind.DOUBLE_INTEGRATOR
+_TOL = 1e-8  # [m/s²] the recursion's rounding (measured below 1e-10)
+
+
+def _exp1(**sections: dict) -> dict:
+    data = tomllib.loads((SCENARIOS / "exp1.toml").read_text())
+    data.update(sections)
+    return data
+
+
+def _run(data: dict):  # noqa: ANN202
+    result = run_scenario(loads_scenario(data), plant=DI)
+    assert result.completed, result.status
+    return result
+
+
+def _plant_input(y: np.ndarray, h: float) -> np.ndarray:
+    """(n - 1, m, 3) the acceleration each plant applied over [t_k, t_k+1), from its
+    (n, m, 3) positions (started at rest)."""
+    a = np.zeros((y.shape[0] - 1, *y.shape[1:]))
+    a[0] = 2.0 * (y[1] - y[0]) / h**2
+    pair = 2.0 * (y[2:] - 2.0 * y[1:-1] + y[:-2]) / h**2  # a_k + a_{k-1}, k = 1 .. n-2
+    for k in range(1, a.shape[0]):
+        a[k] = pair[k - 1] - a[k - 1]
+    return a
+
+
+def test_ideal_downlink_is_not_inserted_and_the_run_is_bit_identical() -> None:
+    base = _run(_exp1())
+    ideal = _run(_exp1(radio={"downlink": {"loss": "bernoulli", "loss_probability": 0.0}}))
+    # loss 'bernoulli' with p = 0 draws nothing and loses nothing: still inserted, still exact
+    plain = _run(_exp1(radio={"downlink": {"delay_steps": 0}}))
+    for field in ("y", "xi", "u", "e"):
+        assert np.array_equal(getattr(base.recording, field), getattr(plain.recording, field)), field
+        assert np.array_equal(getattr(base.recording, field), getattr(ideal.recording, field)), field
+    assert plain.metrics == base.metrics and "downlink" not in plain.metrics
+    assert plain.run_info["loop_path"] == base.run_info["loop_path"]
+    assert ideal.run_info["loop_path_reason"] == "the command link (radio.downlink) runs in Python"
+    assert ideal.metrics["downlink"]["lost"] == 0 and ideal.metrics["downlink"]["sent"] == 4 * 4001
+
+
+def test_bernoulli_loss_rate_and_every_lost_command_is_held_sample_by_sample() -> None:
+    p = 0.2
+    # position noise makes every command differ from the previous one: held and fresh differ
+    data = _exp1(measurement={"position_noise_std": 0.01},
+                 radio={"downlink": {"loss": "bernoulli", "loss_probability": p}})
+    result = _run(data)
+    link = result.metrics["downlink"]
+    n = link["sent"]
+    assert n == 4 * 4001  # a command per agent at every point k = 0 .. 4000
+    # the count of losses is Binomial(n, p): its std is sqrt(n p (1-p)) = 50.6 commands
+    assert abs(link["lost"] - n * p) < 3 * np.sqrt(n * p * (1 - p))
+    rec = result.recording
+    a = _plant_input(rec.y, data["simulation"]["communication_step"])
+    u = rec.u[:-1]  # the controllers' output at k = 0 .. n-1
+    for i, name in enumerate(rec.agents):
+        held = burst = longest = 0
+        for k in range(a.shape[0]):
+            before = a[k - 1, i] if k else np.zeros(3)  # hover until the first command
+            if np.allclose(a[k, i], u[k, i], rtol=0, atol=_TOL):
+                burst = 0
+                assert not np.allclose(before, u[k, i], rtol=0, atol=_TOL)  # unambiguous
+            else:  # lost: exactly the last delivered command is applied
+                np.testing.assert_allclose(a[k, i], before, rtol=0, atol=_TOL)
+                held, burst = held + 1, burst + 1
+                longest = max(longest, burst)
+        stats = link["agents"][name]
+        # the command of the last point (never applied: no step follows) is counted too
+        assert 0 <= stats["lost"] - held <= 1
+        assert longest <= stats["longest_burst"] <= longest + 1
+        assert result.metrics["agents"][name]["commands_lost"] == stats["lost"]
+    assert result.metrics["groups"]["A"]["commands_lost"] == link["lost"]
+
+
+def test_gilbert_elliott_downlink_loses_in_bursts_and_keeps_the_uplink_stream() -> None:
+    uplink = {"loss": "bernoulli", "loss_probability": 0.1}
+    down = {"loss": "gilbert-elliott", "p_good_to_bad": 0.02, "p_bad_to_good": 0.2}
+    only_up = _run(_exp1(radio=uplink))
+    both = _run(_exp1(radio={**uplink, "downlink": down}))
+    # the command link draws from its own stream: the uplink loses the same reports
+    assert both.metrics["radio"] == only_up.metrics["radio"]
+    link = both.metrics["downlink"]
+    rate = 0.02 / 0.22  # stationary P(bad) with loss_bad = 1
+    n = link["sent"]
+    # a bursty count is over-dispersed: var = n r (1 - r) (1 + 2 (1 - p_gb - p_bg) / (p_gb + p_bg))
+    corr = 1 + 2 * (1 - 0.22) / 0.22
+    assert abs(link["lost"] - n * rate) < 3 * np.sqrt(n * rate * (1 - rate) * corr)
+    assert min(s["longest_burst"] for s in link["agents"].values()) >= 5  # mean burst 5
+
+
+def test_latency_applies_the_command_of_d_steps_ago() -> None:
+    d = 3
+    data = _exp1(measurement={"position_noise_std": 0.01}, radio={"downlink": {"delay_steps": d}})
+    result = _run(data)
+    rec = result.recording
+    a = _plant_input(rec.y, data["simulation"]["communication_step"])
+    np.testing.assert_allclose(a[:d], 0.0, rtol=0, atol=_TOL)  # hover until the first arrives
+    np.testing.assert_allclose(a[d:], rec.u[:-1 - d], rtol=0, atol=_TOL)
+    assert np.abs(rec.u[d:-1] - rec.u[:-1 - d]).max() > 1e-3  # the test tells the two apart
+    assert result.metrics["downlink"]["sent"] == 4 * (4001 - d)
+    assert result.metrics["downlink"]["lost"] == 0
+
+
+def test_command_downlink_holds_through_a_burst_behind_its_latency() -> None:
+    class Burst:  # arriving commands 3..5 of agent 0 are lost
+        def lost(self, rng: np.random.Generator, m: int) -> np.ndarray:
+            self.k = getattr(self, "k", 0) + 1
+            return np.array([3 <= self.k <= 5] + [False] * (m - 1))
+
+    link = CommandDownlink(agents=2, loss=Burst(), delay_steps=2, rng=np.random.default_rng(0))
+    out = [link.deliver(np.full((2, 3), float(k)))[:, 0].copy() for k in range(10)]
+    # arrivals at k = 2.. carry the command of k - 2; arrivals 3..5 (k = 4, 5, 6) are lost
+    assert [row[0] for row in out] == [0, 0, 0, 1, 1, 1, 1, 5, 6, 7]
+    assert [row[1] for row in out] == [0, 0, 0, 1, 2, 3, 4, 5, 6, 7]
+    stats = link.statistics()
+    assert stats.sent == (8, 8) and stats.lost == (3, 0) and stats.longest_burst == (3, 0)
+    with pytest.raises(ValueError, match="'delay_steps' must be >= 0"):
+        CommandDownlink(agents=2, loss=None, delay_steps=-1, rng=np.random.default_rng(0))
+
+
+def _hover_di(delay: int) -> dict:
+    """exp1 with double integrators holding a fixed square around a static target, the
+    commands ``delay`` steps late."""
+    data = _exp1(radio={"downlink": {"delay_steps": delay}})
+    data["simulation"]["duration"] = 60.0
+    data["targets"][0]["trajectory"] = {"kind": "static", "position": [0.0, 0.0, 1.0]}
+    data["groups"][0]["formation"] = {"kind": "constant", "offsets": [
+        [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]]}
+    return data
+
+
+def test_command_latency_margin_is_the_delayed_loops_spectral_radius() -> None:
+    # a delay anywhere in the loop gives the same sampled loop: the uplink's certificate
+    sc = loads_scenario(_hover_di(0)).scenario
+    eigs = np.concatenate([np.linalg.eigvals(b) for b in diagonal_blocks(scenario_topology(sc))])
+    N, sigma, h = scenario_realisation(sc), sc.controller.sigma, sc.simulation.communication_step
+    d_max = largest_stable_delay(N, sigma=sigma, eigenvalues=eigs, step=h)
+    assert d_max == 9
+    for d in (d_max, d_max + 1):
+        rho = delayed_spectral_radius(N, sigma=sigma, eigenvalues=eigs, step=h, delay_steps=d)
+        e = np.abs(_run(_hover_di(d)).recording.e).max(axis=(1, 2))
+        env = np.array([e[k:k + 500].max() for k in range(1000, 6000, 500)])
+        rate = np.median(np.diff(np.log(env))) / 500  # per communication step
+        assert rate == pytest.approx(np.log(rho), rel=0.05), d
+        assert (rate < 0) == (d == d_max)
+
+
+def test_certificate_counts_the_command_latency_with_the_report_latency() -> None:
+    data = _exp1(measurement={"delay_steps": 1}, radio={"downlink": {"delay_steps": 2}})
+    same = _exp1(measurement={"delay_steps": 3})
+    cert, ref = certify(loads_scenario(data).scenario), certify(loads_scenario(same).scenario)
+    assert cert.agents and all(a.delay_steps == 3 for a in cert.agents)
+    assert [a.delayed_spectral_radius for a in cert.agents] == [a.delayed_spectral_radius for a in ref.agents]
+
+
+def test_downlink_fields_are_validated() -> None:
+    unused = _exp1(radio={"downlink": {"loss": "none", "loss_probability": 0.1}})
+    assert any(p.path == "radio.downlink.loss_probability" and "is used only by loss = 'bernoulli'"
+               in p.message for p in validate_scenario(unused))
+    never = _exp1(radio={"downlink": {"loss": "gilbert-elliott", "p_good_to_bad": 0.0}})
+    assert any(p.path == "radio.downlink.p_good_to_bad" for p in validate_scenario(never))
+    late = _exp1(radio={"downlink": {"delay_steps": 4000}})
+    assert any(p.path == "radio.downlink.delay_steps" and "must be < the 4000" in p.message
+               for p in validate_scenario(late))
+    certain = _exp1(radio={"downlink": {"loss": "bernoulli", "loss_probability": 1.0}})
+    assert any(p.path.startswith("radio.downlink.loss_probability") for p in validate_scenario(certain))
