@@ -11,14 +11,27 @@ for a quadratic), so a_k follows by recursion from the positions alone.
 from __future__ import annotations
 
 import tomllib
+from pathlib import Path
 
 import numpy as np
 import pytest
 from run_helpers import SCENARIOS
 
 from niswarm.models import delayed_spectral_radius, diagonal_blocks, largest_stable_delay
-from niswarm.orchestrator import PlantKind, loads_scenario, run_scenario, validate_scenario
-from niswarm.orchestrator.master import CommandDownlink
+from niswarm.orchestrator import (
+    Execution,
+    LoadedScenario,
+    Measurement,
+    PlantKind,
+    Recorder,
+    SystemStructure,
+    build_scenario_fmus,
+    loads_scenario,
+    run_scenario,
+    validate_scenario,
+    with_plant,
+)
+from niswarm.orchestrator.master import BernoulliLoss, CommandDownlink
 from niswarm.orchestrator.scenario import certify, scenario_realisation, scenario_topology
 
 DI = PlantKind.DOUBLE_INTEGRATOR
@@ -187,3 +200,51 @@ def test_downlink_fields_are_validated() -> None:
                for p in validate_scenario(late))
     certain = _exp1(radio={"downlink": {"loss": "bernoulli", "loss_probability": 1.0}})
     assert any(p.path.startswith("radio.downlink.loss_probability") for p in validate_scenario(certain))
+
+
+def test_execution_writes_the_delivered_command_and_estimators_see_it(tmp_path: Path) -> None:
+    data = _exp1()
+    data["simulation"]["duration"] = 2.0
+    loaded = loads_scenario(data)
+    sc = with_plant(loaded.scenario, DI)
+    fmus = build_scenario_fmus(sc, tmp_path / "fmus")
+    structure = SystemStructure.build(LoadedScenario(sc, loaded.source, loaded.text),
+                                      plant_fmus={k: b.path for k, b in fmus.plants.items()},
+                                      controller_fmu=fmus.controller.path)
+
+    class Logged(CommandDownlink):  # what the link hands to the plants, point by point
+        def __init__(self, **options: object) -> None:
+            super().__init__(**options)
+            self.sent: list[np.ndarray] = []
+
+        def deliver(self, command: np.ndarray) -> np.ndarray:
+            out = super().deliver(command)
+            self.sent.append(out.copy())
+            return out
+
+    class Probe:  # a manipulator that keeps the command it is shown
+        def __init__(self) -> None:
+            self.seen: list[np.ndarray] = []
+
+        def measure(self, point: Measurement) -> np.ndarray:
+            self.seen.append(np.array(point.command))
+            return point.measured
+
+    link = Logged(agents=structure.m, loss=BernoulliLoss(p=0.3), delay_steps=1,
+                  rng=np.random.default_rng(7))
+    recorder = Recorder()
+    (tmp_path / "work").mkdir()
+    ex = Execution(structure, workdir=tmp_path / "work", observers=[recorder],
+                   manipulators=[probe := Probe()], downlink=link)
+    assert str(ex.run()) == "completed"
+    assert ex.loop_path_reason == "manipulators run in Python"  # the earlier reason wins
+    rec = recorder.recording()
+    sent, seen = np.array(link.sent), np.array(probe.seen)
+    assert sent.shape == seen.shape == (201, 4, 3)
+    # the manipulators see the command the agents applied over the last step
+    np.testing.assert_array_equal(seen[0], 0.0)
+    np.testing.assert_array_equal(seen[1:], sent[:-1])
+    # and the plants applied exactly it
+    a = _plant_input(rec.y, sc.simulation.communication_step)
+    np.testing.assert_allclose(a, sent[:-1], rtol=0, atol=_TOL)
+    assert np.abs(sent[1:] - rec.u[:-1]).max() > 1e-3  # late and lossy, not the output
