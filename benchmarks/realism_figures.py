@@ -14,7 +14,9 @@ Run ``python benchmarks/realism_figures.py`` (a few minutes on 2 cores) or with
    (max_i ‖e_i‖ over t in [15, 25) s), double integrators and quadcopters, found by
    bisection (loss: seeded, seed 0), beside the certificate's exact prediction for pure
    latency (``niswarm.models.largest_stable_delay``: the double integrator, and each axis
-   of the quadcopter's linearised inner loop, ``niswarm.models.quadcopter_agent``).
+   of the quadcopter's linearised inner loop, ``niswarm.models.quadcopter_agent``);
+3. the same two figures with the latency and the loss on the command link instead
+   (``[radio.downlink]``, base station -> agent); ``--downlink-only`` prints only this part.
 """
 
 from __future__ import annotations
@@ -64,30 +66,55 @@ def _exp1(plant: PlantKind, **sections: dict) -> dict:
     return data
 
 
-def largest_settling_delay(plant: PlantKind, hi: int = 40) -> int:
-    """Largest delay [steps] that settles, by bisection on [0, hi]."""
+def _delayed(plant: PlantKind, delay: int, *, downlink: bool) -> dict:
+    if downlink:
+        return _exp1(plant, radio={"downlink": {"delay_steps": delay}})
+    return _exp1(plant, measurement={"delay_steps": delay})
+
+
+def _lossy(plant: PlantKind, p: float, *, downlink: bool) -> dict:
+    loss = {"loss": "bernoulli", "loss_probability": p}
+    return _exp1(plant, radio={"downlink": loss} if downlink else loss)
+
+
+def largest_settling_delay(plant: PlantKind, hi: int = 40, *, downlink: bool = False) -> int:
+    """Largest delay [steps] that settles, by bisection on [0, hi] (on the position
+    reports, or on the commands with ``downlink``)."""
     lo = 0
     while hi - lo > 1:
         mid = (lo + hi) // 2
-        lo, hi = (mid, hi) if _settles(_exp1(plant, measurement={"delay_steps": mid})) else (lo, mid)
+        lo, hi = (mid, hi) if _settles(_delayed(plant, mid, downlink=downlink)) else (lo, mid)
     return lo
 
 
-def largest_settling_loss(plant: PlantKind, *, iterations: int) -> float:
-    """Largest Bernoulli loss rate that settles, by bisection on [0, 0.99]."""
+def largest_settling_loss(plant: PlantKind, *, iterations: int, downlink: bool = False) -> float:
+    """Largest Bernoulli loss rate that settles, by bisection on [0, 0.99] (reports, or
+    commands with ``downlink``)."""
     lo, hi = 0.0, 0.99
     for _ in range(iterations):
         mid = 0.5 * (lo + hi)
-        radio = {"loss": "bernoulli", "loss_probability": mid}
-        lo, hi = (mid, hi) if _settles(_exp1(plant, radio=radio)) else (lo, mid)
+        lo, hi = (mid, hi) if _settles(_lossy(plant, mid, downlink=downlink)) else (lo, mid)
     return lo
+
+
+def _command_link(*, iterations: int) -> None:
+    print("3. the same on the command link (radio.downlink): largest latency and loss rate")
+    for plant in (PlantKind.DOUBLE_INTEGRATOR, PlantKind.QUADCOPTER):
+        delay = largest_settling_delay(plant, downlink=True)
+        loss = largest_settling_loss(plant, iterations=iterations, downlink=True)
+        print(f"  {plant.value:17s}: latency {delay} steps ({delay * 10} ms); "
+              f"Bernoulli loss {loss:.3f}")
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer bisection steps")
     parser.add_argument("--steady-only", action="store_true", help="only part 1 (no bisection)")
+    parser.add_argument("--downlink-only", action="store_true", help="only part 3")
     args = parser.parse_args()
+    if args.downlink_only:
+        _command_link(iterations=5 if args.quick else 8)
+        return
     print("1. steady ‖e_i‖ per group, first segment's second half (quadcopters)")
     for name in ("exp1_hardware", "exp2_hardware"):
         full = _data(name)
@@ -130,6 +157,7 @@ def main() -> None:
         loss = largest_settling_loss(plant, iterations=5 if args.quick else 8)
         print(f"  {plant.value:17s}: latency {delay} steps ({delay * 10} ms); "
               f"Bernoulli loss {loss:.3f}")
+    _command_link(iterations=5 if args.quick else 8)
 
 
 if __name__ == "__main__":
