@@ -248,3 +248,11 @@ def test_execution_writes_the_delivered_command_and_estimators_see_it(tmp_path: 
     a = _plant_input(rec.y, sc.simulation.communication_step)
     np.testing.assert_allclose(a, sent[:-1], rtol=0, atol=_TOL)
     assert np.abs(sent[1:] - rec.u[:-1]).max() > 1e-3  # late and lossy, not the output
+
+
+def test_decentralised_mode_refuses_a_command_link_by_name() -> None:
+    data = _exp1(communication={"mode": "decentralised"}, radio={"downlink": {"delay_steps": 2}})
+    problems = validate_scenario(data)
+    assert [p.path for p in problems if p.path.startswith("radio")] == ["radio.downlink"]
+    assert any("each agent computes its own command on board" in p.message for p in problems)
+    assert validate_scenario(_exp1(communication={"mode": "decentralised"})) == []

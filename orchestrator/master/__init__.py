@@ -29,13 +29,14 @@ from ._execution import (
 )
 from ._guards import DivergenceError
 from ._interrupt import Terminated, terminate_as_interrupt
+from ._links import Channel, DirectedLinkStatistics, LinkNetwork
 from ._manipulators import FixHold, PositionDelay, PositionNoise, PositionOutliers
 from ._observers import Progress, Recorder
 from ._onboard import EstimatorStatistics, OnboardEstimator
 from ._proxy import FmuCrashed, FmuWorker, ProxySlave, SlaveFactory
 from ._radio import BernoulliLoss, GilbertElliottLoss, LinkStatistics, LossProcess, RadioLink
 from ._slave import FmuError, FmuUnit, PortBlock, Slave
-from ._streams import RandomStream, stream_generator
+from ._streams import RandomStream, link_generator, stream_generator
 from ._structure import AgentSlaves, FmuChoice, SystemStructure, bumpless_states, plant_of
 from ._wind import DrydenTurbulence, ShapingFilter, WindField, dryden_filter
 
@@ -53,4 +54,5 @@ __all__ = [
     "terminate_as_interrupt",
     "BlockEvent", "LoopFailure", "LoopPath", "LoopPhase", "NativeLoop", "callable_from_c",
     "CommandDownlink",
+    "Channel", "DirectedLinkStatistics", "LinkNetwork", "link_generator",
 ]

@@ -43,6 +43,7 @@ from ._structure import SystemStructure
 
 if TYPE_CHECKING:
     from ._downlink import CommandDownlink
+    from ._links import LinkNetwork
 
 __all__ = ["BlockEvent", "Execution", "LoopPath", "Manipulator", "Measurement", "Observer",
            "RunStatus", "StartEvent", "StatusKind", "StepEvent", "WindSource"]
@@ -274,6 +275,9 @@ class Execution:
             ``wind`` inputs keep their start value, still air).
         downlink: the command link: the plants get what it delivers instead of the
             controllers' output (None: every command arrives at once).
+        links: decentralised mode: each agent's xi from its own (measured) position and
+            its neighbours' messages over these links (None: the base station's
+            xi = L_f y + b).
 
     Raises:
         ValueError: ``threads`` < 1.
@@ -284,13 +288,14 @@ class Execution:
                  observers: Sequence[Observer] = (),
                  manipulators: Sequence[Manipulator] = (),
                  loop: LoopPath | None = None, threads: int = 1,
-                 wind: WindSource | None = None,
+                 wind: WindSource | None = None, links: LinkNetwork | None = None,
                  downlink: CommandDownlink | None = None) -> None:
         if not (isinstance(threads, int) and threads >= 1):
             raise ValueError(f"'threads' must be an integer >= 1 (got {threads!r})")
         self.structure = structure
         self.wind = wind
         self.downlink = downlink
+        self.links = links
         self.requested_threads = threads
         self._threads, self._threads_reason = 1, "one thread requested"
         self.requested_loop = LoopPath(loop) if loop is not None else None
@@ -457,6 +462,8 @@ class Execution:
             return LoopPath.PYTHON, "the wind field runs in Python"
         if self.downlink is not None:
             return LoopPath.PYTHON, "the command link (radio.downlink) runs in Python"
+        if self.links is not None:
+            return LoopPath.PYTHON, "decentralised mode: the per-link messages run in Python"
         if type(self.algorithm) not in (SequentialAlgorithm, JacobiAlgorithm):
             return LoopPath.PYTHON, f"algorithm {type(self.algorithm).__name__} runs in Python"
         blocks = all(callable(getattr(o, "on_block", None)) for o in self.observers)
@@ -523,13 +530,17 @@ class Execution:
     def compute_xi(self, k: int) -> None:
         """xi = L_f (y - h) + L_tau r = L_f y + b_k, with b_k = L_tau r(t_k) - L_f h(t_k)
         precomputed for a chunk of steps (it does not depend on the plants); y is the
-        measured position."""
+        measured position.  In decentralised mode each agent's own measured position and
+        the messages its links deliver (:class:`~niswarm.orchestrator.master.LinkNetwork`)."""
         j = k - self._chunk_start
         if not 0 <= j < len(self._chunk_b):
             self._load_chunk(k)
             j = 0
         self._h[:] = self._chunk_h[j]
         self._r[:] = self._chunk_r[j]
+        if self.links is not None:
+            self.links.xi(k, self._y_measured, self._chunk_b[j], out=self._xi)
+            return
         np.add(self.structure.L_f @ self._y_measured, self._chunk_b[j], out=self._xi)
 
     def _load_chunk(self, k: int) -> None:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from niswarm.models import (
@@ -11,11 +13,13 @@ from niswarm.models import (
     QuadcopterParamsError,
     StateSpace,
     certificate,
+    decentralised_spectral_radius,
+    laplacians,
     quadcopter_agent,
 )
 
-from ._format import Plant, Scenario
-from ._graph import ordered_agents, scenario_controller, scenario_topology
+from ._format import CommunicationMode, Plant, Scenario
+from ._graph import ordered_agents, scenario_controller, scenario_realisation, scenario_topology
 
 __all__ = ["CertifyError", "certify", "format_certificate"]
 
@@ -33,12 +37,46 @@ def certify(scenario: Scenario) -> Certificate:
 
 
 def _certify(scenario: Scenario) -> Certificate:
-    return certificate(controller=scenario_controller(scenario), sigma=scenario.controller.sigma,
+    cert = certificate(controller=scenario_controller(scenario), sigma=scenario.controller.sigma,
                        topology=scenario_topology(scenario),
                        step=scenario.simulation.communication_step,
                        agents=agent_models(scenario),
                        # a delay anywhere in the loop: the position reports' and the commands'
                        delay_steps=scenario.measurement.delay_steps + scenario.radio.downlink.delay_steps)
+    note = _link_latency_note(scenario)
+    return dataclasses.replace(cert, notes=(*cert.notes, note)) if note else cert
+
+
+_MAX_LOOP_STATES = 2000  # a dense eigenvalue problem of this size takes about a second
+
+
+def _link_latency_note(scenario: Scenario) -> str | None:
+    """Decentralised mode: the spectral radius of the sampled loop with every link's
+    latency (the agents' own positions undelayed)."""
+    comm = scenario.communication
+    if comm.mode is not CommunicationMode.DECENTRALISED:
+        return None
+    topology = scenario_topology(scenario)
+    index = topology.agent_index()
+    m = len(topology.agents)
+    latency = np.full((m, m), comm.link.latency_steps, dtype=int)
+    for override in comm.links:
+        latency[index[override.sink], index[override.source]] = comm.settings(override).latency_steps
+    controller = scenario_realisation(scenario)
+    d = int(latency.max(initial=0))
+    size = m * (2 + controller.A.shape[0] + d)
+    which = (f"every link {d} step(s) late" if {comm.settings(o).latency_steps for o in comm.links}
+             <= {comm.link.latency_steps} else f"link latencies up to {d} step(s)")
+    if size > _MAX_LOOP_STATES:
+        return (f"decentralised mode: the loop with {which} has {size} states per axis "
+                f"(> {_MAX_LOOP_STATES}); its spectral radius is not computed")
+    radius = decentralised_spectral_radius(
+        controller, sigma=scenario.controller.sigma, L_f=laplacians(topology).L_f,
+        step=scenario.simulation.communication_step, delay_steps=latency)
+    verdict = "stable" if radius < 1.0 else "UNSTABLE"
+    return (f"decentralised mode, {which} (own positions undelayed): spectral radius "
+            f"{radius:.6f} ({verdict}; loss and broadcast period not included)")
+
 
 
 _NOT_IN_LINEAR_MODEL = ("init_", "imu_")
