@@ -42,6 +42,12 @@ __all__ = [
     "EventKind",
     "TimelineEvent",
     "timeline_events",
+    "write_run_outputs",
+    "OutputKind",
+    "OutputFiles",
+    "OutputPool",
+    "job_count",
+    "freeze_layout",
 ]
 
 _WHERE = {
@@ -74,6 +80,12 @@ _WHERE = {
     "EventKind": "._report",
     "TimelineEvent": "._report",
     "timeline_events": "._report",
+    "write_run_outputs": "._outputs",
+    "OutputKind": "._outputs",
+    "OutputFiles": "._outputs",
+    "OutputPool": "._outputs",
+    "job_count": "._outputs",
+    "freeze_layout": "._plots",
 }
 
 if TYPE_CHECKING:
@@ -81,11 +93,13 @@ if TYPE_CHECKING:
     from ._live import LiveViewer, serve_live
     from ._mesh import quadcopter_mesh
     from ._meshcat_replay import write_meshcat_replay
+    from ._outputs import OutputFiles, OutputKind, OutputPool, job_count, write_run_outputs
     from ._plots import (
         figure_eigenvalue_loci,
         figure_errors,
         figure_trajectories,
         figure_xi,
+        freeze_layout,
         loci_frequencies,
         plot_eigenvalue_loci,
         plot_run,
