@@ -237,7 +237,7 @@ def test_execution_writes_the_delivered_command_and_estimators_see_it(tmp_path: 
     ex = Execution(structure, workdir=tmp_path / "work", observers=[recorder],
                    manipulators=[probe := Probe()], downlink=link)
     assert str(ex.run()) == "completed"
-    assert ex.loop_path_reason == "manipulators run in Python"  # the earlier reason wins
+    assert ex.loop_path_reason == "manipulator Probe runs in Python"  # the earlier reason wins
     rec = recorder.recording()
     sent, seen = np.array(link.sent), np.array(probe.seen)
     assert sent.shape == seen.shape == (201, 4, 3)

@@ -27,6 +27,7 @@ from ._execution import (
                          StepEvent,
                          WindSource,
 )
+from ._failures import AgentFailures, FailureEvent, certify_remaining, remaining_topology
 from ._guards import DivergenceError
 from ._interrupt import Terminated, terminate_as_interrupt
 from ._links import Channel, DirectedLinkStatistics, LinkNetwork
@@ -41,7 +42,7 @@ from ._structure import AgentSlaves, FmuChoice, SystemStructure, bumpless_states
 from ._wind import DrydenTurbulence, ShapingFilter, WindField, dryden_filter
 
 __all__ = [
-    "AgentSlaves", "Algorithm", "AlgorithmKind", "BatchLibrary", "BernoulliLoss",
+    "AgentFailures", "AgentSlaves", "Algorithm", "AlgorithmKind", "BatchLibrary", "BernoulliLoss",
     "CommandKalmanFilter", "DivergenceError", "EstimatorStatistics", "FixHold",
     "OnboardEstimator", "PositionOutliers", "DrydenTurbulence", "Execution", "FmuChoice",
     "FmuCrashed", "FmuError", "FmuUnit", "FmuWorker", "GilbertElliottLoss", "JacobiAlgorithm",
@@ -52,6 +53,7 @@ __all__ = [
     "SystemStructure", "Terminated", "WindField", "WindSource", "algorithm_for",
     "bumpless_states", "dryden_filter", "plant_of", "stream_generator",
     "terminate_as_interrupt",
+    "FailureEvent", "certify_remaining", "remaining_topology",
     "BlockEvent", "LoopFailure", "LoopPath", "LoopPhase", "NativeLoop", "callable_from_c",
     "CommandDownlink",
     "Channel", "DirectedLinkStatistics", "LinkNetwork", "link_generator",

@@ -31,10 +31,28 @@ from typing import TYPE_CHECKING, NamedTuple, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from niswarm.models import ATTITUDE_OUTPUTS, COMMAND_INPUTS, POSITION_OUTPUTS, THRUST_OUTPUTS, WIND_INPUTS
+from niswarm.models import (
+    ATTITUDE_OUTPUTS,
+    COMMAND_INPUTS,
+    MOTOR_INPUT,
+    POSITION_OUTPUTS,
+    THRUST_OUTPUTS,
+    WIND_INPUTS,
+)
 
 from ._algorithm import Algorithm, AlgorithmKind, JacobiAlgorithm, SequentialAlgorithm
-from ._batch import BatchLibrary, LoopFailure, LoopPhase, NativeLoop, RealBatch, RealCall, StepBatch, callable_from_c
+from ._batch import (
+    BatchLibrary,
+    LoopFailure,
+    LoopPhase,
+    NativeLoop,
+    NativeStage,
+    RealBatch,
+    RealCall,
+    StepBatch,
+    callable_from_c,
+)
+from ._failures import AgentFailures
 from ._guards import check_positions
 from ._interrupt import interrupt_reason
 from ._proxy import SlaveFactory
@@ -83,13 +101,16 @@ class StatusKind(enum.StrEnum):
 @dataclass(frozen=True, slots=True)
 class RunStatus:
     """How a run ended: ``kind``, a ``detail`` naming the instance and time, and the
-    number of communication steps completed."""
+    number of communication steps completed.  A completed run's ``detail`` lists its
+    agent failures (``completed with failures: cf6 motor-stop at t = 20 s, ...``)."""
 
     kind: StatusKind
     detail: str = ""
     steps_completed: int = 0
 
     def __str__(self) -> str:
+        if self.kind is StatusKind.COMPLETED and self.detail:
+            return f"completed with failures: {self.detail}"
         return f"{self.kind.value}: {self.detail}" if self.detail else self.kind.value
 
 
@@ -275,6 +296,8 @@ class Execution:
             ``wind`` inputs keep their start value, still air).
         downlink: the command link: the plants get what it delivers instead of the
             controllers' output (None: every command arrives at once).
+        failures: the run's agent failures (None: none; see ``_failures.py``): they switch
+            the graph and replace failed agents' commands, on the Python path.
         links: decentralised mode: each agent's xi from its own (measured) position and
             its neighbours' messages over these links (None: the base station's
             xi = L_f y + b).
@@ -289,6 +312,7 @@ class Execution:
                  manipulators: Sequence[Manipulator] = (),
                  loop: LoopPath | None = None, threads: int = 1,
                  wind: WindSource | None = None, links: LinkNetwork | None = None,
+                 failures: AgentFailures | None = None,
                  downlink: CommandDownlink | None = None) -> None:
         if not (isinstance(threads, int) and threads >= 1):
             raise ValueError(f"'threads' must be an integer >= 1 (got {threads!r})")
@@ -296,6 +320,8 @@ class Execution:
         self.wind = wind
         self.downlink = downlink
         self.links = links
+        self.failures = failures
+        self._L_f, self._L_tau = structure.L_f, structure.L_tau  # the graph in force
         self.requested_threads = threads
         self._threads, self._threads_reason = 1, "one thread requested"
         self.requested_loop = LoopPath(loop) if loop is not None else None
@@ -420,6 +446,8 @@ class Execution:
             self._sensor_out = RealBatch(lib, RealCall.GET, plants,
                                          [p.block(self._sensor_names) for p in plants])
         self._step = StepBatch(lib, self.slaves)
+        self._motors_off = ({i: self._plants[i].block([MOTOR_INPUT])  # resolved before the run
+                             for i in self.failures.motor_agents()} if self.failures else {})
         self._extra = _read_only(self._plant_out.values[:, 3:])  # its buffer is never reallocated
         self._path, self._path_reason = self._choose_path(lib)
         if self._path is not LoopPath.PYTHON:
@@ -428,7 +456,8 @@ class Execution:
                 lib, plant_out=self._plant_out, plant_in=self._plant_in, ctrl_in=self._ctrl_in,
                 ctrl_out=self._ctrl_out, step=self._step, L_f=s.L_f, t0=s.t0, h=s.step,
                 jacobi=self.algorithm.kind is AlgorithmKind.JACOBI, threads=self._threads,
-                position_bound=s.scenario.simulation.position_bound)
+                position_bound=s.scenario.simulation.position_bound,
+                stages=[st for st in self._stages() if st is not None])
         elif self.requested_threads > 1:
             self._threads_reason = f"the {self._path.value} path runs on one thread"
 
@@ -445,6 +474,12 @@ class Execution:
         n = min(wanted, self.structure.m)
         return n, "requested" if n == wanted else f"requested {wanted}, one per agent at most"
 
+    def _stages(self) -> list[NativeStage | None]:
+        """Every manipulator as a C-loop stage (None: it runs in Python only)."""
+        stage = "native_stage"
+        return [getattr(x, stage)(self.structure.m) if callable(getattr(x, stage, None)) else None
+                for x in self.manipulators]
+
     def _choose_path(self, lib: BatchLibrary) -> tuple[LoopPath, str]:
         """The one place that decides which step loop runs, and why."""
         if self.requested_loop is LoopPath.PYTHON:
@@ -456,14 +491,18 @@ class Execution:
         if self._sensor_names:
             return LoopPath.PYTHON, ("an on-board estimator (FMU per agent) is stepped by its "
                                      "manipulator in Python")
-        if self.manipulators:
-            return LoopPath.PYTHON, "manipulators run in Python"
+        python_only = [type(x).__name__ for x, st in zip(self.manipulators, self._stages())
+                       if st is None]
+        if python_only:
+            return LoopPath.PYTHON, f"manipulator {python_only[0]} runs in Python"
         if self.wind is not None:
             return LoopPath.PYTHON, "the wind field runs in Python"
         if self.downlink is not None:
             return LoopPath.PYTHON, "the command link (radio.downlink) runs in Python"
         if self.links is not None:
             return LoopPath.PYTHON, "decentralised mode: the per-link messages run in Python"
+        if self.failures is not None:
+            return LoopPath.PYTHON, "agent failures switch the graph and the commands in Python"
         if type(self.algorithm) not in (SequentialAlgorithm, JacobiAlgorithm):
             return LoopPath.PYTHON, f"algorithm {type(self.algorithm).__name__} runs in Python"
         blocks = all(callable(getattr(o, "on_block", None)) for o in self.observers)
@@ -478,7 +517,8 @@ class Execution:
         every manipulator in order makes the measured positions."""
         self._plant_out(self.structure.time(self._k))
         self._y[:] = self._plant_out.values[:, :3]
-        check_positions(self._y, bound=self.structure.scenario.simulation.position_bound,
+        guarded = self._y if self.failures is None else self.failures.guarded(self._k, self._y)
+        check_positions(guarded, bound=self.structure.scenario.simulation.position_bound,
                         agents=self.structure.agents, plants=self._plants,
                         time=self.structure.time(self._k))
         self._y_measured = self._y
@@ -519,10 +559,17 @@ class Execution:
                            self.structure.time(self._k), _U_NOT_FINITE)
 
     def write_u(self) -> None:
-        """u_i to every plant, one batched call (and the wind, when there is one); with a
-        command link, what it delivers."""
+        """u_i to every plant, one batched call (and the wind, when there is one); failed
+        agents get their failure's command (and ``motors_off``); with a command link, what it
+        delivers."""
+        if self.failures is not None:
+            self.failures.command(self._k, self._y, self._u)
         self._plant_in.values[:] = self._u if self.downlink is None else self.downlink.deliver(self._u)
         self._plant_in(self.structure.time(self._k))
+        if self.failures is not None:
+            for i in self.failures.stopping(self._k):
+                self._motors_off[i].values[:] = 1.0
+                self._plants[i].set_block(self._motors_off[i])
         if self._wind_in is not None:
             self._wind_in.values[:] = self.wind.velocity(self._k)
             self._wind_in(self.structure.time(self._k))
@@ -532,6 +579,9 @@ class Execution:
         precomputed for a chunk of steps (it does not depend on the plants); y is the
         measured position.  In decentralised mode each agent's own measured position and
         the messages its links deliver (:class:`~niswarm.orchestrator.master.LinkNetwork`)."""
+        if self.failures is not None and self.failures.update_graph(k):
+            self._L_f, self._L_tau = self.failures.L_f, self.failures.L_tau
+            self._chunk_b = self._chunk_b[:0]  # b_k from the new graph on
         j = k - self._chunk_start
         if not 0 <= j < len(self._chunk_b):
             self._load_chunk(k)
@@ -541,14 +591,17 @@ class Execution:
         if self.links is not None:
             self.links.xi(k, self._y_measured, self._chunk_b[j], out=self._xi)
             return
-        np.add(self.structure.L_f @ self._y_measured, self._chunk_b[j], out=self._xi)
+        np.add(self._L_f @ self._y_measured, self._chunk_b[j], out=self._xi)
 
     def _load_chunk(self, k: int) -> None:
         s = self.structure
-        ks = np.arange(k, min(k + _CHUNK, s.n_steps + 1))
+        end = min(k + _CHUNK, s.n_steps + 1)
+        if self.failures is not None:  # a chunk never spans a change of the graph
+            end = min(end, self.failures.next_switch(k))
+        ks = np.arange(k, end)
         t = s.t0 + ks * s.step  # t_k = t0 + k h, from the integer counter
         self._chunk_h, self._chunk_r = s.signals.formation(t), s.signals.targets(t)
-        self._chunk_b = _graph_offsets(s.L_f, s.L_tau, self._chunk_h, self._chunk_r)
+        self._chunk_b = _graph_offsets(self._L_f, self._L_tau, self._chunk_h, self._chunk_r)
         self._chunk_start = k
 
     def step_all(self, k: int) -> None:
@@ -580,7 +633,7 @@ class Execution:
         m = self.structure.m
         size = 1 if self._path is LoopPath.C_POINT else max(1, min(_CHUNK, _BLOCK_AGENT_POINTS // m))
         out = np.zeros((size, m, self._plant_out.k))
-        xi, u = np.zeros((size, m, 3)), np.zeros((size, m, 3))
+        xi, u, meas = np.zeros((size, m, 3)), np.zeros((size, m, 3)), np.zeros((size, m, 3))
         k = 0
         while k <= n:
             self._k = k
@@ -589,9 +642,9 @@ class Execution:
                 self._load_chunk(k)
                 j = 0
             count = min(size, n + 1 - k, len(self._chunk_b) - j)
-            done, failure = self._native.run(k, count, self._chunk_b[j:], out, xi, u)
+            done, failure = self._native.run(k, count, self._chunk_b[j:], out, xi, u, meas)
             if done:
-                self._deliver(k, done, j, out, xi, u)
+                self._deliver(k, done, j, out, xi, u, meas if self.manipulators else None)
                 self._k = k + done - 1
             k += done
             if failure is not None and failure.phase is LoopPhase.Y_CHECK:
@@ -608,9 +661,10 @@ class Execution:
         last = self._native.last_out  # the plant outputs of point k - 1 (Jacobi's xi)
         self._plant_out.values[:] = last
         self._y[:] = last[:, :3]
-        self._y_measured = self._y
+        self._y_measured = _read_only(self._native.last_meas) if self.manipulators else self._y
         self.algorithm.exchange(self, k)
         last[:] = self._plant_out.values  # for the C loop's next point
+        self._native.last_meas[:] = self._y_measured
         if self._path is LoopPath.C_POINT:
             event = self._event(k)
             for obs in self.observers:
@@ -623,19 +677,23 @@ class Execution:
             obs.on_block(one)
 
     def _deliver(self, k0: int, count: int, j: int, out: NDArray[np.float64],
-                 xi: NDArray[np.float64], u: NDArray[np.float64]) -> None:
-        """Points ``k0 ..`` just computed by C (``j``: their row in the chunk) to observers."""
+                 xi: NDArray[np.float64], u: NDArray[np.float64],
+                 meas: NDArray[np.float64] | None) -> None:
+        """Points ``k0 ..`` just computed by C (``j``: their row in the chunk; ``meas``: the
+        measured positions, None when they are the true ones) to observers."""
         if self._path is LoopPath.C_POINT:
             self._plant_out.values[:] = out[0]
             self._y[:], self._xi[:], self._u[:] = out[0, :, :3], xi[0], u[0]
             self._h[:], self._r[:] = self._chunk_h[j], self._chunk_r[j]
+            self._y_measured = self._y if meas is None else _read_only(meas[0])
             event = self._event(k0)
             for obs in self.observers:
                 obs.on_step(event)
             return
         s = self.structure
         y = _read_only(out[:count, :, :3])
-        block = BlockEvent(k0, count, s.t0 + np.arange(k0, k0 + count) * s.step, y, y,
+        measured = y if meas is None else _read_only(meas[:count])
+        block = BlockEvent(k0, count, s.t0 + np.arange(k0, k0 + count) * s.step, y, measured,
                            _read_only(xi[:count]), _read_only(u[:count]),
                            _read_only(self._chunk_h[j:j + count]),
                            _read_only(self._chunk_r[j:j + count]), _read_only(out[:count, :, 3:]))
@@ -675,7 +733,8 @@ class Execution:
                 self._run_python(n)
             else:
                 self._run_native(n)
-            status = RunStatus(StatusKind.COMPLETED, steps_completed=n)
+            detail = self.failures.status_detail(n) if self.failures is not None else ""
+            status = RunStatus(StatusKind.COMPLETED, detail, steps_completed=n)
         except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM inside terminate_as_interrupt
             status = RunStatus(StatusKind.INTERRUPTED, f"{interrupt_reason(exc)} at t = "
                                f"{self.structure.time(self._k):.6g} s", self._k)

@@ -15,6 +15,7 @@ import numpy as np
 
 from niswarm.models import PlantKind, plant_spec
 
+from ._failure_checks import failure_problems
 from ._format import (
     CircleFormation,
     CircleTrajectory,
@@ -503,6 +504,7 @@ _CHECKS: tuple[tuple[Callable[[Scenario], Found], frozenset[str]], ...] = (
     (_estimator, frozenset({"estimator", "measurement", "plant", "agents"})),
     (_delay, frozenset({"simulation", "measurement", "radio"})),
     (_initial_state, frozenset({"controller", "agents"})),
+    (failure_problems, frozenset({"failures", "simulation", "agents"})),
 )
 
 
