@@ -218,7 +218,7 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
                               observers=all_observers,
                               manipulators=_manipulators(sc, radio, onboard),
                               wind=_wind_field(sc, structure.m), loop=loop, threads=threads,
-                              links=links, downlink=downlink)
+                              links=links, failures=failures, downlink=downlink)
         wall0 = time.perf_counter()
         status = execution.run()
         wall = time.perf_counter() - wall0

@@ -104,7 +104,7 @@ def certify_remaining(scenario: Scenario, topology: Topology) -> Certificate:
     return certificate(controller=scenario_controller(scenario), sigma=scenario.controller.sigma,
                        topology=topology, step=scenario.simulation.communication_step,
                        agents=agent_models(remaining),
-                       delay_steps=scenario.measurement.delay_steps)
+                       delay_steps=scenario.measurement.delay_steps + scenario.radio.downlink.delay_steps)
 
 
 def planned_removals(scenario: Scenario) -> list[tuple[float, tuple[str, ...], Topology | None]]:
