@@ -19,6 +19,7 @@ from niswarm.models import PlantKind, diagonal_blocks, plant_spec
 
 from ._fmus import ScenarioFmus, build_estimator_fmu, build_scenario_fmus
 from .master._algorithm import AlgorithmKind, algorithm_for
+from .master._downlink import CommandDownlink
 from .master._estimator import CommandKalmanFilter
 from .master._execution import Execution, LoopPath, Manipulator, Observer, RunStatus, StatusKind
 from .master._failures import AgentFailures
@@ -36,7 +37,17 @@ from .results._metrics import CommandLimits, compute_metrics
 from .results._publish import StagedRun
 from .results._recording import Recording
 from .results._writer import write_csv, write_json, write_npz
-from .scenario._format import CommunicationMode, EstimatorKind, LinkRadio, LossModel, Plant, Radio, Scenario, Turbulence
+from .scenario._format import (
+    CommunicationMode,
+    Downlink,
+    EstimatorKind,
+    LinkRadio,
+    LossModel,
+    Plant,
+    Radio,
+    Scenario,
+    Turbulence,
+)
 from .scenario._load import LoadedScenario, load_scenario
 from .scenario._problems import Problem, ProblemKind, ScenarioError
 from .scenario._theory import stability_problems
@@ -199,7 +210,7 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
         all_observers = [recorder, *observers] + ([Progress()] if progress else [])
         workdir = scratch / "work"
         workdir.mkdir()
-        radio = _radio_link(sc)
+        radio, downlink = _radio_link(sc), _downlink(sc, structure.m)
         onboard = _onboard_estimator(sc, structure, fmus, scratch / "estimator")
         links = _link_network(sc, structure)
         failures = AgentFailures(structure, sc.failures) if sc.failures else None
@@ -207,7 +218,7 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
                               observers=all_observers,
                               manipulators=_manipulators(sc, radio, onboard),
                               wind=_wind_field(sc, structure.m), loop=loop, threads=threads,
-                              links=links, failures=failures)
+                              links=links, failures=failures, downlink=downlink)
         wall0 = time.perf_counter()
         status = execution.run()
         wall = time.perf_counter() - wall0
@@ -227,6 +238,8 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
                 "complete": status.kind is StatusKind.COMPLETED}
             if radio is not None:
                 _add_radio(metrics, radio.statistics().summary(structure.agent_names))
+            if downlink is not None:
+                _add_downlink(metrics, downlink.statistics().summary(structure.agent_names))
             if links is not None:
                 _add_links(metrics, links.statistics().summary(structure.agent_names))
             if onboard is not None:
@@ -303,6 +316,16 @@ def _add_radio(metrics: dict[str, Any], radio: dict[str, Any]) -> None:
         group["packets_lost"] = sum(radio["agents"][a]["lost"] for a in group["agents"])
 
 
+def _add_downlink(metrics: dict[str, Any], downlink: dict[str, Any]) -> None:
+    """The command link's counts in ``metrics``: ``downlink`` (as ``radio``), and
+    ``commands_lost`` per group and per agent."""
+    metrics["downlink"] = downlink
+    for name, link in downlink["agents"].items():
+        metrics["agents"][name]["commands_lost"] = link["lost"]
+    for group in metrics["groups"].values():
+        group["commands_lost"] = sum(downlink["agents"][a]["lost"] for a in group["agents"])
+
+
 def _add_links(metrics: dict[str, Any], links: dict[str, Any]) -> None:
     """Decentralised mode: the links' counts as ``links``, and ``packets_lost`` per agent
     (the messages it missed) and per group beside the other figures."""
@@ -313,7 +336,7 @@ def _add_links(metrics: dict[str, Any], links: dict[str, Any]) -> None:
         group["packets_lost"] = sum(links["agents"][a]["lost"] for a in group["agents"])
 
 
-def _loss_process(radio: Radio | LinkRadio) -> LossProcess | None:
+def _loss_process(radio: Radio | LinkRadio | Downlink) -> LossProcess | None:
     if radio.loss is LossModel.BERNOULLI:
         return BernoulliLoss(p=radio.loss_probability)
     if radio.loss is LossModel.GILBERT_ELLIOTT:
@@ -333,6 +356,14 @@ def _radio_link(scenario: Scenario) -> RadioLink | None:
                      rng=stream_generator(scenario.seed, RandomStream.RADIO))
 
 
+def _downlink(scenario: Scenario, m: int) -> CommandDownlink | None:
+    """The scenario's command link for m agents, or None when every command arrives at
+    once (then the run is exactly the run without one)."""
+    link = scenario.radio.downlink
+    if link.loss is LossModel.NONE and link.delay_steps == 0:
+        return None
+    return CommandDownlink(agents=m, loss=_loss_process(link), delay_steps=link.delay_steps,
+                           rng=stream_generator(scenario.seed, RandomStream.DOWNLINK))
 def _link_network(scenario: Scenario, structure: SystemStructure) -> LinkNetwork | None:
     """Decentralised mode: a channel per directed link j -> i of L_f, with the settings in
     force on it and its own random stream; None in base-station mode."""

@@ -12,6 +12,7 @@ adapter.
 
 from ._algorithm import Algorithm, AlgorithmKind, JacobiAlgorithm, SequentialAlgorithm, algorithm_for
 from ._batch import BatchLibrary, LoopFailure, LoopPhase, NativeLoop, RealBatch, RealCall, StepBatch, callable_from_c
+from ._downlink import CommandDownlink
 from ._estimator import CommandKalmanFilter
 from ._execution import (
                          BlockEvent,
@@ -54,5 +55,6 @@ __all__ = [
     "terminate_as_interrupt",
     "FailureEvent", "certify_remaining", "remaining_topology",
     "BlockEvent", "LoopFailure", "LoopPath", "LoopPhase", "NativeLoop", "callable_from_c",
+    "CommandDownlink",
     "Channel", "DirectedLinkStatistics", "LinkNetwork", "link_generator",
 ]

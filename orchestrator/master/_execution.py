@@ -60,6 +60,7 @@ from ._slave import FmuError, FmuUnit, Slave
 from ._structure import SystemStructure
 
 if TYPE_CHECKING:
+    from ._downlink import CommandDownlink
     from ._links import LinkNetwork
 
 __all__ = ["BlockEvent", "Execution", "LoopPath", "Manipulator", "Measurement", "Observer",
@@ -293,6 +294,8 @@ class Execution:
             ``canBeInstantiatedOnlyOncePerProcess``; at most one per agent.
         wind: the air velocity written to every plant with its command (None: the plants'
             ``wind`` inputs keep their start value, still air).
+        downlink: the command link: the plants get what it delivers instead of the
+            controllers' output (None: every command arrives at once).
         failures: the run's agent failures (None: none; see ``_failures.py``): they switch
             the graph and replace failed agents' commands, on the Python path.
         links: decentralised mode: each agent's xi from its own (measured) position and
@@ -309,11 +312,13 @@ class Execution:
                  manipulators: Sequence[Manipulator] = (),
                  loop: LoopPath | None = None, threads: int = 1,
                  wind: WindSource | None = None, links: LinkNetwork | None = None,
-                 failures: AgentFailures | None = None) -> None:
+                 failures: AgentFailures | None = None,
+                 downlink: CommandDownlink | None = None) -> None:
         if not (isinstance(threads, int) and threads >= 1):
             raise ValueError(f"'threads' must be an integer >= 1 (got {threads!r})")
         self.structure = structure
         self.wind = wind
+        self.downlink = downlink
         self.links = links
         self.failures = failures
         self._L_f, self._L_tau = structure.L_f, structure.L_tau  # the graph in force
@@ -492,6 +497,8 @@ class Execution:
             return LoopPath.PYTHON, f"manipulator {python_only[0]} runs in Python"
         if self.wind is not None:
             return LoopPath.PYTHON, "the wind field runs in Python"
+        if self.downlink is not None:
+            return LoopPath.PYTHON, "the command link (radio.downlink) runs in Python"
         if self.links is not None:
             return LoopPath.PYTHON, "decentralised mode: the per-link messages run in Python"
         if self.failures is not None:
@@ -521,6 +528,8 @@ class Execution:
     def _measure(self) -> None:
         k, t = self._k, self.structure.time(self._k)
         true, command = self._views[0], self._views[2]  # u still holds u_{k-1}
+        if self.downlink is not None:
+            command = self.downlink.applied  # what the agents applied over the last step
         sensors = None
         if self._sensor_out is not None:
             self._sensor_out(t)
@@ -551,10 +560,11 @@ class Execution:
 
     def write_u(self) -> None:
         """u_i to every plant, one batched call (and the wind, when there is one); failed
-        agents get their failure's command (and ``motors_off``)."""
+        agents get their failure's command (and ``motors_off``); with a command link, what it
+        delivers."""
         if self.failures is not None:
             self.failures.command(self._k, self._y, self._u)
-        self._plant_in.values[:] = self._u
+        self._plant_in.values[:] = self._u if self.downlink is None else self.downlink.deliver(self._u)
         self._plant_in(self.structure.time(self._k))
         if self.failures is not None:
             for i in self.failures.stopping(self._k):

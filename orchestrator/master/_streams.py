@@ -26,6 +26,7 @@ class RandomStream(enum.IntEnum):
     OUTLIERS = 3  # Loco Positioning outliers (measurement.outlier_*)
     IMU = 4  # the seed of each agent's IMU noise, drawn inside its plant FMU
     LINK = 5  # decentralised mode: one child per directed link, see link_generator
+    DOWNLINK = 6  # the command link's losses (radio.downlink)
 
 
 def stream_generator(seed: int, stream: RandomStream) -> np.random.Generator:

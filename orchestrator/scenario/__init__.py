@@ -15,6 +15,7 @@ from ._format import (
                       ConstantFormation,
                       Controller,
                       ControllerStart,
+                      Downlink,
                       Edge,
                       Estimator,
                       EstimatorKind,
@@ -59,7 +60,7 @@ from ._signals import FormationSignal, ScenarioSignals, TargetSignal, TimeSignal
 
 __all__ = [
     "Agent", "AxisStates", "CertifyError", "CircleFormation", "CircleTrajectory",
-    "ConstantFormation", "Controller", "ControllerStart", "Edge", "Estimator", "EstimatorKind",
+    "ConstantFormation", "Controller", "ControllerStart", "Downlink", "Edge", "Estimator", "EstimatorKind",
     "Failure", "FailureMode", "FmuOverride", "FmuProcess", "Formation", "FormationSignal",
     "Graph", "Group", "Link",
     "LissajousTrajectory", "LoadedScenario", "LossModel", "Measurement", "Outputs",

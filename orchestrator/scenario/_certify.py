@@ -41,7 +41,8 @@ def _certify(scenario: Scenario) -> Certificate:
                        topology=scenario_topology(scenario),
                        step=scenario.simulation.communication_step,
                        agents=agent_models(scenario),
-                       delay_steps=scenario.measurement.delay_steps)
+                       # a delay anywhere in the loop: the position reports' and the commands'
+                       delay_steps=scenario.measurement.delay_steps + scenario.radio.downlink.delay_steps)
     note = _link_latency_note(scenario)
     return dataclasses.replace(cert, notes=(*cert.notes, note)) if note else cert
 

@@ -22,6 +22,7 @@ from ._format import (
     CommunicationMode,
     ConstantFormation,
     ControllerStart,
+    Downlink,
     EstimatorKind,
     LinkRadio,
     LissajousTrajectory,
@@ -319,7 +320,7 @@ def _record_grid(sc: Scenario) -> Found:
             yield "outputs.record_every", f"must divide the step of the event at {path} = {t} s (got {every})"
 
 
-def _loss_fields(radio: Radio | LinkRadio, where: str) -> Found:
+def _loss_fields(radio: Radio | LinkRadio | Downlink, where: str) -> Found:
     """Loss parameters must belong to the chosen loss model (a value the model ignores is a
     mistake), and a Gilbert-Elliott chain must be able to enter its bad state."""
     defaults = type(radio)()
@@ -336,8 +337,10 @@ def _loss_fields(radio: Radio | LinkRadio, where: str) -> Found:
 
 
 def _radio(sc: Scenario) -> Found:
-    """The base-station radio's loss parameters (see :func:`_loss_fields`)."""
+    """The base-station radio's loss parameters (see :func:`_loss_fields`), the position
+    reports' and the commands' (``radio.downlink``)."""
     yield from _loss_fields(sc.radio, "radio")
+    yield from _loss_fields(sc.radio.downlink, "radio.downlink")
 
 
 def _wind(sc: Scenario) -> Found:
@@ -395,11 +398,13 @@ def _any_drag(sc: Scenario) -> bool:
 
 
 def _delay(sc: Scenario) -> Found:
-    """The link delay must be shorter than the run (its buffer holds delay + 1 points)."""
-    sim, delay = sc.simulation, sc.measurement.delay_steps
+    """The link delays must be shorter than the run (a buffer holds delay + 1 points)."""
+    sim = sc.simulation
     n = whole_steps(sim.duration, sim.communication_step)
-    if delay and n is not None and delay >= n:
-        yield "measurement.delay_steps", f"must be < the {n} communication steps of the run (got {delay})"
+    for path, delay in (("measurement.delay_steps", sc.measurement.delay_steps),
+                        ("radio.downlink.delay_steps", sc.radio.downlink.delay_steps)):
+        if delay and n is not None and delay >= n:
+            yield path, f"must be < the {n} communication steps of the run (got {delay})"
 
 
 def _communication_mode(sc: Scenario) -> Found:
@@ -414,9 +419,12 @@ def _communication_mode(sc: Scenario) -> Found:
             yield "communication.links", ("are used only by mode = 'decentralised' "
                                           "(got mode = 'base-station')")
         return
-    if sc.radio != Radio():
+    if sc.radio.model_copy(update={"downlink": Downlink()}) != Radio():
         yield "radio", ("is the link to the base station: in mode = 'decentralised' set "
                         "communication.link (and communication.links) instead")
+    if sc.radio.downlink != Downlink():
+        yield "radio.downlink", ("is the base station's command link: in mode = 'decentralised' "
+                                 "each agent computes its own command on board (no command link)")
     if sc.measurement.delay_steps:
         yield "measurement.delay_steps", (
             "is the base station's latency: in mode = 'decentralised' set "
@@ -494,7 +502,7 @@ _CHECKS: tuple[tuple[Callable[[Scenario], Found], frozenset[str]], ...] = (
     (_link_latency, frozenset({"communication", "simulation"})),
     (_wind, frozenset({"wind", "plant", "agents"})),
     (_estimator, frozenset({"estimator", "measurement", "plant", "agents"})),
-    (_delay, frozenset({"simulation", "measurement"})),
+    (_delay, frozenset({"simulation", "measurement", "radio"})),
     (_initial_state, frozenset({"controller", "agents"})),
     (failure_problems, frozenset({"failures", "simulation", "agents"})),
 )
