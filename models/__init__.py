@@ -51,6 +51,7 @@ from ._inner_loop_design import (
     InnerLoopGains,
     design_inner_loop_gains,
     inner_loop_figures,
+    inner_loop_polynomials,
 )
 from ._linear import LinearModel
 from ._ni import NICheckMethod, NICondition, NIFailure, NIReport, check_sni, imaginary_part_margin
@@ -110,7 +111,7 @@ __all__ = [
     # quadcopter plant + inner loop
     "ATTITUDE_POLE", "YAW_POLE", "AxisFigures", "BANDWIDTH_XY", "BANDWIDTH_Z", "InnerLoopFigures", "InnerLoopGains",
     "QuadcopterParams", "QuadcopterParamsError", "RISE_TIME_90", "RISE_TIME_90_YAW",
-    "RISE_TIME_90_Z", "design_inner_loop_gains", "inner_loop_figures", "quadcopter_model",
+    "RISE_TIME_90_Z", "design_inner_loop_gains", "inner_loop_figures", "inner_loop_polynomials", "quadcopter_model",
     # FMU-ready models
     "ContinuousModel", "DiscreteModel", "LinearModel", "NoiseStates", "Variable",
     "controller_model", "double_integrator_model", "imu_kalman_model", "IMU_KALMAN_INPUTS",

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from ._inner_loop_design import inner_loop_figures
+from ._inner_loop_design import inner_loop_polynomials
 from ._quad_params import QuadcopterParams
 from ._tf import LTIError, StateSpace, TransferFunction, discretise_zoh, realise
 
@@ -66,15 +66,13 @@ def quadcopter_agent(params: QuadcopterParams | None = None) -> AgentAxes:
     """The linearised quadcopter about hover as a formation agent, per axis.
 
     ``P_xy(s) = G_xy(s) / (s (s + drag_xy))`` and ``P_z(s) = G_z(s) / (s (s + drag_z))``
-    with ``G`` the closed inner loop of :func:`inner_loop_figures` (checked against a
+    with ``G`` the closed inner loop of :func:`inner_loop_polynomials` (checked against a
     linearisation of the CasADi model in the tests).
     """
     p = QuadcopterParams() if params is None else params
-    fig = inner_loop_figures(p)
-    return AgentAxes(
-        horizontal=_series_agent(TransferFunction(fig.horizontal.num, fig.horizontal.den),
-                                 p.drag_xy),
-        vertical=_series_agent(TransferFunction(fig.vertical.num, fig.vertical.den), p.drag_z))
+    tfs = inner_loop_polynomials(p)
+    return AgentAxes(horizontal=_series_agent(TransferFunction(*tfs["horizontal"]), p.drag_xy),
+                     vertical=_series_agent(TransferFunction(*tfs["vertical"]), p.drag_z))
 
 
 def agent_state_space(agent: TransferFunction | StateSpace) -> StateSpace:

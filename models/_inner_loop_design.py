@@ -32,6 +32,7 @@ __all__ = [
     "InnerLoopGains",
     "design_inner_loop_gains",
     "inner_loop_figures",
+    "inner_loop_polynomials",
 ]
 
 
@@ -138,14 +139,24 @@ def _axis(num: list[float], den: list[float]) -> AxisFigures:
                        num=tuple(num), den=tuple(den))
 
 
-def inner_loop_figures(params: QuadcopterParams | None = None) -> InnerLoopFigures:
-    """Bandwidths, rise times and poles of the linearised inner loop of ``params``."""
+def inner_loop_polynomials(params: QuadcopterParams | None = None,
+                           ) -> dict[str, tuple[list[float], list[float]]]:
+    """``{"horizontal" | "vertical" | "yaw": (num, den)}``: the linearised closed inner loop of
+    ``params`` per axis (``a / a_cmd`` for the translations, ``psi / psi_cmd`` for yaw), as
+    polynomial coefficients in s, highest power first.  Cheap: no scipy import."""
     p = QuadcopterParams() if params is None else params
     tau = p.motor_tau
-    return InnerLoopFigures(
-        horizontal=_axis([p.att_rate_p * p.att_p],
-                         attitude_polynomial(tau, p.att_p, p.att_rate_p, p.att_rate_d)),
-        vertical=_axis([1.0], [tau, 1.0]),
-        yaw=_axis([p.yaw_rate_p * p.yaw_p],
-                  attitude_polynomial(tau, p.yaw_p, p.yaw_rate_p, p.yaw_rate_d)),
-    )
+    return {
+        "horizontal": ([p.att_rate_p * p.att_p],
+                       attitude_polynomial(tau, p.att_p, p.att_rate_p, p.att_rate_d)),
+        "vertical": ([1.0], [tau, 1.0]),
+        "yaw": ([p.yaw_rate_p * p.yaw_p],
+                attitude_polynomial(tau, p.yaw_p, p.yaw_rate_p, p.yaw_rate_d)),
+    }
+
+
+def inner_loop_figures(params: QuadcopterParams | None = None) -> InnerLoopFigures:
+    """Bandwidths, rise times and poles of the linearised inner loop of ``params``."""
+    tfs = inner_loop_polynomials(params)
+    return InnerLoopFigures(horizontal=_axis(*tfs["horizontal"]),
+                            vertical=_axis(*tfs["vertical"]), yaw=_axis(*tfs["yaw"]))

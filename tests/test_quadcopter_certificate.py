@@ -178,3 +178,30 @@ def test_run_certifies_the_plant_it_flies(tmp_path) -> None:
         run_scenario(path)
     # the same file with double integrators (stable up to h = 0.122 s) runs
     assert run_scenario(path, plant=PlantKind.DOUBLE_INTEGRATOR).completed
+
+
+def test_inner_loop_polynomials_are_the_figures_transfer_functions() -> None:
+    """The certificate's cheap polynomials are exactly (bit for bit) the ones the figures use,
+    for the defaults and for a changed motor lag and gains."""
+    from niswarm.models import inner_loop_figures, inner_loop_polynomials
+
+    for params in (QuadcopterParams(), QuadcopterParams().with_overrides(motor_tau=0.05)):
+        figures, polys = inner_loop_figures(params), inner_loop_polynomials(params)
+        for axis in ("horizontal", "vertical", "yaw"):
+            num, den = polys[axis]
+            fig = getattr(figures, axis)
+            assert (tuple(num), tuple(den)) == (fig.num, fig.den)
+
+
+def test_loading_a_quadcopter_scenario_does_not_import_scipy_signal() -> None:
+    """The certificate of a quadcopter scenario needs the inner loop's polynomials only:
+    loading exp1.toml must not pay scipy.signal's ≈ 0.5 s import (the main job's load stage)."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from niswarm.orchestrator import load_scenario; "
+            f"load_scenario({str(SCENARIOS / 'exp1.toml')!r}); "
+            "print('scipy.signal' in sys.modules, 'scipy.optimize' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.split()
+    assert out == ["False", "False"]
