@@ -449,7 +449,8 @@ class Execution:
         self._motors_off = ({i: self._plants[i].block([MOTOR_INPUT])  # resolved before the run
                              for i in self.failures.motor_agents()} if self.failures else {})
         self._extra = _read_only(self._plant_out.values[:, 3:])  # its buffer is never reallocated
-        self._path, self._path_reason = self._choose_path(lib)
+        stages = self._stages()
+        self._path, self._path_reason = self._choose_path(lib, stages)
         if self._path is not LoopPath.PYTHON:
             self._threads, self._threads_reason = self._choose_threads()
             self._native = NativeLoop(
@@ -457,7 +458,7 @@ class Execution:
                 ctrl_out=self._ctrl_out, step=self._step, L_f=s.L_f, t0=s.t0, h=s.step,
                 jacobi=self.algorithm.kind is AlgorithmKind.JACOBI, threads=self._threads,
                 position_bound=s.scenario.simulation.position_bound,
-                stages=[st for st in self._stages() if st is not None])
+                stages=[st for st in stages if st is not None])
         elif self.requested_threads > 1:
             self._threads_reason = f"the {self._path.value} path runs on one thread"
 
@@ -480,8 +481,10 @@ class Execution:
         return [getattr(x, stage)(self.structure.m) if callable(getattr(x, stage, None)) else None
                 for x in self.manipulators]
 
-    def _choose_path(self, lib: BatchLibrary) -> tuple[LoopPath, str]:
-        """The one place that decides which step loop runs, and why."""
+    def _choose_path(self, lib: BatchLibrary,
+                     stages: list[NativeStage | None]) -> tuple[LoopPath, str]:
+        """The one place that decides which step loop runs, and why (``stages``: the
+        manipulators' C-loop stages, :meth:`_stages`)."""
         if self.requested_loop is LoopPath.PYTHON:
             return LoopPath.PYTHON, "requested"
         if not all(callable_from_c(x) for x in self.slaves):
@@ -491,7 +494,7 @@ class Execution:
         if self._sensor_names:
             return LoopPath.PYTHON, ("an on-board estimator (FMU per agent) is stepped by its "
                                      "manipulator in Python")
-        python_only = [type(x).__name__ for x, st in zip(self.manipulators, self._stages())
+        python_only = [type(x).__name__ for x, st in zip(self.manipulators, stages)
                        if st is None]
         if python_only:
             return LoopPath.PYTHON, f"manipulator {python_only[0]} runs in Python"

@@ -94,10 +94,7 @@ class PositionDelay:
 
     def measure(self, point: Measurement) -> NDArray[np.float64]:
         k = point.k
-        fresh = not self._ring.size
-        ring = self.ring(point.true.shape[0])
-        if fresh:  # every slot holds the first measurement (what k < steps receives)
-            ring[:] = point.measured
+        ring = self.ring(point.true.shape[0])  # k < steps reads slot 0: point 0's input
         ring[k % (self.steps + 1)] = point.measured
         self._out[:] = ring[(k - self.steps) % (self.steps + 1)] if k >= self.steps else ring[0]
         return self._out
