@@ -88,7 +88,7 @@ from niswarm.orchestrator import (
     build_scenario_fmus,
     loads_scenario,
 )
-from niswarm.orchestrator.master import BatchLibrary, StepBatch
+from niswarm.orchestrator.master.native import BatchLibrary, StepBatch
 
 __all__ = ["SizeFigures", "LibcosimFigures", "scaling_scenario", "build_benchmark_fmus",
            "own_position_scenario", "measure_size", "format_table", "format_libcosim_table",

@@ -18,39 +18,33 @@ import numpy as np
 from niswarm.models import PlantKind, diagonal_blocks, plant_spec
 
 from ._fmus import ScenarioFmus, build_estimator_fmu, build_scenario_fmus
-from .master._algorithm import AlgorithmKind, algorithm_for
-from .master._downlink import CommandDownlink
-from .master._estimator import CommandKalmanFilter
-from .master._execution import Execution, LoopPath, Manipulator, Observer, RunStatus, StatusKind
-from .master._failures import AgentFailures
-from .master._interrupt import terminate_as_interrupt
-from .master._links import Channel, LinkNetwork
-from .master._manipulators import FixHold, PositionDelay, PositionNoise, PositionOutliers
-from .master._observers import Progress, Recorder
-from .master._onboard import OnboardEstimator
-from .master._radio import BernoulliLoss, GilbertElliottLoss, LossProcess, RadioLink
-from .master._streams import RandomStream, link_generator, stream_generator
-from .master._structure import SystemStructure
-from .master._wind import DrydenTurbulence, WindField
-from .results._failure_metrics import failure_metrics, failure_recording
-from .results._metrics import CommandLimits, compute_metrics
-from .results._publish import StagedRun
-from .results._recording import Recording
-from .results._writer import write_csv, write_json, write_npz
-from .scenario._format import (
-    CommunicationMode,
-    Downlink,
-    EstimatorKind,
-    LinkRadio,
-    LossModel,
-    Plant,
-    Radio,
-    Scenario,
-    Turbulence,
+from .master import (
+    AlgorithmKind,
+    Execution,
+    LoopPath,
+    Observer,
+    Progress,
+    Recorder,
+    RunStatus,
+    StatusKind,
+    SystemStructure,
+    algorithm_for,
+    terminate_as_interrupt,
 )
-from .scenario._load import LoadedScenario, load_scenario
-from .scenario._problems import Problem, ProblemKind, ScenarioError
+from .results import (
+    CommandLimits,
+    MetricsContext,
+    Recording,
+    StagedRun,
+    compute_metrics,
+    merge_stage_metrics,
+    write_csv,
+    write_json,
+    write_npz,
+)
+from .scenario import EstimatorKind, LoadedScenario, Plant, Problem, ProblemKind, Scenario, ScenarioError, load_scenario
 from .scenario._theory import stability_problems
+from .stages import BuildContext, RandomStream, build_stages, stream_generator
 
 __all__ = ["RunResult", "run_scenario", "with_plant"]
 
@@ -210,15 +204,9 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
         all_observers = [recorder, *observers] + ([Progress()] if progress else [])
         workdir = scratch / "work"
         workdir.mkdir()
-        radio, downlink = _radio_link(sc), _downlink(sc, structure.m)
-        onboard = _onboard_estimator(sc, structure, fmus, scratch / "estimator")
-        links = _link_network(sc, structure)
-        failures = AgentFailures(structure, sc.failures) if sc.failures else None
+        stages = build_stages(BuildContext(sc, structure, scratch / "stages", _stage_fmus(fmus)))
         execution = Execution(structure, workdir=workdir, algorithm=algorithm_for(algorithm),
-                              observers=all_observers,
-                              manipulators=_manipulators(sc, radio, onboard),
-                              wind=_wind_field(sc, structure.m), loop=loop, threads=threads,
-                              links=links, failures=failures, downlink=downlink)
+                              observers=all_observers, stages=stages, loop=loop, threads=threads)
         wall0 = time.perf_counter()
         status = execution.run()
         wall = time.perf_counter() - wall0
@@ -226,44 +214,29 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
         loop_wall = execution.loop_wall_time_s  # the one real-time factor: loop only
         rtf = simulated / loop_wall if loop_wall > 0 else float("inf")
         recording = recorder.recording()
-        if recording is not None and failures is not None:
-            recording = failure_recording(recording, structure.eta, [
-                (structure.time(k), eta) for k, eta in failures.eta_changes], failures.failed_at())
-        metrics = None
-        if recording is not None and recording.t.size:
-            events = [structure.time(k) for k in structure.event_steps]
-            metrics = compute_metrics(recording, events=events,
-                                      limits=_command_limits(sc, structure.agent_names),
-                                      failed_at=failures.failed_at() if failures else None) | {
-                "complete": status.kind is StatusKind.COMPLETED}
-            if radio is not None:
-                _add_radio(metrics, radio.statistics().summary(structure.agent_names))
-            if downlink is not None:
-                _add_downlink(metrics, downlink.statistics().summary(structure.agent_names))
-            if links is not None:
-                _add_links(metrics, links.statistics().summary(structure.agent_names))
-            if onboard is not None:
-                metrics["estimator"] = onboard.statistics.summary()
-            if failures is not None:
-                metrics["failures"] = failure_metrics(recording, failures.summary())
+        metrics = _metrics(sc, structure, recording, stages, status)
         hashes = execution.fmu_hashes()
         if stage is not None and out is not None:  # built FMUs are published into out/fmus
             hashes = {_moved(p, stage.path, stage.out): h for p, h in hashes.items()}
         run_info = {
-            "status": str(status), "scenario": sc.model_dump(mode="json"),
+            "status": str(status), "status_kind": status.kind.value,
+            "scenario": sc.model_dump(mode="json"),
             "scenario_file": str(loaded.source), "seed": sc.seed,
             "algorithm": algorithm.value, "communication_mode": sc.communication.mode.value,
             "batched_fmi_calls": execution.batched,
             "loop_path": execution.loop_path.value,
             "loop_path_reason": execution.loop_path_reason,
+            "loop_path_reasons": list(execution.plan.reasons),
             "threads": execution.threads, "threads_reason": execution.threads_reason,
             "versions": _versions(), "fmus": hashes,
             "wall_time_s": wall, "loop_wall_time_s": loop_wall, "simulated_time_s": simulated,
             "real_time_factor": rtf,
             "steps_completed": status.steps_completed, "n_steps": structure.n_steps,
             "loop": _loop(structure)}
-        if failures is not None:
-            run_info["failures"] = failures.summary()
+        for st in stages:
+            info = getattr(st, "run_info", None)
+            if callable(info):
+                run_info |= info()
         write0 = time.perf_counter()
         if stage is not None:
             _write(stage.path, sc, recording, metrics, run_info)
@@ -306,84 +279,25 @@ def _command_limits(sc: Scenario, order: Sequence[str]) -> list[CommandLimits | 
     return out
 
 
-def _add_radio(metrics: dict[str, Any], radio: dict[str, Any]) -> None:
-    """The radio's counts in ``metrics``: ``radio`` itself, and ``packets_lost`` per group
-    and per agent beside the other figures."""
-    metrics["radio"] = radio
-    for name, link in radio["agents"].items():
-        metrics["agents"][name]["packets_lost"] = link["lost"]
-    for group in metrics["groups"].values():
-        group["packets_lost"] = sum(radio["agents"][a]["lost"] for a in group["agents"])
+def _stage_fmus(fmus: ScenarioFmus) -> dict[str, Path]:
+    """The FMUs built for stages, by role."""
+    return {"estimator": fmus.estimator.path} if fmus.estimator is not None else {}
 
 
-def _add_downlink(metrics: dict[str, Any], downlink: dict[str, Any]) -> None:
-    """The command link's counts in ``metrics``: ``downlink`` (as ``radio``), and
-    ``commands_lost`` per group and per agent."""
-    metrics["downlink"] = downlink
-    for name, link in downlink["agents"].items():
-        metrics["agents"][name]["commands_lost"] = link["lost"]
-    for group in metrics["groups"].values():
-        group["commands_lost"] = sum(downlink["agents"][a]["lost"] for a in group["agents"])
-
-
-def _add_links(metrics: dict[str, Any], links: dict[str, Any]) -> None:
-    """Decentralised mode: the links' counts as ``links``, and ``packets_lost`` per agent
-    (the messages it missed) and per group beside the other figures."""
-    metrics["links"] = links
-    for name, incoming in links["agents"].items():
-        metrics["agents"][name]["packets_lost"] = incoming["lost"]
-    for group in metrics["groups"].values():
-        group["packets_lost"] = sum(links["agents"][a]["lost"] for a in group["agents"])
-
-
-def _loss_process(radio: Radio | LinkRadio | Downlink) -> LossProcess | None:
-    if radio.loss is LossModel.BERNOULLI:
-        return BernoulliLoss(p=radio.loss_probability)
-    if radio.loss is LossModel.GILBERT_ELLIOTT:
-        return GilbertElliottLoss(p_good_to_bad=radio.p_good_to_bad,
-                                  p_bad_to_good=radio.p_bad_to_good,
-                                  loss_good=radio.loss_good, loss_bad=radio.loss_bad)
-    return None
-
-
-def _radio_link(scenario: Scenario) -> RadioLink | None:
-    """The scenario's radio, or None when every report arrives at every step (then the
-    run is exactly the run without a radio)."""
-    radio = scenario.radio
-    if radio.loss is LossModel.NONE and radio.uplink_every == 1:
+def _metrics(sc: Scenario, structure: SystemStructure, recording: Recording | None,
+             stages: Sequence[object], status: RunStatus) -> dict[str, Any] | None:
+    """``metrics.json``: the figures of the recording, then each stage's block."""
+    if recording is None or not recording.t.size:
         return None
-    return RadioLink(loss=_loss_process(radio), every=radio.uplink_every,
-                     rng=stream_generator(scenario.seed, RandomStream.RADIO))
-
-
-def _downlink(scenario: Scenario, m: int) -> CommandDownlink | None:
-    """The scenario's command link for m agents, or None when every command arrives at
-    once (then the run is exactly the run without one)."""
-    link = scenario.radio.downlink
-    if link.loss is LossModel.NONE and link.delay_steps == 0:
-        return None
-    return CommandDownlink(agents=m, loss=_loss_process(link), delay_steps=link.delay_steps,
-                           rng=stream_generator(scenario.seed, RandomStream.DOWNLINK))
-def _link_network(scenario: Scenario, structure: SystemStructure) -> LinkNetwork | None:
-    """Decentralised mode: a channel per directed link j -> i of L_f, with the settings in
-    force on it and its own random stream; None in base-station mode."""
-    comm = scenario.communication
-    if comm.mode is not CommunicationMode.DECENTRALISED:
-        return None
-    names = structure.agent_names
-    index = {name: i for i, name in enumerate(names)}
-    overrides = {(index[o.source], index[o.sink]): o for o in comm.links}
-    L = structure.L_f
-    rows = np.repeat(np.arange(structure.m), np.diff(L.indptr))
-    channels = {}
-    for i, j in zip(rows.tolist(), L.indices.tolist()):
-        if i == j:
-            continue
-        settings = comm.settings(overrides.get((j, i)))
-        channels[(j, i)] = Channel(loss=_loss_process(settings), latency=settings.latency_steps,
-                                   every=settings.broadcast_every,
-                                   rng=link_generator(scenario.seed, names[j], names[i]))
-    return LinkNetwork(L_f=L, channels=channels, names=names)
+    failed_at = None
+    if recording.failed_at is not None:
+        failed_at = {a: float(t) for a, t in zip(recording.agents, recording.failed_at) if np.isfinite(t)}
+    metrics = compute_metrics(recording, events=[structure.time(k) for k in structure.event_steps],
+                              limits=_command_limits(sc, structure.agent_names),
+                              failed_at=failed_at) | {"complete": status.kind is StatusKind.COMPLETED}
+    context = MetricsContext(structure.agent_names, recording)
+    return merge_stage_metrics(metrics, [block(context) for st in stages
+                                         if callable(block := getattr(st, "metrics", None))])
 
 
 def _with_imu_seeds(sc: Scenario) -> Scenario:
@@ -401,77 +315,6 @@ def _with_imu_seeds(sc: Scenario) -> Scenario:
             agent = agent.model_copy(update={"plant": plant})
         agents.append(agent)
     return sc.model_copy(update={"agents": tuple(agents)})
-
-
-def _onboard_estimator(sc: Scenario, structure: SystemStructure, fmus: ScenarioFmus,
-                       workdir: Path) -> OnboardEstimator | None:
-    """One estimator FMU instance per agent (``estimator.kind = "imu-kalman"``), started at
-    the agent's initial position at rest; None without one."""
-    est = sc.estimator
-    if est.kind is not EstimatorKind.IMU_KALMAN or fmus.estimator is None:
-        return None
-    by_name = {a.name: a for a in sc.agents}
-    fix_std = est.fix_std or sc.measurement.position_noise_std
-    parameters = []
-    for name in structure.agent_names:
-        agent = by_name[name]
-        plant = agent.plant or sc.plant
-        gravity = plant.parameters.get("gravity", plant_spec(plant.model).parameter_defaults.get(
-            "gravity", 9.81)) if plant.fmu is None else 9.81
-        parameters.append({"acceleration_psd": est.acceleration_psd, "bias_psd": est.bias_psd,
-                           "fix_std": fix_std, "gate": est.gate, "gravity": gravity,
-                           "init_pos_std": fix_std,
-                           **{f"init_pos.{c}": v for c, v in zip("xyz", agent.position)}})
-    workdir.mkdir(parents=True, exist_ok=True)
-    return OnboardEstimator(fmu=fmus.estimator.path, workdir=workdir, names=structure.agent_names,
-                            parameters=parameters, step=structure.step,
-                            t_end=structure.time(structure.n_steps),
-                            fix_every=sc.measurement.fix_every)
-
-
-def _manipulators(scenario: Scenario, radio: RadioLink | None,
-                  onboard: OnboardEstimator | None = None) -> list[Manipulator]:
-    """The scenario's measurement chain: sensor noise, outliers, the agent's estimator (or
-    the last fix held between fixes), then the radio (loss, report rate), then the link
-    latency; randomness only from Generators derived from the scenario's ``seed``, one
-    stream per source."""
-    m = scenario.measurement
-    out: list[Manipulator] = []
-    if m.position_noise_std > 0.0:
-        out.append(PositionNoise(std=m.position_noise_std,
-                                 rng=stream_generator(scenario.seed, RandomStream.POSITION_NOISE)))
-    if m.outlier_probability > 0.0:
-        out.append(PositionOutliers(probability=m.outlier_probability,
-                                    distance=m.outlier_distance, every=m.fix_every,
-                                    rng=stream_generator(scenario.seed, RandomStream.OUTLIERS)))
-    est = scenario.estimator
-    if onboard is not None:
-        out.append(onboard)
-    elif m.fix_every > 1:
-        out.append(FixHold(every=m.fix_every))
-    if est.kind is EstimatorKind.COMMAND_KALMAN:
-        out.append(CommandKalmanFilter(step=scenario.simulation.communication_step,
-                                       acceleration_psd=est.acceleration_psd,
-                                       fix_std=est.fix_std or m.position_noise_std))
-    if radio is not None:
-        out.append(radio)
-    if m.delay_steps > 0:
-        out.append(PositionDelay(steps=m.delay_steps))
-    return out
-
-
-def _wind_field(scenario: Scenario, m: int) -> WindField | None:
-    """The scenario's wind at the m agents, or None in still air (then the plants' wind
-    inputs are never written: the run is exactly the run without wind)."""
-    wind = scenario.wind
-    if wind.turbulence is Turbulence.NONE and not any(wind.mean):
-        return None
-    gusts = None
-    if wind.turbulence is Turbulence.DRYDEN:
-        gusts = DrydenTurbulence(sigma=wind.sigma, length_scale=wind.length_scale, mean=wind.mean,
-                                 step=scenario.simulation.communication_step, m=m,
-                                 rng=stream_generator(scenario.seed, RandomStream.WIND))
-    return WindField(mean=wind.mean, turbulence=gusts, m=m)
 
 
 def _loop(s: SystemStructure) -> dict[str, Any]:

@@ -19,8 +19,9 @@ from niswarm.models import (
     sampled_spectral_radius,
 )
 from niswarm.orchestrator import PlantKind, loads_scenario, run_scenario, validate_scenario
-from niswarm.orchestrator.master import AlgorithmKind, BernoulliLoss, Channel, LinkNetwork, link_generator
+from niswarm.orchestrator.master import AlgorithmKind
 from niswarm.orchestrator.scenario import certify, scenario_realisation, scenario_topology
+from niswarm.orchestrator.stages import BernoulliLoss, Channel, LinkNetwork, link_generator
 
 DI = PlantKind.DOUBLE_INTEGRATOR
 
@@ -65,7 +66,7 @@ def test_ideal_links_equal_the_base_station_run(name: str) -> None:
     dec = _run(_decentral(name=name))
     assert dec.run_info["communication_mode"] == "decentralised"
     assert base.run_info["communication_mode"] == "base-station"
-    assert dec.run_info["loop_path"] == "python" and "decentralised" in dec.run_info["loop_path_reason"]
+    assert dec.run_info["loop_path"] == "python" and "LinkNetwork" in dec.run_info["loop_path_reason"]
     for field in ("y", "xi", "u"):
         diff = np.abs(getattr(base.recording, field) - getattr(dec.recording, field)).max()
         assert diff <= 1e-12, field  # measured: 0 (each row summed in L_f @ y's CSR order)
@@ -194,7 +195,7 @@ def _drive(net: LinkNetwork, n: int, m: int) -> np.ndarray:
     received = []
     for k in range(n):
         own = (100.0 * np.arange(m)[:, None] + k) * np.ones((1, 3))
-        net.xi(k, own, np.zeros((m, 3)), out=out[k])
+        net.compute(k, own, np.zeros((m, 3)), out=out[k])
         received.append(net.received.copy())
     return np.array(received)
 
@@ -356,7 +357,7 @@ def test_the_network_switches_to_a_smaller_graph_keeping_every_links_state() -> 
             net.use_graph(sp.csr_array(without_2))
         own = (10.0 * np.arange(3)[:, None] + k) * np.ones((1, 3))
         history.append(own)
-        net.xi(k, own, b, out=out)
+        net.compute(k, own, b, out=out)
         late = history[max(k - 2, 0)]  # every message 2 steps late
         L = full if k < 6 else without_2
         expected = np.diag(L)[:, None] * own + (L - np.diag(np.diag(L))) @ late + b
@@ -427,7 +428,7 @@ def test_vectorised_bernoulli_links_are_the_per_call_reference_bit_for_bit() -> 
     a, b = np.zeros((3, 3)), np.zeros((3, 3))
     for k in range(1000):  # several blocks of 128 draws per link
         own = (np.arange(3)[:, None] + 0.001 * k) * np.ones((1, 3))
-        fast.xi(k, own, np.zeros((3, 3)), out=a)
-        reference.xi(k, own, np.zeros((3, 3)), out=b)
+        fast.compute(k, own, np.zeros((3, 3)), out=a)
+        reference.compute(k, own, np.zeros((3, 3)), out=b)
         assert np.array_equal(a, b) and np.array_equal(fast.received, reference.received), k
     assert fast.statistics() == reference.statistics() and sum(fast.statistics().lost) > 100

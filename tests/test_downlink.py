@@ -31,8 +31,8 @@ from niswarm.orchestrator import (
     validate_scenario,
     with_plant,
 )
-from niswarm.orchestrator.master import BernoulliLoss, CommandDownlink
 from niswarm.orchestrator.scenario import certify, scenario_realisation, scenario_topology
+from niswarm.orchestrator.stages import BernoulliLoss, CommandDownlink
 
 DI = PlantKind.DOUBLE_INTEGRATOR
 _TOL = 1e-8  # [m/s²] the recursion's rounding (measured below 1e-10)
@@ -71,7 +71,7 @@ def test_ideal_downlink_is_not_inserted_and_the_run_is_bit_identical() -> None:
         assert np.array_equal(getattr(base.recording, field), getattr(ideal.recording, field)), field
     assert plain.metrics == base.metrics and "downlink" not in plain.metrics
     assert plain.run_info["loop_path"] == base.run_info["loop_path"]
-    assert ideal.run_info["loop_path_reason"] == "the command link (radio.downlink) runs in Python"
+    assert ideal.run_info["loop_path_reasons"] == ["stage CommandDownlink has no C kernel"]
     assert ideal.metrics["downlink"]["lost"] == 0 and ideal.metrics["downlink"]["sent"] == 4 * 4001
 
 
@@ -235,9 +235,9 @@ def test_execution_writes_the_delivered_command_and_estimators_see_it(tmp_path: 
     recorder = Recorder()
     (tmp_path / "work").mkdir()
     ex = Execution(structure, workdir=tmp_path / "work", observers=[recorder],
-                   manipulators=[probe := Probe()], downlink=link)
+                   stages=[probe := Probe(), link])
     assert str(ex.run()) == "completed"
-    assert ex.loop_path_reason == "manipulator Probe runs in Python"  # the earlier reason wins
+    assert ex.plan.reasons == ("stage Probe has no C kernel", "stage Logged has no C kernel")  # every one
     rec = recorder.recording()
     sent, seen = np.array(link.sent), np.array(probe.seen)
     assert sent.shape == seen.shape == (201, 4, 3)

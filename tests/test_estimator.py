@@ -11,7 +11,7 @@ import scipy.linalg
 from run_helpers import SCENARIOS
 
 from niswarm.orchestrator import Measurement, loads_scenario, run_scenario, validate_scenario
-from niswarm.orchestrator.master import CommandKalmanFilter
+from niswarm.orchestrator.stages import CommandKalmanFilter
 
 H_STEP, Q_PSD, FIX_STD = 0.01, 0.5, 0.1
 

@@ -110,4 +110,4 @@ def test_radio_wind_and_estimator_are_refused_by_name(tmp_path: Path) -> None:
         "[wind]\nmean = [1.0, 0.0, 0.0]\n\n"
         '[estimator]\nkind = "command-kalman"\nfix_std = 0.01\n\n[outputs]')})
     reasons = unexportable(load_scenario(path).scenario)
-    assert [r.split(" ")[0] for r in reasons] == ["radio", "wind", "estimator.kind"]
+    assert sorted(r.split(" ")[0] for r in reasons) == ["estimator.kind", "radio", "wind"]

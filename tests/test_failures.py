@@ -235,7 +235,7 @@ def test_the_run_completes_with_the_failure_in_its_status_and_metrics(quad_runs)
     assert str(failed.status) == ("completed with failures: cf6 motor-stop at t = 20 s, removed "
                                   "at t = 20.5 s (remaining graph: every condition holds)")
     assert failed.run_info["loop_path"] == "python"
-    assert "agent failures" in failed.run_info["loop_path_reason"]
+    assert "stage AgentFailures has no C kernel" in failed.run_info["loop_path_reasons"]
     results = Results(out)
     assert results.completed and results.status == str(failed.status)
     assert results.metrics["failures"][0]["agent"] == "cf6"

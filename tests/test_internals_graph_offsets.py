@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from niswarm.orchestrator.master._execution import _graph_offsets
+from niswarm.orchestrator.master._execution import _graph_offsets  # internal: its own test
 
 
 def test_chunked_offsets_equal_per_point_products() -> None:

@@ -168,7 +168,7 @@ def test_other_manipulators_fall_back_to_the_python_path() -> None:
     auto = run_scenario(lossy)
     ref = run_scenario(lossy, loop=LoopPath.PYTHON)
     assert auto.run_info["loop_path"] == "python"
-    assert auto.run_info["loop_path_reason"] == "manipulator RadioLink runs in Python"
+    assert auto.run_info["loop_path_reasons"] == ["stage RadioLink has no C kernel"]
     _same(ref, auto)
 
 
@@ -275,4 +275,6 @@ def test_an_fmu_that_must_be_alone_in_its_process_gets_no_threads(tmp_path: Path
     path.write_text(text.replace(', process = "in"', ""))
     proxied = run_scenario(path, plant=PlantKind.DOUBLE_INTEGRATOR)
     assert proxied.completed and proxied.run_info["loop_path"] == "python"
-    assert proxied.run_info["loop_path_reason"] == "an out-of-process FMU is called from Python"
+    assert proxied.run_info["loop_path_reasons"] == [
+        "out-of-process FMUs are called from Python (cf1.controller, cf2.controller, cf3.controller, "
+        "cf4.controller)"]

@@ -15,8 +15,8 @@ from run_helpers import SCENARIOS
 
 from niswarm.models import discretise_zoh, laplacians
 from niswarm.orchestrator import loads_scenario, run_scenario
-from niswarm.orchestrator.master import CommandKalmanFilter
 from niswarm.orchestrator.scenario import scenario_realisation, scenario_topology
+from niswarm.orchestrator.stages import CommandKalmanFilter
 
 STD = 0.1  # m, the paper's LPS accuracy
 Q_PSD = 0.01  # m^2/s^3, the estimator's acceleration intensity

@@ -11,8 +11,8 @@ from run_helpers import SCENARIOS
 
 from niswarm.models import laplacians
 from niswarm.orchestrator import Measurement, PlantKind, loads_scenario, run_scenario, validate_scenario
-from niswarm.orchestrator.master import GilbertElliottLoss, RadioLink
 from niswarm.orchestrator.scenario import scenario_realisation, scenario_topology
+from niswarm.orchestrator.stages import GilbertElliottLoss, RadioLink
 
 DI = PlantKind.DOUBLE_INTEGRATOR
 

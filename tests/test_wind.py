@@ -12,8 +12,8 @@ from run_helpers import SCENARIOS
 
 from niswarm.models import PlantKind, laplacians, plant_spec
 from niswarm.orchestrator import loads_scenario, run_scenario, validate_scenario
-from niswarm.orchestrator.master import DrydenTurbulence, dryden_filter
 from niswarm.orchestrator.scenario import scenario_realisation, scenario_topology
+from niswarm.orchestrator.stages import DrydenTurbulence, dryden_filter
 
 DI = PlantKind.DOUBLE_INTEGRATOR
 DRAG = {"drag_xy": 0.4, "drag_z": 0.25}  # [1/s]

@@ -47,8 +47,8 @@ def _cmd_validate(args: argparse.Namespace) -> int:
 
 
 def _cmd_check(args: argparse.Namespace) -> int:
-    from ..master._failures import certify_remaining, planned_removals
     from ..scenario._certify import certify, format_certificate
+    from ..stages import certify_remaining, planned_removals
 
     loaded = load_scenario(args.scenario, allow_unstable=True)  # check says why it is unstable
     cert = certify(loaded.scenario)

@@ -15,8 +15,8 @@ from typing import Any, TypeVar
 
 from niswarm.fmus import FmuBuildError
 
+from ..master import StatusKind
 from ..master._algorithm import AlgorithmKind
-from ..master._execution import StatusKind
 from ..scenario._format import PlantKind, ReplayBackend
 from ..scenario._load import load_scenario
 from ._args import positive_int

@@ -29,10 +29,11 @@ import fmpy
 from niswarm.fmus import build_fmu
 
 from .._fmus import build_scenario_fmus
-from ..master._structure import FmuChoice, SystemStructure
-from ..scenario._format import CommunicationMode, EstimatorKind, Radio, Scenario, Turbulence
+from ..master import FmuChoice, SystemStructure
+from ..scenario._format import Scenario
 from ..scenario._graph import ordered_agents
 from ..scenario._load import LoadedScenario
+from ..stages import export_refusals
 from ._model import base_station_of
 
 __all__ = [
@@ -129,38 +130,9 @@ class ExportedSystem:
 
 
 def unexportable(scenario: Scenario) -> list[str]:
-    """What of ``scenario`` the exported FMUs cannot carry (empty: exportable)."""
-    reasons = []
-    m = scenario.measurement
-    if m.position_noise_std > 0.0:
-        reasons.append(f"measurement.position_noise_std = {m.position_noise_std:g} m: sensor "
-                       "noise is a niswarm manipulator (seeded in the master); the "
-                       "base-station FMU has no noise source")
-    if m.delay_steps > 0:
-        reasons.append(f"measurement.delay_steps = {m.delay_steps}: the link delay is a niswarm "
-                       "manipulator; the base-station FMU has no delay line")
-    if scenario.radio != Radio():
-        reasons.append(f"radio (loss = {scenario.radio.loss.value}, uplink_every = "
-                       f"{scenario.radio.uplink_every}, downlink = "
-                       f"{scenario.radio.downlink.model_dump(mode='json')}): packet loss, latency "
-                       "and report rate are niswarm's master; the exported connections deliver "
-                       "every value")
-    wind = scenario.wind
-    if wind.turbulence is not Turbulence.NONE or any(wind.mean):
-        reasons.append(f"wind (mean = {list(wind.mean)} m/s, turbulence = {wind.turbulence.value}):"
-                       " the air velocity is written by niswarm's master; no exported FMU "
-                       "produces it")
-    if scenario.communication.mode is CommunicationMode.DECENTRALISED:
-        reasons.append("communication.mode = decentralised: the per-link messages are a niswarm "
-                       "master feature; the exported system has one base-station FMU")
-    if scenario.estimator.kind is not EstimatorKind.NONE:
-        reasons.append(f"estimator.kind = {scenario.estimator.kind.value}: the position "
-                       "estimator runs in niswarm's master; the base-station FMU has none")
-    if scenario.failures:
-        names = ", ".join(f.agent for f in scenario.failures)
-        reasons.append(f"failures ({names}): the failure commands and the graph switched at "
-                       "detection run in niswarm's master; the base-station FMU has one graph")
-    return reasons
+    """What of ``scenario`` the exported FMUs cannot carry (empty: exportable): each
+    feature's own reason (``niswarm.orchestrator.stages.FEATURES``)."""
+    return export_refusals(scenario)
 
 
 def _has_variables(fmu: Path) -> frozenset[str]:

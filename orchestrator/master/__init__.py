@@ -1,60 +1,88 @@
 """niswarm.orchestrator.master: the co-simulation master.
 
 Stage 3 of a run: a frozen :class:`SystemStructure` (agents, graph matrices, time grid,
-FMU choices) is run by an :class:`Execution` (FMU instances — slaves — and buffers)
-under an :class:`Algorithm`, watched by :class:`Observer` s and with the measurement
-changed by :class:`Manipulator` s.  The FMU adapter (:class:`FmuUnit`, :class:`Slave`,
-the batched calls, niswarm's own ctypes FMI 2.0 binding in ``_fmi2``) is the only code in
-niswarm that calls FMI functions; a :class:`ProxySlave` runs an untrusted FMU's instance
-in a worker process (:class:`FmuWorker`, made by :class:`SlaveFactory`) through that same
-adapter.
+FMU choices) is run by an :class:`Execution` — slaves (FMU instances) + stages (what
+changes a signal between them, :class:`Signal`) + an :class:`Algorithm` — watched by
+:class:`Observer` s; :func:`plan_steps` decides how it steps (:class:`StepPlan`).  The FMU
+adapter (:class:`FmuUnit`, :class:`Slave`, the batched calls, niswarm's own ctypes FMI 2.0
+binding) is the only code in niswarm that calls FMI functions; a :class:`ProxySlave` runs
+an untrusted FMU's instance in a worker process through that same adapter.
+
+The stages themselves (noise, radio, wind, failures, ...) live in
+:mod:`niswarm.orchestrator.stages`; their old names here still work for one release, with
+a ``DeprecationWarning``.
 """
 
+import importlib
+import warnings
+from typing import Any
+
 from ._algorithm import Algorithm, AlgorithmKind, JacobiAlgorithm, SequentialAlgorithm, algorithm_for
-from ._batch import BatchLibrary, LoopFailure, LoopPhase, NativeLoop, RealBatch, RealCall, StepBatch, callable_from_c
-from ._downlink import CommandDownlink
-from ._estimator import CommandKalmanFilter
-from ._execution import (
-                         BlockEvent,
-                         Execution,
-                         LoopPath,
-                         Manipulator,
-                         Measurement,
-                         Observer,
-                         RunStatus,
-                         StartEvent,
-                         StatusKind,
-                         StepEvent,
-                         WindSource,
-)
-from ._failures import AgentFailures, FailureEvent, certify_remaining, remaining_topology
+from ._batch import BatchLibrary, LoopFailure, LoopPhase
+from ._events import BlockEvent, Observer, RunStatus, StartEvent, StatusKind, StepEvent
+from ._execution import Execution
 from ._guards import DivergenceError
 from ._interrupt import Terminated, terminate_as_interrupt
-from ._links import Channel, DirectedLinkStatistics, LinkNetwork
-from ._manipulators import FixHold, PositionDelay, PositionNoise, PositionOutliers
 from ._observers import Progress, Recorder
-from ._onboard import EstimatorStatistics, OnboardEstimator
+from ._plan import LoopPath, StepPlan, plan_steps
 from ._proxy import FmuCrashed, FmuWorker, ProxySlave, SlaveFactory
-from ._radio import BernoulliLoss, GilbertElliottLoss, LinkStatistics, LossProcess, RadioLink
 from ._slave import FmuError, FmuUnit, PortBlock, Slave
-from ._streams import RandomStream, link_generator, stream_generator
+from ._stage import (
+    AgentFailed,
+    CommandPoint,
+    CommandStage,
+    ExecutionControl,
+    GraphChanged,
+    InputStage,
+    KernelLibrary,
+    Measurement,
+    MeasureStage,
+    NativeKernel,
+    Signal,
+    Stage,
+    TimedActions,
+    XiPoint,
+    XiStage,
+    stage_signal,
+)
 from ._structure import AgentSlaves, FmuChoice, SystemStructure, bumpless_states, plant_of
-from ._wind import DrydenTurbulence, ShapingFilter, WindField, dryden_filter
+
+Manipulator = MeasureStage  # the name of a measurement stage before stages had signals
 
 __all__ = [
-    "AgentFailures", "AgentSlaves", "Algorithm", "AlgorithmKind", "BatchLibrary", "BernoulliLoss",
-    "CommandKalmanFilter", "DivergenceError", "EstimatorStatistics", "FixHold",
-    "OnboardEstimator", "PositionOutliers", "DrydenTurbulence", "Execution", "FmuChoice",
-    "FmuCrashed", "FmuError", "FmuUnit", "FmuWorker", "GilbertElliottLoss", "JacobiAlgorithm",
-    "LinkStatistics", "LossProcess", "Manipulator", "Measurement", "Observer", "PortBlock",
-    "PositionDelay", "PositionNoise", "Progress", "ProxySlave", "RadioLink", "RandomStream",
-    "RealBatch", "RealCall", "Recorder", "RunStatus", "SequentialAlgorithm", "ShapingFilter",
-    "Slave", "SlaveFactory", "StartEvent", "StatusKind", "StepBatch", "StepEvent",
-    "SystemStructure", "Terminated", "WindField", "WindSource", "algorithm_for",
-    "bumpless_states", "dryden_filter", "plant_of", "stream_generator",
-    "terminate_as_interrupt",
-    "FailureEvent", "certify_remaining", "remaining_topology",
-    "BlockEvent", "LoopFailure", "LoopPath", "LoopPhase", "NativeLoop", "callable_from_c",
-    "CommandDownlink",
-    "Channel", "DirectedLinkStatistics", "LinkNetwork", "link_generator",
+    "AgentFailed", "AgentSlaves", "Algorithm", "AlgorithmKind", "BlockEvent", "CommandPoint",
+    "CommandStage", "DivergenceError", "Execution", "ExecutionControl", "FmuChoice",
+    "FmuCrashed", "FmuError", "FmuUnit", "FmuWorker", "GraphChanged", "InputStage",
+    "JacobiAlgorithm", "KernelLibrary", "LoopPath", "Manipulator", "Measurement",
+    "MeasureStage", "NativeKernel", "Observer", "PortBlock", "Progress", "ProxySlave",
+    "Recorder", "RunStatus", "SequentialAlgorithm", "Signal", "Slave", "SlaveFactory", "Stage",
+    "StartEvent", "StatusKind", "StepEvent", "StepPlan", "SystemStructure", "Terminated",
+    "TimedActions", "XiPoint", "XiStage", "algorithm_for", "bumpless_states", "plan_steps",
+    "plant_of", "stage_signal", "terminate_as_interrupt",
+    # the loop machinery (kept public for the tests and benchmarks that drive it)
+    "BatchLibrary", "LoopFailure", "LoopPhase",
 ]
+
+# names that moved to niswarm.orchestrator.stages (deprecated here for one release)
+_MOVED = {
+    "AgentFailures", "BernoulliLoss", "Channel", "CommandDownlink", "CommandKalmanFilter",
+    "DirectedLinkStatistics", "DrydenTurbulence", "EstimatorStatistics", "FailureEvent",
+    "FixHold", "GilbertElliottLoss", "LinkNetwork", "LinkStatistics", "LossProcess",
+    "OnboardEstimator", "PositionDelay", "PositionNoise", "PositionOutliers", "RadioLink",
+    "RandomStream", "ShapingFilter", "WindField", "WindSource", "certify_remaining",
+    "dryden_filter", "link_generator", "remaining_topology", "stream_generator",
+}
+# the batch machinery that is no longer public here (deprecated for one release)
+_INTERNAL = {"NativeLoop", "RealBatch", "RealCall", "StepBatch", "callable_from_c"}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _MOVED:
+        warnings.warn(f"niswarm.orchestrator.master.{name} moved to niswarm.orchestrator.stages",
+                      DeprecationWarning, stacklevel=2)
+        return getattr(importlib.import_module("niswarm.orchestrator.stages"), name)
+    if name in _INTERNAL:
+        warnings.warn(f"niswarm.orchestrator.master.{name} moved to niswarm.orchestrator.master.native",
+                      DeprecationWarning, stacklevel=2)
+        return getattr(importlib.import_module(".native", __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -18,7 +18,7 @@ import functools
 import math
 import subprocess
 import tempfile
-from collections.abc import Callable, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -34,14 +34,13 @@ from niswarm.fmus import (
 )
 
 from ._slave import PortBlock, Slave
+from ._stage import NativeKernel, Signal
 
 __all__ = [
     "BatchLibrary",
     "LoopFailure",
     "LoopPhase",
     "NativeLoop",
-    "NativeStage",
-    "StageKind",
     "RealBatch",
     "RealCall",
     "StepBatch",
@@ -56,13 +55,18 @@ class RealCall(enum.Enum):
     GET = "fmi2GetReal"
 
 
-_SOURCE = "c/niswarm_batch.c"
+_SOURCES = "c"  # every .c file of it: the loop and each stage's kernel (stage_*.c)
 _CFLAGS = ("-shared", "-fPIC", "-O2", "-ffp-contract=off", "-pthread")
 _LIB_NAME = "libniswarm_batch.so"
 
 
-def _compile_library(cc: list[str], source: Path, out: Path) -> bool:
-    proc = subprocess.run([*cc, *_CFLAGS, str(source), "-o", str(out), "-lm"],
+def _sources(folder: Path) -> list[Path]:
+    return sorted(p for p in folder.iterdir() if p.suffix in (".c", ".h"))
+
+
+def _compile_library(cc: list[str], folder: Path, out: Path) -> bool:
+    sources = [str(p) for p in _sources(folder) if p.suffix == ".c"]
+    proc = subprocess.run([*cc, *_CFLAGS, f"-I{folder}", *sources, "-o", str(out), "-lm"],
                           capture_output=True, text=True, check=False)
     return proc.returncode == 0
 
@@ -72,7 +76,7 @@ def _library(key: str, cc: tuple[str, ...], folder: Path | None) -> ctypes.CDLL 
     """The loaded batch library for cache ``key``: compiled at most once per process
     (and once per install when the build cache ``folder`` is enabled); None when the
     compiler fails.  Memoised: a process never maps the library twice."""
-    source = resources.files("niswarm.orchestrator.master").joinpath(_SOURCE)
+    source = resources.files("niswarm.orchestrator.master").joinpath(_SOURCES)
     with resources.as_file(source) as src:
         if folder is not None:
             lib_path = folder / key / _LIB_NAME
@@ -110,9 +114,21 @@ class BatchLibrary:
 
     def __init__(self, real: ctypes._CFuncPtr | None, step: ctypes._CFuncPtr | None,
                  loop: ctypes._CFuncPtr | None = None, pool_start: ctypes._CFuncPtr | None = None,
-                 pool_stop: ctypes._CFuncPtr | None = None) -> None:
+                 pool_stop: ctypes._CFuncPtr | None = None, *,
+                 library: ctypes.CDLL | None = None) -> None:
         self.real, self.step, self.loop = real, step, loop
         self.pool_start, self.pool_stop = pool_start, pool_stop
+        self._library = library
+
+    def kernel(self, name: str) -> int | None:
+        """The address of the stage kernel ``name`` (a function of ``c/stage_*.c``), or None
+        without a compiled library or when it has no such function."""
+        if self._library is None:
+            return None
+        try:
+            return ctypes.cast(getattr(self._library, name), ctypes.c_void_p).value
+        except AttributeError:
+            return None
 
     @property
     def compiled(self) -> bool:
@@ -128,10 +144,12 @@ class BatchLibrary:
             identity = compiler_identity(cc)
         except FileNotFoundError:
             return cls(None, None)
-        source = resources.files("niswarm.orchestrator.master").joinpath(_SOURCE).read_bytes()
-        key = cache_key([b"niswarm-batch-1", source, identity, "\x00".join(_CFLAGS).encode()])
+        folder = resources.files("niswarm.orchestrator.master").joinpath(_SOURCES)
+        with resources.as_file(folder) as src:
+            parts = [p.name.encode() + b"\x00" + p.read_bytes() for p in _sources(Path(src))]
+        key = cache_key([b"niswarm-batch-2", *parts, identity, "\x00".join(_CFLAGS).encode()])
         lib = _library(key, tuple(cc), cache_dir("batch"))
-        return cls(*_declare(lib)) if lib is not None else cls(None, None)
+        return cls(*_declare(lib), library=lib) if lib is not None else cls(None, None)
 
 
 def _pointers(items: Sequence[int]) -> ctypes.Array:
@@ -207,6 +225,14 @@ class LoopPhase(enum.IntEnum):
     GET_U = 5
     U_NOT_FINITE = 6
     SET_U = 7
+    MEASURE = 8  # a MEASURED stage kernel's FMI call
+    XI = 9
+    COMMAND = 10
+    INPUTS = 11  # a PLANT_INPUTS stage kernel's FMI call
+
+
+class _KernelStruct(ctypes.Structure):
+    _fields_ = [("fn", ctypes.c_void_p), ("state", ctypes.c_void_p)]
 
 
 class _LoopStruct(ctypes.Structure):
@@ -224,38 +250,11 @@ class _LoopStruct(ctypes.Structure):
                 ("fail_status", ctypes.c_int), ("fail_k", ctypes.c_long),
                 ("pool", ctypes.c_void_p),
                 ("n_stages", ctypes.c_size_t), ("stages", ctypes.c_void_p),
-                ("last_meas", ctypes.c_void_p)]
-
-
-class StageKind(enum.IntEnum):
-    """A measurement stage the C loop runs (``NSW_STAGE_*`` in ``c/niswarm_batch.c``)."""
-
-    NOISE = 1  # measured += the point's pre-drawn noise row
-    DELAY = 2  # measured = what went in ``steps`` points ago (the first one before that)
-
-
-class _StageStruct(ctypes.Structure):
-    _fields_ = [("kind", ctypes.c_int), ("steps", ctypes.c_long), ("ring", ctypes.c_void_p),
-                ("noise", ctypes.c_void_p)]
-
-
-@dataclass(frozen=True, slots=True, eq=False)
-class NativeStage:
-    """A manipulator as the C loop runs it, sharing the manipulator's own state.
-
-    Attributes:
-        kind: what the stage does.
-        steps: DELAY: the delay in points (>= 1).
-        ring: DELAY: the manipulator's (steps + 1, m, 3) C-contiguous ring buffer, which
-            the C loop and the manipulator's ``measure`` both use.
-        noise: NOISE: ``noise(k0, count)`` -> (count, m, 3) C-contiguous: the noise of
-            points k0 .. k0 + count - 1, the numbers the manipulator's ``measure`` adds.
-    """
-
-    kind: StageKind
-    steps: int = 0
-    ring: np.ndarray | None = None
-    noise: Callable[[int, int], np.ndarray] | None = None
+                ("last_meas", ctypes.c_void_p),
+                ("n_command", ctypes.c_size_t), ("n_plant_command", ctypes.c_size_t),
+                ("n_inputs", ctypes.c_size_t), ("command", ctypes.c_void_p),
+                ("plant_command", ctypes.c_void_p), ("inputs", ctypes.c_void_p),
+                ("xi", _KernelStruct), ("applied", ctypes.c_void_p), ("unguarded", ctypes.c_void_p)]
 
 
 @dataclass(frozen=True, slots=True)
@@ -294,8 +293,11 @@ class NativeLoop:
         threads: threads stepping disjoint sets of agents (1: the caller's only; at most
             one per agent).  Every instance gets the same calls in the same order, so the
             results are bit-identical to one thread.  Call :meth:`close` when done.
-        stages: the measurement chain (the manipulators, in order); xi then sums the
-            measured positions, which :meth:`run` writes to ``meas``.
+        kernels: the stages' C kernels by signal, each list in stage order; with MEASURED
+            kernels xi sums the measured positions, which :meth:`run` writes to ``meas``.
+        applied: (m, 3) C-contiguous, the command each plant applies (written at every
+            point; shared with the caller's Python path).
+        unguarded: (m,) uint8, nonzero where a position is not checked (shared).
 
     Raises:
         ValueError: no compiled loop, a bad ``threads``, or threads that cannot start.
@@ -304,7 +306,9 @@ class NativeLoop:
     def __init__(self, lib: BatchLibrary, *, plant_out: RealBatch, plant_in: RealBatch,
                  ctrl_in: RealBatch, ctrl_out: RealBatch, step: StepBatch, L_f: object,
                  t0: float, h: float, jacobi: bool, threads: int = 1,
-                 position_bound: float = math.inf, stages: Sequence[NativeStage] = ()) -> None:
+                 position_bound: float = math.inf,
+                 kernels: Mapping[Signal, Sequence[NativeKernel]] | None = None,
+                 applied: np.ndarray | None = None, unguarded: np.ndarray | None = None) -> None:
         if lib.loop is None:
             raise ValueError("NativeLoop needs a compiled BatchLibrary")
         if not 1 <= threads <= max(plant_out.n, 1):
@@ -312,12 +316,10 @@ class NativeLoop:
         self._fn, self._stop = lib.loop, lib.pool_stop
         self.threads = threads
         self.m, self.n_out = plant_out.n, plant_out.k
-        csr = L_f.tocsr()  # summed in stored order, as scipy's csr_matvecs does
-        self._indptr = np.ascontiguousarray(csr.indptr, dtype=np.int32)
-        self._indices = np.ascontiguousarray(csr.indices, dtype=np.int32)
-        self._data = np.ascontiguousarray(csr.data, dtype=np.float64)
         self._keep = (plant_out, plant_in, ctrl_in, ctrl_out, step)  # pointer arrays stay alive
         s = _LoopStruct()
+        self._struct = s
+        self.set_graph(L_f)
         s.m, s.n_out = self.m, self.n_out
         s.plant_get, s.plant_comp = _addr(plant_out._fns), _addr(plant_out._comps)
         s.plant_out_vr, s.plant_set = _addr(plant_out._vrs), _addr(plant_in._fns)
@@ -326,28 +328,52 @@ class NativeLoop:
                                                  _addr(ctrl_in._vrs))
         s.ctrl_get, s.ctrl_out_vr = _addr(ctrl_out._fns), _addr(ctrl_out._vrs)
         s.n_step, s.step_fn, s.step_comp = step.n, _addr(step._fns), _addr(step._comps)
-        s.indptr, s.indices = self._indptr.ctypes.data, self._indices.ctypes.data
-        s.data = self._data.ctypes.data
         s.t0, s.h, s.jacobi = t0, h, int(jacobi)
         self.last_out = np.zeros((self.m, self.n_out))  # the plant outputs of the last point
         s.last_out = self.last_out.ctypes.data
         s.y_bound2 = (position_bound * (1.0 - 1e-9)) ** 2 if position_bound < 1e150 else math.inf
-        self.stages = tuple(stages)
-        self._stage_structs = (_StageStruct * max(len(self.stages), 1))()
-        for st, spec in zip(self._stage_structs, self.stages):
-            st.kind, st.steps = int(spec.kind), spec.steps
-            if spec.kind is StageKind.DELAY:
-                if spec.ring is None or not (spec.ring.flags.c_contiguous and spec.ring.shape
-                                             == (spec.steps + 1, self.m, 3)):
-                    raise ValueError("a DELAY stage needs a (steps + 1, m, 3) C-contiguous ring")
-                st.ring = spec.ring.ctypes.data
-        s.n_stages, s.stages = len(self.stages), ctypes.addressof(self._stage_structs)
+        kernels = dict(kernels or {})
+        xi = kernels.get(Signal.XI, ())
+        if len(xi) > 1:
+            raise ValueError(f"at most one XI kernel (got {len(xi)})")
+        self.kernels = tuple(k for sig in Signal for k in kernels.get(sig, ()))
+        tables = {sig: (_KernelStruct * max(len(kernels.get(sig, ())), 1))(
+            *((k.function, k.state) for k in kernels.get(sig, ()))) for sig in Signal}
+        self._tables = tables
+        s.n_stages, s.stages = len(kernels.get(Signal.MEASURED, ())), ctypes.addressof(tables[Signal.MEASURED])
+        s.n_command, s.command = len(kernels.get(Signal.COMMAND, ())), ctypes.addressof(tables[Signal.COMMAND])
+        s.n_plant_command = len(kernels.get(Signal.PLANT_COMMAND, ()))
+        s.plant_command = ctypes.addressof(tables[Signal.PLANT_COMMAND])
+        s.n_inputs, s.inputs = len(kernels.get(Signal.PLANT_INPUTS, ())), ctypes.addressof(tables[Signal.PLANT_INPUTS])
+        if xi:
+            s.xi.fn, s.xi.state = xi[0].function, xi[0].state
+        self.applied = applied if applied is not None else np.zeros((self.m, 3))
+        if not (self.applied.flags.c_contiguous and self.applied.shape == (self.m, 3)
+                and self.applied.dtype == np.float64):
+            raise ValueError("'applied' must be a (m, 3) C-contiguous float64 array")
+        s.applied = self.applied.ctypes.data
+        self.unguarded = unguarded
+        if unguarded is not None:
+            if not (unguarded.flags.c_contiguous and unguarded.shape == (self.m,)
+                    and unguarded.dtype == np.uint8):
+                raise ValueError("'unguarded' must be a (m,) C-contiguous uint8 array")
+            s.unguarded = unguarded.ctypes.data
         self.last_meas = np.zeros((self.m, 3))  # the measured positions of the last point
         s.last_meas = self.last_meas.ctypes.data
-        self._struct = s
         self._struct_ptr = ctypes.addressof(s)
         if threads > 1 and lib.pool_start(self._struct_ptr, threads) != 0:
             raise ValueError(f"cannot start {threads} threads")
+
+    def set_graph(self, L_f: object) -> None:
+        """From the next call on, xi = ``L_f`` y + b (m, m sparse; summed in stored order,
+        as scipy's csr_matvecs does)."""
+        csr = L_f.tocsr()
+        self._indptr = np.ascontiguousarray(csr.indptr, dtype=np.int32)
+        self._indices = np.ascontiguousarray(csr.indices, dtype=np.int32)
+        self._data = np.ascontiguousarray(csr.data, dtype=np.float64)
+        s = self._struct
+        s.indptr, s.indices = self._indptr.ctypes.data, self._indices.ctypes.data
+        s.data = self._data.ctypes.data
 
     def close(self) -> None:
         """Stop the worker threads (idempotent)."""
@@ -374,18 +400,14 @@ class NativeLoop:
             if not (a.flags.c_contiguous and a.dtype == np.float64 and a.shape[0] >= count
                     and a.shape[1:] == (self.m, width)):
                 raise ValueError(f"buffer of shape {a.shape} does not fit {count} points")
-        keep = []  # the noise rows stay alive for the call
-        for st, spec in zip(self._stage_structs, self.stages):
-            if spec.kind is StageKind.NOISE:
-                rows = spec.noise(k0, count)
-                if not (rows.flags.c_contiguous and rows.dtype == np.float64
-                        and rows.shape == (count, self.m, 3)):
-                    raise ValueError(f"noise rows of shape {rows.shape} do not fit {count} points")
-                keep.append(rows)
-                st.noise = rows.ctypes.data
+        for kernel in self.kernels:
+            if kernel.prepare is not None:
+                kernel.prepare(k0, count)
         done = int(self._fn(self._struct_ptr, k0, count, b.ctypes.data, out.ctypes.data,
                             xi.ctypes.data, u.ctypes.data, meas.ctypes.data))
-        del keep
+        for kernel in self.kernels:
+            if kernel.finish is not None:
+                kernel.finish(k0, done)
         s = self._struct
         if s.fail_phase == LoopPhase.OK:
             return done, None

@@ -1,243 +1,74 @@
-"""The execution: FMU instances of a system structure, stepped by an algorithm.
+"""The execution: slaves + stages + an algorithm.
 
 Runtime state lives here (slaves, buffers, the step counter); the configuration lives
-in the frozen :class:`~niswarm.orchestrator.master.SystemStructure`.
+in the frozen :class:`~niswarm.orchestrator.master.SystemStructure`, the features in
+stages (``_stage.py``), the choice of a step loop in the step plan (``_plan.py``).
 
 Call order (libcosim's, written down): :meth:`Execution.run` instantiates every slave,
-calls each observer's ``on_start``, then for every communication point
-``k = 0 .. n_steps`` (``t_k = t0 + k h``):
+makes the step plan, calls each observer's ``on_start``, runs every stage's action at
+point -1, then for every communication point ``k = 0 .. n_steps`` (``t_k = t0 + k h``):
 
 1. ``algorithm.exchange(execution, k)`` — reads and writes through the phase methods
-   (:meth:`~Execution.read_plants`, :meth:`~Execution.compute_xi`, ...); inside
-   :meth:`~Execution.read_plants` every manipulator, in order, turns the true positions
-   into what the base station measures;
+   (:meth:`~Execution.read_plants` with the MEASURED stages, :meth:`~Execution.compute_xi`
+   with the XI stage, :meth:`~Execution.write_xi`, :meth:`~Execution.read_u`,
+   :meth:`~Execution.write_u` with the COMMAND, PLANT_COMMAND and PLANT_INPUTS stages);
 2. every observer's ``on_step`` with a :class:`StepEvent` (read-only views);
-3. ``algorithm.advance(execution, k)`` (not after the last point): every slave from t_k
+3. every stage's timed action at ``k`` (``act``);
+4. ``algorithm.advance(execution, k)`` (not after the last point): every slave from t_k
    to t_{k+1};
 
-then frees every slave and calls each observer's ``on_end`` with the :class:`RunStatus`.
-The buffers are private: observers and manipulators see read-only views.
+then frees every slave and stage and calls each observer's ``on_end`` with the
+:class:`RunStatus`.  On a C path the same happens inside ``niswarm_loop_run`` for many
+points at a time (never past an action point), bit-identical.
 """
 
 from __future__ import annotations
 
-import enum
 import time
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+import warnings
+from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, NamedTuple, Protocol
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from niswarm.models import (
-    ATTITUDE_OUTPUTS,
-    COMMAND_INPUTS,
-    MOTOR_INPUT,
-    POSITION_OUTPUTS,
-    THRUST_OUTPUTS,
-    WIND_INPUTS,
-)
+from niswarm.models import ATTITUDE_OUTPUTS, COMMAND_INPUTS, POSITION_OUTPUTS, THRUST_OUTPUTS
 
 from ._algorithm import Algorithm, AlgorithmKind, JacobiAlgorithm, SequentialAlgorithm
-from ._batch import (
-    BatchLibrary,
-    LoopFailure,
-    LoopPhase,
-    NativeLoop,
-    NativeStage,
-    RealBatch,
-    RealCall,
-    StepBatch,
-    callable_from_c,
-)
-from ._failures import AgentFailures
+from ._batch import BatchLibrary, LoopFailure, LoopPhase, NativeLoop, RealBatch, RealCall, StepBatch, callable_from_c
+from ._events import BlockEvent, Observer, RunStatus, StartEvent, StatusKind, StepEvent
 from ._guards import check_positions
 from ._interrupt import interrupt_reason
+from ._plan import LoopPath, StepPlan, plan_steps
 from ._proxy import SlaveFactory
-from ._slave import FmuError, FmuUnit, Slave
+from ._slave import FmuError, FmuUnit, PortBlock, Slave
+from ._stage import (
+    AgentFailed,
+    CommandPoint,
+    GraphChanged,
+    Measurement,
+    NativeKernel,
+    Signal,
+    XiPoint,
+    stage_signal,
+)
 from ._structure import SystemStructure
 
-if TYPE_CHECKING:
-    from ._downlink import CommandDownlink
-    from ._links import LinkNetwork
-
-__all__ = ["BlockEvent", "Execution", "LoopPath", "Manipulator", "Measurement", "Observer",
-           "RunStatus", "StartEvent", "StatusKind", "StepEvent", "WindSource"]
+__all__ = ["Execution"]
 
 CONTROLLER_INPUTS = ("xi.x", "xi.y", "xi.z")
 CONTROLLER_OUTPUTS = ("u.x", "u.y", "u.z")
-
 
 _CHUNK = 1024  # communication points of h(t), r(t) evaluated at once
 _U_NOT_FINITE = "command u is not finite (NaN or inf)"
 _BLOCK_AGENT_POINTS = 1 << 16  # agent-points per C call in block mode (≈ 9 MB of buffers)
 
 
-class LoopPath(enum.StrEnum):
-    """Which step loop ran (``run.json``'s ``loop_path``).
-
-    ``PYTHON`` is the reference: the algorithm's phase methods, one batched call per
-    phase.  ``C_POINT`` makes one C call per communication point (the whole exchange and
-    every doStep) and calls observers' ``on_step``; ``C_BLOCK`` runs many points per C call
-    and gives observers :class:`BlockEvent` s (every observer has ``on_block``).  Both C
-    paths are bit-identical to ``PYTHON`` (tests/test_loop_paths.py).
-    """
-
-    PYTHON = "python"
-    C_POINT = "c-per-point"
-    C_BLOCK = "c-block"
-
-
-class StatusKind(enum.StrEnum):
-    """How a run ended."""
-
-    COMPLETED = "completed"
-    INTERRUPTED = "interrupted"
-    FAILED = "failed"
-
-
-@dataclass(frozen=True, slots=True)
-class RunStatus:
-    """How a run ended: ``kind``, a ``detail`` naming the instance and time, and the
-    number of communication steps completed.  A completed run's ``detail`` lists its
-    agent failures (``completed with failures: cf6 motor-stop at t = 20 s, ...``)."""
-
-    kind: StatusKind
-    detail: str = ""
-    steps_completed: int = 0
-
-    def __str__(self) -> str:
-        if self.kind is StatusKind.COMPLETED and self.detail:
-            return f"completed with failures: {self.detail}"
-        return f"{self.kind.value}: {self.detail}" if self.detail else self.kind.value
-
-
 def _read_only(array: NDArray[np.float64]) -> NDArray[np.float64]:
     view = array.view()
     view.flags.writeable = False
     return view
-
-
-@dataclass(frozen=True, slots=True)
-class StartEvent:
-    """Given to ``Observer.on_start`` once every slave is initialised.
-
-    Attributes:
-        structure: the frozen system structure being run.
-        extras: names of the extra plant outputs of each :class:`StepEvent` (``q.w`` ...
-            ``q.z`` and ``thrust.1..4`` when every plant has them), in column order.
-    """
-
-    structure: SystemStructure
-    extras: tuple[str, ...]
-
-
-class StepEvent(NamedTuple):  # a NamedTuple: immutable and cheap to make at every point
-    """One communication point after the exchange and before the step; read-only views
-    that are overwritten at the next point (copy what you keep).
-
-    Attributes:
-        k: communication point index; t: its time t0 + k h [s].
-        y: (m, 3) true positions [m]; y_measured: (m, 3) what the base station measured
-            (after every manipulator) [m]; xi: (m, 3) controller inputs [m];
-        u: (m, 3) acceleration commands [m/s²]; h: (m, 3) formation offsets [m];
-        r: (tau, 3) target positions [m]; extra: (m, n_extra) the plant outputs named by
-            :attr:`StartEvent.extras`.  Agents are ordered group by group.
-    """
-
-    k: int
-    t: float
-    y: NDArray[np.float64]
-    y_measured: NDArray[np.float64]
-    xi: NDArray[np.float64]
-    u: NDArray[np.float64]
-    h: NDArray[np.float64]
-    r: NDArray[np.float64]
-    extra: NDArray[np.float64]
-
-
-@dataclass(frozen=True, slots=True, eq=False)
-class BlockEvent:
-    """Consecutive communication points ``k0 .. k0 + count - 1`` at once (C block path):
-    the fields of :class:`StepEvent` with a leading point axis, read-only views
-    overwritten by the next block.
-
-    Attributes:
-        k0: first point; count: number of points; t: (count,) times t0 + k h [s];
-        y, y_measured, xi, u, h: (count, m, 3); r: (count, tau, 3); extra: (count, m, n_extra).
-    """
-
-    k0: int
-    count: int
-    t: NDArray[np.float64]
-    y: NDArray[np.float64]
-    y_measured: NDArray[np.float64]
-    xi: NDArray[np.float64]
-    u: NDArray[np.float64]
-    h: NDArray[np.float64]
-    r: NDArray[np.float64]
-    extra: NDArray[np.float64]
-
-
-class Observer(Protocol):
-    """Watches an execution (the recorder, a progress line, a test probe)."""
-
-    def on_start(self, event: StartEvent) -> None:
-        """Once, after every slave is initialised and before the first point."""
-
-    def on_step(self, event: StepEvent) -> None:
-        """At every communication point, after the exchange.
-
-        An observer may also define ``on_block(event: BlockEvent)``, which then replaces
-        ``on_step``; when every observer has it, the C loop runs many points per call."""
-
-    def on_end(self, status: RunStatus) -> None:
-        """Once, after every slave is freed (also after a failure or Ctrl-C)."""
-
-
-class Measurement(NamedTuple):
-    """What a manipulator receives at a communication point.
-
-    Attributes:
-        k: communication point index; t: its time [s].
-        true: (m, 3) the plants' true positions [m] (read-only).
-        measured: (m, 3) the measurement so far [m] (read-only): the true positions for
-            the first manipulator, the previous manipulator's output for the next.
-        command: (m, 3) the acceleration command held over the last step [m/s²]
-            (read-only; zeros at the first point), or None when not given.
-        plant_outputs: (m, n) the plant outputs named by ``plant_output_names`` at this
-            point (read-only): the union of every manipulator's ``plant_outputs``
-            attribute (e.g. the IMU for an on-board estimator); None when none asks.
-        plant_output_names: the column names of ``plant_outputs``.
-    """
-
-    k: int
-    t: float
-    true: NDArray[np.float64]
-    measured: NDArray[np.float64]
-    command: NDArray[np.float64] | None = None
-    plant_outputs: NDArray[np.float64] | None = None
-    plant_output_names: tuple[str, ...] = ()
-
-
-class Manipulator(Protocol):
-    """Changes what the base station measures (sensor noise, link delay, ...).
-
-    Optional: a ``plant_outputs`` attribute (names of plant outputs it needs in
-    :attr:`Measurement.plant_outputs`, read from every plant at every point) and a
-    ``close()`` method, called once when the execution frees its slaves (e.g. to free the
-    FMU instances of an on-board estimator).
-    """
-
-    def measure(self, point: Measurement) -> NDArray[np.float64]:
-        """Return the (m, 3) positions the base station receives at ``point`` [m].
-
-        The result may be an array the manipulator owns and overwrites at the next call;
-        it must not be ``point.true`` modified in place.
-        """
-        ...
 
 
 def _graph_offsets(L_f: object, L_tau: object, h: NDArray[np.float64],
@@ -255,15 +86,7 @@ def _graph_offsets(L_f: object, L_tau: object, h: NDArray[np.float64],
     return np.ascontiguousarray(np.asarray(b).reshape(m, n, 3).transpose(1, 0, 2))
 
 
-class WindSource(Protocol):
-    """The air velocity at every agent (written to the plants' ``wind.x/y/z`` inputs)."""
-
-    def velocity(self, k: int) -> NDArray[np.float64]:
-        """(m, 3) wind at communication point ``k`` [m/s, ENU], held over the step."""
-        ...
-
-
-def _initialise(slave: Slave, params: Mapping[str, float], t0: float, t_end: float) -> None:
+def _initialise(slave: Slave, params: dict[str, float] | Any, t0: float, t_end: float) -> None:
     """Instantiate, set parameters (every name must exist), initialise."""
     slave.instantiate()
     slave.setup(start_time=t0, stop_time=t_end)
@@ -277,71 +100,79 @@ def _initialise(slave: Slave, params: Mapping[str, float], t0: float, t_end: flo
     slave.exit_initialization()
 
 
+def _deprecated_stages(**given: object) -> list[object]:
+    out = []
+    for name, stage in given.items():
+        if stage is not None:
+            warnings.warn(f"Execution({name}=...) is deprecated: pass it in 'stages'",
+                          DeprecationWarning, stacklevel=3)
+            out.append(stage)
+    return out
+
+
 class Execution:
-    """Instantiates every slave, then runs ``exchange -> observers -> advance`` per point.
+    """Slaves (a plant and a controller per agent) + stages + an algorithm.
 
     Args:
         structure: what to run.
-        workdir: a folder for extracted FMUs and the compiled batch loop.
+        workdir: a folder for extracted FMUs.
         algorithm: the master algorithm (default :class:`SequentialAlgorithm`).
         observers: called in order at start, at every point and at the end.
-        manipulators: applied in order to the measured positions at every point.
+        stages: what changes the signals between slaves (``_stage.py``), each on its
+            signal, in order; at most one on :attr:`Signal.XI`.
+        manipulators: measurement stages written before stages had signals (appended
+            to ``stages``).
         loop: force a step loop (``LoopPath.PYTHON``: the reference); None: the fastest
-            one this run allows (:meth:`loop_path` says which and why).
+            one this run allows (:attr:`plan` says which and every reason).
         threads: threads stepping disjoint sets of FMU instances between exchanges (C
-            paths only; bit-identical to one thread).  Refused (one thread, with the
-            reason in :attr:`threads_reason`) on the Python path and when an FMU declares
-            ``canBeInstantiatedOnlyOncePerProcess``; at most one per agent.
-        wind: the air velocity written to every plant with its command (None: the plants'
-            ``wind`` inputs keep their start value, still air).
-        downlink: the command link: the plants get what it delivers instead of the
-            controllers' output (None: every command arrives at once).
-        failures: the run's agent failures (None: none; see ``_failures.py``): they switch
-            the graph and replace failed agents' commands, on the Python path.
-        links: decentralised mode: each agent's xi from its own (measured) position and
-            its neighbours' messages over these links (None: the base station's
-            xi = L_f y + b).
+            paths only; bit-identical to one thread).
+        wind, links, failures, downlink: deprecated; pass them in ``stages``.
 
     Raises:
-        ValueError: ``threads`` < 1.
+        ValueError: ``threads`` < 1, or more than one XI stage.
+        TypeError: an object in ``stages`` that is no stage.
     """
 
     def __init__(self, structure: SystemStructure, *, workdir: Path,
                  algorithm: Algorithm | None = None,
                  observers: Sequence[Observer] = (),
-                 manipulators: Sequence[Manipulator] = (),
+                 stages: Sequence[object] = (),
+                 manipulators: Sequence[object] = (),
                  loop: LoopPath | None = None, threads: int = 1,
-                 wind: WindSource | None = None, links: LinkNetwork | None = None,
-                 failures: AgentFailures | None = None,
-                 downlink: CommandDownlink | None = None) -> None:
+                 wind: object | None = None, links: object | None = None,
+                 failures: object | None = None, downlink: object | None = None) -> None:
         if not (isinstance(threads, int) and threads >= 1):
             raise ValueError(f"'threads' must be an integer >= 1 (got {threads!r})")
         self.structure = structure
-        self.wind = wind
-        self.downlink = downlink
-        self.links = links
-        self.failures = failures
+        self.stages = (*stages, *manipulators, *_deprecated_stages(
+            wind=wind, links=links, failures=failures, downlink=downlink))
+        by_signal = {sig: tuple(s for s in self.stages if stage_signal(s) is sig) for sig in Signal}
+        if len(by_signal[Signal.XI]) > 1:
+            raise ValueError(f"at most one stage computes xi (got {len(by_signal[Signal.XI])})")
+        self._on = by_signal
+        self._actions = tuple(s for s in self.stages if callable(getattr(s, "action_points", None)))
+        self._action_points = sorted({int(k) for s in self._actions for k in s.action_points()})
         self._L_f, self._L_tau = structure.L_f, structure.L_tau  # the graph in force
         self.requested_threads = threads
-        self._threads, self._threads_reason = 1, "one thread requested"
         self.requested_loop = LoopPath(loop) if loop is not None else None
-        self._path, self._path_reason = LoopPath.PYTHON, "not started"
+        self._plan = StepPlan(LoopPath.PYTHON, ("not started",), 1, "not started")
         self._native: NativeLoop | None = None
         self.algorithm = algorithm or SequentialAlgorithm()
         self.observers = tuple(observers)
-        self.manipulators = tuple(manipulators)
         self.workdir = workdir
         m, tau = structure.m, len(structure.topology.targets)
         self._y, self._xi, self._u, self._h = (np.zeros((m, 3)) for _ in range(4))
-        self._y_measured = self._y  # the same array unless a manipulator measures differently
+        self._applied = np.zeros((m, 3))  # what every plant applies now (C shares it)
+        self._unguarded = np.zeros(m, dtype=np.uint8)  # C shares it
+        self._y_measured = self._y  # the same array unless a stage measures differently
         self._r = np.zeros((tau, 3))
         self._units: dict[Path, FmuUnit] = {}
         self._factory = SlaveFactory(workdir)  # in process, or in a worker process per FMU
         self._plants: list[Slave] = []
         self._controllers: list[Slave] = []
         self._batched = False
-        self._wind_in: RealBatch | None = None
-        self._sensor_out: RealBatch | None = None  # plant outputs manipulators ask for
+        self._inputs: list[tuple[object, RealBatch]] = []
+        self._sensor_out: RealBatch | None = None  # plant outputs stages ask for
         self._sensor_names: tuple[str, ...] = ()
         self._chunk_start, self._chunk_b = 0, np.zeros((0, m, 3))
         self._chunk_h, self._chunk_r = np.zeros((0, m, 3)), np.zeros((0, tau, 3))
@@ -351,7 +182,9 @@ class Execution:
         self._loop_start: float | None = None
         self._loop_wall = 0.0
         self._views = tuple(_read_only(a) for a in (self._y, self._xi, self._u, self._h, self._r))
+        self._applied_view = _read_only(self._applied)
 
+    # ------------------------------------------------------------------ what it is doing
     @property
     def k(self) -> int:
         """The current communication point index."""
@@ -363,24 +196,29 @@ class Execution:
         return self._batched
 
     @property
+    def plan(self) -> StepPlan:
+        """How the run steps, and every reason (made by :meth:`instantiate`)."""
+        return self._plan
+
+    @property
     def loop_path(self) -> LoopPath:
         """The step loop that ran (or runs); see :class:`LoopPath`."""
-        return self._path
+        return self._plan.path
 
     @property
     def loop_path_reason(self) -> str:
-        """Why :attr:`loop_path` was chosen (e.g. ``manipulators run in Python``)."""
-        return self._path_reason
+        """Every reason for :attr:`loop_path`, in one line."""
+        return self._plan.reason
 
     @property
     def threads(self) -> int:
         """Threads that step the FMU instances (1 unless the C loop runs with more)."""
-        return self._threads
+        return self._plan.threads
 
     @property
     def threads_reason(self) -> str:
         """Why :attr:`threads` is what it is (e.g. an FMU that forbids it)."""
-        return self._threads_reason
+        return self._plan.threads_reason
 
     @property
     def extras(self) -> tuple[str, ...]:
@@ -393,8 +231,19 @@ class Execution:
         return tuple(x for pair in zip(self._controllers, self._plants) for x in pair)
 
     def fmu_hashes(self) -> dict[str, str]:
-        """sha256 of every FMU file opened, by path."""
-        return {str(unit.path): unit.sha256 for unit in self._units.values()}
+        """sha256 of every FMU file opened (by the slaves and by the stages), by path."""
+        out = {str(unit.path): unit.sha256 for unit in self._units.values()}
+        for stage in self.stages:
+            hashes = getattr(stage, "fmu_hashes", None)
+            if callable(hashes):
+                out |= hashes()
+        return out
+
+    def status_detail(self, steps_completed: int) -> str:
+        """What the stages say of a completed run (e.g. its agent failures), in one line."""
+        parts = [detail(steps_completed) for s in self.stages
+                 if callable(detail := getattr(s, "status_detail", None))]
+        return "; ".join(p for p in parts if p)
 
     # ------------------------------------------------------------------ set-up
     def _unit(self, path: Path) -> FmuUnit:
@@ -415,7 +264,7 @@ class Execution:
         return extras
 
     def instantiate(self) -> None:
-        """Start every slave, then group each phase's calls into one batch."""
+        """Start every slave, group each phase's calls into one batch, make the step plan."""
         s = self.structure
         t_end = s.time(s.n_steps)
         self._extras = self._plant_extras()
@@ -438,111 +287,115 @@ class Execution:
                                   [c.block(CONTROLLER_INPUTS) for c in controllers])
         self._ctrl_out = RealBatch(lib, RealCall.GET, controllers,
                                    [c.block(CONTROLLER_OUTPUTS) for c in controllers])
-        self._wind_in = (RealBatch(lib, RealCall.SET, plants, [p.block(WIND_INPUTS) for p in plants])
-                         if self.wind is not None else None)
+        self._inputs = [(st, RealBatch(lib, RealCall.SET, plants, [p.block(st.inputs) for p in plants]))
+                        for st in self._on[Signal.PLANT_INPUTS]]
         self._sensor_names = tuple(dict.fromkeys(
-            n for mp in self.manipulators for n in getattr(mp, "plant_outputs", ())))
+            n for st in self._on[Signal.MEASURED] for n in getattr(st, "plant_outputs", ())))
         if self._sensor_names:
             self._sensor_out = RealBatch(lib, RealCall.GET, plants,
                                          [p.block(self._sensor_names) for p in plants])
         self._step = StepBatch(lib, self.slaves)
-        self._motors_off = ({i: self._plants[i].block([MOTOR_INPUT])  # resolved before the run
-                             for i in self.failures.motor_agents()} if self.failures else {})
         self._extra = _read_only(self._plant_out.values[:, 3:])  # its buffer is never reallocated
-        stages = self._stages()
-        self._path, self._path_reason = self._choose_path(lib, stages)
-        if self._path is not LoopPath.PYTHON:
-            self._threads, self._threads_reason = self._choose_threads()
+        kernels = self._kernels(lib)
+        self._plan = self._make_plan(lib, kernels)
+        if self._plan.path is not LoopPath.PYTHON:
             self._native = NativeLoop(
                 lib, plant_out=self._plant_out, plant_in=self._plant_in, ctrl_in=self._ctrl_in,
-                ctrl_out=self._ctrl_out, step=self._step, L_f=s.L_f, t0=s.t0, h=s.step,
-                jacobi=self.algorithm.kind is AlgorithmKind.JACOBI, threads=self._threads,
+                ctrl_out=self._ctrl_out, step=self._step, L_f=self._L_f, t0=s.t0, h=s.step,
+                jacobi=self.algorithm.kind is AlgorithmKind.JACOBI, threads=self._plan.threads,
                 position_bound=s.scenario.simulation.position_bound,
-                stages=[st for st in stages if st is not None])
-        elif self.requested_threads > 1:
-            self._threads_reason = f"the {self._path.value} path runs on one thread"
+                kernels={sig: [kernels[id(st)] for st in self._on[sig]] for sig in Signal},
+                applied=self._applied, unguarded=self._unguarded)
 
-    def _choose_threads(self) -> tuple[int, str]:
-        """Threads for the C loop: as requested, unless an FMU forbids sharing a process."""
-        wanted = self.requested_threads
-        if wanted == 1:
-            return 1, "one thread requested"
+    def _kernels(self, lib: BatchLibrary) -> dict[int, NativeKernel]:
+        """Every stage's C kernel (by ``id(stage)``); stages without one are left out."""
+        if not lib.compiled:
+            return {}
+        out: dict[int, NativeKernel] = {}
+        for st in self.stages:
+            native = getattr(st, "native", None)
+            kernel = native(lib, self.structure.m) if callable(native) else None
+            if kernel is not None:
+                out[id(st)] = kernel
+        return out
+
+    def _make_plan(self, lib: BatchLibrary, kernels: dict[int, NativeKernel]) -> StepPlan:
         once = sorted(u.path.name for u in self._units.values()
                       if getattr(u.model_description.coSimulation,
                                  "canBeInstantiatedOnlyOncePerProcess", False))
-        if once:
-            return 1, f"refused: {', '.join(once)} declares canBeInstantiatedOnlyOncePerProcess"
-        n = min(wanted, self.structure.m)
-        return n, "requested" if n == wanted else f"requested {wanted}, one per agent at most"
+        return plan_steps(
+            requested=self.requested_loop, requested_threads=self.requested_threads,
+            m=self.structure.m,
+            out_of_process=[x.name for x in self.slaves if not callable_from_c(x)],
+            compiled=lib.loop is not None or self._factory.out_of_process,  # else: not loaded
+            python_stages=[type(st).__name__ for st in self.stages
+                           if (id(st) not in kernels if lib.compiled
+                               else not callable(getattr(st, "native", None)))],
+            python_algorithm=(None if type(self.algorithm) in (SequentialAlgorithm, JacobiAlgorithm)
+                              else type(self.algorithm).__name__),
+            every_observer_takes_blocks=all(callable(getattr(o, "on_block", None))
+                                            for o in self.observers),
+            once_per_process=once)
 
-    def _stages(self) -> list[NativeStage | None]:
-        """Every manipulator as a C-loop stage (None: it runs in Python only)."""
-        stage = "native_stage"
-        return [getattr(x, stage)(self.structure.m) if callable(getattr(x, stage, None)) else None
-                for x in self.manipulators]
+    # ------------------------------------------------------------------ control (timed actions)
+    def set_graph(self, L_f: Any, L_tau: Any) -> None:
+        """From the next ξ on, the base station uses ``L_f`` and ``L_tau``."""
+        self._L_f, self._L_tau = L_f, L_tau
+        self._chunk_b = self._chunk_b[:0]  # b_k from the new graph on
+        if self._native is not None:
+            self._native.set_graph(L_f)
 
-    def _choose_path(self, lib: BatchLibrary,
-                     stages: list[NativeStage | None]) -> tuple[LoopPath, str]:
-        """The one place that decides which step loop runs, and why (``stages``: the
-        manipulators' C-loop stages, :meth:`_stages`)."""
-        if self.requested_loop is LoopPath.PYTHON:
-            return LoopPath.PYTHON, "requested"
-        if not all(callable_from_c(x) for x in self.slaves):
-            return LoopPath.PYTHON, "an out-of-process FMU is called from Python"
-        if lib.loop is None:
-            return LoopPath.PYTHON, "no C compiler: the batch loop is not compiled"
-        if self._sensor_names:
-            return LoopPath.PYTHON, ("an on-board estimator (FMU per agent) is stepped by its "
-                                     "manipulator in Python")
-        python_only = [type(x).__name__ for x, st in zip(self.manipulators, stages)
-                       if st is None]
-        if python_only:
-            return LoopPath.PYTHON, f"manipulator {python_only[0]} runs in Python"
-        if self.wind is not None:
-            return LoopPath.PYTHON, "the wind field runs in Python"
-        if self.downlink is not None:
-            return LoopPath.PYTHON, "the command link (radio.downlink) runs in Python"
-        if self.links is not None:
-            return LoopPath.PYTHON, "decentralised mode: the per-link messages run in Python"
-        if self.failures is not None:
-            return LoopPath.PYTHON, "agent failures switch the graph and the commands in Python"
-        if type(self.algorithm) not in (SequentialAlgorithm, JacobiAlgorithm):
-            return LoopPath.PYTHON, f"algorithm {type(self.algorithm).__name__} runs in Python"
-        blocks = all(callable(getattr(o, "on_block", None)) for o in self.observers)
-        if self.requested_loop is LoopPath.C_POINT or not blocks:
-            return LoopPath.C_POINT, ("requested" if self.requested_loop is LoopPath.C_POINT
-                                      else "an observer needs every point (no on_block)")
-        return LoopPath.C_BLOCK, "every observer takes blocks"
+    def set_plant_input(self, agent: int, name: str, value: float) -> None:
+        """Write ``value`` to plant ``agent``'s input ``name`` now."""
+        block: PortBlock = self._plants[agent].block([name])
+        block.values[:] = value
+        self._plants[agent].time = self.structure.time(self._k)
+        self._plants[agent].set_block(block)
+
+    def unguard(self, agent: int) -> None:
+        """Stop checking ``agent``'s position against ``position_bound``."""
+        self._unguarded[agent] = 1
+
+    def notify(self, event: GraphChanged | AgentFailed) -> None:
+        """Give ``event`` to every observer that has ``on_event``."""
+        for obs in self.observers:
+            on_event = getattr(obs, "on_event", None)
+            if callable(on_event):
+                on_event(event)
+
+    def _act(self, k: int) -> None:
+        for st in self._actions:
+            st.act(k, self)
 
     # ------------------------------------------------------------------ phases used by algorithms
     def read_plants(self) -> None:
         """y (and the extras: attitude, thrusts) from every plant, one batched call; then
-        every manipulator in order makes the measured positions."""
-        self._plant_out(self.structure.time(self._k))
+        every MEASURED stage in order makes the measured positions."""
+        t = self.structure.time(self._k)
+        self._plant_out(t)
         self._y[:] = self._plant_out.values[:, :3]
-        guarded = self._y if self.failures is None else self.failures.guarded(self._k, self._y)
+        guarded = self._y
+        if self._unguarded.any():
+            guarded = self._y.copy()
+            guarded[self._unguarded.astype(bool)] = 0.0
         check_positions(guarded, bound=self.structure.scenario.simulation.position_bound,
-                        agents=self.structure.agents, plants=self._plants,
-                        time=self.structure.time(self._k))
+                        agents=self.structure.agents, plants=self._plants, time=t)
         self._y_measured = self._y
-        if self.manipulators:
-            self._measure()
+        if self._on[Signal.MEASURED]:
+            self._measure(t)
 
-    def _measure(self) -> None:
-        k, t = self._k, self.structure.time(self._k)
-        true, command = self._views[0], self._views[2]  # u still holds u_{k-1}
-        if self.downlink is not None:
-            command = self.downlink.applied  # what the agents applied over the last step
+    def _measure(self, t: float) -> None:
+        k, true = self._k, self._views[0]
         sensors = None
         if self._sensor_out is not None:
             self._sensor_out(t)
             sensors = _read_only(self._sensor_out.values)
         measured = true
-        for manipulator in self.manipulators:
-            out = manipulator.measure(Measurement(k, t, true, measured, command, sensors,
-                                                  self._sensor_names))
+        for stage in self._on[Signal.MEASURED]:
+            out = stage.measure(Measurement(k, t, true, measured, self._applied_view, sensors,
+                                            self._sensor_names))
             if not (isinstance(out, np.ndarray) and out.shape == self._y.shape):
-                raise TypeError(f"{type(manipulator).__name__}.measure must return an array of "
+                raise TypeError(f"{type(stage).__name__}.measure must return an array of "
                                 f"shape {self._y.shape} (got {getattr(out, 'shape', type(out))})")
             measured = _read_only(out)
         self._y_measured = measured
@@ -561,46 +414,44 @@ class Execution:
             raise FmuError(self._controllers[bad].name, "fmi2GetReal",
                            self.structure.time(self._k), _U_NOT_FINITE)
 
+    def _chain(self, signal: Signal, command: NDArray[np.float64]) -> NDArray[np.float64]:
+        k, t = self._k, self.structure.time(self._k)
+        for stage in self._on[signal]:
+            command = stage.command(CommandPoint(k, t, self._views[0], _read_only(command)))
+        return command
+
     def write_u(self) -> None:
-        """u_i to every plant, one batched call (and the wind, when there is one); failed
-        agents get their failure's command (and ``motors_off``); with a command link, what it
-        delivers."""
-        if self.failures is not None:
-            self.failures.command(self._k, self._y, self._u)
-        self._plant_in.values[:] = self._u if self.downlink is None else self.downlink.deliver(self._u)
-        self._plant_in(self.structure.time(self._k))
-        if self.failures is not None:
-            for i in self.failures.stopping(self._k):
-                self._motors_off[i].values[:] = 1.0
-                self._plants[i].set_block(self._motors_off[i])
-        if self._wind_in is not None:
-            self._wind_in.values[:] = self.wind.velocity(self._k)
-            self._wind_in(self.structure.time(self._k))
+        """The command through the COMMAND stages (the command recorded), then the
+        PLANT_COMMAND stages (what the plants apply) to every plant, one batched call; then
+        every PLANT_INPUTS stage's inputs."""
+        t = self.structure.time(self._k)
+        if self._on[Signal.COMMAND]:
+            self._u[:] = self._chain(Signal.COMMAND, self._u)
+        self._applied[:] = self._chain(Signal.PLANT_COMMAND, self._u)
+        self._plant_in.values[:] = self._applied
+        self._plant_in(t)
+        for stage, batch in self._inputs:
+            batch.values[:] = stage.plant_inputs(self._k)
+            batch(t)
 
     def compute_xi(self, k: int) -> None:
         """xi = L_f (y - h) + L_tau r = L_f y + b_k, with b_k = L_tau r(t_k) - L_f h(t_k)
         precomputed for a chunk of steps (it does not depend on the plants); y is the
-        measured position.  In decentralised mode each agent's own measured position and
-        the messages its links deliver (:class:`~niswarm.orchestrator.master.LinkNetwork`)."""
-        if self.failures is not None and self.failures.update_graph(k):
-            self._L_f, self._L_tau = self.failures.L_f, self.failures.L_tau
-            self._chunk_b = self._chunk_b[:0]  # b_k from the new graph on
+        measured position.  With an XI stage (decentralised links), what it computes."""
         j = k - self._chunk_start
         if not 0 <= j < len(self._chunk_b):
             self._load_chunk(k)
             j = 0
         self._h[:] = self._chunk_h[j]
         self._r[:] = self._chunk_r[j]
-        if self.links is not None:
-            self.links.xi(k, self._y_measured, self._chunk_b[j], out=self._xi)
+        if self._on[Signal.XI]:
+            self._on[Signal.XI][0].xi(XiPoint(k, self._y_measured, self._chunk_b[j]), self._xi)
             return
         np.add(self._L_f @ self._y_measured, self._chunk_b[j], out=self._xi)
 
     def _load_chunk(self, k: int) -> None:
         s = self.structure
         end = min(k + _CHUNK, s.n_steps + 1)
-        if self.failures is not None:  # a chunk never spans a change of the graph
-            end = min(end, self.failures.next_switch(k))
         ks = np.arange(k, end)
         t = s.t0 + ks * s.step  # t_k = t0 + k h, from the integer counter
         self._chunk_h, self._chunk_r = s.signals.formation(t), s.signals.targets(t)
@@ -619,7 +470,8 @@ class Execution:
         return StepEvent(k, self.structure.time(k), y, measured, xi, u, h, r, self._extra)
 
     def _run_python(self, n: int) -> None:
-        """The reference loop: the algorithm's phases, observers, then every doStep."""
+        """The reference loop: the algorithm's phases, observers, actions, then every doStep."""
+        points = set(self._action_points)
         for k in range(n + 1):
             self._k = k
             self.algorithm.exchange(self, k)
@@ -627,16 +479,25 @@ class Execution:
                 event = self._event(k)
                 for obs in self.observers:
                     obs.on_step(event)
+            if k in points:
+                self._act(k)
             if k < n:
                 self.algorithm.advance(self, k)
 
+    def _next_action(self, k: int) -> int:
+        """The first action point >= ``k`` (a C call ends there), or a point past the end."""
+        return next((p for p in self._action_points if p >= k), self.structure.n_steps + 1)
+
     def _run_native(self, n: int) -> None:
         """The C loop: points in calls of ``size`` (1 on :attr:`LoopPath.C_POINT`), never
-        across a chunk of precomputed b_k; observers after each call."""
+        across a chunk of precomputed b_k or past an action point; observers and actions
+        after each call."""
         m = self.structure.m
-        size = 1 if self._path is LoopPath.C_POINT else max(1, min(_CHUNK, _BLOCK_AGENT_POINTS // m))
+        size = 1 if self._plan.path is LoopPath.C_POINT else max(1, min(_CHUNK, _BLOCK_AGENT_POINTS // m))
         out = np.zeros((size, m, self._plant_out.k))
         xi, u, meas = np.zeros((size, m, 3)), np.zeros((size, m, 3)), np.zeros((size, m, 3))
+        measures = bool(self._on[Signal.MEASURED])
+        points = set(self._action_points)
         k = 0
         while k <= n:
             self._k = k
@@ -644,14 +505,18 @@ class Execution:
             if not 0 <= j < len(self._chunk_b):
                 self._load_chunk(k)
                 j = 0
-            count = min(size, n + 1 - k, len(self._chunk_b) - j)
+            count = min(size, n + 1 - k, len(self._chunk_b) - j, self._next_action(k) - k + 1)
             done, failure = self._native.run(k, count, self._chunk_b[j:], out, xi, u, meas)
             if done:
-                self._deliver(k, done, j, out, xi, u, meas if self.manipulators else None)
+                self._deliver(k, done, j, out, xi, u, meas if measures else None)
                 self._k = k + done - 1
+                if self._k in points:
+                    self._act(self._k)
             k += done
             if failure is not None and failure.phase is LoopPhase.Y_CHECK:
                 self._reference_point(k)  # the guard of the reference path decides
+                if k in points:
+                    self._act(k)
                 k += 1
             elif failure is not None:
                 self._k = failure.k
@@ -664,11 +529,12 @@ class Execution:
         last = self._native.last_out  # the plant outputs of point k - 1 (Jacobi's xi)
         self._plant_out.values[:] = last
         self._y[:] = last[:, :3]
-        self._y_measured = _read_only(self._native.last_meas) if self.manipulators else self._y
+        measures = bool(self._on[Signal.MEASURED])
+        self._y_measured = _read_only(self._native.last_meas) if measures else self._y
         self.algorithm.exchange(self, k)
         last[:] = self._plant_out.values  # for the C loop's next point
         self._native.last_meas[:] = self._y_measured
-        if self._path is LoopPath.C_POINT:
+        if self._plan.path is LoopPath.C_POINT:
             event = self._event(k)
             for obs in self.observers:
                 obs.on_step(event)
@@ -684,10 +550,11 @@ class Execution:
                  meas: NDArray[np.float64] | None) -> None:
         """Points ``k0 ..`` just computed by C (``j``: their row in the chunk; ``meas``: the
         measured positions, None when they are the true ones) to observers."""
-        if self._path is LoopPath.C_POINT:
-            self._plant_out.values[:] = out[0]
-            self._y[:], self._xi[:], self._u[:] = out[0, :, :3], xi[0], u[0]
-            self._h[:], self._r[:] = self._chunk_h[j], self._chunk_r[j]
+        last = count - 1  # the Python buffers hold the last point (timed actions read them)
+        self._plant_out.values[:] = out[last]
+        self._y[:], self._xi[:], self._u[:] = out[last, :, :3], xi[last], u[last]
+        self._h[:], self._r[:] = self._chunk_h[j + last], self._chunk_r[j + last]
+        if self._plan.path is LoopPath.C_POINT:
             self._y_measured = self._y if meas is None else _read_only(meas[0])
             event = self._event(k0)
             for obs in self.observers:
@@ -713,45 +580,56 @@ class Execution:
             slave.check("fmi2DoStep", status)
         elif failure.phase is LoopPhase.U_NOT_FINITE:
             raise FmuError(self._controllers[i].name, "fmi2GetReal", t, _U_NOT_FINITE)
-        else:
+        elif failure.phase in (LoopPhase.GET_Y, LoopPhase.SET_XI, LoopPhase.GET_U, LoopPhase.SET_U):
             slaves, call = {LoopPhase.GET_Y: (self._plants, "fmi2GetReal"),
                             LoopPhase.SET_XI: (self._controllers, "fmi2SetReal"),
                             LoopPhase.GET_U: (self._controllers, "fmi2GetReal"),
                             LoopPhase.SET_U: (self._plants, "fmi2SetReal")}[failure.phase]
             slaves[i].time = t
             slaves[i].check(call, status)
-        raise FmuError("C loop", failure.phase.name, t, f"status {status}")  # check() raised
+        raise FmuError(f"agent {self.structure.agent_names[i]}", f"{failure.phase.name.lower()} stage",
+                       t, f"status {status}")
 
     def run(self) -> RunStatus:
-        """Run to the end; never raises for FMU errors or Ctrl-C (see the status)."""
+        """Run to the end; FMU errors and Ctrl-C end the run with a status (partial
+        results are kept); any other exception is a bug and is raised after every slave
+        is freed and every observer has its ``on_end``."""
         status = RunStatus(StatusKind.COMPLETED, steps_completed=0)
         n = self.structure.n_steps
+        bug: BaseException | None = None
         try:
             self.instantiate()
             start = StartEvent(self.structure, self._extras)
             self._loop_start = time.perf_counter()
             for obs in self.observers:
                 obs.on_start(start)
+            if -1 in self._action_points:
+                self._act(-1)
             if self._native is None:
                 self._run_python(n)
             else:
                 self._run_native(n)
-            detail = self.failures.status_detail(n) if self.failures is not None else ""
-            status = RunStatus(StatusKind.COMPLETED, detail, steps_completed=n)
+            status = RunStatus(StatusKind.COMPLETED, self.status_detail(n), steps_completed=n)
         except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM inside terminate_as_interrupt
             status = RunStatus(StatusKind.INTERRUPTED, f"{interrupt_reason(exc)} at t = "
                                f"{self.structure.time(self._k):.6g} s", self._k)
         except FmuError as exc:
             status = RunStatus(StatusKind.FAILED, str(exc), self._k)
-        except Exception as exc:  # an observer, a manipulator, memory: still save what we have
+        except MemoryError as exc:  # still save what we have
+            status = RunStatus(StatusKind.FAILED, f"MemoryError at t = "
+                               f"{self.structure.time(self._k):.6g} s: {exc}", self._k)
+        except Exception as exc:  # a bug (in niswarm, a stage or an observer): raised below
             status = RunStatus(StatusKind.FAILED, f"{type(exc).__name__} at t = "
                                f"{self.structure.time(self._k):.6g} s: {exc}", self._k)
+            bug = exc
         finally:
             if self._loop_start is not None:
                 self._loop_wall = time.perf_counter() - self._loop_start
             self.free()
         for obs in self.observers:
             obs.on_end(status)
+        if bug is not None:
+            raise bug
         return status
 
     @property
@@ -765,8 +643,8 @@ class Execution:
         that called :meth:`instantiate` directly)."""
         if self._native is not None:
             self._native.close()  # worker threads stop before any instance is freed
-        for manipulator in self.manipulators:
-            close = getattr(manipulator, "close", None)
+        for stage in self.stages:
+            close = getattr(stage, "close", None)
             if callable(close):
                 close()
         for slave in (*self._controllers, *self._plants):

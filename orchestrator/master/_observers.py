@@ -10,8 +10,9 @@ import numpy as np
 
 from niswarm.models import ATTITUDE_OUTPUTS, THRUST_OUTPUTS
 
-from ..results._recording import Recording
-from ._execution import BlockEvent, RunStatus, StartEvent, StepEvent
+from ..results import Recording, failure_recording
+from ._events import BlockEvent, RunStatus, StartEvent, StepEvent
+from ._stage import AgentFailed, GraphChanged
 
 __all__ = ["Recorder", "Progress"]
 
@@ -36,7 +37,11 @@ class Recorder:
         self._start: StartEvent | None = None
 
     def on_start(self, event: StartEvent) -> None:
+        """A new run: every buffer starts afresh (a recorder can watch many runs)."""
         s = event.structure
+        self.count = 0
+        self._eta_changes: list[tuple[float, np.ndarray]] = []
+        self._failed_at: dict[int, float] = {}
         n = s.n_steps // self.every + 1
         m, tau = s.m, len(s.topology.targets)
         self.t = np.zeros(n)
@@ -70,12 +75,22 @@ class Recorder:
         self.r[j:j + n], self.extra[j:j + n] = event.r[rows], event.extra[rows]
         self.count = j + n
 
+    def on_event(self, event: GraphChanged | AgentFailed) -> None:
+        """η after a graph change (c and e use it from then on) and agent failures
+        (``failed_at``)."""
+        if isinstance(event, GraphChanged):
+            self._eta_changes.append((event.t, np.array(event.eta, dtype=float)))
+        elif isinstance(event, AgentFailed):
+            self._failed_at.setdefault(event.agent, event.t)
+
     def on_end(self, status: RunStatus) -> None:
         pass
 
     def recording(self) -> Recording | None:
         """The recorded points as a :class:`Recording` (``source`` None), or None when the
-        execution never started."""
+        execution never started: c = η r with the η in force at each point (the scenario's,
+        then each graph change's from its time on, for the agents whose row changed), e =
+        y - h - c, and ``failed_at`` (NaN: never) when an agent failed."""
         if self._start is None:
             return None
         s, n = self._start.structure, self.count
@@ -87,13 +102,17 @@ class Recorder:
             q = _frozen(self.extra[:n, :, [names.index(v) for v in ATTITUDE_OUTPUTS]])
         if set(THRUST_OUTPUTS) <= set(names):
             thrust = _frozen(self.extra[:n, :, [names.index(v) for v in THRUST_OUTPUTS]])
-        return Recording(
+        rec = Recording(
             source=None, title=s.scenario.name, t=_frozen(self.t[:n].copy()),
             agents=s.agent_names, groups=_frozen(np.array([a.group for a in s.agents], dtype=np.int64)),
             group_names=s.topology.group_names, targets=s.topology.targets,
             y=_frozen(y), e=_frozen(y - h - c), xi=_frozen(self.xi[:n].copy()),
             u=_frozen(self.u[:n].copy()), r=_frozen(r), h=_frozen(h), c=_frozen(c),
             q=q, thrust=thrust)
+        if self._failed_at or self._eta_changes:
+            failed = {s.agent_names[i]: t for i, t in self._failed_at.items()}
+            return failure_recording(rec, s.eta, self._eta_changes, failed)
+        return rec
 
 
 class Progress:

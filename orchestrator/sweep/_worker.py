@@ -26,7 +26,7 @@ from niswarm.models import PlantKind
 
 from .._fmus import ScenarioFmus
 from .._run import RunResult, run_scenario
-from ..master._execution import StatusKind
+from ..master import StatusKind
 from ..results._atomic import write_bytes_atomic
 from ..results._reader import RESULT_FILES
 from ..scenario._load import loads_scenario

@@ -15,17 +15,21 @@
  * -ffp-contract=off: no fused multiply-add), so both paths give bit-identical results.
  * The function pointers are the instances' own (each FMU's library).
  *
- * Measurement stages (the manipulators PositionNoise and PositionDelay, in their order):
- * after the position check, each agent's measured position starts as its true position
- * and passes every stage: noise adds that point's pre-drawn row (the same numbers, drawn
- * from the same Generator, as the Python path's per-point draws: one IEEE addition each),
- * delay writes it to slot k mod (S+1) of its ring and yields slot (k-S) mod (S+1) (slot 0
- * while k < S).  xi then sums the measured positions (Jacobi: the previous point's).
+ * Stages (master/_stage.py): kernels compiled from their own c/stage_*.c files, each a
+ * function nsw_kernel(state, point, v) on one agent's 3-vector, attached to a signal:
+ * MEASURED (after the position check, the true position through every kernel in order:
+ * the measured position that xi sums), XI (one kernel computing agent i's xi instead of
+ * L_f y + b), COMMAND (u after the finite check: the command recorded), PLANT_COMMAND (what
+ * is written to the plant's u) and PLANT_INPUTS (kernels that write other plant inputs
+ * themselves, after u).  A kernel's result is the same sequence of IEEE operations as its
+ * stage's Python method, so both paths stay bit-identical.
  */
 #include <limits.h>
 #include <math.h>
 #include <stddef.h>
 #include <stdint.h>
+
+#include "niswarm_stage.h"
 
 typedef int (*niswarm_real_fn)(void *, const unsigned int *, size_t, double *);
 typedef int (*niswarm_step_fn)(void *, double, double, int);
@@ -53,7 +57,8 @@ int niswarm_batch_step(size_t n, void *const *fns, void *const *comps, double t,
 /* Phases, as reported in niswarm_loop.fail_phase (values match LoopPhase in _batch.py). */
 enum {
     NSW_OK = 0, NSW_DO_STEP = 1, NSW_GET_Y = 2, NSW_Y_CHECK = 3, NSW_SET_XI = 4,
-    NSW_GET_U = 5, NSW_U_NOT_FINITE = 6, NSW_SET_U = 7
+    NSW_GET_U = 5, NSW_U_NOT_FINITE = 6, NSW_SET_U = 7, NSW_MEASURE = 8, NSW_XI = 9,
+    NSW_COMMAND = 10, NSW_INPUTS = 11
 };
 
 typedef struct {
@@ -63,14 +68,10 @@ typedef struct {
 
 typedef struct niswarm_pool niswarm_pool;
 
-/* One measurement stage (values match StageKind in _batch.py). */
-enum { NSW_STAGE_NOISE = 1, NSW_STAGE_DELAY = 2 };
-
+/* One stage kernel and its state (NativeKernel in master/_stage.py). */
 typedef struct {
-    int kind;
-    long steps;              /* delay: S >= 1 */
-    double *ring;            /* delay: (S+1, m, 3), shared with the Python manipulator */
-    const double *noise;     /* noise: (count, m, 3) rows of this call's points */
+    nsw_kernel fn;
+    void *state;
 } niswarm_stage;
 
 typedef struct {
@@ -91,9 +92,14 @@ typedef struct {
     int fail_phase, fail_index, fail_status;  /* set when a point fails */
     long fail_k;
     niswarm_pool *pool;                 /* worker threads (niswarm_pool_start), or NULL */
-    size_t n_stages;                    /* measurement stages, in order (0: measured = true) */
+    size_t n_stages;                    /* MEASURED kernels, in order (0: measured = true) */
     niswarm_stage *stages;
     double *last_meas;                  /* (m, 3): the measured positions of the last point */
+    size_t n_command, n_plant_command, n_inputs;  /* kernels on the other signals */
+    niswarm_stage *command, *plant_command, *inputs;
+    niswarm_stage xi;                   /* fn NULL: xi = L_f y + b */
+    double *applied;                    /* (m, 3): the command each plant applies now */
+    const unsigned char *unguarded;     /* (m) nonzero: position not checked (or NULL) */
 } niswarm_loop;
 
 /* The slice of the work one thread does: agents [lo, hi) and, when it owns the steps,
@@ -149,6 +155,7 @@ static int check_positions(const niswarm_loop *c, const niswarm_slice *r, const 
                            long k, niswarm_failure *f)
 {
     for (size_t i = r->lo; i < r->hi; ++i) {
+        if (c->unguarded && c->unguarded[i]) continue;
         const double *p = y + i * c->n_out;
         const double ss = p[0] * p[0] + p[1] * p[1] + p[2] * p[2];
         if (!(ss <= c->y_bound2)) return fail(f, NSW_Y_CHECK, i, 0, k);
@@ -157,33 +164,25 @@ static int check_positions(const niswarm_loop *c, const niswarm_slice *r, const 
 }
 
 /* The measured positions of rows [lo, hi) at point k (j: its index in this call) through
- * every stage: meas (m, 3). */
-static void measure(const niswarm_loop *c, const niswarm_slice *r, const double *y, long k,
-                    long j, double *meas)
+ * every MEASURED kernel: meas (m, 3). */
+static int measure(const niswarm_loop *c, const niswarm_slice *r, const double *y, long k,
+                   long j, double *meas, niswarm_failure *f)
 {
-    const size_t m = c->m;
+    nsw_point p = {k, j, 0, c->m, NULL, NULL, NULL, 0, NULL};
     for (size_t i = r->lo; i < r->hi; ++i) {
         double v[3] = {y[i * c->n_out], y[i * c->n_out + 1], y[i * c->n_out + 2]};
+        p.i = i;
+        p.out = y + i * c->n_out;
+        p.applied = c->applied + 3 * i;
         for (size_t s = 0; s < c->n_stages; ++s) {
-            const niswarm_stage *g = &c->stages[s];
-            if (g->kind == NSW_STAGE_NOISE) {
-                const double *z = g->noise + ((size_t)j * m + i) * 3;
-                v[0] = v[0] + z[0];
-                v[1] = v[1] + z[1];
-                v[2] = v[2] + z[2];
-            } else {
-                const size_t slots = (size_t)g->steps + 1;
-                double *in = g->ring + ((size_t)k % slots * m + i) * 3;
-                const double *out = g->ring +
-                    ((k >= g->steps ? (size_t)(k - g->steps) % slots : 0) * m + i) * 3;
-                in[0] = v[0]; in[1] = v[1]; in[2] = v[2];
-                v[0] = out[0]; v[1] = out[1]; v[2] = out[2];
-            }
+            const int st = c->stages[s].fn(c->stages[s].state, &p, v);
+            if (st > 1) return fail(f, NSW_MEASURE, i, st, k);
         }
         meas[3 * i] = v[0];
         meas[3 * i + 1] = v[1];
         meas[3 * i + 2] = v[2];
     }
+    return 0;
 }
 
 /* xi = L_f y + b for rows [lo, hi): y rows of width `width` (positions first), xi, b (m, 3).
@@ -208,8 +207,9 @@ static void graph_sum(const niswarm_loop *c, const niswarm_slice *r, const doubl
 
 static int phase_rank(int jacobi, int phase)
 {   /* the order in which the one-thread loop meets the phases */
-    static const int seq[] = {0, 1, 2, 3, 4, 5, 6, 7};
-    static const int jac[] = {0, 1, 2, 3, 6, 4, 5, 7};  /* step, y, y?, u, u?, xi, u-set */
+    /* phase:                 OK step y  y? xi u  u? u-set meas xi-k cmd inputs */
+    static const int seq[] = {0, 1,   2, 3, 6, 7, 8, 10,   4,   5,   9,  11};
+    static const int jac[] = {0, 1,   2, 3, 8, 5, 6, 10,   4,   7,   9,  11};
     return jacobi ? jac[phase] : seq[phase];
 }
 
@@ -232,7 +232,8 @@ static int point_first(const niswarm_loop *c, const niswarm_slice *r, long k, lo
         return 1;
     if (limit <= phase_rank(jac, NSW_Y_CHECK)) return 0;
     if (check_positions(c, r, out, k, f)) return 1;
-    if (c->n_stages) measure(c, r, out, k, j, meas);
+    if (c->n_stages && limit > phase_rank(jac, NSW_MEASURE) && measure(c, r, out, k, j, meas, f))
+        return 1;
     if (jac && k > 0 && limit > phase_rank(jac, NSW_GET_U)) {
         if (read_block(r, c->ctrl_get, c->ctrl_comp, c->ctrl_out_vr, 3, u, NSW_GET_U, k, f)) return 1;
         if (limit > phase_rank(jac, NSW_U_NOT_FINITE) &&
@@ -250,13 +251,48 @@ static int point_second(const niswarm_loop *c, const niswarm_slice *r, long k, c
                         double *u, niswarm_failure *f)
 {
     const int jacobi = c->jacobi && k > 0;
-    graph_sum(c, r, jacobi ? prev : pos, width, b, xi);
+    const double *used = jacobi ? prev : pos;
+    if (c->xi.fn) {
+        nsw_point p = {k, 0, 0, c->m, NULL, NULL, used, width, NULL};
+        for (size_t i = r->lo; i < r->hi; ++i) {
+            p.i = i;
+            p.b = b + 3 * i;
+            const int st = c->xi.fn(c->xi.state, &p, xi + 3 * i);
+            if (st > 1) return fail(f, NSW_XI, i, st, k);
+        }
+    } else {
+        graph_sum(c, r, used, width, b, xi);
+    }
     if (write_block(r, c->ctrl_set, c->ctrl_comp, c->ctrl_in_vr, xi, NSW_SET_XI, k, f)) return 1;
     if (!jacobi) {
         if (read_block(r, c->ctrl_get, c->ctrl_comp, c->ctrl_out_vr, 3, u, NSW_GET_U, k, f)) return 1;
         if (finite_rows(r, u, 3, NSW_U_NOT_FINITE, k, f)) return 1;
     }
-    return write_block(r, c->plant_set, c->plant_comp, c->plant_in_vr, u, NSW_SET_U, k, f);
+    nsw_point p = {k, 0, 0, c->m, NULL, NULL, NULL, 0, NULL};
+    for (size_t i = r->lo; i < r->hi; ++i) {
+        double *v = u + 3 * i, *a = c->applied + 3 * i;
+        p.i = i;
+        for (size_t s = 0; s < c->n_command; ++s) {
+            const int st = c->command[s].fn(c->command[s].state, &p, v);
+            if (st > 1) return fail(f, NSW_COMMAND, i, st, k);
+        }
+        a[0] = v[0]; a[1] = v[1]; a[2] = v[2];
+        for (size_t s = 0; s < c->n_plant_command; ++s) {
+            const int st = c->plant_command[s].fn(c->plant_command[s].state, &p, a);
+            if (st > 1) return fail(f, NSW_COMMAND, i, st, k);
+        }
+    }
+    if (write_block(r, c->plant_set, c->plant_comp, c->plant_in_vr, c->applied, NSW_SET_U, k, f))
+        return 1;
+    for (size_t i = r->lo; i < r->hi; ++i) {
+        double dummy[3] = {0.0, 0.0, 0.0};
+        p.i = i;
+        for (size_t s = 0; s < c->n_inputs; ++s) {
+            const int st = c->inputs[s].fn(c->inputs[s].state, &p, dummy);
+            if (st > 1) return fail(f, NSW_INPUTS, i, st, k);
+        }
+    }
+    return 0;
 }
 
 /* Keep the plant outputs and measured positions of the last point done (the next call's

@@ -25,8 +25,8 @@ from numpy.typing import NDArray
 
 from niswarm.models import ATTITUDE_OUTPUTS, IMU_KALMAN_INPUTS
 
-from ._execution import Measurement
-from ._slave import FmuError, FmuUnit, PortBlock, Slave
+from ..master import FmuError, FmuUnit, Measurement, PortBlock, Signal, Slave
+from ..results import MetricsContext, StageMetrics
 
 __all__ = ["EstimatorStatistics", "OnboardEstimator"]
 
@@ -66,6 +66,7 @@ class OnboardEstimator:
         ValueError: on a bad ``step``, ``fix_every`` or a parameter list of another length.
     """
 
+    signal = Signal.MEASURED
     plant_outputs = (*IMU_OUTPUTS, *ATTITUDE_OUTPUTS)
 
     def __init__(self, *, fmu: Path, workdir: Path, names: Sequence[str],
@@ -86,12 +87,14 @@ class OnboardEstimator:
         self._blocks: list[tuple[PortBlock, PortBlock]] = []
         self._t_prev: float | None = None
         self._out = np.zeros((0, 3))
+        self._hashes: dict[str, str] = {}
 
     def _start(self, point: Measurement) -> None:
         try:
             unit = FmuUnit.open(self.fmu, workdir=self.workdir)
         except (OSError, ValueError) as exc:
             raise FmuError(self.fmu.name, "open FMU", point.t, str(exc)) from exc
+        self._hashes[str(unit.path)] = unit.sha256
         for name, params in zip(self.names, self.parameters):
             slave = Slave(unit, instance_name=f"{name}.estimator")
             self._slaves.append(slave)  # freed by close(), also after a failure below
@@ -131,6 +134,14 @@ class OnboardEstimator:
             self.statistics.fixes += 1
         self._t_prev = point.t
         return self._out
+
+    def metrics(self, context: MetricsContext) -> StageMetrics:
+        """``estimator``: fixes given and accepted per agent."""
+        return StageMetrics("estimator", self.statistics.summary())
+
+    def fmu_hashes(self) -> dict[str, str]:
+        """sha256 of the estimator FMU, by path (once it is open)."""
+        return dict(self._hashes)
 
     def close(self) -> None:
         """Terminate and free every instance (idempotent)."""

@@ -11,7 +11,8 @@ from run_helpers import SCENARIOS
 from niswarm.fmus import build_fmu
 from niswarm.models import double_integrator_model
 from niswarm.orchestrator import PlantKind, load_scenario, run_scenario
-from niswarm.orchestrator.master import BatchLibrary, FmuError, FmuUnit, RealBatch, RealCall, Slave, StepBatch
+from niswarm.orchestrator.master import FmuError, FmuUnit, Slave
+from niswarm.orchestrator.master.native import BatchLibrary, RealBatch, RealCall, StepBatch
 
 
 def test_python_fallback_gives_bit_identical_results(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:

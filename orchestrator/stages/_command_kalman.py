@@ -25,7 +25,7 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import NDArray
 
-from ._execution import Measurement
+from ..master import Measurement, Signal
 
 __all__ = ["CommandKalmanFilter"]
 
@@ -44,6 +44,8 @@ class CommandKalmanFilter:
     Raises:
         ValueError: on a value that is not > 0.
     """
+
+    signal = Signal.MEASURED
 
     def __init__(self, *, step: float, acceleration_psd: float, fix_std: float) -> None:
         for name, value in (("step", step), ("acceleration_psd", acceleration_psd),

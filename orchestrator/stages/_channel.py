@@ -15,7 +15,8 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from ._execution import Measurement
+from ..master import Measurement, Signal
+from ..results import MetricsContext, StageMetrics
 
 __all__ = ["BernoulliLoss", "GilbertElliottLoss", "LinkStatistics", "LossProcess", "RadioLink"]
 
@@ -120,7 +121,7 @@ class LinkStatistics:
 
 
 class RadioLink:
-    """Holds the last received position of every agent (a manipulator).
+    """Holds the last received position of every agent (the uplink: a MEASURED stage).
 
     Args:
         loss: which reports are lost (None: none is).
@@ -131,6 +132,8 @@ class RadioLink:
     Raises:
         ValueError: when ``every`` < 1.
     """
+
+    signal = Signal.MEASURED
 
     def __init__(self, *, loss: LossProcess | None, every: int = 1,
                  rng: np.random.Generator) -> None:
@@ -165,3 +168,9 @@ class RadioLink:
         """What the links carried so far (zeros before the first call)."""
         return LinkStatistics(tuple(int(v) for v in self._sent), tuple(int(v) for v in self._lost),
                               tuple(int(v) for v in self._longest))
+
+    def metrics(self, context: MetricsContext) -> StageMetrics:
+        """``radio``, and ``packets_lost`` per agent (its reports lost) and per group."""
+        radio = self.statistics().summary(context.agents)
+        return StageMetrics("radio", radio, {n: {"packets_lost": a["lost"]}
+                                             for n, a in radio["agents"].items()})

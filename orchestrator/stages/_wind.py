@@ -21,12 +21,25 @@ at every lag, and start stationary.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 import scipy.linalg
 from numpy.typing import NDArray
 
-__all__ = ["DrydenTurbulence", "ShapingFilter", "WindField", "dryden_filter"]
+from niswarm.models import WIND_INPUTS
+
+from ..master import Signal
+
+__all__ = ["DrydenTurbulence", "ShapingFilter", "WindField", "WindSource", "dryden_filter"]
+
+
+class WindSource(Protocol):
+    """The air velocity at every agent (written to the plants' ``wind.x/y/z`` inputs)."""
+
+    def velocity(self, k: int) -> NDArray[np.float64]:
+        """(m, 3) wind at communication point ``k`` [m/s, ENU], held over the step."""
+        ...
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -143,12 +156,19 @@ class WindField:
         m: number of agents.
     """
 
+    signal = Signal.PLANT_INPUTS
+    inputs = WIND_INPUTS
+
     def __init__(self, *, mean: tuple[float, float, float],
                  turbulence: DrydenTurbulence | None, m: int) -> None:
         self.mean = np.asarray(mean, dtype=float)
         self.turbulence = turbulence
         self._k: int | None = None
         self._out = np.tile(self.mean, (m, 1))
+
+    def plant_inputs(self, k: int) -> NDArray[np.float64]:
+        """The stage: the plants' ``wind.x/y/z`` at point ``k`` (:meth:`velocity`)."""
+        return self.velocity(k)
 
     def velocity(self, k: int) -> NDArray[np.float64]:
         """(m, 3) air velocity at every agent at point k [m/s]; points must come in order

@@ -1,22 +1,20 @@
 """Agent failures during a run: an agent's motors stop or it lands; after a detection
 delay the base station removes it from the graph and certifies the graph that remains.
 
-:class:`AgentFailures` is the runtime of a scenario's ``[[failures]]`` inside one
-:class:`~niswarm.orchestrator.master.Execution` (which calls it at four narrow places):
+:class:`AgentFailures` is the stage of a scenario's ``[[failures]]``: a COMMAND stage with
+timed actions (``_stage.py``):
 
-- :meth:`~AgentFailures.update_graph` (before ξ at point k): at a detection point the
-  failed agents' rows and columns leave ``L_f`` and ``L_tau`` (their edges to agents and
-  targets; the neighbours' degrees drop with them), the remaining graph is certified
-  (Assumptions 1-3 per group, the sampled loop's spectral radius, η) and the event is
-  recorded.  Until then the base station uses the failed agent's (true, wrong) position.
-- :meth:`~AgentFailures.command` (before u is written): from the failure point on, a
-  failed agent's command is replaced: ``motor-stop`` writes 0 (the motors are off), ``land``
-  the on-board landing command (below).
-- :meth:`~AgentFailures.stopping` (after u is written): the agents whose ``motors_off``
-  input is set to 1 at this point.
-- :meth:`~AgentFailures.guarded` (the divergence guard): a failed agent's position is no
-  longer checked against ``position_bound`` (a fallen agent keeps falling: there is no
-  ground model).
+- :meth:`~AgentFailures.command` (every point): from the failure point on, a failed
+  agent's command is replaced: ``motor-stop`` writes 0 (the motors are off), ``land`` the
+  on-board landing command (below).
+- :meth:`~AgentFailures.act` at k_fail - 1: the agent's position is no longer checked
+  against ``position_bound`` (a fallen agent keeps falling: there is no ground model);
+  at k_fail: ``motors_off`` = 1 for ``motor-stop`` (and an ``AgentFailed`` event); at
+  k_detect - 1, before ξ of the detection point: the failed agents' rows and columns leave
+  ``L_f`` and ``L_tau`` (their edges to agents and targets; the neighbours' degrees drop
+  with them), the remaining graph is certified (Assumptions 1-3 per group, the sampled
+  loop's spectral radius, η) and recorded (a ``GraphChanged`` event when η changes).  Until
+  then the base station uses the failed agent's (true, wrong) position.
 
 Landing: the agent holds its horizontal position at the failure point and descends to
 z = 0 (the ground) under a position-velocity cascade, v_d = sat(k_p (p_land - p), v_max),
@@ -36,6 +34,7 @@ import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from niswarm.models import (
+    MOTOR_INPUT,
     Certificate,
     DirectedEdge,
     Pin,
@@ -47,10 +46,11 @@ from niswarm.models import (
     laplacians,
 )
 
+from ..master import AgentFailed, CommandPoint, ExecutionControl, GraphChanged, Signal, SystemStructure
+from ..results import MetricsContext, StageMetrics, failure_metrics
 from ..scenario._certify import agent_models
 from ..scenario._format import Failure, FailureMode, Scenario
 from ..scenario._graph import scenario_controller
-from ._structure import SystemStructure
 
 __all__ = ["LANDING_POSITION_GAIN", "LANDING_VELOCITY_GAIN", "AgentFailures", "FailureEvent",
            "certify_remaining", "planned_removals", "remaining_topology"]
@@ -151,6 +151,8 @@ class AgentFailures:
         eta: (m, tau) the formation weights in force (rows of removed agents kept).
     """
 
+    signal = Signal.COMMAND
+
     def __init__(self, structure: SystemStructure, failures: Sequence[Failure]) -> None:
         self.structure = structure
         index = {name: i for i, name in enumerate(structure.agent_names)}
@@ -168,6 +170,44 @@ class AgentFailures:
         self._prev: NDArray[np.float64] | None = None
         self._land = np.zeros((structure.m, 3))
         self._lands = any(e.mode is FailureMode.LAND for e in self.events)
+
+    # ------------------------------------------------------------------ the stage
+    def command(self, point: CommandPoint) -> NDArray[np.float64]:
+        """The commands with those of the agents failed at ``point.k`` replaced."""
+        u = np.array(point.command)
+        self.replace(point.k, point.true, u)
+        return u
+
+    def action_points(self) -> list[int]:
+        """k_fail - 1 (unguard), k_fail (motors off, the event), k_detect - 1 (the graph)."""
+        n = self.structure.n_steps
+        points = {p for e in self.events for p in (e.k_fail - 1, e.k_fail)}
+        points |= {k - 1 for k in self._switches}
+        return sorted(p for p in points if -1 <= p <= n)
+
+    def act(self, k: int, control: ExecutionControl) -> None:
+        """The failures' timed actions at point ``k`` (see the module docstring)."""
+        t = self.structure.time(k + 1)
+        for e in self.events:
+            if e.k_fail - 1 == k:
+                control.unguard(e.index)
+            if e.k_fail == k:
+                control.notify(AgentFailed(k, self.structure.time(k), e.index))
+                if e.mode is FailureMode.MOTOR_STOP:
+                    control.set_plant_input(e.index, MOTOR_INPUT, 1.0)
+        changes = len(self.eta_changes)
+        if k + 1 <= self.structure.n_steps and self.update_graph(k + 1):
+            control.set_graph(self.L_f, self.L_tau)
+            if len(self.eta_changes) > changes:
+                control.notify(GraphChanged(k + 1, t, self.eta.copy()))
+
+    def run_info(self) -> dict[str, Any]:
+        """``run.json``'s ``failures``."""
+        return {"failures": self.summary()}
+
+    def metrics(self, context: MetricsContext) -> StageMetrics:
+        """``failures``: each failure's entry with when it reached the ground."""
+        return StageMetrics("failures", failure_metrics(context.recording, self.summary()))
 
     # ------------------------------------------------------------------ hooks
     def next_switch(self, k: int) -> int:
@@ -223,7 +263,7 @@ class AgentFailures:
                       "spectral_radius": cert.sampled.spectral_radius,
                       "certificate": cert.to_dict()}
 
-    def command(self, k: int, y: NDArray[np.float64], u: NDArray[np.float64]) -> None:
+    def replace(self, k: int, y: NDArray[np.float64], u: NDArray[np.float64]) -> None:
         """Replace, in place, the commands ``u`` (m, 3) of the agents failed at ``k``
         (``y``: the true positions (m, 3) at ``k``)."""
         if self._prev is None:

@@ -1,20 +1,30 @@
-"""Manipulators: what stands between the swarm and the base station.
+"""Measurement stages on the position: sensor noise, outliers, fix hold, latency.
 
 :class:`PositionNoise` and :class:`PositionDelay` also run inside the C step loop
-(:meth:`native_stage`), sharing their state with :meth:`measure`: the noise of point k is
-drawn once, in point order, whichever path asks for it first (a (K, m, 3) draw is K (m, 3)
-draws of the same Generator), and the delay's ring buffer is one array both paths write.
+(:meth:`native`, kernels ``c/stage_noise.c`` and ``c/stage_delay.c``), sharing their state
+with :meth:`measure`: the noise of point k is drawn once, in point order, whichever path
+asks for it first (a (K, m, 3) draw is K (m, 3) draws of the same Generator), and the
+delay's ring buffer is one array both paths write.
 """
 
 from __future__ import annotations
 
+import ctypes
+
 import numpy as np
 from numpy.typing import NDArray
 
-from ._batch import NativeStage, StageKind
-from ._execution import Measurement
+from ..master import KernelLibrary, Measurement, NativeKernel, Signal
 
 __all__ = ["FixHold", "PositionNoise", "PositionDelay", "PositionOutliers"]
+
+
+class _NoiseState(ctypes.Structure):  # nsw_noise_state in c/stage_noise.c
+    _fields_ = [("rows", ctypes.c_void_p)]
+
+
+class _DelayState(ctypes.Structure):  # nsw_delay_state in c/stage_delay.c
+    _fields_ = [("steps", ctypes.c_long), ("ring", ctypes.c_void_p)]
 
 
 class PositionNoise:
@@ -24,6 +34,8 @@ class PositionNoise:
         std: standard deviation per axis [m], > 0.
         rng: the seeded generator (the scenario's seed).
     """
+
+    signal = Signal.MEASURED
 
     def __init__(self, *, std: float, rng: np.random.Generator) -> None:
         if not std > 0:
@@ -60,12 +72,19 @@ class PositionNoise:
         np.add(point.measured, self.draws(point.k, 1, point.true.shape[0])[0], out=self._out)
         return self._out
 
-    def native_stage(self, m: int) -> NativeStage | None:
-        """This noise as a C-loop stage for ``m`` agents (None for a subclass, whose
-        ``measure`` may differ)."""
-        if type(self) is not PositionNoise:
+    def native(self, lib: KernelLibrary, m: int) -> NativeKernel | None:
+        """This noise as a C kernel for ``m`` agents (None for a subclass, whose
+        ``measure`` may differ, or without the kernel)."""
+        fn = lib.kernel("nsw_stage_noise")
+        if type(self) is not PositionNoise or fn is None:
             return None
-        return NativeStage(StageKind.NOISE, noise=lambda k0, count: self.draws(k0, count, m))
+        state = _NoiseState()
+
+        def prepare(k0: int, count: int) -> None:
+            rows = self.draws(k0, count, m)  # C-contiguous, alive until the next draws()
+            state.rows = rows.ctypes.data
+
+        return NativeKernel(fn, ctypes.addressof(state), prepare=prepare, keep=(state,))
 
 
 class PositionDelay:
@@ -76,6 +95,8 @@ class PositionDelay:
     Args:
         steps: the delay in communication steps, >= 1.
     """
+
+    signal = Signal.MEASURED
 
     def __init__(self, *, steps: int) -> None:
         if steps < 1:
@@ -99,11 +120,14 @@ class PositionDelay:
         self._out[:] = ring[(k - self.steps) % (self.steps + 1)] if k >= self.steps else ring[0]
         return self._out
 
-    def native_stage(self, m: int) -> NativeStage | None:
-        """This delay as a C-loop stage for ``m`` agents (None for a subclass)."""
-        if type(self) is not PositionDelay:
+    def native(self, lib: KernelLibrary, m: int) -> NativeKernel | None:
+        """This delay as a C kernel for ``m`` agents (None for a subclass)."""
+        fn = lib.kernel("nsw_stage_delay")
+        if type(self) is not PositionDelay or fn is None:
             return None
-        return NativeStage(StageKind.DELAY, steps=self.steps, ring=self.ring(m))
+        ring = self.ring(m)
+        state = _DelayState(self.steps, ring.ctypes.data)
+        return NativeKernel(fn, ctypes.addressof(state), keep=(state, ring))
 
 class PositionOutliers:
     """Loco Positioning outliers: at every fix point (k a multiple of ``every``) each
@@ -117,6 +141,8 @@ class PositionOutliers:
         every: the fix period [communication steps], >= 1.
         rng: the seeded generator (the scenario's outlier stream).
     """
+
+    signal = Signal.MEASURED
 
     def __init__(self, *, probability: float, distance: float, every: int,
                  rng: np.random.Generator) -> None:
@@ -151,6 +177,8 @@ class FixHold:
     Args:
         every: the fix period [communication steps], >= 2.
     """
+
+    signal = Signal.MEASURED
 
     def __init__(self, *, every: int) -> None:
         if every < 2:

@@ -6,7 +6,7 @@ once (independent links: one loss process state per agent).  The command compute
 point k reaches the agent at point k + d (``delay_steps``) unless it is lost; the agent
 applies the last command it received, held over the step (zero, i.e. hover, until the
 first one arrives).  The execution writes what it returns to the plants instead of the
-controllers' output (``Execution(downlink=...)``).
+controllers' output (a PLANT_COMMAND stage).
 """
 
 from __future__ import annotations
@@ -14,7 +14,9 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from ._radio import LinkStatistics, LossProcess
+from ..master import CommandPoint, Signal
+from ..results import MetricsContext, StageMetrics
+from ._channel import LinkStatistics, LossProcess
 
 __all__ = ["CommandDownlink"]
 
@@ -33,6 +35,8 @@ class CommandDownlink:
     Raises:
         ValueError: when ``agents`` < 1 or ``delay_steps`` < 0.
     """
+
+    signal = Signal.PLANT_COMMAND
 
     def __init__(self, *, agents: int, loss: LossProcess | None, delay_steps: int = 0,
                  rng: np.random.Generator) -> None:
@@ -71,6 +75,16 @@ class CommandDownlink:
         self._burst = np.where(lost, self._burst + 1, 0)
         np.maximum(self._longest, self._burst, out=self._longest)
         return self._held
+
+    def command(self, point: CommandPoint) -> NDArray[np.float64]:
+        """The stage: what every agent applies over the coming step (:meth:`deliver`)."""
+        return self.deliver(point.command)
+
+    def metrics(self, context: MetricsContext) -> StageMetrics:
+        """``downlink``, and ``commands_lost`` per agent and per group."""
+        link = self.statistics().summary(context.agents)
+        return StageMetrics("downlink", link, {n: {"commands_lost": a["lost"]}
+                                               for n, a in link["agents"].items()})
 
     @property
     def applied(self) -> NDArray[np.float64]:

@@ -27,7 +27,9 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
-from ._radio import BernoulliLoss, LossProcess
+from ..master import Signal, XiPoint
+from ..results import MetricsContext, StageMetrics
+from ._channel import BernoulliLoss, LossProcess
 
 __all__ = ["Channel", "DirectedLinkStatistics", "LinkNetwork"]
 
@@ -122,6 +124,8 @@ class LinkNetwork:
             latency < 0 or a period < 1.
     """
 
+    signal = Signal.XI
+
     def __init__(self, *, L_f: sp.csr_array, channels: Mapping[tuple[int, int], Channel],
                  names: Sequence[str]) -> None:
         pairs = _links_of(sp.csr_array(L_f))
@@ -199,8 +203,13 @@ class LinkNetwork:
         view.flags.writeable = False
         return view
 
-    def xi(self, k: int, own: NDArray[np.float64], offsets: NDArray[np.float64], *,
-           out: NDArray[np.float64]) -> None:
+    def xi(self, point: XiPoint, out: NDArray[np.float64]) -> None:
+        """The stage: send, lose and deliver the messages of point ``point.k``, then every
+        agent's xi from its own measured position and what its links delivered."""
+        self.compute(point.k, point.measured, point.offsets, out=out)
+
+    def compute(self, k: int, own: NDArray[np.float64], offsets: NDArray[np.float64], *,
+                out: NDArray[np.float64]) -> None:
         """Send, lose and deliver the messages of point ``k``, then every agent's xi.
 
         Args:
@@ -219,6 +228,12 @@ class LinkNetwork:
         for rows, entries in self._order:  # each row summed in CSR order, as L_f @ y
             acc[rows] += products[entries]
         np.add(acc, offsets, out=out)
+
+    def metrics(self, context: MetricsContext) -> StageMetrics:
+        """``links``, and ``packets_lost`` per agent (the messages it missed) and per group."""
+        links = self.statistics().summary(context.agents)
+        return StageMetrics("links", links, {n: {"packets_lost": a["lost"]}
+                                             for n, a in links["agents"].items()})
 
     def _deliver(self, k: int, own: NDArray[np.float64]) -> None:
         if self._first is None:  # the message at the first point always arrives

@@ -1,0 +1,10 @@
+"""niswarm.orchestrator.master.native: the batch machinery under the execution.
+
+Not the nouns a user needs (those are in :mod:`niswarm.orchestrator.master`): the batched
+FMI calls and the C step loop, public for the benchmarks and tests that drive them.
+"""
+
+from ._batch import BatchLibrary, LoopFailure, LoopPhase, NativeLoop, RealBatch, RealCall, StepBatch, callable_from_c
+
+__all__ = ["BatchLibrary", "LoopFailure", "LoopPhase", "NativeLoop", "RealBatch", "RealCall", "StepBatch",
+           "callable_from_c"]
