@@ -41,6 +41,8 @@ __all__ = [
     "LoopFailure",
     "LoopPhase",
     "NativeLoop",
+    "PlantPorts",
+    "port_addresses",
     "RealBatch",
     "RealCall",
     "StepBatch",
@@ -190,6 +192,27 @@ class RealBatch:
             else:
                 slave.get_block(block)
                 self.values[i] = block.values
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class PlantPorts:
+    """One port block on many slaves, as a C kernel calls it (``_stage.PortAddresses``)."""
+
+    fns: int
+    comps: int
+    vrs: int
+    size: int
+    keep: tuple[object, ...]
+
+
+def port_addresses(slaves: Sequence[Slave], blocks: Sequence[PortBlock], call: RealCall) -> PlantPorts:
+    """The addresses of ``call`` on each of ``slaves`` with its block (in-process slaves)."""
+    fns = _pointers([s.function_address(call.value) for s in slaves])
+    comps = _pointers([s.component_address for s in slaves])
+    vrs = _pointers([ctypes.addressof(b._vr) for b in blocks])
+    size = blocks[0].size if blocks else 0
+    return PlantPorts(ctypes.addressof(fns), ctypes.addressof(comps), ctypes.addressof(vrs), size,
+                      (fns, comps, vrs, tuple(blocks)))
 
 
 class StepBatch:

@@ -36,7 +36,18 @@ from numpy.typing import NDArray
 from niswarm.models import ATTITUDE_OUTPUTS, COMMAND_INPUTS, POSITION_OUTPUTS, THRUST_OUTPUTS
 
 from ._algorithm import Algorithm, AlgorithmKind, JacobiAlgorithm, SequentialAlgorithm
-from ._batch import BatchLibrary, LoopFailure, LoopPhase, NativeLoop, RealBatch, RealCall, StepBatch, callable_from_c
+from ._batch import (
+    BatchLibrary,
+    LoopFailure,
+    LoopPhase,
+    NativeLoop,
+    PlantPorts,
+    RealBatch,
+    RealCall,
+    StepBatch,
+    callable_from_c,
+    port_addresses,
+)
 from ._events import BlockEvent, Observer, RunStatus, StartEvent, StatusKind, StepEvent
 from ._guards import check_positions
 from ._interrupt import interrupt_reason
@@ -108,6 +119,20 @@ def _deprecated_stages(**given: object) -> list[object]:
                           DeprecationWarning, stacklevel=3)
             out.append(stage)
     return out
+
+
+class _NativeContext:
+    """What a stage's ``native(context)`` gets (``_stage.NativeContext``)."""
+
+    def __init__(self, lib: BatchLibrary, plants: Sequence[Slave]) -> None:
+        self._lib, self._plants, self.m = lib, tuple(plants), len(plants)
+
+    def kernel(self, name: str) -> int | None:
+        return self._lib.kernel(name)
+
+    def plant_ports(self, ports: Sequence[str], *, write: bool) -> PlantPorts:
+        return port_addresses(self._plants, [p.block(ports) for p in self._plants],
+                              RealCall.SET if write else RealCall.GET)
 
 
 class Execution:
@@ -312,9 +337,10 @@ class Execution:
         if not lib.compiled:
             return {}
         out: dict[int, NativeKernel] = {}
+        context = _NativeContext(lib, self._plants)
         for st in self.stages:
             native = getattr(st, "native", None)
-            kernel = native(lib, self.structure.m) if callable(native) else None
+            kernel = native(context) if callable(native) else None
             if kernel is not None:
                 out[id(st)] = kernel
         return out

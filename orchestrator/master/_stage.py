@@ -21,7 +21,8 @@ and timed actions (:class:`TimedActions`) at their points: the structure's graph
 an input set once, an agent no longer guarded.
 
 Every stage runs on the Python reference path through these methods.  A stage that also
-runs inside the C step loop gives a :class:`NativeKernel` (:meth:`native`): the address of
+runs inside the C step loop gives a :class:`NativeKernel` (``native(context)``, with a
+:class:`NativeContext`; None when it cannot run in C): the address of
 its C function (compiled into the master's loop library from its own ``c/stage_*.c``), a
 pointer to its state, and a ``prepare(k0, count)`` hook that fills the state's per-point
 inputs (pre-drawn random numbers, loss masks, wind) before each C call.  The C kernel and
@@ -43,6 +44,8 @@ __all__ = [
     "CommandPoint",
     "GraphChanged",
     "KernelLibrary",
+    "NativeContext",
+    "PortAddresses",
     "CommandStage",
     "ExecutionControl",
     "InputStage",
@@ -145,10 +148,13 @@ class Stage(Protocol):
 class MeasureStage(Protocol):
     """A stage on :attr:`Signal.MEASURED` (sensor noise, outliers, estimator, uplink, delay).
 
-    Optional members: ``plant_outputs`` (names of plant outputs it needs in
-    :attr:`Measurement.plant_outputs`), ``close()`` (called once when the execution frees
-    its slaves), ``native(m) -> NativeKernel | None`` (runs in C), ``metrics()`` (its
-    typed statistics block, see ``niswarm.orchestrator.results``).
+    Optional members (of every stage, on any signal): ``plant_outputs`` (MEASURED: names
+    of plant outputs it needs in :attr:`Measurement.plant_outputs`), ``close()`` (called
+    once when the execution frees its slaves), ``native(context) -> NativeKernel | None``
+    (runs in C; :class:`NativeContext`), ``metrics(context) -> StageMetrics`` (its
+    statistics, ``niswarm.orchestrator.results``), ``run_info() -> dict`` (entries for
+    ``run.json``), ``status_detail(steps) -> str`` (words for a completed run's status),
+    ``fmu_hashes() -> dict`` (sha256 of FMUs it opened), and :class:`TimedActions`.
     """
 
     def measure(self, point: Measurement) -> NDArray[np.float64]:
@@ -231,6 +237,29 @@ class KernelLibrary(Protocol):
 
     def kernel(self, name: str) -> int | None:
         """The address of C function ``name``, or None (no compiler, no such kernel)."""
+        ...
+
+
+class PortAddresses(Protocol):
+    """One port block on every plant, as a C kernel calls it: ``fns`` (per agent, the
+    address of its ``fmi2SetReal`` or ``fmi2GetReal``), ``comps`` (its component), ``vrs``
+    (its value references) — each the address of a (m,) pointer array kept alive with
+    this object — and ``size`` values per agent (``niswarm_real_fn`` in c/niswarm_batch.c)."""
+
+    fns: int
+    comps: int
+    vrs: int
+    size: int
+
+
+class NativeContext(KernelLibrary, Protocol):
+    """What ``stage.native(context)`` gets: the kernels, the number of agents ``m`` and the
+    plants' ports (a kernel on PLANT_INPUTS writes its inputs itself)."""
+
+    m: int
+
+    def plant_ports(self, ports: Sequence[str], *, write: bool) -> PortAddresses:
+        """The plants' ``ports`` for ``fmi2SetReal`` (``write``) or ``fmi2GetReal``."""
         ...
 
 

@@ -4,7 +4,18 @@ Not the nouns a user needs (those are in :mod:`niswarm.orchestrator.master`): th
 FMI calls and the C step loop, public for the benchmarks and tests that drive them.
 """
 
-from ._batch import BatchLibrary, LoopFailure, LoopPhase, NativeLoop, RealBatch, RealCall, StepBatch, callable_from_c
+from ._batch import (
+    BatchLibrary,
+    LoopFailure,
+    LoopPhase,
+    NativeLoop,
+    PlantPorts,
+    RealBatch,
+    RealCall,
+    StepBatch,
+    callable_from_c,
+    port_addresses,
+)
 
-__all__ = ["BatchLibrary", "LoopFailure", "LoopPhase", "NativeLoop", "RealBatch", "RealCall", "StepBatch",
-           "callable_from_c"]
+__all__ = ["BatchLibrary", "LoopFailure", "LoopPhase", "NativeLoop", "PlantPorts", "RealBatch", "RealCall",
+           "StepBatch", "callable_from_c", "port_addresses"]

@@ -14,7 +14,7 @@ import ctypes
 import numpy as np
 from numpy.typing import NDArray
 
-from ..master import KernelLibrary, Measurement, NativeKernel, Signal
+from ..master import Measurement, NativeContext, NativeKernel, Signal
 
 __all__ = ["FixHold", "PositionNoise", "PositionDelay", "PositionOutliers"]
 
@@ -72,10 +72,10 @@ class PositionNoise:
         np.add(point.measured, self.draws(point.k, 1, point.true.shape[0])[0], out=self._out)
         return self._out
 
-    def native(self, lib: KernelLibrary, m: int) -> NativeKernel | None:
-        """This noise as a C kernel for ``m`` agents (None for a subclass, whose
-        ``measure`` may differ, or without the kernel)."""
-        fn = lib.kernel("nsw_stage_noise")
+    def native(self, context: NativeContext) -> NativeKernel | None:
+        """This noise as a C kernel (None for a subclass, whose ``measure`` may differ)."""
+        m = context.m
+        fn = context.kernel("nsw_stage_noise")
         if type(self) is not PositionNoise or fn is None:
             return None
         state = _NoiseState()
@@ -120,12 +120,12 @@ class PositionDelay:
         self._out[:] = ring[(k - self.steps) % (self.steps + 1)] if k >= self.steps else ring[0]
         return self._out
 
-    def native(self, lib: KernelLibrary, m: int) -> NativeKernel | None:
-        """This delay as a C kernel for ``m`` agents (None for a subclass)."""
-        fn = lib.kernel("nsw_stage_delay")
+    def native(self, context: NativeContext) -> NativeKernel | None:
+        """This delay as a C kernel (None for a subclass)."""
+        fn = context.kernel("nsw_stage_delay")
         if type(self) is not PositionDelay or fn is None:
             return None
-        ring = self.ring(m)
+        ring = self.ring(context.m)
         state = _DelayState(self.steps, ring.ctypes.data)
         return NativeKernel(fn, ctypes.addressof(state), keep=(state, ring))
 
