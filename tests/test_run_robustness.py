@@ -100,8 +100,8 @@ def test_a_diverging_run_stops_at_the_position_bound_naming_agent_and_time(tmp_p
     assert status == str(result.status)
     assert status.startswith(f"failed: {agent} diverged at t = {ref.t[k]:.6g} s: |y| = ")
     assert "position_bound = 5 m" in status
-    assert result.status.steps_completed == k
-    assert result.recording.t.size == k  # points 0 .. k-1 recorded, loadable
+    assert result.status.steps_completed == k - 1  # points 0 .. k-1 recorded, loadable
+    assert result.recording.t.size == k
     np.testing.assert_allclose(result.recording.y, ref.y[:k], atol=1e-6)
 
 

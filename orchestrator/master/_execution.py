@@ -204,6 +204,7 @@ class Execution:
         self._extras: tuple[str, ...] = ()
         self._extra = np.zeros((m, 0))
         self._k = 0
+        self._observed = -1  # the last point every observer has seen (the results end there)
         self._loop_start: float | None = None
         self._loop_wall = 0.0
         self._views = tuple(_read_only(a) for a in (self._y, self._xi, self._u, self._h, self._r))
@@ -501,6 +502,7 @@ class Execution:
         for k in range(n + 1):
             self._k = k
             self.algorithm.exchange(self, k)
+            self._observed = k  # delivered from here on (the recorder is the first observer)
             if self.observers:
                 event = self._event(k)
                 for obs in self.observers:
@@ -534,8 +536,8 @@ class Execution:
             count = min(size, n + 1 - k, len(self._chunk_b) - j, self._next_action(k) - k + 1)
             done, failure = self._native.run(k, count, self._chunk_b[j:], out, xi, u, meas)
             if done:
+                self._k = self._observed = k + done - 1
                 self._deliver(k, done, j, out, xi, u, meas if measures else None)
-                self._k = k + done - 1
                 if self._k in points:
                     self._act(self._k)
             k += done
@@ -560,6 +562,7 @@ class Execution:
         self.algorithm.exchange(self, k)
         last[:] = self._plant_out.values  # for the C loop's next point
         self._native.last_meas[:] = self._y_measured
+        self._observed = k
         if self._plan.path is LoopPath.C_POINT:
             event = self._event(k)
             for obs in self.observers:
@@ -638,15 +641,15 @@ class Execution:
             status = RunStatus(StatusKind.COMPLETED, self.status_detail(n), steps_completed=n)
         except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM inside terminate_as_interrupt
             status = RunStatus(StatusKind.INTERRUPTED, f"{interrupt_reason(exc)} at t = "
-                               f"{self.structure.time(self._k):.6g} s", self._k)
+                               f"{self._saved_time():.6g} s", self._steps_saved())
         except FmuError as exc:
-            status = RunStatus(StatusKind.FAILED, str(exc), self._k)
+            status = RunStatus(StatusKind.FAILED, str(exc), self._steps_saved())
         except MemoryError as exc:  # still save what we have
             status = RunStatus(StatusKind.FAILED, f"MemoryError at t = "
-                               f"{self.structure.time(self._k):.6g} s: {exc}", self._k)
+                               f"{self.structure.time(self._k):.6g} s: {exc}", self._steps_saved())
         except Exception as exc:  # a bug (in niswarm, a stage or an observer): raised below
             status = RunStatus(StatusKind.FAILED, f"{type(exc).__name__} at t = "
-                               f"{self.structure.time(self._k):.6g} s: {exc}", self._k)
+                               f"{self.structure.time(self._k):.6g} s: {exc}", self._steps_saved())
             bug = exc
         finally:
             if self._loop_start is not None:
@@ -657,6 +660,15 @@ class Execution:
         if bug is not None:
             raise bug
         return status
+
+    def _steps_saved(self) -> int:
+        """Steps whose end point was delivered to the observers: the recorder (the first
+        observer of a run) holds points 0 .. this one (0 also when not even point 0 was)."""
+        return max(self._observed, 0)
+
+    def _saved_time(self) -> float:
+        """The time of the last point every observer has seen (t0 before the first)."""
+        return self.structure.time(self._steps_saved())
 
     @property
     def loop_wall_time_s(self) -> float:
