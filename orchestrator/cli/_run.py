@@ -82,6 +82,32 @@ def _post(pool: Any, out: Path, wanted: _Wanted, recorded: bool) -> dict[str, fl
     return times
 
 
+def _summary(scenario: Path, result: Any, out: Path) -> str:
+    """One line: the status, the simulated time, both wall times named, the results folder."""
+    s = result.status
+    simulated = result.run_info.get("simulated_time_s", 0.0)
+    loop = result.run_info.get("loop_wall_time_s", 0.0)
+    return (f"{scenario}: {s} — {s.steps_completed} steps ({simulated:g} s simulated); run "
+            f"{result.wall_time_s:.2f} s wall (set-up and loop), loop {loop:.3f} s: real-time factor "
+            f"{result.real_time_factor:.2f}x; results in {out}")
+
+
+def _missing_outputs(out: Path, wanted: _Wanted, recorded: bool) -> None:
+    """After Ctrl-C while the outputs were written: which are missing, and the commands that
+    write them (the run's results are complete and published)."""
+    missing: list[tuple[str, str]] = []
+    if recorded:
+        missing += [(f"{out / f'replay-{b.value}.html'}", f"niswarm replay {out} --backend {b.value}")
+                    for b in wanted.replay if not (out / f"replay-{b.value}.html").is_file()]
+        if wanted.plots and not (out / "plots").is_dir():
+            missing.append((f"{out / 'plots'}", f"niswarm plot {out}"))
+    if wanted.report and not (out / "report.html").is_file():
+        missing.append((f"{out / 'report.html'}", f"niswarm report {out}"))
+    print(f"interrupted while writing the outputs; the results in {out} are complete", file=sys.stderr)
+    for path, command in missing:
+        print(f"  missing {path}: write it with `{command}`", file=sys.stderr)
+
+
 def _output_pool(wanted: _Wanted, jobs: int | None) -> contextlib.AbstractContextManager[Any]:
     """Worker processes for the outputs, started now so they import matplotlib while the run
     simulates (:class:`niswarm.viz.OutputPool`); a null context when no output is wanted."""
@@ -122,8 +148,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
             return 1
         s = result.status
         if not args.quiet:
-            print(f"{args.scenario}: {s} — {s.steps_completed} steps, wall {result.wall_time_s:.2f} s, "
-                  f"real-time factor {result.real_time_factor:.2f}x; results in {out}")
+            print(_summary(args.scenario, result, out))
         if s.kind is not StatusKind.COMPLETED:
             print(f"run {s}", file=sys.stderr)
         stages |= result.stage_times_s
@@ -131,7 +156,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
         recorded = result.recording is not None
         if (recorded and (wanted.replay or wanted.plots)) or wanted.report:
             t0 = time.perf_counter()
-            stages |= _post(pool, out, wanted, recorded)
+            try:
+                stages |= _post(pool, out, wanted, recorded)
+            except KeyboardInterrupt:  # the workers end at once; main() exits 130
+                _missing_outputs(out, wanted, recorded)
+                raise
             post_wall = time.perf_counter() - t0
     if args.verbose:
         _print_times(stages, post_wall, time.perf_counter() - (started if started is not None else t_load))
