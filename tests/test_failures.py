@@ -483,3 +483,16 @@ def test_failures_are_refused_in_decentralised_mode():
     data = _exp2(failures=[{"agent": "cf6", "t": T_FAIL, "mode": "land"}])
     data["communication"] = {"mode": "decentralised"}
     assert [p.path for p in validate_scenario(data)] == ["failures"]
+
+
+def test_the_report_timeline_marks_the_failure_and_its_detection(quad_runs):
+    from niswarm.orchestrator import Results
+    from niswarm.viz import timeline_events
+
+    _, failed, _, out = quad_runs
+    events = [(e.t, e.kind.value, e.label) for e in timeline_events(Results(out))]
+    entry = failed.metrics["failures"][0]
+    assert (entry["t_failure_s"], "failure", "cf6 motor-stop") in events
+    assert (entry["t_detected_s"], "detection", "cf6 removed from the graph (every condition holds)") in events
+    grounds = [e for e in events if e[1] == "ground"]
+    assert len(grounds) == (entry["t_ground_s"] is not None)

@@ -65,12 +65,16 @@ _TRAJ_FPS = 10.0  # agent dots on the XY figure: positions sampled at 10 per sec
 
 
 class EventKind(enum.StrEnum):
-    """What happened at a point of the timeline (realism adds e.g. ``packet-loss``, ``failure``)."""
+    """What happened at a point of the timeline."""
 
     TARGET = "target"
+    FAILURE = "failure"      # an agent failed (motor stop, landing)
+    DETECTION = "detection"  # the base station removed it from the graph
+    GROUND = "ground"        # it reached the ground
 
 
-_EVENT_COLOURS = {EventKind.TARGET: "#7b8088"}
+_EVENT_COLOURS = {EventKind.TARGET: "#7b8088", EventKind.FAILURE: "#c0392b",
+                  EventKind.DETECTION: "#d68910", EventKind.GROUND: "#6c3483"}
 
 
 @dataclass(frozen=True, slots=True)
@@ -89,8 +93,23 @@ def _target_events(results: Results) -> Iterable[TimelineEvent]:
         yield TimelineEvent(float(seg["t_start"]), EventKind.TARGET, "target event: new metrics segment")
 
 
+def _failure_events(results: Results) -> Iterable[TimelineEvent]:
+    """Each agent failure of ``metrics.json["failures"]``: when it failed, when the base
+    station removed it (if it did before the end) and when it reached the ground."""
+    for f in (results.metrics or {}).get("failures", []):
+        agent, mode = f.get("agent", "?"), f.get("mode", "?")
+        if f.get("t_failure_s") is not None:
+            yield TimelineEvent(float(f["t_failure_s"]), EventKind.FAILURE, f"{agent} {mode}")
+        if f.get("detected") and f.get("t_detected_s") is not None:
+            verdict = "every condition holds" if f.get("ok") else "the remaining graph breaks a condition"
+            yield TimelineEvent(float(f["t_detected_s"]), EventKind.DETECTION,
+                                f"{agent} removed from the graph ({verdict})")
+        if f.get("t_ground_s") is not None:
+            yield TimelineEvent(float(f["t_ground_s"]), EventKind.GROUND, f"{agent} reached the ground")
+
+
 # Each source reads one run and yields its events; add sources here (tuple: no mutation).
-EVENT_SOURCES: tuple[Callable[[Results], Iterable[TimelineEvent]], ...] = (_target_events,)
+EVENT_SOURCES: tuple[Callable[[Results], Iterable[TimelineEvent]], ...] = (_target_events, _failure_events)
 
 
 def timeline_events(results: Results) -> tuple[TimelineEvent, ...]:
