@@ -7,6 +7,7 @@ import tomllib
 
 import numpy as np
 import pytest
+from link_helpers import hold_runs
 from run_helpers import SCENARIOS
 
 from niswarm.models import (
@@ -66,7 +67,7 @@ def test_ideal_links_equal_the_base_station_run(name: str) -> None:
     dec = _run(_decentral(name=name))
     assert dec.run_info["communication_mode"] == "decentralised"
     assert base.run_info["communication_mode"] == "base-station"
-    assert dec.run_info["loop_path"] == "python" and "LinkNetwork" in dec.run_info["loop_path_reason"]
+    assert dec.run_info["loop_path"] == "c-block"  # the links run in C
     for field in ("y", "xi", "u"):
         diff = np.abs(getattr(base.recording, field) - getattr(dec.recording, field)).max()
         assert diff <= 1e-12, field  # measured: 0 (each row summed in L_f @ y's CSR order)
@@ -134,14 +135,7 @@ def test_a_loss_burst_holds_the_last_message_of_that_link_sample_by_sample() -> 
     rec = result.recording
     z = _received(data, rec, "cf1", "cf2")
     y2 = rec.y[:, rec.agents.index("cf2")]
-    held = burst = longest = 0
-    for k in range(1, z.shape[0]):
-        if np.allclose(z[k], y2[k], rtol=0, atol=1e-12):
-            burst = 0
-        else:  # lost: exactly the previous message is held
-            np.testing.assert_allclose(z[k], z[k - 1], rtol=0, atol=1e-12)
-            held, burst = held + 1, burst + 1
-            longest = max(longest, burst)
+    held, longest = hold_runs(z, y2)  # lost: exactly the previous message is held
     link = result.metrics["links"]["links"]["cf2->cf1"]
     assert held == link["lost"] > 0 and longest == link["longest_burst"] >= 5
     assert result.metrics["links"]["lost"] == link["lost"]  # every other link is ideal

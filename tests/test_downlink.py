@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from link_helpers import hold_runs
 from run_helpers import SCENARIOS
 
 from niswarm.models import delayed_spectral_radius, diagonal_blocks, largest_stable_delay
@@ -71,7 +72,7 @@ def test_ideal_downlink_is_not_inserted_and_the_run_is_bit_identical() -> None:
         assert np.array_equal(getattr(base.recording, field), getattr(ideal.recording, field)), field
     assert plain.metrics == base.metrics and "downlink" not in plain.metrics
     assert plain.run_info["loop_path"] == base.run_info["loop_path"]
-    assert ideal.run_info["loop_path_reasons"] == ["stage CommandDownlink has no C kernel"]
+    assert ideal.run_info["loop_path"] == "c-block"  # the command link runs in C
     assert ideal.metrics["downlink"]["lost"] == 0 and ideal.metrics["downlink"]["sent"] == 4 * 4001
 
 
@@ -90,16 +91,8 @@ def test_bernoulli_loss_rate_and_every_lost_command_is_held_sample_by_sample() -
     a = _plant_input(rec.y, data["simulation"]["communication_step"])
     u = rec.u[:-1]  # the controllers' output at k = 0 .. n-1
     for i, name in enumerate(rec.agents):
-        held = burst = longest = 0
-        for k in range(a.shape[0]):
-            before = a[k - 1, i] if k else np.zeros(3)  # hover until the first command
-            if np.allclose(a[k, i], u[k, i], rtol=0, atol=_TOL):
-                burst = 0
-                assert not np.allclose(before, u[k, i], rtol=0, atol=_TOL)  # unambiguous
-            else:  # lost: exactly the last delivered command is applied
-                np.testing.assert_allclose(a[k, i], before, rtol=0, atol=_TOL)
-                held, burst = held + 1, burst + 1
-                longest = max(longest, burst)
+        # lost: exactly the last delivered command is applied (hover until the first)
+        held, longest = hold_runs(a[:, i], u[:, i], start=0, unambiguous=True, atol=_TOL)
         stats = link["agents"][name]
         # the command of the last point (never applied: no step follows) is counted too
         assert 0 <= stats["lost"] - held <= 1
@@ -133,7 +126,8 @@ def test_latency_applies_the_command_of_d_steps_ago() -> None:
     np.testing.assert_allclose(a[:d], 0.0, rtol=0, atol=_TOL)  # hover until the first arrives
     np.testing.assert_allclose(a[d:], rec.u[:-1 - d], rtol=0, atol=_TOL)
     assert np.abs(rec.u[d:-1] - rec.u[:-1 - d]).max() > 1e-3  # the test tells the two apart
-    assert result.metrics["downlink"]["sent"] == 4 * (4001 - d)
+    # every command counts at the point it is sent, the last d (still in flight) included
+    assert result.metrics["downlink"]["sent"] == 4 * 4001
     assert result.metrics["downlink"]["lost"] == 0
 
 

@@ -7,6 +7,7 @@ import tomllib
 
 import numpy as np
 import pytest
+from link_helpers import hold_runs
 from run_helpers import SCENARIOS
 
 from niswarm.models import laplacians
@@ -90,15 +91,8 @@ def test_gilbert_elliott_bursts_hold_the_last_value_and_keep_the_noise_stream() 
     noise_at = _seen(plain, ref.recording) - ref.recording.y  # (n, m, 3) the noise stream
     stats = result.metrics["radio"]["agents"]
     for i, name in enumerate(result.recording.agents):
-        held = 0
-        burst = longest = 0
-        for k in range(1, y.shape[0]):
-            if np.allclose(seen[k, i], y[k, i] + noise_at[k, i], rtol=0, atol=1e-12):
-                burst = 0  # arrived: the same noise draw as without the radio
-            else:  # lost: exactly the previous value is held
-                np.testing.assert_allclose(seen[k, i], seen[k - 1, i], rtol=0, atol=1e-12)
-                held, burst = held + 1, burst + 1
-                longest = max(longest, burst)
+        # arrived: the same noise draw as without the radio; lost: the previous value held
+        held, longest = hold_runs(seen[:, i], y[:, i] + noise_at[:, i])
         assert held == stats[name]["lost"] and longest == stats[name]["longest_burst"]
         assert longest >= 5  # bursts (mean length 1 / 0.2 = 5 packets), not isolated losses
     rate = GilbertElliottLoss(p_good_to_bad=0.02, p_bad_to_good=0.2).loss_rate

@@ -1,24 +1,50 @@
-"""The radio between the agents and the base station: lost and infrequent position reports.
+"""The radio channel: one vectorised model for the uplink, the command link and the peer links.
 
-One :class:`RadioLink` manipulator models every agent's link at once (the links are
-independent: one loss process state per agent).  A report is sent every ``every``
-communication steps; a report that is lost, or a step without one, leaves the base
-station holding the last value it received.  The latency is a separate manipulator
-(:class:`~niswarm.orchestrator.master.PositionDelay`) after this one.
+A :class:`ChannelBank` is n independent links seen at every communication point k.  Link n
+
+- *sends* a message at the points k with ``(k - first) % every[n] == 0`` while it is active
+  (``first``: the bank's first point); with ``first_arrives`` the message of the first point
+  always arrives and is not counted (uplink, peer links: the receiver knows where the agents
+  start), without it (command link) that message is sent like every other;
+- *loses* a sent message by its loss process (:class:`BernoulliLoss`,
+  :class:`GilbertElliottLoss` or any :class:`LossProcess`), drawing from one seeded
+  generator per *group* of links: one for all m agents (uplink, command link: a *bank*
+  stream, ``lost(rng, m)`` once per message point), or one per link (peer links);
+- *holds* ``held[n]``, the last message that arrived (zeros before the first);
+- *delivers* ``received[n] = held[n]`` of ``latency[n]`` points ago (a ring of
+  ``max(latency) + 1`` slots; before ``latency`` points have passed: with
+  ``first_arrives`` the first message, else zeros).
+
+The loss of a link's c-th sent message depends only on c (the c-th outcome of its group's
+stream: a Bernoulli link's c-th uniform, a Gilbert–Elliott chain per packet), so outcomes
+are drawn ahead in blocks (:data:`DRAW_AHEAD` messages) with the same generator calls, in
+the same order, as one call per message.  The per-point masks (which links send, which
+lose) are made once per point, memoised until the statistics count them, so the Python
+reference path (:meth:`ChannelBank.transmit`) and the C kernels (``c/niswarm_channel.h``,
+state :class:`ChannelState`, filled by :meth:`ChannelBank.prepare`) see the same masks and
+share ``held``, the ring and ``received`` (one truth).
+
+**Counts** (:class:`LinkStatistics`, the one definition for every link): ``sent`` counts the
+messages a link sends (not the first with ``first_arrives``), at the point they are sent;
+``lost`` those of them its loss process drops; ``longest_burst`` the longest run of
+consecutive lost messages of the link (points where it does not send neither break nor
+extend a run).  A message still in flight at the end of the run is counted.
 """
 
 from __future__ import annotations
 
+import ctypes
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
-from ..master import Measurement, Signal
-from ..results import MetricsContext, StageMetrics
+__all__ = ["DRAW_AHEAD", "BernoulliLoss", "Channel", "ChannelBank", "ChannelState",
+           "GilbertElliottLoss", "LinkGroup", "LinkStatistics", "LossProcess", "draw_losses"]
 
-__all__ = ["BernoulliLoss", "GilbertElliottLoss", "LinkStatistics", "LossProcess", "RadioLink"]
+DRAW_AHEAD = 128  # messages whose outcomes a group draws at once (the same stream as one by one)
 
 
 class LossProcess(Protocol):
@@ -30,7 +56,7 @@ class LossProcess(Protocol):
 
 
 class BernoulliLoss:
-    """Each packet is lost independently with probability ``p``.
+    """Each packet is lost independently with probability ``p`` (one uniform per packet).
 
     Args:
         p: loss probability per packet, 0 <= p < 1.
@@ -47,6 +73,10 @@ class BernoulliLoss:
     def lost(self, rng: np.random.Generator, m: int) -> NDArray[np.bool_]:
         return rng.random(m) < self.p
 
+    def lost_many(self, rng: np.random.Generator, count: int, m: int) -> NDArray[np.bool_]:
+        """(count, m): ``count`` successive :meth:`lost` calls at once (the same draws)."""
+        return rng.random((count, m)) < self.p
+
 
 class GilbertElliottLoss:
     """Bursty loss: a two-state (good, bad) Markov chain per link.
@@ -55,7 +85,8 @@ class GilbertElliottLoss:
     state), then moves good -> bad with ``p_good_to_bad`` and bad -> good with
     ``p_bad_to_good``.  The first state of every link is drawn from the chain's stationary
     law, P(bad) = p_gb / (p_gb + p_bg), so the loss rate is stationary from the start:
-    ``loss_good (1 - P(bad)) + loss_bad P(bad)``.  Two uniforms per link per packet.
+    ``loss_good (1 - P(bad)) + loss_bad P(bad)``.  m uniforms for the first states (at the
+    first call), then two per link per packet (``rng.random((2, m))``).
 
     Args:
         p_good_to_bad, p_bad_to_good: transition probabilities per packet (p_bg > 0).
@@ -88,89 +119,296 @@ class GilbertElliottLoss:
         pi = self.stationary_bad
         return self.loss_good * (1.0 - pi) + self.loss_bad * pi
 
+    @property
+    def mean_burst(self) -> float:
+        """The mean length of a stay in the bad state [packets]: 1 / p_bg."""
+        return 1.0 / self.p_bg
+
     def lost(self, rng: np.random.Generator, m: int) -> NDArray[np.bool_]:
+        return self.lost_many(rng, 1, m)[0]
+
+    def lost_many(self, rng: np.random.Generator, count: int, m: int) -> NDArray[np.bool_]:
+        """(count, m): ``count`` successive :meth:`lost` calls at once (the same draws:
+        ``rng.random((count, 2, m))`` is ``count`` draws of ``rng.random((2, m))``)."""
+        if count == 0:
+            return np.zeros((0, m), dtype=bool)
         if self._bad is None:
             self._bad = rng.random(m) < self.stationary_bad
-        u = rng.random((2, m))
-        lost = u[0] < np.where(self._bad, self.loss_bad, self.loss_good)
-        self._bad = np.where(self._bad, u[1] >= self.p_bg, u[1] < self.p_gb)
-        return lost
+        u = rng.random((count, 2, m)).tolist()
+        bad = self._bad.tolist()
+        out = np.empty((count, m), dtype=bool)
+        p_gb, p_bg, lg, lb = self.p_gb, self.p_bg, self.loss_good, self.loss_bad
+        rows = []
+        for loss_u, move_u in u:  # float comparisons: the same as numpy's on these doubles
+            rows.append([x < (lb if b else lg) for x, b in zip(loss_u, bad)])
+            bad = [(y >= p_bg) if b else (y < p_gb) for y, b in zip(move_u, bad)]
+        out[:] = rows
+        self._bad = np.array(bad, dtype=bool)
+        return out
+
+
+def draw_losses(loss: LossProcess, rng: np.random.Generator, count: int, m: int) -> NDArray[np.bool_]:
+    """(count, m): the outcomes of ``count`` successive ``loss.lost(rng, m)`` calls (with
+    ``lost_many`` when the process has it: the same draws at once)."""
+    many = getattr(loss, "lost_many", None)
+    if callable(many):
+        return np.asarray(many(rng, count, m), dtype=bool).reshape(count, m)
+    out = np.zeros((count, m), dtype=bool)
+    for c in range(count):
+        out[c] = loss.lost(rng, m)
+    return out
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Channel:
+    """One directed link's radio (decentralised mode): ``loss`` (None: every message
+    arrives), ``latency`` [communication steps] >= 0, a message every ``every`` >= 1
+    steps, and the link's own seeded generator ``rng`` (drawn from only when ``loss`` is
+    set)."""
+
+    loss: LossProcess | None
+    latency: int
+    every: int
+    rng: np.random.Generator
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class LinkGroup:
+    """Links that draw their losses from one generator: ``links`` (indices in the bank, in
+    the order of ``loss.lost(rng, len(links))``'s columns), their ``loss`` process and
+    ``rng``.  The links of a group send at the same points (one ``every``)."""
+
+    links: tuple[int, ...]
+    loss: LossProcess
+    rng: np.random.Generator
 
 
 @dataclass(frozen=True, slots=True)
 class LinkStatistics:
-    """Counts per agent link, in agent order: reports ``sent`` and ``lost``, and the
-    ``longest_burst`` of consecutive lost reports."""
+    """Counts per link, in link order (the module's one definition): messages ``sent``
+    and ``lost`` and the ``longest_burst`` of consecutive lost messages.
+
+    ``sinks``: the agent each link serves (its counts are that agent's); ``links``: the
+    (source, sink) agent names of each link when links join two agents (peer links), else
+    empty (an agent's own uplink or command link).
+    """
 
     sent: tuple[int, ...]
     lost: tuple[int, ...]
     longest_burst: tuple[int, ...]
+    sinks: tuple[str, ...] = ()
+    links: tuple[tuple[str, str], ...] = ()
 
-    def summary(self, agents: tuple[str, ...]) -> dict[str, object]:
-        """``metrics.json``'s ``radio`` entry: totals, and per agent (named by ``agents``,
-        in link order) ``sent``, ``lost``, ``loss_rate`` and ``longest_burst``."""
+    def summary(self, agents: Sequence[str]) -> dict[str, object]:
+        """``metrics.json``'s entry: totals ``sent``, ``lost``, ``loss_rate``; with
+        :attr:`links`, per link ``"source->sink"`` the same and ``longest_burst``; and per
+        agent (every one of ``agents``) the same over the links it is the sink of (the
+        longest burst of any of them).  Without :attr:`sinks`, link n is ``agents[n]``'s."""
         def rate(lost: int, sent: int) -> float:
             return lost / sent if sent else 0.0
 
+        def entry(sent: int, lost: int, burst: int) -> dict[str, object]:
+            return {"sent": sent, "lost": lost, "loss_rate": rate(lost, sent), "longest_burst": burst}
+
+        sinks = self.sinks or tuple(agents[:len(self.sent)])
+        per_agent = {name: [0, 0, 0] for name in agents}
+        for sink, s, n, b in zip(sinks, self.sent, self.lost, self.longest_burst):
+            acc = per_agent[sink]
+            acc[0], acc[1], acc[2] = acc[0] + s, acc[1] + n, max(acc[2], b)
         sent, lost = sum(self.sent), sum(self.lost)
-        return {"sent": sent, "lost": lost, "loss_rate": rate(lost, sent),
-                "agents": {name: {"sent": s, "lost": n, "loss_rate": rate(n, s),
-                                  "longest_burst": b}
-                           for name, s, n, b in zip(agents, self.sent, self.lost,
-                                                    self.longest_burst)}}
+        out: dict[str, object] = {"sent": sent, "lost": lost, "loss_rate": rate(lost, sent)}
+        if self.links:
+            out["links"] = {f"{a}->{b}": entry(s, n, lb) for (a, b), s, n, lb in
+                            zip(self.links, self.sent, self.lost, self.longest_burst)}
+        out["agents"] = {name: entry(*acc) for name, acc in per_agent.items()}
+        return out
 
 
-class RadioLink:
-    """Holds the last received position of every agent (the uplink: a MEASURED stage).
+class ChannelState(ctypes.Structure):  # nsw_channel in c/niswarm_channel.h
+    _fields_ = [("k0", ctypes.c_int64), ("first", ctypes.c_int64), ("slots", ctypes.c_int64),
+                ("fill_first", ctypes.c_int64), ("n", ctypes.c_int64),
+                ("arrives", ctypes.c_void_p), ("latency", ctypes.c_void_p),
+                ("held", ctypes.c_void_p), ("ring", ctypes.c_void_p), ("received", ctypes.c_void_p)]
+
+
+class _Outcomes:
+    """A group's future message outcomes, drawn :data:`DRAW_AHEAD` messages at a time."""
+
+    def __init__(self, group: LinkGroup) -> None:
+        self.group = group
+        self._queue = np.zeros((0, len(group.links)), dtype=bool)
+
+    def take(self, count: int) -> NDArray[np.bool_]:
+        """(count, len(links)): the outcomes of the group's next ``count`` messages."""
+        if count > len(self._queue):
+            more = max(DRAW_AHEAD, count - len(self._queue))
+            g = self.group
+            self._queue = np.concatenate([self._queue, draw_losses(g.loss, g.rng, more, len(g.links))])
+        out, self._queue = self._queue[:count], self._queue[count:]
+        return out
+
+
+class ChannelBank:
+    """n links at once (see the module): masks, hold, latency ring and counts.
 
     Args:
-        loss: which reports are lost (None: none is).
-        every: a report per agent every ``every`` communication steps, >= 1; the one at the
-            first call (k = 0) always arrives and is not counted.
-        rng: the seeded generator of the radio stream (drawn from only when ``loss`` is set).
+        links: n >= 1.
+        groups: the lossy links' streams (a link in no group never loses a message).
+        every: (n,) a message every ``every[n]`` >= 1 points (one int: every link).
+        latency: (n,) latency [points] >= 0 (one int: every link).
+        first_arrives: the first point's message always arrives, is not counted, and fills
+            the ring (uplink, peer links); else it is sent like every other (command link).
 
     Raises:
-        ValueError: when ``every`` < 1.
+        ValueError: on n < 1, every < 1, latency < 0, a group link out of range or in two
+            groups, or a group whose links send at different periods.
     """
 
-    signal = Signal.MEASURED
+    def __init__(self, *, links: int, groups: Sequence[LinkGroup] = (),
+                 every: int | Sequence[int] = 1, latency: int | Sequence[int] = 0,
+                 first_arrives: bool) -> None:
+        if links < 1:
+            raise ValueError(f"'links' must be >= 1 (got {links})")
+        self.n = links
+        self.every = np.broadcast_to(np.asarray(every, dtype=np.int64), (links,)).copy()
+        self.latency = np.broadcast_to(np.asarray(latency, dtype=np.int64), (links,)).copy()
+        if (self.every < 1).any() or (self.latency < 0).any():
+            raise ValueError(f"a link needs every >= 1 and latency >= 0 (got every "
+                             f"{self.every.tolist()}, latency {self.latency.tolist()})")
+        seen = [n for g in groups for n in g.links]
+        if len(set(seen)) != len(seen) or any(not 0 <= n < links for n in seen):
+            raise ValueError(f"every group link must be one of the {links} links, in one group (got {seen})")
+        for g in groups:
+            if len({int(self.every[n]) for n in g.links}) > 1:
+                raise ValueError(f"the links {g.links} of one stream must share 'every'")
+        self.first_arrives = first_arrives
+        self._groups = tuple(_Outcomes(g) for g in groups)
+        self._group_links = tuple(np.array(g.links, dtype=np.intp) for g in groups)
+        self.active = np.ones(links, dtype=bool)
+        slots = int(self.latency.max()) + 1
+        self.held = np.zeros((links, 3))
+        self.ring = np.zeros((slots, links, 3))
+        self.received = self.held if slots == 1 else np.zeros((links, 3))  # one array: no latency
+        self.first: int | None = None
+        # memoised masks of points _base .. _base + len - 1 (not yet counted)
+        self._base = 0
+        self._sending = np.zeros((0, links), dtype=bool)
+        self._lost = np.zeros((0, links), dtype=bool)
+        self._arrives = np.zeros((0, links), dtype=np.uint8)
+        self.sent, self.lost, self.burst, self.longest = (np.zeros(links, dtype=np.int64) for _ in range(4))
+        self.state = ChannelState(0, 0, slots, int(first_arrives), links, None,
+                                  self.latency.ctypes.data, self.held.ctypes.data,
+                                  self.ring.ctypes.data, self.received.ctypes.data)
 
-    def __init__(self, *, loss: LossProcess | None, every: int = 1,
-                 rng: np.random.Generator) -> None:
-        if every < 1:
-            raise ValueError(f"'every' must be >= 1 (got {every})")
-        self.loss, self.every, self.rng = loss, every, rng
-        self._held = np.zeros((0, 3))
-        self._sent = self._lost = self._burst = self._longest = np.zeros(0, dtype=np.int64)
-        self._first: int | None = None
+    @property
+    def next_point(self) -> int:
+        """The first point whose messages are not counted yet (0 before the first)."""
+        return self._base
 
-    def measure(self, point: Measurement) -> NDArray[np.float64]:
-        if self._first is None:
-            m = point.measured.shape[0]
-            self._held = point.measured.copy()
-            self._sent, self._lost, self._burst, self._longest = (
-                np.zeros(m, dtype=np.int64) for _ in range(4))
-            self._first = point.k
-            return self._held
-        if (point.k - self._first) % self.every:
-            return self._held
-        m = self._held.shape[0]
-        lost = self.loss.lost(self.rng, m) if self.loss else np.zeros(m, dtype=bool)
-        arrived = ~lost
-        self._held[arrived] = point.measured[arrived]
-        self._sent += 1
-        self._lost += lost
-        self._burst = np.where(lost, self._burst + 1, 0)
-        np.maximum(self._longest, self._burst, out=self._longest)
-        return self._held
+    @property
+    def slots(self) -> int:
+        """The ring's length: max(latency) + 1."""
+        return self.ring.shape[0]
 
-    def statistics(self) -> LinkStatistics:
-        """What the links carried so far (zeros before the first call)."""
-        return LinkStatistics(tuple(int(v) for v in self._sent), tuple(int(v) for v in self._lost),
-                              tuple(int(v) for v in self._longest))
+    # ------------------------------------------------------------------ masks
+    def _schedule(self, k0: int, count: int) -> NDArray[np.bool_]:
+        e = np.arange(k0, k0 + count, dtype=np.int64)[:, None] - self.first
+        sending = (e % self.every == 0) & self.active
+        if self.first_arrives:
+            sending &= e > 0
+        return sending
 
-    def metrics(self, context: MetricsContext) -> StageMetrics:
-        """``radio``, and ``packets_lost`` per agent (its reports lost) and per group."""
-        radio = self.statistics().summary(context.agents)
-        return StageMetrics("radio", radio, {n: {"packets_lost": a["lost"]}
-                                             for n, a in radio["agents"].items()})
+    def _draw(self, k0: int, count: int) -> None:
+        """Append the masks of points ``k0 .. k0 + count - 1`` (k0: the first not drawn)."""
+        sending = self._schedule(k0, count)
+        lost = np.zeros_like(sending)
+        for outcomes, cols in zip(self._groups, self._group_links):
+            s = sending[:, cols]
+            rows = np.flatnonzero(s.any(axis=1))
+            if rows.size:
+                lost[rows[:, None], cols] = outcomes.take(rows.size) & s[rows]
+        arrives = (sending & ~lost).astype(np.uint8)
+        if self.first_arrives and k0 == self.first:
+            arrives[0] = 1  # the first message always arrives
+        self._sending = np.concatenate([self._sending, sending])
+        self._lost = np.concatenate([self._lost, lost])
+        self._arrives = np.concatenate([self._arrives, arrives])
+
+    def masks(self, k0: int, count: int) -> tuple[NDArray[np.bool_], NDArray[np.bool_], NDArray[np.uint8]]:
+        """(sending, lost, arrives), each (count, n), of points ``k0 .. k0 + count - 1``:
+        made once per point, in point order (``arrives``: C-contiguous, 1 where the held
+        value takes the point's message, the first one included).
+
+        Raises:
+            ValueError: ``k0`` is a point already counted, or after a point not yet drawn.
+        """
+        if self.first is None:
+            self.first = self._base = k0
+        have = self._base + len(self._sending)
+        if not self._base <= k0 <= have:
+            raise ValueError(f"the channel's masks of point {k0} are not available (points "
+                             f"{self._base} .. {have - 1} are)")
+        if k0 + count > have:
+            self._draw(have, k0 + count - have)
+        rows = slice(k0 - self._base, k0 - self._base + count)
+        return self._sending[rows], self._lost[rows], self._arrives[rows]
+
+    def prepare(self, k0: int, count: int) -> None:
+        """Before a C call of points ``k0 .. k0 + count - 1``: their masks into :attr:`state`."""
+        arrives = self.masks(k0, count)[2]
+        self.state.k0, self.state.first = k0, self.first
+        self.state.arrives = arrives.ctypes.data  # alive until the masks are counted
+
+    # ------------------------------------------------------------------ counts
+    def count(self, k0: int, done: int) -> None:
+        """Count the messages of points ``k0 .. k0 + done - 1`` (each point once: points
+        already counted are skipped) and forget their masks."""
+        start = max(k0, self._base)
+        stop = min(k0 + done, self._base + len(self._sending))
+        if stop <= start:
+            return
+        rows = slice(start - self._base, stop - self._base)
+        sending, lost = self._sending[rows], self._lost[rows]
+        self.sent += sending.sum(axis=0)
+        self.lost += lost.sum(axis=0)
+        if len(sending) == 1:
+            self.burst = np.where(lost[0], self.burst + 1, np.where(sending[0], 0, self.burst))
+            np.maximum(self.longest, self.burst, out=self.longest)
+        else:
+            for n in np.flatnonzero(sending.any(axis=0)):
+                self._runs(n, lost[sending[:, n], n])
+        cut = stop - self._base
+        self._sending, self._lost, self._arrives = (a[cut:] for a in (self._sending, self._lost, self._arrives))
+        self._base = stop
+
+    def _runs(self, n: int, lost: NDArray[np.bool_]) -> None:
+        """Link ``n``'s burst and longest burst after its messages' outcomes ``lost``."""
+        idx = np.arange(len(lost))
+        reset = np.maximum.accumulate(np.where(lost, -1, idx))  # the last arrival so far
+        run = np.where(lost, np.where(reset < 0, self.burst[n] + idx + 1, idx - reset), 0)
+        self.longest[n] = max(int(self.longest[n]), int(run.max()))
+        self.burst[n] = int(run[-1])
+
+    def statistics(self, *, sinks: Sequence[str] = (),
+                   links: Sequence[tuple[str, str]] = ()) -> LinkStatistics:
+        """What the links carried so far (zeros before the first point)."""
+        return LinkStatistics(tuple(int(v) for v in self.sent), tuple(int(v) for v in self.lost),
+                              tuple(int(v) for v in self.longest), tuple(sinks), tuple(links))
+
+    # ------------------------------------------------------------------ the reference path
+    def transmit(self, k: int, values: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Point ``k`` on the Python path: every link sends its row of ``values`` (n, 3)
+        (when its schedule says so), the arrivals are held, counted, and the (n, 3) values
+        delivered at ``k`` are returned (:attr:`received`, overwritten at the next point)."""
+        arrives = self.masks(k, 1)[2][0].astype(bool)
+        self.held[arrives] = values[arrives]
+        slots = self.slots
+        if slots > 1:
+            e = k - self.first
+            if e == 0 and self.first_arrives:
+                self.ring[:] = self.held
+            else:
+                self.ring[e % slots] = self.held
+            self.received[:] = self.ring[(e - self.latency) % slots, np.arange(self.n)]
+        self.count(k, 1)
+        return self.received

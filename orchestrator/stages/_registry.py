@@ -26,7 +26,7 @@ from niswarm.models import plant_spec
 
 from ..master import SystemStructure
 from ..scenario import CommunicationMode, EstimatorKind, LossModel, Radio, Scenario, Turbulence
-from ._channel import BernoulliLoss, GilbertElliottLoss, LossProcess, RadioLink
+from ._channel import BernoulliLoss, GilbertElliottLoss, LossProcess
 from ._command_kalman import CommandKalmanFilter
 from ._downlink import CommandDownlink
 from ._failures import AgentFailures
@@ -34,6 +34,7 @@ from ._links import Channel, LinkNetwork
 from ._onboard import OnboardEstimator
 from ._position import FixHold, PositionDelay, PositionNoise, PositionOutliers
 from ._streams import RandomStream, link_generator, stream_generator
+from ._uplink import RadioLink
 from ._wind import DrydenTurbulence, WindField
 
 __all__ = ["FEATURES", "BuildContext", "Feature", "build_stages", "export_refusals", "loss_process"]
