@@ -132,18 +132,19 @@ def test_latency_applies_the_command_of_d_steps_ago() -> None:
 
 
 def test_command_downlink_holds_through_a_burst_behind_its_latency() -> None:
-    class Burst:  # arriving commands 3..5 of agent 0 are lost
+    class Burst:  # commands 3..5 sent to agent 0 (sent at k = 2, 3, 4) are lost
         def lost(self, rng: np.random.Generator, m: int) -> np.ndarray:
             self.k = getattr(self, "k", 0) + 1
             return np.array([3 <= self.k <= 5] + [False] * (m - 1))
 
     link = CommandDownlink(agents=2, loss=Burst(), delay_steps=2, rng=np.random.default_rng(0))
     out = [link.deliver(np.full((2, 3), float(k)))[:, 0].copy() for k in range(10)]
-    # arrivals at k = 2.. carry the command of k - 2; arrivals 3..5 (k = 4, 5, 6) are lost
+    # arrivals at k = 2.. carry the command of k - 2; those at k = 4, 5, 6 are lost
     assert [row[0] for row in out] == [0, 0, 0, 1, 1, 1, 1, 5, 6, 7]
     assert [row[1] for row in out] == [0, 0, 0, 1, 2, 3, 4, 5, 6, 7]
     stats = link.statistics()
-    assert stats.sent == (8, 8) and stats.lost == (3, 0) and stats.longest_burst == (3, 0)
+    # every command counts at the point it is sent (the last two still in flight too)
+    assert stats.sent == (10, 10) and stats.lost == (3, 0) and stats.longest_burst == (3, 0)
     with pytest.raises(ValueError, match="'delay_steps' must be >= 0"):
         CommandDownlink(agents=2, loss=None, delay_steps=-1, rng=np.random.default_rng(0))
 

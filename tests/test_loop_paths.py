@@ -1,7 +1,7 @@
 """The C step loops (one call per point, many points per call) are bit-identical to the
 Python reference path on Exp 1 and Exp 2 with both plants and both algorithms, with the
-position noise and delay manipulators too (they run in C); other manipulators fall back to
-the Python path (and say so); failures name the same instance."""
+position noise and delay manipulators too (they run in C); a stage without a C kernel falls
+back to the Python path (and says so); failures name the same instance."""
 
 from __future__ import annotations
 
@@ -14,15 +14,20 @@ from run_helpers import SCENARIOS
 from niswarm.orchestrator import (
     AlgorithmKind,
     BlockEvent,
+    Execution,
     LoopPath,
     PlantKind,
     PositionNoise,
+    Recorder,
     RunResult,
     StepEvent,
+    SystemStructure,
+    build_scenario_fmus,
     load_scenario,
     run_scenario,
+    with_plant,
 )
-from niswarm.orchestrator.scenario import LossModel
+from niswarm.orchestrator.stages import BernoulliLoss, RadioLink
 
 _FIELDS = ("t", "y", "e", "xi", "u", "r", "h", "c", "q", "thrust")
 
@@ -160,16 +165,37 @@ def test_a_block_of_draws_is_the_per_point_draws() -> None:
         noise.draws(19, 1, 5)
 
 
-def test_other_manipulators_fall_back_to_the_python_path() -> None:
+def test_a_stage_without_a_kernel_falls_back_to_the_python_path(tmp_path: Path) -> None:
+    """A user's stage (here a subclass of the uplink, whose measure may differ, so it gets
+    no kernel) runs on the reference path, which says why."""
     loaded = _loaded("exp1.toml", duration=1.0, position_noise_std=0.01)
-    sc = loaded.scenario
-    lossy = type(loaded)(sc.model_copy(update={"radio": sc.radio.model_copy(
-        update={"loss": LossModel.BERNOULLI, "loss_probability": 0.2})}), loaded.source, loaded.text)
-    auto = run_scenario(lossy)
-    ref = run_scenario(lossy, loop=LoopPath.PYTHON)
-    assert auto.run_info["loop_path"] == "python"
-    assert auto.run_info["loop_path_reasons"] == ["stage RadioLink has no C kernel"]
-    _same(ref, auto)
+    sc = with_plant(loaded.scenario, PlantKind.DOUBLE_INTEGRATOR)
+    fmus = build_scenario_fmus(sc, tmp_path / "fmus")
+    structure = SystemStructure.build(type(loaded)(sc, loaded.source, loaded.text),
+                                      plant_fmus={k: b.path for k, b in fmus.plants.items()},
+                                      controller_fmu=fmus.controller.path)
+
+    class MyRadio(RadioLink):
+        pass
+
+    def run(stage: RadioLink, loop: LoopPath | None) -> tuple[Execution, Recorder]:
+        recorder = Recorder()
+        (work := tmp_path / f"work-{type(stage).__name__}-{loop}").mkdir()
+        ex = Execution(structure, workdir=work, observers=[recorder], stages=[stage], loop=loop)
+        assert str(ex.run()) == "completed"
+        return ex, recorder
+
+    def radio(kind: type[RadioLink]) -> RadioLink:
+        return kind(loss=BernoulliLoss(p=0.2), rng=np.random.default_rng(1))
+
+    mine, mine_rec = run(radio(MyRadio), None)
+    ours, ours_rec = run(radio(RadioLink), None)
+    ref, ref_rec = run(radio(RadioLink), LoopPath.PYTHON)
+    assert (mine.loop_path, ours.loop_path) == (LoopPath.PYTHON, LoopPath.C_BLOCK)
+    assert mine.plan.reasons == ("stage MyRadio has no C kernel",)
+    for rec in (mine_rec, ours_rec):
+        for name in ("y", "xi", "u"):
+            assert np.array_equal(getattr(rec.recording(), name), getattr(ref_rec.recording(), name)), name
 
 
 def test_record_every_keeps_the_same_rows() -> None:

@@ -9,8 +9,8 @@ and stage protocols): the Loco Positioning sensor (:class:`PositionNoise`,
 latency —, the :class:`CommandDownlink` and the decentralised :class:`LinkNetwork`), the
 air (:class:`WindField`) and agent failures (:class:`AgentFailures`).  :data:`FEATURES`
 registers each with its scenario section, its builder, its latency for the certificate and
-why an exported swarm cannot carry it; the run pipeline builds them in that order.  Randomness comes from one seeded stream per
-source (:class:`RandomStream`).
+why an exported swarm cannot carry it; the run pipeline builds them in that order.
+Randomness comes from one seeded stream per source (:class:`RandomStream`).
 """
 
 from ._channel import (
