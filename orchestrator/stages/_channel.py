@@ -248,6 +248,45 @@ class _Outcomes:
         return out
 
 
+class _SingleLinks:
+    """The future outcomes of links that each have a stream of their own, vectorised: a
+    table (links, width) of outcomes with a read position per link, refilled
+    :data:`DRAW_AHEAD` messages at a time per link from its own generator."""
+
+    def __init__(self, groups: Sequence[LinkGroup]) -> None:
+        self.groups = tuple(groups)
+        self.links = np.array([g.links[0] for g in groups], dtype=np.intp)
+        self._table = np.zeros((len(groups), 0), dtype=bool)
+        self._next = np.zeros(len(groups), dtype=np.intp)
+        self._len = np.zeros(len(groups), dtype=np.intp)
+
+    def take(self, sending: NDArray[np.bool_]) -> NDArray[np.bool_]:
+        """(count, links): each sending link's next outcomes, in point order (False where
+        a link does not send)."""
+        need = sending.sum(axis=0)
+        if not need.any():
+            return np.zeros_like(sending)
+        if (self._next + need > self._len).any():
+            self._refill(need)
+        rank = np.maximum(np.cumsum(sending, axis=0) - 1 + self._next, 0)  # read only where sent
+        out = self._table[np.arange(len(self.groups))[None, :], rank] & sending
+        self._next += need
+        return out
+
+    def _refill(self, need: NDArray[np.intp]) -> None:
+        rows = []
+        for n, g in enumerate(self.groups):
+            row = self._table[n, self._next[n]:self._len[n]]
+            while len(row) < need[n]:
+                row = np.concatenate([row, draw_losses(g.loss, g.rng, DRAW_AHEAD, 1)[:, 0]])
+            rows.append(row)
+        self._len = np.array([len(r) for r in rows], dtype=np.intp)
+        self._table = np.zeros((len(rows), int(self._len.max())), dtype=bool)
+        for n, r in enumerate(rows):
+            self._table[n, :len(r)] = r
+        self._next[:] = 0
+
+
 class ChannelBank:
     """n links at once (see the module): masks, hold, latency ring and counts.
 
@@ -282,8 +321,10 @@ class ChannelBank:
             if len({int(self.every[n]) for n in g.links}) > 1:
                 raise ValueError(f"the links {g.links} of one stream must share 'every'")
         self.first_arrives = first_arrives
-        self._groups = tuple(_Outcomes(g) for g in groups)
-        self._group_links = tuple(np.array(g.links, dtype=np.intp) for g in groups)
+        wide = [g for g in groups if len(g.links) > 1]
+        self._groups = tuple(_Outcomes(g) for g in wide)
+        self._group_links = tuple(np.array(g.links, dtype=np.intp) for g in wide)
+        self._singles = _SingleLinks([g for g in groups if len(g.links) == 1])
         self.active = np.ones(links, dtype=bool)
         slots = int(self.latency.max()) + 1
         self.held = np.zeros((links, 3))
@@ -327,6 +368,9 @@ class ChannelBank:
             rows = np.flatnonzero(s.any(axis=1))
             if rows.size:
                 lost[rows[:, None], cols] = outcomes.take(rows.size) & s[rows]
+        if self._singles.links.size:
+            cols = self._singles.links
+            lost[:, cols] = self._singles.take(sending[:, cols])
         arrives = (sending & ~lost).astype(np.uint8)
         if self.first_arrives and k0 == self.first:
             arrives[0] = 1  # the first message always arrives
