@@ -129,6 +129,26 @@ def test_counting_a_block_of_points_is_counting_them_one_by_one() -> None:
     assert max(one.statistics().longest_burst) >= 5
 
 
+@pytest.mark.parametrize(("p_gb", "p_bg", "lg", "lb"), [(0.02, 0.25, 0.0, 1.0), (0.3, 0.4, 0.2, 0.9),
+                                                      (0.0, 1.0, 0.1, 1.0), (1.0, 1.0, 0.0, 1.0)])
+def test_the_vectorised_gilbert_elliott_chain_is_the_step_by_step_chain(p_gb: float, p_bg: float,
+                                                                       lg: float, lb: float) -> None:
+    """lost_many steps the chain without a loop; the reference steps it one packet at a
+    time (the rule of the class docstring) on the same uniforms."""
+    ge = GilbertElliottLoss(p_good_to_bad=p_gb, p_bad_to_good=p_bg, loss_good=lg, loss_bad=lb)
+    got = np.concatenate([ge.lost_many(np.random.default_rng(11), 0, 5)] +
+                         [ge.lost_many(rng := np.random.default_rng(11), 700, 5)] +
+                         [ge.lost_many(rng, c, 5) for c in (1, 2, 300)])
+    rng = np.random.default_rng(11)
+    bad = rng.random(5) < p_gb / (p_gb + p_bg)
+    want = []
+    for _ in range(1003):
+        u = rng.random((2, 5))
+        want.append(u[0] < np.where(bad, lb, lg))
+        bad = np.where(bad, u[1] >= p_bg, u[1] < p_gb)
+    assert np.array_equal(got, np.array(want))
+
+
 def test_outcomes_drawn_ahead_are_the_per_message_calls() -> None:
     """lost_many (and the bank's blocks of DRAW_AHEAD messages) draw what one lost() call
     per message draws, for Bernoulli and Gilbert–Elliott; a process without lost_many is
@@ -150,6 +170,32 @@ def test_outcomes_drawn_ahead_are_the_per_message_calls() -> None:
     ref = ChannelBank(links=3, groups=[LinkGroup((0, 1, 2), PerCall(), np.random.default_rng(8))],
                       first_arrives=False)
     assert np.array_equal(fast.masks(0, 1000)[1], ref.masks(0, 1000)[1])
+
+
+def test_links_switched_off_and_on_keep_their_outcomes_whatever_was_drawn_ahead() -> None:
+    """set_active after masks were made ahead (transmit's lookahead): the outcomes of the
+    unmade masks go back to their streams, so each link's c-th message keeps its outcome —
+    the same run as a bank that never draws ahead."""
+    def bank(lookahead: int) -> ChannelBank:
+        singles = [LinkGroup((n,), GilbertElliottLoss(p_good_to_bad=0.2, p_bad_to_good=0.3),
+                             np.random.default_rng(n)) for n in range(3)]
+        wide = LinkGroup((3, 4), BernoulliLoss(p=0.4), np.random.default_rng(9))
+        return ChannelBank(links=5, groups=[*singles, wide], every=[1, 2, 1, 3, 3], latency=[0, 1, 2, 0, 1],
+                           first_arrives=True, lookahead=lookahead)
+
+    ahead, step = bank(64), bank(1)
+    switch = {50: [True, False, True, True, True], 130: [False, True, True, True, True],
+              131: [True] * 5, 300: [True, True, False, True, True]}
+    for k in range(400):
+        if k in switch:
+            ahead.set_active(np.array(switch[k]))
+            step.set_active(np.array(switch[k]))
+        values = np.random.default_rng(k).normal(size=(5, 3))
+        assert np.array_equal(ahead.transmit(k, values), step.transmit(k, values)), k
+    assert ahead.statistics() == step.statistics() and sum(step.statistics().lost) > 50
+    # the switches act: link 0 is off at point 130, link 1 at 50 .. 129 (every 2), link 2 from 300 on
+    sent = step.statistics().sent
+    assert (sent[0], sent[1], sent[2]) == (399 - 1, 199 - 40, 399 - 100)
 
 
 def test_masks_are_made_once_per_point() -> None:

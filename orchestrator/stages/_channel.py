@@ -129,22 +129,28 @@ class GilbertElliottLoss:
 
     def lost_many(self, rng: np.random.Generator, count: int, m: int) -> NDArray[np.bool_]:
         """(count, m): ``count`` successive :meth:`lost` calls at once (the same draws:
-        ``rng.random((count, 2, m))`` is ``count`` draws of ``rng.random((2, m))``)."""
+        ``rng.random((count, 2, m))`` is ``count`` draws of ``rng.random((2, m))``).
+
+        The chain is stepped without a loop: the next state is ``u1 >= p_bg`` from bad and
+        ``u1 < p_gb`` from good; where the two agree the state is reset to that value,
+        where only the second holds it flips, else it stays; so a state is the value of
+        the last reset (or the first state) flipped once per flip since."""
         if count == 0:
             return np.zeros((0, m), dtype=bool)
         if self._bad is None:
             self._bad = rng.random(m) < self.stationary_bad
-        u = rng.random((count, 2, m)).tolist()
-        bad = self._bad.tolist()
-        out = np.empty((count, m), dtype=bool)
-        p_gb, p_bg, lg, lb = self.p_gb, self.p_bg, self.loss_good, self.loss_bad
-        rows = []
-        for loss_u, move_u in u:  # float comparisons: the same as numpy's on these doubles
-            rows.append([x < (lb if b else lg) for x, b in zip(loss_u, bad)])
-            bad = [(y >= p_bg) if b else (y < p_gb) for y, b in zip(move_u, bad)]
-        out[:] = rows
-        self._bad = np.array(bad, dtype=bool)
-        return out
+        u = rng.random((count, 2, m))
+        from_good, from_bad = u[:, 1] < self.p_gb, u[:, 1] >= self.p_bg
+        reset, flip = from_good == from_bad, from_good & ~from_bad
+        idx = np.arange(count)[:, None]
+        last = np.maximum.accumulate(np.where(reset, idx, -1), axis=0)  # the last reset <= t
+        at = np.maximum(last, 0), np.arange(m)[None, :]
+        flips = np.cumsum(flip, axis=0)
+        since = flips - np.where(last >= 0, flips[at], 0)  # flips in (last reset, t]
+        after = np.where(last >= 0, from_good[at], self._bad[None, :]) ^ (since % 2 == 1)
+        state = np.concatenate([self._bad[None, :], after[:-1]])  # the state at message t
+        self._bad = after[-1].copy()
+        return u[:, 0] < np.where(state, self.loss_bad, self.loss_good)
 
 
 def draw_losses(loss: LossProcess, rng: np.random.Generator, count: int, m: int) -> NDArray[np.bool_]:
@@ -247,6 +253,10 @@ class _Outcomes:
         out, self._queue = self._queue[:count], self._queue[count:]
         return out
 
+    def give_back(self, outcomes: NDArray[np.bool_]) -> None:
+        """Put ``outcomes`` (taken last, in order) back at the front of the queue."""
+        self._queue = np.concatenate([outcomes, self._queue])
+
 
 class _SingleLinks:
     """The future outcomes of links that each have a stream of their own, vectorised: a
@@ -273,6 +283,16 @@ class _SingleLinks:
         self._next += need
         return out
 
+    def give_back(self, outcomes: Sequence[NDArray[np.bool_]]) -> None:
+        """Put each link's ``outcomes`` (taken last, in order) back before its next ones."""
+        rows = [np.concatenate([back, self._table[n, self._next[n]:self._len[n]]])
+                for n, back in enumerate(outcomes)]
+        self._len = np.array([len(r) for r in rows], dtype=np.intp)
+        self._table = np.zeros((len(rows), int(self._len.max(initial=0))), dtype=bool)
+        for n, r in enumerate(rows):
+            self._table[n, :len(r)] = r
+        self._next[:] = 0
+
     def _refill(self, need: NDArray[np.intp]) -> None:
         rows = []
         for n, g in enumerate(self.groups):
@@ -297,6 +317,8 @@ class ChannelBank:
         latency: (n,) latency [points] >= 0 (one int: every link).
         first_arrives: the first point's message always arrives, is not counted, and fills
             the ring (uplink, peer links); else it is sent like every other (command link).
+        lookahead: points whose masks :meth:`transmit` makes at once (>= 1; the same masks
+            as one point at a time while :attr:`active` does not change).
 
     Raises:
         ValueError: on n < 1, every < 1, latency < 0, a group link out of range or in two
@@ -305,7 +327,7 @@ class ChannelBank:
 
     def __init__(self, *, links: int, groups: Sequence[LinkGroup] = (),
                  every: int | Sequence[int] = 1, latency: int | Sequence[int] = 0,
-                 first_arrives: bool) -> None:
+                 first_arrives: bool, lookahead: int = 1) -> None:
         if links < 1:
             raise ValueError(f"'links' must be >= 1 (got {links})")
         self.n = links
@@ -321,11 +343,12 @@ class ChannelBank:
             if len({int(self.every[n]) for n in g.links}) > 1:
                 raise ValueError(f"the links {g.links} of one stream must share 'every'")
         self.first_arrives = first_arrives
+        self.lookahead = max(1, lookahead)
         wide = [g for g in groups if len(g.links) > 1]
         self._groups = tuple(_Outcomes(g) for g in wide)
         self._group_links = tuple(np.array(g.links, dtype=np.intp) for g in wide)
         self._singles = _SingleLinks([g for g in groups if len(g.links) == 1])
-        self.active = np.ones(links, dtype=bool)
+        self._active = np.ones(links, dtype=bool)
         slots = int(self.latency.max()) + 1
         self.held = np.zeros((links, 3))
         self.ring = np.zeros((slots, links, 3))
@@ -342,6 +365,30 @@ class ChannelBank:
                                   self.ring.ctypes.data, self.received.ctypes.data)
 
     @property
+    def active(self) -> NDArray[np.bool_]:
+        """(n,) the links that send (read-only; :meth:`set_active` changes it)."""
+        view = self._active.view()
+        view.flags.writeable = False
+        return view
+
+    def set_active(self, active: NDArray[np.bool_]) -> None:
+        """From the first point not yet counted on, only the links ``active`` (n,) send.
+        Masks already made for later points are unmade: their outcomes go back to their
+        streams' queues, in order, so every link's c-th message keeps its outcome."""
+        active = np.asarray(active, dtype=bool)
+        if active.shape != (self.n,):
+            raise ValueError(f"'active' must have shape ({self.n},) (got {active.shape})")
+        sending, lost = self._sending, self._lost
+        for outcomes, cols in zip(self._groups, self._group_links):
+            rows = sending[:, cols].any(axis=1)
+            outcomes.give_back(lost[rows][:, cols])
+        cols = self._singles.links
+        if cols.size:
+            self._singles.give_back([lost[sending[:, n], n] for n in cols])
+        self._sending, self._lost, self._arrives = (a[:0] for a in (sending, lost, self._arrives))
+        self._active = active.copy()
+
+    @property
     def next_point(self) -> int:
         """The first point whose messages are not counted yet (0 before the first)."""
         return self._base
@@ -354,7 +401,7 @@ class ChannelBank:
     # ------------------------------------------------------------------ masks
     def _schedule(self, k0: int, count: int) -> NDArray[np.bool_]:
         e = np.arange(k0, k0 + count, dtype=np.int64)[:, None] - self.first
-        sending = (e % self.every == 0) & self.active
+        sending = (e % self.every == 0) & self._active
         if self.first_arrives:
             sending &= e > 0
         return sending
@@ -444,6 +491,8 @@ class ChannelBank:
         """Point ``k`` on the Python path: every link sends its row of ``values`` (n, 3)
         (when its schedule says so), the arrivals are held, counted, and the (n, 3) values
         delivered at ``k`` are returned (:attr:`received`, overwritten at the next point)."""
+        if k + 1 > self._base + len(self._sending) and self.first is not None:
+            self.masks(k, self.lookahead)
         arrives = self.masks(k, 1)[2][0].astype(bool)
         self.held[arrives] = values[arrives]
         slots = self.slots

@@ -51,7 +51,8 @@ class CommandDownlink:
             raise ValueError(f"'delay_steps' must be >= 0 (got {delay_steps})")
         self.loss, self.delay_steps, self.rng = loss, delay_steps, rng
         groups = (LinkGroup(tuple(range(agents)), loss, rng),) if loss else ()
-        self._bank = ChannelBank(links=agents, groups=groups, latency=delay_steps, first_arrives=False)
+        self._bank = ChannelBank(links=agents, groups=groups, latency=delay_steps, first_arrives=False,
+                                 lookahead=64)
 
     def deliver(self, command: NDArray[np.float64]) -> NDArray[np.float64]:
         """Send the controllers' (m, 3) ``command`` of the next point (0, 1, 2, ...: the

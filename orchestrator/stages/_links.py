@@ -85,7 +85,7 @@ class LinkNetwork:
                 raise ValueError(f"a channel needs latency >= 0 and every >= 1 (got "
                                  f"{ch.latency}, {ch.every})")
         self._bank = ChannelBank(
-            links=max(len(pairs), 1), first_arrives=True,
+            links=max(len(pairs), 1), first_arrives=True, lookahead=64,
             groups=[LinkGroup((n,), c.loss, c.rng) for n, c in enumerate(chans) if c.loss is not None],
             every=[c.every for c in chans] or 1, latency=[c.latency for c in chans] or 0)
         m = L.shape[0]
@@ -98,9 +98,9 @@ class LinkNetwork:
         self.use_graph(L)
 
     def use_graph(self, L_f: sp.csr_array) -> None:
-        """From the next point whose messages are not drawn yet, combine with ``L_f`` (e.g. a
-        failed agent removed): its links must be links of the network; the others are no
-        longer sent (nor counted), every link keeps its state and stream.
+        """From the next point on, combine with ``L_f`` (e.g. a failed agent removed): its
+        links must be links of the network; the others are no longer sent (nor counted),
+        every link keeps its state and stream (its c-th message, its c-th outcome).
 
         Raises:
             ValueError: when ``L_f`` has a link the network has no channel for.
@@ -114,7 +114,7 @@ class LinkNetwork:
             raise ValueError(f"L_f has links without a channel: {sorted(unknown)}")
         active = np.zeros(self._bank.n, dtype=bool)
         active[[self._index[p] for p in _links_of(L)]] = True
-        self._bank.active = active if self._pairs else np.zeros(1, dtype=bool)
+        self._bank.set_active(active if self._pairs else np.zeros(1, dtype=bool))
         # the value of each stored entry: own position (diagonal) or a link's message
         self._data = np.ascontiguousarray(L.data, dtype=np.float64)
         self._indptr = np.ascontiguousarray(L.indptr, dtype=np.int64)

@@ -48,7 +48,8 @@ class RadioLink:
         """The m links (made at the first use; ``m`` must not change)."""
         if self._bank is None:
             groups = (LinkGroup(tuple(range(m)), self.loss, self.rng),) if self.loss else ()
-            self._bank = ChannelBank(links=m, groups=groups, every=self.every, first_arrives=True)
+            self._bank = ChannelBank(links=m, groups=groups, every=self.every, first_arrives=True,
+                                     lookahead=64)
         elif self._bank.n != m:
             raise ValueError(f"the radio has {self._bank.n} links, not {m}")
         return self._bank
