@@ -374,7 +374,9 @@ class ChannelBank:
     def set_active(self, active: NDArray[np.bool_]) -> None:
         """From the first point not yet counted on, only the links ``active`` (n,) send.
         Masks already made for later points are unmade: their outcomes go back to their
-        streams' queues, in order, so every link's c-th message keeps its outcome."""
+        streams' queues, in order, so every link's c-th message keeps its outcome (exact
+        for links with a stream of their own and for groups whose links were all active;
+        a group link that was off gives back "arrived")."""
         active = np.asarray(active, dtype=bool)
         if active.shape != (self.n,):
             raise ValueError(f"'active' must have shape ({self.n},) (got {active.shape})")
