@@ -199,12 +199,13 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
         build = time.perf_counter() - build0
         structure = SystemStructure.build(
             loaded, plant_fmus={k: b.path for k, b in fmus.plants.items()},
-            controller_fmu=fmus.controller.path if fmus.controller else None)
+            controller_fmu=fmus.controller.path if fmus.controller else None,
+            estimator_fmu=fmus.estimator.path if fmus.estimator else None)
         recorder = Recorder(every=sc.outputs.record_every)
         all_observers = [recorder, *observers] + ([Progress()] if progress else [])
         workdir = scratch / "work"
         workdir.mkdir()
-        stages = build_stages(BuildContext(sc, structure, scratch / "stages", _stage_fmus(fmus)))
+        stages = build_stages(BuildContext(sc, structure, scratch / "stages"))
         execution = Execution(structure, workdir=workdir, algorithm=algorithm_for(algorithm),
                               observers=all_observers, stages=stages, loop=loop, threads=threads)
         wall0 = time.perf_counter()
@@ -277,11 +278,6 @@ def _command_limits(sc: Scenario, order: Sequence[str]) -> list[CommandLimits | 
                                  a_z_max=p["collective_thrust_max"] / p["mass"],
                                  gravity=p["gravity"], tilt_max=p["tilt_max"]))
     return out
-
-
-def _stage_fmus(fmus: ScenarioFmus) -> dict[str, Path]:
-    """The FMUs built for stages, by role."""
-    return {"estimator": fmus.estimator.path} if fmus.estimator is not None else {}
 
 
 def _metrics(sc: Scenario, structure: SystemStructure, recording: Recording | None,

@@ -124,19 +124,29 @@ def _deprecated_stages(**given: object) -> list[object]:
 class _NativeContext:
     """What a stage's ``native(context)`` gets (``_stage.NativeContext``)."""
 
-    def __init__(self, lib: BatchLibrary, plants: Sequence[Slave]) -> None:
-        self._lib, self._plants, self.m = lib, tuple(plants), len(plants)
+    def __init__(self, lib: BatchLibrary, roles: dict[str, list[Slave]]) -> None:
+        self._lib, self._roles, self.m = lib, roles, len(roles["plant"])
 
     def kernel(self, name: str) -> int | None:
         return self._lib.kernel(name)
 
     def plant_ports(self, ports: Sequence[str], *, write: bool) -> PlantPorts:
-        return port_addresses(self._plants, [p.block(ports) for p in self._plants],
+        return self.role_ports("plant", ports, write=write)
+
+    def role_ports(self, role: str, ports: Sequence[str], *, write: bool) -> PlantPorts:
+        slaves = self._roles[role]
+        return port_addresses(slaves, [x.block(ports) for x in slaves],
                               RealCall.SET if write else RealCall.GET)
 
 
 class Execution:
-    """Slaves (a plant and a controller per agent) + stages + an algorithm.
+    """Slaves (per agent: a controller, a plant, and an on-board estimator when the
+    structure has one: :meth:`AgentSlaves.roles`) + stages + an algorithm.
+
+    A stage with a ``role`` attribute (e.g. ``"estimator"``) hands values over to the
+    slaves of that role: the execution gives it their instances, one per agent in
+    structure order, through ``stage.attach(slaves)`` once they are initialised (before
+    ``native``); they step with every other slave and are freed with them.
 
     Args:
         structure: what to run.
@@ -193,8 +203,9 @@ class Execution:
         self._r = np.zeros((tau, 3))
         self._units: dict[Path, FmuUnit] = {}
         self._factory = SlaveFactory(workdir)  # in process, or in a worker process per FMU
-        self._plants: list[Slave] = []
-        self._controllers: list[Slave] = []
+        self._roles: dict[str, list[Slave]] = {"controller": [], "plant": []}  # by role, agent order
+        self._plants, self._controllers = self._roles["plant"], self._roles["controller"]
+        self._in_step_order: list[Slave] = []
         self._batched = False
         self._inputs: list[tuple[object, RealBatch]] = []
         self._sensor_out: RealBatch | None = None  # plant outputs stages ask for
@@ -252,8 +263,14 @@ class Execution:
 
     @property
     def slaves(self) -> tuple[Slave, ...]:
-        """Every instance once instantiated, in step order: controller then plant, per agent."""
-        return tuple(x for pair in zip(self._controllers, self._plants) for x in pair)
+        """Every instance once instantiated, in step order: per agent its controller, its
+        plant, then its estimator (if any)."""
+        return tuple(self._in_step_order)
+
+    def role_slaves(self, role: str) -> tuple[Slave, ...]:
+        """The instances of ``role`` (``"plant"``, ``"controller"``, ``"estimator"``), in
+        agent order (empty when no agent has that role)."""
+        return tuple(self._roles.get(role, ()))
 
     def fmu_hashes(self) -> dict[str, str]:
         """sha256 of every FMU file opened (by the slaves and by the stages), by path."""
@@ -293,13 +310,14 @@ class Execution:
         s = self.structure
         t_end = s.time(s.n_steps)
         self._extras = self._plant_extras()
-        plants, controllers = self._plants, self._controllers  # filled as they start: freed on failure
+        plants, controllers = self._plants, self._controllers
         for spec in s.agents:
-            for slaves, choice, role in ((plants, spec.plant, "plant"),
-                                         (controllers, spec.controller, "controller")):
+            for role, choice in spec.roles():
                 slave = self._factory.make(self._unit(choice.path), choice, f"{spec.name}.{role}")
-                slaves.append(slave)
+                self._roles.setdefault(role, []).append(slave)  # filled as they start: freed on failure
+                self._in_step_order.append(slave)
                 _initialise(slave, choice.parameters, s.t0, t_end)
+        self._attach_roles()
         # the C loop cannot call into a worker process: then the Python (reference) path
         lib = (BatchLibrary(None, None) if self._factory.out_of_process
                else BatchLibrary.load())
@@ -332,12 +350,24 @@ class Execution:
                 kernels={sig: [kernels[id(st)] for st in self._on[sig]] for sig in Signal},
                 applied=self._applied, unguarded=self._unguarded)
 
+    def _attach_roles(self) -> None:
+        """Give every stage with a ``role`` the instances of that role (one per agent)."""
+        for st in self.stages:
+            role = getattr(st, "role", None)
+            if role is None:
+                continue
+            slaves = self._roles.get(role, [])
+            if len(slaves) != self.structure.m:
+                raise ValueError(f"stage {type(st).__name__} hands over to the {role!r} slaves, but "
+                                 f"{len(slaves)} of {self.structure.m} agents have one")
+            st.attach(tuple(slaves))
+
     def _kernels(self, lib: BatchLibrary) -> dict[int, NativeKernel]:
         """Every stage's C kernel (by ``id(stage)``); stages without one are left out."""
         if not lib.compiled:
             return {}
         out: dict[int, NativeKernel] = {}
-        context = _NativeContext(lib, self._plants)
+        context = _NativeContext(lib, self._roles)
         for st in self.stages:
             native = getattr(st, "native", None)
             kernel = native(context) if callable(native) else None
@@ -485,7 +515,7 @@ class Execution:
         self._chunk_start = k
 
     def step_all(self, k: int) -> None:
-        """Every controller and plant from t_k to t_k + h, one batched call."""
+        """Every slave (in step order) from t_k to t_k + h, one batched call."""
         self._step(self.structure.time(k), self.structure.step)
         self._factory.flush()  # out-of-process steps run in parallel: their replies, here
 
@@ -613,6 +643,9 @@ class Execution:
                             LoopPhase.SET_U: (self._plants, "fmi2SetReal")}[failure.phase]
             slaves[i].time = t
             slaves[i].check(call, status)
+        for kernel in self._native.kernels:  # a stage kernel's own FMI call: it names the instance
+            if kernel.check is not None:
+                kernel.check(i, status, t)
         raise FmuError(f"agent {self.structure.agent_names[i]}", f"{failure.phase.name.lower()} stage",
                        t, f"status {status}")
 
@@ -673,7 +706,7 @@ class Execution:
             close = getattr(stage, "close", None)
             if callable(close):
                 close()
-        for slave in (*self._controllers, *self._plants):
+        for slave in self._in_step_order:
             try:
                 slave.terminate()
             except FmuError:

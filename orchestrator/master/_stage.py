@@ -129,6 +129,10 @@ class NativeKernel:
         finish: ``finish(k0, done)`` after each C call with the points completed (e.g.
             to count packets; may be None).
         keep: objects the C state points into (kept alive with the kernel).
+        check: ``check(agent, status, t)`` after a C call that a stage kernel failed at
+            agent ``agent`` with FMI ``status`` at time ``t`` [s]: raises the ``FmuError``
+            naming the instance when this kernel's own FMI call failed, else returns (may
+            be None: the execution then names the agent and the stage's signal).
     """
 
     function: int
@@ -136,6 +140,7 @@ class NativeKernel:
     prepare: Callable[[int, int], None] | None = None
     finish: Callable[[int, int], None] | None = None
     keep: tuple[Any, ...] = field(default=())
+    check: Callable[[int, int, float], None] | None = None
 
 
 @runtime_checkable
@@ -149,7 +154,10 @@ class MeasureStage(Protocol):
     """A stage on :attr:`Signal.MEASURED` (sensor noise, outliers, estimator, uplink, delay).
 
     Optional members (of every stage, on any signal): ``plant_outputs`` (MEASURED: names
-    of plant outputs it needs in :attr:`Measurement.plant_outputs`), ``close()`` (called
+    of plant outputs it needs in :attr:`Measurement.plant_outputs`), ``role`` with
+    ``attach(slaves)`` (the stage hands values over to the slaves of that role, e.g. the
+    on-board estimators: the execution gives it their instances, one per agent, once they
+    are initialised; they step and are freed with every other slave), ``close()`` (called
     once when the execution frees its slaves), ``native(context) -> NativeKernel | None``
     (runs in C; :class:`NativeContext`), ``metrics(context) -> StageMetrics`` (its
     statistics, ``niswarm.orchestrator.results``), ``run_info() -> dict`` (entries for
@@ -254,12 +262,17 @@ class PortAddresses(Protocol):
 
 class NativeContext(KernelLibrary, Protocol):
     """What ``stage.native(context)`` gets: the kernels, the number of agents ``m`` and the
-    plants' ports (a kernel on PLANT_INPUTS writes its inputs itself)."""
+    slaves' ports (a kernel on PLANT_INPUTS writes its inputs itself; a stage with a
+    ``role`` hands values over to that role's slaves)."""
 
     m: int
 
     def plant_ports(self, ports: Sequence[str], *, write: bool) -> PortAddresses:
         """The plants' ``ports`` for ``fmi2SetReal`` (``write``) or ``fmi2GetReal``."""
+        ...
+
+    def role_ports(self, role: str, ports: Sequence[str], *, write: bool) -> PortAddresses:
+        """The ``ports`` of the slaves of ``role`` (one per agent; ``"plant"``, ``"estimator"``)."""
         ...
 
 

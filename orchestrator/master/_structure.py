@@ -4,6 +4,10 @@ Built once from a scenario (and the FMU files chosen for it), it holds everythin
 the execution needs that does not change during a run: agent order, graph matrices,
 formation weights, time grid, which FMU each agent's plant and controller is, and
 the parameter values to set on them.  It holds no FMU instance and no buffer.
+
+Each agent's slaves are its *roles* (:meth:`AgentSlaves.roles`, in step order): the
+controller, the plant and, with ``[estimator] kind = "imu-kalman"``, the on-board
+estimator (``imu_kalman``), a third FMU stepped by the same master as the other two.
 """
 
 from __future__ import annotations
@@ -15,10 +19,19 @@ from pathlib import Path
 import numpy as np
 import scipy.sparse as sp
 
-from niswarm.models import Laplacians, StateSpace, Topology, formation_weights, laplacians
+from niswarm.models import Laplacians, StateSpace, Topology, formation_weights, laplacians, plant_spec
 
 from ..scenario._checks import whole_steps
-from ..scenario._format import Agent, ControllerStart, FmuOverride, FmuProcess, Plant, PlantKind, Scenario
+from ..scenario._format import (
+    Agent,
+    ControllerStart,
+    EstimatorKind,
+    FmuOverride,
+    FmuProcess,
+    Plant,
+    PlantKind,
+    Scenario,
+)
 from ..scenario._graph import ordered_agents, scenario_realisation, scenario_topology
 from ..scenario._load import LoadedScenario
 from ..scenario._signals import ScenarioSignals
@@ -43,12 +56,21 @@ class FmuChoice:
 
 @dataclass(frozen=True, slots=True)
 class AgentSlaves:
-    """An agent's two FMUs and its initial plant parameters."""
+    """An agent's FMUs, each with its parameters: its controller and plant, and its
+    on-board ``estimator`` (None: the agent has none)."""
 
     name: str
     group: int
     plant: FmuChoice
     controller: FmuChoice
+    estimator: FmuChoice | None = None
+
+    def roles(self) -> tuple[tuple[str, FmuChoice], ...]:
+        """(role, FMU) of every slave of the agent, in step order: controller, plant, then
+        the estimator (it predicts over the step the plant has just been given its command
+        for; the instances are independent, so any order gives the same bits)."""
+        out = (("controller", self.controller), ("plant", self.plant))
+        return out + ((("estimator", self.estimator),) if self.estimator is not None else ())
 
 
 def plant_of(scenario: Scenario, agent: Agent) -> Plant:
@@ -99,9 +121,15 @@ class SystemStructure:
 
     @classmethod
     def build(cls, loaded: LoadedScenario, *, plant_fmus: Mapping[PlantKind, Path],
-              controller_fmu: Path | None) -> SystemStructure:
+              controller_fmu: Path | None, estimator_fmu: Path | None = None) -> SystemStructure:
         """Assemble the structure; ``plant_fmus`` / ``controller_fmu`` are our built FMUs,
-        used wherever the scenario names no third-party FMU."""
+        used wherever the scenario names no third-party FMU; ``estimator_fmu`` is the
+        built ``imu_kalman`` FMU, each agent's estimator when the scenario has
+        ``[estimator] kind = "imu-kalman"``.
+
+        Raises:
+            ValueError: a scenario with an on-board estimator but no ``estimator_fmu``.
+        """
         sc = loaded.scenario
         topology = scenario_topology(sc)
         lap: Laplacians = laplacians(topology)
@@ -119,7 +147,8 @@ class SystemStructure:
         agents = tuple(
             AgentSlaves(a.name, group_of[a.name],
                         _plant_choice(sc, loaded.base_dir, a, plant_fmus),
-                        _controller_choice(sc, loaded.base_dir, controller_fmu, xc0[i]))
+                        _controller_choice(sc, loaded.base_dir, controller_fmu, xc0[i]),
+                        _estimator_choice(sc, a, estimator_fmu))
             for i, a in enumerate(ordered_agents(sc)))
         return cls(sc, loaded.source, topology, sp.csr_array(lap.L_f), sp.csr_array(lap.L_tau),
                    formation_weights(topology), realisation, signals, agents,
@@ -138,6 +167,27 @@ def _plant_choice(sc: Scenario, base_dir: Path, agent: Agent,
     if plant.fmu is not None:
         return _override(base_dir, plant.fmu, params)
     return FmuChoice(plant_fmus[plant.model], {}, params)
+
+
+def _estimator_choice(sc: Scenario, agent: Agent, estimator_fmu: Path | None) -> FmuChoice | None:
+    """The agent's on-board estimator (``imu_kalman``), started at its initial position at
+    rest, or None without ``[estimator] kind = "imu-kalman"``."""
+    est = sc.estimator
+    if est.kind is not EstimatorKind.IMU_KALMAN:
+        return None
+    if estimator_fmu is None:
+        raise ValueError("estimator.kind = imu-kalman needs the estimator FMU: build one "
+                         "(niswarm.orchestrator.build_scenario_fmus) and pass 'estimator_fmu'")
+    fix_std = est.fix_std or sc.measurement.position_noise_std
+    plant = plant_of(sc, agent)
+    gravity = 9.81
+    if plant.fmu is None:
+        gravity = plant.parameters.get("gravity", plant_spec(plant.model).parameter_defaults.get(
+            "gravity", 9.81))
+    params = {"acceleration_psd": est.acceleration_psd, "bias_psd": est.bias_psd,
+              "fix_std": fix_std, "gate": est.gate, "gravity": gravity, "init_pos_std": fix_std,
+              **{f"init_pos.{ax}": v for ax, v in zip("xyz", agent.position)}}
+    return FmuChoice(estimator_fmu, {}, params)
 
 
 def bumpless_states(realisation: StateSpace, xi0: np.ndarray) -> np.ndarray:

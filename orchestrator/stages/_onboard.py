@@ -1,37 +1,53 @@
-"""The on-board estimator of every agent: one ``imu_kalman`` FMU instance per agent.
+"""The hand-over to every agent's on-board estimator (an ``imu_kalman`` FMU instance).
 
-:class:`OnboardEstimator` is a manipulator (it sits between the fixes and the radio) that
-owns one instance of the estimator FMU per agent, driven through the FMU adapter
-(:class:`~niswarm.orchestrator.master.Slave`).  At communication point k:
+The estimators are slaves of the execution (role ``"estimator"`` of
+:class:`~niswarm.orchestrator.master.AgentSlaves`, a third FMU per agent beside the plant
+and the controller): instantiated, stepped from t_k to t_{k+1} with every other slave (so
+in process, out of process or on the C loop alike) and freed by the execution, which
+gives them to this stage (:meth:`OnboardEstimator.attach`).  :class:`OnboardEstimator` is
+the MEASURED stage between the plant, the measurement chain and the estimator: at
+communication point k it writes each agent's estimator inputs
 
-1. (k > 0) every instance steps from t_{k-1} to t_k with the inputs of point k - 1 held
-   (its prediction with the IMU sample of t_{k-1});
-2. it receives the plant's IMU (``imu.acc.*``) and attitude (``q.*``) at t_k, the fix
-   (what the manipulators before it made of the true position: noise, outliers) and
-   ``fix.valid`` = 1 when k is a multiple of ``fix_every``;
-3. its ``pos.*`` (the corrected estimate) is what the agent reports.
+- the plant's IMU (``imu.acc.*``) and attitude (``q.*``) at t_k,
+- the fix (what the stages before it made of the true position: noise, outliers),
+- ``fix.valid`` = 1 when k is a multiple of ``fix_every``,
 
-The instances start at the first point (t0) with the parameters given per agent, and are
-freed by :meth:`close` (the execution calls it when it frees its own slaves).
+and reads its ``pos.*`` (the corrected estimate), which is what the agent reports, and
+``fix.accepted`` (counted).  Since the estimator stepped from t_{k-1} with the inputs of
+point k - 1 held, this is the predict-correct sequence of the filter.  In the C loop the
+same hand-over is the kernel ``c/stage_estimator.c`` (the same FMI calls per instance,
+the same counts), so both paths are bit-identical.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
-from pathlib import Path
+import ctypes
+from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import NDArray
 
 from niswarm.models import ATTITUDE_OUTPUTS, IMU_KALMAN_INPUTS
 
-from ..master import FmuError, FmuUnit, Measurement, PortBlock, Signal, Slave
+from ..master import FmuError, Measurement, NativeContext, NativeKernel, PortBlock, Signal, Slave
 from ..results import MetricsContext, StageMetrics
 
 __all__ = ["EstimatorStatistics", "OnboardEstimator"]
 
 IMU_OUTPUTS = ("imu.acc.x", "imu.acc.y", "imu.acc.z")
 _OUTPUTS = ("pos.x", "pos.y", "pos.z", "fix.accepted")
+_FAILED_CALLS = {2: "fmi2SetReal", 3: "fmi2GetReal"}  # nsw_estimator_state.failed
+
+
+class _Ports(ctypes.Structure):  # nsw_ports in c/stage_estimator.c
+    _fields_ = [("fns", ctypes.c_void_p), ("comps", ctypes.c_void_p), ("vrs", ctypes.c_void_p)]
+
+
+class _EstimatorState(ctypes.Structure):  # nsw_estimator_state in c/stage_estimator.c
+    _fields_ = [("sensors", _Ports), ("inputs", _Ports), ("outputs", _Ports),
+                ("fix_every", ctypes.c_long), ("accepted", ctypes.c_void_p),
+                ("last_k", ctypes.c_void_p), ("last_flag", ctypes.c_void_p),
+                ("failed", ctypes.c_void_p)]
 
 
 class EstimatorStatistics:
@@ -51,60 +67,45 @@ class EstimatorStatistics:
 
 
 class OnboardEstimator:
-    """One estimator FMU instance per agent (module docstring); a manipulator.
+    """The hand-over between each agent's plant, the measurement and its estimator slave
+    (module docstring); a MEASURED stage on the slaves of role ``"estimator"``.
 
     Args:
-        fmu: the estimator FMU (``imu_kalman``).
-        workdir: a folder to extract it into.
-        names: the agents, in the execution's order (instances are named ``<agent>.estimator``).
-        parameters: per agent, the FMU parameters to set (e.g. ``init_pos.x``, ``fix_std``).
-        step: the communication step h [s], > 0.
-        t_end: the run's end time [s] (the instances' stop time).
+        names: the agents, in the execution's order.
         fix_every: a fix arrives at the points k with k % fix_every == 0, >= 1.
 
     Raises:
-        ValueError: on a bad ``step``, ``fix_every`` or a parameter list of another length.
+        ValueError: on a bad ``fix_every``.
     """
 
     signal = Signal.MEASURED
-    plant_outputs = (*IMU_OUTPUTS, *ATTITUDE_OUTPUTS)
+    role = "estimator"
+    plant_outputs = (*IMU_OUTPUTS, *ATTITUDE_OUTPUTS)  # the estimator's first 7 inputs
 
-    def __init__(self, *, fmu: Path, workdir: Path, names: Sequence[str],
-                 parameters: Sequence[Mapping[str, float]], step: float, t_end: float,
-                 fix_every: int = 1) -> None:
-        if not step > 0:
-            raise ValueError(f"'step' must be > 0 (got {step})")
+    def __init__(self, *, names: Sequence[str], fix_every: int = 1) -> None:
         if fix_every < 1:
             raise ValueError(f"'fix_every' must be >= 1 (got {fix_every})")
-        if len(parameters) != len(names):
-            raise ValueError(f"'parameters' must have one mapping per agent ({len(names)}, "
-                             f"got {len(parameters)})")
-        self.fmu, self.workdir, self.names = Path(fmu), Path(workdir), tuple(names)
-        self.parameters = [dict(p) for p in parameters]
-        self.step, self.t_end, self.fix_every = step, t_end, fix_every
+        self.names, self.fix_every = tuple(names), fix_every
         self.statistics = EstimatorStatistics(self.names)
-        self._slaves: list[Slave] = []
+        self._slaves: tuple[Slave, ...] = ()
         self._blocks: list[tuple[PortBlock, PortBlock]] = []
-        self._t_prev: float | None = None
         self._out = np.zeros((0, 3))
-        self._hashes: dict[str, str] = {}
+        m = len(self.names)
+        self._last_k = np.full(m, -1, dtype=np.int64)  # shared with the C kernel
+        self._last_flag = np.zeros(m, dtype=np.int64)
 
-    def _start(self, point: Measurement) -> None:
-        try:
-            unit = FmuUnit.open(self.fmu, workdir=self.workdir)
-        except (OSError, ValueError) as exc:
-            raise FmuError(self.fmu.name, "open FMU", point.t, str(exc)) from exc
-        self._hashes[str(unit.path)] = unit.sha256
-        for name, params in zip(self.names, self.parameters):
-            slave = Slave(unit, instance_name=f"{name}.estimator")
-            self._slaves.append(slave)  # freed by close(), also after a failure below
-            slave.instantiate()
-            slave.setup(start_time=point.t, stop_time=self.t_end)
-            slave.set_reals(params)
-            slave.enter_initialization()
-            slave.exit_initialization()
-            self._blocks.append((slave.block(IMU_KALMAN_INPUTS), slave.block(_OUTPUTS)))
-        self._out = np.zeros((len(self.names), 3))
+    def attach(self, slaves: Sequence[Slave]) -> None:
+        """The agents' estimator instances (initialised; the execution steps and frees
+        them), one per agent in ``names`` order; the statistics start again."""
+        if len(slaves) != len(self.names):
+            raise ValueError(f"'slaves' must have one estimator per agent ({len(self.names)}, "
+                             f"got {len(slaves)})")
+        self._slaves = tuple(slaves)
+        self._blocks = [(s.block(IMU_KALMAN_INPUTS), s.block(_OUTPUTS)) for s in self._slaves]
+        m = len(self.names)
+        self._out = np.zeros((m, 3))
+        self.statistics = EstimatorStatistics(self.names)
+        self._last_k[:], self._last_flag[:] = -1, 0
 
     def _columns(self, point: Measurement) -> NDArray[np.float64]:
         if point.plant_outputs is None:
@@ -113,12 +114,17 @@ class OnboardEstimator:
         index = [point.plant_output_names.index(n) for n in self.plant_outputs]
         return point.plant_outputs[:, index]
 
+    def _count(self, i: int, k: int, flag: int) -> None:
+        """fix.accepted of agent ``i`` at point ``k``, once per point (as the C kernel)."""
+        if self._last_k[i] == k:
+            self.statistics.accepted[i] -= self._last_flag[i]
+        self.statistics.accepted[i] += flag
+        self._last_flag[i], self._last_k[i] = flag, k
+
     def measure(self, point: Measurement) -> NDArray[np.float64]:
         if not self._slaves:
-            self._start(point)
-        elif self._t_prev is not None:
-            for slave in self._slaves:
-                slave.do_step(self._t_prev, self.step)
+            raise RuntimeError("OnboardEstimator has no estimator slaves: the execution attaches "
+                               "them (a structure with [estimator] kind = \"imu-kalman\")")
         sensors = self._columns(point)
         valid = 1.0 if point.k % self.fix_every == 0 else 0.0
         for i, (slave, (inp, out)) in enumerate(zip(self._slaves, self._blocks)):
@@ -129,26 +135,41 @@ class OnboardEstimator:
             slave.set_block(inp)
             slave.get_block(out)
             self._out[i] = out.values[:3]
-            self.statistics.accepted[i] += int(out.values[3] > 0.5)
+            self._count(i, point.k, int(out.values[3] > 0.5))
         if valid:
             self.statistics.fixes += 1
-        self._t_prev = point.t
         return self._out
+
+    def native(self, context: NativeContext) -> NativeKernel | None:
+        """The hand-over as a C kernel (None for a subclass, or before :meth:`attach`)."""
+        fn = context.kernel("nsw_stage_estimator")
+        if type(self) is not OnboardEstimator or fn is None or not self._slaves:
+            return None
+        ports = (context.plant_ports(self.plant_outputs, write=False),
+                 context.role_ports(self.role, IMU_KALMAN_INPUTS, write=True),
+                 context.role_ports(self.role, _OUTPUTS, write=False))
+        failed = np.zeros(len(self.names), dtype=np.int32)
+        accepted = self.statistics.accepted  # the arrays both paths count in
+        state = _EstimatorState(*(_Ports(p.fns, p.comps, p.vrs) for p in ports), self.fix_every,
+                                accepted.ctypes.data, self._last_k.ctypes.data,
+                                self._last_flag.ctypes.data, failed.ctypes.data)
+        every = self.fix_every
+
+        def finish(k0: int, done: int) -> None:  # the fix points completed in this call
+            if done > 0:
+                self.statistics.fixes += (k0 + done - 1) // every - (k0 - 1) // every
+
+        def check(agent: int, status: int, t: float) -> None:
+            call = _FAILED_CALLS.get(int(failed[agent]))
+            if call is not None:
+                slave = self._slaves[agent]
+                slave.time = t
+                slave.check(call, status)
+                raise FmuError(slave.name, call, t, f"status {status}")
+
+        return NativeKernel(fn, ctypes.addressof(state), finish=finish, check=check,
+                            keep=(state, ports, failed, accepted))
 
     def metrics(self, context: MetricsContext) -> StageMetrics:
         """``estimator``: fixes given and accepted per agent."""
         return StageMetrics("estimator", self.statistics.summary())
-
-    def fmu_hashes(self) -> dict[str, str]:
-        """sha256 of the estimator FMU, by path (once it is open)."""
-        return dict(self._hashes)
-
-    def close(self) -> None:
-        """Terminate and free every instance (idempotent)."""
-        for slave in self._slaves:
-            try:
-                slave.terminate()
-            except FmuError:
-                pass  # the run's status says what failed; free the instance anyway
-            slave.free()
-        self._slaves, self._blocks = [], []

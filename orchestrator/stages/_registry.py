@@ -22,8 +22,6 @@ from pathlib import Path
 
 import numpy as np
 
-from niswarm.models import plant_spec
-
 from ..master import SystemStructure
 from ..scenario import CommunicationMode, EstimatorKind, LossModel, Radio, Scenario, Turbulence
 from ._channel import BernoulliLoss, GilbertElliottLoss, LossProcess, RadioLink
@@ -46,7 +44,8 @@ class BuildContext:
     Attributes:
         scenario: the scenario as run; structure: its system structure.
         workdir: a folder of its own for the run's stages (e.g. extracted FMUs).
-        fmus: FMUs built for the stages, by role (``"estimator"``).
+        fmus: FMUs built for the stages, by name (none of the shipped stages needs one:
+            the on-board estimator is a slave of the structure).
     """
 
     scenario: Scenario
@@ -96,29 +95,11 @@ def _outliers(c: BuildContext) -> PositionOutliers | None:
 
 
 def _onboard(c: BuildContext) -> OnboardEstimator | None:
-    """One estimator FMU instance per agent, started at the agent's initial position at
-    rest (``estimator.kind = "imu-kalman"``)."""
-    sc, est = c.scenario, c.scenario.estimator
-    if est.kind is not EstimatorKind.IMU_KALMAN or "estimator" not in c.fmus:
+    """The hand-over to the agents' estimator slaves (``estimator.kind = "imu-kalman"``:
+    the structure gives every agent one, :class:`~niswarm.orchestrator.master.AgentSlaves`)."""
+    if not any(a.estimator is not None for a in c.structure.agents):
         return None
-    by_name = {a.name: a for a in sc.agents}
-    fix_std = est.fix_std or sc.measurement.position_noise_std
-    parameters = []
-    for name in c.structure.agent_names:
-        agent = by_name[name]
-        plant = agent.plant or sc.plant
-        gravity = plant.parameters.get("gravity", plant_spec(plant.model).parameter_defaults.get(
-            "gravity", 9.81)) if plant.fmu is None else 9.81
-        parameters.append({"acceleration_psd": est.acceleration_psd, "bias_psd": est.bias_psd,
-                           "fix_std": fix_std, "gate": est.gate, "gravity": gravity,
-                           "init_pos_std": fix_std,
-                           **{f"init_pos.{ax}": v for ax, v in zip("xyz", agent.position)}})
-    workdir = c.workdir / "estimator"
-    workdir.mkdir(parents=True, exist_ok=True)
-    s = c.structure
-    return OnboardEstimator(fmu=c.fmus["estimator"], workdir=workdir, names=s.agent_names,
-                            parameters=parameters, step=s.step, t_end=s.time(s.n_steps),
-                            fix_every=sc.measurement.fix_every)
+    return OnboardEstimator(names=c.structure.agent_names, fix_every=c.scenario.measurement.fix_every)
 
 
 def _fix_hold(c: BuildContext) -> FixHold | None:

@@ -103,10 +103,19 @@ typedef struct {
 } niswarm_loop;
 
 /* The slice of the work one thread does: agents [lo, hi) and, when it owns the steps,
- * step slots [step_lo, step_hi) (agent i's controller and plant are slots 2i and 2i+1). */
+ * step slots [step_lo, step_hi) (with s slaves per agent, agent i's are slots s*i ..
+ * s*i + s - 1: its controller, its plant, then its estimator when it has one). */
 typedef struct {
     size_t lo, hi, step_lo, step_hi;
 } niswarm_slice;
+
+/* The slaves per agent s when the step slots are s per agent (n_step == s * m, s >= 1),
+ * else 0 (then only the two-pass loop of niswarm_loop_run can run). */
+static size_t slots_per_agent(const niswarm_loop *c)
+{
+    if (c->m == 0 || c->n_step < c->m || c->n_step % c->m) return 0;
+    return c->n_step / c->m;
+}
 
 static int fail(niswarm_failure *f, int phase, size_t i, int status, long k)
 {
@@ -332,7 +341,7 @@ static void report(niswarm_loop *c, const niswarm_failure *f)
 }
 
 /* ------------------------------------------------------------------ worker threads
- * n threads (the caller is thread 0) each own a contiguous slice of agents and the two
+ * n threads (the caller is thread 0) each own a contiguous slice of agents and the s
  * step slots of each.  Per point: every thread runs point_first on its slice; barrier;
  * point_second; barrier.  Each FMU instance gets exactly the calls, in exactly the order,
  * of the one-thread loop; only calls on different instances overlap (the FMUs keep no
@@ -433,7 +442,8 @@ static void pool_free(niswarm_pool *p)
  * Returns 0, or -1 when threads cannot be created (c->pool stays NULL). */
 int niswarm_pool_start(niswarm_loop *c, int n)
 {
-    if (n < 2 || c->n_step != 2 * c->m || (size_t)n > c->m) return -1;
+    const size_t per = slots_per_agent(c);
+    if (n < 2 || !per || (size_t)n > c->m) return -1;
     niswarm_pool *p = calloc(1, sizeof *p);
     if (!p) return -1;
     p->c = c;
@@ -449,8 +459,8 @@ int niswarm_pool_start(niswarm_loop *c, int n)
     for (int i = 0; i < n; ++i) {
         p->slices[i].lo = c->m * (size_t)i / (size_t)n;
         p->slices[i].hi = c->m * (size_t)(i + 1) / (size_t)n;
-        p->slices[i].step_lo = 2 * p->slices[i].lo;
-        p->slices[i].step_hi = 2 * p->slices[i].hi;
+        p->slices[i].step_lo = per * p->slices[i].lo;
+        p->slices[i].step_hi = per * p->slices[i].hi;
     }
     pthread_mutex_init(&p->gate, NULL);
     pthread_cond_init(&p->opened, NULL);
@@ -514,7 +524,7 @@ static long pool_run(niswarm_loop *c, long k0, long count, const double *b, doub
     return p->done;
 }
 
-/* One thread, agent i's controller and plant in step slots 2i and 2i+1: point k0's first
+/* One thread, agent i's s slaves in step slots s*i .. s*i + s - 1: point k0's first
  * half, then per point k the second half of k and the first half of k + 1 agent by agent,
  * so each instance is touched once per point (not twice, as in two passes over every
  * agent): the same calls per instance in the same order, so the same bits.  Failures: a
@@ -526,7 +536,7 @@ static long pool_run(niswarm_loop *c, long k0, long count, const double *b, doub
 static long run_fused(niswarm_loop *c, long k0, long count, const double *b, double *out,
                       double *xi, double *u, double *meas)
 {
-    const size_t m = c->m;
+    const size_t m = c->m, per = slots_per_agent(c);
     const niswarm_slice all = {0, m, 0, c->n_step};
     niswarm_failure f = {NSW_OK, 0, 0, 0};
     size_t width, width1;
@@ -553,7 +563,7 @@ static long run_fused(niswarm_loop *c, long k0, long count, const double *b, dou
         niswarm_failure next = {NSW_OK, 0, 0, 0};
         int limit = INT_MAX;
         for (size_t i = 0; i < m; ++i) {
-            const niswarm_slice one = {i, i + 1, 2 * i, 2 * i + 2};
+            const niswarm_slice one = {i, i + 1, per * i, per * i + per};
             if (point_second(c, &one, k, bj, pos, prev, width, x, v, &f)) {
                 report(c, &f);
                 keep_last(c, out, meas, j);
@@ -586,7 +596,7 @@ long niswarm_loop_run(niswarm_loop *c, long k0, long count, const double *b, dou
     const size_t m = c->m;
     c->fail_phase = NSW_OK;
     if (c->pool) return pool_run(c, k0, count, b, out, xi, u, meas);
-    if (c->n_step == 2 * m) return run_fused(c, k0, count, b, out, xi, u, meas);
+    if (slots_per_agent(c)) return run_fused(c, k0, count, b, out, xi, u, meas);
     const niswarm_slice all = {0, m, 0, c->n_step};
     niswarm_failure f = {NSW_OK, 0, 0, 0};
     for (long j = 0; j < count; ++j) {
