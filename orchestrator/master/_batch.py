@@ -434,7 +434,11 @@ class NativeLoop:
         s = self._struct
         if s.fail_phase == LoopPhase.OK:
             return done, None
-        return done, LoopFailure(LoopPhase(s.fail_phase), s.fail_index, s.fail_status, s.fail_k)
+        failure = LoopFailure(LoopPhase(s.fail_phase), s.fail_index, s.fail_status, s.fail_k)
+        for kernel in self.kernels:
+            if kernel.stopped is not None:
+                kernel.stopped(failure)
+        return done, failure
 
 
 def _addr(array: ctypes.Array) -> int:

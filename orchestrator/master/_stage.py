@@ -133,6 +133,11 @@ class NativeKernel:
             agent ``agent`` with FMI ``status`` at time ``t`` [s]: raises the ``FmuError``
             naming the instance when this kernel's own FMI call failed, else returns (may
             be None: the execution then names the agent and the stage's signal).
+        stopped: ``stopped(failure)`` after a C call that stopped at a failure (a
+            ``LoopFailure``: phase, index, status, point k; before the execution redoes
+            that point on the reference path or ends the run): undo what the kernel did
+            beyond what the reference path does up to the same failure (e.g. counts of a
+            point the one-thread loop or another thread began; may be None).
     """
 
     function: int
@@ -141,6 +146,7 @@ class NativeKernel:
     finish: Callable[[int, int], None] | None = None
     keep: tuple[Any, ...] = field(default=())
     check: Callable[[int, int, float], None] | None = None
+    stopped: Callable[[Any], None] | None = None
 
 
 @runtime_checkable

@@ -29,7 +29,17 @@ from numpy.typing import NDArray
 
 from niswarm.models import ATTITUDE_OUTPUTS, IMU_KALMAN_INPUTS
 
-from ..master import FmuError, Measurement, NativeContext, NativeKernel, PortBlock, Signal, Slave
+from ..master import (
+    FmuError,
+    LoopFailure,
+    LoopPhase,
+    Measurement,
+    NativeContext,
+    NativeKernel,
+    PortBlock,
+    Signal,
+    Slave,
+)
 from ..results import MetricsContext, StageMetrics
 
 __all__ = ["EstimatorStatistics", "OnboardEstimator"]
@@ -37,6 +47,7 @@ __all__ = ["EstimatorStatistics", "OnboardEstimator"]
 IMU_OUTPUTS = ("imu.acc.x", "imu.acc.y", "imu.acc.z")
 _OUTPUTS = ("pos.x", "pos.y", "pos.z", "fix.accepted")
 _FAILED_CALLS = {2: "fmi2SetReal", 3: "fmi2GetReal"}  # nsw_estimator_state.failed
+_BEFORE_MEASURE = (LoopPhase.DO_STEP, LoopPhase.GET_Y, LoopPhase.Y_CHECK)  # in a point's order
 
 
 class _Ports(ctypes.Structure):  # nsw_ports in c/stage_estimator.c
@@ -45,7 +56,7 @@ class _Ports(ctypes.Structure):  # nsw_ports in c/stage_estimator.c
 
 class _EstimatorState(ctypes.Structure):  # nsw_estimator_state in c/stage_estimator.c
     _fields_ = [("sensors", _Ports), ("inputs", _Ports), ("outputs", _Ports),
-                ("fix_every", ctypes.c_long), ("accepted", ctypes.c_void_p),
+                ("fix_every", ctypes.c_long), ("fixes", ctypes.c_void_p), ("accepted", ctypes.c_void_p),
                 ("last_k", ctypes.c_void_p), ("last_flag", ctypes.c_void_p),
                 ("failed", ctypes.c_void_p)]
 
@@ -114,30 +125,43 @@ class OnboardEstimator:
         index = [point.plant_output_names.index(n) for n in self.plant_outputs]
         return point.plant_outputs[:, index]
 
-    def _count(self, i: int, k: int, flag: int) -> None:
-        """fix.accepted of agent ``i`` at point ``k``, once per point (as the C kernel)."""
-        if self._last_k[i] == k:
-            self.statistics.accepted[i] -= self._last_flag[i]
+    def _count(self, i: int, k: int, valid: bool, flag: int) -> None:
+        """Agent ``i``'s estimator took point ``k`` (a fix when ``valid``; ``flag``: its
+        fix.accepted), as the C kernel counts it."""
+        self.statistics.fixes[i] += valid
         self.statistics.accepted[i] += flag
         self._last_flag[i], self._last_k[i] = flag, k
+
+    def _undo(self, failure: LoopFailure) -> None:
+        """After a C call stopped at ``failure``: forget the counts of the points the
+        reference path would not have measured (it stops at the same failure): those
+        after the failing point, and at it, all after a failure before the measurement
+        (a doStep to it, reading or checking y), the agents after the failing one after a
+        failing measurement."""
+        k = failure.k + 1 if failure.phase is LoopPhase.DO_STEP else failure.k
+        for i in range(len(self.names)):
+            last = int(self._last_k[i])
+            if last > k or (last == k and (failure.phase in _BEFORE_MEASURE or (
+                    failure.phase is LoopPhase.MEASURE and i > failure.index))):
+                self.statistics.fixes[i] -= last % self.fix_every == 0
+                self.statistics.accepted[i] -= self._last_flag[i]
+                self._last_k[i], self._last_flag[i] = -1, 0
 
     def measure(self, point: Measurement) -> NDArray[np.float64]:
         if not self._slaves:
             raise RuntimeError("OnboardEstimator has no estimator slaves: the execution attaches "
                                "them (a structure with [estimator] kind = \"imu-kalman\")")
         sensors = self._columns(point)
-        valid = 1.0 if point.k % self.fix_every == 0 else 0.0
+        valid = point.k % self.fix_every == 0
         for i, (slave, (inp, out)) in enumerate(zip(self._slaves, self._blocks)):
             inp.values[:7] = sensors[i]
             inp.values[7:10] = point.measured[i]
-            inp.values[10] = valid
+            inp.values[10] = 1.0 if valid else 0.0
             slave.time = point.t
             slave.set_block(inp)
             slave.get_block(out)
             self._out[i] = out.values[:3]
-            self._count(i, point.k, int(out.values[3] > 0.5))
-        if valid:
-            self.statistics.fixes += 1
+            self._count(i, point.k, valid, int(out.values[3] > 0.5))
         return self._out
 
     def native(self, context: NativeContext) -> NativeKernel | None:
@@ -149,15 +173,10 @@ class OnboardEstimator:
                  context.role_ports(self.role, IMU_KALMAN_INPUTS, write=True),
                  context.role_ports(self.role, _OUTPUTS, write=False))
         failed = np.zeros(len(self.names), dtype=np.int32)
-        accepted = self.statistics.accepted  # the arrays both paths count in
+        counts = (self.statistics.fixes, self.statistics.accepted)  # both paths count in these
         state = _EstimatorState(*(_Ports(p.fns, p.comps, p.vrs) for p in ports), self.fix_every,
-                                accepted.ctypes.data, self._last_k.ctypes.data,
-                                self._last_flag.ctypes.data, failed.ctypes.data)
-        every = self.fix_every
-
-        def finish(k0: int, done: int) -> None:  # the fix points completed in this call
-            if done > 0:
-                self.statistics.fixes += (k0 + done - 1) // every - (k0 - 1) // every
+                                *(a.ctypes.data for a in (*counts, self._last_k, self._last_flag,
+                                                          failed)))
 
         def check(agent: int, status: int, t: float) -> None:
             call = _FAILED_CALLS.get(int(failed[agent]))
@@ -167,8 +186,8 @@ class OnboardEstimator:
                 slave.check(call, status)
                 raise FmuError(slave.name, call, t, f"status {status}")
 
-        return NativeKernel(fn, ctypes.addressof(state), finish=finish, check=check,
-                            keep=(state, ports, failed, accepted))
+        return NativeKernel(fn, ctypes.addressof(state), check=check, stopped=self._undo,
+                            keep=(state, ports, failed, counts))
 
     def metrics(self, context: MetricsContext) -> StageMetrics:
         """``estimator``: fixes given and accepted per agent."""

@@ -6,9 +6,10 @@
  * fmi2GetReal; v becomes pos.*.  The same calls on each instance, in the same order, as
  * OnboardEstimator.measure, which reads the IMU through the execution's batched read.
  *
- * accepted[i] counts the points whose fix.accepted > 0.5, once per point: a point measured
- * again (redone on the Python path after the C loop flagged it) replaces its count
- * (last_k, last_flag; the Python stage does the same on the same arrays). */
+ * fixes[i] and accepted[i] count the fixes given to agent i's estimator and those it
+ * accepted (fix.accepted > 0.5), as the Python stage counts them (in the same arrays);
+ * last_k[i] and last_flag[i] keep the latest point counted and its acceptance, for the
+ * stage to undo the counts of points the reference path does not reach after a failure. */
 #include <stdint.h>
 
 #include "niswarm_stage.h"
@@ -26,9 +27,10 @@ typedef struct {
     nsw_ports inputs;    /* the estimators' 11 inputs (fmi2SetReal) */
     nsw_ports outputs;   /* the estimators' pos.x..z, fix.accepted (fmi2GetReal) */
     long fix_every;      /* >= 1 */
+    int64_t *fixes;      /* (m) */
     int64_t *accepted;   /* (m) */
-    int64_t *last_k;     /* (m) the last point counted (-1: none) */
-    int64_t *last_flag;  /* (m) its count */
+    int64_t *last_k;     /* (m) the latest point counted (-1: none) */
+    int64_t *last_flag;  /* (m) its acceptance (0 or 1) */
     int32_t *failed;     /* (m) which call failed: 1 sensors, 2 inputs, 3 outputs */
 } nsw_estimator_state;
 
@@ -45,7 +47,8 @@ int nsw_stage_estimator(void *state, const nsw_point *p, double v[3])
     in[7] = v[0];
     in[8] = v[1];
     in[9] = v[2];
-    in[10] = p->k % s->fix_every == 0 ? 1.0 : 0.0;
+    const int valid = p->k % s->fix_every == 0;
+    in[10] = valid ? 1.0 : 0.0;
     st = ((nsw_real_fn)s->inputs.fns[i])(s->inputs.comps[i], s->inputs.vrs[i], 11, in);
     if (st > 1) {
         s->failed[i] = 2;
@@ -60,7 +63,7 @@ int nsw_stage_estimator(void *state, const nsw_point *p, double v[3])
     v[1] = out[1];
     v[2] = out[2];
     const int64_t flag = out[3] > 0.5;
-    if (s->last_k[i] == p->k) s->accepted[i] -= s->last_flag[i];
+    s->fixes[i] += valid;
     s->accepted[i] += flag;
     s->last_flag[i] = flag;
     s->last_k[i] = p->k;
