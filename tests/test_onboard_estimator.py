@@ -12,8 +12,9 @@
   equation, w the IMU's true noise (density^2 / h per sample), n the fix noise: the
   co-simulated error variance matches it within 4 Monte-Carlo standard errors (computed
   exactly from the autocovariance A^tau Sigma; 4 agents x 3 axes are independent series).
-  The run is bit-identical per seed, runs on the Python path with the reason in run.json,
-  and validation says where an estimator or fix setting does not fit.
+  The run is bit-identical per seed, runs on the C loop (the estimators are slaves, the
+  hand-over a C kernel: tests/test_estimator_slaves.py), and validation says where an
+  estimator or fix setting does not fit.
 """
 
 from __future__ import annotations
@@ -116,8 +117,7 @@ def test_imu_kalman_error_covariance_in_the_loop_is_its_lyapunov_solution() -> N
     estimator = {"kind": "imu-kalman", "acceleration_psd": QA, "bias_psd": QB}
     data = _exp1(30.0, measurement={"position_noise_std": SIGMA}, estimator=estimator)
     result, probe = _run(data)
-    assert result.run_info["loop_path"] == "python"
-    assert "stage OnboardEstimator has no C kernel" in result.run_info["loop_path_reasons"]
+    assert result.run_info["loop_path"] == "c-block"  # the hand-over has its C kernel
     assert result.metrics["estimator"]["fixes"] == 4 * 3001
     err = (np.array(probe.seen) - np.array(probe.y))[1000:]  # after 10 s (P0 forgotten)
     sigma, a = _lyapunov_error()
