@@ -117,7 +117,7 @@ def test_imu_kalman_error_covariance_in_the_loop_is_its_lyapunov_solution() -> N
     estimator = {"kind": "imu-kalman", "acceleration_psd": QA, "bias_psd": QB}
     data = _exp1(30.0, measurement={"position_noise_std": SIGMA}, estimator=estimator)
     result, probe = _run(data)
-    assert result.run_info["loop_path"] == "c-block"  # the hand-over has its C kernel
+    assert result.run_info["loop_path"] == "c-per-point"  # the hand-over in C; Probe: every point
     assert result.metrics["estimator"]["fixes"] == 4 * 3001
     err = (np.array(probe.seen) - np.array(probe.y))[1000:]  # after 10 s (P0 forgotten)
     sigma, a = _lyapunov_error()
