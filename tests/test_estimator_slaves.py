@@ -88,9 +88,13 @@ def _same(a: RunResult, b: RunResult) -> None:
     assert a.metrics == b.metrics
 
 
+@pytest.mark.parametrize("delay", [0, 1])
 @pytest.mark.parametrize("algorithm", [AlgorithmKind.SEQUENTIAL, AlgorithmKind.JACOBI])
-def test_the_hand_over_runs_in_c_bit_identical(algorithm: AlgorithmKind) -> None:
-    sc = loads_scenario(_data())
+def test_the_hand_over_runs_in_c_bit_identical(algorithm: AlgorithmKind, delay: int) -> None:
+    """Noise, the estimator (and the uplink latency after it, whose kernel follows)."""
+    data = _data()
+    data["measurement"]["delay_steps"] = delay
+    sc = loads_scenario(data)
     probes = [_Measured(), _Measured(), _EveryPoint(), _Measured()]
     ref = run_scenario(sc, algorithm=algorithm, loop=LoopPath.PYTHON, observers=[probes[0]])
     runs = [run_scenario(sc, algorithm=algorithm, observers=[probes[1]]),
@@ -106,7 +110,7 @@ def test_the_hand_over_runs_in_c_bit_identical(algorithm: AlgorithmKind) -> None
         _same(ref, run)
         assert np.array_equal(np.array(probe.rows), np.array(probes[0].rows))
     # the estimate is what the agents report: neither the true nor the noisy positions
-    plain = _data()
+    plain = dict(data)
     del plain["estimator"]
     noisy = _Measured()
     run_scenario(loads_scenario(plain), algorithm=algorithm, observers=[noisy])
