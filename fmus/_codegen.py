@@ -185,6 +185,8 @@ def _casadi_functions(model: AnyModel, options: CodegenOptions) -> dict[str, ca.
             "init": _dense_function(f"{ident}_init", model.init, options)}
     if model.project is not None:
         funs["project"] = _dense_function(f"{ident}_project", model.project, options)
+    if model.update is not None:
+        funs["update"] = _dense_function(f"{ident}_update", model.update, options)
     return funs
 
 

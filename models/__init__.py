@@ -25,7 +25,13 @@ from ._base_station import (
     base_station_model,
 )
 from ._certificate import AgentLoopCheck, Certificate, GroupStability, ModeStability, SampledDataCheck, certificate
+from ._cf_base_station import attitude_setpoint, firmware_setpoint, hover_acceleration
+from ._cf_controller import CONTROLLER_MEMORY_NAMES, SETPOINT_NAMES, STATE_NAMES, controller_reset, controller_tick
+from ._cf_controller import ControllerSymbols as CrazyflieControllerSymbols
+from ._cf_firmware import PidGains, legacy_mixer, lpf2p_apply, lpf2p_coefficients, pid_update, power_cap
+from ._cf_params import CrazyflieParams, CrazyflieParamsError, PropellerSet, SetpointInterface
 from ._controller import controller_model
+from ._crazyflie import CRAZYFLIE_STATE_NAMES, crazyflie_model, firmware_attitude
 from ._decentral_stability import (
     decentralised_loop_matrix,
     decentralised_spectral_radius,
@@ -112,6 +118,12 @@ __all__ = [
     "ATTITUDE_POLE", "YAW_POLE", "AxisFigures", "BANDWIDTH_XY", "BANDWIDTH_Z", "InnerLoopFigures", "InnerLoopGains",
     "QuadcopterParams", "QuadcopterParamsError", "RISE_TIME_90", "RISE_TIME_90_YAW",
     "RISE_TIME_90_Z", "design_inner_loop_gains", "inner_loop_figures", "inner_loop_polynomials", "quadcopter_model",
+    # crazyflie plant: the stock firmware (cflib setpoint -> controller_pid -> mixer)
+    "CONTROLLER_MEMORY_NAMES", "CRAZYFLIE_STATE_NAMES", "CrazyflieControllerSymbols", "CrazyflieParams",
+    "CrazyflieParamsError", "PidGains", "PropellerSet", "SETPOINT_NAMES", "STATE_NAMES", "SetpointInterface",
+    "attitude_setpoint", "controller_reset", "controller_tick", "crazyflie_model", "firmware_attitude",
+    "firmware_setpoint", "hover_acceleration", "legacy_mixer", "lpf2p_apply", "lpf2p_coefficients",
+    "pid_update", "power_cap",
     # FMU-ready models
     "ContinuousModel", "DiscreteModel", "LinearModel", "NoiseStates", "Variable",
     "controller_model", "double_integrator_model", "imu_kalman_model", "IMU_KALMAN_INPUTS",

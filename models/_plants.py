@@ -7,13 +7,18 @@ ports, so one can stand in for another:
 - inputs ``a_cmd.x/y/z`` [m/s²] (acceleration command, ENU world), ``yaw_cmd`` [rad] and
   ``wind.x/y/z`` [m/s] (air velocity at the vehicle, ENU; acts through the drag
   parameters ``drag_xy``, ``drag_z`` [1/s]: 0 for the double integrator, RotorPy's
-  identified 0.258 / 0.190 for the quadcopter by default) and ``motors_off`` (0: running;
-  1: the motors stop and the agent falls — an agent failure, ``docs/realism.md``);
+  identified 0.258 / 0.190 for the quadcopter by default, drone-models' 0.461 / 0.401 for
+  the crazyflie) and ``motors_off`` (0: running; 1: the motors stop and the agent falls —
+  an agent failure, ``docs/realism.md``);
 - outputs ``pos.*`` [m], ``vel.*`` [m/s], ``q.w/x/y/z`` (attitude, wxyz), ``omega.*``
-  [rad/s]; the quadcopter adds ``thrust.1..4`` [N] and its IMU ``imu.acc.*`` [m/s²],
-  ``imu.gyro.*`` [rad/s];
+  [rad/s]; the quadcopter and the crazyflie add ``thrust.1..4`` [N] and their IMU
+  ``imu.acc.*`` [m/s²], ``imu.gyro.*`` [rad/s] (the crazyflie also ``pwm.1..4``);
 - parameters ``init_pos.*``, ``init_vel.*`` (and ``init_yaw``, physical parameters for the
-  quadcopter).
+  quadcopter and the crazyflie).
+
+``quadcopter`` is the designed inner loop (p'' ≈ a_cmd within 17.8 rad/s: the paper's
+idealisation); ``crazyflie`` flies the stock firmware's ``controller_pid`` behind the
+setpoint cflib sends (:mod:`._crazyflie`).
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cache
 
+from ._crazyflie import crazyflie_model
 from ._double_integrator import double_integrator_model
 from ._quadcopter import quadcopter_model
 from ._spec import ContinuousModel
@@ -42,8 +48,9 @@ MOTOR_INPUT = "motors_off"  # 0: running (start value); 1: motors stopped (the a
 class PlantKind(enum.StrEnum):
     """A built-in plant model (the scenario's ``plant.model``)."""
 
-    QUADCOPTER = "quadcopter"
+    QUADCOPTER = "quadcopter"  # the designed inner loop (p'' ~ a_cmd): the paper's idealisation
     DOUBLE_INTEGRATOR = "double-integrator"
+    CRAZYFLIE = "crazyflie"  # the stock firmware's controller_pid behind a cflib setpoint
 
 
 @dataclass(frozen=True, slots=True)
@@ -76,6 +83,7 @@ class PlantSpec:
 _CATALOGUE: dict[PlantKind, PlantSpec] = {
     PlantKind.QUADCOPTER: PlantSpec(PlantKind.QUADCOPTER, quadcopter_model),
     PlantKind.DOUBLE_INTEGRATOR: PlantSpec(PlantKind.DOUBLE_INTEGRATOR, double_integrator_model),
+    PlantKind.CRAZYFLIE: PlantSpec(PlantKind.CRAZYFLIE, crazyflie_model),
 }
 
 

@@ -67,6 +67,12 @@ class ContinuousModel:
       initialisation mode.
     * ``project``: optional ``casadi.Function`` ``(x) -> x`` applied after every
       integration sub-step (e.g. quaternion renormalisation); ``None`` for none.
+    * ``update``: optional ``casadi.Function`` ``(x, u, p, dt) -> x``: a discrete update
+      (e.g. a flight controller's tick) applied after every integration sub-step (after
+      ``project``), ``dt`` the sub-step [s].  The sub-step is then the update's period: the
+      FMU fixes ``integration_step`` at its start value and takes only communication steps
+      that are whole multiples of it.  States the update writes should have a zero
+      derivative in ``ode`` (held between ticks).  ``None`` for none.
 
     Sizes of ``states``, ``inputs``, ``outputs`` and ``parameters`` must match the
     functions' argument sizes; :meth:`check` says which one does not.
@@ -84,10 +90,14 @@ class ContinuousModel:
     project: ca.Function | None = None
     extra: dict[str, str] = field(default_factory=dict)
     noise: NoiseStates | None = None
+    update: ca.Function | None = None
 
     def check(self) -> list[str]:
         """Return every size mismatch between the variable lists and the functions."""
         problems: list[str] = _noise_problems(self.noise, len(self.states), len(self.parameters))
+        if self.update is not None:
+            problems += _update_problems(self.update, len(self.states), len(self.inputs),
+                                         len(self.parameters))
         nx, nu, ny, np_ = (len(self.states), len(self.inputs), len(self.outputs),
                            len(self.parameters))
         for fname, fun, sizes_in, size_out in (
@@ -160,6 +170,18 @@ class StaticModel:
             extra=dict(self.extra))
 
 
+def _update_problems(fun: ca.Function, nx: int, nu: int, np_: int) -> list[str]:
+    """Size mismatches of an update function ``(x, u, p, dt) -> x``."""
+    if fun.n_in() != 4 or fun.n_out() != 1:
+        return [f"update: expected (x, u, p, h) -> x (got {fun.n_in()} inputs, "
+                f"{fun.n_out()} outputs)"]
+    problems = [f"update: input {k} must have {want} elements (got {fun.numel_in(k)})"
+                for k, want in enumerate((nx, nu, np_, 1)) if fun.numel_in(k) != want]
+    if fun.numel_out(0) != nx:
+        problems.append(f"update: output must have {nx} elements (got {fun.numel_out(0)})")
+    return problems
+
+
 def _noise_problems(noise: NoiseStates | None, nx: int, np_: int) -> list[str]:
     if noise is None:
         return []
@@ -204,14 +226,9 @@ class DiscreteModel:
     def check(self) -> list[str]:
         """Return every size mismatch between the variable lists and the functions."""
         nx, nu, np_ = len(self.states), len(self.inputs), len(self.parameters)
-        fun = self.update
-        if fun.n_in() != 4 or fun.n_out() != 1:
-            return [f"update: expected (x, u, p, h) -> x (got {fun.n_in()} inputs, "
-                    f"{fun.n_out()} outputs)"]
-        problems = [f"update: input {k} must have {want} elements (got {fun.numel_in(k)})"
-                    for k, want in enumerate((nx, nu, np_, 1)) if fun.numel_in(k) != want]
-        if fun.numel_out(0) != nx:
-            problems.append(f"update: output must have {nx} elements (got {fun.numel_out(0)})")
+        problems = _update_problems(self.update, nx, nu, np_)
+        if problems and problems[0].startswith("update: expected"):
+            return problems
         return problems + self.as_continuous().check()
 
     def as_continuous(self) -> ContinuousModel:

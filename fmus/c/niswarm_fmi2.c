@@ -17,6 +17,11 @@
  *
  * ODE models may declare seeded noise states (niswarm_model.h): white-noise samples drawn
  * after every step from a counter-based generator whose counter is itself a state.
+ * ODE models may also declare a discrete update (the `update` entry, e.g. a flight
+ * controller's tick): x <- update(x, u, p, dt) after every RK4 sub-step (after the
+ * projection), so the sub-step is the update's period.  Such a model fixes its
+ * `integration_step` at the start value and accepts only communication steps that are
+ * whole multiples of it.
  *
  * Inputs are held constant over a communication step (zero-order hold).  Outputs are
  * evaluated on demand from the current state and the current inputs, so fmi2SetReal
@@ -486,6 +491,15 @@ static int rk4_substep(Instance *c, const Work *w, double dt) {
     return apply_projection(c, w);
 }
 
+/* The discrete update of an ODE model after a sub-step of dt (none: nothing to do). */
+static int apply_update(Instance *c, const Work *w, double dt) {
+    const NswModel *m = c->m;
+    if (m->update.eval == NULL) return 0;
+    if (call1(w, &m->update, c->x, c->u, c->p, &dt, w->xt) != 0) return -1;
+    memcpy(c->x, w->xt, sizeof(double) * (size_t)m->nx);
+    return 0;
+}
+
 static fmi2Status step_ode(Instance *c, const Work *w, double t0, double h) {
     const NswModel *m = c->m;
     double h_int = c->p[m->np];
@@ -497,13 +511,16 @@ static fmi2Status step_ode(Instance *c, const Work *w, double t0, double h) {
     /* n sub-steps: n - 1 of h_int and a last one of h - (n - 1) h_int in (0, h_int]. */
     n = (long long)ceil(q - 1e-9);
     if (n < 1) n = 1;
+    if (m->update.eval != NULL && fabs(q - (double)n) > 1e-9 * q)
+        return fail(c, "fmi2DoStep: h = %.17g s must be a whole multiple of integration_step = "
+                       "%g s (this model's discrete update runs once per sub-step)", h, h_int);
     /* The inputs are held over the step: their part of the ODE once, not in every stage. */
     if (m->n_invariants > 0 &&
         call1(w, &m->ode_invariants, c->u, c->p, NULL, NULL, w->inv) != 0)
         return fail(c, "fmi2DoStep: evaluating the model failed at t = %.17g s", t0);
     for (k = 0; k < n; k++) {
         double dt = (k + 1 < n) ? h_int : h - (double)(n - 1) * h_int;
-        if (rk4_substep(c, w, dt) != 0)
+        if (rk4_substep(c, w, dt) != 0 || apply_update(c, w, dt) != 0)
             return fail(c, "fmi2DoStep: evaluating the model failed near t = %.17g s",
                         t0 + (double)k * h_int);
         if (!all_finite(c->x, m->nx))
@@ -706,6 +723,11 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component comp) {
     if (c->m->has_integration_step && !(c->p[c->m->np] > 0.0))
         return fail(c, "fmi2ExitInitializationMode: 'integration_step' must be > 0 (got %g)",
                     c->p[c->m->np]);
+    if (c->m->kind == NSW_KIND_ODE && c->m->update.eval != NULL &&
+        c->p[c->m->np] != c->m->integration_step_start)
+        return fail(c, "fmi2ExitInitializationMode: 'integration_step' of %s is fixed at %g s "
+                       "(the period of its discrete update; got %g)",
+                    c->m->model_identifier, c->m->integration_step_start, c->p[c->m->np]);
     if (c->m->noise_count > 0 && !valid_seed(c->p[c->m->noise_seed]))
         return fail(c, "fmi2ExitInitializationMode: '%s' must be an integer in [0, 2^53) "
                        "(got %.17g)",

@@ -47,7 +47,8 @@ typedef struct {
     NswFunction init;     /* (p) -> x0                (ODE and LINEAR kinds) */
     NswFunction project;  /* (x) -> x after each RK4 sub-step, optional */
     NswFunction matrices; /* (p) -> (A, B, C, D) dense, column major (LINEAR kind) */
-    NswFunction update;   /* (x, u, p, h) -> x at the end of the step (DISCRETE kind) */
+    NswFunction update;   /* (x, u, p, h) -> x at the end of the step (DISCRETE kind); for the
+                           * ODE kind, optional: after every sub-step of h (a discrete tick) */
     /* Seeded noise (ODE kind; -1 / 0 when none): after every fmi2DoStep(t, h) the wrapper
      * writes noise_count independent N(0, 1/h) draws (the mean over the step of white noise
      * of unit intensity) into the states [noise_first, noise_first + noise_count), draw j of

@@ -1,0 +1,337 @@
+"""The ``crazyflie`` plant: a Crazyflie 2.1 flying the stock firmware, as a ContinuousModel.
+
+Inside one FMU (docs/quadcopter.md, "The ``crazyflie`` plant: the stock firmware"):
+
+* the **base station's half** of the chain (:mod:`._cf_base_station`): the NI command
+  ``a_cmd`` → the cflib setpoint of the chosen ``setpoint_interface``;
+* the **firmware** at its own rates (:mod:`._cf_controller`, :mod:`._cf_firmware`): the
+  sensors' 2-pole low-pass filters at 1 kHz, ``controller_pid`` (attitude and rate PIDs at
+  500 Hz, velocity PIDs at 100 Hz), the legacy mixer, battery compensation and capping at
+  1 kHz, as a discrete update after every 1 ms integration sub-step (the stabilizer step
+  counted by a state modulo 10);
+* the **vehicle**: rigid body (as the ``quadcopter`` plant: ENU, quaternion, full inertia
+  tensor, linear rotor drag on the airspeed), the 8-bit motor PWM → motor voltage → the
+  firmware's cubic thrust fit → the rotor speed it needs, rotor-speed dynamics with thrust
+  from drone-models' RPM curve (thrust ≈ ∝ ω²), yaw torque ``thrust2torque · T``.
+
+The estimator is ideal: the controller reads the true attitude, position and velocity and
+the filtered noise-free gyroscope (the firmware's gyro bias calibration is assumed perfect).
+Ports are those of every built-in plant (``a_cmd.*``, ``yaw_cmd``, ``wind.*``,
+``motors_off``; ``pos``, ``vel``, ``q``, ``omega``, ``thrust.1..4``, ``imu.acc.*``,
+``imu.gyro.*``: here the firmware's filtered readings plus the IMU noise), and ``pwm.1..4``
+(the motor commands, 0..65535).  ``motors_off = 1`` stops the motors (PWM 0).
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+
+from ._cf_base_station import attitude_setpoint, firmware_setpoint, yaw_rate_command
+from ._cf_controller import CONTROLLER_MEMORY_NAMES, ControllerSymbols, controller_reset, controller_tick
+from ._cf_firmware import (
+    battery_compensation,
+    lpf2p_apply,
+    lpf2p_coefficients,
+    lpf2p_steady_state,
+    motor_thrust_from_voltage,
+    power_cap,
+    pwm_duty,
+)
+from ._cf_params import CRAZYFLIE_PARAMETER_NAMES, CrazyflieParams, crazyflie_parameter_table
+from ._imu import IMU_NOISE_STATE_NAMES, IMU_OUTPUT_NAMES, imu_output_variables, imu_state_variables
+from ._inner_loop import MOTOR_X_SIGN, MOTOR_Y_SIGN, MOTOR_YAW_SIGN
+from ._rotations import quat_derivative, quat_from_yaw, quat_normalise, quat_to_rotmat
+from ._spec import ContinuousModel, NoiseStates, Variable
+
+__all__ = ["CRAZYFLIE_INPUT_NAMES", "CRAZYFLIE_OUTPUT_NAMES", "CRAZYFLIE_STATE_NAMES",
+           "TICK", "crazyflie_model", "firmware_attitude", "rotor_speed_for_thrust"]
+
+TICK = 1e-3  # s: the firmware's main loop (RATE_MAIN_LOOP = 1 kHz): the FMU's integration step
+_VEC = ("x", "y", "z")
+_DEG = 180.0 / ca.pi
+CRAZYFLIE_INPUT_NAMES = ("a_cmd.x", "a_cmd.y", "a_cmd.z", "yaw_cmd", "wind.x", "wind.y", "wind.z",
+                         "motors_off")
+_BODY_NAMES = (*(f"pos.{c}" for c in _VEC), *(f"vel.{c}" for c in _VEC), "q.w", "q.x", "q.y", "q.z",
+               *(f"omega.{c}" for c in _VEC), *(f"rotor.{k}" for k in range(1, 5)))
+_FW_NAMES = ("fw.tick", *(f"fw.gyro_lpf.{c}.{k}" for c in _VEC for k in (1, 2)),
+             *(f"fw.acc_lpf.{c}.{k}" for c in _VEC for k in (1, 2)),
+             *(f"fw.gyro.{c}" for c in _VEC), *(f"fw.acc.{c}" for c in _VEC), *CONTROLLER_MEMORY_NAMES,
+             *(f"base.velocity.{c}" for c in _VEC), *(f"pwm.{k}" for k in range(1, 5)))
+CRAZYFLIE_STATE_NAMES = (*_BODY_NAMES, *_FW_NAMES, *IMU_NOISE_STATE_NAMES)
+_NB = len(_BODY_NAMES)
+_IX = {n: i for i, n in enumerate(CRAZYFLIE_STATE_NAMES)}
+_NX = len(CRAZYFLIE_STATE_NAMES)
+_NOISE0 = _IX[IMU_NOISE_STATE_NAMES[0]]
+CRAZYFLIE_OUTPUT_NAMES = (*_BODY_NAMES[:13], *(f"thrust.{k}" for k in range(1, 5)), *IMU_OUTPUT_NAMES,
+                          *(f"pwm.{k}" for k in range(1, 5)))
+
+
+def _sl(x: ca.SX, first: str, n: int) -> ca.SX:
+    k = _IX[first]
+    return x[k:k + n]
+
+
+def _params(p: ca.SX) -> dict[str, ca.SX]:
+    return {name: p[i] for i, name in enumerate(CRAZYFLIE_PARAMETER_NAMES)}
+
+
+def _vec(par: dict[str, ca.SX], name: str, comps: tuple[str, ...] = _VEC) -> ca.SX:
+    return ca.vertcat(*(par[f"{name}.{c}"] for c in comps))
+
+
+def _inertia(par: dict[str, ca.SX]) -> ca.SX:
+    xx, yy, zz = (par[f"inertia.{c}"] for c in ("xx", "yy", "zz"))
+    xy, xz, yz = (par[f"inertia_products.{c}"] for c in ("xy", "xz", "yz"))
+    return ca.vertcat(ca.horzcat(xx, xy, xz), ca.horzcat(xy, yy, yz), ca.horzcat(xz, yz, zz))
+
+
+def rotor_speed_for_thrust(thrust: ca.SX, c1: ca.SX, c2: ca.SX) -> ca.SX:
+    """The rotor speed [rpm] of thrust ``thrust`` [N] on the curve ``T = c1 w + c2 w²``
+    (its larger root; 0 for no thrust)."""
+    w = (-c1 + ca.sqrt(c1 * c1 + 4.0 * c2 * ca.fmax(thrust, 0.0))) / (2.0 * c2)
+    return ca.if_else(thrust > 0, w, 0.0)
+
+
+def _rotor_thrust(w: ca.SX, par: dict[str, ca.SX]) -> ca.SX:
+    return ca.fmax(par["rpm2thrust_1"] * w + par["rpm2thrust_2"] * w * w, 0.0)
+
+
+def _rotor_command(pwm: ca.SX, par: dict[str, ca.SX]) -> ca.SX:
+    """The rotor speed each PWM value drives to [rpm]: duty → motor voltage → the firmware's
+    thrust fit → the speed of that thrust on drone-models' curve."""
+    voltage = pwm_duty(pwm, par["motor_pwm_bits"]) * par["battery_voltage"]
+    thrust = ca.fmax(motor_thrust_from_voltage(_vec(par, "vmotor2thrust", ("0", "1", "2", "3")),
+                                               voltage), 0.0)
+    return rotor_speed_for_thrust(thrust, par["rpm2thrust_1"], par["rpm2thrust_2"])
+
+
+def _rotor_rate(w: ca.SX, w_cmd: ca.SX, par: dict[str, ca.SX]) -> ca.SX:
+    """drone-models' rotor dynamics: ``w' = k1 (w_c − w) + k2 (w_c² − w²)``, speed-up and
+    slow-down coefficients apart."""
+    up = par["rotor_up_1"] * (w_cmd - w) + par["rotor_up_2"] * (w_cmd * w_cmd - w * w)
+    down = par["rotor_down_1"] * (w_cmd - w) + par["rotor_down_2"] * (w_cmd * w_cmd - w * w)
+    return ca.if_else(w_cmd > w, up, down)
+
+
+def _wrench(thrust: ca.SX, par: dict[str, ca.SX]) -> tuple[ca.SX, ca.SX]:
+    """Collective thrust [N] and body torque (3,) [N.m] of the four motor thrusts."""
+    a = par["arm"] / ca.sqrt(2.0)
+    tau = ca.vertcat(sum(a * y * t for y, t in zip(MOTOR_Y_SIGN, ca.vertsplit(thrust))),
+                     sum(-a * x * t for x, t in zip(MOTOR_X_SIGN, ca.vertsplit(thrust))),
+                     sum(par["thrust2torque"] * c * t for c, t in zip(MOTOR_YAW_SIGN, ca.vertsplit(thrust))))
+    return ca.sum1(thrust), tau
+
+
+def _drag_acc(rot: ca.SX, vel: ca.SX, wind: ca.SX, par: dict[str, ca.SX]) -> ca.SX:
+    """Body-frame drag acceleration (3,) on the airspeed."""
+    drag = ca.vertcat(par["drag_xy"], par["drag_xy"], par["drag_z"])
+    return -drag * (rot.T @ (vel - wind))
+
+
+def _body_rhs(x: ca.SX, u: ca.SX, par: dict[str, ca.SX]) -> ca.SX:
+    vel, q, omega, w = x[3:6], x[6:10], x[10:13], x[13:17]
+    rot = quat_to_rotmat(quat_normalise(q))
+    thrust = _rotor_thrust(w, par)
+    f, tau = _wrench(thrust, par)
+    acc = rot @ (ca.vertcat(0.0, 0.0, f / par["mass"]) + _drag_acc(rot, vel, u[4:7], par)) \
+        - ca.vertcat(0.0, 0.0, par["gravity"])
+    inertia = _inertia(par)
+    omega_dot = ca.solve(inertia, tau - ca.cross(omega, inertia @ omega))
+    w_dot = _rotor_rate(w, _rotor_command(_sl(x, "pwm.1", 4), par), par)
+    return ca.vertcat(vel, acc, quat_derivative(q, omega), omega_dot, w_dot)
+
+
+def firmware_attitude(q: ca.SX) -> ca.SX:
+    """The estimator's attitude (kalman_core.c ``kalmanCoreExternalizeState``) [deg]:
+    (roll, pitch, yaw) ZYX Euler angles of the unit quaternion ``q`` (w, x, y, z), pitch
+    with the firmware's legacy sign (positive nose up)."""
+    w, a, b, c = q[0], q[1], q[2], q[3]
+    yaw = ca.atan2(2 * (a * b + w * c), w * w + a * a - b * b - c * c)
+    pitch = ca.asin(ca.fmin(ca.fmax(-2 * (a * c - w * b), -1.0), 1.0))
+    roll = ca.atan2(2 * (b * c + w * a), w * w - a * a - b * b + c * c)
+    return ca.vertcat(roll, -pitch, yaw) * _DEG
+
+
+def _specific_force(x: ca.SX, u: ca.SX, par: dict[str, ca.SX]) -> ca.SX:
+    """What the accelerometer senses (3,) [m/s2], body frame: thrust and drag over mass."""
+    rot = quat_to_rotmat(quat_normalise(x[6:10]))
+    f, _ = _wrench(_rotor_thrust(x[13:17], par), par)
+    return ca.vertcat(0.0, 0.0, f / par["mass"]) + _drag_acc(rot, x[3:6], u[4:7], par)
+
+
+def _filters(par: dict[str, ca.SX]) -> tuple[tuple[ca.SX, ...], tuple[ca.SX, ...]]:
+    return (lpf2p_coefficients(1000.0, par["gyro_lpf_cutoff"]),
+            lpf2p_coefficients(1000.0, par["acc_lpf_cutoff"]))
+
+
+def _sense(x: ca.SX, u: ca.SX, par: dict[str, ca.SX]) -> tuple[ca.SX, ca.SX]:
+    """sensors_bmi088_bmp3xx.c at one tick: ``(new filter states (12,): gyro then
+    accelerometer delays, new readings (6,): gyro [deg/s], specific force [m/s2])``, each
+    axis through its 2-pole low-pass (the firmware filters in deg/s and g; the filter is
+    linear, so filtering the SI specific force is the same)."""
+    g_coef, a_coef = _filters(par)
+    gyro = x[10:13] * _DEG
+    force = _specific_force(x, u, par)
+    g_out, a_out, g_delay, a_delay = [], [], [], []
+    for k, c in enumerate(_VEC):
+        y, d = lpf2p_apply(g_coef, _sl(x, f"fw.gyro_lpf.{c}.1", 2), gyro[k])
+        g_out.append(y)
+        g_delay.append(d)
+        y, d = lpf2p_apply(a_coef, _sl(x, f"fw.acc_lpf.{c}.1", 2), force[k])
+        a_out.append(y)
+        a_delay.append(d)
+    return ca.vertcat(*g_delay, *a_delay), ca.vertcat(*g_out, *a_out)
+
+
+def _tick(x: ca.SX, u: ca.SX, par: dict[str, ca.SX], c: ControllerSymbols) -> ca.SX:
+    """The firmware's stabilizer step at the present state (sensors, the base station's
+    setpoint, ``controllerPid``, mixer, battery compensation, cap): the new states after the
+    body's."""
+    step = x[_IX["fw.tick"]]
+    delays, readings = _sense(x, u, par)
+    att = firmware_attitude(quat_normalise(x[6:10]))
+    state = ca.vertcat(att, x[0:6])
+    yaw = att[2] / _DEG
+    yawrate = yaw_rate_command(yaw, u[3], par["base_yaw_gain"])
+    v_max = par["base_velocity_max"]
+    v_sp = ca.fmin(ca.fmax(_sl(x, "base.velocity.x", 3) + u[0:3] * TICK, -v_max), v_max)
+    roll, pitch, thrust = attitude_setpoint(u[0:3], yaw, mass=par["mass"], gravity=par["gravity"],
+                                            thrust_max=par["thrust_max"], tilt_max=par["base_tilt_max"])
+    sp = firmware_setpoint(velocity_interface=par["setpoint_interface"], roll=roll, pitch=pitch,
+                           yawrate=yawrate, thrust=thrust, velocity=v_sp)
+    memory = _sl(x, CONTROLLER_MEMORY_NAMES[0], len(CONTROLLER_MEMORY_NAMES))
+    memory, _, motors = controller_tick(memory, step, sp, state, readings[0:3], c)
+    coeffs = _vec(par, "vmotor2thrust", ("0", "1", "2", "3"))
+    ratios = ca.vertcat(*(battery_compensation(motors[k], par["battery_voltage"], coeffs,
+                                               par["thrust_max"], par["thrust_min"]) for k in range(4)))
+    pwm = (1.0 - u[7]) * power_cap(ratios)  # motors_off: the motors stop
+    return ca.vertcat(ca.fmod(step + 1.0, 10.0), delays, readings, memory, v_sp, pwm)
+
+
+def _imu_out(x: ca.SX, par: dict[str, ca.SX]) -> ca.SX:
+    """``imu.acc.*`` [m/s2], ``imu.gyro.*`` [rad/s]: the firmware's filtered readings of the
+    last tick, plus bias and the per-step noise (:mod:`._imu`)."""
+    noise = _sl(x, IMU_NOISE_STATE_NAMES[0], 6)
+    acc = _sl(x, "fw.acc.x", 3) + _vec(par, "imu_acc_bias") + par["imu_acc_noise_density"] * noise[0:3]
+    gyro = _sl(x, "fw.gyro.x", 3) / _DEG + _vec(par, "imu_gyro_bias") \
+        + par["imu_gyro_noise_density"] * noise[3:6]
+    return ca.vertcat(acc, gyro)
+
+
+def _initial_state(p: ca.SX) -> ca.SX:
+    """Hover at the initial position: rotors at the speed of m g / 4, the filters settled,
+    the controller reinitialised with the velocity-z integral at the hover thrust, then the
+    firmware's step 0 at that state (its PWM drives the first sub-step)."""
+    par = _params(p)
+    c = ControllerSymbols.of(par)
+    q0 = quat_from_yaw(par["init_yaw"])
+    hover = par["mass"] * par["gravity"] / 4.0
+    w0 = rotor_speed_for_thrust(hover, par["rpm2thrust_1"], par["rpm2thrust_2"])
+    body = ca.vertcat(_vec(par, "init_pos"), _vec(par, "init_vel"), q0, ca.SX.zeros(3), w0, w0, w0, w0)
+    g_coef, a_coef = _filters(par)
+    g_force = par["gravity"]
+    delays = ca.vertcat(*(lpf2p_steady_state(g_coef, 0.0) for _ in _VEC),
+                        lpf2p_steady_state(a_coef, 0.0), lpf2p_steady_state(a_coef, 0.0),
+                        lpf2p_steady_state(a_coef, g_force))
+    readings = ca.vertcat(0.0, 0.0, 0.0, 0.0, 0.0, g_force)
+    memory = controller_reset(ca.vertcat(firmware_attitude(q0), body[0:6]))
+    hover_cmd = hover / par["thrust_max"] * 65535.0
+    k = CONTROLLER_MEMORY_NAMES.index("fw.pid.vz.integ")
+    memory[k] = (hover_cmd - par["thrust_base"]) / (1000.0 * par["vz_ki"])
+    x = ca.vertcat(body, 0.0, delays, readings, memory, _vec(par, "init_vel"), ca.SX.zeros(4),
+                   ca.SX.zeros(_NX - _NOISE0))
+    u0 = ca.SX.zeros(len(CRAZYFLIE_INPUT_NAMES))
+    fw = _tick(x, u0, par, c)
+    # keep the settled sensors and the velocity setpoint; take the tick's memory and PWM
+    mem0, mem1 = _IX[CONTROLLER_MEMORY_NAMES[0]] - _NB, _IX["base.velocity.x"] - _NB
+    pwm0 = _IX["pwm.1"] - _NB
+    return ca.vertcat(body, fw[0], x[_NB + 1:_NB + mem0], fw[mem0:mem1], x[_NB + mem1:_NB + pwm0],
+                      fw[pwm0:pwm0 + 4], ca.SX.zeros(_NX - _NOISE0))
+
+
+def _functions(np_: int) -> tuple[ca.Function, ...]:
+    nu = len(CRAZYFLIE_INPUT_NAMES)
+    x, u, p, dt = ca.SX.sym("x", _NX), ca.SX.sym("u", nu), ca.SX.sym("p", np_), ca.SX.sym("dt")
+    par = _params(p)
+    xdot = ca.vertcat(_body_rhs(x, u, par), ca.SX.zeros(_NX - _NB))
+    ode = ca.Function("crazyflie_ode", [x, u, p], [xdot], ["x", "u", "p"], ["xdot"])
+    thrust = _rotor_thrust(x[13:17], par)
+    y = ca.vertcat(x[0:6], quat_normalise(x[6:10]), x[10:13], thrust, _imu_out(x, par),
+                   _sl(x, "pwm.1", 4))
+    output = ca.Function("crazyflie_output", [x, u, p], [y], ["x", "u", "p"], ["y"])
+    init = ca.Function("crazyflie_init", [p], [_initial_state(p)], ["p"], ["x0"])
+    xp = ca.vertcat(x[0:6], quat_normalise(x[6:10]), x[10:_NX])
+    project = ca.Function("crazyflie_project", [x], [xp], ["x"], ["x_projected"])
+    fw = _tick(x, u, par, ControllerSymbols.of(par))
+    x_next = ca.vertcat(x[0:_NB], fw, x[_NOISE0:_NX]) + 0.0 * dt
+    update = ca.Function("crazyflie_update", [x, u, p, dt], [x_next], ["x", "u", "p", "dt"], ["x_next"])
+    return ode, output, init, project, update
+
+
+_UNITS = {"pos": "m", "vel": "m/s", "q": "1", "omega": "rad/s", "rotor": "rpm"}
+
+
+def _state_variables(x0: list[float]) -> tuple[Variable, ...]:
+    out = []
+    for name, start in zip(CRAZYFLIE_STATE_NAMES, x0):
+        head = name.split(".")[0]
+        unit = _UNITS.get(head, "1")
+        out.append(Variable(name, unit, float(start), _STATE_DESCRIPTIONS.get(head, "firmware memory")))
+    return tuple(out)
+
+
+_STATE_DESCRIPTIONS = {"pos": "position, world frame ENU", "vel": "velocity, world frame ENU",
+                       "q": "attitude quaternion body to world", "omega": "body angular rate",
+                       "rotor": "rotor speed (1 front-right, 2 rear-right, 3 rear-left, 4 front-left)",
+                       "fw": "firmware memory (firmware units)",
+                       "base": "base station: velocity setpoint sent (world, m/s)",
+                       "pwm": "motor PWM command 0..65535 (held for the tick)",
+                       "imu": "IMU noise state (written by the FMU)"}
+
+
+def _output_variables() -> tuple[Variable, ...]:
+    vec = lambda n, unit, d: tuple(Variable(f"{n}.{c}", unit, 0.0, f"{d} ({c})") for c in _VEC)  # noqa: E731
+    return (*vec("pos", "m", "position, world frame ENU"), *vec("vel", "m/s", "velocity, world frame ENU"),
+            *(Variable(f"q.{c}", "1", 1.0 if c == "w" else 0.0, f"attitude quaternion body to world ({c})")
+              for c in "wxyz"),
+            *vec("omega", "rad/s", "body angular rate"),
+            *(Variable(f"thrust.{k}", "N", 0.0, f"thrust of motor {k} (1 front-right, 2 rear-right, "
+                       "3 rear-left, 4 front-left)") for k in range(1, 5)),
+            *imu_output_variables(),
+            *(Variable(f"pwm.{k}", "1", 0.0, f"PWM command of motor {k}, 0..65535") for k in range(1, 5)))
+
+
+def _input_variables() -> tuple[Variable, ...]:
+    acc = tuple(Variable(f"a_cmd.{c}", "m/s2", 0.0, f"NI command: desired acceleration, world ENU ({c}); "
+                         "the base station's half of the chain turns it into a cflib setpoint") for c in _VEC)
+    wind = tuple(Variable(f"wind.{c}", "m/s", 0.0, f"air velocity at the vehicle, world ENU ({c})")
+                 for c in _VEC)
+    return (*acc, Variable("yaw_cmd", "rad", 0.0, "commanded heading about world +Z (sent as a yaw rate)"),
+            *wind, Variable("motors_off", "1", 0.0, "0: motors run; 1: PWM 0 (an agent failure)"))
+
+
+def crazyflie_model(params: CrazyflieParams | None = None) -> ContinuousModel:
+    """The ``crazyflie`` plant (module docstring): the stock firmware's ``controller_pid``
+    flying a Crazyflie 2.1, fed by the base station's half of the command chain.
+
+    ``params`` gives the FMU parameters' start values (default :class:`CrazyflieParams`:
+    legacy propellers, the attitude interface).  The FMU's integration step must be
+    :data:`TICK` (1 ms, the firmware's loop); communication steps whole multiples of it.
+    """
+    params = CrazyflieParams() if params is None else params
+    parameters = tuple(Variable(name, unit, value, desc) for (name, _, _, unit, desc), value
+                       in zip(crazyflie_parameter_table(), params.values()))
+    ode, output, init, project, update = _functions(len(parameters))
+    x0 = ca.DM(init(params.values())).full().ravel().tolist()
+    states = (*_state_variables(x0[:_NOISE0]), *imu_state_variables())
+    noise = NoiseStates(first=_NOISE0, count=6, counter=_NX - 1,
+                        seed_parameter=CRAZYFLIE_PARAMETER_NAMES.index("imu_seed"))
+    return ContinuousModel(
+        name="crazyflie",
+        description="Crazyflie 2.1 flying the stock firmware's controller_pid (attitude/rate PIDs "
+                    "500 Hz, velocity PIDs 100 Hz, legacy mixer, battery-compensated thrust map), "
+                    "rotor-speed dynamics, fed by the base station's cflib setpoint from a_cmd",
+        states=states, inputs=_input_variables(), outputs=_output_variables(), parameters=parameters,
+        ode=ode, output=output, init=init, project=project, update=update,
+        extra={"tick": f"{TICK}", "firmware": "bitcraze/crazyflie-firmware 2a18fc29 (controller_pid)"},
+        noise=noise)
