@@ -31,7 +31,7 @@ from ._cf_controller import ControllerSymbols as CrazyflieControllerSymbols
 from ._cf_firmware import PidGains, legacy_mixer, lpf2p_apply, lpf2p_coefficients, pid_update, power_cap
 from ._cf_params import CrazyflieParams, CrazyflieParamsError, PropellerSet, SetpointInterface
 from ._controller import controller_model
-from ._crazyflie import CRAZYFLIE_STATE_NAMES, crazyflie_model, firmware_attitude
+from ._crazyflie import CRAZYFLIE_STATE_NAMES, FirmwareFunctions, crazyflie_model, firmware_attitude, firmware_functions
 from ._decentral_stability import (
     decentralised_loop_matrix,
     decentralised_spectral_radius,
@@ -120,10 +120,10 @@ __all__ = [
     "RISE_TIME_90_Z", "design_inner_loop_gains", "inner_loop_figures", "inner_loop_polynomials", "quadcopter_model",
     # crazyflie plant: the stock firmware (cflib setpoint -> controller_pid -> mixer)
     "CONTROLLER_MEMORY_NAMES", "CRAZYFLIE_STATE_NAMES", "CrazyflieControllerSymbols", "CrazyflieParams",
-    "CrazyflieParamsError", "PidGains", "PropellerSet", "SETPOINT_NAMES", "STATE_NAMES", "SetpointInterface",
-    "attitude_setpoint", "controller_reset", "controller_tick", "crazyflie_model", "firmware_attitude",
-    "firmware_setpoint", "hover_acceleration", "legacy_mixer", "lpf2p_apply", "lpf2p_coefficients",
-    "pid_update", "power_cap",
+    "CrazyflieParamsError", "FirmwareFunctions", "PidGains", "PropellerSet", "SETPOINT_NAMES",
+    "STATE_NAMES", "SetpointInterface", "attitude_setpoint", "controller_reset", "controller_tick",
+    "crazyflie_model", "firmware_attitude", "firmware_functions", "firmware_setpoint",
+    "hover_acceleration", "legacy_mixer", "lpf2p_apply", "lpf2p_coefficients", "pid_update", "power_cap",
     # FMU-ready models
     "ContinuousModel", "DiscreteModel", "LinearModel", "NoiseStates", "Variable",
     "controller_model", "double_integrator_model", "imu_kalman_model", "IMU_KALMAN_INPUTS",

@@ -139,9 +139,11 @@ def controller_reset(state: ca.SX) -> ca.SX:
 
 
 def controller_tick(memory: ca.SX, step: ca.SX, setpoint: ca.SX, state: ca.SX, gyro: ca.SX,
-                    c: ControllerSymbols) -> tuple[ca.SX, ca.SX, ca.SX]:
+                    c: ControllerSymbols) -> tuple[ca.SX, ca.SX, ca.SX, ca.SX]:
     """One ``controllerPid`` call and ``powerDistributionLegacy``: ``(new memory, control
-    (4,) = (thrust, roll, pitch, yaw), motor commands (4,))``.
+    (4,) = (thrust, roll, pitch, yaw), motor commands (4,), PID outputs (6,))``, the last the
+    attitude PIDs' rate setpoints [deg/s] and the rate PIDs' outputs before the int16
+    saturation (roll, pitch, yaw each; the values of an attitude tick).
 
     Args:
         memory: (:data:`CONTROLLER_MEMORY_NAMES`,) the controller's memory.
@@ -194,4 +196,4 @@ def controller_tick(memory: ca.SX, step: ca.SX, setpoint: ca.SX, state: ca.SX, g
     control = ca.if_else(off, ca.SX.zeros(4) if isinstance(thrust, ca.SX) else ca.MX.zeros(4),
                          ca.vertcat(thrust, *out))
     motors = legacy_mixer(control[0], control[1], control[2], control[3])
-    return new_memory, control, motors
+    return new_memory, control, motors, ca.vertcat(rate_r, rate_p, rate_y, o_r, o_p, o_y)

@@ -24,6 +24,8 @@ Ports are those of every built-in plant (``a_cmd.*``, ``yaw_cmd``, ``wind.*``,
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import casadi as ca
 
 from ._cf_base_station import attitude_setpoint, firmware_setpoint, yaw_rate_command
@@ -43,8 +45,8 @@ from ._inner_loop import MOTOR_X_SIGN, MOTOR_Y_SIGN, MOTOR_YAW_SIGN
 from ._rotations import quat_derivative, quat_from_yaw, quat_normalise, quat_to_rotmat
 from ._spec import ContinuousModel, NoiseStates, Variable
 
-__all__ = ["CRAZYFLIE_INPUT_NAMES", "CRAZYFLIE_OUTPUT_NAMES", "CRAZYFLIE_STATE_NAMES",
-           "TICK", "crazyflie_model", "firmware_attitude", "rotor_speed_for_thrust"]
+__all__ = ["CRAZYFLIE_INPUT_NAMES", "CRAZYFLIE_OUTPUT_NAMES", "CRAZYFLIE_STATE_NAMES", "FirmwareFunctions",
+           "TICK", "crazyflie_model", "firmware_attitude", "firmware_functions", "rotor_speed_for_thrust"]
 
 TICK = 1e-3  # s: the firmware's main loop (RATE_MAIN_LOOP = 1 kHz): the FMU's integration step
 _VEC = ("x", "y", "z")
@@ -183,14 +185,11 @@ def _sense(x: ca.SX, u: ca.SX, par: dict[str, ca.SX]) -> tuple[ca.SX, ca.SX]:
     return ca.vertcat(*g_delay, *a_delay), ca.vertcat(*g_out, *a_out)
 
 
-def _tick(x: ca.SX, u: ca.SX, par: dict[str, ca.SX], c: ControllerSymbols) -> ca.SX:
-    """The firmware's stabilizer step at the present state (sensors, the base station's
-    setpoint, ``controllerPid``, mixer, battery compensation, cap): the new states after the
-    body's."""
-    step = x[_IX["fw.tick"]]
+def _controller_inputs(x: ca.SX, u: ca.SX, par: dict[str, ca.SX]) -> tuple[ca.SX, ...]:
+    """At the present state: ``(step, new filter delays (12,), new readings (6,), new velocity
+    setpoint (3,), firmware setpoint (7,), firmware state (9,))`` of this tick."""
     delays, readings = _sense(x, u, par)
     att = firmware_attitude(quat_normalise(x[6:10]))
-    state = ca.vertcat(att, x[0:6])
     yaw = att[2] / _DEG
     yawrate = yaw_rate_command(yaw, u[3], par["base_yaw_gain"])
     v_max = par["base_velocity_max"]
@@ -199,13 +198,63 @@ def _tick(x: ca.SX, u: ca.SX, par: dict[str, ca.SX], c: ControllerSymbols) -> ca
                                             thrust_max=par["thrust_max"], tilt_max=par["base_tilt_max"])
     sp = firmware_setpoint(velocity_interface=par["setpoint_interface"], roll=roll, pitch=pitch,
                            yawrate=yawrate, thrust=thrust, velocity=v_sp)
-    memory = _sl(x, CONTROLLER_MEMORY_NAMES[0], len(CONTROLLER_MEMORY_NAMES))
-    memory, _, motors = controller_tick(memory, step, sp, state, readings[0:3], c)
+    return x[_IX["fw.tick"]], delays, readings, v_sp, sp, ca.vertcat(att, x[0:6])
+
+
+def _motor_pwm(motors: ca.SX, par: dict[str, ca.SX]) -> ca.SX:
+    """stabilizer.c ``controlMotors`` after the mixer: battery compensation, then the cap."""
     coeffs = _vec(par, "vmotor2thrust", ("0", "1", "2", "3"))
-    ratios = ca.vertcat(*(battery_compensation(motors[k], par["battery_voltage"], coeffs,
-                                               par["thrust_max"], par["thrust_min"]) for k in range(4)))
-    pwm = (1.0 - u[7]) * power_cap(ratios)  # motors_off: the motors stop
+    return power_cap(ca.vertcat(*(battery_compensation(motors[k], par["battery_voltage"], coeffs,
+                                                       par["thrust_max"], par["thrust_min"])
+                                  for k in range(4))))
+
+
+def _tick(x: ca.SX, u: ca.SX, par: dict[str, ca.SX], c: ControllerSymbols) -> ca.SX:
+    """The firmware's stabilizer step at the present state (sensors, the base station's
+    setpoint, ``controllerPid``, mixer, battery compensation, cap): the new states after the
+    body's."""
+    step, delays, readings, v_sp, sp, state = _controller_inputs(x, u, par)
+    memory = _sl(x, CONTROLLER_MEMORY_NAMES[0], len(CONTROLLER_MEMORY_NAMES))
+    memory, _, motors, _ = controller_tick(memory, step, sp, state, readings[0:3], c)
+    pwm = (1.0 - u[7]) * _motor_pwm(motors, par)  # motors_off: the motors stop
     return ca.vertcat(ca.fmod(step + 1.0, 10.0), delays, readings, memory, v_sp, pwm)
+
+
+@dataclass(frozen=True, slots=True)
+class FirmwareFunctions:
+    """CasADi functions of the crazyflie plant's firmware part (``p`` the plant's parameter
+    vector, :data:`CRAZYFLIE_PARAMETER_NAMES` order):
+
+    * ``controller``: ``(memory, step, setpoint, state, gyro, p) -> (memory, control, motors,
+      pid_outputs)``, one ``controllerPid`` call and the legacy mixer (:func:`controller_tick`);
+    * ``inputs``: ``(x, u, p) -> (step, setpoint, state, gyro)``: what the FMU's tick feeds
+      the controller at plant state ``x`` and inputs ``u`` (the base station's setpoint, the
+      ideal estimator's state, the filtered gyro);
+    * ``pwm``: ``(motors, p) -> pwm``: battery compensation and cap (motors.c, stabilizer.c).
+    """
+
+    controller: ca.Function
+    inputs: ca.Function
+    pwm: ca.Function
+
+
+def firmware_functions() -> FirmwareFunctions:
+    """The :class:`FirmwareFunctions` of the crazyflie plant."""
+    p = ca.SX.sym("p", len(CRAZYFLIE_PARAMETER_NAMES))
+    par = _params(p)
+    mem = ca.SX.sym("memory", len(CONTROLLER_MEMORY_NAMES))
+    step, sp, st, gyro = ca.SX.sym("step"), ca.SX.sym("setpoint", 7), ca.SX.sym("state", 9), ca.SX.sym("gyro", 3)
+    new, control, motors, pid = controller_tick(mem, step, sp, st, gyro, ControllerSymbols.of(par))
+    controller = ca.Function("controller_tick", [mem, step, sp, st, gyro, p], [new, control, motors, pid],
+                             ["memory", "step", "setpoint", "state", "gyro", "p"],
+                             ["memory_next", "control", "motors", "pid_outputs"])
+    x, u = ca.SX.sym("x", _NX), ca.SX.sym("u", len(CRAZYFLIE_INPUT_NAMES))
+    step_x, _, readings, _, sp_x, st_x = _controller_inputs(x, u, par)
+    inputs = ca.Function("controller_inputs", [x, u, p], [step_x, sp_x, st_x, readings[0:3]],
+                         ["x", "u", "p"], ["step", "setpoint", "state", "gyro"])
+    m = ca.SX.sym("motors", 4)
+    pwm = ca.Function("motor_pwm", [m, p], [_motor_pwm(m, par)], ["motors", "p"], ["pwm"])
+    return FirmwareFunctions(controller=controller, inputs=inputs, pwm=pwm)
 
 
 def _imu_out(x: ca.SX, par: dict[str, ca.SX]) -> ca.SX:
