@@ -28,10 +28,28 @@ from ._certificate import AgentLoopCheck, Certificate, GroupStability, ModeStabi
 from ._cf_base_station import attitude_setpoint, firmware_setpoint, hover_acceleration
 from ._cf_controller import CONTROLLER_MEMORY_NAMES, SETPOINT_NAMES, STATE_NAMES, controller_reset, controller_tick
 from ._cf_controller import ControllerSymbols as CrazyflieControllerSymbols
-from ._cf_firmware import PidGains, legacy_mixer, lpf2p_apply, lpf2p_coefficients, pid_update, power_cap
+from ._cf_firmware import (
+    PidGains,
+    battery_compensation,
+    legacy_mixer,
+    lpf2p_apply,
+    lpf2p_coefficients,
+    motor_thrust_from_voltage,
+    pid_update,
+    power_cap,
+    pwm_duty,
+    saturate_int16,
+)
 from ._cf_params import CrazyflieParams, CrazyflieParamsError, PropellerSet, SetpointInterface
 from ._controller import controller_model
-from ._crazyflie import CRAZYFLIE_STATE_NAMES, FirmwareFunctions, crazyflie_model, firmware_attitude, firmware_functions
+from ._crazyflie import (
+    CRAZYFLIE_STATE_NAMES,
+    FirmwareFunctions,
+    crazyflie_model,
+    firmware_attitude,
+    firmware_functions,
+    rotor_speed_for_thrust,
+)
 from ._decentral_stability import (
     decentralised_loop_matrix,
     decentralised_spectral_radius,
@@ -124,6 +142,7 @@ __all__ = [
     "STATE_NAMES", "SetpointInterface", "attitude_setpoint", "controller_reset", "controller_tick",
     "crazyflie_model", "firmware_attitude", "firmware_functions", "firmware_setpoint",
     "hover_acceleration", "legacy_mixer", "lpf2p_apply", "lpf2p_coefficients", "pid_update", "power_cap",
+    "battery_compensation", "motor_thrust_from_voltage", "pwm_duty", "rotor_speed_for_thrust", "saturate_int16",
     # FMU-ready models
     "ContinuousModel", "DiscreteModel", "LinearModel", "NoiseStates", "Variable",
     "controller_model", "double_integrator_model", "imu_kalman_model", "IMU_KALMAN_INPUTS",

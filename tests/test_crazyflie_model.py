@@ -21,6 +21,7 @@ from niswarm.models import (
     PropellerSet,
     SetpointInterface,
     attitude_setpoint,
+    battery_compensation,
     crazyflie_model,
     firmware_attitude,
     firmware_functions,
@@ -29,16 +30,13 @@ from niswarm.models import (
     legacy_mixer,
     lpf2p_apply,
     lpf2p_coefficients,
+    motor_thrust_from_voltage,
     pid_update,
     power_cap,
-)
-from niswarm.models._cf_firmware import (
-    battery_compensation,
-    motor_thrust_from_voltage,
     pwm_duty,
+    rotor_speed_for_thrust,
     saturate_int16,
 )
-from niswarm.models._crazyflie import rotor_speed_for_thrust
 
 
 def _f(x: object) -> float:
