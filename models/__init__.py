@@ -25,6 +25,13 @@ from ._base_station import (
     base_station_model,
 )
 from ._certificate import AgentLoopCheck, Certificate, GroupStability, ModeStability, SampledDataCheck, certificate
+from ._cf_agent import (
+    CrazyflieAgentAxes,
+    DiscreteAgent,
+    crazyflie_agent,
+    crazyflie_linearisation,
+    discrete_agent_spectral_radius,
+)
 from ._cf_base_station import attitude_setpoint, firmware_setpoint, hover_acceleration
 from ._cf_controller import CONTROLLER_MEMORY_NAMES, SETPOINT_NAMES, STATE_NAMES, controller_reset, controller_tick
 from ._cf_controller import ControllerSymbols as CrazyflieControllerSymbols
@@ -48,6 +55,7 @@ from ._crazyflie import (
     crazyflie_model,
     firmware_attitude,
     firmware_functions,
+    crazyflie_step_function,
     rotor_speed_for_thrust,
 )
 from ._decentral_stability import (
@@ -143,6 +151,8 @@ __all__ = [
     "crazyflie_model", "firmware_attitude", "firmware_functions", "firmware_setpoint",
     "hover_acceleration", "legacy_mixer", "lpf2p_apply", "lpf2p_coefficients", "pid_update", "power_cap",
     "battery_compensation", "motor_thrust_from_voltage", "pwm_duty", "rotor_speed_for_thrust", "saturate_int16",
+    "CrazyflieAgentAxes", "DiscreteAgent", "crazyflie_agent", "crazyflie_linearisation",
+    "discrete_agent_spectral_radius", "crazyflie_step_function",
     # FMU-ready models
     "ContinuousModel", "DiscreteModel", "LinearModel", "NoiseStates", "Variable",
     "controller_model", "double_integrator_model", "imu_kalman_model", "IMU_KALMAN_INPUTS",

@@ -70,7 +70,9 @@ _IDX = {n: i for i, n in enumerate(CONTROLLER_MEMORY_NAMES)}
 @dataclass(frozen=True, slots=True)
 class ControllerSymbols:
     """The controller's constants (CasADi scalars): the PIDs and the velocity limits;
-    ``velocity_interface`` is 1 for velocity setpoints, 0 for attitude setpoints."""
+    ``velocity_interface`` is 1 for velocity setpoints, 0 for attitude setpoints;
+    ``quantise`` False replaces the float → integer truncations by identities (a
+    linearisation's model of them)."""
 
     pids: dict[str, PidGains]
     thrust_base: ca.SX
@@ -78,9 +80,10 @@ class ControllerSymbols:
     r_limit: ca.SX
     p_limit: ca.SX
     velocity_interface: ca.SX
+    quantise: bool = True
 
     @staticmethod
-    def of(par: dict[str, ca.SX]) -> ControllerSymbols:
+    def of(par: dict[str, ca.SX], *, quantise: bool = True) -> ControllerSymbols:
         """From the plant's parameters by name (:mod:`._cf_params` field names)."""
         dt_att = 1.0 / ATTITUDE_RATE
         dt_pos = 1.0 / POSITION_RATE
@@ -95,7 +98,7 @@ class ControllerSymbols:
         return ControllerSymbols(pids=pids, thrust_base=par["thrust_base"],
                                  thrust_min=par["thrust_min_cmd"], r_limit=par["r_limit"],
                                  p_limit=par["p_limit"],
-                                 velocity_interface=par["setpoint_interface"])
+                                 velocity_interface=par["setpoint_interface"], quantise=quantise)
 
 
 def _slot(mem: ca.SX, loop: str, n: int) -> ca.SX:
@@ -186,7 +189,8 @@ def controller_tick(memory: ca.SX, step: ca.SX, setpoint: ca.SX, state: ca.SX, g
                "yaw_rate": n_yr}
     for loop in _ATT_LOOPS:
         mem[loop] = ca.if_else(att_tick, new_att[loop], mem[loop])
-    ctrl = (saturate_int16(o_r), saturate_int16(o_p), -saturate_int16(o_y))
+    q = c.quantise
+    ctrl = (saturate_int16(o_r, quantise=q), saturate_int16(o_p, quantise=q), -saturate_int16(o_y, quantise=q))
     out = [ca.if_else(att_tick, new, held) for new, held in zip(ctrl, out)]
     new_memory = ca.vertcat(*(mem[loop] for loop in (*_ATT_LOOPS, *_VEL_LOOPS)),
                             des_roll, des_pitch, des_yaw, thrust, *out)
@@ -195,5 +199,5 @@ def controller_tick(memory: ca.SX, step: ca.SX, setpoint: ca.SX, state: ca.SX, g
     new_memory = ca.if_else(off, controller_reset(state), new_memory)
     control = ca.if_else(off, ca.SX.zeros(4) if isinstance(thrust, ca.SX) else ca.MX.zeros(4),
                          ca.vertcat(thrust, *out))
-    motors = legacy_mixer(control[0], control[1], control[2], control[3])
+    motors = legacy_mixer(control[0], control[1], control[2], control[3], quantise=q)
     return new_memory, control, motors, ca.vertcat(rate_r, rate_p, rate_y, o_r, o_p, o_y)

@@ -44,15 +44,16 @@ INT16_LIMIT = 32767.0  # attitude_pid_controller.c saturateSignedInt16: ±INT16_
 Sym = ca.SX | ca.MX | ca.DM
 
 
-def trunc(x: Sym) -> Sym:
-    """C's float → integer conversion: toward zero."""
-    return ca.if_else(x >= 0, ca.floor(x), ca.ceil(x))
+def trunc(x: Sym, *, quantise: bool = True) -> Sym:
+    """C's float → integer conversion: toward zero (``quantise`` False: ``x`` itself, the
+    quantiser's unit-gain linear model, e.g. for a linearisation)."""
+    return ca.if_else(x >= 0, ca.floor(x), ca.ceil(x)) if quantise else x
 
 
-def saturate_int16(x: Sym) -> Sym:
+def saturate_int16(x: Sym, *, quantise: bool = True) -> Sym:
     """``saturateSignedInt16`` (attitude_pid_controller.c): clamp to ±32767, then truncate."""
     return ca.if_else(x > INT16_LIMIT, INT16_LIMIT,
-                      ca.if_else(x < -INT16_LIMIT, -INT16_LIMIT, trunc(x)))
+                      ca.if_else(x < -INT16_LIMIT, -INT16_LIMIT, trunc(x, quantise=quantise)))
 
 
 def _clamp(x: Sym, lo: Sym, hi: Sym) -> Sym:
@@ -160,17 +161,20 @@ def pid_update(g: PidGains, memory: Sym, desired: Sym, measured: Sym, *,
 
 # ----------------------------------------- power_distribution_quadrotor.c, motors.c
 
-def legacy_mixer(thrust: Sym, roll: Sym, pitch: Sym, yaw: Sym) -> Sym:
+def legacy_mixer(thrust: Sym, roll: Sym, pitch: Sym, yaw: Sym, *, quantise: bool = True) -> Sym:
     """``powerDistributionLegacy``: the four motor commands (4,) (M1 front-right, M2
     rear-right, M3 rear-left, M4 front-left) as the integers the firmware stores.
 
     ``roll``, ``pitch``, ``yaw`` are the controller's int16 outputs; ``r = roll / 2`` and
     ``p = pitch / 2`` truncated to int16, each motor ``thrust ∓ r ± p ± yaw`` truncated to
-    int32.
+    int32 (``quantise`` False: without the truncations).
     """
-    r, p = trunc(roll / 2.0), trunc(pitch / 2.0)
-    return ca.vertcat(trunc(thrust - r + p + yaw), trunc(thrust - r - p - yaw),
-                      trunc(thrust + r - p + yaw), trunc(thrust + r + p - yaw))
+    def t(x: Sym) -> Sym:
+        return trunc(x, quantise=quantise)
+
+    r, p = t(roll / 2.0), t(pitch / 2.0)
+    return ca.vertcat(t(thrust - r + p + yaw), t(thrust - r - p - yaw), t(thrust + r - p + yaw),
+                      t(thrust + r + p - yaw))
 
 
 def motor_thrust_from_voltage(coefficients: Sym, voltage: Sym) -> Sym:
@@ -185,7 +189,7 @@ def _cbrt(x: Sym) -> Sym:
 
 
 def battery_compensation(command: Sym, supply_voltage: Sym, coefficients: Sym,
-                         thrust_max: Sym, thrust_min: Sym) -> Sym:
+                         thrust_max: Sym, thrust_min: Sym, *, quantise: bool = True) -> Sym:
     """``motorsCompensateBatteryVoltage`` (motors.c, CONFIG_ENABLE_THRUST_BAT_COMPENSATED):
     the PWM ratio (0..65535 scale, truncated to int32 as ``batteryCompensation`` in
     stabilizer.c stores it) that makes one motor produce ``command / 65535 * thrust_max`` [N]
@@ -199,7 +203,7 @@ def battery_compensation(command: Sym, supply_voltage: Sym, coefficients: Sym,
     s = r - p * p
     qrp = ca.sqrt(q * q + s * s * s)
     voltage = _cbrt(q + qrp) + _cbrt(q - qrp) + p
-    ratio = trunc(UINT16_MAX * voltage / supply_voltage)
+    ratio = trunc(UINT16_MAX * voltage / supply_voltage, quantise=quantise)
     return ca.if_else(thrust < thrust_min, 0.0, ratio)
 
 
@@ -213,9 +217,11 @@ def power_cap(commands: Sym) -> Sym:
     return ca.fmax(commands - reduction, 0.0)
 
 
-def pwm_duty(pwm: Sym, bits: Sym) -> Sym:
+def pwm_duty(pwm: Sym, bits: Sym, *, quantise: bool = True) -> Sym:
     """The duty cycle [0, 1) of a brushed motor's timer for the 16-bit ratio ``pwm``
     (motors.c ``motorsConv16ToBits``: the ratio shifted to ``bits`` bits, the timer's
-    period 2^bits counts; motors.h MOTORS_PWM_BITS = 8)."""
-    scale = 2.0 ** (16.0 - bits)
-    return ca.floor(pwm / scale) / (2.0 ** bits)
+    period 2^bits counts; motors.h MOTORS_PWM_BITS = 8); ``quantise`` False: ``pwm / 65535``,
+    the ratio battery compensation assumes."""
+    if not quantise:
+        return pwm / UINT16_MAX
+    return ca.floor(pwm / 2.0 ** (16.0 - bits)) / (2.0 ** bits)

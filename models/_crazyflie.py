@@ -46,7 +46,8 @@ from ._rotations import quat_derivative, quat_from_yaw, quat_normalise, quat_to_
 from ._spec import ContinuousModel, NoiseStates, Variable
 
 __all__ = ["CRAZYFLIE_INPUT_NAMES", "CRAZYFLIE_OUTPUT_NAMES", "CRAZYFLIE_STATE_NAMES", "FirmwareFunctions",
-           "TICK", "crazyflie_model", "firmware_attitude", "firmware_functions", "rotor_speed_for_thrust"]
+           "TICK", "crazyflie_model", "crazyflie_step_function", "firmware_attitude", "firmware_functions",
+           "rotor_speed_for_thrust"]
 
 TICK = 1e-3  # s: the firmware's main loop (RATE_MAIN_LOOP = 1 kHz): the FMU's integration step
 _VEC = ("x", "y", "z")
@@ -98,21 +99,22 @@ def _rotor_thrust(w: ca.SX, par: dict[str, ca.SX]) -> ca.SX:
     return ca.fmax(par["rpm2thrust_1"] * w + par["rpm2thrust_2"] * w * w, 0.0)
 
 
-def _rotor_command(pwm: ca.SX, par: dict[str, ca.SX]) -> ca.SX:
+def _rotor_command(pwm: ca.SX, par: dict[str, ca.SX], quantise: bool) -> ca.SX:
     """The rotor speed each PWM value drives to [rpm]: duty → motor voltage → the firmware's
     thrust fit → the speed of that thrust on drone-models' curve."""
-    voltage = pwm_duty(pwm, par["motor_pwm_bits"]) * par["battery_voltage"]
+    voltage = pwm_duty(pwm, par["motor_pwm_bits"], quantise=quantise) * par["battery_voltage"]
     thrust = ca.fmax(motor_thrust_from_voltage(_vec(par, "vmotor2thrust", ("0", "1", "2", "3")),
                                                voltage), 0.0)
     return rotor_speed_for_thrust(thrust, par["rpm2thrust_1"], par["rpm2thrust_2"])
 
 
-def _rotor_rate(w: ca.SX, w_cmd: ca.SX, par: dict[str, ca.SX]) -> ca.SX:
+def _rotor_rate(w: ca.SX, w_cmd: ca.SX, par: dict[str, ca.SX], symmetric: bool = False) -> ca.SX:
     """drone-models' rotor dynamics: ``w' = k1 (w_c − w) + k2 (w_c² − w²)``, speed-up and
-    slow-down coefficients apart."""
+    slow-down coefficients apart (``symmetric``: their mean, the slope a linearisation about
+    ``w = w_c`` sees from both sides)."""
     up = par["rotor_up_1"] * (w_cmd - w) + par["rotor_up_2"] * (w_cmd * w_cmd - w * w)
     down = par["rotor_down_1"] * (w_cmd - w) + par["rotor_down_2"] * (w_cmd * w_cmd - w * w)
-    return ca.if_else(w_cmd > w, up, down)
+    return 0.5 * (up + down) if symmetric else ca.if_else(w_cmd > w, up, down)
 
 
 def _wrench(thrust: ca.SX, par: dict[str, ca.SX]) -> tuple[ca.SX, ca.SX]:
@@ -130,7 +132,7 @@ def _drag_acc(rot: ca.SX, vel: ca.SX, wind: ca.SX, par: dict[str, ca.SX]) -> ca.
     return -drag * (rot.T @ (vel - wind))
 
 
-def _body_rhs(x: ca.SX, u: ca.SX, par: dict[str, ca.SX]) -> ca.SX:
+def _body_rhs(x: ca.SX, u: ca.SX, par: dict[str, ca.SX], quantise: bool = True) -> ca.SX:
     vel, q, omega, w = x[3:6], x[6:10], x[10:13], x[13:17]
     rot = quat_to_rotmat(quat_normalise(q))
     thrust = _rotor_thrust(w, par)
@@ -139,7 +141,7 @@ def _body_rhs(x: ca.SX, u: ca.SX, par: dict[str, ca.SX]) -> ca.SX:
         - ca.vertcat(0.0, 0.0, par["gravity"])
     inertia = _inertia(par)
     omega_dot = ca.solve(inertia, tau - ca.cross(omega, inertia @ omega))
-    w_dot = _rotor_rate(w, _rotor_command(_sl(x, "pwm.1", 4), par), par)
+    w_dot = _rotor_rate(w, _rotor_command(_sl(x, "pwm.1", 4), par, quantise), par, symmetric=not quantise)
     return ca.vertcat(vel, acc, quat_derivative(q, omega), omega_dot, w_dot)
 
 
@@ -185,7 +187,7 @@ def _sense(x: ca.SX, u: ca.SX, par: dict[str, ca.SX]) -> tuple[ca.SX, ca.SX]:
     return ca.vertcat(*g_delay, *a_delay), ca.vertcat(*g_out, *a_out)
 
 
-def _controller_inputs(x: ca.SX, u: ca.SX, par: dict[str, ca.SX]) -> tuple[ca.SX, ...]:
+def _controller_inputs(x: ca.SX, u: ca.SX, par: dict[str, ca.SX], quantise: bool = True) -> tuple[ca.SX, ...]:
     """At the present state: ``(step, new filter delays (12,), new readings (6,), new velocity
     setpoint (3,), firmware setpoint (7,), firmware state (9,))`` of this tick."""
     delays, readings = _sense(x, u, par)
@@ -195,28 +197,29 @@ def _controller_inputs(x: ca.SX, u: ca.SX, par: dict[str, ca.SX]) -> tuple[ca.SX
     v_max = par["base_velocity_max"]
     v_sp = ca.fmin(ca.fmax(_sl(x, "base.velocity.x", 3) + u[0:3] * TICK, -v_max), v_max)
     roll, pitch, thrust = attitude_setpoint(u[0:3], yaw, mass=par["mass"], gravity=par["gravity"],
-                                            thrust_max=par["thrust_max"], tilt_max=par["base_tilt_max"])
+                                            thrust_max=par["thrust_max"], tilt_max=par["base_tilt_max"],
+                                            quantise=quantise)
     sp = firmware_setpoint(velocity_interface=par["setpoint_interface"], roll=roll, pitch=pitch,
                            yawrate=yawrate, thrust=thrust, velocity=v_sp)
     return x[_IX["fw.tick"]], delays, readings, v_sp, sp, ca.vertcat(att, x[0:6])
 
 
-def _motor_pwm(motors: ca.SX, par: dict[str, ca.SX]) -> ca.SX:
+def _motor_pwm(motors: ca.SX, par: dict[str, ca.SX], quantise: bool = True) -> ca.SX:
     """stabilizer.c ``controlMotors`` after the mixer: battery compensation, then the cap."""
     coeffs = _vec(par, "vmotor2thrust", ("0", "1", "2", "3"))
     return power_cap(ca.vertcat(*(battery_compensation(motors[k], par["battery_voltage"], coeffs,
-                                                       par["thrust_max"], par["thrust_min"])
-                                  for k in range(4))))
+                                                       par["thrust_max"], par["thrust_min"],
+                                                       quantise=quantise) for k in range(4))))
 
 
 def _tick(x: ca.SX, u: ca.SX, par: dict[str, ca.SX], c: ControllerSymbols) -> ca.SX:
     """The firmware's stabilizer step at the present state (sensors, the base station's
     setpoint, ``controllerPid``, mixer, battery compensation, cap): the new states after the
     body's."""
-    step, delays, readings, v_sp, sp, state = _controller_inputs(x, u, par)
+    step, delays, readings, v_sp, sp, state = _controller_inputs(x, u, par, c.quantise)
     memory = _sl(x, CONTROLLER_MEMORY_NAMES[0], len(CONTROLLER_MEMORY_NAMES))
     memory, _, motors, _ = controller_tick(memory, step, sp, state, readings[0:3], c)
-    pwm = (1.0 - u[7]) * _motor_pwm(motors, par)  # motors_off: the motors stop
+    pwm = (1.0 - u[7]) * _motor_pwm(motors, par, c.quantise)  # motors_off: the motors stop
     return ca.vertcat(ca.fmod(step + 1.0, 10.0), delays, readings, memory, v_sp, pwm)
 
 
@@ -267,12 +270,12 @@ def _imu_out(x: ca.SX, par: dict[str, ca.SX]) -> ca.SX:
     return ca.vertcat(acc, gyro)
 
 
-def _initial_state(p: ca.SX) -> ca.SX:
+def _initial_state(p: ca.SX, quantise: bool = True) -> ca.SX:
     """Hover at the initial position: rotors at the speed of m g / 4, the filters settled,
     the controller reinitialised with the velocity-z integral at the hover thrust, then the
     firmware's step 0 at that state (its PWM drives the first sub-step)."""
     par = _params(p)
-    c = ControllerSymbols.of(par)
+    c = ControllerSymbols.of(par, quantise=quantise)
     q0 = quat_from_yaw(par["init_yaw"])
     hover = par["mass"] * par["gravity"] / 4.0
     w0 = rotor_speed_for_thrust(hover, par["rpm2thrust_1"], par["rpm2thrust_2"])
@@ -315,6 +318,37 @@ def _functions(np_: int) -> tuple[ca.Function, ...]:
     x_next = ca.vertcat(x[0:_NB], fw, x[_NOISE0:_NX]) + 0.0 * dt
     update = ca.Function("crazyflie_update", [x, u, p, dt], [x_next], ["x", "u", "p", "dt"], ["x_next"])
     return ode, output, init, project, update
+
+
+def crazyflie_step_function(*, substeps: int, quantise: bool = True) -> tuple[ca.Function, ca.Function]:
+    """``(step, init)``: ``step(x, u, p) -> x`` over ``substeps`` ticks exactly as the FMU
+    advances (RK4 sub-step of :data:`TICK`, projection, the firmware's tick) and ``init(p) ->
+    x0``; ``quantise`` False gives the model a linearisation needs: every float → integer
+    conversion and the PWM timer's resolution replaced by identities (a quantiser's derivative
+    is 0), and the rotors' speed-up and slow-down rates by their mean (their law has a kink at
+    the equilibrium, ``w = w_c``)."""
+    nu = len(CRAZYFLIE_INPUT_NAMES)
+    x, u, p = ca.SX.sym("x", _NX), ca.SX.sym("u", nu), ca.SX.sym("p", len(CRAZYFLIE_PARAMETER_NAMES))
+    par = _params(p)
+
+    def f(z: ca.SX) -> ca.SX:
+        return ca.vertcat(_body_rhs(z, u, par, quantise), ca.SX.zeros(_NX - _NB))
+
+    k1 = f(x)
+    k2 = f(x + 0.5 * TICK * k1)
+    k3 = f(x + 0.5 * TICK * k2)
+    k4 = f(x + TICK * k3)
+    z = x + TICK / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    z = ca.vertcat(z[0:6], quat_normalise(z[6:10]), z[10:_NX])
+    z = ca.vertcat(z[0:_NB], _tick(z, u, par, ControllerSymbols.of(par, quantise=quantise)), z[_NOISE0:_NX])
+    sub = ca.Function("crazyflie_substep", [x, u, p], [z])
+    xm, um, pm = ca.MX.sym("x", _NX), ca.MX.sym("u", nu), ca.MX.sym("p", len(CRAZYFLIE_PARAMETER_NAMES))
+    out = xm
+    for _ in range(substeps):
+        out = sub(out, um, pm)
+    step = ca.Function("crazyflie_step", [xm, um, pm], [out], ["x", "u", "p"], ["x_next"])
+    init = ca.Function("crazyflie_init", [p], [_initial_state(p, quantise)], ["p"], ["x0"])
+    return step, init
 
 
 _UNITS = {"pos": "m", "vel": "m/s", "q": "1", "omega": "rad/s", "rotor": "rpm"}

@@ -1,0 +1,90 @@
+"""The crazyflie plant's agent model: its exact linearised step map against finite
+differences and closed forms, and the discrete spectral radius against the certificate's."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from niswarm.models import (
+    CRAZYFLIE_STATE_NAMES,
+    CrazyflieParams,
+    DiscreteAgent,
+    LTIError,
+    SetpointInterface,
+    TransferFunction,
+    crazyflie_agent,
+    crazyflie_linearisation,
+    crazyflie_step_function,
+    delayed_spectral_radius,
+    discrete_agent_spectral_radius,
+    discretise_zoh,
+    realise,
+)
+
+N = TransferFunction((-1.0, -1.0), (1.0, 10.0))  # the paper's N(s)
+
+
+@pytest.mark.parametrize("interface", list(SetpointInterface))
+def test_linearisation_matches_central_differences(interface: SetpointInterface) -> None:
+    params = CrazyflieParams(setpoint_interface=float(interface))
+    x0, A, B = crazyflie_linearisation(params)
+    step, _ = crazyflie_step_function(substeps=10, quantise=False)
+    p = np.array(params.values())
+    u0 = np.zeros(8)
+
+    def f(x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        return np.array(step(x, u, p)).ravel()
+
+    assert np.max(np.abs(f(x0, u0) - x0) / np.maximum(np.abs(x0), 1.0)) < 1e-12  # an equilibrium
+    for name in ("pos.x", "vel.x", "q.y", "omega.y", "rotor.1", "fw.pid.pitch_rate.integ", "pwm.2",
+                 "fw.gyro.y", "base.velocity.x"):
+        k = CRAZYFLIE_STATE_NAMES.index(name)
+        h = 1e-6 * max(abs(x0[k]), 1.0)
+        dx = np.zeros_like(x0)
+        dx[k] = h
+        fd = (f(x0 + dx, u0) - f(x0 - dx, u0)) / (2 * h)
+        assert np.max(np.abs(fd - A[:, k])) <= 1e-6 * max(np.max(np.abs(A[:, k])), 1.0), name
+    for j in (0, 2, 3):  # a_cmd.x, a_cmd.z, yaw_cmd
+        du = np.zeros(8)
+        du[j] = 1e-6
+        fd = (f(x0, du) - f(x0, -du)) / 2e-6
+        assert np.max(np.abs(fd - B[:, j])) <= 1e-6 * max(np.max(np.abs(B[:, j])), 1.0), j
+
+
+def test_attitude_agent_has_the_position_integrator_and_the_drag_pole() -> None:
+    params = CrazyflieParams()
+    agents = crazyflie_agent(params)
+    for agent, drag in ((agents.horizontal, params.drag_xy), (agents.vertical, params.drag_z)):
+        eig = np.linalg.eigvals(agent.Phi)
+        assert np.sum(np.abs(eig - 1.0) < 1e-9) == 1  # p' = v
+        assert np.min(np.abs(eig - math.exp(-drag * 0.01))) < 1e-9  # v' = ... - drag v
+        assert np.max(np.abs(eig)) <= 1.0 + 1e-12
+        response = agent.dc_rate(300)  # 3 s of a unit command: p -> (t - tau)/drag, slower than t^2/2
+        assert 0.0 < response[100] < 0.5 and np.all(np.diff(response[1:]) > 0)
+
+
+def test_velocity_agent_integrates_twice() -> None:
+    agents = crazyflie_agent(CrazyflieParams(setpoint_interface=float(SetpointInterface.VELOCITY)))
+    for agent in (agents.horizontal, agents.vertical):
+        eig = np.linalg.eigvals(agent.Phi)
+        assert np.sum(np.abs(eig - 1.0) < 1e-9) == 2  # v_sp = integral of u, p' = v
+
+
+def test_discrete_spectral_radius_equals_the_certificates_for_a_double_integrator() -> None:
+    plant = realise(TransferFunction((1.0,), (1.0, 0.0, 0.0)))
+    Phi, Gam = discretise_zoh(plant, 0.01)
+    agent = DiscreteAgent(np.asarray(Phi), np.asarray(Gam), np.asarray(plant.C), 0.01)
+    lam = np.array([0.2, 1.0, 3.4])
+    for delay in (0, 2):
+        ours = discrete_agent_spectral_radius(agent, N, sigma=20.0, eigenvalues=lam, delay_steps=delay)
+        theirs = delayed_spectral_radius(N, sigma=20.0, eigenvalues=lam, step=0.01, delay_steps=delay,
+                                         agent=TransferFunction((1.0,), (1.0, 0.0, 0.0)))
+        assert ours == pytest.approx(theirs, rel=1e-12)
+
+
+def test_step_must_be_whole_loop_periods() -> None:
+    with pytest.raises(LTIError, match="whole multiple of 0.01 s"):
+        crazyflie_linearisation(step=0.005)
