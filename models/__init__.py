@@ -53,9 +53,9 @@ from ._crazyflie import (
     CRAZYFLIE_STATE_NAMES,
     FirmwareFunctions,
     crazyflie_model,
+    crazyflie_step_function,
     firmware_attitude,
     firmware_functions,
-    crazyflie_step_function,
     rotor_speed_for_thrust,
 )
 from ._decentral_stability import (
