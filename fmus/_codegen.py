@@ -117,6 +117,16 @@ def check_model(model: AnyModel) -> None:
                              f"(got {v.start})")
 
 
+def _check_tick(model: AnyModel, integration_step: float) -> None:
+    """A model whose discrete update is a clock tick (``extra["tick"]`` [s]) runs it once per
+    integration sub-step: the integration step must be that tick."""
+    tick = getattr(model, "extra", {}).get("tick")
+    if isinstance(model, ContinuousModel) and model.update is not None and tick is not None \
+            and abs(integration_step - float(tick)) > 1e-12 * float(tick):
+        raise ValueError(f"model {model.name!r} needs integration_step = {float(tick):g} s (its discrete "
+                         f"update is a {1.0 / float(tick):g} Hz tick; got {integration_step:g} s)")
+
+
 def _finite(v: float) -> bool:
     return v == v and v not in (float("inf"), float("-inf"))
 
@@ -324,6 +334,7 @@ def generate_sources(model: AnyModel, *, integration_step: float,
     """Every C source of the FMU of ``model`` (wrapper, CasADi code, model table),
     generated with ``options``."""
     check_model(model)
+    _check_tick(model, integration_step)
     ident = model.name
     funs = _casadi_functions(model, options)
     c_text, h_text = _casadi_code(ident, funs, options)

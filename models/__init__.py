@@ -58,6 +58,7 @@ from ._crazyflie import (
     firmware_functions,
     rotor_speed_for_thrust,
 )
+from ._crazyflie import TICK as CRAZYFLIE_TICK
 from ._decentral_stability import (
     decentralised_loop_matrix,
     decentralised_spectral_radius,
@@ -145,7 +146,8 @@ __all__ = [
     "QuadcopterParams", "QuadcopterParamsError", "RISE_TIME_90", "RISE_TIME_90_YAW",
     "RISE_TIME_90_Z", "design_inner_loop_gains", "inner_loop_figures", "inner_loop_polynomials", "quadcopter_model",
     # crazyflie plant: the stock firmware (cflib setpoint -> controller_pid -> mixer)
-    "CONTROLLER_MEMORY_NAMES", "CRAZYFLIE_STATE_NAMES", "CrazyflieControllerSymbols", "CrazyflieParams",
+    "CONTROLLER_MEMORY_NAMES", "CRAZYFLIE_STATE_NAMES", "CRAZYFLIE_TICK", "CrazyflieControllerSymbols",
+    "CrazyflieParams",
     "CrazyflieParamsError", "FirmwareFunctions", "PidGains", "PropellerSet", "SETPOINT_NAMES",
     "STATE_NAMES", "SetpointInterface", "attitude_setpoint", "controller_reset", "controller_tick",
     "crazyflie_model", "firmware_attitude", "firmware_functions", "firmware_setpoint",

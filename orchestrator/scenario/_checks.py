@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from niswarm.models import PlantKind, plant_spec
+from niswarm.models import CRAZYFLIE_TICK, CrazyflieParams, CrazyflieParamsError, PlantKind, plant_spec
 
 from ._failure_checks import failure_problems
 from ._format import (
@@ -306,6 +306,32 @@ def _plant_parameters(sc: Scenario) -> Found:
                 yield f"agents[{k}].plant.parameters", f"{agent.plant.model.value} has no parameter {name!r}"
 
 
+def _crazyflie(sc: Scenario) -> Found:
+    """A ``crazyflie`` plant: valid parameter values, the firmware's 1 ms tick as the
+    integration step, communication steps of whole ticks."""
+    plants = [("plant", sc.plant)] + [(f"agents[{k}].plant", a.plant) for k, a in enumerate(sc.agents)
+                                      if a.plant is not None]
+    used = False
+    for where, plant in plants:
+        if plant.fmu is not None or plant.model is not PlantKind.CRAZYFLIE:
+            continue
+        used = True
+        known = plant_spec(plant.model).parameter_names
+        try:
+            CrazyflieParams().with_overrides(**{k: v for k, v in plant.parameters.items() if k in known})
+        except CrazyflieParamsError as exc:
+            yield f"{where}.parameters", str(exc)
+    sim = sc.simulation
+    if used and abs(sim.integration_step - CRAZYFLIE_TICK) > 1e-12:
+        yield ("simulation.integration_step",
+               f"must be {CRAZYFLIE_TICK:g} s with the 'crazyflie' plant (its firmware ticks at 1 kHz, "
+               f"once per integration step; got {sim.integration_step:g} s)")
+    elif used and whole_steps(sim.communication_step, CRAZYFLIE_TICK) is None:
+        yield ("simulation.communication_step",
+               f"must be a whole number of {CRAZYFLIE_TICK:g} s firmware ticks with the 'crazyflie' plant "
+               f"(got {sim.communication_step:g} s)")
+
+
 def _record_grid(sc: Scenario) -> Found:
     """record_every must divide the step count and every event step (metrics split there)."""
     every, sim = sc.outputs.record_every, sc.simulation
@@ -494,6 +520,7 @@ _CHECKS: tuple[tuple[Callable[[Scenario], Found], frozenset[str]], ...] = (
     (_time_grid, frozenset({"simulation", "targets", "groups"})),
     (_controller_form, frozenset({"controller"})),
     (_plant_parameters, frozenset({"plant", "agents"})),
+    (_crazyflie, frozenset({"plant", "agents", "simulation"})),
     (_record_grid, frozenset({"simulation", "outputs", "targets", "groups"})),
     (_radio, frozenset({"radio"})),
     (_communication_mode, frozenset({"communication", "radio", "measurement"})),

@@ -1,0 +1,61 @@
+"""The crazyflie plant in scenarios: validation of its parameters and timing, a short run
+through today's master, and the FMU build refusing another integration step."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from niswarm.fmus import build_fmu
+from niswarm.models import crazyflie_model
+from niswarm.orchestrator import loads_scenario, run_scenario, validate_file
+
+ROOT = Path(__file__).resolve().parents[1]
+EXP1_CF = ROOT / "scenarios" / "exp1_crazyflie.toml"
+
+
+def _variant(tmp_path: Path, *changes: tuple[str, str]) -> Path:
+    text = EXP1_CF.read_text()
+    for old, new in changes:
+        assert old in text, f"test setup: {old!r} not in exp1_crazyflie.toml"
+        text = text.replace(old, new, 1)
+    path = tmp_path / "variant.toml"
+    path.write_text(text)
+    return path
+
+
+def test_shipped_crazyflie_scenario_is_valid() -> None:
+    assert validate_file(EXP1_CF) == []
+
+
+def test_bad_interface_and_integration_step_are_reported_with_their_fields(tmp_path: Path) -> None:
+    path = _variant(tmp_path, ("setpoint_interface = 0.0 }", "setpoint_interface = 3.0 }"),
+                    ("integration_step = 0.001 ", "integration_step = 0.002 "))
+    problems = {(p.path, p.message.split(" (")[0]) for p in validate_file(path)}
+    assert ("plant.parameters", "'setpoint_interface' must be one of 0") in problems
+    assert any(p == "simulation.integration_step" and m.startswith("must be 0.001 s with the 'crazyflie' plant")
+               for p, m in problems)
+
+
+def test_communication_step_must_be_whole_ticks(tmp_path: Path) -> None:
+    path = _variant(tmp_path, ("communication_step = 0.01 ", "communication_step = 0.0125 "),
+                    ("duration = 40.0", "duration = 40.0"))
+    assert any(p.path == "simulation.communication_step" and "whole number of 0.001 s firmware ticks" in p.message
+               for p in validate_file(path))
+
+
+def test_build_refuses_another_integration_step(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="needs integration_step = 0.001 s"):
+        build_fmu(crazyflie_model(), tmp_path, integration_step=0.002)
+
+
+def test_short_run_through_the_master_holds_the_formation() -> None:
+    text = EXP1_CF.read_text().replace("duration = 40.0", "duration = 3.0")
+    result = run_scenario(loads_scenario(text, base_dir=ROOT / "scenarios"))
+    assert result.completed, result.status
+    rec = result.recording
+    e = np.linalg.norm(np.asarray(rec.e), axis=2)
+    assert np.all(np.isfinite(e)) and e[-1].max() < e[0].max()  # converging from the start offsets
+    assert np.asarray(rec.thrust).shape[-1] == 4  # the plant reports its motor thrusts
