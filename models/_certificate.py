@@ -23,7 +23,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ._agent_loop import agent_mode_matrix
 from ._assumptions import AssumptionReport, check_assumptions
+from ._cf_agent import DiscreteAgent, discrete_agent_spectral_radius
 from ._formation import FormationCheck, SingularLaplacianError, check_formation_weights
 from ._graph import Topology, diagonal_blocks, laplacians
 from ._ni import NIReport, check_sni
@@ -97,7 +99,10 @@ class AgentLoopCheck:
     ``groups`` hold the continuous roots per mode, each mode's ``spectral_radius`` at
     ``sampled.step`` without latency; ``delayed_spectral_radius`` is the largest over the
     modes with the link latency ``delay_steps``; ``max_stable_delay`` the largest stable
-    latency [steps] (None: stable up to 100 steps).
+    latency [steps] (None: stable up to 100 steps).  For a :class:`DiscreteAgent` (a model
+    sampled at the communication step, e.g. :func:`crazyflie_agent`) the roots are the
+    sampled loop's eigenvalues z mapped to ``log(z) / step`` and ``sampled.max_stable_step``
+    is None (the model exists at its own step only).
     """
 
     label: str
@@ -237,14 +242,15 @@ class Certificate:
 
 def certificate(*, controller: TransferFunction | StateSpace, sigma: float,
                 topology: Topology, step: float,
-                agents: Sequence[tuple[str, TransferFunction | StateSpace]] = (),
+                agents: Sequence[tuple[str, TransferFunction | StateSpace | DiscreteAgent]] = (),
                 delay_steps: int = 0) -> Certificate:
     """Check Theorem 2's conditions and compute the closed-loop figures.
 
     ``sigma`` > 0 is the control gain, ``step`` [s] the communication step.  ``agents``:
     ``(label, P(s))`` agent models checked besides the double integrator (continuous roots,
     sampled loop, largest stable step and the loop with ``delay_steps`` of latency), e.g.
-    ``quadcopter_agent(params).items()``; their stability is part of ``ok``.  Modes are
+    ``quadcopter_agent(params).items()`` (or :class:`DiscreteAgent` models sampled at
+    ``step``, ``crazyflie_agent(params, step=step).items()``); their stability is part of ``ok``.  Modes are
     taken per group from the eigenvalues of ``L_ii`` (block triangular ``L_f``); when
     the groups form a cycle (Assumption 2 fails) the eigenvalues of the whole ``L_f``
     are used instead (group ``"<network>"``).  The largest stable step comes from
@@ -281,9 +287,42 @@ def certificate(*, controller: TransferFunction | StateSpace, sigma: float,
                        notes=tuple(notes), agents=checks)
 
 
-def _agent_check(label: str, agent: TransferFunction | StateSpace, ss: StateSpace,
+def _discrete_agent_check(label: str, agent: DiscreteAgent, ss: StateSpace, sigma: float, step: float,
+                          eig_sets: list[tuple[str, NDArray[Any]]], all_eigs: NDArray[Any],
+                          delay: int) -> AgentLoopCheck:
+    if abs(agent.step - step) > 1e-12 * step:
+        raise CertificateError(f"agent model {label!r} is sampled at {agent.step:g} s, not at the "
+                               f"communication step {step:g} s")
+    zoh = discretise_zoh(ss, step)
+    stand_in = StateSpace(np.zeros((agent.n_states, agent.n_states)), agent.Gamma, agent.C, np.zeros((1, 1)))
+    groups = []
+    for name, eigs in eig_sets:
+        modes = []
+        for lam in eigs:
+            value = complex(lam) if np.imag(lam) != 0 else float(np.real(lam))
+            z = np.linalg.eigvals(agent_mode_matrix(stand_in, ss, sigma=sigma, eigenvalue=value, step=step,
+                                                    agent_zoh=(agent.Phi, agent.Gamma), controller_zoh=zoh))
+            roots = np.array([np.log(complex(v)) / step if v != 0 else complex(-np.inf) for v in z])
+            slowest = _slowest(roots)
+            rho = float(np.max(np.abs(z)))
+            modes.append(ModeStability(value, tuple(complex(r) for r in sorted(roots, key=_root_key)),
+                                       slowest, bool(rho < 1.0), rho))
+        groups.append(GroupStability(name, tuple(modes)))
+    radius = max(m.spectral_radius for g in groups for m in g.modes)
+
+    def rho_at(d: int) -> float:
+        return discrete_agent_spectral_radius(agent, ss, sigma=sigma, eigenvalues=all_eigs, delay_steps=d)
+
+    max_delay = next((d - 1 for d in range(101) if rho_at(d) >= 1.0), None)
+    return AgentLoopCheck(label, tuple(groups), SampledDataCheck(float(step), radius, None), int(delay),
+                          rho_at(delay), max_delay)
+
+
+def _agent_check(label: str, agent: TransferFunction | StateSpace | DiscreteAgent, ss: StateSpace,
                  sigma: float, step: float, eig_sets: list[tuple[str, NDArray[Any]]],
                  all_eigs: NDArray[Any], delay: int) -> AgentLoopCheck:
+    if isinstance(agent, DiscreteAgent):
+        return _discrete_agent_check(label, agent, ss, sigma, step, eig_sets, all_eigs, delay)
     groups = []
     for name, eigs in eig_sets:
         modes = []

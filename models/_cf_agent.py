@@ -20,6 +20,7 @@ place of the zero-order hold of a continuous agent).
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -118,8 +119,19 @@ def _connected(A: NDArray[np.float64], b: NDArray[np.float64], c: NDArray[np.flo
 def crazyflie_agent(params: CrazyflieParams | None = None, *, step: float = 0.01) -> CrazyflieAgentAxes:
     """The crazyflie plant's per-axis agents about hover for its ``setpoint_interface``
     (module docstring): the structurally controllable and observable states of the exact
-    linearised step map (:func:`crazyflie_linearisation`)."""
-    p = CrazyflieParams() if params is None else params
+    linearised step map (:func:`crazyflie_linearisation`).  Cached per (params, step); the
+    matrices are read-only."""
+    return _agent(CrazyflieParams() if params is None else params, float(step))
+
+
+def _frozen(a: NDArray[np.float64]) -> NDArray[np.float64]:
+    a = np.array(a, dtype=float)
+    a.flags.writeable = False
+    return a
+
+
+@functools.lru_cache(maxsize=32)
+def _agent(p: CrazyflieParams, step: float) -> CrazyflieAgentAxes:
     _, A, B = crazyflie_linearisation(p, step=step)
     axes = {}
     for axis, inp, out in (("horizontal", "a_cmd.x", "pos.x"), ("vertical", "a_cmd.z", "pos.z")):
@@ -127,7 +139,8 @@ def crazyflie_agent(params: CrazyflieParams | None = None, *, step: float = 0.01
         c = np.zeros(len(CRAZYFLIE_STATE_NAMES))
         c[CRAZYFLIE_STATE_NAMES.index(out)] = 1.0
         keep = _connected(A, b, c)
-        axes[axis] = DiscreteAgent(A[np.ix_(keep, keep)], b[keep, None], c[None, keep], float(step))
+        axes[axis] = DiscreteAgent(_frozen(A[np.ix_(keep, keep)]), _frozen(b[keep, None]), _frozen(c[None, keep]),
+                                   float(step))
     return CrazyflieAgentAxes(**axes)
 
 

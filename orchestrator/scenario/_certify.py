@@ -8,11 +8,16 @@ import numpy as np
 
 from niswarm.models import (
     Certificate,
+    CrazyflieParams,
+    CrazyflieParamsError,
+    DiscreteAgent,
+    LTIError,
     PlantKind,
     QuadcopterParams,
     QuadcopterParamsError,
     StateSpace,
     certificate,
+    crazyflie_agent,
     decentralised_spectral_radius,
     laplacians,
     quadcopter_agent,
@@ -82,32 +87,36 @@ def _link_latency_note(scenario: Scenario) -> str | None:
 _NOT_IN_LINEAR_MODEL = ("init_", "imu_")
 
 
-def agent_models(scenario: Scenario) -> tuple[tuple[str, StateSpace], ...]:
-    """Linear agent models of the scenario's built-in quadcopter plants, per axis.
+def agent_models(scenario: Scenario) -> tuple[tuple[str, StateSpace | DiscreteAgent], ...]:
+    """Linear agent models of the scenario's built-in quadcopter and crazyflie plants, per axis.
 
     One ``("quadcopter horizontal", P_xy)``, ``("quadcopter vertical", P_z)`` pair per
     distinct parameter set (labelled with the agents that fly it when there are several);
-    double integrators, third-party plant FMUs and parameter sets that
-    :class:`QuadcopterParams` rejects (no hover, unstable gains) add none (the certificate's
-    own loop is the double integrator's).
+    for the crazyflie plant ``("crazyflie horizontal", ...)`` pairs of :class:`DiscreteAgent`
+    models (its firmware loops linearised at the communication step, which must be a whole
+    number of 10 ms).  Double integrators, third-party plant FMUs and parameter sets the
+    parameter records reject add none (the certificate's own loop is the double integrator's).
     """
-    groups: dict[tuple[tuple[str, float], ...], list[str]] = {}
+    groups: dict[tuple[PlantKind, tuple[tuple[str, float], ...]], list[str]] = {}
     for agent in ordered_agents(scenario):
         plant: Plant = agent.plant if agent.plant is not None else scenario.plant
-        if plant.model is PlantKind.QUADCOPTER and plant.fmu is None:
+        if plant.model in (PlantKind.QUADCOPTER, PlantKind.CRAZYFLIE) and plant.fmu is None:
             # initial state and IMU noise do not enter the linear model about hover
             key = tuple(sorted((k, v) for k, v in plant.parameters.items()
                                if not k.startswith(_NOT_IN_LINEAR_MODEL)))
-            groups.setdefault(key, []).append(agent.name)
-    out: list[tuple[str, StateSpace]] = []
-    for key, names in groups.items():
-        suffix = "" if len(groups) == 1 else f" ({', '.join(names)})"
+            groups.setdefault((plant.model, key), []).append(agent.name)
+    out: list[tuple[str, StateSpace | DiscreteAgent]] = []
+    for (kind, key), names in groups.items():
+        suffix = "" if sum(1 for k, _ in groups if k is kind) == 1 else f" ({', '.join(names)})"
         try:
-            params = QuadcopterParams().with_overrides(**dict(key))
-        except QuadcopterParamsError:  # not a flyable vehicle (the FMU takes it): no model
-            continue
-        axes = quadcopter_agent(params)
-        out += [(f"quadcopter {axis}{suffix}", model) for axis, model in axes.items()]
+            if kind is PlantKind.QUADCOPTER:
+                axes = quadcopter_agent(QuadcopterParams().with_overrides(**dict(key))).items()
+            else:
+                axes = crazyflie_agent(CrazyflieParams().with_overrides(**dict(key)),
+                                       step=scenario.simulation.communication_step).items()
+        except (QuadcopterParamsError, CrazyflieParamsError, LTIError):
+            continue  # not a flyable vehicle or not a 10 ms grid (the FMU takes it): no model
+        out += [(f"{kind.value} {axis}{suffix}", model) for axis, model in axes]
     return tuple(out)
 
 

@@ -12,10 +12,12 @@ import numpy as np
 
 from niswarm.models import (
     Assumption,
+    DiscreteAgent,
     LTIError,
     NICondition,
     check_assumptions,
     check_sni,
+    discrete_agent_spectral_radius,
     laplacians,
     largest_stable_step,
     sampled_spectral_radius,
@@ -130,11 +132,16 @@ def _agent_problems(sc: Scenario, n: Any, eigenvalues: np.ndarray) -> list[tuple
     h, sigma = sc.simulation.communication_step, sc.controller.sigma
     out = []
     for label, agent in agent_models(sc):
-        radius = sampled_spectral_radius(n, sigma=sigma, eigenvalues=eigenvalues, step=h,
-                                         agent=agent)
+        if isinstance(agent, DiscreteAgent):  # sampled at this step: no other step to suggest
+            radius = discrete_agent_spectral_radius(agent, n, sigma=sigma, eigenvalues=eigenvalues)
+            largest = None
+        else:
+            radius = sampled_spectral_radius(n, sigma=sigma, eigenvalues=eigenvalues, step=h,
+                                             agent=agent)
         if np.isfinite(radius) and radius < 1.0:
             continue
-        largest = largest_stable_step(n, sigma=sigma, eigenvalues=eigenvalues, agent=agent)
+        if not isinstance(agent, DiscreteAgent):
+            largest = largest_stable_step(n, sigma=sigma, eigenvalues=eigenvalues, agent=agent)
         bound = ("" if largest is None else
                  f"; the largest stable communication_step is {largest:.6g} s")
         out.append(("simulation.communication_step",
