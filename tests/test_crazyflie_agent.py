@@ -13,8 +13,12 @@ from niswarm.models import (
     CrazyflieParams,
     DiscreteAgent,
     LTIError,
+    Pin,
     SetpointInterface,
+    Topology,
     TransferFunction,
+    UndirectedEdge,
+    certificate,
     crazyflie_agent,
     crazyflie_linearisation,
     crazyflie_step_function,
@@ -88,3 +92,20 @@ def test_discrete_spectral_radius_equals_the_certificates_for_a_double_integrato
 def test_step_must_be_whole_loop_periods() -> None:
     with pytest.raises(LTIError, match="whole multiple of 0.01 s"):
         crazyflie_linearisation(step=0.005)
+
+
+def test_certificate_takes_a_discrete_agent_like_its_continuous_original() -> None:
+    topo = Topology(agents=("a", "b", "c"), groups=(("a", "b", "c"),), group_names=("G",), targets=("T",),
+                    undirected=(UndirectedEdge("a", "b", 1.0), UndirectedEdge("b", "c", 1.0)), directed=(),
+                    pins=(Pin("T", "a", 1.0),))
+    plant = TransferFunction((1.0,), (1.0, 0.5, 0.0))  # p/u = 1 / (s (s + 0.5))
+    ss = realise(plant)
+    Phi, Gam = discretise_zoh(ss, 0.05)
+    discrete = DiscreteAgent(np.asarray(Phi), np.asarray(Gam), np.asarray(ss.C), 0.05)
+    kw = {"controller": N, "sigma": 20.0, "topology": topo, "step": 0.05, "delay_steps": 1}
+    cont = certificate(agents=[("p", plant)], **kw).agents[0]
+    disc = certificate(agents=[("p", discrete)], **kw).agents[0]
+    assert disc.sampled.spectral_radius == pytest.approx(cont.sampled.spectral_radius, rel=1e-10)
+    assert disc.delayed_spectral_radius == pytest.approx(cont.delayed_spectral_radius, rel=1e-10)
+    assert disc.max_stable_delay == cont.max_stable_delay and disc.stable == cont.stable
+    assert disc.sampled.max_stable_step is None  # a sampled model exists at its own step only
