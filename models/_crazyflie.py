@@ -315,6 +315,7 @@ def _functions(np_: int) -> tuple[ca.Function, ...]:
     xp = ca.vertcat(x[0:6], quat_normalise(x[6:10]), x[10:_NX])
     project = ca.Function("crazyflie_project", [x], [xp], ["x"], ["x_projected"])
     fw = _tick(x, u, par, ControllerSymbols.of(par))
+    # dt, the sub-step, is the tick period TICK here: the FMU fixes its integration step at it
     x_next = ca.vertcat(x[0:_NB], fw, x[_NOISE0:_NX]) + 0.0 * dt
     update = ca.Function("crazyflie_update", [x, u, p, dt], [x_next], ["x", "u", "p", "dt"], ["x_next"])
     return ode, output, init, project, update
@@ -405,7 +406,7 @@ def crazyflie_model(params: CrazyflieParams | None = None) -> ContinuousModel:
     parameters = tuple(Variable(name, unit, value, desc) for (name, _, _, unit, desc), value
                        in zip(crazyflie_parameter_table(), params.values()))
     ode, output, init, project, update = _functions(len(parameters))
-    x0 = ca.DM(init(params.values())).full().ravel().tolist()
+    x0 = [v + 0.0 for v in ca.DM(init(params.values())).full().ravel().tolist()]  # no -0.0 starts
     states = (*_state_variables(x0[:_NOISE0]), *imu_state_variables())
     noise = NoiseStates(first=_NOISE0, count=6, counter=_NX - 1,
                         seed_parameter=CRAZYFLIE_PARAMETER_NAMES.index("imu_seed"))
