@@ -171,7 +171,7 @@ def test_unknown_plant_lists_the_choices(capsys) -> None:
         main(["run", "x.toml", "--plant", "helicopter"])
     err = capsys.readouterr().err
     assert exc.value.code == 2
-    assert "'--plant' must be one of quadcopter, double-integrator (got 'helicopter')" in err
+    assert "'--plant' must be one of quadcopter, double-integrator, crazyflie (got 'helicopter')" in err
     assert "PlantKind" not in err
 
 
