@@ -43,6 +43,7 @@ from ._graph import (
     diagonal_blocks,
     group_indices,
     laplacians,
+    remaining_topology,
 )
 from ._imu_kalman import IMU_KALMAN_INPUTS, IMU_KALMAN_OUTPUTS, imu_kalman_model
 from ._inner_loop_design import (
@@ -103,7 +104,7 @@ __all__ = [
     "SingularLaplacianError", "StateSpace", "Topology", "TopologyError", "TransferFunction",
     "UndirectedEdge", "certificate", "check_assumptions", "check_formation_weights", "check_sni",
     "closed_loop_roots", "continuous_reference", "diagonal_blocks", "discretise_zoh",
-    "formation_weights", "group_indices", "imaginary_part_margin", "laplacians",
+    "formation_weights", "group_indices", "imaginary_part_margin", "laplacians", "remaining_topology",
     "delayed_spectral_radius", "largest_stable_delay", "largest_stable_step", "peak", "realise",
     "sampled_reference", "sampled_spectral_radius", "settle_time", "spectral_radius_map",
     "stable_sigma_range", "tracking_error", "worst_agent_error",

@@ -29,6 +29,7 @@ __all__ = [
     "diagonal_blocks",
     "group_indices",
     "laplacians",
+    "remaining_topology",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -232,3 +233,22 @@ def diagonal_blocks(topology: Topology) -> tuple[FloatArray, ...]:
     """Dense ``L_ii`` for each group (rows and columns in the group's agent order)."""
     L_f = laplacians(topology).L_f.toarray()
     return tuple(L_f[np.ix_(ix, ix)] for ix in group_indices(topology))
+
+
+def remaining_topology(topology: Topology, removed: set[str]) -> Topology | None:
+    """``topology`` without the ``removed`` agents and every edge, link and pin that
+    touches them; a group left empty is dropped.  None when no agent remains."""
+    keep = tuple(a for a in topology.agents if a not in removed)
+    if not keep:
+        return None
+    groups = [(name, tuple(a for a in members if a not in removed))
+              for name, members in zip(topology.group_names, topology.groups)]
+    groups = [(name, members) for name, members in groups if members]
+    return Topology(
+        agents=keep, groups=tuple(m for _, m in groups), group_names=tuple(n for n, _ in groups),
+        targets=topology.targets,
+        undirected=tuple(UndirectedEdge(e.a, e.b, e.weight) for e in topology.undirected
+                         if e.a not in removed and e.b not in removed),
+        directed=tuple(DirectedEdge(e.source, e.sink, e.weight) for e in topology.directed
+                       if e.source not in removed and e.sink not in removed),
+        pins=tuple(Pin(p.target, p.agent, p.gain) for p in topology.pins if p.agent not in removed))

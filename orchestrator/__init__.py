@@ -45,7 +45,7 @@ _WHERE = {
     "scenario_requests": "._fmus",
     "RunResult": "._run",
     "run_scenario": "._run",
-    "with_plant": "._run",
+    "with_plant": ".scenario",
     "Algorithm": ".master",
     "AlgorithmKind": ".master",
     "BlockEvent": ".master",
@@ -98,7 +98,7 @@ if "niswarm" in sys.modules:
 if TYPE_CHECKING:
 
     from ._fmus import ScenarioFmus, build_scenario_fmus, scenario_requests
-    from ._run import RunResult, run_scenario, with_plant
+    from ._run import RunResult, run_scenario
     from .master import (
         Algorithm,
         AlgorithmKind,
@@ -136,6 +136,7 @@ if TYPE_CHECKING:
         loads_scenario,
         validate_file,
         validate_scenario,
+        with_plant,
     )
     from .stages import PositionDelay, PositionNoise
 

@@ -12,7 +12,7 @@ from pathlib import Path
 from niswarm.fmus import BuiltFmu, FmuRequest, build_all, build_fmu, controller_request, plant_request
 from niswarm.models import PlantKind, imu_kalman_model
 
-from .scenario._format import EstimatorKind, Scenario
+from .scenario import EstimatorKind, Scenario
 
 __all__ = ["ScenarioFmus", "build_estimator_fmu", "scenario_requests", "build_scenario_fmus"]
 

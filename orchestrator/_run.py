@@ -42,11 +42,20 @@ from .results import (
     write_json,
     write_npz,
 )
-from .scenario import EstimatorKind, LoadedScenario, Plant, Problem, ProblemKind, Scenario, ScenarioError, load_scenario
-from .scenario._theory import stability_problems
+from .scenario import (
+    EstimatorKind,
+    LoadedScenario,
+    Problem,
+    ProblemKind,
+    Scenario,
+    ScenarioError,
+    load_scenario,
+    stability_problems,
+    with_plant,
+)
 from .stages import BuildContext, RandomStream, build_stages, stream_generator
 
-__all__ = ["RunResult", "run_scenario", "with_plant"]
+__all__ = ["RunResult", "run_scenario"]
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -82,22 +91,6 @@ class RunResult:
     def completed(self) -> bool:
         """Whether the run reached its end."""
         return self.status.kind is StatusKind.COMPLETED
-
-
-def with_plant(scenario: Scenario, kind: PlantKind) -> Scenario:
-    """The scenario with every built-in plant switched to ``kind``; parameter overrides the
-    new kind does not have (e.g. ``mass`` for the double integrator) are dropped."""
-    known = plant_spec(kind).parameter_names
-
-    def switch(plant: Plant) -> Plant:
-        if plant.fmu is not None:
-            return plant
-        kept = {k: v for k, v in plant.parameters.items() if k in known}
-        return plant.model_copy(update={"model": kind, "parameters": kept})
-
-    agents = tuple(a.model_copy(update={"plant": switch(a.plant)}) if a.plant else a
-                   for a in scenario.agents)
-    return scenario.model_copy(update={"plant": switch(scenario.plant), "agents": agents})
 
 
 def _versions() -> dict[str, str]:

@@ -145,7 +145,7 @@ def test_the_batch_library_is_compiled_once_and_mapped_once(compiler_log: Path, 
         assert result.completed and result.run_info["batched_fmi_calls"]
     assert _calls(compiler_log) == calls and _batch_mappings() == maps
     # another process with the same cache compiles nothing either (once per install)
-    code = ("from niswarm.orchestrator.master import BatchLibrary; "
+    code = ("from niswarm.orchestrator.master.native import BatchLibrary; "
             "assert BatchLibrary.load().compiled")
     subprocess.run([sys.executable, "-c", code], check=True)
     assert _calls(compiler_log) == calls

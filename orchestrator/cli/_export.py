@@ -9,8 +9,7 @@ from pathlib import Path
 from niswarm.fmus import FmuBuildError
 
 from ..export import ExportFormat, ExportRefused, export_scenario
-from ..scenario._format import PlantKind
-from ..scenario._load import load_scenario
+from ..scenario import PlantKind, load_scenario
 
 __all__ = ["register"]
 

@@ -8,8 +8,8 @@ from pathlib import Path
 
 from niswarm.fmus import FmuBuildError, build_all, default_requests, format_fmu_info, inspect_fmu
 
-from .._fmus import scenario_requests
-from ..scenario._load import load_scenario
+from .. import scenario_requests
+from ..scenario import load_scenario
 
 __all__ = ["register"]
 

@@ -19,8 +19,7 @@ from pathlib import Path
 
 from niswarm.models import __version__
 
-from ..scenario._load import load_scenario, validate_file
-from ..scenario._problems import ScenarioError
+from ..scenario import ScenarioError, load_scenario, validate_file
 
 __all__ = ["build_parser", "run_command_line"]
 
@@ -47,8 +46,7 @@ def _cmd_validate(args: argparse.Namespace) -> int:
 
 
 def _cmd_check(args: argparse.Namespace) -> int:
-    from ..scenario._certify import certify, format_certificate
-    from ..stages import certify_remaining, planned_removals
+    from ..scenario import certify, certify_remaining, format_certificate, planned_removals
 
     loaded = load_scenario(args.scenario, allow_unstable=True)  # check says why it is unstable
     cert = certify(loaded.scenario)
@@ -70,11 +68,11 @@ def _cmd_check(args: argparse.Namespace) -> int:
 
 
 def _cmd_schema(args: argparse.Namespace) -> int:
-    from ..scenario._format import Scenario
+    from ..scenario import Scenario
 
     text = json.dumps(Scenario.model_json_schema(), indent=2) + "\n"
     if args.out:
-        from ..results._atomic import write_text_atomic
+        from ..results import write_text_atomic
 
         write_text_atomic(Path(args.out), text)
     else:

@@ -15,10 +15,8 @@ from typing import Any, TypeVar
 
 from niswarm.fmus import FmuBuildError
 
-from ..master import StatusKind
-from ..master._algorithm import AlgorithmKind
-from ..scenario._format import PlantKind, ReplayBackend
-from ..scenario._load import load_scenario
+from ..master import AlgorithmKind, StatusKind
+from ..scenario import PlantKind, ReplayBackend, load_scenario
 from ._args import positive_int
 
 __all__ = ["register"]
@@ -100,7 +98,7 @@ def _print_times(stages: dict[str, float], post_wall: float | None, total: float
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from .._run import run_scenario
+    from .. import run_scenario
 
     started = getattr(args, "started", None)
     t_load = time.perf_counter()

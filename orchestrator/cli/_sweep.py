@@ -15,7 +15,7 @@ __all__ = ["register"]
 
 
 def _schema(out: Path | None) -> int:
-    from ..results._atomic import write_text_atomic
+    from ..results import write_text_atomic
     from ..sweep import SweepSpec
 
     text = json.dumps(SweepSpec.model_json_schema(), indent=2) + "\n"

@@ -33,7 +33,7 @@ from fmpy.model_description import (
     Unknown,
 )
 
-from ..results._atomic import write_bytes_atomic
+from ..results import write_bytes_atomic
 from ._system import ExportedSystem
 from ._xml import GENERATION_TOOL, number
 

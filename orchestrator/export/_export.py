@@ -9,8 +9,7 @@ from pathlib import Path
 
 from niswarm.models import PlantKind
 
-from .._run import with_plant
-from ..scenario._load import LoadedScenario, load_scenario
+from ..scenario import LoadedScenario, load_scenario, with_plant
 from ._container import write_container
 from ._osp import write_osp
 from ._ssp import write_ssp

@@ -26,7 +26,7 @@ from niswarm.models import (
     base_station_model,
 )
 
-from ..scenario._format import (
+from ..scenario import (
     CircleFormation,
     CircleTrajectory,
     ConstantFormation,
@@ -36,8 +36,8 @@ from ..scenario._format import (
     StaticThenVelocityTrajectory,
     StaticTrajectory,
     WaypointsTrajectory,
+    scenario_topology,
 )
-from ..scenario._graph import scenario_topology
 
 __all__ = ["base_station_of", "base_station_request", "formation_path", "target_path"]
 

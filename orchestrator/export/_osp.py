@@ -12,7 +12,7 @@ import shutil
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
-from ..results._atomic import write_bytes_atomic
+from ..results import write_bytes_atomic
 from ._system import ExportedSystem
 from ._xml import number, xml_bytes
 

@@ -15,7 +15,7 @@ import zipfile
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from ..results._atomic import atomic_writer
+from ..results import atomic_writer
 from ._system import ExportedSystem
 from ._xml import GENERATION_TOOL, number, xml_bytes
 

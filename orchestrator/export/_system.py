@@ -28,11 +28,9 @@ import fmpy
 
 from niswarm.fmus import build_fmu
 
-from .._fmus import build_scenario_fmus
+from .. import build_scenario_fmus
 from ..master import FmuChoice, SystemStructure
-from ..scenario._format import Scenario
-from ..scenario._graph import ordered_agents
-from ..scenario._load import LoadedScenario
+from ..scenario import LoadedScenario, Scenario, ordered_agents
 from ..stages import export_refusals
 from ._model import base_station_of
 

@@ -18,7 +18,6 @@ import warnings
 from typing import Any
 
 from ._algorithm import Algorithm, AlgorithmKind, JacobiAlgorithm, SequentialAlgorithm, algorithm_for
-from ._batch import BatchLibrary, LoopFailure, LoopPhase
 from ._events import BlockEvent, Observer, RunStatus, StartEvent, StatusKind, StepEvent
 from ._execution import Execution
 from ._guards import DivergenceError
@@ -27,6 +26,7 @@ from ._observers import Progress, Recorder
 from ._plan import LoopPath, StepPlan, plan_steps
 from ._proxy import FmuCrashed, FmuWorker, ProxySlave, SlaveFactory
 from ._slave import FmuError, FmuUnit, PortBlock, Slave
+from ._slave_protocol import SlaveProtocol
 from ._stage import (
     AgentFailed,
     CommandPoint,
@@ -57,12 +57,10 @@ __all__ = [
     "FmuCrashed", "FmuError", "FmuUnit", "FmuWorker", "GraphChanged", "InputStage",
     "JacobiAlgorithm", "KernelLibrary", "LoopPath", "Manipulator", "Measurement",
     "MeasureStage", "NativeContext", "NativeKernel", "PortAddresses", "Observer", "PortBlock", "Progress", "ProxySlave",
-    "Recorder", "RunStatus", "SequentialAlgorithm", "Signal", "Slave", "SlaveFactory", "Stage",
+    "Recorder", "RunStatus", "SequentialAlgorithm", "Signal", "Slave", "SlaveFactory", "SlaveProtocol", "Stage",
     "StartEvent", "StatusKind", "StepEvent", "StepPlan", "SystemStructure", "Terminated",
     "TimedActions", "XiPoint", "XiStage", "algorithm_for", "bumpless_states", "plan_steps",
     "plant_of", "stage_signal", "terminate_as_interrupt",
-    # the loop machinery (kept public for the tests and benchmarks that drive it)
-    "BatchLibrary", "LoopFailure", "LoopPhase",
 ]
 
 # names that moved to niswarm.orchestrator.stages (deprecated here for one release)
@@ -71,14 +69,21 @@ _MOVED = {
     "DirectedLinkStatistics", "DrydenTurbulence", "EstimatorStatistics", "FailureEvent",
     "FixHold", "GilbertElliottLoss", "LinkNetwork", "LinkStatistics", "LossProcess",
     "OnboardEstimator", "PositionDelay", "PositionNoise", "PositionOutliers", "RadioLink",
-    "RandomStream", "ShapingFilter", "WindField", "WindSource", "certify_remaining",
-    "dryden_filter", "link_generator", "remaining_topology", "stream_generator",
+    "RandomStream", "ShapingFilter", "WindField", "WindSource",
+    "dryden_filter", "link_generator", "stream_generator",
 }
+# the failure theory: where theory lives (deprecated here for one release)
+_THEORY = {"certify_remaining": "niswarm.orchestrator.scenario", "remaining_topology": "niswarm.models"}
 # the batch machinery that is no longer public here (deprecated for one release)
-_INTERNAL = {"NativeLoop", "RealBatch", "RealCall", "StepBatch", "callable_from_c"}
+_INTERNAL = {"BatchLibrary", "LoopFailure", "LoopPhase", "NativeLoop", "RealBatch", "RealCall", "StepBatch",
+             "callable_from_c"}
 
 
 def __getattr__(name: str) -> Any:
+    if name in _THEORY:
+        warnings.warn(f"niswarm.orchestrator.master.{name} moved to {_THEORY[name]}",
+                      DeprecationWarning, stacklevel=2)
+        return getattr(importlib.import_module(_THEORY[name]), name)
     if name in _MOVED:
         warnings.warn(f"niswarm.orchestrator.master.{name} moved to niswarm.orchestrator.stages",
                       DeprecationWarning, stacklevel=2)

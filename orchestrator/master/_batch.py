@@ -33,7 +33,8 @@ from niswarm.fmus import (
     store_bytes,
 )
 
-from ._slave import PortBlock, Slave
+from ._slave import PortBlock
+from ._slave_protocol import SlaveProtocol
 from ._stage import NativeKernel, Signal
 
 __all__ = [
@@ -161,7 +162,7 @@ def _pointers(items: Sequence[int]) -> ctypes.Array:
 class RealBatch:
     """One port block (same ports) on each of ``slaves``; ``values`` is (n, k), C order."""
 
-    def __init__(self, lib: BatchLibrary, call: RealCall, slaves: Sequence[Slave],
+    def __init__(self, lib: BatchLibrary, call: RealCall, slaves: Sequence[SlaveProtocol],
                  blocks: Sequence[PortBlock]) -> None:
         self.lib, self.call_kind, self.slaves = lib, call, tuple(slaves)
         self.n, self.k = len(self.slaves), (blocks[0].size if blocks else 0)
@@ -205,7 +206,7 @@ class PlantPorts:
     keep: tuple[object, ...]
 
 
-def port_addresses(slaves: Sequence[Slave], blocks: Sequence[PortBlock], call: RealCall) -> PlantPorts:
+def port_addresses(slaves: Sequence[SlaveProtocol], blocks: Sequence[PortBlock], call: RealCall) -> PlantPorts:
     """The addresses of ``call`` on each of ``slaves`` with its block (in-process slaves)."""
     fns = _pointers([s.function_address(call.value) for s in slaves])
     comps = _pointers([s.component_address for s in slaves])
@@ -218,7 +219,7 @@ def port_addresses(slaves: Sequence[Slave], blocks: Sequence[PortBlock], call: R
 class StepBatch:
     """``fmi2DoStep(t, h)`` on every one of ``slaves``, in order."""
 
-    def __init__(self, lib: BatchLibrary, slaves: Sequence[Slave]) -> None:
+    def __init__(self, lib: BatchLibrary, slaves: Sequence[SlaveProtocol]) -> None:
         self.lib, self.slaves, self.n = lib, tuple(slaves), len(slaves)
         if lib.step is not None:  # addresses exist for in-process slaves only
             self._fns = _pointers([s.function_address("fmi2DoStep") for s in self.slaves])
@@ -292,10 +293,10 @@ class LoopFailure:
     k: int
 
 
-def callable_from_c(slave: object) -> bool:
-    """Whether the C loop may call ``slave``'s FMI functions directly: an in-process
-    :class:`Slave` (an out-of-process slave sets ``in_process = False``)."""
-    return isinstance(slave, Slave) and bool(getattr(slave, "in_process", True))
+def callable_from_c(slave: SlaveProtocol) -> bool:
+    """Whether the C loop may call ``slave``'s FMI functions directly: an in-process slave
+    (:attr:`SlaveProtocol.in_process`, which :class:`Slave` and :class:`ProxySlave` both set)."""
+    return slave.in_process
 
 
 class NativeLoop:

@@ -53,7 +53,8 @@ from ._guards import check_positions
 from ._interrupt import interrupt_reason
 from ._plan import LoopPath, StepPlan, plan_steps
 from ._proxy import SlaveFactory
-from ._slave import FmuError, FmuUnit, PortBlock, Slave
+from ._slave import FmuError, FmuUnit, PortBlock
+from ._slave_protocol import SlaveProtocol
 from ._stage import (
     AgentFailed,
     CommandPoint,
@@ -97,7 +98,7 @@ def _graph_offsets(L_f: object, L_tau: object, h: NDArray[np.float64],
     return np.ascontiguousarray(np.asarray(b).reshape(m, n, 3).transpose(1, 0, 2))
 
 
-def _initialise(slave: Slave, params: dict[str, float] | Any, t0: float, t_end: float) -> None:
+def _initialise(slave: SlaveProtocol, params: dict[str, float] | Any, t0: float, t_end: float) -> None:
     """Instantiate, set parameters (every name must exist), initialise."""
     slave.instantiate()
     slave.setup(start_time=t0, stop_time=t_end)
@@ -124,7 +125,7 @@ def _deprecated_stages(**given: object) -> list[object]:
 class _NativeContext:
     """What a stage's ``native(context)`` gets (``_stage.NativeContext``)."""
 
-    def __init__(self, lib: BatchLibrary, plants: Sequence[Slave]) -> None:
+    def __init__(self, lib: BatchLibrary, plants: Sequence[SlaveProtocol]) -> None:
         self._lib, self._plants, self.m = lib, tuple(plants), len(plants)
 
     def kernel(self, name: str) -> int | None:
@@ -193,8 +194,8 @@ class Execution:
         self._r = np.zeros((tau, 3))
         self._units: dict[Path, FmuUnit] = {}
         self._factory = SlaveFactory(workdir)  # in process, or in a worker process per FMU
-        self._plants: list[Slave] = []
-        self._controllers: list[Slave] = []
+        self._plants: list[SlaveProtocol] = []
+        self._controllers: list[SlaveProtocol] = []
         self._batched = False
         self._inputs: list[tuple[object, RealBatch]] = []
         self._sensor_out: RealBatch | None = None  # plant outputs stages ask for
@@ -251,7 +252,7 @@ class Execution:
         return self._extras
 
     @property
-    def slaves(self) -> tuple[Slave, ...]:
+    def slaves(self) -> tuple[SlaveProtocol, ...]:
         """Every instance once instantiated, in step order: controller then plant, per agent."""
         return tuple(x for pair in zip(self._controllers, self._plants) for x in pair)
 

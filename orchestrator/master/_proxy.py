@@ -34,9 +34,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..scenario._format import FmuProcess
+from ..scenario import FmuProcess
 from ._launcher import LauncherError, launcher
 from ._slave import FmuError, FmuUnit, PortBlock, Slave, resolve_block
+from ._slave_protocol import SlaveProtocol
 from ._structure import FmuChoice
 from ._wire import Channel, Op, Reply
 
@@ -242,7 +243,7 @@ class FmuWorker:
 
 
 class ProxySlave:
-    """One FMU instance in an :class:`FmuWorker`; the interface of :class:`Slave`.
+    """One FMU instance in an :class:`FmuWorker`; a :class:`SlaveProtocol` like :class:`Slave`.
 
     Args:
         worker: the process that holds the instance.
@@ -258,6 +259,11 @@ class ProxySlave:
         self._blocks: dict[int, tuple[PortBlock, int]] = {}
         self._freed = False
         self._call(Op.NEW, _ID.pack(self._id) + instance_name.encode("utf-8"), "load FMU")
+
+    @property
+    def in_process(self) -> bool:
+        """False: the instance lives in a worker process (:class:`SlaveProtocol`)."""
+        return False
 
     def _call(self, op: Op, payload: bytes, call: str) -> bytes:
         return self._worker.request(op, payload, instance=self.name, call=call, time=self.time)
@@ -372,7 +378,7 @@ class SlaveFactory:
         """Whether any instance made so far runs in a worker."""
         return bool(self._workers)
 
-    def make(self, unit: FmuUnit, choice: FmuChoice, instance_name: str) -> Slave | ProxySlave:
+    def make(self, unit: FmuUnit, choice: FmuChoice, instance_name: str) -> SlaveProtocol:
         """An instance of ``unit`` named ``instance_name`` (not yet instantiated)."""
         if choice.process is FmuProcess.IN:
             return Slave(unit, instance_name=instance_name, ports=choice.ports)

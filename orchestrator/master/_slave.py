@@ -138,6 +138,11 @@ class Slave:
         self._component: int | None = None
         self._set_real = self._get_real = self._do_step = self._unavailable
 
+    @property
+    def in_process(self) -> bool:
+        """True: the instance lives in niswarm's process (:class:`SlaveProtocol`)."""
+        return True
+
     # ------------------------------------------------------------------ the checkpoint
     def check(self, call: str, status: int) -> None:
         """Raise :class:`FmuError` when ``status`` is above fmi2Warning."""

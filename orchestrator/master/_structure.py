@@ -17,11 +17,21 @@ import scipy.sparse as sp
 
 from niswarm.models import Laplacians, StateSpace, Topology, formation_weights, laplacians
 
-from ..scenario._checks import whole_steps
-from ..scenario._format import Agent, ControllerStart, FmuOverride, FmuProcess, Plant, PlantKind, Scenario
-from ..scenario._graph import ordered_agents, scenario_realisation, scenario_topology
-from ..scenario._load import LoadedScenario
-from ..scenario._signals import ScenarioSignals
+from ..scenario import (
+    Agent,
+    ControllerStart,
+    FmuOverride,
+    FmuProcess,
+    LoadedScenario,
+    Plant,
+    PlantKind,
+    Scenario,
+    ScenarioSignals,
+    ordered_agents,
+    scenario_realisation,
+    scenario_topology,
+    whole_steps,
+)
 
 __all__ = ["FmuChoice", "AgentSlaves", "SystemStructure", "plant_of", "bumpless_states"]
 

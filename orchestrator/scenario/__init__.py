@@ -5,6 +5,7 @@ Stage 1 of a run: a TOML file (or text, or a dict) becomes a frozen, validated
 """
 
 from ._certify import CertifyError, certify, format_certificate
+from ._checks import whole_steps
 from ._format import (
                       Agent,
                       AxisStates,
@@ -54,9 +55,22 @@ from ._format import (
                       Wind,
 )
 from ._graph import ordered_agents, scenario_controller, scenario_realisation, scenario_topology
-from ._load import LoadedScenario, load_scenario, loads_scenario, parse_scenario_text, validate_file, validate_scenario
+from ._load import (
+                      LoadedScenario,
+                      load_scenario,
+                      loads_scenario,
+                      parse_scenario_text,
+                      schema_problems,
+                      toml_syntax_problem,
+                      validate_file,
+                      validate_scenario,
+)
 from ._problems import Problem, ProblemKind, ScenarioError
+from ._remaining import certify_remaining, planned_removals
 from ._signals import FormationSignal, ScenarioSignals, TargetSignal, TimeSignal, formation_signal, target_signal
+from ._theory import stability_problems
+from ._toml_lines import TomlLineIndex
+from ._transforms import with_plant
 
 __all__ = [
     "Agent", "AxisStates", "CertifyError", "CircleFormation", "CircleTrajectory",
@@ -72,4 +86,6 @@ __all__ = [
     "load_scenario", "loads_scenario", "ordered_agents", "parse_scenario_text", "scenario_controller",
     "scenario_realisation", "scenario_topology", "target_signal", "validate_file", "validate_scenario",
     "Communication", "CommunicationMode", "LinkOverride", "LinkRadio",
+    "TomlLineIndex", "certify_remaining", "planned_removals", "schema_problems", "stability_problems",
+    "toml_syntax_problem", "whole_steps", "with_plant",
 ]

@@ -23,8 +23,8 @@ from ._problems import Problem, ProblemKind, ScenarioError, format_path
 from ._theory import stability_problems
 from ._toml_lines import TomlLineIndex
 
-__all__ = ["LoadedScenario", "load_scenario", "loads_scenario", "validate_file",
-           "validate_scenario", "parse_scenario_text"]
+__all__ = ["LoadedScenario", "load_scenario", "loads_scenario", "schema_problems", "toml_syntax_problem",
+           "validate_file", "validate_scenario", "parse_scenario_text"]
 
 _TOML_LINE = re.compile(r"\(at line (\d+), column (\d+)\)")
 _UNION_PARENTS = {"trajectory", "formation"}
@@ -124,7 +124,15 @@ def _counted_failed_items(item: dict[str, Any]) -> bool:
             and isinstance(least, int) and len(given) >= least)
 
 
-def _schema_problems(error: ValidationError, file: str, lines: TomlLineIndex) -> list[Problem]:
+def toml_syntax_problem(error: tomllib.TOMLDecodeError, file: str) -> Problem:
+    """The problem a TOML syntax error in ``file`` is, with the line the parser names."""
+    match = _TOML_LINE.search(str(error))
+    return Problem(file, "<toml>", f"TOML syntax error: {error}", int(match.group(1)) if match else None)
+
+
+def schema_problems(error: ValidationError, file: str, lines: TomlLineIndex) -> list[Problem]:
+    """Every item of a pydantic ``error`` as a :class:`Problem` in ``file`` (field path, line
+    from ``lines``), one per failed field."""
     problems = []
     for item in error.errors(include_url=False):
         if _counted_failed_items(item):
@@ -151,9 +159,7 @@ def parse_scenario_text(text: str, *, file: str, base_dir: Path,
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        match = _TOML_LINE.search(str(exc))
-        line = int(match.group(1)) if match else None
-        return None, [Problem(file, "<toml>", f"TOML syntax error: {exc}", line)]
+        return None, [toml_syntax_problem(exc, file)]
     except RecursionError:  # the pre-scan should have caught it; never a traceback
         return None, [Problem(file, "<toml>", "nested too deeply for the TOML parser")]
     return _parse_data(data, file=file, base_dir=base_dir, lines=TomlLineIndex(text),
@@ -171,7 +177,7 @@ def _parse_data(data: Any, *, file: str, base_dir: Path, lines: TomlLineIndex,
         schema: list[Problem] = []
         valid: frozenset[str] | None = None
     except ValidationError as exc:
-        schema = _schema_problems(exc, file, lines)
+        schema = schema_problems(exc, file, lines)
         scenario, valid = _valid_sections(data, exc)
     problems = schema + [
         Problem(file, path, message, lines.line_of(path))

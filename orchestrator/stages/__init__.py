@@ -13,18 +13,14 @@ run pipeline builds them in that order.  Randomness comes from one seeded stream
 source (:class:`RandomStream`).
 """
 
+import importlib
+import warnings
+from typing import Any
+
 from ._channel import BernoulliLoss, GilbertElliottLoss, LinkStatistics, LossProcess, RadioLink
 from ._command_kalman import CommandKalmanFilter
 from ._downlink import CommandDownlink
-from ._failures import (
-    LANDING_POSITION_GAIN,
-    LANDING_VELOCITY_GAIN,
-    AgentFailures,
-    FailureEvent,
-    certify_remaining,
-    planned_removals,
-    remaining_topology,
-)
+from ._failures import LANDING_POSITION_GAIN, LANDING_VELOCITY_GAIN, AgentFailures, FailureEvent
 from ._links import Channel, DirectedLinkStatistics, LinkNetwork
 from ._onboard import EstimatorStatistics, OnboardEstimator
 from ._position import FixHold, PositionDelay, PositionNoise, PositionOutliers
@@ -39,6 +35,17 @@ __all__ = [
     "Feature", "FixHold", "GilbertElliottLoss", "LinkNetwork", "LinkStatistics", "LossProcess",
     "OnboardEstimator", "PositionDelay", "PositionNoise", "PositionOutliers", "RadioLink",
     "RandomStream", "ShapingFilter", "WindField", "WindSource", "build_stages",
-    "certify_remaining", "dryden_filter", "export_refusals", "link_generator", "loss_process",
-    "planned_removals", "remaining_topology", "stream_generator",
+    "dryden_filter", "export_refusals", "link_generator", "loss_process", "stream_generator",
 ]
+
+# the failure theory moved to where theory lives (deprecated here for one release)
+_MOVED_THEORY = {"remaining_topology": "niswarm.models", "certify_remaining": "niswarm.orchestrator.scenario",
+                "planned_removals": "niswarm.orchestrator.scenario"}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _MOVED_THEORY:
+        warnings.warn(f"niswarm.orchestrator.stages.{name} moved to {_MOVED_THEORY[name]}",
+                      DeprecationWarning, stacklevel=2)
+        return getattr(importlib.import_module(_MOVED_THEORY[name]), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -36,24 +36,18 @@ from numpy.typing import NDArray
 from niswarm.models import (
     MOTOR_INPUT,
     Certificate,
-    DirectedEdge,
-    Pin,
     SingularLaplacianError,
     Topology,
-    UndirectedEdge,
-    certificate,
     formation_weights,
     laplacians,
+    remaining_topology,
 )
 
 from ..master import AgentFailed, CommandPoint, ExecutionControl, GraphChanged, Signal, SystemStructure
 from ..results import MetricsContext, StageMetrics, failure_metrics
-from ..scenario._certify import agent_models
-from ..scenario._format import Failure, FailureMode, Scenario
-from ..scenario._graph import scenario_controller
+from ..scenario import Failure, FailureMode, certify_remaining
 
-__all__ = ["LANDING_POSITION_GAIN", "LANDING_VELOCITY_GAIN", "AgentFailures", "FailureEvent",
-           "certify_remaining", "planned_removals", "remaining_topology"]
+__all__ = ["LANDING_POSITION_GAIN", "LANDING_VELOCITY_GAIN", "AgentFailures", "FailureEvent"]
 
 LANDING_POSITION_GAIN = 1.0  # k_p [1/s]: desired descent velocity per metre to go
 LANDING_VELOCITY_GAIN = 4.0  # k_v [1/s]: acceleration per m/s of velocity error
@@ -71,58 +65,6 @@ class FailureEvent:
     k_detect: int
     detection_delay: float
     landing_speed: float
-
-
-def remaining_topology(topology: Topology, removed: set[str]) -> Topology | None:
-    """``topology`` without the ``removed`` agents and every edge, link and pin that
-    touches them; a group left empty is dropped.  None when no agent remains."""
-    keep = tuple(a for a in topology.agents if a not in removed)
-    if not keep:
-        return None
-    groups = [(name, tuple(a for a in members if a not in removed))
-              for name, members in zip(topology.group_names, topology.groups)]
-    groups = [(name, members) for name, members in groups if members]
-    return Topology(
-        agents=keep, groups=tuple(m for _, m in groups), group_names=tuple(n for n, _ in groups),
-        targets=topology.targets,
-        undirected=tuple(UndirectedEdge(e.a, e.b, e.weight) for e in topology.undirected
-                         if e.a not in removed and e.b not in removed),
-        directed=tuple(DirectedEdge(e.source, e.sink, e.weight) for e in topology.directed
-                       if e.source not in removed and e.sink not in removed),
-        pins=tuple(Pin(p.target, p.agent, p.gain) for p in topology.pins if p.agent not in removed))
-
-
-def certify_remaining(scenario: Scenario, topology: Topology) -> Certificate:
-    """The stability certificate of ``scenario`` flown by ``topology``'s agents only:
-    Theorem 2's conditions, the sampled-data loop at the scenario's communication step
-    (with its latency and the remaining agents' plant models, as ``certify``), η."""
-    kept = set(topology.agents)
-    groups = tuple(g.model_copy(update={"agents": tuple(a for a in g.agents if a in kept)})
-                   for g in scenario.groups if any(a in kept for a in g.agents))
-    remaining = scenario.model_copy(update={  # only read for the agents' plant models
-        "agents": tuple(a for a in scenario.agents if a.name in kept), "groups": groups})
-    return certificate(controller=scenario_controller(scenario), sigma=scenario.controller.sigma,
-                       topology=topology, step=scenario.simulation.communication_step,
-                       agents=agent_models(remaining),
-                       delay_steps=scenario.measurement.delay_steps + scenario.radio.downlink.delay_steps)
-
-
-def planned_removals(scenario: Scenario) -> list[tuple[float, tuple[str, ...], Topology | None]]:
-    """What the base station will remove, in detection order: (detection time [s], every
-    agent removed by then, the remaining topology or None when none remains), one entry
-    per distinct detection time inside the run (what ``niswarm check`` certifies ahead)."""
-    from ..scenario._graph import scenario_topology
-
-    sim = scenario.simulation
-    t_end = sim.start_time + sim.duration
-    times = sorted({f.t + f.detection_delay for f in scenario.failures
-                    if f.t + f.detection_delay <= t_end + 1e-9 * max(1.0, abs(t_end))})
-    topology = scenario_topology(scenario)
-    out = []
-    for t in times:
-        removed = {f.agent for f in scenario.failures if f.t + f.detection_delay <= t}
-        out.append((t, tuple(sorted(removed)), remaining_topology(topology, removed)))
-    return out
 
 
 def _embedded(matrix: sp.csr_array, rows: NDArray[np.intp], cols: NDArray[np.intp] | None,

@@ -13,9 +13,7 @@ from typing import Any
 
 from pydantic import ValidationError
 
-from ..scenario._load import _TOML_LINE, _schema_problems
-from ..scenario._problems import Problem, ScenarioError
-from ..scenario._toml_lines import TomlLineIndex
+from ..scenario import Problem, ScenarioError, TomlLineIndex, schema_problems, toml_syntax_problem
 from ._format import Combine, SweepSpec
 
 __all__ = ["LoadedSweep", "SweepError", "load_sweep", "loads_sweep"]
@@ -49,9 +47,7 @@ def _toml(text: str, file: str) -> tuple[dict[str, Any] | None, list[Problem]]:
     try:
         return tomllib.loads(text), []
     except tomllib.TOMLDecodeError as exc:
-        match = _TOML_LINE.search(str(exc))
-        return None, [Problem(file, "<toml>", f"TOML syntax error: {exc}",
-                              int(match.group(1)) if match else None)]
+        return None, [toml_syntax_problem(exc, file)]
 
 
 def _cross_problems(spec: SweepSpec) -> list[tuple[str, str]]:
@@ -109,7 +105,7 @@ def loads_sweep(text: str, *, file: Path | str) -> LoadedSweep:
     try:
         spec = SweepSpec.model_validate(data)
     except ValidationError as exc:
-        raise SweepError(_schema_problems(exc, str(file), lines)) from None
+        raise SweepError(schema_problems(exc, str(file), lines)) from None
     problems = [Problem(str(file), path, message, lines.line_of(path))
                 for path, message in _cross_problems(spec)]
     base, base_source, base_problems = _base(spec, file, lines, str(file))

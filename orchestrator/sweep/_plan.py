@@ -16,9 +16,8 @@ from pathlib import Path
 
 from niswarm.fmus import BuiltFmu, FmuRequest, build_fmu
 
-from .._fmus import scenario_requests
-from ..scenario._load import LoadedScenario, loads_scenario
-from ..scenario._problems import Problem, ScenarioError
+from .. import scenario_requests
+from ..scenario import LoadedScenario, Problem, ScenarioError, loads_scenario
 from ._cases import Case
 from ._load import LoadedSweep, SweepError
 from ._worker import FmuRef

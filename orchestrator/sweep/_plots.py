@@ -16,8 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from ..results._atomic import write_bytes_atomic
-from ..scenario._load import loads_scenario
+from ..results import write_bytes_atomic
+from ..scenario import loads_scenario
 from ._stability_map import StabilityMap, stability_map
 
 __all__ = ["SIGMA_PATH", "STEP_PATH", "read_table", "write_sweep_plots"]

@@ -21,9 +21,8 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-from ..master._interrupt import terminate_as_interrupt
-from ..results._atomic import write_bytes_atomic, write_text_atomic
-from ..results._writer import write_json
+from ..master import terminate_as_interrupt
+from ..results import write_bytes_atomic, write_json, write_text_atomic
 from ._cases import Case, expand_cases
 from ._format import Keep
 from ._load import LoadedSweep

@@ -19,8 +19,7 @@ from niswarm.models import (
     spectral_radius_map,
 )
 
-from ..scenario._format import Scenario
-from ..scenario._graph import scenario_controller, scenario_topology
+from ..scenario import Scenario, scenario_controller, scenario_topology
 
 __all__ = ["StabilityMap", "scenario_spectral_radius", "stability_map"]
 

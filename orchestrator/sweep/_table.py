@@ -21,7 +21,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from ..results._atomic import write_bytes_atomic, write_text_atomic
+from ..results import write_bytes_atomic, write_text_atomic
 from ._cases import Case
 
 __all__ = ["RUN_DEPENDENT", "flat_row", "write_tables"]

@@ -24,12 +24,10 @@ import numpy as np
 from niswarm.fmus import BuiltFmu
 from niswarm.models import PlantKind
 
-from .._fmus import ScenarioFmus
-from .._run import RunResult, run_scenario
+from .. import RunResult, ScenarioFmus, run_scenario
 from ..master import StatusKind
-from ..results._atomic import write_bytes_atomic
-from ..results._reader import RESULT_FILES
-from ..scenario._load import loads_scenario
+from ..results import RESULT_FILES, write_bytes_atomic
+from ..scenario import loads_scenario
 from ._format import Keep
 
 __all__ = ["CaseStatus", "CaseTask", "FmuRef", "fmu_bytes", "run_case"]
