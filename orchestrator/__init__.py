@@ -28,7 +28,7 @@ from typing import TYPE_CHECKING, Any
 
 __all__ = [
     "__version__",
-    "Algorithm", "AlgorithmKind", "BlockEvent", "Execution", "FmuError", "JacobiAlgorithm",
+    "Algorithm", "AlgorithmKind", "BlockEvent", "Execution", "FailureCause", "FmuError", "JacobiAlgorithm",
     "LoadedScenario", "LoopPath",
     "Manipulator", "Measurement", "Observer", "PlantKind", "PositionDelay", "PositionNoise",
     "Problem", "Progress", "Recorder", "Recording", "RecordingError", "Results", "RunResult",
@@ -50,6 +50,7 @@ _WHERE = {
     "AlgorithmKind": ".master",
     "BlockEvent": ".master",
     "Execution": ".master",
+    "FailureCause": ".master",
     "FmuError": ".master",
     "JacobiAlgorithm": ".master",
     "LoopPath": ".master",
@@ -104,6 +105,7 @@ if TYPE_CHECKING:
         AlgorithmKind,
         BlockEvent,
         Execution,
+        FailureCause,
         FmuError,
         JacobiAlgorithm,
         LoopPath,

@@ -213,6 +213,7 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
             hashes = {_moved(p, stage.path, stage.out): h for p, h in hashes.items()}
         run_info = {
             "status": str(status), "status_kind": status.kind.value,
+            "status_cause": status.cause.value if status.cause else None,
             "scenario": sc.model_dump(mode="json"),
             "scenario_file": str(loaded.source), "seed": sc.seed,
             "algorithm": algorithm.value, "communication_mode": sc.communication.mode.value,

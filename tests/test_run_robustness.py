@@ -14,6 +14,7 @@ import pytest
 from run_helpers import sampled, variant
 
 from niswarm.orchestrator import PlantKind, Results, RunStatus, StartEvent, StepEvent, load_scenario, run_scenario
+from niswarm.orchestrator.master import FailureCause
 from niswarm.orchestrator.results import RunFolderError, write_json
 
 DI = PlantKind.DOUBLE_INTEGRATOR
@@ -81,6 +82,7 @@ def test_overflowing_figures_keep_metrics_and_status(tmp_path: Path) -> None:
     run = _strict_json(tmp_path / "o" / "run.json")
     metrics = _strict_json(tmp_path / "o" / "metrics.json")
     assert run["status"] == str(result.status) == "completed"
+    assert run["status_kind"] == "completed" and run["status_cause"] is None
     assert metrics["agents"]["cf1"]["rms_e_norm_m"] is None
     assert metrics["non_finite"]["agents.cf1.rms_e_norm_m"] == "inf"
 
@@ -100,6 +102,10 @@ def test_a_diverging_run_stops_at_the_position_bound_naming_agent_and_time(tmp_p
     assert status == str(result.status)
     assert status.startswith(f"failed: {agent} diverged at t = {ref.t[k]:.6g} s: |y| = ")
     assert "position_bound = 5 m" in status
+    # the kind a program reads (not the text): run.json's status_kind and status_cause
+    assert result.status.cause is FailureCause.DIVERGED and result.status.diverged
+    run = _strict_json(tmp_path / "div" / "run.json")
+    assert (run["status_kind"], run["status_cause"]) == ("failed", "diverged")
     assert result.status.steps_completed == k
     assert result.recording.t.size == k  # points 0 .. k-1 recorded, loadable
     np.testing.assert_allclose(result.recording.y, ref.y[:k], atol=1e-6)

@@ -18,9 +18,9 @@ import warnings
 from typing import Any
 
 from ._algorithm import Algorithm, AlgorithmKind, JacobiAlgorithm, SequentialAlgorithm, algorithm_for
-from ._events import BlockEvent, Observer, RunStatus, StartEvent, StatusKind, StepEvent
+from ._events import BlockEvent, FailureCause, Observer, RunStatus, StartEvent, StatusKind, StepEvent
 from ._execution import Execution
-from ._guards import DivergenceError
+from ._guards import DivergenceError, NotFiniteError
 from ._interrupt import Terminated, terminate_as_interrupt
 from ._observers import Progress, Recorder
 from ._plan import LoopPath, StepPlan, plan_steps
@@ -52,15 +52,15 @@ from ._structure import AgentSlaves, FmuChoice, SystemStructure, bumpless_states
 Manipulator = MeasureStage  # the name of a measurement stage before stages had signals
 
 __all__ = [
-    "AgentFailed", "AgentSlaves", "Algorithm", "AlgorithmKind", "BlockEvent", "CommandPoint",
-    "CommandStage", "DivergenceError", "Execution", "ExecutionControl", "FmuChoice",
-    "FmuCrashed", "FmuError", "FmuUnit", "FmuWorker", "GraphChanged", "InputStage",
-    "JacobiAlgorithm", "KernelLibrary", "LoopPath", "Manipulator", "Measurement",
-    "MeasureStage", "NativeContext", "NativeKernel", "PortAddresses", "Observer", "PortBlock", "Progress", "ProxySlave",
-    "Recorder", "RunStatus", "SequentialAlgorithm", "Signal", "Slave", "SlaveFactory", "SlaveProtocol", "Stage",
-    "StartEvent", "StatusKind", "StepEvent", "StepPlan", "SystemStructure", "Terminated",
-    "TimedActions", "XiPoint", "XiStage", "algorithm_for", "bumpless_states", "plan_steps",
-    "plant_of", "stage_signal", "terminate_as_interrupt",
+    "AgentFailed", "AgentSlaves", "Algorithm", "algorithm_for", "AlgorithmKind", "BlockEvent",
+    "bumpless_states", "CommandPoint", "CommandStage", "DivergenceError", "Execution",
+    "ExecutionControl", "FailureCause", "FmuChoice", "FmuCrashed", "FmuError", "FmuUnit",
+    "FmuWorker", "GraphChanged", "InputStage", "JacobiAlgorithm", "KernelLibrary", "LoopPath",
+    "Manipulator", "Measurement", "MeasureStage", "NativeContext", "NativeKernel", "NotFiniteError",
+    "Observer", "plan_steps", "plant_of", "PortAddresses", "PortBlock", "Progress", "ProxySlave",
+    "Recorder", "RunStatus", "SequentialAlgorithm", "Signal", "Slave", "SlaveFactory",
+    "SlaveProtocol", "Stage", "stage_signal", "StartEvent", "StatusKind", "StepEvent", "StepPlan",
+    "SystemStructure", "terminate_as_interrupt", "Terminated", "TimedActions", "XiPoint", "XiStage",
 ]
 
 # names that moved to niswarm.orchestrator.stages (deprecated here for one release)

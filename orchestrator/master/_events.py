@@ -13,7 +13,7 @@ from numpy.typing import NDArray
 if TYPE_CHECKING:
     from ._structure import SystemStructure
 
-__all__ = ["BlockEvent", "Observer", "RunStatus", "StartEvent", "StatusKind", "StepEvent"]
+__all__ = ["BlockEvent", "FailureCause", "Observer", "RunStatus", "StartEvent", "StatusKind", "StepEvent"]
 
 
 class StatusKind(enum.StrEnum):
@@ -24,15 +24,39 @@ class StatusKind(enum.StrEnum):
     FAILED = "failed"
 
 
+class FailureCause(enum.StrEnum):
+    """Why a run ``failed`` (``run.json``'s ``status_cause``): what a program reads instead
+    of the status text.
+
+    ``fmu``: an FMU call failed, crashed or hung; ``not-finite``: a signal became NaN or inf
+    (a position, a command); ``diverged``: a position left ``[simulation] position_bound``;
+    ``memory``: out of memory; ``bug``: an exception in niswarm, a stage or an observer
+    (raised after the status is recorded).
+    """
+
+    FMU = "fmu"
+    NOT_FINITE = "not-finite"
+    DIVERGED = "diverged"
+    MEMORY = "memory"
+    BUG = "bug"
+
+
 @dataclass(frozen=True, slots=True)
 class RunStatus:
     """How a run ended: ``kind``, a ``detail`` naming the instance and time, and the
     number of communication steps completed.  A completed run's ``detail`` lists its
-    agent failures (``completed with failures: cf6 motor-stop at t = 20 s, ...``)."""
+    agent failures (``completed with failures: cf6 motor-stop at t = 20 s, ...``).
+    A failed run's ``cause`` says why as a kind (None unless ``kind`` is ``failed``)."""
 
     kind: StatusKind
     detail: str = ""
     steps_completed: int = 0
+    cause: FailureCause | None = None
+
+    @property
+    def diverged(self) -> bool:
+        """Whether the run failed because a signal became NaN/inf or left the position bound."""
+        return self.cause in (FailureCause.NOT_FINITE, FailureCause.DIVERGED)
 
     def __str__(self) -> str:
         if self.kind is StatusKind.COMPLETED and self.detail:

@@ -48,8 +48,8 @@ from ._batch import (
     callable_from_c,
     port_addresses,
 )
-from ._events import BlockEvent, Observer, RunStatus, StartEvent, StatusKind, StepEvent
-from ._guards import check_positions
+from ._events import BlockEvent, FailureCause, Observer, RunStatus, StartEvent, StatusKind, StepEvent
+from ._guards import DivergenceError, NotFiniteError, check_positions
 from ._interrupt import interrupt_reason
 from ._plan import LoopPath, StepPlan, plan_steps
 from ._proxy import SlaveFactory
@@ -96,6 +96,13 @@ def _graph_offsets(L_f: object, L_tau: object, h: NDArray[np.float64],
 
     b = L_tau @ columns(r) - L_f @ columns(h)
     return np.ascontiguousarray(np.asarray(b).reshape(m, n, 3).transpose(1, 0, 2))
+
+
+def _cause(error: FmuError) -> FailureCause:
+    """The kind of an FMU error (what ``RunStatus.cause`` records)."""
+    if isinstance(error, NotFiniteError):
+        return FailureCause.NOT_FINITE
+    return FailureCause.DIVERGED if isinstance(error, DivergenceError) else FailureCause.FMU
 
 
 def _initialise(slave: SlaveProtocol, params: dict[str, float] | Any, t0: float, t_end: float) -> None:
@@ -438,7 +445,7 @@ class Execution:
         self._u[:] = self._ctrl_out.values
         if not np.isfinite(self._u).all():
             bad = int(np.flatnonzero(~np.isfinite(self._u).all(axis=1))[0])
-            raise FmuError(self._controllers[bad].name, "fmi2GetReal",
+            raise NotFiniteError(self._controllers[bad].name, "fmi2GetReal",
                            self.structure.time(self._k), _U_NOT_FINITE)
 
     def _chain(self, signal: Signal, command: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -606,7 +613,7 @@ class Execution:
             slave.time = t
             slave.check("fmi2DoStep", status)
         elif failure.phase is LoopPhase.U_NOT_FINITE:
-            raise FmuError(self._controllers[i].name, "fmi2GetReal", t, _U_NOT_FINITE)
+            raise NotFiniteError(self._controllers[i].name, "fmi2GetReal", t, _U_NOT_FINITE)
         elif failure.phase in (LoopPhase.GET_Y, LoopPhase.SET_XI, LoopPhase.GET_U, LoopPhase.SET_U):
             slaves, call = {LoopPhase.GET_Y: (self._plants, "fmi2GetReal"),
                             LoopPhase.SET_XI: (self._controllers, "fmi2SetReal"),
@@ -641,13 +648,13 @@ class Execution:
             status = RunStatus(StatusKind.INTERRUPTED, f"{interrupt_reason(exc)} at t = "
                                f"{self.structure.time(self._k):.6g} s", self._k)
         except FmuError as exc:
-            status = RunStatus(StatusKind.FAILED, str(exc), self._k)
+            status = RunStatus(StatusKind.FAILED, str(exc), self._k, _cause(exc))
         except MemoryError as exc:  # still save what we have
             status = RunStatus(StatusKind.FAILED, f"MemoryError at t = "
-                               f"{self.structure.time(self._k):.6g} s: {exc}", self._k)
+                               f"{self.structure.time(self._k):.6g} s: {exc}", self._k, FailureCause.MEMORY)
         except Exception as exc:  # a bug (in niswarm, a stage or an observer): raised below
             status = RunStatus(StatusKind.FAILED, f"{type(exc).__name__} at t = "
-                               f"{self.structure.time(self._k):.6g} s: {exc}", self._k)
+                               f"{self.structure.time(self._k):.6g} s: {exc}", self._k, FailureCause.BUG)
             bug = exc
         finally:
             if self._loop_start is not None:

@@ -12,11 +12,15 @@ from numpy.typing import NDArray
 
 from ._slave import FmuError
 
-__all__ = ["DivergenceError", "check_positions"]
+__all__ = ["DivergenceError", "NotFiniteError", "check_positions"]
 
 
 class _Named(Protocol):
     name: str
+
+
+class NotFiniteError(FmuError):
+    """A signal an FMU gave (a position, a command) is NaN or inf."""
 
 
 class DivergenceError(FmuError):
@@ -40,7 +44,7 @@ def check_positions(y: NDArray[np.float64], *, bound: float, agents: Sequence[_N
         time: the communication point [s].
 
     Raises:
-        FmuError: naming the plant, when a position is NaN or inf.
+        NotFiniteError: naming the plant, when a position is NaN or inf.
         DivergenceError: naming the agent, when ``‖y_i‖ > bound``.
     """
     norms = np.sqrt(np.einsum("ij,ij->i", y, y))  # fast; may overflow to inf: rechecked below
@@ -49,7 +53,7 @@ def check_positions(y: NDArray[np.float64], *, bound: float, agents: Sequence[_N
     finite = np.isfinite(y).all(axis=1)
     if not finite.all():
         bad = int(np.flatnonzero(~finite)[0])
-        raise FmuError(plants[bad].name, "fmi2GetReal", time, "position is not finite (NaN or inf)")
+        raise NotFiniteError(plants[bad].name, "fmi2GetReal", time, "position is not finite (NaN or inf)")
     scale = np.abs(y).max(axis=1, keepdims=True)
     scale[scale == 0.0] = 1.0
     norms = scale[:, 0] * np.linalg.norm(y / scale, axis=1)  # no overflow below ~1.7e308

@@ -137,7 +137,7 @@ def _status(result: RunResult, max_e: float, divergence_m: float) -> CaseStatus:
     kind = result.status.kind
     if kind is StatusKind.INTERRUPTED:
         return CaseStatus.INTERRUPTED
-    if "not finite" in result.status.detail or max_e > divergence_m:
+    if result.status.diverged or max_e > divergence_m:
         return CaseStatus.DIVERGED
     return CaseStatus.COMPLETED if kind is StatusKind.COMPLETED else CaseStatus.FAILED
 
