@@ -68,9 +68,15 @@ def _cmd_check(args: argparse.Namespace) -> int:
 
 
 def _cmd_schema(args: argparse.Namespace) -> int:
-    from ..scenario import Scenario
+    if args.metrics:
+        from ..stages import metrics_schema
 
-    text = json.dumps(Scenario.model_json_schema(), indent=2) + "\n"
+        schema = metrics_schema()
+    else:
+        from ..scenario import Scenario
+
+        schema = Scenario.model_json_schema()
+    text = json.dumps(schema, indent=2) + "\n"
     if args.out:
         from ..results import write_text_atomic
 
@@ -99,7 +105,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print the certificate as JSON")
     p.set_defaults(handler=_cmd_check)
 
-    p = sub.add_parser("schema", help="print the scenario JSON Schema")
+    p = sub.add_parser("schema", help="print the scenario JSON Schema (or metrics.json's)")
+    p.add_argument("--metrics", action="store_true", help="the JSON Schema of a run's metrics.json instead")
     p.add_argument("--out", type=Path, help="write the schema to this file")
     p.set_defaults(handler=_cmd_schema)
 

@@ -17,6 +17,17 @@ the writer stores, :func:`load_recording` reads back and ``niswarm.viz`` draws);
 from ._atomic import atomic_writer, write_bytes_atomic, write_text_atomic
 from ._failure_metrics import GROUND_TOLERANCE, failure_metrics, failure_recording
 from ._metrics import MOVING_AVERAGE_S, THRESHOLDS, CommandLimits, compute_metrics
+from ._metrics_schema import (
+    AgentFigures,
+    BrokenAssumption,
+    FailureEntry,
+    GroupFigures,
+    GroupSegment,
+    RunMetrics,
+    Segment,
+    Steady,
+    metrics_model,
+)
 from ._publish import RunFolderError, StagedRun, check_run_folder
 from ._reader import RESULT_FILES, Results
 from ._recording import Recording, RecordingError, load_recording
@@ -24,6 +35,8 @@ from ._stage_metrics import MetricsContext, StageMetrics, merge_stage_metrics
 from ._writer import write_csv, write_json, write_npz
 
 __all__ = [
+    "AgentFigures", "BrokenAssumption", "FailureEntry", "GroupFigures", "GroupSegment", "RunMetrics",
+    "Segment", "Steady", "metrics_model",
     "CommandLimits", "GROUND_TOLERANCE", "MetricsContext", "MOVING_AVERAGE_S", "StageMetrics",
     "failure_metrics", "failure_recording", "merge_stage_metrics", "RESULT_FILES", "Recording", "RecordingError",
     "Results", "RunFolderError", "StagedRun", "THRESHOLDS", "atomic_writer", "check_run_folder",

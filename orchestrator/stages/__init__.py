@@ -17,6 +17,7 @@ import importlib
 import warnings
 from typing import Any
 
+from ._blocks import EstimatorBlock, EstimatorCounts, LinkBlock, LinkCounts, LinksBlock
 from ._channel import BernoulliLoss, GilbertElliottLoss, LinkStatistics, LossProcess, RadioLink
 from ._command_kalman import CommandKalmanFilter
 from ._downlink import CommandDownlink
@@ -24,7 +25,7 @@ from ._failures import LANDING_POSITION_GAIN, LANDING_VELOCITY_GAIN, AgentFailur
 from ._links import Channel, DirectedLinkStatistics, LinkNetwork
 from ._onboard import EstimatorStatistics, OnboardEstimator
 from ._position import FixHold, PositionDelay, PositionNoise, PositionOutliers
-from ._registry import FEATURES, BuildContext, Feature, build_stages, export_refusals, loss_process
+from ._registry import FEATURES, BuildContext, Feature, build_stages, export_refusals, loss_process, metrics_schema
 from ._streams import RandomStream, link_generator, stream_generator
 from ._wind import DrydenTurbulence, ShapingFilter, WindField, WindSource, dryden_filter
 
@@ -36,6 +37,7 @@ __all__ = [
     "OnboardEstimator", "PositionDelay", "PositionNoise", "PositionOutliers", "RadioLink",
     "RandomStream", "ShapingFilter", "WindField", "WindSource", "build_stages",
     "dryden_filter", "export_refusals", "link_generator", "loss_process", "stream_generator",
+    "EstimatorBlock", "EstimatorCounts", "LinkBlock", "LinkCounts", "LinksBlock", "metrics_schema",
 ]
 
 # the failure theory moved to where theory lives (deprecated here for one release)

@@ -19,13 +19,16 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from niswarm.models import plant_spec
 
 from ..master import SystemStructure
+from ..results import FailureEntry, metrics_model
 from ..scenario import CommunicationMode, EstimatorKind, LossModel, Radio, Scenario, Turbulence
+from ._blocks import EstimatorBlock, LinkBlock, LinksBlock
 from ._channel import BernoulliLoss, GilbertElliottLoss, LossProcess, RadioLink
 from ._command_kalman import CommandKalmanFilter
 from ._downlink import CommandDownlink
@@ -36,7 +39,8 @@ from ._position import FixHold, PositionDelay, PositionNoise, PositionOutliers
 from ._streams import RandomStream, link_generator, stream_generator
 from ._wind import DrydenTurbulence, WindField
 
-__all__ = ["FEATURES", "BuildContext", "Feature", "build_stages", "export_refusals", "loss_process"]
+__all__ = ["FEATURES", "BuildContext", "Feature", "build_stages", "export_refusals", "loss_process",
+           "metrics_schema"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -57,13 +61,16 @@ class BuildContext:
 
 @dataclass(frozen=True, slots=True)
 class Feature:
-    """One feature: ``name``, its scenario ``section``, and its three functions."""
+    """One feature: ``name``, its scenario ``section``, its three functions, and the type of
+    each ``metrics.json`` block its stage writes (``metrics_blocks``: key -> type, for the
+    schema :func:`metrics_schema`)."""
 
     name: str
     section: str
     build: Callable[[BuildContext], object | None]
     latency_steps: Callable[[Scenario], int] = lambda _sc: 0
     export_refusal: Callable[[Scenario], str | None] = lambda _sc: None
+    metrics_blocks: Mapping[str, Any] = field(default_factory=dict)
 
 
 def loss_process(settings: object) -> LossProcess | None:
@@ -276,16 +283,18 @@ def _refuse_fix_hold(sc: Scenario) -> str | None:
 FEATURES: tuple[Feature, ...] = (
     Feature("position-noise", "measurement.position_noise_std", _noise, export_refusal=_refuse_noise),
     Feature("outliers", "measurement.outlier_*", _outliers, export_refusal=_refuse_outliers),
-    Feature("onboard-estimator", "estimator (imu-kalman)", _onboard, export_refusal=_refuse_estimator),
+    Feature("onboard-estimator", "estimator (imu-kalman)", _onboard, export_refusal=_refuse_estimator,
+            metrics_blocks={"estimator": EstimatorBlock}),
     Feature("fix-hold", "measurement.fix_every", _fix_hold, export_refusal=_refuse_fix_hold),
     Feature("command-kalman", "estimator (command-kalman)", _command_kalman),
-    Feature("uplink", "radio", _uplink, export_refusal=_refuse_radio),
+    Feature("uplink", "radio", _uplink, export_refusal=_refuse_radio, metrics_blocks={"radio": LinkBlock}),
     Feature("uplink-latency", "measurement.delay_steps", _delay,
             latency_steps=lambda sc: sc.measurement.delay_steps, export_refusal=_refuse_delay),
-    Feature("links", "communication", _links, export_refusal=_refuse_links),
-    Feature("failures", "failures", _failures, export_refusal=_refuse_failures),
+    Feature("links", "communication", _links, export_refusal=_refuse_links, metrics_blocks={"links": LinksBlock}),
+    Feature("failures", "failures", _failures, export_refusal=_refuse_failures,
+            metrics_blocks={"failures": list[FailureEntry]}),
     Feature("downlink", "radio.downlink", _downlink,
-            latency_steps=lambda sc: sc.radio.downlink.delay_steps),
+            latency_steps=lambda sc: sc.radio.downlink.delay_steps, metrics_blocks={"downlink": LinkBlock}),
     Feature("wind", "wind", _wind, export_refusal=_refuse_wind),
 )
 
@@ -293,6 +302,22 @@ FEATURES: tuple[Feature, ...] = (
 def build_stages(context: BuildContext, features: tuple[Feature, ...] = FEATURES) -> list[object]:
     """The stages of a run, in chain order (features the scenario does not use give none)."""
     return [stage for f in features if (stage := f.build(context)) is not None]
+
+
+def metrics_schema(features: tuple[Feature, ...] = FEATURES) -> dict[str, Any]:
+    """The JSON Schema of ``metrics.json`` (``niswarm schema --metrics``): the figures of the
+    recording (:class:`~niswarm.orchestrator.results.RunMetrics`) and every feature's blocks.
+
+    Raises:
+        ValueError: two features with one block key, or a key of the figures.
+    """
+    blocks: dict[str, Any] = {}
+    for f in features:
+        twice = sorted(set(f.metrics_blocks) & set(blocks))
+        if twice:
+            raise ValueError(f"feature {f.name!r}: metrics blocks {twice} are another feature's")
+        blocks |= dict(f.metrics_blocks)
+    return metrics_model(blocks).model_json_schema()
 
 
 def export_refusals(scenario: Scenario, features: tuple[Feature, ...] = FEATURES) -> list[str]:
