@@ -53,7 +53,7 @@ from .scenario import (
     stability_problems,
     with_plant,
 )
-from .stages import BuildContext, RandomStream, build_stages, stream_generator
+from .stages import FEATURES, BuildContext, Feature, RandomStream, build_stages, stream_generator
 
 __all__ = ["RunResult", "run_scenario"]
 
@@ -127,7 +127,7 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
                  algorithm: AlgorithmKind = AlgorithmKind.SEQUENTIAL, progress: bool = False,
                  observers: Sequence[Observer] = (), allow_unstable: bool = False,
                  fmus: ScenarioFmus | None = None, loop: LoopPath | None = None,
-                 cache: bool = True, threads: int = 1) -> RunResult:
+                 cache: bool = True, threads: int = 1, features: Sequence[Feature] = FEATURES) -> RunResult:
     """Build the FMUs a scenario needs, co-simulate it and return (and write) its results.
 
     Args:
@@ -151,6 +151,9 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
             :func:`niswarm.fmus.build_fmu`); False compiles them all.
         threads: threads stepping disjoint sets of FMU instances (C loop only; results
             bit-identical to one thread; ``run.json`` records ``threads`` and why).
+        features: the registry the run builds its stages from, in chain order (default
+            :data:`niswarm.orchestrator.stages.FEATURES`; add a stage of your own with
+            ``(*FEATURES, Feature(...))``, docs/extending.md).
 
     Returns:
         A :class:`RunResult`.  An FMU failure (a crash or hang of an out-of-process FMU
@@ -197,7 +200,8 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
         all_observers = [recorder, *observers] + ([Progress()] if progress else [])
         workdir = scratch / "work"
         workdir.mkdir()
-        stages = build_stages(BuildContext(sc, structure, scratch / "stages", _stage_fmus(fmus)))
+        stages = build_stages(BuildContext(sc, structure, scratch / "stages", _stage_fmus(fmus)),
+                              tuple(features))
         execution = Execution(structure, workdir=workdir, algorithm=algorithm_for(algorithm),
                               observers=all_observers, stages=stages, loop=loop, threads=threads)
         wall0 = time.perf_counter()

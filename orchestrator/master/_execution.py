@@ -153,8 +153,8 @@ class Execution:
         observers: called in order at start, at every point and at the end.
         stages: what changes the signals between slaves (``_stage.py``), each on its
             signal, in order; at most one on :attr:`Signal.XI`.
-        manipulators: measurement stages written before stages had signals (appended
-            to ``stages``).
+        manipulators: deprecated (measurement stages before stages had signals): appended
+            to ``stages``.
         loop: force a step loop (``LoopPath.PYTHON``: the reference); None: the fastest
             one this run allows (:attr:`plan` says which and every reason).
         threads: threads stepping disjoint sets of FMU instances between exchanges (C
@@ -177,6 +177,9 @@ class Execution:
         if not (isinstance(threads, int) and threads >= 1):
             raise ValueError(f"'threads' must be an integer >= 1 (got {threads!r})")
         self.structure = structure
+        if manipulators:
+            warnings.warn("Execution(manipulators=...) is deprecated: pass them in 'stages'",
+                          DeprecationWarning, stacklevel=2)
         self.stages = (*stages, *manipulators, *_deprecated_stages(
             wind=wind, links=links, failures=failures, downlink=downlink))
         by_signal = {sig: tuple(s for s in self.stages if stage_signal(s) is sig) for sig in Signal}
