@@ -27,6 +27,18 @@ def test_api_example_runs_verbatim() -> None:
     assert "MB of self-contained HTML" in out
 
 
+def test_driving_the_execution_yourself_runs_verbatim() -> None:
+    """The second block: Execution + build_stages + Recorder give run_scenario's recording
+    (exp2_failure: the failure stage, eta changed after the removal), bit for bit."""
+    block = _python_blocks((ROOT / "docs" / "api.md").read_text(encoding="utf-8"))[1]
+    proc = subprocess.run([sys.executable, "-c", block], cwd=ROOT, capture_output=True,
+                          text=True, check=False)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.startswith("completed with failures: cf6 motor-stop at t = 20 s")
+    assert "| ['AgentFailures'] |" in proc.stdout
+    assert "same recording as run_scenario: True" in proc.stdout
+
+
 def test_version_everywhere() -> None:
     from importlib import metadata
 
