@@ -7,9 +7,9 @@ A run goes through four stages, one sub-package each:
 2. :class:`SystemStructure` (in :mod:`~niswarm.orchestrator.master`) — agent order, graph
    matrices, formation weights, time grid and FMU choices, built from the scenario and the
    FMUs :func:`build_scenario_fmus` made for it;
-3. :class:`Execution` (in :mod:`~niswarm.orchestrator.master`) — the FMU instances stepped
-   by an :class:`Algorithm`, watched by :class:`Observer` s, the measurement changed by
-   :class:`Manipulator` s;
+3. :class:`Execution` (in :mod:`~niswarm.orchestrator.master`) — slaves (the FMU
+   instances) + stages (:mod:`~niswarm.orchestrator.stages`: what changes a signal between
+   them) + an :class:`Algorithm`, watched by :class:`Observer` s;
 4. :mod:`~niswarm.orchestrator.results` — the :class:`Recording`, the files of a run
    directory and the :class:`Results` reader.
 
