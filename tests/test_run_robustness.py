@@ -106,8 +106,8 @@ def test_a_diverging_run_stops_at_the_position_bound_naming_agent_and_time(tmp_p
     assert result.status.cause is FailureCause.DIVERGED and result.status.diverged
     run = _strict_json(tmp_path / "div" / "run.json")
     assert (run["status_kind"], run["status_cause"]) == ("failed", "diverged")
-    assert result.status.steps_completed == k
-    assert result.recording.t.size == k  # points 0 .. k-1 recorded, loadable
+    assert result.status.steps_completed == k - 1  # points 0 .. k-1 recorded, loadable
+    assert result.recording.t.size == k
     np.testing.assert_allclose(result.recording.y, ref.y[:k], atol=1e-6)
 
 
