@@ -7,9 +7,9 @@ A run goes through four stages, one sub-package each:
 2. :class:`SystemStructure` (in :mod:`~niswarm.orchestrator.master`) — agent order, graph
    matrices, formation weights, time grid and FMU choices, built from the scenario and the
    FMUs :func:`build_scenario_fmus` made for it;
-3. :class:`Execution` (in :mod:`~niswarm.orchestrator.master`) — the FMU instances stepped
-   by an :class:`Algorithm`, watched by :class:`Observer` s, the measurement changed by
-   :class:`Manipulator` s;
+3. :class:`Execution` (in :mod:`~niswarm.orchestrator.master`) — slaves (the FMU
+   instances) + stages (:mod:`~niswarm.orchestrator.stages`: what changes a signal between
+   them) + an :class:`Algorithm`, watched by :class:`Observer` s;
 4. :mod:`~niswarm.orchestrator.results` — the :class:`Recording`, the files of a run
    directory and the :class:`Results` reader.
 
@@ -28,7 +28,7 @@ from typing import TYPE_CHECKING, Any
 
 __all__ = [
     "__version__",
-    "Algorithm", "AlgorithmKind", "BlockEvent", "Execution", "FmuError", "JacobiAlgorithm",
+    "Algorithm", "AlgorithmKind", "BlockEvent", "Execution", "FailureCause", "FmuError", "JacobiAlgorithm",
     "LoadedScenario", "LoopPath",
     "Manipulator", "Measurement", "Observer", "PlantKind", "PositionDelay", "PositionNoise",
     "Problem", "Progress", "Recorder", "Recording", "RecordingError", "Results", "RunResult",
@@ -45,11 +45,12 @@ _WHERE = {
     "scenario_requests": "._fmus",
     "RunResult": "._run",
     "run_scenario": "._run",
-    "with_plant": "._run",
+    "with_plant": ".scenario",
     "Algorithm": ".master",
     "AlgorithmKind": ".master",
     "BlockEvent": ".master",
     "Execution": ".master",
+    "FailureCause": ".master",
     "FmuError": ".master",
     "JacobiAlgorithm": ".master",
     "LoopPath": ".master",
@@ -98,12 +99,13 @@ if "niswarm" in sys.modules:
 if TYPE_CHECKING:
 
     from ._fmus import ScenarioFmus, build_scenario_fmus, scenario_requests
-    from ._run import RunResult, run_scenario, with_plant
+    from ._run import RunResult, run_scenario
     from .master import (
         Algorithm,
         AlgorithmKind,
         BlockEvent,
         Execution,
+        FailureCause,
         FmuError,
         JacobiAlgorithm,
         LoopPath,
@@ -136,6 +138,7 @@ if TYPE_CHECKING:
         loads_scenario,
         validate_file,
         validate_scenario,
+        with_plant,
     )
     from .stages import PositionDelay, PositionNoise
 

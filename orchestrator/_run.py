@@ -42,11 +42,20 @@ from .results import (
     write_json,
     write_npz,
 )
-from .scenario import EstimatorKind, LoadedScenario, Plant, Problem, ProblemKind, Scenario, ScenarioError, load_scenario
-from .scenario._theory import stability_problems
-from .stages import BuildContext, RandomStream, build_stages, stream_generator
+from .scenario import (
+    EstimatorKind,
+    LoadedScenario,
+    Problem,
+    ProblemKind,
+    Scenario,
+    ScenarioError,
+    load_scenario,
+    stability_problems,
+    with_plant,
+)
+from .stages import FEATURES, BuildContext, Feature, RandomStream, build_stages, stream_generator
 
-__all__ = ["RunResult", "run_scenario", "with_plant"]
+__all__ = ["RunResult", "run_scenario"]
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -84,22 +93,6 @@ class RunResult:
         return self.status.kind is StatusKind.COMPLETED
 
 
-def with_plant(scenario: Scenario, kind: PlantKind) -> Scenario:
-    """The scenario with every built-in plant switched to ``kind``; parameter overrides the
-    new kind does not have (e.g. ``mass`` for the double integrator) are dropped."""
-    known = plant_spec(kind).parameter_names
-
-    def switch(plant: Plant) -> Plant:
-        if plant.fmu is not None:
-            return plant
-        kept = {k: v for k, v in plant.parameters.items() if k in known}
-        return plant.model_copy(update={"model": kind, "parameters": kept})
-
-    agents = tuple(a.model_copy(update={"plant": switch(a.plant)}) if a.plant else a
-                   for a in scenario.agents)
-    return scenario.model_copy(update={"plant": switch(scenario.plant), "agents": agents})
-
-
 def _versions() -> dict[str, str]:
     out = {"python": platform.python_version()}
     for dist in ("niswarm", "fmpy", "casadi", "numpy", "scipy"):
@@ -134,7 +127,7 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
                  algorithm: AlgorithmKind = AlgorithmKind.SEQUENTIAL, progress: bool = False,
                  observers: Sequence[Observer] = (), allow_unstable: bool = False,
                  fmus: ScenarioFmus | None = None, loop: LoopPath | None = None,
-                 cache: bool = True, threads: int = 1) -> RunResult:
+                 cache: bool = True, threads: int = 1, features: Sequence[Feature] = FEATURES) -> RunResult:
     """Build the FMUs a scenario needs, co-simulate it and return (and write) its results.
 
     Args:
@@ -158,6 +151,9 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
             :func:`niswarm.fmus.build_fmu`); False compiles them all.
         threads: threads stepping disjoint sets of FMU instances (C loop only; results
             bit-identical to one thread; ``run.json`` records ``threads`` and why).
+        features: the registry the run builds its stages from, in chain order (default
+            :data:`niswarm.orchestrator.stages.FEATURES`; add a stage of your own with
+            ``(*FEATURES, Feature(...))``, docs/extending.md).
 
     Returns:
         A :class:`RunResult`.  An FMU failure (a crash or hang of an out-of-process FMU
@@ -205,7 +201,7 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
         all_observers = [recorder, *observers] + ([Progress()] if progress else [])
         workdir = scratch / "work"
         workdir.mkdir()
-        stages = build_stages(BuildContext(sc, structure, scratch / "stages"))
+        stages = build_stages(BuildContext(sc, structure, scratch / "stages"), tuple(features))
         execution = Execution(structure, workdir=workdir, algorithm=algorithm_for(algorithm),
                               observers=all_observers, stages=stages, loop=loop, threads=threads)
         wall0 = time.perf_counter()
@@ -221,6 +217,7 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
             hashes = {_moved(p, stage.path, stage.out): h for p, h in hashes.items()}
         run_info = {
             "status": str(status), "status_kind": status.kind.value,
+            "status_cause": status.cause.value if status.cause else None,
             "scenario": sc.model_dump(mode="json"),
             "scenario_file": str(loaded.source), "seed": sc.seed,
             "algorithm": algorithm.value, "communication_mode": sc.communication.mode.value,

@@ -19,8 +19,7 @@ from pathlib import Path
 
 from niswarm.models import __version__
 
-from ..scenario._load import load_scenario, validate_file
-from ..scenario._problems import ScenarioError
+from ..scenario import ScenarioError, load_scenario, validate_file
 
 __all__ = ["build_parser", "run_command_line"]
 
@@ -47,8 +46,7 @@ def _cmd_validate(args: argparse.Namespace) -> int:
 
 
 def _cmd_check(args: argparse.Namespace) -> int:
-    from ..scenario._certify import certify, format_certificate
-    from ..stages import certify_remaining, planned_removals
+    from ..scenario import certify, certify_remaining, format_certificate, planned_removals
 
     loaded = load_scenario(args.scenario, allow_unstable=True)  # check says why it is unstable
     cert = certify(loaded.scenario)
@@ -70,11 +68,17 @@ def _cmd_check(args: argparse.Namespace) -> int:
 
 
 def _cmd_schema(args: argparse.Namespace) -> int:
-    from ..scenario._format import Scenario
+    if args.metrics:
+        from ..stages import metrics_schema
 
-    text = json.dumps(Scenario.model_json_schema(), indent=2) + "\n"
+        schema = metrics_schema()
+    else:
+        from ..scenario import Scenario
+
+        schema = Scenario.model_json_schema()
+    text = json.dumps(schema, indent=2) + "\n"
     if args.out:
-        from ..results._atomic import write_text_atomic
+        from ..results import write_text_atomic
 
         write_text_atomic(Path(args.out), text)
     else:
@@ -101,7 +105,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print the certificate as JSON")
     p.set_defaults(handler=_cmd_check)
 
-    p = sub.add_parser("schema", help="print the scenario JSON Schema")
+    p = sub.add_parser("schema", help="print the scenario JSON Schema (or metrics.json's)")
+    p.add_argument("--metrics", action="store_true", help="the JSON Schema of a run's metrics.json instead")
     p.add_argument("--out", type=Path, help="write the schema to this file")
     p.set_defaults(handler=_cmd_schema)
 

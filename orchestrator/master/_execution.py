@@ -48,12 +48,13 @@ from ._batch import (
     callable_from_c,
     port_addresses,
 )
-from ._events import BlockEvent, Observer, RunStatus, StartEvent, StatusKind, StepEvent
-from ._guards import check_positions
+from ._events import BlockEvent, FailureCause, Observer, RunStatus, StartEvent, StatusKind, StepEvent
+from ._guards import DivergenceError, NotFiniteError, check_positions
 from ._interrupt import interrupt_reason
 from ._plan import LoopPath, StepPlan, plan_steps
 from ._proxy import SlaveFactory
-from ._slave import FmuError, FmuUnit, PortBlock, Slave
+from ._slave import FmuError, FmuUnit, PortBlock
+from ._slave_protocol import SlaveProtocol
 from ._stage import (
     AgentFailed,
     CommandPoint,
@@ -97,7 +98,14 @@ def _graph_offsets(L_f: object, L_tau: object, h: NDArray[np.float64],
     return np.ascontiguousarray(np.asarray(b).reshape(m, n, 3).transpose(1, 0, 2))
 
 
-def _initialise(slave: Slave, params: dict[str, float] | Any, t0: float, t_end: float) -> None:
+def _cause(error: FmuError) -> FailureCause:
+    """The kind of an FMU error (what ``RunStatus.cause`` records)."""
+    if isinstance(error, NotFiniteError):
+        return FailureCause.NOT_FINITE
+    return FailureCause.DIVERGED if isinstance(error, DivergenceError) else FailureCause.FMU
+
+
+def _initialise(slave: SlaveProtocol, params: dict[str, float] | Any, t0: float, t_end: float) -> None:
     """Instantiate, set parameters (every name must exist), initialise."""
     slave.instantiate()
     slave.setup(start_time=t0, stop_time=t_end)
@@ -124,7 +132,7 @@ def _deprecated_stages(**given: object) -> list[object]:
 class _NativeContext:
     """What a stage's ``native(context)`` gets (``_stage.NativeContext``)."""
 
-    def __init__(self, lib: BatchLibrary, roles: dict[str, list[Slave]]) -> None:
+    def __init__(self, lib: BatchLibrary, roles: dict[str, list[SlaveProtocol]]) -> None:
         self._lib, self._roles, self.m = lib, roles, len(roles["plant"])
 
     def kernel(self, name: str) -> int | None:
@@ -155,8 +163,8 @@ class Execution:
         observers: called in order at start, at every point and at the end.
         stages: what changes the signals between slaves (``_stage.py``), each on its
             signal, in order; at most one on :attr:`Signal.XI`.
-        manipulators: measurement stages written before stages had signals (appended
-            to ``stages``).
+        manipulators: deprecated (measurement stages before stages had signals): appended
+            to ``stages``.
         loop: force a step loop (``LoopPath.PYTHON``: the reference); None: the fastest
             one this run allows (:attr:`plan` says which and every reason).
         threads: threads stepping disjoint sets of FMU instances between exchanges (C
@@ -179,6 +187,9 @@ class Execution:
         if not (isinstance(threads, int) and threads >= 1):
             raise ValueError(f"'threads' must be an integer >= 1 (got {threads!r})")
         self.structure = structure
+        if manipulators:
+            warnings.warn("Execution(manipulators=...) is deprecated: pass them in 'stages'",
+                          DeprecationWarning, stacklevel=2)
         self.stages = (*stages, *manipulators, *_deprecated_stages(
             wind=wind, links=links, failures=failures, downlink=downlink))
         by_signal = {sig: tuple(s for s in self.stages if stage_signal(s) is sig) for sig in Signal}
@@ -203,9 +214,9 @@ class Execution:
         self._r = np.zeros((tau, 3))
         self._units: dict[Path, FmuUnit] = {}
         self._factory = SlaveFactory(workdir)  # in process, or in a worker process per FMU
-        self._roles: dict[str, list[Slave]] = {"controller": [], "plant": []}  # by role, agent order
+        self._roles: dict[str, list[SlaveProtocol]] = {"controller": [], "plant": []}  # by role, agent order
         self._plants, self._controllers = self._roles["plant"], self._roles["controller"]
-        self._in_step_order: list[Slave] = []
+        self._in_step_order: list[SlaveProtocol] = []
         self._batched = False
         self._inputs: list[tuple[object, RealBatch]] = []
         self._sensor_out: RealBatch | None = None  # plant outputs stages ask for
@@ -263,12 +274,12 @@ class Execution:
         return self._extras
 
     @property
-    def slaves(self) -> tuple[Slave, ...]:
+    def slaves(self) -> tuple[SlaveProtocol, ...]:
         """Every instance once instantiated, in step order: per agent its controller, its
         plant, then its estimator (if any)."""
         return tuple(self._in_step_order)
 
-    def role_slaves(self, role: str) -> tuple[Slave, ...]:
+    def role_slaves(self, role: str) -> tuple[SlaveProtocol, ...]:
         """The instances of ``role`` (``"plant"``, ``"controller"``, ``"estimator"``), in
         agent order (empty when no agent has that role)."""
         return tuple(self._roles.get(role, ()))
@@ -468,7 +479,7 @@ class Execution:
         self._u[:] = self._ctrl_out.values
         if not np.isfinite(self._u).all():
             bad = int(np.flatnonzero(~np.isfinite(self._u).all(axis=1))[0])
-            raise FmuError(self._controllers[bad].name, "fmi2GetReal",
+            raise NotFiniteError(self._controllers[bad].name, "fmi2GetReal",
                            self.structure.time(self._k), _U_NOT_FINITE)
 
     def _chain(self, signal: Signal, command: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -638,7 +649,7 @@ class Execution:
             slave.time = t
             slave.check("fmi2DoStep", status)
         elif failure.phase is LoopPhase.U_NOT_FINITE:
-            raise FmuError(self._controllers[i].name, "fmi2GetReal", t, _U_NOT_FINITE)
+            raise NotFiniteError(self._controllers[i].name, "fmi2GetReal", t, _U_NOT_FINITE)
         elif failure.phase in (LoopPhase.GET_Y, LoopPhase.SET_XI, LoopPhase.GET_U, LoopPhase.SET_U):
             slaves, call = {LoopPhase.GET_Y: (self._plants, "fmi2GetReal"),
                             LoopPhase.SET_XI: (self._controllers, "fmi2SetReal"),
@@ -676,13 +687,15 @@ class Execution:
             status = RunStatus(StatusKind.INTERRUPTED, f"{interrupt_reason(exc)} at t = "
                                f"{self._saved_time():.6g} s", self._steps_saved())
         except FmuError as exc:
-            status = RunStatus(StatusKind.FAILED, str(exc), self._steps_saved())
+            status = RunStatus(StatusKind.FAILED, str(exc), self._steps_saved(), _cause(exc))
         except MemoryError as exc:  # still save what we have
             status = RunStatus(StatusKind.FAILED, f"MemoryError at t = "
-                               f"{self.structure.time(self._k):.6g} s: {exc}", self._steps_saved())
+                               f"{self.structure.time(self._k):.6g} s: {exc}", self._steps_saved(),
+                               FailureCause.MEMORY)
         except Exception as exc:  # a bug (in niswarm, a stage or an observer): raised below
             status = RunStatus(StatusKind.FAILED, f"{type(exc).__name__} at t = "
-                               f"{self.structure.time(self._k):.6g} s: {exc}", self._steps_saved())
+                               f"{self.structure.time(self._k):.6g} s: {exc}", self._steps_saved(),
+                               FailureCause.BUG)
             bug = exc
         finally:
             if self._loop_start is not None:

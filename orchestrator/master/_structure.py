@@ -21,20 +21,22 @@ import scipy.sparse as sp
 
 from niswarm.models import Laplacians, StateSpace, Topology, formation_weights, laplacians, plant_spec
 
-from ..scenario._checks import whole_steps
-from ..scenario._format import (
+from ..scenario import (
     Agent,
     ControllerStart,
     EstimatorKind,
     FmuOverride,
     FmuProcess,
+    LoadedScenario,
     Plant,
     PlantKind,
     Scenario,
+    ScenarioSignals,
+    ordered_agents,
+    scenario_realisation,
+    scenario_topology,
+    whole_steps,
 )
-from ..scenario._graph import ordered_agents, scenario_realisation, scenario_topology
-from ..scenario._load import LoadedScenario
-from ..scenario._signals import ScenarioSignals
 
 __all__ = ["FmuChoice", "AgentSlaves", "SystemStructure", "plant_of", "bumpless_states"]
 

@@ -13,6 +13,11 @@ why an exported swarm cannot carry it; the run pipeline builds them in that orde
 Randomness comes from one seeded stream per source (:class:`RandomStream`).
 """
 
+import importlib
+import warnings
+from typing import Any
+
+from ._blocks import EstimatorBlock, EstimatorCounts, LinkBlock, LinkCounts, LinksBlock
 from ._channel import (
     BernoulliLoss,
     ChannelBank,
@@ -24,19 +29,11 @@ from ._channel import (
 )
 from ._command_kalman import CommandKalmanFilter
 from ._downlink import CommandDownlink
-from ._failures import (
-    LANDING_POSITION_GAIN,
-    LANDING_VELOCITY_GAIN,
-    AgentFailures,
-    FailureEvent,
-    certify_remaining,
-    planned_removals,
-    remaining_topology,
-)
+from ._failures import LANDING_POSITION_GAIN, LANDING_VELOCITY_GAIN, AgentFailures, FailureEvent
 from ._links import Channel, DirectedLinkStatistics, LinkNetwork
 from ._onboard import EstimatorStatistics, OnboardEstimator
 from ._position import FixHold, PositionDelay, PositionNoise, PositionOutliers
-from ._registry import FEATURES, BuildContext, Feature, build_stages, export_refusals, loss_process
+from ._registry import FEATURES, BuildContext, Feature, build_stages, export_refusals, loss_process, metrics_schema
 from ._streams import RandomStream, link_generator, stream_generator
 from ._uplink import RadioLink
 from ._wind import DrydenTurbulence, ShapingFilter, WindField, WindSource, dryden_filter
@@ -48,6 +45,18 @@ __all__ = [
     "Feature", "FixHold", "GilbertElliottLoss", "LinkGroup", "LinkNetwork", "LinkStatistics", "LossProcess",
     "OnboardEstimator", "PositionDelay", "PositionNoise", "PositionOutliers", "RadioLink",
     "RandomStream", "ShapingFilter", "WindField", "WindSource", "build_stages",
-    "certify_remaining", "draw_losses", "dryden_filter", "export_refusals", "link_generator", "loss_process",
-    "planned_removals", "remaining_topology", "stream_generator",
+    "draw_losses", "dryden_filter", "export_refusals", "link_generator", "loss_process", "stream_generator",
+    "EstimatorBlock", "EstimatorCounts", "LinkBlock", "LinkCounts", "LinksBlock", "metrics_schema",
 ]
+
+# the failure theory moved to where theory lives (deprecated here for one release)
+_MOVED_THEORY = {"remaining_topology": "niswarm.models", "certify_remaining": "niswarm.orchestrator.scenario",
+                "planned_removals": "niswarm.orchestrator.scenario"}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _MOVED_THEORY:
+        warnings.warn(f"niswarm.orchestrator.stages.{name} moved to {_MOVED_THEORY[name]}",
+                      DeprecationWarning, stacklevel=2)
+        return getattr(importlib.import_module(_MOVED_THEORY[name]), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
