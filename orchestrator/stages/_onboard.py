@@ -29,17 +29,8 @@ from numpy.typing import NDArray
 
 from niswarm.models import ATTITUDE_OUTPUTS, IMU_KALMAN_INPUTS
 
-from ..master import (
-    FmuError,
-    LoopFailure,
-    LoopPhase,
-    Measurement,
-    NativeContext,
-    NativeKernel,
-    PortBlock,
-    Signal,
-    Slave,
-)
+from ..master import FmuError, Measurement, NativeContext, NativeKernel, PortBlock, Signal, Slave
+from ..master.native import LoopFailure, LoopPhase
 from ..results import MetricsContext, StageMetrics
 
 __all__ = ["EstimatorStatistics", "OnboardEstimator"]
