@@ -1,10 +1,10 @@
 """Measurement stages on the position: sensor noise, outliers, fix hold, latency.
 
-:class:`PositionNoise` and :class:`PositionDelay` also run inside the C step loop
-(:meth:`native`, kernels ``c/stage_noise.c`` and ``c/stage_delay.c``), sharing their state
-with :meth:`measure`: the noise of point k is drawn once, in point order, whichever path
-asks for it first (a (K, m, 3) draw is K (m, 3) draws of the same Generator), and the
-delay's ring buffer is one array both paths write.
+Each also runs inside the C step loop (:meth:`native`, kernels ``c/stage_noise.c``,
+``c/stage_outliers.c``, ``c/stage_fix_hold.c`` and ``c/stage_delay.c``), sharing its state
+with :meth:`measure`: the noise and the outliers of point k are drawn once, in point order,
+whichever path asks for them first (a (K, m, 3) draw is K (m, 3) draws of the same
+Generator), and the held fixes and the delay's ring buffer are arrays both paths write.
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..master import Measurement, NativeContext, NativeKernel, Signal
+from ._memo import PointMemo
 
 __all__ = ["FixHold", "PositionNoise", "PositionDelay", "PositionOutliers"]
 
@@ -25,6 +26,14 @@ class _NoiseState(ctypes.Structure):  # nsw_noise_state in c/stage_noise.c
 
 class _DelayState(ctypes.Structure):  # nsw_delay_state in c/stage_delay.c
     _fields_ = [("steps", ctypes.c_long), ("ring", ctypes.c_void_p)]
+
+
+class _OutlierState(ctypes.Structure):  # nsw_outlier_state in c/stage_outliers.c
+    _fields_ = [("hit", ctypes.c_void_p), ("rows", ctypes.c_void_p)]
+
+
+class _FixHoldState(ctypes.Structure):  # nsw_fix_hold_state in c/stage_fix_hold.c
+    _fields_ = [("every", ctypes.c_long), ("held", ctypes.c_void_p)]
 
 
 class PositionNoise:
@@ -135,11 +144,17 @@ class PositionOutliers:
     on the sphere; drawn from ``rng`` only (two draws per agent per fix point, outlier or
     not, so the stream does not depend on the outcome).
 
+    The draws of a fix point are made once, in point order, whichever path asks first
+    (:meth:`draws`); the C kernel (``c/stage_outliers.c``) adds the displacement where hit.
+
     Args:
         probability: P(outlier) per fix, in [0, 1).
         distance: displacement of an outlier [m], > 0.
         every: the fix period [communication steps], >= 1.
         rng: the seeded generator (the scenario's outlier stream).
+
+    Attributes:
+        count: outliers added so far (points done).
     """
 
     signal = Signal.MEASURED
@@ -155,24 +170,69 @@ class PositionOutliers:
         self.probability, self.distance, self.every, self.rng = probability, distance, every, rng
         self.count = 0
         self._out = np.zeros((0, 3))
+        self._m = 0
+        self._memo = PointMemo(self._draw)
+
+    def _draw(self, k0: int, count: int) -> tuple[NDArray[np.uint8], NDArray[np.float64]]:
+        m = self._m
+        hits, rows = np.zeros((count, m), dtype=np.uint8), np.zeros((count, m, 3))
+        for j in range(-k0 % self.every, count, self.every):  # the fix points
+            hit = self.rng.random(m) < self.probability
+            direction = self.rng.normal(size=(m, 3))
+            direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+            hits[j], rows[j] = hit, self.distance * direction
+        return hits, rows
+
+    def draws(self, k0: int, count: int, m: int) -> tuple[NDArray[np.uint8], NDArray[np.float64]]:
+        """(count, m) uint8 hit masks and (count, m, 3) displacements [m] (``distance``
+        times the unit direction, drawn where not hit too; zeros off the fix points) of
+        points ``k0 .. k0 + count - 1``, both C-contiguous; points before ``k0`` are forgotten.
+
+        Raises:
+            ValueError: ``k0`` is before a point already forgotten, or ``m`` changed.
+        """
+        if self._m and m != self._m:
+            raise ValueError(f"outliers drawn for {self._m} agents, asked for {m}")
+        self._m = m
+        hits, rows = self._memo.rows(k0, count)
+        return hits, rows
 
     def measure(self, point: Measurement) -> NDArray[np.float64]:
         if not self._out.size:
             self._out = np.empty_like(point.true)
         self._out[:] = point.measured
         if point.k % self.every == 0:
-            m = point.true.shape[0]
-            hit = self.rng.random(m) < self.probability
-            direction = self.rng.normal(size=(m, 3))
-            direction /= np.linalg.norm(direction, axis=1, keepdims=True)
-            self._out[hit] += self.distance * direction[hit]
+            hits, rows = self.draws(point.k, 1, point.true.shape[0])
+            hit = hits[0].astype(bool)
+            self._out[hit] += rows[0][hit]
             self.count += int(hit.sum())
         return self._out
+
+    def native(self, context: NativeContext) -> NativeKernel | None:
+        """These outliers as a C kernel (None for a subclass)."""
+        fn = context.kernel("nsw_stage_outliers")
+        if type(self) is not PositionOutliers or fn is None:
+            return None
+        m, state, held = context.m, _OutlierState(), []
+
+        def prepare(k0: int, count: int) -> None:
+            hits, rows = self.draws(k0, count, m)
+            state.hit, state.rows = hits.ctypes.data, rows.ctypes.data
+            held[:] = [hits, rows]
+
+        def finish(k0: int, done: int) -> None:
+            self.count += int(held[0][:done].sum())
+
+        return NativeKernel(fn, ctypes.addressof(state), prepare=prepare, finish=finish,
+                            keep=(state, held))
 
 
 class FixHold:
     """Fixes every ``every`` communication steps: in between, the last fix is held (what
     the base station receives without an on-board estimator).
+
+    The held fixes are one array the Python method and the C kernel
+    (``c/stage_fix_hold.c``) both write (:meth:`held`).
 
     Args:
         every: the fix period [communication steps], >= 2.
@@ -184,11 +244,25 @@ class FixHold:
         if every < 2:
             raise ValueError(f"'every' must be >= 2 (got {every})")
         self.every = every
-        self._out = np.zeros((0, 3))
+        self._held = np.zeros((0, 3))
+
+    def held(self, m: int) -> NDArray[np.float64]:
+        """(m, 3) the fixes held [m] (zeros until point 0, a fix point, writes them)."""
+        if not self._held.size:
+            self._held = np.zeros((m, 3))
+        return self._held
 
     def measure(self, point: Measurement) -> NDArray[np.float64]:
-        if not self._out.size:
-            self._out = np.empty_like(point.true)
+        held = self.held(point.true.shape[0])
         if point.k % self.every == 0:
-            self._out[:] = point.measured
-        return self._out
+            held[:] = point.measured
+        return held
+
+    def native(self, context: NativeContext) -> NativeKernel | None:
+        """This hold as a C kernel (None for a subclass)."""
+        fn = context.kernel("nsw_stage_fix_hold")
+        if type(self) is not FixHold or fn is None:
+            return None
+        held = self.held(context.m)
+        state = _FixHoldState(self.every, held.ctypes.data)
+        return NativeKernel(fn, ctypes.addressof(state), keep=(state, held))

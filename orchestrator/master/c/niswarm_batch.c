@@ -242,18 +242,19 @@ static int point_first(const niswarm_loop *c, const niswarm_slice *r, long k, lo
     return 0;
 }
 
-/* Second half (needs every agent's y): xi, write xi, (read u), write u.  `pos` holds the
- * point's measured positions in rows of `width`, `prev` the previous point's (Jacobi,
+/* Second half (needs every agent's y): xi, write xi, (read u), write u.  `y` holds the
+ * point's plant outputs (rows of n_out: the true positions the COMMAND kernels see),
+ * `pos` its measured positions in rows of `width`, `prev` the previous point's (Jacobi,
  * k > 0: xi from those, the base station's inputs; u read in the first half); at k = 0
- * every algorithm runs the sequential order. */
-static int point_second(const niswarm_loop *c, const niswarm_slice *r, long k, const double *b,
-                        const double *pos, const double *prev, size_t width, double *xi,
-                        double *u, niswarm_failure *f)
+ * every algorithm runs the sequential order; j: the point's index in this call. */
+static int point_second(const niswarm_loop *c, const niswarm_slice *r, long k, long j,
+                        const double *y, const double *b, const double *pos, const double *prev,
+                        size_t width, double *xi, double *u, niswarm_failure *f)
 {
     const int jacobi = c->jacobi && k > 0;
     const double *used = jacobi ? prev : pos;
     if (c->xi.fn) {
-        nsw_point p = {k, 0, 0, c->m, NULL, NULL, used, width, NULL};
+        nsw_point p = {k, j, 0, c->m, NULL, NULL, used, width, NULL};
         for (size_t i = r->lo; i < r->hi; ++i) {
             p.i = i;
             p.b = b + 3 * i;
@@ -268,10 +269,11 @@ static int point_second(const niswarm_loop *c, const niswarm_slice *r, long k, c
         if (read_block(r, c->ctrl_get, c->ctrl_comp, c->ctrl_out_vr, 3, u, NSW_GET_U, k, f)) return 1;
         if (finite_rows(r, u, 3, NSW_U_NOT_FINITE, k, f)) return 1;
     }
-    nsw_point p = {k, 0, 0, c->m, NULL, NULL, NULL, 0, NULL};
+    nsw_point p = {k, j, 0, c->m, NULL, NULL, NULL, 0, NULL};
     for (size_t i = r->lo; i < r->hi; ++i) {
         double *v = u + 3 * i, *a = c->applied + 3 * i;
         p.i = i;
+        p.out = y + i * c->n_out;
         for (size_t s = 0; s < c->n_command; ++s) {
             const int st = c->command[s].fn(c->command[s].state, &p, v);
             if (st > 1) return fail(f, NSW_COMMAND, i, st, k);
@@ -287,6 +289,7 @@ static int point_second(const niswarm_loop *c, const niswarm_slice *r, long k, c
     for (size_t i = r->lo; i < r->hi; ++i) {
         double dummy[3] = {0.0, 0.0, 0.0};
         p.i = i;
+        p.out = y + i * c->n_out;
         for (size_t s = 0; s < c->n_inputs; ++s) {
             const int st = c->inputs[s].fn(c->inputs[s].state, &p, dummy);
             if (st > 1) return fail(f, NSW_INPUTS, i, st, k);
@@ -393,8 +396,8 @@ static void pool_points(niswarm_pool *p, int id)
         parity ^= 1;
         f = &p->fails[parity * p->n + id];
         f->phase = NSW_OK;
-        point_second(c, r, k, p->b + (size_t)j * m * 3, pos, previous(c, p->out, p->meas, j),
-                     width, xi, u, f);
+        point_second(c, r, k, j, out, p->b + (size_t)j * m * 3, pos,
+                     previous(c, p->out, p->meas, j), width, xi, u, f);
         pthread_barrier_wait(&p->barrier);
         if (any_failure(p, parity)) break;
         parity ^= 1;
@@ -539,9 +542,10 @@ static long run_fused(niswarm_loop *c, long k0, long count, const double *b, dou
         const long k = k0 + j;
         double *pos = measured(c, out, meas, j, &width);
         const double *prev = previous(c, out, meas, j), *bj = b + (size_t)j * m * 3;
+        const double *yj = out + (size_t)j * m * c->n_out;
         double *x = xi + (size_t)j * m * 3, *v = u + (size_t)j * m * 3;
         if (j + 1 == count) {
-            if (point_second(c, &all, k, bj, pos, prev, width, x, v, &f)) {
+            if (point_second(c, &all, k, j, yj, bj, pos, prev, width, x, v, &f)) {
                 report(c, &f);
                 keep_last(c, out, meas, j);
                 return j;
@@ -554,7 +558,7 @@ static long run_fused(niswarm_loop *c, long k0, long count, const double *b, dou
         int limit = INT_MAX;
         for (size_t i = 0; i < m; ++i) {
             const niswarm_slice one = {i, i + 1, 2 * i, 2 * i + 2};
-            if (point_second(c, &one, k, bj, pos, prev, width, x, v, &f)) {
+            if (point_second(c, &one, k, j, yj, bj, pos, prev, width, x, v, &f)) {
                 report(c, &f);
                 keep_last(c, out, meas, j);
                 return j;
@@ -596,8 +600,8 @@ long niswarm_loop_run(niswarm_loop *c, long k0, long count, const double *b, dou
         size_t width;
         double *pos = measured(c, out, meas, j, &width);
         if (point_first(c, &all, k, j, o, pos, v, &f, INT_MAX)
-            || point_second(c, &all, k, b + (size_t)j * m * 3, pos, previous(c, out, meas, j),
-                            width, x, v, &f)) {
+            || point_second(c, &all, k, j, o, b + (size_t)j * m * 3, pos,
+                            previous(c, out, meas, j), width, x, v, &f)) {
             report(c, &f);
             keep_last(c, out, meas, j);
             return j;

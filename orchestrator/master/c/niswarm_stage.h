@@ -18,7 +18,8 @@ typedef struct {
     long j;                 /* its index in this C call (rows of per-call arrays) */
     size_t i;               /* agent */
     size_t m;               /* number of agents */
-    const double *out;      /* MEASURED: agent i's plant outputs at k (positions first) */
+    const double *out;      /* MEASURED, COMMAND, PLANT_COMMAND, PLANT_INPUTS: agent i's
+                               plant outputs at k (its true position first) */
     const double *applied;  /* MEASURED: agent i's command applied over the last step (3) */
     const double *meas;     /* XI: every agent's measured positions, rows of `width` */
     size_t width;
