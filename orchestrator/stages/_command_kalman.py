@@ -21,20 +21,29 @@ on-board filter of the Crazyflie (issue 10 item 2): no IMU is modelled yet.
 
 from __future__ import annotations
 
+import ctypes
+
 import numpy as np
 import scipy.linalg
 from numpy.typing import NDArray
 
-from ..master import Measurement, Signal
+from ..master import Measurement, NativeContext, NativeKernel, Signal
 
 __all__ = ["CommandKalmanFilter"]
+
+
+class _KalmanState(ctypes.Structure):  # nsw_command_kalman_state in c/stage_command_kalman.c
+    _fields_ = [*((name, ctypes.c_double) for name in ("f00", "f01", "f11", "g0", "g1", "k0", "k1")),
+                ("p", ctypes.c_void_p), ("v", ctypes.c_void_p), ("stamp", ctypes.c_void_p)]
 
 
 class CommandKalmanFilter:
     """Steady-state Kalman filter of every agent's position (a manipulator).
 
     The first fix initialises p with zero velocity; then every point predicts with the
-    command of the last step and corrects with the fix.
+    command of the last step and corrects with the fix.  Also a C kernel
+    (``c/stage_command_kalman.c``, the same IEEE operations in the same order) on the
+    same state arrays (:meth:`state`).
 
     Args:
         step: the communication step h [s], > 0.
@@ -62,19 +71,46 @@ class CommandKalmanFilter:
         self.K = (self.P_prior @ H.T / (self.P_prior[0, 0] + r))[:, 0]
         self.P_post = (np.eye(2) - np.outer(self.K, [1.0, 0.0])) @ self.P_prior
         self._p = self._v = np.zeros((0, 3))
+        self._stamp = np.zeros(0, dtype=np.int64)
+
+    def state(self, m: int) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]]:
+        """The filter's state, shared by :meth:`measure` and the C kernel
+        (``c/stage_command_kalman.c``): p (m, 3) [m] and v (m, 3) [m/s] after the last
+        update, and per agent the point of that update (-1: none yet)."""
+        if not self._p.size:
+            self._p, self._v = np.zeros((m, 3)), np.zeros((m, 3))
+            self._stamp = np.full(m, -1, dtype=np.int64)
+        return self._p, self._v, self._stamp
 
     def measure(self, point: Measurement) -> NDArray[np.float64]:
-        z = point.measured
-        if not self._p.size:
-            self._p, self._v = z.copy(), np.zeros_like(z)
-            return self._p
-        if point.command is None:
-            raise ValueError("CommandKalmanFilter needs the command in the Measurement")
-        u = point.command
+        """The estimates at ``point`` (an agent already updated at this point keeps its
+        estimate: a point the C loop hands back is not filtered twice)."""
+        z, k = point.measured, point.k
+        p, v, stamp = self.state(z.shape[0])
+        todo = stamp != k
+        fresh, update = todo & (stamp < 0), todo & (stamp >= 0)
+        if update.any():
+            if point.command is None:
+                raise ValueError("CommandKalmanFilter needs the command in the Measurement")
+            u = point.command
+            (f00, f01), (_, f11) = self.F
+            p_pred = f00 * p + f01 * v + self.G[0] * u
+            v_pred = f11 * v + self.G[1] * u
+            innovation = z - p_pred
+            rows = update[:, None]
+            np.copyto(p, p_pred + self.K[0] * innovation, where=rows)
+            np.copyto(v, v_pred + self.K[1] * innovation, where=rows)
+        p[fresh], v[fresh] = z[fresh], 0.0  # the first fix, at rest
+        stamp[todo] = k
+        return p
+
+    def native(self, context: NativeContext) -> NativeKernel | None:
+        """This filter as a C kernel (None for a subclass)."""
+        fn = context.kernel("nsw_stage_command_kalman")
+        if type(self) is not CommandKalmanFilter or fn is None:
+            return None
+        p, v, stamp = self.state(context.m)
         (f00, f01), (_, f11) = self.F
-        p_pred = f00 * self._p + f01 * self._v + self.G[0] * u
-        v_pred = f11 * self._v + self.G[1] * u
-        innovation = z - p_pred
-        self._p = p_pred + self.K[0] * innovation
-        self._v = v_pred + self.K[1] * innovation
-        return self._p
+        state = _KalmanState(f00, f01, f11, self.G[0], self.G[1], self.K[0], self.K[1],
+                             p.ctypes.data, v.ctypes.data, stamp.ctypes.data)
+        return NativeKernel(fn, ctypes.addressof(state), keep=(state, p, v, stamp))
