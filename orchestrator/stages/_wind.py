@@ -20,6 +20,7 @@ at every lag, and start stationary.
 
 from __future__ import annotations
 
+import ctypes
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -29,9 +30,15 @@ from numpy.typing import NDArray
 
 from niswarm.models import WIND_INPUTS
 
-from ..master import Signal
+from ..master import NativeContext, NativeKernel, Signal
+from ._memo import PointMemo
 
 __all__ = ["DrydenTurbulence", "ShapingFilter", "WindField", "WindSource", "dryden_filter"]
+
+
+class _WindState(ctypes.Structure):  # nsw_wind_state in c/stage_wind.c
+    _fields_ = [("fns", ctypes.c_void_p), ("comps", ctypes.c_void_p), ("vrs", ctypes.c_void_p),
+                ("size", ctypes.c_size_t), ("rows", ctypes.c_void_p)]
 
 
 class WindSource(Protocol):
@@ -150,6 +157,9 @@ class DrydenTurbulence:
 class WindField:
     """The wind at every agent at communication point k: mean plus turbulence.
 
+    The samples of point k are made once, in point order, whichever path asks first
+    (:meth:`rows`); the C kernel (``c/stage_wind.c``) writes them to the plants.
+
     Args:
         mean: constant wind (ENU) [m/s].
         turbulence: gusts added on top (None: the mean alone).
@@ -163,19 +173,48 @@ class WindField:
                  turbulence: DrydenTurbulence | None, m: int) -> None:
         self.mean = np.asarray(mean, dtype=float)
         self.turbulence = turbulence
-        self._k: int | None = None
-        self._out = np.tile(self.mean, (m, 1))
+        self.m = m
+        self._memo = PointMemo(self._sample)
+
+    def _sample(self, k0: int, count: int) -> tuple[NDArray[np.float64]]:
+        if self.turbulence is None:
+            return (np.tile(self.mean, (count, self.m, 1)),)
+        return (np.stack([self.mean + self.turbulence.sample() for _ in range(count)]),)
+
+    def rows(self, k0: int, count: int) -> NDArray[np.float64]:
+        """(count, m, 3) C-contiguous: the wind [m/s, ENU] of points ``k0 .. k0 + count - 1``
+        (the turbulence sampled once per point, in point order; points before ``k0`` are
+        forgotten).
+
+        Raises:
+            ValueError: ``k0`` is before a point already forgotten.
+        """
+        return self._memo.rows(k0, count)[0]
 
     def plant_inputs(self, k: int) -> NDArray[np.float64]:
         """The stage: the plants' ``wind.x/y/z`` at point ``k`` (:meth:`velocity`)."""
         return self.velocity(k)
 
     def velocity(self, k: int) -> NDArray[np.float64]:
-        """(m, 3) air velocity at every agent at point k [m/s]; points must come in order
-        (asking twice for the same k gives the same values)."""
-        if self.turbulence is not None and k != self._k:
-            if self._k is not None and k != self._k + 1:
-                raise ValueError(f"wind asked for point {k} after point {self._k}: points come in order")
-            self._out = self.mean + self.turbulence.sample()
-        self._k = k
-        return self._out
+        """(m, 3) air velocity at every agent at point k [m/s] (asking twice for the same k
+        gives the same values; a point before the last one asked for is refused).
+
+        Raises:
+            ValueError: for a point before the last one asked for.
+        """
+        return self.rows(k, 1)[0]
+
+    def native(self, context: NativeContext) -> NativeKernel | None:
+        """This wind as a C kernel writing the plants' wind inputs (None for a subclass)."""
+        fn = context.kernel("nsw_stage_wind")
+        if type(self) is not WindField or fn is None:
+            return None
+        ports = context.plant_ports(self.inputs, write=True)
+        state, held = _WindState(ports.fns, ports.comps, ports.vrs, ports.size), []
+
+        def prepare(k0: int, count: int) -> None:
+            rows = self.rows(k0, count)
+            state.rows = rows.ctypes.data
+            held[:] = [rows]
+
+        return NativeKernel(fn, ctypes.addressof(state), prepare=prepare, keep=(state, ports, held))
