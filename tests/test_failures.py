@@ -234,8 +234,7 @@ def test_the_run_completes_with_the_failure_in_its_status_and_metrics(quad_runs)
     assert failed.status.kind is StatusKind.COMPLETED
     assert str(failed.status) == ("completed with failures: cf6 motor-stop at t = 20 s, removed "
                                   "at t = 20.5 s (remaining graph: every condition holds)")
-    assert failed.run_info["loop_path"] == "python"
-    assert "stage AgentFailures has no C kernel" in failed.run_info["loop_path_reasons"]
+    assert failed.run_info["loop_path"] == "c-block"  # the failures' C kernel, timed actions between calls
     results = Results(out)
     assert results.completed and results.status == str(failed.status)
     assert results.metrics["failures"][0]["agent"] == "cf6"

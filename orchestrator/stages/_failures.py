@@ -6,7 +6,7 @@ timed actions (``_stage.py``):
 
 - :meth:`~AgentFailures.command` (every point): from the failure point on, a failed
   agent's command is replaced: ``motor-stop`` writes 0 (the motors are off), ``land`` the
-  on-board landing command (below).
+  on-board landing command (below); also a C kernel (``c/stage_failures.c``).
 - :meth:`~AgentFailures.act` at k_fail - 1: the agent's position is no longer checked
   against ``position_bound`` (a fallen agent keeps falling: there is no ground model);
   at k_fail: ``motors_off`` = 1 for ``motor-stop`` (and an ``AgentFailed`` event); at
@@ -25,6 +25,8 @@ of the agent's true position over one communication step (an on-board estimate).
 
 from __future__ import annotations
 
+import ctypes
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -46,7 +48,16 @@ from niswarm.models import (
     laplacians,
 )
 
-from ..master import AgentFailed, CommandPoint, ExecutionControl, GraphChanged, Signal, SystemStructure
+from ..master import (
+    AgentFailed,
+    CommandPoint,
+    ExecutionControl,
+    GraphChanged,
+    NativeContext,
+    NativeKernel,
+    Signal,
+    SystemStructure,
+)
 from ..results import MetricsContext, StageMetrics, failure_metrics
 from ..scenario._certify import agent_models
 from ..scenario._format import Failure, FailureMode, Scenario
@@ -57,6 +68,13 @@ __all__ = ["LANDING_POSITION_GAIN", "LANDING_VELOCITY_GAIN", "AgentFailures", "F
 
 LANDING_POSITION_GAIN = 1.0  # k_p [1/s]: desired descent velocity per metre to go
 LANDING_VELOCITY_GAIN = 4.0  # k_v [1/s]: acceleration per m/s of velocity error
+
+
+class _FailureState(ctypes.Structure):  # nsw_failures_state in c/stage_failures.c
+    _fields_ = [("n", ctypes.c_size_t), ("agent", ctypes.c_void_p), ("land", ctypes.c_void_p),
+                ("k_fail", ctypes.c_void_p), ("speed", ctypes.c_void_p), ("h", ctypes.c_double),
+                ("kp", ctypes.c_double), ("kv", ctypes.c_double), ("lands", ctypes.c_int),
+                ("target", ctypes.c_void_p), ("prev", ctypes.c_void_p), ("started", ctypes.c_void_p)]
 
 
 @dataclass(frozen=True, slots=True)
@@ -167,7 +185,8 @@ class AgentFailures:
         self.eta_changes: list[tuple[int, NDArray[np.float64]]] = []  # (k, eta) from k on
         self._removed: set[str] = set()
         self._switches = sorted({e.k_detect for e in self.events if e.k_detect <= structure.n_steps})
-        self._prev: NDArray[np.float64] | None = None
+        self._prev = np.zeros((structure.m, 3))  # the true positions of the last point
+        self._started = np.zeros(structure.m, dtype=np.uint8)  # _prev holds a point already
         self._land = np.zeros((structure.m, 3))
         self._lands = any(e.mode is FailureMode.LAND for e in self.events)
 
@@ -265,9 +284,17 @@ class AgentFailures:
 
     def replace(self, k: int, y: NDArray[np.float64], u: NDArray[np.float64]) -> None:
         """Replace, in place, the commands ``u`` (m, 3) of the agents failed at ``k``
-        (``y``: the true positions (m, 3) at ``k``)."""
-        if self._prev is None:
-            self._prev = y.copy()
+        (``y``: the true positions (m, 3) at ``k``).
+
+        The landing law in elementwise arithmetic (the C kernel ``c/stage_failures.c``
+        makes the same IEEE operations): v̂ = (y - y_prev) / h, w = k_p (p_land - y),
+        |w| = sqrt((w_x² + w_y²) + w_z²), w scaled by v_max / |w| when |w| > v_max,
+        u = k_v (w - v̂)."""
+        prev, started = self._prev, self._started
+        new = started == 0
+        if new.any():  # the first point: no motion before it
+            prev[new] = y[new]
+            started[:] = 1
         h = self.structure.step
         for e in self.events:
             if k < e.k_fail:
@@ -278,14 +305,31 @@ class AgentFailures:
                 continue
             if k == e.k_fail:
                 self._land[i] = (y[i, 0], y[i, 1], 0.0)
-            velocity = (y[i] - self._prev[i]) / h
+            velocity = (y[i] - prev[i]) / h
             wanted = LANDING_POSITION_GAIN * (self._land[i] - y[i])
-            speed = float(np.linalg.norm(wanted))
+            speed = math.sqrt(wanted[0] * wanted[0] + wanted[1] * wanted[1] + wanted[2] * wanted[2])
             if speed > e.landing_speed:
                 wanted *= e.landing_speed / speed
             u[i] = LANDING_VELOCITY_GAIN * (wanted - velocity)
         if self._lands:
-            self._prev[:] = y
+            prev[:] = y
+
+    def native(self, context: NativeContext) -> NativeKernel | None:
+        """The command replacement as a C kernel (None for a subclass); the timed actions
+        stay in Python, between C calls."""
+        fn = context.kernel("nsw_stage_failures")
+        if type(self) is not AgentFailures or fn is None:
+            return None
+        n = len(self.events)
+        agent = np.array([e.index for e in self.events], dtype=np.int64)
+        land = np.array([e.mode is FailureMode.LAND for e in self.events], dtype=np.int64)
+        k_fail = np.array([e.k_fail for e in self.events], dtype=np.int64)
+        speed = np.array([e.landing_speed for e in self.events], dtype=np.float64)
+        state = _FailureState(n, agent.ctypes.data, land.ctypes.data, k_fail.ctypes.data,
+                              speed.ctypes.data, self.structure.step, LANDING_POSITION_GAIN,
+                              LANDING_VELOCITY_GAIN, int(self._lands), self._land.ctypes.data,
+                              self._prev.ctypes.data, self._started.ctypes.data)
+        return NativeKernel(fn, ctypes.addressof(state), keep=(state, agent, land, k_fail, speed))
 
     def motor_agents(self) -> list[int]:
         """Agents (structure indices) whose motors stop at some point (``motor-stop``)."""
