@@ -285,10 +285,11 @@ def test_wind_samples_are_made_once_in_point_order() -> None:
                                  mean=(0.3, 0.0, 0.0), step=0.01, m=3, rng=np.random.default_rng(2))
         return WindField(mean=(0.3, 0.0, 0.0), turbulence=gusts, m=3)
     ref = make()
-    per_point = np.array([ref.velocity(k).copy() for k in range(30)])
+    per_point = np.array([ref.velocity(k).copy() for k in range(45)])
     wind = make()
     got = [wind.rows(0, 10).copy(), wind.velocity(9).copy()[None], wind.rows(9, 21).copy()]
     assert np.array_equal(got[0], per_point[:10]) and np.array_equal(got[1], per_point[9:10])
-    assert np.array_equal(got[2], per_point[9:])
+    assert np.array_equal(got[2], per_point[9:30])
+    assert np.array_equal(wind.rows(40, 5), per_point[40:])  # 30 .. 39 sampled and dropped
     with pytest.raises(ValueError, match="no longer available"):
         wind.velocity(8)
