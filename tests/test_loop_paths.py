@@ -204,7 +204,8 @@ def test_a_failing_point_gives_the_same_status_and_recording(sigma: float, measu
                         algorithm=algorithm)
     assert fast.run_info["loop_path"] == "c-block"
     assert str(ref.status).startswith("failed: cf")
-    assert 0 < ref.status.steps_completed < 100 and ref.recording.n == ref.status.steps_completed
+    assert 0 <= ref.status.steps_completed < 100  # the last point saved (issue 19 item 8)
+    assert ref.recording.n == ref.status.steps_completed + 1
     _same(ref, fast)
 
 
