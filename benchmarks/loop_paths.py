@@ -21,7 +21,10 @@ import os
 import time
 from pathlib import Path
 
-from niswarm.orchestrator import AlgorithmKind, LoopPath, load_scenario, run_scenario
+for _name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS"):  # as the niswarm command line does
+    os.environ.setdefault(_name, "1")
+
+from niswarm.orchestrator import AlgorithmKind, LoopPath, load_scenario, run_scenario  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ("exp1", "exp1_hardware", "exp1_decentralised", "exp2", "exp2_hardware", "exp2_failure")
