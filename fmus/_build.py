@@ -1,14 +1,17 @@
-"""Build an FMI 2.0 Co-Simulation FMU from a ContinuousModel or a LinearModel.
+"""Build an FMI 2.0 or FMI 3.0 Co-Simulation FMU from a niswarm model.
 
 Pipeline: CasADi C code + model table (``_codegen``) -> modelDescription.xml
-(``_model_description``) -> deterministic GUID (hash of both) -> gcc -> reproducible zip
-(``_archive``).  The same model and options give a byte-identical model description
-and, with the same compiler, a byte-identical .fmu.
+(``_model_description`` for FMI 2.0, ``_model_description3`` for FMI 3.0, which also writes
+``sources/buildDescription.xml``) -> deterministic GUID / instantiationToken (hash of both)
+-> gcc -> reproducible zip (``_archive``).  Both standards compile the same core and model
+code; only the entry-point wrapper, the headers and the binaries folder differ.  The same
+model and options give a byte-identical model description and, with the same compiler, a
+byte-identical .fmu.
 
 Compiled FMUs are kept in the per-user build cache (``_cache``), keyed by the model
 description (whose GUID hashes every source, the C wrapper included), the compiler,
-its flags and the FMI headers: building the same FMU again copies it from there and
-compiles nothing.
+its flags, the FMI version and its headers: building the same FMU again copies it from
+there and compiles nothing.
 """
 
 from __future__ import annotations
@@ -30,15 +33,20 @@ from ._codegen import (
     AnyModel,
     CodegenOptions,
     FmuSources,
+    check_fmi_version,
     check_model,
     generate_sources,
 )
 from ._model_description import ModelDescriptionInput, model_description_xml
+from ._model_description3 import build_description_xml, model_description3_xml
 
-__all__ = ["BuiltFmu", "FmuBuildError", "build_fmu", "fmi_header_dir", "CFLAGS"]
+__all__ = ["BuiltFmu", "FmuBuildError", "build_fmu", "fmi_header_dir", "binary_member", "CFLAGS"]
 
 CFLAGS = ("-shared", "-fPIC", "-O2", "-fvisibility=hidden")
-_FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
+_FMI_HEADERS = {2: ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h"),
+                3: ("fmi3Functions.h", "fmi3FunctionTypes.h", "fmi3PlatformTypes.h")}
+# binaries/<folder>/: FMI 2.0 names platforms "linux64", FMI 3.0 "x86_64-linux".
+_BINARY_FOLDER = {2: fmpy.platform, 3: fmpy.platform_tuple}
 _GENERATION_TOOL = f"niswarm 0.1.0 (CasADi {ca.__version__})"
 
 
@@ -48,15 +56,17 @@ class FmuBuildError(RuntimeError):
 
 @dataclass(frozen=True, slots=True)
 class BuiltFmu:
-    """An FMU on disk: ``path`` to the .fmu, its ``sha256`` (hex) and ``model_name``."""
+    """An FMU on disk: ``path`` to the .fmu, its ``sha256`` (hex), ``model_name`` and the
+    ``fmi`` major version (2 or 3)."""
 
     path: Path
     sha256: str
     model_name: str
+    fmi: int = 2
 
 
 def fmi_header_dir() -> Path:
-    """fmpy's ``c-code`` folder, which ships the FMI 2.0 headers."""
+    """fmpy's ``c-code`` folder, which ships the FMI 2.0 and FMI 3.0 headers."""
     return Path(fmpy.__file__).parent / "c-code"
 
 
@@ -86,13 +96,19 @@ def _with_guid(sources: FmuSources, guid: str) -> dict[str, str]:
     return {name: text.replace(GUID_PLACEHOLDER, guid) for name, text in sources.files}
 
 
-def _same_description(path: Path, md: str) -> bool:
+def binary_member(ident: str, fmi: int = 2) -> str:
+    """The archive name of this platform's binary of model ``ident`` in an FMI ``fmi`` FMU
+    (``binaries/linux64/<ident>.so`` in FMI 2.0, ``binaries/x86_64-linux/<ident>.so`` in 3.0)."""
+    return f"binaries/{_BINARY_FOLDER[check_fmi_version(fmi)]}/{ident}{fmpy.sharedLibraryExtension}"
+
+
+def _same_description(path: Path, md: str, ident: str, fmi: int) -> bool:
     """True when ``path`` is a readable FMU with exactly this model description and a binary."""
     if not path.is_file():
         return False
     try:
-        lib = f"binaries/{fmpy.platform}/{path.stem}{fmpy.sharedLibraryExtension}"
-        return read_member(path, "modelDescription.xml") == md.encode() and bool(read_member(path, lib))
+        return (read_member(path, "modelDescription.xml") == md.encode()
+                and bool(read_member(path, binary_member(ident, fmi))))
     except (KeyError, ValueError, OSError):
         return False
 
@@ -105,25 +121,28 @@ def _compiler() -> tuple[list[str], bytes]:
         raise FmuBuildError(str(exc)) from exc
 
 
-def _build_key(md: str, compiler: bytes, cmd: list[str]) -> str:
-    """The cache key of one FMU: everything its bytes depend on."""
-    headers = [(fmi_header_dir() / h).read_bytes() for h in _FMI_HEADERS]
-    return cache_key([b"niswarm-fmu-1", md.encode(), compiler, "\x00".join(cmd).encode(),
-                      fmpy.platform.encode(), fmpy.sharedLibraryExtension.encode(), *headers])
+def _build_key(md: str, compiler: bytes, cmd: list[str], fmi: int) -> str:
+    """The cache key of one FMU: everything its bytes depend on (the FMI version apart from
+    the model description too, so an FMI 2.0 and an FMI 3.0 build never share an entry)."""
+    headers = [(fmi_header_dir() / h).read_bytes() for h in _FMI_HEADERS[fmi]]
+    return cache_key([b"niswarm-fmu-1", f"fmi{fmi}".encode(), md.encode(), compiler,
+                      "\x00".join(cmd).encode(), _BINARY_FOLDER[fmi].encode(),
+                      fmpy.sharedLibraryExtension.encode(), *headers])
 
 
-def _archive_members(ident: str, md: str, files: dict[str, str], binary: bytes) -> dict[str, bytes]:
-    # binaries/linux64/<id>.so here (fmpy's FMI 2 platform name and library suffix).
-    lib = f"binaries/{fmpy.platform}/{ident}{fmpy.sharedLibraryExtension}"
-    members = {"modelDescription.xml": md.encode(), lib: binary}
+def _archive_members(ident: str, md: str, files: dict[str, str], binary: bytes,
+                     fmi: int, compiled: tuple[str, ...]) -> dict[str, bytes]:
+    members = {"modelDescription.xml": md.encode(), binary_member(ident, fmi): binary}
     members.update({f"sources/{n}": t.encode() for n, t in files.items()})
-    members.update({f"sources/{h}": (fmi_header_dir() / h).read_bytes() for h in _FMI_HEADERS})
+    members.update({f"sources/{h}": (fmi_header_dir() / h).read_bytes() for h in _FMI_HEADERS[fmi]})
+    if fmi == 3:
+        members["sources/buildDescription.xml"] = build_description_xml(ident, compiled).encode()
     return members
 
 
-def _built(path: Path, ident: str) -> BuiltFmu:
+def _built(path: Path, ident: str, fmi: int) -> BuiltFmu:
     return BuiltFmu(path=path, sha256=hashlib.sha256(path.read_bytes()).hexdigest(),
-                    model_name=ident)
+                    model_name=ident, fmi=fmi)
 
 
 def _publish(entry: Path, path: Path) -> None:
@@ -136,7 +155,8 @@ def _publish(entry: Path, path: Path) -> None:
 
 def build_fmu(model: AnyModel, out_dir: Path, *,
               integration_step: float = 1e-3, rebuild: bool = False,
-              cache: bool = True, codegen: CodegenOptions = DEFAULT_CODEGEN) -> BuiltFmu:
+              cache: bool = True, codegen: CodegenOptions = DEFAULT_CODEGEN,
+              fmi: int = 2) -> BuiltFmu:
     """Build ``<out_dir>/<model.name>.fmu`` and return its path and sha256.
 
     Args:
@@ -152,43 +172,51 @@ def build_fmu(model: AnyModel, out_dir: Path, *,
             and every source) is reused without compiling.
         codegen: how the CasADi functions become C (:class:`CodegenOptions`; the default,
             every optimisation on, is bit-identical to every option off and faster).
+        fmi: the FMI major version, 2 (FMI 2.0 Co-Simulation, the default) or 3 (FMI 3.0
+            Co-Simulation: the same model, the same C core and bit-identical results, with
+            FMI 3.0 entry points, scalar Float64 variables of the same names and value
+            references plus ``time``, ``binaries/x86_64-linux/`` and
+            ``sources/buildDescription.xml``).  The file name is ``<model.name>.fmu`` either
+            way: build the two versions into different folders.
 
     Returns:
         The :class:`BuiltFmu`.
 
     Raises:
-        ValueError: an unbuildable model or a bad ``integration_step``.
+        ValueError: an unbuildable model, a bad ``integration_step`` or ``fmi``.
         FmuBuildError: the compiler is missing or fails.
     """
     if not (isinstance(integration_step, int | float) and 0.0 < integration_step < float("inf")):
         raise ValueError(f"'integration_step' must be > 0 and finite (got {integration_step!r})")
+    fmi = check_fmi_version(fmi)
     check_model(model)
     ident = model.name
-    sources = generate_sources(model, integration_step=float(integration_step), options=codegen)
+    sources = generate_sources(model, integration_step=float(integration_step), options=codegen,
+                               fmi=fmi)
     info = ModelDescriptionInput(guid=GUID_PLACEHOLDER, source_files=sources.compiled,
                                  integration_step=float(integration_step),
                                  generation_tool=_GENERATION_TOOL)
-    template = model_description_xml(model, info)
+    template = (model_description_xml if fmi == 2 else model_description3_xml)(model, info)
     guid = _guid([template.encode()] + [f"{n}\n{t}".encode() for n, t in sources.files])
     md = template.replace(GUID_PLACEHOLDER, guid)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / f"{ident}.fmu"
     folder = cache_dir("fmus") if cache else None
-    if folder is None and not rebuild and _same_description(path, md):
-        return _built(path, ident)
+    if folder is None and not rebuild and _same_description(path, md, ident, fmi):
+        return _built(path, ident, fmi)
     cc, compiler = _compiler()
     cmd = _command(cc, ident, sources.compiled)
-    entry = folder / _build_key(md, compiler, cmd) / f"{ident}.fmu" if folder is not None else None
-    if entry is not None and not rebuild and _same_description(entry, md):
+    entry = folder / _build_key(md, compiler, cmd, fmi) / f"{ident}.fmu" if folder is not None else None
+    if entry is not None and not rebuild and _same_description(entry, md, ident, fmi):
         _publish(entry, path)
-        return _built(path, ident)
+        return _built(path, ident, fmi)
     files = _with_guid(sources, guid)
-    members = _archive_members(ident, md, files, _compile(cmd, ident, files))
+    members = _archive_members(ident, md, files, _compile(cmd, ident, files), fmi, sources.compiled)
     if entry is None:
         write_archive(path, members)
     else:
         entry.parent.mkdir(parents=True, exist_ok=True)
         write_archive(entry, members)  # private temporary name, then one rename
         _publish(entry, path)
-    return _built(path, ident)
+    return _built(path, ident, fmi)

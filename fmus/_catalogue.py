@@ -72,8 +72,9 @@ def controller_request(*, num: Sequence[float] | None = None, den: Sequence[floa
     return FmuRequest(_controller_from_tf(num, den, sigma), integration_step)
 
 
-def build_all(requests: Sequence[FmuRequest], out_dir: Path, *, cache: bool = True) -> list[BuiltFmu]:
-    """Build every request into ``out_dir`` (through the build cache unless ``cache`` is
-    False; see :func:`build_fmu`)."""
-    return [build_fmu(r.model, out_dir, integration_step=r.integration_step, cache=cache)
+def build_all(requests: Sequence[FmuRequest], out_dir: Path, *, cache: bool = True,
+              fmi: int = 2) -> list[BuiltFmu]:
+    """Build every request into ``out_dir`` as FMI ``fmi`` (2 or 3) FMUs (through the build
+    cache unless ``cache`` is False; see :func:`build_fmu`)."""
+    return [build_fmu(r.model, out_dir, integration_step=r.integration_step, cache=cache, fmi=fmi)
             for r in requests]

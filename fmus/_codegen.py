@@ -1,8 +1,10 @@
 """C sources of one FMU: CasADi-generated model functions plus the table the wrapper reads.
 
-The generic wrapper ``c/niswarm_fmi2.c`` is the same for every model; what differs is
-``<id>_casadi.c`` (CasADi CodeGenerator output, functions named ``<id>_ode`` etc.) and
-``<id>_model.c`` (the constant ``NswModel`` table: sizes, names, start values, GUID).
+The generic core ``c/niswarm_core.c`` (instance, step, FMU state) and one thin wrapper per
+standard (``c/niswarm_fmi2.c`` or ``c/niswarm_fmi3.c``, the entry points) are the same for
+every model; what differs is ``<id>_casadi.c`` (CasADi CodeGenerator output, functions named
+``<id>_ode`` etc.) and ``<id>_model.c`` (the constant ``NswModel`` table: sizes, names, start
+values, GUID).  The FMI 2.0 and the FMI 3.0 FMU of a model share all of it but the wrapper.
 Everything here is a pure function of the model, so the sources are reproducible.
 """
 
@@ -20,12 +22,14 @@ import casadi as ca
 from niswarm.models import ContinuousModel, DiscreteModel, LinearModel, StaticModel
 
 __all__ = ["AnyModel", "CodegenOptions", "DEFAULT_CODEGEN", "ModelKind", "FmuSources", "generate_sources",
-           "inline_min_max", "mark_unused_parameters", "model_kind", "normalised_model",
-           "GUID_PLACEHOLDER", "WRAPPER_FILES"]
+           "check_fmi_version", "inline_min_max", "mark_unused_parameters", "model_kind", "normalised_model",
+           "GUID_PLACEHOLDER", "WRAPPER_FILES", "FMI_VERSIONS", "wrapper_files"]
 
 GUID_PLACEHOLDER = "{00000000-0000-0000-0000-000000000000}"
 _C_DIR = Path(__file__).with_name("c")
-WRAPPER_FILES = ("niswarm_fmi2.c", "niswarm_model.h")
+FMI_VERSIONS = (2, 3)
+_CORE_FILES = ("niswarm_core.c", "niswarm_core.h", "niswarm_model.h")
+WRAPPER_FILES = ("niswarm_fmi2.c", *_CORE_FILES)  # the FMI 2.0 set (wrapper_files(2))
 _IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
 # A function definition as CasADi's CodeGenerator writes one: on one line, ending in '{',
 # the body closed by a '}' alone on its line.
@@ -316,18 +320,31 @@ def _model_table(model: AnyModel, funs: dict[str, ca.Function],
     return "".join(lines)
 
 
+def check_fmi_version(fmi: object) -> int:
+    """``fmi`` as a supported FMI major version (2 or 3), else ValueError naming it."""
+    if isinstance(fmi, bool) or fmi not in FMI_VERSIONS:
+        raise ValueError(f"'fmi' must be one of {', '.join(map(str, FMI_VERSIONS))} (got {fmi!r})")
+    return int(fmi)  # type: ignore[call-overload]
+
+
+def wrapper_files(fmi: int) -> tuple[str, ...]:
+    """The hand-written C files of an FMI ``fmi`` FMU: the shared core and its wrapper."""
+    return (f"niswarm_fmi{check_fmi_version(fmi)}.c", *_CORE_FILES)
+
+
 def generate_sources(model: AnyModel, *, integration_step: float,
                      guid: str = GUID_PLACEHOLDER,
-                     options: CodegenOptions = DEFAULT_CODEGEN) -> FmuSources:
-    """Every C source of the FMU of ``model`` (wrapper, CasADi code, model table),
-    generated with ``options``."""
+                     options: CodegenOptions = DEFAULT_CODEGEN, fmi: int = 2) -> FmuSources:
+    """Every C source of the FMI ``fmi`` (2 or 3) FMU of ``model`` (core, the standard's
+    wrapper, CasADi code, model table), generated with ``options``."""
     check_model(model)
+    wrappers = wrapper_files(fmi)
     ident = model.name
     funs = _casadi_functions(model, options)
     c_text, h_text = _casadi_code(ident, funs, options)
     files = {f"{ident}_casadi.c": c_text, f"{ident}_casadi.h": h_text,
              f"{ident}_model.c": _model_table(model, funs, integration_step, guid)}
-    for name in WRAPPER_FILES:
+    for name in wrappers:
         files[name] = (_C_DIR / name).read_text()
     compiled = tuple(sorted(n for n in files if n.endswith(".c")))
     return FmuSources(files=tuple(sorted(files.items())), compiled=compiled)

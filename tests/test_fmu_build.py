@@ -72,7 +72,7 @@ def test_archive_layout(defaults: dict[str, Path]) -> None:
     md = read_model_description(str(path))
     listed = md.buildConfigurations[0].sourceFileSets[0].sourceFiles
     assert sorted(listed) == ["double_integrator_casadi.c", "double_integrator_model.c",
-                              "niswarm_fmi2.c"]
+                              "niswarm_core.c", "niswarm_fmi2.c"]
     assert all(f"sources/{f}" in names for f in listed)
     assert "sources/fmi2Functions.h" in names
 

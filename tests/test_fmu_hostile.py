@@ -79,7 +79,8 @@ BAD = {
     "non-UTF-8 XML": ([_md(model_description().replace("a hostile", "caf\xe9").encode("latin-1"))],
                       "is not UTF-8 (FMI 2.0 requires it): byte"),
     "FMI 1.0": ([_md(model_description(version="1.0"))], "FMI version '1.0'; niswarm reads FMI 2.0"),
-    "FMI 3.0": ([_md(model_description(version="3.0"))], "FMI version '3.0'; niswarm reads FMI 2.0"),
+    # read since FMI 3.0 support (issue 23), but an FMI 2.0 body under fmiVersion="3.0" is invalid
+    "FMI 3.0": ([_md(model_description(version="3.0"))], "not a valid FMI 3.0 model description"),
     "no fmiVersion": ([_md(model_description().replace('fmiVersion="2.0"', ""))],
                       "no fmiVersion attribute"),
     "corrupt deflate stream": ([_corrupt_deflate(model_description())],

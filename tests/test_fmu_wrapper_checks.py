@@ -17,7 +17,7 @@ from niswarm.fmus import build_fmu, default_requests, extract_fmu
 from niswarm.models import controller_model, double_integrator_model, imu_kalman_model
 
 WARNINGS = ["-Wall", "-Wextra", "-Wpedantic", "-Werror"]
-RTOL = 1e-9  # NSW_TIME_RTOL in fmus/c/niswarm_fmi2.c, documented in docs/fmus.md
+RTOL = 1e-9  # NSW_TIME_RTOL in fmus/c/niswarm_core.c, documented in docs/fmus.md
 
 
 @pytest.fixture(scope="module")

@@ -1,4 +1,4 @@
-"""``niswarm fmus build [SCENARIO] --out DIR`` and ``niswarm fmus info FMU``."""
+"""``niswarm fmus build [SCENARIO] --out DIR [--fmi 2|3]`` and ``niswarm fmus info FMU``."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from niswarm.fmus import FmuBuildError, build_all, default_requests, format_fmu_info, inspect_fmu
+from niswarm.fmus import FMI_VERSIONS, FmuBuildError, build_all, default_requests, format_fmu_info, inspect_fmu
 
 from .._fmus import scenario_requests
 from ..scenario._load import load_scenario
@@ -20,7 +20,7 @@ def _cmd_build(args: argparse.Namespace) -> int:
     else:
         requests = scenario_requests(load_scenario(args.scenario).scenario)
     try:
-        built_fmus = build_all(requests, args.out)
+        built_fmus = build_all(requests, args.out, fmi=args.fmi)
     except FmuBuildError as exc:
         print(f"niswarm fmus build: {exc}", file=sys.stderr)
         return 1
@@ -43,14 +43,17 @@ def _cmd_info(args: argparse.Namespace) -> int:
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add ``fmus build`` and ``fmus info`` to the ``niswarm`` command line."""
-    fmus = subparsers.add_parser("fmus", help="build or inspect FMI 2.0 Co-Simulation FMUs")
+    fmus = subparsers.add_parser("fmus", help="build or inspect FMI 2.0 / 3.0 Co-Simulation FMUs")
     sub = fmus.add_subparsers(dest="fmus_command", metavar="ACTION", required=True)
     p = sub.add_parser("build", help="build the FMUs a scenario needs (default: the paper's)")
     p.add_argument("scenario", type=Path, nargs="?", default=None,
                    help="scenario file (TOML); omitted: paper controller, double integrator, "
                         "quadcopter")
     p.add_argument("--out", type=Path, required=True, help="output directory")
+    p.add_argument("--fmi", type=int, choices=FMI_VERSIONS, default=2,
+                   help="FMI version of the FMUs: 2 (FMI 2.0, default) or 3 (FMI 3.0, the same "
+                        "model core); the file names are the same, so use another --out")
     p.set_defaults(handler=_cmd_build)
-    p = sub.add_parser("info", help="print an FMU's ports, parameters and dependencies")
+    p = sub.add_parser("info", help="print an FMU's (FMI 2.0 or 3.0) ports, parameters and dependencies")
     p.add_argument("fmu", type=Path)
     p.set_defaults(handler=_cmd_info)
