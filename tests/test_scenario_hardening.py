@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import zipfile
 from pathlib import Path
 
 import pytest
@@ -191,7 +192,6 @@ def test_matching_third_party_fmus_validate(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize(("variables", "kw", "ports", "where", "fragment"), [
-    (CONTROLLER_VARS, {"fmi": "3.0"}, "", "controller.fmu.path", "3.0"),
     (CONTROLLER_VARS, {"cs": False, "me": True}, "", "controller.fmu.path", "Model Exchange only"),
     (CONTROLLER_VARS, {}, '"xi.x" = "missing"', 'controller.fmu.ports["xi.x"]',
      "the FMU has no input variable 'missing' for niswarm port 'xi.x'"),
@@ -210,6 +210,27 @@ def test_third_party_controller_interface_problems(tmp_path: Path, variables, kw
     assert [p.path for p in problems] == [where], problems
     assert fragment in problems[0].message
     assert problems[0].line == _line(path, "ports =" if ports else 'path = "c.fmu"')
+
+
+def test_a_third_party_fmi3_controller_validates(tmp_path: Path) -> None:
+    # the master runs FMI 3.0 Co-Simulation FMUs with scalar Float64 ports (issue 23)
+    path = _controller_fmu(tmp_path, write_fmu(tmp_path / "c.fmu", CONTROLLER_VARS, fmi="3.0"), "")
+    assert validate_file(path) == []
+
+
+def test_a_third_party_fmi3_array_port_is_refused(tmp_path: Path) -> None:
+    fmu = write_fmu(tmp_path / "c.fmu", CONTROLLER_VARS, fmi="3.0")
+    with zipfile.ZipFile(fmu) as zf:
+        text = zf.read("modelDescription.xml").decode()
+    text = text.replace('<Float64 name="xi.x" valueReference="0" causality="input" start="0"/>',
+                        '<Float64 name="xi.x" valueReference="0" causality="input" start="0 0 0">'
+                        '<Dimension start="3"/></Float64>')
+    assert "Dimension" in text
+    with zipfile.ZipFile(fmu, "w") as zf:
+        zf.writestr("modelDescription.xml", text)
+    problems = validate_file(_controller_fmu(tmp_path, fmu, ""))
+    assert [p.path for p in problems] == ["controller.fmu.ports"], problems
+    assert "variable 'xi.x' for port 'xi.x' is an array [3]: map ports to scalar variables" in problems[0].message
 
 
 def test_third_party_plant_must_map_initial_state(tmp_path: Path) -> None:

@@ -10,7 +10,8 @@ status above ``fmi2Warning`` into an :class:`FmuError` naming the instance, the 
 the simulated time and the FMU's last log messages.  The C functions are called through
 niswarm's own binding (``_fmi2.py``); fmpy only parses the model description (through
 :func:`niswarm.fmus.load_model_description`, which also refuses a modelIdentifier that is
-not a plain file name before any library is loaded).
+not a plain file name before any library is loaded).  FMI 3.0 Co-Simulation FMUs go through
+``_fmi3.py``, whose instances have the same interface (FMI 2.0 shaped per-step calls).
 """
 
 from __future__ import annotations
@@ -23,9 +24,10 @@ from pathlib import Path
 
 import numpy as np
 
-from niswarm.fmus import extract_fmu, load_model_description
+from niswarm.fmus import FMI2_AND_3, extract_fmu, load_model_description
 
 from ._fmi2 import Fmi2Instance, Fmi2InstantiateError, Fmi2Library, status_name
+from ._fmi3 import Fmi3Instance, Fmi3Library
 
 __all__ = ["FmuError", "FmuUnit", "PortBlock", "Slave"]
 
@@ -51,7 +53,7 @@ def _sha256(path: Path) -> str:
 
 @dataclass(frozen=True, slots=True, eq=False)
 class FmuUnit:
-    """One extracted FMI 2.0 Co-Simulation FMU, shared by its instances.
+    """One extracted FMI 2.0 or FMI 3.0 Co-Simulation FMU, shared by its instances.
 
     ``library`` is its binary, loaded while at least one instance exists.
     """
@@ -62,27 +64,27 @@ class FmuUnit:
     model_description: object
     value_references: Mapping[str, int]
     causality: Mapping[str, str]
-    library: Fmi2Library
+    library: Fmi2Library | Fmi3Library
 
     @classmethod
     def open(cls, path: Path, *, workdir: Path) -> FmuUnit:
         """Extract ``path`` under ``workdir`` (safely) and read its model description.
 
         Raises:
-            ValueError: unsafe archive, not FMI 2.0 Co-Simulation, a modelIdentifier that is
+            ValueError: unsafe archive, not FMI 2.0 / 3.0 Co-Simulation, a modelIdentifier that is
                 not a plain file name, or no binary for this platform.
             OSError: unreadable file.
         """
         path = Path(path)
         sha = _sha256(path)
         unzip_dir = extract_fmu(path, workdir / f"{path.stem}-{sha[:12]}")
-        md = load_model_description((unzip_dir / "modelDescription.xml").read_bytes())
+        md = load_model_description((unzip_dir / "modelDescription.xml").read_bytes(),
+                                    fmi_versions=FMI2_AND_3)
         if md.coSimulation is None:
-            raise ValueError(f"{path}: not an FMI 2.0 Co-Simulation FMU (no <CoSimulation>)")
-        if md.fmiVersion != "2.0":
-            raise ValueError(f"{path}: FMI version {md.fmiVersion!r} is not supported (need 2.0)")
+            raise ValueError(f"{path}: not a Co-Simulation FMU (no <CoSimulation>)")
         variables = md.modelVariables
-        library = Fmi2Library.for_fmu(unzip_dir, md.coSimulation.modelIdentifier)
+        binding = Fmi2Library if md.fmiVersion == "2.0" else Fmi3Library
+        library = binding.for_fmu(unzip_dir, md.coSimulation.modelIdentifier)
         return cls(path, sha, unzip_dir, md,
                    {v.name: v.valueReference for v in variables},
                    {v.name: v.causality for v in variables}, library)
@@ -134,7 +136,7 @@ class Slave:
         self.name = instance_name
         self._ports = dict(ports or {})
         self.time: float | None = None
-        self._fmi: Fmi2Instance | None = None
+        self._fmi: Fmi2Instance | Fmi3Instance | None = None
         self._component: int | None = None
         self._set_real = self._get_real = self._do_step = self._unavailable
 
@@ -158,7 +160,7 @@ class Slave:
             raise FmuError(self.name, "batch", self.time, "not instantiated")
         return int(self._component)
 
-    def _instance(self, call: str) -> Fmi2Instance:
+    def _instance(self, call: str) -> Fmi2Instance | Fmi3Instance:
         if self._fmi is None or self._fmi.component is None:
             raise FmuError(self.name, call, self.time, "not instantiated")
         return self._fmi
@@ -177,10 +179,11 @@ class Slave:
         if self._fmi is not None and self._fmi.component is not None:
             raise FmuError(self.name, "fmi2Instantiate", None, "already instantiated")
         md = self.unit.model_description
+        binding = Fmi3Instance if isinstance(self.unit.library, Fmi3Library) else Fmi2Instance
         try:
-            self._fmi = Fmi2Instance(self.unit.library, instance_name=self.name, guid=md.guid,
-                                     resource_uri=(self.unit.unzip_dir / "resources").as_uri(),
-                                     logging_on=logging)
+            self._fmi = binding(self.unit.library, instance_name=self.name, guid=md.guid,
+                                resource_uri=(self.unit.unzip_dir / "resources").as_uri(),
+                                logging_on=logging)
         except Fmi2InstantiateError as exc:
             raise FmuError(self.name, "fmi2Instantiate", None, str(exc)) from exc
         except OSError as exc:  # the library does not load or lacks an FMI function

@@ -101,8 +101,12 @@ def _port_problem(port: str, name: str, accepted: tuple[str, ...],
     want = " or ".join(accepted)
     if var is None:
         return f"the FMU has no {want} variable {name!r} for niswarm port {port!r}"
-    if var.type != "Real":
-        return f"variable {name!r} for port {port!r} is of type {var.type}: it must be Real"
+    if var.type not in ("Real", "Float64"):
+        return (f"variable {name!r} for port {port!r} is of type {var.type}: it must be Real "
+                "(FMI 2.0) or Float64 (FMI 3.0)")
+    if var.shape:
+        return (f"variable {name!r} for port {port!r} is an array {list(var.shape)}: map ports "
+                "to scalar variables")
     if var.causality not in accepted:
         return (f"variable {name!r} for port {port!r} has causality {var.causality!r}: "
                 f"it must be {want}")
@@ -111,9 +115,9 @@ def _port_problem(port: str, name: str, accepted: tuple[str, ...],
 
 def _interface(role: _Role, info: FmuInfo) -> Found:
     path = f"{role.where}.path"
-    if info.fmi_version != "2.0":
+    if info.fmi_version != "2.0" and not info.fmi_version.startswith("3.0"):
         yield path, (f"{_short(role.fmu.path)} is an FMI {info.fmi_version} FMU: niswarm runs "
-                     "FMI 2.0 Co-Simulation FMUs")
+                     "FMI 2.0 and FMI 3.0 Co-Simulation FMUs")
         return
     if not info.co_simulation:
         yield path, (f"{_short(role.fmu.path)} supports Model Exchange only: niswarm needs "

@@ -1,0 +1,60 @@
+"""The master runs FMI 3.0 Co-Simulation FMUs (``orchestrator/master/_fmi3.py``) and gets the
+FMI 2.0 results bit for bit.
+
+Experiment 1 (shortened to 3 s: 300 communication points, 4 quadcopters) runs once with our
+FMI 2.0 FMUs and once with the FMI 3.0 twins of the same controller and plant (the same C
+core, so the same arithmetic); every recorded array must be identical, on the default (C)
+loop and on the Python reference loop, with the sequential and the Jacobi algorithm.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from niswarm.fmus import build_fmu
+from niswarm.models import PlantKind
+from niswarm.orchestrator import AlgorithmKind, LoopPath, ScenarioFmus, loads_scenario, run_scenario, scenario_requests
+
+SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
+
+
+@pytest.fixture(scope="module")
+def exp1(tmp_path_factory: pytest.TempPathFactory) -> tuple[object, dict[int, ScenarioFmus]]:
+    text = (SCENARIOS / "exp1.toml").read_text().replace("duration = 40.0", "duration = 3.0")
+    scenario = loads_scenario(text).scenario
+    out = tmp_path_factory.mktemp("exp1_fmus")
+    sets = {}
+    for fmi in (2, 3):
+        built = [build_fmu(r.model, out / f"fmi{fmi}", integration_step=r.integration_step, fmi=fmi)
+                 for r in scenario_requests(scenario)]
+        reqs = scenario_requests(scenario)
+        sets[fmi] = ScenarioFmus(controller=next(b for r, b in zip(reqs, built) if r.plant is None),
+                                 plants={r.plant: b for r, b in zip(reqs, built) if r.plant is not None})
+    return scenario, sets
+
+
+@pytest.mark.parametrize(("loop", "algorithm"), [(None, AlgorithmKind.SEQUENTIAL),
+                                                 (LoopPath.PYTHON, AlgorithmKind.SEQUENTIAL),
+                                                 (None, AlgorithmKind.JACOBI)])
+def test_exp1_on_fmi3_fmus_equals_fmi2_bit_for_bit(exp1: tuple[object, dict[int, ScenarioFmus]],
+                                                   tmp_path: Path, loop: LoopPath | None,
+                                                   algorithm: AlgorithmKind) -> None:
+    scenario, sets = exp1
+    assert sets[3].plants[PlantKind.QUADCOPTER].fmi == 3 and sets[3].controller.fmi == 3
+    runs = {fmi: run_scenario(scenario, out_dir=tmp_path / f"fmi{fmi}", fmus=sets[fmi], loop=loop,
+                              algorithm=algorithm, progress=False) for fmi in (2, 3)}
+    assert {str(r.status) for r in runs.values()} == {"completed"}
+    a, b = (np.load(runs[fmi].out_dir / "results.npz") for fmi in (2, 3))
+    assert sorted(a.files) == sorted(b.files)
+    for name in a.files:
+        assert np.array_equal(a[name], b[name]), name
+    assert np.ptp(a["y"]) > 0.1  # the swarm moved
+    meta = {fmi: json.loads((runs[fmi].out_dir / "run.json").read_text()) for fmi in (2, 3)}
+    fmi3_shas = {sets[3].controller.sha256, sets[3].plants[PlantKind.QUADCOPTER].sha256}
+    assert fmi3_shas <= set(meta[3]["fmus"].values())  # the FMI 3.0 files ran
+    assert not fmi3_shas & set(meta[2]["fmus"].values())
+    assert meta[3]["loop_path"] == meta[2]["loop_path"] == (loop or LoopPath.C_BLOCK).value, meta[3]["loop_path_reason"]
