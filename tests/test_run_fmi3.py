@@ -4,7 +4,8 @@ FMI 2.0 results bit for bit.
 Experiment 1 (shortened to 3 s: 300 communication points, 4 quadcopters) runs once with our
 FMI 2.0 FMUs and once with the FMI 3.0 twins of the same controller and plant (the same C
 core, so the same arithmetic); every recorded array must be identical, on the default (C)
-loop and on the Python reference loop, with the sequential and the Jacobi algorithm.
+loop and on the Python reference loop, with the sequential and the Jacobi algorithm; and
+with the FMI 3.0 controller named as a third-party FMU, which runs in worker processes.
 """
 
 from __future__ import annotations
@@ -58,3 +59,21 @@ def test_exp1_on_fmi3_fmus_equals_fmi2_bit_for_bit(exp1: tuple[object, dict[int,
     assert fmi3_shas <= set(meta[3]["fmus"].values())  # the FMI 3.0 files ran
     assert not fmi3_shas & set(meta[2]["fmus"].values())
     assert meta[3]["loop_path"] == meta[2]["loop_path"] == (loop or LoopPath.C_BLOCK).value, meta[3]["loop_path_reason"]
+
+
+def test_exp1_with_an_fmi3_controller_out_of_process_equals_fmi2(
+        exp1: tuple[object, dict[int, ScenarioFmus]], tmp_path: Path) -> None:
+    # a scenario naming an FMU runs it in a worker process (process = "out", the default)
+    scenario, sets = exp1
+    text = (SCENARIOS / "exp1.toml").read_text().replace("duration = 40.0", "duration = 3.0")
+    fmu3 = sets[3].controller.path
+    text = text.replace("[plant]", f'[controller.fmu]\npath = "{fmu3}"\n\n[plant]')
+    theirs = run_scenario(loads_scenario(text).scenario, out_dir=tmp_path / "fmi3", progress=False)
+    ours = run_scenario(scenario, out_dir=tmp_path / "fmi2", fmus=sets[2], progress=False)
+    assert str(theirs.status) == "completed"
+    meta = json.loads((theirs.out_dir / "run.json").read_text())
+    assert sets[3].controller.sha256 in meta["fmus"].values()
+    assert "out-of-process FMUs are called from Python (cf1.controller" in meta["loop_path_reason"]
+    a, b = (np.load(r.out_dir / "results.npz") for r in (ours, theirs))
+    for name in a.files:
+        assert np.array_equal(a[name], b[name]), name
