@@ -140,3 +140,17 @@ def test_wind_fields_are_validated() -> None:
     assert any(p.path == "wind.mean" for p in validate_scenario(calm))
     unused = _hover(wind={"mean": [1.0, 0.0, 0.0], "sigma": [0.1, 0.0, 0.0]})
     assert any("used only by turbulence = 'dryden'" in p.message for p in validate_scenario(unused))
+
+
+def test_a_block_of_dryden_samples_is_the_samples_one_by_one_bit_for_bit() -> None:
+    """`samples(K)` draws the block's normals at once (one stream, same order) and is the
+    C loop's `prepare`: it must equal K calls of `sample()` exactly."""
+    def make() -> DrydenTurbulence:
+        return DrydenTurbulence(sigma=(0.1, 0.1, 0.05), length_scale=(10.0, 10.0, 5.0),
+                                mean=(0.3, 0.2, 0.0), step=0.01, m=5, rng=np.random.default_rng(7))
+
+    one, block = make(), make()
+    by_one = np.stack([one.sample() for _ in range(257)])
+    by_block = np.concatenate([block.samples(1), block.samples(100), block.samples(156)])
+    assert np.array_equal(by_one, by_block)
+    assert np.std(by_one[:, :, 0]) > 0.01  # the gusts are there

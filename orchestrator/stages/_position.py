@@ -176,11 +176,14 @@ class PositionOutliers:
     def _draw(self, k0: int, count: int) -> tuple[NDArray[np.uint8], NDArray[np.float64]]:
         m = self._m
         hits, rows = np.zeros((count, m), dtype=np.uint8), np.zeros((count, m, 3))
-        for j in range(-k0 % self.every, count, self.every):  # the fix points
-            hit = self.rng.random(m) < self.probability
-            direction = self.rng.normal(size=(m, 3))
-            direction /= np.linalg.norm(direction, axis=1, keepdims=True)
-            hits[j], rows[j] = hit, self.distance * direction
+        fixes = range(-k0 % self.every, count, self.every)  # the fix points
+        for j in fixes:  # the generator's calls, in point order
+            hits[j] = self.rng.random(m) < self.probability
+            rows[j] = self.rng.normal(size=(m, 3))
+        if len(fixes):  # then every direction normalised at once (each row by itself)
+            d = rows[fixes.start::self.every]
+            d /= np.linalg.norm(d, axis=2, keepdims=True)
+            d *= self.distance
         return hits, rows
 
     def draws(self, k0: int, count: int, m: int) -> tuple[NDArray[np.uint8], NDArray[np.float64]]:

@@ -137,6 +137,36 @@ class DrydenTurbulence:
         self._states: list[NDArray[np.float64] | None] = [None, None, None]
         self._chol = tuple(np.linalg.cholesky(f.Q) if f else None for f in self.filters)
 
+    def samples(self, count: int) -> NDArray[np.float64]:
+        """The next ``count`` samples (count, m, 3) [m/s]: exactly ``count`` calls of
+        :meth:`sample` (the generator's normals are one stream, drawn for the block at once
+        in the order the calls would draw them)."""
+        sizes = [self.m * f.A.shape[0] for f in self.filters if f is not None]
+        z = self.rng.standard_normal(count * sum(sizes))
+        out = np.empty((count, self.m, 3))
+        at = 0
+        for i in range(count):
+            out[i] = self._next(z, at)
+            at += sum(sizes)
+        return out
+
+    def _next(self, z: NDArray[np.float64], at: int) -> NDArray[np.float64]:
+        local = np.zeros((self.m, 3))
+        for j, f in enumerate(self.filters):
+            if f is None:
+                continue
+            n = f.A.shape[0]
+            w = z[at:at + self.m * n].reshape(self.m, n)
+            at += self.m * n
+            x = self._states[j]
+            if x is None:
+                x = w @ np.linalg.cholesky(f.P).T
+            else:
+                x = x @ f.Phi.T + w @ self._chol[j].T
+            self._states[j] = x
+            local[:, j] = (x @ f.C.T)[:, 0]
+        return local @ self.axes.T
+
     def sample(self) -> NDArray[np.float64]:
         """The next (m, 3) gust velocities, ENU [m/s] (the first call: a stationary draw)."""
         local = np.zeros((self.m, 3))
@@ -179,7 +209,7 @@ class WindField:
     def _sample(self, k0: int, count: int) -> tuple[NDArray[np.float64]]:
         if self.turbulence is None:
             return (np.tile(self.mean, (count, self.m, 1)),)
-        return (np.stack([self.mean + self.turbulence.sample() for _ in range(count)]),)
+        return (self.mean + self.turbulence.samples(count),)
 
     def rows(self, k0: int, count: int) -> NDArray[np.float64]:
         """(count, m, 3) C-contiguous: the wind [m/s, ENU] of points ``k0 .. k0 + count - 1``
