@@ -57,3 +57,20 @@ def continuous(loaded: LoadedScenario, times: np.ndarray) -> ReferenceSolution:
     """Continuous-time reference sampled at ``times``."""
     kw, sig = reference_inputs(loaded)
     return continuous_reference(**kw, times=times, breakpoints=sig.breakpoints)
+
+
+RUN_FIELDS = ("t", "y", "e", "xi", "u", "r", "h", "c", "q", "thrust")
+
+
+def same_run(a: object, b: object) -> None:
+    """Two runs agree bit for bit: status text, every recorded array (NaN where NaN) and the
+    metrics as metrics.json writes them."""
+    import json
+
+    assert str(a.status) == str(b.status)
+    for name in RUN_FIELDS:
+        x, y = getattr(a.recording, name), getattr(b.recording, name)
+        assert (x is None) == (y is None), name
+        if x is not None:
+            assert x.shape == y.shape and np.array_equal(x, y, equal_nan=True), name  # bit for bit
+    assert json.dumps(a.metrics, sort_keys=True, default=str) == json.dumps(b.metrics, sort_keys=True, default=str)

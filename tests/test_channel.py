@@ -12,13 +12,12 @@ import tomllib
 
 import numpy as np
 import pytest
-from run_helpers import SCENARIOS
+from run_helpers import SCENARIOS, same_run
 
 from niswarm.orchestrator import (
     AlgorithmKind,
     LoopPath,
     PlantKind,
-    RunResult,
     StepEvent,
     loads_scenario,
     run_scenario,
@@ -31,8 +30,6 @@ from niswarm.orchestrator.stages import (
     LinkGroup,
     draw_losses,
 )
-
-_FIELDS = ("t", "y", "e", "xi", "u", "r", "h", "c", "q", "thrust")
 
 
 # --------------------------------------------------------------------------- closed forms
@@ -276,14 +273,7 @@ class _EveryPoint:
         pass
 
 
-def _same(a: RunResult, b: RunResult) -> None:
-    assert str(a.status) == str(b.status)
-    for name in _FIELDS:
-        x, y = getattr(a.recording, name), getattr(b.recording, name)
-        assert (x is None) == (y is None), name
-        if x is not None:
-            assert x.shape == y.shape and np.array_equal(x, y), name  # bit for bit
-    assert a.metrics == b.metrics
+_same = same_run
 
 
 _GE = {"loss": "gilbert-elliott", "p_good_to_bad": 0.1, "p_bad_to_good": 0.3, "loss_good": 0.05}

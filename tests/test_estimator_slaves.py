@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from hostile_fmus import Fault, build_hostile_fmu
-from run_helpers import SCENARIOS
+from run_helpers import SCENARIOS, same_run
 
 from niswarm.models import IMU_KALMAN_INPUTS
 from niswarm.orchestrator import (
@@ -29,7 +29,6 @@ from niswarm.orchestrator import (
     BlockEvent,
     Execution,
     LoopPath,
-    RunResult,
     StepEvent,
     SystemStructure,
     algorithm_for,
@@ -78,14 +77,7 @@ class _EveryPoint(_Measured):
     on_block = None  # forces the per-point C path
 
 
-def _same(a: RunResult, b: RunResult) -> None:
-    assert str(a.status) == str(b.status)
-    for name in _FIELDS:
-        x, y = getattr(a.recording, name), getattr(b.recording, name)
-        assert (x is None) == (y is None), name
-        if x is not None:
-            assert x.shape == y.shape and np.array_equal(x, y), name  # bit for bit
-    assert a.metrics == b.metrics
+_same = same_run
 
 
 @pytest.mark.parametrize("delay", [0, 1])

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from run_helpers import SCENARIOS
+from run_helpers import SCENARIOS, same_run
 
 from niswarm.orchestrator import (
     AlgorithmKind,
@@ -19,7 +19,6 @@ from niswarm.orchestrator import (
     PlantKind,
     PositionNoise,
     Recorder,
-    RunResult,
     StepEvent,
     SystemStructure,
     build_scenario_fmus,
@@ -28,8 +27,6 @@ from niswarm.orchestrator import (
     with_plant,
 )
 from niswarm.orchestrator.stages import BernoulliLoss, RadioLink
-
-_FIELDS = ("t", "y", "e", "xi", "u", "r", "h", "c", "q", "thrust")
 
 
 class _EveryPoint:
@@ -67,14 +64,7 @@ class _Measured:
         pass
 
 
-def _same(a: RunResult, b: RunResult) -> None:
-    assert str(a.status) == str(b.status)
-    for name in _FIELDS:
-        x, y = getattr(a.recording, name), getattr(b.recording, name)
-        assert (x is None) == (y is None), name
-        if x is not None:
-            assert x.shape == y.shape and np.array_equal(x, y), name  # bit for bit
-    assert a.metrics == b.metrics
+_same = same_run
 
 
 def _loaded(name: str, *, duration: float | None = None, **measurement: float):

@@ -7,12 +7,11 @@ state; and each stage acts (the runs differ from the run without it)."""
 
 from __future__ import annotations
 
-import json
 from typing import Any
 
 import numpy as np
 import pytest
-from run_helpers import SCENARIOS
+from run_helpers import SCENARIOS, same_run
 
 from niswarm.orchestrator import (
     AlgorithmKind,
@@ -34,7 +33,6 @@ from niswarm.orchestrator.stages import (
     stream_generator,
 )
 
-_FIELDS = ("t", "y", "e", "xi", "u", "r", "h", "c", "q", "thrust")
 _PLANTS = [PlantKind.QUADCOPTER, PlantKind.DOUBLE_INTEGRATOR]
 _ALGORITHMS = [AlgorithmKind.SEQUENTIAL, AlgorithmKind.JACOBI]
 
@@ -60,15 +58,7 @@ class _Measured:
         pass
 
 
-def _same(a: RunResult, b: RunResult) -> None:
-    assert str(a.status) == str(b.status)
-    for name in _FIELDS:
-        x, y = getattr(a.recording, name), getattr(b.recording, name)
-        assert (x is None) == (y is None), name
-        if x is not None:
-            assert x.shape == y.shape and np.array_equal(x, y, equal_nan=True), name  # bit for bit
-    # the metrics as written to metrics.json (NaN of a failed agent's steady error included)
-    assert json.dumps(a.metrics, sort_keys=True) == json.dumps(b.metrics, sort_keys=True)
+_same = same_run
 
 
 def _loaded(name: str, *, duration: float, **sections: dict[str, Any]):  # noqa: ANN202
