@@ -32,7 +32,7 @@ from ._cf_agent import (
     crazyflie_linearisation,
     discrete_agent_spectral_radius,
 )
-from ._cf_base_station import attitude_setpoint, firmware_setpoint, hover_acceleration
+from ._cf_base_station import attitude_command_limits, attitude_setpoint, firmware_setpoint, hover_acceleration
 from ._cf_controller import CONTROLLER_MEMORY_NAMES, SETPOINT_NAMES, STATE_NAMES, controller_reset, controller_tick
 from ._cf_controller import ControllerSymbols as CrazyflieControllerSymbols
 from ._cf_firmware import (
@@ -151,7 +151,8 @@ __all__ = [
     "CrazyflieParamsError", "FirmwareFunctions", "PidGains", "PropellerSet", "SETPOINT_NAMES",
     "STATE_NAMES", "SetpointInterface", "attitude_setpoint", "controller_reset", "controller_tick",
     "crazyflie_model", "firmware_attitude", "firmware_functions", "firmware_setpoint",
-    "hover_acceleration", "legacy_mixer", "lpf2p_apply", "lpf2p_coefficients", "pid_update", "power_cap",
+    "attitude_command_limits", "hover_acceleration", "legacy_mixer", "lpf2p_apply", "lpf2p_coefficients",
+    "pid_update", "power_cap",
     "battery_compensation", "motor_thrust_from_voltage", "pwm_duty", "rotor_speed_for_thrust", "saturate_int16",
     "CrazyflieAgentAxes", "DiscreteAgent", "crazyflie_agent", "crazyflie_linearisation",
     "discrete_agent_spectral_radius", "crazyflie_step_function",

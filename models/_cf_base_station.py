@@ -31,7 +31,8 @@ import math
 
 import casadi as ca
 
-__all__ = ["attitude_setpoint", "firmware_setpoint", "hover_acceleration", "yaw_rate_command"]
+__all__ = ["attitude_command_limits", "attitude_setpoint", "firmware_setpoint", "hover_acceleration",
+           "yaw_rate_command"]
 
 _MIN_THRUST = 1000.0  # crtp_commander_rpyt.c MIN_THRUST: below it the thrust is 0
 _MAX_THRUST = 60000.0  # crtp_commander_rpyt.c MAX_THRUST
@@ -66,6 +67,15 @@ def attitude_setpoint(u: ca.SX, yaw: ca.SX, *, mass: ca.SX, gravity: ca.SX, thru
         thrust = ca.floor(thrust + 0.5)
     thrust = ca.fmin(ca.fmax(thrust, 0.0), 65535.0)
     return roll * _DEG, pitch * _DEG, thrust
+
+
+def attitude_command_limits(*, mass: float, thrust_max: float, tilt_max: float) -> tuple[float, float, float]:
+    """``(a_z_min, a_z_max, tilt_max)`` of the attitude interface: what the chain does with
+    the NI command u before the firmware sees it.  The collective specific thrust reaches at
+    most ``4 · THRUST_MAX · MAX_THRUST / 65535 / mass`` [m/s²] (crtp_commander_rpyt.c caps the
+    thrust at MAX_THRUST = 60000) and at least 0 (no negative thrust; below MIN_THRUST the
+    motors stop); roll and pitch are clamped to ±``tilt_max`` [rad] by the base station."""
+    return 0.0, 4.0 * thrust_max * _MAX_THRUST / 65535.0 / mass, tilt_max
 
 
 def hover_acceleration(roll_deg: ca.SX, pitch_deg: ca.SX, yaw: ca.SX, thrust: ca.SX, *,

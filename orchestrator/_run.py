@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from niswarm.models import PlantKind, diagonal_blocks, plant_spec
+from niswarm.models import PlantKind, SetpointInterface, attitude_command_limits, diagonal_blocks, plant_spec
 
 from ._fmus import ScenarioFmus, build_estimator_fmu, build_scenario_fmus
 from .master import (
@@ -264,19 +264,27 @@ def _moved(path: str, staging: Path, out: Path) -> str:
 
 
 def _command_limits(sc: Scenario, order: Sequence[str]) -> list[CommandLimits | None]:
-    """Per agent (in ``order``), the inner-loop limits of a built-in quadcopter plant (its
-    defaults with the scenario's overrides); None for other plants."""
+    """Per agent (in ``order``), the limits the chain puts on the NI command (its defaults
+    with the scenario's overrides): a built-in quadcopter's inner loop, a built-in crazyflie's
+    attitude interface (the base station's tilt clamp and the radio's thrust cap); None for
+    other plants and the crazyflie's velocity interface (there u is integrated into the
+    velocity setpoint, not clipped)."""
     by_name = {a.name: a for a in sc.agents}
     out: list[CommandLimits | None] = []
     for name in order:
         plant = by_name[name].plant or sc.plant
-        if plant.fmu is not None or plant.model is not PlantKind.QUADCOPTER:
+        p = plant_spec(plant.model).parameter_defaults | plant.parameters if plant.fmu is None else {}
+        if plant.fmu is None and plant.model is PlantKind.QUADCOPTER:
+            out.append(CommandLimits(a_z_min=p["collective_thrust_min"] / p["mass"],
+                                     a_z_max=p["collective_thrust_max"] / p["mass"],
+                                     gravity=p["gravity"], tilt_max=p["tilt_max"]))
+        elif (plant.fmu is None and plant.model is PlantKind.CRAZYFLIE
+              and int(p["setpoint_interface"]) == SetpointInterface.ATTITUDE):
+            lo, hi, tilt = attitude_command_limits(mass=p["mass"], thrust_max=p["thrust_max"],
+                                                   tilt_max=p["base_tilt_max"])
+            out.append(CommandLimits(a_z_min=lo, a_z_max=hi, gravity=p["gravity"], tilt_max=tilt))
+        else:
             out.append(None)
-            continue
-        p = plant_spec(plant.model).parameter_defaults | plant.parameters
-        out.append(CommandLimits(a_z_min=p["collective_thrust_min"] / p["mass"],
-                                 a_z_max=p["collective_thrust_max"] / p["mass"],
-                                 gravity=p["gravity"], tilt_max=p["tilt_max"]))
     return out
 
 
@@ -296,16 +304,19 @@ def _metrics(sc: Scenario, structure: SystemStructure, recording: Recording | No
                                          if callable(block := getattr(st, "metrics", None))])
 
 
+_IMU_PLANTS = frozenset({PlantKind.QUADCOPTER, PlantKind.CRAZYFLIE})  # built-ins with imu.acc.*
+
+
 def _with_imu_seeds(sc: Scenario) -> Scenario:
-    """With the on-board estimator, every built-in quadcopter gets the seed of its IMU
-    noise (``imu_seed``) from the scenario's IMU stream, one per agent in file order."""
+    """With the on-board estimator, every built-in quadcopter and crazyflie gets the seed of
+    its IMU noise (``imu_seed``) from the scenario's IMU stream, one per agent in file order."""
     if sc.estimator.kind is not EstimatorKind.IMU_KALMAN:
         return sc
     seeds = stream_generator(sc.seed, RandomStream.IMU).integers(0, 2**53, size=len(sc.agents))
     agents = []
     for agent, seed in zip(sc.agents, seeds):
         plant = agent.plant or sc.plant
-        if plant.fmu is None and plant.model is PlantKind.QUADCOPTER:
+        if plant.fmu is None and plant.model in _IMU_PLANTS:
             plant = plant.model_copy(update={"parameters": {**plant.parameters,
                                                             "imu_seed": float(seed)}})
             agent = agent.model_copy(update={"plant": plant})

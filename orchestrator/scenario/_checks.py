@@ -400,10 +400,11 @@ def _estimator(sc: Scenario) -> Found:
                                     "(the filter needs a fix noise > 0)")
     if est.kind is EstimatorKind.IMU_KALMAN:
         kinds = sorted({(a.plant or sc.plant).model.value for a in sc.agents
-                        if (a.plant or sc.plant).fmu is None} - {PlantKind.QUADCOPTER.value})
+                        if (a.plant or sc.plant).fmu is None}
+                       - {PlantKind.QUADCOPTER.value, PlantKind.CRAZYFLIE.value})
         if kinds:
             yield "estimator.kind", ("'imu-kalman' needs plants with IMU outputs (imu.acc.*): "
-                                     f"the built-in 'quadcopter' (got {', '.join(kinds)})")
+                                     f"the built-in 'quadcopter' or 'crazyflie' (got {', '.join(kinds)})")
     if est.kind is EstimatorKind.COMMAND_KALMAN and meas.fix_every > 1:
         yield "measurement.fix_every", ("must be 1 with estimator.kind = 'command-kalman' (it "
                                         "expects a fix at every step; use 'imu-kalman')")
