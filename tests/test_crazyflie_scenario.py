@@ -89,3 +89,11 @@ def test_crazyflie_command_limits_are_the_attitude_chain_and_none_for_velocity()
     assert lim.saturated(hover_tilted).tolist() == [False, True]
     vel = sc.model_copy(update={"plant": sc.plant.model_copy(update={"parameters": {"setpoint_interface": 1.0}})})
     assert _command_limits(vel, names) == [None] * 4
+
+
+def test_shipped_exp2_crazyflie_is_valid_and_refuses_the_radio_latency(tmp_path: Path) -> None:
+    exp2 = ROOT / "scenarios" / "exp2_crazyflie.toml"
+    assert validate_file(exp2) == []
+    text = exp2.read_text().replace("\ndelay_steps = 0 ", "\ndelay_steps = 1 ", 1)
+    (tmp_path / "late.toml").write_text(text)
+    assert any("spectral radius 1.00085" in p.message for p in validate_file(tmp_path / "late.toml"))
