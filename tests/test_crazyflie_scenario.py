@@ -91,9 +91,16 @@ def test_crazyflie_command_limits_are_the_attitude_chain_and_none_for_velocity()
     assert _command_limits(vel, names) == [None] * 4
 
 
-def test_shipped_exp2_crazyflie_is_valid_and_refuses_the_radio_latency(tmp_path: Path) -> None:
+def test_shipped_exp2_crazyflie_is_valid_and_its_certificate_fails_at_the_radio_latency() -> None:
+    from niswarm.orchestrator.scenario import certify, loads_scenario as loads
+
     exp2 = ROOT / "scenarios" / "exp2_crazyflie.toml"
     assert validate_file(exp2) == []
-    text = exp2.read_text().replace("\ndelay_steps = 0 ", "\ndelay_steps = 1 ", 1)
-    (tmp_path / "late.toml").write_text(text)
-    assert any("spectral radius 1.00085" in p.message for p in validate_file(tmp_path / "late.toml"))
+    late = exp2.read_text().replace("\ndelay_steps = 0 ", "\ndelay_steps = 1 ", 1)
+    horizontal = certify(loads(late).scenario).agents[0]
+    # the stock firmware's attitude loop at sigma = 20: stable without latency, not at 10 ms
+    # (benchmarks/crazyflie_certificate.py: 0.999096 / 1.000847 on exp1's graph, whose L_ii
+    # share exp2's largest eigenvalue 4.5616)
+    assert horizontal.label == "crazyflie horizontal" and horizontal.max_stable_delay == 0
+    assert horizontal.sampled.spectral_radius == pytest.approx(0.999096, abs=1e-6)
+    assert horizontal.delayed_spectral_radius == pytest.approx(1.000847, abs=1e-6)
