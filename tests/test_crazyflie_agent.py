@@ -109,3 +109,55 @@ def test_certificate_takes_a_discrete_agent_like_its_continuous_original() -> No
     assert disc.delayed_spectral_radius == pytest.approx(cont.delayed_spectral_radius, rel=1e-10)
     assert disc.max_stable_delay == cont.max_stable_delay and disc.stable == cont.stable
     assert disc.sampled.max_stable_step is None  # a sampled model exists at its own step only
+
+
+def _velocity_cascade(p: CrazyflieParams, gain: float) -> np.ndarray:
+    """Closed loop of a continuous linear reduction of the velocity interface's x axis
+    (u = -gain (1 - 9/(s + 10)) x, i.e. sigma lambda N(s) with N = -(s+1)/(s+10)): u -> integral
+    -> velocity PID [deg] -> attitude PID [deg/s] -> rate PID on the 80 Hz Butterworth gyro ->
+    THRUST_MAX/65535 N per count, +-cmd/2 per motor, the rotor speed-up lag -> pitch torque
+    (4 dT arm/sqrt2 / J_yy) -> g theta - drag v."""
+    names = ("x", "v", "th", "q", "dT", "iR", "iA", "iV", "vsp", "z", "qf", "qfd")
+    ix = {k: i for i, k in enumerate(names)}
+    deg = 180.0 / math.pi
+
+    def row(**c: float) -> np.ndarray:
+        r = np.zeros(len(names))
+        for k, v in c.items():
+            r[ix[k]] += v
+        return r
+    omega = (-p.rpm2thrust_1 + math.sqrt(p.rpm2thrust_1**2 + p.rpm2thrust_2 * p.mass * p.gravity)) / (
+        2 * p.rpm2thrust_2)
+    rate = p.rotor_up_1 + 2 * p.rotor_up_2 * omega
+    wg = 2 * math.pi * p.gyro_lpf_cutoff
+    e_v = row(vsp=1, v=-1)
+    th_des = p.vx_kp * e_v + row(iV=p.vx_ki)
+    e_a = th_des + row(th=-deg)
+    e_r = p.pitch_kp * e_a + row(iA=p.pitch_ki, qf=-deg)
+    cmd = p.pitch_rate_kp * e_r + row(iR=p.pitch_rate_ki, qfd=-p.pitch_rate_kd * deg)
+    rows = {"x": row(v=1), "v": row(th=p.gravity, v=-p.drag_xy), "th": row(q=1),
+            "q": row(dT=4 * p.arm / math.sqrt(2) / p.inertia[1]), "dT": rate * p.thrust_max / 65535 * cmd / 2
+            + row(dT=-rate), "iR": e_r, "iA": e_a, "iV": e_v, "vsp": -gain * row(x=1, z=-9),
+            "z": row(x=1, z=-10), "qf": row(qfd=1), "qfd": row(qf=-wg * wg, qfd=-math.sqrt(2) * wg, q=wg * wg)}
+    return np.array([rows[k] for k in names])
+
+
+def test_velocity_agent_sigma_bound_agrees_with_a_closed_form_cascade() -> None:
+    # the largest stable sigma of exp1_crazyflie's loop (eig L_ii up to 4.5616) through the
+    # velocity interface, from the exact sampled agent and from the continuous reduction
+    # (which leaves out the 100 Hz / 500 Hz holds: it must allow a little more, within 10 %)
+    lams = (0.43844719, 2.0, 3.0, 4.56155281)
+    p = CrazyflieParams(setpoint_interface=float(SetpointInterface.VELOCITY))
+    agent = crazyflie_agent(p, step=0.01).horizontal
+    n = TransferFunction([-1.0, -1.0], [1.0, 10.0])
+
+    def top(stable: object) -> float:
+        lo, hi = 0.5, 100.0
+        while hi / lo > 1.002:
+            mid = math.sqrt(lo * hi)
+            lo, hi = (mid, hi) if stable(mid) else (lo, mid)  # type: ignore[operator]
+        return lo
+    sampled = top(lambda s: discrete_agent_spectral_radius(agent, n, sigma=s, eigenvalues=lams) < 1)
+    closed = top(lambda s: max(np.linalg.eigvals(_velocity_cascade(p, s * lam)).real.max() for lam in lams) < 0)
+    assert sampled == pytest.approx(7.95, rel=0.005)  # benchmarks/crazyflie_answer.py
+    assert 1.0 < closed / sampled < 1.10
