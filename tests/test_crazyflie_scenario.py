@@ -11,6 +11,7 @@ import pytest
 from niswarm.fmus import build_fmu
 from niswarm.models import crazyflie_model
 from niswarm.orchestrator import loads_scenario, run_scenario, validate_file
+from niswarm.orchestrator.scenario import certify
 
 ROOT = Path(__file__).resolve().parents[1]
 EXP1_CF = ROOT / "scenarios" / "exp1_crazyflie.toml"
@@ -59,3 +60,16 @@ def test_short_run_through_the_master_holds_the_formation() -> None:
     e = np.linalg.norm(np.asarray(rec.e), axis=2)
     assert np.all(np.isfinite(e)) and e[-1].max() < e[0].max()  # converging from the start offsets
     assert np.asarray(rec.thrust).shape[-1] == 4  # the plant reports its motor thrusts
+
+
+def test_shipped_exp2_crazyflie_is_valid_and_its_certificate_fails_at_the_radio_latency() -> None:
+    exp2 = ROOT / "scenarios" / "exp2_crazyflie.toml"
+    assert validate_file(exp2) == []
+    late = exp2.read_text().replace("\ndelay_steps = 0 ", "\ndelay_steps = 1 ", 1)
+    horizontal = certify(loads_scenario(late).scenario).agents[0]
+    # the stock firmware's attitude loop at sigma = 20: stable without latency, not at 10 ms
+    # (benchmarks/crazyflie_certificate.py: 0.999096 / 1.000847 on exp1's graph, whose L_ii
+    # share exp2's largest eigenvalue 4.5616)
+    assert horizontal.label == "crazyflie horizontal" and horizontal.max_stable_delay == 0
+    assert horizontal.sampled.spectral_radius == pytest.approx(0.999096, abs=1e-6)
+    assert horizontal.delayed_spectral_radius == pytest.approx(1.000847, abs=1e-6)
