@@ -65,6 +65,7 @@ from ._plants import (
     WIND_INPUTS,
     PlantKind,
     PlantSpec,
+    plant_parameter_problems,
     plant_spec,
 )
 from ._quad_params import ATTITUDE_POLE, YAW_POLE, QuadcopterParams, QuadcopterParamsError
@@ -118,7 +119,7 @@ __all__ = [
     "IMU_KALMAN_OUTPUTS",
     # plant catalogue
     "ATTITUDE_OUTPUTS", "COMMAND_INPUTS", "MOTOR_INPUT", "POSITION_OUTPUTS", "PlantKind", "PlantSpec",
-    "THRUST_OUTPUTS", "VELOCITY_OUTPUTS", "WIND_INPUTS", "plant_spec",
+    "THRUST_OUTPUTS", "VELOCITY_OUTPUTS", "WIND_INPUTS", "plant_parameter_problems", "plant_spec",
     # base station
     "BASE_STATION_NAME", "FormationCircle", "FormationConstant", "FormationPath",
     "FormationPiecewise", "StaticModel", "TargetCircle", "TargetLissajous", "TargetPath",

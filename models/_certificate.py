@@ -11,7 +11,9 @@ The sampled-data check models a co-simulation master with communication step ``h
 (see :mod:`._stability`).  ``agents`` adds the same checks with other agent models in
 place of the double integrator, e.g. the quadcopter's closed inner loop per axis
 (:func:`quadcopter_agent`): :class:`AgentLoopCheck`, including the latency
-``delay_steps`` of the link.
+``delay_steps`` of the link.  The latency enters the double integrator's own loop too
+(``Certificate.delayed_spectral_radius``): every loop of the certificate must be stable
+with the scenario's latency for ``ok``.
 """
 
 from __future__ import annotations
@@ -157,6 +159,17 @@ class Certificate:
     sampled: SampledDataCheck
     notes: tuple[str, ...]
     agents: tuple[AgentLoopCheck, ...] = ()
+    delay_steps: int = 0
+    delayed_spectral_radius: float = 0.0
+    max_stable_delay: int | None = None
+    """The double integrator's loop with ``delay_steps`` of latency: its spectral radius at
+    ``sampled.step`` and the largest stable latency [steps] (None: stable up to 100 steps,
+    or not computed: ``certificate(figures=False)``)."""
+
+    @property
+    def latency_stable(self) -> bool:
+        """The double integrator's sampled loop is stable with ``delay_steps`` of latency."""
+        return self.delayed_spectral_radius < 1.0
 
     @property
     def dc_gain(self) -> float | None:
@@ -176,7 +189,8 @@ class Certificate:
     @property
     def ok(self) -> bool:
         return (self.ni.ok and self.assumptions.ok and self.continuous_stable
-                and self.sampled.stable and all(a.stable for a in self.agents))
+                and self.sampled.stable and self.latency_stable
+                and all(a.stable for a in self.agents))
 
     def problems(self) -> tuple[str, ...]:
         """One human message per failed condition (empty when ``ok``)."""
@@ -188,6 +202,10 @@ class Certificate:
         if not self.sampled.stable:
             out.append(f"sampled-data loop unstable at step {self.sampled.step:g} s "
                        f"(spectral radius {self.sampled.spectral_radius:.6g})")
+        if not self.latency_stable and self.delay_steps:
+            out.append(f"sampled-data loop unstable with a latency of {self.delay_steps} steps "
+                       f"(spectral radius {self.delayed_spectral_radius:.6g}; largest stable "
+                       f"latency {self.max_stable_delay} steps)")
         out += [msg for a in self.agents for msg in a.problems()]
         return tuple(out)
 
@@ -229,6 +247,9 @@ class Certificate:
                         "spectral_radius": self.sampled.spectral_radius,
                         "stable": self.sampled.stable,
                         "max_stable_step": self.sampled.max_stable_step},
+            "delay_steps": self.delay_steps,
+            "delayed_spectral_radius": self.delayed_spectral_radius,
+            "max_stable_delay": self.max_stable_delay,
             "agents": [a.to_dict() for a in self.agents],
             "notes": list(self.notes),
             "problems": list(self.problems()),
@@ -238,7 +259,7 @@ class Certificate:
 def certificate(*, controller: TransferFunction | StateSpace, sigma: float,
                 topology: Topology, step: float,
                 agents: Sequence[tuple[str, TransferFunction | StateSpace]] = (),
-                delay_steps: int = 0) -> Certificate:
+                delay_steps: int = 0, figures: bool = True) -> Certificate:
     """Check Theorem 2's conditions and compute the closed-loop figures.
 
     ``sigma`` > 0 is the control gain, ``step`` [s] the communication step.  ``agents``:
@@ -249,6 +270,11 @@ def certificate(*, controller: TransferFunction | StateSpace, sigma: float,
     the groups form a cycle (Assumption 2 fails) the eigenvalues of the whole ``L_f``
     are used instead (group ``"<network>"``).  The largest stable step comes from
     :func:`largest_stable_step` (scan, then bisection on the first crossing).
+    ``delay_steps`` [communication steps] is the loop's latency (a position seen, or a
+    command applied, that many steps late): the double integrator's loop and every agent
+    model's must be stable with it.  ``figures=False``: the verdict only (``ok`` and every
+    spectral radius), without the scans for the largest stable step and latency (those
+    fields are then None); what a validator needs, ~100x faster.
     """
     positive("sigma", sigma)
     positive("step", step)
@@ -268,22 +294,28 @@ def certificate(*, controller: TransferFunction | StateSpace, sigma: float,
         for name, eigs in eig_sets)
     all_eigs = np.concatenate([e for _, e in eig_sets])
     radius = max(g.spectral_radius for g in groups)
-    max_step = largest_stable_step(ss, sigma=sigma, eigenvalues=all_eigs)
+    max_step = largest_stable_step(ss, sigma=sigma, eigenvalues=all_eigs) if figures else None
     label = (str(controller) if isinstance(controller, TransferFunction)
              else f"state space ({ss.n_states} states)")
     if delay_steps < 0:
         raise CertificateError(f"'delay_steps' must be >= 0 (got {delay_steps})")
-    checks = tuple(_agent_check(name, agent, ss, sigma, step, eig_sets, all_eigs, delay_steps)
-                   for name, agent in agents)
+    delayed = (radius if delay_steps == 0 else
+               delayed_spectral_radius(ss, sigma=sigma, eigenvalues=all_eigs, step=step,
+                                       delay_steps=delay_steps))
+    max_delay = (largest_stable_delay(ss, sigma=sigma, eigenvalues=all_eigs, step=step,
+                                      max_delay=100) if figures else None)
+    checks = tuple(_agent_check(name, agent, ss, sigma, step, eig_sets, all_eigs, delay_steps,
+                                figures) for name, agent in agents)
     return Certificate(controller=label, sigma=float(sigma), ni=check_sni(controller),
                        assumptions=assumptions, formation=formation, groups=groups,
                        sampled=SampledDataCheck(float(step), radius, max_step),
-                       notes=tuple(notes), agents=checks)
+                       notes=tuple(notes), agents=checks, delay_steps=int(delay_steps),
+                       delayed_spectral_radius=delayed, max_stable_delay=max_delay)
 
 
 def _agent_check(label: str, agent: TransferFunction | StateSpace, ss: StateSpace,
                  sigma: float, step: float, eig_sets: list[tuple[str, NDArray[Any]]],
-                 all_eigs: NDArray[Any], delay: int) -> AgentLoopCheck:
+                 all_eigs: NDArray[Any], delay: int, figures: bool = True) -> AgentLoopCheck:
     groups = []
     for name, eigs in eig_sets:
         modes = []
@@ -297,11 +329,13 @@ def _agent_check(label: str, agent: TransferFunction | StateSpace, ss: StateSpac
                                        slowest, bool(slowest.real < 0), rho))
         groups.append(GroupStability(name, tuple(modes)))
     radius = max(m.spectral_radius for g in groups for m in g.modes)
-    max_step = largest_stable_step(ss, sigma=sigma, eigenvalues=all_eigs, agent=agent)
-    delayed = delayed_spectral_radius(ss, sigma=sigma, eigenvalues=all_eigs, step=step,
-                                      delay_steps=delay, agent=agent)
-    max_delay = largest_stable_delay(ss, sigma=sigma, eigenvalues=all_eigs, step=step,
-                                     max_delay=100, agent=agent)
+    max_step = (largest_stable_step(ss, sigma=sigma, eigenvalues=all_eigs, agent=agent)
+                if figures else None)
+    delayed = (radius if delay == 0 else
+               delayed_spectral_radius(ss, sigma=sigma, eigenvalues=all_eigs, step=step,
+                                       delay_steps=delay, agent=agent))
+    max_delay = (largest_stable_delay(ss, sigma=sigma, eigenvalues=all_eigs, step=step,
+                                      max_delay=100, agent=agent) if figures else None)
     return AgentLoopCheck(label, tuple(groups), SampledDataCheck(float(step), radius, max_step),
                           int(delay), delayed, max_delay)
 

@@ -13,11 +13,14 @@ input (no direct feedthrough).
 
 from __future__ import annotations
 
+import math
+from collections.abc import Mapping
+
 import casadi as ca
 
 from ._spec import ContinuousModel, Variable
 
-__all__ = ["double_integrator_model"]
+__all__ = ["double_integrator_model", "double_integrator_parameter_problems"]
 
 _AXES = ("x", "y", "z")
 GRAVITY = 9.81  # [m/s2] the fall of an agent whose motors stop (``motors_off = 1``)
@@ -45,6 +48,19 @@ def _ports() -> tuple[tuple[Variable, ...], tuple[Variable, ...], tuple[Variable
                   + (Variable("drag_xy", "1/s", 0.0, "drag per unit mass on the x/y airspeed"),
                      Variable("drag_z", "1/s", 0.0, "drag per unit mass on the z airspeed")))
     return states, inputs, outputs, parameters
+
+
+_NON_NEGATIVE = ("drag_xy", "drag_z")  # a negative drag feeds energy in: p' grows as e^{|D| t}
+
+
+def double_integrator_parameter_problems(values: Mapping[str, float]) -> list[tuple[str, str]]:
+    """Every invalid value among the parameters ``values`` (FMU names), as ``(name, message)``:
+    the drag must be >= 0 and every value finite."""
+    out = [(name, f"{name!r} must be finite (got {value!r})") for name, value in values.items()
+           if not math.isfinite(value)]
+    out += [(name, f"{name!r} must be >= 0 (got {values[name]!r})") for name in _NON_NEGATIVE
+            if name in values and math.isfinite(values[name]) and not values[name] >= 0.0]
+    return out
 
 
 def double_integrator_model(*, name: str = "double_integrator") -> ContinuousModel:

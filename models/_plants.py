@@ -19,15 +19,16 @@ ports, so one can stand in for another:
 from __future__ import annotations
 
 import enum
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from functools import cache
 
-from ._double_integrator import double_integrator_model
+from ._double_integrator import double_integrator_model, double_integrator_parameter_problems
+from ._quad_params import QuadcopterParams, QuadcopterParamsError, parameter_table
 from ._quadcopter import quadcopter_model
 from ._spec import ContinuousModel
 
-__all__ = ["PlantKind", "PlantSpec", "plant_spec", "POSITION_OUTPUTS", "VELOCITY_OUTPUTS",
+__all__ = ["PlantKind", "PlantSpec", "plant_spec", "plant_parameter_problems", "POSITION_OUTPUTS", "VELOCITY_OUTPUTS",
            "ATTITUDE_OUTPUTS", "THRUST_OUTPUTS", "COMMAND_INPUTS", "WIND_INPUTS", "MOTOR_INPUT"]
 
 POSITION_OUTPUTS = ("pos.x", "pos.y", "pos.z")
@@ -93,3 +94,34 @@ def _defaults(kind: PlantKind) -> tuple[tuple[str, float], ...]:
 def plant_spec(kind: PlantKind) -> PlantSpec:
     """The catalogue entry of ``kind``."""
     return _CATALOGUE[PlantKind(kind)]
+
+
+def _quadcopter_problems(values: Mapping[str, float]) -> list[tuple[str | None, str]]:
+    try:
+        QuadcopterParams().with_overrides(**values)
+    except QuadcopterParamsError as exc:
+        given: dict[str, list[str]] = {}
+        for info in parameter_table():
+            if info.name in values:
+                given.setdefault(info.field, []).append(info.name)
+        out: list[tuple[str | None, str]] = []
+        for names, message in exc.problems:
+            blamed = next((given[f][0] for f in names if f in given), None)
+            out.append((blamed, message))
+        return out
+    return []
+
+
+def plant_parameter_problems(kind: PlantKind, values: Mapping[str, float]) -> list[tuple[str | None, str]]:
+    """Every problem of parameter overrides ``values`` (FMU names, e.g. ``mass``) of the
+    built-in plant ``kind``, as ``(name, message)``: ``name`` the override to blame (None
+    when only defaults are involved).  The rules are the plant's own: for the quadcopter
+    those of :class:`QuadcopterParams` (every constraint, e.g. ``'mass' must be > 0``, a
+    hover within the thrust limits, a stable inner loop); for the double integrator a
+    drag >= 0.  Unknown names are not checked here (see :attr:`PlantSpec.parameter_names`).
+    """
+    known = plant_spec(kind).parameter_names
+    values = {k: v for k, v in values.items() if k in known}
+    if PlantKind(kind) is PlantKind.QUADCOPTER:
+        return _quadcopter_problems(values)
+    return [(name, message) for name, message in double_integrator_parameter_problems(values)]

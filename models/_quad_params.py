@@ -101,7 +101,16 @@ _SEED_LIMIT = 2.0**53
 
 
 class QuadcopterParamsError(ValueError):
-    """A quadcopter parameter is unknown or has an invalid value."""
+    """A quadcopter parameter is unknown or has an invalid value.
+
+    ``problems``: every problem found, each ``(fields, message)`` with the names of the
+    :class:`QuadcopterParams` fields it concerns (the first the most to blame); the
+    message joins them.
+    """
+
+    def __init__(self, message: str, problems: tuple[tuple[tuple[str, ...], str], ...] = ()) -> None:
+        super().__init__(message)
+        self.problems: tuple[tuple[tuple[str, ...], str], ...] = problems or (((), message),)
 
 
 @dataclass(frozen=True, slots=True)
@@ -285,51 +294,84 @@ def _as_vector3(name: str, value: Any) -> tuple[float, float, float]:
     return (x, y, z)
 
 
-def _require(ok: bool, message: str) -> None:
-    if not ok:
-        raise QuadcopterParamsError(message)
+Found = list[tuple[tuple[str, ...], str]]
 
 
-def _validate(p: QuadcopterParams) -> None:
+def _positive_problems(p: QuadcopterParams) -> Found:
+    out: Found = []
     for name in ("mass", "gravity", "arm", "torque_coeff", "motor_tau",
                  "att_p", "att_rate_p", "yaw_p", "yaw_rate_p"):
         value = getattr(p, name)
-        _require(value > 0.0, f"{name!r} must be > 0 (got {value!r})")
+        if not value > 0.0:
+            out.append(((name,), f"{name!r} must be > 0 (got {value!r})"))
     for name in ("drag_xy", "drag_z", "imu_acc_noise_density", "imu_gyro_noise_density"):
         value = getattr(p, name)
-        _require(value >= 0.0, f"{name!r} must be >= 0 (got {value!r})")
-    _require(0.0 <= p.imu_seed < _SEED_LIMIT and p.imu_seed == math.floor(p.imu_seed),
-             f"'imu_seed' must be an integer in [0, 2^53) (got {p.imu_seed!r})")
+        if not value >= 0.0:
+            out.append(((name,), f"{name!r} must be >= 0 (got {value!r})"))
+    if not (0.0 <= p.imu_seed < _SEED_LIMIT and p.imu_seed == math.floor(p.imu_seed)):
+        out.append((("imu_seed",), f"'imu_seed' must be an integer in [0, 2^53) (got {p.imu_seed!r})"))
+    return out
+
+
+def _body_problems(p: QuadcopterParams) -> Found:
+    out: Found = []
     for k, value in enumerate(p.inertia):
-        _require(value > 0.0, f"'inertia[{k}]' must be > 0 (got {value!r})")
-    eig = min(np.linalg.eigvalsh(inertia_matrix(p)))
-    _require(eig > 0.0, f"the inertia tensor (inertia, inertia_products) must be positive "
-                        f"definite (smallest eigenvalue {eig!r} kg.m2)")
-    _require(0.0 < p.tilt_max < math.pi / 2,
-             f"'tilt_max' must be in (0, pi/2) rad (got {p.tilt_max!r})")
-    _require(0.0 <= p.motor_thrust_min,
-             f"'motor_thrust_min' must be >= 0 (got {p.motor_thrust_min!r})")
-    _require(p.motor_thrust_min < p.motor_thrust_max,
-             f"'motor_thrust_max' must be > motor_thrust_min = {p.motor_thrust_min!r} "
-             f"(got {p.motor_thrust_max!r})")
-    _require(4.0 * p.motor_thrust_min <= p.collective_thrust_min,
-             f"'collective_thrust_min' must be >= 4 * motor_thrust_min = "
-             f"{4.0 * p.motor_thrust_min!r} (got {p.collective_thrust_min!r})")
-    _require(p.collective_thrust_max <= 4.0 * p.motor_thrust_max,
-             f"'collective_thrust_max' must be <= 4 * motor_thrust_max = "
-             f"{4.0 * p.motor_thrust_max!r} (got {p.collective_thrust_max!r})")
+        if not value > 0.0:
+            out.append((("inertia",), f"'inertia[{k}]' must be > 0 (got {value!r})"))
+    if not out:
+        eig = min(np.linalg.eigvalsh(inertia_matrix(p)))
+        if not eig > 0.0:
+            out.append((("inertia_products", "inertia"), "the inertia tensor (inertia, "
+                        f"inertia_products) must be positive definite (smallest eigenvalue "
+                        f"{eig!r} kg.m2)"))
+    if not 0.0 < p.tilt_max < math.pi / 2:
+        out.append((("tilt_max",), f"'tilt_max' must be in (0, pi/2) rad (got {p.tilt_max!r})"))
+    return out
+
+
+def _thrust_problems(p: QuadcopterParams) -> Found:
+    out: Found = []
+    checks = (
+        (0.0 <= p.motor_thrust_min, ("motor_thrust_min",),
+         f"'motor_thrust_min' must be >= 0 (got {p.motor_thrust_min!r})"),
+        (p.motor_thrust_min < p.motor_thrust_max, ("motor_thrust_max", "motor_thrust_min"),
+         f"'motor_thrust_max' must be > motor_thrust_min = {p.motor_thrust_min!r} "
+         f"(got {p.motor_thrust_max!r})"),
+        (4.0 * p.motor_thrust_min <= p.collective_thrust_min, ("collective_thrust_min", "motor_thrust_min"),
+         f"'collective_thrust_min' must be >= 4 * motor_thrust_min = "
+         f"{4.0 * p.motor_thrust_min!r} (got {p.collective_thrust_min!r})"),
+        (p.collective_thrust_max <= 4.0 * p.motor_thrust_max, ("collective_thrust_max", "motor_thrust_max"),
+         f"'collective_thrust_max' must be <= 4 * motor_thrust_max = "
+         f"{4.0 * p.motor_thrust_max!r} (got {p.collective_thrust_max!r})"),
+    )
+    out += [(names, message) for ok, names, message in checks if not ok]
     weight = p.mass * p.gravity
-    _require(p.collective_thrust_min < weight < p.collective_thrust_max,
-             f"the weight mass * gravity = {weight!r} N must lie strictly between "
-             f"'collective_thrust_min' = {p.collective_thrust_min!r} and "
-             f"'collective_thrust_max' = {p.collective_thrust_max!r} (else no hover)")
+    if p.mass > 0 and p.gravity > 0 and not p.collective_thrust_min < weight < p.collective_thrust_max:
+        out.append((("mass", "gravity", "collective_thrust_min", "collective_thrust_max"),
+                    f"the weight mass * gravity = {weight!r} N must lie strictly between "
+                    f"'collective_thrust_min' = {p.collective_thrust_min!r} and "
+                    f"'collective_thrust_max' = {p.collective_thrust_max!r} (else no hover)"))
+    return out
+
+
+def _gain_problems(p: QuadcopterParams) -> Found:
     # Routh-Hurwitz of tau s^3 + (1 + k_d) s^2 + k_w s + k_w k_a (k_w, k_a > 0 above):
     # stable iff 1 + k_d > tau k_a.
+    out: Found = []
     for ka, kd in (("att_p", "att_rate_d"), ("yaw_p", "yaw_rate_d")):
         bound = p.motor_tau * getattr(p, ka) - 1.0
-        _require(getattr(p, kd) > bound,
-                 f"{kd!r} must be > motor_tau * {ka} - 1 = {bound!r} for a stable inner loop "
-                 f"(got {getattr(p, kd)!r})")
+        if not getattr(p, kd) > bound:
+            out.append(((kd, ka, "motor_tau"),
+                        f"{kd!r} must be > motor_tau * {ka} - 1 = {bound!r} for a stable inner "
+                        f"loop (got {getattr(p, kd)!r})"))
+    return out
+
+
+def _validate(p: QuadcopterParams) -> None:
+    """Raise :class:`QuadcopterParamsError` listing every violated constraint."""
+    found = [*_positive_problems(p), *_body_problems(p), *_thrust_problems(p), *_gain_problems(p)]
+    if found:
+        raise QuadcopterParamsError("; ".join(message for _, message in found), tuple(found))
 
 
 def inertia_matrix(p: QuadcopterParams) -> NDArray[np.float64]:

@@ -45,7 +45,7 @@ def _exp1(**sections: dict) -> dict:
 
 
 def _run(data: dict):  # noqa: ANN202
-    result = run_scenario(loads_scenario(data), plant=DI)
+    result = run_scenario(loads_scenario(data, allow_unstable=True), plant=DI, allow_unstable=True)
     assert result.completed, result.status
     return result
 
@@ -167,7 +167,7 @@ def _hover_di(delay: int) -> dict:
 
 def test_command_latency_margin_is_the_delayed_loops_spectral_radius() -> None:
     # a delay anywhere in the loop gives the same sampled loop: the uplink's certificate
-    sc = loads_scenario(_hover_di(0)).scenario
+    sc = loads_scenario(_hover_di(0), allow_unstable=True).scenario
     eigs = np.concatenate([np.linalg.eigvals(b) for b in diagonal_blocks(scenario_topology(sc))])
     N, sigma, h = scenario_realisation(sc), sc.controller.sigma, sc.simulation.communication_step
     d_max = largest_stable_delay(N, sigma=sigma, eigenvalues=eigs, step=h)
@@ -184,7 +184,7 @@ def test_command_latency_margin_is_the_delayed_loops_spectral_radius() -> None:
 def test_certificate_counts_the_command_latency_with_the_report_latency() -> None:
     data = _exp1(measurement={"delay_steps": 1}, radio={"downlink": {"delay_steps": 2}})
     same = _exp1(measurement={"delay_steps": 3})
-    cert, ref = certify(loads_scenario(data).scenario), certify(loads_scenario(same).scenario)
+    cert, ref = (certify(loads_scenario(d, allow_unstable=True).scenario) for d in (data, same))
     assert cert.agents and all(a.delay_steps == 3 for a in cert.agents)
     assert [a.delayed_spectral_radius for a in cert.agents] == [a.delayed_spectral_radius for a in ref.agents]
 

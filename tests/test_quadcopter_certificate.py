@@ -120,7 +120,7 @@ def test_quadcopter_latency_margin_and_growth_rate_are_the_certificates() -> Non
     for d in (d_max, d_max + 1):
         rho = delayed_spectral_radius(n, sigma=20.0, eigenvalues=eigs, step=h, delay_steps=d,
                                       agent=horizontal)
-        result = run_scenario(loads_scenario(_hover(d)))
+        result = run_scenario(loads_scenario(_hover(d), allow_unstable=True), allow_unstable=True)
         assert result.completed, result.status
         e = np.abs(result.recording.e[..., :2]).max(axis=(1, 2))  # horizontal error
         env = np.array([e[k:k + 500].max() for k in range(1000, e.size - 499, 500)])
@@ -144,7 +144,7 @@ def test_scenario_certificate_checks_the_quadcopter_agents() -> None:
     # a latency beyond the margin fails the certificate, naming the axis
     data = tomllib.loads((SCENARIOS / "exp1.toml").read_text())
     data["measurement"] = {"delay_steps": 3}
-    late = certify(loads_scenario(data).scenario)
+    late = certify(loads_scenario(data, allow_unstable=True).scenario)
     assert not late.ok
     assert any("quadcopter horizontal: unstable with a latency of 3 steps" in p
                for p in late.problems())

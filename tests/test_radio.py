@@ -24,7 +24,7 @@ def _exp1(**sections: dict) -> dict:
 
 
 def _run(data: dict):  # noqa: ANN202
-    result = run_scenario(loads_scenario(data), plant=DI)
+    result = run_scenario(loads_scenario(data, allow_unstable=True), plant=DI, allow_unstable=True)
     assert result.completed, result.status
     return result
 
@@ -155,7 +155,7 @@ def _hover_di(delay: int) -> dict:
 def test_latency_margin_and_growth_rate_are_the_delayed_loops_spectral_radius() -> None:
     from niswarm.models import delayed_spectral_radius, diagonal_blocks, largest_stable_delay, sampled_spectral_radius
 
-    sc = loads_scenario(_hover_di(0)).scenario
+    sc = loads_scenario(_hover_di(0), allow_unstable=True).scenario
     eigs = np.concatenate([np.linalg.eigvals(b) for b in diagonal_blocks(scenario_topology(sc))])
     N, sigma, h = scenario_realisation(sc), sc.controller.sigma, sc.simulation.communication_step
     # no delay: the certificate's own sampled loop

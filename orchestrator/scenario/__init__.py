@@ -4,7 +4,7 @@ Stage 1 of a run: a TOML file (or text, or a dict) becomes a frozen, validated
 :class:`Scenario`; every problem is reported with its file, field path and line.
 """
 
-from ._certify import CertifyError, certify, format_certificate
+from ._certify import CertifyError, certify, format_certificate, latency_steps
 from ._format import (
                       Agent,
                       AxisStates,
@@ -68,7 +68,7 @@ __all__ = [
     "ProblemKind", "Radio", "ReplayBackend", "Scenario", "ScenarioError", "ScenarioSignals",
     "Simulation", "StateSpaceSpec", "StaticThenVelocityTrajectory", "StaticTrajectory",
     "Target", "TargetSignal", "TimeSignal", "Trajectory", "TransferFunctionSpec", "Turbulence",
-    "Vec3", "WaypointsTrajectory", "Wind", "certify", "format_certificate", "formation_signal",
+    "Vec3", "WaypointsTrajectory", "Wind", "certify", "format_certificate", "formation_signal", "latency_steps",
     "load_scenario", "loads_scenario", "ordered_agents", "parse_scenario_text", "scenario_controller",
     "scenario_realisation", "scenario_topology", "target_signal", "validate_file", "validate_scenario",
     "Communication", "CommunicationMode", "LinkOverride", "LinkRadio",

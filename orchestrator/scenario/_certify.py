@@ -21,29 +21,50 @@ from niswarm.models import (
 from ._format import CommunicationMode, Plant, Scenario
 from ._graph import ordered_agents, scenario_controller, scenario_realisation, scenario_topology
 
-__all__ = ["CertifyError", "certify", "format_certificate"]
+__all__ = ["CertifyError", "certify", "format_certificate", "latency_steps", "latency_path"]
 
 
 class CertifyError(ValueError):
     """The certificate could not be computed (e.g. N(s) too ill-conditioned)."""
 
 
-def certify(scenario: Scenario) -> Certificate:
-    """Theorem 2's conditions and closed-loop figures for a validated scenario."""
+def latency_steps(scenario: Scenario) -> int:
+    """The loop's total latency [communication steps] the certificate checks.
+
+    A delay anywhere in the base-station loop is the same loop: the position reports'
+    (``measurement.delay_steps``) plus the commands' (``radio.downlink.delay_steps``).
+    (Decentralised mode has neither; its per-link latencies are in the certificate's note.)
+    The one place this sum is made: ``check``, ``validate`` and ``run`` all ask it.
+    """
+    return scenario.measurement.delay_steps + scenario.radio.downlink.delay_steps
+
+
+def latency_path(scenario: Scenario) -> str:
+    """The field a latency problem is reported at (the first that adds to it)."""
+    if scenario.measurement.delay_steps or not scenario.radio.downlink.delay_steps:
+        return "measurement.delay_steps"
+    return "radio.downlink.delay_steps"
+
+
+def certify(scenario: Scenario, *, figures: bool = True) -> Certificate:
+    """Theorem 2's conditions and closed-loop figures for a validated scenario.
+
+    ``figures=False``: the verdict only (every condition of ``ok``), without the scans for
+    the largest stable step and latency nor the decentralised note (what validation runs).
+    """
     try:
-        return _certify(scenario)
+        return _certify(scenario, figures)
     except (np.linalg.LinAlgError, FloatingPointError, OverflowError) as exc:
         raise CertifyError(f"controller: the certificate cannot be computed for this N(s): {exc}") from exc
 
 
-def _certify(scenario: Scenario) -> Certificate:
+def _certify(scenario: Scenario, figures: bool) -> Certificate:
     cert = certificate(controller=scenario_controller(scenario), sigma=scenario.controller.sigma,
                        topology=scenario_topology(scenario),
                        step=scenario.simulation.communication_step,
-                       agents=agent_models(scenario),
-                       # a delay anywhere in the loop: the position reports' and the commands'
-                       delay_steps=scenario.measurement.delay_steps + scenario.radio.downlink.delay_steps)
-    note = _link_latency_note(scenario)
+                       agents=agent_models(scenario), delay_steps=latency_steps(scenario),
+                       figures=figures)
+    note = _link_latency_note(scenario) if figures else None
     return dataclasses.replace(cert, notes=(*cert.notes, note)) if note else cert
 
 
@@ -155,6 +176,12 @@ def format_certificate(cert: Certificate, *, title: str) -> str:
     bound = "none found up to 10 s" if s.max_stable_step is None else f"{s.max_stable_step:.6g} s"
     lines.append(f"  {_mark(s.stable)} sampled data at h = {s.step:g} s: spectral radius "
                  f"{s.spectral_radius:.6f} {'<' if s.stable else '>='} 1; largest stable h: {bound}")
+    if cert.delay_steps:
+        delay = ("none found up to 100" if cert.max_stable_delay is None
+                 else f"{cert.max_stable_delay}")
+        lines.append(f"  {_mark(cert.latency_stable)} with {cert.delay_steps} steps of latency: "
+                     f"spectral radius {cert.delayed_spectral_radius:.6f} "
+                     f"{'<' if cert.latency_stable else '>='} 1; largest stable latency {delay} steps")
     for a in cert.agents:
         sa = a.sampled
         worst = max((g.slowest for g in a.groups), key=lambda m: m.slowest.real)

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from niswarm.models import PlantKind, plant_spec
+from niswarm.models import PlantKind, plant_parameter_problems, plant_spec
 
 from ._failure_checks import failure_problems
 from ._format import (
@@ -28,7 +28,6 @@ from ._format import (
     LissajousTrajectory,
     LossModel,
     PiecewiseFormation,
-    Plant,
     Radio,
     Scenario,
     StaticThenVelocityTrajectory,
@@ -291,19 +290,24 @@ def _initial_state(sc: Scenario) -> Found:
 
 
 def _plant_parameters(sc: Scenario) -> Found:
-    """Overrides must name parameters of the built-in plant model they apply to."""
-    def unknown(plant: Plant) -> list[str]:
+    """Overrides must name parameters of the built-in plant model they apply to, with
+    values that plant takes (its own rules: :func:`niswarm.models.plant_parameter_problems`)."""
+    plants = [("plant", sc.plant)] + [(f"agents[{k}].plant", a.plant) for k, a in enumerate(sc.agents)
+                                      if a.plant is not None]
+    for where, plant in plants:
         if plant.fmu is not None:
-            return []
-        known = plant_spec(plant.model).parameter_names
-        return sorted(set(plant.parameters) - known)
+            continue
+        unknown = sorted(set(plant.parameters) - plant_spec(plant.model).parameter_names)
+        for name in unknown:
+            yield f"{where}.parameters", f"{plant.model.value} has no parameter {name!r}"
+        for name, message in plant_parameter_problems(plant.model, plant.parameters):
+            path = f"{where}.parameters" if name is None else f"{where}.parameters.{_key(name)}"
+            yield path, f"{plant.model.value}: {message}"
 
-    for name in unknown(sc.plant):
-        yield "plant.parameters", f"{sc.plant.model.value} has no parameter {name!r}"
-    for k, agent in enumerate(sc.agents):
-        if agent.plant is not None:
-            for name in unknown(agent.plant):
-                yield f"agents[{k}].plant.parameters", f"{agent.plant.model.value} has no parameter {name!r}"
+
+def _key(name: str) -> str:
+    """A parameter name as a path part (``init_pos.x`` is one TOML key: quoted)."""
+    return f'"{name}"' if "." in name else name
 
 
 def _record_grid(sc: Scenario) -> Found:

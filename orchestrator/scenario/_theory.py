@@ -12,16 +12,17 @@ import numpy as np
 
 from niswarm.models import (
     Assumption,
+    Certificate,
     LTIError,
     NICondition,
     check_assumptions,
     check_sni,
     laplacians,
+    largest_stable_delay,
     largest_stable_step,
-    sampled_spectral_radius,
 )
 
-from ._certify import agent_models
+from ._certify import CertifyError, agent_models, certify, latency_path, latency_steps
 from ._format import Scenario
 from ._graph import scenario_controller, scenario_topology
 
@@ -94,52 +95,64 @@ def theory_problems(sc: Scenario) -> list[tuple[str, str]]:
 
 @_quiet
 def stability_problems(sc: Scenario) -> list[tuple[str, str]]:
-    """The certificate's sampled-data check of a valid scenario, as (path, message).
+    """The certificate's verdict on a valid scenario, as (path, message): empty exactly
+    when ``niswarm check`` says "all conditions hold" (both read :func:`certify`).
 
-    The loop of every mode (eigenvalue of L_f) sampled at ``communication_step`` with a
-    zero-order hold must have spectral radius < 1 (what ``niswarm check`` prints as
-    "sampled data"); otherwise the run diverges.  For quadcopter plants the loop with each
-    axis' inner-loop model (``niswarm check``'s "agent model" lines) must be stable too;
-    the latency is not part of this check (as for the double integrator).
+    Every loop of the certificate — the double integrator's, and each quadcopter axis'
+    inner-loop model — sampled at ``communication_step`` with a zero-order hold, without
+    and with the scenario's latency (:func:`latency_steps`), must have spectral radius < 1
+    (and the agent models' continuous loops must be stable); otherwise the run diverges.
     """
-    h, sigma = sc.simulation.communication_step, sc.controller.sigma
+    h = sc.simulation.communication_step
     try:
-        n = scenario_controller(sc)
-        eigenvalues = np.linalg.eigvals(laplacians(scenario_topology(sc)).L_f.toarray())
-        radius = sampled_spectral_radius(n, sigma=sigma, eigenvalues=eigenvalues, step=h)
-        if not np.isfinite(radius):
-            return [("simulation.communication_step",
-                     f"the sampled-data loop at h = {h:g} s cannot be evaluated (spectral "
-                     "radius not finite)")]
-        if radius < 1.0:
-            return _agent_problems(sc, n, eigenvalues)
-        largest = largest_stable_step(n, sigma=sigma, eigenvalues=eigenvalues)
-    except _NUMERIC as exc:
+        cert = certify(sc, figures=False)
+        if cert.ok:
+            return []
+        first: dict[str, str] = {}  # one problem per field: the first loop that fails there
+        for path, message in _failures(sc, cert):
+            first.setdefault(path, message)
+        return list(first.items())
+    except (CertifyError, *_NUMERIC) as exc:
         return [("simulation.communication_step",
                  f"the sampled-data loop at h = {h:g} s cannot be evaluated: {exc}")]
-    bound = ("" if largest is None else
-             f"; the largest stable communication_step is {largest:.6g} s")
-    return [("simulation.communication_step",
-             f"the certificate says this run diverges: the sampled-data loop at h = {h:g} s "
-             f"has spectral radius {radius:.6g} >= 1{bound} (see 'niswarm check'; "
-             "--allow-unstable runs it anyway)")]
 
 
-def _agent_problems(sc: Scenario, n: Any, eigenvalues: np.ndarray) -> list[tuple[str, str]]:
-    """The same check with the quadcopter plants' linear agent models (per axis)."""
+_SEE = "(see 'niswarm check'; --allow-unstable runs it anyway)"
+
+
+def _failures(sc: Scenario, cert: Certificate) -> Iterator[tuple[str, str]]:
+    """One located problem per failed condition of ``cert`` (SNI and Assumptions 1-3 are
+    :func:`theory_problems`'), with the largest stable step or latency."""
     h, sigma = sc.simulation.communication_step, sc.controller.sigma
-    out = []
-    for label, agent in agent_models(sc):
-        radius = sampled_spectral_radius(n, sigma=sigma, eigenvalues=eigenvalues, step=h,
-                                         agent=agent)
-        if np.isfinite(radius) and radius < 1.0:
-            continue
-        largest = largest_stable_step(n, sigma=sigma, eigenvalues=eigenvalues, agent=agent)
-        bound = ("" if largest is None else
-                 f"; the largest stable communication_step is {largest:.6g} s")
-        out.append(("simulation.communication_step",
-                    f"the certificate says this run diverges: with the {label} inner-loop "
-                    f"model the sampled-data loop at h = {h:g} s has spectral radius "
-                    f"{radius:.6g} >= 1{bound} (see 'niswarm check'; --allow-unstable runs "
-                    "it anyway)"))
-    return out
+    n = scenario_controller(sc)
+    eigenvalues = np.linalg.eigvals(laplacians(scenario_topology(sc)).L_f.toarray())
+    d = latency_steps(sc)
+    loops: list[tuple[str, Any, bool, bool, float, float, bool]] = [
+        ("", None, cert.continuous_stable, cert.sampled.stable, cert.sampled.spectral_radius,
+         cert.delayed_spectral_radius, cert.latency_stable)]
+    models = dict(agent_models(sc))
+    loops += [(f"with the {a.label} inner-loop model ", models[a.label],
+               all(g.stable for g in a.groups), a.sampled.stable, a.sampled.spectral_radius,
+               a.delayed_spectral_radius, a.delayed_spectral_radius < 1.0) for a in cert.agents]
+    for which, agent, continuous, sampled, radius, delayed, latency_ok in loops:
+        if not continuous:
+            yield ("controller.sigma", f"the certificate says this run diverges: {which}the "
+                   f"continuous closed loop has a pole in Re s >= 0 {_SEE}")
+        if not np.isfinite(radius):
+            yield ("simulation.communication_step", f"the sampled-data loop {which}at h = "
+                   f"{h:g} s cannot be evaluated (spectral radius not finite)")
+        elif not sampled:
+            largest = largest_stable_step(n, sigma=sigma, eigenvalues=eigenvalues, agent=agent)
+            bound = ("" if largest is None else
+                     f"; the largest stable communication_step is {largest:.6g} s")
+            yield ("simulation.communication_step",
+                   f"the certificate says this run diverges: {which}the sampled-data loop at "
+                   f"h = {h:g} s has spectral radius {radius:.6g} >= 1{bound} {_SEE}")
+        elif not latency_ok:
+            largest_d = largest_stable_delay(n, sigma=sigma, eigenvalues=eigenvalues, step=h,
+                                             max_delay=d, agent=agent)
+            yield (latency_path(sc),
+                   f"the certificate says this run diverges: {which}the sampled-data loop at "
+                   f"h = {h:g} s with a latency of {d} steps (measurement.delay_steps + "
+                   f"radio.downlink.delay_steps) has spectral radius {delayed:.6g} >= 1; the "
+                   f"largest stable latency is {largest_d} steps {_SEE}")

@@ -1,0 +1,154 @@
+"""Issue 19, "Validation lets invalid physics through": every input the physics cannot take
+is refused by `validate` (and so by `run`) with a located problem, and `check`, `validate`
+and `run` give one verdict."""
+
+from __future__ import annotations
+
+import json
+from collections import deque
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.linalg import expm
+
+from niswarm.models import laplacians
+from niswarm.orchestrator import ScenarioError, load_scenario, run_scenario, validate_file
+from niswarm.orchestrator.cli import main
+from niswarm.orchestrator.scenario import latency_steps, scenario_topology
+
+ROOT = Path(__file__).resolve().parents[1]
+EXP1 = (ROOT / "scenarios/exp1.toml").read_text()
+DI_EXP1 = EXP1.replace('model = "quadcopter"        # or "double-integrator" (the paper\'s ideal agent)',
+                       'model = "double-integrator"')
+
+
+def _write(tmp_path: Path, text: str, name: str = "case.toml") -> Path:
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def _check_ok(path: Path, capsys: pytest.CaptureFixture[str]) -> bool:
+    code = main(["check", "--json", str(path)])
+    cert = json.loads(capsys.readouterr().out)
+    assert code == (0 if cert["ok"] else 1)
+    return bool(cert["ok"])
+
+
+# --- 1. one certificate: the latency enters every loop, one verdict --------------------
+
+def _simulated_growth(lam: float, delay: int, *, steps: int = 30000, h: float = 0.01) -> float:
+    """Per-step growth of one mode of Exp 1's double-integrator loop, simulated on its own:
+    p'' = u held over each step, u_k = sigma N(s) lam p_{k-delay} (N = -(s+1)/(s+10) in
+    observable form, input held), advanced by the matrix exponential of the continuous
+    system (scipy's expm, not the certificate's discretisation)."""
+    sigma = 20.0
+    # x = (p, v, x_c); N(s) = -(s+1)/(s+10) = -1 + 9/(s+10): x_c' = -10 x_c + e, N e = 9 x_c - e
+    a = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, -10.0]])
+    big = np.zeros((5, 5))
+    big[:3, :3] = a
+    big[1, 3] = 1.0  # u enters v
+    big[2, 4] = 1.0  # e enters x_c
+    phi = expm(big * h)
+    seen: deque[float] = deque([0.0] * delay, maxlen=delay or None)
+    x = np.array([1.0, 0.0, 0.0])
+    norms = []
+    for _ in range(steps):
+        e = lam * (seen[0] if delay else x[0])
+        u = sigma * (9.0 * x[2] - e)
+        if delay:
+            seen.append(x[0])
+        x = phi[:3, :3] @ x + phi[:3, 3] * u + phi[:3, 4] * e
+        norms.append(np.linalg.norm(x))
+    k1, k2 = steps // 2, steps - 1
+    return float((norms[k2] / norms[k1]) ** (1.0 / (k2 - k1)))
+
+
+def test_double_integrator_latency_is_certified_as_a_simulation_of_the_loop_shows() -> None:
+    eigenvalues = np.linalg.eigvals(laplacians(scenario_topology(
+        load_scenario(ROOT / "scenarios/exp1.toml").scenario)).L_f.toarray()).real
+    worst = {}
+    for delay in (9, 10):
+        growth = max(_simulated_growth(float(lam), delay) for lam in eigenvalues)
+        worst[delay] = growth
+    # simulated: d = 9 decays, d = 10 grows (docs/realism.md: the largest stable latency is 9)
+    assert worst[9] < 1.0 < worst[10]
+
+
+@pytest.mark.parametrize("delay, stable", [(0, True), (9, True), (10, False), (12, False)])
+def test_double_integrator_latency_one_verdict(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                               delay: int, stable: bool) -> None:
+    path = _write(tmp_path, DI_EXP1 + f"\n[measurement]\ndelay_steps = {delay}\n")
+    problems = validate_file(path)
+    assert _check_ok(path, capsys) is stable
+    assert (not problems) is stable
+    if not stable:
+        (problem,) = problems
+        assert problem.path == "measurement.delay_steps" and problem.line is not None
+        assert f"latency of {delay} steps" in problem.message
+        assert "largest stable latency is 9 steps" in problem.message
+        with pytest.raises(ScenarioError, match="measurement.delay_steps"):
+            run_scenario(path, out_dir=tmp_path / "run")
+
+
+def test_command_latency_adds_to_the_position_latency(tmp_path: Path) -> None:
+    path = _write(tmp_path, DI_EXP1 + "\n[measurement]\ndelay_steps = 5\n"
+                  "[radio.downlink]\ndelay_steps = 5\n")
+    loaded = load_scenario(path, allow_unstable=True)
+    assert latency_steps(loaded.scenario) == 10
+    (problem,) = validate_file(path)
+    assert problem.path == "measurement.delay_steps" and "latency of 10 steps" in problem.message
+
+
+@pytest.mark.parametrize("delay", [2, 3])
+def test_quadcopter_latency_check_and_validate_agree(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                                     delay: int) -> None:
+    path = _write(tmp_path, EXP1 + f"\n[measurement]\ndelay_steps = {delay}\n")
+    ok = _check_ok(path, capsys)
+    problems = validate_file(path)
+    assert ok is (delay == 2) and (not problems) is ok
+    if not ok:
+        assert [p.path for p in problems] == ["measurement.delay_steps"]
+        assert "quadcopter horizontal" in problems[0].message
+        assert "largest stable latency is 2 steps" in problems[0].message
+
+
+# --- 2. plant parameters checked with the plant's own rules ----------------------------
+
+def _with_plant(text: str, model: str, parameters: str) -> str:
+    return text.replace('model = "quadcopter"        # or "double-integrator" (the paper\'s ideal agent)',
+                        f'model = "{model}"\nparameters = {{ {parameters} }}')
+
+
+@pytest.mark.parametrize("model, parameters, path, message", [
+    ("quadcopter", "mass = -0.03", "plant.parameters.mass", "'mass' must be > 0 (got -0.03)"),
+    ("quadcopter", "mass = 0.0", "plant.parameters.mass", "'mass' must be > 0 (got 0.0)"),
+    ("quadcopter", "mass = 1.0", "plant.parameters.mass", "else no hover"),
+    ("quadcopter", "drag_z = -0.1", "plant.parameters.drag_z", "'drag_z' must be >= 0 (got -0.1)"),
+    ("quadcopter", "att_rate_d = -5.0", "plant.parameters.att_rate_d", "for a stable inner loop"),
+    ("quadcopter", "imu_seed = 0.5", "plant.parameters.imu_seed", "must be an integer"),
+    ("double-integrator", "drag_xy = -1.0", "plant.parameters.drag_xy", "'drag_xy' must be >= 0"),
+])
+def test_plant_parameters_take_the_plants_rules(tmp_path: Path, model: str, parameters: str,
+                                                path: str, message: str) -> None:
+    problems = validate_file(_write(tmp_path, _with_plant(EXP1, model, parameters)))
+    assert [p.path for p in problems] == [path]
+    assert message in problems[0].message and problems[0].line is not None
+
+
+def test_every_bad_plant_parameter_is_reported_per_agent_too(tmp_path: Path) -> None:
+    text = _with_plant(EXP1, "quadcopter", "mass = -1.0, tilt_max = 2.0, drag_xy = -1.0")
+    text = text.replace('name = "cf2"\nposition = [0.4, 0.7, 0.6]',
+                        'name = "cf2"\nposition = [0.4, 0.7, 0.6]\n'
+                        'plant = { model = "quadcopter", parameters = { arm = 0.0 } }')
+    problems = validate_file(_write(tmp_path, text))
+    assert sorted(p.path for p in problems) == ["agents[1].plant.parameters.arm", "plant.parameters.drag_xy",
+                                                "plant.parameters.mass", "plant.parameters.tilt_max"]
+    with pytest.raises(ScenarioError):
+        run_scenario(tmp_path / "case.toml", out_dir=tmp_path / "run")
+
+
+def test_valid_plant_parameters_still_pass(tmp_path: Path) -> None:
+    assert validate_file(_write(tmp_path, _with_plant(EXP1, "quadcopter", "mass = 0.032, drag_xy = 0.0"))) == []
+    assert validate_file(_write(tmp_path, _with_plant(EXP1, "double-integrator", "drag_xy = 0.3"))) == []
