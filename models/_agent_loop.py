@@ -90,11 +90,18 @@ def _dtype(lam: complex) -> type:
     return complex if np.imag(lam) != 0 else float
 
 
+def _scalar(lam: complex) -> float | complex:
+    """A mode's eigenvalue as a Python float when it is real (eigvals of a non-symmetric
+    L_f gives complex128 with a zero imaginary part), else as a complex: the mode matrix
+    is real exactly when the eigenvalue is, and numpy never casts a complex into it."""
+    return complex(lam) if np.imag(lam) != 0 else float(np.real(lam))
+
+
 def agent_closed_loop_roots(agent: StateSpace, controller: StateSpace, *, sigma: float,
                             eigenvalue: complex) -> NDArray[np.complex128]:
     """Continuous closed-loop poles of ``P(s)`` with ``u = sigma N(s) lam p``."""
     na, nc = agent.n_states, controller.n_states
-    lam = eigenvalue
+    lam = _scalar(eigenvalue)
     M = np.zeros((na + nc, na + nc), dtype=_dtype(lam))
     M[:na, :na] = agent.A + sigma * lam * controller.D[0, 0] * agent.B @ agent.C
     M[:na, na:] = sigma * agent.B @ controller.C
@@ -125,7 +132,7 @@ def agent_mode_matrix(agent: StateSpace, controller: StateSpace, *, sigma: float
     """
     Phi, Gam = agent_zoh if agent_zoh is not None else discretise_zoh(agent, step)
     Ad, Bd = controller_zoh if controller_zoh is not None else discretise_zoh(controller, step)
-    na, nc, lam = agent.n_states, controller.n_states, eigenvalue
+    na, nc, lam = agent.n_states, controller.n_states, _scalar(eigenvalue)
     size = na + nc + delay
     seen = np.zeros((1, size))
     if delay == 0:

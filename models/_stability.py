@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ._agent_loop import agent_closed_loop_roots, agent_mode_matrix, agent_state_space
+from ._agent_loop import _scalar, agent_closed_loop_roots, agent_mode_matrix, agent_state_space
 from ._tf import StateSpace, TransferFunction, discretise_zoh, realise
 
 Agent = TransferFunction | StateSpace | None
@@ -85,7 +85,7 @@ def closed_loop_roots(controller: TransferFunction | StateSpace, *, sigma: float
 
 
 def _continuous_mode_matrix(ss: StateSpace, sigma: float, lam: complex) -> NDArray[Any]:
-    n = ss.n_states
+    n, lam = ss.n_states, _scalar(lam)
     M = np.zeros((n + 2, n + 2), dtype=_dtype(lam))
     M[0, 1] = 1.0
     M[1, 0] = sigma * ss.D[0, 0] * lam
@@ -99,9 +99,11 @@ def _dtype(lam: complex) -> type:
     return complex if np.imag(lam) != 0 else float
 
 
+
+
 def _sampled_mode_matrix(ss: StateSpace, sigma: float, lam: complex, step: float,
                          Ad: FloatArray, Bd: FloatArray) -> NDArray[Any]:
-    n = ss.n_states
+    n, lam = ss.n_states, _scalar(lam)
     h = step
     d, c = sigma * ss.D[0, 0] * lam, sigma * ss.C[0]
     M = np.zeros((n + 2, n + 2), dtype=_dtype(lam))
@@ -184,7 +186,7 @@ def _delayed_mode_matrix(ss: StateSpace, sigma: float, lam: complex, step: float
     ``(p_k, v_k, x_c,k, p_{k-1}, ..., p_{k-delay})``."""
     if delay == 0:
         return _sampled_mode_matrix(ss, sigma, lam, step, Ad, Bd)
-    n, h = ss.n_states, step
+    n, h, lam = ss.n_states, step, _scalar(lam)
     size = n + 2 + delay
     seen = size - 1  # the column of p_{k-delay}
     d, c = sigma * ss.D[0, 0] * lam, sigma * ss.C[0]

@@ -152,3 +152,86 @@ def test_every_bad_plant_parameter_is_reported_per_agent_too(tmp_path: Path) -> 
 def test_valid_plant_parameters_still_pass(tmp_path: Path) -> None:
     assert validate_file(_write(tmp_path, _with_plant(EXP1, "quadcopter", "mass = 0.032, drag_xy = 0.0"))) == []
     assert validate_file(_write(tmp_path, _with_plant(EXP1, "double-integrator", "drag_xy = 0.3"))) == []
+
+
+# --- 3. every problem of every stage that can still run --------------------------------
+
+EXP2 = (ROOT / "scenarios/exp2.toml").read_text()
+
+
+def _four_errors() -> str:
+    """exp2 with a typo, a group left unpinned, an unstable step and a negative mass."""
+    text = EXP2.replace("sigma = 20.0", "sigma = 20.0\nsigmaa = 1.0")
+    text = text.replace('model = "quadcopter"', 'model = "quadcopter"\nparameters = { mass = -0.03 }', 1)
+    text = text.replace("communication_step = 0.01 ", "communication_step = 0.2 ")
+    for agent in ("cf4", "cf5"):
+        text = text.replace(f'    {{ target = "T3", agent = "{agent}" }},\n', "")
+    return text
+
+
+def test_validate_reports_every_stage_in_one_pass(tmp_path: Path) -> None:
+    path = _write(tmp_path, _four_errors())
+    problems = validate_file(path)
+    assert [p.path for p in problems] == ["controller.sigmaa", "plant.parameters.mass", "groups[1]",
+                                          "simulation.communication_step"]
+    assert all(p.line is not None for p in problems)
+    assert "Assumption 1: group 'B'" in problems[2].message
+    # the sampled loop of the pinned modes (group A): exp2's largest stable step 0.122 s
+    assert problems[3].kind.value == "unstable" and "0.122083 s" in problems[3].message
+    assert main(["validate", str(path)]) == 4
+
+
+def test_check_prints_the_certificate_of_a_scenario_with_problems(tmp_path: Path,
+                                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    path = _write(tmp_path, _four_errors())
+    assert main(["check", str(path)]) == 1
+    out, err = capsys.readouterr()
+    assert "controller.sigmaa: unknown field 'sigmaa'" in err
+    assert "✗ Assumption 1: group 'B'" in out and "✗ sampled data at h = 0.2 s" in out
+    assert main(["check", "--json", str(path)]) == 1
+    data = json.loads(capsys.readouterr().out)
+    # the unstable step is the certificate's own line, not a scenario problem here
+    assert data["ok"] is False and len(data["scenario_problems"]) == 3
+    # nothing to certify without a controller: the problems, and why no certificate
+    broken = _write(tmp_path, EXP1.replace("sigma = 20.0", "sigma = -2.0"), "broken.toml")
+    assert main(["check", str(broken)]) == 1
+    out, err = capsys.readouterr()
+    assert out == "" and "no certificate" in err
+
+
+def test_a_negative_mass_alone_still_gets_the_stability_verdict(tmp_path: Path) -> None:
+    text = _with_plant(EXP1, "quadcopter", "mass = -0.03").replace("communication_step = 0.01 ",
+                                                                   "communication_step = 0.2 ")
+    assert sorted(p.path for p in validate_file(_write(tmp_path, text))) == [
+        "plant.parameters.mass", "simulation.communication_step"]
+
+
+# --- 5. internal errors in validate ----------------------------------------------------
+
+def test_a_pin_across_groups_validates_as_check_says(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # T3 pinned to cf1 (group A) instead of cf5: L_f non-symmetric, eigvals complex128 with
+    # a zero imaginary part (once a UFuncTypeError in the agent model's mode matrix)
+    path = _write(tmp_path, EXP2.replace('{ target = "T3", agent = "cf5" }', '{ target = "T3", agent = "cf1" }'))
+    assert validate_file(path) == [] and _check_ok(path, capsys)
+
+
+def test_mode_matrices_take_a_real_eigenvalue_as_complex128() -> None:
+    from niswarm.models import delayed_spectral_radius, quadcopter_agent
+    from niswarm.orchestrator.scenario import scenario_realisation
+
+    n = scenario_realisation(load_scenario(ROOT / "scenarios/exp1.toml").scenario)
+    agent = quadcopter_agent().horizontal
+    for model in (None, agent):
+        as_complex = delayed_spectral_radius(n, sigma=20.0, eigenvalues=np.array([0.5 + 0j]), step=0.01,
+                                             delay_steps=2, agent=model)
+        as_real = delayed_spectral_radius(n, sigma=20.0, eigenvalues=np.array([0.5]), step=0.01,
+                                          delay_steps=2, agent=model)
+        assert as_complex == as_real
+
+
+def test_a_step_of_5e_324_is_a_located_problem(tmp_path: Path) -> None:
+    text = (ROOT / "scenarios/exp2_failure.toml").read_text()
+    path = _write(tmp_path, text.replace("communication_step = 0.01 ", "communication_step = 5e-324 "))
+    problems = validate_file(path)
+    assert [p.path for p in problems] == ["simulation.duration"]
+    assert "too many communication steps" in problems[0].message and problems[0].line is not None

@@ -16,11 +16,15 @@ import time
 import traceback
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from niswarm.models import __version__
+from niswarm.models import Certificate, __version__
 
-from ..scenario._load import load_scenario, validate_file
-from ..scenario._problems import ScenarioError
+from ..scenario._load import inspect_file, validate_file
+from ..scenario._problems import Problem, ScenarioError
+
+if TYPE_CHECKING:
+    from ..scenario._format import Scenario
 
 __all__ = ["build_parser", "run_command_line"]
 
@@ -47,26 +51,55 @@ def _cmd_validate(args: argparse.Namespace) -> int:
 
 
 def _cmd_check(args: argparse.Namespace) -> int:
-    from ..master._failures import certify_remaining, planned_removals
-    from ..scenario._certify import certify, format_certificate
+    from ..scenario._certify import certify
 
-    loaded = load_scenario(args.scenario, allow_unstable=True)  # check says why it is unstable
-    cert = certify(loaded.scenario)
-    after = [(t, removed, certify_remaining(loaded.scenario, topology) if topology else None)
-             for t, removed, topology in planned_removals(loaded.scenario)]
+    found = inspect_file(args.scenario, allow_unstable=True)  # check says why it is unstable
+    for problem in found.problems:
+        print(problem, file=sys.stderr)
+    if found.scenario is None or not found.certifiable:
+        print(f"niswarm check: no certificate: it needs a valid [controller], a name-consistent "
+              f"graph and a time grid a run can take ({len(found.problems)} problem(s) above)",
+              file=sys.stderr)
+        return min(len(found.problems), 255) or 1
+    if found.problems:
+        print(f"niswarm check: {len(found.problems)} problem(s) above; the certificate of what "
+              "is valid follows (the file does not run as it is)", file=sys.stderr)
+        return _print_certificate(args, certify(found.scenario), after=[], problems=found.problems)
+    return _print_certificate(args, certify(found.scenario), after=_after_failures(found.scenario),
+                              problems=())
+
+
+def _after_failures(scenario: Scenario) -> list[tuple[float, tuple[str, ...], Certificate | None]]:
+    """The certificates of the graphs left by ``[[failures]]`` (ahead of the run)."""
+    from ..master._failures import certify_remaining, planned_removals
+
+    return [(t, removed, certify_remaining(scenario, topology) if topology else None)
+            for t, removed, topology in planned_removals(scenario)]
+
+
+def _print_certificate(args: argparse.Namespace, cert: Certificate,
+                       after: list[tuple[float, tuple[str, ...], Certificate | None]],
+                       problems: Sequence[Problem]) -> int:
+    from ..scenario._certify import format_certificate
+
     if args.json:
         data = cert.to_dict()
         if after:  # the graphs left by [[failures]], certified ahead of the run
             data["after_failures"] = [{"t_detected_s": t, "removed": list(removed),
                                        "certificate": c.to_dict() if c else None}
                                       for t, removed, c in after]
+        if problems:
+            data["ok"] = False
+            data["scenario_problems"] = [p.to_dict() for p in problems]
         print(json.dumps(data, indent=2))
     else:
         print(format_certificate(cert, title=str(args.scenario)))
         for t, removed, c in after:
             title = f"{args.scenario} without {', '.join(removed)} (removed at t = {t:g} s)"
             print("\n" + (format_certificate(c, title=title) if c else f"{title}: no agent remains"))
-    return 0 if cert.ok else 1
+        if problems:
+            print(f"  => the scenario has {len(problems)} problem(s) (stderr): it does not run as it is")
+    return 0 if cert.ok and not problems else 1
 
 
 def _cmd_schema(args: argparse.Namespace) -> int:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -35,13 +36,14 @@ from ._format import (
     WaypointsTrajectory,
 )
 from ._graph import scenario_realisation
-from ._theory import theory_problems
+from ._grid import GRID_TOL, whole_steps
+from ._theory import assumption_problems, controller_problems
 from ._third_party import third_party_problems
 
-__all__ = ["semantic_problems", "whole_steps", "MAX_STEPS", "MAX_SUBSTEPS", "MAX_TIME"]
+__all__ = ["Findings", "semantic_problems", "whole_steps", "MAX_STEPS", "MAX_SUBSTEPS", "MAX_TIME"]
 
 Found = Iterator[tuple[str, str]]
-_GRID_TOL = 1e-9
+_GRID_TOL = GRID_TOL
 
 MAX_STEPS = 10**9
 """Most communication steps a run may have."""
@@ -50,16 +52,6 @@ MAX_SUBSTEPS = 10**6
 MAX_TIME = 1e9
 """Largest |time| [s] of the run's grid (start_time + duration): beyond it, t0 + k h no
 longer resolves the step of any sensible run (1e9 s is about 32 years)."""
-
-
-def whole_steps(span: float, step: float) -> int | None:
-    """``span / step`` when it is a whole number (within 1e-9 relative), else None
-    (also when the ratio is not finite)."""
-    ratio = span / step
-    if not math.isfinite(ratio):
-        return None
-    count = round(ratio)
-    return count if abs(ratio - count) <= _GRID_TOL * max(1.0, abs(ratio)) else None
 
 
 def _duplicates(kind: str, section: str, names: list[str]) -> Found:
@@ -512,19 +504,53 @@ _CHECKS: tuple[tuple[Callable[[Scenario], Found], frozenset[str]], ...] = (
 )
 
 
-def semantic_problems(sc: Scenario, *, base_dir: Path,
-                      valid: frozenset[str] | None = None) -> list[tuple[str, str]]:
-    """Every cross-field problem of ``sc`` as ``(path, message)``, in file order.
+_NAME_CHECKS = (_names, _membership, _graph_names)
+_GRAPH_SECTIONS = frozenset({"agents", "groups", "targets", "graph"})
+# what the certificate reads besides the graph and the controller
+_CERTIFICATE_SECTIONS = frozenset({"simulation", "measurement", "radio", "plant", "communication"})
 
-    ``valid``: the top-level sections that passed the schema (None: all of them); checks
-    that read another section are skipped, and the theory checks need a clean scenario.
+
+@dataclass(frozen=True, slots=True)
+class Findings:
+    """The cross-field problems of a scenario, and how far its theory could be checked.
+
+    ``problems``: ``(path, message)`` in file order.  ``certifiable``: the certificate can
+    be computed (a valid controller and a name-consistent graph, the sections it reads
+    valid).  ``controller_ok``: besides, N(s) is SNI with N(0) < 0; ``theory_ok``: and
+    Assumptions 1-3 hold, so the certificate's stability verdict is the run's (the
+    ``unstable`` stage runs; with only ``controller_ok`` on the pinned modes).
     """
+
+    problems: tuple[tuple[str, str], ...]
+    certifiable: bool
+    controller_ok: bool
+    theory_ok: bool
+
+
+def semantic_problems(sc: Scenario, *, base_dir: Path,
+                      valid: frozenset[str] | None = None) -> Findings:
+    """Every cross-field problem of ``sc`` (:class:`Findings`), every check that can run.
+
+    ``valid``: the top-level sections that passed the schema (None: all of them); a check
+    that reads another section is skipped.  The SNI check runs on a valid controller, the
+    Assumptions on a name-consistent graph, whatever else is wrong.
+    """
+    valid = frozenset(Scenario.model_fields) if valid is None else valid
     problems: list[tuple[str, str]] = []
+    names_ok = True
     for check, needs in _CHECKS:
-        if valid is None or needs <= valid:
-            problems.extend(check(sc))
-    if valid is None or {"controller", "plant", "agents"} <= valid:
+        found = list(check(sc)) if needs <= valid else None
+        problems.extend(found or ())
+        if check in _NAME_CHECKS and (found is None or found):
+            names_ok = False
+    if {"controller", "plant", "agents"} <= valid:
         problems.extend(_fmu_paths(sc, base_dir))
-    if valid is None and not problems:
-        problems.extend(theory_problems(sc))
-    return problems
+    controller_ok = "controller" in valid and not any(True for _ in _controller_form(sc))
+    graph_ok = names_ok and _GRAPH_SECTIONS <= valid
+    sni = controller_problems(sc) if controller_ok else []
+    graph = assumption_problems(sc) if graph_ok else []
+    problems += [*sni, *graph]
+    certifiable = (controller_ok and graph_ok and _CERTIFICATE_SECTIONS <= valid
+                   and not any(True for _ in _time_limits(sc)))  # a step the run can take
+    return Findings(tuple(problems), certifiable, certifiable and not sni,
+                    certifiable and not sni and not graph)

@@ -3,19 +3,19 @@ failure per agent, fields that belong to the chosen mode."""
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterator
 
 from ._format import LANDING_SPEED, CommunicationMode, FailureMode, Scenario
+from ._grid import whole_steps
 
 __all__ = ["failure_problems"]
 
 Found = Iterator[tuple[str, str]]
-_GRID_TOL = 1e-9
 
 
 def _on_grid(span: float, step: float) -> bool:
-    ratio = span / step
-    return abs(ratio - round(ratio)) <= _GRID_TOL * max(1.0, abs(ratio))
+    return whole_steps(span, step) is not None
 
 
 def failure_problems(sc: Scenario) -> Found:
@@ -32,6 +32,9 @@ def failure_problems(sc: Scenario) -> Found:
                "per-link network does not remove a failed agent (use the base station)")
     sim = sc.simulation
     t0, t_end, h = sim.start_time, sim.start_time + sim.duration, sim.communication_step
+    # a grid of more steps than a run can hold is the simulation's own problem: a failure
+    # is not placed on it (every span / step would overflow)
+    gridded = math.isfinite(sim.duration / h)
     agents = {a.name for a in sc.agents}
     first: dict[str, int] = {}
     for k, failure in enumerate(sc.failures):
@@ -45,10 +48,10 @@ def failure_problems(sc: Scenario) -> Found:
         if not t0 <= failure.t < t_end:
             yield (f"{where}.t", f"must be inside the run, in [{t0:g}, {t_end:g}) s "
                    f"(got {failure.t:g})")
-        elif not _on_grid(failure.t - t0, h):
+        elif gridded and not _on_grid(failure.t - t0, h):
             yield (f"{where}.t", f"must fall on a communication point (t0 + k*{h:g} s) "
                    f"(got {failure.t:g})")
-        if not _on_grid(failure.detection_delay, h):
+        if gridded and not _on_grid(failure.detection_delay, h):
             yield (f"{where}.detection_delay", f"must be a whole number of communication "
                    f"steps of {h:g} s (got {failure.detection_delay:g})")
         if failure.mode is not FailureMode.LAND and failure.landing_speed != LANDING_SPEED:

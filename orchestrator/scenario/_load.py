@@ -7,6 +7,7 @@ Bad input never produces a traceback.
 
 from __future__ import annotations
 
+import copy
 import re
 import tomllib
 from collections.abc import Mapping
@@ -23,8 +24,8 @@ from ._problems import Problem, ProblemKind, ScenarioError, format_path
 from ._theory import stability_problems
 from ._toml_lines import TomlLineIndex
 
-__all__ = ["LoadedScenario", "load_scenario", "loads_scenario", "validate_file",
-           "validate_scenario", "parse_scenario_text"]
+__all__ = ["Inspection", "LoadedScenario", "inspect_file", "inspect_text", "load_scenario",
+           "loads_scenario", "validate_file", "validate_scenario", "parse_scenario_text"]
 
 _TOML_LINE = re.compile(r"\(at line (\d+), column (\d+)\)")
 _UNION_PARENTS = {"trajectory", "formation"}
@@ -139,33 +140,65 @@ def _schema_problems(error: ValidationError, file: str, lines: TomlLineIndex) ->
     return problems
 
 
+@dataclass(frozen=True, slots=True)
+class Inspection:
+    """Every problem of a scenario and what can still be computed from it.
+
+    Attributes:
+        scenario: the validated record when there is no problem; else the record built
+            from the sections without schema errors (defaults elsewhere) when
+            ``certifiable``; else None.
+        problems: every problem of every stage that could run.
+        certifiable: the stability certificate can be computed from ``scenario`` (a valid
+            controller and a name-consistent graph; ``niswarm check`` prints it).
+    """
+
+    scenario: Scenario | None
+    problems: tuple[Problem, ...]
+    certifiable: bool
+
+    @property
+    def valid(self) -> bool:
+        return not self.problems
+
+
 def parse_scenario_text(text: str, *, file: str, base_dir: Path,
                         allow_unstable: bool = False) -> tuple[Scenario | None, list[Problem]]:
     """Parse TOML text into a Scenario; return it (or None) and every problem found.
 
     ``allow_unstable``: do not count an unstable certificate as a problem.
     """
+    found = inspect_text(text, file=file, base_dir=base_dir, allow_unstable=allow_unstable)
+    return (found.scenario if found.valid else None), list(found.problems)
+
+
+def inspect_text(text: str, *, file: str, base_dir: Path, allow_unstable: bool = False) -> Inspection:
+    """Every problem of TOML text (as :func:`parse_scenario_text`) and what still computes."""
     deep = text_nesting_problem(text)
     if deep is not None:
-        return None, [Problem(file, "<toml>", deep[1], deep[0])]
+        return Inspection(None, (Problem(file, "<toml>", deep[1], deep[0]),), False)
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        match = _TOML_LINE.search(str(exc))
-        line = int(match.group(1)) if match else None
-        return None, [Problem(file, "<toml>", f"TOML syntax error: {exc}", line)]
+        return Inspection(None, (_syntax_problem(exc, file, text),), False)
     except RecursionError:  # the pre-scan should have caught it; never a traceback
-        return None, [Problem(file, "<toml>", "nested too deeply for the TOML parser")]
-    return _parse_data(data, file=file, base_dir=base_dir, lines=TomlLineIndex(text),
-                       allow_unstable=allow_unstable)
+        return Inspection(None, (Problem(file, "<toml>", "nested too deeply for the TOML parser"),), False)
+    return _inspect_data(data, file=file, base_dir=base_dir, lines=TomlLineIndex(text),
+                         allow_unstable=allow_unstable)
 
 
-def _parse_data(data: Any, *, file: str, base_dir: Path, lines: TomlLineIndex,
-                allow_unstable: bool = False) -> tuple[Scenario | None, list[Problem]]:
+def _syntax_problem(exc: tomllib.TOMLDecodeError, file: str, text: str) -> Problem:
+    match = _TOML_LINE.search(str(exc))
+    line = int(match.group(1)) if match else None
+    return Problem(file, "<toml>", f"TOML syntax error: {exc}", line)
+
+
+def _inspect_data(data: Any, *, file: str, base_dir: Path, lines: TomlLineIndex,
+                  allow_unstable: bool = False) -> Inspection:
     deep = data_nesting_problem(data)
     if deep is not None:
         path = format_path(deep[0])
-        return None, [Problem(file, path, deep[1], lines.line_of(path))]
+        return Inspection(None, (Problem(file, path, deep[1], lines.line_of(path)),), False)
     try:
         scenario = Scenario.model_validate(data)
         schema: list[Problem] = []
@@ -173,31 +206,65 @@ def _parse_data(data: Any, *, file: str, base_dir: Path, lines: TomlLineIndex,
     except ValidationError as exc:
         schema = _schema_problems(exc, file, lines)
         scenario, valid = _valid_sections(data, exc)
-    problems = schema + [
-        Problem(file, path, message, lines.line_of(path))
-        for path, message in semantic_problems(scenario, base_dir=base_dir, valid=valid)
-    ]
-    if not problems and not allow_unstable:
-        problems = [Problem(file, path, message, lines.line_of(path), ProblemKind.UNSTABLE)
-                    for path, message in stability_problems(scenario)]
-    return (scenario if not problems else None), problems
+    findings = semantic_problems(scenario, base_dir=base_dir, valid=valid)
+    problems = schema + [Problem(file, path, message, lines.line_of(path))
+                         for path, message in findings.problems]
+    if findings.controller_ok and not allow_unstable:
+        problems += [Problem(file, path, message, lines.line_of(path), ProblemKind.UNSTABLE)
+                     for path, message in stability_problems(
+                         scenario, pinned_modes_only=not findings.theory_ok)]
+    keep = not problems or findings.certifiable
+    return Inspection(scenario if keep else None, tuple(problems), findings.certifiable)
+
+
+def _parse_data(data: Any, *, file: str, base_dir: Path, lines: TomlLineIndex,
+                allow_unstable: bool = False) -> tuple[Scenario | None, list[Problem]]:
+    found = _inspect_data(data, file=file, base_dir=base_dir, lines=lines, allow_unstable=allow_unstable)
+    return (found.scenario if found.valid else None), list(found.problems)
 
 
 def _valid_sections(data: Any, error: ValidationError) -> tuple[Scenario, frozenset[str]]:
     """The top-level sections without schema errors, validated on their own, so the
-    cross-field checks that need only those can still run (every problem at once)."""
-    failed = {item["loc"][0] for item in error.errors() if item["loc"]}
-    if not isinstance(data, dict) or not failed:
+    cross-field checks that need only those can still run (every problem at once).
+    An unknown key is reported and otherwise ignored: its section still counts."""
+    errors = error.errors()
+    if not isinstance(data, dict):
+        return Scenario.model_construct(), frozenset()
+    data = _without_unknown_keys(data, [tuple(e["loc"]) for e in errors if e["type"] == "extra_forbidden"])
+    failed = {item["loc"][0] for item in errors if item["loc"] and item["type"] != "extra_forbidden"}
+    if not failed and any(not e["loc"] for e in errors):
         return Scenario.model_construct(), frozenset()
     values: dict[str, Any] = {}
     for name, info in Scenario.model_fields.items():
         if name in failed:
             continue
-        if name in data:
-            values[name] = TypeAdapter(info.rebuild_annotation()).validate_python(data[name])
-        elif not info.is_required():
-            values[name] = info.get_default(call_default_factory=True)
+        try:
+            if name in data:
+                values[name] = TypeAdapter(info.rebuild_annotation()).validate_python(data[name])
+            elif not info.is_required():
+                values[name] = info.get_default(call_default_factory=True)
+        except ValidationError:  # an unknown key stripped from a union member's table
+            continue
     return Scenario.model_construct(**values), frozenset(values)
+
+
+def _without_unknown_keys(data: dict[str, Any], locs: list[tuple[Any, ...]]) -> dict[str, Any]:
+    """A copy of ``data`` without the keys at ``locs`` (pydantic's ``extra_forbidden``
+    locations; a discriminated union's tag in the location is skipped)."""
+    if not locs:
+        return data
+    out = copy.deepcopy(data)
+    for loc in locs:
+        node: Any = out
+        for part in loc[:-1]:
+            if isinstance(node, dict) and part in node:
+                node = node[part]
+            elif isinstance(node, list) and isinstance(part, int) and 0 <= part < len(node):
+                node = node[part]
+            # else: a union tag pydantic added to the location: stay on this table
+        if isinstance(node, dict):
+            node.pop(loc[-1], None)
+    return out
 
 
 MAX_SCENARIO_BYTES = 4 * 1024 * 1024
@@ -218,6 +285,16 @@ def _read(path: Path) -> tuple[str | None, list[Problem]]:
         return None, [Problem(str(path), "<file>", "no such file")]
     except (OSError, UnicodeDecodeError, ValueError) as exc:  # ValueError: NUL in the path
         return None, [Problem(str(path), "<file>", f"cannot read: {exc}")]
+
+
+def inspect_file(path: str | Path, *, allow_unstable: bool = False) -> Inspection:
+    """Every problem of the scenario file at ``path`` and what can still be computed
+    (``niswarm check`` prints the certificate of a file with problems when it can)."""
+    path = Path(path)
+    text, problems = _read(path)
+    if text is None:
+        return Inspection(None, tuple(problems), False)
+    return inspect_text(text, file=str(path), base_dir=path.parent, allow_unstable=allow_unstable)
 
 
 def validate_file(path: str | Path, *, allow_unstable: bool = False) -> list[Problem]:

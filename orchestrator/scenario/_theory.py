@@ -12,21 +12,23 @@ import numpy as np
 
 from niswarm.models import (
     Assumption,
-    Certificate,
     LTIError,
     NICondition,
     check_assumptions,
     check_sni,
+    closed_loop_roots,
+    delayed_spectral_radius,
     laplacians,
     largest_stable_delay,
     largest_stable_step,
+    sampled_spectral_radius,
 )
 
 from ._certify import CertifyError, agent_models, certify, latency_path, latency_steps
 from ._format import Scenario
 from ._graph import scenario_controller, scenario_topology
 
-__all__ = ["theory_problems", "stability_problems"]
+__all__ = ["theory_problems", "controller_problems", "assumption_problems", "stability_problems"]
 
 # What the theory core raises on numbers it cannot work with (ill-conditioned N(s),
 # weights near the float limits): reported as a located problem, never a traceback.
@@ -94,23 +96,42 @@ def theory_problems(sc: Scenario) -> list[tuple[str, str]]:
 
 
 @_quiet
-def stability_problems(sc: Scenario) -> list[tuple[str, str]]:
+def controller_problems(sc: Scenario) -> list[tuple[str, str]]:
+    """The SNI and N(0) < 0 problems of a valid ``[controller]`` (one of its two forms)."""
+    return list(_controller(sc))
+
+
+@_quiet
+def assumption_problems(sc: Scenario) -> list[tuple[str, str]]:
+    """Assumption 1-3 problems of a name-consistent graph (agents, groups, targets, graph)."""
+    return list(_assumptions(sc))
+
+
+@_quiet
+def stability_problems(sc: Scenario, *, pinned_modes_only: bool = False) -> list[tuple[str, str]]:
     """The certificate's verdict on a valid scenario, as (path, message): empty exactly
     when ``niswarm check`` says "all conditions hold" (both read :func:`certify`).
 
     Every loop of the certificate — the double integrator's, and each quadcopter axis'
     inner-loop model — sampled at ``communication_step`` with a zero-order hold, without
     and with the scenario's latency (:func:`latency_steps`), must have spectral radius < 1
-    (and the agent models' continuous loops must be stable); otherwise the run diverges.
+    (and the continuous loops must be stable); otherwise the run diverges.
+
+    ``pinned_modes_only``: leave out the zero modes of L_f (a group Assumption 1 finds
+    unpinned: that is its problem), so the sampled loop's verdict on the other modes is
+    still reported with the Assumption's problem.
     """
     h = sc.simulation.communication_step
     try:
-        cert = certify(sc, figures=False)
-        if cert.ok:
+        if not pinned_modes_only and certify(sc, figures=False).ok:
             return []
         first: dict[str, str] = {}  # one problem per field: the first loop that fails there
-        for path, message in _failures(sc, cert):
+        for path, message in _failures(sc, pinned_modes_only):
             first.setdefault(path, message)
+        if not first and not pinned_modes_only:  # the certificate's own words
+            problems = certify(sc, figures=False).problems()
+            first["simulation.communication_step"] = (
+                f"the certificate says this run diverges: {'; '.join(problems)} {_SEE}")
         return list(first.items())
     except (CertifyError, *_NUMERIC) as exc:
         return [("simulation.communication_step",
@@ -120,35 +141,39 @@ def stability_problems(sc: Scenario) -> list[tuple[str, str]]:
 _SEE = "(see 'niswarm check'; --allow-unstable runs it anyway)"
 
 
-def _failures(sc: Scenario, cert: Certificate) -> Iterator[tuple[str, str]]:
-    """One located problem per failed condition of ``cert`` (SNI and Assumptions 1-3 are
+def _failures(sc: Scenario, pinned_only: bool) -> Iterator[tuple[str, str]]:
+    """One located problem per failed loop condition (the certificate's conditions on the
+    double integrator and each agent model; SNI and Assumptions 1-3 are
     :func:`theory_problems`'), with the largest stable step or latency."""
     h, sigma = sc.simulation.communication_step, sc.controller.sigma
     n = scenario_controller(sc)
     eigenvalues = np.linalg.eigvals(laplacians(scenario_topology(sc)).L_f.toarray())
+    if pinned_only:
+        scale = max(1.0, float(np.max(np.abs(eigenvalues), initial=0.0)))
+        eigenvalues = eigenvalues[np.abs(eigenvalues) > 1e-9 * scale]
+        if eigenvalues.size == 0:
+            return
     d = latency_steps(sc)
-    loops: list[tuple[str, Any, bool, bool, float, float, bool]] = [
-        ("", None, cert.continuous_stable, cert.sampled.stable, cert.sampled.spectral_radius,
-         cert.delayed_spectral_radius, cert.latency_stable)]
-    models = dict(agent_models(sc))
-    loops += [(f"with the {a.label} inner-loop model ", models[a.label],
-               all(g.stable for g in a.groups), a.sampled.stable, a.sampled.spectral_radius,
-               a.delayed_spectral_radius, a.delayed_spectral_radius < 1.0) for a in cert.agents]
-    for which, agent, continuous, sampled, radius, delayed, latency_ok in loops:
-        if not continuous:
+    loops = [("", None), *((f"with the {label} inner-loop model ", model) for label, model in agent_models(sc))]
+    for which, agent in loops:
+        slowest = max(float(np.max(closed_loop_roots(n, sigma=sigma, eigenvalue=lam, agent=agent).real))
+                      for lam in eigenvalues)
+        radius = sampled_spectral_radius(n, sigma=sigma, eigenvalues=eigenvalues, step=h, agent=agent)
+        if not slowest < 0.0:
             yield ("controller.sigma", f"the certificate says this run diverges: {which}the "
-                   f"continuous closed loop has a pole in Re s >= 0 {_SEE}")
+                   f"continuous closed loop has a pole at Re s = {slowest:.6g} >= 0 {_SEE}")
         if not np.isfinite(radius):
             yield ("simulation.communication_step", f"the sampled-data loop {which}at h = "
                    f"{h:g} s cannot be evaluated (spectral radius not finite)")
-        elif not sampled:
+        elif radius >= 1.0:
             largest = largest_stable_step(n, sigma=sigma, eigenvalues=eigenvalues, agent=agent)
             bound = ("" if largest is None else
                      f"; the largest stable communication_step is {largest:.6g} s")
             yield ("simulation.communication_step",
                    f"the certificate says this run diverges: {which}the sampled-data loop at "
                    f"h = {h:g} s has spectral radius {radius:.6g} >= 1{bound} {_SEE}")
-        elif not latency_ok:
+        elif d and (delayed := delayed_spectral_radius(n, sigma=sigma, eigenvalues=eigenvalues, step=h,
+                                                       delay_steps=d, agent=agent)) >= 1.0:
             largest_d = largest_stable_delay(n, sigma=sigma, eigenvalues=eigenvalues, step=h,
                                              max_delay=d, agent=agent)
             yield (latency_path(sc),
