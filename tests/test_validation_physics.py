@@ -235,3 +235,59 @@ def test_a_step_of_5e_324_is_a_located_problem(tmp_path: Path) -> None:
     problems = validate_file(path)
     assert [p.path for p in problems] == ["simulation.duration"]
     assert "too many communication steps" in problems[0].message and problems[0].line is not None
+
+
+# --- 4. accepted, then broken at run time: refused up front ----------------------------
+
+def _after_seed(text: str, section: str) -> str:
+    return text.replace("seed = 0\n", "seed = 0\n" + section + "\n", 1)
+
+
+@pytest.mark.parametrize("edit, path, message", [
+    (lambda t: _after_seed(t, "[wind]\nmean = [1e308, 0.0, 0.0]"), "wind.mean", "at most 150 m/s"),
+    (lambda t: _after_seed(t, "[wind]\nmean = [120.0, 91.0, 0.0]"), "wind.mean", "(got 150.602 m/s"),
+    (lambda t: _after_seed(t, '[wind]\nmean = [3.0, 0.0, 0.0]\nturbulence = "dryden"\nsigma = [1.0, 1.0, 1.0]\n'
+                              "length_scale = [1e-9, 1.0, 1.0]"),
+     "wind.length_scale[0]", "L / V = 3.33333e-10 s"),
+    (lambda t: _after_seed(t, '[wind]\nmean = [3.0, 0.0, 0.0]\nturbulence = "dryden"\nsigma = [1e300, 1.0, 1.0]'),
+     "wind.sigma", "at most 150 m/s"),
+    (lambda t: t.replace("angular_rate = 0.02", "angular_rate = -1e308"),
+     "groups[0].formation.angular_rate", "pi / communication_step = 314.159 rad/s"),
+    (lambda t: t.replace('trajectory = { kind = "static-then-velocity", position = [0.0, 0.0, 1.0], t_start = 25.0, '
+                         'velocity = [0.1, 0.0, 0.0] }',
+                         'trajectory = { kind = "lissajous", centre = [0.0, 0.0, 1.0], amplitude = [1.0, 1.0, 0.0], '
+                         'frequency = [0.5, 400.0, 0.0] }'),
+     "targets[0].trajectory.frequency[1]", "alias"),
+    (lambda t: t.replace("position = [0.6, -0.3, 0.5]", "position = [2e6, 0.0, 0.5]"),
+     "agents[0].position", "beyond simulation.position_bound = 1e+06 m"),
+    (lambda t: t.replace("integration_step = 0.001 ", "integration_step = 0.001\nposition_bound = 0.5 "),
+     "agents[0].position", "beyond simulation.position_bound = 0.5 m"),
+])
+def test_inputs_that_break_a_run_are_refused_up_front(tmp_path: Path, edit, path: str, message: str) -> None:  # noqa: ANN001
+    problems = validate_file(_write(tmp_path, edit(EXP1)))
+    assert path in [p.path for p in problems], problems
+    found = next(p for p in problems if p.path == path)
+    assert message in found.message and found.line is not None
+
+
+def test_limits_accept_what_a_run_takes(tmp_path: Path) -> None:
+    # a 149 m/s storm, a turbulence time constant of one step, a 300 rad/s formation at 100 Hz
+    text = _after_seed(EXP1, '[wind]\nmean = [149.0, 0.0, 0.0]\nturbulence = "dryden"\nsigma = [1.0, 1.0, 1.0]\n'
+                             "length_scale = [1.49, 1.49, 1.49]")
+    assert validate_file(_write(tmp_path, text.replace("angular_rate = 0.02", "angular_rate = 300.0"))) == []
+
+
+def test_run_with_a_plant_switch_refuses_what_the_switched_plant_cannot_fly(tmp_path: Path,
+                                                                           capsys: pytest.CaptureFixture[str]) -> None:
+    hardware = ROOT / "scenarios/exp1_hardware.toml"
+    with pytest.raises(ScenarioError) as err:
+        load_scenario(hardware, plant="double-integrator")  # type: ignore[arg-type]
+    (problem,) = err.value.problems
+    assert problem.path == "estimator.kind" and problem.line is not None
+    assert "(--plant)" in problem.message and "imu.acc" in problem.message
+    out = tmp_path / "run"
+    assert main(["run", str(hardware), "--plant", "double-integrator", "--out", str(out), "--quiet"]) == 1
+    assert "estimator.kind" in capsys.readouterr().err and not out.exists()
+    # a step the quadcopter's inner loop cannot take, the double integrator can: --plant runs it
+    fast = _write(tmp_path, EXP1.replace("communication_step = 0.01 ", "communication_step = 0.05 "))
+    assert validate_file(fast) and load_scenario(fast, plant="double-integrator")  # type: ignore[arg-type]

@@ -30,7 +30,7 @@ def _formats(text: str) -> tuple[ExportFormat, ...]:
 
 
 def _cmd_export(args: argparse.Namespace) -> int:
-    loaded = load_scenario(args.scenario)
+    loaded = load_scenario(args.scenario, plant=args.plant)  # validated as it is exported
     out: Path = args.out or Path("exports") / loaded.scenario.name
     try:
         result = export_scenario(loaded, out_dir=out, formats=args.format, plant=args.plant)

@@ -105,8 +105,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     started = getattr(args, "started", None)
     t_load = time.perf_counter()
     stages = {"imports": t_load - started} if started is not None else {}
-    # with --plant, run_scenario checks the certificate of the switched scenario
-    loaded = load_scenario(args.scenario, allow_unstable=args.allow_unstable or args.plant is not None)
+    # with --plant, the scenario is validated (and certified) as it flies: switched
+    loaded = load_scenario(args.scenario, allow_unstable=args.allow_unstable, plant=args.plant)
     stages["load"] = time.perf_counter() - t_load
     out: Path = args.out or Path("runs") / loaded.scenario.name
     outputs = loaded.scenario.outputs

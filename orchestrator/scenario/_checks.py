@@ -40,7 +40,8 @@ from ._grid import GRID_TOL, whole_steps
 from ._theory import assumption_problems, controller_problems
 from ._third_party import third_party_problems
 
-__all__ = ["Findings", "semantic_problems", "whole_steps", "MAX_STEPS", "MAX_SUBSTEPS", "MAX_TIME"]
+__all__ = ["Findings", "semantic_problems", "whole_steps", "MAX_STEPS", "MAX_SUBSTEPS", "MAX_TIME",
+           "MAX_WIND_SPEED", "TURBULENCE_STEPS_MIN"]
 
 Found = Iterator[tuple[str, str]]
 _GRID_TOL = GRID_TOL
@@ -339,24 +340,89 @@ def _radio(sc: Scenario) -> Found:
     yield from _loss_fields(sc.radio.downlink, "radio.downlink")
 
 
+MAX_WIND_SPEED = 150.0
+"""Largest wind speed [m/s] (|wind.mean|, and each turbulence sigma): beyond any surface wind
+ever measured (113 m/s, a gust on Barrow Island, 1996) and any drag model of a small drone."""
+TURBULENCE_STEPS_MIN = 0.01
+"""Shortest Dryden time constant L / V [communication steps]: faster gusts are white noise to
+e^-100 between samples, and their exact discretisation (Van Loan) overflows."""
+
+
 def _wind(sc: Scenario) -> Found:
     """Turbulence needs a positive sigma, positive length scales and a horizontal mean wind
-    to carry it; a wind needs a plant with drag to act on."""
+    to carry it; a wind needs a plant with drag to act on; speeds within
+    :data:`MAX_WIND_SPEED`; time constants L / V of at least
+    :data:`TURBULENCE_STEPS_MIN` communication steps and at most :data:`MAX_TIME`."""
     wind = sc.wind
     dryden = wind.turbulence is Turbulence.DRYDEN
+    speed = math.hypot(*wind.mean)
+    if not speed <= MAX_WIND_SPEED:
+        yield "wind.mean", (f"must be at most {MAX_WIND_SPEED:g} m/s in magnitude (got "
+                            f"{speed:.6g} m/s: {list(wind.mean)})")
     if not dryden and any(wind.sigma):
         yield "wind.sigma", "is used only by turbulence = 'dryden' (got turbulence = 'none')"
     if dryden:
-        if any(s < 0 for s in wind.sigma) or not any(wind.sigma):
-            yield "wind.sigma", f"must be >= 0 with at least one > 0 (got {list(wind.sigma)})"
-        if any(L <= 0 for L in wind.length_scale):
-            yield "wind.length_scale", f"must be > 0 (got {list(wind.length_scale)})"
-        if wind.mean[0] == 0 and wind.mean[1] == 0:
-            yield "wind.mean", ("needs a horizontal part: Dryden turbulence is carried past the "
-                                f"vehicle at the mean wind speed (got {list(wind.mean)})")
+        yield from _turbulence(sc)
     if (dryden or any(wind.mean)) and not _any_drag(sc):
         yield "wind", ("acts through the plants' drag, which is 0 for every agent: set "
                        "plant.parameters.drag_xy / drag_z [1/s] (docs/realism.md)")
+
+
+def _turbulence(sc: Scenario) -> Found:
+    wind, h = sc.wind, sc.simulation.communication_step
+    if any(s < 0 for s in wind.sigma) or not any(wind.sigma):
+        yield "wind.sigma", f"must be >= 0 with at least one > 0 (got {list(wind.sigma)})"
+    elif max(wind.sigma) > MAX_WIND_SPEED:
+        yield "wind.sigma", f"must be at most {MAX_WIND_SPEED:g} m/s (got {list(wind.sigma)})"
+    if any(L <= 0 for L in wind.length_scale):
+        yield "wind.length_scale", f"must be > 0 (got {list(wind.length_scale)})"
+    horizontal = math.hypot(wind.mean[0], wind.mean[1])
+    if horizontal == 0:
+        yield "wind.mean", ("needs a horizontal part: Dryden turbulence is carried past the "
+                            f"vehicle at the mean wind speed (got {list(wind.mean)})")
+    elif horizontal <= MAX_WIND_SPEED and all(L > 0 for L in wind.length_scale):
+        for j, (sigma, L) in enumerate(zip(wind.sigma, wind.length_scale)):
+            T = L / horizontal
+            if sigma > 0 and not TURBULENCE_STEPS_MIN * h <= T <= MAX_TIME:
+                yield f"wind.length_scale[{j}]", (
+                    f"gives the time constant L / V = {T:.6g} s at the mean wind speed "
+                    f"{horizontal:.6g} m/s: it must lie in [{TURBULENCE_STEPS_MIN:g} "
+                    f"communication steps = {TURBULENCE_STEPS_MIN * h:.6g} s, {MAX_TIME:.0e} s] (got {L:g} m)")
+
+
+def _rates(sc: Scenario) -> Found:
+    """A rotating formation or target turns less than half a turn per communication step
+    (|rate| h < pi): faster, the positions on the grid alias to another motion."""
+    h = sc.simulation.communication_step
+    limit = math.pi / h
+
+    def check(path: str, rate: float) -> Found:
+        if not abs(rate) < limit:
+            yield path, (f"must be below pi / communication_step = {limit:.6g} rad/s in "
+                         f"magnitude: faster, the samples at h = {h:g} s alias to another "
+                         f"motion (got {rate:g})")
+
+    for gi, group in enumerate(sc.groups):
+        if isinstance(group.formation, CircleFormation):
+            yield from check(f"groups[{gi}].formation.angular_rate", group.formation.angular_rate)
+    for k, target in enumerate(sc.targets):
+        tr = target.trajectory
+        if isinstance(tr, CircleTrajectory):
+            yield from check(f"targets[{k}].trajectory.angular_rate", tr.angular_rate)
+        elif isinstance(tr, LissajousTrajectory):
+            for j, rate in enumerate(tr.frequency):
+                yield from check(f"targets[{k}].trajectory.frequency[{j}]", rate)
+
+
+def _initial_positions(sc: Scenario) -> Found:
+    """Every agent starts inside the divergence guard ``simulation.position_bound``."""
+    bound = sc.simulation.position_bound
+    for k, agent in enumerate(sc.agents):
+        norm = math.hypot(*agent.position)
+        if not norm <= bound:
+            yield f"agents[{k}].position", (f"starts at |y| = {norm:.6g} m, beyond "
+                                            f"simulation.position_bound = {bound:g} m (the run "
+                                            "would stop at once as diverged)")
 
 
 def _estimator(sc: Scenario) -> Found:
@@ -496,7 +562,9 @@ _CHECKS: tuple[tuple[Callable[[Scenario], Found], frozenset[str]], ...] = (
     (_link_fields, frozenset({"communication"})),
     (_link_names, frozenset({"communication", "graph", "agents"})),
     (_link_latency, frozenset({"communication", "simulation"})),
-    (_wind, frozenset({"wind", "plant", "agents"})),
+    (_wind, frozenset({"wind", "plant", "agents", "simulation"})),
+    (_rates, frozenset({"groups", "targets", "simulation"})),
+    (_initial_positions, frozenset({"agents", "simulation"})),
     (_estimator, frozenset({"estimator", "measurement", "plant", "agents"})),
     (_delay, frozenset({"simulation", "measurement", "radio"})),
     (_initial_state, frozenset({"controller", "agents"})),

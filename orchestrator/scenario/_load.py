@@ -18,14 +18,16 @@ from typing import Any, get_args
 from pydantic import TypeAdapter, ValidationError
 
 from ._checks import semantic_problems
-from ._format import Formation, Scenario, Trajectory
+from ._format import Formation, PlantKind, Scenario, Trajectory
 from ._nesting import data_nesting_problem, text_nesting_problem
+from ._plant_switch import switch_plants
 from ._problems import Problem, ProblemKind, ScenarioError, format_path
 from ._theory import stability_problems
 from ._toml_lines import TomlLineIndex
 
 __all__ = ["Inspection", "LoadedScenario", "inspect_file", "inspect_text", "load_scenario",
-           "loads_scenario", "validate_file", "validate_scenario", "parse_scenario_text"]
+           "loads_scenario", "validate_file", "validate_scenario", "parse_scenario_text",
+           "switched_plant_problems"]
 
 _TOML_LINE = re.compile(r"\(at line (\d+), column (\d+)\)")
 _UNION_PARENTS = {"trajectory", "formation"}
@@ -363,12 +365,16 @@ def loads_scenario(source: str | Mapping[str, Any], *, base_dir: Path | None = N
                           text=source if isinstance(source, str) else "")
 
 
-def load_scenario(path: str | Path, *, allow_unstable: bool = False) -> LoadedScenario:
+def load_scenario(path: str | Path, *, allow_unstable: bool = False,
+                  plant: PlantKind | None = None) -> LoadedScenario:
     """Load and validate a scenario file.
 
     Args:
         path: a TOML scenario file (``docs/scenario.md``).
         allow_unstable: accept a scenario whose certificate says the run diverges.
+        plant: validate the scenario as it flies with every built-in plant switched to
+            this kind (``run --plant``; e.g. an IMU estimator needs quadcopters); the
+            returned record is the file's, unswitched.
 
     Raises:
         ScenarioError: listing every problem with file, field path and line (a ValueError).
@@ -377,8 +383,27 @@ def load_scenario(path: str | Path, *, allow_unstable: bool = False) -> LoadedSc
     text, problems = _read(path)
     if text is None:
         raise ScenarioError(problems)
+    # with a plant switch the certificate that counts is the switched scenario's
     scenario, problems = parse_scenario_text(text, file=str(path), base_dir=path.parent,
-                                             allow_unstable=allow_unstable)
-    if scenario is None:
+                                             allow_unstable=allow_unstable or plant is not None)
+    if scenario is not None and plant is not None:
+        problems = switched_plant_problems(scenario, plant, file=str(path), base_dir=path.parent,
+                                           lines=TomlLineIndex(text), allow_unstable=allow_unstable)
+    if scenario is None or problems:
         raise ScenarioError(problems)
     return LoadedScenario(scenario=scenario, source=path, text=text)
+
+
+def switched_plant_problems(scenario: Scenario, plant: PlantKind, *, file: str, base_dir: Path,
+                            lines: TomlLineIndex | None = None,
+                            allow_unstable: bool = False) -> list[Problem]:
+    """Every problem of a valid ``scenario`` flown with its built-in plants switched to
+    ``plant`` (:func:`switch_plants`), each message saying so."""
+    lines = lines if lines is not None else TomlLineIndex("")
+    switched = switch_plants(scenario, plant)
+    findings = semantic_problems(switched, base_dir=base_dir)
+    found = [(path, message, ProblemKind.INVALID) for path, message in findings.problems]
+    if findings.theory_ok and not allow_unstable:
+        found += [(path, message, ProblemKind.UNSTABLE) for path, message in stability_problems(switched)]
+    where = f"with every plant a {PlantKind(plant).value} (--plant): "
+    return [Problem(file, path, where + message, lines.line_of(path), kind) for path, message, kind in found]
