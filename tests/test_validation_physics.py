@@ -38,7 +38,7 @@ def _check_ok(path: Path, capsys: pytest.CaptureFixture[str]) -> bool:
 
 # --- 1. one certificate: the latency enters every loop, one verdict --------------------
 
-def _simulated_growth(lam: float, delay: int, *, steps: int = 30000, h: float = 0.01) -> float:
+def _simulated_growth(lam: float, delay: int, *, steps: int = 12000, h: float = 0.01) -> float:
     """Per-step growth of one mode of Exp 1's double-integrator loop, simulated on its own:
     p'' = u held over each step, u_k = sigma N(s) lam p_{k-delay} (N = -(s+1)/(s+10) in
     observable form, input held), advanced by the matrix exponential of the continuous
@@ -66,14 +66,19 @@ def _simulated_growth(lam: float, delay: int, *, steps: int = 30000, h: float = 
 
 
 def test_double_integrator_latency_is_certified_as_a_simulation_of_the_loop_shows() -> None:
-    eigenvalues = np.linalg.eigvals(laplacians(scenario_topology(
-        load_scenario(ROOT / "scenarios/exp1.toml").scenario)).L_f.toarray()).real
-    worst = {}
+    from niswarm.models import delayed_spectral_radius
+    from niswarm.orchestrator.scenario import scenario_realisation
+
+    sc = load_scenario(ROOT / "scenarios/exp1.toml").scenario
+    eigenvalues = np.linalg.eigvals(laplacians(scenario_topology(sc)).L_f.toarray()).real
+    lam = float(eigenvalues.max())  # 4.5616: the mode the latency destabilises first
     for delay in (9, 10):
-        growth = max(_simulated_growth(float(lam), delay) for lam in eigenvalues)
-        worst[delay] = growth
-    # simulated: d = 9 decays, d = 10 grows (docs/realism.md: the largest stable latency is 9)
-    assert worst[9] < 1.0 < worst[10]
+        growth = _simulated_growth(lam, delay)
+        rho = delayed_spectral_radius(scenario_realisation(sc), sigma=20.0, eigenvalues=eigenvalues,
+                                      step=0.01, delay_steps=delay)
+        # measured 0.997743 vs 0.997663 (d = 9), 1.000309 vs 1.000284 (d = 10)
+        assert growth == pytest.approx(rho, abs=2e-4)
+        assert (growth < 1.0) is (delay == 9) and (rho < 1.0) is (delay == 9)
 
 
 @pytest.mark.parametrize("delay, stable", [(0, True), (9, True), (10, False), (12, False)])
@@ -291,3 +296,68 @@ def test_run_with_a_plant_switch_refuses_what_the_switched_plant_cannot_fly(tmp_
     # a step the quadcopter's inner loop cannot take, the double integrator can: --plant runs it
     fast = _write(tmp_path, EXP1.replace("communication_step = 0.01 ", "communication_step = 0.05 "))
     assert validate_file(fast) and load_scenario(fast, plant="double-integrator")  # type: ignore[arg-type]
+
+
+# --- 6. settings of the other mode are errors, even when empty -------------------------
+
+@pytest.mark.parametrize("section, path", [
+    ("[communication]\nlink = {}", "communication.link"),
+    ("[communication]\nlink = { latency_steps = 0 }", "communication.link"),
+    ("[communication.link]", "communication.link"),
+    ('[communication]\nmode = "base-station"\nlinks = []', "communication.links"),
+])
+def test_decentralised_link_settings_in_base_station_mode_are_refused(tmp_path: Path, section: str,
+                                                                      path: str) -> None:
+    problems = validate_file(_write(tmp_path, EXP1 + "\n" + section + "\n"))
+    assert [p.path for p in problems] == [path]
+    assert "is used only by mode = 'decentralised'" in problems[0].message or "are used only" in problems[0].message
+    assert problems[0].line is not None
+
+
+def test_base_station_mode_alone_is_accepted(tmp_path: Path) -> None:
+    assert validate_file(_write(tmp_path, EXP1 + '\n[communication]\nmode = "base-station"\n')) == []
+
+
+# --- 7. every problem has a line ------------------------------------------------------
+
+@pytest.mark.parametrize("tail, line, words", [
+    ("x = [1, 2\n", 0, "the value opened at line"),
+    ('x = """never closed\n\n', 0, "is never closed"),
+    ("[a.b]\nc = 1\n", 0, "unknown field 'a'"),
+    ("a.b = 1\n", 0, "unknown field 'a'"),
+])
+def test_problems_at_the_end_carry_their_line(tmp_path: Path, tail: str, line: int, words: str) -> None:
+    first_new = EXP1.count("\n") + 1
+    (problem,) = validate_file(_write(tmp_path, EXP1 + tail))
+    assert words in problem.message and problem.line == first_new + line
+
+
+def test_failures_in_decentralised_mode_point_at_the_failures(tmp_path: Path) -> None:
+    text = (ROOT / "scenarios/exp2_failure.toml").read_text() + '\n[communication]\nmode = "decentralised"\n'
+    path = _write(tmp_path, text)
+    (problem,) = validate_file(path)
+    assert problem.path == "failures"
+    assert problem.line == text.splitlines().index("[[failures]]") + 1
+
+
+def test_a_run_shorter_than_a_step_names_its_duration(tmp_path: Path) -> None:
+    path = _write(tmp_path, (ROOT / "scenarios/exp1_hardware.toml").read_text().replace(
+        "duration = 40.0 ", "duration = 1e-12 "))
+    (problem,) = validate_file(path)
+    assert problem.path == "simulation.duration" and problem.line is not None
+    assert "at least one communication step of 0.01 s (got 1e-12 s)" in problem.message
+
+
+def test_a_sweep_axis_typo_has_the_axis_line(tmp_path: Path) -> None:
+    from niswarm.orchestrator.sweep import SweepError, expand_cases, load_sweep, validate_cases
+
+    text = (ROOT / "sweeps/sigma_h.toml").read_text().replace(
+        '"../scenarios/exp1.toml"', repr(str(ROOT / "scenarios/exp1.toml")).replace("'", '"'))
+    for old, new, needle in (('path = "controller.sigma"', 'path = "controller.sigmaa"', 'path = "controller.sigmaa"'),
+                             ('"plant.model" = ', '"plant.modell" = ', '"plant.modell" = ')):
+        path = _write(tmp_path, text.replace(old, new), "sweep.toml")
+        loaded = load_sweep(path)
+        with pytest.raises(SweepError) as err:
+            validate_cases(loaded, expand_cases(loaded))
+        (problem,) = err.value.problems
+        assert problem.line == next(k for k, row in enumerate(path.read_text().splitlines(), 1) if needle in row)

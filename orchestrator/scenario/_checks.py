@@ -231,10 +231,14 @@ def _time_grid(sc: Scenario) -> Found:
     if any(True for _ in _time_limits(sc)):
         yield from _time_limits(sc)
         return
-    if whole_steps(sim.duration, h) is None:
+    n = whole_steps(sim.duration, h)
+    if n is None:
         yield ("simulation.duration",
                f"must be a whole number of communication steps of {h} s (got {sim.duration} s = "
                f"{sim.duration / h:.6g} steps)")
+    elif n == 0:
+        yield ("simulation.duration", f"must be at least one communication step of {h} s "
+               f"(got {sim.duration:g} s)")
     if sim.integration_step > h * (1 + _GRID_TOL):
         yield ("simulation.integration_step",
                f"must be <= communication_step {h} s (got {sim.integration_step} s)")
@@ -465,7 +469,7 @@ def _delay(sc: Scenario) -> Found:
     n = whole_steps(sim.duration, sim.communication_step)
     for path, delay in (("measurement.delay_steps", sc.measurement.delay_steps),
                         ("radio.downlink.delay_steps", sc.radio.downlink.delay_steps)):
-        if delay and n is not None and delay >= n:
+        if delay and n and delay >= n:
             yield path, f"must be < the {n} communication steps of the run (got {delay})"
 
 
@@ -474,10 +478,11 @@ def _communication_mode(sc: Scenario) -> Found:
     used in decentralised mode, the per-link settings only there."""
     comm = sc.communication
     if comm.mode is CommunicationMode.BASE_STATION:
-        if comm.link != LinkRadio():
+        given = comm.model_fields_set  # a table given at all, even {} or the defaults
+        if "link" in given or comm.link != LinkRadio():
             yield "communication.link", ("is used only by mode = 'decentralised' "
                                          "(got mode = 'base-station')")
-        if comm.links:
+        if "links" in given or comm.links:
             yield "communication.links", ("are used only by mode = 'decentralised' "
                                           "(got mode = 'base-station')")
         return
@@ -535,7 +540,7 @@ def _link_latency(sc: Scenario) -> Found:
     """Every link's latency must be shorter than the run (as the base station's)."""
     sim, comm = sc.simulation, sc.communication
     n = whole_steps(sim.duration, sim.communication_step)
-    if n is None:
+    if not n:  # no grid, or no step: the duration's problem (_time_grid)
         return
     for where, settings in (("communication.link", comm.link),
                             *((f"communication.links[{k}]", comm.settings(o))

@@ -189,10 +189,36 @@ def inspect_text(text: str, *, file: str, base_dir: Path, allow_unstable: bool =
                          allow_unstable=allow_unstable)
 
 
+_OPENING_SCAN = 200  # prefixes parsed at most to find where an unclosed value opened
+
+
 def _syntax_problem(exc: tomllib.TOMLDecodeError, file: str, text: str) -> Problem:
+    """The syntax error at its line; one "at end of document" (an unclosed array, table or
+    string) at the line where the unclosed value opened."""
     match = _TOML_LINE.search(str(exc))
-    line = int(match.group(1)) if match else None
-    return Problem(file, "<toml>", f"TOML syntax error: {exc}", line)
+    if match:
+        return Problem(file, "<toml>", f"TOML syntax error: {exc}", int(match.group(1)))
+    lines = text.splitlines()
+    opened = _opening_line(lines)
+    if opened is None:
+        return Problem(file, "<toml>", f"TOML syntax error: {exc} (the file has {len(lines)} lines)",
+                       max(len(lines), 1))
+    return Problem(file, "<toml>", f"TOML syntax error: {exc}: the value opened at line {opened} "
+                   "is never closed", opened)
+
+
+def _opening_line(lines: list[str]) -> int | None:
+    """The first line of the value left open at the end: the line after the longest
+    prefix of whole lines that parses (the value runs from there to the end)."""
+    for count in range(len(lines) - 1, max(len(lines) - 1 - _OPENING_SCAN, -1), -1):
+        try:
+            tomllib.loads("\n".join(lines[:count]))
+        except tomllib.TOMLDecodeError:
+            continue
+        except RecursionError:
+            return None
+        return count + 1
+    return None
 
 
 def _inspect_data(data: Any, *, file: str, base_dir: Path, lines: TomlLineIndex,

@@ -98,11 +98,11 @@ class TomlLineIndex:
                 key = tuple(names)
                 counters[key] = counters.get(key, -1) + 1
                 table = self._resolve(names, counters)
-                self._record(table, lineno)
+                self._record_prefixes(table, lineno)
             elif line.startswith("["):
                 names = [_bare(n) for n in line.strip("[] ").split(".")]
                 table = self._resolve(names, counters)
-                self._record(table, lineno)
+                self._record_prefixes(table, lineno)
             elif "=" in line:
                 key, _, value = line.partition("=")
                 parts = table + [_bare(k) for k in key.split(".")]
@@ -121,6 +121,12 @@ class TomlLineIndex:
                     else:
                         for k, chunk in enumerate(re.findall(r"\{[^}]*\}", inner)):
                             self._record_element(parts, k, chunk, lineno)
+
+    def _record_prefixes(self, parts: list[str | int], lineno: int) -> None:
+        """A header defines its path and every prefix: ``[a.b]`` defines ``a``, and
+        ``[[failures]]`` both ``failures[0]`` and ``failures``."""
+        for end in range(1, len(parts) + 1):
+            self._record(parts[:end], lineno)
 
     def _record_element(self, array: list[str | int], index: int, text: str, lineno: int) -> None:
         element = array + [index]

@@ -10,6 +10,7 @@ built once into ``<out>/fmus/<key>/`` and addressed by its file's sha256 from th
 from __future__ import annotations
 
 import hashlib
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,6 +20,7 @@ from niswarm.fmus import BuiltFmu, FmuRequest, build_fmu
 from .._fmus import scenario_requests
 from ..scenario._load import LoadedScenario, loads_scenario
 from ..scenario._problems import Problem, ScenarioError
+from ..scenario._toml_lines import TomlLineIndex
 from ._cases import Case
 from ._load import LoadedSweep, SweepError
 from ._worker import FmuRef
@@ -33,7 +35,37 @@ def _problem(loaded: LoadedSweep, cases: Sequence[Case], path: str, message: str
     more = f", ... ({len(cases)} cases)" if len(cases) > _SHOWN_CASES else ""
     which = (f"case {cases[0].index}: {cases[0].label}" if len(cases) == 1
              else f"cases {indices}{more}; first: {cases[0].label}")
-    return Problem(str(loaded.source), path, f"{message} [{which}]")
+    return Problem(str(loaded.source), path, f"{message} [{which}]", _sweep_line(loaded, path))
+
+
+def _related(field: str, setting: str) -> bool:
+    """Whether scenario ``field`` (a problem's path) is what ``setting`` (an axis or
+    override path) sets, inside it, or holds it."""
+    return any(a == b or a.startswith(b + ".") or a.startswith(b + "[")
+               for a, b in ((field, setting), (setting, field)))
+
+
+def _sweep_line(loaded: LoadedSweep, path: str) -> int | None:
+    """The sweep file's line of the axis (its ``path`` key) or override that sets the
+    scenario field ``path`` of a case's problem (None: the base scenario's own field)."""
+    lines = TomlLineIndex(loaded.text)
+    for k, axis in enumerate(loaded.spec.axes):
+        if _related(path, axis.path):
+            return lines.line_of(f"axes[{k}].path")
+    for key in loaded.spec.overrides:
+        if _related(path, key):
+            return _override_line(loaded.text, key)
+    return None
+
+
+def _override_line(text: str, key: str) -> int | None:
+    """The line of ``key = ...`` in the sweep's ``[overrides]`` (a quoted dotted key, or
+    ``key`` inside an inline ``overrides = {...}``)."""
+    pattern = re.compile(r"""(^|[\s{,])(["']?)""" + re.escape(key) + r"""\2\s*=""")
+    for lineno, line in enumerate(text.splitlines(), start=1):
+        if pattern.search(line):
+            return lineno
+    return None
 
 
 def validate_cases(loaded: LoadedSweep, cases: Sequence[Case]) -> tuple[LoadedScenario, ...]:
