@@ -24,7 +24,15 @@ from ._base_station import (
     TargetWaypoints,
     base_station_model,
 )
-from ._certificate import AgentLoopCheck, Certificate, GroupStability, ModeStability, SampledDataCheck, certificate
+from ._certificate import (
+    MAX_CERTIFIED_DELAY,
+    AgentLoopCheck,
+    Certificate,
+    GroupStability,
+    ModeStability,
+    SampledDataCheck,
+    certificate,
+)
 from ._controller import controller_model
 from ._decentral_stability import (
     decentralised_loop_matrix,
@@ -97,7 +105,7 @@ from ._version import __version__
 __all__ = [
     # theory core
     "__version__", "AgentAxes", "AgentLoopCheck", "quadcopter_agent", "Assumption",
-    "AssumptionReport", "AssumptionResult", "Certificate",
+    "AssumptionReport", "AssumptionResult", "Certificate", "MAX_CERTIFIED_DELAY",
     "CertificateError", "DirectedEdge", "FormationCheck", "GroupStability", "LTIError",
     "Laplacians", "ModeStability", "NICheckMethod", "NICondition", "NIFailure", "NIReport", "Pin",
     "ReferenceInputError", "ReferenceSolution", "SampledDataCheck", "SigmaSweep",

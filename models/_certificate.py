@@ -18,6 +18,7 @@ with the scenario's latency for ``ok``.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -41,11 +42,15 @@ from ._stability import (
 )
 from ._tf import StateSpace, TransferFunction, discretise_zoh
 
-__all__ = ["AgentLoopCheck", "Certificate", "GroupStability", "ModeStability",
+__all__ = ["AgentLoopCheck", "Certificate", "GroupStability", "MAX_CERTIFIED_DELAY", "ModeStability",
            "SampledDataCheck", "certificate"]
 
 FloatArray = NDArray[np.float64]
 NETWORK = "<network>"
+MAX_CERTIFIED_DELAY = 1000
+"""Largest latency [communication steps] the certificate evaluates: the delayed loop has
+a state per step of latency (a 1000-step latency: about a second per mode); beyond it the
+loop is reported as not certified (``delayed_spectral_radius`` = inf)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -123,7 +128,9 @@ class AgentLoopCheck:
             out.append(f"{self.label}: sampled-data loop unstable at step "
                        f"{self.sampled.step:g} s (spectral radius "
                        f"{self.sampled.spectral_radius:.6g})")
-        if self.delayed_spectral_radius >= 1.0 and self.delay_steps:
+        if self.delay_steps > MAX_CERTIFIED_DELAY:
+            out.append(_uncertified(self.delay_steps, self.label))
+        elif self.delayed_spectral_radius >= 1.0 and self.delay_steps:
             out.append(f"{self.label}: unstable with a latency of {self.delay_steps} steps "
                        f"(spectral radius {self.delayed_spectral_radius:.6g}; largest stable "
                        f"latency {self.max_stable_delay} steps)")
@@ -202,7 +209,9 @@ class Certificate:
         if not self.sampled.stable:
             out.append(f"sampled-data loop unstable at step {self.sampled.step:g} s "
                        f"(spectral radius {self.sampled.spectral_radius:.6g})")
-        if not self.latency_stable and self.delay_steps:
+        if self.delay_steps > MAX_CERTIFIED_DELAY:
+            out.append(_uncertified(self.delay_steps))
+        elif not self.latency_stable and self.delay_steps:
             out.append(f"sampled-data loop unstable with a latency of {self.delay_steps} steps "
                        f"(spectral radius {self.delayed_spectral_radius:.6g}; largest stable "
                        f"latency {self.max_stable_delay} steps)")
@@ -299,7 +308,7 @@ def certificate(*, controller: TransferFunction | StateSpace, sigma: float,
              else f"state space ({ss.n_states} states)")
     if delay_steps < 0:
         raise CertificateError(f"'delay_steps' must be >= 0 (got {delay_steps})")
-    delayed = (radius if delay_steps == 0 else
+    delayed = (radius if delay_steps == 0 else math.inf if delay_steps > MAX_CERTIFIED_DELAY else
                delayed_spectral_radius(ss, sigma=sigma, eigenvalues=all_eigs, step=step,
                                        delay_steps=delay_steps))
     max_delay = (largest_stable_delay(ss, sigma=sigma, eigenvalues=all_eigs, step=step,
@@ -331,7 +340,7 @@ def _agent_check(label: str, agent: TransferFunction | StateSpace, ss: StateSpac
     radius = max(m.spectral_radius for g in groups for m in g.modes)
     max_step = (largest_stable_step(ss, sigma=sigma, eigenvalues=all_eigs, agent=agent)
                 if figures else None)
-    delayed = (radius if delay == 0 else
+    delayed = (radius if delay == 0 else math.inf if delay > MAX_CERTIFIED_DELAY else
                delayed_spectral_radius(ss, sigma=sigma, eigenvalues=all_eigs, step=step,
                                        delay_steps=delay, agent=agent))
     max_delay = (largest_stable_delay(ss, sigma=sigma, eigenvalues=all_eigs, step=step,
@@ -357,6 +366,12 @@ def _mode(controller: TransferFunction | StateSpace, ss: StateSpace, sigma: floa
     rho = mode_spectral_radius(ss, sigma=sigma, eigenvalue=value, step=step, Ad=Ad, Bd=Bd)
     return ModeStability(value, tuple(complex(r) for r in sorted(roots, key=_root_key)),
                          slowest, bool(slowest.real < 0), rho)
+
+
+def _uncertified(delay: int, label: str = "") -> str:
+    where = f"{label}: " if label else ""
+    return (f"{where}a latency of {delay} steps is beyond the {MAX_CERTIFIED_DELAY} steps the "
+            "certificate evaluates (not certified)")
 
 
 def _slowest(roots: NDArray[np.complex128]) -> complex:

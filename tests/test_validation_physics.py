@@ -361,3 +361,29 @@ def test_a_sweep_axis_typo_has_the_axis_line(tmp_path: Path) -> None:
             validate_cases(loaded, expand_cases(loaded))
         (problem,) = err.value.problems
         assert problem.line == next(k for k, row in enumerate(path.read_text().splitlines(), 1) if needle in row)
+
+
+def test_a_latency_longer_than_the_run_is_one_problem_not_a_huge_matrix(tmp_path: Path,
+                                                                       capsys: pytest.CaptureFixture[str]) -> None:
+    # found by the section fuzzer: 100000 steps of command latency (a 4000-step run) made the
+    # stability stage build a 100003 x 100003 mode matrix (MemoryError)
+    from niswarm.models import MAX_CERTIFIED_DELAY
+
+    path = _write(tmp_path, EXP1 + "\n[radio.downlink]\ndelay_steps = 100000\n")
+    problems = validate_file(path)
+    assert [p.path for p in problems] == ["radio.downlink.delay_steps", "radio.downlink.delay_steps"]
+    assert "must be < the 4000 communication steps" in problems[0].message
+    assert f"up to {MAX_CERTIFIED_DELAY} steps" in problems[1].message
+    assert main(["check", str(path)]) == 1
+    assert "beyond the 1000 steps the certificate evaluates" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("section, path", [
+    ('[radio]\nloss = "none"', "radio"),  # found by the section fuzzer: the defaults were accepted
+    ("[radio]", "radio"),
+    ("[radio.downlink]", "radio.downlink"),
+])
+def test_base_station_settings_in_decentralised_mode_are_refused(tmp_path: Path, section: str, path: str) -> None:
+    text = (ROOT / "scenarios/exp1_decentralised.toml").read_text() + "\n" + section + "\n"
+    problems = validate_file(_write(tmp_path, text))
+    assert [p.path for p in problems] == [path] and problems[0].line is not None

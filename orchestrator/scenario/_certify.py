@@ -64,8 +64,34 @@ def _certify(scenario: Scenario, figures: bool) -> Certificate:
                        step=scenario.simulation.communication_step,
                        agents=agent_models(scenario), delay_steps=latency_steps(scenario),
                        figures=figures)
-    note = _link_latency_note(scenario) if figures else None
-    return dataclasses.replace(cert, notes=(*cert.notes, note)) if note else cert
+    notes = [*_rejected_models(scenario), *([_link_latency_note(scenario)] if figures else [])]
+    notes = [n for n in notes if n]
+    return dataclasses.replace(cert, notes=(*cert.notes, *notes)) if notes else cert
+
+
+def _rejected_models(scenario: Scenario) -> list[str]:
+    """A note per quadcopter parameter set :class:`QuadcopterParams` refuses (validation
+    reports it; ``check`` of such a file certifies the other loops and says so)."""
+    out = []
+    for key, names in _quadcopter_sets(scenario).items():
+        try:
+            QuadcopterParams().with_overrides(**dict(key))
+        except QuadcopterParamsError as exc:
+            out.append(f"no quadcopter agent model for {', '.join(names)}: {exc}")
+    return out
+
+
+def _quadcopter_sets(scenario: Scenario) -> dict[tuple[tuple[str, float], ...], list[str]]:
+    """The built-in quadcopters' distinct parameter sets (initial state and IMU noise left
+    out: they do not enter the linear model about hover), with the agents flying each."""
+    groups: dict[tuple[tuple[str, float], ...], list[str]] = {}
+    for agent in ordered_agents(scenario):
+        plant: Plant = agent.plant if agent.plant is not None else scenario.plant
+        if plant.model is PlantKind.QUADCOPTER and plant.fmu is None:
+            key = tuple(sorted((k, v) for k, v in plant.parameters.items()
+                               if not k.startswith(_NOT_IN_LINEAR_MODEL)))
+            groups.setdefault(key, []).append(agent.name)
+    return groups
 
 
 _MAX_LOOP_STATES = 2000  # a dense eigenvalue problem of this size takes about a second
@@ -109,23 +135,17 @@ def agent_models(scenario: Scenario) -> tuple[tuple[str, StateSpace], ...]:
     One ``("quadcopter horizontal", P_xy)``, ``("quadcopter vertical", P_z)`` pair per
     distinct parameter set (labelled with the agents that fly it when there are several);
     double integrators, third-party plant FMUs and parameter sets that
-    :class:`QuadcopterParams` rejects (no hover, unstable gains) add none (the certificate's
-    own loop is the double integrator's).
+    :class:`QuadcopterParams` rejects (no hover, unstable gains: a validation problem, and a
+    note of the certificate) add none (the certificate's own loop is the double
+    integrator's, with the latency).
     """
-    groups: dict[tuple[tuple[str, float], ...], list[str]] = {}
-    for agent in ordered_agents(scenario):
-        plant: Plant = agent.plant if agent.plant is not None else scenario.plant
-        if plant.model is PlantKind.QUADCOPTER and plant.fmu is None:
-            # initial state and IMU noise do not enter the linear model about hover
-            key = tuple(sorted((k, v) for k, v in plant.parameters.items()
-                               if not k.startswith(_NOT_IN_LINEAR_MODEL)))
-            groups.setdefault(key, []).append(agent.name)
+    groups = _quadcopter_sets(scenario)
     out: list[tuple[str, StateSpace]] = []
     for key, names in groups.items():
         suffix = "" if len(groups) == 1 else f" ({', '.join(names)})"
         try:
             params = QuadcopterParams().with_overrides(**dict(key))
-        except QuadcopterParamsError:  # not a flyable vehicle (the FMU takes it): no model
+        except QuadcopterParamsError:  # not a flyable vehicle: a validation problem, and a note
             continue
         axes = quadcopter_agent(params)
         out += [(f"quadcopter {axis}{suffix}", model) for axis, model in axes.items()]

@@ -486,10 +486,12 @@ def _communication_mode(sc: Scenario) -> Found:
             yield "communication.links", ("are used only by mode = 'decentralised' "
                                           "(got mode = 'base-station')")
         return
-    if sc.radio.model_copy(update={"downlink": Downlink()}) != Radio():
+    given = sc.radio.model_fields_set  # [radio] given at all (even {} or its defaults)
+    if (sc.radio.model_copy(update={"downlink": Downlink()}) != Radio()
+            or ("radio" in sc.model_fields_set and given != {"downlink"})):
         yield "radio", ("is the link to the base station: in mode = 'decentralised' set "
                         "communication.link (and communication.links) instead")
-    if sc.radio.downlink != Downlink():
+    if sc.radio.downlink != Downlink() or "downlink" in given:
         yield "radio.downlink", ("is the base station's command link: in mode = 'decentralised' "
                                  "each agent computes its own command on board (no command link)")
     if sc.measurement.delay_steps:

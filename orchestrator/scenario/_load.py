@@ -273,7 +273,8 @@ def _valid_sections(data: Any, error: ValidationError) -> tuple[Scenario, frozen
                 values[name] = info.get_default(call_default_factory=True)
         except ValidationError:  # an unknown key stripped from a union member's table
             continue
-    return Scenario.model_construct(**values), frozenset(values)
+    given = {name for name in values if name in data}  # what the file sets, as model_validate
+    return Scenario.model_construct(given, **values), frozenset(values)
 
 
 def _without_unknown_keys(data: dict[str, Any], locs: list[tuple[Any, ...]]) -> dict[str, Any]:

@@ -11,6 +11,7 @@ from typing import Any, TypeVar
 import numpy as np
 
 from niswarm.models import (
+    MAX_CERTIFIED_DELAY,
     Assumption,
     LTIError,
     NICondition,
@@ -172,6 +173,12 @@ def _failures(sc: Scenario, pinned_only: bool) -> Iterator[tuple[str, str]]:
             yield ("simulation.communication_step",
                    f"the certificate says this run diverges: {which}the sampled-data loop at "
                    f"h = {h:g} s has spectral radius {radius:.6g} >= 1{bound} {_SEE}")
+        elif d > MAX_CERTIFIED_DELAY:
+            yield (latency_path(sc),
+                   f"the certificate evaluates latencies up to {MAX_CERTIFIED_DELAY} steps: a latency "
+                   f"of {d} steps (measurement.delay_steps + radio.downlink.delay_steps) is not "
+                   f"certified {_SEE}")
+            return
         elif d and (delayed := delayed_spectral_radius(n, sigma=sigma, eigenvalues=eigenvalues, step=h,
                                                        delay_steps=d, agent=agent)) >= 1.0:
             largest_d = largest_stable_delay(n, sigma=sigma, eigenvalues=eigenvalues, step=h,
