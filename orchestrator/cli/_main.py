@@ -71,7 +71,7 @@ def _cmd_check(args: argparse.Namespace) -> int:
 
 def _after_failures(scenario: Scenario) -> list[tuple[float, tuple[str, ...], Certificate | None]]:
     """The certificates of the graphs left by ``[[failures]]`` (ahead of the run)."""
-    from ..master._failures import certify_remaining, planned_removals
+    from ..stages import certify_remaining, planned_removals
 
     return [(t, removed, certify_remaining(scenario, topology) if topology else None)
             for t, removed, topology in planned_removals(scenario)]
