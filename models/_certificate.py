@@ -173,10 +173,16 @@ class Certificate:
     ``sampled.step`` and the largest stable latency [steps] (None: stable up to 100 steps,
     or not computed: ``certificate(figures=False)``)."""
 
+    decentralised_spectral_radius: float | None = None
+    """Decentralised mode: the sampled loop with every link's own latency (the agents' own
+    positions undelayed); None: not computed (base-station mode, or too large a loop)."""
+
     @property
     def latency_stable(self) -> bool:
-        """The double integrator's sampled loop is stable with ``delay_steps`` of latency."""
-        return self.delayed_spectral_radius < 1.0
+        """The double integrator's sampled loop is stable with ``delay_steps`` of latency
+        (and, in decentralised mode, with the links' latencies)."""
+        return self.delayed_spectral_radius < 1.0 and (
+            self.decentralised_spectral_radius is None or self.decentralised_spectral_radius < 1.0)
 
     @property
     def dc_gain(self) -> float | None:
@@ -209,9 +215,13 @@ class Certificate:
         if not self.sampled.stable:
             out.append(f"sampled-data loop unstable at step {self.sampled.step:g} s "
                        f"(spectral radius {self.sampled.spectral_radius:.6g})")
+        rho = self.decentralised_spectral_radius
+        if rho is not None and not rho < 1.0:
+            out.append(f"decentralised mode: the sampled loop with the links' latencies is unstable "
+                       f"(spectral radius {rho:.6g})")
         if self.delay_steps > MAX_CERTIFIED_DELAY:
             out.append(_uncertified(self.delay_steps))
-        elif not self.latency_stable and self.delay_steps:
+        elif not self.delayed_spectral_radius < 1.0 and self.delay_steps:
             out.append(f"sampled-data loop unstable with a latency of {self.delay_steps} steps "
                        f"(spectral radius {self.delayed_spectral_radius:.6g}; largest stable "
                        f"latency {self.max_stable_delay} steps)")
@@ -259,6 +269,7 @@ class Certificate:
             "delay_steps": self.delay_steps,
             "delayed_spectral_radius": self.delayed_spectral_radius,
             "max_stable_delay": self.max_stable_delay,
+            "decentralised_spectral_radius": self.decentralised_spectral_radius,
             "agents": [a.to_dict() for a in self.agents],
             "notes": list(self.notes),
             "problems": list(self.problems()),

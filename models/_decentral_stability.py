@@ -13,6 +13,9 @@ not split into modes and is analysed whole, per axis, with state
 for double-integrator agents under ``u_k = sigma (C x_c,k + D_c xi_k)`` held over the step
 (zero-order hold) and the controller discretised exactly (ZOH) at the step.  Latencies may
 also differ per link (``xi_i = L_ii p_i,k + sum_j L_ij p_j,k-d_ij``; d the largest).
+With an ``agent`` model ``P(s) = p / u`` (e.g. a quadcopter axis, :func:`quadcopter_agent`)
+in place of the double integrator the state is ``(x_agent, x_c, p_{k-1}, ..., p_{k-d})``
+agent by agent, the agent discretised exactly too (:func:`agent_loop_matrix`).
 """
 
 from __future__ import annotations
@@ -22,11 +25,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ._agent_loop import agent_state_space
 from ._stability import CertificateError, positive, siso_state_space
 from ._tf import StateSpace, TransferFunction, discretise_zoh
 
 __all__ = ["decentralised_loop_matrix", "decentralised_spectral_radius",
-           "largest_stable_link_latency"]
+           "largest_stable_link_latency", "agent_loop_matrix"]
 
 
 def _latency_matrix(delay_steps: int | ArrayLike, m: int) -> NDArray[np.intp]:
@@ -105,18 +109,69 @@ def decentralised_loop_matrix(controller: TransferFunction | StateSpace, *, sigm
     return M
 
 
+def agent_loop_matrix(controller: TransferFunction | StateSpace, agent: TransferFunction | StateSpace, *,
+                      sigma: float, L_f: ArrayLike, step: float,
+                      delay_steps: int | ArrayLike) -> NDArray[np.float64]:
+    """:func:`decentralised_loop_matrix` with the agent model ``agent`` (``p / u``, SISO,
+    strictly proper) in place of the double integrator: state
+    ``(x_agent, x_c agent by agent, p_{k-1}, ..., p_{k-d})``, size m (n_agent + n_c + d)."""
+    positive("sigma", sigma)
+    positive("step", step)
+    L = np.asarray(L_f.toarray() if hasattr(L_f, "toarray") else L_f, dtype=float)
+    if L.ndim != 2 or L.shape[0] != L.shape[1]:
+        raise CertificateError(f"'L_f' must be square (got shape {L.shape})")
+    m = L.shape[0]
+    lat = _latency_matrix(delay_steps, m)
+    ss, plant = siso_state_space(controller), agent_state_space(agent)
+    Ad, Bd = discretise_zoh(ss, step)
+    Phi, Gam = discretise_zoh(plant, step)
+    na, nc, d = plant.n_states, ss.n_states, int(lat.max(initial=0))
+    eye = np.eye(m)
+    C, Dc = np.asarray(ss.C, dtype=float)[0], float(np.asarray(ss.D).ravel()[0])
+    Ca = np.kron(eye, np.asarray(plant.C, dtype=float)[:1])  # p_k = Ca x_agent
+    a, x = slice(0, m * na), slice(m * na, m * (na + nc))
+    first = m * (na + nc)
+    M = np.zeros((first + m * d, first + m * d))
+    gam = np.kron(eye, np.asarray(Gam, dtype=float)[:, :1])  # (m n_a, m)
+    bd = np.kron(eye, np.asarray(Bd, dtype=float)[:, :1])  # (m n_c, m)
+    # xi_k as a row block over the state: sum_j (L masked to latency j) p_{k-j}
+    xi = np.zeros((m, M.shape[0]))
+    for j in np.unique(lat[L != 0]) if np.any(L) else ():
+        seen = np.where(lat == j, L, 0.0)
+        if j == 0:
+            xi[:, a] += seen @ Ca
+        else:
+            xi[:, first + (j - 1) * m:first + j * m] += seen
+    u = sigma * Dc * xi
+    u[:, x] += sigma * np.kron(eye, C[None, :])
+    M[a, :] = gam @ u
+    M[a, a] += np.kron(eye, Phi)
+    M[x, :] = bd @ xi
+    M[x, x] += np.kron(eye, Ad)
+    if d:
+        M[first:first + m, a] = Ca  # p_{k-1} <- p_k
+        for j in range(2, d + 1):  # p_{k-j} <- p_{k-j+1}
+            M[first + (j - 1) * m:first + j * m, first + (j - 2) * m:first + (j - 1) * m] = eye
+    return M
+
+
 def decentralised_spectral_radius(controller: TransferFunction | StateSpace, *, sigma: float,
                                   L_f: ArrayLike, step: float,
-                                  delay_steps: int | ArrayLike) -> float:
+                                  delay_steps: int | ArrayLike,
+                                  agent: TransferFunction | StateSpace | None = None) -> float:
     """Spectral radius of :func:`decentralised_loop_matrix` (< 1: the sampled loop with
-    these link latencies converges)."""
-    M = decentralised_loop_matrix(controller, sigma=sigma, L_f=L_f, step=step,
-                                  delay_steps=delay_steps)
+    these link latencies converges); with ``agent``, of :func:`agent_loop_matrix`."""
+    if agent is None:
+        M = decentralised_loop_matrix(controller, sigma=sigma, L_f=L_f, step=step,
+                                      delay_steps=delay_steps)
+    else:
+        M = agent_loop_matrix(controller, agent, sigma=sigma, L_f=L_f, step=step, delay_steps=delay_steps)
     return float(np.max(np.abs(np.linalg.eigvals(M))))
 
 
 def largest_stable_link_latency(controller: TransferFunction | StateSpace, *, sigma: float,
-                                L_f: Any, step: float, max_delay: int = 100) -> int | None:
+                                L_f: Any, step: float, max_delay: int = 100,
+                                agent: TransferFunction | StateSpace | None = None) -> int | None:
     """The largest uniform link latency [communication steps] at which the decentralised
     loop is stable, counting up from 0 to the first unstable latency; -1 when even no
     latency is unstable, None when every latency up to ``max_delay`` is stable.
@@ -125,6 +180,6 @@ def largest_stable_link_latency(controller: TransferFunction | StateSpace, *, si
     about 0.2 s at d = 100 and 7 s at d = 400)."""
     for delay in range(max_delay + 1):
         if decentralised_spectral_radius(controller, sigma=sigma, L_f=L_f, step=step,
-                                         delay_steps=delay) >= 1.0:
+                                         delay_steps=delay, agent=agent) >= 1.0:
             return delay - 1
     return None

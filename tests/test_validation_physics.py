@@ -387,3 +387,39 @@ def test_base_station_settings_in_decentralised_mode_are_refused(tmp_path: Path,
     text = (ROOT / "scenarios/exp1_decentralised.toml").read_text() + "\n" + section + "\n"
     problems = validate_file(_write(tmp_path, text))
     assert [p.path for p in problems] == [path] and problems[0].line is not None
+
+
+# --- 1 (decentralised mode): the links' latency is in the verdict, with the agent models ----
+
+def test_decentralised_agent_loop_matches_the_double_integrator_and_base_station_loops() -> None:
+    from niswarm.models import TransferFunction, decentralised_spectral_radius, delayed_spectral_radius, quadcopter_agent
+    from niswarm.models._decentral_stability import agent_loop_matrix, decentralised_loop_matrix
+    from niswarm.orchestrator.scenario import scenario_realisation
+
+    sc = load_scenario(ROOT / "scenarios/exp1.toml").scenario
+    n, L = scenario_realisation(sc), laplacians(scenario_topology(sc)).L_f
+    double = TransferFunction([1.0], [1.0, 0.0, 0.0])
+    for d in (0, 3, 10):  # the general construction with 1/s^2 is the double integrator's loop
+        rho = [np.max(np.abs(np.linalg.eigvals(M))) for M in (
+            decentralised_loop_matrix(n, sigma=20.0, L_f=L, step=0.01, delay_steps=d),
+            agent_loop_matrix(n, double, sigma=20.0, L_f=L, step=0.01, delay_steps=d))]
+        assert rho[0] == pytest.approx(rho[1], abs=1e-12)
+    # without latency it splits into modes: the base station's agent-model loop
+    horizontal = quadcopter_agent().horizontal
+    eigs = np.linalg.eigvals(L.toarray())
+    assert decentralised_spectral_radius(n, sigma=20.0, L_f=L, step=0.01, delay_steps=0, agent=horizontal) == \
+        pytest.approx(delayed_spectral_radius(n, sigma=20.0, eigenvalues=eigs, step=0.01, delay_steps=0,
+                                              agent=horizontal), abs=1e-12)
+
+
+@pytest.mark.parametrize("latency, stable", [(7, True), (8, False)])
+def test_decentralised_link_latency_one_verdict(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                                latency: int, stable: bool) -> None:
+    # docs/realism.md: the co-simulated quadcopter swarm settles up to 7 steps of link latency
+    text = (ROOT / "scenarios/exp1_decentralised.toml").read_text()
+    path = _write(tmp_path, text.replace("latency_steps = 1 ", f"latency_steps = {latency} "))
+    problems = validate_file(path)
+    assert (not problems) is stable and _check_ok(path, capsys) is stable
+    if not stable:
+        assert [p.path for p in problems] == ["communication.link.latency_steps"]
+        assert problems[0].kind.value == "unstable" and problems[0].line is not None

@@ -54,7 +54,17 @@ from ._format import (
                       Wind,
 )
 from ._graph import ordered_agents, scenario_controller, scenario_realisation, scenario_topology
-from ._load import LoadedScenario, load_scenario, loads_scenario, parse_scenario_text, validate_file, validate_scenario
+from ._load import (
+    Inspection,
+    LoadedScenario,
+    inspect_file,
+    load_scenario,
+    loads_scenario,
+    parse_scenario_text,
+    validate_file,
+    validate_scenario,
+)
+from ._plant_switch import switch_plants
 from ._problems import Problem, ProblemKind, ScenarioError
 from ._signals import FormationSignal, ScenarioSignals, TargetSignal, TimeSignal, formation_signal, target_signal
 
@@ -72,4 +82,5 @@ __all__ = [
     "load_scenario", "loads_scenario", "ordered_agents", "parse_scenario_text", "scenario_controller",
     "scenario_realisation", "scenario_topology", "target_signal", "validate_file", "validate_scenario",
     "Communication", "CommunicationMode", "LinkOverride", "LinkRadio",
+    "Inspection", "inspect_file", "switch_plants",
 ]

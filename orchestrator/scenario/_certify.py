@@ -64,9 +64,9 @@ def _certify(scenario: Scenario, figures: bool) -> Certificate:
                        step=scenario.simulation.communication_step,
                        agents=agent_models(scenario), delay_steps=latency_steps(scenario),
                        figures=figures)
-    notes = [*_rejected_models(scenario), *([_link_latency_note(scenario)] if figures else [])]
-    notes = [n for n in notes if n]
-    return dataclasses.replace(cert, notes=(*cert.notes, *notes)) if notes else cert
+    radius, note = _link_latency(scenario)
+    notes = [n for n in (*_rejected_models(scenario), note if figures else None) if n]
+    return dataclasses.replace(cert, notes=(*cert.notes, *notes), decentralised_spectral_radius=radius)
 
 
 def _rejected_models(scenario: Scenario) -> list[str]:
@@ -97,12 +97,13 @@ def _quadcopter_sets(scenario: Scenario) -> dict[tuple[tuple[str, float], ...], 
 _MAX_LOOP_STATES = 2000  # a dense eigenvalue problem of this size takes about a second
 
 
-def _link_latency_note(scenario: Scenario) -> str | None:
+def _link_latency(scenario: Scenario) -> tuple[float | None, str | None]:
     """Decentralised mode: the spectral radius of the sampled loop with every link's
-    latency (the agents' own positions undelayed)."""
+    latency (the agents' own positions undelayed), part of the verdict, and its note;
+    (None, None) in base-station mode, (None, note) for a loop too large to compute."""
     comm = scenario.communication
     if comm.mode is not CommunicationMode.DECENTRALISED:
-        return None
+        return None, None
     topology = scenario_topology(scenario)
     index = topology.agent_index()
     m = len(topology.agents)
@@ -111,19 +112,24 @@ def _link_latency_note(scenario: Scenario) -> str | None:
         latency[index[override.sink], index[override.source]] = comm.settings(override).latency_steps
     controller = scenario_realisation(scenario)
     d = int(latency.max(initial=0))
-    size = m * (2 + controller.A.shape[0] + d)
+    models = agent_models(scenario)
+    states = max([2, *(model.n_states for _, model in models)])
+    size = m * (states + controller.A.shape[0] + d)
     which = (f"every link {d} step(s) late" if {comm.settings(o).latency_steps for o in comm.links}
              <= {comm.link.latency_steps} else f"link latencies up to {d} step(s)")
     if size > _MAX_LOOP_STATES:
-        return (f"decentralised mode: the loop with {which} has {size} states per axis "
-                f"(> {_MAX_LOOP_STATES}); its spectral radius is not computed")
-    radius = decentralised_spectral_radius(
+        return None, (f"decentralised mode: the loop with {which} has {size} states per axis "
+                      f"(> {_MAX_LOOP_STATES}); its spectral radius is not computed")
+    loops = [("double integrator", None), *models]
+    radii = [(decentralised_spectral_radius(
         controller, sigma=scenario.controller.sigma, L_f=laplacians(topology).L_f,
-        step=scenario.simulation.communication_step, delay_steps=latency)
+        step=scenario.simulation.communication_step, delay_steps=latency, agent=agent), label)
+        for label, agent in loops]
+    radius, label = max(radii, key=lambda r: r[0])
     verdict = "stable" if radius < 1.0 else "UNSTABLE"
-    return (f"decentralised mode, {which} (own positions undelayed): spectral radius "
-            f"{radius:.6f} ({verdict}; loss and broadcast period not included)")
-
+    each = ", ".join(f"{name} {rho:.6f}" for rho, name in radii)
+    return radius, (f"decentralised mode, {which} (own positions undelayed): spectral radius "
+                    f"{radius:.6f} ({verdict}; {each}; loss and broadcast period not included)")
 
 
 _NOT_IN_LINEAR_MODEL = ("init_", "imu_")

@@ -142,6 +142,18 @@ def stability_problems(sc: Scenario, *, pinned_modes_only: bool = False) -> list
 _SEE = "(see 'niswarm check'; --allow-unstable runs it anyway)"
 
 
+def _link_latency_path(sc: Scenario) -> str:
+    """Where the decentralised loop's largest link latency is set: the override that sets
+    it, else the default link (``communication.link.latency_steps`` when given)."""
+    comm = sc.communication
+    largest = max([comm.link.latency_steps, *(comm.settings(o).latency_steps for o in comm.links)])
+    for k, override in enumerate(comm.links):
+        if "latency_steps" in override.model_fields_set and override.latency_steps == largest:
+            return f"communication.links[{k}].latency_steps"
+    given = "link" in comm.model_fields_set and "latency_steps" in comm.link.model_fields_set
+    return "communication.link.latency_steps" if given else "communication.mode"
+
+
 def _failures(sc: Scenario, pinned_only: bool) -> Iterator[tuple[str, str]]:
     """One located problem per failed loop condition (the certificate's conditions on the
     double integrator and each agent model; SNI and Assumptions 1-3 are
@@ -155,6 +167,11 @@ def _failures(sc: Scenario, pinned_only: bool) -> Iterator[tuple[str, str]]:
         if eigenvalues.size == 0:
             return
     d = latency_steps(sc)
+    rho = None if pinned_only else certify(sc, figures=False).decentralised_spectral_radius
+    if rho is not None and not rho < 1.0:
+        yield (_link_latency_path(sc),
+               f"the certificate says this run diverges: the decentralised loop with the links' "
+               f"latencies has spectral radius {rho:.6g} >= 1 {_SEE}")
     loops = [("", None), *((f"with the {label} inner-loop model ", model) for label, model in agent_models(sc))]
     for which, agent in loops:
         slowest = max(float(np.max(closed_loop_roots(n, sigma=sigma, eigenvalue=lam, agent=agent).real))
