@@ -35,6 +35,7 @@ from ._certificate import (
 )
 from ._controller import controller_model
 from ._decentral_stability import (
+    agent_loop_matrix,
     decentralised_loop_matrix,
     decentralised_spectral_radius,
     largest_stable_link_latency,
@@ -105,7 +106,7 @@ from ._version import __version__
 __all__ = [
     # theory core
     "__version__", "AgentAxes", "AgentLoopCheck", "quadcopter_agent", "Assumption",
-    "AssumptionReport", "AssumptionResult", "Certificate", "MAX_CERTIFIED_DELAY",
+    "AssumptionReport", "AssumptionResult", "Certificate", "MAX_CERTIFIED_DELAY", "agent_loop_matrix",
     "CertificateError", "DirectedEdge", "FormationCheck", "GroupStability", "LTIError",
     "Laplacians", "ModeStability", "NICheckMethod", "NICondition", "NIFailure", "NIReport", "Pin",
     "ReferenceInputError", "ReferenceSolution", "SampledDataCheck", "SigmaSweep",

@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ._agent_loop import agent_mode_matrix, agent_state_space
 from ._assumptions import AssumptionReport, check_assumptions
 from ._formation import FormationCheck, SingularLaplacianError, check_formation_weights
 from ._graph import Topology, diagonal_blocks, laplacians
@@ -337,14 +338,17 @@ def _agent_check(label: str, agent: TransferFunction | StateSpace, ss: StateSpac
                  sigma: float, step: float, eig_sets: list[tuple[str, NDArray[Any]]],
                  all_eigs: NDArray[Any], delay: int, figures: bool = True) -> AgentLoopCheck:
     groups = []
+    plant = agent_state_space(agent)
+    zoh, controller_zoh = discretise_zoh(plant, step), discretise_zoh(ss, step)  # once for every mode
     for name, eigs in eig_sets:
         modes = []
         for lam in eigs:
             value = complex(lam) if np.imag(lam) != 0 else float(np.real(lam))
             roots = closed_loop_roots(ss, sigma=sigma, eigenvalue=value, agent=agent)
             slowest = _slowest(roots)
-            rho = delayed_spectral_radius(ss, sigma=sigma, eigenvalues=[value], step=step,
-                                          delay_steps=0, agent=agent)
+            rho = float(np.max(np.abs(np.linalg.eigvals(agent_mode_matrix(
+                plant, ss, sigma=sigma, eigenvalue=value, step=step, agent_zoh=zoh,
+                controller_zoh=controller_zoh)))))
             modes.append(ModeStability(value, tuple(complex(r) for r in sorted(roots, key=_root_key)),
                                        slowest, bool(slowest.real < 0), rho))
         groups.append(GroupStability(name, tuple(modes)))

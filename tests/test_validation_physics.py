@@ -392,8 +392,14 @@ def test_base_station_settings_in_decentralised_mode_are_refused(tmp_path: Path,
 # --- 1 (decentralised mode): the links' latency is in the verdict, with the agent models ----
 
 def test_decentralised_agent_loop_matches_the_double_integrator_and_base_station_loops() -> None:
-    from niswarm.models import TransferFunction, decentralised_spectral_radius, delayed_spectral_radius, quadcopter_agent
-    from niswarm.models._decentral_stability import agent_loop_matrix, decentralised_loop_matrix
+    from niswarm.models import (
+        TransferFunction,
+        agent_loop_matrix,
+        decentralised_loop_matrix,
+        decentralised_spectral_radius,
+        delayed_spectral_radius,
+        quadcopter_agent,
+    )
     from niswarm.orchestrator.scenario import scenario_realisation
 
     sc = load_scenario(ROOT / "scenarios/exp1.toml").scenario
