@@ -38,13 +38,14 @@ def _decentral(link: dict | None = None, links: list | None = None, name: str = 
 
 
 def _run(data: dict, plant: PlantKind | None = DI, **kw):  # noqa: ANN003, ANN202
-    result = run_scenario(loads_scenario(data), plant=plant, **kw)
+    # the run certifies the plant it flies (run_scenario checks the switched scenario)
+    result = run_scenario(loads_scenario(data, allow_unstable=plant is not None), plant=plant, **kw)
     assert result.completed, result.status
     return result
 
 
 def _laplacians(data: dict) -> tuple[np.ndarray, np.ndarray]:
-    lap = laplacians(scenario_topology(loads_scenario(data).scenario))
+    lap = laplacians(scenario_topology(loads_scenario(data, allow_unstable=True).scenario))
     return lap.L_f.toarray(), lap.L_tau.toarray()
 
 
@@ -317,12 +318,13 @@ def test_an_override_inherits_the_default_link_unless_it_sets_the_loss_model() -
 
 
 def test_the_certificate_notes_the_uniform_link_latency_radius() -> None:
-    notes = certify(loads_scenario(_decentral({"latency_steps": 20})).scenario).notes
+    # exp1's quadcopters: unstable beyond 7 steps of link latency (the certificate's verdict)
+    notes = certify(loads_scenario(_decentral({"latency_steps": 20}), allow_unstable=True).scenario).notes
     sc = loads_scenario(_decentral()).scenario
     rho = decentralised_spectral_radius(scenario_realisation(sc), sigma=sc.controller.sigma,
                                         L_f=_laplacians(_decentral())[0], step=0.01, delay_steps=20)
-    assert any(f"every link 20 step(s) late (own positions undelayed): spectral radius {rho:.6f} "
-               "(stable" in n for n in notes), notes
+    assert any("every link 20 step(s) late (own positions undelayed): spectral radius" in n
+               and "(UNSTABLE; " in n and f"double integrator {rho:.6f}" in n for n in notes), notes
     mixed = _decentral({"latency_steps": 2}, [{"source": "cf1", "sink": "cf2", "latency_steps": 3}])
     assert any("link latencies up to 3 step(s) (own positions undelayed): spectral radius" in n
                for n in certify(loads_scenario(mixed).scenario).notes)
@@ -384,7 +386,7 @@ def test_the_co_simulation_is_the_certificates_linear_loop_with_per_link_latenci
     data["simulation"]["duration"] = 10.0
     data["communication"]["links"] = [{"source": "cf2", "sink": "cf1", "latency_steps": 60},
                                       {"source": "cf4", "sink": "cf3", "latency_steps": 35}]
-    sc = loads_scenario(data).scenario
+    sc = loads_scenario(data, allow_unstable=True).scenario  # quadcopters: unstable; the run flies DI
     rec = _run(data).recording
     idx = {name: i for i, name in enumerate(rec.agents)}
     latency = np.full((4, 4), 20)

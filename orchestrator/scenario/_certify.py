@@ -108,8 +108,9 @@ def _link_latency(scenario: Scenario) -> tuple[float | None, str | None]:
     index = topology.agent_index()
     m = len(topology.agents)
     latency = np.full((m, m), comm.link.latency_steps, dtype=int)
-    for override in comm.links:
-        latency[index[override.sink], index[override.source]] = comm.settings(override).latency_steps
+    for override in comm.links:  # an override naming an unknown agent is a validation problem
+        if override.sink in index and override.source in index:
+            latency[index[override.sink], index[override.source]] = comm.settings(override).latency_steps
     controller = scenario_realisation(scenario)
     d = int(latency.max(initial=0))
     models = agent_models(scenario)

@@ -124,15 +124,16 @@ def stability_problems(sc: Scenario, *, pinned_modes_only: bool = False) -> list
     """
     h = sc.simulation.communication_step
     try:
-        if not pinned_modes_only and certify(sc, figures=False).ok:
+        cert = None if pinned_modes_only else certify(sc, figures=False)
+        if cert is not None and cert.ok:
             return []
+        rho = None if cert is None else cert.decentralised_spectral_radius
         first: dict[str, str] = {}  # one problem per field: the first loop that fails there
-        for path, message in _failures(sc, pinned_modes_only):
+        for path, message in _failures(sc, pinned_modes_only, rho):
             first.setdefault(path, message)
-        if not first and not pinned_modes_only:  # the certificate's own words
-            problems = certify(sc, figures=False).problems()
+        if not first and cert is not None:  # the certificate's own words
             first["simulation.communication_step"] = (
-                f"the certificate says this run diverges: {'; '.join(problems)} {_SEE}")
+                f"the certificate says this run diverges: {'; '.join(cert.problems())} {_SEE}")
         return list(first.items())
     except (CertifyError, *_NUMERIC) as exc:
         return [("simulation.communication_step",
@@ -154,10 +155,11 @@ def _link_latency_path(sc: Scenario) -> str:
     return "communication.link.latency_steps" if given else "communication.mode"
 
 
-def _failures(sc: Scenario, pinned_only: bool) -> Iterator[tuple[str, str]]:
+def _failures(sc: Scenario, pinned_only: bool, rho: float | None) -> Iterator[tuple[str, str]]:
     """One located problem per failed loop condition (the certificate's conditions on the
     double integrator and each agent model; SNI and Assumptions 1-3 are
-    :func:`theory_problems`'), with the largest stable step or latency."""
+    :func:`theory_problems`'), with the largest stable step or latency; ``rho``: the
+    decentralised loop's spectral radius (None: base-station mode or not computed)."""
     h, sigma = sc.simulation.communication_step, sc.controller.sigma
     n = scenario_controller(sc)
     eigenvalues = np.linalg.eigvals(laplacians(scenario_topology(sc)).L_f.toarray())
@@ -167,7 +169,6 @@ def _failures(sc: Scenario, pinned_only: bool) -> Iterator[tuple[str, str]]:
         if eigenvalues.size == 0:
             return
     d = latency_steps(sc)
-    rho = None if pinned_only else certify(sc, figures=False).decentralised_spectral_radius
     if rho is not None and not rho < 1.0:
         yield (_link_latency_path(sc),
                f"the certificate says this run diverges: the decentralised loop with the links' "
