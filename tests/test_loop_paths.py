@@ -116,9 +116,12 @@ def test_jacobi_c_path_is_bit_identical(tmp_path: Path) -> None:
 def test_noise_and_delay_run_in_c_bit_identical(plant: PlantKind, measurement: dict) -> None:
     loaded = _loaded("exp1.toml", duration=5.0, **measurement)
     probes = [_Measured() for _ in range(3)]
-    ref = run_scenario(loaded, plant=plant, loop=LoopPath.PYTHON, observers=[probes[0]])
-    block = run_scenario(loaded, plant=plant, observers=[probes[1]])
-    point = run_scenario(loaded, plant=plant, observers=[_EveryPoint(), probes[2]])
+    # 3 steps of latency is beyond the quadcopter's 2 (the certificate refuses it): the paths
+    # must agree bit for bit all the same, on the slowly growing 5 s run
+    unstable = {"allow_unstable": True}
+    ref = run_scenario(loaded, plant=plant, loop=LoopPath.PYTHON, observers=[probes[0]], **unstable)
+    block = run_scenario(loaded, plant=plant, observers=[probes[1]], **unstable)
+    point = run_scenario(loaded, plant=plant, observers=[_EveryPoint(), probes[2]], **unstable)
     assert (ref.run_info["loop_path"], block.run_info["loop_path"], point.run_info["loop_path"]) \
         == ("python", "c-block", "c-per-point")
     _same(ref, block)
