@@ -57,3 +57,12 @@ def continuous(loaded: LoadedScenario, times: np.ndarray) -> ReferenceSolution:
     """Continuous-time reference sampled at ``times``."""
     kw, sig = reference_inputs(loaded)
     return continuous_reference(**kw, times=times, breakpoints=sig.breakpoints)
+
+
+def unvalidated_plant(loaded, **parameters: float):  # noqa: ANN001, ANN201
+    """``loaded`` with its scenario-wide plant's ``parameters`` replaced after validation:
+    for tests that fly a plant the scenario format refuses (e.g. ``mass = 1e-300``, which
+    cannot hover: overflow and NaN handling of the master)."""
+    sc = loaded.scenario
+    plant = sc.plant.model_copy(update={"parameters": {**sc.plant.parameters, **parameters}})
+    return type(loaded)(sc.model_copy(update={"plant": plant}), loaded.source, loaded.text)

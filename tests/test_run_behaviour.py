@@ -220,9 +220,9 @@ def test_link_delay_feeds_positions_from_d_steps_ago(tmp_path: Path) -> None:
 
     d = 5
     path = variant(tmp_path, "exp1", replace={"seed = 0": f"seed = 0\n\n[measurement]\ndelay_steps = {d}"})
-    run_scenario(load_scenario(path), out_dir=tmp_path / "delay", plant=DI, progress=False)
+    run_scenario(load_scenario(path, plant=DI), out_dir=tmp_path / "delay", plant=DI, progress=False)
     a = dict(np.load(tmp_path / "delay" / "results.npz"))
-    lap = laplacians(scenario_topology(load_scenario(path).scenario))
+    lap = laplacians(scenario_topology(load_scenario(path, plant=DI).scenario))
     L_f, L_tau = lap.L_f.toarray(), lap.L_tau.toarray()
     k = np.arange(a["t"].size)
     y_seen = a["y"][np.maximum(k - d, 0)]  # the initial measurement is held for k < d

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from run_helpers import sampled, variant
+from run_helpers import sampled, unvalidated_plant, variant
 
 from niswarm.orchestrator import PlantKind, Results, RunStatus, StartEvent, StepEvent, load_scenario, run_scenario
 from niswarm.orchestrator.results import RunFolderError, write_json
@@ -72,10 +72,10 @@ def test_json_writer_turns_non_finite_values_into_null_with_a_reason(tmp_path: P
 def test_overflowing_figures_keep_metrics_and_status(tmp_path: Path) -> None:
     # the case: mass = 1e-300 sends positions to ~1e298 (finite) and every error
     # norm overflows; with the bound raised out of the way the run completes
-    path = _short(tmp_path, **{'model = "quadcopter"': 'model = "quadcopter"\nparameters = { mass = 1e-300 }',
-                               "integration_step = 0.001": "integration_step = 0.001\nposition_bound = 1e308"})
+    # (validation refuses that mass, which cannot hover: set after it)
+    path = _short(tmp_path, **{"integration_step = 0.001": "integration_step = 0.001\nposition_bound = 1e308"})
     with np.errstate(over="ignore"):
-        result = run_scenario(load_scenario(path), out_dir=tmp_path / "o")
+        result = run_scenario(unvalidated_plant(load_scenario(path), mass=1e-300), out_dir=tmp_path / "o")
     y = result.recording.y
     assert np.isfinite(y).all() and np.abs(y).max() > 1e290
     run = _strict_json(tmp_path / "o" / "run.json")

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from run_helpers import variant
+from run_helpers import unvalidated_plant, variant
 
 from niswarm.orchestrator import LoopPath, PlantKind, Results, load_scenario, run_scenario
 from niswarm.orchestrator.master import BlockEvent, RunStatus, StartEvent, StepEvent
@@ -86,7 +86,8 @@ def test_a_diverged_run_saves_the_points_before_it(tmp_path: Path, loop: LoopPat
 @pytest.mark.parametrize("loop", [LoopPath.PYTHON, None])
 def test_a_nan_plant_saves_the_points_before_it(tmp_path: Path, loop: LoopPath | None) -> None:
     # a mass of 1e-320 (denormal) makes the double integrator's acceleration overflow to inf
-    path = _short(tmp_path, **{'model = "quadcopter"': 'model = "quadcopter"\nparameters = { mass = 1e-300 }'})
-    result = run_scenario(load_scenario(path), out_dir=tmp_path / "o", loop=loop)
+    # (validation refuses that mass, which cannot hover: set after it)
+    result = run_scenario(unvalidated_plant(load_scenario(_short(tmp_path)), mass=1e-300),
+                          out_dir=tmp_path / "o", loop=loop)
     assert str(result.status).startswith("failed: ")
     _check(result, tmp_path / "o")

@@ -13,7 +13,7 @@ import pytest
 from scipy.linalg import expm
 
 from niswarm.models import laplacians
-from niswarm.orchestrator import ScenarioError, load_scenario, run_scenario, validate_file
+from niswarm.orchestrator import ScenarioError, load_scenario, run_scenario, validate_file, validate_scenario
 from niswarm.orchestrator.cli import main
 from niswarm.orchestrator.scenario import latency_steps, scenario_topology
 
@@ -304,7 +304,7 @@ def test_run_with_a_plant_switch_refuses_what_the_switched_plant_cannot_fly(tmp_
     ("[communication]\nlink = {}", "communication.link"),
     ("[communication]\nlink = { latency_steps = 0 }", "communication.link"),
     ("[communication.link]", "communication.link"),
-    ('[communication]\nmode = "base-station"\nlinks = []', "communication.links"),
+    ("[communication]\nlinks = [{ source = \"cf2\", sink = \"cf1\" }]", "communication.links"),
 ])
 def test_decentralised_link_settings_in_base_station_mode_are_refused(tmp_path: Path, section: str,
                                                                       path: str) -> None:
@@ -316,6 +316,10 @@ def test_decentralised_link_settings_in_base_station_mode_are_refused(tmp_path: 
 
 def test_base_station_mode_alone_is_accepted(tmp_path: Path) -> None:
     assert validate_file(_write(tmp_path, EXP1 + '\n[communication]\nmode = "base-station"\n')) == []
+    # the scenario as a run records it (run.json: every field written out) reads back
+    for name in ("exp1", "exp1_decentralised", "exp2_failure"):
+        recorded = load_scenario(ROOT / f"scenarios/{name}.toml").scenario.model_dump(mode="json")
+        assert validate_scenario(json.loads(json.dumps(recorded))) == [], name
 
 
 # --- 7. every problem has a line ------------------------------------------------------

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from pydantic import BaseModel
 
 from niswarm.models import PlantKind, plant_parameter_problems, plant_spec
 
@@ -478,26 +479,35 @@ def _communication_mode(sc: Scenario) -> Found:
     used in decentralised mode, the per-link settings only there."""
     comm = sc.communication
     if comm.mode is CommunicationMode.BASE_STATION:
-        given = comm.model_fields_set  # a table given at all, even {} or the defaults
-        if "link" in given or comm.link != LinkRadio():
+        if _set_by_hand(comm, "link", LinkRadio()):
             yield "communication.link", ("is used only by mode = 'decentralised' "
                                          "(got mode = 'base-station')")
-        if "links" in given or comm.links:
+        if comm.links:
             yield "communication.links", ("are used only by mode = 'decentralised' "
                                           "(got mode = 'base-station')")
         return
-    given = sc.radio.model_fields_set  # [radio] given at all (even {} or its defaults)
+    own = sc.radio.model_fields_set - {"downlink"}
     if (sc.radio.model_copy(update={"downlink": Downlink()}) != Radio()
-            or ("radio" in sc.model_fields_set and given != {"downlink"})):
+            or (_set_by_hand(sc, "radio", Radio()) and (own or not sc.radio.model_fields_set))):
         yield "radio", ("is the link to the base station: in mode = 'decentralised' set "
                         "communication.link (and communication.links) instead")
-    if sc.radio.downlink != Downlink() or "downlink" in given:
+    if _set_by_hand(sc.radio, "downlink", Downlink()):
         yield "radio.downlink", ("is the base station's command link: in mode = 'decentralised' "
                                  "each agent computes its own command on board (no command link)")
     if sc.measurement.delay_steps:
         yield "measurement.delay_steps", (
             "is the base station's latency: in mode = 'decentralised' set "
             f"communication.link.latency_steps instead (got {sc.measurement.delay_steps})")
+
+
+def _set_by_hand(record: BaseModel, field: str, default: BaseModel) -> bool:
+    """Whether ``record.field`` was given with another value than ``default``, or given at
+    all but not written out in full (``link = {}``, ``[radio]``): a table with every field
+    at its default is how a run's record writes the scenario (run.json), and reads back."""
+    value = getattr(record, field)
+    if value != default:
+        return True
+    return field in record.model_fields_set and value.model_fields_set != set(type(value).model_fields)
 
 
 def _link_fields(sc: Scenario) -> Found:
