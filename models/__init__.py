@@ -24,7 +24,15 @@ from ._base_station import (
     TargetWaypoints,
     base_station_model,
 )
-from ._certificate import AgentLoopCheck, Certificate, GroupStability, ModeStability, SampledDataCheck, certificate
+from ._certificate import (
+    MAX_CERTIFIED_DELAY,
+    AgentLoopCheck,
+    Certificate,
+    GroupStability,
+    ModeStability,
+    SampledDataCheck,
+    certificate,
+)
 from ._cf_agent import (
     CrazyflieAgentAxes,
     DiscreteAgent,
@@ -60,6 +68,7 @@ from ._crazyflie import (
 )
 from ._crazyflie import TICK as CRAZYFLIE_TICK
 from ._decentral_stability import (
+    agent_loop_matrix,
     decentralised_loop_matrix,
     decentralised_spectral_radius,
     largest_stable_link_latency,
@@ -99,6 +108,7 @@ from ._plants import (
     WIND_INPUTS,
     PlantKind,
     PlantSpec,
+    plant_parameter_problems,
     plant_spec,
 )
 from ._quad_params import ATTITUDE_POLE, YAW_POLE, QuadcopterParams, QuadcopterParamsError
@@ -130,7 +140,7 @@ from ._version import __version__
 __all__ = [
     # theory core
     "__version__", "AgentAxes", "AgentLoopCheck", "quadcopter_agent", "Assumption",
-    "AssumptionReport", "AssumptionResult", "Certificate",
+    "AssumptionReport", "AssumptionResult", "Certificate", "MAX_CERTIFIED_DELAY", "agent_loop_matrix",
     "CertificateError", "DirectedEdge", "FormationCheck", "GroupStability", "LTIError",
     "Laplacians", "ModeStability", "NICheckMethod", "NICondition", "NIFailure", "NIReport", "Pin",
     "ReferenceInputError", "ReferenceSolution", "SampledDataCheck", "SigmaSweep",
@@ -163,7 +173,7 @@ __all__ = [
     "IMU_KALMAN_OUTPUTS",
     # plant catalogue
     "ATTITUDE_OUTPUTS", "COMMAND_INPUTS", "MOTOR_INPUT", "POSITION_OUTPUTS", "PlantKind", "PlantSpec",
-    "THRUST_OUTPUTS", "VELOCITY_OUTPUTS", "WIND_INPUTS", "plant_spec",
+    "THRUST_OUTPUTS", "VELOCITY_OUTPUTS", "WIND_INPUTS", "plant_parameter_problems", "plant_spec",
     # base station
     "BASE_STATION_NAME", "FormationCircle", "FormationConstant", "FormationPath",
     "FormationPiecewise", "StaticModel", "TargetCircle", "TargetLissajous", "TargetPath",

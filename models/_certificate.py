@@ -11,11 +11,14 @@ The sampled-data check models a co-simulation master with communication step ``h
 (see :mod:`._stability`).  ``agents`` adds the same checks with other agent models in
 place of the double integrator, e.g. the quadcopter's closed inner loop per axis
 (:func:`quadcopter_agent`): :class:`AgentLoopCheck`, including the latency
-``delay_steps`` of the link.
+``delay_steps`` of the link.  The latency enters the double integrator's own loop too
+(``Certificate.delayed_spectral_radius``): every loop of the certificate must be stable
+with the scenario's latency for ``ok``.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -23,7 +26,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ._agent_loop import agent_mode_matrix
+from ._agent_loop import agent_mode_matrix, agent_state_space
 from ._assumptions import AssumptionReport, check_assumptions
 from ._cf_agent import DiscreteAgent, discrete_agent_spectral_radius
 from ._formation import FormationCheck, SingularLaplacianError, check_formation_weights
@@ -41,11 +44,15 @@ from ._stability import (
 )
 from ._tf import StateSpace, TransferFunction, discretise_zoh
 
-__all__ = ["AgentLoopCheck", "Certificate", "GroupStability", "ModeStability",
+__all__ = ["AgentLoopCheck", "Certificate", "GroupStability", "MAX_CERTIFIED_DELAY", "ModeStability",
            "SampledDataCheck", "certificate"]
 
 FloatArray = NDArray[np.float64]
 NETWORK = "<network>"
+MAX_CERTIFIED_DELAY = 1000
+"""Largest latency [communication steps] the certificate evaluates: the delayed loop has
+a state per step of latency (a 1000-step latency: about a second per mode); beyond it the
+loop is reported as not certified (``delayed_spectral_radius`` = inf)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -126,7 +133,9 @@ class AgentLoopCheck:
             out.append(f"{self.label}: sampled-data loop unstable at step "
                        f"{self.sampled.step:g} s (spectral radius "
                        f"{self.sampled.spectral_radius:.6g})")
-        if self.delayed_spectral_radius >= 1.0 and self.delay_steps:
+        if self.delay_steps > MAX_CERTIFIED_DELAY:
+            out.append(_uncertified(self.delay_steps, self.label))
+        elif self.delayed_spectral_radius >= 1.0 and self.delay_steps:
             out.append(f"{self.label}: unstable with a latency of {self.delay_steps} steps "
                        f"(spectral radius {self.delayed_spectral_radius:.6g}; largest stable "
                        f"latency {self.max_stable_delay} steps)")
@@ -162,6 +171,23 @@ class Certificate:
     sampled: SampledDataCheck
     notes: tuple[str, ...]
     agents: tuple[AgentLoopCheck, ...] = ()
+    delay_steps: int = 0
+    delayed_spectral_radius: float = 0.0
+    max_stable_delay: int | None = None
+    """The double integrator's loop with ``delay_steps`` of latency: its spectral radius at
+    ``sampled.step`` and the largest stable latency [steps] (None: stable up to 100 steps,
+    or not computed: ``certificate(figures=False)``)."""
+
+    decentralised_spectral_radius: float | None = None
+    """Decentralised mode: the sampled loop with every link's own latency (the agents' own
+    positions undelayed); None: not computed (base-station mode, or too large a loop)."""
+
+    @property
+    def latency_stable(self) -> bool:
+        """The double integrator's sampled loop is stable with ``delay_steps`` of latency
+        (and, in decentralised mode, with the links' latencies)."""
+        return self.delayed_spectral_radius < 1.0 and (
+            self.decentralised_spectral_radius is None or self.decentralised_spectral_radius < 1.0)
 
     @property
     def dc_gain(self) -> float | None:
@@ -181,7 +207,8 @@ class Certificate:
     @property
     def ok(self) -> bool:
         return (self.ni.ok and self.assumptions.ok and self.continuous_stable
-                and self.sampled.stable and all(a.stable for a in self.agents))
+                and self.sampled.stable and self.latency_stable
+                and all(a.stable for a in self.agents))
 
     def problems(self) -> tuple[str, ...]:
         """One human message per failed condition (empty when ``ok``)."""
@@ -193,6 +220,16 @@ class Certificate:
         if not self.sampled.stable:
             out.append(f"sampled-data loop unstable at step {self.sampled.step:g} s "
                        f"(spectral radius {self.sampled.spectral_radius:.6g})")
+        rho = self.decentralised_spectral_radius
+        if rho is not None and not rho < 1.0:
+            out.append(f"decentralised mode: the sampled loop with the links' latencies is unstable "
+                       f"(spectral radius {rho:.6g})")
+        if self.delay_steps > MAX_CERTIFIED_DELAY:
+            out.append(_uncertified(self.delay_steps))
+        elif not self.delayed_spectral_radius < 1.0 and self.delay_steps:
+            out.append(f"sampled-data loop unstable with a latency of {self.delay_steps} steps "
+                       f"(spectral radius {self.delayed_spectral_radius:.6g}; largest stable "
+                       f"latency {self.max_stable_delay} steps)")
         out += [msg for a in self.agents for msg in a.problems()]
         return tuple(out)
 
@@ -234,6 +271,10 @@ class Certificate:
                         "spectral_radius": self.sampled.spectral_radius,
                         "stable": self.sampled.stable,
                         "max_stable_step": self.sampled.max_stable_step},
+            "delay_steps": self.delay_steps,
+            "delayed_spectral_radius": self.delayed_spectral_radius,
+            "max_stable_delay": self.max_stable_delay,
+            "decentralised_spectral_radius": self.decentralised_spectral_radius,
             "agents": [a.to_dict() for a in self.agents],
             "notes": list(self.notes),
             "problems": list(self.problems()),
@@ -243,7 +284,7 @@ class Certificate:
 def certificate(*, controller: TransferFunction | StateSpace, sigma: float,
                 topology: Topology, step: float,
                 agents: Sequence[tuple[str, TransferFunction | StateSpace | DiscreteAgent]] = (),
-                delay_steps: int = 0) -> Certificate:
+                delay_steps: int = 0, figures: bool = True) -> Certificate:
     """Check Theorem 2's conditions and compute the closed-loop figures.
 
     ``sigma`` > 0 is the control gain, ``step`` [s] the communication step.  ``agents``:
@@ -255,6 +296,11 @@ def certificate(*, controller: TransferFunction | StateSpace, sigma: float,
     the groups form a cycle (Assumption 2 fails) the eigenvalues of the whole ``L_f``
     are used instead (group ``"<network>"``).  The largest stable step comes from
     :func:`largest_stable_step` (scan, then bisection on the first crossing).
+    ``delay_steps`` [communication steps] is the loop's latency (a position seen, or a
+    command applied, that many steps late): the double integrator's loop and every agent
+    model's must be stable with it.  ``figures=False``: the verdict only (``ok`` and every
+    spectral radius), without the scans for the largest stable step and latency (those
+    fields are then None); what a validator needs, ~100x faster.
     """
     positive("sigma", sigma)
     positive("step", step)
@@ -274,17 +320,23 @@ def certificate(*, controller: TransferFunction | StateSpace, sigma: float,
         for name, eigs in eig_sets)
     all_eigs = np.concatenate([e for _, e in eig_sets])
     radius = max(g.spectral_radius for g in groups)
-    max_step = largest_stable_step(ss, sigma=sigma, eigenvalues=all_eigs)
+    max_step = largest_stable_step(ss, sigma=sigma, eigenvalues=all_eigs) if figures else None
     label = (str(controller) if isinstance(controller, TransferFunction)
              else f"state space ({ss.n_states} states)")
     if delay_steps < 0:
         raise CertificateError(f"'delay_steps' must be >= 0 (got {delay_steps})")
-    checks = tuple(_agent_check(name, agent, ss, sigma, step, eig_sets, all_eigs, delay_steps)
-                   for name, agent in agents)
+    delayed = (radius if delay_steps == 0 else math.inf if delay_steps > MAX_CERTIFIED_DELAY else
+               delayed_spectral_radius(ss, sigma=sigma, eigenvalues=all_eigs, step=step,
+                                       delay_steps=delay_steps))
+    max_delay = (largest_stable_delay(ss, sigma=sigma, eigenvalues=all_eigs, step=step,
+                                      max_delay=100) if figures else None)
+    checks = tuple(_agent_check(name, agent, ss, sigma, step, eig_sets, all_eigs, delay_steps,
+                                figures) for name, agent in agents)
     return Certificate(controller=label, sigma=float(sigma), ni=check_sni(controller),
                        assumptions=assumptions, formation=formation, groups=groups,
                        sampled=SampledDataCheck(float(step), radius, max_step),
-                       notes=tuple(notes), agents=checks)
+                       notes=tuple(notes), agents=checks, delay_steps=int(delay_steps),
+                       delayed_spectral_radius=delayed, max_stable_delay=max_delay)
 
 
 def _discrete_agent_check(label: str, agent: DiscreteAgent, ss: StateSpace, sigma: float, step: float,
@@ -320,27 +372,32 @@ def _discrete_agent_check(label: str, agent: DiscreteAgent, ss: StateSpace, sigm
 
 def _agent_check(label: str, agent: TransferFunction | StateSpace | DiscreteAgent, ss: StateSpace,
                  sigma: float, step: float, eig_sets: list[tuple[str, NDArray[Any]]],
-                 all_eigs: NDArray[Any], delay: int) -> AgentLoopCheck:
+                 all_eigs: NDArray[Any], delay: int, figures: bool = True) -> AgentLoopCheck:
     if isinstance(agent, DiscreteAgent):
         return _discrete_agent_check(label, agent, ss, sigma, step, eig_sets, all_eigs, delay)
     groups = []
+    plant = agent_state_space(agent)
+    zoh, controller_zoh = discretise_zoh(plant, step), discretise_zoh(ss, step)  # once for every mode
     for name, eigs in eig_sets:
         modes = []
         for lam in eigs:
             value = complex(lam) if np.imag(lam) != 0 else float(np.real(lam))
             roots = closed_loop_roots(ss, sigma=sigma, eigenvalue=value, agent=agent)
             slowest = _slowest(roots)
-            rho = delayed_spectral_radius(ss, sigma=sigma, eigenvalues=[value], step=step,
-                                          delay_steps=0, agent=agent)
+            rho = float(np.max(np.abs(np.linalg.eigvals(agent_mode_matrix(
+                plant, ss, sigma=sigma, eigenvalue=value, step=step, agent_zoh=zoh,
+                controller_zoh=controller_zoh)))))
             modes.append(ModeStability(value, tuple(complex(r) for r in sorted(roots, key=_root_key)),
                                        slowest, bool(slowest.real < 0), rho))
         groups.append(GroupStability(name, tuple(modes)))
     radius = max(m.spectral_radius for g in groups for m in g.modes)
-    max_step = largest_stable_step(ss, sigma=sigma, eigenvalues=all_eigs, agent=agent)
-    delayed = delayed_spectral_radius(ss, sigma=sigma, eigenvalues=all_eigs, step=step,
-                                      delay_steps=delay, agent=agent)
-    max_delay = largest_stable_delay(ss, sigma=sigma, eigenvalues=all_eigs, step=step,
-                                     max_delay=100, agent=agent)
+    max_step = (largest_stable_step(ss, sigma=sigma, eigenvalues=all_eigs, agent=agent)
+                if figures else None)
+    delayed = (radius if delay == 0 else math.inf if delay > MAX_CERTIFIED_DELAY else
+               delayed_spectral_radius(ss, sigma=sigma, eigenvalues=all_eigs, step=step,
+                                       delay_steps=delay, agent=agent))
+    max_delay = (largest_stable_delay(ss, sigma=sigma, eigenvalues=all_eigs, step=step,
+                                      max_delay=100, agent=agent) if figures else None)
     return AgentLoopCheck(label, tuple(groups), SampledDataCheck(float(step), radius, max_step),
                           int(delay), delayed, max_delay)
 
@@ -362,6 +419,12 @@ def _mode(controller: TransferFunction | StateSpace, ss: StateSpace, sigma: floa
     rho = mode_spectral_radius(ss, sigma=sigma, eigenvalue=value, step=step, Ad=Ad, Bd=Bd)
     return ModeStability(value, tuple(complex(r) for r in sorted(roots, key=_root_key)),
                          slowest, bool(slowest.real < 0), rho)
+
+
+def _uncertified(delay: int, label: str = "") -> str:
+    where = f"{label}: " if label else ""
+    return (f"{where}a latency of {delay} steps is beyond the {MAX_CERTIFIED_DELAY} steps the "
+            "certificate evaluates (not certified)")
 
 
 def _slowest(roots: NDArray[np.complex128]) -> complex:

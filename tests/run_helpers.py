@@ -74,3 +74,10 @@ def same_run(a: object, b: object) -> None:
         if x is not None:
             assert x.shape == y.shape and np.array_equal(x, y, equal_nan=True), name  # bit for bit
     assert json.dumps(a.metrics, sort_keys=True, default=str) == json.dumps(b.metrics, sort_keys=True, default=str)
+def unvalidated_plant(loaded, **parameters: float):  # noqa: ANN001, ANN201
+    """``loaded`` with its scenario-wide plant's ``parameters`` replaced after validation:
+    for tests that fly a plant the scenario format refuses (e.g. ``mass = 1e-300``, which
+    cannot hover: overflow and NaN handling of the master)."""
+    sc = loaded.scenario
+    plant = sc.plant.model_copy(update={"parameters": {**sc.plant.parameters, **parameters}})
+    return type(loaded)(sc.model_copy(update={"plant": plant}), loaded.source, loaded.text)

@@ -4,7 +4,7 @@ Stage 1 of a run: a TOML file (or text, or a dict) becomes a frozen, validated
 :class:`Scenario`; every problem is reported with its file, field path and line.
 """
 
-from ._certify import CertifyError, certify, format_certificate
+from ._certify import CertifyError, certify, format_certificate, latency_steps
 from ._checks import whole_steps
 from ._format import (
                       Agent,
@@ -56,15 +56,18 @@ from ._format import (
 )
 from ._graph import ordered_agents, scenario_controller, scenario_realisation, scenario_topology
 from ._load import (
-                      LoadedScenario,
-                      load_scenario,
-                      loads_scenario,
-                      parse_scenario_text,
-                      schema_problems,
-                      toml_syntax_problem,
-                      validate_file,
-                      validate_scenario,
+    Inspection,
+    LoadedScenario,
+    inspect_file,
+    load_scenario,
+    loads_scenario,
+    parse_scenario_text,
+    schema_problems,
+    toml_syntax_problem,
+    validate_file,
+    validate_scenario,
 )
+from ._plant_switch import switch_plants
 from ._problems import Problem, ProblemKind, ScenarioError
 from ._remaining import certify_remaining, planned_removals
 from ._signals import FormationSignal, ScenarioSignals, TargetSignal, TimeSignal, formation_signal, target_signal
@@ -82,10 +85,11 @@ __all__ = [
     "ProblemKind", "Radio", "ReplayBackend", "Scenario", "ScenarioError", "ScenarioSignals",
     "Simulation", "StateSpaceSpec", "StaticThenVelocityTrajectory", "StaticTrajectory",
     "Target", "TargetSignal", "TimeSignal", "Trajectory", "TransferFunctionSpec", "Turbulence",
-    "Vec3", "WaypointsTrajectory", "Wind", "certify", "format_certificate", "formation_signal",
+    "Vec3", "WaypointsTrajectory", "Wind", "certify", "format_certificate", "formation_signal", "latency_steps",
     "load_scenario", "loads_scenario", "ordered_agents", "parse_scenario_text", "scenario_controller",
     "scenario_realisation", "scenario_topology", "target_signal", "validate_file", "validate_scenario",
     "Communication", "CommunicationMode", "LinkOverride", "LinkRadio",
     "TomlLineIndex", "certify_remaining", "planned_removals", "schema_problems", "stability_problems",
     "toml_syntax_problem", "whole_steps", "with_plant",
+    "Inspection", "inspect_file", "switch_plants",
 ]

@@ -26,62 +26,116 @@ from niswarm.models import (
 from ._format import CommunicationMode, Plant, Scenario
 from ._graph import ordered_agents, scenario_controller, scenario_realisation, scenario_topology
 
-__all__ = ["CertifyError", "certify", "format_certificate"]
+__all__ = ["CertifyError", "certify", "format_certificate", "latency_steps", "latency_path"]
 
 
 class CertifyError(ValueError):
     """The certificate could not be computed (e.g. N(s) too ill-conditioned)."""
 
 
-def certify(scenario: Scenario) -> Certificate:
-    """Theorem 2's conditions and closed-loop figures for a validated scenario."""
+def latency_steps(scenario: Scenario) -> int:
+    """The loop's total latency [communication steps] the certificate checks.
+
+    A delay anywhere in the base-station loop is the same loop: the position reports'
+    (``measurement.delay_steps``) plus the commands' (``radio.downlink.delay_steps``).
+    (Decentralised mode has neither; its per-link latencies are in the certificate's note.)
+    The one place this sum is made: ``check``, ``validate`` and ``run`` all ask it.
+    """
+    return scenario.measurement.delay_steps + scenario.radio.downlink.delay_steps
+
+
+def latency_path(scenario: Scenario) -> str:
+    """The field a latency problem is reported at (the first that adds to it)."""
+    if scenario.measurement.delay_steps or not scenario.radio.downlink.delay_steps:
+        return "measurement.delay_steps"
+    return "radio.downlink.delay_steps"
+
+
+def certify(scenario: Scenario, *, figures: bool = True) -> Certificate:
+    """Theorem 2's conditions and closed-loop figures for a validated scenario.
+
+    ``figures=False``: the verdict only (every condition of ``ok``), without the scans for
+    the largest stable step and latency nor the decentralised note (what validation runs).
+    """
     try:
-        return _certify(scenario)
+        return _certify(scenario, figures)
     except (np.linalg.LinAlgError, FloatingPointError, OverflowError) as exc:
         raise CertifyError(f"controller: the certificate cannot be computed for this N(s): {exc}") from exc
 
 
-def _certify(scenario: Scenario) -> Certificate:
+def _certify(scenario: Scenario, figures: bool) -> Certificate:
     cert = certificate(controller=scenario_controller(scenario), sigma=scenario.controller.sigma,
                        topology=scenario_topology(scenario),
                        step=scenario.simulation.communication_step,
-                       agents=agent_models(scenario),
-                       # a delay anywhere in the loop: the position reports' and the commands'
-                       delay_steps=scenario.measurement.delay_steps + scenario.radio.downlink.delay_steps)
-    note = _link_latency_note(scenario)
-    return dataclasses.replace(cert, notes=(*cert.notes, note)) if note else cert
+                       agents=agent_models(scenario), delay_steps=latency_steps(scenario),
+                       figures=figures)
+    radius, note = _link_latency(scenario)
+    notes = [n for n in (*_rejected_models(scenario), note if figures else None) if n]
+    return dataclasses.replace(cert, notes=(*cert.notes, *notes), decentralised_spectral_radius=radius)
+
+
+def _rejected_models(scenario: Scenario) -> list[str]:
+    """A note per quadcopter parameter set :class:`QuadcopterParams` refuses (validation
+    reports it; ``check`` of such a file certifies the other loops and says so)."""
+    out = []
+    for key, names in _quadcopter_sets(scenario).items():
+        try:
+            QuadcopterParams().with_overrides(**dict(key))
+        except QuadcopterParamsError as exc:
+            out.append(f"no quadcopter agent model for {', '.join(names)}: {exc}")
+    return out
+
+
+def _quadcopter_sets(scenario: Scenario) -> dict[tuple[tuple[str, float], ...], list[str]]:
+    """The built-in quadcopters' distinct parameter sets (initial state and IMU noise left
+    out: they do not enter the linear model about hover), with the agents flying each."""
+    groups: dict[tuple[tuple[str, float], ...], list[str]] = {}
+    for agent in ordered_agents(scenario):
+        plant: Plant = agent.plant if agent.plant is not None else scenario.plant
+        if plant.model is PlantKind.QUADCOPTER and plant.fmu is None:
+            key = tuple(sorted((k, v) for k, v in plant.parameters.items()
+                               if not k.startswith(_NOT_IN_LINEAR_MODEL)))
+            groups.setdefault(key, []).append(agent.name)
+    return groups
 
 
 _MAX_LOOP_STATES = 2000  # a dense eigenvalue problem of this size takes about a second
 
 
-def _link_latency_note(scenario: Scenario) -> str | None:
+def _link_latency(scenario: Scenario) -> tuple[float | None, str | None]:
     """Decentralised mode: the spectral radius of the sampled loop with every link's
-    latency (the agents' own positions undelayed)."""
+    latency (the agents' own positions undelayed), part of the verdict, and its note;
+    (None, None) in base-station mode, (None, note) for a loop too large to compute."""
     comm = scenario.communication
     if comm.mode is not CommunicationMode.DECENTRALISED:
-        return None
+        return None, None
     topology = scenario_topology(scenario)
     index = topology.agent_index()
     m = len(topology.agents)
     latency = np.full((m, m), comm.link.latency_steps, dtype=int)
-    for override in comm.links:
-        latency[index[override.sink], index[override.source]] = comm.settings(override).latency_steps
+    for override in comm.links:  # an override naming an unknown agent is a validation problem
+        if override.sink in index and override.source in index:
+            latency[index[override.sink], index[override.source]] = comm.settings(override).latency_steps
     controller = scenario_realisation(scenario)
     d = int(latency.max(initial=0))
-    size = m * (2 + controller.A.shape[0] + d)
+    models = agent_models(scenario)
+    states = max([2, *(model.n_states for _, model in models)])
+    size = m * (states + controller.A.shape[0] + d)
     which = (f"every link {d} step(s) late" if {comm.settings(o).latency_steps for o in comm.links}
              <= {comm.link.latency_steps} else f"link latencies up to {d} step(s)")
     if size > _MAX_LOOP_STATES:
-        return (f"decentralised mode: the loop with {which} has {size} states per axis "
-                f"(> {_MAX_LOOP_STATES}); its spectral radius is not computed")
-    radius = decentralised_spectral_radius(
+        return None, (f"decentralised mode: the loop with {which} has {size} states per axis "
+                      f"(> {_MAX_LOOP_STATES}); its spectral radius is not computed")
+    loops = [("double integrator", None), *models]
+    radii = [(decentralised_spectral_radius(
         controller, sigma=scenario.controller.sigma, L_f=laplacians(topology).L_f,
-        step=scenario.simulation.communication_step, delay_steps=latency)
+        step=scenario.simulation.communication_step, delay_steps=latency, agent=agent), label)
+        for label, agent in loops]
+    radius, label = max(radii, key=lambda r: r[0])
     verdict = "stable" if radius < 1.0 else "UNSTABLE"
-    return (f"decentralised mode, {which} (own positions undelayed): spectral radius "
-            f"{radius:.6f} ({verdict}; loss and broadcast period not included)")
-
+    each = ", ".join(f"{name} {rho:.6f}" for rho, name in radii)
+    return radius, (f"decentralised mode, {which} (own positions undelayed): spectral radius "
+                    f"{radius:.6f} ({verdict}; {each}; loss and broadcast period not included)")
 
 
 _NOT_IN_LINEAR_MODEL = ("init_", "imu_")
@@ -164,6 +218,12 @@ def format_certificate(cert: Certificate, *, title: str) -> str:
     bound = "none found up to 10 s" if s.max_stable_step is None else f"{s.max_stable_step:.6g} s"
     lines.append(f"  {_mark(s.stable)} sampled data at h = {s.step:g} s: spectral radius "
                  f"{s.spectral_radius:.6f} {'<' if s.stable else '>='} 1; largest stable h: {bound}")
+    if cert.delay_steps:
+        delay = ("none found up to 100" if cert.max_stable_delay is None
+                 else f"{cert.max_stable_delay}")
+        lines.append(f"  {_mark(cert.latency_stable)} with {cert.delay_steps} steps of latency: "
+                     f"spectral radius {cert.delayed_spectral_radius:.6f} "
+                     f"{'<' if cert.latency_stable else '>='} 1; largest stable latency {delay} steps")
     for a in cert.agents:
         sa = a.sampled
         worst = max((g.slowest for g in a.groups), key=lambda m: m.slowest.real)

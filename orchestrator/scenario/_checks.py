@@ -9,11 +9,20 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from pydantic import BaseModel
 
-from niswarm.models import CRAZYFLIE_TICK, CrazyflieParams, CrazyflieParamsError, PlantKind, plant_spec
+from niswarm.models import (
+    CRAZYFLIE_TICK,
+    CrazyflieParams,
+    CrazyflieParamsError,
+    PlantKind,
+    plant_parameter_problems,
+    plant_spec,
+)
 
 from ._failure_checks import failure_problems
 from ._format import (
@@ -28,7 +37,6 @@ from ._format import (
     LissajousTrajectory,
     LossModel,
     PiecewiseFormation,
-    Plant,
     Radio,
     Scenario,
     StaticThenVelocityTrajectory,
@@ -36,13 +44,15 @@ from ._format import (
     WaypointsTrajectory,
 )
 from ._graph import scenario_realisation
-from ._theory import theory_problems
+from ._grid import GRID_TOL, whole_steps
+from ._theory import assumption_problems, controller_problems
 from ._third_party import third_party_problems
 
-__all__ = ["semantic_problems", "whole_steps", "MAX_STEPS", "MAX_SUBSTEPS", "MAX_TIME"]
+__all__ = ["Findings", "semantic_problems", "whole_steps", "MAX_STEPS", "MAX_SUBSTEPS", "MAX_TIME",
+           "MAX_WIND_SPEED", "TURBULENCE_STEPS_MIN"]
 
 Found = Iterator[tuple[str, str]]
-_GRID_TOL = 1e-9
+_GRID_TOL = GRID_TOL
 
 MAX_STEPS = 10**9
 """Most communication steps a run may have."""
@@ -51,16 +61,6 @@ MAX_SUBSTEPS = 10**6
 MAX_TIME = 1e9
 """Largest |time| [s] of the run's grid (start_time + duration): beyond it, t0 + k h no
 longer resolves the step of any sensible run (1e9 s is about 32 years)."""
-
-
-def whole_steps(span: float, step: float) -> int | None:
-    """``span / step`` when it is a whole number (within 1e-9 relative), else None
-    (also when the ratio is not finite)."""
-    ratio = span / step
-    if not math.isfinite(ratio):
-        return None
-    count = round(ratio)
-    return count if abs(ratio - count) <= _GRID_TOL * max(1.0, abs(ratio)) else None
 
 
 def _duplicates(kind: str, section: str, names: list[str]) -> Found:
@@ -239,10 +239,14 @@ def _time_grid(sc: Scenario) -> Found:
     if any(True for _ in _time_limits(sc)):
         yield from _time_limits(sc)
         return
-    if whole_steps(sim.duration, h) is None:
+    n = whole_steps(sim.duration, h)
+    if n is None:
         yield ("simulation.duration",
                f"must be a whole number of communication steps of {h} s (got {sim.duration} s = "
                f"{sim.duration / h:.6g} steps)")
+    elif n == 0:
+        yield ("simulation.duration", f"must be at least one communication step of {h} s "
+               f"(got {sim.duration:g} s)")
     if sim.integration_step > h * (1 + _GRID_TOL):
         yield ("simulation.integration_step",
                f"must be <= communication_step {h} s (got {sim.integration_step} s)")
@@ -291,19 +295,24 @@ def _initial_state(sc: Scenario) -> Found:
 
 
 def _plant_parameters(sc: Scenario) -> Found:
-    """Overrides must name parameters of the built-in plant model they apply to."""
-    def unknown(plant: Plant) -> list[str]:
+    """Overrides must name parameters of the built-in plant model they apply to, with
+    values that plant takes (its own rules: :func:`niswarm.models.plant_parameter_problems`)."""
+    plants = [("plant", sc.plant)] + [(f"agents[{k}].plant", a.plant) for k, a in enumerate(sc.agents)
+                                      if a.plant is not None]
+    for where, plant in plants:
         if plant.fmu is not None:
-            return []
-        known = plant_spec(plant.model).parameter_names
-        return sorted(set(plant.parameters) - known)
+            continue
+        unknown = sorted(set(plant.parameters) - plant_spec(plant.model).parameter_names)
+        for name in unknown:
+            yield f"{where}.parameters", f"{plant.model.value} has no parameter {name!r}"
+        for name, message in plant_parameter_problems(plant.model, plant.parameters):
+            path = f"{where}.parameters" if name is None else f"{where}.parameters.{_key(name)}"
+            yield path, f"{plant.model.value}: {message}"
 
-    for name in unknown(sc.plant):
-        yield "plant.parameters", f"{sc.plant.model.value} has no parameter {name!r}"
-    for k, agent in enumerate(sc.agents):
-        if agent.plant is not None:
-            for name in unknown(agent.plant):
-                yield f"agents[{k}].plant.parameters", f"{agent.plant.model.value} has no parameter {name!r}"
+
+def _key(name: str) -> str:
+    """A parameter name as a path part (``init_pos.x`` is one TOML key: quoted)."""
+    return f'"{name}"' if "." in name else name
 
 
 def _crazyflie(sc: Scenario) -> Found:
@@ -369,24 +378,89 @@ def _radio(sc: Scenario) -> Found:
     yield from _loss_fields(sc.radio.downlink, "radio.downlink")
 
 
+MAX_WIND_SPEED = 150.0
+"""Largest wind speed [m/s] (|wind.mean|, and each turbulence sigma): beyond any surface wind
+ever measured (113 m/s, a gust on Barrow Island, 1996) and any drag model of a small drone."""
+TURBULENCE_STEPS_MIN = 0.01
+"""Shortest Dryden time constant L / V [communication steps]: faster gusts are white noise to
+e^-100 between samples, and their exact discretisation (Van Loan) overflows."""
+
+
 def _wind(sc: Scenario) -> Found:
     """Turbulence needs a positive sigma, positive length scales and a horizontal mean wind
-    to carry it; a wind needs a plant with drag to act on."""
+    to carry it; a wind needs a plant with drag to act on; speeds within
+    :data:`MAX_WIND_SPEED`; time constants L / V of at least
+    :data:`TURBULENCE_STEPS_MIN` communication steps and at most :data:`MAX_TIME`."""
     wind = sc.wind
     dryden = wind.turbulence is Turbulence.DRYDEN
+    speed = math.hypot(*wind.mean)
+    if not speed <= MAX_WIND_SPEED:
+        yield "wind.mean", (f"must be at most {MAX_WIND_SPEED:g} m/s in magnitude (got "
+                            f"{speed:.6g} m/s: {list(wind.mean)})")
     if not dryden and any(wind.sigma):
         yield "wind.sigma", "is used only by turbulence = 'dryden' (got turbulence = 'none')"
     if dryden:
-        if any(s < 0 for s in wind.sigma) or not any(wind.sigma):
-            yield "wind.sigma", f"must be >= 0 with at least one > 0 (got {list(wind.sigma)})"
-        if any(L <= 0 for L in wind.length_scale):
-            yield "wind.length_scale", f"must be > 0 (got {list(wind.length_scale)})"
-        if wind.mean[0] == 0 and wind.mean[1] == 0:
-            yield "wind.mean", ("needs a horizontal part: Dryden turbulence is carried past the "
-                                f"vehicle at the mean wind speed (got {list(wind.mean)})")
+        yield from _turbulence(sc)
     if (dryden or any(wind.mean)) and not _any_drag(sc):
         yield "wind", ("acts through the plants' drag, which is 0 for every agent: set "
                        "plant.parameters.drag_xy / drag_z [1/s] (docs/realism.md)")
+
+
+def _turbulence(sc: Scenario) -> Found:
+    wind, h = sc.wind, sc.simulation.communication_step
+    if any(s < 0 for s in wind.sigma) or not any(wind.sigma):
+        yield "wind.sigma", f"must be >= 0 with at least one > 0 (got {list(wind.sigma)})"
+    elif max(wind.sigma) > MAX_WIND_SPEED:
+        yield "wind.sigma", f"must be at most {MAX_WIND_SPEED:g} m/s (got {list(wind.sigma)})"
+    if any(L <= 0 for L in wind.length_scale):
+        yield "wind.length_scale", f"must be > 0 (got {list(wind.length_scale)})"
+    horizontal = math.hypot(wind.mean[0], wind.mean[1])
+    if horizontal == 0:
+        yield "wind.mean", ("needs a horizontal part: Dryden turbulence is carried past the "
+                            f"vehicle at the mean wind speed (got {list(wind.mean)})")
+    elif horizontal <= MAX_WIND_SPEED and all(L > 0 for L in wind.length_scale):
+        for j, (sigma, L) in enumerate(zip(wind.sigma, wind.length_scale)):
+            T = L / horizontal
+            if sigma > 0 and not TURBULENCE_STEPS_MIN * h <= T <= MAX_TIME:
+                yield f"wind.length_scale[{j}]", (
+                    f"gives the time constant L / V = {T:.6g} s at the mean wind speed "
+                    f"{horizontal:.6g} m/s: it must lie in [{TURBULENCE_STEPS_MIN:g} "
+                    f"communication steps = {TURBULENCE_STEPS_MIN * h:.6g} s, {MAX_TIME:.0e} s] (got {L:g} m)")
+
+
+def _rates(sc: Scenario) -> Found:
+    """A rotating formation or target turns less than half a turn per communication step
+    (|rate| h < pi): faster, the positions on the grid alias to another motion."""
+    h = sc.simulation.communication_step
+    limit = math.pi / h
+
+    def check(path: str, rate: float) -> Found:
+        if not abs(rate) < limit:
+            yield path, (f"must be below pi / communication_step = {limit:.6g} rad/s in "
+                         f"magnitude: faster, the samples at h = {h:g} s alias to another "
+                         f"motion (got {rate:g})")
+
+    for gi, group in enumerate(sc.groups):
+        if isinstance(group.formation, CircleFormation):
+            yield from check(f"groups[{gi}].formation.angular_rate", group.formation.angular_rate)
+    for k, target in enumerate(sc.targets):
+        tr = target.trajectory
+        if isinstance(tr, CircleTrajectory):
+            yield from check(f"targets[{k}].trajectory.angular_rate", tr.angular_rate)
+        elif isinstance(tr, LissajousTrajectory):
+            for j, rate in enumerate(tr.frequency):
+                yield from check(f"targets[{k}].trajectory.frequency[{j}]", rate)
+
+
+def _initial_positions(sc: Scenario) -> Found:
+    """Every agent starts inside the divergence guard ``simulation.position_bound``."""
+    bound = sc.simulation.position_bound
+    for k, agent in enumerate(sc.agents):
+        norm = math.hypot(*agent.position)
+        if not norm <= bound:
+            yield f"agents[{k}].position", (f"starts at |y| = {norm:.6g} m, beyond "
+                                            f"simulation.position_bound = {bound:g} m (the run "
+                                            "would stop at once as diverged)")
 
 
 def _estimator(sc: Scenario) -> Found:
@@ -430,7 +504,7 @@ def _delay(sc: Scenario) -> Found:
     n = whole_steps(sim.duration, sim.communication_step)
     for path, delay in (("measurement.delay_steps", sc.measurement.delay_steps),
                         ("radio.downlink.delay_steps", sc.radio.downlink.delay_steps)):
-        if delay and n is not None and delay >= n:
+        if delay and n and delay >= n:
             yield path, f"must be < the {n} communication steps of the run (got {delay})"
 
 
@@ -439,23 +513,35 @@ def _communication_mode(sc: Scenario) -> Found:
     used in decentralised mode, the per-link settings only there."""
     comm = sc.communication
     if comm.mode is CommunicationMode.BASE_STATION:
-        if comm.link != LinkRadio():
+        if _set_by_hand(comm, "link", LinkRadio()):
             yield "communication.link", ("is used only by mode = 'decentralised' "
                                          "(got mode = 'base-station')")
         if comm.links:
             yield "communication.links", ("are used only by mode = 'decentralised' "
                                           "(got mode = 'base-station')")
         return
-    if sc.radio.model_copy(update={"downlink": Downlink()}) != Radio():
+    own = sc.radio.model_fields_set - {"downlink"}
+    if (sc.radio.model_copy(update={"downlink": Downlink()}) != Radio()
+            or (_set_by_hand(sc, "radio", Radio()) and (own or not sc.radio.model_fields_set))):
         yield "radio", ("is the link to the base station: in mode = 'decentralised' set "
                         "communication.link (and communication.links) instead")
-    if sc.radio.downlink != Downlink():
+    if _set_by_hand(sc.radio, "downlink", Downlink()):
         yield "radio.downlink", ("is the base station's command link: in mode = 'decentralised' "
                                  "each agent computes its own command on board (no command link)")
     if sc.measurement.delay_steps:
         yield "measurement.delay_steps", (
             "is the base station's latency: in mode = 'decentralised' set "
             f"communication.link.latency_steps instead (got {sc.measurement.delay_steps})")
+
+
+def _set_by_hand(record: BaseModel, field: str, default: BaseModel) -> bool:
+    """Whether ``record.field`` was given with another value than ``default``, or given at
+    all but not written out in full (``link = {}``, ``[radio]``): a table with every field
+    at its default is how a run's record writes the scenario (run.json), and reads back."""
+    value = getattr(record, field)
+    if value != default:
+        return True
+    return field in record.model_fields_set and value.model_fields_set != set(type(value).model_fields)
 
 
 def _link_fields(sc: Scenario) -> Found:
@@ -500,7 +586,7 @@ def _link_latency(sc: Scenario) -> Found:
     """Every link's latency must be shorter than the run (as the base station's)."""
     sim, comm = sc.simulation, sc.communication
     n = whole_steps(sim.duration, sim.communication_step)
-    if n is None:
+    if not n:  # no grid, or no step: the duration's problem (_time_grid)
         return
     for where, settings in (("communication.link", comm.link),
                             *((f"communication.links[{k}]", comm.settings(o))
@@ -528,7 +614,9 @@ _CHECKS: tuple[tuple[Callable[[Scenario], Found], frozenset[str]], ...] = (
     (_link_fields, frozenset({"communication"})),
     (_link_names, frozenset({"communication", "graph", "agents"})),
     (_link_latency, frozenset({"communication", "simulation"})),
-    (_wind, frozenset({"wind", "plant", "agents"})),
+    (_wind, frozenset({"wind", "plant", "agents", "simulation"})),
+    (_rates, frozenset({"groups", "targets", "simulation"})),
+    (_initial_positions, frozenset({"agents", "simulation"})),
     (_estimator, frozenset({"estimator", "measurement", "plant", "agents"})),
     (_delay, frozenset({"simulation", "measurement", "radio"})),
     (_initial_state, frozenset({"controller", "agents"})),
@@ -536,19 +624,53 @@ _CHECKS: tuple[tuple[Callable[[Scenario], Found], frozenset[str]], ...] = (
 )
 
 
-def semantic_problems(sc: Scenario, *, base_dir: Path,
-                      valid: frozenset[str] | None = None) -> list[tuple[str, str]]:
-    """Every cross-field problem of ``sc`` as ``(path, message)``, in file order.
+_NAME_CHECKS = (_names, _membership, _graph_names)
+_GRAPH_SECTIONS = frozenset({"agents", "groups", "targets", "graph"})
+# what the certificate reads besides the graph and the controller
+_CERTIFICATE_SECTIONS = frozenset({"simulation", "measurement", "radio", "plant", "communication"})
 
-    ``valid``: the top-level sections that passed the schema (None: all of them); checks
-    that read another section are skipped, and the theory checks need a clean scenario.
+
+@dataclass(frozen=True, slots=True)
+class Findings:
+    """The cross-field problems of a scenario, and how far its theory could be checked.
+
+    ``problems``: ``(path, message)`` in file order.  ``certifiable``: the certificate can
+    be computed (a valid controller and a name-consistent graph, the sections it reads
+    valid).  ``controller_ok``: besides, N(s) is SNI with N(0) < 0; ``theory_ok``: and
+    Assumptions 1-3 hold, so the certificate's stability verdict is the run's (the
+    ``unstable`` stage runs; with only ``controller_ok`` on the pinned modes).
     """
+
+    problems: tuple[tuple[str, str], ...]
+    certifiable: bool
+    controller_ok: bool
+    theory_ok: bool
+
+
+def semantic_problems(sc: Scenario, *, base_dir: Path,
+                      valid: frozenset[str] | None = None) -> Findings:
+    """Every cross-field problem of ``sc`` (:class:`Findings`), every check that can run.
+
+    ``valid``: the top-level sections that passed the schema (None: all of them); a check
+    that reads another section is skipped.  The SNI check runs on a valid controller, the
+    Assumptions on a name-consistent graph, whatever else is wrong.
+    """
+    valid = frozenset(Scenario.model_fields) if valid is None else valid
     problems: list[tuple[str, str]] = []
+    names_ok = True
     for check, needs in _CHECKS:
-        if valid is None or needs <= valid:
-            problems.extend(check(sc))
-    if valid is None or {"controller", "plant", "agents"} <= valid:
+        found = list(check(sc)) if needs <= valid else None
+        problems.extend(found or ())
+        if check in _NAME_CHECKS and (found is None or found):
+            names_ok = False
+    if {"controller", "plant", "agents"} <= valid:
         problems.extend(_fmu_paths(sc, base_dir))
-    if valid is None and not problems:
-        problems.extend(theory_problems(sc))
-    return problems
+    controller_ok = "controller" in valid and not any(True for _ in _controller_form(sc))
+    graph_ok = names_ok and _GRAPH_SECTIONS <= valid
+    sni = controller_problems(sc) if controller_ok else []
+    graph = assumption_problems(sc) if graph_ok else []
+    problems += [*sni, *graph]
+    certifiable = (controller_ok and graph_ok and _CERTIFICATE_SECTIONS <= valid
+                   and not any(True for _ in _time_limits(sc)))  # a step the run can take
+    return Findings(tuple(problems), certifiable, certifiable and not sni,
+                    certifiable and not sni and not graph)

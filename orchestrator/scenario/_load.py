@@ -7,6 +7,7 @@ Bad input never produces a traceback.
 
 from __future__ import annotations
 
+import copy
 import re
 import tomllib
 from collections.abc import Mapping
@@ -17,13 +18,15 @@ from typing import Any, get_args
 from pydantic import TypeAdapter, ValidationError
 
 from ._checks import semantic_problems
-from ._format import Formation, Scenario, Trajectory
+from ._format import Formation, PlantKind, Scenario, Trajectory
 from ._nesting import data_nesting_problem, text_nesting_problem
+from ._plant_switch import switch_plants
 from ._problems import Problem, ProblemKind, ScenarioError, format_path
 from ._theory import stability_problems
 from ._toml_lines import TomlLineIndex
 
-__all__ = ["LoadedScenario", "load_scenario", "loads_scenario", "schema_problems", "toml_syntax_problem",
+__all__ = ["Inspection", "LoadedScenario", "inspect_file", "inspect_text", "load_scenario",
+           "loads_scenario", "schema_problems", "switched_plant_problems", "toml_syntax_problem",
            "validate_file", "validate_scenario", "parse_scenario_text"]
 
 _TOML_LINE = re.compile(r"\(at line (\d+), column (\d+)\)")
@@ -147,31 +150,91 @@ def schema_problems(error: ValidationError, file: str, lines: TomlLineIndex) -> 
     return problems
 
 
+@dataclass(frozen=True, slots=True)
+class Inspection:
+    """Every problem of a scenario and what can still be computed from it.
+
+    Attributes:
+        scenario: the validated record when there is no problem; else the record built
+            from the sections without schema errors (defaults elsewhere) when
+            ``certifiable``; else None.
+        problems: every problem of every stage that could run.
+        certifiable: the stability certificate can be computed from ``scenario`` (a valid
+            controller and a name-consistent graph; ``niswarm check`` prints it).
+    """
+
+    scenario: Scenario | None
+    problems: tuple[Problem, ...]
+    certifiable: bool
+
+    @property
+    def valid(self) -> bool:
+        return not self.problems
+
+
 def parse_scenario_text(text: str, *, file: str, base_dir: Path,
                         allow_unstable: bool = False) -> tuple[Scenario | None, list[Problem]]:
     """Parse TOML text into a Scenario; return it (or None) and every problem found.
 
     ``allow_unstable``: do not count an unstable certificate as a problem.
     """
+    found = inspect_text(text, file=file, base_dir=base_dir, allow_unstable=allow_unstable)
+    return (found.scenario if found.valid else None), list(found.problems)
+
+
+def inspect_text(text: str, *, file: str, base_dir: Path, allow_unstable: bool = False) -> Inspection:
+    """Every problem of TOML text (as :func:`parse_scenario_text`) and what still computes."""
     deep = text_nesting_problem(text)
     if deep is not None:
-        return None, [Problem(file, "<toml>", deep[1], deep[0])]
+        return Inspection(None, (Problem(file, "<toml>", deep[1], deep[0]),), False)
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        return None, [toml_syntax_problem(exc, file)]
+        return Inspection(None, (_syntax_problem(exc, file, text),), False)
     except RecursionError:  # the pre-scan should have caught it; never a traceback
-        return None, [Problem(file, "<toml>", "nested too deeply for the TOML parser")]
-    return _parse_data(data, file=file, base_dir=base_dir, lines=TomlLineIndex(text),
-                       allow_unstable=allow_unstable)
+        return Inspection(None, (Problem(file, "<toml>", "nested too deeply for the TOML parser"),), False)
+    return _inspect_data(data, file=file, base_dir=base_dir, lines=TomlLineIndex(text),
+                         allow_unstable=allow_unstable)
 
 
-def _parse_data(data: Any, *, file: str, base_dir: Path, lines: TomlLineIndex,
-                allow_unstable: bool = False) -> tuple[Scenario | None, list[Problem]]:
+_OPENING_SCAN = 200  # prefixes parsed at most to find where an unclosed value opened
+
+
+def _syntax_problem(exc: tomllib.TOMLDecodeError, file: str, text: str) -> Problem:
+    """The syntax error at its line; one "at end of document" (an unclosed array, table or
+    string) at the line where the unclosed value opened."""
+    match = _TOML_LINE.search(str(exc))
+    if match:
+        return Problem(file, "<toml>", f"TOML syntax error: {exc}", int(match.group(1)))
+    lines = text.splitlines()
+    opened = _opening_line(lines)
+    if opened is None:
+        return Problem(file, "<toml>", f"TOML syntax error: {exc} (the file has {len(lines)} lines)",
+                       max(len(lines), 1))
+    return Problem(file, "<toml>", f"TOML syntax error: {exc}: the value opened at line {opened} "
+                   "is never closed", opened)
+
+
+def _opening_line(lines: list[str]) -> int | None:
+    """The first line of the value left open at the end: the line after the longest
+    prefix of whole lines that parses (the value runs from there to the end)."""
+    for count in range(len(lines) - 1, max(len(lines) - 1 - _OPENING_SCAN, -1), -1):
+        try:
+            tomllib.loads("\n".join(lines[:count]))
+        except tomllib.TOMLDecodeError:
+            continue
+        except RecursionError:
+            return None
+        return count + 1
+    return None
+
+
+def _inspect_data(data: Any, *, file: str, base_dir: Path, lines: TomlLineIndex,
+                  allow_unstable: bool = False) -> Inspection:
     deep = data_nesting_problem(data)
     if deep is not None:
         path = format_path(deep[0])
-        return None, [Problem(file, path, deep[1], lines.line_of(path))]
+        return Inspection(None, (Problem(file, path, deep[1], lines.line_of(path)),), False)
     try:
         scenario = Scenario.model_validate(data)
         schema: list[Problem] = []
@@ -179,31 +242,66 @@ def _parse_data(data: Any, *, file: str, base_dir: Path, lines: TomlLineIndex,
     except ValidationError as exc:
         schema = schema_problems(exc, file, lines)
         scenario, valid = _valid_sections(data, exc)
-    problems = schema + [
-        Problem(file, path, message, lines.line_of(path))
-        for path, message in semantic_problems(scenario, base_dir=base_dir, valid=valid)
-    ]
-    if not problems and not allow_unstable:
-        problems = [Problem(file, path, message, lines.line_of(path), ProblemKind.UNSTABLE)
-                    for path, message in stability_problems(scenario)]
-    return (scenario if not problems else None), problems
+    findings = semantic_problems(scenario, base_dir=base_dir, valid=valid)
+    problems = schema + [Problem(file, path, message, lines.line_of(path))
+                         for path, message in findings.problems]
+    if findings.controller_ok and not allow_unstable:
+        problems += [Problem(file, path, message, lines.line_of(path), ProblemKind.UNSTABLE)
+                     for path, message in stability_problems(
+                         scenario, pinned_modes_only=not findings.theory_ok)]
+    keep = not problems or findings.certifiable
+    return Inspection(scenario if keep else None, tuple(problems), findings.certifiable)
+
+
+def _parse_data(data: Any, *, file: str, base_dir: Path, lines: TomlLineIndex,
+                allow_unstable: bool = False) -> tuple[Scenario | None, list[Problem]]:
+    found = _inspect_data(data, file=file, base_dir=base_dir, lines=lines, allow_unstable=allow_unstable)
+    return (found.scenario if found.valid else None), list(found.problems)
 
 
 def _valid_sections(data: Any, error: ValidationError) -> tuple[Scenario, frozenset[str]]:
     """The top-level sections without schema errors, validated on their own, so the
-    cross-field checks that need only those can still run (every problem at once)."""
-    failed = {item["loc"][0] for item in error.errors() if item["loc"]}
-    if not isinstance(data, dict) or not failed:
+    cross-field checks that need only those can still run (every problem at once).
+    An unknown key is reported and otherwise ignored: its section still counts."""
+    errors = error.errors()
+    if not isinstance(data, dict):
+        return Scenario.model_construct(), frozenset()
+    data = _without_unknown_keys(data, [tuple(e["loc"]) for e in errors if e["type"] == "extra_forbidden"])
+    failed = {item["loc"][0] for item in errors if item["loc"] and item["type"] != "extra_forbidden"}
+    if not failed and any(not e["loc"] for e in errors):
         return Scenario.model_construct(), frozenset()
     values: dict[str, Any] = {}
     for name, info in Scenario.model_fields.items():
         if name in failed:
             continue
-        if name in data:
-            values[name] = TypeAdapter(info.rebuild_annotation()).validate_python(data[name])
-        elif not info.is_required():
-            values[name] = info.get_default(call_default_factory=True)
-    return Scenario.model_construct(**values), frozenset(values)
+        try:
+            if name in data:
+                values[name] = TypeAdapter(info.rebuild_annotation()).validate_python(data[name])
+            elif not info.is_required():
+                values[name] = info.get_default(call_default_factory=True)
+        except ValidationError:  # an unknown key stripped from a union member's table
+            continue
+    given = {name for name in values if name in data}  # what the file sets, as model_validate
+    return Scenario.model_construct(given, **values), frozenset(values)
+
+
+def _without_unknown_keys(data: dict[str, Any], locs: list[tuple[Any, ...]]) -> dict[str, Any]:
+    """A copy of ``data`` without the keys at ``locs`` (pydantic's ``extra_forbidden``
+    locations; a discriminated union's tag in the location is skipped)."""
+    if not locs:
+        return data
+    out = copy.deepcopy(data)
+    for loc in locs:
+        node: Any = out
+        for part in loc[:-1]:
+            if isinstance(node, dict) and part in node:
+                node = node[part]
+            elif isinstance(node, list) and isinstance(part, int) and 0 <= part < len(node):
+                node = node[part]
+            # else: a union tag pydantic added to the location: stay on this table
+        if isinstance(node, dict):
+            node.pop(loc[-1], None)
+    return out
 
 
 MAX_SCENARIO_BYTES = 4 * 1024 * 1024
@@ -224,6 +322,16 @@ def _read(path: Path) -> tuple[str | None, list[Problem]]:
         return None, [Problem(str(path), "<file>", "no such file")]
     except (OSError, UnicodeDecodeError, ValueError) as exc:  # ValueError: NUL in the path
         return None, [Problem(str(path), "<file>", f"cannot read: {exc}")]
+
+
+def inspect_file(path: str | Path, *, allow_unstable: bool = False) -> Inspection:
+    """Every problem of the scenario file at ``path`` and what can still be computed
+    (``niswarm check`` prints the certificate of a file with problems when it can)."""
+    path = Path(path)
+    text, problems = _read(path)
+    if text is None:
+        return Inspection(None, tuple(problems), False)
+    return inspect_text(text, file=str(path), base_dir=path.parent, allow_unstable=allow_unstable)
 
 
 def validate_file(path: str | Path, *, allow_unstable: bool = False) -> list[Problem]:
@@ -292,12 +400,16 @@ def loads_scenario(source: str | Mapping[str, Any], *, base_dir: Path | None = N
                           text=source if isinstance(source, str) else "")
 
 
-def load_scenario(path: str | Path, *, allow_unstable: bool = False) -> LoadedScenario:
+def load_scenario(path: str | Path, *, allow_unstable: bool = False,
+                  plant: PlantKind | None = None) -> LoadedScenario:
     """Load and validate a scenario file.
 
     Args:
         path: a TOML scenario file (``docs/scenario.md``).
         allow_unstable: accept a scenario whose certificate says the run diverges.
+        plant: validate the scenario as it flies with every built-in plant switched to
+            this kind (``run --plant``; e.g. an IMU estimator needs quadcopters); the
+            returned record is the file's, unswitched.
 
     Raises:
         ScenarioError: listing every problem with file, field path and line (a ValueError).
@@ -306,8 +418,27 @@ def load_scenario(path: str | Path, *, allow_unstable: bool = False) -> LoadedSc
     text, problems = _read(path)
     if text is None:
         raise ScenarioError(problems)
+    # with a plant switch the certificate that counts is the switched scenario's
     scenario, problems = parse_scenario_text(text, file=str(path), base_dir=path.parent,
-                                             allow_unstable=allow_unstable)
-    if scenario is None:
+                                             allow_unstable=allow_unstable or plant is not None)
+    if scenario is not None and plant is not None:
+        problems = switched_plant_problems(scenario, plant, file=str(path), base_dir=path.parent,
+                                           lines=TomlLineIndex(text), allow_unstable=allow_unstable)
+    if scenario is None or problems:
         raise ScenarioError(problems)
     return LoadedScenario(scenario=scenario, source=path, text=text)
+
+
+def switched_plant_problems(scenario: Scenario, plant: PlantKind, *, file: str, base_dir: Path,
+                            lines: TomlLineIndex | None = None,
+                            allow_unstable: bool = False) -> list[Problem]:
+    """Every problem of a valid ``scenario`` flown with its built-in plants switched to
+    ``plant`` (:func:`switch_plants`), each message saying so."""
+    lines = lines if lines is not None else TomlLineIndex("")
+    switched = switch_plants(scenario, plant)
+    findings = semantic_problems(switched, base_dir=base_dir)
+    found = [(path, message, ProblemKind.INVALID) for path, message in findings.problems]
+    if findings.theory_ok and not allow_unstable:
+        found += [(path, message, ProblemKind.UNSTABLE) for path, message in stability_problems(switched)]
+    where = f"with every plant a {PlantKind(plant).value} (--plant): "
+    return [Problem(file, path, where + message, lines.line_of(path), kind) for path, message, kind in found]

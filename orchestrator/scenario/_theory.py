@@ -11,23 +11,27 @@ from typing import Any, TypeVar
 import numpy as np
 
 from niswarm.models import (
+    MAX_CERTIFIED_DELAY,
     Assumption,
     DiscreteAgent,
     LTIError,
     NICondition,
     check_assumptions,
     check_sni,
+    closed_loop_roots,
+    delayed_spectral_radius,
     discrete_agent_spectral_radius,
     laplacians,
+    largest_stable_delay,
     largest_stable_step,
     sampled_spectral_radius,
 )
 
-from ._certify import agent_models
+from ._certify import CertifyError, agent_models, certify, latency_path, latency_steps
 from ._format import Scenario
 from ._graph import scenario_controller, scenario_topology
 
-__all__ = ["theory_problems", "stability_problems"]
+__all__ = ["theory_problems", "controller_problems", "assumption_problems", "stability_problems"]
 
 # What the theory core raises on numbers it cannot work with (ill-conditioned N(s),
 # weights near the float limits): reported as a located problem, never a traceback.
@@ -95,58 +99,133 @@ def theory_problems(sc: Scenario) -> list[tuple[str, str]]:
 
 
 @_quiet
-def stability_problems(sc: Scenario) -> list[tuple[str, str]]:
-    """The certificate's sampled-data check of a valid scenario, as (path, message).
+def controller_problems(sc: Scenario) -> list[tuple[str, str]]:
+    """The SNI and N(0) < 0 problems of a valid ``[controller]`` (one of its two forms)."""
+    return list(_controller(sc))
 
-    The loop of every mode (eigenvalue of L_f) sampled at ``communication_step`` with a
-    zero-order hold must have spectral radius < 1 (what ``niswarm check`` prints as
-    "sampled data"); otherwise the run diverges.  For quadcopter plants the loop with each
-    axis' inner-loop model (``niswarm check``'s "agent model" lines) must be stable too;
-    the latency is not part of this check (as for the double integrator).
+
+@_quiet
+def assumption_problems(sc: Scenario) -> list[tuple[str, str]]:
+    """Assumption 1-3 problems of a name-consistent graph (agents, groups, targets, graph)."""
+    return list(_assumptions(sc))
+
+
+@_quiet
+def stability_problems(sc: Scenario, *, pinned_modes_only: bool = False) -> list[tuple[str, str]]:
+    """The certificate's verdict on a valid scenario, as (path, message): empty exactly
+    when ``niswarm check`` says "all conditions hold" (both read :func:`certify`).
+
+    Every loop of the certificate — the double integrator's, and each quadcopter axis'
+    inner-loop model — sampled at ``communication_step`` with a zero-order hold, without
+    and with the scenario's latency (:func:`latency_steps`), must have spectral radius < 1
+    (and the continuous loops must be stable); otherwise the run diverges.
+
+    ``pinned_modes_only``: leave out the zero modes of L_f (a group Assumption 1 finds
+    unpinned: that is its problem), so the sampled loop's verdict on the other modes is
+    still reported with the Assumption's problem.
     """
-    h, sigma = sc.simulation.communication_step, sc.controller.sigma
+    h = sc.simulation.communication_step
     try:
-        n = scenario_controller(sc)
-        eigenvalues = np.linalg.eigvals(laplacians(scenario_topology(sc)).L_f.toarray())
-        radius = sampled_spectral_radius(n, sigma=sigma, eigenvalues=eigenvalues, step=h)
-        if not np.isfinite(radius):
-            return [("simulation.communication_step",
-                     f"the sampled-data loop at h = {h:g} s cannot be evaluated (spectral "
-                     "radius not finite)")]
-        if radius < 1.0:
-            return _agent_problems(sc, n, eigenvalues)
-        largest = largest_stable_step(n, sigma=sigma, eigenvalues=eigenvalues)
-    except _NUMERIC as exc:
+        cert = None if pinned_modes_only else certify(sc, figures=False)
+        if cert is not None and cert.ok:
+            return []
+        rho = None if cert is None else cert.decentralised_spectral_radius
+        first: dict[str, str] = {}  # one problem per field: the first loop that fails there
+        for path, message in _failures(sc, pinned_modes_only, rho):
+            first.setdefault(path, message)
+        if not first and cert is not None:  # the certificate's own words
+            first["simulation.communication_step"] = (
+                f"the certificate says this run diverges: {'; '.join(cert.problems())} {_SEE}")
+        return list(first.items())
+    except (CertifyError, *_NUMERIC) as exc:
         return [("simulation.communication_step",
                  f"the sampled-data loop at h = {h:g} s cannot be evaluated: {exc}")]
-    bound = ("" if largest is None else
-             f"; the largest stable communication_step is {largest:.6g} s")
-    return [("simulation.communication_step",
-             f"the certificate says this run diverges: the sampled-data loop at h = {h:g} s "
-             f"has spectral radius {radius:.6g} >= 1{bound} (see 'niswarm check'; "
-             "--allow-unstable runs it anyway)")]
 
 
-def _agent_problems(sc: Scenario, n: Any, eigenvalues: np.ndarray) -> list[tuple[str, str]]:
-    """The same check with the quadcopter plants' linear agent models (per axis)."""
+_SEE = "(see 'niswarm check'; --allow-unstable runs it anyway)"
+
+
+def _discrete_failures(which: str, agent: DiscreteAgent, n: Any, sigma: float, eigenvalues: np.ndarray,
+                       h: float, d: int, latency_path: str) -> Iterator[tuple[str, str]]:
+    """The verdict with a model sampled at the communication step (the crazyflie's
+    firmware loops): its loop without and with the latency."""
+    radius = discrete_agent_spectral_radius(agent, n, sigma=sigma, eigenvalues=eigenvalues)
+    if not (np.isfinite(radius) and radius < 1.0):
+        yield ("simulation.communication_step",
+               f"the certificate says this run diverges: {which}the sampled-data loop at h = {h:g} s "
+               f"has spectral radius {radius:.6g} >= 1 {_SEE}")
+        return
+    if 0 < d <= MAX_CERTIFIED_DELAY:
+        delayed = discrete_agent_spectral_radius(agent, n, sigma=sigma, eigenvalues=eigenvalues, delay_steps=d)
+        if not delayed < 1.0:
+            yield (latency_path,
+                   f"the certificate says this run diverges: {which}the sampled-data loop at h = {h:g} s "
+                   f"with a latency of {d} steps has spectral radius {delayed:.6g} >= 1 {_SEE}")
+
+
+def _link_latency_path(sc: Scenario) -> str:
+    """Where the decentralised loop's largest link latency is set: the override that sets
+    it, else the default link (``communication.link.latency_steps`` when given)."""
+    comm = sc.communication
+    largest = max([comm.link.latency_steps, *(comm.settings(o).latency_steps for o in comm.links)])
+    for k, override in enumerate(comm.links):
+        if "latency_steps" in override.model_fields_set and override.latency_steps == largest:
+            return f"communication.links[{k}].latency_steps"
+    given = "link" in comm.model_fields_set and "latency_steps" in comm.link.model_fields_set
+    return "communication.link.latency_steps" if given else "communication.mode"
+
+
+def _failures(sc: Scenario, pinned_only: bool, rho: float | None) -> Iterator[tuple[str, str]]:
+    """One located problem per failed loop condition (the certificate's conditions on the
+    double integrator and each agent model; SNI and Assumptions 1-3 are
+    :func:`theory_problems`'), with the largest stable step or latency; ``rho``: the
+    decentralised loop's spectral radius (None: base-station mode or not computed)."""
     h, sigma = sc.simulation.communication_step, sc.controller.sigma
-    out = []
-    for label, agent in agent_models(sc):
+    n = scenario_controller(sc)
+    eigenvalues = np.linalg.eigvals(laplacians(scenario_topology(sc)).L_f.toarray())
+    if pinned_only:
+        scale = max(1.0, float(np.max(np.abs(eigenvalues), initial=0.0)))
+        eigenvalues = eigenvalues[np.abs(eigenvalues) > 1e-9 * scale]
+        if eigenvalues.size == 0:
+            return
+    d = latency_steps(sc)
+    if rho is not None and not rho < 1.0:
+        yield (_link_latency_path(sc),
+               f"the certificate says this run diverges: the decentralised loop with the links' "
+               f"latencies has spectral radius {rho:.6g} >= 1 {_SEE}")
+    loops = [("", None), *((f"with the {label} inner-loop model ", model) for label, model in agent_models(sc))]
+    for which, agent in loops:
         if isinstance(agent, DiscreteAgent):  # sampled at this step: no other step to suggest
-            radius = discrete_agent_spectral_radius(agent, n, sigma=sigma, eigenvalues=eigenvalues)
-            largest = None
-        else:
-            radius = sampled_spectral_radius(n, sigma=sigma, eigenvalues=eigenvalues, step=h,
-                                             agent=agent)
-        if np.isfinite(radius) and radius < 1.0:
+            yield from _discrete_failures(which, agent, n, sigma, eigenvalues, h, d, latency_path(sc))
             continue
-        if not isinstance(agent, DiscreteAgent):
+        slowest = max(float(np.max(closed_loop_roots(n, sigma=sigma, eigenvalue=lam, agent=agent).real))
+                      for lam in eigenvalues)
+        radius = sampled_spectral_radius(n, sigma=sigma, eigenvalues=eigenvalues, step=h, agent=agent)
+        if not slowest < 0.0:
+            yield ("controller.sigma", f"the certificate says this run diverges: {which}the "
+                   f"continuous closed loop has a pole at Re s = {slowest:.6g} >= 0 {_SEE}")
+        if not np.isfinite(radius):
+            yield ("simulation.communication_step", f"the sampled-data loop {which}at h = "
+                   f"{h:g} s cannot be evaluated (spectral radius not finite)")
+        elif radius >= 1.0:
             largest = largest_stable_step(n, sigma=sigma, eigenvalues=eigenvalues, agent=agent)
-        bound = ("" if largest is None else
-                 f"; the largest stable communication_step is {largest:.6g} s")
-        out.append(("simulation.communication_step",
-                    f"the certificate says this run diverges: with the {label} inner-loop "
-                    f"model the sampled-data loop at h = {h:g} s has spectral radius "
-                    f"{radius:.6g} >= 1{bound} (see 'niswarm check'; --allow-unstable runs "
-                    "it anyway)"))
-    return out
+            bound = ("" if largest is None else
+                     f"; the largest stable communication_step is {largest:.6g} s")
+            yield ("simulation.communication_step",
+                   f"the certificate says this run diverges: {which}the sampled-data loop at "
+                   f"h = {h:g} s has spectral radius {radius:.6g} >= 1{bound} {_SEE}")
+        elif d > MAX_CERTIFIED_DELAY:
+            yield (latency_path(sc),
+                   f"the certificate evaluates latencies up to {MAX_CERTIFIED_DELAY} steps: a latency "
+                   f"of {d} steps (measurement.delay_steps + radio.downlink.delay_steps) is not "
+                   f"certified {_SEE}")
+            return
+        elif d and (delayed := delayed_spectral_radius(n, sigma=sigma, eigenvalues=eigenvalues, step=h,
+                                                       delay_steps=d, agent=agent)) >= 1.0:
+            largest_d = largest_stable_delay(n, sigma=sigma, eigenvalues=eigenvalues, step=h,
+                                             max_delay=d, agent=agent)
+            yield (latency_path(sc),
+                   f"the certificate says this run diverges: {which}the sampled-data loop at "
+                   f"h = {h:g} s with a latency of {d} steps (measurement.delay_steps + "
+                   f"radio.downlink.delay_steps) has spectral radius {delayed:.6g} >= 1; the "
+                   f"largest stable latency is {largest_d} steps {_SEE}")
