@@ -3,6 +3,7 @@ through today's master, and the FMU build refusing another integration step."""
 
 from __future__ import annotations
 
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -10,7 +11,7 @@ import pytest
 
 from niswarm.fmus import build_fmu
 from niswarm.models import crazyflie_model
-from niswarm.orchestrator import loads_scenario, run_scenario, validate_file
+from niswarm.orchestrator import loads_scenario, run_scenario, validate_file, validate_scenario
 from niswarm.orchestrator.scenario import certify
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -66,7 +67,11 @@ def test_shipped_exp2_crazyflie_is_valid_and_its_certificate_fails_at_the_radio_
     exp2 = ROOT / "scenarios" / "exp2_crazyflie.toml"
     assert validate_file(exp2) == []
     late = exp2.read_text().replace("\ndelay_steps = 0 ", "\ndelay_steps = 1 ", 1)
-    horizontal = certify(loads_scenario(late).scenario).agents[0]
+    # one verdict in check, validate and run: validation refuses the 10 ms latency, at its field
+    problems = validate_scenario(tomllib.loads(late))
+    assert [p.path for p in problems] == ["measurement.delay_steps"]
+    assert "crazyflie horizontal" in problems[0].message and "1.00085" in problems[0].message
+    horizontal = certify(loads_scenario(late, allow_unstable=True).scenario).agents[0]
     # the stock firmware's attitude loop at sigma = 20: stable without latency, not at 10 ms
     # (benchmarks/crazyflie_certificate.py: 0.999096 / 1.000847 on exp1's graph, whose L_ii
     # share exp2's largest eigenvalue 4.5616)
