@@ -318,7 +318,8 @@ def test_worker_lost_mid_case_is_rescheduled_and_recorded(cluster, tmp_path):
 
     from distributed import Client
 
-    axes = '[[axes]]\npath = "simulation.duration"\nvalues = [400.0]\n'
+    # long enough (4000 s, ≈ 2 s of stepping on the C loop) that the kill lands mid-case
+    axes = '"outputs.record_every" = 100\n[[axes]]\npath = "simulation.duration"\nvalues = [4000.0]\n'
     loaded = load_sweep(_write(tmp_path, _sweep_text(axes)))
     out, box = tmp_path / "out", {}
     thread = threading.Thread(target=lambda: box.update(
