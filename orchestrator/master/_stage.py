@@ -315,8 +315,3 @@ def stage_signal(stage: object) -> Signal:
     if callable(getattr(stage, "measure", None)):
         return Signal.MEASURED
     raise TypeError(f"{type(stage).__name__} is not a stage: it has no 'signal' and no 'measure'")
-
-
-def stages_on(stages: Sequence[object], signal: Signal) -> tuple[object, ...]:
-    """The stages of ``stages`` on ``signal``, in order."""
-    return tuple(s for s in stages if stage_signal(s) is signal)

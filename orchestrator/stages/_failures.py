@@ -170,12 +170,7 @@ class AgentFailures:
         """``failures``: each failure's entry with when it reached the ground."""
         return StageMetrics("failures", failure_metrics(context.recording, self.summary()))
 
-    # ------------------------------------------------------------------ hooks
-    def next_switch(self, k: int) -> int:
-        """The first detection point after ``k`` (n_steps + 1 when none): a chunk of
-        precomputed b_k must end there."""
-        return next((s for s in self._switches if s > k), self.structure.n_steps + 1)
-
+    # ------------------------------------------------------------------ the graph
     def update_graph(self, k: int) -> bool:
         """At a detection point: remove the agents detected at ``k``, certify the graph
         that remains and record it.  Returns whether the graph changed."""
@@ -272,23 +267,6 @@ class AgentFailures:
                               LANDING_VELOCITY_GAIN, int(self._lands), self._land.ctypes.data,
                               self._prev.ctypes.data, self._started.ctypes.data)
         return NativeKernel(fn, ctypes.addressof(state), keep=(state, agent, land, k_fail, speed))
-
-    def motor_agents(self) -> list[int]:
-        """Agents (structure indices) whose motors stop at some point (``motor-stop``)."""
-        return [e.index for e in self.events if e.mode is FailureMode.MOTOR_STOP]
-
-    def stopping(self, k: int) -> list[int]:
-        """Agents (structure indices) whose motors stop at point ``k``."""
-        return [e.index for e in self.events if e.mode is FailureMode.MOTOR_STOP and e.k_fail == k]
-
-    def guarded(self, k: int, y: NDArray[np.float64]) -> NDArray[np.float64]:
-        """The positions the divergence guard checks at ``k``: failed agents' rows are 0."""
-        failed = [e.index for e in self.events if k >= e.k_fail]
-        if not failed:
-            return y
-        out = y.copy()
-        out[failed] = 0.0
-        return out
 
     # ------------------------------------------------------------------ results
     def failed_at(self) -> dict[str, float]:
