@@ -96,22 +96,25 @@ class Ground:
         row; else z < floor - depth crashes it (rest row = its row with z = floor; speed =
         sqrt((d_x² + d_y²) + d_z²) / h of d = y - y_prev); else y_prev = y."""
         rest = self._rows(rows.shape[1])
-        floor, h = self.height, self.structure.step
-        for i in range(rows.shape[0]):
-            row = rows[i]
-            if 0 <= self.k_crash[i] <= k:
-                row[:] = rest[i]
-                continue
-            if row[2] < floor - CONTACT_DEPTH:
-                self.k_crash[i] = k
-                if self._started[i]:
-                    d = row[:3] - self._prev[i]
-                    self.speed[i] = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) / h
-                row[2] = floor
-                rest[i] = row
-                continue
-            self._prev[i] = row[:3]
-            self._started[i] = 1
+        below = rows[:, 2] < self.height - CONTACT_DEPTH  # (a NaN height is no contact)
+        if self.k_crash.max() < 0 and not below.any():  # the usual point: nobody on the floor
+            self._prev[:] = rows[:, :3]
+            self._started.fill(1)
+            return
+        held = (self.k_crash >= 0) & (self.k_crash <= k)
+        hit = below & ~held
+        flying = ~(held | hit)
+        np.copyto(self._prev, rows[:, :3], where=flying[:, None])
+        np.copyto(self._started, 1, where=flying)
+        np.copyto(rows, rest, where=held[:, None])
+        if hit.any():  # the crashes of this point
+            self.k_crash[hit] = k
+            timed = hit & (self._started != 0)
+            d = rows[timed, :3] - self._prev[timed]
+            h = self.structure.step
+            self.speed[timed] = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2]) / h
+            rows[hit, 2] = self.height
+            rest[hit] = rows[hit]
 
     def native(self, context: NativeContext) -> NativeKernel | None:
         """The contact law as a C kernel (None for a subclass), on this stage's state."""
