@@ -18,7 +18,7 @@ import sys
 import threading
 from collections.abc import Callable, Iterator
 
-from .master import FailureCause, RunStatus, StatusKind, Terminated, interrupt_reason, signal_watchdog
+from .master import FailureCause, RunStatus, StatusKind, Terminated, interrupted_status, signal_watchdog
 from .master.native import exit_guard
 
 __all__ = ["EXIT_FAILED", "EXIT_INTERRUPTED", "rescued"]
@@ -48,11 +48,10 @@ def rescued(saved: Callable[[], tuple[int, float]], publish: Callable[[RunStatus
 
     def on_stuck(signum: int) -> None:
         steps, t = saved()
-        reason = interrupt_reason(KeyboardInterrupt() if signum == signal.SIGINT else Terminated(signum))
-        _rescue(claimed, publish, EXIT_INTERRUPTED, RunStatus(
-            StatusKind.INTERRUPTED, f"{reason} at t = {t:.6g} s; the main thread stayed in native "
-            f"code (an in-process FMU call) for {grace:g} s after the signal, so niswarm saved the "
-            "points so far and ended its process", steps))
+        exc = KeyboardInterrupt() if signum == signal.SIGINT else Terminated(signum)
+        _rescue(claimed, publish, EXIT_INTERRUPTED, interrupted_status(
+            exc, steps, t, f"the main thread stayed in native code (an in-process FMU call) for "
+            f"{grace:g} s after the signal, so niswarm saved the points so far and ended its process"))
 
     with exit_guard(on_exit), signal_watchdog(on_stuck, grace):
         yield

@@ -33,7 +33,7 @@ from .master import (
     StatusKind,
     SystemStructure,
     algorithm_for,
-    interrupt_reason,
+    interrupted_status,
     terminate_as_interrupt,
 )
 from .results import (
@@ -345,8 +345,7 @@ def _settled(status: RunStatus, latch: InterruptLatch, structure: SystemStructur
     if exc is None or status.kind is not StatusKind.COMPLETED:
         return status
     steps = status.steps_completed
-    return RunStatus(StatusKind.INTERRUPTED, f"{interrupt_reason(exc)} at t = "
-                     f"{structure.time(steps):.6g} s", steps)
+    return interrupted_status(exc, steps, structure.time(steps))
 
 
 def _reuse_fmus(previous: Path, fmu_dir: Path) -> None:

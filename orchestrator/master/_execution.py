@@ -52,7 +52,7 @@ from ._batch import (
 )
 from ._events import BlockEvent, FailureCause, Observer, RunStatus, StartEvent, StatusKind, StepEvent
 from ._guards import DivergenceError, NotFiniteError, check_positions
-from ._interrupt import interrupt_reason
+from ._interrupt import interrupted_status
 from ._plan import LoopPath, StepPlan, plan_steps
 from ._proxy import FmuCrashed, SlaveFactory
 from ._slave import FmuError, FmuUnit, PortBlock
@@ -735,8 +735,7 @@ class Execution:
                 self._run_native(n)
             status = RunStatus(StatusKind.COMPLETED, self.status_detail(n), steps_completed=n)
         except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM inside terminate_as_interrupt
-            status = RunStatus(StatusKind.INTERRUPTED, f"{interrupt_reason(exc)} at t = "
-                               f"{self._saved_time():.6g} s", self.steps_saved)
+            status = interrupted_status(exc, self.steps_saved, self._saved_time())
         except FmuError as exc:
             status = RunStatus(StatusKind.FAILED, str(exc), self.steps_saved, _cause(exc))
         except MemoryError as exc:  # still save what we have

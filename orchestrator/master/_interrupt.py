@@ -28,10 +28,10 @@ import threading
 from collections.abc import Callable, Iterator
 from types import FrameType
 
-from ._events import BlockEvent, RunStatus, StartEvent, StepEvent
+from ._events import BlockEvent, RunStatus, StartEvent, StatusKind, StepEvent
 
-__all__ = ["InterruptLatch", "SignalWatchdog", "Terminated", "interrupt_reason", "signal_watchdog", "signals_held",
-           "terminate_as_interrupt"]
+__all__ = ["InterruptLatch", "SignalWatchdog", "Terminated", "interrupt_reason", "interrupted_status",
+           "signal_watchdog", "signals_held", "terminate_as_interrupt"]
 
 _STOPPING = frozenset({signal.SIGINT, signal.SIGTERM})
 
@@ -49,6 +49,13 @@ def interrupt_reason(exc: KeyboardInterrupt) -> str:
     if isinstance(exc, Terminated):
         return signal.Signals(exc.signal_number).name
     return "by the user"
+
+
+def interrupted_status(exc: KeyboardInterrupt, steps: int, t: float, note: str = "") -> RunStatus:
+    """The ``interrupted`` status of a run that ``exc`` stopped with ``steps`` points saved,
+    the last at ``t`` [s]: ``<what stopped it> at t = <t> s`` (then ``; <note>``)."""
+    tail = f"; {note}" if note else ""
+    return RunStatus(StatusKind.INTERRUPTED, f"{interrupt_reason(exc)} at t = {t:.6g} s{tail}", steps)
 
 
 def _exception(signum: int) -> KeyboardInterrupt:
