@@ -16,11 +16,13 @@ import enum
 import math
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, field_validator
+from pydantic import BeforeValidator, Field, field_validator
 
 from niswarm.models import PlantKind
 
 from ._lps_format import DEFAULT_ANCHORS, Anchor, FixBias, Lps, LpsMode
+from ._records import Record as _Record
+from ._records import Vec3
 
 __all__ = [
     "Vec3",
@@ -82,11 +84,6 @@ _NAME_PATTERN = r"^[A-Za-z_][A-Za-z0-9_\-]*$"
 
 Name = Annotated[str, Field(pattern=_NAME_PATTERN, min_length=1, max_length=64,
                             description="identifier: letters, digits, '_' or '-'")]
-Vec3 = Annotated[tuple[float, float, float], Field(description="(x, y, z) in the ENU frame")]
-
-
-class _Record(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
 
 
 # --------------------------------------------------------------------------- simulation

@@ -9,18 +9,13 @@ figures are bitcraze crazyflie-firmware 2a18fc29 and lps-node-firmware (``niswar
 from __future__ import annotations
 
 import enum
-from typing import Annotated
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
+
+from ._records import Record as _Record
+from ._records import Vec3
 
 __all__ = ["DEFAULT_ANCHORS", "Anchor", "FixBias", "Lps", "LpsMode"]
-
-Vec3 = Annotated[tuple[float, float, float], Field(description="(x, y, z) in the ENU frame")]
-
-
-class _Record(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
-
 
 DEFAULT_ANCHORS: tuple[tuple[float, float, float], ...] = (
     (-4.0, -3.0, 0.15), (4.0, -3.0, 2.85), (4.0, 3.0, 0.15), (-4.0, 3.0, 2.85),
