@@ -440,10 +440,13 @@ def _world_rules(data: dict[str, Any]) -> Iterator[str]:
             yield "an agent starts below the ground"
 
 
+IMU_PLANTS = ("quadcopter", "crazyflie")  # the built-in plants with imu.acc.* and imu.gyro.* outputs
+
+
 def _estimator_rules(data: dict[str, Any]) -> Iterator[str]:
     """docs/scenario.md [estimator]: IMU filter on quadcopters; a fix noise for a filter."""
     kind = data.get("estimator", {}).get("kind", "none")
-    if kind == "imu-kalman" and any(p.get("model", "quadcopter") != "quadcopter" and not p.get("fmu")
+    if kind == "imu-kalman" and any(p.get("model", "quadcopter") not in IMU_PLANTS and not p.get("fmu")
                                     for p in _plants(data)):
         yield "imu-kalman without IMU outputs"
     noise = data.get("measurement", {}).get("position_noise_std", 0.0)
@@ -500,3 +503,21 @@ def test_the_rules_checker_sees_what_the_validator_refuses(edit: Any, rule: str)
         path.write_text(to_toml(data))
         assert _cli(["validate", str(path)])[0] > 0
         assert broken_rules(data) or _cli(["check", str(path)])[0] == 1, rule
+
+
+@pytest.mark.parametrize("model", ["quadcopter", "crazyflie", "double-integrator"])
+def test_the_imu_kalman_rule_is_the_plants_outputs(model: str) -> None:
+    """The rule "imu-kalman without IMU outputs" flags exactly the built-in plants whose FMU has
+    no imu.acc.* output (read from the plant catalogue), as validate refuses them."""
+    from niswarm.models import PlantKind, plant_spec
+
+    has_imu = {"imu.acc.x", "imu.gyro.x"} <= set(plant_spec(PlantKind(model)).output_names)
+    data = copy.deepcopy(BASES["exp1.toml"])
+    data.update(plant={"model": model}, estimator={"kind": "imu-kalman", "fix_std": 0.01})
+    flagged = "imu-kalman without IMU outputs" in broken_rules(data)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "case.toml"
+        path.write_text(to_toml(data))
+        code, out, err = _cli(["validate", str(path)])
+    assert flagged is not has_imu
+    assert ("'imu-kalman' needs plants with IMU outputs" in out + err) is flagged, out + err
