@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 from niswarm.models import peak, settle_time
 
 from . import _series
-from ._metrics import MOVING_AVERAGE_S, THRESHOLDS, CommandLimits
+from ._metrics import MOVING_AVERAGE_S, THRESHOLDS, CommandLimits, check_arguments, row_figures
 from ._series import Series
 from ._spool import SpooledRecording
 
@@ -176,16 +176,9 @@ def compute_metrics_chunked(spooled: SpooledRecording, *, scratch: Path, events:
     for the windows' values (created; removed by the caller)."""
     agents, m = spooled.agents, len(spooled.agents)
     rows, limit = rows or _ROWS, limit or _series._LIMIT
-    if limits is not None and len(limits) != m:
-        raise ValueError(f"'limits' needs one entry per agent: {m} (got {len(limits)})")
     failed_at = dict(failed_at or {})
-    unknown = sorted(set(failed_at) - set(agents))
-    if unknown:
-        raise ValueError(f"'failed_at' names unknown agent(s) {unknown}")
+    until = check_arguments(agents, limits, failed_at)
     scratch.mkdir(parents=True, exist_ok=True)
-    until = np.full(m, math.inf)  # an agent is active while t < until
-    for name, t in failed_at.items():
-        until[agents.index(name)] = t - 1e-9 * max(1.0, abs(t))
     bounds = _segments(spooled, events)
     halves = [a + (b - a) // 2 for a, b in bounds]
     groups = [np.flatnonzero(spooled.groups == g) for g in range(len(spooled.group_names))]
@@ -200,21 +193,11 @@ def compute_metrics_chunked(spooled: SpooledRecording, *, scratch: Path, events:
     last_active = np.ones(m, dtype=bool)
     for start, chunk in spooled.chunks(rows, ("t", "e", "xi", "u")):
         t, stop = chunk.t, start + chunk.t.size
-        active = t[:, None] < until[None, :] if failed_at else None
-        e_norm = np.linalg.norm(chunk.e, axis=2)
+        rows_k = row_figures(t, chunk.e, chunk.xi, chunk.u, limits, until)
+        active, e_norm, e_max, xi_norm, saturated = (rows_k.active, rows_k.e_norm, rows_k.e_max, rows_k.xi_norm,
+                                                     rows_k.saturated)
         if active is not None:
-            e_norm = np.where(active, e_norm, 0.0)
             last_active = active[-1]
-        e_max = e_norm.max(axis=1)
-        xi_norm = np.linalg.norm(chunk.xi, axis=2)
-        saturated = None
-        if limits is not None:
-            saturated = np.zeros(e_norm.shape, dtype=bool)
-            for i, lim in enumerate(limits):
-                if lim is not None:
-                    saturated[:, i] = lim.saturated(chunk.u[:, i])
-            if active is not None:
-                saturated &= active
         pieces = [(j, slice(max(a, start) - start, min(b, stop) - start))
                   for j, (a, b) in enumerate(bounds) if a < stop and b > start]
         steady = [(j, slice(max(halves[j], start) - start, min(bounds[j][1], stop) - start))

@@ -14,7 +14,8 @@ from niswarm.models import peak, settle_time
 
 from ._recording import Recording
 
-__all__ = ["MOVING_AVERAGE_S", "THRESHOLDS", "CommandLimits", "compute_metrics"]
+__all__ = ["MOVING_AVERAGE_S", "THRESHOLDS", "CommandLimits", "RowFigures", "check_arguments", "compute_metrics",
+           "row_figures"]
 
 THRESHOLDS = (0.05, 0.01)  # m
 MOVING_AVERAGE_S = 1.0  # s, window of the moving-average error
@@ -98,17 +99,65 @@ def _group_metrics(rec: Recording, e_norm: NDArray[np.float64],
     return out
 
 
-def _active(rec: Recording, failed_at: Mapping[str, float]) -> NDArray[np.bool_] | None:
-    """(n, m) True where an agent has not failed yet (None when none fails)."""
+def check_arguments(agents: Sequence[str], limits: Sequence[CommandLimits | None] | None,
+                    failed_at: Mapping[str, float]) -> NDArray[np.float64] | None:
+    """``compute_metrics``' checks of its arguments, then (m,) the time before which each
+    agent is active (inf: it does not fail), or None when none fails.
+
+    Raises:
+        ValueError: ``limits`` has not one entry per agent, or ``failed_at`` names an unknown agent.
+    """
+    if limits is not None and len(limits) != len(agents):
+        raise ValueError(f"'limits' needs one entry per agent: {len(agents)} (got {len(limits)})")
     if not failed_at:
         return None
-    unknown = sorted(set(failed_at) - set(rec.agents))
+    unknown = sorted(set(failed_at) - set(agents))
     if unknown:
         raise ValueError(f"'failed_at' names unknown agent(s) {unknown}")
-    active = np.ones((rec.n, rec.m), dtype=bool)
+    until = np.full(len(agents), np.inf)
     for name, t in failed_at.items():
-        active[:, rec.agents.index(name)] = rec.t < t - 1e-9 * max(1.0, abs(t))
-    return active
+        until[list(agents).index(name)] = t - 1e-9 * max(1.0, abs(t))
+    return until
+
+
+@dataclass(frozen=True, slots=True)
+class RowFigures:
+    """The per-row quantities of ``rows`` points (the whole recording, or a chunk of it).
+
+    Attributes:
+        active: (rows, m) True where an agent has not failed yet (None when none fails).
+        e_norm: (rows, m) ‖e_i‖ [m], 0 where the agent is not active (a failed agent never
+            sets a worst case).
+        e_max: (rows,) the worst of them [m].
+        xi_norm: (rows, m) ‖ξ_i‖ [m].
+        saturated: (rows, m) whether an active agent's command is clipped (None without limits).
+    """
+
+    active: NDArray[np.bool_] | None
+    e_norm: NDArray[np.float64]
+    e_max: NDArray[np.float64]
+    xi_norm: NDArray[np.float64]
+    saturated: NDArray[np.bool_] | None
+
+
+def row_figures(t: NDArray[np.float64], e: NDArray[np.float64], xi: NDArray[np.float64],
+                u: NDArray[np.float64], limits: Sequence[CommandLimits | None] | None,
+                until: NDArray[np.float64] | None) -> RowFigures:
+    """The :class:`RowFigures` of the points at times ``t`` (n,) with errors ``e``, ``xi`` and
+    commands ``u`` (n, m, 3); ``until`` from :func:`check_arguments`."""
+    active = None if until is None else t[:, None] < until[None, :]
+    e_norm = np.linalg.norm(e, axis=2)
+    if active is not None:
+        e_norm = np.where(active, e_norm, 0.0)
+    saturated = None
+    if limits is not None:
+        saturated = np.zeros(e_norm.shape, dtype=bool)
+        for i, lim in enumerate(limits):
+            if lim is not None:
+                saturated[:, i] = lim.saturated(u[:, i])
+        if active is not None:
+            saturated &= active  # a failed agent's command is its failure's, not the loop's
+    return RowFigures(active, e_norm, e_norm.max(axis=1), np.linalg.norm(xi, axis=2), saturated)
 
 
 def _failed_agent(e_norm: NDArray[np.float64], xi_norm: NDArray[np.float64],
@@ -151,15 +200,9 @@ def compute_metrics(rec: Recording, *, events: Sequence[float] = (),
         ValueError: when ``limits`` does not have one entry per agent, or ``failed_at``
             names an unknown agent.
     """
-    if limits is not None and len(limits) != rec.m:
-        raise ValueError(f"'limits' needs one entry per agent: {rec.m} (got {len(limits)})")
     agents = rec.agents
-    active = _active(rec, failed_at or {})
-    e_norm = np.linalg.norm(rec.e, axis=2)      # (n, m)
-    if active is not None:
-        e_norm = np.where(active, e_norm, 0.0)  # a failed agent never sets a worst case
-    e_max = e_norm.max(axis=1)                  # (n,)
-    xi_norm = np.linalg.norm(rec.xi, axis=2)
+    rows = row_figures(rec.t, rec.e, rec.xi, rec.u, limits, check_arguments(agents, limits, failed_at or {}))
+    active, e_norm, e_max, xi_norm, saturated = rows.active, rows.e_norm, rows.e_max, rows.xi_norm, rows.saturated
     segments = []
     bounds = _segments(rec.t, events)
     for j, (a, b) in enumerate(bounds):
@@ -172,14 +215,6 @@ def compute_metrics(rec: Recording, *, events: Sequence[float] = (),
             "settle_time_s": {f"{th:g}": settle_time(t, err, th) for th in THRESHOLDS},
             "peak_e_norm_m": float(value), "t_peak_s": float(when)})
     dt = float(rec.t[1] - rec.t[0]) if rec.n > 1 else 0.0  # the recording period [s]
-    saturated = None
-    if limits is not None:
-        saturated = np.zeros(e_norm.shape, dtype=bool)
-        for i, lim in enumerate(limits):
-            if lim is not None:
-                saturated[:, i] = lim.saturated(rec.u[:, i])
-        if active is not None:
-            saturated &= active  # a failed agent's command is its failure's, not the loop's
     per_agent = {}
     for i, name in enumerate(agents):
         if active is not None and not active[:, i].all():
