@@ -22,7 +22,6 @@ import tempfile
 from pathlib import Path
 
 import attrs
-from fmpy import read_model_description
 from fmpy.container_fmu.cli import create_container_fmu
 from fmpy.container_fmu.config import Component, Configuration, Connection
 from fmpy.model_description import (
@@ -34,7 +33,7 @@ from fmpy.model_description import (
 )
 
 from ..results import write_bytes_atomic
-from ._system import ExportedSystem
+from ._system import ExportedSystem, model_description
 from ._xml import GENERATION_TOOL, number
 
 __all__ = ["container_output_name", "write_container"]
@@ -65,7 +64,7 @@ def _configuration(system: ExportedSystem) -> Configuration:
     descriptions: dict[Path, ModelDescription] = {}
     for inst in system.instances:
         if inst.fmu not in descriptions:
-            descriptions[inst.fmu] = read_model_description(str(inst.fmu))
+            descriptions[inst.fmu] = model_description(inst)
         md = descriptions[inst.fmu]
         components[inst.name] = Component(name=inst.name, filename=inst.fmu, modelDescription=md)
         variables[inst.name] = {v.name: v for v in md.modelVariables}

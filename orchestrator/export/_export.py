@@ -22,7 +22,7 @@ from ..scenario import LoadedScenario, load_scenario, with_plant
 from ._container import write_container
 from ._osp import write_osp
 from ._ssp import write_ssp
-from ._system import ExportedSystem, ExportRefused, exported_system, unexportable
+from ._system import ExportedSystem, ExportRefused, build_system, unexportable
 from ._xml import GENERATION_TOOL
 
 __all__ = ["EXPORT_MARKER", "ExportFormat", "ExportResult", "export_scenario"]
@@ -97,7 +97,7 @@ _NO_OSP = ("osp: libcosim (the tool that reads OspSystemStructure.xml) loads no 
 
 def _write(loaded: LoadedScenario, out: Path, wanted: set[ExportFormat], fmi: int) -> ExportResult:
     fmu_dir = out / "fmus"
-    system = exported_system(loaded, fmu_dir, fmi)
+    system = build_system(loaded, fmu_dir, fmi)  # unexportable: checked by export_scenario
     if ExportFormat.OSP in wanted and (third := system.fmi3_fmus()):
         raise ExportRefused([f"{_NO_OSP}; FMI 3.0: {', '.join(sorted(f.name for f in third))}"])
     name = system.name

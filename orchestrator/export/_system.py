@@ -23,10 +23,11 @@ from __future__ import annotations
 
 import enum
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import fmpy
+from fmpy.model_description import ModelDescription
 
 from niswarm.fmus import build_fmu
 
@@ -43,7 +44,9 @@ __all__ = [
     "ExportedInstance",
     "ExportedSystem",
     "InstanceRole",
+    "build_system",
     "exported_system",
+    "model_description",
     "unexportable",
 ]
 
@@ -69,13 +72,16 @@ class InstanceRole(enum.StrEnum):
 @dataclass(frozen=True, slots=True)
 class ExportedInstance:
     """One FMU instance: ``name``, the ``fmu`` file, ``parameters`` to bind (variable
-    name -> value), its ``role`` and the ``agent`` it belongs to (None: base station)."""
+    name -> value), its ``role``, the ``agent`` it belongs to (None: base station) and the
+    FMU's ``model`` description as :func:`exported_system` read it (None: read it from
+    ``fmu`` when needed; :func:`model_description`)."""
 
     name: str
     fmu: Path
     parameters: Mapping[str, float]
     role: InstanceRole
     agent: str | None = None
+    model: ModelDescription | None = field(default=None, compare=False, repr=False)
 
 
 @dataclass(frozen=True, slots=True)
@@ -132,9 +138,15 @@ class ExportedSystem:
         return tuple(dict.fromkeys(i.fmu for i in self.instances))
 
     def fmi3_fmus(self) -> tuple[Path, ...]:
-        """The FMI 3.0 FMUs among :attr:`fmus` (read from their model descriptions)."""
-        return tuple(f for f in self.fmus
-                     if fmpy.read_model_description(str(f), validate=False).fmiVersion.startswith("3"))
+        """The FMI 3.0 FMUs among :attr:`fmus` (from their model descriptions)."""
+        first = {i.fmu: i for i in reversed(self.instances)}  # each FMU's first instance
+        return tuple(f for f in self.fmus if model_description(first[f]).fmiVersion.startswith("3"))
+
+
+def model_description(instance: ExportedInstance) -> ModelDescription:
+    """The model description of ``instance``'s FMU: the one :func:`exported_system` read, or
+    read from the file (validated, as ``fmpy.read_model_description``)."""
+    return instance.model if instance.model is not None else fmpy.read_model_description(str(instance.fmu))
 
 
 def unexportable(scenario: Scenario) -> list[str]:
@@ -143,19 +155,20 @@ def unexportable(scenario: Scenario) -> list[str]:
     return export_refusals(scenario)
 
 
-def _has_variables(fmu: Path) -> frozenset[str]:
-    return frozenset(v.name for v in fmpy.read_model_description(str(fmu)).modelVariables)
+def _described(fmu: Path, known: dict[Path, ModelDescription]) -> ModelDescription:
+    """``fmu``'s model description, read once per file (``known``)."""
+    if fmu not in known:
+        known[fmu] = fmpy.read_model_description(str(fmu))
+    return known[fmu]
 
 
 def _bindings(choice: FmuChoice, instance: str, ours: bool, step: float,
-              known: dict[Path, frozenset[str]], missing: list[str]) -> dict[str, float]:
+              known: dict[Path, ModelDescription], missing: list[str]) -> dict[str, float]:
     """The parameters niswarm's master sets on ``choice``, under the FMU's own variable
     names (a third-party FMU's ``ports`` map ``init_pos.x`` etc. to them), plus the
     integration step of one of ``ours`` that has one.  A name the FMU lacks goes to
     ``missing``."""
-    if choice.path not in known:
-        known[choice.path] = _has_variables(choice.path)
-    names = known[choice.path]
+    names = {v.name for v in _described(choice.path, known).modelVariables}
     params = {choice.variable_name(k): v for k, v in choice.parameters.items()}
     for port, name in choice.ports.items():
         if name not in names and element_index(name) is not None:
@@ -198,10 +211,16 @@ def exported_system(loaded: LoadedScenario, fmu_dir: Path, fmi: int | None = Non
         ExportRefused: naming every feature that cannot be exported.
         niswarm.fmus.FmuBuildError: when an FMU cannot be built.
     """
-    sc = loaded.scenario
-    reasons = unexportable(sc)
+    reasons = unexportable(loaded.scenario)
     if reasons:
         raise ExportRefused(reasons)
+    return build_system(loaded, fmu_dir, fmi)
+
+
+def build_system(loaded: LoadedScenario, fmu_dir: Path, fmi: int | None = None) -> ExportedSystem:
+    """:func:`exported_system` of a scenario :func:`unexportable` found nothing in (each FMU's
+    model description read once, kept in its instances)."""
+    sc = loaded.scenario
     if fmi is not None and fmi != sc.simulation.fmi:
         sc = sc.model_copy(update={"simulation": sc.simulation.model_copy(update={"fmi": fmi})})
         loaded = LoadedScenario(sc, loaded.source, loaded.text)
@@ -212,12 +231,12 @@ def exported_system(loaded: LoadedScenario, fmu_dir: Path, fmi: int | None = Non
         loaded, plant_fmus={k: b.path for k, b in built.plants.items()},
         controller_fmu=built.controller.path if built.controller else None)
     step = sc.simulation.integration_step
-    known: dict[Path, frozenset[str]] = {}
+    known: dict[Path, ModelDescription] = {}
     ours = {b.path for b in built.plants.values()} | ({built.controller.path} if built.controller else set())
     missing: list[str] = []
     instances = [ExportedInstance(BASE_STATION_INSTANCE, bs.path,
                                   {v.name: v.start for v in bs_model.parameters},
-                                  InstanceRole.BASE_STATION)]
+                                  InstanceRole.BASE_STATION, model=_described(bs.path, known))]
     sensed: list[ExportedConnection] = []    # plant -> base station
     commanded: list[ExportedConnection] = []  # base station -> controller
     actuated: list[ExportedConnection] = []   # controller -> plant
@@ -227,11 +246,11 @@ def exported_system(loaded: LoadedScenario, fmu_dir: Path, fmi: int | None = Non
         instances += [ExportedInstance(plant, spec.plant.path,
                                        _bindings(spec.plant, plant, spec.plant.path in ours, step,
                                                  known, missing),
-                                       InstanceRole.PLANT, spec.name),
+                                       InstanceRole.PLANT, spec.name, known[spec.plant.path]),
                       ExportedInstance(ctrl, spec.controller.path,
                                        _bindings(spec.controller, ctrl, spec.controller.path in ours,
                                                  step, known, missing),
-                                       InstanceRole.CONTROLLER, spec.name)]
+                                       InstanceRole.CONTROLLER, spec.name, known[spec.controller.path])]
         for ax in _AXES:
             pos = spec.plant.variable_name(f"pos.{ax}")
             sensed.append(ExportedConnection(plant, pos, BASE_STATION_INSTANCE,
