@@ -7,7 +7,8 @@ the same IEEE operations), with FMI 3.0 arrays instead of scalars:
 * ``accel`` Float64[3], input: the commanded acceleration;
 * ``position`` Float64[3], output;
 * ``state`` Float64[2][3], output: position (row 0) and velocity (row 1);
-* ``gain`` Float64 (scalar) parameter, multiplies the command (1: none).
+* ``gain`` Float64 (scalar) parameter, multiplies the command (1: none);
+* the C function ``arrayplant_calls`` counts the process's get and set calls.
 
 A scenario maps niswarm's ports to elements or slices of them (:data:`ARRAY_PORTS`).
 """
@@ -60,6 +61,10 @@ fmi3Status fmi3ExitInitializationMode(fmi3Instance c) {
 }
 fmi3Status fmi3Terminate(fmi3Instance c) { return fmi3OK; }
 
+/* how many fmi3GetFloat64 / fmi3SetFloat64 calls the process made (the tests of the call shim) */
+static unsigned long gets, sets;
+void arrayplant_calls(unsigned long *get, unsigned long *set) { *get = gets; *set = sets; }
+
 static size_t size_of(fmi3ValueReference vr) {
     switch (vr) { case 0: return 1; case 1: return 6; case 2: return 3; case 3: return 3;
                   case 4: return 6; case 5: return 1; default: return 0; }
@@ -69,6 +74,7 @@ fmi3Status fmi3GetFloat64(fmi3Instance c, const fmi3ValueReference vr[], size_t 
                           fmi3Float64 v[], size_t nv) {
     Inst *s = c;
     size_t at = 0;
+    ++gets;
     for (size_t i = 0; i < nvr; ++i) {
         size_t n = size_of(vr[i]);
         if (n == 0 || at + n > nv) return fmi3Error;
@@ -85,6 +91,7 @@ fmi3Status fmi3SetFloat64(fmi3Instance c, const fmi3ValueReference vr[], size_t 
                           const fmi3Float64 v[], size_t nv) {
     Inst *s = c;
     size_t at = 0;
+    ++sets;
     for (size_t i = 0; i < nvr; ++i) {
         double *dst = vr[i] == 1 ? s->start : vr[i] == 2 ? s->accel : vr[i] == 5 ? &s->gain : NULL;
         size_t n = size_of(vr[i]);

@@ -82,3 +82,40 @@ def test_a_wrong_instantiation_token_is_refused(fmu3: Path, tmp_path: Path) -> N
     with pytest.raises(FmuError, match="bad: fmi2Instantiate failed: .*instantiationToken '{wrong}' does not match"):
         slave.instantiate()
     assert unit.library.users == 0 and not unit.library.loaded
+
+
+def test_the_shim_gets_and_sets_array_elements_in_one_call(tmp_path: Path) -> None:
+    """Once a port is an array element, a get or a set is still one FMI 3.0 call (it was one
+    per value): the scalars asked for and each array touched, whole, with each value where the
+    value-by-value calls put it (the plant's exact update: x = x0 + v0 h + a h²/2)."""
+    import ctypes
+
+    from fmi3_array_fmus import build_array_plant
+
+    unit = FmuUnit.open(build_array_plant(tmp_path / "plant"), workdir=tmp_path / "work")
+    slave = Slave(unit, instance_name="arrays")
+    slave.instantiate()
+    slave.setup(start_time=0.0, stop_time=1.0)
+    slave.set_reals({"start[0]": 1.0, "start[4]": 2.0, "gain": 0.5})
+    slave.enter_initialization()
+    slave.exit_initialization()
+    calls = ctypes.CDLL(str(unit.library.path)).arrayplant_calls
+    counts = (ctypes.c_ulong * 2)()
+
+    def counted() -> tuple[int, int]:
+        calls(ctypes.byref(counts, 0), ctypes.byref(counts, ctypes.sizeof(ctypes.c_ulong)))
+        return counts[0], counts[1]
+
+    acc = slave.block(["accel[2]", "gain", "accel[0]"])
+    out = slave.block(["state[1][1]", "position[0]", "gain", "state[0][1]", "position[1]"])
+    acc.values[:] = [4.0, 1.0, 2.0]
+    before = counted()
+    slave.set_block(acc)
+    assert counted() == (before[0], before[1] + 1)
+    slave.do_step(0.0, 0.5)
+    slave.get_block(out)
+    assert counted() == (before[0] + 1, before[1] + 1)
+    # vel.y = 2 (a_y = 0); pos.x = 1 + 0 + 2 * 0.125; pos.y = 0 + 2 * 0.5
+    assert list(out.values) == [2.0, 1.25, 1.0, 1.0, 1.0]
+    slave.terminate()
+    slave.free()

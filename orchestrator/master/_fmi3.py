@@ -15,7 +15,8 @@ exactly as an FMI 2.0 one and every call still goes through its one checkpoint
   record (the instance and its ``fmi3SetFloat64`` / ``fmi3GetFloat64`` / ``fmi3DoStep``) as
   their component and forward to FMI 3.0 (``nValues = nValueReferences`` for scalar
   variables; an element of a ``Float64`` array, ``position[1]``, has a virtual value
-  reference the shim resolves: :class:`ArrayElements`; ``fmi3DoStep``'s out-arguments are
+  reference the shim resolves: :class:`ArrayElements`; a get or set is still one FMI call,
+  of the scalars asked for and each array touched, whole; ``fmi3DoStep``'s out-arguments are
   checked, a requested termination or an early return is
   ``fmi3Discard``).  That record's address is :attr:`Fmi3Instance.component`, so the batched C
   loops of the master call FMI 3.0 FMUs through the same function-pointer signature as FMI 2.0
@@ -103,6 +104,10 @@ typedef struct {
     const niswarm_fmi3_element *elements;
     double *shadow;
     double *scratch;
+    size_t capacity;      /* the longest request made as one call (longer: value by value) */
+    unsigned int *refs;   /* (capacity): the one call's value references */
+    size_t *at;           /* (capacity): where each of them starts in values */
+    double *values;       /* (capacity + the shadow's size): the one call's values */
 } niswarm_fmi3_shim;
 
 static const niswarm_fmi3_element *element(const niswarm_fmi3_shim *s, unsigned int vr) {
@@ -110,10 +115,46 @@ static const niswarm_fmi3_element *element(const niswarm_fmi3_shim *s, unsigned 
     return &s->elements[vr - s->base];
 }
 
-int niswarm_fmi3_set_real(void *c, const unsigned int *vr, size_t n, const double *v) {
-    const niswarm_fmi3_shim *s = (const niswarm_fmi3_shim *)c;
+/* The request vr[0..n) as one fmi3 call: its scalar variables in request order, then each
+   array one of its elements belongs to, once, whole.  Returns the number of references
+   (refs[j] starting at values[at[j]]); *first_array: the index of the first array.  For a
+   set (v not NULL) values gets the scalars' values and the arrays' shadow copies. */
+static size_t gather(const niswarm_fmi3_shim *s, const unsigned int *vr, size_t n, const double *v,
+                     size_t *first_array, size_t *n_values) {
+    size_t nr = 0, nv = 0;
+    for (size_t i = 0; i < n; ++i) {
+        if (element(s, vr[i]) != NULL) continue;
+        if (v != NULL) s->values[nv] = v[i];
+        s->at[nr] = nv++;
+        s->refs[nr++] = vr[i];
+    }
+    *first_array = nr;
+    for (size_t i = 0; i < n; ++i) {
+        const niswarm_fmi3_element *e = element(s, vr[i]);
+        size_t j = *first_array;
+        if (e == NULL) continue;
+        while (j < nr && s->refs[j] != e->vr) ++j;
+        if (j < nr) continue;
+        if (v != NULL)
+            for (unsigned int q = 0; q < e->size; ++q) s->values[nv + q] = s->shadow[e->shadow + q];
+        s->at[nr] = nv;
+        s->refs[nr++] = e->vr;
+        nv += e->size;
+    }
+    *n_values = nv;
+    return nr;
+}
+
+/* The array of element e in the one call's values. */
+static size_t array_at(const niswarm_fmi3_shim *s, size_t first_array, size_t nr, const niswarm_fmi3_element *e) {
+    size_t j = first_array;
+    while (j < nr && s->refs[j] != e->vr) ++j;
+    return s->at[j];
+}
+
+/* Value by value (a request longer than the capacity): one call per scalar, one per element. */
+static int set_each(const niswarm_fmi3_shim *s, const unsigned int *vr, size_t n, const double *v) {
     int worst = 0;
-    if (s->n_elements == 0) return s->set(s->instance, vr, n, v, n);
     for (size_t i = 0; i < n && worst <= 1; ++i) {
         const niswarm_fmi3_element *e = element(s, vr[i]);
         int status;
@@ -128,10 +169,8 @@ int niswarm_fmi3_set_real(void *c, const unsigned int *vr, size_t n, const doubl
     return worst;
 }
 
-int niswarm_fmi3_get_real(void *c, const unsigned int *vr, size_t n, double *v) {
-    const niswarm_fmi3_shim *s = (const niswarm_fmi3_shim *)c;
+static int get_each(const niswarm_fmi3_shim *s, const unsigned int *vr, size_t n, double *v) {
     int worst = 0;
-    if (s->n_elements == 0) return s->get(s->instance, vr, n, v, n);
     for (size_t i = 0; i < n && worst <= 1; ++i) {
         const niswarm_fmi3_element *e = element(s, vr[i]);
         int status;
@@ -144,6 +183,39 @@ int niswarm_fmi3_get_real(void *c, const unsigned int *vr, size_t n, double *v) 
         if (status > worst) worst = status;
     }
     return worst;
+}
+
+/* A set: each element written into its array's shadow copy (in request order), then one
+   fmi3SetFloat64 of the scalars and the whole arrays touched. */
+int niswarm_fmi3_set_real(void *c, const unsigned int *vr, size_t n, const double *v) {
+    const niswarm_fmi3_shim *s = (const niswarm_fmi3_shim *)c;
+    size_t first_array, nv, nr;
+    if (s->n_elements == 0) return s->set(s->instance, vr, n, v, n);
+    if (n > s->capacity) return set_each(s, vr, n, v);
+    for (size_t i = 0; i < n; ++i) {
+        const niswarm_fmi3_element *e = element(s, vr[i]);
+        if (e != NULL) s->shadow[e->shadow + e->offset] = v[i];
+    }
+    nr = gather(s, vr, n, v, &first_array, &nv);
+    return s->set(s->instance, s->refs, nr, s->values, nv);
+}
+
+/* A get: one fmi3GetFloat64 of the scalars and the whole arrays asked for, then each value
+   picked from it. */
+int niswarm_fmi3_get_real(void *c, const unsigned int *vr, size_t n, double *v) {
+    const niswarm_fmi3_shim *s = (const niswarm_fmi3_shim *)c;
+    size_t first_array, nv, nr, k = 0;
+    int status;
+    if (s->n_elements == 0) return s->get(s->instance, vr, n, v, n);
+    if (n > s->capacity) return get_each(s, vr, n, v);
+    nr = gather(s, vr, n, NULL, &first_array, &nv);
+    status = s->get(s->instance, s->refs, nr, s->values, nv);
+    if (status > 1) return status;
+    for (size_t i = 0; i < n; ++i) {
+        const niswarm_fmi3_element *e = element(s, vr[i]);
+        v[i] = e == NULL ? s->values[k++] : s->values[array_at(s, first_array, nr, e) + e->offset];
+    }
+    return status;
 }
 
 int niswarm_fmi3_do_step(void *c, double t, double h, int no_set_prior) {
@@ -173,11 +245,13 @@ class _Shim(ctypes.Structure):
     _fields_ = [("instance", ctypes.c_void_p), ("set", ctypes.c_void_p),
                 ("get", ctypes.c_void_p), ("step", ctypes.c_void_p), ("base", ctypes.c_uint),
                 ("n_elements", ctypes.c_size_t), ("elements", ctypes.c_void_p),
-                ("shadow", ctypes.c_void_p), ("scratch", ctypes.c_void_p)]
+                ("shadow", ctypes.c_void_p), ("scratch", ctypes.c_void_p), ("capacity", ctypes.c_size_t),
+                ("refs", ctypes.c_void_p), ("at", ctypes.c_void_p), ("values", ctypes.c_void_p)]
 
 
 #: arrays larger than this are not addressable element by element
 MAX_ARRAY_ELEMENTS = 4096
+_SCALARS_AT_ONCE = 1024  # with the elements: the longest get or set the shim makes one FMI call
 
 
 @dataclass(frozen=True, slots=True)
@@ -272,7 +346,7 @@ def _shim_library() -> dict[str, ctypes._CFuncPtr]:
         identity = compiler_identity(cc)
     except FileNotFoundError as exc:
         raise OSError(f"FMI 3.0 FMUs need a C compiler for niswarm's call shim: {exc}") from exc
-    key = cache_key([b"niswarm-fmi3-shim-2", SHIM_SOURCE.encode(), identity, "\x00".join(_SHIM_CFLAGS).encode()])
+    key = cache_key([b"niswarm-fmi3-shim-3", SHIM_SOURCE.encode(), identity, "\x00".join(_SHIM_CFLAGS).encode()])
     folder = cache_dir("fmi3")
     with tempfile.TemporaryDirectory(prefix="niswarm-fmi3-") as tmp:
         path = folder / key / _SHIM_NAME if folder is not None else Path(tmp) / _SHIM_NAME
@@ -437,10 +511,18 @@ class Fmi3Instance:
         self._table = (_Element * len(elements.table))(*(_Element(*row) for row in elements.table))
         self._shadow = (ctypes.c_double * len(elements.starts))(*elements.starts)
         self._scratch = (ctypes.c_double * max(row[1] for row in elements.table))()
+        # a request of up to this many values is one call (longer: value by value)
+        capacity = len(elements.table) + _SCALARS_AT_ONCE
+        self._refs = (ctypes.c_uint * capacity)()
+        self._at = (ctypes.c_size_t * capacity)()
+        self._values = (ctypes.c_double * (capacity + len(elements.starts)))()
         self._shim.base, self._shim.n_elements = elements.base, len(elements.table)
         self._shim.elements = ctypes.addressof(self._table)
         self._shim.shadow = ctypes.addressof(self._shadow)
         self._shim.scratch = ctypes.addressof(self._scratch)
+        self._shim.capacity = capacity
+        self._shim.refs, self._shim.at = ctypes.addressof(self._refs), ctypes.addressof(self._at)
+        self._shim.values = ctypes.addressof(self._values)
 
     def _make_logger(self) -> ctypes._CFuncPtr:
         messages, keep = self.messages, self._keep
