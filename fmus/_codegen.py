@@ -137,10 +137,15 @@ def _finite(v: float) -> bool:
 
 def _dense_parts(fun: ca.Function, cse: bool) -> tuple[list, list]:
     """Dense column inputs of ``fun`` and its outputs on them, flattened column-major
-    (SX when ``fun`` is SX-evaluable, else MX); common subexpressions merged (SX, ``cse``)."""
+    (SX when ``fun`` is SX-evaluable and has no short-circuiting branch, else MX); common
+    subexpressions merged (SX, ``cse``; the SX functions an MX one calls merge their own)."""
     for k in range(fun.n_in()):
         if not fun.sparsity_in(k).is_dense():
             raise ValueError(f"function {fun.name()!r}: input {k} must be dense")
+    if _branches(fun):  # SX would evaluate both branches: keep MX (its Switch is an if in C)
+        args = [ca.MX.sym(fun.name_in(k), fun.numel_in(k)) for k in range(fun.n_in())]
+        outs = fun.call([ca.reshape(a, fun.size_in(k)) for k, a in enumerate(args)], True, False)  # inlined
+        return args, [ca.densify(ca.reshape(o, o.numel(), 1)) for o in outs]
     try:
         args = [ca.SX.sym(fun.name_in(k), fun.numel_in(k)) for k in range(fun.n_in())]
         outs = fun.call([ca.reshape(a, fun.size_in(k)) for k, a in enumerate(args)])
@@ -152,6 +157,13 @@ def _dense_parts(fun: ca.Function, cse: bool) -> tuple[list, list]:
     if cse and flat and isinstance(flat[0], ca.SX):
         flat = list(ca.cse(flat))
     return args, flat
+
+
+def _branches(fun: ca.Function) -> bool:
+    """Whether ``fun`` is an MX function with a short-circuiting ``if_else`` (a Switch call)."""
+    return fun.is_a("MXFunction") and any(
+        fun.instruction_MX(k).is_call() and fun.instruction_MX(k).which_function().class_name() == "Switch"
+        for k in range(fun.n_instructions()))
 
 
 def _dense_function(name: str, fun: ca.Function, options: CodegenOptions) -> ca.Function:

@@ -177,22 +177,26 @@ def _filters(par: dict[str, ca.SX]) -> tuple[tuple[ca.SX, ...], tuple[ca.SX, ...
             lpf2p_coefficients(1000.0, par["acc_lpf_cutoff"]))
 
 
-def _gyro_noise(x: ca.SX, par: dict[str, ca.SX], quantise: bool) -> tuple[ca.SX, ca.SX]:
+def _gyro_noise(x: ca.SX, par: dict[str, ca.SX], quantise: bool, drawn: bool = True) -> tuple[ca.SX, ca.SX]:
     """``(the gyroscope's bias and white noise this tick (3,) [rad/s], the generator's next
-    state)``: 0 unless ``fw_gyro_noise`` (and without ``quantise``: a linearisation's model)."""
+    state)``: 0 unless ``fw_gyro_noise`` (and without ``quantise``: a linearisation's model);
+    not ``drawn``: 0 and the generator's state kept (the FMU's tick with ``fw_gyro_noise`` 0)."""
+    if not drawn:
+        return ca.SX.zeros(3), x[_IX["fw.rng"]]
     rng, normals = minstd_normals(x[_IX["fw.rng"]])
     on = par["fw_gyro_noise"] if quantise else 0.0
     return on * (_vec(par, "imu_gyro_bias") + par["imu_gyro_noise_density"] / ca.sqrt(TICK) * normals), rng
 
 
-def _sense(x: ca.SX, u: ca.SX, par: dict[str, ca.SX], quantise: bool = True) -> tuple[ca.SX, ca.SX, ca.SX]:
+def _sense(x: ca.SX, u: ca.SX, par: dict[str, ca.SX], quantise: bool = True,
+           drawn: bool = True) -> tuple[ca.SX, ca.SX, ca.SX]:
     """sensors_bmi088_bmp3xx.c at one tick: ``(new filter states (12,): gyro then
     accelerometer delays, new readings (6,): gyro [deg/s], specific force [m/s2], the noise
     generator's next state)``, each axis through its 2-pole low-pass (the firmware filters
     in deg/s and g; the filter is linear, so filtering the SI specific force is the same);
-    the gyroscope with its noise when ``fw_gyro_noise`` is 1."""
+    the gyroscope with its noise when ``fw_gyro_noise`` is 1 (``drawn``: :func:`_gyro_noise`)."""
     g_coef, a_coef = _filters(par)
-    noise, rng = _gyro_noise(x, par, quantise)
+    noise, rng = _gyro_noise(x, par, quantise, drawn)
     gyro = (x[10:13] + noise) * _DEG
     force = _specific_force(x, u, par)
     g_out, a_out, g_delay, a_delay = [], [], [], []
@@ -206,11 +210,12 @@ def _sense(x: ca.SX, u: ca.SX, par: dict[str, ca.SX], quantise: bool = True) -> 
     return ca.vertcat(*g_delay, *a_delay), ca.vertcat(*g_out, *a_out), rng
 
 
-def _controller_inputs(x: ca.SX, u: ca.SX, par: dict[str, ca.SX], quantise: bool = True) -> tuple[ca.SX, ...]:
+def _controller_inputs(x: ca.SX, u: ca.SX, par: dict[str, ca.SX], quantise: bool = True,
+                       drawn: bool = True) -> tuple[ca.SX, ...]:
     """At the present state: ``(step, new filter delays (12,), new readings (6,), new velocity
     setpoint (3,), firmware setpoint (7,), firmware state (9,), the noise generator's next
-    state)`` of this tick."""
-    delays, readings, rng = _sense(x, u, par, quantise)
+    state)`` of this tick (``drawn``: :func:`_gyro_noise`)."""
+    delays, readings, rng = _sense(x, u, par, quantise, drawn)
     # the est.* inputs instead of the true state (not while est.q is 0: no estimate yet)
     external = ca.logic_and(par["state_estimate"] > 0.5, ca.sumsqr(u[14:18]) > 0)
     pose = ca.if_else(external, u[8:18], ca.vertcat(x[0:6], x[6:10]))
@@ -238,11 +243,11 @@ def _motor_pwm(motors: ca.SX, par: dict[str, ca.SX], quantise: bool = True) -> c
                                                        quantise=quantise) for k in range(4))))
 
 
-def _tick(x: ca.SX, u: ca.SX, par: dict[str, ca.SX], c: ControllerSymbols) -> ca.SX:
+def _tick(x: ca.SX, u: ca.SX, par: dict[str, ca.SX], c: ControllerSymbols, drawn: bool = True) -> ca.SX:
     """The firmware's stabilizer step at the present state (sensors, the base station's
     setpoint, ``controllerPid``, mixer, battery compensation, cap): the new states after the
-    body's."""
-    step, delays, readings, v_sp, sp, state, rng = _controller_inputs(x, u, par, c.quantise)
+    body's (``drawn``: :func:`_gyro_noise`)."""
+    step, delays, readings, v_sp, sp, state, rng = _controller_inputs(x, u, par, c.quantise, drawn)
     sup, level, off = supervisor_tick(_sl(x, SUPERVISOR_STATE_NAMES[0], 4), u[_SETPOINT_COUNT])
     sp = ca.vertcat(ca.if_else(level, ca.SX.zeros(3), sp[0:3]), sp[3:7])  # level out: roll, pitch, yaw rate 0
     memory = _sl(x, CONTROLLER_MEMORY_NAMES[0], len(CONTROLLER_MEMORY_NAMES))
@@ -345,11 +350,24 @@ def _functions(np_: int) -> tuple[ca.Function, ...]:
     init = ca.Function("crazyflie_init", [p], [_initial_state(p)], ["p"], ["x0"])
     xp = ca.vertcat(x[0:6], quat_normalise(x[6:10]), x[10:_NX])
     project = ca.Function("crazyflie_project", [x], [xp], ["x"], ["x_projected"])
-    fw = _tick(x, u, par, ControllerSymbols.of(par))
+    return ode, output, init, project, _update(x, u, p, dt)
+
+
+def _update(x: ca.SX, u: ca.SX, p: ca.SX, dt: ca.SX) -> ca.Function:
+    """The FMU's tick ``(x, u, p, dt) -> x``: with ``fw_gyro_noise`` 0 a tick without the noise
+    generator (its 4 draws, 2 logarithms and 3 sines and cosines were a third of the tick's
+    time; the generator's state is kept), else the one with it: a branch the generated C
+    takes at run time (CasADi's short-circuiting ``if_else``: MX over two SX functions)."""
+    par = _params(p)
+    c = ControllerSymbols.of(par)
     # dt, the sub-step, is the tick period TICK here: the FMU fixes its integration step at it
-    x_next = ca.vertcat(x[0:_NB], fw, x[_NOISE0:_NX]) + 0.0 * dt
-    update = ca.Function("crazyflie_update", [x, u, p, dt], [x_next], ["x", "u", "p", "dt"], ["x_next"])
-    return ode, output, init, project, update
+    branches = [ca.Function(f"crazyflie_tick_{name}", [x, u, p, dt],
+                            ca.cse([ca.vertcat(x[0:_NB], _tick(x, u, par, c, drawn), x[_NOISE0:_NX]) + 0.0 * dt]))
+                for name, drawn in (("quiet", False), ("noisy", True))]
+    tick = ca.Function.if_else("crazyflie_tick", branches[1], branches[0])
+    xm, um, pm, dtm = (ca.MX.sym(n, v.numel()) for n, v in zip(("x", "u", "p", "dt"), (x, u, p, dt)))
+    x_next = tick(pm[CRAZYFLIE_PARAMETER_NAMES.index("fw_gyro_noise")] != 0, xm, um, pm, dtm)
+    return ca.Function("crazyflie_update", [xm, um, pm, dtm], [x_next], ["x", "u", "p", "dt"], ["x_next"])
 
 
 def crazyflie_step_function(*, substeps: int, quantise: bool = True) -> tuple[ca.Function, ca.Function]:

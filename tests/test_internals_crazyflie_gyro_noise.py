@@ -90,3 +90,59 @@ def test_the_first_noisy_reading_is_the_filtered_draw() -> None:
 def test_the_switch_is_validated() -> None:
     with pytest.raises(CrazyflieParamsError, match="'fw_gyro_noise' must be 0 or 1"):
         CrazyflieParams(fw_gyro_noise=0.5)
+
+
+def test_the_fmus_tick_without_the_noise_is_the_tick_with_it_times_zero() -> None:
+    """The FMU's tick (``model.update``) skips the generator when ``fw_gyro_noise`` is 0 (its
+    state kept) and draws it when 1: either way every other state is the one of the tick that
+    always draws and multiplies the noise by ``fw_gyro_noise`` (what the FMU did before), bit
+    for bit and sign of zero, on states around hover with random commands."""
+    from niswarm.models import crazyflie_model
+    from niswarm.models._cf_controller import ControllerSymbols
+    from niswarm.models._cf_params import CRAZYFLIE_PARAMETER_NAMES
+    from niswarm.models._crazyflie import _NB, _NOISE0, _params, _tick
+
+    nx, nu = len(CRAZYFLIE_STATE_NAMES), len(CRAZYFLIE_INPUT_NAMES)
+    x, u, p = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("p", len(CRAZYFLIE_PARAMETER_NAMES))
+    par = _params(p)
+    always = ca.Function("always", [x, u, p], [ca.vertcat(x[:_NB], _tick(x, u, par, ControllerSymbols.of(par)),
+                                                          x[_NOISE0:])])
+    rng = np.random.default_rng(3)
+    for on in (0.0, 1.0):
+        params = CrazyflieParams(fw_gyro_noise=on, imu_gyro_bias=(0.01, -0.02, 0.005), imu_seed=11.0)
+        model = crazyflie_model(params)
+        pv = np.array(params.values())
+        x0 = np.array(model.init(pv)).ravel()
+        for k in range(40):
+            xs = x0.copy()
+            xs[:17] += rng.normal(0.0, 0.1, 17)
+            xs[_IX["fw.tick"]], xs[_IX["sup.step"]] = k % 10, k % 40
+            us = np.zeros(nu)
+            us[:4] = rng.normal(0.0, 1.0, 4)
+            us[CRAZYFLIE_INPUT_NAMES.index("setpoint_count")] = -1.0
+            got = np.array(model.update(xs, us, pv, 1e-3)).ravel()
+            want = np.array(always(xs, us, pv)).ravel()
+            if on == 0.0:  # the generator is not drawn: its state stays
+                assert got[_IX["fw.rng"]] == xs[_IX["fw.rng"]] != want[_IX["fw.rng"]]
+                got[_IX["fw.rng"]] = want[_IX["fw.rng"]]
+            assert np.array_equal(got, want) and np.array_equal(np.signbit(got), np.signbit(want)), (on, k)
+
+
+def test_a_run_through_either_branch_of_the_tick_is_the_same_without_noise() -> None:
+    """exp1_crazyflie (1 s, C loop) with the gyroscope noise switched on at density 0 and bias 0
+    (the tick that draws the generator and adds 0) records what the run with it off does (the
+    tick without the generator), every array bit for bit: the compiled branch is the same."""
+    from run_helpers import SCENARIOS, same_run, unvalidated_plant
+
+    from niswarm.orchestrator import load_scenario, run_scenario
+
+    loaded = load_scenario(SCENARIOS / "exp1_crazyflie.toml")
+    sc = loaded.scenario
+    loaded = type(loaded)(sc.model_copy(update={"simulation": sc.simulation.model_copy(update={"duration": 1.0})}),
+                          loaded.source, loaded.text)
+    silent = {"imu_gyro_noise_density": 0.0, "imu_gyro_bias.x": 0.0, "imu_gyro_bias.y": 0.0,
+              "imu_gyro_bias.z": 0.0}
+    off = run_scenario(unvalidated_plant(loaded, fw_gyro_noise=0.0, **silent), progress=False)
+    on = run_scenario(unvalidated_plant(loaded, fw_gyro_noise=1.0, **silent), progress=False)
+    assert off.completed and off.recording.n == 101
+    same_run(off, on)
