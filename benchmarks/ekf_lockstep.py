@@ -11,7 +11,10 @@ sequence, 10 ms step by 10 ms step, each keeping its own state:
   filter), ``kalmanCoreFinalize``; then ``kalmanCoreAddProcessNoise`` at the 9 loop ticks
   between, ``kalmanCorePredict`` at nowMs + 10 and one more ``kalmanCoreAddProcessNoise``
   (the order of ``estimator_kalman.c``'s 1 kHz task loop);
-* ours: ``output(x, u_k)`` then ``x ← update(x, u_k, 0.01)``.
+* ours: ``output(x, u_k)`` then ``x ← update(x, u_k, 0.01)``, u_k the slots' measurements
+  and the IMU of step k − 1 (our filter predicts into t_k at t_k with the IMU of the step
+  just ended, as the firmware's prediction at nowMs + 10 takes the IMU of the 10 ms before);
+  our prior at t_{k+1} is ``update`` with the next IMU and no measurement.
 
 The sequence: a flat-output circle (0.5 m radius, 1 rad/s, yaw 0.2 rad/s, a vertical
 wobble: tests/ekf_helpers.py) with IMU noise (0.05 m/s², 0.005 rad/s per sample) and UWB
@@ -177,6 +180,7 @@ def run(cf: ModuleType, mode: int, seconds: float, seed: int, flying: bool,
     worst = {k: 0.0 for k in ("pos", "vel_body", "q", "P", "pos+", "q+", "floor_pos", "floor_q",
                               "floor_P")}
     rejected = 0
+    imu = (np.zeros(3), np.zeros(3))  # ours at t_k: the IMU of [t_{k-1}, t_k] (none at k = 0)
     for k in range(int(round(seconds * 1000 / STEP_MS))):
         now = T0_MS + k * STEP_MS
         truth = flat_truth(k * STEP_MS / 1000)
@@ -190,22 +194,28 @@ def run(cf: ModuleType, mode: int, seconds: float, seed: int, flying: bool,
             z[j] = float(np.float32((da if mode == 0 else db - da) + std * rng.standard_normal()))
             fw.measure(mode, z[j], a, b, float(np.float32(std)), now)
         fw.finalize()
-        u = ours.inputs(acc, gyro, z, ok)
+        u = ours.inputs(*imu, z, ok)
         y = side.output(x, u)
         rejected += int(y["rejected"][0])
         worst["pos+"] = max(worst["pos+"], _rel(np.array([y[f"pos.{a}"][0] for a in "xyz"]), fw.S[0:3]))
         worst["q+"] = max(worst["q+"], _rel(np.array([y[f"q.{c}"][0] for c in "wxyz"]), fw.q))
-        x = side.step(x, u, STEP_MS / 1000)
+        x = side.step(x, u, STEP_MS / 1000)  # our posterior at t_k
+        imu = (acc, gyro)
+        # our prior at t_{k+1}: the next point's prediction with this IMU and no measurement
+        quiet = ours.inputs(acc, gyro, np.zeros(8), np.zeros(8))
+        x_prior = side.step(x, quiet, STEP_MS / 1000)
         if f32 is not None:
             ours.output(x_double, u)
             x_double = ours.step(x_double, u, STEP_MS / 1000)
-            worst["floor_pos"] = max(worst["floor_pos"], _rel(x[0:3, 0], x_double[0:3, 0]))
-            worst["floor_q"] = max(worst["floor_q"], _rel(x[6:10, 0], x_double[6:10, 0]))
-            worst["floor_P"] = max(worst["floor_P"], _rel(ours.covariance(x)[0],
-                                                          ours.covariance(x_double)[0]))
+            double_prior = ours.step(x_double, quiet, STEP_MS / 1000)
+            worst["floor_pos"] = max(worst["floor_pos"], _rel(x_prior[0:3, 0], double_prior[0:3, 0]))
+            worst["floor_q"] = max(worst["floor_q"], _rel(x_prior[6:10, 0], double_prior[6:10, 0]))
+            worst["floor_P"] = max(worst["floor_P"], _rel(ours.covariance(x_prior)[0],
+                                                          ours.covariance(double_prior)[0]))
         fw.step(acc, gyro, now)
         prior = fw.prior()
-        mine = {"pos": x[0:3, 0], "vel_body": x[3:6, 0], "q": x[6:10, 0], "P": ours.covariance(x)[0]}
+        mine = {"pos": x_prior[0:3, 0], "vel_body": x_prior[3:6, 0], "q": x_prior[6:10, 0],
+                "P": ours.covariance(x_prior)[0]}
         for key in ("pos", "vel_body", "q", "P"):
             worst[key] = max(worst[key], _rel(mine[key], prior[key]))
     worst["rejected"] = rejected

@@ -68,6 +68,7 @@ from ._controller import controller_model
 from ._crazyflie import (
     CRAZYFLIE_INPUT_NAMES,
     CRAZYFLIE_STATE_NAMES,
+    IMU_MEAN_OUTPUT_NAMES,
     FirmwareFunctions,
     crazyflie_model,
     crazyflie_step_function,
@@ -199,6 +200,7 @@ __all__ = [
     "RISE_TIME_90_Z", "design_inner_loop_gains", "inner_loop_figures", "inner_loop_polynomials", "quadcopter_model",
     # crazyflie plant: the stock firmware (cflib setpoint -> controller_pid -> mixer)
     "CONTROLLER_MEMORY_NAMES", "CRAZYFLIE_INPUT_NAMES", "CRAZYFLIE_STATE_NAMES", "CRAZYFLIE_TICK",
+    "IMU_MEAN_OUTPUT_NAMES",
     "SUPERVISOR_STATE_NAMES", "SupervisorState", "CrazyflieControllerSymbols",
     "CrazyflieParams",
     "CrazyflieParamsError", "FirmwareFunctions", "PidGains", "PropellerSet", "SETPOINT_NAMES",

@@ -5,8 +5,13 @@ crazyflie-firmware 2a18fc29, read not copied; Mueller, Hamer & D'Andrea, ICRA 20
 module wires them to ports, for ``slots`` measurement slots and ``anchors`` anchors (build-
 time sizes: one FMU variant per pair):
 
-* **Output (correction, direct feedthrough)** at t_k from the prior held in the state: for
-  j = 1..M with ``uwb.ok.<j>`` = 1, in that order, one scalar update with ``uwb.z.<j>``:
+* **Output (prediction and correction, direct feedthrough)** at t_k: the prior — the
+  posterior of t_{k-1} held in the state, predicted over the last step h with this point's
+  ``imu.*``, which must be the IMU readings averaged over [t_{k-1}, t_k] (the crazyflie
+  plant's ``imu_mean.*``: ``estimator_kalman.c`` accumulates every 1 kHz sample and predicts
+  every 10 ms with their mean, at the end of the interval), after h / loop_period − 1 loop
+  ticks of process noise, then one more tick (the task adds the noise every 1 ms loop; none at
+  the first point) — then for j = 1..M with ``uwb.ok.<j>`` = 1, in that order, one scalar update with ``uwb.z.<j>``:
   TWR (``uwb.mode`` = 0) the range to anchor ``uwb.a.<j>`` (``mm_distance.c``: no outlier
   rejection in the firmware's default), TDoA (1) d(b_j) − d(a_j) (``mm_tdoa.c``) through
   the firmware's integrator outlier filter (``outlierFilterTdoa.c``), each with std
@@ -15,10 +20,8 @@ time sizes: one FMU variant per pair):
   (√P of the attitude error), ``nis`` (Σ ν²/S over the updates used at this point, χ² with
   ``nis.dof`` degrees of freedom for a consistent filter), ``nis.dof`` and ``rejected``
   (slots with a measurement that the outlier filter refused).
-* **Update (fmi2DoStep(t_k, h))**: the correction, then ticks − 1 loop ticks of process
-  noise, one prediction over h with the IMU held from t_k, one more tick
-  (``estimator_kalman.c``: the task adds the noise every 1 ms loop, predicts every 10 ms:
-  the communication step should be the firmware's 10 ms); ticks = round(h / loop_period).
+* **Update (fmi2DoStep(t_k, h))**: the state becomes the output's posterior at t_k and h
+  (the firmware predicts every 10 ms: the communication step should be the firmware's 10 ms).
 
 Initial state (``kalmanCoreInit``): ``init_pos.*``, zero velocity, q the yaw ``init_yaw``,
 P diagonal from the ``std_init_*`` parameters (the firmware's defaults:
@@ -65,7 +68,7 @@ CF_EKF_PARAMETERS = (
 _FIXED = len(CF_EKF_PARAMETERS)
 CF_EKF_STATES = (*(f"p.{a}" for a in _AXES), *(f"v.{a}" for a in _AXES), "q.w", "q.x", "q.y",
                  "q.z", *(f"P.{i}.{j}" for i in range(9) for j in range(i, 9)),
-                 "outlier.integrator", "outlier.open", "outlier.last_ms", "now_ms")
+                 "outlier.integrator", "outlier.open", "outlier.last_ms", "now_ms", "h")
 
 
 def cf_ekf_inputs(slots: int) -> tuple[str, ...]:
@@ -141,9 +144,26 @@ def _initial_quaternion(par: _Params) -> ca.SX:
     return ca.vertcat(c, 0.0, 0.0, s)
 
 
+def _prior(x: ca.SX, u: ca.SX, par: _Params) -> ca.SX:
+    """The prior at this point (the state's first 59 entries): the posterior of the last
+    point predicted over the last step h (the state ``h``; none at the first point, h = 0)
+    with this point's IMU — the readings averaged over that step, as the firmware's
+    prediction takes them — after ticks − 1 loop ticks of process noise, then one more tick
+    (the 1 kHz task loop's order); ticks = round(h / loop_period)."""
+    h, tick = x[59], par["loop_period"]
+    ticks = ca.fmax(ca.floor(h / tick + 0.5), 1.0)
+    P = core.process_noise(core.unpack_upper(x[10:55]), ticks - 1, tick, par.noise())
+    pos, vel, q, P = core.predict(x[0:3], x[3:6], x[6:10], P, u[0:3], u[3:6], h, par["flying"],
+                                  par["attitude_reversion"], _initial_quaternion(par),
+                                  par["cmsis_trig"])
+    P = core.process_noise(P, ca.SX(1), tick, par.noise())
+    predicted = ca.vertcat(pos, vel, q, *core.pack_upper(P), x[55:58], x[58] + ca.floor(h * 1000.0 + 0.5))
+    return ca.if_else(h > 0, predicted, x[0:59])
+
+
 def _correct(x: ca.SX, u: ca.SX, par: _Params, slots: int, anchors: int) -> tuple[ca.SX, ...]:
-    """The updates of this point and the finalisation: ``(pos, vel, q, P, outlier, nis,
-    dof, rejected)``."""
+    """The updates of this point on the prior ``x`` and the finalisation: ``(pos, vel, q,
+    P, outlier, nis, dof, rejected)``."""
     est = ca.vertcat(x[0:6], ca.SX.zeros(3))
     q, P = x[6:10], core.unpack_upper(x[10:55])
     outlier = core.OutlierState(x[55], x[56], x[57])
@@ -173,17 +193,11 @@ def _correct(x: ca.SX, u: ca.SX, par: _Params, slots: int, anchors: int) -> tupl
     return est[0:3], est[3:6], q, P, outlier, nis, dof, rejected
 
 
-def _predict(corrected: tuple[ca.SX, ...], x: ca.SX, u: ca.SX, par: _Params, h: ca.SX) -> ca.SX:
+def _posterior(corrected: tuple[ca.SX, ...], prior: ca.SX, h: ca.SX) -> ca.SX:
+    """The next state: this point's posterior and the step ``h`` to the next point."""
     pos, vel, q, P, outlier, *_ = corrected
-    tick = par["loop_period"]
-    ticks = ca.fmax(ca.floor(h / tick + 0.5), 1.0)
-    P = core.process_noise(P, ticks - 1, tick, par.noise())
-    pos, vel, q, P = core.predict(pos, vel, q, P, u[0:3], u[3:6], h, par["flying"],
-                                  par["attitude_reversion"], _initial_quaternion(par),
-                                  par["cmsis_trig"])
-    P = core.process_noise(P, ca.SX(1), tick, par.noise())
     return ca.vertcat(pos, vel, q, *core.pack_upper(P), outlier.integrator, outlier.open,
-                      outlier.last_ms, x[58] + ca.floor(h * 1000.0 + 0.5))
+                      outlier.last_ms, prior[58], h)
 
 
 def _outputs(corrected: tuple[ca.SX, ...]) -> ca.SX:
@@ -200,7 +214,7 @@ def _init(par: _Params) -> ca.SX:
                                              "std_init_att_rp", "std_init_att_rp",
                                              "std_init_att_yaw")))
     return ca.vertcat(pos, ca.SX.zeros(3), _initial_quaternion(par), *core.pack_upper(ca.diag(var)),
-                      0.0, 1.0, -core.INTEGRATOR_SIZE / 10, 0.0)
+                      0.0, 1.0, -core.INTEGRATOR_SIZE / 10, 0.0, 0.0)
 
 
 def cf_ekf_model(*, slots: int = 8, anchors: int = 8) -> DiscreteModel:
@@ -216,14 +230,15 @@ def cf_ekf_model(*, slots: int = 8, anchors: int = 8) -> DiscreteModel:
     x, u, p = (ca.SX.sym(n, len(v)) for n, v in (("x", states), ("u", inputs), ("p", params)))
     h = ca.SX.sym("h")
     par = _Params(p, params)
-    corrected = _correct(x, u, par, slots, anchors)
+    prior = _prior(x, u, par)
+    corrected = _correct(prior, u, par, slots, anchors)
     name = f"cf_ekf_m{slots}_a{anchors}"
     return DiscreteModel(
         name=name,
         description=f"The Crazyflie's error-state EKF (kalman_core, firmware 2a18fc29) with "
                     f"{slots} UWB measurement slots (TWR or TDoA) to {anchors} anchors",
         states=states, inputs=inputs, outputs=outputs, parameters=params,
-        update=ca.Function(f"{name}_update", [x, u, p, h], [_predict(corrected, x, u, par, h)],
+        update=ca.Function(f"{name}_update", [x, u, p, h], [_posterior(corrected, prior, h)],
                            ["x", "u", "p", "h"], ["x_next"]),
         output=ca.Function(f"{name}_output", [x, u, p], [_outputs(corrected)], ["x", "u", "p"], ["y"]),
         init=ca.Function(f"{name}_init", [p], [_init(par)], ["p"], ["x0"]),

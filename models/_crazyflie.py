@@ -52,6 +52,7 @@ from ._rotations import quat_derivative, quat_from_yaw, quat_normalise, quat_to_
 from ._spec import ContinuousModel, NoiseStates, Variable
 
 __all__ = ["CRAZYFLIE_INPUT_NAMES", "CRAZYFLIE_OUTPUT_NAMES", "CRAZYFLIE_STATE_NAMES", "FirmwareFunctions",
+           "IMU_MEAN_OUTPUT_NAMES",
            "TICK", "crazyflie_model", "crazyflie_step_function", "firmware_attitude", "firmware_functions",
            "rotor_speed_for_thrust"]
 
@@ -64,18 +65,24 @@ CRAZYFLIE_INPUT_NAMES = ("a_cmd.x", "a_cmd.y", "a_cmd.z", "yaw_cmd", "wind.x", "
 _SETPOINT_COUNT = CRAZYFLIE_INPUT_NAMES.index("setpoint_count")
 _BODY_NAMES = (*(f"pos.{c}" for c in _VEC), *(f"vel.{c}" for c in _VEC), "q.w", "q.x", "q.y", "q.z",
                *(f"omega.{c}" for c in _VEC), *(f"rotor.{k}" for k in range(1, 5)))
+# the firmware estimator's 10 ms prediction window (estimator_kalman.c, PREDICT_RATE 100 Hz):
+# the readings' sum over the window so far, then the last complete window's mean
+_WINDOW = 10
+_WINDOW_NAMES = (*(f"fw.imu_sum.{s}.{c}" for s in ("gyro", "acc") for c in _VEC),
+                 *(f"fw.imu_mean.{s}.{c}" for s in ("gyro", "acc") for c in _VEC))
 _FW_NAMES = ("fw.tick", *(f"fw.gyro_lpf.{c}.{k}" for c in _VEC for k in (1, 2)),
              *(f"fw.acc_lpf.{c}.{k}" for c in _VEC for k in (1, 2)),
              *(f"fw.gyro.{c}" for c in _VEC), *(f"fw.acc.{c}" for c in _VEC), *CONTROLLER_MEMORY_NAMES,
              *(f"base.velocity.{c}" for c in _VEC), *(f"pwm.{k}" for k in range(1, 5)),
-             *SUPERVISOR_STATE_NAMES, "fw.rng")
+             *SUPERVISOR_STATE_NAMES, "fw.rng", *_WINDOW_NAMES)
 CRAZYFLIE_STATE_NAMES = (*_BODY_NAMES, *_FW_NAMES, *IMU_NOISE_STATE_NAMES)
 _NB = len(_BODY_NAMES)
 _IX = {n: i for i, n in enumerate(CRAZYFLIE_STATE_NAMES)}
 _NX = len(CRAZYFLIE_STATE_NAMES)
 _NOISE0 = _IX[IMU_NOISE_STATE_NAMES[0]]
+IMU_MEAN_OUTPUT_NAMES = tuple(n.replace("imu.", "imu_mean.", 1) for n in IMU_OUTPUT_NAMES)
 CRAZYFLIE_OUTPUT_NAMES = (*_BODY_NAMES[:13], *(f"thrust.{k}" for k in range(1, 5)), *IMU_OUTPUT_NAMES,
-                          *(f"pwm.{k}" for k in range(1, 5)))
+                          *(f"pwm.{k}" for k in range(1, 5)), *IMU_MEAN_OUTPUT_NAMES)
 
 
 def _sl(x: ca.SX, first: str, n: int) -> ca.SX:
@@ -249,7 +256,18 @@ def _tick(x: ca.SX, u: ca.SX, par: dict[str, ca.SX], c: ControllerSymbols) -> ca
     memory, _, motors, _ = controller_tick(memory, step, sp, state, readings[0:3], c, level)
     pwm = (1.0 - u[7]) * _motor_pwm(motors, par, c.quantise)  # motors_off: the motors stop
     pwm = (1.0 - off) * pwm  # the supervisor's motorsStop
-    return ca.vertcat(ca.fmod(step + 1.0, 10.0), delays, readings, memory, v_sp, pwm, sup, rng)
+    return ca.vertcat(ca.fmod(step + 1.0, 10.0), delays, readings, memory, v_sp, pwm, sup, rng,
+                      _window(x, step, readings))
+
+
+def _window(x: ca.SX, step: ca.SX, readings: ca.SX) -> ca.SX:
+    """The prediction window's new states (12,): the sum of this tick's readings (gyro
+    [deg/s], specific force [m/s2]) and those of the window so far (restarted at stabilizer
+    step 1, the first tick after a prediction), and the mean of the window just completed
+    at step 0 (the firmware's imuAccumulate, then the mean its prediction takes)."""
+    total = ca.if_else(ca.fabs(step - 1.0) < 0.5, readings, _sl(x, _WINDOW_NAMES[0], 6) + readings)
+    mean = ca.if_else(ca.fabs(step) < 0.5, total / _WINDOW, _sl(x, _WINDOW_NAMES[6], 6))
+    return ca.vertcat(total, mean)
 
 
 @dataclass(frozen=True, slots=True)
@@ -300,6 +318,22 @@ def _imu_out(x: ca.SX, par: dict[str, ca.SX]) -> ca.SX:
     return ca.vertcat(acc, gyro)
 
 
+def _imu_mean_out(x: ca.SX, par: dict[str, ca.SX]) -> ca.SX:
+    """``imu_mean.acc.*``, ``imu_mean.gyro.*``: as :func:`_imu_out` with the firmware's
+    readings averaged over its last 10 ms prediction window instead of the last tick's (what
+    the firmware's EKF predicts with: estimator_kalman.c accumulates every 1 kHz sample), the
+    specific force divided by the firmware's accelerometer scale (sensors_bmi088_bmp3xx.c
+    ``processAccScale``: |reading| / g at rest, level, before take-off; 1 without a bias)."""
+    noise = _sl(x, IMU_NOISE_STATE_NAMES[0], 6)
+    mean = _sl(x, _WINDOW_NAMES[6], 6)
+    bias = _vec(par, "imu_acc_bias")
+    scale = ca.norm_2(bias + ca.vertcat(0.0, 0.0, par["gravity"])) / par["gravity"]
+    acc = (mean[3:6] + bias + par["imu_acc_noise_density"] * noise[0:3]) / scale
+    gyro = mean[0:3] / _DEG + (1.0 - par["fw_gyro_noise"]) * (
+        _vec(par, "imu_gyro_bias") + par["imu_gyro_noise_density"] * noise[3:6])
+    return ca.vertcat(acc, gyro)
+
+
 def _initial_state(p: ca.SX, quantise: bool = True) -> ca.SX:
     """Hover at the initial position: rotors at the speed of m g / 4, the filters settled,
     the controller reinitialised with the velocity-z integral at the hover thrust, then the
@@ -321,7 +355,8 @@ def _initial_state(p: ca.SX, quantise: bool = True) -> ca.SX:
     k = CONTROLLER_MEMORY_NAMES.index("fw.pid.vz.integ")
     memory[k] = (hover_cmd - par["thrust_base"]) / (1000.0 * par["vz_ki"])
     x = ca.vertcat(body, 0.0, delays, readings, memory, _vec(par, "init_vel"), ca.SX.zeros(4),
-                   supervisor_initial(0.0), gyro_noise_seed(par["imu_seed"]), ca.SX.zeros(_NX - _NOISE0))
+                   supervisor_initial(0.0), gyro_noise_seed(par["imu_seed"]), _WINDOW * readings, readings,
+                   ca.SX.zeros(_NX - _NOISE0))
     u0 = ca.SX.zeros(len(CRAZYFLIE_INPUT_NAMES))
     fw = _tick(x, u0, par | {"fw_gyro_noise": 0.0}, c)  # the settled, noise-free sensors
     # keep the settled sensors and the velocity setpoint; take the tick's memory and PWM
@@ -329,7 +364,7 @@ def _initial_state(p: ca.SX, quantise: bool = True) -> ca.SX:
     pwm0 = _IX["pwm.1"] - _NB
     return ca.vertcat(body, fw[0], x[_NB + 1:_NB + mem0], fw[mem0:mem1], x[_NB + mem1:_NB + pwm0],
                       fw[pwm0:pwm0 + 4], supervisor_initial(), gyro_noise_seed(par["imu_seed"]),
-                      ca.SX.zeros(_NX - _NOISE0))
+                      _WINDOW * readings, readings, ca.SX.zeros(_NX - _NOISE0))
 
 
 def _functions(np_: int) -> tuple[ca.Function, ...]:
@@ -340,7 +375,7 @@ def _functions(np_: int) -> tuple[ca.Function, ...]:
     ode = ca.Function("crazyflie_ode", [x, u, p], [xdot], ["x", "u", "p"], ["xdot"])
     thrust = _rotor_thrust(x[13:17], par)
     y = ca.vertcat(x[0:6], quat_normalise(x[6:10]), x[10:13], thrust, _imu_out(x, par),
-                   _sl(x, "pwm.1", 4))
+                   _sl(x, "pwm.1", 4), _imu_mean_out(x, par))
     output = ca.Function("crazyflie_output", [x, u, p], [y], ["x", "u", "p"], ["y"])
     init = ca.Function("crazyflie_init", [p], [_initial_state(p)], ["p"], ["x0"])
     xp = ca.vertcat(x[0:6], quat_normalise(x[6:10]), x[10:_NX])
@@ -416,7 +451,10 @@ def _output_variables() -> tuple[Variable, ...]:
             *(Variable(f"thrust.{k}", "N", 0.0, f"thrust of motor {k} (1 front-right, 2 rear-right, "
                        "3 rear-left, 4 front-left)") for k in range(1, 5)),
             *imu_output_variables(),
-            *(Variable(f"pwm.{k}", "1", 0.0, f"PWM command of motor {k}, 0..65535") for k in range(1, 5)))
+            *(Variable(f"pwm.{k}", "1", 0.0, f"PWM command of motor {k}, 0..65535") for k in range(1, 5)),
+            *(Variable(v.name.replace("imu.", "imu_mean.", 1), v.unit, v.start,
+                       f"{v.description}; the firmware's readings averaged over its 10 ms prediction "
+                       "window (what its EKF predicts with)") for v in imu_output_variables()))
 
 
 def _input_variables() -> tuple[Variable, ...]:

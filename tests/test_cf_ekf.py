@@ -5,12 +5,13 @@
   written here independently of the model), driven by a known IMU and perturbed by the
   firmware's process noise (the covariance the filter adds: 9 loop ticks before the 10 ms
   prediction, 1 after), TWR ranges to 8 anchors with N(0, 0.1²) noise (no gate in the
-  firmware's TWR); the run-averaged NEES of the prior (9 dof) and the run-summed NIS must
+  firmware's TWR), the filter given at t_k the IMU that drove the truth over [t_{k-1}, t_k]
+  (as the firmware predicts); the run-averaged NEES of the posterior at t_k (9 dof) and the run-summed NIS must
   lie within their two-sided 99 % χ² bounds at the check points (all but 2 of 16 allowed
   out: 1 % each would make 0.16 expected) and their grand means within 10 % of 9 and 1.
 * From a 10° initial attitude error (about (1, 1, 1)/√3, the filter told 0.2 rad std) on a
   circle with TDoA (std 0.05 m): < 1° after 10 s.
-* Noise → 0 (exact IMU of a flat-output circle, TWR std 1e-4 m): position error < 5e-4 m
+* Noise → 0 (the exact IMU of a flat-output circle at each step's midpoint, TWR std 1e-4 m): position error < 5e-4 m
   and < 0.2 x the error at std 1e-2; attitude error < 0.1°.
 * The TDoA outlier filter (outlierFilterTdoa.c): open at start (takes a 1 m outlier),
   closed once converged (refuses it, counted in ``rejected``; takes a good sample).
@@ -110,8 +111,8 @@ def test_nees_and_nis_lie_within_their_chi2_bounds():
     nees_points, nis_points, all_nees, all_nis = [], [], [], []
     nis_sum = np.zeros(runs)
     dof_sum = np.zeros(runs)
+    f, gyro = _imu(0.0)  # the IMU of the step before (none before the first point)
     for k in range(steps):
-        f, gyro = _imu(k * H)
         ok = np.array([(k + j) % 4 == 0 for j in range(8)], dtype=float)
         z = uwb(truth.p.T, BOX, TWR_PAIRS, 0, std, rng) * ok
         u = ekf.inputs(np.tile([0.0, 0.0, f], (runs, 1)), np.tile(gyro, (runs, 1)), z,
@@ -119,9 +120,10 @@ def test_nees_and_nis_lie_within_their_chi2_bounds():
         y = ekf.output(x, u)
         nis_sum += y["nis"]
         dof_sum += y["nis.dof"]
-        x = ekf.step(x, u, H)
-        truth.step(f, gyro)
+        x = ekf.step(x, u, H)  # the posterior at t_k
         err = np.vstack([truth.p - x[0:3], truth.v - x[3:6], _attitude_error(x[6:10], truth.q)])
+        f, gyro = _imu(k * H)
+        truth.step(f, gyro)  # to t_{k+1}, with the IMU the filter predicts with at t_{k+1}
         P = ekf.covariance(x)
         nees = np.einsum("in,nij,jn->n", err, np.linalg.inv(P), err)
         all_nees.append(nees.mean())
@@ -158,9 +160,10 @@ def _circle_run(mode: int, std: float, seconds: float, *, att0_deg: float = 0.0,
         att0_deg, abs=1e-9)
     for k in range(int(round(seconds / H))):
         tr = flat_truth(k * H)
+        mid = flat_truth(max(k - 0.5, 0.0) * H)  # the IMU over [t_{k-1}, t_k]: its mean to O(h^2)
         ok = np.array([(k + j) % 4 == 0 for j in range(8)], dtype=float)
         z = uwb(tr["pos"], BOX, pairs, mode, std, rng) * ok
-        u = ekf.inputs(tr["acc"], tr["gyro"], z, ok)
+        u = ekf.inputs(mid["acc"], mid["gyro"], z, ok)
         y = ekf.output(x, u)
         x = ekf.step(x, u, H)
     q = np.array([[y[f"q.{c}"][0]] for c in "wxyz"])

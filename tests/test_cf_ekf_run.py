@@ -8,8 +8,8 @@ flying on its estimate.
 * The agents report the EKF's estimate (not the true position) and the plants fly on it
   (``state_estimate`` = 1: the run differs from the one on the ideal state); without UWB
   slots yet (issue 21 item 1) the EKF dead-reckons on the IMU from the true start: within
-  2 cm of the truth over the first 0.5 s (measured: 1.0 cm; 22 cm after 2 s, the drag
-  unseen by the flying-mode filter).
+  2 cm of the truth over the first 0.5 s (measured: 1.4 cm at 0.5 s, the worst agent; 25 cm
+  after 2 s, the drag unseen by the flying-mode filter).
 * Validation refuses the kind on another plant, naming the field; export refuses it once.
 """
 

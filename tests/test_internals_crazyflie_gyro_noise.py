@@ -83,7 +83,8 @@ def test_the_first_noisy_reading_is_the_filtered_draw() -> None:
     assert got == pytest.approx(want, rel=1e-9, abs=1e-15)
     assert x_on[_IX["fw.rng"]] == _lehmer(7, 4)[-1]
     # the PWM the noise moves is the controller's (the rate PID reads the filtered gyro)
-    rest = [i for n, i in _IX.items() if not n.startswith(("fw.gyro", "fw.rng", "fw.pid", "fw.control", "pwm", "imu"))]
+    rest = [i for n, i in _IX.items()
+            if not n.startswith(("fw.gyro", "fw.rng", "fw.pid", "fw.control", "pwm", "imu", "fw.imu_sum.gyro"))]
     assert np.array_equal(x_on[rest], x_off[rest])
 
 

@@ -5,7 +5,9 @@ error-state EKF (:func:`niswarm.models.cf_ekf_model`), stepped with the other sl
 Two stages, one feature:
 
 * :class:`CrazyflieEkfHandover` (MEASURED, role ``"estimator"``): at point k it writes the
-  plant's IMU (``imu.acc.*``, ``imu.gyro.*``) at t_k to the estimator (the UWB slots
+  plant's IMU averaged over the step just ended (``imu_mean.acc.*``, ``imu_mean.gyro.*``: the
+  firmware's readings over its 10 ms prediction interval, what its EKF predicts with at the
+  interval's end) to the estimator's ``imu.acc.*``, ``imu.gyro.*`` (the UWB slots
   ``uwb.z.*`` / ``uwb.ok.*`` are the measurement generator's to write, before it), reads
   the corrected estimate ``pos.*``, ``vel.*``, ``q.*`` and the counts ``nis``, ``nis.dof``,
   ``rejected``; ``pos.*`` is what the agent reports, and the estimate (10 values) is kept
@@ -35,10 +37,13 @@ from ..results import MetricsContext, StageMetrics
 from ._slave_kernel import SlavePorts, failed_call_check
 
 __all__ = ["CrazyflieEkfHandover", "EstimateBuffer", "FlyOnEstimate", "EKF_SENSOR_INPUTS",
-           "EKF_ESTIMATE_OUTPUTS", "PLANT_ESTIMATE_INPUTS"]
+           "EKF_ESTIMATE_OUTPUTS", "PLANT_ESTIMATE_INPUTS", "PLANT_SENSOR_OUTPUTS"]
 
 _AXES = ("x", "y", "z")
 EKF_SENSOR_INPUTS = (*(f"imu.acc.{a}" for a in _AXES), *(f"imu.gyro.{a}" for a in _AXES))
+# the plant's IMU averaged over the firmware's 10 ms prediction window (what the firmware's EKF
+# predicts with), in EKF_SENSOR_INPUTS order
+PLANT_SENSOR_OUTPUTS = tuple(n.replace("imu.", "imu_mean.", 1) for n in EKF_SENSOR_INPUTS)
 EKF_ESTIMATE_OUTPUTS = (*(f"pos.{a}" for a in _AXES), *(f"vel.{a}" for a in _AXES),
                         "q.w", "q.x", "q.y", "q.z")
 _OUTPUTS = (*EKF_ESTIMATE_OUTPUTS, "nis", "nis.dof", "rejected")
@@ -127,7 +132,7 @@ class CrazyflieEkfHandover:
 
     signal = Signal.MEASURED
     role = "estimator"
-    plant_outputs = (*EKF_SENSOR_INPUTS, *_TRUTH)  # the plant's IMU outputs have the same names
+    plant_outputs = (*PLANT_SENSOR_OUTPUTS, *_TRUTH)  # the IMU step means, then the truth
 
     def __init__(self, *, names: Sequence[str], buffer: EstimateBuffer) -> None:
         self.names, self.buffer = tuple(names), buffer

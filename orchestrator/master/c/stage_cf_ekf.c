@@ -1,7 +1,7 @@
 /* The crazyflie-ekf stages (stages/_cf_ekf.py).
  *
  * nsw_stage_cf_ekf (MEASURED): the hand-over between agent i's plant and its cf_ekf
- * estimator instance.  At point k: read the plant's imu.acc.x..z, imu.gyro.x..z (one
+ * estimator instance.  At point k: read the plant's imu_mean.acc.x..z, imu_mean.gyro.x..z (one
  * fmi2GetReal of 6 values), write them to the estimator (one fmi2SetReal), read its
  * pos.*, vel.*, q.*, nis, nis.dof, rejected (one fmi2GetReal of 13); v becomes pos.*, the
  * 10 estimate values go to estimate[i], the last 3 are added to sums[i] (the sums before
@@ -27,7 +27,7 @@ typedef struct {
 } nsw_ekf_ports;
 
 typedef struct {
-    nsw_ekf_ports sensors;  /* the plants' imu.acc.*, imu.gyro.* (fmi2GetReal) */
+    nsw_ekf_ports sensors;  /* the plants' imu_mean.acc.*, imu_mean.gyro.* (fmi2GetReal) */
     nsw_ekf_ports inputs;   /* the estimators' imu.acc.*, imu.gyro.* (fmi2SetReal) */
     nsw_ekf_ports outputs;  /* the estimators' 13 outputs (fmi2GetReal) */
     double *estimate;       /* (m, 10) */
