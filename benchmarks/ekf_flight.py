@@ -33,7 +33,7 @@ flies σ = S instead of 20; ``--margin`` prints instead the largest |pole| above
 linearised sampled loop's largest-eigenvalue mode against a lag of the measured position
 (``crazyflie_agent``, N ZOH-discretised), for σ = 20, 15, 10.
 
-Run: ``python benchmarks/ekf_flight.py [seconds] [variant ...] [--scenario S] [--sigma S]``
+Run: ``python benchmarks/ekf_flight.py [seconds] [variant ...] [--scenario S] [--sigma S] [--seed N]``
 (default 20 s, every variant; about 40 s of wall time per variant on one idle core: the LPS
 stage runs on the Python step loop).
 """
@@ -76,9 +76,9 @@ VARIANTS = {
 }
 
 
-def _scenario(name: str, seconds: float, sigma: float | None, extra: str) -> str:
+def _scenario(name: str, seconds: float, sigma: float | None, extra: str, seed: int = 0) -> str:
     text = (ROOT / "scenarios" / f"{name}.toml").read_text(encoding="utf-8")
-    text = text.replace("duration = 40.0", f"duration = {seconds}")
+    text = text.replace("duration = 40.0", f"duration = {seconds}").replace("\nseed = 0\n", f"\nseed = {seed}\n")
     if sigma is not None:
         text = text.replace("sigma = 20.0", f"sigma = {sigma}")
     if "\n[estimator]" in text:  # exp2_crazyflie: its white fixes and filter make way for TDoA2
@@ -180,14 +180,14 @@ def _mode_lag(pairs: list, seconds: float) -> str:
             f"estimate lag {1000 * np.mean(lags):.1f} ms")
 
 
-def run(name: str, seconds: float, scenario: str, sigma: float | None) -> None:
+def run(name: str, seconds: float, scenario: str, sigma: float | None, seed: int = 0) -> None:
     keep: list = []
     received = _Received()
     if VARIANTS[name] is None:
-        result = run_scenario(loads_scenario(_scenario(scenario, seconds, sigma, IMU_KALMAN)),
+        result = run_scenario(loads_scenario(_scenario(scenario, seconds, sigma, IMU_KALMAN, seed)),
                               observers=[received])
     else:
-        result = run_scenario(loads_scenario(_scenario(scenario, seconds, sigma, EKF)),
+        result = run_scenario(loads_scenario(_scenario(scenario, seconds, sigma, EKF, seed)),
                               features=_features(*VARIANTS[name], keep), observers=[received])
     rec = result.recording
     half = rec.t >= seconds / 2
@@ -287,15 +287,16 @@ def main() -> None:
     parser.add_argument("variants", nargs="*", help=f"default: all of {list(VARIANTS)}")
     parser.add_argument("--scenario", default="exp1_crazyflie", choices=("exp1_crazyflie", "exp2_crazyflie"))
     parser.add_argument("--sigma", type=float, help="the controller's sigma instead of the scenario's 20")
+    parser.add_argument("--seed", type=int, default=0, help="the scenario's seed instead of 0")
     parser.add_argument("--margin", action="store_true", help="print the loop's lag margin and exit")
     args = parser.parse_intermixed_args()
     if args.margin:
         margin()
         return
     print(f"{args.scenario} + TDoA2, {args.seconds:g} s, steady window {args.seconds / 2:g}-{args.seconds:g} s"
-          + (f", sigma {args.sigma:g}" if args.sigma is not None else ""))
+          + (f", sigma {args.sigma:g}" if args.sigma is not None else "") + f", seed {args.seed}")
     for name in args.variants or list(VARIANTS):
-        run(name, args.seconds, args.scenario, args.sigma)
+        run(name, args.seconds, args.scenario, args.sigma, args.seed)
 
 
 if __name__ == "__main__":

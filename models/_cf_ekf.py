@@ -10,8 +10,9 @@ time sizes: one FMU variant per pair):
   ``imu.*``, which must be the IMU readings averaged over [t_{k-1}, t_k] (the crazyflie
   plant's ``imu_mean.*``: ``estimator_kalman.c`` accumulates every 1 kHz sample and predicts
   every 10 ms with their mean, at the end of the interval), after h / loop_period − 1 loop
-  ticks of process noise, then one more tick (the task adds the noise every 1 ms loop; none at
-  the first point) — then for j = 1..M with ``uwb.ok.<j>`` = 1, in that order, one scalar update with ``uwb.z.<j>``:
+  ticks of process noise, then one more tick (the task adds the noise every 1 ms loop; none
+  at the first point) — then for j = 1..M with ``uwb.ok.<j>`` = 1, in that order, one
+  scalar update with ``uwb.z.<j>``:
   TWR (``uwb.mode`` = 0) the range to anchor ``uwb.a.<j>`` (``mm_distance.c``: no outlier
   rejection in the firmware's default), TDoA (1) d(b_j) − d(a_j) (``mm_tdoa.c``) through
   the firmware's integrator outlier filter (``outlierFilterTdoa.c``), each with std
