@@ -21,6 +21,9 @@ default gate 16.27, as exp2_crazyflie) fed by
 - ``tdoa2 + nlos 5 % + survey 5 cm``: both;
 - ``white 0.1 m + bias 5 cm, 10 s``: the white fixes plus a Gauss-Markov bias of 5 cm per
   axis, tau = 10 s (``lps.fix_bias``);
+- ``<ideal | exact fixes + imu-kalman | white 0.1 m | tdoa2 | tdoa2 + nlos 5 % + survey 5 cm>,
+  no wind``: the same without ``[wind]`` (exp2_crazyflie: the sensing's share without the
+  wind's offset);
 - ``tdoa2 + crazyflie-ekf``: the TDoA2 measurements fused by the firmware's error-state EKF
   per agent (``[estimator] kind = "crazyflie-ekf"``; the plants fly on its estimate), its
   ``metrics.json["crazyflie_ekf"]["error"]`` over the whole run printed too.
@@ -90,7 +93,11 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "tdoa2 + crazyflie-ekf": {**_NO_FIX_NOISE, "lps.mode": "tdoa2", "estimator": DELETE,
                               "estimator.kind": "crazyflie-ekf"},
 }
-DEFAULT_VARIANTS = [v for v in VARIANTS if v not in ("white 0.1 m + 1 % outliers", "tdoa2 + crazyflie-ekf")]
+# exp2_crazyflie: the sensing's share without the wind's offset
+for _name in ("ideal", "exact fixes + imu-kalman", "white 0.1 m", "tdoa2", "tdoa2 + nlos 5 % + survey 5 cm"):
+    VARIANTS[f"{_name}, no wind"] = {**VARIANTS[_name], "wind": DELETE}
+DEFAULT_VARIANTS = [v for v in VARIANTS if v not in ("white 0.1 m + 1 % outliers", "tdoa2 + crazyflie-ekf")
+                    and not v.endswith(", no wind")]
 
 
 def apply_overrides(doc: Mapping[str, Any], overrides: Mapping[str, Any]) -> dict[str, Any]:

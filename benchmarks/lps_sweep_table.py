@@ -27,7 +27,9 @@ AXES = ("lps.range_noise_std", "lps.nlos_probability", "lps.survey_error_std")
 def _cells(row: dict[str, Any], metrics: dict[str, Any]) -> list[str]:
     noise, nlos, survey = (float(row[a]) for a in AXES)
     cells = [f"{noise:g} m", f"{100 * nlos:g} %", f"{100 * survey:g} cm"]
-    cells += [f"{100 * g['segments'][0]['rms_e_norm_m']:.2f} cm" for g in metrics["groups"].values()]
+    for g in metrics["groups"].values():  # null (NaN): every agent of the group had crashed
+        rms = g["segments"][0]["rms_e_norm_m"]
+        cells.append("—" if rms is None else f"{100 * rms:.2f} cm")
     agents = metrics["lps"]["agents"].values()
     fix_rms = np.sqrt(np.mean([a["fix_error"]["rms_norm_m"] ** 2 for a in agents]))
     bias = max(float(np.linalg.norm(a["fix_error"]["mean_m"])) for a in agents)
