@@ -24,6 +24,10 @@ default gate 16.27, as exp2_crazyflie) fed by
 - ``<ideal | exact fixes + imu-kalman | white 0.1 m | tdoa2 | tdoa2 + nlos 5 % + survey 5 cm>,
   no wind``: the same without ``[wind]`` (exp2_crazyflie: the sensing's share without the
   wind's offset);
+- ``shipped``: the scenario as it is (e.g. ``--scenario exp1_hardware``: the quadcopters with
+  their white fixes, outliers and ``imu-kalman``);
+- ``<variant with imu-kalman, or shipped>, interval``: the same with ``[estimator]
+  prediction = "interval"`` (the trapezoid of the IMU at t_{k-1} and t_k, docs/scenario.md);
 - ``tdoa2 + crazyflie-ekf``: the TDoA2 measurements fused by the firmware's error-state EKF
   per agent (``[estimator] kind = "crazyflie-ekf"``; the plants fly on its estimate), its
   ``metrics.json["crazyflie_ekf"]["error"]`` over the whole run printed too.
@@ -37,10 +41,11 @@ counts it), and for the UWB
 variants the fix's RMS error per axis, its mean PDOP, the failed fixes and the measurements
 the fix's gate dropped (``metrics.json["lps"]``, all agents, whole run).
 
-Run: ``python benchmarks/lps_figures.py [--scenario exp1_crazyflie|exp2_crazyflie]
+Run: ``python benchmarks/lps_figures.py [--scenario exp1_crazyflie|exp2_crazyflie|exp1_hardware]
 [--seconds S] [--window T0 T1] [variant ...] [--seeds 0 1 2]`` (the old form
 ``lps_figures.py SECONDS [variant ...]`` still works).  Defaults: exp1 20 s,
-window 10-20 s; exp2 25 s, window 15-25 s (its targets are static until 25 s); seed 0.
+window 10-20 s; exp2 25 s, window 15-25 s (its targets are static until 25 s); exp1_hardware
+20 s, window 10-20 s; seed 0.
 Each UWB variant takes the Python step loop (the LPS stage has no C kernel): about
 1.6 ms per agent and point on one idle core, so 13 s (exp1) and 24 s (exp2) per run.
 """
@@ -59,7 +64,8 @@ import numpy as np
 from niswarm.orchestrator import loads_scenario, run_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
-DEFAULTS = {"exp1_crazyflie": (20.0, (10.0, 20.0)), "exp2_crazyflie": (25.0, (15.0, 25.0))}
+DEFAULTS = {"exp1_crazyflie": (20.0, (10.0, 20.0)), "exp2_crazyflie": (25.0, (15.0, 25.0)),
+            "exp1_hardware": (20.0, (10.0, 20.0))}
 DELETE = object()  # an override that removes the field (or table)
 
 _NO_FIX_NOISE = {"measurement.position_noise_std": 0.0, "measurement.outlier_probability": 0.0}
@@ -77,6 +83,7 @@ def _uwb(**lps: Any) -> dict[str, Any]:
 _NLOS = {"nlos_probability": 0.05, "nlos_mean_duration": 0.5}
 _WHITE = {"measurement.position_noise_std": 0.1, "measurement.outlier_probability": 0.0}
 VARIANTS: dict[str, dict[str, Any]] = {
+    "shipped": {},
     "ideal": {**_NO_FIX_NOISE, "estimator": DELETE},
     "exact fixes + imu-kalman": {**_NO_FIX_NOISE, **_estimator(0.1)},
     "white 0.1 m": {**_WHITE, **_estimator(0.1)},
@@ -96,8 +103,11 @@ VARIANTS: dict[str, dict[str, Any]] = {
 # exp2_crazyflie: the sensing's share without the wind's offset
 for _name in ("ideal", "exact fixes + imu-kalman", "white 0.1 m", "tdoa2", "tdoa2 + nlos 5 % + survey 5 cm"):
     VARIANTS[f"{_name}, no wind"] = {**VARIANTS[_name], "wind": DELETE}
-DEFAULT_VARIANTS = [v for v in VARIANTS if v not in ("white 0.1 m + 1 % outliers", "tdoa2 + crazyflie-ekf")
-                    and not v.endswith(", no wind")]
+# imu-kalman predicting with the trapezoid of the IMU at both ends of each step
+for _name in [n for n in VARIANTS if n == "shipped" or VARIANTS[n].get("estimator.kind") == "imu-kalman"]:
+    VARIANTS[f"{_name}, interval"] = {**VARIANTS[_name], "estimator.prediction": "interval"}
+DEFAULT_VARIANTS = [v for v in VARIANTS if v not in ("shipped", "white 0.1 m + 1 % outliers", "tdoa2 + crazyflie-ekf")
+                    and not v.endswith((", no wind", ", interval"))]
 
 
 def apply_overrides(doc: Mapping[str, Any], overrides: Mapping[str, Any]) -> dict[str, Any]:

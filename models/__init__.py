@@ -97,7 +97,7 @@ from ._graph import (
     laplacians,
     remaining_topology,
 )
-from ._imu_kalman import IMU_KALMAN_INPUTS, IMU_KALMAN_OUTPUTS, imu_kalman_model
+from ._imu_kalman import IMU_KALMAN_INPUTS, IMU_KALMAN_OUTPUTS, ImuKalmanPrediction, imu_kalman_model
 from ._inner_loop_design import (
     AxisFigures,
     InnerLoopFigures,
@@ -216,7 +216,7 @@ __all__ = [
     "ContinuousModel", "DiscreteModel", "LinearModel", "NoiseStates", "Variable",
     "controller_model", "double_integrator_model", "imu_kalman_model", "IMU_KALMAN_INPUTS",
     "cf_ekf_model", "cf_ekf_inputs", "cf_ekf_outputs", "CF_EKF_PARAMETERS", "CF_EKF_STATES",
-    "IMU_KALMAN_OUTPUTS",
+    "IMU_KALMAN_OUTPUTS", "ImuKalmanPrediction",
     # plant catalogue
     "ATTITUDE_OUTPUTS", "COMMAND_INPUTS", "MOTOR_INPUT", "POSITION_OUTPUTS", "SETPOINT_COUNT_INPUT",
     "PlantKind", "PlantSpec",

@@ -41,7 +41,8 @@ def ekf_sizes(scenario: Scenario) -> tuple[int, int]:
 
 
 def build_estimator_fmu(scenario: Scenario, out_dir: Path, *, cache: bool = True) -> BuiltFmu | None:
-    """The on-board estimator FMU (``imu_kalman``, or ``cf_ekf_m<M>_a<N>`` for
+    """The on-board estimator FMU (``imu_kalman``, ``imu_kalman_interval`` with
+    ``estimator.prediction = "interval"``, or ``cf_ekf_m<M>_a<N>`` for
     ``crazyflie-ekf``: one variant per size, :func:`ekf_sizes`) when ``scenario`` has one,
     else None (FMI ``simulation.fmi``)."""
     kind = scenario.estimator.kind
@@ -51,7 +52,8 @@ def build_estimator_fmu(scenario: Scenario, out_dir: Path, *, cache: bool = True
                          fmi=scenario.simulation.fmi)
     if kind is not EstimatorKind.IMU_KALMAN:
         return None
-    return build_fmu(imu_kalman_model(), out_dir, cache=cache, fmi=scenario.simulation.fmi)
+    return build_fmu(imu_kalman_model(scenario.estimator.prediction), out_dir, cache=cache,
+                     fmi=scenario.simulation.fmi)
 
 
 def scenario_requests(scenario: Scenario) -> list[FmuRequest]:

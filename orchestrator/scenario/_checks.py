@@ -19,6 +19,7 @@ from niswarm.models import (
     CRAZYFLIE_TICK,
     CrazyflieParams,
     CrazyflieParamsError,
+    ImuKalmanPrediction,
     PlantKind,
     plant_parameter_problems,
     plant_spec,
@@ -481,7 +482,7 @@ def _underground(sc: Scenario) -> Found:
 
 def _estimator(sc: Scenario) -> Found:
     """A Kalman filter needs a fix noise: its own ``fix_std`` or the applied one; the IMU
-    filter needs plants with an IMU; fixes less often than every step need a filter that
+    filter needs plants with an IMU (and is the only one with a ``prediction`` choice); fixes less often than every step need a filter that
     knows it (or none)."""
     est, meas = sc.estimator, sc.measurement
     if (est.kind not in (EstimatorKind.NONE, EstimatorKind.CRAZYFLIE_EKF) and est.fix_std is None
@@ -501,6 +502,9 @@ def _estimator(sc: Scenario) -> Found:
         if kinds:
             yield "estimator.kind", ("'crazyflie-ekf' needs the built-in 'crazyflie' plant (its IMU "
                                      f"and est.* inputs) for every agent (got {', '.join(kinds)})")
+    if est.kind is not EstimatorKind.IMU_KALMAN and est.prediction is not ImuKalmanPrediction.HELD:
+        yield "estimator.prediction", (f"'{est.prediction.value}' applies to estimator.kind = "
+                                       f"'imu-kalman' only (got kind '{est.kind.value}')")
     if est.kind is EstimatorKind.COMMAND_KALMAN and meas.fix_every > 1:
         yield "measurement.fix_every", ("must be 1 with estimator.kind = 'command-kalman' (it "
                                         "expects a fix at every step; use 'imu-kalman')")

@@ -18,7 +18,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BeforeValidator, Field, field_validator
 
-from niswarm.models import PlantKind
+from niswarm.models import ImuKalmanPrediction, PlantKind
 
 from ._lps_format import DEFAULT_ANCHORS, Anchor, FixBias, Lps, LpsMode
 from ._records import Record as _Record
@@ -512,7 +512,10 @@ class Estimator(_Record):
     ``acceleration_psd`` q [m²/s³] is the white-acceleration intensity the filter
     allows beyond the command (inner-loop lag, drag, wind): smaller smooths more and
     trusts the command more.  ``fix_std`` [m] is the filter's fix noise (default: the
-    ``measurement.position_noise_std`` actually applied).
+    ``measurement.position_noise_std`` actually applied).  ``prediction`` (``imu-kalman``
+    only): what drives its prediction over [t_{k-1}, t_k]: ``held`` (the IMU sample at
+    t_{k-1}; the default) or ``interval`` (the trapezoid of the samples at t_{k-1} and t_k,
+    half a step less lag; docs/realism.md).
     """
 
     kind: EstimatorKind = EstimatorKind.NONE
@@ -521,6 +524,10 @@ class Estimator(_Record):
     # imu-kalman only (docs/realism.md)
     bias_psd: float = Field(1e-4, ge=0, description="imu-kalman: bias random walk q_b [m^2/s^5]")
     gate: float = Field(16.27, ge=0, description="imu-kalman: innovation gate on d^2 (chi^2, 3 dof); 0: none")
+    prediction: ImuKalmanPrediction = Field(
+        ImuKalmanPrediction.HELD,
+        description="imu-kalman: the acceleration over [t_k-1, t_k]: held (the sample at t_k-1) "
+                    "or interval (the trapezoid of the samples at t_k-1 and t_k)")
 
 
 # --------------------------------------------------------------------------- communication

@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from niswarm.fmus import FmuRequest, build_fmu
-from niswarm.models import imu_kalman_model
+from niswarm.models import ImuKalmanPrediction, imu_kalman_model
 
 from .. import scenario_requests
 from ..scenario import EstimatorKind, Scenario
@@ -40,6 +40,8 @@ __all__ = ["SweepPlan", "plan_sweep"]
 _MEMO = 256
 _FmuSet = tuple[tuple[str | None, str], ...]  # (plant kind, _ESTIMATOR or None: controller, key)
 _ESTIMATOR = "estimator"  # the on-board estimator FMU (imu_kalman), not a scenario request
+# what a build key stands for: a scenario request, or the imu_kalman FMU of that prediction
+_Requests = dict[str, tuple[FmuRequest | ImuKalmanPrediction, int]]
 
 
 @dataclass(slots=True)
@@ -93,7 +95,7 @@ class _Memo(OrderedDict):
         return value
 
 
-def _fmu_set(scenario: Scenario, requests: dict[str, tuple[FmuRequest | None, int]]) -> _FmuSet:
+def _fmu_set(scenario: Scenario, requests: _Requests) -> _FmuSet:
     out = []
     fmi = scenario.simulation.fmi
     for request in scenario_requests(scenario):
@@ -101,8 +103,10 @@ def _fmu_set(scenario: Scenario, requests: dict[str, tuple[FmuRequest | None, in
         requests.setdefault(key, (request, fmi))
         out.append((request.plant.value if request.plant else None, key))
     if scenario.estimator.kind is EstimatorKind.IMU_KALMAN:  # built here, not per case
-        estimator = _ESTIMATOR if fmi == 2 else f"{_ESTIMATOR}-fmi{fmi}"
-        requests.setdefault(estimator, (None, fmi))
+        prediction = scenario.estimator.prediction
+        estimator = _ESTIMATOR if prediction is ImuKalmanPrediction.HELD else f"{_ESTIMATOR}-{prediction.value}"
+        estimator = estimator if fmi == 2 else f"{estimator}-fmi{fmi}"
+        requests.setdefault(estimator, (prediction, fmi))
         out.append((_ESTIMATOR, estimator))
     return tuple(out)
 
@@ -116,7 +120,7 @@ def plan_sweep(loaded: LoadedSweep, out: Path) -> SweepPlan:
         niswarm.fmus.FmuBuildError: when a build fails.
     """
     problems, validate = CaseProblems(loaded), CaseValidator(loaded)
-    requests: dict[str, tuple[FmuRequest | None, int]] = {}
+    requests: _Requests = {}
     sets: dict[_FmuSet, int] = {}
     memo = _Memo()
     set_of, radius, offsets = array("i"), array("d"), array("q", [0])
@@ -154,9 +158,9 @@ def plan_sweep(loaded: LoadedSweep, out: Path) -> SweepPlan:
     return SweepPlan(len(set_of), store, hashes, radius, spool, offsets)
 
 
-def _build(requests: dict[str, tuple[FmuRequest | None, int]], sets: dict[_FmuSet, int], set_of: array,
-           fmu_dir: Path) -> FmuStore:
-    built = {key: (build_fmu(imu_kalman_model(), fmu_dir / key, fmi=fmi) if r is None else
+def _build(requests: _Requests, sets: dict[_FmuSet, int], set_of: array, fmu_dir: Path) -> FmuStore:
+    built = {key: (build_fmu(imu_kalman_model(r), fmu_dir / key, fmi=fmi)
+                   if isinstance(r, ImuKalmanPrediction) else
                    build_fmu(r.model, fmu_dir / key[:16], integration_step=r.integration_step, fmi=fmi))
              for key, (r, fmi) in requests.items()}
     refs = {key: FmuRef(b.sha256, b.path.name, b.model_name) for key, b in built.items()}
