@@ -260,6 +260,8 @@ def _edit_estimator(draw: st.DrawFn, data: dict[str, Any]) -> None:
     data["estimator"] = {"kind": draw(st.sampled_from(["none", "command-kalman", "imu-kalman"]))}
     if draw(st.booleans()):
         data["estimator"]["fix_std"] = 0.05
+    if draw(st.booleans()):
+        data["estimator"]["prediction"] = draw(st.sampled_from(["held", "interval"]))
 
 
 def _edit_communication(draw: st.DrawFn, data: dict[str, Any]) -> None:
@@ -444,7 +446,8 @@ IMU_PLANTS = ("quadcopter", "crazyflie")  # the built-in plants with imu.acc.* a
 
 
 def _estimator_rules(data: dict[str, Any]) -> Iterator[str]:
-    """docs/scenario.md [estimator]: IMU filter on quadcopters; a fix noise for a filter."""
+    """docs/scenario.md [estimator]: IMU filter on quadcopters; a fix noise for a filter;
+    ``prediction`` other than held for imu-kalman only."""
     kind = data.get("estimator", {}).get("kind", "none")
     if kind == "imu-kalman" and any(p.get("model", "quadcopter") not in IMU_PLANTS and not p.get("fmu")
                                     for p in _plants(data)):
@@ -454,6 +457,8 @@ def _estimator_rules(data: dict[str, Any]) -> Iterator[str]:
         yield "a Kalman filter without a fix noise"
     if kind == "command-kalman" and data.get("measurement", {}).get("fix_every", 1) > 1:
         yield "command-kalman with fix_every > 1"
+    if kind != "imu-kalman" and data.get("estimator", {}).get("prediction", "held") != "held":
+        yield "a prediction rule for a filter other than imu-kalman"
 
 
 def broken_rules(data: dict[str, Any]) -> list[str]:
