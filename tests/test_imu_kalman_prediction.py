@@ -12,7 +12,7 @@ t_{k-1} and t_k, in the output at t_k).
   orthogonal to a over whole periods) — the lag drops by h/2.
 * In the loop: the C loop gives the Python path bit for bit with ``interval``; validation
   names ``estimator.prediction`` for an unknown value and for ``interval`` with another
-  estimator kind.
+  estimator kind; a sweep over the field gives each case its own rule's FMU.
 """
 
 from __future__ import annotations
@@ -28,6 +28,7 @@ from run_helpers import SCENARIOS, MeasuredPositions, same_run
 from niswarm.fmus import build_fmu
 from niswarm.models import IMU_KALMAN_INPUTS, ImuKalmanPrediction, imu_kalman_model
 from niswarm.orchestrator import LoopPath, loads_scenario, run_scenario, validate_scenario
+from niswarm.orchestrator.sweep import load_sweep, plan_sweep
 
 H, G = 0.01, 9.81
 Q_A, Q_B, FIX_STD = 0.02, 1e-4, 0.05
@@ -183,3 +184,16 @@ def test_validation_names_the_prediction(estimator: dict, message: str) -> None:
     problems = validate_scenario(_quadcopter_run(1.0, **estimator))
     assert [p.path for p in problems] == ["estimator.prediction"], problems
     assert message in problems[0].message
+
+
+def test_a_sweep_builds_one_estimator_fmu_per_prediction(tmp_path) -> None:
+    """A sweep over ``estimator.prediction`` gives each case the FMU of its own rule."""
+    spec = tmp_path / "pred.toml"
+    spec.write_text(f'name = "pred"\nseed = 1\nscenario = "{SCENARIOS / "exp1_crazyflie.toml"}"\n'
+                    'combine = "grid"\n[overrides]\n"simulation.duration" = 1.0\n'
+                    '"estimator.kind" = "imu-kalman"\n"estimator.fix_std" = 0.1\n'
+                    '[[axes]]\npath = "estimator.prediction"\nvalues = ["held", "interval", "held"]\n')
+    (tmp_path / "out").mkdir()
+    plan = plan_sweep(load_sweep(spec), tmp_path / "out")
+    names = [case.estimator.model_name for case in plan.store.cases]
+    assert names == ["imu_kalman", "imu_kalman_interval", "imu_kalman"]

@@ -482,8 +482,8 @@ def _underground(sc: Scenario) -> Found:
 
 def _estimator(sc: Scenario) -> Found:
     """A Kalman filter needs a fix noise: its own ``fix_std`` or the applied one; the IMU
-    filter needs plants with an IMU (and is the only one with a ``prediction`` choice); fixes less often than every step need a filter that
-    knows it (or none)."""
+    filter needs plants with an IMU (and is the only one with a ``prediction`` choice); fixes
+    less often than every step need a filter that knows it (or none)."""
     est, meas = sc.estimator, sc.measurement
     if (est.kind not in (EstimatorKind.NONE, EstimatorKind.CRAZYFLIE_EKF) and est.fix_std is None
             and meas.position_noise_std == 0):
