@@ -6,7 +6,8 @@
   threads, both algorithms) gives every recorded array, every measured position and the
   estimator statistics bit for bit as the Python reference path, also on a run the
   divergence guard stops (the C loop has begun the failing point for some agents).
-* Out of process (``FmuProcess.OUT``) the estimators give the in-process run bit for bit.
+* Out of process (``FmuProcess.OUT``) the estimators give the in-process run bit for bit
+  (either ``estimator.prediction``).
 * A failing estimator FMU gives a ``failed:`` status naming ``<agent>.estimator``, the same
   on every path.
 """
@@ -160,10 +161,13 @@ def test_the_estimators_are_slaves_of_the_execution(tmp_path: Path) -> None:
     assert hashlib.sha256(Path(path).read_bytes()).hexdigest() == sha
 
 
-@pytest.mark.parametrize("algorithm", [AlgorithmKind.SEQUENTIAL, AlgorithmKind.JACOBI])
-def test_out_of_process_estimators_give_the_in_process_run(tmp_path: Path,
-                                                           algorithm: AlgorithmKind) -> None:
+@pytest.mark.parametrize(("algorithm", "prediction"), [(AlgorithmKind.SEQUENTIAL, "held"),
+                                                      (AlgorithmKind.JACOBI, "held"),
+                                                      (AlgorithmKind.SEQUENTIAL, "interval")])
+def test_out_of_process_estimators_give_the_in_process_run(tmp_path: Path, algorithm: AlgorithmKind,
+                                                           prediction: str) -> None:
     data = _data(1.0)
+    data["estimator"]["prediction"] = prediction
     inside, rec_in = _execute(tmp_path, _structure(tmp_path, data), algorithm=algorithm)
     outside, rec_out = _execute(tmp_path, _structure(tmp_path, data, process=FmuProcess.OUT),
                                 algorithm=algorithm)
