@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import enum
+import functools
 import platform
 import shutil
 import time
@@ -109,13 +110,22 @@ class RunResult:
 
 
 def _versions() -> dict[str, str]:
-    out = {"python": platform.python_version()}
+    """The versions ``run.json`` records (a fresh dict; the metadata is read once per process)."""
+    return dict(_installed_versions())
+
+
+@functools.cache
+def _installed_versions() -> tuple[tuple[str, str], ...]:
+    """Python's and the packages' versions: reading the package metadata costs ≈ 6 ms, a few
+    per cent of a short sweep case, and the installed versions do not change under a running
+    process (a reinstall takes effect in the next one, as the imported code does)."""
+    out = [("python", platform.python_version())]
     for dist in ("niswarm", "fmpy", "casadi", "numpy", "scipy"):
         try:
-            out[dist] = metadata.version(dist)
+            out.append((dist, metadata.version(dist)))
         except metadata.PackageNotFoundError:
-            out[dist] = "not installed"
-    return out
+            out.append((dist, "not installed"))
+    return tuple(out)
 
 
 def _loaded(scenario: LoadedScenario | Scenario | str | Path, allow_unstable: bool) -> LoadedScenario:

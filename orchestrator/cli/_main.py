@@ -11,6 +11,7 @@ import argparse
 import importlib
 import json
 import os
+import select
 import sys
 import time
 import traceback
@@ -157,6 +158,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 _EXIT_INTERRUPTED = 130
 _EXIT_INTERNAL = 70  # EX_SOFTWARE: a niswarm bug, not bad input
+_EXIT_BROKEN_PIPE = 141  # 128 + SIGPIPE: what a shell reports for `seq 1e6 | head -1`'s seq
 
 
 def run_command_line(argv: Sequence[str] | None = None, *, started: float | None = None) -> int:
@@ -179,10 +181,32 @@ def run_command_line(argv: Sequence[str] | None = None, *, started: float | None
         return _EXIT_INTERRUPTED
 
 
+def _stdout_closed() -> bool:
+    """Whether standard output's reader has gone (a pipe whose read end is closed polls as
+    an error).  If so, standard output is pointed at /dev/null, so the interpreter's last
+    flush at exit cannot fail and print a second message."""
+    try:
+        fd = sys.stdout.fileno()
+        poller = select.poll()
+        poller.register(fd, select.POLLOUT)
+        broken = any(ev & select.POLLERR for _, ev in poller.poll(0))
+    except (AttributeError, OSError, ValueError):  # no poll, or no file behind stdout
+        return False
+    if broken:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, fd)
+        os.close(devnull)
+    return broken
+
+
 def _dispatch(args: argparse.Namespace) -> int:
     handler: Handler = args.handler
     try:
         return handler(args)
+    except BrokenPipeError:
+        if _stdout_closed():  # `niswarm sweep --list | head`: stop quietly, like coreutils
+            return _EXIT_BROKEN_PIPE
+        raise
     except ScenarioError as exc:
         for problem in exc.problems:
             print(problem, file=sys.stderr)
