@@ -10,6 +10,7 @@
 
 from __future__ import annotations
 
+import collections
 import enum
 from dataclasses import dataclass
 
@@ -47,10 +48,14 @@ class AssumptionResult:
 
 @dataclass(frozen=True, slots=True)
 class AssumptionReport:
-    """All results; ``group_order`` is a topological order of groups (None if cyclic)."""
+    """All results; ``group_order`` is a topological order of groups (None if cyclic);
+    ``group_eigenvalues``: per group (``Topology.group_names`` order) the eigenvalues of
+    its ``L_ii``, ascending (``numpy.linalg.eigvalsh``: Assumption 1's smallest one, and the
+    certificate's modes, computed once)."""
 
     results: tuple[AssumptionResult, ...]
     group_order: tuple[str, ...] | None
+    group_eigenvalues: tuple[FloatArray, ...] = ()
 
     @property
     def ok(self) -> bool:
@@ -61,34 +66,58 @@ class AssumptionReport:
 
 
 def check_assumptions(topology: Topology) -> AssumptionReport:
-    """Check Assumption 1 per group, Assumption 2 and Assumption 3 per coupled row."""
-    L_f = laplacians(topology).L_f.toarray()
+    """Check Assumption 1 per group, Assumption 2 and Assumption 3 per coupled row.
+
+    Sparse throughout but for each group's own dense ``L_ii`` (its eigenvalues): the cost is
+    linear in the edges and in the groups, cubic only in the largest group's size."""
+    L_f = laplacians(topology).L_f
+    scale = max(1.0, float(np.max(np.abs(L_f.data), initial=0.0)))
     groups = group_indices(topology)
-    results = [_assumption1(topology, name, ix, L_f)
-               for name, ix in zip(topology.group_names, groups)]
+    members = _group_edges(topology)
+    pinned = _pinned_agents(topology)
+    eigenvalues = tuple(np.linalg.eigvalsh(L_f[ix][:, ix].toarray()) for ix in groups)
+    results = [_assumption1(name, topology.groups[k], ix, members[k], pinned[k], eigenvalues[k], scale)
+               for k, (name, ix) in enumerate(zip(topology.group_names, groups))]
     order, result2 = _assumption2(topology)
     results.append(result2)
-    results += _assumption3(topology, L_f, groups)
-    return AssumptionReport(tuple(results), order)
+    results += _assumption3(topology, L_f, groups, scale)
+    return AssumptionReport(tuple(results), order, eigenvalues)
 
 
-def _assumption1(topology: Topology, name: str, ix: NDArray[np.intp],
-                 L_f: FloatArray) -> AssumptionResult:
-    members = set(topology.groups[topology.group_names.index(name)])
-    local = {a: k for k, a in enumerate(topology.groups[topology.group_names.index(name)])}
-    rows = [local[e.a] for e in topology.undirected if e.a in members]
-    cols = [local[e.b] for e in topology.undirected if e.a in members]
+def _group_edges(topology: Topology) -> list[tuple[list[int], list[int]]]:
+    """Per group, the (row, column) local indices of its undirected edges, in edge order."""
+    where = {a: (k, i) for k, g in enumerate(topology.groups) for i, a in enumerate(g)}
+    out: list[tuple[list[int], list[int]]] = [([], []) for _ in topology.groups]
+    for e in topology.undirected:  # both ends in one group (Topology checks it)
+        (k, i), (_, j) = where[e.a], where[e.b]
+        out[k][0].append(i)
+        out[k][1].append(j)
+    return out
+
+
+def _pinned_agents(topology: Topology) -> list[list[str]]:
+    """Per group, its pinned agents, sorted (each once)."""
+    group_of = {a: k for k, g in enumerate(topology.groups) for a in g}
+    out: list[set[str]] = [set() for _ in topology.groups]
+    for p in topology.pins:
+        out[group_of[p.agent]].add(p.agent)
+    return [sorted(s) for s in out]
+
+
+def _assumption1(name: str, group: tuple[str, ...], ix: NDArray[np.intp],
+                 edges: tuple[list[int], list[int]], pinned: list[str],
+                 eigenvalues: FloatArray, scale: float) -> AssumptionResult:
+    rows, cols = edges
     adj = sp.coo_array((np.ones(len(rows)), (rows, cols)), shape=(len(ix), len(ix)))
     n_comp, labels = connected_components(adj, directed=False)
-    pinned = sorted({p.agent for p in topology.pins if p.agent in members})
-    lam_min = float(np.linalg.eigvalsh(L_f[np.ix_(ix, ix)])[0])
+    lam_min = float(eigenvalues[0])
     problems = []
     if n_comp > 1:
-        parts = [[a for a, k in local.items() if labels[k] == c] for c in range(n_comp)]
+        parts = [[a for k, a in enumerate(group) if labels[k] == c] for c in range(n_comp)]
         problems.append(f"not connected inside ({n_comp} parts: {parts})")
     if not pinned:
         problems.append("no agent is pinned to a target")
-    if lam_min <= 1e-12 * max(1.0, float(np.max(np.abs(L_f)))):
+    if lam_min <= 1e-12 * scale:
         problems.append(f"L_ii is not positive definite (smallest eigenvalue {lam_min:.6g})")
     if problems:
         return AssumptionResult(Assumption.CONNECTED_AND_PINNED, False, name,
@@ -108,17 +137,19 @@ def _assumption2(topology: Topology) -> tuple[tuple[str, ...] | None, Assumption
     for n in names:
         for s in succ[n]:
             indeg[s] += 1
+    rank = {n: k for k, n in enumerate(names)}
     order: list[str] = []
-    ready = [n for n in names if indeg[n] == 0]
+    ready = collections.deque(n for n in names if indeg[n] == 0)
     while ready:
-        n = ready.pop(0)
+        n = ready.popleft()
         order.append(n)
-        for s in sorted(succ[n], key=names.index):
+        for s in sorted(succ[n], key=rank.__getitem__):
             indeg[s] -= 1
             if indeg[s] == 0:
                 ready.append(s)
     if len(order) < len(names):
-        cyclic = [n for n in names if n not in order]
+        placed = set(order)
+        cyclic = [n for n in names if n not in placed]
         return None, AssumptionResult(
             Assumption.NO_GROUP_CYCLE, False, ",".join(cyclic),
             f"groups {cyclic} form a cycle of inter-group edges: L_f cannot be made "
@@ -128,28 +159,38 @@ def _assumption2(topology: Topology) -> tuple[tuple[str, ...] | None, Assumption
         f"no cycle among groups; L_f is block lower triangular in group order {order}")
 
 
-def _assumption3(topology: Topology, L_f: FloatArray,
-                 groups: tuple[NDArray[np.intp], ...]) -> list[AssumptionResult]:
+def _assumption3(topology: Topology, L_f: sp.csr_array, groups: tuple[NDArray[np.intp], ...],
+                 scale: float) -> list[AssumptionResult]:
     names = topology.group_names
+    m = L_f.shape[0]
+    group_of = np.empty(m, dtype=np.intp)
+    position = np.empty(m, dtype=np.intp)  # an agent's place in its group
+    for k, ix in enumerate(groups):
+        group_of[ix] = k
+        position[ix] = np.arange(ix.size)
+    coo = L_f.tocoo()
+    off = (group_of[coo.row] != group_of[coo.col]) & (coo.data != 0)
+    rows, cols = coo.row[off], coo.col[off]
+    # the coupled (i, j) group pairs, in the order the dense double loop met them
+    pairs = sorted({(int(group_of[r]), int(group_of[c])) for r, c in zip(rows, cols)})
     results = []
-    scale = max(1.0, float(np.max(np.abs(L_f))))
-    for i, (gi, ix) in enumerate(zip(names, groups)):
-        for j, (gj, jx) in enumerate(zip(names, groups)):
-            block = L_f[np.ix_(ix, jx)]
-            if i == j or not np.any(block):
-                continue
-            sums = block.sum(axis=1)
-            bad = [(topology.groups[i][r], float(sums[r])) for r in range(ix.size)
-                   if abs(sums[r]) > _ROW_SUM_TOL * scale]
-            for agent, total in bad:
-                results.append(AssumptionResult(
-                    Assumption.ZERO_ROW_SUMS, False, agent,
-                    f"agent '{agent}' (group '{gi}'): its row of L_{gi},{gj} sums to "
-                    f"{total:.6g} (must be 0: weights from group '{gj}' must cancel)", total))
-            if not bad:
-                results.append(AssumptionResult(
-                    Assumption.ZERO_ROW_SUMS, True, f"{gj}->{gi}",
-                    f"every row of L_{gi},{gj} sums to 0"))
+    for i, j in pairs:
+        ix, jx = groups[i], groups[j]
+        gi, gj = names[i], names[j]
+        coupled = np.unique(position[rows[(group_of[rows] == i) & (group_of[cols] == j)]])
+        # each coupled row of L_ij summed densely, as the whole block was (same bits)
+        sums = L_f[ix[coupled]][:, jx].toarray().sum(axis=1)
+        bad = [(topology.groups[i][r], float(total)) for r, total in zip(coupled.tolist(), sums)
+               if abs(total) > _ROW_SUM_TOL * scale]
+        for agent, total in bad:
+            results.append(AssumptionResult(
+                Assumption.ZERO_ROW_SUMS, False, agent,
+                f"agent '{agent}' (group '{gi}'): its row of L_{gi},{gj} sums to "
+                f"{total:.6g} (must be 0: weights from group '{gj}' must cancel)", total))
+        if not bad:
+            results.append(AssumptionResult(
+                Assumption.ZERO_ROW_SUMS, True, f"{gj}->{gi}",
+                f"every row of L_{gi},{gj} sums to 0"))
     if not results:
         results.append(AssumptionResult(Assumption.ZERO_ROW_SUMS, True, "",
                                         "no inter-group edges"))

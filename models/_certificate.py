@@ -30,7 +30,7 @@ from ._agent_loop import agent_mode_matrix, agent_state_space
 from ._assumptions import AssumptionReport, check_assumptions
 from ._cf_agent import DiscreteAgent, discrete_agent_spectral_radius
 from ._formation import FormationCheck, SingularLaplacianError, check_formation_weights
-from ._graph import Topology, diagonal_blocks, laplacians
+from ._graph import Topology, laplacians
 from ._ni import NIReport, check_sni
 from ._stability import (
     CertificateError,
@@ -407,8 +407,8 @@ def _mode_eigenvalues(topology: Topology,
     if assumptions.group_order is None:
         L_f = laplacians(topology).L_f.toarray()
         return [(NETWORK, np.linalg.eigvals(L_f))]
-    blocks = dict(zip(topology.group_names, diagonal_blocks(topology)))
-    return [(name, np.linalg.eigvalsh(blocks[name])) for name in assumptions.group_order]
+    spectra = dict(zip(topology.group_names, assumptions.group_eigenvalues))  # eigvalsh of each L_ii
+    return [(name, spectra[name]) for name in assumptions.group_order]
 
 
 def _mode(controller: TransferFunction | StateSpace, ss: StateSpace, sigma: float,

@@ -3,6 +3,13 @@
 Lemma 3 states ``eta_i = 1 g^T / sum(g)`` per group; that holds only when the pinning
 of a group is rank one (every pinned agent sees the group's targets in the same
 proportions).  ``eta`` is therefore always computed as ``-L_f^-1 L_tau`` and compared.
+
+Cost: ``L_f`` is factorised sparse (its 1-norm condition number estimated from the
+factors, Higham's block estimator with one column: deterministic), so a swarm of 16,384
+agents on a sparse graph costs milliseconds; up to :data:`DENSE_SOLVE_MAX_AGENTS` agents
+``eta`` itself is LAPACK's dense solve, the arithmetic every earlier result was computed
+with (bit for bit), above it the sparse factors' solve (equal to 1e-12, not bit for bit:
+the dense solve was minutes and gigabytes there).
 """
 
 from __future__ import annotations
@@ -10,7 +17,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse as sp
 from numpy.typing import NDArray
+from scipy.sparse.linalg import LinearOperator, onenormest, splu
 
 from ._graph import Topology, group_indices, laplacians
 
@@ -19,6 +28,10 @@ __all__ = ["FormationCheck", "SingularLaplacianError", "check_formation_weights"
 
 FloatArray = NDArray[np.float64]
 _ETA_TOL = 1e-9
+_SINGULAR_COND = 1e12
+DENSE_SOLVE_MAX_AGENTS = 2048
+"""Up to this many agents ``eta`` is the dense LAPACK solve (0.14 s at 2048 agents), above
+it the sparse one (a dense 16,384-agent ``L_f`` is 2 GiB)."""
 
 
 class SingularLaplacianError(ValueError):
@@ -28,16 +41,41 @@ class SingularLaplacianError(ValueError):
 def formation_weights(topology: Topology) -> FloatArray:
     """``eta = -L_f^-1 L_tau`` (m, tau): agent ``i`` tracks ``sum_k eta[i, k] r_k``.
 
-    Raises :class:`SingularLaplacianError` when ``L_f`` is singular.
+    Raises :class:`SingularLaplacianError` when ``L_f`` is singular: its 1-norm condition
+    number is above 1e12 or not finite.
     """
     lap = laplacians(topology)
-    L_f = lap.L_f.toarray()
-    cond = np.linalg.cond(L_f) if L_f.size else 1.0
-    if not np.isfinite(cond) or cond > 1e12:
+    m = lap.L_f.shape[0]
+    if m == 0:
+        return np.zeros((0, lap.L_tau.shape[1]))
+    cond, lu = _condition(lap.L_f)
+    if not np.isfinite(cond) or cond > _SINGULAR_COND:
         raise SingularLaplacianError(
             f"L_f is singular (condition number {cond:.3g}): every group needs a pinned "
             "agent and a connected graph (Assumption 1)")
-    return -np.linalg.solve(L_f, lap.L_tau.toarray())
+    if m <= DENSE_SOLVE_MAX_AGENTS:
+        return -np.linalg.solve(lap.L_f.toarray(), lap.L_tau.toarray())
+    return -lu.solve(lap.L_tau.toarray())
+
+
+def _condition(L_f: sp.sparray) -> tuple[float, object]:
+    """The 1-norm condition number of ``L_f`` (inf when singular) and its sparse LU factors
+    (None when singular): ``||L_f||_1`` times scipy's ``onenormest`` of ``L_f^-1`` with one
+    column (deterministic; a lower bound of the true value, in practice equal or within a
+    small factor); a factorisation and a few solves at any agent count."""
+    m = L_f.shape[0]
+    A = sp.csc_array(L_f, dtype=float)
+    try:
+        lu = splu(A)
+    except RuntimeError:  # "Factor is exactly singular"
+        return float("inf"), None
+    inverse = LinearOperator((m, m), matvec=lu.solve, rmatvec=lambda x: lu.solve(x, trans="T"),
+                             dtype=float)
+    with np.errstate(all="ignore"):
+        inv_norm = float(onenormest(inverse, t=1))
+    norm = float(abs(A).sum(axis=0).max())
+    cond = norm * inv_norm
+    return (cond if np.isfinite(cond) else float("inf")), lu
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -69,12 +107,14 @@ def check_formation_weights(topology: Topology) -> tuple[FormationCheck, ...]:
     """
     eta = formation_weights(topology)
     tidx = topology.target_index()
+    group_of = {a: gi for gi, members in enumerate(topology.groups) for a in members}
+    gains = np.zeros((len(topology.groups), len(topology.targets)))
+    for p in topology.pins:  # in pin order: each group's sums as the per-group loop added them
+        gains[group_of[p.agent], tidx[p.target]] += p.gain
     checks = []
-    for name, members, ix in zip(topology.group_names, topology.groups, group_indices(topology)):
-        g = np.zeros(len(topology.targets))
-        for p in topology.pins:
-            if p.agent in members:
-                g[tidx[p.target]] += p.gain
+    for gi, (name, members, ix) in enumerate(zip(topology.group_names, topology.groups,
+                                                 group_indices(topology))):
+        g = gains[gi]
         closed = g / g.sum() if g.sum() > 0 else g
         rows = eta[ix]
         spread = float(np.max(np.abs(rows - rows[0])))

@@ -98,11 +98,12 @@ class Topology:
 
     def _check_groups(self) -> None:
         seen: dict[str, str] = {}
+        known = set(self.agents)
         for name, members in zip(self.group_names, self.groups):
             if not members:
                 raise TopologyError(f"group '{name}' has no agents")
             for agent in members:
-                if agent not in self.agents:
+                if agent not in known:
                     raise TopologyError(f"group '{name}': unknown agent '{agent}'")
                 if agent in seen:
                     raise TopologyError(f"agent '{agent}' is in groups '{seen[agent]}' "
@@ -231,8 +232,8 @@ def group_indices(topology: Topology) -> tuple[NDArray[np.intp], ...]:
 
 def diagonal_blocks(topology: Topology) -> tuple[FloatArray, ...]:
     """Dense ``L_ii`` for each group (rows and columns in the group's agent order)."""
-    L_f = laplacians(topology).L_f.toarray()
-    return tuple(L_f[np.ix_(ix, ix)] for ix in group_indices(topology))
+    L_f = laplacians(topology).L_f  # sparse: a dense m x m L_f is 2 GiB at 16,384 agents
+    return tuple(L_f[ix][:, ix].toarray() for ix in group_indices(topology))
 
 
 def remaining_topology(topology: Topology, removed: set[str]) -> Topology | None:

@@ -1,0 +1,149 @@
+"""The graph checks are sparse (issue 22: set-up was quadratic to cubic in the agents);
+their answers must equal the dense computations they replaced, on small random graphs.
+
+References written here the dense way the library did before: Assumptions 1 and 3 from
+the dense ``L_f`` and its ``np.ix_`` blocks (the results must be *equal*, messages and
+values included), the singularity verdict from ``np.linalg.cond`` > 1e12 (the same verdict
+on every graph drawn: connected and pinned, unpinned, disconnected), ``eta`` from the dense
+solve (bit for bit up to ``DENSE_SOLVE_MAX_AGENTS`` agents; the sparse solve above it equal
+to 1e-12).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from niswarm.models import (
+    DirectedEdge,
+    Pin,
+    SingularLaplacianError,
+    Topology,
+    UndirectedEdge,
+    check_assumptions,
+    diagonal_blocks,
+    formation_weights,
+    group_indices,
+    laplacians,
+)
+from niswarm.models import _formation
+
+_SEEDS = range(40)
+
+
+def _random_topology(rng: np.random.Generator) -> Topology:
+    """2-5 groups of 1-6 agents: random edges inside (some groups disconnected), pins (some
+    groups unpinned), directed edges between groups with cancelling and non-cancelling rows."""
+    sizes = rng.integers(1, 7, size=rng.integers(2, 6))
+    groups, agents = [], []
+    for g, size in enumerate(sizes):
+        members = tuple(f"a{g}_{i}" for i in range(size))
+        groups.append(members)
+        agents += members
+    undirected = []
+    for members in groups:
+        for i in range(len(members)):
+            for j in range(i + 1, len(members)):
+                if rng.random() < 0.55:
+                    undirected.append(UndirectedEdge(members[i], members[j], float(rng.uniform(0.2, 3.0))))
+    targets = ("T1", "T2")
+    pins = [Pin(str(rng.choice(targets)), a, float(rng.uniform(0.5, 2.0)))
+            for members in groups if rng.random() < 0.8
+            for a in members if rng.random() < 0.5]
+    directed, seen = [], set()
+    for gi in range(1, len(groups)):  # from earlier groups only: Assumption 2 holds
+        for sink in groups[gi]:
+            if rng.random() < 0.5:
+                sources = [a for members in groups[:gi] for a in members]
+                picks = rng.choice(len(sources), size=min(2, len(sources)), replace=False)
+                w = float(rng.uniform(0.5, 1.5))
+                cancel = rng.random() < 0.6 and len(picks) == 2
+                for k, p in enumerate(picks):
+                    if (sources[p], sink) not in seen:
+                        seen.add((sources[p], sink))
+                        directed.append(DirectedEdge(sources[p], sink, w if k == 0 or not cancel else -w))
+    return Topology(tuple(agents), tuple(groups), tuple(f"G{g}" for g in range(len(groups))), targets,
+                    tuple(undirected), tuple(directed), tuple(pins))
+
+
+def _dense_assumption1_and_3(topology: Topology) -> list[tuple[bool, str, float | None]]:
+    """Assumption 1's smallest eigenvalues and Assumption 3's row sums, the dense way."""
+    L_f = laplacians(topology).L_f.toarray()
+    scale = max(1.0, float(np.max(np.abs(L_f))))
+    out = []
+    groups = group_indices(topology)
+    for ix in groups:
+        lam = float(np.linalg.eigvalsh(L_f[np.ix_(ix, ix)])[0])
+        out.append((lam > 1e-12 * scale, "lam_min", lam))
+    for i, ix in enumerate(groups):
+        for j, jx in enumerate(groups):
+            block = L_f[np.ix_(ix, jx)]
+            if i == j or not np.any(block):
+                continue
+            sums = block.sum(axis=1)
+            bad = [(topology.groups[i][r], float(sums[r])) for r in range(ix.size)
+                   if abs(sums[r]) > 1e-12 * scale]
+            out += [(False, agent, total) for agent, total in bad] or [(True, f"G{j}->G{i}", None)]
+    return out
+
+
+@pytest.mark.parametrize("seed", _SEEDS)
+def test_assumptions_equal_the_dense_reference(seed: int) -> None:
+    topology = _random_topology(np.random.default_rng(seed))
+    report = check_assumptions(topology)
+    a1 = [r for r in report.results if r.assumption.value == 1]
+    a3 = [r for r in report.results if r.assumption.value == 3 and r.subject]
+    got = [("L_ii is not positive definite" not in r.message, "lam_min", r.value) for r in a1]
+    got += [(r.ok, r.subject, r.value) for r in a3]
+    assert got == _dense_assumption1_and_3(topology)  # exactly: same bits
+    L_f = laplacians(topology).L_f.toarray()
+    for eig, ix in zip(report.group_eigenvalues, group_indices(topology)):
+        assert np.array_equal(eig, np.linalg.eigvalsh(L_f[np.ix_(ix, ix)]))
+    for block, ix in zip(diagonal_blocks(topology), group_indices(topology)):
+        assert np.array_equal(block, L_f[np.ix_(ix, ix)])
+
+
+@pytest.mark.parametrize("seed", _SEEDS)
+def test_singular_verdict_and_eta_equal_the_dense_reference(seed: int, monkeypatch) -> None:
+    topology = _random_topology(np.random.default_rng(seed))
+    lap = laplacians(topology)
+    L_f, L_tau = lap.L_f.toarray(), lap.L_tau.toarray()
+    singular = not np.linalg.cond(L_f) <= 1e12
+    if singular:
+        with pytest.raises(SingularLaplacianError):
+            formation_weights(topology)
+        return
+    dense = -np.linalg.solve(L_f, L_tau)
+    assert np.array_equal(formation_weights(topology), dense)  # below the threshold: same bits
+    monkeypatch.setattr(_formation, "DENSE_SOLVE_MAX_AGENTS", 0)  # the sparse solve
+    np.testing.assert_allclose(formation_weights(topology), dense, rtol=0, atol=1e-12)
+
+
+def test_the_draws_cover_both_verdicts() -> None:
+    """The random graphs include singular and regular L_f and failing Assumption 3 rows."""
+    verdicts, bad_rows = set(), 0
+    for seed in _SEEDS:
+        topology = _random_topology(np.random.default_rng(seed))
+        verdicts.add(bool(np.linalg.cond(laplacians(topology).L_f.toarray()) > 1e12))
+        bad_rows += sum(1 for r in check_assumptions(topology).results
+                        if r.assumption.value == 3 and not r.ok)
+    assert verdicts == {True, False} and bad_rows > 0
+
+
+def test_condition_estimate_is_within_the_dimension_of_the_2_norm_one() -> None:
+    """The 1-norm estimate against numpy's exact 2-norm condition number on regular L_f:
+    cond_1 / m <= cond_2 <= m cond_1 for m x m matrices (norm equivalence), and the
+    estimate is a lower bound of cond_1 — checked here on the draws' regular graphs."""
+    for seed in _SEEDS:
+        topology = _random_topology(np.random.default_rng(seed))
+        L = laplacians(topology).L_f
+        A = L.toarray()
+        cond2 = np.linalg.cond(A)
+        if cond2 > 1e12:
+            continue
+        est = _formation._condition(L)[0]
+        exact1 = np.linalg.cond(A, 1)
+        m = A.shape[0]
+        assert est <= exact1 * (1 + 1e-12)
+        assert exact1 / m <= cond2 * (1 + 1e-12) and cond2 <= m * exact1 * (1 + 1e-12)
+        assert est >= exact1 / m  # never far below: a singular L_f cannot hide
