@@ -38,6 +38,7 @@ from ._stability import (
     delayed_spectral_radius,
     largest_stable_delay,
     largest_stable_step,
+    minimal_loop_roots,
     mode_spectral_radius,
     positive,
     siso_state_space,
@@ -315,8 +316,9 @@ def certificate(*, controller: TransferFunction | StateSpace, sigma: float,
     notes += [f.message for f in formation if not f.rows_agree]
     eig_sets = _mode_eigenvalues(topology, assumptions)
     Ad, Bd = discretise_zoh(ss, step)
+    minimal = controller.minimal() if isinstance(controller, TransferFunction) else None
     groups = tuple(GroupStability(name, tuple(
-        _mode(controller, ss, sigma, lam, step, Ad, Bd) for lam in eigs))
+        _mode(controller, minimal, ss, sigma, lam, step, Ad, Bd) for lam in eigs))
         for name, eigs in eig_sets)
     all_eigs = np.concatenate([e for _, e in eig_sets])
     radius = max(g.spectral_radius for g in groups)
@@ -411,10 +413,12 @@ def _mode_eigenvalues(topology: Topology,
     return [(name, spectra[name]) for name in assumptions.group_order]
 
 
-def _mode(controller: TransferFunction | StateSpace, ss: StateSpace, sigma: float,
-          lam: complex, step: float, Ad: FloatArray, Bd: FloatArray) -> ModeStability:
+def _mode(controller: TransferFunction | StateSpace, minimal: TransferFunction | None, ss: StateSpace,
+          sigma: float, lam: complex, step: float, Ad: FloatArray, Bd: FloatArray) -> ModeStability:
+    """One mode; ``minimal``: the transfer function's ``minimal()`` (None: a state space)."""
     value = complex(lam) if np.imag(lam) != 0 else float(np.real(lam))
-    roots = closed_loop_roots(controller, sigma=sigma, eigenvalue=value)
+    roots = (minimal_loop_roots(minimal, sigma=sigma, eigenvalue=value) if minimal is not None
+             else closed_loop_roots(controller, sigma=sigma, eigenvalue=value))
     slowest = _slowest(roots)
     rho = mode_spectral_radius(ss, sigma=sigma, eigenvalue=value, step=step, Ad=Ad, Bd=Bd)
     return ModeStability(value, tuple(complex(r) for r in sorted(roots, key=_root_key)),

@@ -76,12 +76,17 @@ def closed_loop_roots(controller: TransferFunction | StateSpace, *, sigma: float
         return agent_closed_loop_roots(agent_state_space(agent), siso_state_space(controller),
                                        sigma=sigma, eigenvalue=eigenvalue)
     if isinstance(controller, TransferFunction):
-        tf = controller.minimal()
-        poly = np.polysub(np.polymul([1.0, 0.0, 0.0], tf.den),
-                          sigma * eigenvalue * np.asarray(tf.num))
-        return np.roots(poly).astype(complex)
+        return minimal_loop_roots(controller.minimal(), sigma=sigma, eigenvalue=eigenvalue)
     ss = siso_state_space(controller)
     return np.linalg.eigvals(_continuous_mode_matrix(ss, sigma, eigenvalue)).astype(complex)
+
+
+def minimal_loop_roots(tf: TransferFunction, *, sigma: float,
+                       eigenvalue: complex) -> NDArray[np.complex128]:
+    """:func:`closed_loop_roots` of the double integrator given ``N(s)``'s
+    ``TransferFunction.minimal()`` (computed once for every mode of a certificate)."""
+    poly = np.polysub(np.polymul([1.0, 0.0, 0.0], tf.den), sigma * eigenvalue * np.asarray(tf.num))
+    return np.roots(poly).astype(complex)
 
 
 def _continuous_mode_matrix(ss: StateSpace, sigma: float, lam: complex) -> NDArray[Any]:
