@@ -34,14 +34,16 @@ __all__ = [
     "Problem", "Progress", "Recorder", "Recording", "RecordingError", "Results", "RunResult",
     "RunStatus", "Scenario", "ScenarioError", "ScenarioFmus", "ScenarioSignals",
     "SequentialAlgorithm", "Signal", "Stage", "StartEvent", "StatusKind", "StepEvent", "SystemStructure",
-    "algorithm_for", "build_scenario_fmus", "certify", "compute_metrics", "format_certificate",
+    "algorithm_for", "build_estimator_fmu", "build_scenario_fmus", "certify", "ekf_sizes", "compute_metrics", "format_certificate",
     "load_recording", "load_scenario", "loads_scenario", "run_scenario", "scenario_requests",
     "validate_file", "validate_scenario", "with_plant",
 ]
 
 _WHERE = {
     "ScenarioFmus": "._fmus",
+    "build_estimator_fmu": "._fmus",
     "build_scenario_fmus": "._fmus",
+    "ekf_sizes": "._fmus",
     "scenario_requests": "._fmus",
     "RunResult": "._run",
     "run_scenario": "._run",
@@ -98,7 +100,7 @@ if "niswarm" in sys.modules:
 
 if TYPE_CHECKING:
 
-    from ._fmus import ScenarioFmus, build_scenario_fmus, scenario_requests
+    from ._fmus import ScenarioFmus, build_estimator_fmu, build_scenario_fmus, ekf_sizes, scenario_requests
     from ._run import RunResult, run_scenario
     from .master import (
         Algorithm,

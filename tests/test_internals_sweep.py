@@ -4,6 +4,7 @@ row journal, the task sizes and the worker's run of validated records."""
 
 from __future__ import annotations
 
+import hashlib
 import io
 import json
 import tracemalloc
@@ -12,10 +13,11 @@ from pathlib import Path
 import pytest
 from run_helpers import SCENARIOS
 
-from niswarm.orchestrator import build_scenario_fmus, run_scenario
+from niswarm.orchestrator import build_scenario_fmus, ekf_sizes, run_scenario
 from niswarm.orchestrator.cli import main
 from niswarm.orchestrator.sweep import CaseValidator, iter_cases, load_sweep, read_table
 from niswarm.orchestrator.sweep._journal import RowJournal
+from niswarm.orchestrator.sweep._prepare import plan_sweep
 from niswarm.orchestrator.sweep._progress import SweepProgress
 from niswarm.orchestrator.sweep._submit import Chunker
 from niswarm.orchestrator.sweep._table import write_tables
@@ -198,3 +200,81 @@ def test_worker_runs_validated_records_without_validating(tmp_path, monkeypatch)
     for rec, outcome in zip(records, outcomes):
         alone = run_scenario(rec, allow_unstable=True)
         assert outcome["status"] == "completed" and outcome["metrics"] == dict(alone.metrics)
+
+
+def _counted_builds(monkeypatch, tmp: Path) -> dict[str, list]:
+    """Replace the plan's FMU builders by fakes that count their calls (no compiler)."""
+    from niswarm.fmus import BuiltFmu
+    from niswarm.orchestrator.sweep import _prepare
+
+    calls: dict[str, list] = {"fmu": [], "estimator": []}
+
+    def fake(kind: str, name: str, out_dir: Path) -> BuiltFmu:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        path = out_dir / f"{name}.fmu"
+        path.write_bytes(f"{kind} {name} {out_dir.name}".encode())
+        return BuiltFmu(path=path, sha256=hashlib.sha256(path.read_bytes()).hexdigest(), model_name=name)
+
+    def fake_fmu(model, out_dir, **_):
+        calls["fmu"].append(model.name)
+        return fake("fmu", model.name, out_dir)
+
+    def fake_estimator(scenario, out_dir, **_):
+        sizes = ekf_sizes(scenario)
+        calls["estimator"].append(sizes)
+        return fake("estimator", "cf_ekf_m{}_a{}".format(*sizes), out_dir)
+
+    monkeypatch.setattr(_prepare, "build_fmu", fake_fmu)
+    monkeypatch.setattr(_prepare, "build_estimator_fmu", fake_estimator)
+    return calls
+
+
+def test_crazyflie_ekf_estimators_are_built_once_per_size_for_the_sweep(tmp_path, monkeypatch):
+    """A crazyflie-ekf sweep over two [lps] modes (no ranges: the 1-slot filter; TWR from the
+    8 default anchors: 8 slots) x 3 derived seeds: the plan builds the estimator FMU once per
+    size (2 builds for 6 cases; it was built per case in each worker's run before), the
+    controller and the plant once each, and every case carries its own size's estimator."""
+    calls = _counted_builds(monkeypatch, tmp_path)
+    path = tmp_path / "ekf.toml"
+    path.write_text(f"""
+name = "ekf"
+seed = 3
+scenario = "{SCENARIOS / 'exp1_crazyflie.toml'}"
+repeats = 3
+seeds = "derived"
+[overrides]
+"simulation.duration" = 1.0
+"estimator.kind" = "crazyflie-ekf"
+[[axes]]
+path = "lps.mode"
+values = ["none", "twr"]
+""")
+    loaded = load_sweep(path)
+    out = tmp_path / "out"
+    out.mkdir()
+    plan = plan_sweep(loaded, out)
+    assert sorted(calls["estimator"]) == [(1, 1), (8, 8)]
+    assert sorted(calls["fmu"]) == ["crazyflie", "sni_controller"]
+    names = [plan.store.cases[c.index].estimator.model_name for c in iter_cases(loaded)]
+    modes = [c.scenario["lps"]["mode"] for c in iter_cases(loaded)]
+    assert names == [{"none": "cf_ekf_m1_a1", "twr": "cf_ekf_m8_a8"}[m] for m in modes]
+    plan.discard()
+
+
+def test_one_table_memo_holds_the_verdict_and_what_the_plan_derives(tmp_path, monkeypatch):
+    """The plan's FMU set and radius live in the validator's memo (one LRU, not two): 2
+    sigmas x 50 seeds are 2 validations, 2 certificate radii and 2 FMU sets for 100 cases."""
+    from niswarm.orchestrator.sweep import _plan, _prepare
+
+    _counted_builds(monkeypatch, tmp_path)
+    real_validate, validations = _plan.loads_scenario, []
+    monkeypatch.setattr(_plan, "loads_scenario", lambda *a, **k: validations.append(1) or real_validate(*a, **k))
+    real_radius, radii = _prepare.scenario_spectral_radius, []
+    monkeypatch.setattr(_prepare, "scenario_spectral_radius", lambda sc: radii.append(1) or real_radius(sc))
+    out = tmp_path / "out"
+    out.mkdir()
+    plan = plan_sweep(load_sweep(_sweep(tmp_path, repeats=50)), out)
+    assert (len(validations), len(radii), plan.count) == (2, 2, 100)
+    assert len({plan.store.cases[i] for i in range(100)}) == 2  # one FMU set per sigma
+    assert not hasattr(_prepare, "_Memo")
+    plan.discard()

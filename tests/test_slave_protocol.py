@@ -64,3 +64,26 @@ def test_real_instances_say_where_they_run_and_agree(tmp_path: Path) -> None:
     # x(t) = u t^2 / 2 from rest, t = 0.1 s, exact for the discretised double integrator
     np.testing.assert_allclose(y_in, 0.5 * np.array([1.0, -2.0, 0.5]) * 0.1**2, rtol=0, atol=1e-12)
     assert np.array_equal(y_in, y_out)
+
+
+def test_workers_reuse_the_unit_cache_extraction(tmp_path: Path) -> None:
+    """Two runs (two factories, each with its own work folder, as two cases of a sweep task)
+    share an FmuUnitCache: their out-of-process workers open the FMU where the cache
+    extracted it, so the FMU is extracted once in all (before: once more per run, by the
+    worker, into the run's folder) and every run's results are the same."""
+    from niswarm.orchestrator.master import FmuUnitCache
+
+    built = build_fmu(plant_request(PlantKind.DOUBLE_INTEGRATOR).model, tmp_path / "fmu")
+    cache = FmuUnitCache(tmp_path / "units")
+    outputs = []
+    for run in ("run1", "run2"):
+        unit = cache.open(built.path)
+        factory = SlaveFactory(tmp_path / run)
+        slave = factory.make(unit, FmuChoice(built.path, {}, {}, FmuProcess.OUT), f"di.{run}")
+        outputs.append(_step(slave, factory))
+        factory.close()
+    extractions = sorted(p.parent.relative_to(tmp_path) for p in tmp_path.rglob("modelDescription.xml"))
+    assert len(cache) == 1
+    assert [str(p) for p in extractions] == [str(cache.open(built.path).unzip_dir.relative_to(tmp_path))]
+    assert not (tmp_path / "run1").exists() and not (tmp_path / "run2").exists()
+    assert np.array_equal(outputs[0], outputs[1])

@@ -396,7 +396,9 @@ class SlaveFactory:
     worker per FMU file (and call timeout), shared by that FMU's instances.
 
     Args:
-        workdir: the execution's work folder.
+        workdir: the execution's work folder.  A worker opens its FMU beside the unit's
+            extraction (``unit.unzip_dir.parent``: this folder, or the folder of the
+            :class:`FmuUnitCache` that opened it), finds it complete there and reuses it.
     """
 
     def __init__(self, workdir: Path) -> None:
@@ -415,7 +417,9 @@ class SlaveFactory:
         key = (unit.path, choice.call_timeout, choice.memory_limit)
         worker = self._workers.get(key)
         if worker is None or not worker.alive:
-            worker = self._workers[key] = FmuWorker(unit.path, workdir=self.workdir,
+            # the worker opens the FMU where the unit was extracted (this run's folder, or an
+            # FmuUnitCache's shared by a sweep task's cases), so it reuses that extraction
+            worker = self._workers[key] = FmuWorker(unit.path, workdir=unit.unzip_dir.parent,
                                                     call_timeout=choice.call_timeout,
                                                     memory_limit=choice.memory_limit)
         return ProxySlave(worker, unit, instance_name=instance_name, ports=choice.ports)

@@ -16,6 +16,7 @@ from collections import OrderedDict
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from niswarm.fmus import FmuRequest
 
@@ -70,11 +71,16 @@ class CaseProblems:
 class CaseValidator:
     """Validates case tables with the scenario validator; a table seen before apart from
     its ``seed`` (a Monte Carlo over seeds) reuses that verdict with the new seed, which
-    no scenario check reads (the record is then the one validation would give)."""
+    no scenario check reads (the record is then the one validation would give).
+
+    The one memo of a sweep's distinct tables (least recently used, the last 256): besides
+    the verdict it keeps what a caller derives from a table once (:meth:`derived`,
+    :meth:`remember`: the plan's FMU set and certificate radius), dropped with the table.
+    """
 
     def __init__(self, loaded: LoadedSweep) -> None:
         self._loaded = loaded
-        self._seen: OrderedDict[str, LoadedScenario] = OrderedDict()
+        self._seen: OrderedDict[str, list[Any]] = OrderedDict()  # key -> [loaded, derived]
 
     def __call__(self, case: Case) -> tuple[LoadedScenario | None, list[tuple[str, str]]]:
         """The case's validated scenario (None when invalid) and its problems."""
@@ -87,8 +93,9 @@ class CaseValidator:
         seen = self._seen.get(key)
         if seen is not None and not errors and type(seed) is int and seed >= 0:
             self._seen.move_to_end(key)
-            return LoadedScenario(seen.scenario.model_copy(update={"seed": seed}), seen.source,
-                                  seen.text), []
+            first: LoadedScenario = seen[0]
+            return LoadedScenario(first.scenario.model_copy(update={"seed": seed}), first.source,
+                                  first.text), []
         base = self._loaded.base_source
         try:
             found = loads_scenario(case.scenario, base_dir=base.parent, file=base.name,
@@ -97,10 +104,25 @@ class CaseValidator:
             return None, errors + [(p.path, p.message) for p in exc.problems]
         if errors:
             return None, errors
-        self._seen[key] = found
+        self._seen[key] = [found, None]
         if len(self._seen) > _CACHED_TABLES:
             self._seen.popitem(last=False)
         return found, []
+
+    def derived(self, key: str) -> Any:
+        """What :meth:`remember` kept for table ``key`` (None: nothing, or forgotten)."""
+        seen = self._seen.get(key)
+        return None if seen is None else seen[1]
+
+    def remember(self, key: str, value: Any) -> Any:
+        """Keep ``value`` with table ``key`` (validated just before) and return it."""
+        if key in self._seen:
+            self._seen[key][1] = value
+        return value
+
+    def __len__(self) -> int:
+        """The number of distinct tables remembered (at most 256)."""
+        return len(self._seen)
 
 
 def table_key(case: Case) -> str:

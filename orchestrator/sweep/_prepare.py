@@ -18,16 +18,13 @@ import math
 import pickle
 import zlib
 from array import array
-from collections import OrderedDict
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
-from niswarm.fmus import FmuRequest, build_fmu
-from niswarm.models import imu_kalman_model
+from niswarm.fmus import BuiltFmu, FmuRequest, build_fmu
 
-from .. import scenario_requests
+from .. import build_estimator_fmu, ekf_sizes, scenario_requests
 from ..scenario import EstimatorKind, Scenario
 from ._cases import iter_cases
 from ._load import LoadedSweep
@@ -37,9 +34,8 @@ from ._worker import FmuRef
 
 __all__ = ["SweepPlan", "plan_sweep"]
 
-_MEMO = 256
 _FmuSet = tuple[tuple[str | None, str], ...]  # (plant kind, _ESTIMATOR or None: controller, key)
-_ESTIMATOR = "estimator"  # the on-board estimator FMU (imu_kalman), not a scenario request
+_ESTIMATOR = "estimator"  # the on-board estimator FMU (imu_kalman, cf_ekf), not a scenario request
 
 
 @dataclass(slots=True)
@@ -83,27 +79,25 @@ class SweepPlan:
         self.spool.unlink(missing_ok=True)
 
 
-class _Memo(OrderedDict):
-    """A small least-recently-used map (what one distinct table gives)."""
-
-    def remember(self, key: str, value: Any) -> Any:
-        self[key] = value
-        if len(self) > _MEMO:
-            self.popitem(last=False)
-        return value
-
-
-def _fmu_set(scenario: Scenario, requests: dict[str, tuple[FmuRequest | None, int]]) -> _FmuSet:
+def _fmu_set(scenario: Scenario, requests: dict[str, tuple[FmuRequest | Scenario, int]]) -> _FmuSet:
+    """The case's FMUs as (plant kind, ``_ESTIMATOR`` or None: the controller; key); each
+    new key's build input noted in ``requests``: an :class:`FmuRequest`, or for the
+    on-board estimator the first scenario that needs it (``build_estimator_fmu`` builds
+    it the way a run would: ``imu_kalman``, or the ``crazyflie-ekf`` FMU sized per
+    ``[lps]``)."""
     out = []
     fmi = scenario.simulation.fmi
     for request in scenario_requests(scenario):
         key = request_key(request, fmi)
         requests.setdefault(key, (request, fmi))
         out.append((request.plant.value if request.plant else None, key))
-    if scenario.estimator.kind is EstimatorKind.IMU_KALMAN:  # built here, not per case
-        estimator = _ESTIMATOR if fmi == 2 else f"{_ESTIMATOR}-fmi{fmi}"
-        requests.setdefault(estimator, (None, fmi))
-        out.append((_ESTIMATOR, estimator))
+    kind = scenario.estimator.kind
+    if kind in (EstimatorKind.IMU_KALMAN, EstimatorKind.CRAZYFLIE_EKF):  # built here, not per case
+        key = _ESTIMATOR if kind is EstimatorKind.IMU_KALMAN else "{}-ekf-m{}-a{}".format(
+            _ESTIMATOR, *ekf_sizes(scenario))
+        key = key if fmi == 2 else f"{key}-fmi{fmi}"
+        requests.setdefault(key, (scenario, fmi))
+        out.append((_ESTIMATOR, key))
     return tuple(out)
 
 
@@ -116,9 +110,8 @@ def plan_sweep(loaded: LoadedSweep, out: Path) -> SweepPlan:
         niswarm.fmus.FmuBuildError: when a build fails.
     """
     problems, validate = CaseProblems(loaded), CaseValidator(loaded)
-    requests: dict[str, tuple[FmuRequest | None, int]] = {}
+    requests: dict[str, tuple[FmuRequest | Scenario, int]] = {}
     sets: dict[_FmuSet, int] = {}
-    memo = _Memo()
     set_of, radius, offsets = array("i"), array("d"), array("q", [0])
     digests: list[bytes] = []
     spool = out / ".plan.spool"
@@ -130,12 +123,12 @@ def plan_sweep(loaded: LoadedSweep, out: Path) -> SweepPlan:
                 problems.add(case, path, message)
             if found is None or problems:
                 continue  # once a problem is found, only problems are collected
-            known = memo.get(key)
+            known = validate.derived(key)  # what the table gives apart from its seed
             if known is None:
                 rho = scenario_spectral_radius(found.scenario)
-                known = memo.remember(key, (sets.setdefault(_fmu_set(found.scenario, requests),
-                                                              len(sets)),
-                                            math.nan if rho is None else rho))
+                known = validate.remember(key, (sets.setdefault(_fmu_set(found.scenario, requests),
+                                                                  len(sets)),
+                                                math.nan if rho is None else rho))
             set_of.append(known[0])
             radius.append(known[1])
             digests.append(hashlib.sha256(json.dumps(case.scenario, sort_keys=True,
@@ -154,9 +147,16 @@ def plan_sweep(loaded: LoadedSweep, out: Path) -> SweepPlan:
     return SweepPlan(len(set_of), store, hashes, radius, spool, offsets)
 
 
-def _build(requests: dict[str, tuple[FmuRequest | None, int]], sets: dict[_FmuSet, int], set_of: array,
+def _built_estimator(scenario: Scenario, out_dir: Path) -> BuiltFmu:
+    built = build_estimator_fmu(scenario, out_dir)
+    if built is None:  # _fmu_set notes only scenarios with an estimator
+        raise ValueError(f"scenario {scenario.name!r} has no on-board estimator to build")
+    return built
+
+
+def _build(requests: dict[str, tuple[FmuRequest | Scenario, int]], sets: dict[_FmuSet, int], set_of: array,
            fmu_dir: Path) -> FmuStore:
-    built = {key: (build_fmu(imu_kalman_model(), fmu_dir / key, fmi=fmi) if r is None else
+    built = {key: (_built_estimator(r, fmu_dir / key) if isinstance(r, Scenario) else
                    build_fmu(r.model, fmu_dir / key[:16], integration_step=r.integration_step, fmi=fmi))
              for key, (r, fmi) in requests.items()}
     refs = {key: FmuRef(b.sha256, b.path.name, b.model_name) for key, b in built.items()}
