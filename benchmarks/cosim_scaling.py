@@ -135,14 +135,15 @@ def _ring_agents(n: int, rng: np.random.Generator) -> tuple[list[str], list[floa
     return names, phases, radius, agents
 
 
-FULL_CHECK_MAX_N = 512  # above: the schema only (the theory checks are dense O(N^3))
+FULL_CHECK_MAX_N = 512  # above: the schema only (the certificate's eigenvalues are O(N^3))
 
 
 def _validated(data: dict) -> Scenario:
     """The scenario, validated like a scenario file up to FULL_CHECK_MAX_N agents; above,
-    by the schema only: the theory checks (dense eigenvalues of N x N Laplacians, minutes
-    at N = 4096) are skipped.  The ring's Laplacian spectrum lies in (0, 5] at every N, so
-    the certificate passed at small N holds; the run's completion checks the rest."""
+    by the schema only: the theory checks (the dense eigenvalues of the one group's N x N
+    L_ii, cubic in N: 2.3 s of CPU at N = 2048, minutes at 16,384) are skipped.  The ring's
+    Laplacian spectrum lies in (0, 5] at every N, so the certificate passed at small N
+    holds; the run's completion checks the rest."""
     try:
         if len(data["agents"]) > FULL_CHECK_MAX_N:
             return Scenario.model_validate(data)
@@ -236,6 +237,8 @@ class SizeFigures:
     # the C loop on ``threads`` threads (wall: CPU time sums over threads)
     threads: int = 1
     thr_loop_s: float = math.nan
+    # building the scenario (validated: FULL_CHECK_MAX_N) and its SystemStructure, once
+    build_s: float = math.nan
 
     @property
     def wall_per_sim(self) -> float:
@@ -461,8 +464,10 @@ def measure_size(n: int, *, duration: float, fmus: ScenarioFmus, workdir: Path,
     ``before`` also times the Python reference path; ``threads`` > 1 also times the C
     loop on that many threads.
     """
+    build0 = time.perf_counter()
     structure = _structure(scaling_scenario(n, duration=duration, rng=np.random.default_rng(seed)),
                            fmus, workdir)
+    build_s = time.perf_counter() - build0  # the scenario (validated) and its system structure
     twin = (_structure(own_position_scenario(n, duration=duration, rng=np.random.default_rng(seed)),
                        fmus, workdir) if libcosim else None)
     jacobi = AlgorithmKind.JACOBI  # the order libcosim exchanges values in
@@ -492,7 +497,7 @@ def measure_size(n: int, *, duration: float, fmus: ScenarioFmus, workdir: Path,
                        best["setup"], best["loop"], best["loop_cpu"], best["raw"],
                        best["raw_cpu"], lc, best.get("twin", nan), best.get("twin_cpu", nan),
                        best.get("py", nan), best.get("py_cpu", nan), best.get("py_twin", nan),
-                       best.get("py_twin_cpu", nan), threads, best.get("thr", nan))
+                       best.get("py_twin_cpu", nan), threads, best.get("thr", nan), build_s)
 
 
 def _structure(scenario: Scenario, fmus: ScenarioFmus, workdir: Path) -> SystemStructure:
@@ -605,6 +610,18 @@ def count_growth(counts: Sequence[CountFigures]) -> str:
             f"instructions {slope([c.instructions for c in counts]):.3f}, D1 misses "
             f"{slope([c.d1_misses for c in counts]):.3f} (the LL misses jump where the hot set "
             "outgrows the 1 MiB L2: no exponent)")
+
+
+def _setup_line(rows: Sequence[SizeFigures]) -> str:
+    """The whole set-up before the loop per N: scenario + structure, and the instantiation."""
+    if not rows:
+        return ""
+    sizes = ", ".join(str(f.n) for f in rows)
+    build = ", ".join(f"{f.build_s:.2f}" for f in rows)
+    inst = ", ".join(f"{f.setup_s:.2f}" for f in rows)
+    per = ", ".join(f"{1e6 * (f.build_s + f.setup_s) / f.n:.0f}" for f in rows)
+    return (f"set-up [s] for N = {sizes}: scenario + structure {build}; instantiation {inst}; "
+            f"us per agent {per} (constant = linear in N)")
 
 
 def _distance(rows: Sequence[SizeFigures]) -> str:
@@ -733,7 +750,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not args.no_libcosim:
         print(format_libcosim_table(rows))
         print()
-    for line in [_linearity(rows), _distance(rows), *_notes(rows, one_cpu=one_cpu)]:
+    for line in [_linearity(rows), _setup_line(rows), _distance(rows), *_notes(rows, one_cpu=one_cpu)]:
         if line:
             print(line)
     if args.json:

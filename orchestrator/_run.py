@@ -226,9 +226,11 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
         # The certificate depends on the plant (a quadcopter's inner loop): check the scenario
         # as it will run, after the ``plant`` override.
         loaded = _loaded(scenario, allow_unstable or plant is not None)
+        # certified by its validation already (the IMU seeds do not enter the certificate)
+        certified = plant in loaded.certified
         sc = _with_imu_seeds(with_plant(loaded.scenario, plant) if plant else loaded.scenario)
         loaded = LoadedScenario(sc, loaded.source, loaded.text)
-        if not allow_unstable:
+        if not allow_unstable and not certified:
             _refuse_unstable(loaded)
         check = time.perf_counter() - check0
         out = Path(out_dir) if out_dir is not None else None

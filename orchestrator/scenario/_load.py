@@ -45,11 +45,16 @@ class LoadedScenario:
         source: the file it was read from (for text or a dict: ``base_dir / "<string>"``);
             relative FMU paths in the scenario resolve against ``source.parent``.
         text: the TOML text as read ("" when built from a dict).
+        certified: the plant switches (``run --plant``; None: the scenario as written) its
+            validation certified stable (``load_scenario`` / ``loads_scenario`` without
+            ``allow_unstable``), so ``run_scenario`` need not certify them again; empty:
+            none (built by hand, or loaded with ``allow_unstable``).
     """
 
     scenario: Scenario
     source: Path
     text: str
+    certified: tuple[PlantKind | None, ...] = ()
 
     @property
     def base_dir(self) -> Path:
@@ -419,7 +424,8 @@ def loads_scenario(source: str | Mapping[str, Any], *, base_dir: Path | None = N
         raise ScenarioError(problems)
     base = Path.cwd() if base_dir is None else Path(base_dir)
     return LoadedScenario(scenario=scenario, source=base / file,
-                          text=source if isinstance(source, str) else "")
+                          text=source if isinstance(source, str) else "",
+                          certified=() if allow_unstable else (None,))
 
 
 def load_scenario(path: str | Path, *, allow_unstable: bool = False,
@@ -448,7 +454,8 @@ def load_scenario(path: str | Path, *, allow_unstable: bool = False,
                                            lines=TomlLineIndex(text), allow_unstable=allow_unstable)
     if scenario is None or problems:
         raise ScenarioError(problems)
-    return LoadedScenario(scenario=scenario, source=path, text=text)
+    return LoadedScenario(scenario=scenario, source=path, text=text,
+                          certified=() if allow_unstable else (plant,))
 
 
 def switched_plant_problems(scenario: Scenario, plant: PlantKind, *, file: str, base_dir: Path,
