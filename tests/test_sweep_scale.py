@@ -114,3 +114,38 @@ def test_cases_per_task_do_not_change_the_table_and_resume_reads_the_journal(clu
     assert stable(read_table(again.out_dir)) == stable(first)
     info = json.loads((again.out_dir / "sweep.json").read_text())
     assert info["complete"] and [c["status"] for c in info["cases"]] == ["completed"] * 8
+
+
+def _count_unit_opens() -> None:
+    """On a worker: count FmuUnit.open calls (the FMU files opened: extract + model description)."""
+    from niswarm.orchestrator.master import FmuUnit
+
+    real, calls = FmuUnit.open.__func__, []
+    FmuUnit.open = classmethod(lambda cls, path, **kw: calls.append(Path(path).name) or real(cls, path, **kw))
+    FmuUnit.counted_opens = calls
+
+
+def _unit_opens() -> list[str]:
+    from niswarm.orchestrator.master import FmuUnit
+
+    return list(FmuUnit.counted_opens)
+
+
+@pytest.mark.slow
+def test_a_worker_opens_each_fmu_file_once_for_all_its_tasks(tmp_path):
+    """6 cases (2 sigmas x 3 seeds) in tasks of one case on one worker: the worker's FMU
+    unit cache (the sweep's worker plugin) opens each FMU file once — 2 controllers and the
+    double integrator, 3 opens for the 6 tasks (a cache per task opened 2 files per case:
+    12)."""
+    from distributed import Client, LocalCluster
+
+    path = _sweep(tmp_path, repeats=3, duration=1.0)
+    with (LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1",
+                       dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR) as c,
+          Client(c) as client):
+        client.run(_count_unit_opens)
+        result = run_sweep(load_sweep(path), tmp_path / "out", scheduler=c.scheduler_address,
+                           cases_per_task=1)
+        (opens,) = client.run(_unit_opens).values()
+    assert result.complete and result.ran == 6
+    assert sorted(opens) == ["double_integrator.fmu", "sni_controller.fmu", "sni_controller.fmu"]

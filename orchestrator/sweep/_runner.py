@@ -153,12 +153,18 @@ def _client(*, workers: int | None, scheduler: str | None) -> Iterator[Any]:
 
 def _warm_up(client: Any) -> None:
     """Import the case code on every connected worker now, so the first cases do not pay
-    the imports (numpy, scipy, casadi, fmpy) inside their own time."""
+    the imports (numpy, scipy, casadi, fmpy) inside their own time, and give every worker
+    (those joining later too) its FMU unit cache (the worker plugin)."""
 
     def load() -> None:
         import niswarm.orchestrator.sweep._worker  # noqa: F401
 
     client.run(load)
+    from ._units_plugin import WorkerUnits
+
+    # one FMU unit cache per worker for every task (kept on a shared cluster across sweeps)
+    with contextlib.suppress(AttributeError, TypeError):  # an old client: the per-task cache
+        client.register_plugin(WorkerUnits())
 
 
 def _counts(statuses: Mapping[int, str], total: int) -> dict[str, int]:

@@ -3,7 +3,8 @@
 A task holds one or more cases (several when cases are short, so the scheduler's
 per-task cost is shared); their scenarios arrive validated (the client validated every
 case before anything ran), so a worker does not validate them again, and the cases of
-one task share the FMU files opened once (:class:`~niswarm.orchestrator.master.FmuUnitCache`):
+one task — and, with the worker plugin the sweep registers (``_units_plugin``), every task of
+a worker — share the FMU files opened once (:class:`~niswarm.orchestrator.master.FmuUnitCache`):
 each case still instantiates and frees its own FMU instances.
 
 The FMUs arrive as bytes (one task per FMU holding them, moved by Dask to the workers
@@ -36,7 +37,7 @@ from ..results import RESULT_FILES, write_bytes_atomic
 from ..scenario import LoadedScenario, Scenario
 from ._format import Keep
 
-__all__ = ["CaseStatus", "CaseTask", "FmuRef", "fmu_bytes", "run_case", "run_cases"]
+__all__ = ["UNITS_PLUGIN", "CaseStatus", "CaseTask", "FmuRef", "fmu_bytes", "run_case", "run_cases"]
 
 
 class CaseStatus(enum.StrEnum):
@@ -175,9 +176,28 @@ def _files(out: Path) -> dict[str, bytes]:
     return {name: (out / name).read_bytes() for name in RESULT_FILES if (out / name).is_file()}
 
 
+UNITS_PLUGIN = "niswarm-fmu-units"
+"""The name of the worker plugin holding a worker's FMU unit cache (``_units_plugin``)."""
+
+
+def _worker_units() -> FmuUnitCache | None:
+    """This Dask worker's FMU unit cache (None: not on a worker, or no plugin's cache)."""
+    try:
+        from distributed import get_worker
+
+        worker = get_worker()
+    except (ImportError, ValueError):  # not on a worker
+        return None
+    return getattr(worker.plugins.get(UNITS_PLUGIN), "cache", None)
+
+
 def run_cases(tasks: Sequence[CaseTask], blobs: Mapping[str, bytes]) -> list[dict[str, Any]]:
-    """Run the cases of one task in order, sharing the FMU files opened once; return
-    their outcomes (:func:`run_case`) in the same order."""
+    """Run the cases of one task in order, sharing the FMU files opened once (for the
+    worker's life with the worker plugin, else for the task); return their outcomes
+    (:func:`run_case`) in the same order."""
+    shared = _worker_units()
+    if shared is not None:
+        return [run_case(task, blobs, units=shared) for task in tasks]
     with tempfile.TemporaryDirectory(prefix="niswarm-units-") as tmp:
         units = FmuUnitCache(Path(tmp))
         return [run_case(task, blobs, units=units) for task in tasks]
