@@ -16,7 +16,7 @@ from typing import Any, TypeVar
 
 import numpy as np
 
-from niswarm.models import PlantKind, SetpointInterface, attitude_command_limits, diagonal_blocks, plant_spec
+from niswarm.models import PlantKind, SetpointInterface, attitude_command_limits, group_indices, plant_spec
 
 from ._fmus import ScenarioFmus, build_estimator_fmu, build_scenario_fmus
 from ._rescue import rescued
@@ -445,14 +445,32 @@ def _with_imu_seeds(sc: Scenario) -> Scenario:
     return sc.model_copy(update={"agents": tuple(agents)})
 
 
+LOOP_DENSE_MAX_AGENTS = 256
+"""Groups up to this size are written to ``run.json["loop"]`` as the dense ``L_ii`` (64 k
+numbers); a larger group as ``L_ii_sparse`` (its non-zero entries): the dense block of a
+2048-agent group made run.json 72 MB, of 16,384 agents 4.6 GB."""
+
+
 def _loop(s: SystemStructure) -> dict[str, Any]:
-    """What the eigenvalue-loci plot needs: N(s) (one axis), sigma and every L_ii."""
+    """What the eigenvalue-loci plot needs: N(s) (one axis), sigma and every L_ii (dense,
+    or above :data:`LOOP_DENSE_MAX_AGENTS` agents ``L_ii_sparse``: ``size`` and the non-zero
+    entries' ``rows``, ``cols``, ``values`` in row-major order)."""
     tf = s.realisation.to_transfer_function()
-    blocks = diagonal_blocks(s.topology)
+    groups = []
+    for name, agents, ix in zip(s.topology.group_names, s.topology.groups, group_indices(s.topology)):
+        block = s.L_f[ix][:, ix]
+        if len(agents) <= LOOP_DENSE_MAX_AGENTS:
+            groups.append({"name": name, "agents": list(agents), "L_ii": block.toarray().tolist()})
+            continue
+        coo = block.tocoo()
+        keep = coo.data != 0
+        rows, cols, values = coo.row[keep], coo.col[keep], coo.data[keep]
+        order = np.lexsort((cols, rows))
+        groups.append({"name": name, "agents": list(agents), "L_ii_sparse": {
+            "size": len(agents), "rows": rows[order].tolist(), "cols": cols[order].tolist(),
+            "values": values[order].tolist()}})
     return {"sigma": s.scenario.controller.sigma, "num": list(tf.num), "den": list(tf.den),
-            "groups": [{"name": name, "agents": list(agents), "L_ii": block.tolist()}
-                       for name, agents, block in zip(s.topology.group_names, s.topology.groups,
-                                                      blocks)]}
+            "groups": groups}
 
 
 def _write(out_dir: Path, sc: Scenario, rec: Recording | None,

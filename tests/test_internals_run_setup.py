@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from importlib import metadata
 
+import numpy as np
 import pytest
 from run_helpers import SCENARIOS
 
@@ -67,3 +68,46 @@ def test_an_unstable_record_is_still_refused(monkeypatch) -> None:
     with pytest.raises(ScenarioError, match="diverges"):
         run_scenario(loaded.scenario)
     assert calls == [1]
+
+
+def _ring(n: int) -> dict:
+    names = [f"a{i}" for i in range(n)]
+    return {
+        "name": f"ring{n}", "simulation": {"duration": 0.02, "communication_step": 0.01},
+        "plant": {"model": "double-integrator"}, "outputs": {"csv": False},
+        "controller": {"sigma": 20.0, "transfer_function": {"num": [-1.0, -1.0], "den": [1.0, 10.0]}},
+        "agents": [{"name": a, "position": (float(i), 0.0, 1.0)} for i, a in enumerate(names)],
+        "groups": [{"name": "A", "agents": names[:3],
+                    "formation": {"kind": "constant", "offsets": [(0.0, 0.0, 0.0)] * 3}},
+                   {"name": "B", "agents": names[3:],
+                    "formation": {"kind": "constant", "offsets": [(0.0, 0.0, 0.0)] * (n - 3)}}],
+        "targets": [{"name": "T1", "trajectory": {"kind": "static", "position": (0.0, 0.0, 1.0)}}],
+        "graph": {"edges": [{"between": [names[i], names[i + 1]], "weight": 1.0 + 0.01 * i}
+                            for i in range(n - 1) if i != 2],
+                  "pins": [{"target": "T1", "agent": names[0], "gain": 1.0},
+                           {"target": "T1", "agent": names[3], "gain": 0.5}]},
+    }
+
+
+def test_run_json_loop_is_dense_for_small_groups_and_sparse_for_large() -> None:
+    """run.json["loop"]: the 3-agent group's L_ii as before (dense lists), the 297-agent
+    group's as its non-zero entries (row-major); the plot's reader rebuilds exactly the
+    dense block (equal to diagonal_blocks, the dense reference)."""
+    from pathlib import Path
+
+    from niswarm.models import PlantKind, diagonal_blocks
+    from niswarm.orchestrator import SystemStructure
+    from niswarm.viz._plots import loop_block
+
+    loaded = loads_scenario(_ring(300), allow_unstable=True)
+    structure = SystemStructure.build(loaded, plant_fmus={PlantKind.DOUBLE_INTEGRATOR: Path("p.fmu")},
+                                      controller_fmu=Path("c.fmu"))
+    loop = _run._loop(structure)
+    small, large = loop["groups"]
+    dense = diagonal_blocks(structure.topology)
+    assert small["L_ii"] == dense[0].tolist() and "L_ii_sparse" not in small
+    assert "L_ii" not in large and large["L_ii_sparse"]["size"] == 297 > _run.LOOP_DENSE_MAX_AGENTS
+    entries = list(zip(large["L_ii_sparse"]["rows"], large["L_ii_sparse"]["cols"]))
+    assert entries == sorted(entries) and len(entries) == 297 + 2 * 296  # diagonal + the path's edges
+    for group, block in zip(loop["groups"], dense):
+        assert np.array_equal(loop_block(group), block)

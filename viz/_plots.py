@@ -185,9 +185,20 @@ def run_figures(recording: Recording) -> dict[str, Figure]:
             "tracking_error": figure_errors(recording)}
 
 
+def loop_block(group: Mapping[str, Any]) -> np.ndarray:
+    """A ``run.json["loop"]`` group's dense L_ii: its ``L_ii``, or the ``L_ii_sparse`` entries
+    (``size``, ``rows``, ``cols``, ``values``) a large group is written as."""
+    if "L_ii" in group:
+        return np.array(group["L_ii"], dtype=float)
+    sparse = group["L_ii_sparse"]
+    block = np.zeros((int(sparse["size"]),) * 2)
+    block[np.asarray(sparse["rows"], dtype=np.intp), np.asarray(sparse["cols"], dtype=np.intp)] = sparse["values"]
+    return block
+
+
 def _loci_from_loop(loop: Mapping[str, Any]) -> Figure:
     return figure_eigenvalue_loci(
-        blocks=[np.array(g["L_ii"], dtype=float) for g in loop["groups"]], num=loop["num"], den=loop["den"],
+        blocks=[loop_block(g) for g in loop["groups"]], num=loop["num"], den=loop["den"],
         sigma=float(loop["sigma"]), group_names=[str(g["name"]) for g in loop["groups"]])
 
 
@@ -201,7 +212,7 @@ def plot_figures(recording: Recording, loop: Mapping[str, Any] | None, *,
                  only: Sequence[str] | None = None) -> dict[str, Figure]:
     """Every figure of a run by file stem (:func:`plot_stems`): :func:`run_figures`, and
     ``eigenvalue_loci`` when ``loop`` (``run.json["loop"]``: ``num``, ``den``, ``sigma``,
-    ``groups`` with ``name`` and ``L_ii``) names at least one group; ``only``: just these stems."""
+    ``groups`` with ``name`` and ``L_ii`` or ``L_ii_sparse``) names at least one group; ``only``: just these stems."""
     builders = {"trajectories_xy": lambda: figure_trajectories(recording), "xi_norm": lambda: figure_xi(recording),
                 "tracking_error": lambda: figure_errors(recording), "eigenvalue_loci": lambda: _loci_from_loop(loop)}
     return {stem: builders[stem]() for stem in plot_stems(loop) if only is None or stem in only}
