@@ -43,11 +43,15 @@ import sys
 import tempfile
 from pathlib import Path
 from types import ModuleType
+from typing import Callable
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from ekf_helpers import BOX, TDOA_PAIRS, EkfRunner, flat_truth  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _firmware_double import FirmwareLib, build  # noqa: E402
 
 STEP_MS = 10
 T0_MS = 5000  # the filter starts 5 s after boot (the outlier filter's first dt is clipped)
@@ -164,13 +168,15 @@ class _Float32Runner:
         return self.f32._call("update", x, u, self.ours.p, np.array([h]))[:, None]
 
 
-def run(cf: ModuleType, mode: int, seconds: float, seed: int, flying: bool,
-        f32: Float32Model | None = None) -> dict[str, float]:
+def run(make_firmware: Callable[[bool], Firmware], mode: int, seconds: float, seed: int,
+        flying: bool, f32: Float32Model | None = None) -> dict[str, float]:
+    """Ours against the firmware ``make_firmware(flying)`` returns (the SWIG bindings'
+    :class:`Firmware`, or the double build's ``FirmwareLib``): the worst differences."""
     rng = np.random.default_rng(seed)
     std = 0.25 if mode == 0 else 0.15
     ours = EkfRunner(runs=1, params={"flying": 1.0 if flying else 0.0})
     ours.layout(BOX, TDOA_PAIRS, mode, float(np.float32(std)))
-    fw = Firmware(cf, flying)
+    fw = make_firmware(flying)
     x = ours.init()
     side = ours if f32 is None else _Float32Runner(ours, f32)
     x_double = x.copy()  # with f32: our double run beside it (the rounding floor)
@@ -213,25 +219,70 @@ def run(cf: ModuleType, mode: int, seconds: float, seed: int, flying: bool,
     return worst
 
 
+def shim_check(cf: ModuleType, lib: Path, seconds: float, seed: int) -> float:
+    """The largest |Δ| between the SWIG bindings and our interface to the float build (the same
+    sequence, both firmwares; 0 when the interface passes every value through unchanged)."""
+    worst = 0.0
+    for mode in (0, 1):
+        rng = np.random.default_rng(seed)
+        std = float(np.float32(0.25 if mode == 0 else 0.15))
+        swig, ours = Firmware(cf, True), FirmwareLib(lib, True, T0_MS, STEP_MS)
+        for k in range(int(round(seconds * 1000 / STEP_MS))):
+            now, truth = T0_MS + k * STEP_MS, flat_truth(k * STEP_MS / 1000)
+            acc = _f32(truth["acc"] + 0.05 * rng.standard_normal(3))
+            gyro = _f32(truth["gyro"] + 0.005 * rng.standard_normal(3))
+            for j in range(k % 4, 8, 4):
+                a, b = BOX[TDOA_PAIRS[j][0] - 1], BOX[TDOA_PAIRS[j][1] - 1]
+                d = np.linalg.norm(truth["pos"] - b) - np.linalg.norm(truth["pos"] - a) \
+                    if mode else np.linalg.norm(truth["pos"] - a)
+                z = float(np.float32(d + std * rng.standard_normal()))
+                for fw in (swig, ours):
+                    fw.measure(mode, z, a, b, std, now)
+            for fw in (swig, ours):
+                fw.finalize()
+                fw.step(acc, gyro, now)
+            worst = max(worst, *(float(np.max(np.abs(swig.prior()[key] - ours.prior()[key])))
+                                 for key in ("pos", "vel_body", "q", "P")))
+    return worst
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--firmware", type=Path, required=True, help="crazyflie-firmware checkout")
     parser.add_argument("--seconds", type=float, default=60.0)
     parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--precision", choices=("float", "double"), default="float",
+                        help="double: also against the firmware's filter built in double "
+                             "precision (benchmarks/_firmware_double.py)")
+    parser.add_argument("--scratch", type=Path, default=None,
+                        help="folder for the firmware's double build (default: a temporary one)")
     args = parser.parse_args(argv)
     cf = _load(args.firmware)
     with tempfile.TemporaryDirectory() as scratch:
-        f32 = Float32Model(EkfRunner(runs=1).model, Path(scratch))
-        for precision, model in (("double ", None), ("float32", f32)):
+        folder = args.scratch or Path(scratch)
+        folder.mkdir(parents=True, exist_ok=True)
+        rows = [("firmware float32", lambda flying: Firmware(cf, flying), "double ", None),
+                ("firmware float32", lambda flying: Firmware(cf, flying), "float32",
+                 Float32Model(EkfRunner(runs=1).model, folder))]
+        if args.precision == "double":
+            lib = build(args.firmware, folder, "double")
+            check = shim_check(cf, build(args.firmware, folder, "float"), min(args.seconds, 10.0),
+                               args.seed)
+            print(f"our interface to the firmware's float build against its SWIG bindings: max "
+                  f"|diff| {check:.1e} over {min(args.seconds, 10.0):g} s (0: the same values)")
+            rows.insert(1, ("firmware double ",
+                            lambda flying: FirmwareLib(lib, flying, T0_MS, STEP_MS), "double ", None))
+        for against, make, precision, model in rows:
             for mode, name in ((0, "TWR "), (1, "TDoA")):
                 for flying in (True, False):
-                    _report(precision, name, flying, args.seconds,
-                            run(cf, mode, args.seconds, args.seed, flying, model))
+                    _report(against, precision, name, flying, args.seconds,
+                            run(make, mode, args.seconds, args.seed, flying, model))
     return 0
 
 
-def _report(precision: str, name: str, flying: bool, seconds: float, r: dict[str, float]) -> None:
-    print(f"ours in {precision} {name} flying={int(flying)}: {seconds:g} s, max rel diff prior pos "
+def _report(against: str, precision: str, name: str, flying: bool, seconds: float,
+            r: dict[str, float]) -> None:
+    print(f"{against} vs ours in {precision} {name} flying={int(flying)}: {seconds:g} s, max rel diff prior pos "
           f"{r['pos']:.2e}, vel_body {r['vel_body']:.2e}, q {r['q']:.2e}, P {r['P']:.2e}; "
           f"corrected pos {r['pos+']:.2e}, q {r['q+']:.2e}; rejected {r['rejected']}; "
           f"final |p - truth| {r['final_pos_error']:.3f} m"
