@@ -28,6 +28,12 @@ expressions generated with ``casadi_real = float`` (compiled in a scratch folder
 also prints its difference from our double run: the rounding floor the firmware's float32
 arithmetic alone gives.
 
+``--precision double`` adds ours against the firmware's filter built in double precision
+(``_firmware_double.py``: its sources rewritten at build time into ``--scratch``, never into
+this repository), after checking that the same flat interface on the float build gives the
+SWIG bindings' values exactly: the difference left is the one of the transcription, without
+the firmware's float32 rounding.
+
 Run: ``python benchmarks/ekf_lockstep.py --firmware /path/to/crazyflie-firmware``
 (``build/cffirmware.py`` and ``build/_cffirmware*.so`` from ``make cf2_defconfig &&
 make bindings_python``); ``--seconds`` sets the length (default 60).
@@ -41,9 +47,9 @@ import importlib
 import subprocess
 import sys
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 from types import ModuleType
-from typing import Callable
 
 import numpy as np
 
