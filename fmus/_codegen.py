@@ -53,11 +53,18 @@ class CodegenOptions:
             instead of in every RK4 stage (inputs are held over the step).
         inline_min_max: CasADi's ``fmin``/``fmax`` helpers as inline comparisons with
             C99's NaN rule (a NaN argument yields the other one) instead of libm calls.
+        share_correction: a :class:`~niswarm.models.DiscreteModel`'s ``output(x, u, p)``
+            and ``update(x, u, p, h)`` evaluate their common part — every subexpression
+            free of ``h`` (a filter's measurement correction), ``casadi.extract_parametric``
+            of both after one CSE — once per step: ``correct(x, u, p) -> c`` when the
+            outputs are computed (kept with them) or, unread, at the ``fmi2DoStep``; then
+            ``output(x, u, p, c)`` and ``update(x, u, p, h, c)``.
     """
 
     cse: bool = True
     hoist_invariants: bool = True
     inline_min_max: bool = True
+    share_correction: bool = True
 
 
 DEFAULT_CODEGEN = CodegenOptions()
@@ -183,11 +190,46 @@ def _ode_functions(ident: str, ode: ca.Function,
                                           names[1:], ["c"])}
 
 
+def _discrete_functions(ident: str, output: ca.Function, update: ca.Function,
+                        options: CodegenOptions) -> dict[str, ca.Function]:
+    """``output`` (x, u, p) -> y and ``update`` (x, u, p, h) -> x_next split into
+    ``correct`` (x, u, p) -> c, the largest subexpressions of either free of h, and
+    ``output`` (x, u, p, c), ``update`` (x, u, p, h, c): the same graphs with c in their
+    place.  The two unsplit when nothing is shared (or the functions are MX only)."""
+    plain = {"update": _dense_function(f"{ident}_update", update, options),
+             "output": _dense_function(f"{ident}_output", output, options)}
+    args = [ca.SX.sym(update.name_in(k), update.numel_in(k)) for k in range(4)]
+    try:
+        (y,) = output.call([ca.reshape(a, output.size_in(k)) for k, a in enumerate(args[:3])])
+        (x_next,) = update.call([ca.reshape(a, update.size_in(k)) for k, a in enumerate(args)])
+    except RuntimeError:  # not SX-evaluable
+        return plain
+    y, x_next = (ca.densify(ca.reshape(e, e.numel(), 1)) for e in (y, x_next))
+    y, x_next = ca.cse([y, x_next])  # the two copies of the correction become one
+    x, u, p, h = args
+    rest, symbols, parts = ca.extract_parametric(ca.vertcat(y, x_next), ca.vertcat(x, u, p))
+    if not symbols or not ca.depends_on(ca.vertcat(*parts), ca.vertcat(x, u)):
+        return plain
+    c, values = ca.vertcat(*symbols), ca.vertcat(*parts)
+    y_rest, x_rest = rest[:y.numel()], rest[y.numel():]
+    if options.cse:
+        values, y_rest, x_rest = ca.cse([values, y_rest, x_rest])
+    names = [update.name_in(k) for k in range(4)]
+    return {"correct": ca.Function(f"{ident}_correct", [x, u, p], [values], names[:3], ["c"]),
+            "output": ca.Function(f"{ident}_output", [x, u, p, c], [y_rest],
+                                  [*names[:3], "c"], [output.name_out(0)]),
+            "update": ca.Function(f"{ident}_update", [x, u, p, h, c], [x_rest],
+                                  [*names, "c"], [update.name_out(0)])}
+
+
 def _casadi_functions(model: AnyModel, options: CodegenOptions) -> dict[str, ca.Function]:
     ident = model.name
     if isinstance(model, StaticModel):
         return {"output": _dense_function(f"{ident}_output", model.output, options)}
     if isinstance(model, DiscreteModel):
+        if options.share_correction:
+            return {**_discrete_functions(ident, model.output, model.update, options),
+                    "init": _dense_function(f"{ident}_init", model.init, options)}
         return {"update": _dense_function(f"{ident}_update", model.update, options),
                 "output": _dense_function(f"{ident}_output", model.output, options),
                 "init": _dense_function(f"{ident}_init", model.init, options)}
@@ -328,6 +370,8 @@ def _model_table(model: AnyModel, funs: dict[str, ca.Function],
         else (-1, 0, -1, -1))))
     entries.append(_fn_entry(ident, "ode_invariants", "ode_invariants" in funs))
     entries.append(str(funs["ode_invariants"].numel_out(0) if "ode_invariants" in funs else 0))
+    entries.append(_fn_entry(ident, "correct", "correct" in funs))
+    entries.append(str(funs["correct"].numel_out(0) if "correct" in funs else 0))
     lines.append("    " + ",\n    ".join(entries) + "\n};\n")
     return "".join(lines)
 

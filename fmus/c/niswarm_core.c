@@ -105,7 +105,7 @@ struct NswInstance {
     SimState state;
     int stop_time_defined;
     /* line 1 */
-    int outputs_valid;
+    int outputs_valid;   /* y (and, for a model with `correct`, corr) are those of x, u, p */
     int matrices_valid;
     int disc_valid;
     int npar;            /* np plus one for the integration step of ODE models */
@@ -114,6 +114,7 @@ struct NswInstance {
     long long sz_arg, sz_res, sz_iw, sz_w; /* CasADi work sizes (largest over functions) */
     /* line 2: linear models: A, B, C, D (column major) and the exact discretisation */
     double *Ad, *Bd, *C, *D, *A, *B;
+    double *corr;        /* discrete models with `correct`: its c (n_correct), else NULL */
     /* cold */
     NswHost host;
     char *name;
@@ -390,8 +391,9 @@ static NswStatus compute_outputs(Instance *c, const char *fn) {
             for (j = 0; j < m->nu; j++) acc += c->D[i + j * m->ny] * c->u[j];
             c->y[i] = acc;
         }
-    } else if (call1(&w, &m->output, m->kind == NSW_KIND_STATIC ? &c->time : c->x, c->u, c->p,
-                     NULL, c->y) != 0) {
+    } else if ((m->n_correct > 0 && call1(&w, &m->correct, c->x, c->u, c->p, NULL, c->corr) != 0) ||
+               call1(&w, &m->output, m->kind == NSW_KIND_STATIC ? &c->time : c->x, c->u, c->p,
+                     c->corr, c->y) != 0) {
         return fail(c, "%s: evaluating the outputs failed", fn);
     }
     if (!all_finite(c->y, m->ny)) return fail(c, "%s: an output is not finite", fn);
@@ -493,6 +495,10 @@ static NswStatus step_linear(Instance *c, const Work *w, const char *fn, double 
 
 static NswStatus step_discrete(Instance *c, const Work *w, const char *fn, double h) {
     const NswModel *m = c->m;
+    if (m->n_correct > 0 && !c->outputs_valid &&
+        call1(w, &m->correct, c->x, c->u, c->p, NULL, c->corr) != 0)
+        return fail(c, "%s: evaluating the update failed", fn);
+    w->arg[4] = c->corr; /* update's fifth argument (c) when the model has `correct` */
     if (call1(w, &m->update, c->x, c->u, c->p, &h, w->xt) != 0)
         return fail(c, "%s: evaluating the update failed", fn);
     if (!all_finite(w->xt, m->nx)) return fail(c, "%s: the updated state is not finite", fn);
@@ -641,12 +647,14 @@ static Instance *new_instance(const NswModel *m, const NswHost *host,
     work_size(&m->project, &sa, &sr, &si, &sw);
     work_size(&m->matrices, &sa, &sr, &si, &sw);
     work_size(&m->update, &sa, &sr, &si, &sw);
+    work_size(&m->correct, &sa, &sr, &si, &sw);
     memset(&probe, 0, sizeof probe);
     probe.m = m;
     probe.sz_arg = sa, probe.sz_res = sr, probe.sz_iw = si, probe.sz_w = sw;
     cells = work_cells(&probe);
     if (m->kind == NSW_KIND_LINEAR) doubles += 2 * nx * nx + 2 * nx * nu + ny * nx + ny * nu + 6;
     if (cells > NSW_STACK_CELLS) doubles += cells; /* NswCell is the size of a double */
+    doubles += (size_t)m->n_correct;
     bytes = NSW_ALIGN + head + doubles * sizeof(NswCell) + len + 1;
     block = host->alloc ? host->alloc(1, bytes) : calloc(1, bytes);
     if (block == NULL) return NULL;
@@ -677,6 +685,7 @@ static Instance *new_instance(const NswModel *m, const NswHost *host,
         c->p = carve(&at, npar);
         c->y = carve(&at, ny);
     }
+    if (m->n_correct > 0) c->corr = carve(&at, (size_t)m->n_correct);
     if (cells > NSW_STACK_CELLS) c->own_work = (NswCell *)(void *)carve(&at, cells);
     c->name = (char *)at;
     memcpy(c->name, name, len + 1);

@@ -61,6 +61,12 @@ typedef struct {
      * then takes c as a fourth input.  NULL (and n_invariants 0): ode is (x, u, p). */
     NswFunction ode_invariants;
     int n_invariants;
+    /* (x, u, p) -> c (DISCRETE kind): the part of output and update free of h (a filter's
+     * measurement correction), evaluated once per step: with the outputs (and kept with
+     * them) or, when they were not read, by fmi2DoStep; output is then (x, u, p, c) -> y
+     * and update (x, u, p, h, c) -> x.  NULL (and n_correct 0): output and update as above. */
+    NswFunction correct;
+    int n_correct;
 } NswModel;
 
 /* Hidden even when built without -fvisibility=hidden (e.g. by `fmpy compile`), so two
