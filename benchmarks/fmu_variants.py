@@ -48,7 +48,8 @@ __all__ = ["Variant", "main"]
 SUB_STEPS = 10  # 10 ms communication step / 1 ms RK4 step
 COMM_STEP = 0.01
 CODEGEN_VARIANTS = {
-    "every option off": CodegenOptions(cse=False, hoist_invariants=False, inline_min_max=False),
+    "every option off": CodegenOptions(cse=False, hoist_invariants=False, inline_min_max=False,
+                                       share_correction=False),
     "cse": CodegenOptions(cse=True, hoist_invariants=False, inline_min_max=False),
     "hoist_invariants": CodegenOptions(cse=False, hoist_invariants=True, inline_min_max=False),
     "inline_min_max": CodegenOptions(cse=False, hoist_invariants=False, inline_min_max=True),

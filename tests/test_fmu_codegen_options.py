@@ -1,7 +1,9 @@
-"""The code-generation options (CSE, hoisted ODE invariants, inline fmin/fmax) change the
-C code but not one bit of the results: every option on and every option off give the same
-trajectory of the quadcopter FMU, also across fmi2GetFMUstate / fmi2SetFMUstate; the
-inline fmin/fmax follow C99's NaN rule."""
+"""The code-generation options (CSE, hoisted ODE invariants, inline fmin/fmax, the discrete
+models' shared correction) change the C code but not one bit of the results: every option
+on and every option off give the same trajectory of the quadcopter FMU, and the estimator
+FMUs (the Crazyflie EKF, imu_kalman) with the correction evaluated once or twice per step
+the same outputs, whether the outputs are read before each step or not, also across
+fmi2GetFMUstate / fmi2SetFMUstate; the inline fmin/fmax follow C99's NaN rule."""
 
 from __future__ import annotations
 
@@ -15,9 +17,10 @@ import pytest
 from fmu_helpers import Instance, Unit
 
 from niswarm.fmus import CodegenOptions, build_fmu
-from niswarm.models import StaticModel, Variable, quadcopter_model
+from niswarm.models import StaticModel, Variable, cf_ekf_model, imu_kalman_model, quadcopter_model
 
-ALL_OFF = CodegenOptions(cse=False, hoist_invariants=False, inline_min_max=False)
+ALL_OFF = CodegenOptions(cse=False, hoist_invariants=False, inline_min_max=False,
+                         share_correction=False)
 VARIANTS = {
     "default": CodegenOptions(),
     "cse": CodegenOptions(cse=True, hoist_invariants=False, inline_min_max=False),
@@ -91,9 +94,9 @@ def test_the_default_build_hoists_invariants_and_inlines_min_max(quads: dict[str
     default, off = _sources(quads["default"]), _sources(quads["off"])
     assert "quadcopter_ode_invariants" in default and "return fmin(x, y);" not in default
     assert "quadcopter_ode_invariants" not in off and "return fmin(x, y);" in off
-    # the model table's last entry: how many invariants the ODE takes (> 0 when hoisted)
+    # the model table's entry after it: how many invariants the ODE takes (> 0 when hoisted)
     tail = default.rsplit("{quadcopter_ode_invariants, quadcopter_ode_invariants_work},", 1)[1]
-    assert int(tail.split("}")[0]) > 0
+    assert int(tail.split(",")[0]) > 0
 
 
 def _min_max_model() -> StaticModel:
@@ -123,3 +126,87 @@ def test_fmin_fmax_return_the_other_argument_of_a_nan(tmp_path: Path, inline: bo
                 min(a, b), max(a, b)]  # numpy's fmin/fmax: C99's NaN rule
         assert inst.get([f"y{i}" for i in range(6)]) == want, (a, b)
     inst.free()
+
+
+_ANCHORS = [(-3.0, -3.0, 0.0), (3.0, -3.0, 0.0), (3.0, 3.0, 3.0), (-3.0, 3.0, 3.0)]
+
+
+def _ekf_inputs(k: int) -> dict[str, float]:
+    """A turning, climbing EKF with its 2 slots measured on alternate steps (ranges to
+    anchors 1 and 2 of a vehicle on a 0.5 m circle)."""
+    pos = np.array([0.5 * math.cos(0.01 * k), 0.5 * math.sin(0.01 * k), 1.0 + 0.001 * k])
+    ranges = [float(np.linalg.norm(pos - np.array(a))) + 0.05 * math.sin(0.3 * k + j)
+              for j, a in enumerate(_ANCHORS[:2])]
+    return {"imu.acc.x": 0.3 * math.sin(0.05 * k), "imu.acc.y": -0.2, "imu.acc.z": 9.81,
+            "imu.gyro.x": 0.02, "imu.gyro.y": -0.01, "imu.gyro.z": 0.2 * math.cos(0.02 * k),
+            "uwb.z.1": ranges[0], "uwb.z.2": ranges[1], "uwb.ok.1": float(k % 2 == 0),
+            "uwb.ok.2": float(k % 3 != 0)}
+
+
+def _kalman_inputs(k: int) -> dict[str, float]:
+    return {"imu.acc.x": 0.5 * math.sin(0.05 * k), "imu.acc.z": 9.81, "q.w": 1.0,
+            "fix.x": 0.3 * math.sin(0.01 * k) + 0.05 * math.cos(1.7 * k), "fix.y": 0.1,
+            "fix.z": 1.0 + 0.05 * math.sin(2.3 * k), "fix.valid": float(k % 4 == 0)}
+
+
+_ESTIMATORS = {"cf_ekf": (lambda: cf_ekf_model(slots=2, anchors=4), _ekf_inputs,
+                          {"uwb.mode": 0.0, "uwb.std": 0.25, "init_pos.z": 1.0,
+                           **{f"anchor.{i}.{a}": v for i, anchor in enumerate(_ANCHORS, 1)
+                              for a, v in zip("xyz", anchor)}}),
+               "imu_kalman": (imu_kalman_model, _kalman_inputs, {"init_pos.z": 1.0})}
+
+
+@pytest.fixture(scope="module", params=list(_ESTIMATORS))
+def estimator(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory):  # noqa: ANN201
+    make, inputs, params = _ESTIMATORS[request.param]
+    out = tmp_path_factory.mktemp(f"{request.param}_variants")
+    model = make()
+    units = {name: Unit(build_fmu(model, out / name, codegen=CodegenOptions(share_correction=share),
+                                  cache=False).path, out / name / "x")
+             for name, share in (("once", True), ("twice", False))}
+    return model.name, units, inputs, params
+
+
+def _estimator_run(unit: Unit, inputs, params: dict[str, float], *, read: bool,  # noqa: ANN001
+                   steps: int = 120) -> np.ndarray:
+    """Every output per step (read before the step, the master's order, when ``read``; else
+    only after the last step); at step 60, 15 steps taken and undone with fmi2SetFMUstate."""
+    inst = Instance(unit, "e")
+    inst.start(params)
+    outputs = [v.name for v in unit.md.modelVariables if v.causality == "output"]
+    rows = []
+    h = 0.01
+    for k in range(steps):
+        if k == 60:
+            state = inst.slave.getFMUstate()
+            for j in range(15):
+                inst.set(inputs(1000 + j))
+                inst.get(outputs)
+                inst.slave.doStep((k + j) * h, h)
+            inst.slave.setFMUstate(state)
+            inst.slave.freeFMUstate(state)
+        inst.set(inputs(k))
+        if read:
+            rows.append(inst.get(outputs))
+        inst.slave.doStep(k * h, h)
+    rows.append(inst.get(outputs))
+    inst.free()
+    return np.array(rows)
+
+
+@pytest.mark.parametrize("read", [True, False])
+def test_the_estimators_correction_once_per_step_gives_the_same_bits(estimator, read: bool) -> None:  # noqa: ANN001
+    name, units, inputs, params = estimator
+    with zipfile.ZipFile(units["once"].fmu) as z:
+        table = z.read(f"sources/{name}_model.c").decode()
+    with zipfile.ZipFile(units["twice"].fmu) as z:
+        plain = z.read(f"sources/{name}_model.c").decode()
+    assert f"{{{name}_correct, {name}_correct_work}}" in table and "_correct" not in plain
+    once = _estimator_run(units["once"], inputs, params, read=read)
+    twice = _estimator_run(units["twice"], inputs, params, read=read)
+    assert np.array_equal(once, twice)  # bit for bit
+    # the measurements act (the comparison could fail): a run without them differs
+    silent = _estimator_run(units["twice"], lambda k: {**inputs(k), **{
+        n: 0.0 for n in ("uwb.ok.1", "uwb.ok.2", "fix.valid") if n in inputs(k)}},
+        params, read=read)
+    assert np.abs(twice[-1, 0:3] - silent[-1, 0:3]).max() > 1e-3
