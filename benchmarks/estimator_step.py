@@ -8,8 +8,10 @@ correction.  ``CodegenOptions.share_correction`` (the default) evaluates it once
 FMU with the option on and off (``cache=False``) in a temporary folder and times, in a
 small C driver (``dlopen``, no Python in the timed loop), the master's pattern per step:
 ``fmi2SetReal`` of every input, ``fmi2GetReal`` of every output, ``fmi2DoStep`` of 10 ms
-("read"), and without the read ("step only").  The variants run in turn within each round
-(``--rounds``; the minimum over rounds is kept, so load from other jobs hits both alike).
+("read"), and without the read ("step only").  Both variants run in one driver process, in
+turn by chunks of 50 steps (so load from other jobs hits both alike), timed by the thread's
+CPU clock (``CLOCK_THREAD_CPUTIME_ID``: time preempted by other jobs is not counted),
+``--rounds`` times (the minimum over rounds is kept).
 Printed: µs per step, the ratio on / off, and whether a checksum of every output at every
 step (and of the final state's outputs in "step only") is bit-identical.
 
@@ -17,7 +19,7 @@ Inputs: the EKF hovers at the origin of a 6 x 6 x 3 m box of 8 anchors, every sl
 measured every step (TWR ranges for M = 8, TDoA differences for M = 28), the IMU reading
 gravity with a small varying x component; ``imu_kalman`` gets a fix every step.  Usage:
 
-    python benchmarks/estimator_step.py [--steps 2000] [--rounds 5]
+    python benchmarks/estimator_step.py [--steps 10000] [--rounds 5]
 """
 
 from __future__ import annotations
@@ -46,61 +48,90 @@ _DRIVER = r"""
 static void logger(fmi2ComponentEnvironment e, fmi2String n, fmi2Status s, fmi2String c,
                    fmi2String m, ...) { (void)e; (void)c; fprintf(stderr, "%s [%d] %s\n", n, s, m); }
 
-/* argv: so guid h steps read(0/1) config; config lines "P vr value", "I vr value", "O vr" */
-int main(int argc, char **argv) {
-    if (argc != 7) { fprintf(stderr, "usage: so guid h steps read config\n"); return 2; }
-    void *lib = dlopen(argv[1], RTLD_NOW | RTLD_LOCAL);
-    if (!lib) { fprintf(stderr, "%s\n", dlerror()); return 1; }
+typedef struct {
+    fmi2SetRealTYPE *set_real;
+    fmi2GetRealTYPE *get_real;
+    fmi2DoStepTYPE *do_step;
+    fmi2Component c;
+    int np, ni, no;
+    fmi2ValueReference pvr[4096], ivr[1024], ovr[1024];
+    fmi2Real pval[4096], ival[1024], in[1024], out[1024];
+    double check, ns;
+    long k;
+} Fmu;
+
+static int open_fmu(Fmu *f, const char *so, const char *guid, const char *config) {
+    static fmi2CallbackFunctions cb = {logger, calloc, free, NULL, NULL};
+    void *lib = dlopen(so, RTLD_NOW | RTLD_LOCAL);
+    char kind;
+    unsigned int vr;
+    double value;
+    FILE *cf = fopen(config, "r");
+    if (!lib || !cf) { fprintf(stderr, "cannot open %s / %s\n", so, config); return 1; }
     fmi2InstantiateTYPE *inst = (fmi2InstantiateTYPE *)dlsym(lib, "fmi2Instantiate");
     fmi2SetupExperimentTYPE *setup = (fmi2SetupExperimentTYPE *)dlsym(lib, "fmi2SetupExperiment");
     fmi2EnterInitializationModeTYPE *enter =
         (fmi2EnterInitializationModeTYPE *)dlsym(lib, "fmi2EnterInitializationMode");
     fmi2ExitInitializationModeTYPE *leave =
         (fmi2ExitInitializationModeTYPE *)dlsym(lib, "fmi2ExitInitializationMode");
-    fmi2SetRealTYPE *set_real = (fmi2SetRealTYPE *)dlsym(lib, "fmi2SetReal");
-    fmi2GetRealTYPE *get_real = (fmi2GetRealTYPE *)dlsym(lib, "fmi2GetReal");
-    fmi2DoStepTYPE *do_step = (fmi2DoStepTYPE *)dlsym(lib, "fmi2DoStep");
-    fmi2FreeInstanceTYPE *free_inst = (fmi2FreeInstanceTYPE *)dlsym(lib, "fmi2FreeInstance");
-    fmi2CallbackFunctions cb = {logger, calloc, free, NULL, NULL};
-    double h = atof(argv[3]);
-    long n = atol(argv[4]), k;
-    int read = atoi(argv[5]), np = 0, ni = 0, no = 0, i;
-    fmi2ValueReference pvr[4096], ivr[1024], ovr[1024];
-    fmi2Real pval[4096], ival[1024], in[1024], out[1024];
-    char kind;
-    unsigned int vr;
-    double value;
-    FILE *f = fopen(argv[6], "r");
-    while (f && fscanf(f, " %c %u", &kind, &vr) == 2) {
-        if (kind == 'O') { ovr[no++] = vr; continue; }
-        if (fscanf(f, "%lf", &value) != 1) return 2;
-        if (kind == 'P') { pvr[np] = vr; pval[np++] = value; }
-        else { ivr[ni] = vr; ival[ni++] = value; }
+    f->set_real = (fmi2SetRealTYPE *)dlsym(lib, "fmi2SetReal");
+    f->get_real = (fmi2GetRealTYPE *)dlsym(lib, "fmi2GetReal");
+    f->do_step = (fmi2DoStepTYPE *)dlsym(lib, "fmi2DoStep");
+    while (fscanf(cf, " %c %u", &kind, &vr) == 2) {
+        if (kind == 'O') { f->ovr[f->no++] = vr; continue; }
+        if (fscanf(cf, "%lf", &value) != 1) return 2;
+        if (kind == 'P') { f->pvr[f->np] = vr; f->pval[f->np++] = value; }
+        else { f->ivr[f->ni] = vr; f->ival[f->ni++] = value; }
     }
-    if (f) fclose(f);
-    double check = 0.0;
-    struct timespec t0, t1;
-    fmi2Component c = inst("bench", fmi2CoSimulation, argv[2], "", &cb, fmi2False, fmi2False);
-    if (!c || setup(c, fmi2False, 0.0, 0.0, fmi2False, 0.0)) return 1;
-    if (np && set_real(c, pvr, np, pval)) return 1;
-    if (enter(c) || leave(c)) return 1;
-    for (k = 0; k < n / 10 + n; k++) {
-        if (k == n / 10) clock_gettime(CLOCK_MONOTONIC, &t0); /* the first tenth warms up */
-        memcpy(in, ival, sizeof(fmi2Real) * ni);
-        in[0] += 0.01 * (double)(k % 7);
-        if (set_real(c, ivr, ni, in)) return 1;
+    fclose(cf);
+    f->c = inst("bench", fmi2CoSimulation, guid, "", &cb, fmi2False, fmi2False);
+    if (!f->c || setup(f->c, fmi2False, 0.0, 0.0, fmi2False, 0.0)) return 1;
+    if (f->np && f->set_real(f->c, f->pvr, f->np, f->pval)) return 1;
+    return enter(f->c) || leave(f->c);
+}
+
+/* n steps of the master's pattern: set every input, read every output (read), step. */
+static int steps(Fmu *f, long n, int read, double h) {
+    int i;
+    for (long j = 0; j < n; j++, f->k++) {
+        memcpy(f->in, f->ival, sizeof(fmi2Real) * f->ni);
+        f->in[0] += 0.01 * (double)(f->k % 7);
+        if (f->set_real(f->c, f->ivr, f->ni, f->in)) return 1;
         if (read) {
-            if (get_real(c, ovr, no, out)) return 1;
-            for (i = 0; i < no; i++) check += out[i];
+            if (f->get_real(f->c, f->ovr, f->no, f->out)) return 1;
+            for (i = 0; i < f->no; i++) f->check += f->out[i];
         }
-        if (do_step(c, k * h, h, fmi2True) != fmi2OK) return 1;
+        if (f->do_step(f->c, f->k * h, h, fmi2True) != fmi2OK) return 1;
     }
-    clock_gettime(CLOCK_MONOTONIC, &t1);
-    if (get_real(c, ovr, no, out)) return 1;
-    for (i = 0; i < no; i++) check += out[i];
-    printf("%.6f %a\n", ((t1.tv_sec - t0.tv_sec) * 1e9 + (t1.tv_nsec - t0.tv_nsec)) / n / 1e3,
-           check);
-    free_inst(c);
+    return 0;
+}
+
+/* argv: steps chunk read, then per FMU: so guid config.  The FMUs step in turn, `chunk`
+ * steps each, so load from other jobs hits every one alike; printed per FMU: us per step
+ * (after a warm-up tenth) and a checksum (hex) of every output read and the final ones. */
+int main(int argc, char **argv) {
+    long n = atol(argv[1]), chunk = atol(argv[2]);
+    int read = atoi(argv[3]), nf = (argc - 4) / 3, v, i;
+    static Fmu fmus[8];
+    struct timespec t0, t1;
+    if (argc < 7 || (argc - 4) % 3 || nf > 8) { fprintf(stderr, "bad arguments\n"); return 2; }
+    for (v = 0; v < nf; v++)
+        if (open_fmu(&fmus[v], argv[4 + 3 * v], argv[5 + 3 * v], argv[6 + 3 * v])) return 1;
+    for (v = 0; v < nf; v++)
+        if (steps(&fmus[v], n / 10, read, 0.01)) return 1;
+    for (long done = 0; done < n; done += chunk)
+        for (v = 0; v < nf; v++) {
+            clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t0);
+            if (steps(&fmus[v], chunk, read, 0.01)) return 1;
+            clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t1);
+            fmus[v].ns += (t1.tv_sec - t0.tv_sec) * 1e9 + (t1.tv_nsec - t0.tv_nsec);
+        }
+    for (v = 0; v < nf; v++) {
+        Fmu *f = &fmus[v];
+        if (f->get_real(f->c, f->ovr, f->no, f->out)) return 1;
+        for (i = 0; i < f->no; i++) f->check += f->out[i];
+        printf("%.6f %a\n", f->ns / (double)((n + chunk - 1) / chunk * chunk) / 1e3, f->check);
+    }
     return 0;
 }
 """
@@ -148,7 +179,7 @@ def _config(folder: Path, unzip: Path, params: dict[str, float], inputs: dict[st
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=2000)
+    parser.add_argument("--steps", type=int, default=10000)
     parser.add_argument("--rounds", type=int, default=5)
     args = parser.parse_args()
     print(f"CPUs {os.cpu_count()}, load average {os.getloadavg()[0]:.2f}; h = 10 ms, "
@@ -169,18 +200,21 @@ def main() -> None:
                 so = next((unzip / "binaries").glob("*/*.so"))
                 runs[name] = (so, md.guid, _config(folder, unzip, params, inputs))
             for read in (1, 0):
-                best = {name: (float("inf"), "") for name in VARIANTS}
+                best = {name: float("inf") for name in VARIANTS}
+                sums: dict[str, str] = {}
                 for _ in range(args.rounds):
-                    for name, (so, guid, config) in runs.items():
-                        out = subprocess.run([str(driver), str(so), guid, "0.01", str(args.steps),
-                                              str(read), str(config)], check=True,
-                                             capture_output=True, text=True).stdout.split()
-                        best[name] = (min(best[name][0], float(out[0])), out[1])
-                (off, off_sum), (on, on_sum) = best.values()
+                    cmd = [str(driver), str(args.steps), "50", str(read)]
+                    for so, guid, config in runs.values():
+                        cmd += [str(so), guid, str(config)]
+                    out = subprocess.run(cmd, check=True, capture_output=True, text=True)
+                    for name, line in zip(VARIANTS, out.stdout.splitlines()):
+                        us, sums[name] = line.split()
+                        best[name] = min(best[name], float(us))
+                off, on = best.values()
+                same = len(set(sums.values())) == 1
                 print(f"{model.name:14s} {'read' if read else 'step only':9s}: twice "
                       f"{off:8.2f} us/step, once {on:8.2f} us/step, ratio {on / off:.3f}; bits "
-                      f"{'same' if on_sum == off_sum else 'DIFFER'}")
-
+                      f"{'same' if same else 'DIFFER'}")
 
 if __name__ == "__main__":
     main()
