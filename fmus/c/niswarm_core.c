@@ -17,7 +17,10 @@
  *    (startTime during initialisation, t + h after doStep(t, h)); doStep only
  *    advances the time.
  *  - NSW_KIND_DISCRETE: a sampled system (e.g. a Kalman filter): doStep(t, h) replaces
- *    the state by update(x, u, p, h) once, whatever h is.
+ *    the state by update(x, u, p, h) once, whatever h is.  With a `correct` entry, the
+ *    part of output and update free of h (the measurement correction) is c = correct(x,
+ *    u, p), evaluated with the outputs and kept with them (valid while they are), else by
+ *    doStep: y = output(x, u, p, c), x <- update(x, u, p, h, c).
  *
  * ODE models may declare seeded noise states (niswarm_model.h): white-noise samples drawn
  * after every step from a counter-based generator whose counter is itself a state.
