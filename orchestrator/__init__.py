@@ -34,7 +34,8 @@ __all__ = [
     "Problem", "Progress", "Recorder", "Recording", "RecordingError", "Results", "RunResult",
     "RunStatus", "Scenario", "ScenarioError", "ScenarioFmus", "ScenarioSignals",
     "SequentialAlgorithm", "Signal", "Stage", "StartEvent", "StatusKind", "StepEvent", "SystemStructure",
-    "algorithm_for", "build_estimator_fmu", "build_scenario_fmus", "certify", "ekf_sizes", "compute_metrics", "format_certificate",
+    "algorithm_for", "build_estimator_fmu", "build_scenario_fmus", "certify", "ekf_sizes", "compute_metrics",
+    "format_certificate",
     "load_recording", "load_scenario", "loads_scenario", "run_scenario", "scenario_requests",
     "validate_file", "validate_scenario", "with_plant",
 ]

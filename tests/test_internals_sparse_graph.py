@@ -20,13 +20,13 @@ from niswarm.models import (
     SingularLaplacianError,
     Topology,
     UndirectedEdge,
+    _formation,
     check_assumptions,
     diagonal_blocks,
     formation_weights,
     group_indices,
     laplacians,
 )
-from niswarm.models import _formation
 
 _SEEDS = range(40)
 
