@@ -43,8 +43,9 @@ class CommandLimits:
         a_z = u[:, 2] + self.gravity
         clipped_z = (a_z < lo) | (a_z > hi)
         a_z = np.clip(a_z, lo, hi)
-        h_max = np.minimum(a_z * np.tan(self.tilt_max),
-                           np.sqrt(np.maximum((hi - a_z) * (hi + a_z), 0.0)))
+        with np.errstate(over="ignore", invalid="ignore"):  # a diverged run's inf/NaN: clipped
+            h_max = np.minimum(a_z * np.tan(self.tilt_max),
+                               np.sqrt(np.maximum((hi - a_z) * (hi + a_z), 0.0)))
         return clipped_z | (np.hypot(u[:, 0], u[:, 1]) > h_max)
 
 
