@@ -155,6 +155,7 @@ from ._quadcopter import (
     RISE_TIME_90_Z,
     quadcopter_model,
 )
+from ._rk4_limit import RK4_REAL_AXIS_LIMIT, model_jacobian, rk4_amplification, rk4_stability_step
 from ._reference import ReferenceInputError, ReferenceSolution, continuous_reference, sampled_reference
 from ._spec import ContinuousModel, DiscreteModel, NoiseStates, StaticModel, Variable
 from ._stability import (
@@ -197,6 +198,7 @@ __all__ = [
     "ATTITUDE_POLE", "YAW_POLE", "AxisFigures", "BANDWIDTH_XY", "BANDWIDTH_Z", "InnerLoopFigures", "InnerLoopGains",
     "QuadcopterParams", "QuadcopterParamsError", "RISE_TIME_90", "RISE_TIME_90_YAW",
     "RISE_TIME_90_Z", "design_inner_loop_gains", "inner_loop_figures", "inner_loop_polynomials", "quadcopter_model",
+    "RK4_REAL_AXIS_LIMIT", "model_jacobian", "rk4_amplification", "rk4_stability_step",
     # crazyflie plant: the stock firmware (cflib setpoint -> controller_pid -> mixer)
     "CONTROLLER_MEMORY_NAMES", "CRAZYFLIE_INPUT_NAMES", "CRAZYFLIE_STATE_NAMES", "CRAZYFLIE_TICK",
     "SUPERVISOR_STATE_NAMES", "SupervisorState", "CrazyflieControllerSymbols",

@@ -47,6 +47,7 @@ from ._format import (
 from ._graph import scenario_realisation
 from ._grid import GRID_TOL, whole_steps
 from ._lps_checks import lps_problems
+from ._step_checks import integration_step_problems
 from ._theory import assumption_problems, controller_problems
 from ._third_party import third_party_problems
 
@@ -630,6 +631,7 @@ _CHECKS: tuple[tuple[Callable[[Scenario], Found], frozenset[str]], ...] = (
     (_controller_form, frozenset({"controller"})),
     (_plant_parameters, frozenset({"plant", "agents"})),
     (_crazyflie, frozenset({"plant", "agents", "simulation"})),
+    (integration_step_problems, frozenset({"plant", "agents", "simulation"})),
     (_record_grid, frozenset({"simulation", "outputs", "targets", "groups"})),
     (_radio, frozenset({"radio"})),
     (_communication_mode, frozenset({"communication", "radio", "measurement"})),

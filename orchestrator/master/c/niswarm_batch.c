@@ -366,12 +366,20 @@ static void report(niswarm_loop *c, const niswarm_failure *f)
 
 /* ------------------------------------------------------------------ worker threads
  * n threads (the caller is thread 0) each own a contiguous slice of agents and the s
- * step slots of each.  Per point: every thread runs point_first on its slice; barrier;
- * point_second; barrier.  Each FMU instance gets exactly the calls, in exactly the order,
- * of the one-thread loop; only calls on different instances overlap (the FMUs keep no
- * shared mutable state), so the results are bit-identical.  After a barrier every thread
- * sees every failure and all stop at the same point; the failure reported is the one
- * the one-thread loop meets first (lowest phase rank, then lowest index). */
+ * step slots of each.  Every thread runs point k0's first half on its slice; barrier; then
+ * per point k, on its slice, point k's second half followed by point k + 1's first half
+ * (none after the call's last point); barrier.  One barrier per point: point k + 1's first
+ * half of a slice needs only that slice's point-k second half (its own instances, done by
+ * the same thread just before), and point k + 1's second half needs every slice's first
+ * half of k + 1 (the barrier).  Point j's rows of out, meas, xi and u are written only by
+ * point j's halves, and every kernel works on its own agent's state and point j's rows, so
+ * a slice running ahead into k + 1 changes nothing another slice's second half of k reads.
+ * Each FMU instance gets exactly the calls, in exactly the order, of the one-thread loop;
+ * only calls on different instances overlap (the FMUs keep no shared mutable state), so
+ * the results are bit-identical.  After a barrier every thread sees every failure and all
+ * stop at the same point; the failure reported is the one the one-thread loop meets first:
+ * one of point k's second half (lowest phase rank, then lowest index; a slice whose second
+ * half failed does not start k + 1), else one of point k + 1's first half. */
 #include <pthread.h>
 #include <stdlib.h>
 
@@ -381,7 +389,7 @@ struct niswarm_pool {
     pthread_t *threads;
     pthread_barrier_t barrier;
     niswarm_slice *slices;
-    niswarm_failure *fails;
+    niswarm_failure *fails;            /* (2 parities, 2 halves, n threads) */
     long k0, count, done;
     const double *b;
     double *out, *xi, *u, *meas;
@@ -395,14 +403,22 @@ typedef struct {
     int id;
 } niswarm_worker;
 
-/* Failure slots come in two sets used on alternate barriers: a thread writes its slot of
+enum { NSW_FIRST_HALF = 0, NSW_SECOND_HALF = 1 };
+
+/* Thread id's failure slot of `half` in set `parity`. */
+static niswarm_failure *fail_slot(const niswarm_pool *p, int parity, int half, int id)
+{
+    return &p->fails[((size_t)parity * 2 + (size_t)half) * (size_t)p->n + (size_t)id];
+}
+
+/* Failure slots come in two sets used on alternate barriers: a thread writes its slots of
  * set `parity` before a barrier and every thread reads that whole set after it; the next
- * half-point writes the other set, which nobody reads until the next barrier (by then
- * every thread has finished reading this one). */
-static int any_failure(const niswarm_pool *p, int parity)
+ * point writes the other set, which nobody reads until the next barrier (by then every
+ * thread has finished reading this one). */
+static int any_failure(const niswarm_pool *p, int parity, int half)
 {
     for (int i = 0; i < p->n; ++i)
-        if (p->fails[parity * p->n + i].phase != NSW_OK) return 1;
+        if (fail_slot(p, parity, half, i)->phase != NSW_OK) return 1;
     return 0;
 }
 
@@ -412,26 +428,38 @@ static void pool_points(niswarm_pool *p, int id)
     const niswarm_slice *r = &p->slices[id];
     const size_t m = c->m;
     int parity = 0;
+    size_t width;
+    niswarm_failure *f = fail_slot(p, parity, NSW_FIRST_HALF, id);
+    fail_slot(p, parity, NSW_SECOND_HALF, id)->phase = NSW_OK;
+    f->phase = NSW_OK;
+    point_first(c, r, p->k0, 0, p->out, measured(c, p->out, p->meas, 0, &width), p->u, f,
+                INT_MAX);
+    pthread_barrier_wait(&p->barrier);
+    if (any_failure(p, parity, NSW_FIRST_HALF)) {
+        if (id == 0) p->parity = parity;
+        return;
+    }
     for (long j = 0; j < p->count; ++j) {
         const long k = p->k0 + j;
-        double *out = p->out + (size_t)j * m * c->n_out;
-        double *xi = p->xi + (size_t)j * m * 3, *u = p->u + (size_t)j * m * 3;
-        niswarm_failure *f = &p->fails[parity * p->n + id];
-        size_t width;
         double *pos = measured(c, p->out, p->meas, j, &width);
-        f->phase = NSW_OK;
-        point_first(c, r, k, j, out, pos, u, f, INT_MAX);
-        pthread_barrier_wait(&p->barrier);
-        if (any_failure(p, parity)) break;
         parity ^= 1;
-        f = &p->fails[parity * p->n + id];
-        f->phase = NSW_OK;
-        point_second(c, r, k, j, out, p->b + (size_t)j * m * 3, pos,
-                     previous(c, p->out, p->meas, j), width, xi, u, f);
+        niswarm_failure *second = fail_slot(p, parity, NSW_SECOND_HALF, id);
+        niswarm_failure *first = fail_slot(p, parity, NSW_FIRST_HALF, id);
+        second->phase = NSW_OK;
+        first->phase = NSW_OK;
+        if (!point_second(c, r, k, j, p->out + (size_t)j * m * c->n_out,
+                          p->b + (size_t)j * m * 3, pos, previous(c, p->out, p->meas, j),
+                          width, p->xi + (size_t)j * m * 3, p->u + (size_t)j * m * 3, second)
+            && j + 1 < p->count) {
+            size_t width1;
+            point_first(c, r, k + 1, j + 1, p->out + (size_t)(j + 1) * m * c->n_out,
+                        measured(c, p->out, p->meas, j + 1, &width1),
+                        p->u + (size_t)(j + 1) * m * 3, first, INT_MAX);
+        }
         pthread_barrier_wait(&p->barrier);
-        if (any_failure(p, parity)) break;
-        parity ^= 1;
+        if (any_failure(p, parity, NSW_SECOND_HALF)) break;
         if (id == 0) p->done = j + 1;
+        if (any_failure(p, parity, NSW_FIRST_HALF)) break;
     }
     if (id == 0) p->parity = parity;
 }
@@ -474,7 +502,7 @@ int niswarm_pool_start(niswarm_loop *c, int n)
     p->n = n;
     p->threads = calloc((size_t)n, sizeof *p->threads);
     p->slices = calloc((size_t)n, sizeof *p->slices);
-    p->fails = calloc(2 * (size_t)n, sizeof *p->fails);
+    p->fails = calloc(4 * (size_t)n, sizeof *p->fails);
     if (!p->threads || !p->slices || !p->fails || pthread_barrier_init(&p->barrier, NULL, (unsigned)n)) {
         free(p->threads); free(p->slices); free(p->fails); free(p);
         return -1;
@@ -536,8 +564,11 @@ static long pool_run(niswarm_loop *c, long k0, long count, const double *b, doub
     pool_points(p, 0);
     pthread_barrier_wait(&p->barrier);  /* every worker finished */
     const niswarm_failure *first = NULL;
-    for (int i = 0; i < p->n && p->done < count; ++i) {  /* the set of the last barrier */
-        const niswarm_failure *f = &p->fails[p->parity * p->n + i];
+    /* the set of the last barrier: a second-half failure first (the one-thread loop stops
+     * there), else a first-half one (of the point after the last one done) */
+    const int half = any_failure(p, p->parity, NSW_SECOND_HALF) ? NSW_SECOND_HALF : NSW_FIRST_HALF;
+    for (int i = 0; i < p->n && p->done < count; ++i) {
+        const niswarm_failure *f = fail_slot(p, p->parity, half, i);
         if (f->phase == NSW_OK) continue;
         if (!first || phase_rank(c->jacobi, f->phase) < phase_rank(c->jacobi, first->phase)
             || (f->phase == first->phase && f->index < first->index))
