@@ -42,7 +42,19 @@ _DRIVER = r"""
 #include <stdlib.h>
 #include "fmi2FunctionTypes.h"
 static size_t n_bytes;
+#ifdef NSW_ARENA /* the master's instance arena (orchestrator/master/c/niswarm_arena.c) */
+#include "niswarm_arena.c"
+static niswarm_arena *arena;
+static void *count_calloc(size_t n, size_t s) { n_bytes += n * s; return niswarm_arena_calloc(n, s); }
+#define FREE niswarm_arena_free
+#define OPEN niswarm_arena_begin(arena)
+#define CLOSE niswarm_arena_end()
+#else
 static void *count_calloc(size_t n, size_t s) { n_bytes += n * s; return calloc(n, s); }
+#define FREE free
+#define OPEN
+#define CLOSE
+#endif
 static void logger(fmi2ComponentEnvironment e, fmi2String n, fmi2Status s, fmi2String c,
                    fmi2String m, ...) { (void)e; (void)s; (void)c; fprintf(stderr, "%s: %s\n", n, m); }
 typedef struct { fmi2InstantiateTYPE *inst; fmi2SetupExperimentTYPE *setup;
@@ -66,7 +78,10 @@ static fmi2Component make(const Fmu *f, const char *name, const fmi2CallbackFunc
 }
 /* <plant so> <guid> <controller so> <guid> <n> <steps> <h>: prints bytes per agent */
 int main(int argc, char **argv) {
-    fmi2CallbackFunctions cb = {logger, count_calloc, free, NULL, NULL};
+    fmi2CallbackFunctions cb = {logger, count_calloc, FREE, NULL, NULL};
+#ifdef NSW_ARENA
+    arena = niswarm_arena_new((size_t)8 << 20, 1);
+#endif
     Fmu p, c;
     if (argc != 8 || load(&p, argv[1], argv[2]) || load(&c, argv[3], argv[4])) return 2;
     long n = atol(argv[5]), steps = atol(argv[6]);
@@ -75,9 +90,15 @@ int main(int argc, char **argv) {
     char name[64];
     for (long i = 0; i < n; i++) {
         snprintf(name, sizeof name, "cf%ld.controller", i + 1);
-        if (!(inst[2 * i] = make(&c, name, &cb))) return 1;
+        OPEN;
+        inst[2 * i] = make(&c, name, &cb);
+        CLOSE;
+        if (!inst[2 * i]) return 1;
         snprintf(name, sizeof name, "cf%ld.plant", i + 1);
-        if (!(inst[2 * i + 1] = make(&p, name, &cb))) return 1;
+        OPEN;
+        inst[2 * i + 1] = make(&p, name, &cb);
+        CLOSE;
+        if (!inst[2 * i + 1]) return 1;
     }
     for (long k = 0; k < 1 + steps; k++)
         for (long i = 0; i < n; i++)
@@ -105,10 +126,16 @@ def callgrind_available() -> bool:
     return shutil.which("valgrind") is not None and shutil.which("gcc") is not None
 
 
-def _compile(work: Path, include: Path) -> Path:
-    src, exe = work / "counts.c", work / "counts"
+ARENA_SOURCES = Path(__file__).resolve().parents[1] / "orchestrator" / "master" / "c"
+
+
+def _compile(work: Path, include: Path, arena: bool = False) -> Path:
+    """The driver; ``arena``: instances from the master's instance arena (huge pages asked),
+    each ``fmi2Instantiate`` inside its window, as ``master/_arena.py`` does."""
+    src, exe = work / "counts.c", work / ("counts-arena" if arena else "counts")
     src.write_text(_DRIVER)
-    subprocess.run(["gcc", "-O2", f"-I{include}", str(src), "-o", str(exe), "-ldl"], check=True)
+    extra = ["-DNSW_ARENA", f"-I{ARENA_SOURCES}"] if arena else []
+    subprocess.run(["gcc", "-O2", *extra, f"-I{include}", str(src), "-o", str(exe), "-ldl"], check=True)
     return exe
 
 
@@ -142,11 +169,12 @@ def _lib(fmu: Path, work: Path) -> _Lib:
 
 
 def count_size(n: int, *, plant_fmu: Path, controller_fmu: Path, include: Path,
-               steps: int = 2, h: float = 0.01) -> CountFigures:
-    """Callgrind counts per agent-step of ``n`` agents (the two runs' difference / (n steps))."""
+               steps: int = 2, h: float = 0.01, arena: bool = False) -> CountFigures:
+    """Callgrind counts per agent-step of ``n`` agents (the two runs' difference / (n steps));
+    ``arena``: the instances from the master's instance arena instead of calloc."""
     with tempfile.TemporaryDirectory(prefix="niswarm-counts-") as tmp:
         work = Path(tmp)
-        exe = _compile(work, include)
+        exe = _compile(work, include, arena)
         plant, ctrl = _lib(plant_fmu, work), _lib(controller_fmu, work)
         base = [str(plant.so), plant.guid, str(ctrl.so), ctrl.guid, str(n)]
         a, bytes_per_agent = _callgrind(exe, [*base, "1", repr(h)], work / "a.out")

@@ -33,6 +33,7 @@ from niswarm.fmus import (
     store_bytes,
 )
 
+from ._arena import InstanceArena
 from ._slave import PortBlock
 from ._slave_protocol import SlaveProtocol
 from ._stage import NativeKernel, Signal
@@ -136,6 +137,11 @@ class BatchLibrary:
     @property
     def compiled(self) -> bool:
         return self.real is not None
+
+    def instance_arena(self) -> InstanceArena | None:
+        """A new arena for FMU instances (``c/niswarm_arena.c``), or None without a
+        compiled library."""
+        return InstanceArena.create(self._library)
 
     @classmethod
     def load(cls) -> BatchLibrary:

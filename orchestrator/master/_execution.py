@@ -235,6 +235,8 @@ class Execution:
         self._units: dict[Path, FmuUnit] = {}  # this run's (fmu_hashes reports them)
         self._unit_cache = units
         self._factory = SlaveFactory(workdir)  # in process, or in a worker process per FMU
+        #: (bytes, huge pages taken) of the instance arena once instantiated (None: no arena)
+        self.instance_memory: tuple[int, bool] | None = None
         self._roles: dict[str, list[SlaveProtocol]] = {"controller": [], "plant": []}  # by role, agent order
         self._plants, self._controllers = self._roles["plant"], self._roles["controller"]
         self._in_step_order: list[SlaveProtocol] = []
@@ -346,12 +348,21 @@ class Execution:
         self._extras = self._plant_extras()
         self._output_names = (*POSITION_OUTPUTS, *self._extras)  # what the plants' block reads
         plants, controllers = self._plants, self._controllers
-        for spec in s.agents:
-            for role, choice in spec.roles():
-                slave = self._factory.make(self._unit(choice.path), choice, f"{spec.name}.{role}")
-                self._roles.setdefault(role, []).append(slave)  # filled as they start: freed on failure
-                self._in_step_order.append(slave)
-                _initialise(slave, choice.parameters, s.t0, t_end)
+        # niswarm's own FMUs place their instances in one arena, in this (the stepping) order
+        arena = BatchLibrary.load().instance_arena() if any(
+            c.arena for spec in s.agents for _, c in spec.roles()) else None
+        try:
+            for spec in s.agents:
+                for role, choice in spec.roles():
+                    slave = self._factory.make(self._unit(choice.path), choice, f"{spec.name}.{role}",
+                                               memory=arena)
+                    self._roles.setdefault(role, []).append(slave)  # filled as they start: freed on failure
+                    self._in_step_order.append(slave)
+                    _initialise(slave, choice.parameters, s.t0, t_end)
+        finally:
+            if arena is not None:
+                self.instance_memory = (arena.bytes, arena.huge_pages)
+                arena.release()  # its memory goes with the last instance freed
         self._attach_roles()
         # the C loop cannot call into a worker process: then the Python (reference) path
         lib = (BatchLibrary(None, None) if self._factory.out_of_process

@@ -15,8 +15,10 @@ no global mutable state) so that an out-of-process FMU worker can use it as it i
   afterwards (:class:`Fmi2Instance` drops its own); an FMU that leaves threads running past
   ``fmi2FreeInstance`` breaks the FMI contract and is not supported in-process.
 * :class:`Fmi2Instance` is one ``fmi2Component``: its callbacks (a logger that keeps the last
-  messages; ``allocateMemory``/``freeMemory`` are libc's ``calloc``/``free`` themselves, so
-  no Python runs when the FMU allocates) and thin methods that return the raw ``fmi2Status``.
+  messages; ``allocateMemory``/``freeMemory`` are libc's ``calloc``/``free`` themselves, or
+  an instance arena's C functions (``memory``, :class:`~._arena.InstanceArena`, for
+  niswarm's own FMUs: its window is open around ``fmi2Instantiate`` only), so no Python runs
+  when the FMU allocates) and thin methods that return the raw ``fmi2Status``.
   Deciding what a status means is the caller's job (:meth:`Slave.check`).
 
 Only FMI 2.0 is bound; the functions are those niswarm's master calls.
@@ -24,6 +26,7 @@ Only FMI 2.0 is bound; the functions are those niswarm's master calls.
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import enum
 import os
@@ -241,6 +244,8 @@ class Fmi2Instance:
         resource_uri: ``file://`` URI of the extracted ``resources`` folder.
         logging_on: the ``loggingOn`` argument (debug messages from the FMU).
         keep_messages: how many log messages to keep (the newest).
+        memory: an instance arena (``allocate_address``, ``free_address``, ``window()``)
+            whose callbacks the FMU gets instead of libc's; None: calloc and free.
 
     Raises:
         Fmi2InstantiateError: ``fmi2Instantiate`` returned NULL.
@@ -248,18 +253,21 @@ class Fmi2Instance:
     """
 
     def __init__(self, library: Fmi2Library, *, instance_name: str, guid: str,
-                 resource_uri: str, logging_on: bool = False, keep_messages: int = 50) -> None:
+                 resource_uri: str, logging_on: bool = False, keep_messages: int = 50,
+                 memory: object | None = None) -> None:
         self.library = library
         self.name = instance_name
         self.messages: list[str] = []
         self._keep = keep_messages
-        self._callbacks = self._make_callbacks(library._libc)
+        self._callbacks = self._make_callbacks(library._libc, memory)
         self.functions = library.acquire()
         component = None
+        window = memory.window() if memory is not None else contextlib.nullcontext()
         try:
-            component = self.functions["fmi2Instantiate"](
-                instance_name.encode(), _CO_SIMULATION, guid.encode(), resource_uri.encode(),
-                ctypes.byref(self._callbacks), 0, 1 if logging_on else 0)
+            with window:
+                component = self.functions["fmi2Instantiate"](
+                    instance_name.encode(), _CO_SIMULATION, guid.encode(), resource_uri.encode(),
+                    ctypes.byref(self._callbacks), 0, 1 if logging_on else 0)
         finally:
             if not component:  # NULL, or an exception: this instance holds nothing
                 self.functions = dict.fromkeys(FUNCTIONS, _freed)
@@ -268,7 +276,7 @@ class Fmi2Instance:
             raise Fmi2InstantiateError(self.messages)
         self.component: int | None = int(component)
 
-    def _make_callbacks(self, libc: _LibC) -> CallbackFunctions:
+    def _make_callbacks(self, libc: _LibC, memory: object | None) -> CallbackFunctions:
         messages, keep = self.messages, self._keep
 
         def logger(_env: int | None, _name: bytes | None, status: int, _category: bytes | None,
@@ -279,8 +287,12 @@ class Fmi2Instance:
 
         callbacks = CallbackFunctions()
         callbacks.logger = LoggerType(logger)
-        callbacks.allocateMemory = ctypes.cast(libc.calloc, AllocateType)
-        callbacks.freeMemory = ctypes.cast(libc.free, FreeType)
+        if memory is not None:
+            callbacks.allocateMemory = AllocateType(memory.allocate_address)
+            callbacks.freeMemory = FreeType(memory.free_address)
+        else:
+            callbacks.allocateMemory = ctypes.cast(libc.calloc, AllocateType)
+            callbacks.freeMemory = ctypes.cast(libc.free, FreeType)
         callbacks.stepFinished = StepFinishedType()  # NULL: steps are synchronous
         callbacks.componentEnvironment = None
         return callbacks

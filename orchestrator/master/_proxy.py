@@ -408,10 +408,14 @@ class SlaveFactory:
         """Whether any instance made so far runs in a worker."""
         return bool(self._workers)
 
-    def make(self, unit: FmuUnit, choice: FmuChoice, instance_name: str) -> SlaveProtocol:
-        """An instance of ``unit`` named ``instance_name`` (not yet instantiated)."""
+    def make(self, unit: FmuUnit, choice: FmuChoice, instance_name: str, *,
+             memory: object | None = None) -> SlaveProtocol:
+        """An instance of ``unit`` named ``instance_name`` (not yet instantiated); ``memory``:
+        the execution's instance arena, used in process for an FMU whose ``choice.arena``
+        says it is one of niswarm's own."""
         if choice.process is FmuProcess.IN:
-            return Slave(unit, instance_name=instance_name, ports=choice.ports)
+            return Slave(unit, instance_name=instance_name, ports=choice.ports,
+                         memory=memory if choice.arena else None)
         key = (unit.path, choice.call_timeout, choice.memory_limit)
         worker = self._workers.get(key)
         if worker is None or not worker.alive:

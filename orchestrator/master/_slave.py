@@ -137,10 +137,12 @@ class Slave:
     ``enter_initialization`` -> ``exit_initialization`` -> per step: ``set_block`` /
     ``get_block`` / ``do_step`` -> ``terminate`` -> ``free``."""
 
-    def __init__(self, unit: FmuUnit, *, instance_name: str, ports: Mapping[str, str] | None = None) -> None:
+    def __init__(self, unit: FmuUnit, *, instance_name: str, ports: Mapping[str, str] | None = None,
+                 memory: object | None = None) -> None:
         self.unit = unit
         self.name = instance_name
         self._ports = dict(ports or {})
+        self._memory = memory  # an InstanceArena for the first instantiation (FMI 2), or None
         self.time: float | None = None
         self._fmi: Fmi2Instance | Fmi3Instance | None = None
         self._component: int | None = None
@@ -190,11 +192,19 @@ class Slave:
         if self._fmi is not None and self._fmi.component is not None:
             raise FmuError(self.name, "fmi2Instantiate", None, "already instantiated")
         md = self.unit.model_description
-        binding = Fmi3Instance if isinstance(self.unit.library, Fmi3Library) else Fmi2Instance
+        fmi3 = isinstance(self.unit.library, Fmi3Library)
+        memory, self._memory = self._memory, None  # the arena places one instance, once
+        if memory is not None and not getattr(memory, "open", False):
+            memory = None
         try:
-            self._fmi = binding(self.unit.library, instance_name=self.name, guid=md.guid,
-                                resource_uri=(self.unit.unzip_dir / "resources").as_uri(),
-                                logging_on=logging)
+            if fmi3:  # FMI 3 has no memory callbacks
+                self._fmi = Fmi3Instance(self.unit.library, instance_name=self.name, guid=md.guid,
+                                         resource_uri=(self.unit.unzip_dir / "resources").as_uri(),
+                                         logging_on=logging)
+            else:
+                self._fmi = Fmi2Instance(self.unit.library, instance_name=self.name, guid=md.guid,
+                                         resource_uri=(self.unit.unzip_dir / "resources").as_uri(),
+                                         logging_on=logging, memory=memory)
         except Fmi2InstantiateError as exc:
             raise FmuError(self.name, "fmi2Instantiate", None, str(exc)) from exc
         except OSError as exc:  # the library does not load or lacks an FMI function

@@ -54,6 +54,9 @@ class FmuChoice:
     process: FmuProcess = FmuProcess.IN  # ours run in process; third-party FMUs choose
     call_timeout: float = 10.0  # [s] per FMI call, out of process only
     memory_limit: int = DEFAULT_MEMORY_LIMIT  # [B] the worker's RLIMIT_DATA, out of process only
+    # one of niswarm's own FMUs (they allocate through the FMI callbacks and free through them):
+    # its instances come from the execution's arena (master/_arena.py); never for a third party
+    arena: bool = False
 
     def variable_name(self, port: str) -> str:
         """The FMU's variable for a niswarm port (identity unless mapped)."""
@@ -174,7 +177,7 @@ def _plant_choice(sc: Scenario, base_dir: Path, agent: Agent,
         params["state_estimate"] = 1.0
     if plant.fmu is not None:
         return _override(base_dir, plant.fmu, params)
-    return FmuChoice(plant_fmus[plant.model], {}, params)
+    return FmuChoice(plant_fmus[plant.model], {}, params, arena=True)
 
 
 def _estimator_choice(sc: Scenario, agent: Agent, estimator_fmu: Path | None) -> FmuChoice | None:
@@ -188,7 +191,8 @@ def _estimator_choice(sc: Scenario, agent: Agent, estimator_fmu: Path | None) ->
                          "(niswarm.orchestrator.build_scenario_fmus) and pass 'estimator_fmu'")
     if est.kind is EstimatorKind.CRAZYFLIE_EKF:  # the firmware's defaults but the start and the LPS
         return FmuChoice(estimator_fmu, {}, {**{f"init_pos.{ax}": v for ax, v in zip("xyz", agent.position)},
-                                             "init_yaw": agent.yaw, **lps_estimator_parameters(sc)})
+                                             "init_yaw": agent.yaw, **lps_estimator_parameters(sc)},
+                         arena=True)
     fix_std = est.fix_std or sc.measurement.position_noise_std
     plant = plant_of(sc, agent)
     gravity = 9.81
@@ -198,7 +202,7 @@ def _estimator_choice(sc: Scenario, agent: Agent, estimator_fmu: Path | None) ->
     params = {"acceleration_psd": est.acceleration_psd, "bias_psd": est.bias_psd,
               "fix_std": fix_std, "gate": est.gate, "gravity": gravity, "init_pos_std": fix_std,
               **{f"init_pos.{ax}": v for ax, v in zip("xyz", agent.position)}}
-    return FmuChoice(estimator_fmu, {}, params)
+    return FmuChoice(estimator_fmu, {}, params, arena=True)
 
 
 def bumpless_states(realisation: StateSpace, xi0: np.ndarray) -> np.ndarray:
@@ -242,4 +246,4 @@ def _controller_choice(sc: Scenario, base_dir: Path, controller_fmu: Path | None
     if np.any(xc0):
         params |= {f"init_xc.{ax}[{k + 1}]": float(xc0[k, d])
                    for d, ax in enumerate("xyz") for k in range(xc0.shape[0])}
-    return FmuChoice(controller_fmu, {}, params)
+    return FmuChoice(controller_fmu, {}, params, arena=True)
