@@ -1,9 +1,9 @@
 """The instance arena (``orchestrator/master/_arena.py``) against calloc, in one invocation.
 
 1. The master itself: the ``cosim_scaling.py`` ring of N quadcopters on one thread, with the
-   arena (the default) and without it (``BatchLibrary.instance_arena`` returning None:
-   every instance from libc's calloc, between the master's own Python and numpy
-   allocations), interleaved rounds; CPU time of the step loop per agent-step (an observer
+   arena (the default), the arena on 4 KiB pages, and without it
+   (``BatchLibrary.instance_arena`` returning None: every instance from libc's calloc,
+   between the master's own Python and numpy allocations), interleaved rounds; CPU time of the step loop per agent-step (an observer
    takes ``time.process_time`` at the loop's start and end), the minimum and the median.
    Results compared bit for bit.
 2. The callgrind counts of the bare doStep driver (``_instruction_counts.py``) with calloc
@@ -27,7 +27,7 @@ import numpy as np
 from niswarm.fmus import fmi_header_dir
 from niswarm.models import PlantKind
 from niswarm.orchestrator import run_scenario
-from niswarm.orchestrator.master import _batch
+from niswarm.orchestrator.master import _arena, _batch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _instruction_counts import callgrind_available, count_size  # noqa: E402 - the benchmarks folder is no package
@@ -52,8 +52,19 @@ class _LoopCpu:
         self.cpu = time.process_time() - self.t0
 
 
-def _run(scenario, fmus, arena: bool) -> tuple[float, np.ndarray]:
-    _batch.BatchLibrary.instance_arena = _WITH if arena else (lambda self: None)
+def _small_pages(self):
+    arena = _WITH(self)
+    if arena is not None:  # the same arena with 4 KiB pages: contiguity without the TLB reach
+        arena.release()
+        arena = _arena.InstanceArena(self._library, huge=False)
+    return arena
+
+
+_VARIANTS = {"calloc": lambda self: None, "arena": _WITH, "arena, 4 KiB pages": _small_pages}
+
+
+def _run(scenario, fmus, variant: str) -> tuple[float, np.ndarray]:
+    _batch.BatchLibrary.instance_arena = _VARIANTS[variant]
     probe = _LoopCpu()
     result = run_scenario(scenario, fmus=fmus, threads=1, observers=[probe])
     assert result.completed, result.status
@@ -69,21 +80,21 @@ def main() -> None:
     args = ap.parse_args()
     with tempfile.TemporaryDirectory(prefix="niswarm-arena-") as tmp:
         fmus = build_benchmark_fmus(Path(tmp) / "fmus")
-        print("| N | µs/agent-step CPU, calloc (min / median) | arena (min / median) | arena / calloc (min) | identical |")
+        print("| N | allocation | µs/agent-step CPU (min / median) | / calloc (min) | identical |")
         print("|---|---|---|---|---|")
         for n in args.sizes:
             scenario = scaling_scenario(n, duration=args.duration, rng=np.random.default_rng(1))
             per = n * round(args.duration / 0.01) / 1e6
-            cpu: dict[bool, list[float]] = {False: [], True: []}
+            cpu: dict[str, list[float]] = {v: [] for v in _VARIANTS}
             ys = {}
             for _ in range(args.rounds):
-                for arena in (False, True):
-                    t, ys[arena] = _run(scenario, fmus, arena)
-                    cpu[arena].append(t / per)
-            a, b = cpu[False], cpu[True]
-            print(f"| {n} | {min(a):.3f} / {statistics.median(a):.3f} | {min(b):.3f} / "
-                  f"{statistics.median(b):.3f} | {min(b) / min(a):.3f} | "
-                  f"{np.array_equal(ys[False], ys[True])} |", flush=True)
+                for variant in _VARIANTS:
+                    t, ys[variant] = _run(scenario, fmus, variant)
+                    cpu[variant].append(t / per)
+            for variant, times in cpu.items():
+                print(f"| {n} | {variant} | {min(times):.3f} / {statistics.median(times):.3f} | "
+                      f"{min(times) / min(cpu['calloc']):.3f} | "
+                      f"{np.array_equal(ys['calloc'], ys[variant])} |", flush=True)
         _batch.BatchLibrary.instance_arena = _WITH
         if args.no_counts or not callgrind_available():
             return

@@ -2,8 +2,8 @@
 against two (the C loop of an older commit), in one invocation.
 
 Both step-loop libraries are compiled here from their sources (this tree's
-``orchestrator/master/c`` and ``git show REV:orchestrator/master/c/*``; the loop's struct is
-the same in both, only the pool differs) and swapped under the same run: the
+``orchestrator/master/c`` and ``git show REV:orchestrator/master/c/*`` plus this tree's
+instance arena; the loop's struct is the same in both, only the pool differs) and swapped under the same run: the
 ``cosim_scaling.py`` ring of N quadcopters on 2 threads (and 1 thread: the slice work
 without a barrier), interleaved rounds, the minimum loop time (``loop_wall_time_s``).
 Printed per N: µs per point for each, their difference (≈ one barrier round, what the
@@ -42,6 +42,9 @@ def _old_sources(rev: str, into: Path) -> Path:
         blob = subprocess.run(["git", "-C", str(ROOT), "show", f"{rev}:{C_DIR}/{name}"],
                               capture_output=True, check=True).stdout
         (into / name).write_bytes(blob)
+    for own in ("niswarm_arena.c",):  # what the master of this tree needs beside the loop
+        if not (into / own).exists():
+            (into / own).write_bytes((ROOT / C_DIR / own).read_bytes())
     return into
 
 
