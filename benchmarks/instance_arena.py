@@ -27,13 +27,13 @@ import numpy as np
 from niswarm.fmus import fmi_header_dir
 from niswarm.models import PlantKind
 from niswarm.orchestrator import run_scenario
-from niswarm.orchestrator.master import _arena, _batch
+from niswarm.orchestrator.master.native import BatchLibrary
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _instruction_counts import callgrind_available, count_size  # noqa: E402 - the benchmarks folder is no package
 from cosim_scaling import build_benchmark_fmus, scaling_scenario  # noqa: E402
 
-_WITH = _batch.BatchLibrary.instance_arena
+_WITH = BatchLibrary.instance_arena
 
 
 class _LoopCpu:
@@ -53,18 +53,14 @@ class _LoopCpu:
 
 
 def _small_pages(self):
-    arena = _WITH(self)
-    if arena is not None:  # the same arena with 4 KiB pages: contiguity without the TLB reach
-        arena.release()
-        arena = _arena.InstanceArena(self._library, huge=False)
-    return arena
+    return _WITH(self, huge=False)  # contiguity without the TLB reach
 
 
 _VARIANTS = {"calloc": lambda self: None, "arena": _WITH, "arena, 4 KiB pages": _small_pages}
 
 
 def _run(scenario, fmus, variant: str) -> tuple[float, np.ndarray]:
-    _batch.BatchLibrary.instance_arena = _VARIANTS[variant]
+    BatchLibrary.instance_arena = _VARIANTS[variant]
     probe = _LoopCpu()
     result = run_scenario(scenario, fmus=fmus, threads=1, observers=[probe])
     assert result.completed, result.status
@@ -95,7 +91,7 @@ def main() -> None:
                 print(f"| {n} | {variant} | {min(times):.3f} / {statistics.median(times):.3f} | "
                       f"{min(times) / min(cpu['calloc']):.3f} | "
                       f"{np.array_equal(ys['calloc'], ys[variant])} |", flush=True)
-        _batch.BatchLibrary.instance_arena = _WITH
+        BatchLibrary.instance_arena = _WITH
         if args.no_counts or not callgrind_available():
             return
         print("\n| N | allocation | instructions/agent-step | D1 misses | LL (1 MiB) misses |")

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from niswarm.orchestrator import run_scenario
-from niswarm.orchestrator.master import _batch
+from niswarm.orchestrator.master.native import BatchLibrary
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from cosim_scaling import build_benchmark_fmus, scaling_scenario  # noqa: E402 - the benchmarks folder is no package
@@ -48,15 +48,18 @@ def _old_sources(rev: str, into: Path) -> Path:
     return into
 
 
-def _compiled(src: Path, out: Path) -> ctypes.CDLL:
-    if not _batch._compile_library(["gcc"], src, out):
-        raise SystemExit(f"cannot compile {src}")
-    return ctypes.CDLL(str(out))
+CFLAGS = ("-shared", "-fPIC", "-O2", "-ffp-contract=off", "-pthread")  # the master's build
 
 
-def _use(lib: ctypes.CDLL) -> None:
+def _compiled(src: Path, out: Path) -> BatchLibrary:
+    sources = sorted(str(p) for p in src.iterdir() if p.suffix == ".c")
+    subprocess.run(["gcc", *CFLAGS, f"-I{src}", *sources, "-o", str(out), "-lm"], check=True)
+    return BatchLibrary.from_library(ctypes.CDLL(str(out)))
+
+
+def _use(lib: BatchLibrary) -> None:
     """Make every BatchLibrary.load() of this process return ``lib``."""
-    _batch.BatchLibrary.load = classmethod(lambda cls: cls(*_batch._declare(lib), library=lib))
+    BatchLibrary.load = classmethod(lambda cls: lib)
 
 
 def _run(n: int, threads: int, fmus, duration: float):

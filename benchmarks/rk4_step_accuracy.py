@@ -9,8 +9,8 @@ communication point) with a run at the fine reference step (``--reference``, 1e-
 communication step), not of h, so the runs differ only by the integration error.  The
 cost is the callgrind instruction count per agent-step (a controller doStep and a plant
 doStep of 10 ms, ``_instruction_counts.py``; repeatable on a loaded machine) and the CPU
-time of one plant doStep (the bare C driver without valgrind, the minimum of a few
-rounds).  It also prints the linearised stability limit
+time per agent-step of the bare C driver without valgrind (its start included, the minimum
+of a few rounds).  It also prints the linearised stability limit
 (:func:`niswarm.models.rk4_stability_step`) the validator checks against.
 
 The ``crazyflie`` plant is not in the table: its integration step is the firmware's 1 kHz
@@ -55,7 +55,7 @@ def _positions(path: Path, step: float, duration: float | None) -> np.ndarray:
 
 
 def _cost(step: float, work: Path) -> tuple[float | None, float]:
-    """(instructions per agent-step or None without valgrind, CPU µs per plant doStep)."""
+    """(instructions per agent-step or None without valgrind, wall µs per agent-step)."""
     from niswarm.fmus import fmi_header_dir
     plant = build_fmu(plant_request(PlantKind.QUADCOPTER).model, work / f"p{step}",
                       integration_step=step)
@@ -69,7 +69,8 @@ def _cost(step: float, work: Path) -> tuple[float | None, float]:
 
 
 def _bare_cpu(plant_fmu: Path, ctrl_fmu: Path, work: Path, n: int = 256, steps: int = 200) -> float:
-    """CPU µs per agent-step of the counts driver run natively (minimum of 3 rounds)."""
+    """Wall µs per agent-step of the counts driver run natively, its start and set-up
+    included (minimum of 3 rounds)."""
     import subprocess
     from niswarm.fmus import fmi_header_dir
     from _instruction_counts import _compile, _lib
@@ -78,11 +79,9 @@ def _bare_cpu(plant_fmu: Path, ctrl_fmu: Path, work: Path, n: int = 256, steps: 
     p, c = _lib(plant_fmu, work), _lib(ctrl_fmu, work)
     best = float("inf")
     for _ in range(3):
-        t = time.process_time()
         t0 = time.perf_counter()
-        proc = subprocess.run([str(exe), str(p.so), p.guid, str(c.so), c.guid, str(n), str(steps),
-                               "0.01"], capture_output=True, text=True, check=True)
-        del proc, t
+        subprocess.run([str(exe), str(p.so), p.guid, str(c.so), c.guid, str(n), str(steps), "0.01"],
+                       capture_output=True, text=True, check=True)
         best = min(best, time.perf_counter() - t0)
     return best / (n * (steps + 1)) * 1e6
 

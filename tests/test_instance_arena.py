@@ -16,19 +16,18 @@ from niswarm.fmus import build_fmu, plant_request
 from niswarm.models import PlantKind
 from niswarm.orchestrator import loads_scenario, run_scenario
 from niswarm.orchestrator.master import Execution, FmuChoice, FmuUnit, SlaveFactory
-from niswarm.orchestrator.master import _batch
-from niswarm.orchestrator.master._arena import InstanceArena, huge_pages_available
+from niswarm.orchestrator.master.native import BatchLibrary, InstanceArena, huge_pages_available
 from niswarm.orchestrator.scenario import FmuProcess
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
-def lib() -> ctypes.CDLL:
-    library = _batch.BatchLibrary.load()
+def lib() -> BatchLibrary:
+    library = BatchLibrary.load()
     if not library.compiled:
         pytest.skip("no C compiler: no batch library")
-    return library._library
+    return library
 
 
 def _callbacks(arena: InstanceArena) -> tuple[ctypes._CFuncPtr, ctypes._CFuncPtr]:
@@ -37,8 +36,8 @@ def _callbacks(arena: InstanceArena) -> tuple[ctypes._CFuncPtr, ctypes._CFuncPtr
     return alloc, free
 
 
-def test_blocks_follow_each_other_aligned_and_zeroed(lib: ctypes.CDLL) -> None:
-    arena = InstanceArena(lib, huge=False)
+def test_blocks_follow_each_other_aligned_and_zeroed(lib: BatchLibrary) -> None:
+    arena = lib.instance_arena(huge=False)
     alloc, free = _callbacks(arena)
     sizes = [2240, 1, 100, 4096, 63]
     with arena.window():
@@ -65,8 +64,8 @@ def test_blocks_follow_each_other_aligned_and_zeroed(lib: ctypes.CDLL) -> None:
             pass
 
 
-def test_a_block_larger_than_a_chunk_gets_its_own(lib: ctypes.CDLL) -> None:
-    arena = InstanceArena(lib, huge=False)
+def test_a_block_larger_than_a_chunk_gets_its_own(lib: BatchLibrary) -> None:
+    arena = lib.instance_arena(huge=False)
     alloc, free = _callbacks(arena)
     with arena.window():
         small, big, after = alloc(1, 64), alloc(1, 20 << 20), alloc(1, 64)
@@ -86,10 +85,10 @@ def test_huge_pages_follow_the_kernels_mode(tmp_path: Path, text: str, available
     assert huge_pages_available(tmp_path / "missing") is False
 
 
-def test_only_niswarms_own_fmus_get_the_arena(tmp_path: Path, lib: ctypes.CDLL) -> None:
+def test_only_niswarms_own_fmus_get_the_arena(tmp_path: Path, lib: BatchLibrary) -> None:
     built = build_fmu(plant_request(PlantKind.DOUBLE_INTEGRATOR).model, tmp_path / "fmu")
     unit = FmuUnit.open(built.path, workdir=tmp_path / "work")
-    factory, arena = SlaveFactory(tmp_path / "work"), InstanceArena(lib, huge=False)
+    factory, arena = SlaveFactory(tmp_path / "work"), lib.instance_arena(huge=False)
     ours = factory.make(unit, FmuChoice(built.path, {}, {}, arena=True), "a.plant", memory=arena)
     theirs = factory.make(unit, FmuChoice(built.path, {}, {}, FmuProcess.IN), "b.plant", memory=arena)
     for slave in (ours, theirs):
@@ -119,7 +118,7 @@ def test_runs_are_bit_identical_with_and_without_the_arena(monkeypatch: pytest.M
 
     monkeypatch.setattr(Execution, "instantiate", spy)
     with_arena = run_scenario(loaded)
-    monkeypatch.setattr(_batch.BatchLibrary, "instance_arena", lambda self: None)
+    monkeypatch.setattr(BatchLibrary, "instance_arena", lambda self: None)
     without = run_scenario(loaded)
     assert used[0] is not None and used[0][0] > 0 and used[1] is None
     assert with_arena.completed and without.completed

@@ -138,10 +138,17 @@ class BatchLibrary:
     def compiled(self) -> bool:
         return self.real is not None
 
-    def instance_arena(self) -> InstanceArena | None:
+    def instance_arena(self, *, huge: bool | None = None) -> InstanceArena | None:
         """A new arena for FMU instances (``c/niswarm_arena.c``), or None without a
-        compiled library."""
-        return InstanceArena.create(self._library)
+        compiled library; ``huge``: ask for huge pages (None: where the kernel offers them)."""
+        if huge is None or self._library is None:
+            return InstanceArena.create(self._library)
+        return InstanceArena(self._library, huge=huge)
+
+    @classmethod
+    def from_library(cls, lib: ctypes.CDLL) -> BatchLibrary:
+        """The batch loops of an already loaded build of ``c/`` (benchmarks comparing builds)."""
+        return cls(*_declare(lib), library=lib)
 
     @classmethod
     def load(cls) -> BatchLibrary:
