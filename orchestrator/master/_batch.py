@@ -33,6 +33,7 @@ from niswarm.fmus import (
     store_bytes,
 )
 
+from ._arena import InstanceArena
 from ._slave import PortBlock
 from ._slave_protocol import SlaveProtocol
 from ._stage import NativeKernel, Signal
@@ -136,6 +137,18 @@ class BatchLibrary:
     @property
     def compiled(self) -> bool:
         return self.real is not None
+
+    def instance_arena(self, *, huge: bool | None = None) -> InstanceArena | None:
+        """A new arena for FMU instances (``c/niswarm_arena.c``), or None without a
+        compiled library; ``huge``: ask for huge pages (None: where the kernel offers them)."""
+        if huge is None or self._library is None:
+            return InstanceArena.create(self._library)
+        return InstanceArena(self._library, huge=huge)
+
+    @classmethod
+    def from_library(cls, lib: ctypes.CDLL) -> BatchLibrary:
+        """The batch loops of an already loaded build of ``c/`` (benchmarks comparing builds)."""
+        return cls(*_declare(lib), library=lib)
 
     @classmethod
     def load(cls) -> BatchLibrary:
