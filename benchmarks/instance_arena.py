@@ -3,7 +3,8 @@
 1. The master itself: the ``cosim_scaling.py`` ring of N quadcopters on one thread, with the
    arena (the default), the arena on 4 KiB pages, and without it
    (``BatchLibrary.instance_arena`` returning None: every instance from libc's calloc,
-   between the master's own Python and numpy allocations), interleaved rounds; CPU time of the step loop per agent-step (an observer
+   between the master's own Python and numpy allocations), interleaved rounds; CPU time of the
+   step loop per agent-step (an observer
    takes ``time.process_time`` at the loop's start and end), the minimum and the median.
    Results compared bit for bit.
 2. The callgrind counts of the bare doStep driver (``_instruction_counts.py``) with calloc

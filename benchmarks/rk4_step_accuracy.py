@@ -72,8 +72,10 @@ def _bare_cpu(plant_fmu: Path, ctrl_fmu: Path, work: Path, n: int = 256, steps: 
     """Wall µs per agent-step of the counts driver run natively, its start and set-up
     included (minimum of 3 rounds)."""
     import subprocess
-    from niswarm.fmus import fmi_header_dir
+
     from _instruction_counts import _compile, _lib
+
+    from niswarm.fmus import fmi_header_dir
     work.mkdir(parents=True)
     exe = _compile(work, fmi_header_dir())
     p, c = _lib(plant_fmu, work), _lib(ctrl_fmu, work)

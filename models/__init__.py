@@ -156,8 +156,8 @@ from ._quadcopter import (
     RISE_TIME_90_Z,
     quadcopter_model,
 )
-from ._rk4_limit import RK4_REAL_AXIS_LIMIT, model_jacobian, rk4_amplification, rk4_stability_step
 from ._reference import ReferenceInputError, ReferenceSolution, continuous_reference, sampled_reference
+from ._rk4_limit import RK4_REAL_AXIS_LIMIT, model_jacobian, rk4_amplification, rk4_stability_step
 from ._spec import ContinuousModel, DiscreteModel, NoiseStates, StaticModel, Variable
 from ._stability import (
     CertificateError,

@@ -52,7 +52,10 @@ def _rk4_growth(parameters: dict[str, float], h: float, steps: int) -> float:
     x[10:13] += 1e-4  # omega [rad/s]
     d0 = np.linalg.norm(x[6:17] - x_eq[6:17])
     for _ in range(steps):
-        k1 = f(x); k2 = f(x + 0.5 * h * k1); k3 = f(x + 0.5 * h * k2); k4 = f(x + h * k3)
+        k1 = f(x)
+        k2 = f(x + 0.5 * h * k1)
+        k3 = f(x + 0.5 * h * k2)
+        k4 = f(x + h * k3)
         x = project(x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4))
         if not np.all(np.isfinite(x)):
             return float("inf")

@@ -20,5 +20,5 @@ from ._batch import (
 )
 from ._exit_guard import exit_guard
 
-__all__ = ["BatchLibrary", "InstanceArena", "LoopFailure", "LoopPhase", "NativeLoop", "PlantPorts", "RealBatch", "RealCall",
-           "StepBatch", "callable_from_c", "exit_guard", "huge_pages_available", "port_addresses"]
+__all__ = ["BatchLibrary", "InstanceArena", "LoopFailure", "LoopPhase", "NativeLoop", "PlantPorts", "RealBatch",
+           "RealCall", "StepBatch", "callable_from_c", "exit_guard", "huge_pages_available", "port_addresses"]
