@@ -22,6 +22,7 @@ import tomllib
 
 import numpy as np
 import pytest
+from ekf_helpers import rotmat
 from fmu_helpers import Instance, open_unit
 from run_helpers import SCENARIOS, MeasuredPositions, same_run
 
@@ -38,13 +39,6 @@ STD0 = (0.1, 0.1, 0.2)  # init_pos_std, init_vel_std, init_bias_std
 OUT = ("pos.x", "pos.y", "pos.z", "vel.x", "vel.y", "vel.z", "acc_bias.x", "acc_bias.y", "acc_bias.z",
        "pos_std.x", "pos_std.y", "pos_std.z")
 _Q = np.array([0.97, 0.12, -0.18, 0.1]) / np.linalg.norm([0.97, 0.12, -0.18, 0.1])
-
-
-def _rotation(q: np.ndarray) -> np.ndarray:
-    w, x, y, z = q
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
 
 
 class Profile:
@@ -79,7 +73,7 @@ def _start(unit, init_vel: np.ndarray) -> Instance:
 
 
 def _inputs(acc: np.ndarray, fix: np.ndarray, valid: bool) -> list[float]:
-    f_body = _rotation(_Q).T @ (acc + (0.0, 0.0, G))
+    f_body = rotmat(_Q).T @ (acc + (0.0, 0.0, G))
     return [*f_body, *_Q, *fix, 1.0 if valid else 0.0]
 
 
