@@ -10,7 +10,8 @@
  * calloc.  Every block carries a 16-byte header just before it naming its arena (NULL:
  * calloc), so niswarm_arena_free returns a calloc block to free() and counts an arena block
  * out; an arena's chunks are unmapped when its owner has released it and its last block
- * is freed.  The FMI 2 callbacks take no environment, hence the one thread-local pointer
+ * is freed (one reference count: the owner is one reference, so exactly one of the two
+ * ends destroys it, whichever thread comes last).  The FMI 2 callbacks take no environment, hence the one thread-local pointer
  * (the open arena), set only inside the window.  No realloc: FMI 2 has none, and only FMUs
  * known to allocate through these callbacks get them (third-party FMUs get libc's).
  */
@@ -36,8 +37,7 @@ typedef struct niswarm_arena {
     size_t chunk_bytes;
     int huge;              /* ask for huge pages */
     int huge_given;        /* madvise accepted every chunk */
-    long live;             /* blocks not yet freed */
-    int released;          /* the owner let go */
+    long refs;             /* blocks not yet freed, + 1 while the owner holds it */
     size_t bytes;          /* bytes handed out */
 } niswarm_arena;
 
@@ -98,6 +98,7 @@ niswarm_arena *niswarm_arena_new(size_t chunk_bytes, int huge)
     a->chunk_bytes = (chunk_bytes + NSW_ARENA_CHUNK - 1) / NSW_ARENA_CHUNK * NSW_ARENA_CHUNK;
     a->huge = huge;
     a->huge_given = huge;
+    a->refs = 1; /* the owner */
     return a;
 }
 
@@ -106,8 +107,7 @@ void niswarm_arena_release(niswarm_arena *a)
 {
     if (!a) return;
     if (open_arena == a) open_arena = NULL;
-    a->released = 1;
-    if (__atomic_load_n(&a->live, __ATOMIC_ACQUIRE) == 0) arena_destroy(a);
+    if (__atomic_sub_fetch(&a->refs, 1, __ATOMIC_ACQ_REL) == 0) arena_destroy(a);
 }
 
 /* Allocations of this thread come from `a` until niswarm_arena_end. */
@@ -144,7 +144,7 @@ void *niswarm_arena_calloc(size_t n, size_t size)
     h->size = bytes;
     a->bump = (char *)(user + bytes);
     a->bytes += bytes;
-    __atomic_add_fetch(&a->live, 1, __ATOMIC_ACQ_REL);
+    __atomic_add_fetch(&a->refs, 1, __ATOMIC_ACQ_REL);
     return (void *)user;
 }
 
@@ -158,5 +158,5 @@ void niswarm_arena_free(void *p)
         free(h);
         return;
     }
-    if (__atomic_sub_fetch(&a->live, 1, __ATOMIC_ACQ_REL) == 0 && a->released) arena_destroy(a);
+    if (__atomic_sub_fetch(&a->refs, 1, __ATOMIC_ACQ_REL) == 0) arena_destroy(a);
 }
