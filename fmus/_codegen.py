@@ -50,7 +50,10 @@ class CodegenOptions:
         cse: common-subexpression elimination (``casadi.cse``) on every SX function.
         hoist_invariants: evaluate the parts of ``ode(x, u, p)`` that depend on the inputs
             and parameters only (``casadi.extract_parametric``) once per ``fmi2DoStep``
-            instead of in every RK4 stage (inputs are held over the step).
+            instead of in every RK4 stage (inputs are held over the step); for a model with
+            a discrete update after every sub-step (a tick) also the parts that depend on the
+            states of zero derivative (the tick holds them over the sub-step), the inputs and
+            the parameters only, once per sub-step (``ode_held``).
         inline_min_max: CasADi's ``fmin``/``fmax`` helpers as inline comparisons with
             C99's NaN rule (a NaN argument yields the other one) instead of libm calls.
         share_correction: a :class:`~niswarm.models.DiscreteModel`'s ``output(x, u, p)``
@@ -180,26 +183,55 @@ def _dense_function(name: str, fun: ca.Function, options: CodegenOptions) -> ca.
                        [fun.name_out(k) for k in range(fun.n_out())])
 
 
-def _ode_functions(ident: str, ode: ca.Function,
-                   options: CodegenOptions) -> dict[str, ca.Function]:
+def _ode_functions(ident: str, ode: ca.Function, options: CodegenOptions,
+                   ticked: bool = False) -> dict[str, ca.Function]:
     """``ode`` (x, u, p) -> xdot; with ``hoist_invariants`` (SX only) split into
     ``ode_invariants`` (u, p) -> c, every subexpression free of x, and ``ode``
-    (x, u, p, c) -> xdot, the same graph with c in their place."""
+    (x, u, p, c) -> xdot, the same graph with c in their place.  ``ticked`` (the model has a
+    discrete update after every sub-step): the states of zero derivative are held over a
+    sub-step (only the update moves them), so ``ode_held`` (x, u, p, c) -> d, every
+    remaining subexpression of those states, u, p and c only, once per sub-step, and
+    ``ode`` (x, u, p, [c; d])."""
     args, (xdot,) = _dense_parts(ode, options.cse)
     names = [ode.name_in(k) for k in range(ode.n_in())]
     if not (options.hoist_invariants and isinstance(xdot, ca.SX)):
         return {"ode": ca.Function(f"{ident}_ode", args, [xdot], names, ["xdot"])}
     x, u, p = args
     rest, symbols, invariants = ca.extract_parametric(xdot, ca.vertcat(u, p))
-    if not symbols:
+    c = ca.vertcat(*symbols) if symbols else ca.SX(0, 1)
+    values = ca.vertcat(*invariants) if symbols else ca.SX(0, 1)
+    held = _held_part(x, u, p, c, rest) if ticked else None
+    if not symbols and held is None:
         return {"ode": ca.Function(f"{ident}_ode", args, [xdot], names, ["xdot"])}
-    c = ca.vertcat(*symbols)
-    values = ca.vertcat(*invariants)
-    if options.cse:
+    out = {}
+    if held is not None:
+        rest, d, held_values = held
+        if options.cse:
+            rest, held_values = ca.cse([rest, held_values])
+        out["ode_held"] = ca.Function(f"{ident}_ode_held", [x, u, p, c], [held_values], [*names, "c"], ["d"])
+        c = ca.vertcat(c, d)
+    elif options.cse:
         rest, values = ca.cse([rest, values])
-    return {"ode": ca.Function(f"{ident}_ode", [x, u, p, c], [rest], [*names, "c"], ["xdot"]),
-            "ode_invariants": ca.Function(f"{ident}_ode_invariants", [u, p], [values],
-                                          names[1:], ["c"])}
+    out["ode"] = ca.Function(f"{ident}_ode", [x, u, p, c], [rest], [*names, "c"], ["xdot"])
+    if symbols:
+        if options.cse:
+            (values,) = ca.cse([values])
+        out["ode_invariants"] = ca.Function(f"{ident}_ode_invariants", [u, p], [values], names[1:], ["c"])
+    return out
+
+
+def _held_part(x: ca.SX, u: ca.SX, p: ca.SX, c: ca.SX, rest: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX] | None:
+    """``(rest, d, values)``: ``rest`` with every subexpression of the held states (zero
+    derivative), ``u``, ``p`` and ``c`` only replaced by the symbols ``d`` of ``values``;
+    None when there is none (or no held state)."""
+    held = [i for i in range(x.numel()) if rest[i].is_zero()]
+    if not held:
+        return None
+    rest2, symbols, values = ca.extract_parametric(rest, ca.vertcat(*(x[i] for i in held), u, p, c))
+    values = [v for v in values]
+    if not symbols or not ca.depends_on(ca.vertcat(*values), x):
+        return None
+    return rest2, ca.vertcat(*symbols), ca.vertcat(*values)
 
 
 def _discrete_functions(ident: str, output: ca.Function, update: ca.Function,
@@ -248,7 +280,7 @@ def _casadi_functions(model: AnyModel, options: CodegenOptions) -> dict[str, ca.
     if isinstance(model, LinearModel):
         mats = _dense_function(f"{ident}_matrices", model.matrices, options)
         return {"matrices": mats, "init": _dense_function(f"{ident}_init", model.init, options)}
-    funs = {**_ode_functions(ident, model.ode, options),
+    funs = {**_ode_functions(ident, model.ode, options, ticked=model.update is not None),
             "output": _dense_function(f"{ident}_output", model.output, options),
             "init": _dense_function(f"{ident}_init", model.init, options)}
     if model.project is not None:
@@ -384,6 +416,8 @@ def _model_table(model: AnyModel, funs: dict[str, ca.Function],
     entries.append(str(funs["ode_invariants"].numel_out(0) if "ode_invariants" in funs else 0))
     entries.append(_fn_entry(ident, "correct", "correct" in funs))
     entries.append(str(funs["correct"].numel_out(0) if "correct" in funs else 0))
+    entries.append(_fn_entry(ident, "ode_held", "ode_held" in funs))
+    entries.append(str(funs["ode_held"].numel_out(0) if "ode_held" in funs else 0))
     lines.append("    " + ",\n    ".join(entries) + "\n};\n")
     return "".join(lines)
 

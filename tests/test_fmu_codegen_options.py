@@ -17,7 +17,7 @@ import pytest
 from fmu_helpers import Instance, Unit
 
 from niswarm.fmus import CodegenOptions, build_fmu
-from niswarm.models import StaticModel, Variable, cf_ekf_model, imu_kalman_model, quadcopter_model
+from niswarm.models import StaticModel, Variable, cf_ekf_model, crazyflie_model, imu_kalman_model, quadcopter_model
 
 ALL_OFF = CodegenOptions(cse=False, hoist_invariants=False, inline_min_max=False,
                          share_correction=False)
@@ -97,6 +97,26 @@ def test_the_default_build_hoists_invariants_and_inlines_min_max(quads: dict[str
     # the model table's entry after it: how many invariants the ODE takes (> 0 when hoisted)
     tail = default.rsplit("{quadcopter_ode_invariants, quadcopter_ode_invariants_work},", 1)[1]
     assert int(tail.split(",")[0]) > 0
+
+
+def test_the_crazyflie_held_part_once_per_sub_step_gives_the_same_bits(tmp_path: Path) -> None:
+    """The crazyflie plant's ODE part of the states its tick holds (PWM -> voltage -> thrust
+    fit -> rotor speed command) once per sub-step instead of in every RK4 stage: the same
+    bits as without any hoisting (FMU state restored halfway, commands moving the vehicle)."""
+    model = crazyflie_model()
+    units = {name: Unit(build_fmu(model, tmp_path / name, codegen=options, cache=name == "default").path,
+                        tmp_path / name / "x")
+             for name, options in (("default", CodegenOptions()),
+                                   ("plain", CodegenOptions(hoist_invariants=False)))}
+    with zipfile.ZipFile(units["default"].fmu) as z:
+        table = z.read("sources/crazyflie_model.c").decode()
+    tail = table.rsplit("{crazyflie_ode_held, crazyflie_ode_held_work},", 1)[1]
+    assert int(tail.split("}")[0].strip()) > 0  # the held part's size
+    ref = _trajectory(units["plain"], h=0.01, steps=120)
+    got = _trajectory(units["default"], h=0.01, steps=120)
+    assert np.array_equal(ref, got)  # bit for bit
+    still = _trajectory(units["plain"], h=0.01, steps=120, commanded=False)
+    assert np.abs(ref[:, 0:3] - still[:, 0:3]).max() > 0.05
 
 
 def _min_max_model() -> StaticModel:

@@ -131,7 +131,7 @@ typedef struct NswInstance Instance;
 /* Scratch of one FMI call (see the top of the file): carved from `cells`. */
 typedef struct {
     double *k1, *k2, *k3, *k4, *xt; /* RK4 stages and stage state (nx each) */
-    double *inv;                    /* ODE invariants (n_invariants) */
+    double *inv;                    /* ODE invariants (n_invariants), then held part (n_held) */
     double *M, *E, *T, *S;          /* linear models: (nx+nu)^2 each (T twice) for expm */
     const double **arg;             /* CasADi work */
     double **res;
@@ -245,7 +245,7 @@ static void work_size(const NswFunction *f, long long *a, long long *r, long lon
 /* Cells of one Work for instance c (each piece at least one cell). */
 static size_t work_cells(const Instance *c) {
     size_t nx = (size_t)(c->m->nx > 0 ? c->m->nx : 1);
-    size_t ni = (size_t)(c->m->n_invariants > 0 ? c->m->n_invariants : 1);
+    size_t ni = (size_t)(c->m->n_invariants + c->m->n_held > 0 ? c->m->n_invariants + c->m->n_held : 1);
     size_t n = (size_t)(c->m->kind == NSW_KIND_LINEAR ? c->m->nx + c->m->nu : 0);
     return 5 * nx + ni + 5 * n * n + (size_t)c->sz_arg + (size_t)c->sz_res +
            (size_t)c->sz_iw + (size_t)c->sz_w + 8;
@@ -255,7 +255,7 @@ static size_t work_cells(const Instance *c) {
 static Work bind_work(const Instance *c, NswCell *stack) {
     NswCell *cell = c->own_work ? c->own_work : stack;
     size_t nx = (size_t)(c->m->nx > 0 ? c->m->nx : 1);
-    size_t ni = (size_t)(c->m->n_invariants > 0 ? c->m->n_invariants : 1);
+    size_t ni = (size_t)(c->m->n_invariants + c->m->n_held > 0 ? c->m->n_invariants + c->m->n_held : 1);
     size_t n = (size_t)(c->m->kind == NSW_KIND_LINEAR ? c->m->nx + c->m->nu : 0);
     Work w;
     w.k1 = &cell->d; cell += nx;
@@ -542,12 +542,15 @@ static void draw_noise(Instance *c, double h) {
 
 /* ------------------------------------------------------------------------- RK4 */
 
-/* One RK4 sub-step; w->inv holds the ODE invariants of the step's inputs (if any). */
+/* One RK4 sub-step; w->inv holds the ODE invariants of the step's inputs (if any), then
+ * the part of the held states (if any): evaluated here, at the sub-step's start state. */
 static int rk4_substep(Instance *c, const Work *w, double dt) {
     const NswModel *m = c->m;
-    const double *inv = m->n_invariants > 0 ? w->inv : NULL;
+    const double *inv = m->n_invariants + m->n_held > 0 ? w->inv : NULL;
     double *x = c->x, *xt = w->xt, *k1 = w->k1, *k2 = w->k2, *k3 = w->k3, *k4 = w->k4;
     int nx = m->nx;
+    if (m->n_held > 0 && call1(w, &m->ode_held, x, c->u, c->p, w->inv, w->inv + m->n_invariants) != 0)
+        return -1;
     /* x + 0.5 * dt * k is x + (0.5 * dt) * k in C's left-to-right order: the same bits */
     if (call1(w, &m->ode, x, c->u, c->p, inv, k1) != 0) return -1;
     rk4_stage_state(xt, x, 0.5 * dt, k1, nx);
@@ -645,6 +648,7 @@ static Instance *new_instance(const NswModel *m, const NswHost *host,
     double *at;
     work_size(&m->ode, &sa, &sr, &si, &sw);
     work_size(&m->ode_invariants, &sa, &sr, &si, &sw);
+    work_size(&m->ode_held, &sa, &sr, &si, &sw);
     work_size(&m->output, &sa, &sr, &si, &sw);
     work_size(&m->init, &sa, &sr, &si, &sw);
     work_size(&m->project, &sa, &sr, &si, &sw);

@@ -67,6 +67,12 @@ typedef struct {
      * and update (x, u, p, h, c) -> x.  NULL (and n_correct 0): output and update as above. */
     NswFunction correct;
     int n_correct;
+    /* (x, u, p, c) -> d (ODE kind with an update): the parts of ode that depend on the
+     * states of zero derivative (held over a sub-step: only the update moves them), the
+     * inputs, the parameters and c only, once per sub-step (before its RK4 stages); ode then
+     * takes [c; d] as its fourth input.  NULL (and n_held 0): none. */
+    NswFunction ode_held;
+    int n_held;
 } NswModel;
 
 /* Hidden even when built without -fvisibility=hidden (e.g. by `fmpy compile`), so two
