@@ -141,8 +141,28 @@ def controller_reset(state: ca.SX) -> ca.SX:
     return mem
 
 
+def _plus_zero(v: ca.SX) -> ca.SX:
+    """``0 + v`` as an SX select of ``v`` gives it (``(c ? v : 0) + (!c ? v : 0)``: −0.0
+    becomes +0.0, every other value kept), an if_else with ``v`` on both sides (CasADi
+    would fold ``v + 0``)."""
+    return ca.if_else(v > 0, v, v)
+
+
+def _at(known: bool | None, tick: ca.SX, new: ca.SX, held: ca.SX, also: ca.SX | None = None) -> ca.SX:
+    """``if_else(tick and also, new, held)`` where ``tick`` is a loop's rate condition;
+    ``known``: whether this tick is one of the loop's (None: ``tick`` decides at run time),
+    then the value that select gives without the side it does not take (``new`` is not
+    computed when False): bit for bit the run-time select's."""
+    if known is None:
+        return ca.if_else(tick if also is None else ca.logic_and(tick, also), new, held)
+    if not known:
+        return _plus_zero(held)
+    return _plus_zero(new) if also is None else ca.if_else(also, new, held)
+
+
 def controller_tick(memory: ca.SX, step: ca.SX, setpoint: ca.SX, state: ca.SX, gyro: ca.SX,
-                    c: ControllerSymbols, level: ca.SX | None = None) -> tuple[ca.SX, ca.SX, ca.SX, ca.SX]:
+                    c: ControllerSymbols, level: ca.SX | None = None,
+                    rates: tuple[bool | None, bool | None] = (None, None)) -> tuple[ca.SX, ca.SX, ca.SX, ca.SX]:
     """One ``controllerPid`` call and ``powerDistributionLegacy``: ``(new memory, control
     (4,) = (thrust, roll, pitch, yaw), motor commands (4,), PID outputs (6,))``, the last the
     attitude PIDs' rate setpoints [deg/s] and the rate PIDs' outputs before the int16
@@ -158,31 +178,38 @@ def controller_tick(memory: ca.SX, step: ca.SX, setpoint: ca.SX, state: ca.SX, g
         level: 1 where the supervisor levels the vehicle (:mod:`._cf_supervisor`: x and y
             disabled, so roll and pitch are the setpoint's at the attitude ticks on either
             interface); None: never.
+        rates: whether this tick runs the 500 Hz (attitude) and the 100 Hz (velocity) loops,
+            each None (``step`` decides at run time, both sides evaluated and selected, as
+            CasADi's SX ``if_else`` does) or known (the loop's side not taken is not built;
+            the same bits: the FMU's tick dispatches on ``step`` to these variants).
     """
-    att_tick = ca.fmod(step, MAIN_LOOP_RATE / ATTITUDE_RATE) == 0
-    pos_tick = ca.fmod(step, MAIN_LOOP_RATE / POSITION_RATE) == 0
+    att, pos = rates
+    att_tick = ca.fmod(step, MAIN_LOOP_RATE / ATTITUDE_RATE) == 0 if att is None else None
+    pos_tick = ca.fmod(step, MAIN_LOOP_RATE / POSITION_RATE) == 0 if pos is None else None
     mem = {loop: _slot(memory, loop, 2) for loop in _ATT_LOOPS}
     mem |= {loop: _slot(memory, loop, 4) for loop in _VEL_LOOPS}
     des_roll, des_pitch, des_yaw = (memory[_IDX[f"fw.desired.{a}"]] for a in ("roll", "pitch", "yaw"))
     thrust = memory[_IDX["fw.actuator_thrust"]]
     out = [memory[_IDX[f"fw.control.{a}"]] for a in ("roll", "pitch", "yaw")]
     # yaw in velocity mode: the desired yaw integrates the yaw rate (yawMaxDelta = 0)
-    yaw_next = cap_angle(cap_angle(des_yaw + setpoint[2] / ATTITUDE_RATE))
-    des_yaw = ca.if_else(att_tick, yaw_next, des_yaw)
+    yaw_next = cap_angle(cap_angle(des_yaw + setpoint[2] / ATTITUDE_RATE)) if att is not False else None
+    des_yaw = _at(att, att_tick, yaw_next, des_yaw)
     # 100 Hz: position/velocity controller (its outputs overwritten below in attitude mode)
     old = dict(mem)
-    v_thrust, v_roll, v_pitch = _velocity_controller(mem, setpoint, state, c)
+    v_thrust = v_roll = v_pitch = None
+    if pos is not False:
+        v_thrust, v_roll, v_pitch = _velocity_controller(mem, setpoint, state, c)
     for loop in _VEL_LOOPS:
-        mem[loop] = ca.if_else(pos_tick, mem[loop], old[loop])
-    thrust = ca.if_else(pos_tick, v_thrust, thrust)
-    des_roll = ca.if_else(pos_tick, v_roll, des_roll)
-    des_pitch = ca.if_else(pos_tick, v_pitch, des_pitch)
+        mem[loop] = _at(pos, pos_tick, mem[loop], old[loop])
+    thrust = _at(pos, pos_tick, v_thrust, thrust)
+    des_roll = _at(pos, pos_tick, v_roll, des_roll)
+    des_pitch = _at(pos, pos_tick, v_pitch, des_pitch)
     # 500 Hz: manual thrust / angles (attitude mode), attitude PID, rate PID
     manual = c.velocity_interface == 0
-    thrust = ca.if_else(ca.logic_and(att_tick, manual), setpoint[3], thrust)
+    thrust = _at(att, att_tick, setpoint[3], thrust, manual)
     angles = manual if level is None else ca.logic_or(manual, level)
-    des_roll = ca.if_else(ca.logic_and(att_tick, angles), setpoint[0], des_roll)
-    des_pitch = ca.if_else(ca.logic_and(att_tick, angles), setpoint[1], des_pitch)
+    des_roll = _at(att, att_tick, setpoint[0], des_roll, angles)
+    des_pitch = _at(att, att_tick, setpoint[1], des_pitch, angles)
     rate_r, m_r = pid_update(c.pids["roll"], mem["roll"], des_roll, state[0])
     rate_p, m_p = pid_update(c.pids["pitch"], mem["pitch"], des_pitch, state[1])
     rate_y, m_y = pid_update(c.pids["yaw"], mem["yaw"], des_yaw, state[2], yaw_angle=True)
@@ -192,10 +219,10 @@ def controller_tick(memory: ca.SX, step: ca.SX, setpoint: ca.SX, state: ca.SX, g
     new_att = {"roll": m_r, "pitch": m_p, "yaw": m_y, "roll_rate": n_rr, "pitch_rate": n_pr,
                "yaw_rate": n_yr}
     for loop in _ATT_LOOPS:
-        mem[loop] = ca.if_else(att_tick, new_att[loop], mem[loop])
+        mem[loop] = _at(att, att_tick, new_att[loop], mem[loop])
     q = c.quantise
     ctrl = (saturate_int16(o_r, quantise=q), saturate_int16(o_p, quantise=q), -saturate_int16(o_y, quantise=q))
-    out = [ca.if_else(att_tick, new, held) for new, held in zip(ctrl, out)]
+    out = [_at(att, att_tick, new, held) for new, held in zip(ctrl, out)]
     new_memory = ca.vertcat(*(mem[loop] for loop in (*_ATT_LOOPS, *_VEL_LOOPS)),
                             des_roll, des_pitch, des_yaw, thrust, *out)
     # zero thrust: outputs 0 and the controller reinitialised (desired yaw: the state's)

@@ -250,15 +250,16 @@ def _motor_pwm(motors: ca.SX, par: dict[str, ca.SX], quantise: bool = True) -> c
                                                        quantise=quantise) for k in range(4))))
 
 
-def _tick(x: ca.SX, u: ca.SX, par: dict[str, ca.SX], c: ControllerSymbols, drawn: bool = True) -> ca.SX:
+def _tick(x: ca.SX, u: ca.SX, par: dict[str, ca.SX], c: ControllerSymbols, drawn: bool = True,
+          rates: tuple[bool | None, bool | None] = (None, None)) -> ca.SX:
     """The firmware's stabilizer step at the present state (sensors, the base station's
     setpoint, ``controllerPid``, mixer, battery compensation, cap): the new states after the
-    body's (``drawn``: :func:`_gyro_noise`)."""
+    body's (``drawn``: :func:`_gyro_noise`; ``rates``: :func:`controller_tick`)."""
     step, delays, readings, v_sp, sp, state, rng = _controller_inputs(x, u, par, c.quantise, drawn)
     sup, level, off = supervisor_tick(_sl(x, SUPERVISOR_STATE_NAMES[0], 4), u[_SETPOINT_COUNT])
     sp = ca.vertcat(ca.if_else(level, ca.SX.zeros(3), sp[0:3]), sp[3:7])  # level out: roll, pitch, yaw rate 0
     memory = _sl(x, CONTROLLER_MEMORY_NAMES[0], len(CONTROLLER_MEMORY_NAMES))
-    memory, _, motors, _ = controller_tick(memory, step, sp, state, readings[0:3], c, level)
+    memory, _, motors, _ = controller_tick(memory, step, sp, state, readings[0:3], c, level, rates)
     pwm = (1.0 - u[7]) * _motor_pwm(motors, par, c.quantise)  # motors_off: the motors stop
     pwm = (1.0 - off) * pwm  # the supervisor's motorsStop
     return ca.vertcat(ca.fmod(step + 1.0, 10.0), delays, readings, memory, v_sp, pwm, sup, rng,
@@ -388,20 +389,33 @@ def _functions(np_: int) -> tuple[ca.Function, ...]:
     return ode, output, init, project, _update(x, u, p, dt)
 
 
+# the tick's variants by the firmware loops it runs: (500 Hz attitude, 100 Hz velocity)
+_RATE_PHASES = ((False, False), (True, False), (True, True))
+
+
 def _update(x: ca.SX, u: ca.SX, p: ca.SX, dt: ca.SX) -> ca.Function:
-    """The FMU's tick ``(x, u, p, dt) -> x``: with ``fw_gyro_noise`` 0 a tick without the noise
-    generator (its 4 draws, 2 logarithms and 3 sines and cosines were a third of the tick's
-    time; the generator's state is kept), else the one with it: a branch the generated C
-    takes at run time (CasADi's short-circuiting ``if_else``: MX over two SX functions)."""
+    """The FMU's tick ``(x, u, p, dt) -> x``: a branch the generated C takes at run time
+    (CasADi's short-circuiting ``Function.conditional``: MX over SX functions) among six
+    variants: with ``fw_gyro_noise`` 0 without the noise generator (its 4 draws, 2
+    logarithms and 3 sines and cosines were a third of the tick's time; the generator's state
+    is kept), else with it; and by the stabilizer step ``fw.tick`` the loops it runs (a 1 kHz
+    tick only, also the 500 Hz attitude loops at even steps, also the 100 Hz velocity loops
+    at step 0): an SX ``if_else`` evaluates both sides, so one tick would run every loop and
+    select.  Each variant gives the bits the one tick with every select gives."""
     par = _params(p)
     c = ControllerSymbols.of(par)
     # dt, the sub-step, is the tick period TICK here: the FMU fixes its integration step at it
-    branches = [ca.Function(f"crazyflie_tick_{name}", [x, u, p, dt],
-                            ca.cse([ca.vertcat(x[0:_NB], _tick(x, u, par, c, drawn), x[_NOISE0:_NX]) + 0.0 * dt]))
-                for name, drawn in (("quiet", False), ("noisy", True))]
-    tick = ca.Function.if_else("crazyflie_tick", branches[1], branches[0])
+    branches = [ca.Function(f"crazyflie_tick_{name}_{k}", [x, u, p, dt],
+                            ca.cse([ca.vertcat(x[0:_NB], _tick(x, u, par, c, drawn, rates), x[_NOISE0:_NX])
+                                    + 0.0 * dt]))
+                for name, drawn in (("quiet", False), ("noisy", True)) for k, rates in enumerate(_RATE_PHASES)]
+    tick = ca.Function.conditional("crazyflie_tick", branches[:-1], branches[-1])
     xm, um, pm, dtm = (ca.MX.sym(n, v.numel()) for n, v in zip(("x", "u", "p", "dt"), (x, u, p, dt)))
-    x_next = tick(pm[CRAZYFLIE_PARAMETER_NAMES.index("fw_gyro_noise")] != 0, xm, um, pm, dtm)
+    step = xm[_IX["fw.tick"]]
+    # as controller_tick's conditions: fmod(step, 2) == 0 and fmod(step, 10) == 0
+    phase = ca.if_else(ca.fmod(step, 10.0) == 0, 2.0, ca.if_else(ca.fmod(step, 2.0) == 0, 1.0, 0.0))
+    noisy = pm[CRAZYFLIE_PARAMETER_NAMES.index("fw_gyro_noise")] != 0
+    x_next = tick(3.0 * noisy + phase, xm, um, pm, dtm)
     return ca.Function("crazyflie_update", [xm, um, pm, dtm], [x_next], ["x", "u", "p", "dt"], ["x_next"])
 
 
