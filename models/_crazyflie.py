@@ -255,15 +255,25 @@ def _tick(x: ca.SX, u: ca.SX, par: dict[str, ca.SX], c: ControllerSymbols, drawn
     """The firmware's stabilizer step at the present state (sensors, the base station's
     setpoint, ``controllerPid``, mixer, battery compensation, cap): the new states after the
     body's (``drawn``: :func:`_gyro_noise`; ``rates``: :func:`controller_tick`)."""
+    return _ticks(x, u, par, c, drawn, (rates,))[0]
+
+
+def _ticks(x: ca.SX, u: ca.SX, par: dict[str, ca.SX], c: ControllerSymbols, drawn: bool,
+           phases: tuple[tuple[bool | None, bool | None], ...]) -> list[ca.SX]:
+    """:func:`_tick` for each ``rates`` of ``phases`` (what they share built once)."""
     step, delays, readings, v_sp, sp, state, rng = _controller_inputs(x, u, par, c.quantise, drawn)
     sup, level, off = supervisor_tick(_sl(x, SUPERVISOR_STATE_NAMES[0], 4), u[_SETPOINT_COUNT])
     sp = ca.vertcat(ca.if_else(level, ca.SX.zeros(3), sp[0:3]), sp[3:7])  # level out: roll, pitch, yaw rate 0
     memory = _sl(x, CONTROLLER_MEMORY_NAMES[0], len(CONTROLLER_MEMORY_NAMES))
-    memory, _, motors, _ = controller_tick(memory, step, sp, state, readings[0:3], c, level, rates)
-    pwm = (1.0 - u[7]) * _motor_pwm(motors, par, c.quantise)  # motors_off: the motors stop
-    pwm = (1.0 - off) * pwm  # the supervisor's motorsStop
-    return ca.vertcat(ca.fmod(step + 1.0, 10.0), delays, readings, memory, v_sp, pwm, sup, rng,
-                      _window(x, step, readings))
+    window = _window(x, step, readings)
+    out = []
+    for rates in phases:
+        new_memory, _, motors, _ = controller_tick(memory, step, sp, state, readings[0:3], c, level, rates)
+        pwm = (1.0 - u[7]) * _motor_pwm(motors, par, c.quantise)  # motors_off: the motors stop
+        pwm = (1.0 - off) * pwm  # the supervisor's motorsStop
+        out.append(ca.vertcat(ca.fmod(step + 1.0, 10.0), delays, readings, new_memory, v_sp, pwm, sup, rng,
+                              window))
+    return out
 
 
 def _window(x: ca.SX, step: ca.SX, readings: ca.SX) -> ca.SX:
@@ -406,9 +416,9 @@ def _update(x: ca.SX, u: ca.SX, p: ca.SX, dt: ca.SX) -> ca.Function:
     c = ControllerSymbols.of(par)
     # dt, the sub-step, is the tick period TICK here: the FMU fixes its integration step at it
     branches = [ca.Function(f"crazyflie_tick_{name}_{k}", [x, u, p, dt],
-                            ca.cse([ca.vertcat(x[0:_NB], _tick(x, u, par, c, drawn, rates), x[_NOISE0:_NX])
-                                    + 0.0 * dt]))
-                for name, drawn in (("quiet", False), ("noisy", True)) for k, rates in enumerate(_RATE_PHASES)]
+                            ca.cse([ca.vertcat(x[0:_NB], fw, x[_NOISE0:_NX]) + 0.0 * dt]))
+                for name, drawn in (("quiet", False), ("noisy", True))
+                for k, fw in enumerate(_ticks(x, u, par, c, drawn, _RATE_PHASES))]
     tick = ca.Function.conditional("crazyflie_tick", branches[:-1], branches[-1])
     xm, um, pm, dtm = (ca.MX.sym(n, v.numel()) for n, v in zip(("x", "u", "p", "dt"), (x, u, p, dt)))
     step = xm[_IX["fw.tick"]]
