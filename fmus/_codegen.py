@@ -290,6 +290,16 @@ def _casadi_functions(model: AnyModel, options: CodegenOptions) -> dict[str, ca.
     return funs
 
 
+def _moving_states(ode: ca.Function, nx: int) -> int:
+    """How many leading states may have a nonzero derivative: 1 + the last whose ``xdot``
+    entry is not the constant 0 (``nx`` when ``ode`` is not SX)."""
+    if not ode.is_a("SXFunction"):
+        return nx
+    (xdot,) = ode.call(ode.sx_in())
+    moving = [i for i in range(xdot.numel()) if not xdot[i].is_zero()]
+    return 1 + moving[-1] if moving else 0
+
+
 def _parameter_names(params: str) -> list[str]:
     names = []
     for param in params.split(","):
@@ -418,6 +428,7 @@ def _model_table(model: AnyModel, funs: dict[str, ca.Function],
     entries.append(str(funs["correct"].numel_out(0) if "correct" in funs else 0))
     entries.append(_fn_entry(ident, "ode_held", "ode_held" in funs))
     entries.append(str(funs["ode_held"].numel_out(0) if "ode_held" in funs else 0))
+    entries.append(str(_moving_states(funs["ode"], nx) if "ode" in funs else nx))
     lines.append("    " + ",\n    ".join(entries) + "\n};\n")
     return "".join(lines)
 

@@ -17,7 +17,17 @@ import pytest
 from fmu_helpers import Instance, Unit
 
 from niswarm.fmus import CodegenOptions, build_fmu
-from niswarm.models import StaticModel, Variable, cf_ekf_model, crazyflie_model, imu_kalman_model, quadcopter_model
+from niswarm.models import (
+    CRAZYFLIE_INPUT_NAMES,
+    CRAZYFLIE_STATE_NAMES,
+    StaticModel,
+    Variable,
+    cf_ekf_model,
+    crazyflie_model,
+    crazyflie_step_function,
+    imu_kalman_model,
+    quadcopter_model,
+)
 
 ALL_OFF = CodegenOptions(cse=False, hoist_invariants=False, inline_min_max=False,
                          share_correction=False)
@@ -111,12 +121,42 @@ def test_the_crazyflie_held_part_once_per_sub_step_gives_the_same_bits(tmp_path:
     with zipfile.ZipFile(units["default"].fmu) as z:
         table = z.read("sources/crazyflie_model.c").decode()
     tail = table.rsplit("{crazyflie_ode_held, crazyflie_ode_held_work},", 1)[1]
-    assert int(tail.split("}")[0].strip()) > 0  # the held part's size
+    held, moving = (int(v) for v in tail.split("}")[0].split(","))
+    assert held > 0 and moving == 17  # the held part's size; the 17 body states move
     ref = _trajectory(units["plain"], h=0.01, steps=120)
     got = _trajectory(units["default"], h=0.01, steps=120)
     assert np.array_equal(ref, got)  # bit for bit
     still = _trajectory(units["plain"], h=0.01, steps=120, commanded=False)
     assert np.abs(ref[:, 0:3] - still[:, 0:3]).max() > 0.05
+
+
+def test_the_crazyflie_fmu_gives_the_bits_of_its_casadi_step(tmp_path: Path) -> None:
+    """The FMU's 1 ms doStep (the held part once per sub-step, the RK4 loops over the 17
+    moving states only, the tick's run-time branch by rate) against the unsplit CasADi graph
+    of the same sub-step (RK4 of ``TICK``, projection, the selecting tick), bit for bit over
+    0.3 s of commands (every firmware rate, the motors moving)."""
+    model = crazyflie_model()
+    unit = Unit(build_fmu(model, tmp_path / "cf").path, tmp_path / "cf" / "x")
+    inst = Instance(unit, "cf")
+    inst.start()
+    step, init = crazyflie_step_function(substeps=1)
+    p = [v.start for v in model.parameters]
+    x = init(p)
+    u = np.array([v.start for v in model.inputs])
+    ix = {n: i for i, n in enumerate(CRAZYFLIE_STATE_NAMES)}
+    names = [f"{s}.{c}" for s in ("pos", "vel", "omega") for c in "xyz"] + [f"pwm.{k}" for k in range(1, 5)]
+    moved = 0.0
+    for k in range(300):
+        u[0:4] = (2.0 * math.sin(0.05 * k), 1.5 * math.cos(0.03 * k), math.sin(0.02 * k), 0.5)
+        inst.set(dict(zip(CRAZYFLIE_INPUT_NAMES[0:4], u[0:4])))
+        inst.slave.doStep(k * 1e-3, 1e-3)
+        x = step(x, u, p)
+        want = np.array([float(x[ix[n]]) for n in names])
+        got = np.array(inst.get(names))
+        assert np.array_equal(got.view(np.int64), want.view(np.int64)), k  # bit for bit
+        moved = max(moved, abs(got[3]))
+    inst.free()
+    assert moved > 1e-3  # the commands act: the vehicle accelerates
 
 
 def _min_max_model() -> StaticModel:

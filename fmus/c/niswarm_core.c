@@ -549,17 +549,22 @@ static int rk4_substep(Instance *c, const Work *w, double dt) {
     const double *inv = m->n_invariants + m->n_held > 0 ? w->inv : NULL;
     double *x = c->x, *xt = w->xt, *k1 = w->k1, *k2 = w->k2, *k3 = w->k3, *k4 = w->k4;
     int nx = m->nx;
+    int nm = m->nx_moving, i;
     if (m->n_held > 0 && call1(w, &m->ode_held, x, c->u, c->p, w->inv, w->inv + m->n_invariants) != 0)
         return -1;
-    /* x + 0.5 * dt * k is x + (0.5 * dt) * k in C's left-to-right order: the same bits */
+    /* x + 0.5 * dt * k is x + (0.5 * dt) * k in C's left-to-right order: the same bits.
+     * States from nm on have k = +0.0 in every stage: x + a * 0.0 (a > 0) is x + 0.0 in each
+     * stage state and at the combination (-0.0 becomes +0.0): set once, the loops skip them. */
     if (call1(w, &m->ode, x, c->u, c->p, inv, k1) != 0) return -1;
-    rk4_stage_state(xt, x, 0.5 * dt, k1, nx);
+    rk4_stage_state(xt, x, 0.5 * dt, k1, nm);
+    for (i = nm; i < nx; i++) xt[i] = x[i] + 0.0;
     if (call1(w, &m->ode, xt, c->u, c->p, inv, k2) != 0) return -1;
-    rk4_stage_state(xt, x, 0.5 * dt, k2, nx);
+    rk4_stage_state(xt, x, 0.5 * dt, k2, nm);
     if (call1(w, &m->ode, xt, c->u, c->p, inv, k3) != 0) return -1;
-    rk4_stage_state(xt, x, dt, k3, nx);
+    rk4_stage_state(xt, x, dt, k3, nm);
     if (call1(w, &m->ode, xt, c->u, c->p, inv, k4) != 0) return -1;
-    rk4_combine(x, dt / 6.0, k1, k2, k3, k4, nx);
+    rk4_combine(x, dt / 6.0, k1, k2, k3, k4, nm);
+    if (nx > nm) memcpy(x + nm, xt + nm, sizeof(double) * (size_t)(nx - nm));
     return apply_projection(c, w);
 }
 

@@ -73,6 +73,10 @@ typedef struct {
      * takes [c; d] as its fourth input.  NULL (and n_held 0): none. */
     NswFunction ode_held;
     int n_held;
+    /* ODE kind: the states [nx_moving, nx) have the constant derivative 0 (ode writes +0.0
+     * there), so RK4 makes each of them x + 0.0 in every stage and at the combination: the
+     * core does that once per sub-step instead of in its stage loops. */
+    int nx_moving;
 } NswModel;
 
 /* Hidden even when built without -fvisibility=hidden (e.g. by `fmpy compile`), so two
