@@ -228,7 +228,6 @@ def _held_part(x: ca.SX, u: ca.SX, p: ca.SX, c: ca.SX, rest: ca.SX) -> tuple[ca.
     if not held:
         return None
     rest2, symbols, values = ca.extract_parametric(rest, ca.vertcat(*(x[i] for i in held), u, p, c))
-    values = [v for v in values]
     if not symbols or not ca.depends_on(ca.vertcat(*values), x):
         return None
     return rest2, ca.vertcat(*symbols), ca.vertcat(*values)
