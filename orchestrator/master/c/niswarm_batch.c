@@ -470,7 +470,10 @@ static void *pool_main(void *arg)
     niswarm_pool *p = w->pool;
     pthread_mutex_lock(&p->gate);
     while (!p->ready && !p->quit) pthread_cond_wait(&p->opened, &p->gate);
-    const int quit = p->quit;
+    /* Not p->quit: a stop right after the start may set it before this thread got here,
+     * and the stopper then waits at the barrier for this thread (a hang, seen when a run
+     * was freed straight after instantiation).  Only a start that failed keeps us out. */
+    const int quit = !p->ready;
     pthread_mutex_unlock(&p->gate);
     while (!quit) {
         pthread_barrier_wait(&p->barrier);  /* a job (or quit) is posted */
