@@ -335,9 +335,11 @@ class Execution:
     def _plant_extras(self) -> tuple[str, ...]:
         """Attitude and thrust outputs, recorded when every plant has them."""
         extras: tuple[str, ...] = ()
+        plants = {(a.plant.path, tuple(sorted(a.plant.ports.items()))): a.plant
+                  for a in self.structure.agents}  # one per FMU and port mapping
         for group in (ATTITUDE_OUTPUTS, THRUST_OUTPUTS):
-            if all(all(a.plant.variable_name(p) in self._unit(a.plant.path).value_references
-                       for p in group) for a in self.structure.agents):
+            if all(all(plant.variable_name(p) in self._unit(plant.path).value_references
+                       for p in group) for plant in plants.values()):
                 extras += group
         return extras
 

@@ -19,7 +19,7 @@ from __future__ import annotations
 import ctypes
 import hashlib
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -65,6 +65,28 @@ class FmuUnit:
     value_references: Mapping[str, int]
     causality: Mapping[str, str]
     library: Fmi2Library | Fmi3Library
+    # resolved name lists (tuple of FMU names -> ctypes value-reference array, shared by every
+    # block of every instance: FMI only reads it) and the resources URI: set-up of a large
+    # swarm resolves the same few lists once per unit, not once per instance
+    _resolved: dict = field(default_factory=dict, repr=False, compare=False)
+
+    @property
+    def resource_uri(self) -> str:
+        """``file://`` URI of the extracted ``resources`` folder (computed once)."""
+        uri = self._resolved.get("resources")
+        if uri is None:
+            uri = self._resolved["resources"] = (self.unzip_dir / "resources").as_uri()
+        return uri
+
+    def reference_array(self, names: Sequence[str]) -> ctypes.Array:
+        """The value references of ``names`` as one ctypes ``uint32`` array, made once per
+        name list and shared (read-only); KeyError lists every unknown name."""
+        key = tuple(names)
+        array = self._resolved.get(key)
+        if array is None:
+            refs = self.references(key)
+            array = self._resolved[key] = (ctypes.c_uint32 * len(key))(*refs.tolist())
+        return array
 
     @classmethod
     def open(cls, path: Path, *, workdir: Path) -> FmuUnit:
@@ -112,12 +134,14 @@ class PortBlock:
 
     __slots__ = ("names", "_vr", "_buffer", "values", "size")
 
-    def __init__(self, names: Sequence[str], references: np.ndarray) -> None:
+    def __init__(self, names: Sequence[str], references: np.ndarray | ctypes.Array) -> None:
         self.names = tuple(names)
         self.size = len(self.names)
-        self._vr = (ctypes.c_uint32 * self.size)(*references.tolist())
+        # a ctypes array (FmuUnit.reference_array) is shared as it is: FMI only reads it
+        self._vr = ((ctypes.c_uint32 * self.size)(*references.tolist())
+                    if isinstance(references, np.ndarray) else references)
         self._buffer = (ctypes.c_double * self.size)()
-        self.values = np.ctypeslib.as_array(self._buffer)
+        self.values = np.frombuffer(self._buffer, dtype=np.float64)
 
 
 
@@ -125,12 +149,15 @@ def resolve_block(unit: FmuUnit, ports: Sequence[str], names: Sequence[str], *, 
                   time: float | None) -> PortBlock:
     """The :class:`PortBlock` of ``ports`` (niswarm names) mapped to the FMU's ``names``;
     :class:`FmuError` naming every port the FMU has no variable for."""
+    known = unit._resolved.get(tuple(names))
+    if known is not None:  # resolved before (by any instance of the unit)
+        return PortBlock(ports, known)
     unknown = [f"{p!r}" + (f" (mapped to {n!r})" if n != p else "")
                for p, n in zip(ports, names) if n not in unit.value_references]
     if unknown:
         raise FmuError(instance, "resolve ports", time,
                        f"{unit.path.name} has no variable for port(s) {', '.join(unknown)}")
-    return PortBlock(ports, unit.references(names))
+    return PortBlock(ports, unit.reference_array(names))
 
 class Slave:
     """One FMU instance. Call order: ``instantiate`` -> ``setup`` -> (set parameters) ->
@@ -184,8 +211,8 @@ class Slave:
         return self._ports.get(port, port)
 
     def block(self, ports: Sequence[str]) -> PortBlock:
-        return resolve_block(self.unit, ports, [self.variable_name(p) for p in ports],
-                             instance=self.name, time=self.time)
+        names = [self.variable_name(p) for p in ports] if self._ports else ports
+        return resolve_block(self.unit, ports, names, instance=self.name, time=self.time)
 
     # ------------------------------------------------------------------ life cycle
     def instantiate(self, *, logging: bool = False) -> None:
@@ -199,11 +226,11 @@ class Slave:
         try:
             if fmi3:  # FMI 3 has no memory callbacks
                 self._fmi = Fmi3Instance(self.unit.library, instance_name=self.name, guid=md.guid,
-                                         resource_uri=(self.unit.unzip_dir / "resources").as_uri(),
+                                         resource_uri=self.unit.resource_uri,
                                          logging_on=logging)
             else:
                 self._fmi = Fmi2Instance(self.unit.library, instance_name=self.name, guid=md.guid,
-                                         resource_uri=(self.unit.unzip_dir / "resources").as_uri(),
+                                         resource_uri=self.unit.resource_uri,
                                          logging_on=logging, memory=memory)
         except Fmi2InstantiateError as exc:
             raise FmuError(self.name, "fmi2Instantiate", None, str(exc)) from exc
