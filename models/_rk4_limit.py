@@ -68,6 +68,8 @@ def rk4_stability_step(model: ContinuousModel, parameters: Mapping[str, float] |
     a = model_jacobian(model, parameters)
     if not np.all(np.isfinite(a)):
         raise ValueError(f"{model.name}: the Jacobian at the start state is not finite")
-    limits = [_ray_limit(complex(lam)) for lam in np.linalg.eigvals(a)
-              if abs(lam) > _SLOW and lam.real < 0.0]
-    return min(limits, default=float("inf"))
+    # a conjugate pair (or a repeated mode) has one limit: |R(h conj λ)| = |R(hλ)| exactly
+    # in floating point (R's coefficients are real), so each is scanned once
+    modes = {(lam.real, abs(lam.imag)) for lam in map(complex, np.linalg.eigvals(a))
+             if abs(lam) > _SLOW and lam.real < 0.0}
+    return min((_ray_limit(complex(re, im)) for re, im in modes), default=float("inf"))

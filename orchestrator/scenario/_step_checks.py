@@ -12,17 +12,24 @@ from __future__ import annotations
 import functools
 from collections.abc import Iterator
 
-from niswarm.models import PlantKind, plant_parameter_problems, plant_spec, rk4_stability_step
+from niswarm.models import ContinuousModel, PlantKind, plant_parameter_problems, plant_spec, rk4_stability_step
 
 from ._format import Scenario
 
 __all__ = ["integration_step_problems"]
 
 
+@functools.cache
+def _model(kind: PlantKind) -> ContinuousModel:
+    """Plant ``kind``'s model, built once (a sweep over a plant parameter checks many
+    parameter sets of one model; building it is most of a check's cost)."""
+    return plant_spec(kind).model()
+
+
 @functools.lru_cache(maxsize=64)
 def _limit(kind: PlantKind, overrides: tuple[tuple[str, float], ...]) -> float:
     """The RK4 stability limit [s] of plant ``kind`` with parameter ``overrides``."""
-    return rk4_stability_step(plant_spec(kind).model(), dict(overrides))
+    return rk4_stability_step(_model(kind), dict(overrides))
 
 
 def integration_step_problems(sc: Scenario) -> Iterator[tuple[str, str]]:
