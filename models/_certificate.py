@@ -39,8 +39,9 @@ from ._stability import (
     largest_stable_delay,
     largest_stable_step,
     minimal_loop_roots,
-    mode_spectral_radius,
+    mode_radii,
     positive,
+    sampled_mode_matrix,
     siso_state_space,
 )
 from ._tf import StateSpace, TransferFunction, discretise_zoh
@@ -318,7 +319,9 @@ def certificate(*, controller: TransferFunction | StateSpace, sigma: float,
     Ad, Bd = discretise_zoh(ss, step)
     minimal = controller.minimal() if isinstance(controller, TransferFunction) else None
     groups = tuple(GroupStability(name, tuple(
-        _mode(controller, minimal, ss, sigma, lam, step, Ad, Bd) for lam in eigs))
+        _mode(controller, minimal, ss, sigma, lam, rho)
+        for lam, rho in zip(eigs, mode_radii(lambda v: sampled_mode_matrix(ss, sigma, _value(v), step, Ad, Bd),
+                                             eigs).tolist())))
         for name, eigs in eig_sets)
     all_eigs = np.concatenate([e for _, e in eig_sets])
     radius = max(g.spectral_radius for g in groups)
@@ -382,13 +385,13 @@ def _agent_check(label: str, agent: TransferFunction | StateSpace | DiscreteAgen
     zoh, controller_zoh = discretise_zoh(plant, step), discretise_zoh(ss, step)  # once for every mode
     for name, eigs in eig_sets:
         modes = []
-        for lam in eigs:
-            value = complex(lam) if np.imag(lam) != 0 else float(np.real(lam))
+        radii = mode_radii(lambda v: agent_mode_matrix(plant, ss, sigma=sigma, eigenvalue=_value(v), step=step,
+                                                       agent_zoh=zoh, controller_zoh=controller_zoh),
+                           eigs).tolist()
+        for lam, rho in zip(eigs, radii):
+            value = _value(lam)
             roots = closed_loop_roots(ss, sigma=sigma, eigenvalue=value, agent=agent)
             slowest = _slowest(roots)
-            rho = float(np.max(np.abs(np.linalg.eigvals(agent_mode_matrix(
-                plant, ss, sigma=sigma, eigenvalue=value, step=step, agent_zoh=zoh,
-                controller_zoh=controller_zoh)))))
             modes.append(ModeStability(value, tuple(complex(r) for r in sorted(roots, key=_root_key)),
                                        slowest, bool(slowest.real < 0), rho))
         groups.append(GroupStability(name, tuple(modes)))
@@ -413,14 +416,19 @@ def _mode_eigenvalues(topology: Topology,
     return [(name, spectra[name]) for name in assumptions.group_order]
 
 
+def _value(lam: complex) -> complex | float:
+    """A mode's eigenvalue as the mode's functions take it: a float when it is real."""
+    return complex(lam) if np.imag(lam) != 0 else float(np.real(lam))
+
+
 def _mode(controller: TransferFunction | StateSpace, minimal: TransferFunction | None, ss: StateSpace,
-          sigma: float, lam: complex, step: float, Ad: FloatArray, Bd: FloatArray) -> ModeStability:
-    """One mode; ``minimal``: the transfer function's ``minimal()`` (None: a state space)."""
-    value = complex(lam) if np.imag(lam) != 0 else float(np.real(lam))
+          sigma: float, lam: complex, rho: float) -> ModeStability:
+    """One mode; ``minimal``: the transfer function's ``minimal()`` (None: a state space);
+    ``rho``: its sampled loop's spectral radius (:func:`mode_radii`, all modes at once)."""
+    value = _value(lam)
     roots = (minimal_loop_roots(minimal, sigma=sigma, eigenvalue=value) if minimal is not None
              else closed_loop_roots(controller, sigma=sigma, eigenvalue=value))
     slowest = _slowest(roots)
-    rho = mode_spectral_radius(ss, sigma=sigma, eigenvalue=value, step=step, Ad=Ad, Bd=Bd)
     return ModeStability(value, tuple(complex(r) for r in sorted(roots, key=_root_key)),
                          slowest, bool(slowest.real < 0), rho)
 

@@ -14,6 +14,7 @@ before.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any
 
@@ -32,8 +33,10 @@ __all__ = [
     "delayed_spectral_radius",
     "largest_stable_delay",
     "largest_stable_step",
+    "mode_radii",
     "mode_spectral_radius",
     "positive",
+    "sampled_mode_matrix",
     "sampled_spectral_radius",
     "siso_state_space",
     "spectral_radius_map",
@@ -104,9 +107,30 @@ def _dtype(lam: complex) -> type:
     return complex if np.imag(lam) != 0 else float
 
 
+_STACK = 512  # mode matrices per stacked eigvals call (bounds the memory of a large group)
 
 
-def _sampled_mode_matrix(ss: StateSpace, sigma: float, lam: complex, step: float,
+def mode_radii(build: Callable[[Any], NDArray[Any]], eigenvalues: Iterable[Any]) -> FloatArray:
+    """``float(np.max(np.abs(np.linalg.eigvals(build(lam)))))`` for each of ``eigenvalues``,
+    the matrices of one dtype and size in one stacked ``eigvals`` call (per chunk of
+    :data:`_STACK`): the same LAPACK routine on the same matrices, so the same bits, without
+    numpy's per-call overhead, which was most of a large group's certificate."""
+    lam = list(eigenvalues)
+    out = np.empty(len(lam))
+    for start in range(0, len(lam), _STACK):
+        mats = [build(v) for v in lam[start:start + _STACK]]
+        kinds: dict[tuple[Any, tuple[int, ...]], list[int]] = {}
+        for i, m in enumerate(mats):
+            kinds.setdefault((m.dtype, m.shape), []).append(i)
+        for idx in kinds.values():
+            z = np.linalg.eigvals(np.stack([mats[i] for i in idx]))
+            out[start + np.asarray(idx)] = np.max(np.abs(z), axis=-1)
+    return out
+
+
+
+
+def sampled_mode_matrix(ss: StateSpace, sigma: float, lam: complex, step: float,
                          Ad: FloatArray, Bd: FloatArray) -> NDArray[Any]:
     n, lam = ss.n_states, _scalar(lam)
     h = step
@@ -136,8 +160,8 @@ def sampled_spectral_radius(controller: TransferFunction | StateSpace, *, sigma:
                                        step=step, delay_steps=0, agent=agent)
     ss = siso_state_space(controller)
     Ad, Bd = discretise_zoh(ss, step)
-    return max(mode_spectral_radius(ss, sigma=sigma, eigenvalue=lam, step=step, Ad=Ad, Bd=Bd)
-               for lam in eigenvalues)
+    return max(mode_radii(lambda lam: sampled_mode_matrix(ss, sigma, lam, step, Ad, Bd),
+                          eigenvalues).tolist())
 
 
 def spectral_radius_map(controller: TransferFunction | StateSpace, *, sigmas: ArrayLike,
@@ -181,7 +205,7 @@ def spectral_radius_map(controller: TransferFunction | StateSpace, *, sigmas: Ar
 def mode_spectral_radius(ss: StateSpace, *, sigma: float, eigenvalue: complex, step: float,
                          Ad: FloatArray, Bd: FloatArray) -> float:
     """Spectral radius of one mode's sampled loop, given ``discretise_zoh(ss, step)``."""
-    M = _sampled_mode_matrix(ss, sigma, eigenvalue, step, Ad, Bd)
+    M = sampled_mode_matrix(ss, sigma, eigenvalue, step, Ad, Bd)
     return float(np.max(np.abs(np.linalg.eigvals(M))))
 
 
@@ -190,7 +214,7 @@ def _delayed_mode_matrix(ss: StateSpace, sigma: float, lam: complex, step: float
     """The sampled loop whose controller sees p of ``delay`` steps ago: state
     ``(p_k, v_k, x_c,k, p_{k-1}, ..., p_{k-delay})``."""
     if delay == 0:
-        return _sampled_mode_matrix(ss, sigma, lam, step, Ad, Bd)
+        return sampled_mode_matrix(ss, sigma, lam, step, Ad, Bd)
     n, h, lam = ss.n_states, step, _scalar(lam)
     size = n + 2 + delay
     seen = size - 1  # the column of p_{k-delay}
@@ -225,12 +249,11 @@ def delayed_spectral_radius(controller: TransferFunction | StateSpace, *, sigma:
     if agent is not None:
         plant = agent_state_space(agent)
         zoh = discretise_zoh(plant, step)
-        return max(float(np.max(np.abs(np.linalg.eigvals(agent_mode_matrix(
+        return max(mode_radii(lambda lam: agent_mode_matrix(
             plant, ss, sigma=sigma, eigenvalue=lam, step=step, delay=delay_steps,
-            agent_zoh=zoh, controller_zoh=(Ad, Bd)))))) for lam in eigenvalues)
-    return max(float(np.max(np.abs(np.linalg.eigvals(
-        _delayed_mode_matrix(ss, sigma, lam, step, Ad, Bd, delay_steps)))))
-        for lam in eigenvalues)
+            agent_zoh=zoh, controller_zoh=(Ad, Bd)), eigenvalues).tolist())
+    return max(mode_radii(lambda lam: _delayed_mode_matrix(ss, sigma, lam, step, Ad, Bd, delay_steps),
+                          eigenvalues).tolist())
 
 
 def largest_stable_delay(controller: TransferFunction | StateSpace, *, sigma: float,
