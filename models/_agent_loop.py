@@ -29,7 +29,7 @@ from ._quad_params import QuadcopterParams
 from ._tf import LTIError, StateSpace, TransferFunction, discretise_zoh, realise
 
 __all__ = ["AgentAxes", "agent_state_space", "quadcopter_agent", "agent_closed_loop_roots",
-           "agent_mode_matrix"]
+           "agent_mode_matrices", "agent_mode_matrix"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -149,4 +149,34 @@ def agent_mode_matrix(agent: StateSpace, controller: StateSpace, *, sigma: float
         M[na + nc, :na] = agent.C[0]  # p_{k-1} <- p_k
         for j in range(1, delay):
             M[na + nc + j, na + nc + j - 1] = 1.0  # p_{k-j-1} <- p_{k-j}
+    return M
+
+
+def agent_mode_matrices(agent: StateSpace, controller: StateSpace, *, sigma: float,
+                        eigenvalues: NDArray[np.float64], step: float, delay: int = 0,
+                        agent_zoh: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None,
+                        controller_zoh: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None,
+                        ) -> NDArray[np.float64]:
+    """:func:`agent_mode_matrix` of every real eigenvalue at once, shape ``(k, size, size)``,
+    with the same operations per entry (an outer product with one term is one product)."""
+    Phi, Gam = agent_zoh if agent_zoh is not None else discretise_zoh(agent, step)
+    Ad, Bd = controller_zoh if controller_zoh is not None else discretise_zoh(controller, step)
+    na, nc, lam = agent.n_states, controller.n_states, np.asarray(eigenvalues, dtype=float)
+    size = na + nc + delay
+    seen = np.zeros(size)
+    if delay == 0:
+        seen[:na] = agent.C[0]
+    else:
+        seen[size - 1] = 1.0
+    M = np.zeros((lam.size, size, size))
+    M[:, :na, :na] = Phi
+    M[:, :na, na:na + nc] = sigma * Gam @ controller.C
+    gain = sigma * controller.D[0, 0] * lam  # (k,)
+    M[:, :na, :] += (gain[:, None] * Gam[:, 0][None, :])[:, :, None] * seen[None, None, :]
+    M[:, na:na + nc, na:na + nc] = Ad
+    M[:, na:na + nc, :] += (lam[:, None] * Bd[:, 0][None, :])[:, :, None] * seen[None, None, :]
+    if delay:
+        M[:, na + nc, :na] = agent.C[0]
+        for j in range(1, delay):
+            M[:, na + nc + j, na + nc + j - 1] = 1.0
     return M

@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ._agent_loop import agent_mode_matrix, agent_state_space
+from ._agent_loop import agent_mode_matrices, agent_mode_matrix, agent_state_space
 from ._assumptions import AssumptionReport, check_assumptions
 from ._cf_agent import DiscreteAgent, discrete_agent_spectral_radius
 from ._formation import FormationCheck, SingularLaplacianError, check_formation_weights
@@ -41,6 +41,7 @@ from ._stability import (
     minimal_loop_roots,
     mode_radii,
     positive,
+    sampled_mode_matrices,
     sampled_mode_matrix,
     siso_state_space,
 )
@@ -321,7 +322,8 @@ def certificate(*, controller: TransferFunction | StateSpace, sigma: float,
     groups = tuple(GroupStability(name, tuple(
         _mode(controller, minimal, ss, sigma, lam, rho)
         for lam, rho in zip(eigs, mode_radii(lambda v: sampled_mode_matrix(ss, sigma, _value(v), step, Ad, Bd),
-                                             eigs).tolist())))
+                                             eigs, lambda v: sampled_mode_matrices(ss, sigma, v, step, Ad, Bd),
+                                             ).tolist())))
         for name, eigs in eig_sets)
     all_eigs = np.concatenate([e for _, e in eig_sets])
     radius = max(g.spectral_radius for g in groups)
@@ -387,7 +389,9 @@ def _agent_check(label: str, agent: TransferFunction | StateSpace | DiscreteAgen
         modes = []
         radii = mode_radii(lambda v: agent_mode_matrix(plant, ss, sigma=sigma, eigenvalue=_value(v), step=step,
                                                        agent_zoh=zoh, controller_zoh=controller_zoh),
-                           eigs).tolist()
+                           eigs, lambda v: agent_mode_matrices(plant, ss, sigma=sigma, eigenvalues=v, step=step,
+                                                               agent_zoh=zoh, controller_zoh=controller_zoh),
+                           ).tolist()
         for lam, rho in zip(eigs, radii):
             value = _value(lam)
             roots = closed_loop_roots(ss, sigma=sigma, eigenvalue=value, agent=agent)

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ._agent_loop import _scalar, agent_closed_loop_roots, agent_mode_matrix, agent_state_space
+from ._agent_loop import _scalar, agent_closed_loop_roots, agent_mode_matrices, agent_mode_matrix, agent_state_space
 from ._tf import StateSpace, TransferFunction, discretise_zoh, realise
 
 Agent = TransferFunction | StateSpace | None
@@ -36,6 +36,7 @@ __all__ = [
     "mode_radii",
     "mode_spectral_radius",
     "positive",
+    "sampled_mode_matrices",
     "sampled_mode_matrix",
     "sampled_spectral_radius",
     "siso_state_space",
@@ -110,15 +111,24 @@ def _dtype(lam: complex) -> type:
 _STACK = 512  # mode matrices per stacked eigvals call (bounds the memory of a large group)
 
 
-def mode_radii(build: Callable[[Any], NDArray[Any]], eigenvalues: Iterable[Any]) -> FloatArray:
+def mode_radii(build: Callable[[Any], NDArray[Any]], eigenvalues: Iterable[Any],
+               build_real: Callable[[FloatArray], NDArray[np.float64]] | None = None) -> FloatArray:
     """``float(np.max(np.abs(np.linalg.eigvals(build(lam)))))`` for each of ``eigenvalues``,
     the matrices of one dtype and size in one stacked ``eigvals`` call (per chunk of
     :data:`_STACK`): the same LAPACK routine on the same matrices, so the same bits, without
-    numpy's per-call overhead, which was most of a large group's certificate."""
+    numpy's per-call overhead, which was most of a large group's certificate.
+    ``build_real``: the stack of ``build(lam)`` for real ``lam`` at once, entry for entry
+    the same arithmetic (tests/test_internals_certificate_stacked.py checks the bits)."""
     lam = list(eigenvalues)
     out = np.empty(len(lam))
     for start in range(0, len(lam), _STACK):
-        mats = [build(v) for v in lam[start:start + _STACK]]
+        chunk = lam[start:start + _STACK]
+        real = [i for i, v in enumerate(chunk) if np.imag(v) == 0]
+        if build_real is not None and len(real) == len(chunk):
+            z = np.linalg.eigvals(build_real(np.array([float(np.real(v)) for v in chunk])))
+            out[start:start + len(chunk)] = np.max(np.abs(z), axis=-1)
+            continue
+        mats = [build(v) for v in chunk]
         kinds: dict[tuple[Any, tuple[int, ...]], list[int]] = {}
         for i, m in enumerate(mats):
             kinds.setdefault((m.dtype, m.shape), []).append(i)
@@ -147,6 +157,36 @@ def sampled_mode_matrix(ss: StateSpace, sigma: float, lam: complex, step: float,
     return M
 
 
+def sampled_mode_matrices(ss: StateSpace, sigma: float, lam: FloatArray, step: float,
+                          Ad: FloatArray, Bd: FloatArray, delay: int = 0) -> FloatArray:
+    """:func:`sampled_mode_matrix` (``delay`` > 0: ``_delayed_mode_matrix``) of every real
+    ``lam`` at once, shape ``(len(lam), size, size)``, with the same operations per entry."""
+    n, h, k = ss.n_states, step, lam.size
+    d, c = sigma * ss.D[0, 0] * lam, sigma * ss.C[0]
+    if delay == 0:
+        M = np.zeros((k, n + 2, n + 2))
+        M[:, 0, 0] = 1.0 + 0.5 * h * h * d
+        M[:, 0, 1] = h
+        M[:, 0, 2:] = 0.5 * h * h * c
+        M[:, 1, 0] = h * d
+        M[:, 1, 1] = 1.0
+        M[:, 1, 2:] = h * c
+        M[:, 2:, 0] = Bd[:, 0][None, :] * lam[:, None]
+        M[:, 2:, 2:] = Ad
+        return M
+    size = n + 2 + delay
+    seen = size - 1
+    M = np.zeros((k, size, size))
+    M[:, 0, 0], M[:, 0, 1], M[:, 0, 2:n + 2], M[:, 0, seen] = 1.0, h, 0.5 * h * h * c, 0.5 * h * h * d
+    M[:, 1, 1], M[:, 1, 2:n + 2], M[:, 1, seen] = 1.0, h * c, h * d
+    M[:, 2:n + 2, 2:n + 2] = Ad
+    M[:, 2:n + 2, seen] += Bd[:, 0][None, :] * lam[:, None]
+    M[:, n + 2, 0] = 1.0
+    for j in range(1, delay):
+        M[:, n + 2 + j, n + 1 + j] = 1.0
+    return M
+
+
 def sampled_spectral_radius(controller: TransferFunction | StateSpace, *, sigma: float,
                             eigenvalues: NDArray[Any], step: float, agent: Agent = None) -> float:
     """Largest spectral radius over ``eigenvalues`` of the exact sampled-data loop.
@@ -160,8 +200,8 @@ def sampled_spectral_radius(controller: TransferFunction | StateSpace, *, sigma:
                                        step=step, delay_steps=0, agent=agent)
     ss = siso_state_space(controller)
     Ad, Bd = discretise_zoh(ss, step)
-    return max(mode_radii(lambda lam: sampled_mode_matrix(ss, sigma, lam, step, Ad, Bd),
-                          eigenvalues).tolist())
+    return max(mode_radii(lambda lam: sampled_mode_matrix(ss, sigma, lam, step, Ad, Bd), eigenvalues,
+                          lambda lam: sampled_mode_matrices(ss, sigma, lam, step, Ad, Bd)).tolist())
 
 
 def spectral_radius_map(controller: TransferFunction | StateSpace, *, sigmas: ArrayLike,
@@ -251,9 +291,12 @@ def delayed_spectral_radius(controller: TransferFunction | StateSpace, *, sigma:
         zoh = discretise_zoh(plant, step)
         return max(mode_radii(lambda lam: agent_mode_matrix(
             plant, ss, sigma=sigma, eigenvalue=lam, step=step, delay=delay_steps,
-            agent_zoh=zoh, controller_zoh=(Ad, Bd)), eigenvalues).tolist())
+            agent_zoh=zoh, controller_zoh=(Ad, Bd)), eigenvalues, lambda lam: agent_mode_matrices(
+            plant, ss, sigma=sigma, eigenvalues=lam, step=step, delay=delay_steps,
+            agent_zoh=zoh, controller_zoh=(Ad, Bd))).tolist())
     return max(mode_radii(lambda lam: _delayed_mode_matrix(ss, sigma, lam, step, Ad, Bd, delay_steps),
-                          eigenvalues).tolist())
+                          eigenvalues,
+                          lambda lam: sampled_mode_matrices(ss, sigma, lam, step, Ad, Bd, delay_steps)).tolist())
 
 
 def largest_stable_delay(controller: TransferFunction | StateSpace, *, sigma: float,

@@ -10,13 +10,14 @@ from pathlib import Path
 import numpy as np
 
 from niswarm.models import TransferFunction, quadcopter_agent
-from niswarm.models._agent_loop import agent_mode_matrix, agent_state_space
+from niswarm.models._agent_loop import agent_mode_matrices, agent_mode_matrix, agent_state_space
 from niswarm.models._stability import (
     _STACK,
     _delayed_mode_matrix,
     delayed_spectral_radius,
     mode_radii,
     mode_spectral_radius,
+    sampled_mode_matrices,
     sampled_mode_matrix,
     siso_state_space,
 )
@@ -53,8 +54,16 @@ def test_stacked_radii_are_the_one_call_radii() -> None:
     zoh = discretise_zoh(plant, STEP)
     builders.append(lambda v: agent_mode_matrix(plant, ss, sigma=SIGMA, eigenvalue=v, step=STEP,
                                                 agent_zoh=zoh, controller_zoh=(Ad, Bd)))
-    for build in builders:
+    stacks = [lambda v: sampled_mode_matrices(ss, SIGMA, v, STEP, Ad, Bd),
+              lambda v: sampled_mode_matrices(ss, SIGMA, v, STEP, Ad, Bd, 3),
+              lambda v: agent_mode_matrices(plant, ss, sigma=SIGMA, eigenvalues=v, step=STEP,
+                                            agent_zoh=zoh, controller_zoh=(Ad, Bd))]
+    real = sorted(v for v in lam if isinstance(v, float))  # whole real chunks: the stacked builders
+    for build, stack in zip(builders, stacks):
         assert mode_radii(build, lam).tolist() == _one_by_one(build, lam)
+        assert mode_radii(build, lam, stack).tolist() == _one_by_one(build, lam)
+        assert mode_radii(build, real, stack).tolist() == _one_by_one(build, real)
+        assert np.array_equal(stack(np.array(real[:50])), np.stack([build(v) for v in real[:50]]))
     assert delayed_spectral_radius(ss, sigma=SIGMA, eigenvalues=np.array(lam), step=STEP,
                                    delay_steps=3) == max(_one_by_one(builders[1], lam))
 
