@@ -2,8 +2,9 @@
 
 An :class:`FmuUnit` is one FMU file, extracted once (safely: FMUs are untrusted zip
 files) and shared by all of its instances.  A :class:`Slave` is one instance.  Names
-are resolved to value references once, when a :class:`PortBlock` is made; after that a
-communication step costs one ctypes call per block and no Python lists.
+are resolved to value references once per unit and name list (the blocks of every instance
+share the array); after that a communication step costs one ctypes call per block and no
+Python lists.
 
 Every FMI call goes through :meth:`Slave.check`, the one checkpoint that turns a
 status above ``fmi2Warning`` into an :class:`FmuError` naming the instance, the call,
