@@ -4,7 +4,8 @@
 Run ``python benchmarks/sweep_scaling.py`` (16 cases of the full 40 s Exp 1 and a
 200-case ``exp1_hardware`` Monte Carlo, a few minutes on 2 cores) or ``--quick`` (4
 cases, 2 s simulated, 20 Monte Carlo cases); ``--mc-cases 10000`` for the issue's
-10,000-case Monte Carlo (about an hour of CPU).
+10,000-case Monte Carlo (about an hour of CPU; ``--mc-plain-cases 400`` times its plain
+loop on the first 400 cases only).
 
 The cases: ``scenarios/exp1.toml`` with quadcopters, 5 cm position noise, ``repeats``
 copies with derived seeds (a Monte Carlo over noise seeds), CSV output off.
@@ -68,9 +69,10 @@ def _context() -> str:
             f"{load[1]:.1f} {load[2]:.1f} (shared machine: compare ratios only)")
 
 
-def _plain(loaded, store_dir: Path) -> tuple[float, float, int]:  # noqa: ANN001
+def _plain(loaded, store_dir: Path, limit: int | None = None) -> tuple[float, float, int]:  # noqa: ANN001
     """Wall and CPU seconds per case of run_scenario with the prebuilt FMUs, in process
-    (the scenario validated before the clock starts, as the sweep's client does)."""
+    (the scenario validated before the clock starts, as the sweep's client does), over the
+    first ``limit`` cases (all when None)."""
     from niswarm.fmus import BuiltFmu
     from niswarm.orchestrator import ScenarioFmus, loads_scenario, run_scenario, scenario_requests
     from niswarm.orchestrator.sweep import iter_cases, request_key
@@ -80,6 +82,8 @@ def _plain(loaded, store_dir: Path) -> tuple[float, float, int]:  # noqa: ANN001
     n = 0
     estimator = next(iter((store_dir / "estimator").glob("*.fmu")), None)
     for case in iter_cases(loaded):
+        if limit is not None and n >= limit:
+            break
         sc = loads_scenario(case.scenario, base_dir=base.parent, file=base.name)
         controller, plants = None, {}
         for request in scenario_requests(sc.scenario):
@@ -161,14 +165,14 @@ _IDLE_S = 5.0
 
 def _sweep_on(loaded, out: Path, workers: int):  # noqa: ANN001, ANN202
     """run_sweep on a fresh cluster of ``workers``, warmed by a sweep of the same file with a
-    quarter of its repeats first (worker imports, FMUs written to the workers): returns
+    quarter of its repeats (at most 200) first (worker imports, FMUs written to the workers): returns
     (result, client + scheduler CPU seconds, workers' CPU seconds, marginal CPU seconds per
     case: the difference of the two sweeps' CPU over the difference of their cases, free of
     a sweep's fixed costs)."""
     from niswarm.orchestrator.sweep import loads_sweep, run_sweep
 
     n = loaded.spec.repeats
-    small = max(1, n // 4)
+    small = max(1, min(n // 4, 200))  # a 10,000-case Monte Carlo warms on 200
     with _cluster(workers) as (address, cpu):
         part = loads_sweep(loaded.text.replace(f"repeats = {n}", f"repeats = {small}"),
                            file=loaded.source)
@@ -230,7 +234,7 @@ def _fmu_reuse(fmu_dir: Path) -> None:
               f"fmi2Reset {1e6 * times['fmi2Reset']:7.1f} us")
 
 
-def _monte_carlo(tmp_path: Path, cases: int) -> None:
+def _monte_carlo(tmp_path: Path, cases: int, plain_cases: int | None = None) -> None:
     from niswarm.orchestrator.sweep import loads_sweep, run_sweep
 
     file = tmp_path / "mc.toml"
@@ -238,10 +242,12 @@ def _monte_carlo(tmp_path: Path, cases: int) -> None:
     loaded = loads_sweep(file.read_text(), file=file)
     warm = run_sweep(loads_sweep(_mc_text(1), file=file), tmp_path / "mc_warm", workers=1)
     fmus = tmp_path / "mc_warm" / "fmus"
-    per_case, per_case_cpu, n = _plain(loaded, fmus)
+    per_case, per_case_cpu, n_plain = _plain(loaded, fmus, plain_cases)
+    n = cases
     print(f"\nMonte Carlo: {n} cases of exp1_hardware (quadcopters, IMU estimator, wind, radio; "
           f"derived seeds), FMUs built once ({len(warm.fmus)} files)")
-    print(f"plain run_scenario loop, one core: {60.0 / per_case:.0f} cases/min "
+    print(f"plain run_scenario loop over the first {n_plain} of them, one core: "
+          f"{60.0 / per_case:.0f} cases/min "
           f"({per_case:.3f} s per case, CPU {per_case_cpu:.3f} s)")
     out = tmp_path / "mc2"
     shutil.copytree(fmus, out / "fmus")
@@ -300,6 +306,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--duration", type=float, default=None, help="simulated s per case")
     parser.add_argument("--mc-cases", type=int, default=None,
                         help="exp1_hardware Monte Carlo cases (default 200; --quick 20; 0: skip)")
+    parser.add_argument("--mc-plain-cases", type=int, default=None,
+                        help="time the Monte Carlo's plain loop on its first this many cases "
+                             "only (default: all of them)")
     parser.add_argument("--plan-cases", type=int, default=0,
                         help="also plan (validate, spool; run nothing) a Monte Carlo this large "
                              "and print its time and peak memory (e.g. 100000)")
@@ -345,7 +354,7 @@ def main(argv: list[str] | None = None) -> int:
               f"{100.0 * (cpus[1][2] / per_case_cpu - 1.0):+.1f} % marginal (a sweep's fixed costs "
               f"removed)")
         if mc_cases > 0:
-            _monte_carlo(tmp_path, mc_cases)
+            _monte_carlo(tmp_path, mc_cases, args.mc_plain_cases)
         if args.plan_cases > 0:
             _plan_scale(tmp_path, args.plan_cases)
     return 0
