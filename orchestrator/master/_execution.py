@@ -184,7 +184,7 @@ class Execution:
             one this run allows (:attr:`plan` says which and every reason).
         threads: threads stepping disjoint sets of FMU instances between exchanges (C
             paths only; bit-identical to one thread); None (the default): one per core
-            from ``AUTO_THREADS_MIN_AGENTS`` (256) agents up, else one (``_plan.py``).
+            from ``AUTO_THREADS_MIN_AGENTS`` (64) agents up, else one (``_plan.py``).
         units: FMU files already opened by earlier runs (:class:`FmuUnitCache`, e.g. the
             cases of one sweep task); None: open each into ``workdir``.
         wind, links, failures, downlink: deprecated; pass them in ``stages``.

@@ -21,12 +21,14 @@ from dataclasses import dataclass
 __all__ = ["AUTO_THREADS_MIN_AGENTS", "LoopPath", "StepPlan", "plan_steps"]
 
 # Threads by default (``threads=None``: one per core) from this many agents up.  Each
-# point costs the thread pool two barriers (a futex wake-up each, ~5-50 us when the other
-# threads are parked, far more on a loaded machine); a slice of m / 2 agents costs about
+# point costs the thread pool one barrier (a futex wake-up, ~5-50 us when the other
+# thread is parked, more on a loaded machine); a slice of m / 2 agents costs about
 # m / 2 x 5 us per point, so two threads gain once a slice's work is several barrier costs:
-# measured on the idle 2-core machine, 2 threads / 1 thread wall = 1.10 at N = 64 and
-# 1.51 at 256 (benchmarks/README.md).  Below it the default is one thread.
-AUTO_THREADS_MIN_AGENTS = 256
+# measured with the one-barrier pool on the 2-core machine (load 0.8-1.2, best of 5),
+# 2 threads / 1 thread wall = 0.72 / 1.06-1.22 / 1.13 / 1.31-1.68 / 1.39 / 1.46-1.89 at
+# N = 8 / 16 / 32 / 64 / 128 / 256 (benchmarks/README.md).  Below it the default is one
+# thread.
+AUTO_THREADS_MIN_AGENTS = 64
 
 
 class LoopPath(enum.StrEnum):
@@ -80,8 +82,8 @@ def _auto_threads(m: int, cores: int) -> tuple[int, str]:
     if cores <= 1:
         return 1, "auto: one core available"
     if m < AUTO_THREADS_MIN_AGENTS:
-        return 1, (f"auto: {m} agents < {AUTO_THREADS_MIN_AGENTS} (below that the pool's two "
-                   "barriers per point cost more than a slice's work)")
+        return 1, (f"auto: {m} agents < {AUTO_THREADS_MIN_AGENTS} (below that the pool's "
+                   "barrier per point costs more than a slice's work gains)")
     n = min(cores, m)
     return n, f"auto: one per core ({cores}) from {AUTO_THREADS_MIN_AGENTS} agents up"
 
