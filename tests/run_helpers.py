@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import signal
 from pathlib import Path
 
 import numpy as np
@@ -15,16 +17,23 @@ SCENARIOS = ROOT / "scenarios"
 
 
 def variant(tmp_path: Path, name: str, *, replace: dict[str, str] | None = None,
-            filename: str | None = None) -> Path:
-    """Write ``scenarios/<name>.toml`` with text replacements into ``tmp_path``."""
+            filename: str | None = None, first_only: bool = False) -> Path:
+    """Write ``scenarios/<name>.toml`` with text replacements into ``tmp_path`` (in order;
+    every occurrence of each, or only its first with ``first_only``)."""
     text = (SCENARIOS / f"{name}.toml").read_text()
     for old, new in (replace or {}).items():
         if old not in text:
             raise AssertionError(f"test setup: {old!r} not in {name}.toml")
-        text = text.replace(old, new)
+        text = text.replace(old, new, 1 if first_only else -1)
     path = tmp_path / (filename or f"{name}.toml")
     path.write_text(text)
     return path
+
+
+def crazyflie_variant(tmp_path: Path, *changes: tuple[str, str]) -> Path:
+    """``scenarios/exp1_crazyflie.toml`` with the first occurrence of each ``(old, new)``
+    replaced, in order, written as ``tmp_path/variant.toml``."""
+    return variant(tmp_path, "exp1_crazyflie", replace=dict(changes), filename="variant.toml", first_only=True)
 
 
 def with_step(tmp_path: Path, name: str, step: float) -> LoadedScenario:
@@ -107,3 +116,33 @@ class MeasuredEveryPoint(MeasuredPositions):
     """The same without on_block: it forces the C loop's per-point path."""
 
     on_block = None
+
+
+class StopAt:
+    """An observer that stops the run at communication point ``k``: raises KeyboardInterrupt
+    (as Ctrl-C would) or, with ``sigterm``, sends this process SIGTERM (as `timeout` would).
+
+    Without ``blocks`` it has no ``on_block``, which forces the C loop's per-point path;
+    with it, it also fires in the block of the C block loop that holds point ``k``."""
+
+    def __init__(self, k: int, *, sigterm: bool = False, blocks: bool = False) -> None:
+        self.k, self.sigterm = k, sigterm
+        if blocks:
+            self.on_block = self._block
+
+    def on_start(self, event: object) -> None: ...
+
+    def _fire(self) -> None:
+        if not self.sigterm:
+            raise KeyboardInterrupt
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    def on_step(self, event: object) -> None:
+        if event.k == self.k:
+            self._fire()
+
+    def _block(self, event: object) -> None:
+        if event.k0 <= self.k < event.k0 + event.count:
+            self._fire()
+
+    def on_end(self, status: object) -> None: ...

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from run_helpers import crazyflie_variant
 
 from niswarm.fmus import build_fmu
 from niswarm.models import crazyflie_model
@@ -18,23 +19,13 @@ ROOT = Path(__file__).resolve().parents[1]
 EXP1_CF = ROOT / "scenarios" / "exp1_crazyflie.toml"
 
 
-def _variant(tmp_path: Path, *changes: tuple[str, str]) -> Path:
-    text = EXP1_CF.read_text()
-    for old, new in changes:
-        assert old in text, f"test setup: {old!r} not in exp1_crazyflie.toml"
-        text = text.replace(old, new, 1)
-    path = tmp_path / "variant.toml"
-    path.write_text(text)
-    return path
-
-
 def test_shipped_crazyflie_scenario_is_valid() -> None:
     assert validate_file(EXP1_CF) == []
 
 
 def test_bad_interface_and_integration_step_are_reported_with_their_fields(tmp_path: Path) -> None:
-    path = _variant(tmp_path, ("setpoint_interface = 0.0,", "setpoint_interface = 3.0,"),
-                    ("integration_step = 0.001 ", "integration_step = 0.002 "))
+    path = crazyflie_variant(tmp_path, ("setpoint_interface = 0.0,", "setpoint_interface = 3.0,"),
+                             ("integration_step = 0.001 ", "integration_step = 0.002 "))
     problems = {(p.path, p.message.split(" (")[0]) for p in validate_file(path)}
     assert ("plant.parameters", "'setpoint_interface' must be one of 0") in problems
     assert any(p == "simulation.integration_step" and m.startswith("must be 0.001 s with the 'crazyflie' plant")
@@ -42,8 +33,8 @@ def test_bad_interface_and_integration_step_are_reported_with_their_fields(tmp_p
 
 
 def test_communication_step_must_be_whole_ticks(tmp_path: Path) -> None:
-    path = _variant(tmp_path, ("communication_step = 0.01 ", "communication_step = 0.0125 "),
-                    ("duration = 40.0", "duration = 40.0"))
+    path = crazyflie_variant(tmp_path, ("communication_step = 0.01 ", "communication_step = 0.0125 "),
+                             ("duration = 40.0", "duration = 40.0"))
     assert any(p.path == "simulation.communication_step" and "whole number of 0.001 s firmware ticks" in p.message
                for p in validate_file(path))
 

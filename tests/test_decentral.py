@@ -7,7 +7,7 @@ import tomllib
 
 import numpy as np
 import pytest
-from link_helpers import hold_runs
+from link_helpers import hold_runs, hover_square
 from run_helpers import SCENARIOS
 
 from niswarm.models import (
@@ -230,12 +230,7 @@ def test_per_link_latencies_and_hold_in_the_network() -> None:
 
 # --------------------------------------------------------------------------- certificate
 def _hover(delay: int) -> dict:
-    data = _decentral({"latency_steps": delay})
-    data["simulation"]["duration"] = 50.0
-    data["targets"][0]["trajectory"] = {"kind": "static", "position": [0.0, 0.0, 1.0]}
-    data["groups"][0]["formation"] = {"kind": "constant", "offsets": [
-        [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]]}
-    return data
+    return hover_square(_decentral({"latency_steps": delay}), 50.0)
 
 
 def test_uniform_link_latency_certificate_and_growth_rate() -> None:

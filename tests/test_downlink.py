@@ -10,15 +10,12 @@ for a quadratic), so a_k follows by recursion from the positions alone.
 
 from __future__ import annotations
 
-import tomllib
 from pathlib import Path
 
 import numpy as np
 import pytest
-from link_helpers import hold_runs
-from run_helpers import SCENARIOS
+from link_helpers import assert_latency_margin, exp1_data, hold_runs, hover_square, run_di, sampled_loop
 
-from niswarm.models import delayed_spectral_radius, diagonal_blocks, largest_stable_delay
 from niswarm.orchestrator import (
     Execution,
     LoadedScenario,
@@ -28,27 +25,14 @@ from niswarm.orchestrator import (
     SystemStructure,
     build_scenario_fmus,
     loads_scenario,
-    run_scenario,
     validate_scenario,
     with_plant,
 )
-from niswarm.orchestrator.scenario import certify, scenario_realisation, scenario_topology
+from niswarm.orchestrator.scenario import certify
 from niswarm.orchestrator.stages import BernoulliLoss, CommandDownlink
 
 DI = PlantKind.DOUBLE_INTEGRATOR
 _TOL = 1e-8  # [m/s²] the recursion's rounding (measured below 1e-10)
-
-
-def _exp1(**sections: dict) -> dict:
-    data = tomllib.loads((SCENARIOS / "exp1.toml").read_text())
-    data.update(sections)
-    return data
-
-
-def _run(data: dict):  # noqa: ANN202
-    result = run_scenario(loads_scenario(data, allow_unstable=True), plant=DI, allow_unstable=True)
-    assert result.completed, result.status
-    return result
 
 
 def _plant_input(y: np.ndarray, h: float) -> np.ndarray:
@@ -63,10 +47,10 @@ def _plant_input(y: np.ndarray, h: float) -> np.ndarray:
 
 
 def test_ideal_downlink_is_not_inserted_and_the_run_is_bit_identical() -> None:
-    base = _run(_exp1())
-    ideal = _run(_exp1(radio={"downlink": {"loss": "bernoulli", "loss_probability": 0.0}}))
+    base = run_di(exp1_data())
+    ideal = run_di(exp1_data(radio={"downlink": {"loss": "bernoulli", "loss_probability": 0.0}}))
     # loss 'bernoulli' with p = 0 draws nothing and loses nothing: still inserted, still exact
-    plain = _run(_exp1(radio={"downlink": {"delay_steps": 0}}))
+    plain = run_di(exp1_data(radio={"downlink": {"delay_steps": 0}}))
     for field in ("y", "xi", "u", "e"):
         assert np.array_equal(getattr(base.recording, field), getattr(plain.recording, field)), field
         assert np.array_equal(getattr(base.recording, field), getattr(ideal.recording, field)), field
@@ -79,9 +63,9 @@ def test_ideal_downlink_is_not_inserted_and_the_run_is_bit_identical() -> None:
 def test_bernoulli_loss_rate_and_every_lost_command_is_held_sample_by_sample() -> None:
     p = 0.2
     # position noise makes every command differ from the previous one: held and fresh differ
-    data = _exp1(measurement={"position_noise_std": 0.01},
+    data = exp1_data(measurement={"position_noise_std": 0.01},
                  radio={"downlink": {"loss": "bernoulli", "loss_probability": p}})
-    result = _run(data)
+    result = run_di(data)
     link = result.metrics["downlink"]
     n = link["sent"]
     assert n == 4 * 4001  # a command per agent at every point k = 0 .. 4000
@@ -104,8 +88,8 @@ def test_bernoulli_loss_rate_and_every_lost_command_is_held_sample_by_sample() -
 def test_gilbert_elliott_downlink_loses_in_bursts_and_keeps_the_uplink_stream() -> None:
     uplink = {"loss": "bernoulli", "loss_probability": 0.1}
     down = {"loss": "gilbert-elliott", "p_good_to_bad": 0.02, "p_bad_to_good": 0.2}
-    only_up = _run(_exp1(radio=uplink))
-    both = _run(_exp1(radio={**uplink, "downlink": down}))
+    only_up = run_di(exp1_data(radio=uplink))
+    both = run_di(exp1_data(radio={**uplink, "downlink": down}))
     # the command link draws from its own stream: the uplink loses the same reports
     assert both.metrics["radio"] == only_up.metrics["radio"]
     link = both.metrics["downlink"]
@@ -119,8 +103,8 @@ def test_gilbert_elliott_downlink_loses_in_bursts_and_keeps_the_uplink_stream() 
 
 def test_latency_applies_the_command_of_d_steps_ago() -> None:
     d = 3
-    data = _exp1(measurement={"position_noise_std": 0.01}, radio={"downlink": {"delay_steps": d}})
-    result = _run(data)
+    data = exp1_data(measurement={"position_noise_std": 0.01}, radio={"downlink": {"delay_steps": d}})
+    result = run_di(data)
     rec = result.recording
     a = _plant_input(rec.y, data["simulation"]["communication_step"])
     np.testing.assert_allclose(a[:d], 0.0, rtol=0, atol=_TOL)  # hover until the first arrives
@@ -152,53 +136,37 @@ def test_command_downlink_holds_through_a_burst_behind_its_latency() -> None:
 def _hover_di(delay: int) -> dict:
     """exp1 with double integrators holding a fixed square around a static target, the
     commands ``delay`` steps late."""
-    data = _exp1(radio={"downlink": {"delay_steps": delay}})
-    data["simulation"]["duration"] = 60.0
-    data["targets"][0]["trajectory"] = {"kind": "static", "position": [0.0, 0.0, 1.0]}
-    data["groups"][0]["formation"] = {"kind": "constant", "offsets": [
-        [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]]}
-    return data
+    return hover_square(exp1_data(radio={"downlink": {"delay_steps": delay}}), 60.0)
 
 
 def test_command_latency_margin_is_the_delayed_loops_spectral_radius() -> None:
     # a delay anywhere in the loop gives the same sampled loop: the uplink's certificate
-    sc = loads_scenario(_hover_di(0), allow_unstable=True).scenario
-    eigs = np.concatenate([np.linalg.eigvals(b) for b in diagonal_blocks(scenario_topology(sc))])
-    N, sigma, h = scenario_realisation(sc), sc.controller.sigma, sc.simulation.communication_step
-    d_max = largest_stable_delay(N, sigma=sigma, eigenvalues=eigs, step=h)
-    assert d_max == 9
-    for d in (d_max, d_max + 1):
-        rho = delayed_spectral_radius(N, sigma=sigma, eigenvalues=eigs, step=h, delay_steps=d)
-        e = np.abs(_run(_hover_di(d)).recording.e).max(axis=(1, 2))
-        env = np.array([e[k:k + 500].max() for k in range(1000, 6000, 500)])
-        rate = np.median(np.diff(np.log(env))) / 500  # per communication step
-        assert rate == pytest.approx(np.log(rho), rel=0.05), d
-        assert (rate < 0) == (d == d_max)
+    assert_latency_margin(_hover_di, sampled_loop(_hover_di(0)), d_max=9)
 
 
 def test_certificate_counts_the_command_latency_with_the_report_latency() -> None:
-    data = _exp1(measurement={"delay_steps": 1}, radio={"downlink": {"delay_steps": 2}})
-    same = _exp1(measurement={"delay_steps": 3})
+    data = exp1_data(measurement={"delay_steps": 1}, radio={"downlink": {"delay_steps": 2}})
+    same = exp1_data(measurement={"delay_steps": 3})
     cert, ref = (certify(loads_scenario(d, allow_unstable=True).scenario) for d in (data, same))
     assert cert.agents and all(a.delay_steps == 3 for a in cert.agents)
     assert [a.delayed_spectral_radius for a in cert.agents] == [a.delayed_spectral_radius for a in ref.agents]
 
 
 def test_downlink_fields_are_validated() -> None:
-    unused = _exp1(radio={"downlink": {"loss": "none", "loss_probability": 0.1}})
+    unused = exp1_data(radio={"downlink": {"loss": "none", "loss_probability": 0.1}})
     assert any(p.path == "radio.downlink.loss_probability" and "is used only by loss = 'bernoulli'"
                in p.message for p in validate_scenario(unused))
-    never = _exp1(radio={"downlink": {"loss": "gilbert-elliott", "p_good_to_bad": 0.0}})
+    never = exp1_data(radio={"downlink": {"loss": "gilbert-elliott", "p_good_to_bad": 0.0}})
     assert any(p.path == "radio.downlink.p_good_to_bad" for p in validate_scenario(never))
-    late = _exp1(radio={"downlink": {"delay_steps": 4000}})
+    late = exp1_data(radio={"downlink": {"delay_steps": 4000}})
     assert any(p.path == "radio.downlink.delay_steps" and "must be < the 4000" in p.message
                for p in validate_scenario(late))
-    certain = _exp1(radio={"downlink": {"loss": "bernoulli", "loss_probability": 1.0}})
+    certain = exp1_data(radio={"downlink": {"loss": "bernoulli", "loss_probability": 1.0}})
     assert any(p.path.startswith("radio.downlink.loss_probability") for p in validate_scenario(certain))
 
 
 def test_execution_writes_the_delivered_command_and_estimators_see_it(tmp_path: Path) -> None:
-    data = _exp1()
+    data = exp1_data()
     data["simulation"]["duration"] = 2.0
     loaded = loads_scenario(data)
     sc = with_plant(loaded.scenario, DI)
@@ -246,8 +214,8 @@ def test_execution_writes_the_delivered_command_and_estimators_see_it(tmp_path: 
 
 
 def test_decentralised_mode_refuses_a_command_link_by_name() -> None:
-    data = _exp1(communication={"mode": "decentralised"}, radio={"downlink": {"delay_steps": 2}})
+    data = exp1_data(communication={"mode": "decentralised"}, radio={"downlink": {"delay_steps": 2}})
     problems = validate_scenario(data)
     assert [p.path for p in problems if p.path.startswith("radio")] == ["radio.downlink"]
     assert any("each agent computes its own command on board" in p.message for p in problems)
-    assert validate_scenario(_exp1(communication={"mode": "decentralised"})) == []
+    assert validate_scenario(exp1_data(communication={"mode": "decentralised"})) == []

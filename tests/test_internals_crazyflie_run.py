@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from run_helpers import crazyflie_variant
 
 from niswarm.orchestrator import validate_file
 from niswarm.orchestrator._run import _command_limits, _with_imu_seeds
@@ -16,22 +17,12 @@ ROOT = Path(__file__).resolve().parents[1]
 EXP1_CF = ROOT / "scenarios" / "exp1_crazyflie.toml"
 
 
-def _variant(tmp_path: Path, *changes: tuple[str, str]) -> Path:
-    text = EXP1_CF.read_text()
-    for old, new in changes:
-        assert old in text, f"test setup: {old!r} not in exp1_crazyflie.toml"
-        text = text.replace(old, new, 1)
-    path = tmp_path / "variant.toml"
-    path.write_text(text)
-    return path
-
-
 _IMU_KALMAN = ("[outputs]", "[measurement]\nposition_noise_std = 0.1\n\n[estimator]\nkind = \"imu-kalman\"\n"
                             "acceleration_psd = 1e-5\nbias_psd = 1e-6\n\n[outputs]")
 
 
 def test_imu_kalman_is_accepted_and_every_crazyflie_gets_its_own_imu_seed(tmp_path: Path) -> None:
-    path = _variant(tmp_path, _IMU_KALMAN)
+    path = crazyflie_variant(tmp_path, _IMU_KALMAN)
     assert validate_file(path) == []
     seeds = [a.plant.parameters["imu_seed"] for a in _with_imu_seeds(load_scenario(path).scenario).agents]
     assert len(set(seeds)) == 4 and all(s == int(s) and 0 <= s < 2**53 for s in seeds)

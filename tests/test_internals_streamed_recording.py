@@ -10,10 +10,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from run_helpers import variant
+from run_helpers import StopAt, variant
 
 from niswarm.orchestrator import LoopPath, PlantKind, load_scenario, run_scenario
-from niswarm.orchestrator.master import BlockEvent, RunStatus, StartEvent, StepEvent, _observers
+from niswarm.orchestrator.master import _observers
 from niswarm.orchestrator.results import Recording, _chunked_metrics, _series, write_csv
 from niswarm.orchestrator.results._series import Series
 
@@ -71,23 +71,6 @@ def test_shipped_scenarios_stream_the_in_memory_bits(tmp_path: Path, small_chunk
     _compare(streamed, memory, tmp_path / "run")
 
 
-class _StopAt:
-    def __init__(self, k: int) -> None:
-        self.k = k
-
-    def on_start(self, event: StartEvent) -> None: ...
-
-    def on_step(self, event: StepEvent) -> None:
-        if event.k == self.k:
-            raise KeyboardInterrupt
-
-    def on_block(self, event: BlockEvent) -> None:
-        if event.k0 <= self.k < event.k0 + event.count:
-            raise KeyboardInterrupt
-
-    def on_end(self, status: RunStatus) -> None: ...
-
-
 @pytest.mark.parametrize("loop", [LoopPath.PYTHON, None])
 def test_an_interrupted_streamed_run_saves_the_points_it_names(tmp_path: Path, small_chunks: None,
                                                                 loop: LoopPath | None) -> None:
@@ -95,8 +78,8 @@ def test_an_interrupted_streamed_run_saves_the_points_it_names(tmp_path: Path, s
     last segment (cut short) gives the same figures."""
     sc = load_scenario(variant(tmp_path, "exp1", replace={"duration = 40.0": "duration = 30.0"}))
     kw = {"plant": PlantKind.DOUBLE_INTEGRATOR, "loop": loop}
-    streamed = run_scenario(sc, out_dir=tmp_path / "run", observers=[_StopAt(2790)], **kw)
-    memory = run_scenario(sc, observers=[_StopAt(2790)], **kw)
+    streamed = run_scenario(sc, out_dir=tmp_path / "run", observers=[StopAt(2790, blocks=True)], **kw)
+    memory = run_scenario(sc, observers=[StopAt(2790, blocks=True)], **kw)
     assert streamed.status.kind.value == "interrupted"
     assert streamed.recording.n == streamed.status.steps_completed + 1
     _compare(streamed, memory, tmp_path / "run")

@@ -12,8 +12,9 @@ from pathlib import Path
 
 import pytest
 from run_helpers import SCENARIOS
+from sweep_helpers import case_fmus, scale_sweep
 
-from niswarm.orchestrator import build_scenario_fmus, ekf_sizes, run_scenario
+from niswarm.orchestrator import ekf_sizes, run_scenario
 from niswarm.orchestrator.cli import main
 from niswarm.orchestrator.sweep import CaseValidator, iter_cases, load_sweep, read_table
 from niswarm.orchestrator.sweep._journal import RowJournal
@@ -23,29 +24,6 @@ from niswarm.orchestrator.sweep._submit import Chunker
 from niswarm.orchestrator.sweep._table import write_tables
 
 BASE = f'scenario = "{SCENARIOS / "exp1.toml"}"'
-
-
-def _sweep(tmp: Path, *, repeats: int = 3) -> Path:
-    path = tmp / "s.toml"
-    path.write_text(f"""
-name = "scale"
-seed = 5
-{BASE}
-repeats = {repeats}
-[overrides]
-"plant.model" = "double-integrator"
-"simulation.duration" = 3.0
-"outputs.csv" = false
-"measurement.position_noise_std" = 0.03
-[[axes]]
-path = "controller.sigma"
-values = [10.0, 20.0]
-""")
-    return path
-
-
-def _fmus(loaded_case, fmu_dir: Path):
-    return build_scenario_fmus(loaded_case.scenario, fmu_dir)
 
 
 def test_list_streams_cases_as_they_are_validated(tmp_path, monkeypatch, capsys):
@@ -92,7 +70,7 @@ def test_seed_monte_carlo_is_validated_once_per_table(tmp_path, monkeypatch):
 
     real, calls = _plan.loads_scenario, []
     monkeypatch.setattr(_plan, "loads_scenario", lambda *a, **k: calls.append(1) or real(*a, **k))
-    loaded = load_sweep(_sweep(tmp_path, repeats=50))
+    loaded = load_sweep(scale_sweep(tmp_path, repeats=50))
     validate = CaseValidator(loaded)
     cases = list(iter_cases(loaded))
     records = [validate(c)[0] for c in cases]
@@ -172,14 +150,14 @@ def test_worker_runs_validated_records_without_validating(tmp_path, monkeypatch)
     from niswarm.orchestrator.sweep import _worker
     from niswarm.orchestrator.sweep._worker import CaseTask, FmuRef, run_cases
 
-    loaded = load_sweep(_sweep(tmp_path, repeats=1))
+    loaded = load_sweep(scale_sweep(tmp_path, repeats=1))
     validate = CaseValidator(loaded)
     cases = list(iter_cases(loaded))
     records = [validate(c)[0] for c in cases]
     built = {}
     tasks = []
     for case, rec in zip(cases, records):
-        f = _fmus(rec, tmp_path / f"f{case.index}")
+        f = case_fmus(rec, tmp_path / f"f{case.index}")
         refs = {f.controller.sha256: f.controller.path, **{b.sha256: b.path for b in f.plants.values()}}
         built.update(refs)
         tasks.append(CaseTask(case.index, rec.scenario, str(loaded.base_source),
@@ -273,7 +251,7 @@ def test_one_table_memo_holds_the_verdict_and_what_the_plan_derives(tmp_path, mo
     monkeypatch.setattr(_prepare, "scenario_spectral_radius", lambda sc: radii.append(1) or real_radius(sc))
     out = tmp_path / "out"
     out.mkdir()
-    plan = plan_sweep(load_sweep(_sweep(tmp_path, repeats=50)), out)
+    plan = plan_sweep(load_sweep(scale_sweep(tmp_path, repeats=50)), out)
     assert (len(validations), len(radii), plan.count) == (2, 2, 100)
     assert len({plan.store.cases[i] for i in range(100)}) == 2  # one FMU set per sigma
     assert not hasattr(_prepare, "_Memo")

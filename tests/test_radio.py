@@ -7,27 +7,13 @@ import tomllib
 
 import numpy as np
 import pytest
-from link_helpers import hold_runs
+from link_helpers import assert_latency_margin, exp1_data, hold_runs, hover_square, run_di, sampled_loop
 from run_helpers import SCENARIOS
 
 from niswarm.models import laplacians
-from niswarm.orchestrator import Measurement, PlantKind, loads_scenario, run_scenario, validate_scenario
-from niswarm.orchestrator.scenario import scenario_realisation, scenario_topology
+from niswarm.orchestrator import Measurement, loads_scenario, run_scenario, validate_scenario
+from niswarm.orchestrator.scenario import scenario_topology
 from niswarm.orchestrator.stages import GilbertElliottLoss, RadioLink
-
-DI = PlantKind.DOUBLE_INTEGRATOR
-
-
-def _exp1(**sections: dict) -> dict:
-    data = tomllib.loads((SCENARIOS / "exp1.toml").read_text())
-    data.update(sections)
-    return data
-
-
-def _run(data: dict):  # noqa: ANN202
-    result = run_scenario(loads_scenario(data, allow_unstable=True), plant=DI, allow_unstable=True)
-    assert result.completed, result.status
-    return result
 
 
 def _seen(data: dict, rec) -> np.ndarray:  # noqa: ANN001
@@ -41,8 +27,8 @@ def _seen(data: dict, rec) -> np.ndarray:  # noqa: ANN001
 
 def test_zero_loss_radio_is_bit_identical_to_no_radio() -> None:
     noise = {"position_noise_std": 0.1}
-    base = _run(_exp1(measurement=noise))
-    lossless = _run(_exp1(measurement=noise, radio={"loss": "bernoulli", "loss_probability": 0.0}))
+    base = run_di(exp1_data(measurement=noise))
+    lossless = run_di(exp1_data(measurement=noise, radio={"loss": "bernoulli", "loss_probability": 0.0}))
     for field in ("y", "xi", "u", "e"):
         assert np.array_equal(getattr(base.recording, field), getattr(lossless.recording, field)), field
     def without_counts(metrics: dict) -> dict:
@@ -59,8 +45,8 @@ def test_zero_loss_radio_is_bit_identical_to_no_radio() -> None:
 
 def test_bernoulli_loss_rate_is_within_three_sigma_of_p() -> None:
     p = 0.2
-    data = _exp1(radio={"loss": "bernoulli", "loss_probability": p})
-    result = _run(data)
+    data = exp1_data(radio={"loss": "bernoulli", "loss_probability": p})
+    result = run_di(data)
     radio = result.metrics["radio"]
     n = radio["sent"]
     assert n == 4 * 4000  # one report per agent per step after t0
@@ -82,12 +68,12 @@ def test_bernoulli_loss_rate_is_within_three_sigma_of_p() -> None:
 def test_gilbert_elliott_bursts_hold_the_last_value_and_keep_the_noise_stream() -> None:
     noise = {"position_noise_std": 0.01}
     radio = {"loss": "gilbert-elliott", "p_good_to_bad": 0.02, "p_bad_to_good": 0.2}
-    data = _exp1(measurement=noise, radio=radio)
-    result = _run(data)
+    data = exp1_data(measurement=noise, radio=radio)
+    result = run_di(data)
     seen, y = _seen(data, result.recording), result.recording.y
     # the noise-free, loss-free reference: what the noise alone makes at every step
-    plain = _exp1(measurement=noise)
-    ref = _run(plain)
+    plain = exp1_data(measurement=noise)
+    ref = run_di(plain)
     noise_at = _seen(plain, ref.recording) - ref.recording.y  # (n, m, 3) the noise stream
     stats = result.metrics["radio"]["agents"]
     for i, name in enumerate(result.recording.agents):
@@ -101,8 +87,8 @@ def test_gilbert_elliott_bursts_hold_the_last_value_and_keep_the_noise_stream() 
 
 def test_lower_uplink_rate_holds_each_report_for_its_period() -> None:
     every = 4
-    data = _exp1(radio={"uplink_every": every})
-    result = _run(data)
+    data = exp1_data(radio={"uplink_every": every})
+    result = run_di(data)
     seen, y = _seen(data, result.recording), result.recording.y
     k = np.arange(y.shape[0])
     np.testing.assert_allclose(seen, y[every * (k // every)], rtol=0, atol=1e-12)
@@ -128,44 +114,26 @@ def test_radio_link_holds_through_a_loss_burst_sample_by_sample() -> None:
 
 
 def test_radio_fields_are_validated() -> None:
-    bad = _exp1(radio={"loss": "none", "loss_probability": 0.1})
+    bad = exp1_data(radio={"loss": "none", "loss_probability": 0.1})
     assert any("is used only by loss = 'bernoulli'" in p.message for p in validate_scenario(bad))
-    certain = _exp1(radio={"loss": "bernoulli", "loss_probability": 1.0})
+    certain = exp1_data(radio={"loss": "bernoulli", "loss_probability": 1.0})
     assert any(p.path == "radio.loss_probability" for p in validate_scenario(certain))
-    never = _exp1(radio={"loss": "gilbert-elliott", "p_good_to_bad": 0.0})
+    never = exp1_data(radio={"loss": "gilbert-elliott", "p_good_to_bad": 0.0})
     assert any("no packet is ever lost" in p.message for p in validate_scenario(never))
 
 
 def _hover_di(delay: int) -> dict:
     """exp1 with double integrators holding a fixed square around a static target."""
-    data = _exp1(measurement={"delay_steps": delay})
-    data["simulation"]["duration"] = 60.0
-    data["targets"][0]["trajectory"] = {"kind": "static", "position": [0.0, 0.0, 1.0]}
-    data["groups"][0]["formation"] = {"kind": "constant", "offsets": [
-        [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]]}
-    return data
+    return hover_square(exp1_data(measurement={"delay_steps": delay}), 60.0)
 
 
 def test_latency_margin_and_growth_rate_are_the_delayed_loops_spectral_radius() -> None:
-    from niswarm.models import delayed_spectral_radius, diagonal_blocks, largest_stable_delay, sampled_spectral_radius
+    from niswarm.models import delayed_spectral_radius, sampled_spectral_radius
 
-    sc = loads_scenario(_hover_di(0), allow_unstable=True).scenario
-    eigs = np.concatenate([np.linalg.eigvals(b) for b in diagonal_blocks(scenario_topology(sc))])
-    N, sigma, h = scenario_realisation(sc), sc.controller.sigma, sc.simulation.communication_step
+    loop = sampled_loop(_hover_di(0))
     # no delay: the certificate's own sampled loop
-    assert delayed_spectral_radius(N, sigma=sigma, eigenvalues=eigs, step=h, delay_steps=0) == \
-        sampled_spectral_radius(N, sigma=sigma, eigenvalues=eigs, step=h)
-    d_max = largest_stable_delay(N, sigma=sigma, eigenvalues=eigs, step=h)
-    assert d_max == 9  # 90 ms at 100 Hz for exp1
-    for d in (d_max, d_max + 1):
-        rho = delayed_spectral_radius(N, sigma=sigma, eigenvalues=eigs, step=h, delay_steps=d)
-        e = np.abs(_run(_hover_di(d)).recording.e).max(axis=(1, 2))
-        # the envelope of the error per 5 s window, from t = 10 s (fast modes gone)
-        env = np.array([e[k:k + 500].max() for k in range(1000, 6000, 500)])
-        rate = np.median(np.diff(np.log(env))) / 500  # per communication step
-        # measured -2.3e-3 vs -2.34e-3 (d = 9) and 2.81e-4 vs 2.84e-4 (d = 10): 5 % allowed
-        assert rate == pytest.approx(np.log(rho), rel=0.05), d
-        assert (rate < 0) == (d == d_max)
+    assert delayed_spectral_radius(**loop, delay_steps=0) == sampled_spectral_radius(**loop)
+    assert_latency_margin(_hover_di, loop, d_max=9)  # 90 ms at 100 Hz for exp1
 
 
 @pytest.mark.parametrize("name", ["exp1_hardware", "exp2_hardware"])

@@ -8,36 +8,18 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from run_helpers import SCENARIOS, variant
+from run_helpers import SCENARIOS, StopAt, variant
 
 from niswarm.orchestrator import (
     PlantKind,
-    RunStatus,
     Scenario,
     ScenarioError,
-    StartEvent,
-    StepEvent,
     load_scenario,
     run_scenario,
 )
 from niswarm.orchestrator.cli import main
 
 DI = PlantKind.DOUBLE_INTEGRATOR
-
-
-class _InterruptAt:
-    """Raises KeyboardInterrupt at communication point ``k`` (as Ctrl-C would)."""
-
-    def __init__(self, k: int) -> None:
-        self.k = k
-
-    def on_start(self, event: StartEvent) -> None: ...
-
-    def on_step(self, event: StepEvent) -> None:
-        if event.k == self.k:
-            raise KeyboardInterrupt
-
-    def on_end(self, status: RunStatus) -> None: ...
 
 
 def test_same_seed_gives_bit_identical_results(tmp_path: Path) -> None:
@@ -56,7 +38,7 @@ def test_same_seed_gives_bit_identical_results(tmp_path: Path) -> None:
 def test_interrupted_run_keeps_results_up_to_the_last_step(tmp_path: Path) -> None:
     loaded = load_scenario(SCENARIOS / "exp1.toml")
     result = run_scenario(loaded, out_dir=tmp_path / "int", plant=DI, progress=False,
-                          observers=[_InterruptAt(1234)])
+                          observers=[StopAt(1234)])
     run = json.loads((tmp_path / "int" / "run.json").read_text())
     assert run["status"].startswith("interrupted") and "t = 12.34 s" in run["status"]
     data = np.load(tmp_path / "int" / "results.npz")
@@ -73,7 +55,7 @@ def test_an_interrupt_does_not_clobber_a_previous_complete_run(tmp_path: Path) -
     out = tmp_path / "same"
     run_scenario(loaded, out_dir=out, plant=DI, progress=False)
     assert np.load(out / "results.npz")["t"].size == 4001
-    run_scenario(loaded, out_dir=out, plant=DI, progress=False, observers=[_InterruptAt(10)])
+    run_scenario(loaded, out_dir=out, plant=DI, progress=False, observers=[StopAt(10)])
     # the new (partial) results replace the old ones atomically: readable, and only temp-free files
     assert np.load(out / "results.npz")["t"].size == 11
     assert not [p for p in out.iterdir() if p.name.endswith(".tmp")]

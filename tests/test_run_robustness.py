@@ -4,16 +4,15 @@ a diverging run stops naming the agent and time, SIGTERM handled like Ctrl-C."""
 from __future__ import annotations
 
 import json
-import os
 import signal
 import tempfile
 from pathlib import Path
 
 import numpy as np
 import pytest
-from run_helpers import sampled, unvalidated_plant, variant
+from run_helpers import StopAt, sampled, unvalidated_plant, variant
 
-from niswarm.orchestrator import PlantKind, Results, RunStatus, StartEvent, StepEvent, load_scenario, run_scenario
+from niswarm.orchestrator import PlantKind, Results, load_scenario, run_scenario
 from niswarm.orchestrator.master import FailureCause
 from niswarm.orchestrator.results import RunFolderError, write_json
 
@@ -114,21 +113,6 @@ def test_a_diverging_run_stops_at_the_position_bound_naming_agent_and_time(tmp_p
 
 
 # ---------------------------------------------------------------- item 8: SIGTERM like Ctrl-C
-class _SigtermAt:
-    """Sends this process SIGTERM at communication point ``k`` (as `timeout` would)."""
-
-    def __init__(self, k: int) -> None:
-        self.k = k
-
-    def on_start(self, event: StartEvent) -> None: ...
-
-    def on_step(self, event: StepEvent) -> None:
-        if event.k == self.k:
-            os.kill(os.getpid(), signal.SIGTERM)
-
-    def on_end(self, status: RunStatus) -> None: ...
-
-
 def test_sigterm_saves_partial_results_and_leaves_no_temp_folder(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     scratch = tmp_path / "tmp"
@@ -136,7 +120,7 @@ def test_sigterm_saves_partial_results_and_leaves_no_temp_folder(
     monkeypatch.setattr(tempfile, "tempdir", str(scratch))
     before = signal.getsignal(signal.SIGTERM)
     result = run_scenario(load_scenario(_short(tmp_path)), out_dir=tmp_path / "term", plant=DI,
-                          observers=[_SigtermAt(50)])
+                          observers=[StopAt(50, sigterm=True)])
     assert str(result.status) == "interrupted: SIGTERM at t = 0.5 s"
     res = Results(tmp_path / "term")
     assert res.status == str(result.status) and res.metrics["complete"] is False

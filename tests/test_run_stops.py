@@ -4,45 +4,16 @@ path and on both C paths."""
 
 from __future__ import annotations
 
-import os
-import signal
 from pathlib import Path
 
 import numpy as np
 import pytest
-from run_helpers import unvalidated_plant, variant
+from run_helpers import StopAt, unvalidated_plant, variant
 
 from niswarm.orchestrator import LoopPath, PlantKind, Results, load_scenario, run_scenario
-from niswarm.orchestrator.master import BlockEvent, RunStatus, StartEvent, StepEvent
 
 DI = PlantKind.DOUBLE_INTEGRATOR
 STOP = 57
-
-
-class _StopAt:
-    """Raises KeyboardInterrupt (Ctrl-C) or sends SIGTERM once the run passes point STOP."""
-
-    def __init__(self, how: str, *, blocks: bool) -> None:
-        self.how = how
-        if blocks:
-            self.on_block = self._block
-
-    def on_start(self, event: StartEvent) -> None: ...
-
-    def _fire(self) -> None:
-        if self.how == "sigint":
-            raise KeyboardInterrupt
-        os.kill(os.getpid(), signal.SIGTERM)
-
-    def on_step(self, event: StepEvent) -> None:
-        if event.k == STOP:
-            self._fire()
-
-    def _block(self, event: BlockEvent) -> None:
-        if event.k0 <= STOP < event.k0 + event.count:
-            self._fire()
-
-    def on_end(self, status: RunStatus) -> None: ...
 
 
 def _short(tmp_path: Path, **extra: str) -> Path:
@@ -60,7 +31,7 @@ def _check(result: object, out: Path) -> None:
 @pytest.mark.parametrize("how", ["sigint", "sigterm"])
 @pytest.mark.parametrize("loop", [LoopPath.PYTHON, LoopPath.C_POINT, LoopPath.C_BLOCK])
 def test_an_interrupted_run_saves_the_points_it_names(tmp_path: Path, how: str, loop: LoopPath) -> None:
-    stop = _StopAt(how, blocks=loop is LoopPath.C_BLOCK)
+    stop = StopAt(STOP, sigterm=how == "sigterm", blocks=loop is LoopPath.C_BLOCK)
     result = run_scenario(load_scenario(_short(tmp_path)), out_dir=tmp_path / "o", plant=DI,
                           loop=None if loop is LoopPath.C_BLOCK else loop, observers=[stop])
     assert result.status.kind.value == "interrupted"

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from run_helpers import SCENARIOS
+from sweep_helpers import case_fmus, scale_sweep
 
 from niswarm.orchestrator import run_scenario
 from niswarm.orchestrator.master import FmuUnitCache
@@ -26,46 +26,19 @@ from niswarm.orchestrator.sweep import (
 ARRAYS = ("t", "y", "u", "xi", "e")
 
 
-def _sweep(tmp: Path, *, base: str = "exp1.toml", repeats: int = 3, duration: float = 3.0,
-           plant: str = "double-integrator", extra: str = "") -> Path:
-    path = tmp / "s.toml"
-    path.write_text(f"""
-name = "scale"
-seed = 5
-scenario = "{SCENARIOS / base}"
-repeats = {repeats}
-{extra}
-[overrides]
-"plant.model" = "{plant}"
-"simulation.duration" = {duration}
-"outputs.csv" = false
-"measurement.position_noise_std" = 0.03
-[[axes]]
-path = "controller.sigma"
-values = [10.0, 20.0]
-""")
-    return path
-
-
-def _fmus(loaded_case, fmu_dir: Path):
-    from niswarm.orchestrator import build_scenario_fmus
-
-    return build_scenario_fmus(loaded_case.scenario, fmu_dir)
-
-
 def test_shared_fmu_files_give_bit_identical_runs(tmp_path):
     """Four exp1_hardware cases (quadcopters, IMU estimator, wind; two sigmas, two seeds)
     run one after the other through one FmuUnitCache equal fresh runs exactly (every
     recorded array and metrics.json; tolerance: none), the cache opening each of the 3
     FMU files once; and the loop stays the C one."""
-    path = _sweep(tmp_path, base="exp1_hardware.toml", repeats=2, duration=2.0, plant="quadcopter")
+    path = scale_sweep(tmp_path, base="exp1_hardware.toml", repeats=2, duration=2.0, plant="quadcopter")
     loaded = load_sweep(path)
     validate = CaseValidator(loaded)
     scenarios = [validate(c)[0] for c in iter_cases(loaded)]
     ctrl = {}
     for sc in scenarios:  # one controller per sigma
         key = sc.scenario.controller.sigma
-        ctrl.setdefault(key, _fmus(sc, tmp_path / f"fmus{key:g}"))
+        ctrl.setdefault(key, case_fmus(sc, tmp_path / f"fmus{key:g}"))
     cache = FmuUnitCache(tmp_path / "units")
     for sc in scenarios:
         f = ctrl[sc.scenario.controller.sigma]
@@ -95,7 +68,7 @@ def test_cases_per_task_do_not_change_the_table_and_resume_reads_the_journal(clu
     run-dependent columns); the journal has a line per case; then with 3 journal lines
     removed and a torn line appended, --resume runs exactly those 3 and the table is
     the same again."""
-    path = _sweep(tmp_path, repeats=4, duration=2.0)
+    path = scale_sweep(tmp_path, repeats=4, duration=2.0)
     loaded = load_sweep(path)
     one = run_sweep(loaded, tmp_path / "one", scheduler=cluster.scheduler_address, cases_per_task=1)
     three = run_sweep(loaded, tmp_path / "three", scheduler=cluster.scheduler_address,
@@ -139,7 +112,7 @@ def test_a_worker_opens_each_fmu_file_once_for_all_its_tasks(tmp_path):
     12)."""
     from distributed import Client, LocalCluster
 
-    path = _sweep(tmp_path, repeats=3, duration=1.0)
+    path = scale_sweep(tmp_path, repeats=3, duration=1.0)
     with (LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1",
                        dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR) as c,
           Client(c) as client):
