@@ -49,6 +49,27 @@ def _latency_matrix(delay_steps: int | ArrayLike, m: int) -> NDArray[np.intp]:
     return d
 
 
+def _checked_loop(controller: TransferFunction | StateSpace, sigma: float, L_f: ArrayLike, step: float,
+                  delay_steps: int | ArrayLike
+                  ) -> tuple[NDArray[np.float64], NDArray[np.intp], StateSpace, NDArray[Any], NDArray[Any]]:
+    """The arguments of a loop matrix checked: ``L_f`` dense (m, m), every link's latency
+    (m, m), N(s) as a SISO state space and its ZOH discretisation (Ad, Bd) at ``step``.
+
+    Raises:
+        CertificateError: ``sigma`` or ``step`` not > 0, a non-square ``L_f``, a negative
+            latency or a non-SISO controller.
+    """
+    positive("sigma", sigma)
+    positive("step", step)
+    L = np.asarray(L_f.toarray() if hasattr(L_f, "toarray") else L_f, dtype=float)
+    if L.ndim != 2 or L.shape[0] != L.shape[1]:
+        raise CertificateError(f"'L_f' must be square (got shape {L.shape})")
+    lat = _latency_matrix(delay_steps, L.shape[0])
+    ss = siso_state_space(controller)
+    Ad, Bd = discretise_zoh(ss, step)
+    return L, lat, ss, Ad, Bd
+
+
 def decentralised_loop_matrix(controller: TransferFunction | StateSpace, *, sigma: float,
                               L_f: ArrayLike, step: float,
                               delay_steps: int | ArrayLike) -> NDArray[np.float64]:
@@ -71,15 +92,8 @@ def decentralised_loop_matrix(controller: TransferFunction | StateSpace, *, sigm
         CertificateError: ``sigma`` or ``step`` not > 0, a negative latency, a non-SISO
             controller or a non-square ``L_f``.
     """
-    positive("sigma", sigma)
-    positive("step", step)
-    L = np.asarray(L_f.toarray() if hasattr(L_f, "toarray") else L_f, dtype=float)
-    if L.ndim != 2 or L.shape[0] != L.shape[1]:
-        raise CertificateError(f"'L_f' must be square (got shape {L.shape})")
+    L, lat, ss, Ad, Bd = _checked_loop(controller, sigma, L_f, step, delay_steps)
     m = L.shape[0]
-    lat = _latency_matrix(delay_steps, m)
-    ss = siso_state_space(controller)
-    Ad, Bd = discretise_zoh(ss, step)
     nc, h, d = ss.n_states, step, int(lat.max(initial=0))
     eye = np.eye(m)
     C, Dc = np.asarray(ss.C, dtype=float)[0], float(np.asarray(ss.D).ravel()[0])
@@ -133,15 +147,8 @@ def agent_loop_matrix(controller: TransferFunction | StateSpace,
     strictly proper, or a :class:`DiscreteAgent` sampled at ``step``) in place of the double
     integrator: state
     ``(x_agent, x_c agent by agent, p_{k-1}, ..., p_{k-d})``, size m (n_agent + n_c + d)."""
-    positive("sigma", sigma)
-    positive("step", step)
-    L = np.asarray(L_f.toarray() if hasattr(L_f, "toarray") else L_f, dtype=float)
-    if L.ndim != 2 or L.shape[0] != L.shape[1]:
-        raise CertificateError(f"'L_f' must be square (got shape {L.shape})")
+    L, lat, ss, Ad, Bd = _checked_loop(controller, sigma, L_f, step, delay_steps)
     m = L.shape[0]
-    lat = _latency_matrix(delay_steps, m)
-    ss = siso_state_space(controller)
-    Ad, Bd = discretise_zoh(ss, step)
     Phi, Gam, Cp = _agent_zoh(agent, step)
     na, nc, d = Phi.shape[0], ss.n_states, int(lat.max(initial=0))
     eye = np.eye(m)
