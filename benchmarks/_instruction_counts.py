@@ -23,6 +23,7 @@ from __future__ import annotations
 import re
 import shutil
 import subprocess
+import sys
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,16 +32,15 @@ from fmpy import read_model_description
 
 from niswarm.fmus import extract_fmu
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _fmi2_driver import SETUP, compile_driver  # noqa: E402 - the benchmarks folder is no package
+
 __all__ = ["CountFigures", "callgrind_available", "count_size", "format_count_table"]
 
 D1 = "49152,12,64"
 LL = "1048576,16,64"
 
-_DRIVER = r"""
-#include <dlfcn.h>
-#include <stdio.h>
-#include <stdlib.h>
-#include "fmi2FunctionTypes.h"
+_DRIVER = SETUP + r"""
 static size_t n_bytes;
 #ifdef NSW_ARENA /* the master's instance arena (orchestrator/master/c/niswarm_arena.c) */
 #include "niswarm_arena.c"
@@ -57,24 +57,14 @@ static void *count_calloc(size_t n, size_t s) { n_bytes += n * s; return calloc(
 #endif
 static void logger(fmi2ComponentEnvironment e, fmi2String n, fmi2Status s, fmi2String c,
                    fmi2String m, ...) { (void)e; (void)s; (void)c; fprintf(stderr, "%s: %s\n", n, m); }
-typedef struct { fmi2InstantiateTYPE *inst; fmi2SetupExperimentTYPE *setup;
-    fmi2EnterInitializationModeTYPE *enter; fmi2ExitInitializationModeTYPE *leave;
-    fmi2DoStepTYPE *step; const char *guid; } Fmu;
+typedef struct { Setup s; fmi2DoStepTYPE *step; const char *guid; } Fmu;
 static int load(Fmu *f, const char *so, const char *guid) {
     void *lib = dlopen(so, RTLD_NOW | RTLD_LOCAL);
     if (!lib) { fprintf(stderr, "%s\n", dlerror()); return 1; }
-    f->inst = (fmi2InstantiateTYPE *)dlsym(lib, "fmi2Instantiate");
-    f->setup = (fmi2SetupExperimentTYPE *)dlsym(lib, "fmi2SetupExperiment");
-    f->enter = (fmi2EnterInitializationModeTYPE *)dlsym(lib, "fmi2EnterInitializationMode");
-    f->leave = (fmi2ExitInitializationModeTYPE *)dlsym(lib, "fmi2ExitInitializationMode");
+    f->s = setup_of(lib);
     f->step = (fmi2DoStepTYPE *)dlsym(lib, "fmi2DoStep");
     f->guid = guid;
     return 0;
-}
-static fmi2Component make(const Fmu *f, const char *name, const fmi2CallbackFunctions *cb) {
-    fmi2Component c = f->inst(name, fmi2CoSimulation, f->guid, "", cb, fmi2False, fmi2False);
-    if (!c || f->setup(c, fmi2False, 0.0, 0.0, fmi2False, 0.0) || f->enter(c) || f->leave(c)) return NULL;
-    return c;
 }
 /* <plant so> <guid> <controller so> <guid> <n> <steps> <h>: prints bytes per agent */
 int main(int argc, char **argv) {
@@ -91,12 +81,12 @@ int main(int argc, char **argv) {
     for (long i = 0; i < n; i++) {
         snprintf(name, sizeof name, "cf%ld.controller", i + 1);
         OPEN;
-        inst[2 * i] = make(&c, name, &cb);
+        inst[2 * i] = make(&c.s, c.guid, name, &cb);
         CLOSE;
         if (!inst[2 * i]) return 1;
         snprintf(name, sizeof name, "cf%ld.plant", i + 1);
         OPEN;
-        inst[2 * i + 1] = make(&p, name, &cb);
+        inst[2 * i + 1] = make(&p.s, p.guid, name, &cb);
         CLOSE;
         if (!inst[2 * i + 1]) return 1;
     }
@@ -132,11 +122,9 @@ ARENA_SOURCES = Path(__file__).resolve().parents[1] / "orchestrator" / "master" 
 def _compile(work: Path, include: Path, arena: bool = False) -> Path:
     """The driver; ``arena``: instances from the master's instance arena (huge pages asked),
     each ``fmi2Instantiate`` inside its window, as ``master/_arena.py`` does."""
-    src, exe = work / "counts.c", work / ("counts-arena" if arena else "counts")
-    src.write_text(_DRIVER)
     extra = ["-DNSW_ARENA", f"-I{ARENA_SOURCES}"] if arena else []
-    subprocess.run(["gcc", "-O2", *extra, f"-I{include}", str(src), "-o", str(exe), "-ldl"], check=True)
-    return exe
+    return compile_driver(_DRIVER, work / "counts.c", work / ("counts-arena" if arena else "counts"),
+                          include=include, flags=extra)
 
 
 def _summary(out: Path) -> dict[str, int]:

@@ -41,6 +41,7 @@ from __future__ import annotations
 import argparse
 import math
 import re
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -55,6 +56,9 @@ from niswarm.models import (
 )
 from niswarm.orchestrator import load_scenario, loads_scenario, run_scenario
 from niswarm.orchestrator.scenario import scenario_controller, scenario_topology
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _envelope_growth import envelope_growth  # noqa: E402 - the benchmarks folder is no package
 
 ROOT = Path(__file__).resolve().parents[1]
 EXP1 = ROOT / "scenarios" / "exp1_crazyflie.toml"
@@ -88,18 +92,6 @@ def _run(text: str) -> tuple[np.ndarray, np.ndarray]:
     loaded = loads_scenario(text, base_dir=ROOT / "scenarios", allow_unstable=True)
     rec = run_scenario(loaded, allow_unstable=True).recording
     return np.asarray(rec.t), np.asarray(rec.e)
-
-
-def _growth(t: np.ndarray, e: np.ndarray, lo: float, hi: float, step: float) -> float:
-    """Least-squares slope of log(max over 1 s windows of ‖e_xy‖) per communication step."""
-    norm = np.sqrt((e[:, :, :2] ** 2).sum(axis=(1, 2)))
-    k = (t >= lo) & (t < hi) & np.isfinite(norm)
-    w = round(1.0 / step)
-    tt, ee = t[k], norm[k]
-    n = len(tt) // w
-    tm = np.array([tt[i * w:(i + 1) * w].mean() for i in range(n)])
-    em = np.array([ee[i * w:(i + 1) * w].max() for i in range(n)])
-    return float(np.polyfit(tm, np.log(em), 1)[0] * step)
 
 
 def _steady(t: np.ndarray, e: np.ndarray, lo: float = 15.0, hi: float = 25.0) -> tuple[float, np.ndarray]:
@@ -204,7 +196,7 @@ def cosimulation(step: float) -> None:
         growth = []
         for d in LATENCIES:
             t, e = _run(_variant(interface=interface, delay=d, pwm16=True, offsets=True, seconds=30.0))
-            growth.append(_growth(t, e, 5.0, 30.0, step))
+            growth.append(envelope_growth(t, e, 5.0, 30.0, step, finite_only=True))
         grows = [g > 0 for g in growth]
         top = (grows.index(True) - 1) if True in grows else len(LATENCIES) - 1
         print(f"  {interface.name.lower():9s} envelope growth per step (latency 0..3) = "

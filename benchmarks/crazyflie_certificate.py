@@ -15,6 +15,7 @@ Run: ``python benchmarks/crazyflie_certificate.py`` (about 20 s).
 from __future__ import annotations
 
 import re
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -28,6 +29,9 @@ from niswarm.models import (
 )
 from niswarm.orchestrator import load_scenario, loads_scenario, run_scenario
 from niswarm.orchestrator.scenario import scenario_controller, scenario_topology
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _envelope_growth import envelope_growth  # noqa: E402 - the benchmarks folder is no package
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = ROOT / "scenarios" / "exp1_crazyflie.toml"
@@ -44,18 +48,6 @@ def _growth_scenario(delay: int, seconds: float) -> str:
     for old, (x, y) in zip(re.findall(r"position = \[[^\]]*\]\n", text)[:4], slots):
         text = text.replace(old, f"position = [{x}, {y}, 1.0]\n", 1)
     return text.replace("[simulation]", f"[measurement]\ndelay_steps = {delay}\n\n[simulation]")
-
-
-def _envelope_growth(t: np.ndarray, e: np.ndarray, lo: float, hi: float, step: float) -> float:
-    """Least-squares slope of log(max over 1 s windows of ‖e_xy‖) per communication step."""
-    norm = np.sqrt((e[:, :, :2] ** 2).sum(axis=(1, 2)))
-    k = (t >= lo) & (t < hi)
-    w = round(1.0 / step)
-    tt, ee = t[k], norm[k]
-    n = len(tt) // w
-    tm = np.array([tt[i * w:(i + 1) * w].mean() for i in range(n)])
-    em = np.array([ee[i * w:(i + 1) * w].max() for i in range(n)])
-    return float(np.polyfit(tm, np.log(em), 1)[0] * step)
 
 
 def main() -> None:
@@ -85,7 +77,7 @@ def main() -> None:
     delay, predicted = first_unstable
     result = run_scenario(loads_scenario(_growth_scenario(delay, 30.0)), allow_unstable=True)
     rec = result.recording
-    measured = _envelope_growth(np.asarray(rec.t), np.asarray(rec.e), 5.0, 20.0, step)
+    measured = envelope_growth(np.asarray(rec.t), np.asarray(rec.e), 5.0, 20.0, step)
     print(f"co-simulation, attitude interface, latency {delay}: horizontal error growth {measured:.6g} "
           f"per step (5-20 s) against log rho = {predicted:.6g}: {100 * (measured / predicted - 1):+.2f} %")
 

@@ -35,6 +35,7 @@ import argparse
 import copy
 import functools
 import math
+import sys
 import tempfile
 import time
 from collections.abc import Callable
@@ -60,12 +61,12 @@ from niswarm.models import (
     rotor_speed_for_thrust,
 )
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _rotor_layout import rotor_order  # noqa: E402 - the benchmarks folder is no package
+
 TICK = 1e-3  # s: the firmware's loop and the FMU's step here
 RPM = math.pi / 30.0  # rad/s per rpm
 _RK45 = {"method": "RK45", "rtol": 1e-10, "atol": 1e-12}
-# Our motors 1..4 (front-right, rear-right, rear-left, front-left; body x forward, y left) and
-# the sign of their yaw reaction torque (docs/quadcopter.md)
-_OUR_MOTORS = ((1.0, -1.0, -1.0), (-1.0, -1.0, 1.0), (-1.0, 1.0, -1.0), (1.0, 1.0, 1.0))
 _OUTPUTS = ("pos.x", "pos.y", "pos.z", "q.w", "q.x", "q.y", "q.z", "pwm.1", "pwm.2", "pwm.3", "pwm.4",
             "thrust.1", "thrust.2", "thrust.3", "thrust.4")
 
@@ -115,24 +116,6 @@ def rotorpy_params(params: CrazyflieParams, tau: float, *, drag: bool) -> dict:
               k_z=params.drag_z * params.mass / w4 if drag else 0.0)
     qp["rotor_pos"] = {k: v / np.linalg.norm(v) * params.arm for k, v in ROTORPY_CRAZYFLIE["rotor_pos"].items()}
     return qp
-
-
-def rotor_order(qp: dict) -> tuple[int, ...]:
-    """RotorPy rotor index of each of our motors 1..4, matched by quadrant and spin.
-
-    Raises:
-        ValueError: when no RotorPy rotor has our motor's quadrant and spin.
-    """
-    keys = list(qp["rotor_pos"])
-    order = []
-    for sx, sy, yaw in _OUR_MOTORS:
-        match = [k for k, key in enumerate(keys)
-                 if np.sign(qp["rotor_pos"][key][0]) == sx and np.sign(qp["rotor_pos"][key][1]) == sy
-                 and np.sign(qp["rotor_directions"][k]) == yaw]
-        if len(match) != 1:
-            raise ValueError(f"no RotorPy rotor at quadrant ({sx:+}, {sy:+}) with spin {yaw:+}")
-        order.append(match[0])
-    return tuple(order)
 
 
 def thrust_commands(params: CrazyflieParams) -> Callable[[NDArray[np.float64]], NDArray[np.float64]]:

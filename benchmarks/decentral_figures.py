@@ -31,8 +31,10 @@ from niswarm.models import PlantKind, decentralised_spectral_radius, delayed_spe
 from niswarm.orchestrator import LoopPath, loads_scenario, run_scenario
 from niswarm.orchestrator.scenario import scenario_realisation, scenario_topology
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _settling import settles  # noqa: E402 - the benchmarks folder is no package
+
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
-SETTLED = 0.05  # m
 
 
 def _exp1(plant: PlantKind, link: dict, duration: float = 25.0) -> dict:
@@ -49,15 +51,6 @@ def _hover(delay: int) -> dict:
     data["groups"][0]["formation"] = {"kind": "constant", "offsets": [
         [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]]}
     return data
-
-
-def _settles(data: dict) -> bool:
-    result = run_scenario(loads_scenario(data))
-    if not result.completed:
-        return False
-    rec = result.recording
-    window = (rec.t >= 15.0) & (rec.t < 25.0)
-    return bool(np.linalg.norm(rec.e[window], axis=2).max() < SETTLED)
 
 
 def _largest(settles, lo: float, hi: float, *, iterations: int, integer: bool) -> float:  # noqa: ANN001
@@ -114,9 +107,9 @@ def main() -> None:
     print("2. decentralised Exp 1 settles below 5 cm (t in [15, 25) s): largest link latency, loss")
     iterations = 5 if args.quick else 8
     for plant in (PlantKind.DOUBLE_INTEGRATOR, PlantKind.QUADCOPTER):
-        delay = _largest(lambda d, plant=plant: _settles(_exp1(plant, {"latency_steps": int(d)})), 0, 256,
+        delay = _largest(lambda d, plant=plant: settles(_exp1(plant, {"latency_steps": int(d)})), 0, 256,
                          iterations=iterations + 1, integer=True)
-        loss = _largest(lambda p, plant=plant: _settles(_exp1(plant, {"loss": "bernoulli", "loss_probability": p})),
+        loss = _largest(lambda p, plant=plant: settles(_exp1(plant, {"loss": "bernoulli", "loss_probability": p})),
                         0.0, 0.99, iterations=iterations, integer=False)
         print(f"  {plant.value:17s}: link latency {int(delay)} steps ({int(delay) * 10} ms); "
               f"Bernoulli link loss {loss:.3f}")

@@ -28,6 +28,7 @@ import argparse
 import itertools
 import os
 import subprocess
+import sys
 import tempfile
 from pathlib import Path
 
@@ -37,13 +38,12 @@ from fmpy import read_model_description
 from niswarm.fmus import CodegenOptions, build_fmu, extract_fmu, fmi_header_dir
 from niswarm.models import cf_ekf_model, imu_kalman_model
 
-_DRIVER = r"""
-#include <dlfcn.h>
-#include <stdio.h>
-#include <stdlib.h>
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _fmi2_driver import SETUP, compile_driver  # noqa: E402 - the benchmarks folder is no package
+
+_DRIVER = SETUP + r"""
 #include <string.h>
 #include <time.h>
-#include "fmi2FunctionTypes.h"
 
 static void logger(fmi2ComponentEnvironment e, fmi2String n, fmi2Status s, fmi2String c,
                    fmi2String m, ...) { (void)e; (void)c; fprintf(stderr, "%s [%d] %s\n", n, s, m); }
@@ -68,12 +68,7 @@ static int open_fmu(Fmu *f, const char *so, const char *guid, const char *config
     double value;
     FILE *cf = fopen(config, "r");
     if (!lib || !cf) { fprintf(stderr, "cannot open %s / %s\n", so, config); return 1; }
-    fmi2InstantiateTYPE *inst = (fmi2InstantiateTYPE *)dlsym(lib, "fmi2Instantiate");
-    fmi2SetupExperimentTYPE *setup = (fmi2SetupExperimentTYPE *)dlsym(lib, "fmi2SetupExperiment");
-    fmi2EnterInitializationModeTYPE *enter =
-        (fmi2EnterInitializationModeTYPE *)dlsym(lib, "fmi2EnterInitializationMode");
-    fmi2ExitInitializationModeTYPE *leave =
-        (fmi2ExitInitializationModeTYPE *)dlsym(lib, "fmi2ExitInitializationMode");
+    Setup s = setup_of(lib);
     f->set_real = (fmi2SetRealTYPE *)dlsym(lib, "fmi2SetReal");
     f->get_real = (fmi2GetRealTYPE *)dlsym(lib, "fmi2GetReal");
     f->do_step = (fmi2DoStepTYPE *)dlsym(lib, "fmi2DoStep");
@@ -84,10 +79,10 @@ static int open_fmu(Fmu *f, const char *so, const char *guid, const char *config
         else { f->ivr[f->ni] = vr; f->ival[f->ni++] = value; }
     }
     fclose(cf);
-    f->c = inst("bench", fmi2CoSimulation, guid, "", &cb, fmi2False, fmi2False);
-    if (!f->c || setup(f->c, fmi2False, 0.0, 0.0, fmi2False, 0.0)) return 1;
+    f->c = s.inst("bench", fmi2CoSimulation, guid, "", &cb, fmi2False, fmi2False);
+    if (!f->c || s.setup(f->c, fmi2False, 0.0, 0.0, fmi2False, 0.0)) return 1;
     if (f->np && f->set_real(f->c, f->pvr, f->np, f->pval)) return 1;
-    return enter(f->c) || leave(f->c);
+    return s.enter(f->c) || s.leave(f->c);
 }
 
 /* n steps of the master's pattern: set every input, read every output (read), step. */
@@ -186,10 +181,7 @@ def main() -> None:
           f"{args.steps} steps x {args.rounds} rounds (minimum kept)")
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
-        driver = root / "driver"
-        (root / "driver.c").write_text(_DRIVER)
-        subprocess.run(["gcc", "-O2", f"-I{fmi_header_dir()}", str(root / "driver.c"), "-o",
-                        str(driver), "-ldl"], check=True)
+        driver = compile_driver(_DRIVER, root / "driver.c", root / "driver", include=fmi_header_dir())
         for model, params, inputs in _cases():
             runs = {}
             for name, options in VARIANTS.items():

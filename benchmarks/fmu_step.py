@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import ctypes
 import subprocess
+import sys
 import tempfile
 import time
 from dataclasses import dataclass
@@ -30,12 +31,11 @@ from fmpy.model_description import ModelDescription
 
 from niswarm.fmus import build_all, default_requests, extract_fmu, fmi_header_dir
 
-_DRIVER = r"""
-#include <dlfcn.h>
-#include <stdio.h>
-#include <stdlib.h>
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _fmi2_driver import SETUP, compile_driver  # noqa: E402 - the benchmarks folder is no package
+
+_DRIVER = SETUP + r"""
 #include <time.h>
-#include "fmi2FunctionTypes.h"
 
 static void logger(fmi2ComponentEnvironment e, fmi2String n, fmi2Status s, fmi2String c,
                    fmi2String m, ...) { (void)e; (void)c; fprintf(stderr, "%s [%d] %s\n", n, s, m); }
@@ -44,12 +44,7 @@ int main(int argc, char **argv) {
     if (argc != 6) { fprintf(stderr, "usage: so guid h steps input_vr\n"); return 2; }
     void *lib = dlopen(argv[1], RTLD_NOW | RTLD_LOCAL);
     if (!lib) { fprintf(stderr, "%s\n", dlerror()); return 1; }
-    fmi2InstantiateTYPE *inst = (fmi2InstantiateTYPE *)dlsym(lib, "fmi2Instantiate");
-    fmi2SetupExperimentTYPE *setup = (fmi2SetupExperimentTYPE *)dlsym(lib, "fmi2SetupExperiment");
-    fmi2EnterInitializationModeTYPE *enter =
-        (fmi2EnterInitializationModeTYPE *)dlsym(lib, "fmi2EnterInitializationMode");
-    fmi2ExitInitializationModeTYPE *leave =
-        (fmi2ExitInitializationModeTYPE *)dlsym(lib, "fmi2ExitInitializationMode");
+    Setup s = setup_of(lib);
     fmi2SetRealTYPE *set_real = (fmi2SetRealTYPE *)dlsym(lib, "fmi2SetReal");
     fmi2DoStepTYPE *do_step = (fmi2DoStepTYPE *)dlsym(lib, "fmi2DoStep");
     fmi2FreeInstanceTYPE *free_inst = (fmi2FreeInstanceTYPE *)dlsym(lib, "fmi2FreeInstance");
@@ -59,8 +54,8 @@ int main(int argc, char **argv) {
     fmi2ValueReference vr = (fmi2ValueReference)atoi(argv[5]);
     fmi2Real one = 1.0;
     struct timespec t0, t1;
-    fmi2Component c = inst("bench", fmi2CoSimulation, argv[2], "", &cb, fmi2False, fmi2False);
-    if (!c || setup(c, fmi2False, 0.0, 0.0, fmi2False, 0.0) || enter(c) || leave(c)) return 1;
+    fmi2Component c = make(&s, argv[2], "bench", &cb);
+    if (!c) return 1;
     if (set_real(c, &vr, 1, &one)) return 1;
     /* warm-up, then the timed steps continue the same clock (the FMU checks the time) */
     for (k = 0; k < n / 10; k++)
@@ -87,12 +82,7 @@ class Figures:
 
 
 def _compile_driver(workdir: Path) -> Path:
-    src = workdir / "driver.c"
-    src.write_text(_DRIVER)
-    exe = workdir / "driver"
-    subprocess.run(["gcc", "-O2", f"-I{fmi_header_dir()}", str(src), "-o", str(exe), "-ldl"],
-                   check=True)
-    return exe
+    return compile_driver(_DRIVER, workdir / "driver.c", workdir / "driver", include=fmi_header_dir())
 
 
 def _slave(unzip: Path, md: ModelDescription, name: str) -> FMU2Slave:

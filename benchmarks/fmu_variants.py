@@ -43,6 +43,9 @@ from fmpy import read_model_description
 from niswarm.fmus import CFLAGS, CodegenOptions, build_fmu, default_requests, extract_fmu, fmi_header_dir
 from niswarm.models import quadcopter_model
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _fmi2_driver import SETUP, compile_driver  # noqa: E402 - the benchmarks folder is no package
+
 __all__ = ["Variant", "main"]
 
 SUB_STEPS = 10  # 10 ms communication step / 1 ms RK4 step
@@ -63,15 +66,11 @@ FLAG_VARIANTS = {  # on the default sources; CFLAGS' -O2 is replaced where anoth
     "-O3 -fno-semantic-interposition": ("-O3", "-fno-semantic-interposition"),
 }
 
-_DRIVER = r"""
-#include <dlfcn.h>
+_DRIVER = SETUP + r"""
 #include <math.h>
 #include <stdint.h>
-#include <stdio.h>
-#include <stdlib.h>
 #include <string.h>
 #include <time.h>
-#include "fmi2FunctionTypes.h"
 
 static long n_alloc;
 static size_t n_bytes;
@@ -86,8 +85,7 @@ static uint64_t mix(uint64_t h, const double *v, int n) {  /* FNV-1a over the by
 }
 
 typedef struct {
-    fmi2InstantiateTYPE *inst; fmi2SetupExperimentTYPE *setup;
-    fmi2EnterInitializationModeTYPE *enter; fmi2ExitInitializationModeTYPE *leave;
+    Setup s;
     fmi2SetRealTYPE *set; fmi2GetRealTYPE *get; fmi2DoStepTYPE *step; fmi2FreeInstanceTYPE *free;
     const char *guid; fmi2ValueReference in[3], out[3];
 } Fmu;
@@ -95,10 +93,7 @@ typedef struct {
 static int load(Fmu *f, const char *so, const char *guid, const char *in0, const char *out0) {
     void *lib = dlopen(so, RTLD_NOW | RTLD_LOCAL);
     if (!lib) { fprintf(stderr, "%s\n", dlerror()); return 1; }
-    f->inst = (fmi2InstantiateTYPE *)dlsym(lib, "fmi2Instantiate");
-    f->setup = (fmi2SetupExperimentTYPE *)dlsym(lib, "fmi2SetupExperiment");
-    f->enter = (fmi2EnterInitializationModeTYPE *)dlsym(lib, "fmi2EnterInitializationMode");
-    f->leave = (fmi2ExitInitializationModeTYPE *)dlsym(lib, "fmi2ExitInitializationMode");
+    f->s = setup_of(lib);
     f->set = (fmi2SetRealTYPE *)dlsym(lib, "fmi2SetReal");
     f->get = (fmi2GetRealTYPE *)dlsym(lib, "fmi2GetReal");
     f->step = (fmi2DoStepTYPE *)dlsym(lib, "fmi2DoStep");
@@ -109,12 +104,6 @@ static int load(Fmu *f, const char *so, const char *guid, const char *in0, const
         f->out[i] = (fmi2ValueReference)(atoi(out0) + i);
     }
     return 0;
-}
-
-static fmi2Component make(const Fmu *f, const char *name, const fmi2CallbackFunctions *cb) {
-    fmi2Component c = f->inst(name, fmi2CoSimulation, f->guid, "", cb, fmi2False, fmi2False);
-    if (!c || f->setup(c, fmi2False, 0.0, 0.0, fmi2False, 0.0) || f->enter(c) || f->leave(c)) return NULL;
-    return c;
 }
 
 /* single <so> <guid> <in_vr> <out_vr> <steps> <h>: ns per (set, doStep, get), output hash
@@ -142,10 +131,10 @@ int main(int argc, char **argv) {
     char name[64];
     for (long i = 0; i < n; i++) {
         snprintf(name, sizeof name, "cf%ld.plant", i + 1);
-        if (!(p[i] = make(&plant, name, &cb))) return 1;
+        if (!(p[i] = make(&plant.s, plant.guid, name, &cb))) return 1;
         if (!single) {
             snprintf(name, sizeof name, "cf%ld.controller", i + 1);
-            if (!(c[i] = make(&ctrl, name, &cb))) return 1;
+            if (!(c[i] = make(&ctrl.s, ctrl.guid, name, &cb))) return 1;
         }
     }
     long warm = steps / 10 + 1;
@@ -199,11 +188,8 @@ class Variant:
 
 
 def _compile_driver(work: Path) -> Path:
-    src, exe = work / "driver.c", work / "driver"
-    src.write_text(_DRIVER)
-    subprocess.run(["gcc", "-O2", f"-I{fmi_header_dir()}", str(src), "-o", str(exe), "-ldl", "-lm"],
-                   check=True)
-    return exe
+    return compile_driver(_DRIVER, work / "driver.c", work / "driver", include=fmi_header_dir(),
+                          libs=("-ldl", "-lm"))
 
 
 def _ports(unzip: Path, inputs: str, outputs: str) -> tuple[str, int, int, str]:

@@ -22,6 +22,7 @@ Run ``python benchmarks/realism_figures.py`` (a few minutes on 2 cores) or with
 from __future__ import annotations
 
 import argparse
+import sys
 import tomllib
 from pathlib import Path
 
@@ -31,9 +32,11 @@ from niswarm.models import PlantKind, diagonal_blocks, largest_stable_delay, qua
 from niswarm.orchestrator import loads_scenario, run_scenario
 from niswarm.orchestrator.scenario import scenario_realisation, scenario_topology
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _settling import settles  # noqa: E402 - the benchmarks folder is no package
+
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"
-SETTLED = 0.05  # m
 
 
 def _data(name: str) -> dict:
@@ -47,15 +50,6 @@ def _steady(data: dict) -> dict[str, tuple[float, float, str]]:
         seg = entry["segments"][0]  # before the target moves
         out[g] = (seg["rms_e_norm_m"], seg["p95_e_norm_m"], str(result.status))
     return out
-
-
-def _settles(data: dict) -> bool:
-    result = run_scenario(loads_scenario(data))
-    if not result.completed:
-        return False
-    rec = result.recording
-    window = (rec.t >= 15.0) & (rec.t < 25.0)
-    return bool(np.linalg.norm(rec.e[window], axis=2).max() < SETTLED)
 
 
 def _exp1(plant: PlantKind, **sections: dict) -> dict:
@@ -83,7 +77,7 @@ def largest_settling_delay(plant: PlantKind, hi: int = 40, *, downlink: bool = F
     lo = 0
     while hi - lo > 1:
         mid = (lo + hi) // 2
-        lo, hi = (mid, hi) if _settles(_delayed(plant, mid, downlink=downlink)) else (lo, mid)
+        lo, hi = (mid, hi) if settles(_delayed(plant, mid, downlink=downlink)) else (lo, mid)
     return lo
 
 
@@ -93,7 +87,7 @@ def largest_settling_loss(plant: PlantKind, *, iterations: int, downlink: bool =
     lo, hi = 0.0, 0.99
     for _ in range(iterations):
         mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if _settles(_lossy(plant, mid, downlink=downlink)) else (lo, mid)
+        lo, hi = (mid, hi) if settles(_lossy(plant, mid, downlink=downlink)) else (lo, mid)
     return lo
 
 

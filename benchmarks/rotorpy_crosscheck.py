@@ -25,9 +25,11 @@ from __future__ import annotations
 import argparse
 import copy
 import math
+import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
@@ -37,34 +39,16 @@ from scipy.spatial.transform import Rotation
 
 from niswarm.models import QuadcopterParams, design_inner_loop_gains, quadcopter_model
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _rotor_layout import rotor_order  # noqa: E402 - the benchmarks folder is no package
+
 H = 1e-3  # s, inner-loop step (the FMU's RK4 integration step)
 _NX_BODY = 17  # pos, vel, q (wxyz), omega, motor thrusts; the model's IMU states follow
-# Crazyflie numbering (docs/quadcopter.md): 1 front-right, 2 rear-right, 3 rear-left,
-# 4 front-left (body x forward, y left), yaw reaction sign -, +, -, +.
-_OUR_MOTORS = ((1.0, -1.0, -1.0), (-1.0, -1.0, 1.0), (-1.0, 1.0, -1.0), (1.0, 1.0, 1.0))
 # RotorPy's integrator tolerances: far below the differences measured (1e-5 m and up).
 _RK45 = {"method": "RK45", "rtol": 1e-10, "atol": 1e-12}
 
 # a_cmd [m/s2] from the step's start time [s] and the vehicle's position there (3,) [m]
 Command = Callable[[float, NDArray[np.float64]], tuple[float, float, float]]
-
-
-def rotor_order(qp: dict) -> tuple[int, ...]:
-    """RotorPy rotor index of each of our motors 1..4, matched by position and spin.
-
-    Raises:
-        ValueError: when a RotorPy rotor with our motor's quadrant and spin is missing.
-    """
-    keys = list(qp["rotor_pos"])
-    order = []
-    for sx, sy, yaw in _OUR_MOTORS:
-        match = [k for k, key in enumerate(keys)
-                 if np.sign(qp["rotor_pos"][key][0]) == sx and np.sign(qp["rotor_pos"][key][1]) == sy
-                 and np.sign(qp["rotor_directions"][k]) == yaw]
-        if len(match) != 1:
-            raise ValueError(f"no RotorPy rotor at quadrant ({sx:+}, {sy:+}) with spin {yaw:+}")
-        order.append(match[0])
-    return tuple(order)
 
 
 def hover_rotor_speed(qp: dict) -> float:
