@@ -4,21 +4,13 @@ single-precision libm call and float literal becomes its double form, nothing el
 
 from __future__ import annotations
 
-import importlib.util
 import math
-import sys
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+from bench_helpers import benchmark_module
 
 
 def _module():  # noqa: ANN202 - the benchmark helper as a module
-    spec = importlib.util.spec_from_file_location("_firmware_double",
-                                                  ROOT / "benchmarks" / "_firmware_double.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
+    return benchmark_module("_firmware_double")
 
 
 def test_float_types_calls_and_literals_become_double() -> None:

@@ -2,22 +2,17 @@
 
 from __future__ import annotations
 
-import importlib.util
 import math
-import sys
 from pathlib import Path
+
+from bench_helpers import benchmark_module
 
 from niswarm.fmus import build_all, plant_request
 from niswarm.models import PlantKind
 
-ROOT = Path(__file__).resolve().parents[1]
-
 
 def test_per_call_figures_are_finite_and_positive(tmp_path: Path) -> None:
-    spec = importlib.util.spec_from_file_location("fmu_process", ROOT / "benchmarks" / "fmu_process.py")
-    bench = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = bench  # dataclasses resolve their module by name
-    spec.loader.exec_module(bench)
+    bench = benchmark_module("fmu_process")
     plant = build_all([plant_request(PlantKind.DOUBLE_INTEGRATOR)], tmp_path / "fmus")[0].path
     work = tmp_path / "work"
     work.mkdir()

@@ -4,21 +4,12 @@ gives the same bits, and so does the master's two-pass order of the same calls."
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
-
 import pytest
-
-ROOT = Path(__file__).resolve().parents[1]
+from bench_helpers import benchmark_module
 
 
 def _module():  # noqa: ANN202 - the benchmark script as a module
-    spec = importlib.util.spec_from_file_location("fmu_variants", ROOT / "benchmarks" / "fmu_variants.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses resolve their module by name
-    spec.loader.exec_module(module)
-    return module
+    return benchmark_module("fmu_variants")
 
 
 def test_every_variant_gives_the_same_bits(capsys: pytest.CaptureFixture[str]) -> None:

@@ -2,22 +2,13 @@
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
-
 import pytest
-
-ROOT = Path(__file__).resolve().parents[1]
+from bench_helpers import benchmark_module
 
 
 @pytest.fixture(scope="module")
 def bench():  # noqa: ANN201 - the benchmark script as a module
-    spec = importlib.util.spec_from_file_location("main_job", ROOT / "benchmarks" / "main_job.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses resolve their module by name
-    spec.loader.exec_module(module)
-    return module
+    return benchmark_module("main_job")
 
 
 def test_stage_lines_old_and_new(bench) -> None:  # noqa: ANN001

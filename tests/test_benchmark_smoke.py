@@ -2,27 +2,20 @@
 
 from __future__ import annotations
 
-import importlib.util
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from bench_helpers import benchmark_module
 
 from niswarm.models import laplacians
 from niswarm.orchestrator import ScenarioSignals
 from niswarm.orchestrator.scenario import scenario_topology
 
-ROOT = Path(__file__).resolve().parents[1]
-
 
 def _module():  # noqa: ANN202 - the benchmark script as a module
-    spec = importlib.util.spec_from_file_location("cosim_scaling", ROOT / "benchmarks" / "cosim_scaling.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses resolve their module by name
-    spec.loader.exec_module(module)
-    return module
+    return benchmark_module("cosim_scaling")
 
 
 @pytest.fixture(scope="module")

@@ -9,21 +9,12 @@ the issue is 5 mm, measured below 1e-9 m on 3 s steps; here 1 µm on a 1 s step.
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
-
 import pytest
-
-ROOT = Path(__file__).resolve().parents[1]
+from bench_helpers import benchmark_module
 
 
 def _bench():
-    spec = importlib.util.spec_from_file_location("crazyflie_rotorpy", ROOT / "benchmarks" / "crazyflie_rotorpy.py")
-    bench = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = bench  # dataclasses resolve their module by name
-    spec.loader.exec_module(bench)  # imports rotorpy: ImportError (a failure) if missing
-    return bench
+    return benchmark_module("crazyflie_rotorpy")  # imports rotorpy: ImportError (a failure) if missing
 
 
 BENCH = _bench()

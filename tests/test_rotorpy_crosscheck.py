@@ -16,23 +16,14 @@ RotorPy is a test dependency (pyproject ``test`` extra): a missing package fails
 
 from __future__ import annotations
 
-import importlib.util
 import math
-import sys
-from pathlib import Path
 
 import numpy as np
-
-ROOT = Path(__file__).resolve().parents[1]
+from bench_helpers import benchmark_module
 
 
 def _bench():
-    spec = importlib.util.spec_from_file_location("rotorpy_crosscheck",
-                                                  ROOT / "benchmarks" / "rotorpy_crosscheck.py")
-    bench = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = bench  # dataclasses resolve their module by name
-    spec.loader.exec_module(bench)  # imports rotorpy: ImportError (a failure) if missing
-    return bench
+    return benchmark_module("rotorpy_crosscheck")  # imports rotorpy: ImportError (a failure) if missing
 
 
 BENCH = _bench()
