@@ -15,7 +15,8 @@ SETTLED = 0.05  # m
 def settles(data: dict) -> bool:
     """Whether the scenario ``data`` runs to completion with max_i ‖e_i‖ < SETTLED over
     t in [15, 25) s (before Exp 1's target moves)."""
-    result = run_scenario(loads_scenario(data))
+    # a case the certificate calls unstable is a figure here (it does not settle), not an error
+    result = run_scenario(loads_scenario(data, allow_unstable=True), allow_unstable=True)
     if not result.completed:
         return False
     rec = result.recording

@@ -75,7 +75,8 @@ def main() -> None:
     if first_unstable is None:
         return
     delay, predicted = first_unstable
-    result = run_scenario(loads_scenario(_growth_scenario(delay, 30.0)), allow_unstable=True)
+    result = run_scenario(loads_scenario(_growth_scenario(delay, 30.0), allow_unstable=True),
+                          allow_unstable=True)
     rec = result.recording
     measured = envelope_growth(np.asarray(rec.t), np.asarray(rec.e), 5.0, 20.0, step)
     print(f"co-simulation, attitude interface, latency {delay}: horizontal error growth {measured:.6g} "

@@ -99,7 +99,8 @@ def main() -> None:
         dec = decentralised_spectral_radius(N, sigma=sigma, L_f=L_f, step=h, delay_steps=d)
         line = f"  d = {d:3d}: base station rho = {base:.6f}   decentralised rho = {dec:.6f}"
         if d in (20, 50):
-            e = np.abs(run_scenario(loads_scenario(_hover(d))).recording.e).max(axis=(1, 2))
+            run = run_scenario(loads_scenario(_hover(d), allow_unstable=True), allow_unstable=True)
+            e = np.abs(run.recording.e).max(axis=(1, 2))
             env = np.array([e[k:k + 500].max() for k in range(1000, 4500, 500)])
             rate = np.median(np.diff(np.log(env))) / 500
             line += f"   co-sim rate {rate:.4e} vs log rho {np.log(dec):.4e} per step"

@@ -44,7 +44,7 @@ def _data(name: str) -> dict:
 
 
 def _steady(data: dict) -> dict[str, tuple[float, float, str]]:
-    result = run_scenario(loads_scenario(data))
+    result = run_scenario(loads_scenario(data, allow_unstable=True), allow_unstable=True)
     out = {}
     for g, entry in result.metrics["groups"].items():
         seg = entry["segments"][0]  # before the target moves
