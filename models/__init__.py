@@ -132,6 +132,7 @@ from ._lps import (
     uwb_input_names,
     uwb_parameters,
 )
+from ._memo import TheoryMemo, memo_call
 from ._ni import NICheckMethod, NICondition, NIFailure, NIReport, check_sni, imaginary_part_margin
 from ._plants import (
     ATTITUDE_OUTPUTS,
@@ -193,7 +194,7 @@ __all__ = [
     "formation_weights", "group_indices", "imaginary_part_margin", "laplacians", "remaining_topology",
     "delayed_spectral_radius", "largest_stable_delay", "largest_stable_step", "peak", "realise",
     "sampled_reference", "sampled_spectral_radius", "settle_time", "spectral_radius_map",
-    "stable_sigma_range", "tracking_error", "worst_agent_error",
+    "stable_sigma_range", "tracking_error", "worst_agent_error", "TheoryMemo", "memo_call",
     "decentralised_loop_matrix", "decentralised_spectral_radius", "largest_stable_link_latency",
     # quadcopter plant + inner loop
     "ATTITUDE_POLE", "YAW_POLE", "AxisFigures", "BANDWIDTH_XY", "BANDWIDTH_Z", "InnerLoopFigures", "InnerLoopGains",

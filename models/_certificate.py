@@ -31,6 +31,7 @@ from ._assumptions import AssumptionReport, check_assumptions
 from ._cf_agent import DiscreteAgent, discrete_agent_spectral_radius
 from ._formation import FormationCheck, SingularLaplacianError, check_formation_weights
 from ._graph import Topology, laplacians
+from ._memo import TheoryMemo, memo_call
 from ._ni import NIReport, check_sni
 from ._stability import (
     CertificateError,
@@ -287,7 +288,8 @@ class Certificate:
 def certificate(*, controller: TransferFunction | StateSpace, sigma: float,
                 topology: Topology, step: float,
                 agents: Sequence[tuple[str, TransferFunction | StateSpace | DiscreteAgent]] = (),
-                delay_steps: int = 0, figures: bool = True) -> Certificate:
+                delay_steps: int = 0, figures: bool = True,
+                memo: TheoryMemo | None = None) -> Certificate:
     """Check Theorem 2's conditions and compute the closed-loop figures.
 
     ``sigma`` > 0 is the control gain, ``step`` [s] the communication step.  ``agents``:
@@ -303,20 +305,23 @@ def certificate(*, controller: TransferFunction | StateSpace, sigma: float,
     command applied, that many steps late): the double integrator's loop and every agent
     model's must be stable with it.  ``figures=False``: the verdict only (``ok`` and every
     spectral radius), without the scans for the largest stable step and latency (those
-    fields are then None); what a validator needs, ~100x faster.
+    fields are then None); what a validator needs, ~100x faster.  ``memo``: a
+    :class:`TheoryMemo` of the caller's plan, which serves the parts that depend on the
+    graph or on N(s) alone (Assumptions 1-3, the formation weights, the SNI test) when an
+    earlier case computed them for the same inputs (the certificate is the same either way).
     """
     positive("sigma", sigma)
     positive("step", step)
     ss = siso_state_space(controller)
-    assumptions = check_assumptions(topology)
+    assumptions = memo_call(memo, check_assumptions, topology)
     notes: list[str] = []
     try:
-        formation = check_formation_weights(topology)
+        formation = memo_call(memo, check_formation_weights, topology)
     except SingularLaplacianError as exc:
         formation = ()
         notes.append(str(exc))
     notes += [f.message for f in formation if not f.rows_agree]
-    eig_sets = _mode_eigenvalues(topology, assumptions)
+    eig_sets = _mode_eigenvalues(topology, assumptions, memo)
     Ad, Bd = discretise_zoh(ss, step)
     minimal = controller.minimal() if isinstance(controller, TransferFunction) else None
     groups = tuple(GroupStability(name, tuple(
@@ -339,7 +344,7 @@ def certificate(*, controller: TransferFunction | StateSpace, sigma: float,
                                       max_delay=100) if figures else None)
     checks = tuple(_agent_check(name, agent, ss, sigma, step, eig_sets, all_eigs, delay_steps,
                                 figures) for name, agent in agents)
-    return Certificate(controller=label, sigma=float(sigma), ni=check_sni(controller),
+    return Certificate(controller=label, sigma=float(sigma), ni=memo_call(memo, check_sni, controller),
                        assumptions=assumptions, formation=formation, groups=groups,
                        sampled=SampledDataCheck(float(step), radius, max_step),
                        notes=tuple(notes), agents=checks, delay_steps=int(delay_steps),
@@ -411,10 +416,10 @@ def _agent_check(label: str, agent: TransferFunction | StateSpace | DiscreteAgen
                           int(delay), delayed, max_delay)
 
 
-def _mode_eigenvalues(topology: Topology,
-                      assumptions: AssumptionReport) -> list[tuple[str, NDArray[Any]]]:
+def _mode_eigenvalues(topology: Topology, assumptions: AssumptionReport,
+                      memo: TheoryMemo | None = None) -> list[tuple[str, NDArray[Any]]]:
     if assumptions.group_order is None:
-        L_f = laplacians(topology).L_f.toarray()
+        L_f = memo_call(memo, laplacians, topology).L_f.toarray()
         return [(NETWORK, np.linalg.eigvals(L_f))]
     spectra = dict(zip(topology.group_names, assumptions.group_eigenvalues))  # eigvalsh of each L_ii
     return [(name, spectra[name]) for name in assumptions.group_order]

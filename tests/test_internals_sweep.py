@@ -270,7 +270,8 @@ def test_one_table_memo_holds_the_verdict_and_what_the_plan_derives(tmp_path, mo
     real_validate, validations = _plan.loads_scenario, []
     monkeypatch.setattr(_plan, "loads_scenario", lambda *a, **k: validations.append(1) or real_validate(*a, **k))
     real_radius, radii = _prepare.scenario_spectral_radius, []
-    monkeypatch.setattr(_prepare, "scenario_spectral_radius", lambda sc: radii.append(1) or real_radius(sc))
+    monkeypatch.setattr(_prepare, "scenario_spectral_radius",
+                        lambda sc, memo=None: radii.append(1) or real_radius(sc, memo))
     out = tmp_path / "out"
     out.mkdir()
     plan = plan_sweep(load_sweep(_sweep(tmp_path, repeats=50)), out)

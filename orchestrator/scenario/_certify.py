@@ -16,10 +16,12 @@ from niswarm.models import (
     QuadcopterParams,
     QuadcopterParamsError,
     StateSpace,
+    TheoryMemo,
     certificate,
     crazyflie_agent,
     decentralised_spectral_radius,
     laplacians,
+    memo_call,
     quadcopter_agent,
 )
 
@@ -51,25 +53,28 @@ def latency_path(scenario: Scenario) -> str:
     return "radio.downlink.delay_steps"
 
 
-def certify(scenario: Scenario, *, figures: bool = True) -> Certificate:
+def certify(scenario: Scenario, *, figures: bool = True, memo: TheoryMemo | None = None) -> Certificate:
     """Theorem 2's conditions and closed-loop figures for a validated scenario.
 
     ``figures=False``: the verdict only (every condition of ``ok``), without the scans for
     the largest stable step and latency nor the decentralised note (what validation runs).
+    ``memo``: a :class:`~niswarm.models.TheoryMemo` of the caller's plan (a sweep's cases):
+    the certificate of inputs an earlier call certified (N(s), σ, graph, step, agent
+    models, latency) is served from it, and its graph-only parts are shared between cases.
     """
     try:
-        return _certify(scenario, figures)
+        return _certify(scenario, figures, memo)
     except (np.linalg.LinAlgError, FloatingPointError, OverflowError) as exc:
         raise CertifyError(f"controller: the certificate cannot be computed for this N(s): {exc}") from exc
 
 
-def _certify(scenario: Scenario, figures: bool) -> Certificate:
-    cert = certificate(controller=scenario_controller(scenario), sigma=scenario.controller.sigma,
-                       topology=scenario_topology(scenario),
-                       step=scenario.simulation.communication_step,
-                       agents=agent_models(scenario), delay_steps=latency_steps(scenario),
-                       figures=figures)
-    radius, note = _link_latency(scenario)
+def _certify(scenario: Scenario, figures: bool, memo: TheoryMemo | None = None) -> Certificate:
+    cert = memo_call(memo, certificate, controller=scenario_controller(scenario),
+                     sigma=scenario.controller.sigma, topology=scenario_topology(scenario),
+                     step=scenario.simulation.communication_step,
+                     agents=agent_models(scenario, memo), delay_steps=latency_steps(scenario),
+                     figures=figures, memo=memo)
+    radius, note = _link_latency(scenario, memo)
     notes = [n for n in (*_rejected_models(scenario), note if figures else None) if n]
     return dataclasses.replace(cert, notes=(*cert.notes, *notes), decentralised_spectral_radius=radius)
 
@@ -102,7 +107,7 @@ def _quadcopter_sets(scenario: Scenario) -> dict[tuple[tuple[str, float], ...], 
 _MAX_LOOP_STATES = 2000  # a dense eigenvalue problem of this size takes about a second
 
 
-def _link_latency(scenario: Scenario) -> tuple[float | None, str | None]:
+def _link_latency(scenario: Scenario, memo: TheoryMemo | None = None) -> tuple[float | None, str | None]:
     """Decentralised mode: the spectral radius of the sampled loop with every link's
     latency (the agents' own positions undelayed), part of the verdict, and its note;
     (None, None) in base-station mode, (None, note) for a loop too large to compute."""
@@ -118,7 +123,7 @@ def _link_latency(scenario: Scenario) -> tuple[float | None, str | None]:
             latency[index[override.sink], index[override.source]] = comm.settings(override).latency_steps
     controller = scenario_realisation(scenario)
     d = int(latency.max(initial=0))
-    models = agent_models(scenario)
+    models = agent_models(scenario, memo)
     states = max([2, *(model.n_states for _, model in models)])
     size = m * (states + controller.A.shape[0] + d)
     which = (f"every link {d} step(s) late" if {comm.settings(o).latency_steps for o in comm.links}
@@ -128,7 +133,7 @@ def _link_latency(scenario: Scenario) -> tuple[float | None, str | None]:
                       f"(> {_MAX_LOOP_STATES}); its spectral radius is not computed")
     loops = [("double integrator", None), *models]
     radii = [(decentralised_spectral_radius(
-        controller, sigma=scenario.controller.sigma, L_f=laplacians(topology).L_f,
+        controller, sigma=scenario.controller.sigma, L_f=memo_call(memo, laplacians, topology).L_f,
         step=scenario.simulation.communication_step, delay_steps=latency, agent=agent), label)
         for label, agent in loops]
     radius, label = max(radii, key=lambda r: r[0])
@@ -141,7 +146,8 @@ def _link_latency(scenario: Scenario) -> tuple[float | None, str | None]:
 _NOT_IN_LINEAR_MODEL = ("init_", "imu_")
 
 
-def agent_models(scenario: Scenario) -> tuple[tuple[str, StateSpace | DiscreteAgent], ...]:
+def agent_models(scenario: Scenario,
+                 memo: TheoryMemo | None = None) -> tuple[tuple[str, StateSpace | DiscreteAgent], ...]:
     """Linear agent models of the scenario's built-in quadcopter and crazyflie plants, per axis.
 
     One ``("quadcopter horizontal", P_xy)``, ``("quadcopter vertical", P_z)`` pair per
@@ -150,6 +156,8 @@ def agent_models(scenario: Scenario) -> tuple[tuple[str, StateSpace | DiscreteAg
     models (its firmware loops linearised at the communication step, which must be a whole
     number of 10 ms).  Double integrators, third-party plant FMUs and parameter sets the
     parameter records reject add none (the certificate's own loop is the double integrator's).
+    ``memo``: a :class:`~niswarm.models.TheoryMemo` that serves a parameter set's models
+    from an earlier case.
     """
     groups: dict[tuple[PlantKind, tuple[tuple[str, float], ...]], list[str]] = {}
     for agent in ordered_agents(scenario):
@@ -162,16 +170,22 @@ def agent_models(scenario: Scenario) -> tuple[tuple[str, StateSpace | DiscreteAg
     out: list[tuple[str, StateSpace | DiscreteAgent]] = []
     for (kind, key), names in groups.items():
         suffix = "" if sum(1 for k, _ in groups if k is kind) == 1 else f" ({', '.join(names)})"
-        try:
-            if kind is PlantKind.QUADCOPTER:
-                axes = quadcopter_agent(QuadcopterParams().with_overrides(**dict(key))).items()
-            else:
-                axes = crazyflie_agent(CrazyflieParams().with_overrides(**dict(key)),
-                                       step=scenario.simulation.communication_step).items()
-        except (QuadcopterParamsError, CrazyflieParamsError, LTIError):
-            continue  # not a flyable vehicle or not a 10 ms grid (the FMU takes it): no model
+        step = scenario.simulation.communication_step if kind is PlantKind.CRAZYFLIE else None
+        axes = memo_call(memo, _agent_axes, kind, key, step)
         out += [(f"{kind.value} {axis}{suffix}", model) for axis, model in axes]
     return tuple(out)
+
+
+def _agent_axes(kind: PlantKind, key: tuple[tuple[str, float], ...],
+                step: float | None) -> tuple[tuple[str, StateSpace | DiscreteAgent], ...]:
+    """One parameter set's ``(axis, model)`` pairs (empty: not a flyable vehicle, or not a
+    10 ms grid: the FMU takes it, no model); ``step``: the crazyflie's communication step."""
+    try:
+        if kind is PlantKind.QUADCOPTER:
+            return tuple(quadcopter_agent(QuadcopterParams().with_overrides(**dict(key))).items())
+        return tuple(crazyflie_agent(CrazyflieParams().with_overrides(**dict(key)), step=step).items())
+    except (QuadcopterParamsError, CrazyflieParamsError, LTIError):
+        return ()
 
 
 def _mark(ok: bool) -> str:

@@ -21,6 +21,7 @@ from niswarm.models import (
     CrazyflieParamsError,
     ImuKalmanPrediction,
     PlantKind,
+    TheoryMemo,
     plant_parameter_problems,
     plant_spec,
 )
@@ -677,13 +678,15 @@ class Findings:
     theory_ok: bool
 
 
-def semantic_problems(sc: Scenario, *, base_dir: Path,
-                      valid: frozenset[str] | None = None) -> Findings:
+def semantic_problems(sc: Scenario, *, base_dir: Path, valid: frozenset[str] | None = None,
+                      memo: TheoryMemo | None = None) -> Findings:
     """Every cross-field problem of ``sc`` (:class:`Findings`), every check that can run.
 
     ``valid``: the top-level sections that passed the schema (None: all of them); a check
     that reads another section is skipped.  The SNI check runs on a valid controller, the
-    Assumptions on a name-consistent graph, whatever else is wrong.
+    Assumptions on a name-consistent graph, whatever else is wrong.  ``memo``: a
+    :class:`~niswarm.models.TheoryMemo` of the caller's plan (the SNI test and the
+    Assumptions of an N(s) or graph an earlier case had are served from it).
     """
     valid = frozenset(Scenario.model_fields) if valid is None else valid
     problems: list[tuple[str, str]] = []
@@ -697,8 +700,8 @@ def semantic_problems(sc: Scenario, *, base_dir: Path,
         problems.extend(_fmu_paths(sc, base_dir))
     controller_ok = "controller" in valid and not any(True for _ in _controller_form(sc))
     graph_ok = names_ok and _GRAPH_SECTIONS <= valid
-    sni = controller_problems(sc) if controller_ok else []
-    graph = assumption_problems(sc) if graph_ok else []
+    sni = controller_problems(sc, memo) if controller_ok else []
+    graph = assumption_problems(sc, memo) if graph_ok else []
     problems += [*sni, *graph]
     certifiable = (controller_ok and graph_ok and _CERTIFICATE_SECTIONS <= valid
                    and not any(True for _ in _time_limits(sc)))  # a step the run can take

@@ -20,6 +20,8 @@ from typing import Any, BinaryIO, get_args
 
 from pydantic import TypeAdapter, ValidationError
 
+from niswarm.models import TheoryMemo
+
 from ._checks import semantic_problems
 from ._format import Formation, PlantKind, Scenario, Trajectory
 from ._nesting import data_nesting_problem, text_nesting_problem
@@ -180,17 +182,19 @@ class Inspection:
         return not self.problems
 
 
-def parse_scenario_text(text: str, *, file: str, base_dir: Path,
-                        allow_unstable: bool = False) -> tuple[Scenario | None, list[Problem]]:
+def parse_scenario_text(text: str, *, file: str, base_dir: Path, allow_unstable: bool = False,
+                        memo: TheoryMemo | None = None) -> tuple[Scenario | None, list[Problem]]:
     """Parse TOML text into a Scenario; return it (or None) and every problem found.
 
-    ``allow_unstable``: do not count an unstable certificate as a problem.
+    ``allow_unstable``: do not count an unstable certificate as a problem; ``memo``: as
+    :func:`loads_scenario`'s.
     """
-    found = inspect_text(text, file=file, base_dir=base_dir, allow_unstable=allow_unstable)
+    found = inspect_text(text, file=file, base_dir=base_dir, allow_unstable=allow_unstable, memo=memo)
     return (found.scenario if found.valid else None), list(found.problems)
 
 
-def inspect_text(text: str, *, file: str, base_dir: Path, allow_unstable: bool = False) -> Inspection:
+def inspect_text(text: str, *, file: str, base_dir: Path, allow_unstable: bool = False,
+                 memo: TheoryMemo | None = None) -> Inspection:
     """Every problem of TOML text (as :func:`parse_scenario_text`) and what still computes."""
     deep = text_nesting_problem(text)
     if deep is not None:
@@ -202,7 +206,7 @@ def inspect_text(text: str, *, file: str, base_dir: Path, allow_unstable: bool =
     except RecursionError:  # the pre-scan should have caught it; never a traceback
         return Inspection(None, (Problem(file, "<toml>", "nested too deeply for the TOML parser"),), False)
     return _inspect_data(data, file=file, base_dir=base_dir, lines=TomlLineIndex(text),
-                         allow_unstable=allow_unstable)
+                         allow_unstable=allow_unstable, memo=memo)
 
 
 _OPENING_SCAN = 200  # prefixes parsed at most to find where an unclosed value opened
@@ -238,7 +242,7 @@ def _opening_line(lines: list[str]) -> int | None:
 
 
 def _inspect_data(data: Any, *, file: str, base_dir: Path, lines: TomlLineIndex,
-                  allow_unstable: bool = False) -> Inspection:
+                  allow_unstable: bool = False, memo: TheoryMemo | None = None) -> Inspection:
     deep = data_nesting_problem(data)
     if deep is not None:
         path = format_path(deep[0])
@@ -250,20 +254,23 @@ def _inspect_data(data: Any, *, file: str, base_dir: Path, lines: TomlLineIndex,
     except ValidationError as exc:
         schema = schema_problems(exc, file, lines)
         scenario, valid = _valid_sections(data, exc)
-    findings = semantic_problems(scenario, base_dir=base_dir, valid=valid)
+    memo = TheoryMemo(size=16) if memo is None else memo  # one validation: SNI and graph once
+    findings = semantic_problems(scenario, base_dir=base_dir, valid=valid, memo=memo)
     problems = schema + [Problem(file, path, message, lines.line_of(path))
                          for path, message in findings.problems]
     if findings.controller_ok and not allow_unstable:
         problems += [Problem(file, path, message, lines.line_of(path), ProblemKind.UNSTABLE)
                      for path, message in stability_problems(
-                         scenario, pinned_modes_only=not findings.theory_ok)]
+                         scenario, pinned_modes_only=not findings.theory_ok, memo=memo)]
     keep = not problems or findings.certifiable
     return Inspection(scenario if keep else None, tuple(problems), findings.certifiable)
 
 
 def _parse_data(data: Any, *, file: str, base_dir: Path, lines: TomlLineIndex,
-                allow_unstable: bool = False) -> tuple[Scenario | None, list[Problem]]:
-    found = _inspect_data(data, file=file, base_dir=base_dir, lines=lines, allow_unstable=allow_unstable)
+                allow_unstable: bool = False,
+                memo: TheoryMemo | None = None) -> tuple[Scenario | None, list[Problem]]:
+    found = _inspect_data(data, file=file, base_dir=base_dir, lines=lines, allow_unstable=allow_unstable,
+                          memo=memo)
     return (found.scenario if found.valid else None), list(found.problems)
 
 
@@ -392,18 +399,20 @@ def validate_scenario(source: str | Mapping[str, Any], *, base_dir: Path | None 
 
 
 def _parse_source(source: str | Mapping[str, Any], *, base_dir: Path | None, file: str,
-                  allow_unstable: bool) -> tuple[Scenario | None, list[Problem]]:
+                  allow_unstable: bool, memo: TheoryMemo | None = None) -> tuple[Scenario | None, list[Problem]]:
     base = Path.cwd() if base_dir is None else Path(base_dir)
     if isinstance(source, str):
-        return parse_scenario_text(source, file=file, base_dir=base, allow_unstable=allow_unstable)
+        return parse_scenario_text(source, file=file, base_dir=base, allow_unstable=allow_unstable,
+                                   memo=memo)
     if not isinstance(source, Mapping):
         raise TypeError(f"'source' must be TOML text or a mapping (got {type(source).__name__})")
     return _parse_data(dict(source), file=file, base_dir=base, lines=TomlLineIndex(""),
-                       allow_unstable=allow_unstable)
+                       allow_unstable=allow_unstable, memo=memo)
 
 
 def loads_scenario(source: str | Mapping[str, Any], *, base_dir: Path | None = None,
-                   file: str = "<string>", allow_unstable: bool = False) -> LoadedScenario:
+                   file: str = "<string>", allow_unstable: bool = False,
+                   memo: TheoryMemo | None = None) -> LoadedScenario:
     """Validate a scenario given as TOML text or as a dict.
 
     Args:
@@ -411,6 +420,10 @@ def loads_scenario(source: str | Mapping[str, Any], *, base_dir: Path | None = N
         base_dir: folder relative FMU paths resolve against (default: the current folder).
         file: the name problems carry in their location.
         allow_unstable: accept a scenario whose certificate says the run diverges.
+        memo: a :class:`~niswarm.models.TheoryMemo` shared by the scenarios of one plan
+            (a sweep's cases): the theory an earlier scenario computed for the same
+            inputs (SNI test, Assumptions, certificate) is taken from it; the verdict is
+            the same as without.
 
     Returns:
         The :class:`LoadedScenario` (``source`` = ``base_dir / file``).
@@ -419,7 +432,7 @@ def loads_scenario(source: str | Mapping[str, Any], *, base_dir: Path | None = N
         ScenarioError: listing every problem (a ValueError).
     """
     scenario, problems = _parse_source(source, base_dir=base_dir, file=file,
-                                       allow_unstable=allow_unstable)
+                                       allow_unstable=allow_unstable, memo=memo)
     if scenario is None:
         raise ScenarioError(problems)
     base = Path.cwd() if base_dir is None else Path(base_dir)

@@ -16,6 +16,7 @@ from niswarm.models import (
     DiscreteAgent,
     LTIError,
     NICondition,
+    TheoryMemo,
     check_assumptions,
     check_sni,
     closed_loop_roots,
@@ -24,6 +25,7 @@ from niswarm.models import (
     laplacians,
     largest_stable_delay,
     largest_stable_step,
+    memo_call,
     sampled_spectral_radius,
 )
 
@@ -57,11 +59,11 @@ def _controller_path(sc: Scenario) -> str:
             else "controller.state_space")
 
 
-def _controller(sc: Scenario) -> Iterator[tuple[str, str]]:
+def _controller(sc: Scenario, memo: TheoryMemo | None = None) -> Iterator[tuple[str, str]]:
     where = _controller_path(sc)
     try:
         n = scenario_controller(sc)
-        report = check_sni(n)
+        report = memo_call(memo, check_sni, n)
     except LTIError as exc:
         yield where, str(exc)
         return
@@ -76,10 +78,10 @@ def _controller(sc: Scenario) -> Iterator[tuple[str, str]]:
             yield where, f"N(s) is not strictly negative imaginary: {failure.message}"
 
 
-def _assumptions(sc: Scenario) -> Iterator[tuple[str, str]]:
+def _assumptions(sc: Scenario, memo: TheoryMemo | None = None) -> Iterator[tuple[str, str]]:
     group_index = {g.name: k for k, g in enumerate(sc.groups)}
     try:
-        report = check_assumptions(scenario_topology(sc))
+        report = memo_call(memo, check_assumptions, scenario_topology(sc))
     except _NUMERIC as exc:
         yield "graph", f"the graph cannot be checked with these weights: {exc}"
         return
@@ -99,19 +101,21 @@ def theory_problems(sc: Scenario) -> list[tuple[str, str]]:
 
 
 @_quiet
-def controller_problems(sc: Scenario) -> list[tuple[str, str]]:
-    """The SNI and N(0) < 0 problems of a valid ``[controller]`` (one of its two forms)."""
-    return list(_controller(sc))
+def controller_problems(sc: Scenario, memo: TheoryMemo | None = None) -> list[tuple[str, str]]:
+    """The SNI and N(0) < 0 problems of a valid ``[controller]`` (one of its two forms);
+    ``memo``: the caller's plan's :class:`TheoryMemo` (None: computed here)."""
+    return list(_controller(sc, memo))
 
 
 @_quiet
-def assumption_problems(sc: Scenario) -> list[tuple[str, str]]:
+def assumption_problems(sc: Scenario, memo: TheoryMemo | None = None) -> list[tuple[str, str]]:
     """Assumption 1-3 problems of a name-consistent graph (agents, groups, targets, graph)."""
-    return list(_assumptions(sc))
+    return list(_assumptions(sc, memo))
 
 
 @_quiet
-def stability_problems(sc: Scenario, *, pinned_modes_only: bool = False) -> list[tuple[str, str]]:
+def stability_problems(sc: Scenario, *, pinned_modes_only: bool = False,
+                       memo: TheoryMemo | None = None) -> list[tuple[str, str]]:
     """The certificate's verdict on a valid scenario, as (path, message): empty exactly
     when ``niswarm check`` says "all conditions hold" (both read :func:`certify`).
 
@@ -123,17 +127,20 @@ def stability_problems(sc: Scenario, *, pinned_modes_only: bool = False) -> list
     ``pinned_modes_only``: leave out the zero modes of L_f (a group Assumption 1 finds
     unpinned: that is its problem), so the sampled loop's verdict on the other modes is
     still reported with the Assumption's problem.
+
+    ``memo``: a :class:`~niswarm.models.TheoryMemo` of the caller's plan (a sweep's cases):
+    the certificate of a system an earlier case certified is served from it.
     """
     h = sc.simulation.communication_step
     try:
-        cert = None if pinned_modes_only else certify(sc, figures=False)
+        cert = None if pinned_modes_only else certify(sc, figures=False, memo=memo)
         if cert is not None and cert.ok:
             return []
         rho = None if cert is None else cert.decentralised_spectral_radius
         # One problem per field: the loop that binds hardest there (the smallest largest
         # stable latency; otherwise the first loop that fails there).
         worst: dict[str, tuple[int, str]] = {}
-        for path, message, limit in _failures(sc, pinned_modes_only, rho):
+        for path, message, limit in _failures(sc, pinned_modes_only, rho, memo):
             if path not in worst or limit < worst[path][0]:
                 worst[path] = (limit, message)
         first = {path: message for path, (_, message) in worst.items()}
@@ -185,14 +192,15 @@ def _link_latency_path(sc: Scenario) -> str:
     return "communication.link.latency_steps" if given else "communication.mode"
 
 
-def _failures(sc: Scenario, pinned_only: bool, rho: float | None) -> Iterator[tuple[str, str, int]]:
+def _failures(sc: Scenario, pinned_only: bool, rho: float | None,
+              memo: TheoryMemo | None = None) -> Iterator[tuple[str, str, int]]:
     """One located problem per failed loop condition (the certificate's conditions on the
     double integrator and each agent model; SNI and Assumptions 1-3 are
     :func:`theory_problems`'), with the largest stable step or latency; ``rho``: the
     decentralised loop's spectral radius (None: base-station mode or not computed)."""
     h, sigma = sc.simulation.communication_step, sc.controller.sigma
     n = scenario_controller(sc)
-    eigenvalues = np.linalg.eigvals(laplacians(scenario_topology(sc)).L_f.toarray())
+    eigenvalues = np.linalg.eigvals(memo_call(memo, laplacians, scenario_topology(sc)).L_f.toarray())
     if pinned_only:
         scale = max(1.0, float(np.max(np.abs(eigenvalues), initial=0.0)))
         eigenvalues = eigenvalues[np.abs(eigenvalues) > 1e-9 * scale]
@@ -203,7 +211,8 @@ def _failures(sc: Scenario, pinned_only: bool, rho: float | None) -> Iterator[tu
         yield (_link_latency_path(sc),
                f"the certificate says this run diverges: the decentralised loop with the links' "
                f"latencies has spectral radius {rho:.6g} >= 1 {_SEE}", _UNRANKED)
-    loops = [("", None), *((f"with the {label} inner-loop model ", model) for label, model in agent_models(sc))]
+    loops = [("", None), *((f"with the {label} inner-loop model ", model)
+                           for label, model in agent_models(sc, memo))]
     for which, agent in loops:
         if isinstance(agent, DiscreteAgent):  # sampled at this step: no other step to suggest
             yield from _discrete_failures(which, agent, n, sigma, eigenvalues, h, d, latency_path(sc))

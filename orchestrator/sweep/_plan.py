@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from niswarm.fmus import FmuRequest
+from niswarm.models import TheoryMemo
 
 from ..scenario import LoadedScenario, Problem, ScenarioError, TomlLineIndex, loads_scenario
 from ._cases import Case
@@ -76,10 +77,15 @@ class CaseValidator:
     The one memo of a sweep's distinct tables (least recently used, the last 256): besides
     the verdict it keeps what a caller derives from a table once (:meth:`derived`,
     :meth:`remember`: the plan's FMU set and certificate radius), dropped with the table.
+    Distinct tables share the theory they have in common through ``memo`` (a
+    :class:`~niswarm.models.TheoryMemo`, the plan's; None: one of this validator's own):
+    the SNI test of one N(s), the Assumptions of one graph, the certificate of one system
+    (a σ sweep checks its graph once).
     """
 
-    def __init__(self, loaded: LoadedSweep) -> None:
+    def __init__(self, loaded: LoadedSweep, memo: TheoryMemo | None = None) -> None:
         self._loaded = loaded
+        self.memo = TheoryMemo() if memo is None else memo
         self._seen: OrderedDict[str, list[Any]] = OrderedDict()  # key -> [loaded, derived]
 
     def __call__(self, case: Case) -> tuple[LoadedScenario | None, list[tuple[str, str]]]:
@@ -99,7 +105,7 @@ class CaseValidator:
         base = self._loaded.base_source
         try:
             found = loads_scenario(case.scenario, base_dir=base.parent, file=base.name,
-                                   allow_unstable=True)  # rows record divergence
+                                   allow_unstable=True, memo=self.memo)  # rows record divergence
         except ScenarioError as exc:
             return None, errors + [(p.path, p.message) for p in exc.problems]
         if errors:

@@ -7,7 +7,9 @@ Per case the plan keeps its FMU set (an index into the distinct sets), its case 
 (32 bytes) and its certificate's spectral radius; its validated scenario record is
 pickled into ``<out>/.plan.spool`` (zlib, ≈ 2 KB per case) and read back in case order
 when the case is submitted.  What depends only on a case's table apart from its seed (the
-verdict, the FMUs, the radius) is computed once per distinct table.
+verdict, the FMUs, the radius) is computed once per distinct table, and what distinct
+tables share (the SNI test of one N(s), the Assumptions of one graph, the radius of one
+system) once per plan (a :class:`~niswarm.models.TheoryMemo` made here and passed down).
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from niswarm.fmus import BuiltFmu, FmuRequest, build_fmu
-from niswarm.models import ImuKalmanPrediction
+from niswarm.models import ImuKalmanPrediction, TheoryMemo
 
 from .. import build_estimator_fmu, ekf_sizes, scenario_requests
 from ..scenario import EstimatorKind, Scenario
@@ -112,7 +114,8 @@ def plan_sweep(loaded: LoadedSweep, out: Path) -> SweepPlan:
         SweepError: every problem of every case at once (nothing is built then).
         niswarm.fmus.FmuBuildError: when a build fails.
     """
-    problems, validate = CaseProblems(loaded), CaseValidator(loaded)
+    memo = TheoryMemo()  # the theory the cases share (one graph, one N(s), ...), this plan's only
+    problems, validate = CaseProblems(loaded), CaseValidator(loaded, memo)
     requests: dict[str, tuple[FmuRequest | Scenario, int]] = {}
     sets: dict[_FmuSet, int] = {}
     set_of, radius, offsets = array("i"), array("d"), array("q", [0])
@@ -128,7 +131,7 @@ def plan_sweep(loaded: LoadedSweep, out: Path) -> SweepPlan:
                 continue  # once a problem is found, only problems are collected
             known = validate.derived(key)  # what the table gives apart from its seed
             if known is None:
-                rho = scenario_spectral_radius(found.scenario)
+                rho = scenario_spectral_radius(found.scenario, memo)
                 known = validate.remember(key, (sets.setdefault(_fmu_set(found.scenario, requests),
                                                                   len(sets)),
                                                 math.nan if rho is None else rho))

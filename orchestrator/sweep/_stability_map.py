@@ -13,9 +13,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from niswarm.models import (
+    TheoryMemo,
     check_assumptions,
-    diagonal_blocks,
     laplacians,
+    memo_call,
     spectral_radius_map,
 )
 
@@ -37,38 +38,47 @@ class StabilityMap:
         return self.radius < 1.0
 
 
-def _mode_eigenvalues(scenario: Scenario) -> NDArray[np.complex128] | NDArray[np.float64]:
+def _mode_eigenvalues(scenario: Scenario,
+                      memo: TheoryMemo | None = None) -> NDArray[np.complex128] | NDArray[np.float64]:
+    """The whole L_f's eigenvalues when the groups cycle, else each group's L_ii's (the
+    ``eigvalsh`` of each diagonal block Assumption 1's check computed, in group order)."""
     topology = scenario_topology(scenario)
-    if check_assumptions(topology).group_order is None:
-        return np.linalg.eigvals(laplacians(topology).L_f.toarray())
-    return np.concatenate([np.linalg.eigvalsh(b) for b in diagonal_blocks(topology)])
+    report = memo_call(memo, check_assumptions, topology)
+    if report.group_order is None:
+        return np.linalg.eigvals(memo_call(memo, laplacians, topology).L_f.toarray())
+    return np.concatenate(report.group_eigenvalues)
 
 
-def scenario_spectral_radius(scenario: Scenario) -> float | None:
+def scenario_spectral_radius(scenario: Scenario, memo: TheoryMemo | None = None) -> float | None:
     """The certificate's sampled-data spectral radius at the scenario's own sigma and
-    step (None when N(s) is too ill-conditioned to compute it)."""
+    step (None when N(s) is too ill-conditioned to compute it); ``memo``: a
+    :class:`~niswarm.models.TheoryMemo` of the caller's plan (a system an earlier case had
+    is not computed again)."""
     try:
         smap = stability_map(scenario, sigmas=[scenario.controller.sigma],
-                             steps=[scenario.simulation.communication_step])
+                             steps=[scenario.simulation.communication_step], memo=memo)
     except (np.linalg.LinAlgError, ValueError, FloatingPointError, OverflowError):
         return None
     value = float(smap.radius[0, 0])
     return value if np.isfinite(value) else None
 
 
-def stability_map(scenario: Scenario, *, sigmas: ArrayLike, steps: ArrayLike) -> StabilityMap:
+def stability_map(scenario: Scenario, *, sigmas: ArrayLike, steps: ArrayLike,
+                  memo: TheoryMemo | None = None) -> StabilityMap:
     """The sampled-data spectral radius of ``scenario``'s loop for every (sigma, step).
 
     Args:
         scenario: a validated scenario (its N(s) and graph; its own sigma and step unused).
         sigmas: gains, shape (S,), each > 0.
         steps: communication steps [s], shape (H,), each > 0.
+        memo: a :class:`~niswarm.models.TheoryMemo` (the graph's eigenvalues and the map
+            of inputs computed before are served from it).
 
     Returns:
         A :class:`StabilityMap` with ``radius`` of shape (S, H).
     """
     s = np.asarray(sigmas, dtype=float).ravel()
     h = np.asarray(steps, dtype=float).ravel()
-    radius = spectral_radius_map(scenario_controller(scenario), sigmas=s, steps=h,
-                                 eigenvalues=_mode_eigenvalues(scenario))
+    radius = memo_call(memo, spectral_radius_map, scenario_controller(scenario), sigmas=s, steps=h,
+                       eigenvalues=_mode_eigenvalues(scenario, memo))
     return StabilityMap(s, h, radius)
