@@ -1,11 +1,14 @@
 """Sweep scaling benchmark: 16 quadcopter cases of Exp 1 on 1 and 2 Dask workers, and an
 ``exp1_hardware`` Monte Carlo in cases per minute per core.
 
-Run ``python benchmarks/sweep_scaling.py`` (16 cases of the full 40 s Exp 1 and a
-200-case ``exp1_hardware`` Monte Carlo, a few minutes on 2 cores) or ``--quick`` (4
-cases, 2 s simulated, 20 Monte Carlo cases); ``--mc-cases 10000`` for the issue's
-10,000-case Monte Carlo (about an hour of CPU; ``--mc-plain-cases 400`` times its plain
-loop on the first 400 cases only).
+Run ``python benchmarks/sweep_scaling.py`` (3 rounds of 16 cases of the full 40 s Exp 1 and
+a 200-case ``exp1_hardware`` Monte Carlo, a few minutes on 2 cores) or ``--quick`` (4
+cases, 2 s simulated, 20 Monte Carlo cases); ``--rounds R`` (default 3) repeats the plain
+loop and a sweep per worker count, interleaved in each round, and prints every round and
+the medians; ``--workers 1 2 4`` adds a 4-worker LocalCluster (the issue's ``>= 0.9 x
+workers`` goal; the usable cores are printed beside it); ``--mc-cases 10000`` for the
+issue's 10,000-case Monte Carlo (about an hour of CPU; ``--mc-plain-cases 400`` times its
+plain loop on the first 400 cases only).
 
 The cases: ``scenarios/exp1.toml`` with quadcopters, 5 cm position noise, ``repeats``
 copies with derived seeds (a Monte Carlo over noise seeds), CSV output off.
@@ -21,8 +24,9 @@ What is measured, all in this invocation:
   cluster start); ``first`` = call to the first finished case.
 * ``worker CPU``: process CPU time of a case on its worker (``case_cpu_s``), against the
   plain run's CPU time: the overhead free of the machine's load.
-* ``speed-up`` = span(1 worker) / span(2 workers) (goal >= 1.8 on 2 cores);
-  ``overhead`` = span(1 worker) / (cases x plain per case) - 1 (goal <= 5 %).
+* ``speed-up`` = span(1 worker) / span(W workers) (goal >= 1.8 for 2 workers on 2 cores,
+  >= 0.9 x W on W local worker processes); ``overhead`` = span(1 worker) / (cases x plain
+  per case) - 1 (goal <= 5 %); each round's and their medians over the rounds.
 * ``Monte Carlo``: ``scenarios/exp1_hardware.toml`` (quadcopters, IMU estimator, wind,
   radio) with ``--mc-cases`` derived noise seeds, as a plain loop of ``run_scenario`` in
   this process (one core) and as a sweep on 2 workers: cases per minute per core each.
@@ -140,17 +144,15 @@ def _cycles(slave) -> dict[str, object]:  # noqa: ANN001
 
 @contextlib.contextmanager
 def _cluster(workers: int):  # noqa: ANN202
-    """A LocalCluster as run_sweep starts one (so the benchmark can read its processes'
-    CPU time): yields (address, cpu()) with cpu() = (CPU seconds of this process: client
-    and scheduler, CPU seconds of every worker process) so far."""
-    import logging
-
+    """The LocalCluster run_sweep starts (``local_cluster``; started here so the benchmark
+    can read its processes' CPU time): yields (address, cpu()) with cpu() = (CPU seconds of
+    this process: client and scheduler, CPU seconds of every worker process) so far."""
     import psutil
-    from distributed import Client, LocalCluster
+    from distributed import Client
 
-    with (LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                       dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR) as cluster,
-          Client(cluster) as client):
+    from niswarm.orchestrator.sweep import local_cluster
+
+    with local_cluster(workers) as cluster, Client(cluster) as client:
         pids = list(client.run(os.getpid).values())
 
         def cpu() -> tuple[float, float]:
@@ -297,6 +299,67 @@ def _plan_scale(tmp_path: Path, cases: int) -> None:
     plan.discard()
 
 
+def _sweep_round(loaded, tmp_path: Path, fmus: Path, k: int, workers: int, n: int,
+                 per_case_cpu: float) -> float:  # noqa: ANN001
+    """One measured sweep on a fresh cluster of ``workers``: its line, and its span [s]."""
+    out = tmp_path / f"r{k}-w{workers}"
+    shutil.copytree(fmus, out / "fmus")
+    r, client_cpu, worker_cpu, marginal = _sweep_on(loaded, out, workers)
+    if not r.complete:
+        raise SystemExit(f"sweep on {workers} worker(s) incomplete: {r.counts}")
+    cpu = sum(row["case_cpu_s"] for row in r.rows) / n
+    print(f"  sweep, {workers} worker(s): span {r.span_s:.2f} s ({r.span_s / n:.3f} s per case), "
+          f"startup {r.startup_s:.2f} s, first result after {r.time_to_first_s:.2f} s; CPU per "
+          f"case: {cpu:.3f} s in the case's thread ({100.0 * (cpu / per_case_cpu - 1.0):+.1f} % "
+          f"against plain), {worker_cpu / n:.3f} s in the worker processes, {client_cpu / n:.3f} s "
+          f"in the client + scheduler (planning included); marginal over every process "
+          f"{marginal:.3f} s")
+    shutil.rmtree(out, ignore_errors=True)
+    return r.span_s
+
+
+def _median(values: list[float]) -> float:
+    ordered = sorted(values)
+    mid = len(ordered) // 2
+    return ordered[mid] if len(ordered) % 2 else 0.5 * (ordered[mid - 1] + ordered[mid])
+
+
+def _scaling(loaded, tmp_path: Path, fmus: Path, rounds: int, workers: list[int],
+             duration: float) -> None:  # noqa: ANN001
+    """``rounds`` rounds of: the plain loop, then a sweep on each worker count (each on a
+    fresh cluster); every round's figures, then the medians over the rounds."""
+    cores = len(os.sched_getaffinity(0))
+    speedups: dict[int, list[float]] = {w: [] for w in workers if w != 1}
+    overheads: list[float] = []
+    n = 0
+    for k in range(rounds):
+        per_case, per_case_cpu, n = _plain(loaded, fmus)
+        load = os.getloadavg()[0]
+        print(f"round {k + 1} of {rounds} (load average {load:.2f}): {n} cases of Exp 1 "
+              f"(quadcopters, {duration:g} s simulated, 5 cm noise)")
+        print(f"  plain run_scenario, in process: {per_case:.3f} s per case ({n * per_case:.2f} s "
+              f"for {n}); CPU {per_case_cpu:.3f} s per case")
+        spans = {w: _sweep_round(loaded, tmp_path, fmus, k, w, n, per_case_cpu) for w in workers}
+        overheads.append(spans[1] / (n * per_case) - 1.0)
+        parts = []
+        for w, values in speedups.items():
+            values.append(spans[1] / spans[w])
+            parts.append(f"{w} vs 1 worker {values[-1]:.2f}x ({values[-1] / w:.2f} x workers)")
+        print(f"  round {k + 1}: speed-up {'; '.join(parts) or '-'}; overhead 1 worker vs plain "
+              f"{100.0 * overheads[-1]:+.1f} %")
+    load = os.getloadavg()
+    print(f"\nmedian over {rounds} round(s), {n} cases, {cores} cores usable, load average "
+          f"{load[0]:.2f} {load[1]:.2f} {load[2]:.2f} at the end:")
+    for w, values in speedups.items():
+        goal = ("goal >= 1.8x on 2 cores" if w == 2 else
+                f"goal >= {0.9 * w:.1f}x = 0.9 x {w} workers on {w} local worker processes"
+                f"{'' if cores >= w else f'; this machine has {cores} cores, so at most {cores}x'}")
+        print(f"  speed-up {w} vs 1 worker: {_median(values):.2f}x wall "
+              f"(rounds: {', '.join(f'{v:.2f}' for v in values)}; {goal})")
+    print(f"  per-case overhead of the sweep (1 worker) vs plain: {100.0 * _median(overheads):+.1f} % "
+          f"wall (rounds: {', '.join(f'{100.0 * v:+.1f}' for v in overheads)}; goal <= 5 %)")
+
+
 def main(argv: list[str] | None = None) -> int:
     from niswarm.orchestrator.sweep import loads_sweep, run_sweep
 
@@ -304,6 +367,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true", help="4 cases, 2 s simulated")
     parser.add_argument("--cases", type=int, default=None)
     parser.add_argument("--duration", type=float, default=None, help="simulated s per case")
+    parser.add_argument("--rounds", type=int, default=3,
+                        help="rounds of plain loop + a sweep per worker count, interleaved "
+                             "(medians printed; default 3; 0: skip the Exp 1 part)")
+    parser.add_argument("--workers", type=int, nargs="+", default=[1, 2],
+                        help="worker counts of each round (default 1 2; 1 is always included: "
+                             "the speed-ups are against it), e.g. 1 2 4")
     parser.add_argument("--mc-cases", type=int, default=None,
                         help="exp1_hardware Monte Carlo cases (default 200; --quick 20; 0: skip)")
     parser.add_argument("--mc-plain-cases", type=int, default=None,
@@ -313,46 +382,22 @@ def main(argv: list[str] | None = None) -> int:
                         help="also plan (validate, spool; run nothing) a Monte Carlo this large "
                              "and print its time and peak memory (e.g. 100000)")
     args = parser.parse_args(argv)
+    if args.rounds < 0 or any(w < 1 for w in args.workers):
+        parser.error("--rounds must be >= 0 and every --workers count >= 1")
     cases = args.cases or (4 if args.quick else 16)
     duration = args.duration or (2.0 if args.quick else 40.0)
     mc_cases = args.mc_cases if args.mc_cases is not None else (20 if args.quick else 200)
+    workers = sorted({1, *args.workers})
     print(_context())
     with tempfile.TemporaryDirectory(prefix="niswarm-sweep-bench-") as tmp:
         tmp_path = Path(tmp)
-        file = tmp_path / "bench.toml"
-        file.write_text(_sweep_text(cases, duration))
-        loaded = loads_sweep(file.read_text(), file=file)
-        warm = run_sweep(loads_sweep(_sweep_text(1, 0.1), file=file), tmp_path / "warm", workers=1)
-        fmus = tmp_path / "warm" / "fmus"
-        per_case, per_case_cpu, n = _plain(loaded, fmus)
-        print(f"{n} cases of Exp 1 (quadcopters, {duration:g} s simulated, 5 cm noise); "
-              f"FMUs built once ({len(warm.fmus)} files) before timing")
-        print(f"plain run_scenario, in process: {per_case:.3f} s per case "
-              f"({n * per_case:.2f} s for {n}); CPU {per_case_cpu:.3f} s per case")
-        spans, cpus = {}, {}
-        for workers in (1, 2):
-            out = tmp_path / f"w{workers}"
-            shutil.copytree(fmus, out / "fmus")
-            r, client_cpu, worker_cpu, marginal = _sweep_on(loaded, out, workers)
-            total_cpu = client_cpu + worker_cpu
-            if not r.complete:
-                raise SystemExit(f"sweep on {workers} worker(s) incomplete: {r.counts}")
-            spans[workers] = r.span_s
-            cpu = sum(row["case_cpu_s"] for row in r.rows) / n
-            cpus[workers] = (cpu, total_cpu / n, marginal)
-            print(f"sweep, {workers} worker(s): span {r.span_s:.2f} s ({r.span_s / n:.3f} s per "
-                  f"case), startup {r.startup_s:.2f} s, first result after "
-                  f"{r.time_to_first_s:.2f} s, total {r.wall_time_s:.2f} s; CPU per case: "
-                  f"{cpu:.3f} s in the case's thread, {worker_cpu / n:.3f} s in the worker "
-                  f"processes, {client_cpu / n:.3f} s in the client + scheduler (planning included); "
-                  f"marginal over every process {marginal:.3f} s")
-        print(f"speed-up 2 vs 1 worker: {spans[1] / spans[2]:.2f}x wall (goal >= 1.8x on 2 cores)")
-        print(f"per-case overhead of the sweep (1 worker) vs plain: "
-              f"{100.0 * (spans[1] / (n * per_case) - 1.0):+.1f} % wall (goal <= 5 %); CPU: "
-              f"{100.0 * (cpus[1][0] / per_case_cpu - 1.0):+.1f} % in the case's thread, "
-              f"{100.0 * (cpus[1][1] / per_case_cpu - 1.0):+.1f} % over every process, "
-              f"{100.0 * (cpus[1][2] / per_case_cpu - 1.0):+.1f} % marginal (a sweep's fixed costs "
-              f"removed)")
+        if args.rounds > 0:
+            file = tmp_path / "bench.toml"
+            file.write_text(_sweep_text(cases, duration))
+            loaded = loads_sweep(file.read_text(), file=file)
+            warm = run_sweep(loads_sweep(_sweep_text(1, 0.1), file=file), tmp_path / "warm", workers=1)
+            print(f"FMUs built once ({len(warm.fmus)} files) before timing")
+            _scaling(loaded, tmp_path, tmp_path / "warm" / "fmus", args.rounds, workers, duration)
         if mc_cases > 0:
             _monte_carlo(tmp_path, mc_cases, args.mc_plain_cases)
         if args.plan_cases > 0:

@@ -154,16 +154,42 @@ def test_journal_drops_a_torn_line_and_keeps_the_last_of_each_case(tmp_path):
 
 
 def test_chunker_sizes():
-    """One case per task until a case finished; then ~2 s tasks, at most a quarter of the
-    remaining cases per worker; a fixed size wins."""
+    """One case per task until a case finished; then guided self-scheduling,
+    ceil(remaining / (2 x workers)), capped at ~2 s tasks and 256 cases; a fixed size wins
+    (sizes computed by hand)."""
     c = Chunker(workers=2)
     assert c.size(1000) == 1
     for _ in range(4):
-        c.observe(0.1)
-    assert (c.size(1000), c.size(40), c.size(3)) == (20, 5, 1)
+        c.observe(0.1)  # 2 s / 0.1 s: at most 20 cases
+    assert (c.size(1000), c.size(40), c.size(9), c.size(5), c.size(4), c.size(1)) == (20, 10, 3, 2, 1, 1)
     c.observe(float("nan"))
     assert c.size(1000) == 20
+    quick = Chunker(workers=3)
+    quick.observe(0.001)  # 2000 cases of 2 s: the 256 cap
+    assert (quick.size(100_000), quick.size(1000), quick.size(13)) == (256, 167, 3)
     assert Chunker(workers=2, fixed=7).size(3) == 7
+
+
+def _task_sizes(cases: int, workers: int, case_s: float) -> list[int]:
+    """The task sizes submit_cases asks for, in order: a window of 2 x workers tasks, one
+    more each time one finishes (every case taking ``case_s``)."""
+    chunker, remaining, sizes, in_flight = Chunker(workers=workers), cases, [], []
+    while remaining or in_flight:
+        while len(in_flight) < 2 * workers and remaining:
+            sizes.append(min(chunker.size(remaining), remaining))
+            remaining -= sizes[-1]
+            in_flight.append(sizes[-1])
+        for _ in range(in_flight.pop(0)):
+            chunker.observe(case_s)
+    return sizes
+
+
+def test_chunker_splits_a_short_sweep_into_shrinking_tasks():
+    """The benchmark's 16 Exp 1 cases (~0.09 s each): 2 workers get 11 tasks (was 16 of
+    one case), 1 worker 6 (was 12), the last ones of one case; by hand from the rule."""
+    assert _task_sizes(16, 2, 0.09) == [1, 1, 1, 1, 3, 3, 2, 1, 1, 1, 1]
+    assert _task_sizes(16, 1, 0.09) == [1, 1, 7, 4, 2, 1]
+    assert sum(_task_sizes(1000, 4, 0.5)) == 1000 and max(_task_sizes(1000, 4, 0.5)) == 4  # 2 s cap
 
 
 def test_worker_runs_validated_records_without_validating(tmp_path, monkeypatch):

@@ -18,18 +18,19 @@ from ._load import MAX_FILE_BYTES, LoadedSweep, SweepError, case_count, load_swe
 from ._plan import CaseProblems, CaseValidator, iter_validated, request_key, validate_cases
 from ._plots import read_table, write_sweep_plots
 from ._prepare import SweepPlan, plan_sweep
-from ._runner import SweepDependencyError, SweepResult, require_dask, run_sweep
+from ._runner import LOCAL_CLUSTER_CONFIG, SweepDependencyError, SweepResult, local_cluster, require_dask, run_sweep
 from ._stability_map import StabilityMap, scenario_spectral_radius, stability_map
 from ._table import RUN_DEPENDENT
 from ._topology import TopologyDraw, random_topology
 from ._worker import CaseStatus
 
 __all__ = [
-    "MAX_FILE_BYTES", "CaseProblems", "CaseValidator", "case_count", "iter_cases", "iter_validated",
+    "LOCAL_CLUSTER_CONFIG", "MAX_FILE_BYTES", "CaseProblems", "CaseValidator", "case_count", "iter_cases",
+    "iter_validated",
     "RUN_DEPENDENT", "SweepPlan", "plan_sweep", "Axis", "Case", "CaseStatus", "Combine", "Distribution", "Draw", "Keep",
     "LoadedSweep", "PathError", "Range", "SeedMode", "Spacing", "StabilityMap",
     "SweepDependencyError", "SweepError", "SweepResult", "SweepSpec", "TopologyDraw", "case_seed",
-    "expand_cases", "load_sweep", "loads_sweep", "read_table", "request_key", "require_dask",
+    "expand_cases", "load_sweep", "loads_sweep", "local_cluster", "read_table", "request_key", "require_dask",
     "random_topology", "run_sweep", "scenario_spectral_radius", "set_path", "stability_map",
     "validate_cases",
     "write_sweep_plots",

@@ -21,6 +21,7 @@ from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any
 
 from ..master import terminate_as_interrupt
@@ -36,7 +37,8 @@ from ._submit import Chunker, Collector, submit_cases, todo_cases
 from ._table import write_tables
 from ._worker import FINISHED, CaseStatus, CaseTask
 
-__all__ = ["SweepDependencyError", "SweepResult", "require_dask", "run_sweep"]
+__all__ = ["LOCAL_CLUSTER_CONFIG", "SweepDependencyError", "SweepResult", "local_cluster", "require_dask",
+           "run_sweep"]
 
 _DEFAULT_RETRIES = 2
 _DASHBOARD_PROBE_S = 5.0
@@ -136,18 +138,47 @@ def _finished(journal: RowJournal, plan: SweepPlan) -> dict[int, str]:
             if status in finished}
 
 
+LOCAL_CLUSTER_CONFIG: Mapping[str, Any] = MappingProxyType({
+    # Dask's statistical profiler samples every worker thread's stack every 10 ms (the
+    # dashboard's profile page): CPU the workers need for their cases.
+    "distributed.worker.profile.enabled": False,
+    # every event loop's health check (default 20 ms), the system monitor (500 ms: the
+    # dashboard's CPU and memory plots) and each nanny's memory poll of its worker (100 ms)
+    "distributed.admin.tick.interval": "200ms",
+    "distributed.admin.system-monitor.interval": "2s",
+    "distributed.worker.memory.monitor-interval": "1s",
+})
+"""The Dask settings of the LocalCluster :func:`run_sweep` starts (a cluster given by
+address keeps its own): an idle 2-worker cluster's background drops from ≈ 0.15 to ≈ 0.03
+CPU-seconds per second (``benchmarks/sweep_scaling.py``), CPU the cases share on a small
+machine."""
+
+
+@contextlib.contextmanager
+def local_cluster(workers: int | None = None) -> Iterator[Any]:
+    """The LocalCluster :func:`run_sweep` starts without a scheduler address: ``workers``
+    worker processes (default: the CPUs this process may use) of one thread each on
+    127.0.0.1, with :data:`LOCAL_CLUSTER_CONFIG`; yields the ``distributed.LocalCluster``
+    (pass its ``scheduler_address`` to :func:`run_sweep` to run several sweeps on it)."""
+    import dask
+    from distributed import LocalCluster
+
+    n = workers or len(os.sched_getaffinity(0))
+    with (dask.config.set(LOCAL_CLUSTER_CONFIG),
+          LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                       dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR) as cluster):
+        yield cluster
+
+
 @contextlib.contextmanager
 def _client(*, workers: int | None, scheduler: str | None) -> Iterator[Any]:
-    from distributed import Client, LocalCluster
+    from distributed import Client
 
     if scheduler is not None:
         with Client(scheduler) as client:
             yield client
         return
-    n = workers or len(os.sched_getaffinity(0))
-    with (LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                       dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR) as cluster,
-          Client(cluster) as client):
+    with local_cluster(workers) as cluster, Client(cluster) as client:
         yield client
 
 
@@ -237,7 +268,8 @@ def run_sweep(loaded: LoadedSweep, out_dir: Path | str, *, workers: int | None =
         retries: Dask retries of a task whose function raised (a lost worker is
             rescheduled by Dask on its own, up to its ``allowed-failures``).
         cases_per_task: cases per Dask task; None: chosen from the case times so far
-            (one at first, then tasks of about 2 s; docs/sweep.md).
+            (one at first, then guided self-scheduling capped at tasks of about 2 s;
+            docs/sweep.md).
 
     Returns:
         A :class:`SweepResult`; failing, diverging or lost cases are rows with their

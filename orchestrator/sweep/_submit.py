@@ -69,10 +69,10 @@ class Chunker:
     """How many cases the next task gets.
 
     ``fixed`` (``cases_per_task``): always that many.  Otherwise one until a case has
-    finished, then enough for a task of about :data:`TARGET_TASK_S` at the mean case
-    time so far, at most :data:`MAX_CASES_PER_TASK`, and never more than a quarter of
-    the remaining cases per worker (so the last tasks stay small and the workers finish
-    together).
+    finished, then guided self-scheduling: ``ceil(remaining / (2 x workers))`` — half of
+    each worker's fair share of what is left, so the tasks shrink as the sweep ends and
+    the workers finish together — capped at a task of about :data:`TARGET_TASK_S` at the
+    mean case time so far and at :data:`MAX_CASES_PER_TASK`.
     """
 
     workers: int
@@ -92,8 +92,8 @@ class Chunker:
         if not self._cases:
             return 1
         mean = max(self._seconds / self._cases, 1e-6)
-        tail = max(1, remaining // (4 * self.workers))
-        return max(1, min(math.ceil(TARGET_TASK_S / mean), MAX_CASES_PER_TASK, tail))
+        guided = math.ceil(remaining / (2 * self.workers))
+        return max(1, min(math.ceil(TARGET_TASK_S / mean), MAX_CASES_PER_TASK, guided))
 
 
 def _failed_outcome(index: int, exc: BaseException) -> dict[str, Any]:

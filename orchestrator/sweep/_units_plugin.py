@@ -4,8 +4,8 @@ a sweep, and on the workers).
 
 Without it a task's cases share the FMU files opened once per task (the per-task cache of
 :func:`run_cases`); the plugin widens that to the worker's life, so a sweep of short cases
-in tasks of one case (the first tasks, and the last ones: at most a quarter of the
-remaining cases per worker) opens each FMU file once per worker instead of once per task
+in tasks of one case (the first tasks, and the last ones: at most half of each worker's
+share of the remaining cases) opens each FMU file once per worker instead of once per task
 (≈ 6 ms per file for ours: extraction and model description).  Each case still
 instantiates, sets up and frees its own instances, and the binary is loaded only while an
 instance exists, so a case computes exactly what a fresh run does.  Only for workers of one
