@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 from scipy.sparse.csgraph import connected_components
 
 from ._graph import Topology, group_indices, laplacians
+from ._spectrum import group_eigenvalues
 
 __all__ = ["Assumption", "AssumptionReport", "AssumptionResult", "check_assumptions"]
 
@@ -50,8 +51,9 @@ class AssumptionResult:
 class AssumptionReport:
     """All results; ``group_order`` is a topological order of groups (None if cyclic);
     ``group_eigenvalues``: per group (``Topology.group_names`` order) the eigenvalues of
-    its ``L_ii``, ascending (``numpy.linalg.eigvalsh``: Assumption 1's smallest one, and the
-    certificate's modes, computed once)."""
+    its ``L_ii``, ascending (``numpy.linalg.eigvalsh`` up to 2048 agents in the group, above
+    it the banded solver, equal to 1e-12 of the largest: :mod:`niswarm.models._spectrum`;
+    Assumption 1's smallest one, and the certificate's modes, computed once)."""
 
     results: tuple[AssumptionResult, ...]
     group_order: tuple[str, ...] | None
@@ -68,14 +70,15 @@ class AssumptionReport:
 def check_assumptions(topology: Topology) -> AssumptionReport:
     """Check Assumption 1 per group, Assumption 2 and Assumption 3 per coupled row.
 
-    Sparse throughout but for each group's own dense ``L_ii`` (its eigenvalues): the cost is
-    linear in the edges and in the groups, cubic only in the largest group's size."""
+    Sparse throughout: the cost is linear in the edges and in the groups; a group's
+    eigenvalues are dense (cubic in its size) up to 2048 agents, banded above (``O(n^2 b)``
+    for a band of half-width ``b`` after reverse Cuthill–McKee; a ring: ``b = 2``)."""
     L_f = laplacians(topology).L_f
     scale = max(1.0, float(np.max(np.abs(L_f.data), initial=0.0)))
     groups = group_indices(topology)
     members = _group_edges(topology)
     pinned = _pinned_agents(topology)
-    eigenvalues = tuple(np.linalg.eigvalsh(L_f[ix][:, ix].toarray()) for ix in groups)
+    eigenvalues = tuple(group_eigenvalues(L_f[ix][:, ix]) for ix in groups)
     results = [_assumption1(name, topology.groups[k], ix, members[k], pinned[k], eigenvalues[k], scale)
                for k, (name, ix) in enumerate(zip(topology.group_names, groups))]
     order, result2 = _assumption2(topology)

@@ -13,14 +13,18 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
 
 from niswarm.models import (
     DirectedEdge,
     Pin,
     SingularLaplacianError,
     Topology,
+    TransferFunction,
     UndirectedEdge,
     _formation,
+    _spectrum,
+    certificate,
     check_assumptions,
     diagonal_blocks,
     formation_weights,
@@ -147,3 +151,84 @@ def test_condition_estimate_is_within_the_dimension_of_the_2_norm_one() -> None:
         assert est <= exact1 * (1 + 1e-12)
         assert exact1 / m <= cond2 * (1 + 1e-12) and cond2 <= m * exact1 * (1 + 1e-12)
         assert est >= exact1 / m  # never far below: a singular L_f cannot hide
+
+
+def _ring(n: int, rng: np.random.Generator | None = None) -> Topology:
+    """One group of ``n`` agents on a ring (weights 1, or drawn from ``rng`` with the agents
+    in a random order around it), the first agent pinned."""
+    agents = tuple(f"a{i}" for i in range(n))
+    order = list(agents) if rng is None else [agents[k] for k in rng.permutation(n)]
+    weights = np.ones(n) if rng is None else rng.uniform(0.5, 2.0, size=n)
+    edges = tuple(UndirectedEdge(order[i], order[(i + 1) % n], float(w)) for i, w in enumerate(weights))
+    return Topology(agents, (agents,), ("A",), ("T1",), edges, (), (Pin("T1", agents[0], 1.0),))
+
+
+def _dense_eigenvalues(topology: Topology) -> list[np.ndarray]:
+    L_f = laplacians(topology).L_f.toarray()
+    return [np.linalg.eigvalsh(L_f[np.ix_(ix, ix)]) for ix in group_indices(topology)]
+
+
+def _assert_within_1e12_of_the_largest(got: np.ndarray, dense: np.ndarray) -> None:
+    """The banded route's promise (models/_spectrum.py): every eigenvalue within 1e-12 of the
+    largest one's magnitude (the block's 2-norm) of LAPACK's dense eigvalsh."""
+    scale = max(1.0, float(np.max(np.abs(dense), initial=0.0)))
+    assert got.shape == dense.shape
+    np.testing.assert_allclose(got, dense, rtol=0, atol=1e-12 * scale)
+
+
+def test_group_eigenvalues_switch_to_banded_above_the_threshold(monkeypatch) -> None:
+    """At the threshold the dense eigvalsh (same bits), one agent above it the banded route
+    (same bits as ``banded_eigenvalues``, within 1e-12 of the dense ones)."""
+    monkeypatch.setattr(_spectrum, "DENSE_EIGEN_MAX_AGENTS", 40)
+    at, above = _ring(40), _ring(41)
+    assert np.array_equal(check_assumptions(at).group_eigenvalues[0], _dense_eigenvalues(at)[0])
+    got = check_assumptions(above).group_eigenvalues[0]
+    block = laplacians(above).L_f
+    assert np.array_equal(got, _spectrum.banded_eigenvalues(block))
+    _assert_within_1e12_of_the_largest(got, _dense_eigenvalues(above)[0])
+
+
+def test_ring_above_the_default_threshold_is_banded_and_equals_the_dense_eigenvalues() -> None:
+    """A 2049-agent ring (one above DENSE_EIGEN_MAX_AGENTS = 2048, the threshold of eta's
+    dense solve), weights random and agents shuffled around it: reverse Cuthill–McKee
+    brings it to half-bandwidth 2 whatever the order, and every eigenvalue (the smallest,
+    Assumption 1's, too) is within 1e-12 of the largest of the dense eigvalsh's."""
+    assert _spectrum.DENSE_EIGEN_MAX_AGENTS == _formation.DENSE_SOLVE_MAX_AGENTS == 2048
+    topology = _ring(2049, np.random.default_rng(7))
+    report = check_assumptions(topology)
+    dense = _dense_eigenvalues(topology)[0]
+    _assert_within_1e12_of_the_largest(report.group_eigenvalues[0], dense)
+    assert report.results[0].ok and 0 < report.results[0].value
+    np.testing.assert_allclose(report.results[0].value, dense[0], rtol=1e-6)  # ~1e-6: tiny λ_min
+    L = laplacians(topology).L_f
+    perm = _spectrum.reverse_cuthill_mckee(sp.csr_array(L), symmetric_mode=True)
+    coo = sp.csr_array(L)[perm][:, perm].tocoo()
+    assert int(np.max(np.abs(coo.row - coo.col))) == 2
+
+
+@pytest.mark.parametrize("seed", _SEEDS)
+def test_banded_route_on_random_graphs_equals_the_dense_one(seed: int, monkeypatch) -> None:
+    """Every group banded (threshold 0): disconnected and unpinned groups (zero eigenvalues)
+    too, the eigenvalues within 1e-12 and Assumption 1's verdicts the same."""
+    topology = _random_topology(np.random.default_rng(seed))
+    dense_report = check_assumptions(topology)
+    monkeypatch.setattr(_spectrum, "DENSE_EIGEN_MAX_AGENTS", 0)
+    report = check_assumptions(topology)
+    for got, dense in zip(report.group_eigenvalues, _dense_eigenvalues(topology)):
+        _assert_within_1e12_of_the_largest(got, dense)
+    assert [r.ok for r in report.results] == [r.ok for r in dense_report.results]
+
+
+def test_certificate_of_a_banded_group_equals_the_dense_one(monkeypatch) -> None:
+    """The certificate reads the report's eigenvalues: with the 41-agent ring's banded, every
+    mode's eigenvalue and sampled spectral radius within 1e-12 of the dense route's."""
+    kwargs = {"controller": TransferFunction([-1.0, -1.0], [1.0, 10.0]), "sigma": 20.0,
+              "topology": _ring(41), "step": 0.01, "figures": False}
+    dense = certificate(**kwargs)
+    monkeypatch.setattr(_spectrum, "DENSE_EIGEN_MAX_AGENTS", 40)
+    banded = certificate(**kwargs)
+    assert banded.ok == dense.ok
+    (g_dense,), (g_banded,) = dense.groups, banded.groups
+    assert len(g_banded.modes) == len(g_dense.modes) == 41
+    for a, b in zip(g_banded.modes, g_dense.modes):
+        assert abs(a.eigenvalue - b.eigenvalue) <= 1e-12 * 5 and abs(a.spectral_radius - b.spectral_radius) <= 1e-12

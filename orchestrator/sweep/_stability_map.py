@@ -14,7 +14,6 @@ from numpy.typing import ArrayLike, NDArray
 
 from niswarm.models import (
     check_assumptions,
-    diagonal_blocks,
     laplacians,
     spectral_radius_map,
 )
@@ -39,9 +38,10 @@ class StabilityMap:
 
 def _mode_eigenvalues(scenario: Scenario) -> NDArray[np.complex128] | NDArray[np.float64]:
     topology = scenario_topology(scenario)
-    if check_assumptions(topology).group_order is None:
+    report = check_assumptions(topology)  # each L_ii's eigenvalues (banded above 2048 agents)
+    if report.group_order is None:
         return np.linalg.eigvals(laplacians(topology).L_f.toarray())
-    return np.concatenate([np.linalg.eigvalsh(b) for b in diagonal_blocks(topology)])
+    return np.concatenate(report.group_eigenvalues)
 
 
 def scenario_spectral_radius(scenario: Scenario) -> float | None:
