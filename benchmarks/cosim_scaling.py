@@ -135,13 +135,13 @@ def _ring_agents(n: int, rng: np.random.Generator) -> tuple[list[str], list[floa
     return names, phases, radius, agents
 
 
-FULL_CHECK_MAX_N = 512  # above: the schema only (the theory checks cost ~1 ms per agent)
+FULL_CHECK_MAX_N = 512  # above: the schema only (run_scenario certifies it once)
 
 
 def _validated(data: dict) -> Scenario:
     """The scenario, validated like a scenario file up to FULL_CHECK_MAX_N agents; above,
     by the schema only: the theory checks (Assumptions 1-3 and the certificate, a mode per
-    eigenvalue of the one group's L_ii: linear in N but ≈ 0.5 ms per agent, and the
+    eigenvalue of the one group's L_ii: linear in N, ≈ 0.4 ms per agent, and the
     eigenvalues banded above 2048 agents, docs/theory.md) are skipped here;
     ``run_scenario`` certifies a bare Scenario record anyway, so they run once, not twice.
     The ring's Laplacian spectrum lies in (0, 5] at every N, so the certificate passed at

@@ -6,9 +6,11 @@ block, the arithmetic every earlier result was computed with (bit for bit).  Abo
 dense route is cubic in the group's size (a 10,000-agent ring: minutes of CPU and 800 MB),
 so the block is reordered by reverse Cuthill–McKee (a permutation: the same eigenvalues) to a
 band of half-width ``b`` and LAPACK's banded solver (``scipy.linalg.eigvals_banded``) takes
-it: ``O(n^2 b)`` time and ``O(n b)`` memory (a ring: ``b = 2``).  The two agree to 1e-12 of
-the block's largest eigenvalue (``tests/test_internals_sparse_graph.py``; a 2049-agent ring
-and random graphs with the threshold lowered), not bit for bit.
+it: ``O(n^2 b)`` time and ``O(n b)`` memory (a ring: ``b = 2``, 0.9 s at 10,000 agents).  The
+two agree to 1e-12 of the block's largest eigenvalue (``tests/test_internals_sparse_graph.py``:
+a 2049-agent ring, and random graphs and a ring with the threshold lowered; measured 4.6e-15 to
+7.1e-15 on rings of 2049 to 4096 agents), not bit for bit; a tiny smallest eigenvalue (1e-7
+for a 10,000-ring) is thus known to ~1e-8 relative on either route.
 """
 
 from __future__ import annotations

@@ -6,7 +6,8 @@ the dense ``L_f`` and its ``np.ix_`` blocks (the results must be *equal*, messag
 values included), the singularity verdict from ``np.linalg.cond`` > 1e12 (the same verdict
 on every graph drawn: connected and pinned, unpinned, disconnected), ``eta`` from the dense
 solve (bit for bit up to ``DENSE_SOLVE_MAX_AGENTS`` agents; the sparse solve above it equal
-to 1e-12).
+to 1e-12), each group's eigenvalues from the dense eigvalsh (bit for bit up to the same
+threshold; the banded route above it within 1e-12 of the largest eigenvalue).
 """
 
 from __future__ import annotations
