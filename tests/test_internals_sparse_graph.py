@@ -12,6 +12,8 @@ threshold; the banded route above it within 1e-12 of the largest eigenvalue).
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import scipy.sparse as sp
@@ -32,8 +34,11 @@ from niswarm.models import (
     group_indices,
     laplacians,
 )
+from niswarm.orchestrator import load_scenario
+from niswarm.orchestrator.scenario import _theory, stability_problems
 
 _SEEDS = range(40)
+_ROOT = Path(__file__).resolve().parents[1]
 
 
 def _random_topology(rng: np.random.Generator) -> Topology:
@@ -233,3 +238,18 @@ def test_certificate_of_a_banded_group_equals_the_dense_one(monkeypatch) -> None
     assert len(g_banded.modes) == len(g_dense.modes) == 41
     for a, b in zip(g_banded.modes, g_dense.modes):
         assert abs(a.eigenvalue - b.eigenvalue) <= 1e-12 * 5 and abs(a.spectral_radius - b.spectral_radius) <= 1e-12
+
+
+@pytest.mark.parametrize(("name", "step", "sigma"), [("exp1", 0.01, 400.0), ("exp1", 0.2, 20.0),
+                                                      ("exp2", 0.2, 20.0), ("exp2", 0.01, 400.0)])
+def test_failures_above_the_threshold_read_the_groups_eigenvalues(name: str, step: float, sigma: float,
+                                                                  monkeypatch) -> None:
+    """An unstable scenario's located problems (the largest stable step, the pole, the
+    radius, to 6 digits) from each L_ii's eigenvalues, as above 2048 agents, equal those from
+    the dense eigvals of the whole L_f (exp2: two groups, L_f block triangular)."""
+    sc = load_scenario(_ROOT / "scenarios" / f"{name}.toml").scenario
+    bad = sc.model_copy(update={"controller": sc.controller.model_copy(update={"sigma": sigma}),
+                                "simulation": sc.simulation.model_copy(update={"communication_step": step})})
+    dense = stability_problems(bad)
+    monkeypatch.setattr(_theory, "_DENSE_EIGVALS_MAX_AGENTS", 0)
+    assert dense and stability_problems(bad) == dense

@@ -185,6 +185,26 @@ def _link_latency_path(sc: Scenario) -> str:
     return "communication.link.latency_steps" if given else "communication.mode"
 
 
+_DENSE_EIGVALS_MAX_AGENTS = 2048
+"""Up to this many agents the failures are evaluated on numpy's dense ``eigvals`` of the whole
+``L_f`` (the bits of every earlier message); the threshold of eta's dense solve and of each
+group's dense ``eigvalsh`` (docs/theory.md)."""
+
+
+def _loop_eigenvalues(sc: Scenario) -> np.ndarray:
+    """The eigenvalues of ``L_f`` the failed loop conditions are evaluated on: dense up to
+    :data:`_DENSE_EIGVALS_MAX_AGENTS` agents; above it, when the groups form no cycle, each
+    group's ``L_ii``'s from the Assumptions report (``L_f`` is block triangular: the same
+    spectrum; banded above 2048 agents in a group) instead of the cubic dense ``eigvals``
+    (minutes and 800 MB for 10,000 agents)."""
+    topology = scenario_topology(sc)
+    if len(topology.agents) > _DENSE_EIGVALS_MAX_AGENTS:
+        report = check_assumptions(topology)
+        if report.group_order is not None:
+            return np.concatenate(report.group_eigenvalues)
+    return np.linalg.eigvals(laplacians(topology).L_f.toarray())
+
+
 def _failures(sc: Scenario, pinned_only: bool, rho: float | None) -> Iterator[tuple[str, str, int]]:
     """One located problem per failed loop condition (the certificate's conditions on the
     double integrator and each agent model; SNI and Assumptions 1-3 are
@@ -192,7 +212,7 @@ def _failures(sc: Scenario, pinned_only: bool, rho: float | None) -> Iterator[tu
     decentralised loop's spectral radius (None: base-station mode or not computed)."""
     h, sigma = sc.simulation.communication_step, sc.controller.sigma
     n = scenario_controller(sc)
-    eigenvalues = np.linalg.eigvals(laplacians(scenario_topology(sc)).L_f.toarray())
+    eigenvalues = _loop_eigenvalues(sc)
     if pinned_only:
         scale = max(1.0, float(np.max(np.abs(eigenvalues), initial=0.0)))
         eigenvalues = eigenvalues[np.abs(eigenvalues) > 1e-9 * scale]
