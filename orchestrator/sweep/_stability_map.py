@@ -43,7 +43,7 @@ def _mode_eigenvalues(scenario: Scenario,
     """The whole L_f's eigenvalues when the groups cycle, else each group's L_ii's (the
     ``eigvalsh`` of each diagonal block Assumption 1's check computed, in group order)."""
     topology = scenario_topology(scenario)
-    report = memo_call(memo, check_assumptions, topology)
+    report = memo_call(memo, check_assumptions, topology)  # each L_ii's eigenvalues (banded above 2048 agents)
     if report.group_order is None:
         return np.linalg.eigvals(memo_call(memo, laplacians, topology).L_f.toarray())
     return np.concatenate(report.group_eigenvalues)
