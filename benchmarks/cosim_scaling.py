@@ -51,7 +51,19 @@ Loop and bare-loop times are taken both as wall time (``perf_counter``) and as p
 time (``process_time``; niswarm's loop is single-threaded, so its CPU time is what one
 undisturbed core would need): the ``(CPU)`` columns.  Every measurement is the minimum
 over ``--repeats`` runs (the machine is shared and noisy; the minimum is the least
-disturbed figure).  All timings are ratios against
+disturbed figure).
+
+**Threads on a shared machine** (the last three rows of the goal table): the loop's threads
+meet at a barrier every point, so one thread kept off its CPU stalls the other, and the wall
+ratio ``threads / 1 thread`` measures the other jobs as much as niswarm.  Each loop run
+therefore also reads every thread's on-CPU time and run-queue delay
+(``/proc/self/task/*/schedstat``) and the machine's busy time (``/proc/stat``):
+``on-CPU (busiest thread)`` = the one thread's on-CPU time / the busiest thread's of the
+threads' run (what the wall ratio would be with nothing else running, barrier wake-ups
+aside), ``run-queue delay / wall`` = the threads' mean time runnable without a free CPU
+over the loop's wall time, ``others' CPU`` = the cores the rest of the machine used during
+the threads' loop (at 1.0 two threads share one core: the wall ratio cannot exceed 1).
+Minima over the repeats, like the times.  All timings are ratios against
 baselines measured in the same invocation, on the same machine, at the same moment.
 """
 
@@ -64,6 +76,7 @@ import os
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
@@ -239,6 +252,13 @@ class SizeFigures:
     thr_loop_s: float = math.nan
     # building the scenario (validated: FULL_CHECK_MAX_N) and its SystemStructure, once
     build_s: float = math.nan
+    # scheduling (Scheduling, /proc schedstat): the one thread's on-CPU time in the loop,
+    # the busiest of the ``threads`` threads', their mean run-queue delay, and the CPU the
+    # rest of the machine used during the threads' loop [cores]
+    loop_busiest_s: float = math.nan
+    thr_busiest_s: float = math.nan
+    thr_wait_s: float = math.nan
+    thr_others_cores: float = math.nan
 
     @property
     def wall_per_sim(self) -> float:
@@ -278,23 +298,97 @@ class SizeFigures:
 
 
 # --------------------------------------------------------------------------- niswarm
+_TASKS = Path("/proc/self/task")
+_STAT = Path("/proc/stat")
+
+
+def thread_times(tasks: Path = _TASKS) -> dict[int, tuple[float, float]]:
+    """Per thread of this process: (seconds on a CPU, seconds runnable but waiting for
+    one: the run-queue delay) from ``/proc/self/task/*/schedstat`` (empty without it).  The
+    calling thread's on-CPU time is its ``time.thread_time()`` (schedstat updates a running
+    thread's only at a scheduler tick; a sleeping thread's is exact)."""
+    own = threading.get_native_id() if tasks == _TASKS else None
+    out: dict[int, tuple[float, float]] = {}
+    try:
+        entries = list(tasks.iterdir())
+    except OSError:
+        return out
+    for task in entries:
+        try:
+            on_cpu, waiting = (int(x) for x in (task / "schedstat").read_text().split()[:2])
+        except (OSError, ValueError):
+            continue
+        tid = int(task.name)
+        out[tid] = (time.thread_time() if tid == own else on_cpu / 1e9, waiting / 1e9)
+    return out
+
+
+def machine_busy_s(stat: Path = _STAT) -> float:
+    """CPU-seconds every CPU of the machine has been busy since boot (``/proc/stat``: all
+    but idle and iowait), NaN without it."""
+    try:
+        fields = [int(x) for x in stat.read_text().split("\n", 1)[0].split()[1:9]]
+    except (OSError, ValueError):
+        return math.nan
+    return (sum(fields) - fields[3] - fields[4]) / os.sysconf("SC_CLK_TCK")
+
+
+@dataclass(frozen=True, slots=True)
+class Scheduling:
+    """How the loop's threads were scheduled: ``busiest_s`` the largest on-CPU time of one
+    thread (with the threads' work split evenly and nothing else running, the loop's wall
+    time would be about this), ``wait_s`` the threads' mean run-queue delay (runnable,
+    no CPU free), ``others_cores`` the CPU the rest of the machine used meanwhile [cores]."""
+
+    busiest_s: float
+    wait_s: float
+    others_cores: float
+
+
+def scheduling(before: dict[int, tuple[float, float]], after: dict[int, tuple[float, float]],
+               busy_s: float, own_cpu_s: float, wall_s: float) -> Scheduling:
+    """The :class:`Scheduling` between two :func:`thread_times` snapshots (threads that ran
+    at least 1 % of ``wall_s``: the stepping threads), ``busy_s`` machine CPU-seconds and
+    ``own_cpu_s`` this process's between them."""
+    deltas = [(a[0] - before.get(t, (0.0, 0.0))[0], a[1] - before.get(t, (0.0, 0.0))[1])
+              for t, a in after.items()]
+    ran = [d for d in deltas if d[0] >= 0.01 * wall_s]
+    if not ran:
+        return Scheduling(math.nan, math.nan, (busy_s - own_cpu_s) / wall_s)
+    return Scheduling(max(d[0] for d in ran), sum(d[1] for d in ran) / len(ran),
+                      (busy_s - own_cpu_s) / wall_s)
+
+
 class _LoopClock:
-    """Observer timing the stepping loop (wall and process CPU): first point to the last."""
+    """Observer timing the stepping loop (wall, process CPU, each thread's on-CPU time and
+    run-queue delay, the machine's busy time): first point to the last."""
 
     def __init__(self) -> None:
         self.start = self.end = self.cpu_start = self.cpu_end = math.nan
+        self.threads0: dict[int, tuple[float, float]] = {}
+        self.threads1: dict[int, tuple[float, float]] = {}
+        self.busy0 = self.busy1 = math.nan
 
     def on_start(self, event: StartEvent) -> None:
         self.n_steps = event.structure.n_steps
+        self.threads0, self.busy0 = thread_times(), machine_busy_s()
         self.start, self.cpu_start = time.perf_counter(), time.process_time()
+
+    def _stop(self) -> None:
+        self.end, self.cpu_end = time.perf_counter(), time.process_time()
+        self.threads1, self.busy1 = thread_times(), machine_busy_s()
 
     def on_step(self, event: StepEvent) -> None:
         if event.k == self.n_steps:
-            self.end, self.cpu_end = time.perf_counter(), time.process_time()
+            self._stop()
 
     def on_block(self, event: BlockEvent) -> None:  # lets the C loop run many points per call
         if event.k0 + event.count - 1 == self.n_steps:
-            self.end, self.cpu_end = time.perf_counter(), time.process_time()
+            self._stop()
+
+    def scheduling(self) -> Scheduling:
+        return scheduling(self.threads0, self.threads1, self.busy1 - self.busy0,
+                          self.cpu_end - self.cpu_start, self.end - self.start)
 
     def on_end(self, status: RunStatus) -> None:
         pass
@@ -302,10 +396,11 @@ class _LoopClock:
 
 def _time_run(structure: SystemStructure, workdir: Path, *,
               algorithm: AlgorithmKind = AlgorithmKind.SEQUENTIAL,
-              loop: LoopPath | None = None, threads: int = 1) -> tuple[float, float, float]:
-    """(setup, loop wall, loop CPU) seconds of one full niswarm execution on ``loop``
-    (None: the fastest, the C block loop; ``LoopPath.PYTHON``: the reference path, what
-    every run used before the C loop) with ``threads``."""
+              loop: LoopPath | None = None, threads: int = 1) -> tuple[float, ...]:
+    """(setup, loop wall, loop CPU, busiest thread's on-CPU, mean run-queue delay) seconds
+    and the others' CPU [cores] (:class:`Scheduling`) of one full niswarm execution on
+    ``loop`` (None: the fastest, the C block loop; ``LoopPath.PYTHON``: the reference path,
+    what every run used before the C loop) with ``threads``."""
     clock = _LoopClock()
     wall0 = time.perf_counter()
     ex = Execution(structure, workdir=workdir, algorithm=algorithm_for(algorithm),
@@ -316,7 +411,9 @@ def _time_run(structure: SystemStructure, workdir: Path, *,
     want = loop or LoopPath.C_BLOCK
     if ex.loop_path is not want or ex.threads != min(threads, structure.m):
         raise RuntimeError(f"ran {ex.loop_path} on {ex.threads} thread(s), not {want} on {threads}")
-    return clock.start - wall0, clock.end - clock.start, clock.cpu_end - clock.cpu_start
+    sched = clock.scheduling()
+    return (clock.start - wall0, clock.end - clock.start, clock.cpu_end - clock.cpu_start,
+            sched.busiest_s, sched.wait_s, sched.others_cores)
 
 
 def _time_raw(structure: SystemStructure, workdir: Path) -> tuple[float, float]:
@@ -472,12 +569,13 @@ def measure_size(n: int, *, duration: float, fmus: ScenarioFmus, workdir: Path,
                        fmus, workdir) if libcosim else None)
     jacobi = AlgorithmKind.JACOBI  # the order libcosim exchanges values in
     runs: dict[str, object] = {
-        "setup/loop/loop_cpu": lambda d: _time_run(structure, d),
+        "setup/loop/loop_cpu/loop_busiest": lambda d: _time_run(structure, d),
         "raw/raw_cpu": lambda d: _time_raw(structure, d)}
     if before:
         runs["-/py/py_cpu"] = lambda d: _time_run(structure, d, loop=LoopPath.PYTHON)
     if threads > 1:
-        runs["-/thr/-"] = lambda d: _time_run(structure, d, threads=threads)
+        runs["-/thr/-/thr_busiest/thr_wait/thr_others"] = lambda d: _time_run(
+            structure, d, threads=threads)
     if twin is not None:
         runs["-/twin/twin_cpu"] = lambda d: _time_run(twin, d, algorithm=jacobi)
         if before:
@@ -497,7 +595,9 @@ def measure_size(n: int, *, duration: float, fmus: ScenarioFmus, workdir: Path,
                        best["setup"], best["loop"], best["loop_cpu"], best["raw"],
                        best["raw_cpu"], lc, best.get("twin", nan), best.get("twin_cpu", nan),
                        best.get("py", nan), best.get("py_cpu", nan), best.get("py_twin", nan),
-                       best.get("py_twin_cpu", nan), threads, best.get("thr", nan), build_s)
+                       best.get("py_twin_cpu", nan), threads, best.get("thr", nan), build_s,
+                       best.get("loop_busiest", nan), best.get("thr_busiest", nan),
+                       best.get("thr_wait", nan), best.get("thr_others", nan))
 
 
 def _structure(scenario: Scenario, fmus: ScenarioFmus, workdir: Path) -> SystemStructure:
@@ -592,6 +692,13 @@ def format_goal_table(rows: Sequence[SizeFigures]) -> str:
         line(f"RTF {threads} threads wall (>= 1)", "after",
              [_ratio(f.simulated_s, f.thr_loop_s) for f in rows]),
         line(f"{threads} threads / 1 thread wall", "after", [_ratio(f.loop_s, f.thr_loop_s) for f in rows]),
+        line(f"{threads} threads / 1 thread on-CPU (busiest thread)", "after",
+             [_ratio(f.loop_busiest_s, f.thr_busiest_s) for f in rows]),
+        line(f"{threads} threads: run-queue delay / wall", "after",
+             [_ratio(f.thr_wait_s, f.thr_loop_s) for f in rows]),
+        line(f"{threads} threads: others' CPU [cores]", "after",
+             [f"{f.thr_others_cores:.2f}" if math.isfinite(f.thr_others_cores) else "-"
+              for f in rows]),
     ]
     grid = _grid(("goal", "", *(f"N={f.n}" for f in rows)), body)
     exps = (f"growth exponent of the loop CPU time in N from 64 up (<= 1.05): before "
@@ -657,6 +764,9 @@ def _notes(rows: Sequence[SizeFigures], *, one_cpu: bool) -> list[str]:
         "N and steps (1.00 = a master that costs nothing); (CPU) = the same with process "
         "CPU times, less disturbed by other jobs on a shared machine.",
         "us/doStep = mean bare fmi2DoStep call [us] (plants and controllers together).",
+        "threads / 1 thread on-CPU = 1 thread's on-CPU time / the busiest thread's "
+        "(schedstat): the wall ratio with nothing else running; run-queue delay / wall and "
+        "others' CPU [cores] say how far the wall ratio was from it (other jobs).",
         "libcosim system: same FMUs, 6N one-to-one connections, each controller's xi wired "
         "from ITS OWN plant's pos - the graph sum, formation and target are OMITTED "
         "(libcosim cannot sum signals without an extra FMU); no libcosim observer.",

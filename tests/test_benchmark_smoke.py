@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import importlib.util
 import math
+import os
 import sys
+import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -64,6 +67,9 @@ def test_measure_size_gives_finite_positive_figures(bench, fmus, tmp_path: Path)
     assert f.libcosim is not None and f.libcosim.error == ""
     assert all(math.isfinite(x) and x > 0 for x in (f.libcosim.wall_s, f.libcosim.cpu_s,
                                                      f.twin_loop_s, f.twin_loop_cpu_s))
+    if bench.thread_times():  # schedstat: the loop's thread ran, the others' CPU is >= 0
+        assert 0 < f.loop_busiest_s <= f.loop_s * 1.01 and 0 < f.thr_busiest_s
+        assert f.thr_wait_s >= 0 and math.isfinite(f.thr_others_cores)
     for table in (bench.format_table([f]), bench.format_libcosim_table([f])):
         assert table.splitlines()[2].split()[0] == "4"
         assert "nan" not in table and "failed" not in table
@@ -104,3 +110,57 @@ def test_twin_scenario_feeds_each_controller_its_own_position(bench) -> None:  #
     # same initial positions as the ring scenario drawn from the same seed
     ring = bench.scaling_scenario(5, duration=0.1, rng=np.random.default_rng(1))
     assert [a.position for a in sc.agents] == [a.position for a in ring.agents]
+
+
+def test_scheduling_takes_the_stepping_threads_between_two_snapshots(bench) -> None:  # noqa: ANN001
+    """Threads 1 and 2 ran 0.6 and 0.5 s, thread 4 (started after the first snapshot) 0.3 s;
+    thread 3 ran 1 ms (< 1 % of the 1 s wall: not a stepping thread) and thread 5 ended
+    before the second snapshot.  The machine was busy 3.0 CPU-s, this process 1.4 of them."""
+    before = {1: (1.0, 0.5), 2: (0.2, 0.1), 3: (5.0, 0.0), 5: (9.0, 9.0)}
+    after = {1: (1.6, 0.9), 2: (0.7, 0.2), 3: (5.001, 0.0), 4: (0.3, 0.3)}
+    s = bench.scheduling(before, after, 3.0, 1.4, 1.0)
+    assert s.busiest_s == pytest.approx(0.6, abs=1e-12)
+    assert s.wait_s == pytest.approx((0.4 + 0.1 + 0.3) / 3, abs=1e-12)
+    assert s.others_cores == pytest.approx(1.6, abs=1e-12)
+
+
+def test_thread_times_and_machine_busy_read_the_proc_files(bench, tmp_path: Path) -> None:  # noqa: ANN001
+    (tmp_path / "123").mkdir()
+    (tmp_path / "123" / "schedstat").write_text("1500000000 250000000 42\n")
+    (tmp_path / "124").mkdir()  # a thread that ended: no schedstat, skipped
+    assert bench.thread_times(tmp_path) == {123: (1.5, 0.25)}
+    assert bench.thread_times(tmp_path / "none") == {}
+    stat = tmp_path / "stat"  # user nice system idle iowait irq softirq steal [guest ...]
+    stat.write_text("cpu  100 20 30 400 50 6 7 8 0 0\ncpu0 1 2 3 4 5 6 7 8 0 0\n")
+    assert bench.machine_busy_s(stat) == pytest.approx(171 / os.sysconf("SC_CLK_TCK"), rel=1e-12)
+    assert math.isnan(bench.machine_busy_s(tmp_path / "none"))
+
+
+def test_thread_times_agree_with_the_thread_cpu_clock(bench) -> None:  # noqa: ANN001
+    """A thread spins 0.2 s of CPU, then sleeps: its schedstat on-CPU time (exact once it
+    is off the CPU) equals its own CLOCK_THREAD_CPUTIME_ID within 1 ms; the calling
+    thread's entry is its thread_time()."""
+    if threading.get_native_id() not in bench.thread_times():
+        pytest.skip("no /proc/self/task/*/schedstat")
+    spun, done, release = {}, threading.Event(), threading.Event()
+
+    def spin() -> None:
+        spun["tid"], c0 = threading.get_native_id(), time.thread_time()
+        while time.thread_time() - c0 < 0.2:
+            pass
+        spun["cpu"] = time.thread_time()
+        done.set()
+        release.wait(10.0)
+
+    worker = threading.Thread(target=spin)
+    worker.start()
+    try:
+        assert done.wait(30.0)
+        time.sleep(0.01)  # the worker is asleep in release.wait
+        times = bench.thread_times()
+    finally:
+        release.set()
+        worker.join()
+    assert times[spun["tid"]][0] == pytest.approx(spun["cpu"], abs=1e-3)
+    mine = bench.thread_times()[threading.get_native_id()][0]
+    assert 0 < mine <= time.thread_time()
