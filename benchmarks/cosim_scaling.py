@@ -63,7 +63,8 @@ threads' run (what the wall ratio would be with nothing else running, barrier wa
 aside), ``run-queue delay / wall`` = the threads' mean time runnable without a free CPU
 over the loop's wall time, ``others' CPU`` = the cores the rest of the machine used during
 the threads' loop (at 1.0 two threads share one core: the wall ratio cannot exceed 1).
-Minima over the repeats, like the times.  All timings are ratios against
+Minima over the repeats, like the times; ``/proc/stat`` counts in scheduler ticks (10 ms), so
+``others' CPU`` means something for loops of a second, not of milliseconds.  All timings are ratios against
 baselines measured in the same invocation, on the same machine, at the same moment.
 """
 

@@ -67,8 +67,10 @@ def test_measure_size_gives_finite_positive_figures(bench, fmus, tmp_path: Path)
     assert f.libcosim is not None and f.libcosim.error == ""
     assert all(math.isfinite(x) and x > 0 for x in (f.libcosim.wall_s, f.libcosim.cpu_s,
                                                      f.twin_loop_s, f.twin_loop_cpu_s))
-    if bench.thread_times():  # schedstat: the loop's thread ran, the others' CPU is >= 0
-        assert 0 < f.loop_busiest_s <= f.loop_s * 1.01 and 0 < f.thr_busiest_s
+    if bench.thread_times():  # schedstat: the loop's thread ran (on-CPU <= the wall, but the
+        # snapshots are read just outside the wall clock's window: 5 ms for reading them;
+        # /proc/stat counts in 10 ms ticks, so the others' CPU of a 1 ms loop is only finite)
+        assert 0 < f.loop_busiest_s <= f.loop_s + 0.005 and 0 < f.thr_busiest_s
         assert f.thr_wait_s >= 0 and math.isfinite(f.thr_others_cores)
     for table in (bench.format_table([f]), bench.format_libcosim_table([f])):
         assert table.splitlines()[2].split()[0] == "4"
