@@ -167,6 +167,7 @@ def test_master_exports_the_nouns_not_the_batch_machinery() -> None:
     ("niswarm.orchestrator.stages.planned_removals", "niswarm.orchestrator.scenario.planned_removals"),
     ("niswarm.orchestrator.master.certify_remaining", "niswarm.orchestrator.scenario.certify_remaining"),
     ("niswarm.orchestrator.master.remaining_topology", "niswarm.models.remaining_topology"),
+    ("niswarm.orchestrator.master.signals_held", "niswarm.orchestrator.results.signals_held"),
     ("niswarm.orchestrator.master.BatchLibrary", "niswarm.orchestrator.master.native.BatchLibrary"),
 ])
 def test_moved_names_still_work_with_a_deprecation_warning(old: str, new: str) -> None:

@@ -28,7 +28,6 @@ from ._interrupt import (
     interrupt_reason,
     interrupted_status,
     signal_watchdog,
-    signals_held,
     terminate_as_interrupt,
 )
 from ._observers import Progress, Recorder
@@ -74,7 +73,7 @@ __all__ = [
     "JacobiAlgorithm", "KernelLibrary", "LoopPath",
     "Manipulator", "Measurement", "MeasureStage", "NativeContext", "NativeKernel", "NotFiniteError",
     "Observer", "plan_steps", "plant_of", "PortAddresses", "PortBlock", "Progress", "ProxySlave",
-    "Recorder", "RunStatus", "SequentialAlgorithm", "Signal", "signal_watchdog", "SignalWatchdog", "signals_held",
+    "Recorder", "RunStatus", "SequentialAlgorithm", "Signal", "signal_watchdog", "SignalWatchdog",
     "Slave", "SlaveFactory",
     "SlaveProtocol", "Stage", "stage_signal", "StartEvent", "StatusKind", "StepEvent", "StepPlan",
     "SystemStructure", "terminate_as_interrupt", "Terminated", "TimedActions", "WorldPoint", "WorldStage",
@@ -91,7 +90,9 @@ _MOVED = {
     "dryden_filter", "link_generator", "stream_generator",
 }
 # the failure theory: where theory lives (deprecated here for one release)
-_THEORY = {"certify_remaining": "niswarm.orchestrator.scenario", "remaining_topology": "niswarm.models"}
+_THEORY = {"certify_remaining": "niswarm.orchestrator.scenario", "remaining_topology": "niswarm.models",
+           # the signal deferral has one home, with the publish it guards
+           "signals_held": "niswarm.orchestrator.results"}
 # the batch machinery that is no longer public here (deprecated for one release)
 _INTERNAL = {"BatchLibrary", "LoopFailure", "LoopPhase", "NativeLoop", "RealBatch", "RealCall", "StepBatch",
              "callable_from_c"}

@@ -28,10 +28,11 @@ import threading
 from collections.abc import Callable, Iterator
 from types import FrameType
 
+from ..results import signals_held
 from ._events import BlockEvent, RunStatus, StartEvent, StatusKind, StepEvent
 
 __all__ = ["InterruptLatch", "SignalWatchdog", "Terminated", "interrupt_reason", "interrupted_status",
-           "signal_watchdog", "signals_held", "terminate_as_interrupt"]
+           "signal_watchdog", "terminate_as_interrupt"]
 
 _STOPPING = frozenset({signal.SIGINT, signal.SIGTERM})
 
@@ -148,21 +149,6 @@ def terminate_as_interrupt() -> Iterator[InterruptLatch]:
             signal.signal(signal.SIGTERM, previous_term)
             if ours_int:
                 signal.signal(signal.SIGINT, previous_int)
-
-
-@contextlib.contextmanager
-def signals_held() -> Iterator[None]:
-    """SIGINT and SIGTERM held (blocked for this thread) within the block and delivered when
-    it ends, so that set-up and tear-down code is never cut in the middle."""
-    try:
-        old = signal.pthread_sigmask(signal.SIG_BLOCK, _STOPPING)
-    except (AttributeError, OSError):  # pragma: no cover - no POSIX signal masks
-        yield
-        return
-    try:
-        yield
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 class SignalWatchdog:

@@ -29,7 +29,7 @@ from ._metrics_schema import (
     Steady,
     metrics_model,
 )
-from ._publish import RunFolderError, StagedRun, check_run_folder
+from ._publish import RunFolderError, StagedRun, check_run_folder, signals_held
 from ._reader import RESULT_FILES, Results
 from ._recording import Recording, RecordingError, load_recording
 from ._spool import RecordingSpool, SpooledRecording, mapped_recording, write_csv_spooled, write_npz_spooled
@@ -46,4 +46,5 @@ __all__ = [
     "write_npz", "write_text_atomic",
     "CSV_AUTO_VALUES", "RecordingSpool", "SpooledRecording", "compute_metrics_chunked", "csv_columns",
     "csv_wanted", "mapped_recording", "write_csv_chunks", "write_csv_spooled", "write_npz_spooled",
+    "signals_held",
 ]

@@ -30,11 +30,11 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Self
 
-__all__ = ["RunFolderError", "StagedRun", "check_run_folder"]
+__all__ = ["RunFolderError", "StagedRun", "check_run_folder", "signals_held"]
 
 _AT_FDCWD = -100
 _RENAME_EXCHANGE = 2
-_DEFERRED = {signal.SIGINT, signal.SIGTERM}
+_HELD = frozenset({signal.SIGINT, signal.SIGTERM})
 
 
 class RunFolderError(OSError):
@@ -84,10 +84,12 @@ def _fsync_dir(path: Path) -> None:
 
 
 @contextlib.contextmanager
-def _signals_deferred() -> Iterator[None]:
-    """Hold SIGINT and SIGTERM until the block ends (they are delivered then)."""
+def signals_held() -> Iterator[None]:
+    """SIGINT and SIGTERM held (blocked for this thread) within the block and delivered when
+    it ends, so that a publish, a set-up or a tear-down is never cut in the middle (the one
+    home of this deferral: the master's interrupt handling uses it too)."""
     try:
-        old = signal.pthread_sigmask(signal.SIG_BLOCK, _DEFERRED)
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, _HELD)
     except (AttributeError, OSError):  # pragma: no cover - no POSIX signal masks
         yield
         return
@@ -127,7 +129,7 @@ class StagedRun:
         Raises:
             RunFolderError: when ``out`` changed into a non-run folder meanwhile.
         """
-        with _signals_deferred():
+        with signals_held():
             check_run_folder(self.out, self.marker)
             trash = self.path  # after an exchange, the previous run sits here
             if self.out.is_dir() and not _exchange(self.path, self.out):
