@@ -190,7 +190,7 @@ def run_scenario(scenario: LoadedScenario | Scenario | str | Path, *,
             :func:`niswarm.fmus.build_fmu`); False compiles them all.
         threads: threads stepping disjoint sets of FMU instances (C loop only; results
             bit-identical to one thread; ``run.json`` records ``threads`` and why); None:
-            one per core from 256 agents up, else one.
+            one per core from ``AUTO_THREADS_MIN_AGENTS`` (64) agents up, else one.
         features: the registry the run builds its stages from, in chain order (default
             :data:`niswarm.orchestrator.stages.FEATURES`; add a stage of your own with
             ``(*FEATURES, Feature(...))``, docs/extending.md).

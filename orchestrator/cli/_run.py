@@ -15,7 +15,7 @@ from typing import Any, TypeVar
 
 from niswarm.fmus import FmuBuildError
 
-from ..master import AlgorithmKind, StatusKind, terminate_as_interrupt
+from ..master import AUTO_THREADS_MIN_AGENTS, AlgorithmKind, StatusKind, terminate_as_interrupt
 from ..scenario import PlantKind, ReplayBackend, load_scenario
 from ._args import positive_int
 
@@ -207,8 +207,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="print the wall time of each stage (imports, load, check, build, simulate, write, "
                         "each replay, plots, report) and the total")
     p.add_argument("--threads", type=positive_int, default=None,
-                   help="threads stepping the FMU instances (default: one per core from 256 "
-                        "agents up, else 1; results are identical)")
+                   help=f"threads stepping the FMU instances (default: one per core from "
+                        f"{AUTO_THREADS_MIN_AGENTS} agents up, else 1; results are identical)")
     p.add_argument("--jobs", type=positive_int, default=None,
                    help="worker processes for the replays, plots and report (default: the CPU count; 1: none)")
     p.add_argument("--no-cache", action="store_true",
