@@ -3,6 +3,7 @@
 import atexit
 import os
 import shutil
+import signal
 import tempfile
 
 # One BLAS thread: the suite's matrices are tiny, and on a loaded 2-core machine OpenBLAS
@@ -17,3 +18,10 @@ _CACHE = tempfile.mkdtemp(prefix="niswarm-test-cache-")
 os.environ["NISWARM_CACHE_DIR"] = _CACHE
 os.environ.pop("NISWARM_NO_CACHE", None)
 atexit.register(shutil.rmtree, _CACHE, ignore_errors=True)
+
+# A suite started in the background of a non-interactive shell (`cmd &`, nohup) inherits
+# SIGINT ignored, and an ignored disposition survives exec: the children the Ctrl-C tests
+# start would then ignore the SIGINT they are sent and sit out their timeouts.  A Python
+# handler here is reset to the default on exec, so every child starts as under a terminal.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
