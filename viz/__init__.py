@@ -28,6 +28,11 @@ __all__ = [
     "serve_live",
     "LiveViewer",
     "frame_times",
+    "FRAME_BUDGET",
+    "replay_fps",
+    "replay_recording",
+    "PLOT_ROWS",
+    "plot_recording",
     "figure_trajectories",
     "figure_xi",
     "figure_errors",
@@ -57,6 +62,11 @@ _WHERE = {
     "serve_live": "._live",
     "LiveViewer": "._live",
     "frame_times": "._recording",
+    "FRAME_BUDGET": "._recording",
+    "replay_fps": "._recording",
+    "replay_recording": "._recording",
+    "PLOT_ROWS": "._envelope",
+    "plot_recording": "._envelope",
     "figure_trajectories": "._plots",
     "figure_xi": "._plots",
     "figure_errors": "._plots",
@@ -90,6 +100,7 @@ _WHERE = {
 
 if TYPE_CHECKING:
     from ._cli import Backend, replay_path, write_plots, write_replays
+    from ._envelope import PLOT_ROWS, plot_recording
     from ._live import LiveViewer, serve_live
     from ._mesh import quadcopter_mesh
     from ._meshcat_replay import write_meshcat_replay
@@ -104,7 +115,17 @@ if TYPE_CHECKING:
         plot_eigenvalue_loci,
         plot_run,
     )
-    from ._recording import Frames, Recording, RecordingError, frame_times, load_recording, resample
+    from ._recording import (
+        FRAME_BUDGET,
+        Frames,
+        Recording,
+        RecordingError,
+        frame_times,
+        load_recording,
+        replay_fps,
+        replay_recording,
+        resample,
+    )
     from ._report import EventKind, TimelineEvent, report_html, report_path, timeline_events, write_report
     from ._viser_replay import write_viser_replay
 

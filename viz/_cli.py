@@ -8,8 +8,11 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from niswarm.orchestrator.results import Recording, RecordingError, load_recording
+from niswarm.orchestrator.results import Recording, RecordingError
 from niswarm.orchestrator.scenario import ReplayBackend
+
+from ._envelope import plot_recording
+from ._recording import replay_recording
 
 __all__ = ["Backend", "register", "write_replays", "replay_path", "write_plots"]
 
@@ -38,7 +41,7 @@ def write_replays(directory: Path | str, backends: Sequence[Backend], *, fps: fl
     unknown = [b for b in backends if not isinstance(b, Backend)]
     if unknown:
         raise TypeError(f"'backends' must hold Backend members (got {unknown!r})")
-    recording = load_recording(directory)
+    recording = replay_recording(directory, fps=fps)
     return [_write(recording, b, replay_path(directory, b), fps=fps) for b in dict.fromkeys(backends)]
 
 
@@ -52,38 +55,53 @@ def _loop(directory: Path) -> dict | None:
 
 def write_plots(directory: Path | str, out_dir: Path | None = None) -> list[Path]:
     """The run's figures into ``out_dir`` (default ``DIR/plots``): trajectories, |xi|, |e|,
-    and the eigenvalue loci when ``DIR/run.json`` records the loop."""
+    and the eigenvalue loci when ``DIR/run.json`` records the loop.  A run of more than
+    :data:`~niswarm.viz.PLOT_ROWS` samples is drawn from each series' per-bin minima and
+    maxima (:func:`~niswarm.viz.plot_recording`)."""
     from ._plots import plot_figures, save_figure
 
     directory = Path(directory)
     out_dir = Path(out_dir) if out_dir is not None else directory / "plots"
     paths: list[Path] = []
-    for stem, fig in plot_figures(load_recording(directory), _loop(directory)).items():
+    for stem, fig in plot_figures(plot_recording(directory), _loop(directory)).items():
         paths += save_figure(fig, out_dir / stem)
     return paths
 
 
-def _load(directory: Path) -> Recording | None:
+def _load(directory: Path, *, fps: float) -> Recording | None:
+    """What a replay at ``fps`` needs of the recording, or None after printing why it
+    cannot be read."""
     try:
-        return load_recording(directory)
+        return replay_recording(directory, fps=fps)
     except (FileNotFoundError, RecordingError) as exc:
         print(f"niswarm: {exc}", file=sys.stderr)
         return None
 
 
 def _cmd_replay(args: argparse.Namespace) -> int:
-    recording = _load(args.dir)
+    recording = _load(args.dir, fps=args.fps)
     if recording is None:
         return 2
     backend = Backend(args.backend)
     out = args.out if args.out is not None else replay_path(args.dir, backend)
     path = _write(recording, backend, out, fps=args.fps)
-    print(f"replay: {path} ({path.stat().st_size / 1e6:.2f} MB)")
+    print(f"replay: {path} ({path.stat().st_size / 1e6:.2f} MB{_budget_note(recording, args.fps)})")
     return 0
 
 
+def _budget_note(recording: Recording, fps: float) -> str:
+    """'; N frames at F frames/s (the frame budget)' when the replay samples below ``fps``."""
+    from ._recording import FRAME_BUDGET, frame_count, replay_fps
+
+    t0, t1 = float(recording.t[0]), float(recording.t[-1])
+    used = replay_fps(t0, t1, fps=fps)
+    if used == fps:
+        return ""
+    return f"; {frame_count(t0, t1, fps=used):,} frames at {used:.3g} frames/s: the {FRAME_BUDGET:,}-frame budget"
+
+
 def _cmd_view(args: argparse.Namespace) -> int:
-    recording = _load(args.dir)
+    recording = _load(args.dir, fps=args.fps)
     if recording is None:
         return 2
     from ._live import serve_live
@@ -93,9 +111,12 @@ def _cmd_view(args: argparse.Namespace) -> int:
 
 
 def _cmd_plot(args: argparse.Namespace) -> int:
-    if _load(args.dir) is None:
+    try:
+        paths = write_plots(args.dir, args.out)
+    except (FileNotFoundError, RecordingError) as exc:
+        print(f"niswarm: {exc}", file=sys.stderr)
         return 2
-    for path in write_plots(args.dir, args.out):
+    for path in paths:
         print(f"plot: {path}")
     return 0
 

@@ -38,7 +38,7 @@ with warnings.catch_warnings():  # meshcat.visualizer imports zmq.eventloop.iolo
 from niswarm.orchestrator.results import write_text_atomic
 
 from ._mesh import TriMesh, diamond_mesh, quadcopter_mesh, star_mesh
-from ._recording import Frames, Recording, resample
+from ._recording import Frames, Recording, resample, sampling_note
 from ._scene import (
     CAMERA_FOV,
     FRAME_MARGIN,
@@ -265,7 +265,7 @@ def _json_for_script(obj: Any) -> str:
     return json.dumps(obj).replace("<", "\\u003c").replace(">", "\\u003e").replace("&", "\\u0026")
 
 
-def _hud(recording: Recording) -> str:
+def _hud(recording: Recording, note: str) -> str:
     rows = "".join(
         f'<div><span class="sw" style="background:{group_hex(g)}"></span>{html.escape(name)}</div>'
         for g, name in enumerate(recording.group_names)
@@ -273,7 +273,8 @@ def _hud(recording: Recording) -> str:
     return (
         f'<div id="niswarm-hud"><div class="title">{html.escape(recording.title)}</div>'
         f'<div class="time" id="niswarm-time">t = {recording.t[0]:.2f} s</div>{rows}'
-        '<div style="font-size:11px;color:#555">★ target · ◆ formation centre · grid 1 m · ENU, +z up</div></div>\n'
+        + (f'<div style="font-size:11px;color:#555" id="niswarm-sampling">{html.escape(note)}</div>' if note else "")
+        + '<div style="font-size:11px;color:#555">★ target · ◆ formation centre · grid 1 m · ENU, +z up</div></div>\n'
     )
 
 
@@ -293,7 +294,7 @@ def _coarse_extent(recording: Recording) -> list[list[float]]:
     return (coarse * cell).round(6).tolist()
 
 
-def _finish_page(page: str, recording: Recording, frames: Frames, layout: Layout) -> str:
+def _finish_page(page: str, recording: Recording, frames: Frames, layout: Layout, note: str) -> str:
     commands = len(_FETCH.findall(page))
     if commands == 0:
         raise RuntimeError("meshcat's static page changed shape: no embedded commands found")
@@ -312,20 +313,22 @@ def _finish_page(page: str, recording: Recording, frames: Frames, layout: Layout
         "perBand": frames_per_band(frames.fps),
         "fps": frames.fps, "lastFrame": int(frames.t.shape[0] - 1),
     }
-    tail = _HUD_CSS + _hud(recording) + _PAGE_JS % {"cfg": _json_for_script(cfg)}
+    tail = _HUD_CSS + _hud(recording, note) + _PAGE_JS % {"cfg": _json_for_script(cfg)}
     cut = page.rindex("</body>")
     return page[:cut] + tail + page[cut:]
 
 
 def meshcat_html(recording: Recording, *, fps: float = 30.0) -> str:
-    """The replay page as a string (see module docstring)."""
+    """The replay page as a string (see module docstring); a run longer than
+    :data:`~niswarm.viz.FRAME_BUDGET` frames at ``fps`` is sampled at a lower rate, which
+    the page states."""
     frames = resample(recording, fps=fps)
     layout = layout_for(recording)
     window = _OfflineWindow()
     vis = meshcat.Visualizer(window=window)
     anim = _build_scene(vis, recording, frames, layout)
     vis.set_animation(anim, play=True, repetitions=math.inf)
-    return _finish_page(vis.static_html(), recording, frames, layout)
+    return _finish_page(vis.static_html(), recording, frames, layout, sampling_note(frames, fps))
 
 
 def write_meshcat_replay(recording: Recording, out: Path, *, fps: float = 30.0) -> Path:

@@ -28,9 +28,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from niswarm.orchestrator.results import load_recording, write_text_atomic
+from niswarm.orchestrator.results import write_text_atomic
 
 from ._cli import Backend, replay_path
+from ._envelope import plot_recording
+from ._recording import replay_recording
 
 __all__ = ["OutputKind", "OutputFiles", "OutputPool", "job_count", "write_run_outputs"]
 
@@ -71,7 +73,7 @@ def _viser_job(directory: Path, fps: float) -> _Done:
     t0 = time.perf_counter()
     from ._viser_replay import write_viser_replay
 
-    path = write_viser_replay(load_recording(directory), replay_path(directory, Backend.VISER), fps=fps)
+    path = write_viser_replay(replay_recording(directory, fps=fps), replay_path(directory, Backend.VISER), fps=fps)
     return _Done((path,), time.perf_counter() - t0)
 
 
@@ -79,7 +81,7 @@ def _meshcat_job(directory: Path, fps: float, hand_page: bool) -> _Done:
     t0 = time.perf_counter()
     from ._meshcat_replay import meshcat_html
 
-    page = meshcat_html(load_recording(directory), fps=fps)
+    page = meshcat_html(replay_recording(directory, fps=fps), fps=fps)
     path = replay_path(directory, Backend.MESHCAT)
     write_text_atomic(path, page)
     return _Done((path,), time.perf_counter() - t0, page if hand_page else None)
@@ -92,7 +94,7 @@ def _figure_job(directory: Path, stem: str, hand_svg: bool) -> _Done:
     from ._plots import plot_figures, save_figure
     from ._report import report_svgs
 
-    figures = plot_figures(load_recording(directory), _loop(directory), only=(stem,))
+    figures = plot_figures(plot_recording(directory), _loop(directory), only=(stem,))
     paths = save_figure(figures[stem], directory / "plots" / stem)
     return _Done(tuple(paths), time.perf_counter() - t0, report_svgs(figures) if hand_svg else None)
 
@@ -106,16 +108,15 @@ def _report_job(directory: Path, fps: float, want_svgs: bool, want_page: bool) -
     parts = report_parts(directory)
     svgs, page = None, None
     if parts.recording_problem is None:
-        recording = load_recording(directory)
         if want_svgs:
             from ._cli import _loop
             from ._plots import plot_figures
 
-            svgs = report_svgs(plot_figures(recording, _loop(directory)))
+            svgs = report_svgs(plot_figures(plot_recording(directory), _loop(directory)))
         if want_page:
             from ._meshcat_replay import meshcat_html
 
-            page = meshcat_html(recording, fps=fps)
+            page = meshcat_html(replay_recording(directory, fps=fps), fps=fps)
     return _Done((), time.perf_counter() - t0, (parts, svgs, page))
 
 

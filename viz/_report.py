@@ -36,8 +36,9 @@ from niswarm.orchestrator import (
 )
 from niswarm.orchestrator.results import Recording, RecordingError, write_text_atomic
 
+from ._envelope import plot_recording
 from ._plots import plot_figures
-from ._recording import frame_times
+from ._recording import frame_times, replay_recording
 from ._report_cert import certificate_html, json_for_script
 from ._report_figs import SvgFigure, svg_figure
 from ._report_graph import graph_svg
@@ -531,8 +532,8 @@ def report_html(directory: Path | str, *, fps: float = 30.0) -> str:
     if inp.recording is not None:
         from ._meshcat_replay import meshcat_html
 
-        figures = report_svgs(plot_figures(inp.recording, inp.results.run.get("loop")))
-        page = meshcat_html(inp.recording, fps=fps)
+        figures = report_svgs(plot_figures(plot_recording(directory), inp.results.run.get("loop")))
+        page = meshcat_html(replay_recording(directory, fps=fps), fps=fps)
     return assemble_report(parts, figures=figures, replay_page=page)
 
 

@@ -28,7 +28,7 @@ from numpy.typing import NDArray
 from niswarm.orchestrator.results import write_text_atomic
 
 from ._mesh import TriMesh, diamond_mesh, quadcopter_mesh, star_mesh
-from ._recording import Frames, Recording, resample
+from ._recording import Frames, Recording, resample, sampling_note
 from ._scene import CAMERA_FOV, TRAIL_SECONDS, Layout, layout_for, safe_names
 from ._style import BACKGROUND_RGB, TARGET_RGB, group_hex, group_rgb
 
@@ -123,7 +123,7 @@ def pose_frame(handles: SceneHandles, recording: Recording, frames: Frames, k: i
         handle.position = frames.centres[k, g]
 
 
-def _legend(recording: Recording) -> str:
+def _legend(recording: Recording, note: str) -> str:
     rows = "".join(
         f'<div><span style="display:inline-block;width:10px;height:10px;border-radius:2px;margin-right:6px;'
         f'background:{group_hex(g)}"></span>{html.escape(name)}</div>'
@@ -134,17 +134,19 @@ def _legend(recording: Recording) -> str:
         "font:13px/1.45 system-ui,sans-serif;color:#1d232b;background:rgba(255,255,255,0.82);padding:8px 12px;"
         'border-radius:6px;box-shadow:0 1px 4px rgba(0,0,0,0.15)">'
         f'<div style="font-weight:600;font-size:14px">{html.escape(recording.title)}</div>{rows}'
-        '<div style="font-size:11px;color:#555">★ target · ◆ formation centre · grid 1 m · ENU, +z up</div></div>'
+        '<div style="font-size:11px;color:#555">★ target · ◆ formation centre · grid 1 m · ENU, +z up</div>'
+        + (f'<div style="font-size:11px;color:#555" id="niswarm-sampling">{html.escape(note)}</div>' if note else "")
+        + "</div>"
     )
 
 
-def _finish_page(page: str, recording: Recording) -> str:
+def _finish_page(page: str, recording: Recording, note: str) -> str:
     title = html.escape(recording.title)
     if "<title>" in page:
         start, end = page.index("<title>"), page.index("</title>")
         page = page[: start + len("<title>")] + f"{title} · niswarm replay" + page[end:]
     cut = page.rindex("</body>")
-    return page[:cut] + _legend(recording) + page[cut:]
+    return page[:cut] + _legend(recording, note) + page[cut:]
 
 
 class _Pose:
@@ -253,8 +255,10 @@ def _record_frames_setters(server: Any, serializer: Any, handles: SceneHandles, 
 def viser_html(recording: Recording, *, fps: float = 30.0, _setters: bool = False) -> str:
     """The replay page as a string (see module docstring).
 
-    The frames are recorded straight into viser's serializer (the same bytes as through
-    the scene handles' setters, which ``_setters=True`` forces; tests compare the two).
+    A run longer than :data:`~niswarm.viz.FRAME_BUDGET` frames at ``fps`` is sampled at
+    a lower rate, which the page states.  The frames are recorded straight into viser's
+    serializer (the same bytes as through the scene handles' setters, which
+    ``_setters=True`` forces; tests compare the two).
     """
     import viser
 
@@ -279,7 +283,7 @@ def viser_html(recording: Recording, *, fps: float = 30.0, _setters: bool = Fals
     finally:
         with contextlib.redirect_stdout(io.StringIO()):
             server.stop()
-    return _finish_page(page, recording)
+    return _finish_page(page, recording, sampling_note(frames, fps))
 
 
 def write_viser_replay(recording: Recording, out: Path, *, fps: float = 30.0) -> Path:

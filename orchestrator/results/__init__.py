@@ -11,7 +11,8 @@ Stage 4 of a run.  A run directory holds:
 
 :class:`Recording` is the in-memory form of ``results.npz`` (what the recorder makes,
 the writer stores, :func:`load_recording` reads back and ``niswarm.viz`` draws);
-:class:`Results` reads a whole run directory.
+:class:`Results` reads a whole run directory; :class:`RecordingRows` reads ``results.npz``
+by rows (chunks, or chosen rows: what the viewers draw of a long run).
 """
 
 from ._atomic import atomic_writer, write_bytes_atomic, write_text_atomic
@@ -32,6 +33,7 @@ from ._metrics_schema import (
 from ._publish import RunFolderError, StagedRun, check_run_folder, signals_held
 from ._reader import RESULT_FILES, Results
 from ._recording import Recording, RecordingError, load_recording
+from ._rows import RecordingRows
 from ._spool import RecordingSpool, SpooledRecording, mapped_recording, write_csv_spooled, write_npz_spooled
 from ._stage_metrics import MetricsContext, StageMetrics, merge_stage_metrics
 from ._writer import CSV_AUTO_VALUES, csv_columns, csv_wanted, write_csv, write_csv_chunks, write_json, write_npz
@@ -41,7 +43,7 @@ __all__ = [
     "Segment", "Steady", "metrics_model",
     "CommandLimits", "GROUND_TOLERANCE", "MetricsContext", "MOVING_AVERAGE_S", "StageMetrics",
     "failure_metrics", "failure_recording", "merge_stage_metrics", "RESULT_FILES", "Recording", "RecordingError",
-    "Results", "RunFolderError", "StagedRun", "THRESHOLDS", "atomic_writer", "check_run_folder",
+    "RecordingRows", "Results", "RunFolderError", "StagedRun", "THRESHOLDS", "atomic_writer", "check_run_folder",
     "compute_metrics", "load_recording", "write_bytes_atomic", "write_csv", "write_json",
     "write_npz", "write_text_atomic",
     "CSV_AUTO_VALUES", "RecordingSpool", "SpooledRecording", "compute_metrics_chunked", "csv_columns",

@@ -19,6 +19,7 @@ import zipfile
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -196,17 +197,27 @@ def write_csv_spooled(path: Path, spooled: SpooledRecording, *, rows: int = 4096
     write_csv_chunks(path, (chunk for _, chunk in spooled.chunks(rows, names)))
 
 
-def _member_array(mm: mmap.mmap, info: zipfile.ZipInfo) -> NDArray:
-    """An uncompressed ``.npy`` member of a zip, as an array over the mapping (the member's
-    data start after its local header: 30 bytes, its name and its extra field)."""
-    name_len, extra_len = struct.unpack("<HH", mm[info.header_offset + 26:info.header_offset + 30])
+def member_layout(stream: Any, info: zipfile.ZipInfo) -> tuple[int, tuple[int, ...], np.dtype, bool]:
+    """Where an uncompressed ``.npy`` member of a zip keeps its data: (offset of the first
+    byte, shape, dtype, Fortran order), read through ``stream`` (a file or an mmap with
+    ``seek``/``read``; the data start after the member's local header: 30 bytes, its name
+    and its extra field, then the ``.npy`` header)."""
+    stream.seek(info.header_offset + 26)
+    name_len, extra_len = struct.unpack("<HH", stream.read(4))
     start = info.header_offset + 30 + name_len + extra_len
-    head = io.BytesIO(mm[start:start + 65536 + 12])
+    stream.seek(start)
+    head = io.BytesIO(stream.read(65536 + 12))
     version = np.lib.format.read_magic(head)
     shape, fortran, dtype = (np.lib.format.read_array_header_1_0(head) if version == (1, 0)
                              else np.lib.format.read_array_header_2_0(head))
+    return start + head.tell(), tuple(shape), dtype, bool(fortran)
+
+
+def _member_array(mm: mmap.mmap, info: zipfile.ZipInfo) -> NDArray:
+    """An uncompressed ``.npy`` member of a zip, as an array over the mapping."""
+    offset, shape, dtype, fortran = member_layout(mm, info)
     count = int(np.prod(shape, dtype=np.int64))
-    array = np.frombuffer(mm, dtype=dtype, count=count, offset=start + head.tell())
+    array = np.frombuffer(mm, dtype=dtype, count=count, offset=offset)
     return array.reshape(shape, order="F" if fortran else "C")
 
 

@@ -1,0 +1,97 @@
+"""The samples a long run's figures are drawn from: each bin's extremes of every drawn series.
+
+A figure of a run with more than :data:`PLOT_ROWS` samples would draw millions of points
+per line (a slow figure, a large SVG) from arrays read whole.  :func:`plot_recording`
+instead reads ``results.npz`` a chunk at a time and keeps, for every series the figures
+draw (‖e_i‖, ‖ξ_i‖, each agent's and target's x and y), the sample of its minimum and
+of its maximum in each of a fixed number of bins (a min/max envelope: every peak and the
+exact global extremes stay visible), plus the first and last sample and each failed
+agent's last sample before its failure; the figures are then drawn from those rows.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from niswarm.orchestrator.results import Recording, RecordingError, RecordingRows, load_recording
+
+__all__ = ["PLOT_ROWS", "envelope_rows", "plot_recording", "plot_rows"]
+
+# Samples a figure is drawn from at most: below it every sample (the figures of a run of
+# up to 500 s at h = 0.01 s are unchanged); above it each series' per-bin min and max
+# (4 agents: ~1,300 bins), which keeps an SVG of the three time-series figures near 1 MB.
+PLOT_ROWS = 50_000
+
+
+def envelope_rows(high: NDArray[np.float64], *, per_bin: int,
+                  low: NDArray[np.float64] | None = None) -> NDArray[np.int64]:
+    """Row indices (ascending, each once) of every column's maximum of ``high`` and
+    minimum of ``low`` (default: ``high``) in each bin of ``per_bin`` consecutive rows
+    (the last bin may be shorter); ``high``/``low``: (k,) or (k, s)."""
+    if per_bin < 1:
+        raise ValueError(f"'per_bin' must be >= 1 (got {per_bin})")
+    hi = high.reshape(high.shape[0], -1)
+    lo = hi if low is None else low.reshape(low.shape[0], -1)
+    k, full = hi.shape[0], hi.shape[0] // per_bin
+    out = []
+    if full:
+        starts = (np.arange(full) * per_bin)[:, None]
+        out += [starts + np.argmax(hi[:full * per_bin].reshape(full, per_bin, -1), axis=1),
+                starts + np.argmin(lo[:full * per_bin].reshape(full, per_bin, -1), axis=1)]
+    if k > full * per_bin:
+        out += [full * per_bin + np.argmax(hi[full * per_bin:], axis=0),
+                full * per_bin + np.argmin(lo[full * per_bin:], axis=0)]
+    return np.unique(np.concatenate([a.ravel() for a in out])).astype(np.int64)
+
+
+def _series(chunk: dict[str, NDArray[np.float64]], after: NDArray[np.bool_]) -> tuple[NDArray, NDArray]:
+    """(high, low) columns of one chunk: ‖e_i‖ and ‖ξ_i‖ (an agent's samples from its
+    failure on left out: its lines end there), then x and y of every agent and target."""
+    norms = np.concatenate([np.linalg.norm(chunk["e"], axis=-1), np.linalg.norm(chunk["xi"], axis=-1)], axis=1)
+    gone = np.concatenate([after, after], axis=1)
+    xy = np.concatenate([chunk["y"][..., 0], chunk["y"][..., 1], chunk["r"][..., 0], chunk["r"][..., 1]], axis=1)
+    high = np.concatenate([np.where(gone, -np.inf, norms), xy], axis=1)
+    low = np.concatenate([np.where(gone, np.inf, norms), xy], axis=1)
+    return high, low
+
+
+def plot_rows(rows: RecordingRows, *, budget: int = PLOT_ROWS) -> NDArray[np.int64]:
+    """The rows :func:`plot_recording` keeps of a recording with more than ``budget``
+    samples: at most ``budget`` (unless one bin's extremes alone exceed it: > budget / 8
+    agents)."""
+    m, tau = rows.m, len(rows.targets)
+    per_row = 2 * (4 * m + 2 * tau)  # a min and a max of every series
+    bins = max(1, (budget - 2 - m) // per_row)
+    per_bin = math.ceil(rows.n / bins)
+    size = per_bin * max(1, rows.chunk_rows() // per_bin)  # chunks hold whole bins
+    failed = rows.failed_at if rows.failed_at is not None else np.full(m, np.nan)
+    keep = [np.array([0, rows.n - 1], dtype=np.int64)]
+    before = np.zeros(m, dtype=np.int64)  # samples before each agent's failure
+    for (start, t), (_, chunk) in zip(rows.times(rows=size), rows.chunks(("e", "xi", "y", "r"), rows=size)):
+        after = t[:, None] >= failed[None, :]  # NaN: never
+        high, low = _series(chunk, after)
+        keep.append(start + envelope_rows(high, per_bin=per_bin, low=low))
+        before += np.count_nonzero(~after, axis=0)
+    ends = before[np.isfinite(failed) & (before > 0)] - 1  # each failed agent's last sample (its x marker)
+    return np.unique(np.concatenate([*keep, ends]))
+
+
+def plot_recording(directory: Path | str, *, budget: int = PLOT_ROWS) -> Recording:
+    """What the figures of the run in ``directory`` are drawn from: the whole recording
+    (:func:`load_recording`) up to ``budget`` samples, else the rows of :func:`plot_rows`
+    read by rows (memory bounded whatever the run's length).
+
+    Raises:
+        FileNotFoundError, RecordingError: as :func:`load_recording`.
+    """
+    try:
+        rows = RecordingRows(directory)
+    except RecordingError:
+        return load_recording(directory)  # e.g. a compressed archive: its own message if broken
+    if rows.n <= budget:
+        return load_recording(directory)
+    return rows.take(plot_rows(rows, budget=budget))
