@@ -216,3 +216,32 @@ def test_a_broken_archive_names_the_field(tmp_path: Path) -> None:
     np.savez(tmp_path / "results.npz", **arrays)
     with pytest.raises(RecordingError, match=r"'e' in .* must have shape \(300, 5, 3\)"):
         RecordingRows(tmp_path)
+
+
+# ------------------------------------------------------------------ the report
+_SEGMENTS = [{"t_start": 0.0, "t_end": 123.45}, {"t_start": 123.45, "t_end": 321.37},
+             {"t_start": 321.37, "t_end": 600.0}]
+_THRESHOLDS = [0.5, 0.05, 0.01, 1e-6]
+
+
+def test_report_tables_of_a_long_run_are_those_of_the_whole_recording(long_run: Path) -> None:
+    """The per-group-and-segment peaks and settle times from the rows read equal those
+    from every sample (segment edges off the sample grid, one on the spike)."""
+    from niswarm.viz._envelope import report_recording
+    from niswarm.viz._report import _group_segment_rows
+
+    metrics = {"segments": _SEGMENTS, "thresholds_m": _THRESHOLDS}
+    part = report_recording(long_run, metrics)
+    whole = load_recording(long_run)
+    assert part.n <= PLOT_ROWS + 100 < whole.n
+    table = _group_segment_rows(part, _SEGMENTS, _THRESHOLDS)
+    assert table == _group_segment_rows(whole, _SEGMENTS, _THRESHOLDS)
+    assert table.count("<tr") == 2 * len(_SEGMENTS) and ">7.5<" in table  # the spike is a peak
+
+
+def test_report_cursor_data_stay_bounded(long_run: Path) -> None:
+    from niswarm.viz._report import _TRAJ_POINTS, _traj_data
+
+    data = _traj_data(load_recording(long_run))
+    assert len(data["t"]) <= _TRAJ_POINTS and data["t"][0] == 0.0 and data["t"][-1] == 600.0
+    assert len(data["xy"]) == len(data["t"]) and len(data["xy"][0]) == 5

@@ -12,14 +12,17 @@ agent's last sample before its failure; the figures are then drawn from those ro
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from niswarm.orchestrator.results import Recording, RecordingError, RecordingRows, load_recording
 
-__all__ = ["PLOT_ROWS", "envelope_rows", "plot_recording", "plot_rows"]
+__all__ = ["PLOT_ROWS", "envelope_rows", "plot_recording", "plot_rows", "segment_mask", "segment_rows",
+           "report_recording"]
 
 # Samples a figure is drawn from at most: below it every sample (the figures of a run of
 # up to 500 s at h = 0.01 s are unchanged); above it each series' per-bin min and max
@@ -95,3 +98,81 @@ def plot_recording(directory: Path | str, *, budget: int = PLOT_ROWS) -> Recordi
     if rows.n <= budget:
         return load_recording(directory)
     return rows.take(plot_rows(rows, budget=budget))
+
+
+def segment_mask(t: NDArray[np.float64], segment: Mapping[str, Any], *, last: bool) -> NDArray[np.bool_]:
+    """The samples of ``t`` in a ``metrics.json`` segment (``t_start``, ``t_end``; the last
+    segment includes its end)."""
+    upper = (t <= segment["t_end"] + 1e-9) if last else (t < segment["t_end"] - 1e-9)
+    return (t >= segment["t_start"] - 1e-9) & upper
+
+
+class _SegmentRows:
+    """The rows the report's per-group-and-segment table reads, gathered chunk by chunk:
+    each (group, segment)'s first and last sample, its first maximum of the group's worst
+    ‖e_i‖, and for every threshold the last sample at or above it and the next one."""
+
+    def __init__(self, groups: int, segments: int, thresholds: int) -> None:
+        self.first = np.full((groups, segments), -1, dtype=np.int64)
+        self.last = np.full((groups, segments), -1, dtype=np.int64)
+        self.best = np.full((groups, segments), -np.inf)
+        self.best_row = np.full((groups, segments), -1, dtype=np.int64)
+        self.above = np.full((groups, segments, thresholds), -1, dtype=np.int64)
+
+    def update(self, g: int, j: int, rows: NDArray[np.int64], worst: NDArray[np.float64],
+               thresholds: Sequence[float]) -> None:
+        """Fold in the samples ``rows`` (file rows, ascending) of segment j with their
+        ``worst`` error."""
+        if self.first[g, j] < 0:
+            self.first[g, j] = rows[0]
+        self.last[g, j] = rows[-1]
+        k = int(np.argmax(worst))
+        if worst[k] > self.best[g, j]:  # strictly: the first maximum stays
+            self.best[g, j], self.best_row[g, j] = worst[k], rows[k]
+        for h, th in enumerate(thresholds):
+            hits = np.flatnonzero(worst >= th)
+            if hits.size:
+                self.above[g, j, h] = rows[hits[-1]]
+
+    def rows(self, n: int) -> NDArray[np.int64]:
+        """The rows found (each once, ascending; ``n``: samples in the file)."""
+        above = self.above[self.above >= 0]
+        found = np.concatenate([self.first.ravel(), self.last.ravel(), self.best_row.ravel(), above,
+                                np.minimum(above + 1, n - 1)])
+        return np.unique(found[found >= 0])
+
+
+def segment_rows(rows: RecordingRows, segments: Sequence[Mapping[str, Any]],
+                 thresholds: Sequence[float]) -> NDArray[np.int64]:
+    """The samples from which the report's per-group-and-segment peaks and settle times
+    come out as from the whole recording (:class:`_SegmentRows`), read a chunk at a time."""
+    found = _SegmentRows(len(rows.group_names), len(segments), len(thresholds))
+    members = [np.flatnonzero(rows.groups == g) for g in range(len(rows.group_names))]
+    for (start, t), (_, chunk) in zip(rows.times(), rows.chunks(("e",))):
+        norms = np.linalg.norm(chunk["e"], axis=2)
+        for j, segment in enumerate(segments):
+            inside = np.flatnonzero(segment_mask(t, segment, last=j == len(segments) - 1))
+            if inside.size == 0:
+                continue
+            for g, who in enumerate(members):
+                found.update(g, j, start + inside, norms[inside][:, who].max(axis=1), thresholds)
+    return found.rows(rows.n)
+
+
+def report_recording(directory: Path | str, metrics: Mapping[str, Any] | None, *,
+                     budget: int = PLOT_ROWS) -> Recording:
+    """What the report's tables and cursor read of the run in ``directory``: the whole
+    recording up to ``budget`` samples, else the figures' rows (:func:`plot_rows`) and
+    those of the per-group-and-segment table (:func:`segment_rows`, from ``metrics``:
+    ``metrics.json``), so the table's figures are those of the whole recording."""
+    try:
+        rows = RecordingRows(directory)
+    except RecordingError:
+        return load_recording(directory)
+    if rows.n <= budget:
+        return load_recording(directory)
+    keep = [plot_rows(rows, budget=budget)]
+    if metrics is not None:
+        keep.append(segment_rows(rows, metrics.get("segments", []),
+                                 [float(v) for v in metrics.get("thresholds_m", [])]))
+    return rows.take(np.concatenate(keep))

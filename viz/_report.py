@@ -34,11 +34,11 @@ from niswarm.orchestrator import (
     certify,
     loads_scenario,
 )
-from niswarm.orchestrator.results import Recording, RecordingError, write_text_atomic
+from niswarm.orchestrator.results import Recording, RecordingError, RecordingRows, write_text_atomic
 
-from ._envelope import plot_recording
+from ._envelope import PLOT_ROWS, plot_recording, report_recording, segment_mask
 from ._plots import plot_figures
-from ._recording import frame_times, replay_recording
+from ._recording import frame_times, replay_fps, replay_recording
 from ._report_cert import certificate_html, json_for_script
 from ._report_figs import SvgFigure, svg_figure
 from ._report_graph import graph_svg
@@ -63,6 +63,7 @@ __all__ = [
 
 SECTIONS = ("overview", "certificate", "graph", "metrics", "figures", "replay", "scenario")
 _TRAJ_FPS = 10.0  # agent dots on the XY figure: positions sampled at 10 per second
+_TRAJ_POINTS = 6_000  # ... or fewer, so a long run's page data stay small (10 minutes at 10 per second)
 
 
 class EventKind(enum.StrEnum):
@@ -133,6 +134,20 @@ class _Inputs:
     recording_problem: str | None
 
 
+def _recording(results: Results) -> Recording:
+    """The run's recording (:attr:`Results.recording`), or for a long run the samples the
+    report reads of it (:func:`report_recording`: memory bounded)."""
+    if not (results.directory / "results.npz").is_file():
+        return results.recording  # its own message
+    try:
+        n = RecordingRows(results.directory).n
+    except RecordingError:
+        n = 0  # e.g. compressed: read whole
+    if n <= PLOT_ROWS:
+        return results.recording
+    return report_recording(results.directory, results.metrics)
+
+
 def _inputs(results: Results) -> _Inputs:
     scenario, problem = None, None
     raw = results.run.get("scenario")
@@ -145,7 +160,7 @@ def _inputs(results: Results) -> _Inputs:
         problem = "the scenario in run.json does not validate: " + "; ".join(str(p) for p in exc.problems)
     recording, rec_problem = None, None
     try:
-        recording = results.recording
+        recording = _recording(results)
     except (FileNotFoundError, RecordingError) as exc:
         rec_problem = str(exc)
     return _Inputs(results, scenario, problem, recording, rec_problem)
@@ -241,9 +256,7 @@ def _group_segment_rows(rec: Recording, segments: Sequence[Mapping[str, Any]], t
     for g, name in enumerate(rec.group_names):
         worst = e_norm[:, rec.group_members(g)].max(axis=1)
         for j, seg in enumerate(segments):
-            last = j == len(segments) - 1
-            mask = (rec.t >= seg["t_start"] - 1e-9) & (
-                (rec.t <= seg["t_end"] + 1e-9) if last else (rec.t < seg["t_end"] - 1e-9))
+            mask = segment_mask(rec.t, seg, last=j == len(segments) - 1)
             if not mask.any():
                 continue
             t, err = rec.t[mask], worst[mask]
@@ -421,7 +434,10 @@ def _scenario_toml(inp: _Inputs) -> str:
 
 def _traj_data(rec: Recording) -> dict[str, Any]:
     t0, t1 = float(rec.t[0]), float(rec.t[-1])
-    times = frame_times(t0, t1, fps=_TRAJ_FPS) if t1 > t0 else np.array([t0])
+    if t1 > t0:
+        times = frame_times(t0, t1, fps=replay_fps(t0, t1, fps=_TRAJ_FPS, budget=_TRAJ_POINTS))
+    else:
+        times = np.array([t0])
     xy = np.stack([np.stack([np.interp(times, rec.t, rec.y[:, i, d]) for d in range(2)], axis=-1)
                    for i in range(rec.m)], axis=1)  # (k, m, 2)
     return {"t": np.round(times, 6).tolist(), "xy": np.round(xy, 4).tolist(),
