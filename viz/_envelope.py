@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from niswarm.orchestrator.results import Recording, RecordingError, RecordingRows, load_recording
+from niswarm.orchestrator.results import Recording, RecordingRows, load_recording, open_rows
 
 __all__ = ["PLOT_ROWS", "envelope_rows", "plot_recording", "plot_rows", "segment_mask", "segment_rows",
            "report_recording"]
@@ -91,11 +91,8 @@ def plot_recording(directory: Path | str, *, budget: int = PLOT_ROWS) -> Recordi
     Raises:
         FileNotFoundError, RecordingError: as :func:`load_recording`.
     """
-    try:
-        rows = RecordingRows(directory)
-    except RecordingError:
-        return load_recording(directory)  # e.g. a compressed archive: its own message if broken
-    if rows.n <= budget:
+    rows = open_rows(directory)
+    if rows is None or rows.n <= budget:
         return load_recording(directory)
     return rows.take(plot_rows(rows, budget=budget))
 
@@ -165,11 +162,8 @@ def report_recording(directory: Path | str, metrics: Mapping[str, Any] | None, *
     recording up to ``budget`` samples, else the figures' rows (:func:`plot_rows`) and
     those of the per-group-and-segment table (:func:`segment_rows`, from ``metrics``:
     ``metrics.json``), so the table's figures are those of the whole recording."""
-    try:
-        rows = RecordingRows(directory)
-    except RecordingError:
-        return load_recording(directory)
-    if rows.n <= budget:
+    rows = open_rows(directory)
+    if rows is None or rows.n <= budget:
         return load_recording(directory)
     keep = [plot_rows(rows, budget=budget)]
     if metrics is not None:

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from niswarm.orchestrator.results import Recording, RecordingError, RecordingRows, load_recording
+from niswarm.orchestrator.results import Recording, RecordingError, RecordingRows, load_recording, open_rows
 
 __all__ = ["RecordingError", "Recording", "Frames", "load_recording", "resample", "frame_times", "frame_count",
            "replay_fps", "replay_recording", "sampling_note", "FRAME_BUDGET"]
@@ -151,10 +151,9 @@ def replay_recording(directory: Path | str, *, fps: float = 30.0) -> Recording:
     Raises:
         FileNotFoundError, RecordingError: as :func:`load_recording`.
     """
-    try:
-        rows = RecordingRows(directory)
-    except RecordingError:
-        return load_recording(directory)  # e.g. a compressed archive: its own message if broken
+    rows = open_rows(directory)
+    if rows is None:
+        return load_recording(directory)
     t0, t1 = rows.span()
     if not t1 > t0 or frame_count(t0, t1, fps=fps) <= FRAME_BUDGET:
         return load_recording(directory)

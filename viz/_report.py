@@ -34,7 +34,7 @@ from niswarm.orchestrator import (
     certify,
     loads_scenario,
 )
-from niswarm.orchestrator.results import Recording, RecordingError, RecordingRows, write_text_atomic
+from niswarm.orchestrator.results import Recording, RecordingError, open_rows, write_text_atomic
 
 from ._envelope import PLOT_ROWS, plot_recording, report_recording, segment_mask
 from ._plots import plot_figures
@@ -137,13 +137,8 @@ class _Inputs:
 def _recording(results: Results) -> Recording:
     """The run's recording (:attr:`Results.recording`), or for a long run the samples the
     report reads of it (:func:`report_recording`: memory bounded)."""
-    if not (results.directory / "results.npz").is_file():
-        return results.recording  # its own message
-    try:
-        n = RecordingRows(results.directory).n
-    except RecordingError:
-        n = 0  # e.g. compressed: read whole
-    if n <= PLOT_ROWS:
+    rows = open_rows(results.directory)
+    if rows is None or rows.n <= PLOT_ROWS:
         return results.recording
     return report_recording(results.directory, results.metrics)
 

@@ -33,7 +33,7 @@ from ._metrics_schema import (
 from ._publish import RunFolderError, StagedRun, check_run_folder, signals_held
 from ._reader import RESULT_FILES, Results
 from ._recording import Recording, RecordingError, load_recording
-from ._rows import RecordingRows
+from ._rows import RecordingRows, open_rows
 from ._spool import RecordingSpool, SpooledRecording, mapped_recording, write_csv_spooled, write_npz_spooled
 from ._stage_metrics import MetricsContext, StageMetrics, merge_stage_metrics
 from ._writer import CSV_AUTO_VALUES, csv_columns, csv_wanted, write_csv, write_csv_chunks, write_json, write_npz
@@ -47,6 +47,6 @@ __all__ = [
     "compute_metrics", "load_recording", "write_bytes_atomic", "write_csv", "write_json",
     "write_npz", "write_text_atomic",
     "CSV_AUTO_VALUES", "RecordingSpool", "SpooledRecording", "compute_metrics_chunked", "csv_columns",
-    "csv_wanted", "mapped_recording", "write_csv_chunks", "write_csv_spooled", "write_npz_spooled",
+    "csv_wanted", "mapped_recording", "open_rows", "write_csv_chunks", "write_csv_spooled", "write_npz_spooled",
     "signals_held",
 ]

@@ -31,7 +31,7 @@ from ._recording import (
 )
 from ._spool import ROW_FIELDS, member_layout
 
-__all__ = ["RecordingRows", "CHUNK_BYTES"]
+__all__ = ["RecordingRows", "CHUNK_BYTES", "open_rows"]
 
 CHUNK_BYTES = 16 << 20  # bytes of the widest array read at once
 
@@ -200,6 +200,20 @@ class RecordingRows:
             group_names=self.group_names, targets=self.targets,
             **{k: arrays[k] for k in ("y", "e", "xi", "u", "r", "h", "c")},
             q=q, thrust=arrays.get("thrust"), failed_at=self.failed_at)
+
+
+def open_rows(directory: Path | str) -> RecordingRows | None:
+    """:class:`RecordingRows` of ``directory``, or None when its ``results.npz`` cannot be
+    read by rows (compressed, or breaking the contract: :func:`load_recording` then reads
+    it whole, or names the breach).
+
+    Raises:
+        FileNotFoundError: when ``results.npz`` is missing.
+    """
+    try:
+        return RecordingRows(directory)
+    except RecordingError:
+        return None
 
 
 def _check_finite(arr: NDArray[np.float64], key: str, where_rows: int | NDArray[np.int64], path: Path) -> None:
