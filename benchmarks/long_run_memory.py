@@ -79,7 +79,10 @@ def measure(python: str, duration: float, folder: Path, *, post: bool = False) -
         done = subprocess.run([python, "-c", _POST_CHILD if post else _CHILD, str(_scenario(folder, duration)),
                                str(out)],
                               capture_output=True, text=True, check=True, env=env, cwd=folder)
-        return json.loads(done.stdout.strip().splitlines()[-1])
+        answer = json.loads(done.stdout.strip().splitlines()[-1])
+        if answer["status"].startswith("exit ") and answer["status"] != "exit 0":
+            print(done.stderr[-2000:], file=sys.stderr)  # what the command said
+        return answer
     finally:
         shutil.rmtree(out, ignore_errors=True)
 
