@@ -4,6 +4,7 @@ envelope, ``results.npz`` read by rows; and that runs under the budgets are draw
 from __future__ import annotations
 
 import hashlib
+import re
 import zipfile
 from pathlib import Path
 
@@ -120,7 +121,15 @@ def test_replay_command_prints_the_rate(long_run: Path, tmp_path: Path, capsys: 
 
     assert main(["replay", str(long_run), "--backend", "meshcat", "--out", str(tmp_path / "r.html")]) == 0
     out = capsys.readouterr().out
-    assert f"frames at {(FRAME_BUDGET - 2) / 600.0:.3g} frames/s: the {FRAME_BUDGET:,}-frame budget" in out
+    assert f"frames at {(FRAME_BUDGET - 2) / 600.0:.3g} frames/s (asked 30): a replay holds at most 18,000" in out
+
+
+def test_replay_note_is_empty_under_the_budget(long_run: Path, quad_run: Path) -> None:
+    from niswarm.viz import replay_note
+
+    assert replay_note(quad_run) == "" and replay_note(long_run, fps=10.0) == ""  # 6,001 frames at 10 fps
+    note = replay_note(long_run)  # 600 s at (18,000 - 2) / 600 = 29.997 frames/s
+    assert re.fullmatch(r"1[78],\d{3} frames at 30 frames/s \(asked 30\): a replay holds at most 18,000 frames", note)
 
 
 # ------------------------------------------------------------------ envelope

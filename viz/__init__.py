@@ -31,6 +31,7 @@ __all__ = [
     "FRAME_BUDGET",
     "replay_fps",
     "replay_recording",
+    "replay_note",
     "PLOT_ROWS",
     "plot_recording",
     "figure_trajectories",
@@ -65,6 +66,7 @@ _WHERE = {
     "FRAME_BUDGET": "._recording",
     "replay_fps": "._recording",
     "replay_recording": "._recording",
+    "replay_note": "._recording",
     "PLOT_ROWS": "._envelope",
     "plot_recording": "._envelope",
     "figure_trajectories": "._plots",
@@ -123,6 +125,7 @@ if TYPE_CHECKING:
         frame_times,
         load_recording,
         replay_fps,
+        replay_note,
         replay_recording,
         resample,
     )

@@ -12,7 +12,7 @@ from niswarm.orchestrator.results import Recording, RecordingError
 from niswarm.orchestrator.scenario import ReplayBackend
 
 from ._envelope import plot_recording
-from ._recording import replay_recording
+from ._recording import budget_note, replay_recording
 
 __all__ = ["Backend", "register", "write_replays", "replay_path", "write_plots"]
 
@@ -85,19 +85,9 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     backend = Backend(args.backend)
     out = args.out if args.out is not None else replay_path(args.dir, backend)
     path = _write(recording, backend, out, fps=args.fps)
-    print(f"replay: {path} ({path.stat().st_size / 1e6:.2f} MB{_budget_note(recording, args.fps)})")
+    note = budget_note(float(recording.t[0]), float(recording.t[-1]), fps=args.fps)
+    print(f"replay: {path} ({path.stat().st_size / 1e6:.2f} MB{'; ' + note if note else ''})")
     return 0
-
-
-def _budget_note(recording: Recording, fps: float) -> str:
-    """'; N frames at F frames/s (the frame budget)' when the replay samples below ``fps``."""
-    from ._recording import FRAME_BUDGET, frame_count, replay_fps
-
-    t0, t1 = float(recording.t[0]), float(recording.t[-1])
-    used = replay_fps(t0, t1, fps=fps)
-    if used == fps:
-        return ""
-    return f"; {frame_count(t0, t1, fps=used):,} frames at {used:.3g} frames/s: the {FRAME_BUDGET:,}-frame budget"
 
 
 def _cmd_view(args: argparse.Namespace) -> int:

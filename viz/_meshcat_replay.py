@@ -38,7 +38,7 @@ with warnings.catch_warnings():  # meshcat.visualizer imports zmq.eventloop.iolo
 from niswarm.orchestrator.results import write_text_atomic
 
 from ._mesh import TriMesh, diamond_mesh, quadcopter_mesh, star_mesh
-from ._recording import Frames, Recording, resample, sampling_note
+from ._recording import Frames, Recording, budget_note, resample
 from ._scene import (
     CAMERA_FOV,
     FRAME_MARGIN,
@@ -328,7 +328,8 @@ def meshcat_html(recording: Recording, *, fps: float = 30.0) -> str:
     vis = meshcat.Visualizer(window=window)
     anim = _build_scene(vis, recording, frames, layout)
     vis.set_animation(anim, play=True, repetitions=math.inf)
-    return _finish_page(vis.static_html(), recording, frames, layout, sampling_note(frames, fps))
+    note = budget_note(float(recording.t[0]), float(recording.t[-1]), fps=fps)
+    return _finish_page(vis.static_html(), recording, frames, layout, note)
 
 
 def write_meshcat_replay(recording: Recording, out: Path, *, fps: float = 30.0) -> Path:

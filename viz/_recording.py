@@ -12,7 +12,7 @@ from numpy.typing import NDArray
 from niswarm.orchestrator.results import Recording, RecordingError, RecordingRows, load_recording, open_rows
 
 __all__ = ["RecordingError", "Recording", "Frames", "load_recording", "resample", "frame_times", "frame_count",
-           "replay_fps", "replay_recording", "sampling_note", "FRAME_BUDGET"]
+           "replay_fps", "replay_recording", "budget_note", "replay_note", "FRAME_BUDGET"]
 
 MAX_FPS = 50.0
 # Frames of one replay at most: 10 minutes of a run at 30 frames/s.  A replay page grows
@@ -119,13 +119,24 @@ def resample(recording: Recording, *, fps: float = 30.0) -> Frames:
     )
 
 
-def sampling_note(frames: Frames, fps: float) -> str:
-    """A line for a replay page when ``frames`` sample below the asked ``fps`` (the frame
-    budget), else the empty string."""
-    if frames.fps == fps:
+def budget_note(t0: float, t1: float, *, fps: float) -> str:
+    """What a replay of [t0, t1] asked at ``fps`` says when the frame budget lowers its
+    rate (the frames, the rate used), else the empty string."""
+    used = replay_fps(t0, t1, fps=fps)
+    if used == fps:
         return ""
-    return (f"{frames.t.shape[0]:,} frames at {frames.fps:.3g} frames/s (asked {fps:g}): "
+    return (f"{frame_count(t0, t1, fps=used):,} frames at {used:.3g} frames/s (asked {fps:g}): "
             f"a replay holds at most {FRAME_BUDGET:,} frames")
+
+
+def replay_note(directory: Path | str, *, fps: float = 30.0) -> str:
+    """:func:`budget_note` of the run in ``directory`` (its first and last sample read from
+    ``results.npz``); the empty string when the file cannot be read by rows."""
+    rows = open_rows(directory)
+    if rows is None:
+        return ""
+    t0, t1 = rows.span()
+    return budget_note(t0, t1, fps=fps) if t1 > t0 else ""
 
 
 def _bracketing_rows(rows: RecordingRows, times: NDArray[np.float64]) -> NDArray[np.int64]:

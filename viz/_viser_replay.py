@@ -28,7 +28,7 @@ from numpy.typing import NDArray
 from niswarm.orchestrator.results import write_text_atomic
 
 from ._mesh import TriMesh, diamond_mesh, quadcopter_mesh, star_mesh
-from ._recording import Frames, Recording, resample, sampling_note
+from ._recording import Frames, Recording, budget_note, resample
 from ._scene import CAMERA_FOV, TRAIL_SECONDS, Layout, layout_for, safe_names
 from ._style import BACKGROUND_RGB, TARGET_RGB, group_hex, group_rgb
 
@@ -283,7 +283,7 @@ def viser_html(recording: Recording, *, fps: float = 30.0, _setters: bool = Fals
     finally:
         with contextlib.redirect_stdout(io.StringIO()):
             server.stop()
-    return _finish_page(page, recording, sampling_note(frames, fps))
+    return _finish_page(page, recording, budget_note(float(recording.t[0]), float(recording.t[-1]), fps=fps))
 
 
 def write_viser_replay(recording: Recording, out: Path, *, fps: float = 30.0) -> Path:

@@ -62,7 +62,8 @@ class _Wanted:
 
 def _post(pool: Any, out: Path, wanted: _Wanted, recorded: bool) -> dict[str, float]:
     """Write the replays, plots and report on ``pool`` (a :class:`niswarm.viz.OutputPool`: the
-    jobs in parallel, the report's work shared with the others); print every file.
+    jobs in parallel, the report's work shared with the others); print every file, and the
+    replays' frame rate when the frame budget lowered it.
     Without a recording there is nothing to replay or plot: the report alone.
 
     Returns:
@@ -77,6 +78,9 @@ def _post(pool: Any, out: Path, wanted: _Wanted, recorded: bool) -> dict[str, fl
         for path in output.paths:
             print(f"{label}: {path}")
         times[output.kind.value] = output.seconds
+    note = viz.replay_note(out) if recorded and (wanted.replay or wanted.report) else ""
+    if note:
+        print(f"replay: {note}")
     return times
 
 
