@@ -62,7 +62,7 @@ FLAG_VARIANTS = {  # on the default sources; CFLAGS' -O2 is replaced where anoth
     "-O3": ("-O3",),
     "-fno-math-errno": ("-fno-math-errno",),
     "-fno-math-errno -fno-trapping-math": ("-fno-math-errno", "-fno-trapping-math"),
-    "-funroll-loops": ("-funroll-loops",),
+    "-fno-unroll-loops (the default before session 6)": ("-fno-unroll-loops",),
     "-O3 -fno-semantic-interposition": ("-O3", "-fno-semantic-interposition"),
 }
 

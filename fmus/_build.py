@@ -42,7 +42,9 @@ from ._model_description3 import build_description_xml, model_description3_xml
 
 __all__ = ["BuiltFmu", "FmuBuildError", "build_fmu", "fmi_header_dir", "binary_member", "CFLAGS"]
 
-CFLAGS = ("-shared", "-fPIC", "-O2", "-fvisibility=hidden")
+# -funroll-loops: the RK4 stage and combination loops unrolled; bit-identical (no reassociation
+# without -ffast-math), 5-10 % off the quadcopter's doStep (benchmarks/README.md, fmu_variants.py)
+CFLAGS = ("-shared", "-fPIC", "-O2", "-funroll-loops", "-fvisibility=hidden")
 _FMI_HEADERS = {2: ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h"),
                 3: ("fmi3Functions.h", "fmi3FunctionTypes.h", "fmi3PlatformTypes.h")}
 # binaries/<folder>/: FMI 2.0 names platforms "linux64", FMI 3.0 "x86_64-linux".
