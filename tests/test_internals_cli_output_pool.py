@@ -65,3 +65,61 @@ def test_ctrl_c_during_the_run_ends_workers_quietly(tmp_path: Path) -> None:
     while _group_alive(proc.pid) and time.monotonic() < deadline:
         time.sleep(0.05)
     assert not _group_alive(proc.pid), "a worker outlived the command"
+
+
+_EARLY_TERMINATE = textwrap.dedent("""
+    import signal, sys, time
+    import niswarm.viz._outputs as outputs
+
+    def raising(signum, frame):  # what niswarm run's handler does: raise
+        raise RuntimeError(f"parent's handler ran for signal {signum}")
+
+    signal.signal(signal.SIGTERM, raising)
+    before = signal.pthread_sigmask(signal.SIG_BLOCK, [])
+    initialise = outputs._ignore_sigint
+
+    def late_initialiser():  # the worker still starting when the pool ends it
+        time.sleep(1.0)
+        initialise()
+
+    outputs._ignore_sigint = late_initialiser
+    pool = outputs.OutputPool(jobs=2, figures=False)
+    try:
+        with pool:
+            assert signal.pthread_sigmask(signal.SIG_BLOCK, []) == before, "the mask was not restored"
+            raise KeyboardInterrupt  # the pool terminates its workers (SIGTERM) before they initialised
+    except KeyboardInterrupt:
+        pass
+    print("ended", flush=True)
+""")
+
+
+def test_workers_ended_before_their_initialiser_die_quietly() -> None:
+    # A worker inherits the parent's Python handlers at fork; the pool's SIGTERM (terminate)
+    # reached one still starting in the clean-clone CI of session 7 (a traceback from the
+    # parent's handler in ForkPoolWorker-2).  Forked with the signals held, it must end
+    # without running the parent's handler: nothing on stderr, and within the pool's join.
+    proc = subprocess.run([sys.executable, "-c", _EARLY_TERMINATE], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout == "ended\n"
+    assert proc.stderr == "", proc.stderr
+
+
+_WORKER_STATE = textwrap.dedent("""
+    import signal
+    from niswarm.viz._outputs import OutputPool, _Job, OutputKind
+
+    def state():
+        return (sorted(int(s) for s in signal.pthread_sigmask(signal.SIG_BLOCK, [])),
+                signal.getsignal(signal.SIGINT) == signal.SIG_IGN, signal.getsignal(signal.SIGTERM) == signal.SIG_DFL)
+
+    with OutputPool(jobs=2, figures=False) as pool:
+        answers = pool.run([_Job(OutputKind.PLOTS, state, ()), _Job(OutputKind.PLOTS, state, ())])
+    print(repr(answers))
+""")
+
+
+def test_workers_run_with_their_own_dispositions_and_nothing_blocked() -> None:
+    proc = subprocess.run([sys.executable, "-c", _WORKER_STATE], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == repr([([], True, True), ([], True, True)])

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from niswarm.orchestrator.results import write_text_atomic
+from niswarm.orchestrator.results import signals_held, write_text_atomic
 
 from ._cli import Backend, replay_path
 from ._envelope import plot_recording
@@ -149,13 +149,21 @@ def _jobs(directory: Path, replays: Sequence[Backend], plots: bool, report: bool
     return out
 
 
+_STOP_SIGNALS = frozenset({signal.SIGINT, signal.SIGTERM})
+
+
 def _ignore_sigint() -> None:
     """Worker initialiser: Ctrl-C is the parent's to handle (it ends the workers); a worker
     must not die of it with a traceback of its own.  SIGTERM gets its default action back:
     the parent's (``niswarm run`` turns it into an interrupt) is not the worker's, and the
-    pool ends its workers with SIGTERM."""
+    pool ends its workers with SIGTERM.  The worker was forked with both signals blocked
+    (:meth:`OutputPool.__enter__`), so one that arrived before this point (a Ctrl-C, or the
+    pool's terminate while the worker still started) waits until the dispositions are
+    the worker's own, and then ends it quietly."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    if hasattr(signal, "pthread_sigmask"):  # POSIX
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOP_SIGNALS)
 
 
 def _warm_up(modules: tuple[str, ...]) -> None:
@@ -194,7 +202,13 @@ class OutputPool:
         if self._workers > 1:
             methods = multiprocessing.get_all_start_methods()
             context = multiprocessing.get_context("fork" if "fork" in methods else None)
-            self._pool = context.Pool(self._workers, initializer=_ignore_sigint)
+            # SIGINT and SIGTERM held while the pool forks: a worker inherits this process's
+            # Python handlers (``niswarm run``'s raise) and would run them, traceback and all,
+            # on a signal before its initialiser; held, such a signal waits for the worker's
+            # own dispositions, and one sent to this process meanwhile is delivered after.
+            # The pool's threads inherit the mask (the signals stay the main thread's).
+            with signals_held():
+                self._pool = context.Pool(self._workers, initializer=_ignore_sigint)
             if self._figures:
                 for _ in range(self._workers):
                     self._pool.apply_async(_warm_up, (_MATPLOTLIB,))
