@@ -28,7 +28,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from niswarm.orchestrator.results import signals_held, write_text_atomic
+from niswarm.orchestrator.results import HELD_SIGNALS, signals_held, write_text_atomic
 
 from ._cli import Backend, replay_path
 from ._envelope import plot_recording
@@ -149,9 +149,6 @@ def _jobs(directory: Path, replays: Sequence[Backend], plots: bool, report: bool
     return out
 
 
-_STOP_SIGNALS = frozenset({signal.SIGINT, signal.SIGTERM})
-
-
 def _ignore_sigint() -> None:
     """Worker initialiser: Ctrl-C is the parent's to handle (it ends the workers); a worker
     must not die of it with a traceback of its own.  SIGTERM gets its default action back:
@@ -163,7 +160,7 @@ def _ignore_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     if hasattr(signal, "pthread_sigmask"):  # POSIX
-        signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOP_SIGNALS)
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, HELD_SIGNALS)
 
 
 def _warm_up(modules: tuple[str, ...]) -> None:

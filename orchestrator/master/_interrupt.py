@@ -28,13 +28,11 @@ import threading
 from collections.abc import Callable, Iterator
 from types import FrameType
 
-from ..results import signals_held
+from ..results import HELD_SIGNALS, signals_held
 from ._events import BlockEvent, RunStatus, StartEvent, StatusKind, StepEvent
 
 __all__ = ["InterruptLatch", "SignalWatchdog", "Terminated", "interrupt_reason", "interrupted_status",
            "signal_watchdog", "terminate_as_interrupt"]
-
-_STOPPING = frozenset({signal.SIGINT, signal.SIGTERM})
 
 
 class Terminated(KeyboardInterrupt):
@@ -185,7 +183,7 @@ class SignalWatchdog:
             ready, _, _ = select.select([self._wake_r, self._stop_r], [], [])
             if self._stop_r in ready:
                 return
-            stopping = [n for n in os.read(self._wake_r, 256) if n in _STOPPING]
+            stopping = [n for n in os.read(self._wake_r, 256) if n in HELD_SIGNALS]
             if not stopping:
                 continue
             ready, _, _ = select.select([self._stop_r], [], [], self.grace)

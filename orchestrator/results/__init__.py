@@ -30,7 +30,7 @@ from ._metrics_schema import (
     Steady,
     metrics_model,
 )
-from ._publish import RunFolderError, StagedRun, check_run_folder, signals_held
+from ._publish import HELD_SIGNALS, RunFolderError, StagedRun, check_run_folder, signals_held
 from ._reader import RESULT_FILES, Results
 from ._recording import Recording, RecordingError, load_recording
 from ._rows import RecordingRows, open_rows
@@ -48,5 +48,5 @@ __all__ = [
     "write_npz", "write_text_atomic",
     "CSV_AUTO_VALUES", "RecordingSpool", "SpooledRecording", "compute_metrics_chunked", "csv_columns",
     "csv_wanted", "mapped_recording", "open_rows", "write_csv_chunks", "write_csv_spooled", "write_npz_spooled",
-    "signals_held",
+    "HELD_SIGNALS", "signals_held",
 ]

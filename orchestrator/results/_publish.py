@@ -30,11 +30,11 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Self
 
-__all__ = ["RunFolderError", "StagedRun", "check_run_folder", "signals_held"]
+__all__ = ["HELD_SIGNALS", "RunFolderError", "StagedRun", "check_run_folder", "signals_held"]
 
 _AT_FDCWD = -100
 _RENAME_EXCHANGE = 2
-_HELD = frozenset({signal.SIGINT, signal.SIGTERM})
+HELD_SIGNALS = frozenset({signal.SIGINT, signal.SIGTERM})  # what stops a run; what signals_held holds
 
 
 class RunFolderError(OSError):
@@ -89,7 +89,7 @@ def signals_held() -> Iterator[None]:
     it ends, so that a publish, a set-up or a tear-down is never cut in the middle (the one
     home of this deferral: the master's interrupt handling uses it too)."""
     try:
-        old = signal.pthread_sigmask(signal.SIG_BLOCK, _HELD)
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, HELD_SIGNALS)
     except (AttributeError, OSError):  # pragma: no cover - no POSIX signal masks
         yield
         return
